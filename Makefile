@@ -1,0 +1,33 @@
+# Set-up and checks.  Every target that needs the environment depends on
+# `install`, so a fresh clone needs nothing but `make test`.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+EXTRAS ?= mpich,plot,dev
+PYTEST := $(BIN)/python -m pytest
+
+.PHONY: install test test-all lint bench demo clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e ".[$(EXTRAS)]"
+	touch $(STAMP)
+
+test: install
+	$(PYTEST) -q -m "not slow"
+
+test-all: install
+	$(PYTEST) -q
+
+lint: install
+	$(BIN)/ruff check sphstudy tests
+
+bench: install
+	$(BIN)/sphstudy bench
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -1,0 +1,119 @@
+"""Throughput benchmark: pair interactions per second per core, per estimator.
+
+A pair interaction is one (target, neighbour) pair with 0 < r < κh.  Each
+figure is the best of ``repeat`` runs in this one process (one core), measured
+after a warm-up that compiles every kernel, so ratios between rows come from
+the same run on the same machine.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+
+import numpy as np
+
+from .case import build_periodic_set
+from .fields import PlaneWave
+from .kernels import get_kernel
+from .lattice import nominal_volumes, size_box
+from .neighbours import build_cell_list
+from .operators import GRADIENT_ESTIMATORS, evaluate
+
+__all__ = ["run_bench", "format_table"]
+
+
+def _best(fn, repeat):
+    best, out = np.inf, None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def run_bench(n=64, dx_over_h=0.5, kernel="cubic", sigma_over_dx=0.0, repeat=3, dtype="float64"):
+    """Time the neighbour search and each gradient estimator on an n³ periodic box."""
+    dtype = np.dtype(dtype)
+    kern = get_kernel(kernel)
+    # choose h/λ so that the box has exactly n particles per side (one wavelength)
+    geom = size_box(3, dx_over_h, 1.0 / (n * dx_over_h), kern.kappa)
+    t0 = time.perf_counter()
+    warm = size_box(3, dx_over_h, 1.0 / (8 * dx_over_h), kern.kappa)
+    warm_set = build_periodic_set(warm, sigma_over_dx, dtype=dtype)
+    evaluate(warm_set.positions, warm_set.n_targets, nominal_volumes(warm, len(warm_set.source)),
+             np.zeros(len(warm_set.source)), [kern], warm.h, dtype=dtype)  # fmt: skip
+    for name in GRADIENT_ESTIMATORS:
+        evaluate(warm_set.positions, warm_set.n_targets,
+                 nominal_volumes(warm, len(warm_set.source)), np.zeros(len(warm_set.source)),
+                 [kern], warm.h, gradients=(name,), dtype=dtype)  # fmt: skip
+    warmup = time.perf_counter() - t0
+
+    pset = build_periodic_set(geom, sigma_over_dx, dtype=dtype)
+    wave = PlaneWave(geom.wave_vector)
+    values = wave.value(pset.positions[: pset.n_targets].astype(float))[pset.source]
+    volumes = nominal_volumes(geom, pset.positions.shape[0])
+    radius = kern.kappa * geom.h
+    t_cells, cells = _best(lambda: build_cell_list(pset.positions, radius), repeat)
+    rows = []
+    pairs = None
+    for label, names in [(e, (e,)) for e in GRADIENT_ESTIMATORS] + [("all (fused)",
+                                                                    GRADIENT_ESTIMATORS)]:
+        seconds, est = _best(
+            lambda names=names: evaluate(pset.positions, pset.n_targets, volumes, values,
+                                         [kern], geom.h, gradients=names, cells=cells,
+                                         dtype=dtype),
+            repeat,
+        )  # fmt: skip
+        if pairs is None:
+            pairs = int(est.neighbour_count.sum()) - pset.n_targets  # self is not a pair
+        rows.append({"estimator": label, "seconds": seconds, "pairs_per_second": pairs / seconds})
+    standard = rows[0]["seconds"]
+    for row in rows:
+        row["relative_to_standard"] = row["seconds"] / standard
+    return {
+        "command": f"sphstudy bench --n {n} --dx-over-h {dx_over_h} --kernel {kernel} "
+        f"--sigma-over-dx {sigma_over_dx} --repeat {repeat} --dtype {dtype.name}",
+        "machine": {"platform": platform.platform(), "processor": platform.processor(),
+                    "python": platform.python_version()},  # fmt: skip
+        "box": {"dim": 3, "n": geom.n, "particles": geom.n_particles, "ghosts":
+                pset.positions.shape[0] - pset.n_targets, "dx_over_h": dx_over_h,
+                "kernel": kern.label, "sigma_over_dx": sigma_over_dx, "dtype": dtype.name},
+        "pairs": pairs,
+        "neighbours_per_particle": pairs / pset.n_targets,
+        "warmup_seconds": warmup,
+        "ghost_seconds": pset.timings["exchange"],
+        "cell_list_seconds": t_cells,
+        "estimators": rows,
+        "cores": 1,
+    }  # fmt: skip
+
+
+def format_table(result) -> str:
+    """Readable table of a :func:`run_bench` result."""
+    box = result["box"]
+    lines = [
+        f"# {result['command']}",
+        f"3D box {box['n']}³ = {box['particles']:,} particles (+{box['ghosts']:,} ghosts), "
+        f"{box['kernel']}, Δx/h = {box['dx_over_h']}, σ/Δx = {box['sigma_over_dx']}, "
+        f"{box['dtype']}, one core",
+        f"pair interactions: {result['pairs']:,} "
+        f"({result['neighbours_per_particle']:.1f} neighbours per particle)",
+        f"ghosts {result['ghost_seconds']:.3f} s, cell list {result['cell_list_seconds']:.3f} s, "
+        f"first-call compile/warm-up {result['warmup_seconds']:.1f} s",
+        "",
+        "| estimator | seconds | pairs/s/core | × standard |",
+        "|---|---:|---:|---:|",
+    ]
+    for row in result["estimators"]:
+        lines.append(
+            f"| {row['estimator']} | {row['seconds']:.3f} | "
+            f"{row['pairs_per_second']:.3e} | {row['relative_to_standard']:.2f} |"
+        )
+    return "\n".join(lines)
+
+
+def write_json(result, path) -> None:
+    with open(path, "w") as fh:
+        json.dump(result, fh, indent=2)

@@ -1,0 +1,136 @@
+"""Command line: ``sphstudy theory`` and ``sphstudy bench``.
+
+User mistakes end in one line ``sphstudy: error: …`` naming the parameter and
+the allowed values, and exit status 2; never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from . import __version__
+
+DEFINITIONS = """\
+definitions (units: the test wavelength λ = 1):
+  Δx/h    lattice spacing over smoothing length, honoured exactly
+  h/λ     smoothing length over wavelength; realised through the integer
+          particle count n per side (L = nΔx a whole number of wavelengths)
+  κ       kernel support radius in units of h (cubic 2, quintic 3, gaussian 3)
+  L2      sqrt(Σ V_a |e_a|² / Σ V_a) / (A₀|k|), e_a = estimate − exact
+"""
+
+
+def _theory(args) -> int:
+    from .kernels import get_kernel
+    from .lattice import size_box
+    from .theory import predict
+
+    kernel = get_kernel(args.kernel, kappa=args.kappa)
+    direction = None if args.direction is None else [int(c) for c in args.direction.split(",")]
+    geom = size_box(args.dim, args.dx_over_h, args.h_over_lambda, kernel.kappa, direction)
+    result = predict(kernel, geom, method=args.method)
+    if args.format == "json":
+        print(json.dumps(result, indent=2))
+        return 0
+    print(f"perfect-lattice prediction, {kernel.label}, d = {geom.dim}, Δx/h = {geom.dx_over_h}")
+    print(f"h/λ requested {geom.h_over_lambda_requested:g}, realised {geom.h_over_lambda:.6g} "
+          f"(n = {geom.n} per side, {geom.wavelengths} wavelength(s) across the box)")  # fmt: skip
+    print(f"method: {result['method']}"
+          + (f" (truncation ≈ {result['fourier_truncation']:.1e})"
+             if result["method"] == "fourier" else " (exact finite sum)"))  # fmt: skip
+    if "fourier_minus_real" in result:
+        print(f"Fourier − real-space sums: {result['fourier_minus_real']:.2e}")
+    print(f"Ŵ(kh) = {result['W_hat']:.15g}   smoothing L2 = {result['l2_smoothing']:.6e}")
+    print("| estimator | estimate/exact | L2 error | discretisation L2 |")
+    print("|---|---:|---:|---:|")
+    for name in ("standard", "corrected"):
+        print(f"| {name} | {result[f'ratio_{name}']:.15f} | {result[f'l2_{name}']:.6e} | "
+              f"{result[f'l2_discretisation_{name}']:.6e} |")  # fmt: skip
+    return 0
+
+
+def _bench(args) -> int:
+    from .bench import format_table, run_bench, write_json
+
+    result = run_bench(n=args.n, dx_over_h=args.dx_over_h, kernel=args.kernel,
+                       sigma_over_dx=args.sigma_over_dx, repeat=args.repeat,
+                       dtype=args.dtype)  # fmt: skip
+    print(format_table(result))
+    if args.json:
+        write_json(result, args.json)
+        print(f"\nJSON written to {args.json}")
+    else:
+        print("\n" + json.dumps(result, indent=2))
+    return 0
+
+
+def _positive_int(text):
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="sphstudy",
+        description="Convergence studies of SPH derivative estimates in periodic particle boxes.",
+        epilog=DEFINITIONS,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"sphstudy {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    th = sub.add_parser(
+        "theory",
+        help="exact perfect-lattice prediction of the standard and corrected gradient",
+        description="Exact perfect-lattice prediction (Poisson / lattice sums) of the SPH "
+        "gradient of A = sin(k·x) on a periodic cubic lattice with nominal volumes.",
+        epilog=DEFINITIONS,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    th.add_argument("--kernel", default="cubic",
+                    help="cubic, quintic, wendland_c2|c4|c6, poly<n>, gaussian (default cubic)")
+    th.add_argument("--kappa", type=float, default=None,
+                    help="truncation radius of the gaussian in units of h (default 3)")
+    th.add_argument("--dim", type=int, default=3, help="dimension 1, 2 or 3 (default 3)")
+    th.add_argument("--dx-over-h", type=float, default=0.5, help="Δx/h (default 0.5)")
+    th.add_argument("--h-over-lambda", type=float, default=0.05, help="h/λ (default 0.05)")
+    th.add_argument("--direction", default=None,
+                    help="integer wave direction, e.g. 1,1,0 (default along x)")
+    th.add_argument("--method", default="auto", choices=["auto", "real", "fourier", "both"],
+                    help="lattice sums in real space, Fourier space, or both (default auto)")
+    th.add_argument("--format", default="text", choices=["text", "json"])
+    th.set_defaults(func=_theory)
+
+    be = sub.add_parser(
+        "bench",
+        help="pair interactions per second per core for each gradient estimator",
+        description="Times the cell-list build and every gradient estimator (alone and all "
+        "fused) on a 3D periodic box on one core; prints a table and JSON.",
+    )
+    be.add_argument("--n", type=_positive_int, default=64, help="particles per side (default 64)")
+    be.add_argument("--dx-over-h", type=float, default=0.5, help="Δx/h (default 0.5)")
+    be.add_argument("--kernel", default="cubic", help="kernel name (default cubic)")
+    be.add_argument("--sigma-over-dx", type=float, default=0.0, help="disorder σ/Δx (default 0)")
+    be.add_argument("--repeat", type=_positive_int, default=3, help="best of N runs (default 3)")
+    be.add_argument("--dtype", default="float64", choices=["float64", "float32"])
+    be.add_argument("--json", default=None, help="write the JSON result to this file")
+    be.set_defaults(func=_bench)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ValueError as exc:
+        print(f"sphstudy: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

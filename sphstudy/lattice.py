@@ -1,0 +1,313 @@
+r"""Periodic (and open) particle boxes: sizing, positions, seeded disorder, volumes.
+
+Units: the test wavelength is the unit of length, :math:`\lambda = 1`.  For a
+plane wave along the integer direction :math:`\mathbf m` (default
+:math:`(1,0,\dots)`) with :math:`N_\lambda` wavelengths across the box,
+:math:`L = N_\lambda |\mathbf m|` and :math:`\mathbf k = 2\pi N_\lambda\mathbf m/L`,
+so :math:`|\mathbf k| = 2\pi/\lambda` and the field is periodic on the box.
+
+Sizing (DESIGN.md): Δx/h is honoured exactly; :math:`n = \mathrm{round}(L/(\Delta x/h
+\cdot h/\lambda))` particles per side, so :math:`\Delta x = L/n` and the realised
+:math:`h/\lambda = L/(n\,\Delta x/h)` is recorded beside the requested value;
+:math:`N_\lambda` grows until the support fits, :math:`\kappa h < L/2`.
+
+Disorder: every coordinate of particle ``gid`` is displaced by
+:math:`\sigma\,\xi`, :math:`\xi \sim N(0,1)` drawn from the counter-based
+Philox4x32-10 generator (Salmon et al., SC'11) with counter (gid, axis block)
+and key (seed), so a particle's position never depends on how the box is split.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numba as nb
+import numpy as np
+
+__all__ = [
+    "BoxGeometry",
+    "size_box",
+    "lattice_positions",
+    "gaussian_displacements",
+    "philox4x32",
+    "nominal_volumes",
+    "interior_mask",
+    "DEFAULT_MAX_PARTICLES",
+]
+
+# A 24 GiB machine at a conservative ~600 bytes per particle (positions, ghosts,
+# fields and outputs of every estimator) holds about 4e7 particles.
+DEFAULT_MAX_PARTICLES = 40_000_000
+
+
+@dataclass(frozen=True)
+class BoxGeometry:
+    """A periodic cubic lattice box, everything a case needs to build its particles.
+
+    Attributes
+    ----------
+    dim : int
+        Dimension d.
+    n : int
+        Particles per side; n**dim in all.
+    box_length : float
+        L = n Δx in units of the wavelength λ = 1.
+    dx, h : float
+        Lattice spacing and smoothing length.
+    dx_over_h : float
+        Exactly as requested.
+    h_over_lambda, h_over_lambda_requested : float
+        Realised and requested h/λ.
+    wavelengths : int
+        N_λ, wavelengths across the box along the wave direction.
+    direction : tuple of int
+        Integer wave direction m.
+    kappa : float
+        Largest support radius (units of h) the box was sized for.
+    """
+
+    dim: int
+    n: int
+    box_length: float
+    dx: float
+    h: float
+    dx_over_h: float
+    h_over_lambda: float
+    h_over_lambda_requested: float
+    wavelengths: int
+    direction: tuple
+    kappa: float
+
+    @property
+    def n_particles(self) -> int:
+        return self.n**self.dim
+
+    @property
+    def support_radius(self) -> float:
+        return self.kappa * self.h
+
+    @property
+    def wave_vector(self) -> np.ndarray:
+        """k = 2π N_λ m / L, with |k| = 2π (λ = 1)."""
+        m = np.array(self.direction, dtype=float)
+        return 2.0 * math.pi * self.wavelengths * m / self.box_length
+
+    def as_dict(self) -> dict:
+        out = asdict(self)
+        out["direction"] = list(self.direction)
+        out["n_particles"] = self.n_particles
+        return out
+
+
+def _require(condition: bool, message: str) -> None:
+    if not condition:
+        raise ValueError(message)
+
+
+def size_box(
+    dim: int,
+    dx_over_h: float,
+    h_over_lambda: float,
+    kappa: float,
+    direction=None,
+    min_wavelengths: int = 1,
+    max_particles: int = DEFAULT_MAX_PARTICLES,
+) -> BoxGeometry:
+    """Size the periodic box for one case (see the module docstring for the rule).
+
+    Parameters
+    ----------
+    dim : {1, 2, 3}
+    dx_over_h : float
+        Δx/h, in (0, 4].
+    h_over_lambda : float
+        Requested h/λ, in (0, 1].
+    kappa : float
+        Support radius of the widest kernel that will run on this box, units of h.
+    direction : sequence of int, optional
+        Integer wave direction, default (1, 0, ...).
+    min_wavelengths : int
+        Smallest N_λ to try.
+    max_particles : int
+        Memory budget in particles; larger boxes are refused.
+
+    Raises
+    ------
+    ValueError
+        Any parameter out of range, naming it and the allowed values.
+    """
+    _require(dim in (1, 2, 3), f"dim must be one of (1, 2, 3), got {dim!r}")
+    _require(
+        isinstance(dx_over_h, int | float) and 0 < dx_over_h <= 4,
+        f"dx_over_h must be a number in (0, 4], got {dx_over_h!r}",
+    )
+    _require(
+        isinstance(h_over_lambda, int | float) and 0 < h_over_lambda <= 1,
+        f"h_over_lambda must be a number in (0, 1], got {h_over_lambda!r}",
+    )
+    _require(kappa > 0, f"kappa must be positive, got {kappa!r}")
+    direction = tuple(int(c) for c in (direction or (1,) + (0,) * (dim - 1)))
+    _require(
+        len(direction) == dim and any(direction),
+        f"direction must be {dim} integers, not all zero, got {direction!r}",
+    )
+    _require(
+        isinstance(min_wavelengths, int) and min_wavelengths >= 1,
+        f"min_wavelengths must be an integer >= 1, got {min_wavelengths!r}",
+    )
+    norm_m = math.sqrt(sum(c * c for c in direction))
+    # Smallest N_lambda with kappa h < L/2 at the requested h/lambda; then the
+    # rounding of n may push h up slightly, so re-check on the realised values.
+    wavelengths = max(min_wavelengths, math.floor(2 * kappa * h_over_lambda / norm_m) + 1)
+    while True:
+        box_length = wavelengths * norm_m
+        n = max(1, round(box_length / (dx_over_h * h_over_lambda)))
+        dx = box_length / n
+        h = dx / dx_over_h
+        if kappa * h < box_length / 2:
+            break
+        wavelengths += 1
+    _require(
+        n**dim <= max_particles,
+        f"box of {n}^{dim} = {n**dim:,} particles exceeds the memory budget "
+        f"max_particles = {max_particles:,} (dx_over_h={dx_over_h}, "
+        f"h_over_lambda={h_over_lambda}, dim={dim})",
+    )
+    return BoxGeometry(
+        dim=dim,
+        n=n,
+        box_length=box_length,
+        dx=dx,
+        h=h,
+        dx_over_h=float(dx_over_h),
+        h_over_lambda=h,  # lambda = 1
+        h_over_lambda_requested=float(h_over_lambda),
+        wavelengths=wavelengths,
+        direction=direction,
+        kappa=float(kappa),
+    )
+
+
+# ---------------------------------------------------------------- Philox4x32-10
+_M0 = np.uint64(0xD2511F53)
+_M1 = np.uint64(0xCD9E8D57)
+_W0 = np.uint32(0x9E3779B9)
+_W1 = np.uint32(0xBB67AE85)
+_MASK32 = np.uint64(0xFFFFFFFF)
+_SHIFT32 = np.uint64(32)
+
+
+@nb.njit(cache=True)
+def philox4x32(c0, c1, c2, c3, k0, k1):
+    """Philox4x32-10 block: four uint32 counter words and two key words in, four out.
+
+    Salmon, Moraes, Dror & Shaw, "Parallel random numbers: as easy as 1, 2, 3", SC'11.
+    """
+    c0 = np.uint32(c0)
+    c1 = np.uint32(c1)
+    c2 = np.uint32(c2)
+    c3 = np.uint32(c3)
+    k0 = np.uint32(k0)
+    k1 = np.uint32(k1)
+    for rnd in range(10):
+        if rnd > 0:
+            k0 = np.uint32(k0 + _W0)
+            k1 = np.uint32(k1 + _W1)
+        p0 = _M0 * np.uint64(c0)
+        p1 = _M1 * np.uint64(c2)
+        hi0 = np.uint32(p0 >> _SHIFT32)
+        lo0 = np.uint32(p0 & _MASK32)
+        hi1 = np.uint32(p1 >> _SHIFT32)
+        lo1 = np.uint32(p1 & _MASK32)
+        c0, c1, c2, c3 = hi1 ^ c1 ^ k0, lo1, hi0 ^ c3 ^ k1, lo0
+    return c0, c1, c2, c3
+
+
+@nb.njit(cache=True)
+def _uniform53(a, b):
+    """Uniform double in (0, 1) from two uint32 words (53 random bits, never 0 or 1)."""
+    hi = np.uint64(a) >> np.uint64(5)
+    lo = np.uint64(b) >> np.uint64(6)
+    return (float(hi) * 67108864.0 + float(lo) + 0.5) / 9007199254740992.0
+
+
+@nb.njit(cache=True)
+def _displacements(gids, dim, seed):
+    out = np.empty((gids.shape[0], dim))
+    k0 = np.uint32(seed & 0xFFFFFFFF)
+    k1 = np.uint32((seed >> 32) & 0xFFFFFFFF)
+    for i in range(gids.shape[0]):
+        g = gids[i]
+        g0 = np.uint32(g & 0xFFFFFFFF)
+        g1 = np.uint32((g >> 32) & 0xFFFFFFFF)
+        for block in range((dim + 1) // 2):
+            r0, r1, r2, r3 = philox4x32(g0, g1, block, 0, k0, k1)
+            u1 = _uniform53(r0, r1)
+            u2 = _uniform53(r2, r3)
+            radius = math.sqrt(-2.0 * math.log(u1))
+            angle = 2.0 * math.pi * u2
+            out[i, 2 * block] = radius * math.cos(angle)
+            if 2 * block + 1 < dim:
+                out[i, 2 * block + 1] = radius * math.sin(angle)
+    return out
+
+
+def gaussian_displacements(gids: np.ndarray, dim: int, seed: int) -> np.ndarray:
+    """Standard-normal displacement of each coordinate of each particle, keyed by (seed, gid).
+
+    Box–Muller on Philox4x32-10 output: counter = (gid low, gid high, axis // 2, 0),
+    key = (seed low, seed high).
+    """
+    _require(
+        isinstance(seed, int | np.integer) and 0 <= seed < 2**63,
+        f"seed must be an integer in [0, 2**63), got {seed!r}",
+    )
+    return _displacements(np.ascontiguousarray(gids, dtype=np.int64), dim, int(seed))
+
+
+def lattice_positions(
+    geom: BoxGeometry,
+    gids: np.ndarray,
+    sigma_over_dx: float = 0.0,
+    seed: int = 0,
+    periodic: bool = True,
+) -> np.ndarray:
+    """Positions of the particles with global ids ``gids``.
+
+    Lattice point of ``gid`` = (i + ½)Δx per axis with i the base-n digits of gid
+    (axis 0 fastest), then displaced by σ/Δx · Δx · ξ and, for a periodic box,
+    wrapped into [0, L).
+    """
+    _require(
+        isinstance(sigma_over_dx, int | float) and 0 <= sigma_over_dx <= 2,
+        f"sigma_over_dx must be a number in [0, 2], got {sigma_over_dx!r}",
+    )
+    gids = np.asarray(gids, dtype=np.int64)
+    index = np.empty((gids.size, geom.dim), dtype=np.int64)
+    rest = gids.copy()
+    for axis in range(geom.dim):
+        index[:, axis] = rest % geom.n
+        rest //= geom.n
+    positions = (index + 0.5) * geom.dx
+    if sigma_over_dx > 0:
+        positions += sigma_over_dx * geom.dx * gaussian_displacements(gids, geom.dim, seed)
+    if periodic:
+        positions = np.mod(positions, geom.box_length)
+        # np.mod can return L itself for tiny negative inputs
+        positions[positions >= geom.box_length] = 0.0
+    return positions
+
+
+def nominal_volumes(geom: BoxGeometry, count: int) -> np.ndarray:
+    """V_b = Δx^d for every particle (the seed's choice)."""
+    return np.full(count, geom.dx**geom.dim)
+
+
+def interior_mask(positions: np.ndarray, lower, upper, radius: float) -> np.ndarray:
+    """Particles whose whole support ball lies inside the box [lower, upper]^d.
+
+    For open (non-periodic) boxes: only these are evaluated, so no estimate sees
+    the edge of the particle distribution.
+    """
+    return np.all((positions - radius >= lower) & (positions + radius <= upper), axis=1)

@@ -1,0 +1,175 @@
+"""Cell lists over owned + ghost particles (numba).
+
+Periodic images arrive as ghosts (from :mod:`sphstudy.domain`), so the search
+never wraps: the same code serves one rank or many.  Particles are bucketed by
+a counting sort into cubic cells of side ≥ the search radius; the estimators
+in :mod:`sphstudy.operators` walk the 3^d cells around each target over the
+cell-sorted arrays, so no neighbour list is ever stored.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+__all__ = ["CellList", "build_cell_list", "neighbour_lists", "brute_force_neighbours"]
+
+
+@dataclass(frozen=True)
+class CellList:
+    """Cell-sorted view of a particle set.
+
+    Attributes
+    ----------
+    origin : (3,) float
+        Lower corner of cell (0, 0, 0).
+    cell_size : float
+        Side of a cell, ≥ the search radius.
+    shape : (3,) int
+        Cells per axis (1 in unused dimensions).
+    start : (n_cells + 1,) int64
+        Particles of cell c are ``order[start[c]:start[c + 1]]``.
+    order : (n,) int64
+        Permutation that sorts particles by cell (x fastest).
+    radius : float
+        The search radius the list was built for.
+    """
+
+    origin: np.ndarray
+    cell_size: float
+    shape: np.ndarray
+    start: np.ndarray
+    order: np.ndarray
+    radius: float
+
+
+@nb.njit(cache=True)
+def _bucket(positions, origin, cell_size, shape):
+    n, dim = positions.shape
+    n_cells = shape[0] * shape[1] * shape[2]
+    cell = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        c = np.zeros(3, dtype=np.int64)
+        for a in range(dim):
+            v = int((positions[i, a] - origin[a]) / cell_size)
+            c[a] = min(max(v, 0), shape[a] - 1)
+        cell[i] = c[0] + shape[0] * (c[1] + shape[1] * c[2])
+    counts = np.zeros(n_cells + 1, dtype=np.int64)
+    for i in range(n):
+        counts[cell[i] + 1] += 1
+    for c in range(n_cells):
+        counts[c + 1] += counts[c]
+    fill = counts[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        order[fill[cell[i]]] = i
+        fill[cell[i]] += 1
+    return counts, order
+
+
+def build_cell_list(positions: np.ndarray, radius: float, max_cells: int = 1 << 24) -> CellList:
+    """Bucket ``positions`` (n, d) into cells of side ≥ ``radius``.
+
+    Raises
+    ------
+    ValueError
+        Non-positive radius or non-finite positions.
+    """
+    if not radius > 0:
+        raise ValueError(f"search radius must be positive, got {radius!r}")
+    positions = np.ascontiguousarray(positions)
+    if positions.size and not np.all(np.isfinite(positions)):
+        raise ValueError("positions contain non-finite values")
+    dim = positions.shape[1]
+    origin = np.zeros(3)
+    shape = np.ones(3, dtype=np.int64)
+    if positions.shape[0]:
+        lo, hi = positions.min(axis=0), positions.max(axis=0)
+        origin[:dim] = lo
+        shape[:dim] = np.floor((hi - lo) / radius).astype(np.int64) + 1
+    # Never more cells than the budget: coarser cells stay correct (size >= radius).
+    # A hair above the radius, so rounding in the cell index can never put a
+    # neighbour closer than the radius two cells away.
+    cell_size = float(radius) * (1.0 + 1e-12)
+    if positions.shape[0]:
+        shape[:dim] = np.floor((hi - lo) / cell_size).astype(np.int64) + 1
+    while np.prod(shape) > max_cells:
+        cell_size *= 2.0
+        shape[:dim] = np.floor((hi - lo) / cell_size).astype(np.int64) + 1
+    start, order = _bucket(positions, origin, cell_size, shape)
+    return CellList(origin, cell_size, shape, start, order, float(radius))
+
+
+@nb.njit(cache=True)
+def _count_and_fill(sorted_pos, targets_sorted, origin, cell_size, shape, start, radius, fill, out):
+    """Count (fill=False) or write (fill=True) neighbours within radius, i.e. r < radius."""
+    dim = sorted_pos.shape[1]
+    r2max = radius * radius
+    total = 0
+    cell = np.zeros(3, dtype=np.int64)
+    for t in range(targets_sorted.shape[0]):
+        ia = targets_sorted[t]
+        for a in range(3):
+            cell[a] = 0
+        for a in range(dim):
+            cell[a] = min(max(int((sorted_pos[ia, a] - origin[a]) / cell_size), 0), shape[a] - 1)
+        count = 0
+        for cz in range(max(cell[2] - 1, 0), min(cell[2] + 2, shape[2])):
+            for cy in range(max(cell[1] - 1, 0), min(cell[1] + 2, shape[1])):
+                row = shape[0] * (cy + shape[1] * cz)
+                lo = start[row + max(cell[0] - 1, 0)]
+                hi = start[row + min(cell[0] + 2, shape[0])]
+                for jb in range(lo, hi):
+                    r2 = 0.0
+                    for a in range(dim):
+                        d = sorted_pos[ia, a] - sorted_pos[jb, a]
+                        r2 += d * d
+                    if r2 < r2max:
+                        if fill:
+                            out[total + count] = jb
+                        count += 1
+        total += count
+    return total
+
+
+def neighbour_lists(positions: np.ndarray, n_targets: int, radius: float):
+    """CSR neighbour lists of the first ``n_targets`` particles (self included).
+
+    For tests and statistics only; the estimators never store lists.
+
+    Returns
+    -------
+    offsets : (n_targets + 1,) int64
+    neighbours : (offsets[-1],) int64, indices into ``positions``, sorted per target
+    """
+    cells = build_cell_list(positions, radius)
+    sorted_pos = np.ascontiguousarray(positions[cells.order])
+    rank = np.empty_like(cells.order)
+    rank[cells.order] = np.arange(cells.order.size)
+    offsets = np.zeros(n_targets + 1, dtype=np.int64)
+    lists = []
+    for t in range(n_targets):
+        one = np.array([rank[t]])
+        dummy = np.empty(0, dtype=np.int64)
+        k = _count_and_fill(sorted_pos, one, cells.origin, cells.cell_size, cells.shape,
+                            cells.start, radius, False, dummy)
+        out = np.empty(k, dtype=np.int64)
+        _count_and_fill(sorted_pos, one, cells.origin, cells.cell_size, cells.shape,
+                        cells.start, radius, True, out)
+        lists.append(np.sort(cells.order[out]))
+        offsets[t + 1] = offsets[t] + k
+    return offsets, np.concatenate(lists) if lists else np.empty(0, dtype=np.int64)
+
+
+def brute_force_neighbours(positions: np.ndarray, n_targets: int, radius: float):
+    """O(n²) reference for :func:`neighbour_lists`, same output convention."""
+    offsets = [0]
+    lists = []
+    for t in range(n_targets):
+        r2 = np.sum((positions - positions[t]) ** 2, axis=1)
+        found = np.flatnonzero(r2 < radius * radius)
+        lists.append(found)
+        offsets.append(offsets[-1] + found.size)
+    return np.array(offsets), np.concatenate(lists) if lists else np.empty(0, dtype=np.int64)

@@ -1,0 +1,591 @@
+r"""SPH derivative estimators: one fused numba pass per neighbour set, plain arrays in and out.
+
+Notation (DESIGN.md): target particle a, neighbours b within the support,
+:math:`\mathbf x = \mathbf x_a - \mathbf x_b`, :math:`\nabla W_{ab} = \nabla_a W(\mathbf x, h)
+= h^{-d-1} w_d'(q)\,\mathbf x/r`, volumes :math:`V_b`, field values :math:`A_b`.
+Each pass accumulates, per target and per kernel, the sums that the requested
+estimators need and nothing more, then finishes each estimator per particle:
+
+=============  ==================================================================
+``standard``   :math:`\sum_b V_b A_b \nabla W_{ab}`  (the seed's form)
+``difference`` :math:`\sum_b V_b (A_b - A_a) \nabla W_{ab}`  (exact for constants)
+``symmetric``  :math:`\sum_b V_b (A_a + A_b) \nabla W_{ab}`  (conservative "+" form)
+``shepard``    :math:`\nabla(\sum_b V_b A_b W_{ab} / \sum_c V_c W_{ac})`
+``corrected``  :math:`L_a \sum_b V_b (A_b - A_a)\nabla W_{ab}`,
+               :math:`L_a = (\sum_b V_b \nabla W_{ab}\otimes(\mathbf x_b - \mathbf x_a))^{-1}`
+               (Bonet & Lok 1999; Randles & Libersky 1996)
+``rk1``        gradient of the linear reproducing-kernel interpolant,
+               :math:`W^R_{ab} = A_a(1 + \mathbf B_a\cdot\mathbf x)W_{ab}` with its
+               correction gradients (Liu et al. 1995; Frontiere, Raskin & Owen 2017)
+=============  ==================================================================
+
+Laplacians: ``brookshaw`` :math:`2\sum_b V_b (A_a - A_b)\,\mathbf x\cdot\nabla W_{ab}/r^2`
+(Brookshaw 1985) and ``corrected``: the trace of the Hessian :math:`H_a` that makes
+:math:`\sum_b V_b (A_b - A_a - \tilde{\nabla}A_a\cdot\mathbf y)\,K_{ab} = \mathcal T_a : H_a`
+exact for quadratics, with :math:`\mathbf y = \mathbf x_b - \mathbf x_a`, the Brookshaw
+weight tensor :math:`K_{ab} = 2(\mathbf x\cdot\nabla W_{ab})\,\mathbf x\otimes\mathbf x/r^4`
+and the corrected gradient :math:`\tilde\nabla A_a` (in the spirit of Fatehi &
+Manzari 2011).  It reproduces every quadratic on any particle set where its
+matrices are regular.
+
+Ill-conditioning rule: each small linear system is solved by Gaussian
+elimination with partial pivoting; a pivot below ``PIVOT_TOLERANCE`` times the
+largest entry of the matrix counts as singular, the particle falls back to the
+uncorrected estimate (``difference`` for ``corrected``, ``shepard`` for ``rk1``,
+``brookshaw`` for the corrected Laplacian) and a bit is set in its flag.
+
+Precision: arrays and accumulators take the dtype of the positions (float64 by
+default, float32 selectable).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numba as nb
+import numpy as np
+
+from .neighbours import CellList, build_cell_list
+
+__all__ = [
+    "GRADIENT_ESTIMATORS",
+    "LAPLACIAN_ESTIMATORS",
+    "FALLBACK_BITS",
+    "Estimates",
+    "evaluate",
+    "number_density",
+    "PIVOT_TOLERANCE",
+]
+
+GRADIENT_ESTIMATORS = ("standard", "difference", "symmetric", "shepard", "corrected", "rk1")
+LAPLACIAN_ESTIMATORS = ("brookshaw", "corrected")
+FALLBACK_BITS = {"corrected": 1, "rk1": 2, "laplacian_corrected": 4}
+PIVOT_TOLERANCE = 1e-12
+
+_NEED_SHEPARD = 1
+_NEED_MATRIX = 2
+_NEED_RK = 4
+_NEED_LAP_B = 8
+_NEED_LAP_C = 16
+
+
+# ------------------------------------------------------------------ small helpers
+@nb.njit(cache=True, inline="always")
+def _kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef):
+    """Unnormalised shape f(q) and f'(q) of kernel k (q < kappa assumed)."""
+    if kinds[k] == 1:
+        e = math.exp(-q * q)
+        return e, -2.0 * q * e
+    p = 0
+    while p < npieces[k] - 1 and q >= edges[k, p + 1]:
+        p += 1
+    u = q - centres[k, p]
+    f = coef[k, p, coef.shape[2] - 1]
+    df = dcoef[k, p, dcoef.shape[2] - 1]
+    for i in range(coef.shape[2] - 2, -1, -1):
+        f = f * u + coef[k, p, i]
+        df = df * u + dcoef[k, p, i]
+    return f, df
+
+
+@nb.njit(cache=True)
+def _solve(a, b, n, nrhs):
+    """Solve a[:n,:n] x = b[:n,:nrhs] in place (x in b); False if a pivot is negligible."""
+    scale = 0.0
+    for i in range(n):
+        for j in range(n):
+            scale = max(scale, abs(a[i, j]))
+    if not scale > 0.0:
+        return False
+    for col in range(n):
+        piv = col
+        for i in range(col + 1, n):
+            if abs(a[i, col]) > abs(a[piv, col]):
+                piv = i
+        if not abs(a[piv, col]) > PIVOT_TOLERANCE * scale:
+            return False
+        if piv != col:
+            for j in range(n):
+                a[col, j], a[piv, j] = a[piv, j], a[col, j]
+            for j in range(nrhs):
+                b[col, j], b[piv, j] = b[piv, j], b[col, j]
+        for i in range(col + 1, n):
+            factor = a[i, col] / a[col, col]
+            for j in range(col, n):
+                a[i, j] -= factor * a[col, j]
+            for j in range(nrhs):
+                b[i, j] -= factor * b[col, j]
+    for col in range(n - 1, -1, -1):
+        for j in range(nrhs):
+            acc = b[col, j]
+            for i in range(col + 1, n):
+                acc -= a[col, i] * b[i, j]
+            b[col, j] = acc / a[col, col]
+    return True
+
+
+@nb.njit(cache=True)
+def _sym_pairs(dim):
+    ns = dim * (dim + 1) // 2
+    pk = np.empty(ns, dtype=np.int64)
+    pl = np.empty(ns, dtype=np.int64)
+    m = 0
+    for k in range(dim):
+        for l in range(k, dim):
+            pk[m] = k
+            pl[m] = l
+            m += 1
+    return pk, pl
+
+
+# ------------------------------------------------------------------ the fused pass
+@nb.njit(cache=True)
+def _fused_pass(
+    pos, vol, field, targets, origin, cell_size, shape, start, h,
+    kinds, kappas, npieces, edges, centres, coef, dcoef, norms,
+    want_grad, want_lap, flags,
+    out_grad, out_lap, out_flag, out_density, out_count,
+):  # fmt: skip
+    n_targets = targets.shape[0]
+    dim = pos.shape[1]
+    nk = kinds.shape[0]
+    dd = dim * dim
+    ns = dim * (dim + 1) // 2
+    # offsets of each accumulated sum in a kernel's scratch row
+    oG = 0
+    oG1 = oG + dim
+    oS0 = oG1 + dim
+    oF0 = oS0 + 1
+    oM = oF0 + 1
+    om1 = oM + dd
+    om2 = om1 + dim
+    oT = om2 + dd
+    oF1 = oT + dim * dd
+    oH = oF1 + dim
+    oB = oH + dd
+    oEK = oB + 1
+    oPK = oEK + ns
+    oRK = oPK + ns * dim
+    oQ = oRK + ns * ns
+    n_acc = oQ + ns * dim
+    acc = np.zeros((nk, n_acc), dtype=pos.dtype)
+    need_shep = (flags & (_NEED_SHEPARD | _NEED_RK)) != 0
+    need_mat = (flags & (_NEED_MATRIX | _NEED_RK | _NEED_LAP_C)) != 0
+    need_rk = (flags & _NEED_RK) != 0
+    need_lb = (flags & _NEED_LAP_B) != 0
+    need_lc = (flags & _NEED_LAP_C) != 0
+    pk, pl = _sym_pairs(dim)
+    rmax = 0.0
+    for k in range(nk):
+        rmax = max(rmax, kappas[k] * h)
+    r2max = rmax * rmax
+    inv_h = 1.0 / h
+    wscale = np.empty(nk, dtype=pos.dtype)
+    gscale = np.empty(nk, dtype=pos.dtype)
+    for k in range(nk):
+        wscale[k] = norms[k] * inv_h**dim
+        gscale[k] = norms[k] * inv_h ** (dim + 1)
+    x = np.zeros(3, dtype=pos.dtype)
+    gw = np.zeros(3, dtype=pos.dtype)
+    mu = np.zeros(6, dtype=pos.dtype)
+    kvec = np.zeros(6, dtype=pos.dtype)
+    cell = np.zeros(3, dtype=np.int64)
+    wa = np.zeros((9, 9), dtype=pos.dtype)
+    wb = np.zeros((9, 9), dtype=pos.dtype)
+    diff = np.zeros(3, dtype=pos.dtype)
+    gcorr = np.zeros(3, dtype=pos.dtype)
+    shep = np.zeros(3, dtype=pos.dtype)
+    bvec = np.zeros(3, dtype=pos.dtype)
+    dbm = np.zeros((3, 3), dtype=pos.dtype)
+    for t in range(n_targets):
+        ia = targets[t]
+        acc[:, :] = 0.0
+        a_val = field[ia]
+        for a in range(3):
+            cell[a] = 0
+        for a in range(dim):
+            cell[a] = min(max(int((pos[ia, a] - origin[a]) / cell_size), 0), shape[a] - 1)
+        count = 0
+        for cz in range(max(cell[2] - 1, 0), min(cell[2] + 2, shape[2])):
+            for cy in range(max(cell[1] - 1, 0), min(cell[1] + 2, shape[1])):
+                row = shape[0] * (cy + shape[1] * cz)
+                lo = start[row + max(cell[0] - 1, 0)]
+                hi = start[row + min(cell[0] + 2, shape[0])]
+                for jb in range(lo, hi):
+                    r2 = 0.0
+                    for a in range(dim):
+                        x[a] = pos[ia, a] - pos[jb, a]
+                        r2 += x[a] * x[a]
+                    if r2 >= r2max:
+                        continue
+                    count += 1
+                    r = math.sqrt(r2)
+                    q = r * inv_h
+                    inv_r = 1.0 / r if r > 0.0 else 0.0
+                    b_val = field[jb]
+                    for k in range(nk):
+                        if q >= kappas[k]:
+                            continue
+                        f, df = _kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef)
+                        v = vol[k, jb]
+                        w = wscale[k] * f
+                        dwdr = gscale[k] * df
+                        for a in range(dim):
+                            gw[a] = dwdr * x[a] * inv_r
+                        for a in range(dim):
+                            acc[k, oG + a] += v * b_val * gw[a]
+                            acc[k, oG1 + a] += v * gw[a]
+                        if need_shep:
+                            acc[k, oS0] += v * w
+                            acc[k, oF0] += v * b_val * w
+                        if need_mat:
+                            for i in range(dim):
+                                for j in range(dim):
+                                    acc[k, oM + i * dim + j] -= v * gw[i] * x[j]
+                        if need_rk:
+                            for i in range(dim):
+                                acc[k, om1 + i] += v * x[i] * w
+                                acc[k, oF1 + i] += v * b_val * x[i] * w
+                                for j in range(dim):
+                                    acc[k, om2 + i * dim + j] += v * x[i] * x[j] * w
+                                    acc[k, oH + i * dim + j] += v * b_val * x[i] * gw[j]
+                                    for g in range(dim):
+                                        acc[k, oT + (i * dim + j) * dim + g] += v * x[i] * x[j] * gw[g]
+                        if r > 0.0 and (need_lb or need_lc):
+                            psi = 2.0 * dwdr * inv_r
+                            if need_lb:
+                                acc[k, oB] += v * (a_val - b_val) * psi
+                            if need_lc:
+                                for m in range(ns):
+                                    kvec[m] = psi * x[pk[m]] * x[pl[m]] * inv_r * inv_r
+                                    if pk[m] == pl[m]:
+                                        mu[m] = 0.5 * x[pk[m]] * x[pl[m]]
+                                    else:
+                                        mu[m] = x[pk[m]] * x[pl[m]]
+                                for m in range(ns):
+                                    acc[k, oEK + m] += v * (b_val - a_val) * kvec[m]
+                                    for i in range(dim):
+                                        acc[k, oPK + m * dim + i] -= v * x[i] * kvec[m]
+                                        acc[k, oQ + m * dim + i] += v * mu[m] * gw[i]
+                                    for n2 in range(ns):
+                                        acc[k, oRK + m * ns + n2] += v * kvec[m] * mu[n2]
+        out_count[t] = count
+        # ---------------------------------------------------------- finish per kernel
+        for k in range(nk):
+            ak = acc[k]
+            fl = 0
+            out_density[k, t] = ak[oS0]
+            for a in range(dim):
+                diff[a] = ak[oG + a] - a_val * ak[oG1 + a]
+            if want_grad[0]:
+                for a in range(dim):
+                    out_grad[k, 0, t, a] = ak[oG + a]
+            if want_grad[1]:
+                for a in range(dim):
+                    out_grad[k, 1, t, a] = diff[a]
+            if want_grad[2]:
+                for a in range(dim):
+                    out_grad[k, 2, t, a] = ak[oG + a] + a_val * ak[oG1 + a]
+            if need_shep:
+                interp = ak[oF0] / ak[oS0]
+                for a in range(dim):
+                    shep[a] = (ak[oG + a] - interp * ak[oG1 + a]) / ak[oS0]
+                if want_grad[3]:
+                    for a in range(dim):
+                        out_grad[k, 3, t, a] = shep[a]
+            corrected_ok = False
+            if need_mat:
+                for i in range(dim):
+                    for j in range(dim):
+                        wa[i, j] = ak[oM + i * dim + j]
+                    wb[i, 0] = diff[i]
+                corrected_ok = _solve(wa, wb, dim, 1)
+                for a in range(dim):
+                    gcorr[a] = wb[a, 0] if corrected_ok else diff[a]
+                if not corrected_ok:
+                    fl |= 1
+                if want_grad[4]:
+                    for a in range(dim):
+                        out_grad[k, 4, t, a] = gcorr[a]
+            if need_rk:
+                m0 = ak[oS0]
+                # rhs columns: m1, then dm1 + dm2 B for each direction (filled after B)
+                for i in range(dim):
+                    for j in range(dim):
+                        wa[i, j] = ak[om2 + i * dim + j]
+                    wb[i, 0] = ak[om1 + i]
+                ok = _solve(wa, wb, dim, 1)
+                if ok:
+                    for i in range(dim):
+                        bvec[i] = -wb[i, 0]
+                    corr = m0
+                    for i in range(dim):
+                        corr += bvec[i] * ak[om1 + i]
+                    amp = 1.0 / corr
+                    for g in range(dim):
+                        for i in range(dim):
+                            # d_g m1_i = delta_ig m0 + sum V x_i d_g W ;  sum V x_i d_g W = -M[g, i]
+                            rhs = -ak[oM + g * dim + i]
+                            if i == g:
+                                rhs += m0
+                            for j in range(dim):
+                                dm2 = ak[oT + (i * dim + j) * dim + g]
+                                if i == g:
+                                    dm2 += ak[om1 + j]
+                                if j == g:
+                                    dm2 += ak[om1 + i]
+                                rhs += dm2 * bvec[j]
+                            wb[i, g] = rhs
+                    for i in range(dim):
+                        for j in range(dim):
+                            wa[i, j] = ak[om2 + i * dim + j]
+                    ok = _solve(wa, wb, dim, dim)
+                if ok:
+                    for i in range(dim):
+                        for g in range(dim):
+                            dbm[i, g] = -wb[i, g]
+                    f0b = ak[oF0]
+                    for i in range(dim):
+                        f0b += bvec[i] * ak[oF1 + i]
+                    for g in range(dim):
+                        dm1b = 0.0  # B . d_g m1
+                        for i in range(dim):
+                            d_m1 = -ak[oM + g * dim + i] + (m0 if i == g else 0.0)
+                            dm1b += bvec[i] * d_m1
+                        dbm1 = 0.0
+                        dbf1 = 0.0
+                        for i in range(dim):
+                            dbm1 += dbm[i, g] * ak[om1 + i]
+                            dbf1 += dbm[i, g] * ak[oF1 + i]
+                        damp = -amp * amp * (ak[oG1 + g] + dbm1 + dm1b)
+                        hb = 0.0
+                        for i in range(dim):
+                            hb += bvec[i] * ak[oH + i * dim + g]
+                        value = damp * f0b + amp * (dbf1 + bvec[g] * ak[oF0])
+                        value += amp * (ak[oG + g] + hb)
+                        if want_grad[5]:
+                            out_grad[k, 5, t, g] = value
+                else:
+                    fl |= 2
+                    if want_grad[5]:
+                        for a in range(dim):
+                            out_grad[k, 5, t, a] = shep[a]
+            if want_lap[0]:
+                out_lap[k, 0, t] = ak[oB]
+            if want_lap[1]:
+                ok = corrected_ok
+                if ok:
+                    # Z = M^-1 Q^T  (dim x ns), then T = RK - PK Z, E = EK - PK gcorr
+                    for i in range(dim):
+                        for j in range(dim):
+                            wa[i, j] = ak[oM + i * dim + j]
+                        for m in range(ns):
+                            wb[i, m] = ak[oQ + m * dim + i]
+                    ok = _solve(wa, wb, dim, ns)
+                if ok:
+                    for m in range(ns):
+                        for n2 in range(ns):
+                            value = ak[oRK + m * ns + n2]
+                            for i in range(dim):
+                                value -= ak[oPK + m * dim + i] * wb[i, n2]
+                            wa[m, n2] = value
+                    for m in range(ns):
+                        value = ak[oEK + m]
+                        for i in range(dim):
+                            value -= ak[oPK + m * dim + i] * gcorr[i]
+                        wb[m, 0] = value
+                    ok = _solve(wa, wb, ns, 1)
+                if ok:
+                    trace = 0.0
+                    for m in range(ns):
+                        if pk[m] == pl[m]:
+                            trace += wb[m, 0]
+                    out_lap[k, 1, t] = trace
+                else:
+                    fl |= 4
+                    out_lap[k, 1, t] = ak[oB]
+            out_flag[k, t] = fl
+
+
+# ------------------------------------------------------------------ Python face
+@dataclass
+class Estimates:
+    """Result of one fused pass.
+
+    Attributes
+    ----------
+    gradients : dict
+        ``gradients[kernel_label][estimator]`` is an (n_targets, d) array.
+    laplacians : dict
+        ``laplacians[kernel_label][estimator]`` is an (n_targets,) array.
+    fallback_flags : dict
+        ``fallback_flags[kernel_label]``: per-target bit mask, see ``FALLBACK_BITS``.
+    shepard_sum : dict
+        ``Σ_b V_b W_ab`` per kernel (when any estimator needed it, else zeros).
+    neighbour_count : ndarray
+        Neighbours (self included) within the largest support, per target.
+    """
+
+    gradients: dict = field(default_factory=dict)
+    laplacians: dict = field(default_factory=dict)
+    fallback_flags: dict = field(default_factory=dict)
+    shepard_sum: dict = field(default_factory=dict)
+    neighbour_count: np.ndarray | None = None
+
+
+def _validate(names, allowed, what):
+    names = tuple(names)
+    for name in names:
+        if name not in allowed:
+            raise ValueError(f"unknown {what} {name!r}; allowed: {', '.join(allowed)}")
+    return names
+
+
+def _stack_tables(kernels, dim, dtype):
+    tables = [k.table(dim, dtype) for k in kernels]
+    nk = len(tables)
+    max_p = max(t.coef.shape[0] for t in tables)
+    max_c = max(t.coef.shape[1] for t in tables)
+    kinds = np.array([t.kind for t in tables], dtype=np.int64)
+    kappas = np.array([t.kappa for t in tables], dtype=dtype)
+    npieces = np.array([t.coef.shape[0] for t in tables], dtype=np.int64)
+    edges = np.zeros((nk, max_p + 1), dtype=dtype)
+    centres = np.zeros((nk, max_p), dtype=dtype)
+    coef = np.zeros((nk, max_p, max_c), dtype=dtype)
+    dcoef = np.zeros((nk, max_p, max_c), dtype=dtype)
+    for i, t in enumerate(tables):
+        p, c = t.coef.shape
+        edges[i, : p + 1] = t.edges
+        edges[i, p + 1 :] = t.kappa
+        centres[i, :p] = t.centres
+        coef[i, :p, :c] = t.coef
+        dcoef[i, :p, :c] = t.dcoef
+    norms = np.array([t.norm for t in tables], dtype=dtype)
+    return kinds, kappas, npieces, edges, centres, coef, dcoef, norms
+
+
+def evaluate(
+    positions: np.ndarray,
+    n_targets: int,
+    volumes: np.ndarray,
+    field_values: np.ndarray,
+    kernels,
+    h: float,
+    gradients=GRADIENT_ESTIMATORS,
+    laplacians=(),
+    cells: CellList | None = None,
+    dtype=np.float64,
+) -> Estimates:
+    """Evaluate estimators of one field for several kernels in one pass over the neighbours.
+
+    Parameters
+    ----------
+    positions : (n, d) array
+        Targets first (``positions[:n_targets]``), then every other particle
+        (ghosts included) that may be a neighbour.
+    n_targets : int
+    volumes : (n,) or (n_kernels, n) array
+        V_b, shared or per kernel (summation volumes differ per kernel).
+    field_values : (n,) array
+        A_b at every particle.
+    kernels : sequence of :class:`~sphstudy.kernels.Kernel`
+    h : float
+        Smoothing length.
+    gradients, laplacians : sequence of str
+        Estimator names from ``GRADIENT_ESTIMATORS`` / ``LAPLACIAN_ESTIMATORS``.
+    cells : CellList, optional
+        Reuse a cell list built on ``positions`` for at least the largest support.
+    dtype : {np.float64, np.float32}
+    """
+    gradients = _validate(gradients, GRADIENT_ESTIMATORS, "gradient estimator")
+    laplacians = _validate(laplacians, LAPLACIAN_ESTIMATORS, "laplacian estimator")
+    dtype = np.dtype(dtype)
+    if dtype not in (np.float64, np.float32):
+        raise ValueError(f"dtype must be float64 or float32, got {dtype}")
+    kernels = list(kernels)
+    if not kernels:
+        raise ValueError("at least one kernel is needed")
+    positions = np.asarray(positions)
+    n, dim = positions.shape
+    if not 0 <= n_targets <= n:
+        raise ValueError(f"n_targets must be in [0, {n}], got {n_targets}")
+    if not h > 0:
+        raise ValueError(f"h must be positive, got {h!r}")
+    volumes = np.asarray(volumes, dtype=dtype)
+    if volumes.ndim == 1:
+        volumes = np.broadcast_to(volumes, (len(kernels), n))
+    radius = max(k.kappa for k in kernels) * h
+    if cells is None or cells.radius < radius:
+        cells = build_cell_list(positions, radius)
+    order = cells.order
+    rank = np.empty_like(order)
+    rank[order] = np.arange(n)
+    pos_s = np.ascontiguousarray(positions[order], dtype=dtype)
+    vol_s = np.ascontiguousarray(volumes[:, order])
+    field_s = np.ascontiguousarray(np.asarray(field_values, dtype=dtype)[order])
+    # targets in cell order for locality; results land at their original index
+    target_sorted = np.sort(rank[:n_targets])
+    target_original = order[target_sorted]
+
+    flags = 0
+    if "shepard" in gradients:
+        flags |= _NEED_SHEPARD
+    if "corrected" in gradients:
+        flags |= _NEED_MATRIX
+    if "rk1" in gradients:
+        flags |= _NEED_RK
+    if "brookshaw" in laplacians:
+        flags |= _NEED_LAP_B
+    if "corrected" in laplacians:
+        flags |= _NEED_LAP_C
+    want_grad = np.array([e in gradients for e in GRADIENT_ESTIMATORS])
+    want_lap = np.array([e in laplacians for e in LAPLACIAN_ESTIMATORS])
+    nk = len(kernels)
+    out_grad = np.zeros((nk, len(GRADIENT_ESTIMATORS), n_targets, dim), dtype=dtype)
+    out_lap = np.zeros((nk, len(LAPLACIAN_ESTIMATORS), n_targets), dtype=dtype)
+    out_flag = np.zeros((nk, n_targets), dtype=np.int64)
+    out_density = np.zeros((nk, n_targets), dtype=dtype)
+    out_count = np.zeros(n_targets, dtype=np.int64)
+    _fused_pass(
+        pos_s, vol_s, field_s, target_sorted,
+        cells.origin.astype(dtype), dtype.type(cells.cell_size), cells.shape, cells.start,
+        dtype.type(h), *_stack_tables(kernels, dim, dtype),
+        want_grad, want_lap, flags,
+        out_grad, out_lap, out_flag, out_density, out_count,
+    )  # fmt: skip
+    result = Estimates(neighbour_count=np.empty(n_targets, dtype=np.int64))
+    result.neighbour_count[target_original] = out_count
+    for ki, kernel in enumerate(kernels):
+        label = kernel.label
+        result.gradients[label] = {}
+        for ei, name in enumerate(GRADIENT_ESTIMATORS):
+            if name in gradients:
+                g = np.empty((n_targets, dim), dtype=dtype)
+                g[target_original] = out_grad[ki, ei]
+                result.gradients[label][name] = g
+        result.laplacians[label] = {}
+        for ei, name in enumerate(LAPLACIAN_ESTIMATORS):
+            if name in laplacians:
+                lap = np.empty(n_targets, dtype=dtype)
+                lap[target_original] = out_lap[ki, ei]
+                result.laplacians[label][name] = lap
+        flags_k = np.empty(n_targets, dtype=np.int64)
+        flags_k[target_original] = out_flag[ki]
+        result.fallback_flags[label] = flags_k
+        dens = np.empty(n_targets, dtype=dtype)
+        dens[target_original] = out_density[ki]
+        result.shepard_sum[label] = dens
+    return result
+
+
+def number_density(positions, n_targets, kernel, h, cells=None, dtype=np.float64):
+    r"""Σ_c W_ac over all particles c (self included) for the first ``n_targets``.
+
+    Summation volumes are its reciprocal, :math:`V_a = 1/\sum_c W_{ac}`.
+    """
+    ones = np.ones(positions.shape[0], dtype=dtype)
+    zero_field = np.zeros(positions.shape[0], dtype=dtype)
+    est = evaluate(positions, n_targets, ones, zero_field, [kernel], h,
+                   gradients=("shepard",), cells=cells, dtype=dtype)  # fmt: skip
+    return est.shepard_sum[kernel.label]

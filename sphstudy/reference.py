@@ -1,0 +1,116 @@
+"""Slow, readable numpy references of every estimator, for tests only.
+
+Dense pair arrays, no cell lists; Shepard and rk1 gradients are obtained by
+complex-step differentiation of their interpolants written from the
+definitions (Squire & Trapp 1998), so they share no algebra with the fused
+numba pass.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["reference_gradient", "reference_laplacian"]
+
+_STEP = 1e-30
+
+
+def _pairs(targets, positions, kernel, h, dim):
+    x = targets[:, None, :] - positions[None, :, :]  # x_a - x_b
+    r = np.sqrt(np.sum(x * x, axis=2))
+    q = r / h
+    w = kernel.w(q, dim) / h**dim
+    dwdr = kernel.dw_dq(q, dim) / h ** (dim + 1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        grad = np.where(r[..., None] > 0, dwdr[..., None] * x / r[..., None], 0.0)
+    return x, r, w, grad
+
+
+def _shepard_value(point, positions, volumes, values, kernel, h, dim):
+    x = point[None, :] - positions
+    q = np.sqrt(np.sum(x * x, axis=1)) / h
+    w = kernel.w(q, dim) / h**dim
+    return np.sum(volumes * values * w) / np.sum(volumes * w)
+
+
+def _rk1_value(point, positions, volumes, values, kernel, h, dim):
+    x = point[None, :] - positions
+    q = np.sqrt(np.sum(x * x, axis=1)) / h
+    w = kernel.w(q, dim) / h**dim
+    m0 = np.sum(volumes * w)
+    m1 = np.einsum("b,bi->i", volumes * w, x)
+    m2 = np.einsum("b,bi,bj->ij", volumes * w, x, x)
+    b_vec = -np.linalg.solve(m2, m1)
+    amp = 1.0 / (m0 + b_vec @ m1)
+    w_rk = amp * (1.0 + x @ b_vec) * w
+    return np.sum(volumes * values * w_rk)
+
+
+def _complex_step_gradient(value_fn, targets, positions, volumes, values, kernel, h, dim):
+    out = np.zeros(targets.shape)
+    for a, point in enumerate(targets):
+        for g in range(dim):
+            p = point.astype(complex)
+            p[g] += 1j * _STEP
+            out[a, g] = value_fn(p, positions, volumes, values, kernel, h, dim).imag / _STEP
+    return out
+
+
+def reference_gradient(name, positions, n_targets, volumes, values, kernel, h):
+    """Gradient estimate ``name`` at the first ``n_targets`` particles (see operators)."""
+    dim = positions.shape[1]
+    targets = positions[:n_targets]
+    if name == "shepard":
+        return _complex_step_gradient(_shepard_value, targets, positions, volumes, values,
+                                      kernel, h, dim)  # fmt: skip
+    if name == "rk1":
+        return _complex_step_gradient(_rk1_value, targets, positions, volumes, values,
+                                      kernel, h, dim)  # fmt: skip
+    x, r, w, grad = _pairs(targets, positions, kernel, h, dim)
+    a_val = values[:n_targets, None]
+    if name == "standard":
+        weights = volumes * values
+    elif name == "difference":
+        weights = volumes * (values[None, :] - a_val)
+    elif name == "symmetric":
+        weights = volumes * (values[None, :] + a_val)
+    elif name == "corrected":
+        diff = np.einsum("ab,abi->ai", volumes * (values[None, :] - a_val), grad)
+        matrix = np.einsum("b,abi,abj->aij", volumes, grad, -x)
+        return np.linalg.solve(matrix, diff[..., None])[..., 0]
+    else:
+        raise ValueError(name)
+    return np.einsum("ab,abi->ai", np.broadcast_to(weights, r.shape), grad)
+
+
+def reference_laplacian(name, positions, n_targets, volumes, values, kernel, h):
+    """Laplacian estimate ``name`` (``brookshaw`` or ``corrected``)."""
+    dim = positions.shape[1]
+    targets = positions[:n_targets]
+    x, r, w, grad = _pairs(targets, positions, kernel, h, dim)
+    a_val = values[:n_targets, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        psi = np.where(r > 0, 2.0 * np.sum(x * grad, axis=2) / r**2, 0.0)
+    if name == "brookshaw":
+        return np.sum(volumes * (a_val - values[None, :]) * psi, axis=1)
+    if name != "corrected":
+        raise ValueError(name)
+    y = -x
+    pairs = [(k, l) for k in range(dim) for l in range(k, dim)]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rr = np.where(r > 0, r, np.inf)
+    weight = np.stack([psi * x[..., k] * x[..., l] / rr**2 for k, l in pairs], axis=-1)
+    mono = np.stack([(0.5 if k == l else 1.0) * y[..., k] * y[..., l] for k, l in pairs], axis=-1)
+    gcorr = reference_gradient("corrected", positions, n_targets, volumes, values, kernel, h)
+    lap = np.empty(n_targets)
+    for a in range(n_targets):
+        v = volumes
+        matrix = np.einsum("b,bi,bj->ij", v, grad[a], y[a])
+        q_mat = np.einsum("b,bn,bi->in", v, mono[a], grad[a])  # d x ns
+        pk = np.einsum("b,bm,bi->mi", v, weight[a], y[a])  # ns x d
+        rk = np.einsum("b,bm,bn->mn", v, weight[a], mono[a])
+        ek = np.einsum("b,bm->m", v * (values - values[a]), weight[a])
+        tensor = rk - pk @ np.linalg.solve(matrix, q_mat)
+        hess = np.linalg.solve(tensor, ek - pk @ gcorr[a])
+        lap[a] = sum(hess[m] for m, (k, l) in enumerate(pairs) if k == l)
+    return lap

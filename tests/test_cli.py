@@ -1,0 +1,47 @@
+"""The command line as a user meets it: output, --help, and one-line errors."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from sphstudy.cli import main
+
+
+def test_theory_prints_ratio_and_errors(capsys):
+    assert main(["theory", "--kernel", "cubic", "--dim", "3", "--dx-over-h", "0.5",
+                 "--h-over-lambda", "0.05"]) == 0  # fmt: skip
+    out = capsys.readouterr().out
+    assert "estimate/exact" in out and "| standard |" in out and "| corrected |" in out
+    assert "realised" in out
+
+
+def test_theory_json_matches_the_python_api(capsys):
+    main(["theory", "--kernel", "quintic", "--dim", "1", "--dx-over-h", "0.8",
+          "--h-over-lambda", "0.02", "--format", "json"])  # fmt: skip
+    result = json.loads(capsys.readouterr().out)
+    assert result["method"] == "fourier" and result["dim"] == 1
+    assert 0 < result["l2_standard"] < 1
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--kernel", "cubik"], "unknown kernel 'cubik'; allowed: cubic"),
+        (["--dx-over-h", "-0.5"], "dx_over_h must be a number in (0, 4]"),
+        (["--dim", "4"], "dim must be one of (1, 2, 3)"),
+        (["--h-over-lambda", "1e-5"], "exceeds the memory budget max_particles"),
+    ],
+)
+def test_theory_bad_input_is_one_clear_line(args, message, capsys):
+    assert main(["theory", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("sphstudy: error: ") and message in err
+    assert "Traceback" not in err
+
+
+def test_console_script_help_explains_definitions():
+    out = subprocess.run([sys.executable, "-m", "sphstudy.cli", "theory", "--help"],
+                         capture_output=True, text=True, check=True).stdout  # fmt: skip
+    assert "Δx/h" in out and "h/λ" in out and "--method" in out

@@ -1,0 +1,123 @@
+"""Box sizing, counter-based disorder, volumes and the open-box mask."""
+
+import math
+
+import numpy as np
+import pytest
+
+from sphstudy.lattice import (
+    gaussian_displacements,
+    interior_mask,
+    lattice_positions,
+    philox4x32,
+    size_box,
+)
+
+# Random123 known-answer vectors for Philox4x32-10: counter (4), key (2) -> output (4)
+PHILOX_KAT = [
+    ((0, 0, 0, 0), (0, 0), (0x6627E8D5, 0xE169C58D, 0xBC57AC4C, 0x9B00DBD8)),
+    ((0xFFFFFFFF,) * 4, (0xFFFFFFFF,) * 2, (0x408F276D, 0x41C83B0E, 0xA20BC7C6, 0x6D5451FD)),
+    (
+        (0x243F6A88, 0x85A308D3, 0x13198A2E, 0x03707344),
+        (0xA4093822, 0x299F31D0),
+        (0xD16CFE09, 0x94FDCCEB, 0x5001E420, 0x24126EA1),
+    ),
+]
+
+
+@pytest.mark.parametrize(("counter", "key", "expected"), PHILOX_KAT)
+def test_philox_matches_known_answers(counter, key, expected):
+    assert tuple(int(v) for v in philox4x32(*counter, *key)) == expected
+
+
+def test_displacements_are_standard_normal():
+    # given a million draws
+    xi = gaussian_displacements(np.arange(350_000), 3, seed=7).ravel()
+    # then mean, variance and kurtosis are those of N(0, 1) within sampling error
+    n = xi.size
+    assert abs(xi.mean()) < 5 / math.sqrt(n)
+    assert abs(xi.var() - 1) < 5 * math.sqrt(2 / n)
+    assert abs(np.mean(xi**4) - 3) < 5 * math.sqrt(96 / n)
+    # and the coordinates of one particle are uncorrelated
+    xyz = gaussian_displacements(np.arange(200_000), 3, seed=7)
+    corr = np.corrcoef(xyz.T)
+    assert np.max(np.abs(corr - np.eye(3))) < 5 / math.sqrt(200_000)
+
+
+def test_displacement_depends_only_on_seed_and_gid():
+    # given the same particles asked for in another order and in pieces
+    gids = np.arange(1000)
+    whole = gaussian_displacements(gids, 3, seed=3)
+    perm = np.random.default_rng(0).permutation(gids)
+    parts = np.concatenate([gaussian_displacements(p, 3, seed=3) for p in np.array_split(perm, 7)])
+    # then each particle gets exactly the same displacement
+    np.testing.assert_array_equal(parts, whole[perm])
+    # and another seed gives other displacements
+    assert not np.allclose(gaussian_displacements(gids, 3, seed=4), whole)
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+@pytest.mark.parametrize(("dx_over_h", "h_over_lambda"), [(0.5, 0.05), (0.7, 0.013), (1.3, 0.3)])
+def test_box_sizing_rules(dim, dx_over_h, h_over_lambda):
+    kappa = 2.0
+    geom = size_box(dim, dx_over_h, h_over_lambda, kappa)
+    # Δx/h exactly as asked
+    assert geom.dx / geom.h == pytest.approx(dx_over_h, rel=1e-15)
+    # L an integer number of wavelengths (λ = 1) and the support fits
+    assert geom.box_length == pytest.approx(geom.wavelengths)
+    assert kappa * geom.h < geom.box_length / 2
+    # realised h/λ as close as the integer n allows
+    assert geom.h == pytest.approx(geom.box_length / (geom.n * dx_over_h))
+    for other in (geom.n - 1, geom.n + 1):
+        if other > 0:
+            realised = geom.box_length / (other * dx_over_h)
+            assert abs(realised - h_over_lambda) >= abs(geom.h_over_lambda - h_over_lambda)
+
+
+def test_box_grows_whole_wavelengths_until_support_fits():
+    # given h/λ = 0.3 and κ = 2: κh = 0.6 > λ/2, so one wavelength is too small
+    geom = size_box(3, 1.0, 0.3, 2.0)
+    assert geom.wavelengths >= 2 and 2.0 * geom.h < geom.box_length / 2
+
+
+def test_wave_vector_is_periodic_on_the_box():
+    geom = size_box(3, 0.5, 0.05, 2.0, direction=(1, 1, 0))
+    k = geom.wave_vector
+    assert np.linalg.norm(k) == pytest.approx(2 * math.pi)
+    assert np.allclose(np.mod(k * geom.box_length / (2 * math.pi) + 1e-9, 1.0), 1e-9)
+
+
+def test_positions_are_in_the_box_and_undisturbed_at_zero_sigma():
+    geom = size_box(2, 0.5, 0.05, 2.0)
+    gids = np.arange(geom.n_particles)
+    lattice = lattice_positions(geom, gids)
+    assert np.allclose(np.sort(np.unique(lattice[:, 0])), (np.arange(geom.n) + 0.5) * geom.dx)
+    disordered = lattice_positions(geom, gids, sigma_over_dx=1.0, seed=1)
+    assert np.all((disordered >= 0) & (disordered < geom.box_length))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"dim": 4}, r"dim must be one of \(1, 2, 3\)"),
+        ({"dx_over_h": -0.5}, r"dx_over_h must be a number in \(0, 4\]"),
+        ({"h_over_lambda": 0.0}, r"h_over_lambda must be a number in \(0, 1\]"),
+        ({"h_over_lambda": 1e-4}, "exceeds the memory budget max_particles"),
+        ({"direction": (0, 0, 0)}, "direction must be 3 integers"),
+    ],
+)
+def test_bad_box_parameters_name_themselves(kwargs, message):
+    args = {"dim": 3, "dx_over_h": 0.5, "h_over_lambda": 0.05, "kappa": 2.0, **kwargs}
+    with pytest.raises(ValueError, match=message):
+        size_box(**args)
+
+
+def test_negative_sigma_is_refused():
+    geom = size_box(1, 0.5, 0.05, 2.0)
+    with pytest.raises(ValueError, match=r"sigma_over_dx must be a number in \[0, 2\]"):
+        lattice_positions(geom, np.arange(4), sigma_over_dx=-0.1)
+
+
+def test_interior_mask_keeps_whole_supports_only():
+    pos = np.array([[0.1, 0.5], [0.5, 0.5], [0.5, 0.95]])
+    assert interior_mask(pos, 0.0, 1.0, 0.2).tolist() == [False, True, False]

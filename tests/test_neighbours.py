@@ -1,0 +1,42 @@
+"""Cell-list search against brute force, including particles on cell edges and at the radius."""
+
+import numpy as np
+import pytest
+
+from sphstudy.neighbours import brute_force_neighbours, neighbour_lists
+
+
+def _compare(positions, n_targets, radius):
+    got = neighbour_lists(positions, n_targets, radius)
+    want = brute_force_neighbours(positions, n_targets, radius)
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(got[1], want[1])
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_random_points(dim, rng):
+    positions = rng.uniform(-1.0, 2.0, (600, dim))
+    _compare(positions, 150, 0.3)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_clustered_points(dim, rng):
+    centres = rng.uniform(0, 1, (5, dim))
+    positions = np.concatenate([c + 0.01 * rng.standard_normal((120, dim)) for c in centres])
+    _compare(positions, 200, 0.05)
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_lattice_points_at_cell_edges_and_exactly_at_the_radius(dim):
+    # given a lattice whose spacing divides the radius: many pairs sit exactly at
+    # r = radius (excluded: the support is open) and on cell boundaries
+    axis = np.arange(8) * 0.25
+    grid = np.stack(np.meshgrid(*([axis] * dim), indexing="ij"), -1).reshape(-1, dim)
+    _compare(grid, grid.shape[0], 0.5)
+    _compare(grid, grid.shape[0], 0.5 + 1e-12)
+
+
+def test_empty_and_single():
+    _compare(np.zeros((1, 3)), 1, 1.0)
+    with pytest.raises(ValueError, match="search radius must be positive"):
+        neighbour_lists(np.zeros((2, 3)), 1, 0.0)

@@ -1,0 +1,172 @@
+"""Estimators: numba against the numpy reference, consistency, conservation, fusion."""
+
+import numpy as np
+import pytest
+
+from sphstudy.case import build_open_set, build_periodic_set
+from sphstudy.kernels import get_kernel
+from sphstudy.lattice import size_box
+from sphstudy.operators import GRADIENT_ESTIMATORS, LAPLACIAN_ESTIMATORS, evaluate
+from sphstudy.reference import reference_gradient, reference_laplacian
+
+KERNELS = [get_kernel("cubic"), get_kernel("wendland_c4"), get_kernel("gaussian")]
+
+
+def _random_box(dim, rng, sigma_over_dx=0.3):
+    """Open box: a jittered lattice with random volumes; the first n_targets are interior."""
+    n = {1: 40, 2: 16, 3: 9}[dim]
+    dx = 1.0 / n
+    h = 1.3 * dx
+    axis = (np.arange(n) + 0.5) * dx
+    grid = np.stack(np.meshgrid(*([axis] * dim), indexing="ij"), -1).reshape(-1, dim)
+    positions = grid + sigma_over_dx * dx * rng.standard_normal(grid.shape)
+    reach = 3.0 * h
+    inside = np.all((positions > reach) & (positions < 1.0 - reach), axis=1)
+    order = np.concatenate([np.flatnonzero(inside), np.flatnonzero(~inside)])
+    positions = positions[order]
+    volumes = dx**dim * rng.uniform(0.8, 1.2, positions.shape[0])
+    return positions, int(inside.sum()), volumes, h
+
+
+def _laplacian_term_scale(positions, n_targets, volumes, values, kernel, h):
+    dim = positions.shape[1]
+    x = positions[:n_targets, None, :] - positions[None, :, :]
+    r = np.sqrt(np.sum(x * x, axis=2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        psi = np.where(r > 0, 2 * kernel.dw_dq(r / h, dim) / h ** (dim + 1) / r, 0.0)
+    return np.sum(volumes * np.abs(values[None, :] - values[:n_targets, None]) * np.abs(psi), 1)
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+@pytest.mark.parametrize("kernel", KERNELS, ids=lambda k: k.name)
+def test_numba_matches_numpy_reference(dim, kernel, rng):
+    # given a disordered box, random volumes and a smooth random field
+    positions, n_targets, volumes, h = _random_box(dim, rng)
+    values = np.sin(3.0 * positions[:, 0] + 1.0) + np.cos(2.0 * positions @ np.ones(dim))
+    # when every estimator runs in one fused pass
+    est = evaluate(positions, n_targets, volumes, values, [kernel], h,
+                   gradients=GRADIENT_ESTIMATORS, laplacians=LAPLACIAN_ESTIMATORS)  # fmt: skip
+    # then each matches its independent reference to round-off
+    for name in GRADIENT_ESTIMATORS:
+        want = reference_gradient(name, positions, n_targets, volumes, values, kernel, h)
+        got = est.gradients[kernel.label][name]
+        assert np.max(np.abs(got - want)) <= 1e-13 * np.max(np.abs(want)), name
+    # Laplacians subtract the linear part of A_b − A_a after summing, so their
+    # round-off yardstick is the size of the summed terms, Σ_b V_b |A_b − A_a| |ψ_ab|
+    # (ψ the Brookshaw weight), not the (smaller) result.
+    term_scale = np.max(_laplacian_term_scale(positions, n_targets, volumes, values, kernel, h))
+    for name in LAPLACIAN_ESTIMATORS:
+        want = reference_laplacian(name, positions, n_targets, volumes, values, kernel, h)
+        got = est.laplacians[kernel.label][name]
+        assert np.max(np.abs(got - want)) <= 1e-13 * term_scale, name
+    assert not np.any(est.fallback_flags[kernel.label])
+
+
+def _disordered_open_box(dim, sigma_over_dx=0.3):
+    geom = size_box(dim, 0.8, {1: 0.02, 2: 0.05, 3: 0.1}[dim], 2.0)
+    return build_open_set(geom, sigma_over_dx, seed=11)
+
+
+def _field(dim, degree):
+    rng = np.random.default_rng(degree + 10 * dim)
+    linear = rng.uniform(-2, 2, dim) if degree >= 1 else np.zeros(dim)
+    hess = rng.uniform(-2, 2, (dim, dim)) if degree >= 2 else np.zeros((dim, dim))
+    hess = hess + hess.T
+    return 0.7, linear, hess
+
+
+def _evaluate_poly(pset, degree, gradients, laplacians=()):
+    c0, g, hess = _field(pset.geom.dim, degree)
+    x = pset.positions
+    values = c0 + x @ g + 0.5 * np.einsum("ai,ij,aj->a", x, hess, x)
+    volumes = np.full(x.shape[0], pset.geom.dx**pset.geom.dim)
+    est = evaluate(x, pset.n_targets, volumes, values, [get_kernel("cubic")], pset.geom.h,
+                   gradients=gradients, laplacians=laplacians)  # fmt: skip
+    exact = g + x[: pset.n_targets] @ hess
+    return est, exact, hess
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_first_order_estimators_reproduce_linear_fields(dim):
+    # given a linear field on a disordered (σ/Δx = 0.3) open box
+    pset = _disordered_open_box(dim)
+    est, exact, _ = _evaluate_poly(pset, 1, ("corrected", "rk1", "standard"))
+    scale = np.max(np.abs(exact))
+    # then corrected and rk1 are exact to round-off
+    for name in ("corrected", "rk1"):
+        err = np.max(np.abs(est.gradients["cubic"][name] - exact))
+        assert err <= 1e-11 * scale, (name, err)
+    # while the standard form is not (the test can tell the difference)
+    assert np.max(np.abs(est.gradients["cubic"]["standard"] - exact)) > 1e-3 * scale
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_zeroth_order_estimators_are_exact_for_constants(dim):
+    pset = _disordered_open_box(dim)
+    est, exact, _ = _evaluate_poly(pset, 0, ("difference", "shepard", "standard"))
+    gradient_scale = 0.7 / pset.geom.h  # size of the individual terms that cancel
+    for name in ("difference", "shepard"):
+        assert np.max(np.abs(est.gradients["cubic"][name])) <= 1e-12 * gradient_scale
+    assert np.max(np.abs(est.gradients["cubic"]["standard"])) > 1e-3 * gradient_scale
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_corrected_laplacian_reproduces_quadratics(dim):
+    pset = _disordered_open_box(dim)
+    est, _, hess = _evaluate_poly(pset, 2, (), ("corrected", "brookshaw"))
+    trace = np.trace(hess)
+    err = np.abs(est.laplacians["cubic"]["corrected"] - trace)
+    assert np.max(err) <= 2e-11 * max(1.0, abs(trace))
+    brookshaw_err = np.abs(est.laplacians["cubic"]["brookshaw"] - trace)
+    assert np.max(brookshaw_err) > 1e-2 * abs(trace)
+
+
+def test_symmetric_form_conserves_exactly():
+    # given a disordered periodic box
+    geom = size_box(3, 0.8, 0.1, 2.0)
+    pset = build_periodic_set(geom, sigma_over_dx=0.2, seed=3)
+    values = np.sin(geom.wave_vector @ pset.positions[: pset.n_targets].T)[pset.source] + 2.0
+    vol = np.full(pset.positions.shape[0], geom.dx**3)
+    est = evaluate(pset.positions, pset.n_targets, vol, values, [get_kernel("cubic")], geom.h,
+                   gradients=("symmetric", "difference"))  # fmt: skip
+    # when the estimates are summed with the particle volumes
+    sym = est.gradients["cubic"]["symmetric"]
+    total = np.abs(np.sum(vol[: pset.n_targets, None] * sym, axis=0))
+    magnitude = np.sum(np.abs(vol[: pset.n_targets, None] * sym), axis=0)
+    # then Σ V_a (A_a + A_b)∇W_ab cancels pairwise to round-off; the difference form does not
+    assert np.all(total <= 1e-13 * magnitude)
+    diff = est.gradients["cubic"]["difference"]
+    assert np.any(np.abs(np.sum(vol[: pset.n_targets, None] * diff, axis=0)) > 1e-8)
+
+
+def test_fused_pass_equals_separate_passes(rng):
+    positions, n_targets, volumes, h = _random_box(3, rng)
+    values = np.cos(positions @ np.array([1.0, 2.0, 3.0]))
+    fused = evaluate(positions, n_targets, volumes, values, KERNELS[:2], h,
+                     laplacians=LAPLACIAN_ESTIMATORS)  # fmt: skip
+    for kernel in KERNELS[:2]:
+        for name in GRADIENT_ESTIMATORS:
+            alone = evaluate(positions, n_targets, volumes, values, [kernel], h, gradients=(name,))
+            np.testing.assert_allclose(alone.gradients[kernel.label][name],
+                                       fused.gradients[kernel.label][name], rtol=0, atol=1e-14)
+
+
+def test_float32_is_selectable_and_close(rng):
+    positions, n_targets, volumes, h = _random_box(2, rng)
+    values = np.sin(positions[:, 0] * 4)
+    est64 = evaluate(positions, n_targets, volumes, values, [KERNELS[0]], h)
+    est32 = evaluate(positions, n_targets, volumes, values, [KERNELS[0]], h, dtype=np.float32)
+    for name in GRADIENT_ESTIMATORS:
+        g32 = est32.gradients["cubic"][name]
+        assert g32.dtype == np.float32
+        g64 = est64.gradients["cubic"][name]
+        assert np.max(np.abs(g32 - g64)) < 1e-4 * np.max(np.abs(g64))
+
+
+def test_unknown_estimator_names_the_allowed_ones():
+    with pytest.raises(ValueError, match="allowed: standard, difference"):
+        evaluate(np.zeros((2, 3)), 1, np.ones(2), np.ones(2), KERNELS[:1], 1.0,
+                 gradients=("bonet",))  # fmt: skip
+    with pytest.raises(ValueError, match="allowed: brookshaw, corrected"):
+        evaluate(np.zeros((2, 3)), 1, np.ones(2), np.ones(2), KERNELS[:1], 1.0,
+                 gradients=(), laplacians=("morris",))  # fmt: skip

@@ -1,0 +1,105 @@
+"""The perfect-lattice oracle: computed estimates against Poisson / lattice sums."""
+
+import numpy as np
+import pytest
+
+from sphstudy import theory
+from sphstudy.case import build_periodic_set, evaluate_set
+from sphstudy.fields import PlaneWave
+from sphstudy.kernels import get_kernel
+from sphstudy.lattice import size_box
+
+from .conftest import ACCEPTANCE_KERNELS, ALL_KERNELS, kernel_by_name
+
+CASES_1D = [(d, hl) for d in (0.5, 0.8, 1.0) for hl in (0.01, 0.05)]
+CASES_3D = [(d, hl) for d in (0.6, 0.8, 1.0) for hl in (0.1, 0.2)]
+
+
+def _check_against_theory(kernel, dim, dx_over_h, h_over_lambda, direction=None):
+    # given a perfect periodic lattice and a plane wave
+    geom = size_box(dim, dx_over_h, h_over_lambda, kernel.kappa, direction=direction)
+    pset = build_periodic_set(geom)
+    wave = PlaneWave(geom.wave_vector)
+    # when the standard and corrected gradients are computed particle by particle
+    result = evaluate_set(pset, [kernel], wave, gradients=("standard", "corrected"))
+    est = result["estimates"].gradients[kernel.label]
+    # then each particle's value is cos(k·x_a) times the lattice-sum amplitude
+    sums = theory.lattice_sums(kernel, dim, dx_over_h, geom.wave_vector * geom.h)
+    phase = np.cos(pset.positions[: pset.n_targets] @ geom.wave_vector)[:, None]
+    for name, amplitude in (("standard", sums.gh), ("corrected", sums.gh / sums.matrix)):
+        predicted = phase * amplitude / geom.h
+        scale = np.max(np.abs(predicted))
+        assert np.max(np.abs(est[name] - predicted)) <= 1e-11 * scale, name
+    # and the L2 norms agree with the prediction for the box
+    pred = theory.predict(kernel, geom)
+    norms = result["kernels"][kernel.label]["gradient"]
+    for name in ("standard", "corrected"):
+        assert norms[name]["l2"] == pytest.approx(pred[f"l2_{name}"], rel=1e-9, abs=1e-13)
+
+
+@pytest.mark.parametrize("name", ACCEPTANCE_KERNELS)
+@pytest.mark.parametrize(("dx_over_h", "h_over_lambda"), CASES_1D)
+def test_1d_lattice_matches_theory(name, dx_over_h, h_over_lambda):
+    _check_against_theory(kernel_by_name(name), 1, dx_over_h, h_over_lambda)
+
+
+@pytest.mark.parametrize("name", ACCEPTANCE_KERNELS)
+@pytest.mark.parametrize(("dx_over_h", "h_over_lambda"), CASES_3D)
+def test_3d_lattice_matches_theory(name, dx_over_h, h_over_lambda):
+    _check_against_theory(kernel_by_name(name), 3, dx_over_h, h_over_lambda)
+
+
+@pytest.mark.parametrize("direction", [(1, 1, 0), (1, 1, 1), (2, 1, 0)])
+def test_3d_lattice_matches_theory_off_axis(direction):
+    _check_against_theory(get_kernel("cubic"), 3, 0.8, 0.1, direction)
+
+
+@pytest.mark.parametrize("name", ALL_KERNELS)
+@pytest.mark.parametrize("dx_over_h", [0.4, 0.7, 1.0, 1.3])
+def test_fourier_and_real_space_sums_agree_in_1d(name, dx_over_h):
+    # given both independent forms of the perfect-lattice sum (the Gaussian cut
+    # at κ = 8, so that its jump exp(-64) does not limit the Fourier sum)
+    kernel = get_kernel(name, kappa=8.0) if name == "gaussian" else get_kernel(name)
+    for kh in (0.05, 0.6):
+        real, fourier = theory.lattice_sums(kernel, 1, dx_over_h, np.array([kh]), "both")
+        # then the Fourier sum has converged for every kernel smoother than β = 1
+        # (Ŵ ~ s^-(β+2) in 1D), and agrees with the exact real-space sum to
+        # round-off or, where it has not converged, to within its own estimate
+        if kernel.beta >= 2 or kernel.is_gaussian:
+            assert fourier.truncation < 1e-13
+        bound = max(1e-12 * abs(real.gh[0]), 10 * fourier.truncation)
+        assert abs(fourier.gh[0] - real.gh[0]) <= bound
+        assert abs(fourier.matrix - real.matrix) <= max(1e-12, 10 * fourier.truncation)
+
+
+def test_fourier_and_real_space_sums_agree_in_3d_for_a_smooth_kernel():
+    # Wendland C6 (β = 7) converges in 3D within the term budget
+    kernel = get_kernel("wendland_c6")
+    for dx_over_h in (0.6, 1.0):
+        real, fourier = theory.lattice_sums(kernel, 3, dx_over_h, np.array([0.6, 0, 0]), "both")
+        assert fourier.truncation < 1e-9
+        assert np.max(np.abs(fourier.gh - real.gh)) < 1e-11
+        assert abs(fourier.matrix - real.matrix) < 1e-11
+
+
+def test_fourier_and_real_space_sums_agree_in_3d_for_the_gaussian():
+    kernel = get_kernel("gaussian", kappa=6.0)
+    for dx_over_h in (0.8, 1.2):
+        real, fourier = theory.lattice_sums(kernel, 3, dx_over_h, np.array([0.6, 0.3, 0.0]),
+                                            "both")  # fmt: skip
+        assert np.max(np.abs(fourier.gh - real.gh)) < 1e-13
+        assert abs(fourier.matrix - real.matrix) < 1e-13
+
+
+def test_smoothing_error_is_quadratic_in_h_over_lambda():
+    # Ŵ(kh) − 1 ≈ −(kh)² ∫q²w/(2d)... : halving h/λ quarters the smoothing error
+    kernel = get_kernel("cubic")
+    errors = [1 - kernel.fourier(np.array([2 * np.pi * hl]), 3)[0] for hl in (0.01, 0.005)]
+    assert errors[0] / errors[1] == pytest.approx(4.0, rel=1e-3)
+
+
+def test_corrected_estimate_on_lattice_has_unit_linear_response():
+    # dividing by M makes the corrected estimate exact as k -> 0
+    kernel = get_kernel("quintic")
+    sums = theory.real_space_sums(kernel, 3, 0.7, np.array([1e-6, 0.0, 0.0]))
+    assert sums.gh[0] / sums.matrix / 1e-6 == pytest.approx(1.0, abs=1e-10)
