@@ -33,7 +33,7 @@ def _best(fn, repeat):
     return best, out
 
 
-def run_bench(n=64, dx_over_h=0.5, kernel="cubic", sigma_over_dx=0.0, repeat=3, dtype="float64"):
+def run_bench(n=64, dx_over_h=0.5, kernel="cubic", sigma_over_dx=0.0, repeat=2, dtype="float64"):
     """Time the neighbour search and each gradient estimator on an n³ periodic box."""
     dtype = np.dtype(dtype)
     kern = get_kernel(kernel)

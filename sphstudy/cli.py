@@ -115,7 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--dx-over-h", type=float, default=0.5, help="Δx/h (default 0.5)")
     be.add_argument("--kernel", default="cubic", help="kernel name (default cubic)")
     be.add_argument("--sigma-over-dx", type=float, default=0.0, help="disorder σ/Δx (default 0)")
-    be.add_argument("--repeat", type=_positive_int, default=3, help="best of N runs (default 3)")
+    be.add_argument("--repeat", type=_positive_int, default=2, help="best of N runs (default 2)")
     be.add_argument("--dtype", default="float64", choices=["float64", "float32"])
     be.add_argument("--json", default=None, help="write the JSON result to this file")
     be.set_defaults(func=_bench)

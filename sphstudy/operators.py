@@ -250,8 +250,9 @@ def _fused_pass(
                                 for j in range(dim):
                                     acc[k, om2 + i * dim + j] += v * x[i] * x[j] * w
                                     acc[k, oH + i * dim + j] += v * b_val * x[i] * gw[j]
+                                    vxx = v * x[i] * x[j]
                                     for g in range(dim):
-                                        acc[k, oT + (i * dim + j) * dim + g] += v * x[i] * x[j] * gw[g]
+                                        acc[k, oT + (i * dim + j) * dim + g] += vxx * gw[g]
                         if r > 0.0 and (need_lb or need_lc):
                             psi = 2.0 * dwdr * inv_r
                             if need_lb:

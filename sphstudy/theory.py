@@ -45,6 +45,7 @@ from .lattice import BoxGeometry
 
 __all__ = [
     "LatticeSums",
+    "lattice_density",
     "real_space_sums",
     "fourier_sums",
     "lattice_sums",
@@ -160,6 +161,26 @@ def _derivative_by_differences(kernel, s, dim):
     f = kernel.fourier
     return (-f(s + 2 * step, dim) + 8 * f(s + step, dim) - 8 * f(s - step, dim)
             + f(s - 2 * step, dim)) / (12 * step)  # fmt: skip
+
+
+def lattice_density(kernel: Kernel, dim: int, dx_over_h: float, method: str = "real") -> float:
+    r"""Δx^d Σ_c W(x_a − x_c) on a perfect lattice (so V_a = Δx^d / this for summation volumes).
+
+    ``real``: the finite sum :math:`(\Delta x/h)^d \sum_j w_d(|\rho_j|)` (self included);
+    ``fourier``: Poisson's :math:`\sum_{\mathbf G}\hat W(|\mathbf G|h)`, truncated at 20000
+    shells in 1D and 24 in 2D/3D (accurate to ~1e-12 only for smooth kernels in d > 1).
+    """
+    if method == "real":
+        rho = _lattice_vectors(dim, dx_over_h, kernel.kappa)
+        q = np.sqrt(np.sum(rho * rho, axis=1))
+        self_term = float(kernel.w(np.array([0.0]), dim)[0])
+        return dx_over_h**dim * (self_term + float(np.sum(kernel.w(q, dim))))
+    if method == "fourier":
+        axis = np.arange(-20000, 20001) if dim == 1 else np.arange(-24, 25)
+        grid = np.stack(np.meshgrid(*([axis] * dim), indexing="ij"), -1).reshape(-1, dim)
+        mod = np.sqrt(np.sum(grid * grid, axis=1)) * 2.0 * np.pi / dx_over_h
+        return float(np.sum(kernel.fourier(mod, dim)))
+    raise ValueError(f"method must be real or fourier, got {method!r}")
 
 
 def lattice_sums(kernel: Kernel, dim: int, dx_over_h: float, kh, method: str = "auto"):

@@ -170,3 +170,20 @@ def test_unknown_estimator_names_the_allowed_ones():
     with pytest.raises(ValueError, match="allowed: brookshaw, corrected"):
         evaluate(np.zeros((2, 3)), 1, np.ones(2), np.ones(2), KERNELS[:1], 1.0,
                  gradients=(), laplacians=("morris",))  # fmt: skip
+
+
+def test_sine_product_field_has_the_right_derivatives():
+    from sphstudy.fields import SineProduct
+
+    # given a product of sines, its gradient and Laplacian against finite differences
+    field = SineProduct(np.array([2.0, 3.0, 1.0]), amplitude=1.5, phase=0.3)
+    x = np.random.default_rng(2).uniform(0, 1, (5, 3))
+    step = 1e-5
+    for axis in range(3):
+        e = np.zeros(3)
+        e[axis] = step
+        fd = (field.value(x + e) - field.value(x - e)) / (2 * step)
+        assert np.max(np.abs(fd - field.gradient(x)[:, axis])) < 1e-8
+    lap = sum((field.value(x + e) - 2 * field.value(x) + field.value(x - e)) / 1e-6
+              for e in np.eye(3) * 1e-3)  # fmt: skip
+    assert np.max(np.abs(lap - field.laplacian(x))) < 1e-5

@@ -8,6 +8,7 @@ from sphstudy.case import build_periodic_set, evaluate_set
 from sphstudy.fields import PlaneWave
 from sphstudy.kernels import get_kernel
 from sphstudy.lattice import size_box
+from sphstudy.operators import number_density
 
 from .conftest import ACCEPTANCE_KERNELS, ALL_KERNELS, kernel_by_name
 
@@ -103,3 +104,39 @@ def test_corrected_estimate_on_lattice_has_unit_linear_response():
     kernel = get_kernel("quintic")
     sums = theory.real_space_sums(kernel, 3, 0.7, np.array([1e-6, 0.0, 0.0]))
     assert sums.gh[0] / sums.matrix / 1e-6 == pytest.approx(1.0, abs=1e-10)
+
+
+@pytest.mark.parametrize(("dim", "name"), [(1, "quintic"), (1, "wendland_c4"), (1, "cubic"),
+                                           (3, "cubic"), (3, "wendland_c6")])  # fmt: skip
+@pytest.mark.parametrize("dx_over_h", [0.6, 1.0])
+def test_summation_volume_on_a_lattice_matches_the_lattice_density(dim, name, dx_over_h):
+    # given a perfect periodic lattice
+    kernel = get_kernel(name)
+    geom = size_box(dim, dx_over_h, 0.1, kernel.kappa)
+    pset = build_periodic_set(geom)
+    # when Σ_c W_ac is computed through the cell lists and ghosts
+    density = number_density(pset.positions, pset.n_targets, kernel, geom.h)
+    # then Δx^d Σ_c W_ac is the lattice sum at every particle ...
+    exact = theory.lattice_density(kernel, dim, dx_over_h)
+    assert np.max(np.abs(density * geom.dx**dim - exact)) < 1e-13
+    # ... which Poisson summation, Σ_G Ŵ(|G|h), confirms independently
+    # (Ŵ decays as s^-(β+d+1) in d = 3 and s^-(β+2) in d = 1; the cubic's 3D sum
+    # converges too slowly to confirm below ~1e-7 and is left to the real-space sum)
+    if dim == 1 or kernel.beta >= 4:
+        tolerance = 1e-12 if dim == 1 else 1e-11
+        assert abs(theory.lattice_density(kernel, dim, dx_over_h, "fourier") - exact) < tolerance
+    # and a case run with summation volumes is the nominal case scaled by 1/that sum
+    wave = PlaneWave(geom.wave_vector)
+    summed = evaluate_set(pset, [kernel], wave, ("standard",), volume="summation")
+    nominal = evaluate_set(pset, [kernel], wave, ("standard",), volume="nominal")
+    g_sum = summed["estimates"].gradients[kernel.label]["standard"]
+    g_nom = nominal["estimates"].gradients[kernel.label]["standard"]
+    np.testing.assert_allclose(g_sum, g_nom / exact, rtol=0, atol=1e-12 * np.abs(g_nom).max())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ALL_KERNELS)
+@pytest.mark.parametrize(("dx_over_h", "h_over_lambda"), [(0.5, 0.05), (0.35, 0.1)])
+def test_3d_lattice_matches_theory_on_fine_lattices(name, dx_over_h, h_over_lambda):
+    # the acceptance sweep extended to every kernel and to finer, larger boxes
+    _check_against_theory(kernel_by_name(name), 3, dx_over_h, h_over_lambda)
