@@ -27,7 +27,8 @@ lint: install
 	$(BIN)/ruff check sphstudy tests
 
 bench: install
-	$(BIN)/sphstudy bench
+	$(BIN)/sphstudy bench --json bench.json
+	$(BIN)/sphstudy bench --scaling --n 96 --ranks 1,2 --json bench_scaling.json
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -21,7 +21,10 @@ from .lattice import nominal_volumes, size_box
 from .neighbours import build_cell_list
 from .operators import GRADIENT_ESTIMATORS, evaluate
 
-__all__ = ["run_bench", "format_table"]
+__all__ = ["run_bench", "format_table", "run_scaling", "format_scaling"]
+
+TIMING_KEYS = ("lattice", "migration", "exchange", "neighbours", "volumes", "estimators",
+               "metrics", "total")  # fmt: skip
 
 
 def _best(fn, repeat):
@@ -42,17 +45,17 @@ def run_bench(n=64, dx_over_h=0.5, kernel="cubic", sigma_over_dx=0.0, repeat=2, 
     t0 = time.perf_counter()
     warm = size_box(3, dx_over_h, 1.0 / (8 * dx_over_h), kern.kappa)
     warm_set = build_periodic_set(warm, sigma_over_dx, dtype=dtype)
-    evaluate(warm_set.positions, warm_set.n_targets, nominal_volumes(warm, len(warm_set.source)),
-             np.zeros(len(warm_set.source)), [kern], warm.h, dtype=dtype)  # fmt: skip
+    evaluate(warm_set.positions, warm_set.n_targets, nominal_volumes(warm, len(warm_set.positions)),
+             np.zeros(len(warm_set.positions)), [kern], warm.h, dtype=dtype)  # fmt: skip
     for name in GRADIENT_ESTIMATORS:
         evaluate(warm_set.positions, warm_set.n_targets,
-                 nominal_volumes(warm, len(warm_set.source)), np.zeros(len(warm_set.source)),
+                 nominal_volumes(warm, len(warm_set.positions)), np.zeros(len(warm_set.positions)),
                  [kern], warm.h, gradients=(name,), dtype=dtype)  # fmt: skip
     warmup = time.perf_counter() - t0
 
     pset = build_periodic_set(geom, sigma_over_dx, dtype=dtype)
     wave = PlaneWave(geom.wave_vector)
-    values = wave.value(pset.positions[: pset.n_targets].astype(float))[pset.source]
+    values = pset.fill(wave.value(pset.positions[: pset.n_owned].astype(float)))
     volumes = nominal_volumes(geom, pset.positions.shape[0])
     radius = kern.kappa * geom.h
     t_cells, cells = _best(lambda: build_cell_list(pset.positions, radius), repeat)
@@ -117,3 +120,55 @@ def format_table(result) -> str:
 def write_json(result, path) -> None:
     with open(path, "w") as fh:
         json.dump(result, fh, indent=2)
+
+
+def run_scaling(n=96, dx_over_h=0.5, kernel="cubic", ranks=(1, 2), estimators=("standard",),
+                sigma_over_dx=0.0):  # fmt: skip
+    """Strong scaling of one n³ case: the real program under ``mpiexec -n r`` for each r.
+
+    The first launch also warms the compilation cache, so it is run twice and the
+    second timing kept.
+    """
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    h_over_lambda = 1.0 / (n * dx_over_h)
+    rows = []
+    for i, r in enumerate(ranks):
+        cmd = [str(mpiexec), "-n", str(r), sys.executable, "-m", "sphstudy.cli", "case",
+               "--dim", "3", "--kernels", kernel, "--dx-over-h", repr(dx_over_h),
+               "--h-over-lambda", repr(h_over_lambda), "--sigma-over-dx", repr(sigma_over_dx),
+               "--estimators", ",".join(estimators), "--ranks-per-case", str(r),
+               "--format", "json"]  # fmt: skip
+        for _ in range(2 if i == 0 else 1):
+            proc = subprocess.run(cmd, capture_output=True, text=True, check=True)
+        result = json.loads(proc.stdout)[0]
+        rows.append({"ranks": r, "rank_grid": result["rank_grid"],
+                     "timings": {k: result["timings"].get(k, 0.0) for k in TIMING_KEYS},
+                     "l2": {e: result["kernels"][kernel]["gradient"][e]["l2"]
+                            for e in estimators}})  # fmt: skip
+    base = rows[0]["timings"]["total"]
+    for row in rows:
+        row["speedup"] = base / row["timings"]["total"]
+    return {
+        "command": f"sphstudy bench --scaling --n {n} --dx-over-h {dx_over_h} --kernel {kernel} "
+        f"--ranks {','.join(map(str, ranks))} --estimators {','.join(estimators)}",
+        "box": {"dim": 3, "n": n, "particles": n**3, "kernel": kernel, "dx_over_h": dx_over_h},
+        "rows": rows,
+    }
+
+
+def format_scaling(result) -> str:
+    """Readable table of a :func:`run_scaling` result (seconds on rank 0 of the case)."""
+    head = "| ranks | grid | " + " | ".join(TIMING_KEYS) + " | speed-up |"
+    lines = [f"# {result['command']}",
+             f"3D box {result['box']['n']}³ = {result['box']['particles']:,} particles, "
+             f"{result['box']['kernel']}, Δx/h = {result['box']['dx_over_h']}", "", head,
+             "|" + "---:|" * (len(TIMING_KEYS) + 3)]  # fmt: skip
+    for row in result["rows"]:
+        cells = " | ".join(f"{row['timings'][k]:.3f}" for k in TIMING_KEYS)
+        grid = "×".join(map(str, row["rank_grid"]))
+        lines.append(f"| {row['ranks']} | {grid} | {cells} | {row['speedup']:.2f} |")
+    return "\n".join(lines)

@@ -7,6 +7,7 @@ is a call into the module that owns it, and each is timed.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,7 +18,7 @@ from .fields import PlaneWave
 from .kernels import Kernel
 from .lattice import BoxGeometry, interior_mask, lattice_positions, nominal_volumes
 from .neighbours import build_cell_list
-from .operators import GRADIENT_ESTIMATORS, evaluate, number_density
+from .operators import FALLBACK_BITS, GRADIENT_ESTIMATORS, evaluate, number_density
 
 __all__ = ["ParticleSet", "build_periodic_set", "build_open_set", "evaluate_set", "VOLUMES"]
 
@@ -26,36 +27,66 @@ VOLUMES = ("nominal", "summation")
 
 @dataclass
 class ParticleSet:
-    """Targets first, then every other particle (ghosts or non-evaluated ones).
+    """Targets first, then the other owned particles, then ghosts.
 
     Attributes
     ----------
     positions : (n, d)
     n_targets : int
-    source : (n,) int64
-        Index of the target each entry is an image of (periodic), or itself.
+        Particles whose estimates are computed and measured.
+    n_owned : int
+        Particles this rank owns (≥ n_targets); the rest are ghosts.
+    gids : (n,) int64
+        Global particle id of every entry (ghosts carry their owner's id).
+    fill : callable
+        Owned values (n_owned,) → values at all n entries (the field exchange).
     geom : BoxGeometry
+    domain : Domain or None
+        Set when the box is decomposed over MPI ranks; None on one process.
     timings : dict
     """
 
     positions: np.ndarray
     n_targets: int
-    source: np.ndarray
+    n_owned: int
+    gids: np.ndarray
+    fill: Callable
     geom: BoxGeometry
+    domain: object = None
     timings: dict = field(default_factory=dict)
 
 
-def build_periodic_set(geom: BoxGeometry, sigma_over_dx=0.0, seed=0, dtype=np.float64):
-    """All n^d particles of a periodic box on one rank, with periodic ghosts."""
+def build_periodic_set(geom: BoxGeometry, sigma_over_dx=0.0, seed=0, dtype=np.float64,
+                       domain=None, halo_width=None):  # fmt: skip
+    """The particles of a periodic box, with periodic ghosts.
+
+    With ``domain`` (a :class:`sphstudy.domain.Domain`) each rank builds its own
+    slab, migrates displaced particles and exchanges halos; without, one process
+    holds all n^d particles.  ``halo_width`` defaults to the box's support radius.
+    """
+    width = geom.support_radius if halo_width is None else halo_width
     t0 = time.perf_counter()
-    gids = np.arange(geom.n_particles, dtype=np.int64)
-    owned = lattice_positions(geom, gids, sigma_over_dx, seed, periodic=True)
-    t1 = time.perf_counter()
-    halo = periodic_ghosts(owned, geom.box_length, geom.support_radius)
+    migrate = 0.0
+    if domain is None:
+        gids = np.arange(geom.n_particles, dtype=np.int64)
+        owned = lattice_positions(geom, gids, sigma_over_dx, seed, periodic=True)
+        t1 = time.perf_counter()
+        halo = periodic_ghosts(owned, geom.box_length, width)
+        all_gids = gids[halo.source]
+    else:
+        gids = domain.owned_gids()
+        owned = lattice_positions(geom, gids, sigma_over_dx, seed, periodic=True)
+        tm = time.perf_counter()
+        owned, gids = domain.migrate(owned, gids)
+        t1 = time.perf_counter()
+        migrate = t1 - tm
+        halo = domain.exchange_halo(owned, gids, width)
+        all_gids = halo.gids
     t2 = time.perf_counter()
     return ParticleSet(
-        halo.positions.astype(dtype, copy=False), halo.n_owned, halo.source, geom,
-        {"lattice": t1 - t0, "exchange": t2 - t1},
+        halo.positions.astype(dtype, copy=False), halo.n_owned, halo.n_owned, all_gids,
+        halo.fill, geom, domain,
+        {"lattice": t1 - t0 - migrate, "migration": migrate, "exchange": t2 - t1},
     )  # fmt: skip
 
 
@@ -66,10 +97,10 @@ def build_open_set(geom: BoxGeometry, sigma_over_dx=0.0, seed=0, dtype=np.float6
     pos = lattice_positions(geom, gids, sigma_over_dx, seed, periodic=False)
     inside = interior_mask(pos, 0.0, geom.box_length, geom.support_radius)
     order = np.concatenate([np.flatnonzero(inside), np.flatnonzero(~inside)])
-    pos = pos[order]
     return ParticleSet(
-        pos.astype(dtype, copy=False), int(inside.sum()), np.arange(pos.shape[0]), geom,
-        {"lattice": time.perf_counter() - t0, "exchange": 0.0},
+        pos[order].astype(dtype, copy=False), int(inside.sum()), len(order), gids[order],
+        np.asarray, geom, None,
+        {"lattice": time.perf_counter() - t0, "migration": 0.0, "exchange": 0.0},
     )  # fmt: skip
 
 
@@ -104,15 +135,14 @@ def evaluate_set(
     if volume == "nominal":
         volumes = np.broadcast_to(nominal_volumes(geom, n_all), (len(kernels), n_all))
     else:
+        # V = 1/Σ_c W_ac on owned particles, then sent to the ghosts
         volumes = np.empty((len(kernels), n_all))
-        # densities at every distinct particle (the sources of all images), then gathered
-        n_sources = int(pset.source.max()) + 1
         for i, kernel in enumerate(kernels):
-            dens = number_density(pset.positions, n_sources, kernel, geom.h, cells, dtype)
-            volumes[i] = (1.0 / dens)[pset.source]
+            dens = number_density(pset.positions, pset.n_owned, kernel, geom.h, cells, dtype)
+            volumes[i] = pset.fill(1.0 / dens)
     timings["volumes"] = time.perf_counter() - t0
     targets = pset.positions[: pset.n_targets].astype(float)
-    values = test_field.value(pset.positions[: pset.n_targets].astype(float))[pset.source]
+    values = pset.fill(test_field.value(pset.positions[: pset.n_owned].astype(float)))
     t0 = time.perf_counter()
     est = evaluate(pset.positions, pset.n_targets, volumes, values, kernels, geom.h,
                    gradients, laplacians, cells, dtype)  # fmt: skip
@@ -120,14 +150,10 @@ def evaluate_set(
     exact_grad = test_field.gradient(targets)
     exact_lap = test_field.laplacian(targets)
     scale = test_field.gradient_scale
+    t_reduce = time.perf_counter()
     out = {"kernels": {}, "timings": timings, "estimates": est}
     counts = est.neighbour_count
-    out["neighbours"] = {
-        "mean": float(counts.mean()) if counts.size else 0.0,
-        "min": int(counts.min()) if counts.size else 0,
-        "max": int(counts.max()) if counts.size else 0,
-        "pairs": int(counts.sum()),
-    }
+    out["neighbours"] = _neighbour_stats(counts, pset.domain)
     for i, kernel in enumerate(kernels):
         label = kernel.label
         vol_t = volumes[i, : pset.n_targets]
@@ -136,15 +162,40 @@ def evaluate_set(
             smoothing = float(kernel.fourier(np.array([scale * geom.h]), geom.dim)[0])
         res = {"gradient": {}, "laplacian": {}, "fallbacks": {}}
         for name, g in est.gradients[label].items():
-            res["gradient"][name] = metrics.error_norms(g, exact_grad, vol_t, scale, smoothing)
+            res["gradient"][name] = _norms(g, exact_grad, vol_t, scale, smoothing, pset.domain)
         lap_scale = scale * float(np.linalg.norm(getattr(test_field, "wave_vector", [1.0])))
         for name, lap in est.laplacians[label].items():
-            res["laplacian"][name] = metrics.error_norms(lap, exact_lap, vol_t, lap_scale)
+            res["laplacian"][name] = _norms(lap, exact_lap, vol_t, lap_scale, None, pset.domain)
         flags = est.fallback_flags[label]
         res["fallbacks"] = {
-            "corrected": int(np.count_nonzero(flags & 1)),
-            "rk1": int(np.count_nonzero(flags & 2)),
-            "laplacian_corrected": int(np.count_nonzero(flags & 4)),
+            name: _total(int(np.count_nonzero(flags & bit)), pset.domain)
+            for name, bit in FALLBACK_BITS.items()
         }
         out["kernels"][label] = res
+    timings["metrics"] = time.perf_counter() - t_reduce  # norms and their reductions
     return out
+
+
+def _norms(estimate, exact, volumes, scale, smoothing, domain):
+    sums = metrics.partial_sums(estimate, exact, volumes, smoothing)
+    if domain is not None:
+        sums = domain.reduce_sums(sums, metrics.SUM_KEYS, metrics.MAX_KEYS)
+    return metrics.finish(sums, scale)
+
+
+def _total(count: int, domain) -> int:
+    if domain is None:
+        return count
+    return int(domain.reduce_sums({"n": count}, ("n",), ())["n"])
+
+
+def _neighbour_stats(counts, domain) -> dict:
+    """Neighbours per target (self included): mean, min, max, and pairs (self excluded)."""
+    n = counts.size
+    local = {"n": n, "total": float(counts.sum()), "max": float(counts.max()) if n else 0.0,
+             "neg_min": -float(counts.min()) if n else -np.inf}  # fmt: skip
+    if domain is not None:
+        local = domain.reduce_sums(local, ("n", "total"), ("max", "neg_min"))
+    n, total = int(local["n"]), local["total"]
+    return {"mean": total / n if n else 0.0, "min": int(-local["neg_min"]) if n else 0,
+            "max": int(local["max"]), "pairs": int(total) - n}  # fmt: skip

@@ -1,4 +1,4 @@
-"""Command line: ``sphstudy theory`` and ``sphstudy bench``.
+"""Command line: ``sphstudy theory``, ``sphstudy case`` and ``sphstudy bench``.
 
 User mistakes end in one line ``sphstudy: error: …`` naming the parameter and
 the allowed values, and exit status 2; never a traceback.
@@ -52,8 +52,17 @@ def _theory(args) -> int:
 
 
 def _bench(args) -> int:
-    from .bench import format_table, run_bench, write_json
+    from .bench import format_scaling, format_table, run_bench, run_scaling, write_json
 
+    if args.scaling:
+        ranks = tuple(int(r) for r in args.ranks.split(","))
+        result = run_scaling(n=args.n, dx_over_h=args.dx_over_h, kernel=args.kernel,
+                             ranks=ranks, estimators=tuple(args.estimators.split(",")),
+                             sigma_over_dx=args.sigma_over_dx)  # fmt: skip
+        print(format_scaling(result))
+        if args.json:
+            write_json(result, args.json)
+        return 0
     result = run_bench(n=args.n, dx_over_h=args.dx_over_h, kernel=args.kernel,
                        sigma_over_dx=args.sigma_over_dx, repeat=args.repeat,
                        dtype=args.dtype)  # fmt: skip
@@ -63,6 +72,62 @@ def _bench(args) -> int:
         print(f"\nJSON written to {args.json}")
     else:
         print("\n" + json.dumps(result, indent=2))
+    return 0
+
+
+def _floats(text):
+    try:
+        return [float(v) for v in text.split(",")]
+    except ValueError:
+        message = f"expected comma-separated numbers, got {text!r}"
+        raise argparse.ArgumentTypeError(message) from None
+
+
+def _names(text):
+    return [v.strip() for v in text.split(",") if v.strip()]
+
+
+def _case(args) -> int:
+    import numpy as np
+
+    from .domain import world
+    from .operators import GRADIENT_ESTIMATORS
+    from .runner import expand, run_cases
+
+    comm = world()
+    gradients = GRADIENT_ESTIMATORS if args.estimators == ["all"] else tuple(args.estimators)
+    laplacians = () if args.laplacians == ["none"] else tuple(args.laplacians)
+    cases = expand(args.dim, args.dx_over_h, args.h_over_lambda, args.sigma_over_dx,
+                   [int(s) for s in args.seed], kernels=tuple(args.kernels),
+                   gradients=gradients, laplacians=laplacians, volume=args.volume,
+                   gaussian_kappa=args.kappa)  # fmt: skip
+    for case in cases:  # validate names and ranges everywhere before any work
+        case.kernel_objects()
+        case.geometry()
+    grid = None if args.rank_grid is None else [int(v) for v in args.rank_grid.split(",")]
+    results = run_cases(cases, comm, args.ranks_per_case, grid, dump=bool(args.dump))
+    if results is None:
+        return 0
+    if args.dump:
+        arrays = {}
+        for i, res in enumerate(results):
+            for key, value in res.pop("particles").items():
+                arrays[f"case{i}/{key}"] = value
+        np.savez(args.dump, **arrays)
+    if args.format == "json":
+        print(json.dumps(results, indent=2, default=float))
+        return 0
+    print("| dim | Δx/h | h/λ (realised) | σ/Δx | seed | n | ranks | kernel | estimator "
+          "| L2 | L∞ | neighbours |")
+    print("|---|---:|---:|---:|---:|---:|---:|---|---|---:|---:|---:|")
+    for res in results:
+        c, g = res["case"], res["geometry"]
+        for label, by_kernel in res["kernels"].items():
+            for name, norms in by_kernel["gradient"].items():
+                print(f"| {c['dim']} | {c['dx_over_h']:g} | {g['h_over_lambda']:.5g} | "
+                      f"{c['sigma_over_dx']:g} | {c['seed']} | {g['n']} | {res['ranks']} | "
+                      f"{label} | {name} | {norms['l2']:.4e} | {norms['linf']:.4e} | "
+                      f"{res['neighbours']['mean']:.1f} |")  # fmt: skip
     return 0
 
 
@@ -105,6 +170,37 @@ def build_parser() -> argparse.ArgumentParser:
     th.add_argument("--format", default="text", choices=["text", "json"])
     th.set_defaults(func=_theory)
 
+    ca = sub.add_parser(
+        "case",
+        help="evaluate estimators on periodic boxes (comma lists make a grid); MPI-aware",
+        description="Builds periodic boxes (one per combination of the comma-separated "
+        "values), decomposed over the MPI ranks it runs on, evaluates the gradient "
+        "estimators of A = sin(k·x) and prints the error norms. Run it under "
+        "mpiexec -n N to decompose boxes and to run cases side by side in rank groups.",
+        epilog=DEFINITIONS,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ca.add_argument("--kernels", type=_names, default=["cubic"], help="comma list (default cubic)")
+    ca.add_argument("--kappa", type=float, default=None, help="gaussian truncation (default 3)")
+    ca.add_argument("--dim", type=int, default=3, help="dimension (default 3)")
+    ca.add_argument("--dx-over-h", type=_floats, default=[0.5], help="comma list (default 0.5)")
+    ca.add_argument("--h-over-lambda", type=_floats, default=[0.05],
+                    help="comma list (default 0.05)")
+    ca.add_argument("--sigma-over-dx", type=_floats, default=[0.0],
+                    help="disorder, comma list (default 0)")
+    ca.add_argument("--seed", type=_names, default=["0"], help="comma list (default 0)")
+    ca.add_argument("--estimators", type=_names, default=["all"],
+                    help="gradient estimators, comma list or 'all' (default all)")
+    ca.add_argument("--laplacians", type=_names, default=["none"],
+                    help="brookshaw,corrected or 'none' (default none)")
+    ca.add_argument("--volume", default="nominal", choices=["nominal", "summation"])
+    ca.add_argument("--rank-grid", default=None, help="ranks per axis, e.g. 2,1,1 (default auto)")
+    ca.add_argument("--ranks-per-case", default="auto",
+                    help="ranks per box: 'auto' (enough for the largest case) or N")
+    ca.add_argument("--dump", default=None, help="write per-particle gradients by gid (.npz)")
+    ca.add_argument("--format", default="md", choices=["md", "json"])
+    ca.set_defaults(func=_case)
+
     be = sub.add_parser(
         "bench",
         help="pair interactions per second per core for each gradient estimator",
@@ -118,6 +214,11 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--repeat", type=_positive_int, default=2, help="best of N runs (default 2)")
     be.add_argument("--dtype", default="float64", choices=["float64", "float32"])
     be.add_argument("--json", default=None, help="write the JSON result to this file")
+    be.add_argument("--scaling", action="store_true",
+                    help="strong scaling of one case under mpiexec instead (time split per step)")
+    be.add_argument("--ranks", default="1,2", help="with --scaling: rank counts (default 1,2)")
+    be.add_argument("--estimators", default="standard",
+                    help="with --scaling: estimators to run (default standard)")
     be.set_defaults(func=_bench)
     return parser
 
@@ -128,7 +229,11 @@ def main(argv=None) -> int:
     try:
         return args.func(args)
     except ValueError as exc:
-        print(f"sphstudy: error: {exc}", file=sys.stderr)
+        # every rank reaches the same verdict on a user mistake; one of them says so
+        from .domain import is_root
+
+        if is_root():
+            print(f"sphstudy: error: {exc}", file=sys.stderr)
         return 2
 
 

@@ -1,25 +1,106 @@
-"""Decomposition of a periodic box over ranks: halo (ghost) particles and reductions.
+r"""Decomposition of a periodic box over ranks: ownership, migration, halo exchange, reductions.
 
-Issue 2 provides the single-rank case as pure functions: periodic images of the
-owned particles that lie within the halo width of the box become ghosts, so
-the neighbour search and the estimators never wrap.  The MPI ``Domain`` object
-(Cartesian communicator, migration, halo exchange across ranks) builds on the
-same functions.
+The ``Domain`` object is the only place that talks MPI (STYLE.md, Dedalus'
+distributor).  The index arithmetic is pure functions, testable without MPI
+(mpi4py-fft's ``_blockdist``):
+
+* rank grid :math:`P_1\times\dots\times P_d` (``MPI.Compute_dims`` unless given);
+  rank with Cartesian coordinates :math:`c` owns the slab
+  :math:`[c_i L/P_i, (c_i+1)L/P_i)` of every axis;
+* each rank creates the lattice particles whose *undisplaced* lattice point lies
+  in its slab, displaces them (the displacement depends only on (seed, gid)),
+  then **migrates** each to the rank whose slab holds its displaced, wrapped
+  position — one all-to-all, however far it moved;
+* **halo**: every particle image :math:`\mathbf x - \mathbf s L`,
+  :math:`\mathbf s\in\mathbb Z^d`, that lies within the halo width of another
+  rank's slab (or of its own, for :math:`\mathbf s\ne 0`) is sent there as a ghost,
+  in one all-to-all: faces, edges and corners alike, and supports wider than a
+  slab are handled by reaching further ranks directly (no hops).  The plan is
+  kept, so fields known on owned particles (summation volumes, test-function
+  values) reach the ghosts by a second, field-only exchange.
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Halo", "periodic_ghosts"]
+__all__ = [
+    "Halo", "periodic_ghosts", "Domain", "rank_grid", "block_range", "split_for_cases", "world",
+    "is_root",
+]  # fmt: skip
 
 
+# ------------------------------------------------------------------ pure functions
+def rank_grid(n_ranks: int, dim: int, n_per_side: int, given=None) -> tuple:
+    """The rank grid for ``n_ranks`` over a cubic box of ``n_per_side`` lattice planes per axis.
+
+    Raises
+    ------
+    ValueError
+        A grid with more ranks along an axis than lattice planes, or one whose
+        product is not the number of ranks; the message names what would work.
+    """
+    if given is not None:
+        dims = tuple(int(p) for p in given)
+        if len(dims) != dim or math.prod(dims) != n_ranks or min(dims) < 1:
+            raise ValueError(
+                f"rank grid {dims} does not fit {n_ranks} ranks in {dim} dimensions "
+                f"(its {dim} entries must multiply to {n_ranks})"
+            )
+    else:
+        dims = _balanced_dims(n_ranks, dim)
+    if max(dims) > n_per_side:
+        largest = n_per_side**dim
+        raise ValueError(
+            f"rank grid {dims} has more ranks along an axis than the box has lattice planes "
+            f"(n = {n_per_side} per side); use at most {n_per_side} ranks per axis, "
+            f"i.e. at most {largest} ranks for this box, or a larger box"
+        )
+    return dims
+
+
+def _balanced_dims(n_ranks: int, dim: int) -> tuple:
+    """Most cubic factorisation, largest factor first (what MPI_Dims_create does)."""
+    best = None
+    for dims in itertools.product(range(1, n_ranks + 1), repeat=dim):
+        if math.prod(dims) != n_ranks or list(dims) != sorted(dims, reverse=True):
+            continue
+        spread = max(dims) / min(dims)
+        if best is None or spread < best[0]:
+            best = (spread, dims)
+    return best[1]
+
+
+def block_range(n: int, parts: int, index: int) -> tuple[int, int]:
+    """Lattice indices i with (i + ½)/n in [index/parts, (index+1)/parts): the slab's planes."""
+    lo = math.ceil(index * n / parts - 0.5)
+    hi = math.ceil((index + 1) * n / parts - 0.5)
+    return max(lo, 0), min(hi, n)
+
+
+def owner_coords(positions: np.ndarray, box_length: float, dims) -> np.ndarray:
+    """Cartesian rank coordinates owning each (wrapped) position."""
+    dims = np.asarray(dims)
+    coords = np.floor(positions / (box_length / dims)).astype(np.int64)
+    return np.clip(coords, 0, dims - 1)
+
+
+def coords_to_rank(coords: np.ndarray, dims) -> np.ndarray:
+    """Row-major rank of Cartesian coordinates (MPI's Cartesian ordering, reorder=False)."""
+    rank = np.zeros(coords.shape[0], dtype=np.int64)
+    for axis, p in enumerate(dims):
+        rank = rank * p + coords[:, axis]
+    return rank
+
+
+# ------------------------------------------------------------------ single-rank halo
 @dataclass(frozen=True)
 class Halo:
-    """Owned particles followed by their ghosts.
+    """Owned particles followed by their ghosts (one rank).
 
     Attributes
     ----------
@@ -37,9 +118,9 @@ class Halo:
     def n_ghost(self) -> int:
         return self.positions.shape[0] - self.n_owned
 
-    def gather(self, values: np.ndarray) -> np.ndarray:
-        """Owned values extended to ghosts (values of the particle each ghost images)."""
-        return values[self.source]
+    def fill(self, owned_values: np.ndarray) -> np.ndarray:
+        """Owned values extended to ghosts (each ghost takes its source's value)."""
+        return np.asarray(owned_values)[self.source]
 
 
 def periodic_ghosts(positions: np.ndarray, box_length: float, width: float) -> Halo:
@@ -62,3 +143,219 @@ def periodic_ghosts(positions: np.ndarray, box_length: float, width: float) -> H
         ghost_pos.append(moved[keep])
         ghost_src.append(np.flatnonzero(keep))
     return Halo(np.concatenate(ghost_pos), np.concatenate(ghost_src), n)
+
+
+# ------------------------------------------------------------------ the MPI domain
+@dataclass
+class ExchangePlan:
+    """What one halo exchange sent, so fields can follow without moving positions."""
+
+    send_index: np.ndarray  # owned indices, grouped by destination rank
+    send_counts: np.ndarray
+    recv_counts: np.ndarray
+
+
+class Domain:
+    """The MPI decomposition of one periodic box (all communication of a case lives here).
+
+    Parameters
+    ----------
+    comm : mpi4py communicator
+        The ranks that share this box (a sub-communicator for rank groups).
+    dim, n_per_side, box_length : int, int, float
+        The lattice box (see :class:`sphstudy.lattice.BoxGeometry`).
+    grid : sequence of int, optional
+        Rank grid; default balanced.
+    """
+
+    def __init__(self, comm, dim: int, n_per_side: int, box_length: float, grid=None):
+        self.dim = dim
+        self.n = n_per_side
+        self.box_length = float(box_length)
+        self.dims = rank_grid(comm.Get_size(), dim, n_per_side, grid)
+        # reorder=False keeps rank = row-major Cartesian coordinates (coords_to_rank)
+        self.comm = comm.Create_cart(list(self.dims), periods=[True] * dim, reorder=False)
+        self.rank = self.comm.Get_rank()
+        self.coords = np.array(np.unravel_index(self.rank, self.dims))
+        self.width = self.box_length / np.array(self.dims)
+        self.lower = self.coords * self.width
+        self.upper = self.lower + self.width
+
+    @classmethod
+    def for_box(cls, comm, geom, grid=None) -> Domain:
+        return cls(comm, geom.dim, geom.n, geom.box_length, grid)
+
+    # -------------------------------------------------------------- particles
+    def owned_gids(self) -> np.ndarray:
+        """Global ids of the lattice points in this rank's slab (axis 0 fastest)."""
+        ranges = [np.arange(*block_range(self.n, p, c)) for p, c in zip(self.dims, self.coords,
+                                                                         strict=True)]  # fmt: skip
+        mesh = np.meshgrid(*ranges, indexing="ij")
+        gids = np.zeros(mesh[0].shape, dtype=np.int64)
+        for axis in reversed(range(self.dim)):
+            gids = gids * self.n + mesh[axis]
+        return np.sort(gids.ravel())
+
+    def _alltoallv(self, data: np.ndarray, send_counts: np.ndarray, recv_counts=None):
+        """Exchange rows of ``data`` (already grouped by destination) with every rank."""
+        from mpi4py import MPI
+
+        size = self.comm.Get_size()
+        if recv_counts is None:
+            recv_counts = np.zeros(size, dtype=np.int64)
+            self.comm.Alltoall(np.ascontiguousarray(send_counts, dtype=np.int64), recv_counts)
+        row = int(np.prod(data.shape[1:])) if data.ndim > 1 else 1
+        sendbuf = np.ascontiguousarray(data).reshape(-1)
+        recv = np.empty((int(recv_counts.sum()),) + data.shape[1:], dtype=data.dtype)
+        sc = send_counts * row
+        rc = recv_counts * row
+        sd = np.concatenate([[0], np.cumsum(sc)[:-1]])
+        rd = np.concatenate([[0], np.cumsum(rc)[:-1]])
+        mpi_type = MPI._typedict[data.dtype.char]
+        self.comm.Alltoallv([sendbuf, (sc, sd), mpi_type], [recv.reshape(-1), (rc, rd), mpi_type])
+        return recv, recv_counts
+
+    def migrate(self, positions: np.ndarray, gids: np.ndarray):
+        """Send every particle to the rank whose slab holds its (wrapped) position.
+
+        Returns positions and gids of the particles this rank now owns, sorted by gid.
+        """
+        dest = coords_to_rank(owner_coords(positions, self.box_length, self.dims), self.dims)
+        order = np.argsort(dest, kind="stable")
+        counts = np.bincount(dest, minlength=self.comm.Get_size())
+        pos, recv_counts = self._alltoallv(positions[order], counts)
+        ids, _ = self._alltoallv(gids[order], counts, recv_counts)
+        by_gid = np.argsort(ids, kind="stable")
+        return pos[by_gid], ids[by_gid]
+
+    def exchange_halo(self, positions: np.ndarray, gids: np.ndarray, width: float):
+        """Ghosts within ``width`` of this rank's slab, with periodic images shifted.
+
+        Returns
+        -------
+        DomainHalo
+            Owned particles followed by ghosts, their gids, and the plan to send fields.
+        """
+        if not 0 < width < self.box_length / 2:
+            raise ValueError(f"halo width must be in (0, L/2 = {self.box_length / 2}), got {width}")
+        dims = np.array(self.dims)
+        reach = np.ceil(width / self.width).astype(int)  # slabs a support can span per axis
+        n_owned = positions.shape[0]
+        dest_chunks, index_chunks, shift_chunks = [], [], []
+        offsets = [range(-r, r + 1) for r in reach]
+        for offset in itertools.product(*offsets):
+            target = self.coords + np.array(offset)
+            shift = np.floor_divide(target, dims)  # images across the periodic wrap
+            target_mod = target - shift * dims
+            if not any(offset) and not any(shift):
+                continue
+            lo = target_mod * self.width - width
+            hi = (target_mod + 1) * self.width + width
+            moved = positions - shift * self.box_length
+            keep = np.all((moved >= lo) & (moved < hi), axis=1)
+            idx = np.flatnonzero(keep)
+            if idx.size:
+                rank = int(coords_to_rank(target_mod[None, :], self.dims)[0])
+                dest_chunks.append(np.full(idx.size, rank))
+                index_chunks.append(idx)
+                shift_chunks.append(np.repeat(shift[None, :], idx.size, axis=0))
+        size = self.comm.Get_size()
+        if dest_chunks:
+            dest = np.concatenate(dest_chunks)
+            index = np.concatenate(index_chunks)
+            shifts = np.concatenate(shift_chunks)
+        else:
+            dest = np.empty(0, dtype=np.int64)
+            index = np.empty(0, dtype=np.int64)
+            shifts = np.empty((0, self.dim), dtype=np.int64)
+        order = np.argsort(dest, kind="stable")
+        dest, index, shifts = dest[order], index[order], shifts[order]
+        counts = np.bincount(dest, minlength=size)
+        send_pos = positions[index] - shifts * self.box_length
+        ghost_pos, recv_counts = self._alltoallv(send_pos, counts)
+        ghost_ids, _ = self._alltoallv(gids[index], counts, recv_counts)
+        plan = ExchangePlan(index, counts, recv_counts)
+        return DomainHalo(
+            np.concatenate([positions, ghost_pos]), np.concatenate([gids, ghost_ids]), n_owned,
+            plan, self,
+        )  # fmt: skip
+
+    def exchange_fields(self, plan: ExchangePlan, owned_values: np.ndarray) -> np.ndarray:
+        """Values at the ghosts of ``plan``, sent from their owners (positions do not move)."""
+        values = np.asarray(owned_values)
+        ghost_values, _ = self._alltoallv(values[plan.send_index], plan.send_counts,
+                                          plan.recv_counts)  # fmt: skip
+        return np.concatenate([values, ghost_values])
+
+    # -------------------------------------------------------------- reductions
+    def reduce_sums(self, sums: dict, sum_keys, max_keys) -> dict:
+        """Allreduce partial sums (and maxima) into a preallocated buffer; empty ranks give 0."""
+        from mpi4py import MPI
+
+        local = np.array([float(np.nan_to_num(sums.get(k, 0.0), nan=0.0)) for k in sum_keys])
+        nan_mask = np.array([1.0 if np.isnan(sums.get(k, 0.0)) else 0.0 for k in sum_keys])
+        total = np.zeros_like(local)
+        nans = np.zeros_like(nan_mask)
+        self.comm.Allreduce(local, total, op=MPI.SUM)
+        self.comm.Allreduce(nan_mask, nans, op=MPI.MAX)
+        local_max = np.array([float(sums.get(k, 0.0)) for k in max_keys])
+        total_max = np.zeros_like(local_max)
+        self.comm.Allreduce(local_max, total_max, op=MPI.MAX)
+        out = {k: (np.nan if nans[i] else total[i]) for i, k in enumerate(sum_keys)}
+        out.update({k: total_max[i] for i, k in enumerate(max_keys)})
+        return out
+
+    def allreduce_max(self, value: float) -> float:
+        from mpi4py import MPI
+
+        return self.comm.allreduce(value, op=MPI.MAX)
+
+
+@dataclass
+class DomainHalo:
+    """Owned particles followed by ghosts on one rank of a :class:`Domain`."""
+
+    positions: np.ndarray
+    gids: np.ndarray
+    n_owned: int
+    plan: ExchangePlan
+    domain: Domain
+
+    @property
+    def n_ghost(self) -> int:
+        return self.positions.shape[0] - self.n_owned
+
+    def fill(self, owned_values: np.ndarray) -> np.ndarray:
+        return self.domain.exchange_fields(self.plan, owned_values)
+
+
+def world():
+    """MPI.COMM_WORLD (the only place the program reaches for it)."""
+    from mpi4py import MPI
+
+    return MPI.COMM_WORLD
+
+
+def is_root() -> bool:
+    """True on world rank 0, or when MPI was never started."""
+    import sys
+
+    if "mpi4py.MPI" not in sys.modules:
+        return True
+    from mpi4py import MPI
+
+    return not MPI.Is_initialized() or MPI.COMM_WORLD.Get_rank() == 0
+
+
+def split_for_cases(comm, ranks_per_case: int):
+    """Split ``comm`` into groups of ``ranks_per_case`` consecutive ranks (the last may be larger).
+
+    Returns the group communicator and the group index; groups run cases side by side.
+    """
+    size = comm.Get_size()
+    if not 1 <= ranks_per_case <= size:
+        raise ValueError(f"ranks_per_case must be in [1, {size}] for {size} ranks, "
+                         f"got {ranks_per_case}")  # fmt: skip
+    n_groups = size // ranks_per_case
+    color = min(comm.Get_rank() // ranks_per_case, n_groups - 1)
+    return comm.Split(color, comm.Get_rank()), color, n_groups

@@ -125,7 +125,7 @@ def test_symmetric_form_conserves_exactly():
     # given a disordered periodic box
     geom = size_box(3, 0.8, 0.1, 2.0)
     pset = build_periodic_set(geom, sigma_over_dx=0.2, seed=3)
-    values = np.sin(geom.wave_vector @ pset.positions[: pset.n_targets].T)[pset.source] + 2.0
+    values = pset.fill(np.sin(pset.positions[: pset.n_owned] @ geom.wave_vector) + 2.0)
     vol = np.full(pset.positions.shape[0], geom.dx**3)
     est = evaluate(pset.positions, pset.n_targets, vol, values, [get_kernel("cubic")], geom.h,
                    gradients=("symmetric", "difference"))  # fmt: skip

@@ -135,8 +135,9 @@ def test_summation_volume_on_a_lattice_matches_the_lattice_density(dim, name, dx
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ALL_KERNELS)
+@pytest.mark.parametrize("name", [n for n in ALL_KERNELS if n != "gaussian"])
 @pytest.mark.parametrize(("dx_over_h", "h_over_lambda"), [(0.5, 0.05), (0.35, 0.1)])
 def test_3d_lattice_matches_theory_on_fine_lattices(name, dx_over_h, h_over_lambda):
-    # the acceptance sweep extended to every kernel and to finer, larger boxes
+    # the acceptance sweep extended to every compact kernel and to finer, larger
+    # boxes (the κ = 5.3 Gaussian would need ~1e4 neighbours per particle here)
     _check_against_theory(kernel_by_name(name), 3, dx_over_h, h_over_lambda)

@@ -1,0 +1,163 @@
+"""The real program under mpiexec at 1, 2, 3 and 4 ranks (MPICH wheel, oversubscribed).
+
+Results are matched by global particle id against the single-rank run.
+"""
+
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sphstudy.lattice import size_box
+from sphstudy.operators import GRADIENT_ESTIMATORS
+
+pytestmark = pytest.mark.mpi
+
+BIN = Path(sys.executable).parent
+MPIEXEC = BIN / "mpiexec"
+KERNELS = "cubic,wendland_c4"
+# Δx/h = 0.7 puts the halo edge (κh = 2.86Δx) between lattice planes, so that
+# the analytic ghost count does not hinge on round-off at the edge.
+BOX = ["--dim", "3", "--dx-over-h", "0.7", "--h-over-lambda", "0.1"]
+
+
+def _run(n_ranks, args, tmp_path, timeout=240, check=True):
+    dump = tmp_path / f"dump_{n_ranks}_{abs(hash(tuple(args)))}.npz"
+    cmd = [str(MPIEXEC), "-n", str(n_ranks), sys.executable, "-m", "sphstudy.cli", "case",
+           *args, "--dump", str(dump), "--format", "json"]  # fmt: skip
+    env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+    if check:
+        assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc, dump
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """One run per (σ/Δx, ranks); each dumps every particle's gradients by gid."""
+    tmp = tmp_path_factory.mktemp("mpi")
+    out = {}
+    for sigma in ("0", "0.3"):
+        for n_ranks in (1, 2, 3, 4):
+            args = ["--kernels", KERNELS, *BOX, "--sigma-over-dx", sigma,
+                    "--ranks-per-case", str(n_ranks)]  # fmt: skip
+            proc, dump = _run(n_ranks, args, tmp)
+            out[sigma, n_ranks] = (np.load(dump), proc.stdout)
+    return out
+
+
+def _by_gid(data, key):
+    order = np.argsort(data["case0/gids"])
+    return data[f"case0/{key}"][order]
+
+
+@pytest.mark.parametrize("sigma", ["0", "0.3"])
+@pytest.mark.parametrize("n_ranks", [2, 3, 4])
+def test_every_particle_matches_the_single_rank_run(runs, sigma, n_ranks):
+    # given the same box on 1 rank and on n ranks
+    one, _ = runs[sigma, 1]
+    many, _ = runs[sigma, n_ranks]
+    # then each particle, matched by global id, has the same gradient to round-off
+    for kernel in KERNELS.split(","):
+        for name in GRADIENT_ESTIMATORS:
+            key = f"gradient/{kernel}/{name}"
+            want, got = _by_gid(one, key), _by_gid(many, key)
+            assert np.max(np.abs(got - want)) <= 1e-13 * np.max(np.abs(want)), key
+
+
+@pytest.mark.parametrize("sigma", ["0", "0.3"])
+@pytest.mark.parametrize("n_ranks", [2, 3, 4])
+def test_l2_norms_match_the_single_rank_run(runs, sigma, n_ranks):
+    import json
+
+    one = json.loads(runs[sigma, 1][1])[0]["kernels"]
+    many = json.loads(runs[sigma, n_ranks][1])[0]["kernels"]
+    for kernel in one:
+        for name, norms in one[kernel]["gradient"].items():
+            assert many[kernel]["gradient"][name]["l2"] == pytest.approx(norms["l2"], rel=1e-12)
+
+
+@pytest.mark.parametrize("n_ranks", [3, 4])
+def test_migration_conserves_particles_at_large_disorder(n_ranks, tmp_path):
+    # given σ/Δx = 1: many particles move into other ranks' slabs, some across the wrap
+    args = ["--kernels", "cubic", *BOX, "--sigma-over-dx", "1.0", "--estimators", "standard",
+            "--ranks-per-case", str(n_ranks)]  # fmt: skip
+    _, dump = _run(n_ranks, args, tmp_path)
+    data = np.load(dump)
+    n_total = size_box(3, 0.7, 0.1, 2.0).n_particles
+    # then every global id is owned exactly once
+    np.testing.assert_array_equal(np.sort(data["case0/gids"]), np.arange(n_total))
+    assert data["case0/owned"].sum() == n_total
+
+
+def _planes(lo, hi, dx):
+    """Lattice planes (j + ½)Δx, j ∈ ℤ (periodic images included), in [lo, hi)."""
+    return math.ceil(hi / dx - 0.5) - math.ceil(lo / dx - 0.5)
+
+
+@pytest.mark.parametrize("n_ranks", [1, 2, 3, 4])
+def test_ghost_counts_on_a_perfect_lattice_are_the_analytic_ones(runs, n_ranks):
+    data, _ = runs["0", n_ranks]
+    geom = size_box(3, 0.7, 0.1, 2.0)
+    width = geom.support_radius
+    dims = {1: (1, 1, 1), 2: (2, 1, 1), 3: (3, 1, 1), 4: (2, 2, 1)}[n_ranks]
+    for coords, ghosts in zip(data["case0/coords"], data["case0/ghosts"], strict=True):
+        own, ext = 1, 1
+        for axis in range(3):
+            slab = geom.box_length / dims[axis]
+            lo, hi = coords[axis] * slab, (coords[axis] + 1) * slab
+            own *= _planes(lo, hi, geom.dx)
+            ext *= _planes(lo - width, hi + width, geom.dx)
+        assert ghosts == ext - own
+
+
+def test_rank_groups_run_cases_side_by_side(tmp_path):
+    # given two cases on 4 ranks in groups of 2
+    args = ["--kernels", "cubic", "--dim", "3", "--dx-over-h", "0.8,1.0", "--h-over-lambda",
+            "0.1", "--estimators", "standard,corrected", "--ranks-per-case", "2"]  # fmt: skip
+    proc, _ = _run(4, args, tmp_path)
+    import json
+
+    results = json.loads(proc.stdout)
+    serial, _ = _run(1, args[:-1] + ["1"], tmp_path)
+    serial_results = json.loads(serial.stdout)
+    # then each case ran on its own group of 2 and gives the single-rank norms
+    assert [r["ranks"] for r in results] == [2, 2]
+    for r, s in zip(results, serial_results, strict=True):
+        assert r["case"]["dx_over_h"] == s["case"]["dx_over_h"]
+        for name, norms in s["kernels"]["cubic"]["gradient"].items():
+            assert r["kernels"]["cubic"]["gradient"][name]["l2"] == pytest.approx(
+                norms["l2"], rel=1e-12
+            )
+
+
+def test_impossible_rank_grid_is_refused_before_any_work(tmp_path):
+    # given a 1D box of 2 lattice planes and 4 ranks
+    args = ["--kernels", "cubic", "--dim", "1", "--dx-over-h", "4", "--h-over-lambda", "0.2",
+            "--ranks-per-case", "4"]  # fmt: skip
+    proc, dump = _run(4, args, tmp_path, check=False)
+    assert proc.returncode == 2
+    assert "more ranks along an axis than the box has lattice planes" in proc.stderr
+    assert "use at most 2 ranks per axis" in proc.stderr
+    assert proc.stderr.count("sphstudy: error:") == 1  # said once, not by every rank
+    assert not dump.exists()
+
+
+def test_support_wider_than_a_slab_reaches_further_ranks(tmp_path):
+    # given 4 slabs of width L/4 = 0.25 and a support κh ≈ 0.4 that spans two of them
+    args = ["--kernels", "cubic", "--dim", "3", "--dx-over-h", "0.7", "--h-over-lambda", "0.2",
+            "--sigma-over-dx", "0.3", "--estimators", "standard,corrected,rk1"]  # fmt: skip
+    geom = size_box(3, 0.7, 0.2, 2.0)
+    assert geom.support_radius > geom.box_length / 4
+    _, one = _run(1, [*args, "--ranks-per-case", "1"], tmp_path)
+    _, four = _run(4, [*args, "--ranks-per-case", "4", "--rank-grid", "4,1,1"], tmp_path)
+    one, four = np.load(one), np.load(four)
+    # then the ghosts still hold every neighbour: results match the single rank
+    for name in ("standard", "corrected", "rk1"):
+        key = f"gradient/cubic/{name}"
+        want, got = _by_gid(one, key), _by_gid(four, key)
+        assert np.max(np.abs(got - want)) <= 1e-13 * np.max(np.abs(want)), name
