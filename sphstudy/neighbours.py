@@ -53,7 +53,7 @@ def _bucket(positions, origin, cell_size, shape):
     for i in range(n):
         c = np.zeros(3, dtype=np.int64)
         for a in range(dim):
-            v = int((positions[i, a] - origin[a]) / cell_size)
+            v = int((float(positions[i, a]) - origin[a]) / cell_size)
             c[a] = min(max(v, 0), shape[a] - 1)
         cell[i] = c[0] + shape[0] * (c[1] + shape[1] * c[2])
     counts = np.zeros(n_cells + 1, dtype=np.int64)
@@ -102,34 +102,54 @@ def build_cell_list(positions: np.ndarray, radius: float, max_cells: int = 1 << 
     return CellList(origin, cell_size, shape, start, order, float(radius))
 
 
+@nb.njit(cache=True, inline="always")
+def candidate_ranges(pos, ia, origin, cell_size, shape, start, ranges):
+    """Fill ``ranges`` (9, 2) with the [lo, hi) runs of cell-sorted particles around ``pos[ia]``.
+
+    The 3^d cells around the target's cell are, per (y, z) row, one contiguous
+    run of the sorted arrays (x is the fastest cell index), so at most 9 runs.
+    Returns how many runs were written.
+    """
+    # float64 arithmetic whatever the dtype of pos, exactly as in _bucket
+    dim = pos.shape[1]
+    c1 = 0
+    c2 = 0
+    c0 = min(max(int((float(pos[ia, 0]) - origin[0]) / cell_size), 0), shape[0] - 1)
+    if dim > 1:
+        c1 = min(max(int((float(pos[ia, 1]) - origin[1]) / cell_size), 0), shape[1] - 1)
+    if dim > 2:
+        c2 = min(max(int((float(pos[ia, 2]) - origin[2]) / cell_size), 0), shape[2] - 1)
+    n = 0
+    for cz in range(max(c2 - 1, 0), min(c2 + 2, shape[2])):
+        for cy in range(max(c1 - 1, 0), min(c1 + 2, shape[1])):
+            row = shape[0] * (cy + shape[1] * cz)
+            ranges[n, 0] = start[row + max(c0 - 1, 0)]
+            ranges[n, 1] = start[row + min(c0 + 2, shape[0])]
+            n += 1
+    return n
+
+
 @nb.njit(cache=True)
 def _count_and_fill(sorted_pos, targets_sorted, origin, cell_size, shape, start, radius, fill, out):
     """Count (fill=False) or write (fill=True) neighbours within radius, i.e. r < radius."""
     dim = sorted_pos.shape[1]
     r2max = radius * radius
     total = 0
-    cell = np.zeros(3, dtype=np.int64)
+    ranges = np.zeros((9, 2), dtype=np.int64)
     for t in range(targets_sorted.shape[0]):
         ia = targets_sorted[t]
-        for a in range(3):
-            cell[a] = 0
-        for a in range(dim):
-            cell[a] = min(max(int((sorted_pos[ia, a] - origin[a]) / cell_size), 0), shape[a] - 1)
         count = 0
-        for cz in range(max(cell[2] - 1, 0), min(cell[2] + 2, shape[2])):
-            for cy in range(max(cell[1] - 1, 0), min(cell[1] + 2, shape[1])):
-                row = shape[0] * (cy + shape[1] * cz)
-                lo = start[row + max(cell[0] - 1, 0)]
-                hi = start[row + min(cell[0] + 2, shape[0])]
-                for jb in range(lo, hi):
-                    r2 = 0.0
-                    for a in range(dim):
-                        d = sorted_pos[ia, a] - sorted_pos[jb, a]
-                        r2 += d * d
-                    if r2 < r2max:
-                        if fill:
-                            out[total + count] = jb
-                        count += 1
+        n_runs = candidate_ranges(sorted_pos, ia, origin, cell_size, shape, start, ranges)
+        for run in range(n_runs):
+            for jb in range(ranges[run, 0], ranges[run, 1]):
+                r2 = 0.0
+                for a in range(dim):
+                    d = sorted_pos[ia, a] - sorted_pos[jb, a]
+                    r2 += d * d
+                if r2 < r2max:
+                    if fill:
+                        out[total + count] = jb
+                    count += 1
         total += count
     return total
 

@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
-from .neighbours import CellList, build_cell_list
+from .neighbours import CellList, build_cell_list, candidate_ranges
 
 __all__ = [
     "GRADIENT_ESTIMATORS",
@@ -190,7 +190,7 @@ def _fused_pass(
     gw = np.zeros(3, dtype=pos.dtype)
     mu = np.zeros(6, dtype=pos.dtype)
     kvec = np.zeros(6, dtype=pos.dtype)
-    cell = np.zeros(3, dtype=np.int64)
+    ranges = np.zeros((9, 2), dtype=np.int64)
     wa = np.zeros((9, 9), dtype=pos.dtype)
     wb = np.zeros((9, 9), dtype=pos.dtype)
     diff = np.zeros(3, dtype=pos.dtype)
@@ -202,75 +202,68 @@ def _fused_pass(
         ia = targets[t]
         acc[:, :] = 0.0
         a_val = field[ia]
-        for a in range(3):
-            cell[a] = 0
-        for a in range(dim):
-            cell[a] = min(max(int((pos[ia, a] - origin[a]) / cell_size), 0), shape[a] - 1)
         count = 0
-        for cz in range(max(cell[2] - 1, 0), min(cell[2] + 2, shape[2])):
-            for cy in range(max(cell[1] - 1, 0), min(cell[1] + 2, shape[1])):
-                row = shape[0] * (cy + shape[1] * cz)
-                lo = start[row + max(cell[0] - 1, 0)]
-                hi = start[row + min(cell[0] + 2, shape[0])]
-                for jb in range(lo, hi):
-                    r2 = 0.0
-                    for a in range(dim):
-                        x[a] = pos[ia, a] - pos[jb, a]
-                        r2 += x[a] * x[a]
-                    if r2 >= r2max:
+        n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, ranges)
+        for run in range(n_runs):
+            for jb in range(ranges[run, 0], ranges[run, 1]):
+                r2 = 0.0
+                for a in range(dim):
+                    x[a] = pos[ia, a] - pos[jb, a]
+                    r2 += x[a] * x[a]
+                if r2 >= r2max:
+                    continue
+                count += 1
+                r = math.sqrt(r2)
+                q = r * inv_h
+                inv_r = 1.0 / r if r > 0.0 else 0.0
+                b_val = field[jb]
+                for k in range(nk):
+                    if q >= kappas[k]:
                         continue
-                    count += 1
-                    r = math.sqrt(r2)
-                    q = r * inv_h
-                    inv_r = 1.0 / r if r > 0.0 else 0.0
-                    b_val = field[jb]
-                    for k in range(nk):
-                        if q >= kappas[k]:
-                            continue
-                        f, df = _kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef)
-                        v = vol[k, jb]
-                        w = wscale[k] * f
-                        dwdr = gscale[k] * df
-                        for a in range(dim):
-                            gw[a] = dwdr * x[a] * inv_r
-                        for a in range(dim):
-                            acc[k, oG + a] += v * b_val * gw[a]
-                            acc[k, oG1 + a] += v * gw[a]
-                        if need_shep:
-                            acc[k, oS0] += v * w
-                            acc[k, oF0] += v * b_val * w
-                        if need_mat:
-                            for i in range(dim):
-                                for j in range(dim):
-                                    acc[k, oM + i * dim + j] -= v * gw[i] * x[j]
-                        if need_rk:
-                            for i in range(dim):
-                                acc[k, om1 + i] += v * x[i] * w
-                                acc[k, oF1 + i] += v * b_val * x[i] * w
-                                for j in range(dim):
-                                    acc[k, om2 + i * dim + j] += v * x[i] * x[j] * w
-                                    acc[k, oH + i * dim + j] += v * b_val * x[i] * gw[j]
-                                    vxx = v * x[i] * x[j]
-                                    for g in range(dim):
-                                        acc[k, oT + (i * dim + j) * dim + g] += vxx * gw[g]
-                        if r > 0.0 and (need_lb or need_lc):
-                            psi = 2.0 * dwdr * inv_r
-                            if need_lb:
-                                acc[k, oB] += v * (a_val - b_val) * psi
-                            if need_lc:
-                                for m in range(ns):
-                                    kvec[m] = psi * x[pk[m]] * x[pl[m]] * inv_r * inv_r
-                                    if pk[m] == pl[m]:
-                                        mu[m] = 0.5 * x[pk[m]] * x[pl[m]]
-                                    else:
-                                        mu[m] = x[pk[m]] * x[pl[m]]
-                                for m in range(ns):
-                                    acc[k, oEK + m] += v * (b_val - a_val) * kvec[m]
-                                    for i in range(dim):
-                                        acc[k, oPK + m * dim + i] -= v * x[i] * kvec[m]
-                                        acc[k, oQ + m * dim + i] += v * mu[m] * gw[i]
-                                    for n2 in range(ns):
-                                        acc[k, oRK + m * ns + n2] += v * kvec[m] * mu[n2]
+                    f, df = _kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef)
+                    v = vol[k, jb]
+                    w = wscale[k] * f
+                    dwdr = gscale[k] * df
+                    for a in range(dim):
+                        gw[a] = dwdr * x[a] * inv_r
+                    for a in range(dim):
+                        acc[k, oG + a] += v * b_val * gw[a]
+                        acc[k, oG1 + a] += v * gw[a]
+                    if need_shep:
+                        acc[k, oS0] += v * w
+                        acc[k, oF0] += v * b_val * w
+                    if need_mat:
+                        for i in range(dim):
+                            for j in range(dim):
+                                acc[k, oM + i * dim + j] -= v * gw[i] * x[j]
+                    if need_rk:
+                        for i in range(dim):
+                            acc[k, om1 + i] += v * x[i] * w
+                            acc[k, oF1 + i] += v * b_val * x[i] * w
+                            for j in range(dim):
+                                acc[k, om2 + i * dim + j] += v * x[i] * x[j] * w
+                                acc[k, oH + i * dim + j] += v * b_val * x[i] * gw[j]
+                                vxx = v * x[i] * x[j]
+                                for g in range(dim):
+                                    acc[k, oT + (i * dim + j) * dim + g] += vxx * gw[g]
+                    if r > 0.0 and (need_lb or need_lc):
+                        psi = 2.0 * dwdr * inv_r
+                        if need_lb:
+                            acc[k, oB] += v * (a_val - b_val) * psi
+                        if need_lc:
+                            for m in range(ns):
+                                kvec[m] = psi * x[pk[m]] * x[pl[m]] * inv_r * inv_r
+                                if pk[m] == pl[m]:
+                                    mu[m] = 0.5 * x[pk[m]] * x[pl[m]]
+                                else:
+                                    mu[m] = x[pk[m]] * x[pl[m]]
+                            for m in range(ns):
+                                acc[k, oEK + m] += v * (b_val - a_val) * kvec[m]
+                                for i in range(dim):
+                                    acc[k, oPK + m * dim + i] -= v * x[i] * kvec[m]
+                                    acc[k, oQ + m * dim + i] += v * mu[m] * gw[i]
+                                for n2 in range(ns):
+                                    acc[k, oRK + m * ns + n2] += v * kvec[m] * mu[n2]
         out_count[t] = count
         # ---------------------------------------------------------- finish per kernel
         for k in range(nk):
@@ -517,6 +510,10 @@ def evaluate(
     if volumes.ndim == 1:
         volumes = np.broadcast_to(volumes, (len(kernels), n))
     radius = max(k.kappa for k in kernels) * h
+    if dtype != positions.dtype:
+        # bucket the rounded positions the pass will see, so cell indices agree
+        positions = positions.astype(dtype)
+        cells = None
     if cells is None or cells.radius < radius:
         cells = build_cell_list(positions, radius)
     order = cells.order
@@ -550,7 +547,7 @@ def evaluate(
     out_count = np.zeros(n_targets, dtype=np.int64)
     _fused_pass(
         pos_s, vol_s, field_s, target_sorted,
-        cells.origin.astype(dtype), dtype.type(cells.cell_size), cells.shape, cells.start,
+        cells.origin, float(cells.cell_size), cells.shape, cells.start,
         dtype.type(h), *_stack_tables(kernels, dim, dtype),
         want_grad, want_lap, flags,
         out_grad, out_lap, out_flag, out_density, out_count,
