@@ -32,3 +32,42 @@ def test_owner_and_rank_arithmetic_is_row_major():
     coords = owner_coords(np.array([[0.1, 0.1], [0.9, 0.5], [0.999999, 0.999999]]), 1.0, dims)
     assert coords.tolist() == [[0, 0], [1, 1], [1, 2]]
     assert coords_to_rank(coords, dims).tolist() == [0, 4, 5]
+
+
+def test_numerical_modules_do_not_import_mpi():
+    # only domain (and the runner above it) may talk MPI
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "sphstudy"
+    for name in ("operators", "neighbours", "kernels", "lattice", "theory", "metrics", "fields"):
+        tree = ast.parse((root / f"{name}.py").read_text())
+        imported = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        imported |= {n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+        assert not any(m.startswith("mpi4py") for m in imported), name
+
+
+def test_reductions_are_safe_on_an_empty_rank():
+    from mpi4py import MPI
+
+    from sphstudy import metrics
+    from sphstudy.domain import Domain
+
+    # given a rank holding no particles at all
+    empty = metrics.partial_sums(np.empty((0, 3)), np.empty((0, 3)), np.empty(0), 0.9)
+    assert empty["volume"] == 0.0 and empty["max_error"] == 0.0
+    # when its sums are reduced, they contribute zeros and no NaN
+    domain = Domain(MPI.COMM_SELF, 3, 4, 1.0)
+    total = domain.reduce_sums(empty, metrics.SUM_KEYS, metrics.MAX_KEYS)
+    assert all(total[k] == 0.0 for k in metrics.SUM_KEYS + metrics.MAX_KEYS)
+
+
+def test_auto_ranks_per_case_gives_enough_and_no_more():
+    from sphstudy.runner import PARTICLES_PER_RANK, auto_ranks_per_case, expand
+
+    small = expand(3, [0.7], [0.1], [0.0], [0], kernels=("cubic",), gradients=("standard",))
+    assert auto_ranks_per_case(small, 4) == 1  # 14³ particles: one rank
+    large = expand(3, [0.5], [0.02], [0.0], [0], kernels=("cubic",), gradients=("standard",))
+    n = large[0].geometry().n_particles
+    assert auto_ranks_per_case(large, 64) == -(-n // PARTICLES_PER_RANK)
+    assert auto_ranks_per_case(large, 4) == 4  # never more than there are

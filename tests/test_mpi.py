@@ -161,3 +161,16 @@ def test_support_wider_than_a_slab_reaches_further_ranks(tmp_path):
         key = f"gradient/cubic/{name}"
         want, got = _by_gid(one, key), _by_gid(four, key)
         assert np.max(np.abs(got - want)) <= 1e-13 * np.max(np.abs(want)), name
+
+
+def test_summation_volumes_reach_the_ghosts_by_the_field_exchange(tmp_path):
+    # given summation volumes, computed on owned particles and sent to ghosts
+    args = ["--kernels", "cubic", *BOX, "--sigma-over-dx", "0.3", "--volume", "summation",
+            "--estimators", "standard,corrected"]  # fmt: skip
+    _, one = _run(1, [*args, "--ranks-per-case", "1"], tmp_path)
+    _, four = _run(4, [*args, "--ranks-per-case", "4"], tmp_path)
+    one, four = np.load(one), np.load(four)
+    for name in ("standard", "corrected"):
+        key = f"gradient/cubic/{name}"
+        want, got = _by_gid(one, key), _by_gid(four, key)
+        assert np.max(np.abs(got - want)) <= 1e-13 * np.max(np.abs(want)), name
