@@ -204,31 +204,62 @@ def _fused_pass(
         a_val = field[ia]
         count = 0
         n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, ranges)
-        for run in range(n_runs):
-            for jb in range(ranges[run, 0], ranges[run, 1]):
-                r2 = 0.0
-                for a in range(dim):
-                    x[a] = pos[ia, a] - pos[jb, a]
-                    r2 += x[a] * x[a]
-                if r2 >= r2max:
-                    continue
-                count += 1
-                r = math.sqrt(r2)
-                q = r * inv_h
-                inv_r = 1.0 / r if r > 0.0 else 0.0
-                b_val = field[jb]
-                for k in range(nk):
-                    if q >= kappas[k]:
+        xa0 = pos[ia, 0]
+        xa1 = pos[ia, 1] if dim > 1 else pos[ia, 0]
+        xa2 = pos[ia, 2] if dim > 2 else pos[ia, 0]
+        # one walk per kernel: the always-needed sums live in registers
+        for k in range(nk):
+            kappa_k = kappas[k]
+            zero = acc[k, oG]  # 0 in the working dtype
+            g0 = zero
+            g1 = zero
+            g2 = zero
+            s0 = zero
+            s1 = zero
+            s2 = zero
+            for run in range(n_runs):
+                for jb in range(ranges[run, 0], ranges[run, 1]):
+                    # scalars first: most candidates are rejected by the distance test
+                    x0 = xa0 - pos[jb, 0]
+                    r2 = x0 * x0
+                    x1 = zero
+                    x2 = zero
+                    if dim > 1:
+                        x1 = xa1 - pos[jb, 1]
+                        r2 += x1 * x1
+                    if dim > 2:
+                        x2 = xa2 - pos[jb, 2]
+                        r2 += x2 * x2
+                    if r2 >= r2max:
                         continue
+                    x[0] = x0
+                    x[1] = x1
+                    x[2] = x2
+                    if k == 0:
+                        count += 1
+                    r = math.sqrt(r2)
+                    q = r * inv_h
+                    if q >= kappa_k:
+                        continue
+                    inv_r = 1.0 / r if r > 0.0 else 0.0
+                    b_val = field[jb]
                     f, df = _kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef)
                     v = vol[k, jb]
                     w = wscale[k] * f
                     dwdr = gscale[k] * df
-                    for a in range(dim):
-                        gw[a] = dwdr * x[a] * inv_r
-                    for a in range(dim):
-                        acc[k, oG + a] += v * b_val * gw[a]
-                        acc[k, oG1 + a] += v * gw[a]
+                    scale = dwdr * inv_r
+                    gw[0] = scale * x0
+                    gw[1] = scale * x1
+                    gw[2] = scale * x2
+                    vb = v * b_val
+                    g0 += vb * gw[0]
+                    s0 += v * gw[0]
+                    if dim > 1:
+                        g1 += vb * gw[1]
+                        s1 += v * gw[1]
+                    if dim > 2:
+                        g2 += vb * gw[2]
+                        s2 += v * gw[2]
                     if need_shep:
                         acc[k, oS0] += v * w
                         acc[k, oF0] += v * b_val * w
@@ -264,6 +295,14 @@ def _fused_pass(
                                     acc[k, oQ + m * dim + i] += v * mu[m] * gw[i]
                                 for n2 in range(ns):
                                     acc[k, oRK + m * ns + n2] += v * kvec[m] * mu[n2]
+            acc[k, oG] = g0
+            acc[k, oG1] = s0
+            if dim > 1:
+                acc[k, oG + 1] = g1
+                acc[k, oG1 + 1] = s1
+            if dim > 2:
+                acc[k, oG + 2] = g2
+                acc[k, oG1 + 2] = s2
         out_count[t] = count
         # ---------------------------------------------------------- finish per kernel
         for k in range(nk):
