@@ -1,0 +1,339 @@
+"""Campaign specs: TOML in, validated cases out (no MPI, no numerics).
+
+A spec has a ``[campaign]`` table of settings shared by every case and a
+``[grid]`` of list-valued axes whose Cartesian product is the campaign.  Axes
+that must move together are written as ``[[zip]]`` blocks, an axis that is a
+function of another as a declarative ``[[couple]]`` rule (a power law with a
+named exponent — nothing in a spec is ever evaluated as code), and
+combinations that make no sense are dropped by ``[[exclude]]`` blocks.  See
+``campaigns/demo.toml`` for every key with its meaning.
+
+Every user mistake raises :class:`SpecError` with one line that names the key,
+the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from .kernels import available_kernels, get_kernel
+from .operators import GRADIENT_ESTIMATORS, LAPLACIAN_ESTIMATORS
+
+__all__ = ["SpecError", "Campaign", "Case", "load_spec", "parse_spec"]
+
+
+class SpecError(ValueError):
+    """A campaign spec that cannot run; the message names the key and the allowed values."""
+
+
+# key: (type, default, check, description) ------------------------------------------------
+def _in(allowed):
+    return lambda v: v in allowed, f"one of {list(allowed)}"
+
+
+def _range(lo, hi, lo_open=False):
+    def check(v):
+        return (lo < v if lo_open else lo <= v) and v <= hi
+
+    return check, f"a number in {'(' if lo_open else '['}{lo}, {hi}]"
+
+
+CAMPAIGN_KEYS = {
+    "name": (str, None, (lambda v: bool(v) and "/" not in v and ".." not in v,
+                         "a non-empty name without '/' or '..'"), "campaign name"),
+    "description": (str, "", (lambda v: True, "text"), "free text"),
+    "dim": (int, 3, _in((1, 2, 3)), "dimension"),
+    "test_function": (str, "sine", _in(("sine", "sine_product")), "analytic test function"),
+    "direction": (list, None, (lambda v: all(isinstance(c, int) for c in v) and any(v),
+                               "a list of integers, not all zero"), "wave direction"),
+    "amplitude": (float, 1.0, _range(0, 1e6, lo_open=True), "A0"),
+    "operators": (list, ["gradient"], (lambda v: set(v) <= {"gradient", "laplacian"} and bool(v),
+                                       "a non-empty subset of ['gradient', 'laplacian']"), ""),
+    "laplacians": (list, ["brookshaw", "corrected"], (lambda v: set(v) <= set(LAPLACIAN_ESTIMATORS),
+                   f"a subset of {list(LAPLACIAN_ESTIMATORS)}"), "Laplacian forms"),
+    "precision": (str, "float64", _in(("float64", "float32")), "floating-point precision"),
+    "gaussian_kappa": (float, 3.0, _range(1, 10), "Gaussian truncation radius / h"),
+    "max_particles": (int, 40_000_000, _range(1, 10**10), "memory budget in particles"),
+}  # fmt: skip
+
+AXES = {
+    "kernel": (str, "cubic", (lambda v: _kernel_ok(v), f"one of {available_kernels()}")),
+    "dx_over_h": (float, None, _range(0, 4, lo_open=True)),
+    "h_over_lambda": (float, None, _range(0, 1, lo_open=True)),
+    "sigma_over_dx": (float, None, _range(0, 2)),
+    "estimator": (str, "standard", _in(GRADIENT_ESTIMATORS)),
+    "volume": (str, "nominal", _in(("nominal", "summation"))),
+    "seed": (int, 0, _range(0, 2**63 - 1)),
+}
+REQUIRED_AXES = ("kernel", "dx_over_h", "h_over_lambda", "sigma_over_dx")
+COUPLE_RULES = ("power",)
+
+
+def _kernel_ok(name) -> bool:
+    try:
+        get_kernel(name)
+    except ValueError:
+        return False
+    return True
+
+
+def _typed(value, kind, where):
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if kind is list and isinstance(value, list):
+        return value
+    if not isinstance(value, kind) or isinstance(value, bool):
+        raise SpecError(f"{where}: expected {kind.__name__}, got {value!r}")
+    return value
+
+
+def _check_value(value, kind, check, where):
+    value = _typed(value, kind, where)
+    ok, allowed = check
+    if not ok(value):
+        raise SpecError(f"{where} = {value!r} is not allowed; expected {allowed}")
+    return value
+
+
+@dataclass(frozen=True)
+class Case:
+    """One case: every parameter that makes it, with a stable id and a readable name."""
+
+    params: dict
+
+    @property
+    def case_id(self) -> str:
+        canonical = json.dumps(self.params, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(canonical.encode()).hexdigest()[:16]
+
+    @property
+    def name(self) -> str:
+        p = self.params
+        return (
+            f"{p['kernel']}_dxh{p['dx_over_h']:g}_hl{p['h_over_lambda']:g}"
+            f"_sig{p['sigma_over_dx']:g}_{p['estimator']}_{p['volume']}_seed{p['seed']}"
+        )
+
+    @property
+    def geometry_key(self) -> tuple:
+        """Cases with the same key share one particle set and one neighbour search."""
+        p = self.params
+        return (p["dim"], p["dx_over_h"], p["h_over_lambda"], p["sigma_over_dx"], p["seed"],
+                p["volume"], tuple(p["direction"]))  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Campaign:
+    name: str
+    settings: dict
+    cases: tuple
+    source: str
+
+    @property
+    def spec_hash(self) -> str:
+        return hashlib.sha256(self.source.encode()).hexdigest()
+
+
+def load_spec(path) -> Campaign:
+    """Read and validate a TOML campaign file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise SpecError(f"cannot read campaign spec {path}: {exc.strerror}") from None
+    return parse_spec(text, str(path))
+
+
+def parse_spec(text: str, origin: str = "<spec>") -> Campaign:
+    """Validate a spec given as TOML text and expand it into cases."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{origin}: not valid TOML: {exc}") from None
+    allowed_top = {"campaign", "grid", "zip", "couple", "exclude"}
+    for key in data:
+        if key not in allowed_top:
+            raise SpecError(f"unknown table [{key}]; allowed: {sorted(allowed_top)}")
+    if "campaign" not in data:
+        raise SpecError("missing table [campaign] (it needs at least 'name')")
+    settings = _parse_campaign(data["campaign"])
+    grid = _parse_grid(data.get("grid", {}))
+    zips = [_parse_zip(z, i, grid) for i, z in enumerate(_blocks(data, "zip"))]
+    couples = [_parse_couple(c, i, grid, zips) for i, c in enumerate(_blocks(data, "couple"))]
+    excludes = [_parse_exclude(e, i) for i, e in enumerate(_blocks(data, "exclude"))]
+    cases = _expand(settings, grid, zips, couples, excludes)
+    _check_buildable(cases, settings)
+    return Campaign(settings["name"], settings, tuple(cases), text)
+
+
+def _check_buildable(cases, settings) -> None:
+    """Refuse, before anything runs, a case whose box cannot be built within the budget."""
+    from .lattice import size_box
+
+    checked = {}
+    for case in cases:
+        p = case.params
+        kappa = get_kernel(p["kernel"], kappa=p.get("gaussian_kappa")).kappa
+        key = (case.geometry_key, kappa)
+        if key in checked:
+            continue
+        try:
+            size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kappa, p["direction"],
+                     max_particles=settings["max_particles"])  # fmt: skip
+        except ValueError as exc:
+            raise SpecError(f"case {case.name} cannot be built: {exc}") from None
+        checked[key] = True
+
+
+def _blocks(data, key):
+    blocks = data.get(key, [])
+    if not isinstance(blocks, list) or not all(isinstance(b, dict) for b in blocks):
+        raise SpecError(f"[[{key}]] must be an array of tables (write [[{key}]] blocks)")
+    return blocks
+
+
+def _parse_campaign(table) -> dict:
+    if not isinstance(table, dict):
+        raise SpecError("[campaign] must be a table")
+    for key in table:
+        if key not in CAMPAIGN_KEYS:
+            raise SpecError(f"unknown key campaign.{key}; allowed: {sorted(CAMPAIGN_KEYS)}")
+    if "name" not in table:
+        raise SpecError("campaign.name is required (a short name for the results)")
+    out = {}
+    for key, (kind, default, check, _) in CAMPAIGN_KEYS.items():
+        value = table.get(key, default)
+        out[key] = None if value is None else _check_value(value, kind, check, f"campaign.{key}")
+    dim = out["dim"]
+    out["direction"] = out["direction"] or [1] + [0] * (dim - 1)
+    if len(out["direction"]) != dim:
+        raise SpecError(f"campaign.direction = {out['direction']} must have dim = {dim} entries")
+    return out
+
+
+def _parse_axis_values(name, values, where):
+    kind, _, check = AXES[name]
+    if not isinstance(values, list) or not values:
+        raise SpecError(f"{where}: an axis is a non-empty list, got {values!r}")
+    checked = [_check_value(v, kind, check, f"{where}[{i}]") for i, v in enumerate(values)]
+    if len(set(checked)) != len(checked):
+        raise SpecError(f"{where} lists a value twice: {values!r}")
+    return checked
+
+
+def _parse_grid(table) -> dict:
+    if not isinstance(table, dict):
+        raise SpecError("[grid] must be a table of lists")
+    for key in table:
+        if key not in AXES:
+            raise SpecError(f"unknown axis grid.{key}; allowed: {sorted(AXES)}")
+    return {k: _parse_axis_values(k, v, f"grid.{k}") for k, v in table.items()}
+
+
+def _parse_zip(block, index, grid):
+    where = f"zip[{index}]"
+    if set(block) != {"axes", "values"}:
+        raise SpecError(f"{where} needs exactly the keys 'axes' and 'values', got {sorted(block)}")
+    axes = block["axes"]
+    if not isinstance(axes, list) or len(axes) < 2 or not all(a in AXES for a in axes):
+        raise SpecError(f"{where}.axes must list two or more axes from {sorted(AXES)}")
+    for axis in axes:
+        if axis in grid:
+            raise SpecError(f"{where}: axis {axis!r} is also in [grid]; give it in one place")
+    rows = block["values"]
+    if not isinstance(rows, list) or not rows:
+        raise SpecError(f"{where}.values must be a non-empty list of rows")
+    columns = []
+    for j, axis in enumerate(axes):
+        for i, row in enumerate(rows):
+            if not isinstance(row, list) or len(row) != len(axes):
+                raise SpecError(f"{where}.values[{i}] must have {len(axes)} entries ({axes})")
+        column = [row[j] for row in rows]
+        kind, _, check = AXES[axis]
+        columns.append([_check_value(v, kind, check, f"{where}.values[{i}] ({axis})")
+                        for i, v in enumerate(column)])  # fmt: skip
+    return axes, list(zip(*columns, strict=True))
+
+
+def _parse_couple(block, index, grid, zips):
+    where = f"couple[{index}]"
+    allowed = {"axis", "of", "rule", "coefficient", "exponent", "reference"}
+    for key in block:
+        if key not in allowed:
+            raise SpecError(f"unknown key {where}.{key}; allowed: {sorted(allowed)}")
+    for key in ("axis", "of", "rule", "exponent"):
+        if key not in block:
+            raise SpecError(f"{where}.{key} is required")
+    axis, of = block["axis"], block["of"]
+    numeric = ("dx_over_h", "h_over_lambda", "sigma_over_dx")
+    if axis not in numeric or of not in numeric or axis == of:
+        raise SpecError(f"{where}: axis and of must be two different axes of {list(numeric)}")
+    if axis in grid or any(axis in z[0] for z in zips):
+        raise SpecError(f"{where}: axis {axis!r} is set by the rule; remove it from [grid]/[[zip]]")
+    if block["rule"] not in COUPLE_RULES:
+        raise SpecError(f"{where}.rule = {block['rule']!r}; allowed: {list(COUPLE_RULES)}")
+    coefficient = _typed(block.get("coefficient", 1.0), float, f"{where}.coefficient")
+    exponent = _typed(block["exponent"], float, f"{where}.exponent")
+    reference = _typed(block.get("reference", 1.0), float, f"{where}.reference")
+    if reference <= 0:
+        raise SpecError(f"{where}.reference = {reference!r} must be positive")
+    return axis, of, coefficient, exponent, reference
+
+
+def _parse_exclude(block, index):
+    where = f"exclude[{index}]"
+    if not block:
+        raise SpecError(f"{where} is empty; give axis = value pairs to drop")
+    out = {}
+    for key, value in block.items():
+        if key not in AXES:
+            raise SpecError(f"unknown axis {where}.{key}; allowed: {sorted(AXES)}")
+        kind, _, check = AXES[key]
+        out[key] = _check_value(value, kind, check, f"{where}.{key}")
+    return out
+
+
+def _expand(settings, grid, zips, couples, excludes):
+    # every axis has one source: the grid, a zip, a couple rule, or its default
+    set_by = set(grid) | {a for axes, _ in zips for a in axes} | {c[0] for c in couples}
+    for axis in REQUIRED_AXES:
+        if axis not in set_by and AXES[axis][1] is None:
+            raise SpecError(f"axis {axis!r} is not given; put it in [grid] (a list of values)")
+    free = {k: v for k, v in grid.items()}
+    for axis, (_, default, _) in AXES.items():
+        if axis not in set_by:
+            free[axis] = [default]
+    names = list(free)
+    rows = [dict(zip(names, combo, strict=True)) for combo in itertools.product(*free.values())]
+    for axes, values in zips:
+        rows = [dict(r, **dict(zip(axes, v, strict=True))) for r in rows for v in values]
+    for axis, of, coefficient, exponent, reference in couples:
+        for r in rows:
+            r[axis] = coefficient * (r[of] / reference) ** exponent
+            kind, _, check = AXES[axis]
+            _check_value(r[axis], kind, check, f"couple rule value of {axis} at {of}={r[of]}")
+    cases, seen = [], {}
+    for r in rows:
+        if any(all(r[k] == v for k, v in ex.items()) for ex in excludes):
+            continue
+        params = dict(r)
+        params.update(dim=settings["dim"], test_function=settings["test_function"],
+                      direction=list(settings["direction"]), amplitude=settings["amplitude"],
+                      precision=settings["precision"])  # fmt: skip
+        if params["kernel"] == "gaussian":
+            params["gaussian_kappa"] = settings["gaussian_kappa"]
+        case = Case(params)
+        if params["kernel"] != "gaussian":
+            params.pop("gaussian_kappa", None)
+        if case.case_id in seen:
+            raise SpecError(f"duplicate case {case.name} (from the grid, zips or rules)")
+        seen[case.case_id] = case
+        cases.append(case)
+    if not cases:
+        raise SpecError("the campaign has no cases (the grid is empty or everything is excluded)")
+    return cases
