@@ -30,12 +30,9 @@ bench: install
 	$(BIN)/sphstudy bench --json bench.json
 	$(BIN)/sphstudy bench --scaling --n 96 --ranks 1,2 --json bench_scaling.json
 
-# A small study on 2 MPI ranks: cubic vs Wendland C4, standard vs corrected,
-# perfect and disordered lattices, two resolutions -> a Markdown table.
+# The default campaign on 2 MPI ranks: results/demo.h5 and a convergence table.
 demo: install
-	$(BIN)/mpiexec -n 2 $(BIN)/sphstudy case --kernels cubic,wendland_c4 \
-		--estimators standard,corrected --dx-over-h 0.7 --h-over-lambda 0.1,0.05 \
-		--sigma-over-dx 0,0.1 --ranks-per-case 1
+	$(BIN)/mpiexec -n 2 $(BIN)/sphstudy run campaigns/demo.toml -o results/demo.h5
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

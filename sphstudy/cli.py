@@ -131,6 +131,19 @@ def _case(args) -> int:
     return 0
 
 
+def _run(args) -> int:
+    from .domain import is_root, world
+    from .runner import format_records, run_campaign
+    from .spec import load_spec
+
+    campaign = load_spec(args.spec)  # every rank validates; errors before any work
+    records = run_campaign(campaign, args.output, world(), args.ranks_per_case, args.quiet)
+    if is_root() and records is not None:
+        print(format_records(records))
+        print(f"\nresults: {args.output} ({len(records)} cases)")
+    return 0
+
+
 def _positive_int(text):
     value = int(text)
     if value < 1:
@@ -169,6 +182,24 @@ def build_parser() -> argparse.ArgumentParser:
                     help="lattice sums in real space, Fourier space, or both (default auto)")
     th.add_argument("--format", default="text", choices=["text", "json"])
     th.set_defaults(func=_theory)
+
+    ru = sub.add_parser(
+        "run",
+        help="run a campaign spec (TOML) under MPI into an HDF5 file, resuming where it stopped",
+        description="Runs every case of SPEC not already in OUTPUT: cases sharing a particle "
+        "set are grouped and evaluated in one fused pass; groups run side by side on rank "
+        "groups. Finished cases are journaled (OUTPUT.journal) so a killed run resumes without "
+        "losing any; OUTPUT is rewritten atomically after each group. Prints a table of L2 "
+        "errors with observed orders along h/λ.",
+        epilog=DEFINITIONS,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ru.add_argument("spec", help="campaign TOML file (see campaigns/demo.toml)")
+    ru.add_argument("-o", "--output", required=True, help="HDF5 result file to write or resume")
+    ru.add_argument("--ranks-per-case", default="auto",
+                    help="ranks per box: 'auto' (enough for the largest box) or N")
+    ru.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    ru.set_defaults(func=_run)
 
     ca = sub.add_parser(
         "case",

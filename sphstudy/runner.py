@@ -11,16 +11,21 @@ import itertools
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from .case import build_periodic_set, evaluate_set
 from .domain import Domain, rank_grid, split_for_cases
-from .fields import PlaneWave
+from .fields import PlaneWave, SineProduct
 from .kernels import get_kernel
 from .lattice import size_box
+from .operators import GRADIENT_ESTIMATORS as GRADIENTS_ORDER
 
-__all__ = ["CaseParams", "expand", "run_cases", "auto_ranks_per_case", "PARTICLES_PER_RANK"]
+__all__ = [
+    "CaseParams", "expand", "run_cases", "auto_ranks_per_case", "PARTICLES_PER_RANK",
+    "run_campaign", "format_records",
+]  # fmt: skip
 
 # Below ~1e5 particles per rank the halo and the reductions outweigh the work.
 PARTICLES_PER_RANK = 100_000
@@ -129,3 +134,166 @@ def _run_one(case, comm, grid, dump):
             out["particles"] = {key: np.concatenate([p[key] for p in parts]) for key in local}
     out["timings"]["total"] = time.perf_counter() - t0
     return out
+
+
+# ------------------------------------------------------------------ campaigns
+def _group_cases(cases):
+    """Geometry groups: cases that share one particle set and one neighbour search."""
+    groups = {}
+    for case in cases:
+        p = case.params
+        kernel = get_kernel(p["kernel"], kappa=p.get("gaussian_kappa"))
+        geom = size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kernel.kappa,
+                        p["direction"])  # fmt: skip
+        key = (geom.dim, geom.n, geom.box_length, geom.dx_over_h, p["sigma_over_dx"],
+               p["seed"], p["volume"], tuple(p["direction"]), p["precision"])  # fmt: skip
+        groups.setdefault(key, []).append(case)
+    # largest boxes first, so the longest work starts earliest
+    return sorted(groups.values(), key=lambda cs: -_n_particles(cs[0]))
+
+
+def _n_particles(case):
+    p = case.params
+    kernel = get_kernel(p["kernel"], kappa=p.get("gaussian_kappa"))
+    return size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kernel.kappa,
+                    p["direction"]).n_particles  # fmt: skip
+
+
+def _group_kernels_and_box(cases):
+    """The distinct kernels of a geometry group and the box sized for the widest of them."""
+    p0 = cases[0].params
+    labels = {}
+    for c in cases:
+        k = get_kernel(c.params["kernel"], kappa=c.params.get("gaussian_kappa"))
+        labels[k.label] = k
+    kernels = list(labels.values())
+    kappa = max(k.kappa for k in kernels)
+    return kernels, size_box(p0["dim"], p0["dx_over_h"], p0["h_over_lambda"], kappa,
+                             p0["direction"])  # fmt: skip
+
+
+def _run_group(cases, settings, comm):
+    """All kernels and estimators of one geometry group in one fused pass; a record per case."""
+    p0 = cases[0].params
+    kernels, geom = _group_kernels_and_box(cases)
+    gradients = tuple(e for e in GRADIENTS_ORDER if any(c.params["estimator"] == e for c in cases))
+    laplacians = tuple(settings["laplacians"]) if "laplacian" in settings["operators"] else ()
+    dtype = np.dtype(p0["precision"])
+    domain = Domain.for_box(comm, geom)
+    pset = build_periodic_set(geom, p0["sigma_over_dx"], p0["seed"], dtype, domain)
+    field_cls = PlaneWave if p0["test_function"] == "sine" else SineProduct
+    wave = field_cls(geom.wave_vector, amplitude=p0["amplitude"])
+    result = evaluate_set(pset, kernels, wave, gradients, laplacians, p0["volume"], dtype)
+    records = []
+    for c in cases:
+        k = get_kernel(c.params["kernel"], kappa=c.params.get("gaussian_kappa"))
+        res = result["kernels"][k.label]
+        metrics = dict(res["gradient"][c.params["estimator"]])
+        for name, norms in res["laplacian"].items():
+            metrics[f"laplacian_{name}_l2"] = norms["l2"]
+        fallbacks = res["fallbacks"]
+        finite = all(np.isfinite(v) for key, v in metrics.items() if "smoothing" not in key
+                     and "discretisation" not in key)  # fmt: skip
+        status = "ok" if finite else "non-finite"
+        if fallbacks.get(c.params["estimator"], 0):
+            status = "fallback"
+        records.append({
+            "case_id": c.case_id, "name": c.name, "status": status, "params": c.params,
+            "geometry": geom.as_dict() | {"ranks": comm.Get_size()},
+            "metrics": metrics | {"fallbacks": fallbacks.get(c.params["estimator"], 0)},
+            "timings": result["timings"], "neighbours": result["neighbours"],
+        })  # fmt: skip
+    return records
+
+
+def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log=None):
+    """Run every case of ``campaign`` not already in ``output``'s journal; write the HDF5 file.
+
+    Returns the journal's records on world rank 0 (None elsewhere).
+    """
+    import sys
+
+    from .store import Journal, write_hdf5
+
+    log = log or sys.stderr
+    output = Path(output)
+    root = comm.Get_rank() == 0
+    done = set()
+    error = None
+    if root:
+        try:
+            output.parent.mkdir(parents=True, exist_ok=True)
+            journal = Journal(output, campaign.spec_hash)
+            journal.start({"campaign": campaign.name, "cases": len(campaign.cases)})
+            done = set(journal.records)
+        except (OSError, ValueError) as exc:
+            error = f"cannot use output {output}: {exc}"
+    error = comm.bcast(error, root=0)
+    if error:
+        raise ValueError(error)
+    done = comm.bcast(done, root=0)
+    todo = [c for c in campaign.cases if c.case_id not in done]
+    groups = _group_cases(todo) if todo else []
+    size = comm.Get_size()
+    if ranks_per_case == "auto":
+        largest = max((_n_particles(g[0]) for g in groups), default=1)
+        ranks_per_case = max(1, min(size, math.ceil(largest / PARTICLES_PER_RANK)))
+    ranks_per_case = int(ranks_per_case)
+    if not 1 <= ranks_per_case <= size:
+        raise ValueError(f"ranks_per_case must be auto or an integer in [1, {size}], "
+                         f"got {ranks_per_case}")  # fmt: skip
+    n_groups = size // ranks_per_case
+    for g in groups:  # refuse impossible decompositions before any work, on every rank
+        geom = _group_kernels_and_box(g)[1]
+        for group_size in {ranks_per_case, size - ranks_per_case * (n_groups - 1)}:
+            rank_grid(group_size, geom.dim, geom.n, None)
+    group_comm, color, n_groups = split_for_cases(comm, ranks_per_case)
+    t0 = time.perf_counter()
+    if root and not quiet:
+        print(f"sphstudy: {campaign.name}: {len(campaign.cases)} cases, {len(done)} already "
+              f"done, {len(todo)} to run in {len(groups)} geometry groups on {size} ranks "
+              f"({n_groups} groups of {ranks_per_case})", file=log, flush=True)  # fmt: skip
+    finished = 0
+    for start_index in range(0, len(groups), n_groups):
+        index = start_index + color
+        mine = _run_group(groups[index], campaign.settings, group_comm) if index < len(
+            groups) else []  # fmt: skip
+        gathered = comm.gather(mine if group_comm.Get_rank() == 0 else [], root=0)
+        if root:
+            for records in gathered:
+                for record in records:
+                    journal.add(record)
+                    finished += 1
+            write_hdf5(output, campaign, journal, size)
+            if not quiet:
+                elapsed = time.perf_counter() - t0
+                eta = elapsed / finished * (len(todo) - finished) if finished else float("nan")
+                print(f"sphstudy: {finished}/{len(todo)} cases, elapsed {elapsed:.1f} s, "
+                      f"ETA {eta:.1f} s", file=log, flush=True)  # fmt: skip
+    group_comm.Free()
+    if root:
+        write_hdf5(output, campaign, journal, size)
+        return journal.records
+    return None
+
+
+def format_records(records) -> str:
+    """Markdown table of a campaign, with observed orders along h/λ within each line."""
+    rows = sorted(records.values(), key=lambda r: (
+        r["params"]["kernel"], r["params"]["estimator"], r["params"]["dx_over_h"],
+        r["params"]["sigma_over_dx"], r["params"]["seed"], -r["geometry"]["h_over_lambda"]))
+    lines = ["| kernel | estimator | Δx/h | σ/Δx | seed | h/λ | n | L2 | order | status |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---|"]  # fmt: skip
+    previous = None
+    for r in rows:
+        p, g, m = r["params"], r["geometry"], r["metrics"]
+        key = (p["kernel"], p["estimator"], p["dx_over_h"], p["sigma_over_dx"], p["seed"])
+        order = ""
+        if previous and previous[0] == key and previous[2] > 0 and m["l2"] > 0:
+            ratio = math.log(previous[1] / g["h_over_lambda"])
+            order = f"{math.log(previous[2] / m['l2']) / ratio:.2f}"
+        lines.append(f"| {p['kernel']} | {p['estimator']} | {p['dx_over_h']:g} | "
+                     f"{p['sigma_over_dx']:g} | {p['seed']} | {g['h_over_lambda']:.4g} | "
+                     f"{g['n']} | {m['l2']:.4e} | {order} | {r['status']} |")  # fmt: skip
+        previous = (key, g["h_over_lambda"], m["l2"])
+    return "\n".join(lines)

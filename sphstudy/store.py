@@ -1,0 +1,168 @@
+"""Results: an append-only journal of finished cases and the HDF5 file built from it.
+
+Crash safety without trusting HDF5 to survive a SIGKILL mid-write:
+
+* every finished case is appended to ``<output>.journal`` as one JSON line and
+  fsync'd — a case is in the journal whole or not at all (a torn last line is
+  dropped on reading);
+* the HDF5 file is rewritten from the journal into a temporary file and moved
+  into place with an atomic rename, after every geometry group and at the end,
+  so the file on disk is always a complete, readable campaign file;
+* a rerun reads the journal, skips every case already there, and refuses a
+  journal or file that belongs to a different campaign spec.
+
+HDF5 layout (``FORMAT_VERSION``): root attributes are the provenance
+(format and package versions, campaign name, spec TOML verbatim and its
+SHA-256, creation time, git commit where known, MPI size, hostname);
+``/cases/<case_id>`` holds every parameter, realised geometry, metric, timing
+and neighbour statistic as attributes; ``/table`` has one row per case (a
+compound dataset) for fast reduction.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+
+__all__ = ["Journal", "write_hdf5", "read_cases", "FORMAT_VERSION", "StoreError"]
+
+FORMAT_VERSION = 1
+ROOT_ATTRS = ("format_version", "sphstudy_version", "campaign", "spec_toml", "spec_sha256",
+              "created", "git_commit", "mpi_size", "hostname")  # fmt: skip
+
+
+class StoreError(ValueError):
+    """A result file or journal that cannot be used for this campaign."""
+
+
+def _git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                             timeout=5, cwd=Path(__file__).parent)  # fmt: skip
+        return out.stdout.strip() if out.returncode == 0 else "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+class Journal:
+    """Append-only record of finished cases, keyed by case id (rank 0 only)."""
+
+    def __init__(self, output: Path, spec_sha256: str):
+        self.path = Path(str(output) + ".journal")
+        self.spec_sha256 = spec_sha256
+        self.records = {}
+        if self.path.exists():
+            self._read()
+
+    def _read(self) -> None:
+        lines = self.path.read_bytes().split(b"\n")
+        good = 0
+        for i, raw in enumerate(lines):
+            if not raw.strip():
+                continue
+            try:
+                record = json.loads(raw)
+            except json.JSONDecodeError:
+                if i == len(lines) - 1 or not any(x.strip() for x in lines[i + 1 :]):
+                    break  # a torn last line from a kill mid-write: that case is not done
+                raise StoreError(f"{self.path}: line {i + 1} is corrupt") from None
+            if i == 0 or "header" in record:
+                if record.get("header", {}).get("spec_sha256") != self.spec_sha256:
+                    raise StoreError(
+                        f"{self.path} belongs to another campaign spec; use another -o "
+                        "or delete it (and its .h5) to start again"
+                    )
+                good += len(raw) + 1
+                continue
+            self.records[record["case_id"]] = record
+            good += len(raw) + 1
+        with open(self.path, "r+b") as fh:  # drop the torn tail so appends stay well formed
+            fh.truncate(good)
+
+    def start(self, header: dict) -> None:
+        if not self.path.exists():
+            self._append({"header": header | {"spec_sha256": self.spec_sha256}})
+
+    def _append(self, record: dict) -> None:
+        with open(self.path, "ab") as fh:
+            fh.write(json.dumps(record, default=float).encode() + b"\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+
+    def add(self, record: dict) -> None:
+        self._append(record)
+        self.records[record["case_id"]] = record
+
+
+def _attr(value):
+    if value is None:
+        return "none"
+    if isinstance(value, list | tuple):
+        return np.asarray(value)
+    return value
+
+
+def write_hdf5(output: Path, campaign, journal: Journal, mpi_size: int) -> None:
+    """Rewrite the campaign file from the journal, atomically (temp file + rename)."""
+    import h5py
+
+    output = Path(output)
+    tmp = output.with_name(output.name + ".tmp")
+    with h5py.File(tmp, "w") as f:
+        f.attrs.update({
+            "format_version": FORMAT_VERSION, "sphstudy_version": __version__,
+            "campaign": campaign.name, "spec_toml": campaign.source,
+            "spec_sha256": campaign.spec_hash,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "git_commit": _git_commit(),
+            "mpi_size": mpi_size, "hostname": socket.gethostname(),
+        })  # fmt: skip
+        cases = f.create_group("cases")
+        rows = []
+        for case_id, rec in sorted(journal.records.items()):
+            g = cases.create_group(case_id)
+            g.attrs["name"] = rec["name"]
+            g.attrs["status"] = rec["status"]
+            for section in ("params", "geometry", "metrics", "timings", "neighbours"):
+                sub = g.create_group(section)
+                for key, value in rec.get(section, {}).items():
+                    sub.attrs[key] = _attr(value)
+            p, m = rec["params"], rec["metrics"]
+            rows.append((case_id, rec["name"], p["kernel"], p["estimator"], p["dx_over_h"],
+                         rec["geometry"]["h_over_lambda"], p["h_over_lambda"],
+                         p["sigma_over_dx"], p["seed"], m["l2"], m["linf"],
+                         m["l2_smoothing"], m["l2_discretisation"]))  # fmt: skip
+        dtype = [("case_id", "S16"), ("name", "S96"), ("kernel", "S24"), ("estimator", "S16"),
+                 ("dx_over_h", "f8"), ("h_over_lambda", "f8"), ("h_over_lambda_requested", "f8"),
+                 ("sigma_over_dx", "f8"), ("seed", "i8"), ("l2", "f8"), ("linf", "f8"),
+                 ("l2_smoothing", "f8"), ("l2_discretisation", "f8")]  # fmt: skip
+        f.create_dataset("table", data=np.array(rows, dtype=dtype))
+    os.replace(tmp, output)
+
+
+def read_cases(path) -> dict:
+    """Case id → record dict from a campaign file; refuses other format versions."""
+    import h5py
+
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise StoreError(f"cannot read result file {path}: {exc}") from None
+    with f:
+        missing = [a for a in ROOT_ATTRS if a not in f.attrs]
+        if missing:
+            raise StoreError(f"{path} is not a sphstudy result file (missing {missing})")
+        if int(f.attrs["format_version"]) != FORMAT_VERSION:
+            raise StoreError(f"{path} has format version {f.attrs['format_version']}; this "
+                             f"sphstudy reads version {FORMAT_VERSION}")  # fmt: skip
+        out = {}
+        for case_id, g in f["cases"].items():
+            out[case_id] = {s: dict(g[s].attrs) for s in g} | {"name": g.attrs["name"]}
+        return out

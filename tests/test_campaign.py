@@ -1,0 +1,107 @@
+"""End to end: `sphstudy run` under mpiexec -n 2, resume, and SIGKILL at several moments."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from sphstudy.store import read_cases
+
+pytestmark = pytest.mark.mpi
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMO = ROOT / "campaigns" / "demo.toml"
+MPIEXEC = Path(sys.executable).parent / "mpiexec"
+
+
+def _cmd(spec, output, n=2):
+    return [str(MPIEXEC), "-n", str(n), sys.executable, "-m", "sphstudy.cli", "run", str(spec),
+            "-o", str(output)]  # fmt: skip
+
+
+def _run(spec, output, check=True):
+    proc = subprocess.run(_cmd(spec, output), capture_output=True, text=True, timeout=300)
+    if check:
+        assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc
+
+
+def _l2(path):
+    return {cid: rec["metrics"]["l2"] for cid, rec in read_cases(path).items()}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref") / "demo.h5"
+    proc = _run(DEMO, out)
+    return out, proc
+
+
+def test_demo_writes_every_case_with_its_parameters(reference):
+    out, proc = reference
+    cases = read_cases(out)
+    assert len(cases) == 24
+    for rec in cases.values():
+        assert {"kernel", "dx_over_h", "h_over_lambda", "sigma_over_dx", "estimator"} <= set(
+            rec["params"])  # fmt: skip
+        assert rec["geometry"]["h_over_lambda_requested"] == rec["params"]["h_over_lambda"]
+        assert rec["metrics"]["l2"] > 0
+    assert "| kernel | estimator |" in proc.stdout and "order" in proc.stdout
+
+
+def test_rerun_recomputes_nothing(reference, tmp_path):
+    out, _ = reference
+    copy = tmp_path / "demo.h5"
+    copy.write_bytes(out.read_bytes())
+    Path(str(copy) + ".journal").write_bytes(Path(str(out) + ".journal").read_bytes())
+    proc = _run(DEMO, copy)
+    assert "24 already done, 0 to run" in proc.stderr
+    assert _l2(copy) == _l2(out)
+
+
+def test_output_of_another_campaign_is_refused(reference, tmp_path):
+    out, _ = reference
+    other = tmp_path / "other.toml"
+    other.write_text(DEMO.read_text().replace('name = "demo"', 'name = "other"'))
+    copy = tmp_path / "demo.h5"
+    Path(str(copy) + ".journal").write_bytes(Path(str(out) + ".journal").read_bytes())
+    proc = _run(other, copy, check=False)
+    assert proc.returncode == 2
+    assert "belongs to another campaign spec" in proc.stderr
+
+
+@pytest.mark.parametrize("moment", ["start", "journal_opened", "first_round_done"])
+def test_killed_run_resumes_and_loses_nothing(reference, tmp_path, moment):
+    # given a run killed with SIGKILL at some moment
+    out = tmp_path / "demo.h5"
+    journal = Path(str(out) + ".journal")
+    proc = subprocess.Popen(_cmd(DEMO, out), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
+    # the demo has 6 geometry groups of 4 cases on 2 rank groups: 3 rounds of 8 cases,
+    # so 1 line (header) = computing the first round, 9 lines = the first round written
+    lines_needed = {"start": 0, "journal_opened": 1, "first_round_done": 9}[moment]
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        if moment == "start":
+            time.sleep(1.0)
+            break
+        if journal.exists() and journal.read_bytes().count(b"\n") >= lines_needed:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run finished before it could be killed"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    # and whatever the journal holds is whole
+    if journal.exists():
+        for line in journal.read_bytes().splitlines()[:-1]:
+            json.loads(line)
+    # when it is run again
+    _run(DEMO, out)
+    # then the file is complete and equals an uninterrupted run
+    ref, _ = reference
+    assert _l2(out) == pytest.approx(_l2(ref), rel=1e-12)
