@@ -133,14 +133,33 @@ def _case(args) -> int:
 
 def _run(args) -> int:
     from .domain import is_root, world
-    from .runner import format_records, run_campaign
+    from .runner import format_records, plan_campaign, run_campaign
     from .spec import load_spec
 
     campaign = load_spec(args.spec)  # every rank validates; errors before any work
+    plan_campaign(campaign, args.memory_budget_gib * 2**30)  # refuses over budget, everywhere
     records = run_campaign(campaign, args.output, world(), args.ranks_per_case, args.quiet)
     if is_root() and records is not None:
         print(format_records(records))
         print(f"\nresults: {args.output} ({len(records)} cases)")
+    return 0
+
+
+def _plan(args) -> int:
+    from .runner import format_plan, plan_campaign
+    from .spec import load_spec
+
+    campaign = load_spec(args.spec)
+    rows = plan_campaign(campaign, args.memory_budget_gib * 2**30)
+    print(format_plan(campaign, rows))
+    return 0
+
+
+def _merge(args) -> int:
+    from .store import merge_files
+
+    n = merge_files(args.inputs, args.output)
+    print(f"merged {len(args.inputs)} files, {n} cases -> {args.output}")
     return 0
 
 
@@ -198,8 +217,33 @@ def build_parser() -> argparse.ArgumentParser:
     ru.add_argument("-o", "--output", required=True, help="HDF5 result file to write or resume")
     ru.add_argument("--ranks-per-case", default="auto",
                     help="ranks per box: 'auto' (enough for the largest box) or N")
-    ru.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    ru.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    ru.add_argument("--memory-budget-gib", type=float, default=16.0,
+                    help="refuse before running if a group needs more (default 16 GiB)")
     ru.set_defaults(func=_run)
+
+    pl = sub.add_parser(
+        "plan",
+        help="cases, geometry groups, particles, pairs, memory and time of a campaign",
+        description="Validates SPEC and prints its cases grouped by shared particle set with "
+        "particles, estimated pair interactions, memory and run time per group (cost model "
+        "calibrated with `sphstudy bench` on a 2-core machine); refuses a campaign whose "
+        "largest group would exceed the memory budget.",
+    )
+    pl.add_argument("spec", help="campaign TOML file")
+    pl.add_argument("--memory-budget-gib", type=float, default=16.0,
+                    help="refuse groups needing more memory than this (default 16 GiB)")
+    pl.set_defaults(func=_plan)
+
+    me = sub.add_parser(
+        "merge",
+        help="merge result files of the same campaign (e.g. from job arrays)",
+        description="Merges the journals of INPUT files of one campaign spec into OUTPUT "
+        "(and its journal); files of different specs are refused.",
+    )
+    me.add_argument("inputs", nargs="+", help="result files (.h5, each with its .journal)")
+    me.add_argument("-o", "--output", required=True, help="merged result file")
+    me.set_defaults(func=_merge)
 
     ca = sub.add_parser(
         "case",

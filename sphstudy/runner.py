@@ -266,15 +266,26 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
                     finished += 1
             write_hdf5(output, campaign, journal, size)
             if not quiet:
-                elapsed = time.perf_counter() - t0
-                eta = elapsed / finished * (len(todo) - finished) if finished else float("nan")
-                print(f"sphstudy: {finished}/{len(todo)} cases, elapsed {elapsed:.1f} s, "
-                      f"ETA {eta:.1f} s", file=log, flush=True)  # fmt: skip
+                _progress(log, finished, len(todo), time.perf_counter() - t0,
+                          start_index // n_groups + 1, -(-len(groups) // n_groups))  # fmt: skip
     group_comm.Free()
     if root:
         write_hdf5(output, campaign, journal, size)
         return journal.records
     return None
+
+
+def _progress(log, finished, total, elapsed, round_done, rounds) -> None:
+    """A live bar on a terminal, one plain line per round otherwise (logs, batch jobs)."""
+    eta = elapsed / finished * (total - finished) if finished else float("nan")
+    text = (f"{finished}/{total} cases, round {round_done}/{rounds}, elapsed {elapsed:.1f} s, "
+            f"ETA {eta:.1f} s")  # fmt: skip
+    if getattr(log, "isatty", lambda: False)():
+        filled = int(30 * finished / max(total, 1))
+        end = "\n" if finished >= total else ""
+        print(f"\r[{'#' * filled}{'.' * (30 - filled)}] {text}", end=end, file=log, flush=True)
+    else:
+        print(f"sphstudy: {text}", file=log, flush=True)
 
 
 def format_records(records) -> str:
@@ -296,4 +307,60 @@ def format_records(records) -> str:
                      f"{p['sigma_over_dx']:g} | {p['seed']} | {g['h_over_lambda']:.4g} | "
                      f"{g['n']} | {m['l2']:.4e} | {order} | {r['status']} |")  # fmt: skip
         previous = (key, g["h_over_lambda"], m["l2"])
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ planning
+# Cost model, calibrated on this project's 2-core machine with `sphstudy bench`
+# (64³, cubic, Δx/h = 0.5): seconds per pair interaction for the basic gradient
+# pass and the extra cost of the correction sums; bytes per particle for the
+# positions, volumes, fields, sort copies and outputs of a fused pass.
+SECONDS_PER_PAIR = {"basic": 6.2e-8, "corrected": 8.2e-8, "rk1": 1.9e-7}
+BYTES_PER_PARTICLE = 400
+
+
+def plan_campaign(campaign, memory_budget_bytes: float):
+    """Geometry groups with particles, pairs, memory and time estimates; refuses over budget."""
+    groups = _group_cases(list(campaign.cases))
+    rows = []
+    for cases in groups:
+        kernels, geom = _group_kernels_and_box(cases)
+        kappa = max(k.kappa for k in kernels)
+        neighbours = (4.0 / 3.0 * math.pi if geom.dim == 3 else math.pi if geom.dim == 2
+                      else 2.0) * (kappa / geom.dx_over_h) ** geom.dim  # fmt: skip
+        halo = ((geom.n + 2 * kappa / geom.dx_over_h) / geom.n) ** geom.dim
+        particles = geom.n_particles
+        pairs = particles * neighbours
+        estimators = {c.params["estimator"] for c in cases}
+        kind = "rk1" if "rk1" in estimators else "corrected" if estimators & {
+            "corrected", "shepard"} else "basic"  # fmt: skip
+        seconds = pairs * len(kernels) * SECONDS_PER_PAIR[kind]
+        memory = particles * halo * BYTES_PER_PARTICLE * max(1, len(kernels))
+        rows.append({"cases": len(cases), "kernels": [k.label for k in kernels],
+                     "estimators": sorted(estimators), "n": geom.n, "dim": geom.dim,
+                     "particles": particles, "pairs": pairs, "memory_bytes": memory,
+                     "seconds": seconds, "example": cases[0].name})  # fmt: skip
+    worst = max(rows, key=lambda r: r["memory_bytes"])
+    if worst["memory_bytes"] > memory_budget_bytes:
+        raise ValueError(
+            f"case {worst['example']} needs about {worst['memory_bytes'] / 2**30:.1f} GiB, over "
+            f"the memory budget of {memory_budget_bytes / 2**30:.1f} GiB (--memory-budget-gib)"
+        )
+    return rows
+
+
+def format_plan(campaign, rows) -> str:
+    total_pairs = sum(r["pairs"] for r in rows)
+    total_s = sum(r["seconds"] for r in rows)
+    lines = [f"campaign {campaign.name}: {len(campaign.cases)} cases in {len(rows)} geometry "
+             f"groups; {sum(r['particles'] for r in rows):,} particles, {total_pairs:.3g} pair "
+             f"interactions per kernel pass, about {total_s:.0f} s on one core "
+             f"(peak memory ~{max(r['memory_bytes'] for r in rows) / 2**20:.0f} MiB per group)",
+             "", "| group | cases | kernels | estimators | n | particles | pairs | MiB | s |",
+             "|---:|---:|---|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for i, r in enumerate(rows):
+        lines.append(f"| {i} | {r['cases']} | {','.join(r['kernels'])} | "
+                     f"{','.join(r['estimators'])} | {r['n']} | {r['particles']:,} | "
+                     f"{r['pairs']:.3g} | {r['memory_bytes'] / 2**20:.0f} | "
+                     f"{r['seconds']:.1f} |")  # fmt: skip
     return "\n".join(lines)

@@ -32,9 +32,11 @@ import numpy as np
 
 from . import __version__
 
-__all__ = ["Journal", "write_hdf5", "read_cases", "FORMAT_VERSION", "StoreError"]
+__all__ = ["Journal", "write_hdf5", "read_cases", "merge_files", "FORMAT_VERSION", "StoreError"]
 
 FORMAT_VERSION = 1
+CASE_SECTIONS = ("params", "geometry", "metrics", "timings", "neighbours")
+REQUIRED_METRICS = ("l2", "l2_relative", "linf", "l2_smoothing", "l2_discretisation")
 ROOT_ATTRS = ("format_version", "sphstudy_version", "campaign", "spec_toml", "spec_sha256",
               "created", "git_commit", "mpi_size", "hostname")  # fmt: skip
 
@@ -130,7 +132,7 @@ def write_hdf5(output: Path, campaign, journal: Journal, mpi_size: int) -> None:
             g = cases.create_group(case_id)
             g.attrs["name"] = rec["name"]
             g.attrs["status"] = rec["status"]
-            for section in ("params", "geometry", "metrics", "timings", "neighbours"):
+            for section in CASE_SECTIONS:
                 sub = g.create_group(section)
                 for key, value in rec.get(section, {}).items():
                     sub.attrs[key] = _attr(value)
@@ -164,5 +166,36 @@ def read_cases(path) -> dict:
                              f"sphstudy reads version {FORMAT_VERSION}")  # fmt: skip
         out = {}
         for case_id, g in f["cases"].items():
+            missing = [s for s in CASE_SECTIONS if s not in g]
+            if "metrics" in g:
+                missing += [m for m in REQUIRED_METRICS if m not in g["metrics"].attrs]
+            if missing:
+                raise StoreError(f"{path}: case {case_id} lacks {missing}; the file is damaged")
             out[case_id] = {s: dict(g[s].attrs) for s in g} | {"name": g.attrs["name"]}
         return out
+
+
+def merge_files(inputs, output) -> int:
+    """Merge the journals of result files of one campaign spec into ``output``."""
+    import h5py
+
+    from .spec import parse_spec
+
+    specs = []
+    for path in inputs:
+        try:
+            with h5py.File(path, "r") as f:
+                specs.append((str(f.attrs["spec_toml"]), int(f.attrs["mpi_size"])))
+        except (OSError, KeyError):
+            raise StoreError(f"{path} is not a readable sphstudy result file") from None
+    if len({s for s, _ in specs}) != 1:
+        raise StoreError("the files come from different campaign specs; merge refused")
+    campaign = parse_spec(specs[0][0])
+    merged = Journal(Path(output), campaign.spec_hash)
+    merged.start({"campaign": campaign.name, "cases": len(campaign.cases)})
+    for path in inputs:
+        for case_id, record in Journal(Path(path), campaign.spec_hash).records.items():
+            if case_id not in merged.records:
+                merged.add(record)
+    write_hdf5(Path(output), campaign, merged, max(m for _, m in specs))
+    return len(merged.records)

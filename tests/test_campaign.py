@@ -105,3 +105,70 @@ def test_killed_run_resumes_and_loses_nothing(reference, tmp_path, moment):
     # then the file is complete and equals an uninterrupted run
     ref, _ = reference
     assert _l2(out) == pytest.approx(_l2(ref), rel=1e-12)
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "sphstudy.cli", *map(str, args)],
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+
+
+def test_plan_lists_groups_and_refuses_over_budget():
+    proc = _cli("plan", DEMO)
+    assert proc.returncode == 0
+    assert "24 cases in 6 geometry groups" in proc.stdout and "| group |" in proc.stdout
+    proc = _cli("plan", DEMO, "--memory-budget-gib", "0.001")
+    assert proc.returncode == 2 and "over the memory budget" in proc.stderr
+
+
+def test_merge_unions_cases_and_refuses_other_specs(reference, tmp_path):
+    out, _ = reference
+    # given the first 9 journal lines (header + one round) as one shard and the rest as another
+    lines = Path(str(out) + ".journal").read_bytes().splitlines(keepends=True)
+    from sphstudy.spec import load_spec
+    from sphstudy.store import Journal, write_hdf5
+
+    campaign = load_spec(DEMO)
+    for name, part in (("a", lines[:9]), ("b", lines[:1] + lines[9:])):
+        shard = tmp_path / f"{name}.h5"
+        Path(str(shard) + ".journal").write_bytes(b"".join(part))
+        write_hdf5(shard, campaign, Journal(shard, campaign.spec_hash), 2)
+    proc = _cli("merge", tmp_path / "a.h5", tmp_path / "b.h5", "-o", tmp_path / "m.h5")
+    assert proc.returncode == 0, proc.stderr
+    assert _l2(tmp_path / "m.h5") == _l2(out)
+    other = tmp_path / "other.toml"
+    other.write_text(DEMO.read_text().replace('name = "demo"', 'name = "other"'))
+    shard = tmp_path / "c.h5"
+    write_hdf5(shard, load_spec(other), Journal(shard, load_spec(other).spec_hash), 1)
+    proc = _cli("merge", tmp_path / "a.h5", shard, "-o", tmp_path / "x.h5")
+    assert proc.returncode == 2 and "different campaign specs" in proc.stderr
+
+
+@pytest.mark.parametrize(("command", "options"), [
+    ("run", ["spec", "--output", "--ranks-per-case", "--quiet"]),
+    ("plan", ["spec", "--memory-budget-gib"]),
+    ("merge", ["inputs", "--output"]),
+])  # fmt: skip
+def test_help_explains_every_option(command, options):
+    out = _cli(command, "--help").stdout
+    for option in options:
+        assert option in out
+
+
+def test_other_format_version_is_refused(reference, tmp_path):
+    import h5py
+
+    from sphstudy.store import StoreError
+
+    out, _ = reference
+    copy = tmp_path / "old.h5"
+    copy.write_bytes(out.read_bytes())
+    with h5py.File(copy, "a") as f:
+        f.attrs["format_version"] = 99
+    with pytest.raises(StoreError, match="format version 99; this sphstudy reads version 1"):
+        read_cases(copy)
+
+
+def test_run_refuses_a_campaign_over_the_memory_budget(tmp_path):
+    proc = _cli("run", DEMO, "-o", tmp_path / "x.h5", "--memory-budget-gib", "0.001")
+    assert proc.returncode == 2 and "over the memory budget" in proc.stderr
+    assert not (tmp_path / "x.h5").exists()
