@@ -138,7 +138,8 @@ def _run(args) -> int:
 
     campaign = load_spec(args.spec)  # every rank validates; errors before any work
     plan_campaign(campaign, args.memory_budget_gib * 2**30)  # refuses over budget, everywhere
-    records = run_campaign(campaign, args.output, world(), args.ranks_per_case, args.quiet)
+    records = run_campaign(campaign, args.output, world(), args.ranks_per_case, args.quiet,
+                           force=args.force)  # fmt: skip
     if is_root() and records is not None:
         print(format_records(records))
         print(f"\nresults: {args.output} ({len(records)} cases)")
@@ -208,7 +209,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Runs every case of SPEC not already in OUTPUT: cases sharing a particle "
         "set are grouped and evaluated in one fused pass; groups run side by side on rank "
         "groups. Finished cases are journaled (OUTPUT.journal) so a killed run resumes without "
-        "losing any; OUTPUT is rewritten atomically after each group. Prints a table of L2 "
+        "losing any; OUTPUT is rewritten atomically after each group. A spec that adds grid "
+        "values runs only the new cases; one with other fixed settings is refused unless "
+        "--force. Prints a table of L2 "
         "errors with observed orders along h/λ.",
         epilog=DEFINITIONS,
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -218,6 +221,8 @@ def build_parser() -> argparse.ArgumentParser:
     ru.add_argument("--ranks-per-case", default="auto",
                     help="ranks per box: 'auto' (enough for the largest box) or N")
     ru.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    ru.add_argument("--force", action="store_true",
+                    help="discard OUTPUT and its journal and recompute every case")
     ru.add_argument("--memory-budget-gib", type=float, default=16.0,
                     help="refuse before running if a group needs more (default 16 GiB)")
     ru.set_defaults(func=_run)

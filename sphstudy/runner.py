@@ -206,7 +206,8 @@ def _run_group(cases, settings, comm):
     return records
 
 
-def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log=None):
+def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log=None,
+                 force=False):  # fmt: skip
     """Run every case of ``campaign`` not already in ``output``'s journal; write the HDF5 file.
 
     Returns the journal's records on world rank 0 (None elsewhere).
@@ -223,7 +224,10 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     if root:
         try:
             output.parent.mkdir(parents=True, exist_ok=True)
-            journal = Journal(output, campaign.spec_hash)
+            if force:  # start again: every case is recomputed into a fresh journal and file
+                Path(str(output) + ".journal").unlink(missing_ok=True)
+                output.unlink(missing_ok=True)
+            journal = Journal(output, campaign.fixed_settings)
             journal.start({"campaign": campaign.name, "cases": len(campaign.cases)})
             done = set(journal.records)
         except (OSError, ValueError) as exc:

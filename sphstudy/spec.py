@@ -138,6 +138,12 @@ class Campaign:
     def spec_hash(self) -> str:
         return hashlib.sha256(self.source.encode()).hexdigest()
 
+    @property
+    def fixed_settings(self) -> dict:
+        """Settings every case shares and a result file must agree on (not name or budget)."""
+        return {k: v for k, v in self.settings.items()
+                if k not in ("name", "description", "max_particles")}  # fmt: skip
+
 
 def load_spec(path) -> Campaign:
     """Read and validate a TOML campaign file."""

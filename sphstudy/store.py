@@ -8,8 +8,9 @@ Crash safety without trusting HDF5 to survive a SIGKILL mid-write:
 * the HDF5 file is rewritten from the journal into a temporary file and moved
   into place with an atomic rename, after every geometry group and at the end,
   so the file on disk is always a complete, readable campaign file;
-* a rerun reads the journal, skips every case already there, and refuses a
-  journal or file that belongs to a different campaign spec.
+* a rerun reads the journal and skips every case already there; a spec that
+  adds grid values extends the file, one whose fixed settings (test function,
+  precision, …) differ is refused unless forced.
 
 HDF5 layout (``FORMAT_VERSION``): root attributes are the provenance
 (format and package versions, campaign name, spec TOML verbatim and its
@@ -55,11 +56,16 @@ def _git_commit() -> str:
 
 
 class Journal:
-    """Append-only record of finished cases, keyed by case id (rank 0 only)."""
+    """Append-only record of finished cases, keyed by case id (rank 0 only).
 
-    def __init__(self, output: Path, spec_sha256: str):
+    A journal belongs to one set of fixed campaign settings (test function,
+    precision, dimension, …): a spec that only adds grid values extends it, a
+    spec with other fixed settings is refused.
+    """
+
+    def __init__(self, output: Path, settings: dict):
         self.path = Path(str(output) + ".journal")
-        self.spec_sha256 = spec_sha256
+        self.settings = json.loads(json.dumps(settings))
         self.records = {}
         if self.path.exists():
             self._read()
@@ -76,22 +82,26 @@ class Journal:
                 if i == len(lines) - 1 or not any(x.strip() for x in lines[i + 1 :]):
                     break  # a torn last line from a kill mid-write: that case is not done
                 raise StoreError(f"{self.path}: line {i + 1} is corrupt") from None
-            if i == 0 or "header" in record:
-                if record.get("header", {}).get("spec_sha256") != self.spec_sha256:
+            if "header" in record:
+                theirs = record["header"].get("settings", {})
+                if theirs != self.settings:
+                    diff = sorted(k for k in set(theirs) | set(self.settings)
+                                  if theirs.get(k) != self.settings.get(k))  # fmt: skip
+                    changes = ", ".join(f"{k}: {theirs.get(k)!r} -> {self.settings.get(k)!r}"
+                                        for k in diff)  # fmt: skip
                     raise StoreError(
-                        f"{self.path} belongs to another campaign spec; use another -o "
-                        "or delete it (and its .h5) to start again"
+                        f"{self.path} was written with other fixed settings ({changes}); "
+                        "use --force to start it again, or write a new file with -o"
                     )
-                good += len(raw) + 1
-                continue
-            self.records[record["case_id"]] = record
+            else:
+                self.records[record["case_id"]] = record
             good += len(raw) + 1
         with open(self.path, "r+b") as fh:  # drop the torn tail so appends stay well formed
             fh.truncate(good)
 
     def start(self, header: dict) -> None:
         if not self.path.exists():
-            self._append({"header": header | {"spec_sha256": self.spec_sha256}})
+            self._append({"header": header | {"settings": self.settings}})
 
     def _append(self, record: dict) -> None:
         with open(self.path, "ab") as fh:
@@ -191,10 +201,10 @@ def merge_files(inputs, output) -> int:
     if len({s for s, _ in specs}) != 1:
         raise StoreError("the files come from different campaign specs; merge refused")
     campaign = parse_spec(specs[0][0])
-    merged = Journal(Path(output), campaign.spec_hash)
+    merged = Journal(Path(output), campaign.fixed_settings)
     merged.start({"campaign": campaign.name, "cases": len(campaign.cases)})
     for path in inputs:
-        for case_id, record in Journal(Path(path), campaign.spec_hash).records.items():
+        for case_id, record in Journal(Path(path), campaign.fixed_settings).records.items():
             if case_id not in merged.records:
                 merged.add(record)
     write_hdf5(Path(output), campaign, merged, max(m for _, m in specs))

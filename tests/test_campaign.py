@@ -64,15 +64,44 @@ def test_rerun_recomputes_nothing(reference, tmp_path):
     assert _l2(copy) == _l2(out)
 
 
-def test_output_of_another_campaign_is_refused(reference, tmp_path):
+def _copy(out, tmp_path):
+    copy = tmp_path / "demo.h5"
+    copy.write_bytes(out.read_bytes())
+    Path(str(copy) + ".journal").write_bytes(Path(str(out) + ".journal").read_bytes())
+    return copy
+
+
+def test_other_fixed_settings_are_refused_unless_forced(reference, tmp_path):
     out, _ = reference
     other = tmp_path / "other.toml"
-    other.write_text(DEMO.read_text().replace('name = "demo"', 'name = "other"'))
-    copy = tmp_path / "demo.h5"
-    Path(str(copy) + ".journal").write_bytes(Path(str(out) + ".journal").read_bytes())
+    other.write_text(DEMO.read_text().replace('precision = "float64"', 'precision = "float32"'))
+    copy = _copy(out, tmp_path)
     proc = _run(other, copy, check=False)
     assert proc.returncode == 2
-    assert "belongs to another campaign spec" in proc.stderr
+    assert "other fixed settings (precision: 'float64' -> 'float32')" in proc.stderr
+    assert "--force" in proc.stderr
+    assert _l2(copy) == _l2(out)  # nothing lost
+
+
+def test_extending_the_grid_runs_only_the_new_cases(reference, tmp_path):
+    out, _ = reference
+    extended = tmp_path / "extended.toml"
+    extended.write_text(DEMO.read_text().replace("h_over_lambda = [0.2, 0.1, 0.05]",
+                                                 "h_over_lambda = [0.2, 0.1, 0.05, 0.15]"))
+    copy = _copy(out, tmp_path)
+    proc = _run(extended, copy)
+    assert "24 already done, 8 to run" in proc.stderr
+    l2 = _l2(copy)
+    assert len(l2) == 32 and all(l2[k] == v for k, v in _l2(out).items())
+
+
+def test_force_recomputes_everything(reference, tmp_path):
+    out, _ = reference
+    copy = _copy(out, tmp_path)
+    proc = subprocess.run(_cmd(DEMO, copy) + ["--force"], capture_output=True, text=True,
+                          timeout=300)  # fmt: skip
+    assert proc.returncode == 0 and "0 already done, 24 to run" in proc.stderr
+    assert _l2(copy) == _l2(out)
 
 
 @pytest.mark.parametrize("moment", ["start", "journal_opened", "first_round_done"])
@@ -131,20 +160,21 @@ def test_merge_unions_cases_and_refuses_other_specs(reference, tmp_path):
     for name, part in (("a", lines[:9]), ("b", lines[:1] + lines[9:])):
         shard = tmp_path / f"{name}.h5"
         Path(str(shard) + ".journal").write_bytes(b"".join(part))
-        write_hdf5(shard, campaign, Journal(shard, campaign.spec_hash), 2)
+        write_hdf5(shard, campaign, Journal(shard, campaign.fixed_settings), 2)
     proc = _cli("merge", tmp_path / "a.h5", tmp_path / "b.h5", "-o", tmp_path / "m.h5")
     assert proc.returncode == 0, proc.stderr
     assert _l2(tmp_path / "m.h5") == _l2(out)
     other = tmp_path / "other.toml"
     other.write_text(DEMO.read_text().replace('name = "demo"', 'name = "other"'))
     shard = tmp_path / "c.h5"
-    write_hdf5(shard, load_spec(other), Journal(shard, load_spec(other).spec_hash), 1)
+    write_hdf5(shard, load_spec(other), Journal(shard, load_spec(other).fixed_settings), 1)
     proc = _cli("merge", tmp_path / "a.h5", shard, "-o", tmp_path / "x.h5")
     assert proc.returncode == 2 and "different campaign specs" in proc.stderr
 
 
 @pytest.mark.parametrize(("command", "options"), [
-    ("run", ["spec", "--output", "--ranks-per-case", "--quiet"]),
+    ("run", ["spec", "--output", "--ranks-per-case", "--quiet", "--force",
+             "--memory-budget-gib"]),
     ("plan", ["spec", "--memory-budget-gib"]),
     ("merge", ["inputs", "--output"]),
 ])  # fmt: skip
