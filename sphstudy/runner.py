@@ -199,7 +199,8 @@ def _run_group(cases, settings, comm):
             status = "fallback"
         records.append({
             "case_id": c.case_id, "name": c.name, "status": status, "params": c.params,
-            "geometry": geom.as_dict() | {"ranks": comm.Get_size()},
+            "geometry": geom.as_dict() | {"ranks": comm.Get_size(),
+                                          "rank_grid": list(domain.dims)},
             "metrics": metrics | {"fallbacks": fallbacks.get(c.params["estimator"], 0)},
             "timings": result["timings"], "neighbours": result["neighbours"],
         })  # fmt: skip

@@ -51,6 +51,12 @@ def test_demo_writes_every_case_with_its_parameters(reference):
             rec["params"])  # fmt: skip
         assert rec["geometry"]["h_over_lambda_requested"] == rec["params"]["h_over_lambda"]
         assert rec["metrics"]["l2"] > 0
+        assert list(rec["geometry"]["rank_grid"]) == [1, 1, 1]  # 2 ranks, groups of 1
+    import h5py
+
+    with h5py.File(out) as f:
+        assert f.attrs["mpi_size"] == 2 and f.attrs["spec_toml"] == DEMO.read_text()
+        assert f["table"].shape == (24,)
     assert "| kernel | estimator |" in proc.stdout and "order" in proc.stdout
 
 
