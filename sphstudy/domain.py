@@ -114,10 +114,6 @@ class Halo:
     source: np.ndarray
     n_owned: int
 
-    @property
-    def n_ghost(self) -> int:
-        return self.positions.shape[0] - self.n_owned
-
     def fill(self, owned_values: np.ndarray) -> np.ndarray:
         """Owned values extended to ghosts (each ghost takes its source's value)."""
         return np.asarray(owned_values)[self.source]
@@ -305,11 +301,6 @@ class Domain:
         out.update({k: total_max[i] for i, k in enumerate(max_keys)})
         return out
 
-    def allreduce_max(self, value: float) -> float:
-        from mpi4py import MPI
-
-        return self.comm.allreduce(value, op=MPI.MAX)
-
 
 @dataclass
 class DomainHalo:
@@ -320,10 +311,6 @@ class DomainHalo:
     n_owned: int
     plan: ExchangePlan
     domain: Domain
-
-    @property
-    def n_ghost(self) -> int:
-        return self.positions.shape[0] - self.n_owned
 
     def fill(self, owned_values: np.ndarray) -> np.ndarray:
         return self.domain.exchange_fields(self.plan, owned_values)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PlaneWave", "SineProduct", "Polynomial", "FIELDS"]
+__all__ = ["PlaneWave", "SineProduct", "Polynomial"]
 
 
 @dataclass(frozen=True)
@@ -94,5 +94,3 @@ class Polynomial:
     def laplacian(self, x):
         return np.full(x.shape[0], float(np.trace(self.hessian)))
 
-
-FIELDS = {"sine": PlaneWave, "sine_product": SineProduct, "polynomial": Polynomial}

@@ -294,13 +294,10 @@ class Kernel:
         coef = np.zeros((len(self.pieces), deg), dtype=dtype)
         dcoef = np.zeros((len(self.pieces), deg), dtype=dtype)
         centres = np.zeros(len(self.pieces), dtype=dtype)
-        for i, p in enumerate(self.pieces):
-            c = (p.lo + p.hi) / 2
-            shifted = _pshift(p.coeffs, c)
-            coef[i, : len(shifted)] = _to_float(shifted)
-            dshift = _pderiv(shifted)
-            dcoef[i, : len(dshift)] = _to_float(dshift)
-            centres[i] = float(c)
+        for i, (_, _, centre, taylor, dtaylor) in enumerate(self._midpoint_coeffs):
+            coef[i, : len(taylor)] = taylor
+            dcoef[i, : len(dtaylor)] = dtaylor
+            centres[i] = centre
         edges = np.array([float(p.lo) for p in self.pieces] + [self.kappa], dtype=dtype)
         return KernelTable(
             KIND_PIECEWISE, float(self.kappa), edges, centres, coef, dcoef, self.normalisation(dim)

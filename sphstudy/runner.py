@@ -23,7 +23,7 @@ from .lattice import size_box
 from .operators import GRADIENT_ESTIMATORS as GRADIENTS_ORDER
 
 __all__ = [
-    "CaseParams", "expand", "run_cases", "auto_ranks_per_case", "PARTICLES_PER_RANK",
+    "CaseParams", "expand", "run_cases", "resolve_ranks_per_case", "PARTICLES_PER_RANK",
     "run_campaign", "format_records",
 ]  # fmt: skip
 
@@ -62,10 +62,26 @@ def expand(dim, dx_over_h, h_over_lambda, sigma_over_dx, seeds, **common):
                                                     seeds)]  # fmt: skip
 
 
-def auto_ranks_per_case(cases, world_size: int) -> int:
-    """Enough ranks for the largest case (≥ PARTICLES_PER_RANK each) and no more."""
-    largest = max(c.geometry().n_particles for c in cases)
-    return max(1, min(world_size, math.ceil(largest / PARTICLES_PER_RANK)))
+def resolve_ranks_per_case(size: int, ranks_per_case, boxes, grid=None) -> int:
+    """``'auto'`` or N ranks per box, checked against every box before any work.
+
+    ``auto`` gives the largest box enough ranks for ≥ PARTICLES_PER_RANK particles each
+    and no more.  Every rank runs the same checks, so a refusal is the same everywhere.
+    """
+    if ranks_per_case == "auto":
+        largest = max((b.n_particles for b in boxes), default=1)
+        ranks_per_case = max(1, min(size, math.ceil(largest / PARTICLES_PER_RANK)))
+    try:
+        ranks_per_case = int(ranks_per_case)
+    except ValueError:
+        ranks_per_case = 0
+    if not 1 <= ranks_per_case <= size:
+        raise ValueError(f"ranks_per_case must be auto or an integer in [1, {size}]")
+    n_groups = size // ranks_per_case
+    for box in boxes:
+        for group_size in {ranks_per_case, size - ranks_per_case * (n_groups - 1)}:
+            rank_grid(group_size, box.dim, box.n, grid)
+    return ranks_per_case
 
 
 def run_cases(cases, comm, ranks_per_case="auto", grid=None, dump=False):
@@ -74,18 +90,8 @@ def run_cases(cases, comm, ranks_per_case="auto", grid=None, dump=False):
     Each case is validated (box size, rank grid) on every rank before any work,
     so an impossible case is refused with the same message everywhere.
     """
-    size = comm.Get_size()
-    if ranks_per_case == "auto":
-        ranks_per_case = auto_ranks_per_case(cases, size)
-    ranks_per_case = int(ranks_per_case)
-    if not 1 <= ranks_per_case <= size:
-        raise ValueError(f"ranks_per_case must be auto or an integer in [1, {size}], "
-                         f"got {ranks_per_case}")  # fmt: skip
-    n_groups = size // ranks_per_case
-    group_sizes = {ranks_per_case, size - ranks_per_case * (n_groups - 1)}
-    for case in cases:  # the same checks on every rank, before any work
-        for group_size in group_sizes:
-            rank_grid(group_size, case.dim, case.geometry().n, grid)
+    boxes = [case.geometry() for case in cases]
+    ranks_per_case = resolve_ranks_per_case(comm.Get_size(), ranks_per_case, boxes, grid)
     group, color, n_groups = split_for_cases(comm, ranks_per_case)
     mine = []
     for index, case in enumerate(cases):
@@ -138,7 +144,11 @@ def _run_one(case, comm, grid, dump):
 
 # ------------------------------------------------------------------ campaigns
 def _group_cases(cases):
-    """Geometry groups: cases that share one particle set and one neighbour search."""
+    """Geometry groups, largest box first: ``(kernels, geom, cases)`` sharing one particle set.
+
+    The box of a group is sized for its widest kernel; cases are grouped by the box
+    each would get alone, so the shared box is the one every member asked for.
+    """
     groups = {}
     for case in cases:
         p = case.params
@@ -147,35 +157,21 @@ def _group_cases(cases):
                         p["direction"])  # fmt: skip
         key = (geom.dim, geom.n, geom.box_length, geom.dx_over_h, p["sigma_over_dx"],
                p["seed"], p["volume"], tuple(p["direction"]), p["precision"])  # fmt: skip
-        groups.setdefault(key, []).append(case)
-    # largest boxes first, so the longest work starts earliest
-    return sorted(groups.values(), key=lambda cs: -_n_particles(cs[0]))
+        kernels, members = groups.setdefault(key, ({}, []))
+        kernels[kernel.label] = kernel
+        members.append(case)
+    out = []
+    for kernels, members in groups.values():
+        kappa = max(k.kappa for k in kernels.values())
+        p = members[0].params
+        box = size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kappa, p["direction"])
+        out.append((list(kernels.values()), box, members))
+    return sorted(out, key=lambda g: -g[1].n_particles)
 
 
-def _n_particles(case):
-    p = case.params
-    kernel = get_kernel(p["kernel"], kappa=p.get("gaussian_kappa"))
-    return size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kernel.kappa,
-                    p["direction"]).n_particles  # fmt: skip
-
-
-def _group_kernels_and_box(cases):
-    """The distinct kernels of a geometry group and the box sized for the widest of them."""
-    p0 = cases[0].params
-    labels = {}
-    for c in cases:
-        k = get_kernel(c.params["kernel"], kappa=c.params.get("gaussian_kappa"))
-        labels[k.label] = k
-    kernels = list(labels.values())
-    kappa = max(k.kappa for k in kernels)
-    return kernels, size_box(p0["dim"], p0["dx_over_h"], p0["h_over_lambda"], kappa,
-                             p0["direction"])  # fmt: skip
-
-
-def _run_group(cases, settings, comm):
+def _run_group(kernels, geom, cases, settings, comm):
     """All kernels and estimators of one geometry group in one fused pass; a record per case."""
     p0 = cases[0].params
-    kernels, geom = _group_kernels_and_box(cases)
     gradients = tuple(e for e in GRADIENTS_ORDER if any(c.params["estimator"] == e for c in cases))
     laplacians = tuple(settings["laplacians"]) if "laplacian" in settings["operators"] else ()
     dtype = np.dtype(p0["precision"])
@@ -240,18 +236,7 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     todo = [c for c in campaign.cases if c.case_id not in done]
     groups = _group_cases(todo) if todo else []
     size = comm.Get_size()
-    if ranks_per_case == "auto":
-        largest = max((_n_particles(g[0]) for g in groups), default=1)
-        ranks_per_case = max(1, min(size, math.ceil(largest / PARTICLES_PER_RANK)))
-    ranks_per_case = int(ranks_per_case)
-    if not 1 <= ranks_per_case <= size:
-        raise ValueError(f"ranks_per_case must be auto or an integer in [1, {size}], "
-                         f"got {ranks_per_case}")  # fmt: skip
-    n_groups = size // ranks_per_case
-    for g in groups:  # refuse impossible decompositions before any work, on every rank
-        geom = _group_kernels_and_box(g)[1]
-        for group_size in {ranks_per_case, size - ranks_per_case * (n_groups - 1)}:
-            rank_grid(group_size, geom.dim, geom.n, None)
+    ranks_per_case = resolve_ranks_per_case(size, ranks_per_case, [g[1] for g in groups])
     group_comm, color, n_groups = split_for_cases(comm, ranks_per_case)
     t0 = time.perf_counter()
     if root and not quiet:
@@ -261,7 +246,7 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     finished = 0
     for start_index in range(0, len(groups), n_groups):
         index = start_index + color
-        mine = _run_group(groups[index], campaign.settings, group_comm) if index < len(
+        mine = _run_group(*groups[index], campaign.settings, group_comm) if index < len(
             groups) else []  # fmt: skip
         gathered = comm.gather(mine if group_comm.Get_rank() == 0 else [], root=0)
         if root:
@@ -328,8 +313,7 @@ def plan_campaign(campaign, memory_budget_bytes: float):
     """Geometry groups with particles, pairs, memory and time estimates; refuses over budget."""
     groups = _group_cases(list(campaign.cases))
     rows = []
-    for cases in groups:
-        kernels, geom = _group_kernels_and_box(cases)
+    for kernels, geom, cases in groups:
         kappa = max(k.kappa for k in kernels)
         neighbours = (4.0 / 3.0 * math.pi if geom.dim == 3 else math.pi if geom.dim == 2
                       else 2.0) * (kappa / geom.dx_over_h) ** geom.dim  # fmt: skip

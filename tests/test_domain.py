@@ -63,11 +63,16 @@ def test_reductions_are_safe_on_an_empty_rank():
 
 
 def test_auto_ranks_per_case_gives_enough_and_no_more():
-    from sphstudy.runner import PARTICLES_PER_RANK, auto_ranks_per_case, expand
+    from sphstudy.lattice import size_box
+    from sphstudy.runner import PARTICLES_PER_RANK, resolve_ranks_per_case
 
-    small = expand(3, [0.7], [0.1], [0.0], [0], kernels=("cubic",), gradients=("standard",))
-    assert auto_ranks_per_case(small, 4) == 1  # 14³ particles: one rank
-    large = expand(3, [0.5], [0.02], [0.0], [0], kernels=("cubic",), gradients=("standard",))
-    n = large[0].geometry().n_particles
-    assert auto_ranks_per_case(large, 64) == -(-n // PARTICLES_PER_RANK)
-    assert auto_ranks_per_case(large, 4) == 4  # never more than there are
+    small = size_box(3, 0.7, 0.1, 2.0)  # 14³ particles: one rank
+    assert resolve_ranks_per_case(4, "auto", [small]) == 1
+    large = size_box(3, 0.5, 0.02, 2.0)
+    enough = -(-large.n_particles // PARTICLES_PER_RANK)
+    assert resolve_ranks_per_case(64, "auto", [large]) == enough
+    assert resolve_ranks_per_case(4, "auto", [large]) == 4  # never more than there are
+    with pytest.raises(ValueError, match=r"auto or an integer in \[1, 4\]"):
+        resolve_ranks_per_case(4, "many", [small])
+    with pytest.raises(ValueError, match="more ranks along an axis"):
+        resolve_ranks_per_case(4, 4, [size_box(1, 4.0, 0.2, 2.0)])
