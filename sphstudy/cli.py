@@ -45,9 +45,12 @@ def _theory(args) -> int:
     print(f"Ŵ(kh) = {result['W_hat']:.15g}   smoothing L2 = {result['l2_smoothing']:.6e}")
     print("| estimator | estimate/exact | L2 error | discretisation L2 |")
     print("|---|---:|---:|---:|")
-    for name in ("standard", "corrected"):
+    for name in ("standard", "shepard", "corrected"):
         print(f"| {name} | {result[f'ratio_{name}']:.15f} | {result[f'l2_{name}']:.6e} | "
               f"{result[f'l2_discretisation_{name}']:.6e} |")  # fmt: skip
+    print(f"lattice density S = Δx^d Σ W = {result['lattice_density']:.15g}; difference and "
+          "symmetric equal standard on the lattice; with summation volumes every form but "
+          "corrected is the Shepard one")  # fmt: skip
     return 0
 
 

@@ -18,6 +18,11 @@ form equals it (:math:`\sum_b V_b\nabla W_{ab} = 0` by symmetry) and the
 :math:`M = -\sum_j \Delta x^d\,\partial_i W(\mathbf r_j)\,r_{j,i}
 = \sum_{\mathbf G}[\hat W(|\mathbf G|h) + h\,G_i^2\hat W'(|\mathbf G|h)/|\mathbf G|]`
 (cubic symmetry makes the correction matrix :math:`M I`).
+The ``symmetric`` form equals it too, and ``shepard`` divides it by the lattice
+density :math:`S = \Delta x^d\sum_c W(\mathbf x_a - \mathbf x_c)` (the gradient of
+:math:`S` vanishes at lattice points by symmetry); with ``summation`` volumes
+:math:`V = \Delta x^d/S` every form but ``corrected`` (which is volume-scale free)
+is divided by :math:`S`.  ``rk1`` has no closed form here.
 
 The Fourier sum converges fast in 1D, slowly for low-β kernels in 3D
 (:math:`\hat W \sim s^{-(\beta+3)}`); the real-space sum is finite and exact.
@@ -50,6 +55,8 @@ __all__ = [
     "fourier_sums",
     "lattice_sums",
     "predict",
+    "predicted_l2",
+    "LATTICE_EQUIVALENT",
 ]
 
 _COMPLEX_STEP = 1e-30
@@ -210,12 +217,29 @@ def _mean_cos_squared(geom: BoxGeometry) -> float:
     return 0.5 + 0.5 * float(mean.real)
 
 
-def predict(kernel: Kernel, geom: BoxGeometry, method: str = "auto") -> dict:
-    """Exact perfect-lattice errors of the standard and corrected gradients for a box.
+# Perfect-lattice equivalents: which closed form each estimator reduces to, by volume.
+LATTICE_EQUIVALENT = {
+    "nominal": {"standard": "standard", "difference": "standard", "symmetric": "standard",
+                "shepard": "shepard", "corrected": "corrected"},
+    "summation": {"standard": "shepard", "difference": "shepard", "symmetric": "shepard",
+                  "shepard": "shepard", "corrected": "corrected"},
+}  # fmt: skip
 
-    Returns a dict with the amplitude ratios ĝ·k̂/|k| of both estimators, the
+
+def predicted_l2(prediction: dict, estimator: str, volume: str = "nominal"):
+    """The predicted L2 error of ``estimator`` from :func:`predict`, or None without a closed form."""
+    form = LATTICE_EQUIVALENT.get(volume, {}).get(estimator)
+    return None if form is None else prediction[f"l2_{form}"]
+
+
+def predict(kernel: Kernel, geom: BoxGeometry, method: str = "auto") -> dict:
+    """Exact perfect-lattice errors of the standard, Shepard and corrected gradients for a box.
+
+    Returns a dict with the amplitude ratios ĝ·k̂/|k| of the estimators, the
     non-dimensional L2 errors (as :mod:`sphstudy.metrics` defines them), the
-    smoothing and discretisation parts, and the method used.
+    smoothing and discretisation parts, the lattice density S and the method
+    used.  :data:`LATTICE_EQUIVALENT` maps the other estimators and volumes onto
+    these three forms; :func:`predicted_l2` looks one up.
     """
     kh = geom.wave_vector * geom.h
     sums = lattice_sums(kernel, geom.dim, geom.dx_over_h, kh, method)
@@ -224,6 +248,7 @@ def predict(kernel: Kernel, geom: BoxGeometry, method: str = "auto") -> dict:
     k_norm_h = float(np.linalg.norm(kh))
     rms = math.sqrt(_mean_cos_squared(geom))
     smoothing = float(kernel.fourier(np.array([k_norm_h]), geom.dim)[0])
+    density = lattice_density(kernel, geom.dim, geom.dx_over_h)
     out = {
         "kernel": kernel.label,
         "dim": geom.dim,
@@ -234,9 +259,12 @@ def predict(kernel: Kernel, geom: BoxGeometry, method: str = "auto") -> dict:
         "method": primary.method,
         "fourier_truncation": primary.truncation,
         "W_hat": smoothing,
+        "lattice_density": density,
         "l2_smoothing": abs(smoothing - 1.0) * rms,
     }
-    for name, gh in (("standard", primary.gh), ("corrected", primary.gh / primary.matrix)):
+    forms = (("standard", primary.gh), ("shepard", primary.gh / density),
+             ("corrected", primary.gh / primary.matrix))  # fmt: skip
+    for name, gh in forms:
         out[f"ratio_{name}"] = float(gh @ kh) / k_norm_h**2
         out[f"l2_{name}"] = float(np.linalg.norm(gh - kh)) / k_norm_h * rms
         out[f"l2_discretisation_{name}"] = (

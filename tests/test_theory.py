@@ -38,6 +38,29 @@ def _check_against_theory(kernel, dim, dx_over_h, h_over_lambda, direction=None)
         assert norms[name]["l2"] == pytest.approx(pred[f"l2_{name}"], rel=1e-9, abs=1e-13)
 
 
+@pytest.mark.parametrize("volume", ["nominal", "summation"])
+@pytest.mark.parametrize(("name", "dx_over_h"), [("cubic", 0.7), ("wendland_c4", 0.5),
+                                                 ("quintic", 1.0)])  # fmt: skip
+def test_every_estimator_with_a_lattice_equivalent_matches_its_prediction(name, dx_over_h,
+                                                                          volume):  # fmt: skip
+    # given a perfect 3D lattice with nominal or summation volumes
+    kernel = get_kernel(name)
+    geom = size_box(3, dx_over_h, 0.1, kernel.kappa)
+    pset = build_periodic_set(geom)
+    # when every gradient estimator is evaluated
+    result = evaluate_set(pset, [kernel], PlaneWave(geom.wave_vector), volume=volume)
+    norms = result["kernels"][kernel.label]["gradient"]
+    # then each estimator with a closed form matches it (standard family, Shepard, corrected)
+    pred = theory.predict(kernel, geom)
+    covered = [e for e in norms if theory.predicted_l2(pred, e, volume) is not None]
+    assert set(covered) == set(norms) - {"rk1"}
+    for estimator in covered:
+        expected = theory.predicted_l2(pred, estimator, volume)
+        assert norms[estimator]["l2"] == pytest.approx(expected, rel=1e-10), estimator
+    # and the Shepard form differs from the standard one, so the division by S is tested
+    assert abs(pred["l2_shepard"] - pred["l2_standard"]) > 1e-6 * pred["l2_standard"]
+
+
 @pytest.mark.parametrize("name", ACCEPTANCE_KERNELS)
 @pytest.mark.parametrize(("dx_over_h", "h_over_lambda"), CASES_1D)
 def test_1d_lattice_matches_theory(name, dx_over_h, h_over_lambda):
