@@ -24,7 +24,7 @@ from .operators import GRADIENT_ESTIMATORS as GRADIENTS_ORDER
 
 __all__ = [
     "CaseParams", "expand", "run_cases", "resolve_ranks_per_case", "PARTICLES_PER_RANK",
-    "run_campaign", "format_records",
+    "run_campaign",
 ]  # fmt: skip
 
 # Below ~1e5 particles per rank the halo and the reductions outweigh the work.
@@ -170,37 +170,76 @@ def _group_cases(cases):
 
 
 def _run_group(kernels, geom, cases, settings, comm):
-    """All kernels and estimators of one geometry group in one fused pass; a record per case."""
+    """Every case of one geometry group on one particle set; a record per case.
+
+    ``timing = "fused"`` evaluates all kernels and estimators in one pass (the
+    fast way; each record carries the group's timings, shared by its cases);
+    ``"separate"`` gives each kernel × estimator its own cell list and pass, so
+    each record's timings are that case's cost alone (lattice and halo shared).
+    """
     p0 = cases[0].params
-    gradients = tuple(e for e in GRADIENTS_ORDER if any(c.params["estimator"] == e for c in cases))
     laplacians = tuple(settings["laplacians"]) if "laplacian" in settings["operators"] else ()
     dtype = np.dtype(p0["precision"])
     domain = Domain.for_box(comm, geom)
     pset = build_periodic_set(geom, p0["sigma_over_dx"], p0["seed"], dtype, domain)
     field_cls = PlaneWave if p0["test_function"] == "sine" else SineProduct
     wave = field_cls(geom.wave_vector, amplitude=p0["amplitude"])
-    result = evaluate_set(pset, kernels, wave, gradients, laplacians, p0["volume"], dtype)
+
+    def case_kernel(c):
+        return get_kernel(c.params["kernel"], kappa=c.params.get("gaussian_kappa"))
+
+    if settings.get("timing", "fused") == "separate":
+        passes = [([c], evaluate_set(pset, [case_kernel(c)], wave, (c.params["estimator"],),
+                                     laplacians, p0["volume"], dtype))
+                  for c in cases]  # fmt: skip
+    else:
+        gradients = tuple(e for e in GRADIENTS_ORDER
+                          if any(c.params["estimator"] == e for c in cases))  # fmt: skip
+        passes = [(cases, evaluate_set(pset, kernels, wave, gradients, laplacians,
+                                       p0["volume"], dtype))]  # fmt: skip
     records = []
-    for c in cases:
-        k = get_kernel(c.params["kernel"], kappa=c.params.get("gaussian_kappa"))
-        res = result["kernels"][k.label]
-        metrics = dict(res["gradient"][c.params["estimator"]])
-        for name, norms in res["laplacian"].items():
-            metrics[f"laplacian_{name}_l2"] = norms["l2"]
-        fallbacks = res["fallbacks"]
-        finite = all(np.isfinite(v) for key, v in metrics.items() if "smoothing" not in key
-                     and "discretisation" not in key)  # fmt: skip
-        status = "ok" if finite else "non-finite"
-        if fallbacks.get(c.params["estimator"], 0):
-            status = "fallback"
-        records.append({
-            "case_id": c.case_id, "name": c.name, "status": status, "params": c.params,
-            "geometry": geom.as_dict() | {"ranks": comm.Get_size(),
-                                          "rank_grid": list(domain.dims)},
-            "metrics": metrics | {"fallbacks": fallbacks.get(c.params["estimator"], 0)},
-            "timings": result["timings"], "neighbours": result["neighbours"],
-        })  # fmt: skip
+    for members, result in passes:
+        timings = result["timings"] | {"mode": settings.get("timing", "fused"),
+                                       "cases_sharing": len(members)}  # fmt: skip
+        for c in members:
+            res = result["kernels"][case_kernel(c).label]
+            records.append(_record(c, res, geom, comm, domain, timings, result["neighbours"]))
     return records
+
+
+def _record(case, res, geom, comm, domain, timings, neighbours) -> dict:
+    """The journal record of one case: parameters, geometry, metrics, status, costs."""
+    estimator = case.params["estimator"]
+    metrics = dict(res["gradient"][estimator])
+    for name, norms in res["laplacian"].items():
+        metrics[f"laplacian_{name}_l2"] = norms["l2"]
+    fallbacks = res["fallbacks"].get(estimator, 0)
+    finite = all(np.isfinite(v) for key, v in metrics.items()
+                 if "smoothing" not in key and "discretisation" not in key)  # fmt: skip
+    status = "non-finite" if not finite else "fallback" if fallbacks else "ok"
+    return {
+        "case_id": case.case_id, "name": case.name, "status": status, "params": case.params,
+        "geometry": geom.as_dict() | {"ranks": comm.Get_size(), "rank_grid": list(domain.dims)},
+        "metrics": metrics | {"fallbacks": fallbacks},
+        "timings": timings, "neighbours": neighbours,
+    }  # fmt: skip
+
+
+def _warm_up(settings) -> float:
+    """Load (or compile) every numba kernel a campaign uses on a tiny box, untimed.
+
+    Without it the first case of each process would carry the cache-load or
+    compile time, and a work-precision figure would show it as that case's cost.
+    """
+    t0 = time.perf_counter()
+    geom = size_box(settings["dim"], 1.0, 0.3, 2.0)
+    dtype = np.dtype(settings["precision"])
+    pset = build_periodic_set(geom, 0.1, 0, dtype)
+    laplacians = tuple(settings["laplacians"]) if "laplacian" in settings["operators"] else ()
+    for volume in ("nominal", "summation"):
+        evaluate_set(pset, [get_kernel("cubic")], PlaneWave(geom.wave_vector), GRADIENTS_ORDER,
+                     laplacians, volume, dtype)  # fmt: skip
+    return time.perf_counter() - t0
 
 
 def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log=None,
@@ -238,11 +277,13 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     size = comm.Get_size()
     ranks_per_case = resolve_ranks_per_case(size, ranks_per_case, [g[1] for g in groups])
     group_comm, color, n_groups = split_for_cases(comm, ranks_per_case)
+    warm = _warm_up(campaign.settings) if todo else 0.0
     t0 = time.perf_counter()
     if root and not quiet:
         print(f"sphstudy: {campaign.name}: {len(campaign.cases)} cases, {len(done)} already "
               f"done, {len(todo)} to run in {len(groups)} geometry groups on {size} ranks "
-              f"({n_groups} groups of {ranks_per_case})", file=log, flush=True)  # fmt: skip
+              f"({n_groups} groups of {ranks_per_case}); compiled kernels loaded in {warm:.1f} s",
+              file=log, flush=True)  # fmt: skip
     finished = 0
     for start_index in range(0, len(groups), n_groups):
         index = start_index + color
@@ -278,28 +319,6 @@ def _progress(log, finished, total, elapsed, round_done, rounds) -> None:
         print(f"sphstudy: {text}", file=log, flush=True)
 
 
-def format_records(records) -> str:
-    """Markdown table of a campaign, with observed orders along h/λ within each line."""
-    rows = sorted(records.values(), key=lambda r: (
-        r["params"]["kernel"], r["params"]["estimator"], r["params"]["dx_over_h"],
-        r["params"]["sigma_over_dx"], r["params"]["seed"], -r["geometry"]["h_over_lambda"]))
-    lines = ["| kernel | estimator | Δx/h | σ/Δx | seed | h/λ | n | L2 | order | status |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---|"]  # fmt: skip
-    previous = None
-    for r in rows:
-        p, g, m = r["params"], r["geometry"], r["metrics"]
-        key = (p["kernel"], p["estimator"], p["dx_over_h"], p["sigma_over_dx"], p["seed"])
-        order = ""
-        if previous and previous[0] == key and previous[2] > 0 and m["l2"] > 0:
-            ratio = math.log(previous[1] / g["h_over_lambda"])
-            order = f"{math.log(previous[2] / m['l2']) / ratio:.2f}"
-        lines.append(f"| {p['kernel']} | {p['estimator']} | {p['dx_over_h']:g} | "
-                     f"{p['sigma_over_dx']:g} | {p['seed']} | {g['h_over_lambda']:.4g} | "
-                     f"{g['n']} | {m['l2']:.4e} | {order} | {r['status']} |")  # fmt: skip
-        previous = (key, g["h_over_lambda"], m["l2"])
-    return "\n".join(lines)
-
-
 # ------------------------------------------------------------------ planning
 # Cost model, calibrated on this project's 2-core machine with `sphstudy bench`
 # (64³, cubic, Δx/h = 0.5): seconds per pair interaction for the basic gradient
@@ -307,6 +326,12 @@ def format_records(records) -> str:
 # positions, volumes, fields, sort copies and outputs of a fused pass.
 SECONDS_PER_PAIR = {"basic": 6.2e-8, "corrected": 8.2e-8, "rk1": 1.9e-7}
 BYTES_PER_PARTICLE = 400
+
+
+def _cost_kind(estimators) -> str:
+    if "rk1" in estimators:
+        return "rk1"
+    return "corrected" if estimators & {"corrected", "shepard"} else "basic"
 
 
 def plan_campaign(campaign, memory_budget_bytes: float):
@@ -321,9 +346,11 @@ def plan_campaign(campaign, memory_budget_bytes: float):
         particles = geom.n_particles
         pairs = particles * neighbours
         estimators = {c.params["estimator"] for c in cases}
-        kind = "rk1" if "rk1" in estimators else "corrected" if estimators & {
-            "corrected", "shepard"} else "basic"  # fmt: skip
-        seconds = pairs * len(kernels) * SECONDS_PER_PAIR[kind]
+        if campaign.settings.get("timing") == "separate":  # one pass per case
+            seconds = sum(pairs * SECONDS_PER_PAIR[_cost_kind({c.params["estimator"]})]
+                          for c in cases)  # fmt: skip
+        else:
+            seconds = pairs * len(kernels) * SECONDS_PER_PAIR[_cost_kind(estimators)]
         memory = particles * halo * BYTES_PER_PARTICLE * max(1, len(kernels))
         rows.append({"cases": len(cases), "kernels": [k.label for k in kernels],
                      "estimators": sorted(estimators), "n": geom.n, "dim": geom.dim,

@@ -59,6 +59,8 @@ CAMPAIGN_KEYS = {
     "precision": (str, "float64", _in(("float64", "float32")), "floating-point precision"),
     "gaussian_kappa": (float, 3.0, _range(1, 10), "Gaussian truncation radius / h"),
     "max_particles": (int, 40_000_000, _range(1, 10**10), "memory budget in particles"),
+    "timing": (str, "fused", _in(("fused", "separate")), "one fused pass per geometry group, "
+               "or one pass per kernel × estimator so each case's cost is measured alone"),
 }  # fmt: skip
 
 AXES = {
@@ -140,9 +142,9 @@ class Campaign:
 
     @property
     def fixed_settings(self) -> dict:
-        """Settings every case shares and a result file must agree on (not name or budget)."""
+        """Settings every case shares and a result file must agree on (not name, budget, timing)."""
         return {k: v for k, v in self.settings.items()
-                if k not in ("name", "description", "max_particles")}  # fmt: skip
+                if k not in ("name", "description", "max_particles", "timing")}  # fmt: skip
 
 
 def load_spec(path) -> Campaign:

@@ -181,7 +181,9 @@ def read_cases(path) -> dict:
                 missing += [m for m in REQUIRED_METRICS if m not in g["metrics"].attrs]
             if missing:
                 raise StoreError(f"{path}: case {case_id} lacks {missing}; the file is damaged")
-            out[case_id] = {s: dict(g[s].attrs) for s in g} | {"name": g.attrs["name"]}
+            out[case_id] = {s: dict(g[s].attrs) for s in g} | {
+                "name": str(g.attrs["name"]), "status": str(g.attrs.get("status", "unknown")),
+                "case_id": case_id}
         return out
 
 
