@@ -136,16 +136,79 @@ def _case(args) -> int:
 
 def _run(args) -> int:
     from .domain import is_root, world
-    from .runner import format_records, plan_campaign, run_campaign
+    from .reduce import load_rows, reduce
+    from .runner import plan_campaign, run_campaign
     from .spec import load_spec
+    from .tables import render_reduction
 
     campaign = load_spec(args.spec)  # every rank validates; errors before any work
     plan_campaign(campaign, args.memory_budget_gib * 2**30)  # refuses over budget, everywhere
     records = run_campaign(campaign, args.output, world(), args.ranks_per_case, args.quiet,
                            force=args.force)  # fmt: skip
     if is_root() and records is not None:
-        print(format_records(records))
-        print(f"\nresults: {args.output} ({len(records)} cases)")
+        print(render_reduction(reduce(load_rows(args.output))), end="")
+        print(f"\nresults: {args.output} ({len(records)} cases); `sphstudy reduce` and "
+              "`sphstudy plot` give other views")
+    return 0
+
+
+def _fit_range(text):
+    lo, sep, hi = text.partition(":")
+    try:
+        return (float(lo) if lo else float("-inf"), float(hi) if hi else float("inf"))
+    except ValueError:
+        message = f"expected LO:HI (either may be empty), got {text!r}"
+        raise argparse.ArgumentTypeError(message) from None
+
+
+def _by(text):
+    return [] if text.strip() in ("", "none") else _names(text)
+
+
+def _reduce(args) -> int:
+    from pathlib import Path
+
+    from .reduce import load_rows, parse_where, recommend, reduce, select, work_precision
+    from .tables import render_recommendation, render_reduction, render_work_precision
+
+    rows = select(load_rows(args.file), parse_where(args.where))
+    if args.recommend and args.target_error is None:
+        raise ValueError("--recommend needs --target-error E (the error to reach)")
+    if args.recommend:
+        answers = recommend(work_precision(rows, args.metric), args.target_error)
+        text = render_recommendation(answers, args.metric, "json" if args.format == "json"
+                                     else "md")  # fmt: skip
+    elif args.work_precision:
+        text = render_work_precision(work_precision(rows, args.metric), args.metric, args.format)
+    else:
+        red = reduce(rows, args.along, args.by, args.metric, args.fit_range, not args.no_theory)
+        text = render_reduction(red, args.format)
+    if args.output:
+        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.output).write_text(text)
+        print(f"written {args.output}")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def _plot(args) -> int:
+    from .plots import convergence_figure, work_precision_figure
+    from .reduce import load_rows, parse_where, select
+
+    rows = select(load_rows(args.file), parse_where(args.where))
+    formats = _names(args.formats)
+    for fmt in formats:
+        if fmt not in ("png", "pdf", "svg"):
+            raise ValueError(f"--formats: {fmt!r} is not one of png, pdf, svg")
+    paths = []
+    if "convergence" in args.kind:
+        paths += convergence_figure(rows, args.output, args.along, args.by, args.metric,
+                                    args.panels, args.fit_range, formats)  # fmt: skip
+    if "work-precision" in args.kind:
+        paths += work_precision_figure(rows, args.output, args.metric, formats)
+    for path in paths:
+        print(f"written {path}")
     return 0
 
 
@@ -242,6 +305,75 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--memory-budget-gib", type=float, default=16.0,
                     help="refuse groups needing more memory than this (default 16 GiB)")
     pl.set_defaults(func=_plan)
+
+    re_ = sub.add_parser(
+        "reduce",
+        help="convergence tables with observed orders and theory; cost against error",
+        description="Reduces a result file to convergence tables: per level of the refinement "
+        "axis (--along, coarse to fine) the mean error over seeds with its 95%% confidence "
+        "interval (Student t), L∞, the smoothing and discretisation parts, the local observed "
+        "order p = ln(e_{i-1}/e_i)/ln(x_{i-1}/x_i) and a least-squares order over the levels; "
+        "on perfect lattices the exact prediction of `sphstudy theory` beside each value. "
+        "One block per --by combination; other varying axes make one line each. Flagged "
+        "cases (correction fallback, non-finite value) are marked and never averaged in.",
+        epilog=DEFINITIONS + "\nexamples:\n  sphstudy reduce results/demo.h5 --by kernel,"
+        "estimator --along h_over_lambda\n  sphstudy reduce results/demo.h5 --where "
+        "sigma_over_dx=0.1 --recommend --target-error 1e-2\n",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    re_.add_argument("file", help="HDF5 result file of `sphstudy run`")
+    re_.add_argument("--along", default=None,
+                     help="refinement axis: h_over_lambda, dx_over_h or sigma_over_dx "
+                     "(default: the first of these that varies)")
+    re_.add_argument("--by", type=_by, default=None,
+                     help="comma list of keys, one block each (default kernel,estimator; "
+                     "'none' for one block)")
+    re_.add_argument("--where", default=None,
+                     help="filters key=value[,key=value…]; a|b allows either, e.g. "
+                     "kernel=cubic,sigma_over_dx=0|0.1")
+    re_.add_argument("--metric", default="l2",
+                     help="l2 (default), linf, l2_relative, l2_smoothing, l2_discretisation, "
+                     "laplacian_<form>_l2")
+    re_.add_argument("--fit-range", type=_fit_range, default=None,
+                     help="LO:HI on the refinement axis for the least-squares order "
+                     "(default all levels)")
+    re_.add_argument("--no-theory", action="store_true", help="omit the perfect-lattice column")
+    re_.add_argument("--work-precision", action="store_true",
+                     help="cost (core-seconds and pair interactions per λ^d) against error per "
+                     "configuration instead")
+    re_.add_argument("--recommend", action="store_true",
+                     help="name the cheapest configuration reaching --target-error, per σ/Δx")
+    re_.add_argument("--target-error", type=float, default=None, help="with --recommend")
+    re_.add_argument("--format", default="md", choices=["md", "csv", "tex", "json"])
+    re_.add_argument("-o", "--output", default=None, help="write here instead of stdout")
+    re_.set_defaults(func=_reduce)
+
+    po = sub.add_parser(
+        "plot",
+        help="log-log convergence and work-precision figures (PNG, PDF) of a result file",
+        description="Draws the convergence figure (error against --along, one colour per "
+        "--by group and series, markers with 95%% error bars for the computation, solid lines "
+        "for the perfect-lattice theory, reference slope triangles) and the work-precision "
+        "figure (error against core-seconds and pair interactions per wavelength cube, "
+        "Pareto front per σ/Δx). Each figure gets a .json beside it with the plotted numbers.",
+        epilog="example:\n  sphstudy plot results/demo.h5 --by kernel,estimator --panels "
+        "sigma_over_dx -o figures/\n",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    po.add_argument("file", help="HDF5 result file of `sphstudy run`")
+    po.add_argument("-o", "--output", default="figures", help="directory (default figures/)")
+    po.add_argument("--along", default=None, help="refinement axis, as for reduce")
+    po.add_argument("--by", type=_by, default=None, help="comma list, as for reduce")
+    po.add_argument("--where", default=None, help="filters, as for reduce")
+    po.add_argument("--metric", default="l2", help="error metric, as for reduce (default l2)")
+    po.add_argument("--panels", default=None,
+                    help="one panel per value of this axis, e.g. sigma_over_dx")
+    po.add_argument("--fit-range", type=_fit_range, default=None,
+                    help="LO:HI for the fitted orders that pick the slope triangles")
+    po.add_argument("--kind", type=_names, default=["convergence", "work-precision"],
+                    help="comma list: convergence, work-precision (default both)")
+    po.add_argument("--formats", default="png,pdf", help="comma list of png, pdf, svg")
+    po.set_defaults(func=_plot)
 
     me = sub.add_parser(
         "merge",

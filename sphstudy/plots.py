@@ -1,0 +1,229 @@
+"""Figures of a reduction: log-log convergence and work-precision (matplotlib, Agg).
+
+* **Convergence**: error against the refinement axis, one colour per line of
+  the reduction (a ``by`` group and its series), markers with 95% error bars
+  over seeds for the computation, a solid line for the perfect-lattice analysis
+  where it exists, hollow markers where a level has flagged seeds, and grey
+  reference-slope triangles labelled with the orders the fits found.
+* **Work-precision**: error against cost per wavelength cube λ^d — core-seconds
+  (when each case was timed alone, ``timing = "separate"``) and pair
+  interactions — one colour per kernel × estimator, one marker per σ/Δx, and the
+  Pareto front of each disorder level (no configuration is both cheaper and
+  more accurate than a point on it).
+
+Every figure is written as PNG and PDF at a paper-column width, with a JSON file
+beside it holding the plotted numbers, so a figure can be checked or redrawn.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .reduce import AXIS_LABELS, pareto_front, reduce, work_precision
+
+__all__ = ["convergence_figure", "work_precision_figure", "COLOURS", "COLUMN_WIDTH_IN"]
+
+COLUMN_WIDTH_IN = 3.4  # one column of a two-column journal page
+PANEL_HEIGHT_IN = 2.5
+# Line colours, in order (matplotlib's tab10); annotations use greys and black only,
+# so the colours in an image count the lines it draws.
+COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
+           "#17becf", "#bcbd22")  # fmt: skip
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">")
+TEX_AXIS = {"h_over_lambda": r"$h/\lambda$", "dx_over_h": r"$\Delta x/h$",
+            "sigma_over_dx": r"$\sigma/\Delta x$"}  # fmt: skip
+TEX_METRIC = {"l2": r"$L_2$ error of $\nabla A$ / $(A_0|\mathbf{k}|)$",
+              "linf": r"$L_\infty$ error of $\nabla A$ / $(A_0|\mathbf{k}|)$",
+              "l2_relative": r"relative $L_2$ error of $\nabla A$",
+              "l2_smoothing": r"smoothing $L_2$ error",
+              "l2_discretisation": r"discretisation $L_2$ error"}  # fmt: skip
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plt.rcParams.update({"font.size": 7, "axes.labelsize": 7, "legend.fontsize": 5.5,
+                         "xtick.labelsize": 6, "ytick.labelsize": 6, "lines.linewidth": 1.0,
+                         "savefig.dpi": 250})  # fmt: skip
+    return plt
+
+
+def _label(keys: dict) -> str:
+    return ", ".join(f"{AXIS_LABELS[k]}={v:g}" if isinstance(v, float) else f"{v}"
+                     for k, v in keys.items()) or "all cases"  # fmt: skip
+
+
+def _save(fig, out_dir: Path, stem: str, formats, data) -> list:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for fmt in formats:
+        path = out_dir / f"{stem}.{fmt}"
+        fig.savefig(path, bbox_inches="tight")
+        paths.append(path)
+    side = out_dir / f"{stem}.json"
+    side.write_text(json.dumps(data, indent=1, default=lambda v: None if v != v else v))
+    paths.append(side)
+    return paths
+
+
+def _slope_triangle(ax, order, x_range, y_ref, position):
+    """A grey triangle of slope ``order`` under the data, labelled with the order."""
+    lo, hi = x_range
+    span = (hi / lo) ** 0.25
+    x0 = lo * (hi / lo) ** (0.15 + 0.45 * position)
+    x1 = x0 * span
+    y0 = y_ref
+    y1 = y0 * span**order
+    ax.plot([x0, x1, x1, x0], [y0, y0, y1, y0], color="0.45", lw=0.7, zorder=1)
+    ax.annotate(f"{order:g}", (x1, math.sqrt(y0 * y1)), xytext=(2, 0),
+                textcoords="offset points", va="center", fontsize=6, color="0.3")  # fmt: skip
+
+
+def convergence_figure(rows, out_dir, along=None, by=None, metric="l2", panels=None,
+                       fit_range=None, formats=("png", "pdf"), stem=None):  # fmt: skip
+    """Log-log error against ``along``; one panel per value of ``panels`` (an axis key).
+
+    Returns the written paths.  The JSON beside the figure lists, per panel, every
+    line's label, colour, computed points (x, mean, ci95, flagged) and theory points.
+    """
+    plt = _pyplot()
+    panel_values = sorted({r[panels] for r in rows}, key=str) if panels else [None]
+    reductions = [reduce([r for r in rows if panels is None or r[panels] == v], along, by,
+                         metric, fit_range) for v in panel_values]  # fmt: skip
+    along = reductions[0].along
+    labels = []
+    for red in reductions:
+        for block in red.blocks:
+            for line in block.lines:
+                label = _label(block.key | line.series)
+                if label not in labels:
+                    labels.append(label)
+    if len(labels) > len(COLOURS):
+        raise ValueError(f"{len(labels)} lines is more than a figure can tell apart "
+                         f"({len(COLOURS)}); narrow it with --where or split with --panels")
+    fig, axes = plt.subplots(len(panel_values), 1, squeeze=False, sharex=True,
+                             figsize=(COLUMN_WIDTH_IN, PANEL_HEIGHT_IN * len(panel_values)))
+    data = {"along": along, "metric": metric, "panels": []}
+    for ax, value, red in zip(axes[:, 0], panel_values, reductions, strict=True):
+        panel = {"panel": None if value is None else {panels: value}, "lines": []}
+        orders, xs, ys = [], [], []
+        for block in red.blocks:
+            for line in block.lines:
+                label = _label(block.key | line.series)
+                colour = COLOURS[labels.index(label)]
+                marker = MARKERS[labels.index(label) % len(MARKERS)]
+                lv = [v for v in line.levels if math.isfinite(v.mean) and v.mean > 0]
+                x = np.array([v.x for v in lv])
+                y = np.array([v.mean for v in lv])
+                err = np.array([v.ci95 if math.isfinite(v.ci95) else 0.0 for v in lv])
+                flagged = np.array([bool(v.flags) for v in lv], dtype=bool)
+                ax.errorbar(x, y, yerr=np.minimum(err, 0.999 * y), fmt="none", ecolor=colour,
+                            elinewidth=0.7, capsize=1.5)  # fmt: skip
+                ax.plot(x, y, ls=":", lw=0.6, color=colour)
+                ax.plot(x[~flagged], y[~flagged], ls="none", marker=marker, ms=3.5,
+                        color=colour, label=label)  # fmt: skip
+                if flagged.any():
+                    ax.plot(x[flagged], y[flagged], ls="none", marker=marker, ms=4.5,
+                            mfc="none", color=colour)  # fmt: skip
+                theory = [(v.x, v.theory) for v in line.levels
+                          if math.isfinite(v.theory) and v.theory > 0]  # fmt: skip
+                if theory:
+                    tx, ty = zip(*theory, strict=True)
+                    ax.plot(tx, ty, ls="-", lw=1.1, color=colour, alpha=0.8)
+                if math.isfinite(line.fit.order) and line.fit.order > 0.25:
+                    orders.append(round(line.fit.order * 2) / 2)
+                xs += list(x)
+                ys += list(y)
+                panel["lines"].append({
+                    "label": label, "colour": colour,
+                    "x": x.tolist(), "mean": y.tolist(), "ci95": err.tolist(),
+                    "flagged": flagged.tolist(), "theory": [list(t) for t in theory],
+                    "fit_order": line.fit.order,
+                })  # fmt: skip
+        if xs:
+            common = sorted(set(orders), key=lambda o: -orders.count(o))[:2]
+            for i, order in enumerate(sorted(common)):
+                _slope_triangle(ax, order, (min(xs), max(xs)), min(ys) * 0.4, i)
+            panel["slope_triangles"] = sorted(common)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_ylabel(TEX_METRIC.get(metric, metric))
+        if value is not None:
+            ax.set_title(f"{AXIS_LABELS.get(panels, panels)} = {value:g}" if isinstance(
+                value, float) else f"{panels} = {value}", fontsize=7)  # fmt: skip
+        ax.grid(True, which="major", color="0.9", lw=0.5)
+        ax.legend(loc="best", frameon=False, ncol=1,
+                  title="markers: computed; solid: theory", title_fontsize=5.5)  # fmt: skip
+        data["panels"].append(panel)
+    axes[-1, 0].set_xlabel(TEX_AXIS.get(along, along) + "  (refinement →)")
+    axes[-1, 0].invert_xaxis()
+    fig.tight_layout()
+    paths = _save(fig, Path(out_dir), stem or f"convergence_{along}", formats, data)
+    plt.close(fig)
+    return paths
+
+
+def work_precision_figure(rows, out_dir, metric="l2", formats=("png", "pdf"),
+                          stem="work_precision"):  # fmt: skip
+    """Error against core-seconds and pair interactions per λ^d, with Pareto fronts."""
+    plt = _pyplot()
+    configs = [c for c in work_precision(rows, metric) if not c["flags"]
+               and math.isfinite(c["error"]) and c["error"] > 0]  # fmt: skip
+    if not configs:
+        raise ValueError("no unflagged case with a finite error to draw")
+    costs = [("pairs_per_lambda", r"pair interactions per $\lambda^d$")]
+    if all(math.isfinite(c["core_s_per_lambda"]) for c in configs):
+        costs.insert(0, ("core_s_per_lambda", r"core-seconds per $\lambda^d$"))
+    labels = sorted({f"{c['kernel']}, {c['estimator']}" for c in configs})
+    sigmas = sorted({c["sigma_over_dx"] for c in configs})
+    if len(labels) > len(COLOURS) or len(sigmas) > len(MARKERS):
+        raise ValueError("too many kernel × estimator or σ/Δx values for one figure; "
+                         "narrow it with --where")  # fmt: skip
+    fig, axes = plt.subplots(len(costs), 1, squeeze=False,
+                             figsize=(COLUMN_WIDTH_IN, PANEL_HEIGHT_IN * len(costs)))
+    data = {"metric": metric, "panels": []}
+    for ax, (key, xlabel) in zip(axes[:, 0], costs, strict=True):
+        panel = {"cost": key, "points": [], "fronts": []}
+        for c in configs:
+            label = f"{c['kernel']}, {c['estimator']}"
+            colour = COLOURS[labels.index(label)]
+            ax.plot(c[key], c["error"], ls="none", marker=MARKERS[sigmas.index(
+                c["sigma_over_dx"])], ms=3.5, color=colour)  # fmt: skip
+            panel["points"].append({"label": label, "colour": colour, "cost": c[key],
+                                    "error": c["error"], "sigma_over_dx": c["sigma_over_dx"],
+                                    "dx_over_h": c["dx_over_h"],
+                                    "h_over_lambda": c["h_over_lambda_realised"]})  # fmt: skip
+        for i, sigma in enumerate(sigmas):
+            group = [c for c in configs if c["sigma_over_dx"] == sigma]
+            front = [group[j] for j in pareto_front([(c[key], c["error"]) for c in group])]
+            fx = [c[key] for c in front]
+            fy = [c["error"] for c in front]
+            ax.step(fx, fy, where="post", color="black", lw=0.8,
+                    ls=("-", "--", ":", "-.")[i % 4])  # fmt: skip
+            panel["fronts"].append({"sigma_over_dx": sigma, "cost": fx, "error": fy})
+        for label in labels:  # legend entries: colours for kernel × estimator
+            ax.plot([], [], ls="none", marker="o", ms=3.5, color=COLOURS[labels.index(label)],
+                    label=label)  # fmt: skip
+        for i, sigma in enumerate(sigmas):
+            ax.plot([], [], ls=("-", "--", ":", "-.")[i % 4], marker=MARKERS[i], ms=3.5,
+                    color="black", label=f"σ/Δx = {sigma:g} (front)")  # fmt: skip
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(TEX_METRIC.get(metric, metric))
+        ax.grid(True, which="major", color="0.9", lw=0.5)
+        ax.legend(loc="best", frameon=False)
+        data["panels"].append(panel)
+    if len(costs) == 1:
+        axes[0, 0].set_title("times not measured per case (timing = \"fused\")", fontsize=6)
+    fig.tight_layout()
+    paths = _save(fig, Path(out_dir), stem, formats, data)
+    plt.close(fig)
+    return paths

@@ -1,0 +1,435 @@
+r"""Convergence tables from a campaign file: refinement levels, seeds, observed orders, theory.
+
+A result file holds one record per case.  :func:`reduce` arranges them as
+
+* **blocks** — one per combination of the ``by`` keys (e.g. kernel, estimator);
+* **lines** — within a block, one per combination of the other axes that vary
+  independently of the refinement axis (e.g. σ/Δx); axes that change *with* the
+  refinement axis (a coupled Δx/h) are shown as columns instead;
+* **levels** — the values of the refinement axis ``along``, coarse to fine
+  (decreasing), each averaging its seeds.
+
+At a level with n unflagged seeds and errors :math:`e_1 … e_n` the table gives
+the mean :math:`\bar e`, and for n ≥ 2 the 95% confidence half-width
+:math:`t_{0.975,\,n-1}\,s/\sqrt n` (Student's t, s the sample standard deviation).
+The local observed order between consecutive levels is
+
+.. math::  p_i = \frac{\ln(\bar e_{i-1}/\bar e_i)}{\ln(x_{i-1}/x_i)},
+
+and the least-squares order is the slope of :math:`\ln\bar e` against
+:math:`\ln x` over the levels in the fit range, with its standard error.  x is
+the *realised* value of the axis (h/λ is realised through an integer particle
+count; see :func:`sphstudy.lattice.size_box`).
+
+Cases whose status is not ``ok`` (a correction fell back, a value was not
+finite) or whose metric is not finite are *flagged*: shown in the level's flag
+column and never averaged in.  A level with no unflagged seed keeps its row,
+with no value.
+
+On a perfect lattice (σ/Δx = 0, sine test function) the exact prediction of
+:mod:`sphstudy.theory` is put beside the measured value for every estimator with
+a closed form (all but ``rk1``), with their difference.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = [
+    "load_rows", "parse_where", "select", "reduce", "Reduction", "work_precision",
+    "recommend", "AXIS_LABELS", "REFINEMENT_AXES", "METRICS", "ReduceError",
+]  # fmt: skip
+
+AXES = ("kernel", "estimator", "volume", "dx_over_h", "h_over_lambda", "sigma_over_dx", "seed")
+REFINEMENT_AXES = ("h_over_lambda", "dx_over_h", "sigma_over_dx")
+NUMERIC_AXES = ("dx_over_h", "h_over_lambda", "sigma_over_dx", "seed")
+AXIS_LABELS = {"kernel": "kernel", "estimator": "estimator", "volume": "volume",
+               "dx_over_h": "Δx/h", "h_over_lambda": "h/λ", "sigma_over_dx": "σ/Δx",
+               "seed": "seed"}  # fmt: skip
+METRICS = ("l2", "linf", "l2_relative", "l2_smoothing", "l2_discretisation")
+TIMING_PARTS = ("lattice", "migration", "exchange", "neighbours", "volumes", "estimators",
+                "metrics")  # fmt: skip
+CONFIDENCE = 0.95
+
+
+class ReduceError(ValueError):
+    """A reduction that cannot be made from this file (unknown key, nothing selected, …)."""
+
+
+# ------------------------------------------------------------------ rows
+def load_rows(path) -> list[dict]:
+    """One flat dict per case of a result file: parameters, realised values, metrics, costs."""
+    from .store import read_cases
+
+    return [_flatten(rec) for rec in read_cases(path).values()]
+
+
+def _plain(value):
+    if isinstance(value, np.ndarray):
+        return [_plain(v) for v in value.tolist()]
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, bytes):
+        return value.decode()
+    return value
+
+
+def _flatten(rec: dict) -> dict:
+    params = {k: _plain(v) for k, v in rec["params"].items()}
+    geom = {k: _plain(v) for k, v in rec["geometry"].items()}
+    metrics = {k: _plain(v) for k, v in rec["metrics"].items()}
+    timings = {k: _plain(v) for k, v in rec.get("timings", {}).items()}
+    neighbours = {k: _plain(v) for k, v in rec.get("neighbours", {}).items()}
+    seconds = sum(float(timings.get(k, 0.0)) for k in TIMING_PARTS)
+    row = dict(params)
+    row.update({
+        "case_id": rec.get("case_id", ""), "name": rec.get("name", ""),
+        "status": rec.get("status", "unknown"), "metrics": metrics,
+        "realised": {"h_over_lambda": geom["h_over_lambda"], "dx_over_h": geom["dx_over_h"],
+                     "sigma_over_dx": params["sigma_over_dx"]},
+        "geometry": geom, "n_particles": int(geom["n_particles"]),
+        "core_seconds": seconds * int(geom.get("ranks", 1)),
+        "timing_mode": timings.get("mode", "fused"),
+        "cases_sharing": int(timings.get("cases_sharing", 0)),
+        "pairs": float(neighbours.get("pairs", float("nan"))),
+    })  # fmt: skip
+    return row
+
+
+def parse_where(text: str | None) -> dict:
+    """``"kernel=cubic,sigma_over_dx=0|0.2"`` → {key: [allowed values]} (``|`` separates)."""
+    if not text:
+        return {}
+    out = {}
+    for item in text.split(","):
+        if not item.strip():
+            continue
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or not value.strip():
+            raise ReduceError(f"--where expects key=value[,key=value…], got {item!r}")
+        if key not in AXES:
+            raise ReduceError(f"--where: unknown key {key!r}; allowed: {', '.join(AXES)}")
+        values = [v.strip() for v in value.split("|")]
+        if key in NUMERIC_AXES:
+            try:
+                values = [float(v) for v in values]
+            except ValueError:
+                raise ReduceError(f"--where {key} expects numbers, got {value!r}") from None
+        out[key] = values
+    return out
+
+
+def _matches(value, allowed) -> bool:
+    if isinstance(value, int | float):
+        return any(math.isclose(float(value), a, rel_tol=1e-9, abs_tol=1e-15) for a in allowed)
+    return value in allowed
+
+
+def select(rows: list[dict], where: dict) -> list[dict]:
+    """Rows whose parameters take one of the allowed values for every key of ``where``."""
+    chosen = [r for r in rows if all(_matches(r[k], v) for k, v in where.items())]
+    if rows and not chosen:
+        present = {k: sorted({r[k] for r in rows}, key=str) for k in where}
+        raise ReduceError(f"no case matches --where {where}; values present: {present}")
+    return chosen
+
+
+def _varying(rows, keys):
+    return [k for k in keys if len({_key(r[k]) for r in rows}) > 1]
+
+
+def _key(value):
+    return round(value, 12) if isinstance(value, float) else value
+
+
+# ------------------------------------------------------------------ reduction
+@dataclass
+class Level:
+    """One value of the refinement axis on one line, its seeds averaged."""
+
+    x: float
+    x_requested: float
+    dependents: dict
+    n_seeds: int
+    flags: list
+    mean: float
+    ci95: float
+    std: float
+    linf: float
+    smoothing: float
+    discretisation: float
+    order: float = math.nan
+    theory: float = math.nan
+    theory_diff: float = math.nan
+
+
+@dataclass
+class Fit:
+    """Least-squares order: slope of ln e against ln x over ``levels`` points in [x_lo, x_hi]."""
+
+    order: float = math.nan
+    stderr: float = math.nan
+    x_lo: float = math.nan
+    x_hi: float = math.nan
+    levels: int = 0
+
+
+@dataclass
+class Line:
+    series: dict
+    levels: list
+    fit: Fit
+
+
+@dataclass
+class Block:
+    key: dict
+    lines: list
+
+
+@dataclass
+class Reduction:
+    along: str
+    by: list
+    series_keys: list
+    dependent_keys: list
+    metric: str
+    blocks: list = field(default_factory=list)
+    fit_range: tuple | None = None
+
+
+def _flag(row, metric) -> str | None:
+    value = row["metrics"].get(metric, math.nan)
+    if row["status"] != "ok":
+        return row["status"]
+    if not np.isfinite(value):
+        return "non-finite"
+    return None
+
+
+def _student_t(n: int) -> float:
+    from scipy.stats import t
+
+    return float(t.ppf(0.5 + CONFIDENCE / 2, n - 1))
+
+
+def _mean(values):
+    finite = [v for v in values if np.isfinite(v)]
+    return float(np.mean(finite)) if finite else math.nan
+
+
+def _level(rows, along, metric, dependents) -> Level:
+    good = [r for r in rows if _flag(r, metric) is None]
+    flags = [f"seed {r['seed']}: {_flag(r, metric)}" for r in rows if _flag(r, metric)]
+    values = np.array([r["metrics"][metric] for r in good], dtype=float)
+    n = values.size
+    std = float(np.std(values, ddof=1)) if n >= 2 else math.nan
+    ci95 = _student_t(n) * std / math.sqrt(n) if n >= 2 else math.nan
+    return Level(
+        x=float(np.mean([r["realised"][along] for r in rows])),
+        x_requested=float(rows[0][along]),
+        dependents={k: rows[0][k] for k in dependents},
+        n_seeds=n, flags=flags, mean=float(values.mean()) if n else math.nan,
+        ci95=ci95, std=std,
+        linf=_mean([r["metrics"].get("linf", math.nan) for r in good]),
+        smoothing=_mean([r["metrics"].get("l2_smoothing", math.nan) for r in good]),
+        discretisation=_mean([r["metrics"].get("l2_discretisation", math.nan) for r in good]),
+    )  # fmt: skip
+
+
+def local_orders(x, e) -> list:
+    """p_i = ln(e_{i-1}/e_i) / ln(x_{i-1}/x_i); NaN where either level has no positive value."""
+    out = [math.nan]
+    for i in range(1, len(x)):
+        ok = e[i - 1] > 0 and e[i] > 0 and x[i - 1] > 0 and x[i] > 0 and x[i - 1] != x[i]
+        out.append(math.log(e[i - 1] / e[i]) / math.log(x[i - 1] / x[i]) if ok else math.nan)
+    return out
+
+
+def least_squares_order(x, e, fit_range=None) -> Fit:
+    """Slope of ln e on ln x (ordinary least squares) over positive, finite points in range."""
+    lo, hi = fit_range if fit_range else (-math.inf, math.inf)
+    pts = [(xi, ei) for xi, ei in zip(x, e, strict=True)
+           if xi > 0 and np.isfinite(ei) and ei > 0 and lo <= xi <= hi]  # fmt: skip
+    if len(pts) < 2:
+        return Fit(levels=len(pts))
+    lx = np.log([p[0] for p in pts])
+    le = np.log([p[1] for p in pts])
+    slope, intercept = np.polyfit(lx, le, 1)
+    stderr = math.nan
+    if len(pts) > 2:
+        resid = le - (slope * lx + intercept)
+        stderr = math.sqrt(np.sum(resid**2) / (len(pts) - 2) / np.sum((lx - lx.mean()) ** 2))
+    return Fit(float(slope), stderr, float(min(p[0] for p in pts)),
+               float(max(p[0] for p in pts)), len(pts))  # fmt: skip
+
+
+def _groups(rows, keys):
+    out = {}
+    for r in rows:
+        out.setdefault(tuple(_key(r[k]) for k in keys), []).append(r)
+    return out
+
+
+def reduce(rows, along=None, by=None, metric="l2", fit_range=None, theory=True) -> Reduction:
+    """Arrange ``rows`` into blocks × lines × levels (see the module docstring)."""
+    if not rows:
+        raise ReduceError("no cases to reduce")
+    varying = _varying(rows, AXES)
+    if along is None:
+        along = next((a for a in REFINEMENT_AXES if a in varying), "h_over_lambda")
+    if along not in REFINEMENT_AXES:
+        raise ReduceError(f"--along {along!r} is not a refinement axis; allowed: "
+                          f"{', '.join(REFINEMENT_AXES)}")  # fmt: skip
+    by = list(by) if by is not None else ["kernel", "estimator"]
+    for key in by:
+        if key not in AXES or key in (along, "seed"):
+            allowed = [a for a in AXES if a not in (along, "seed")]
+            raise ReduceError(f"--by {key!r} is not allowed here; allowed: {', '.join(allowed)}")
+    known = set(METRICS) | {k for r in rows for k in r["metrics"]} - {"fallbacks"}
+    if metric not in known:
+        raise ReduceError(f"--metric {metric!r} is not in this file; allowed: "
+                          f"{', '.join(sorted(known))}")  # fmt: skip
+    others = [k for k in varying if k not in (*by, along, "seed")]
+    at_level = _groups(rows, [*by, along])
+    dependent = [k for k in others
+                 if all(len({_key(r[k]) for r in g}) == 1 for g in at_level.values())]  # fmt: skip
+    series_keys = [k for k in others if k not in dependent]
+    result = Reduction(along, by, series_keys, dependent, metric, fit_range=fit_range)
+    predictions = {}
+    for bkey, brows in sorted(_groups(rows, by).items(), key=lambda kv: str(kv[0])):
+        block = Block(dict(zip(by, bkey, strict=True)), [])
+        for skey, srows in sorted(_groups(brows, series_keys).items(), key=lambda kv: kv[0]):
+            levels = [_level(lrows, along, metric, dependent)
+                      for lrows in _groups(srows, [along]).values()]  # fmt: skip
+            levels.sort(key=lambda lv: -lv.x)
+            x = [lv.x for lv in levels]
+            e = [lv.mean for lv in levels]
+            for lv, p in zip(levels, local_orders(x, e), strict=True):
+                lv.order = p
+            if theory:
+                _attach_theory(levels, _groups(srows, [along]), along, metric, predictions)
+            fit = least_squares_order(x, e, fit_range)
+            block.lines.append(Line(dict(zip(series_keys, skey, strict=True)), levels, fit))
+        result.blocks.append(block)
+    return result
+
+
+def _attach_theory(levels, by_level, along, metric, cache) -> None:
+    """Exact perfect-lattice value beside each σ/Δx = 0 sine level, where a closed form exists."""
+    from .kernels import get_kernel
+    from .lattice import size_box
+    from .theory import LATTICE_EQUIVALENT, predict
+
+    if metric not in ("l2", "l2_discretisation"):
+        return
+    rows_at = {round(float(rows[0][along]), 12): rows for rows in by_level.values()}
+    for lv in levels:
+        r = rows_at[round(lv.x_requested, 12)][0]
+        if r["sigma_over_dx"] != 0 or r.get("test_function", "sine") != "sine":
+            continue
+        form = LATTICE_EQUIVALENT.get(r["volume"], {}).get(r["estimator"])
+        if form is None:
+            continue
+        key = (r["kernel"], r.get("gaussian_kappa"), r["dim"], r["dx_over_h"],
+               r["h_over_lambda"], tuple(r["direction"]))  # fmt: skip
+        if key not in cache:
+            kernel = get_kernel(r["kernel"], kappa=r.get("gaussian_kappa"))
+            geom = size_box(r["dim"], r["dx_over_h"], r["h_over_lambda"],
+                            r["geometry"]["kappa"], r["direction"])  # fmt: skip
+            cache[key] = predict(kernel, geom)
+        name = "l2" if metric == "l2" else "l2_discretisation"
+        lv.theory = cache[key][f"{name}_{form}"]
+        lv.theory_diff = lv.mean - lv.theory
+
+
+# ------------------------------------------------------------------ cost against error
+def work_precision(rows, metric="l2") -> list[dict]:
+    """Cost against error per configuration (seeds averaged), sorted by disorder then error.
+
+    Costs are normalised to one wavelength cube λ^d of the physical problem, the fair
+    comparison between configurations that resolve the wave differently:
+    particles per λ^d = (λ/Δx)^d.  ``core_s_per_lambda`` is core-seconds (wall time
+    × ranks) of the case's own lattice, halo, search and evaluation when the
+    campaign ran with ``timing = "separate"``; under ``"fused"`` the measured time
+    is shared by every case of a geometry group, so it is reported as
+    ``shared_by`` > 1 and not attributed.
+    """
+    configs = _groups(rows, [k for k in AXES if k != "seed"])
+    out = []
+    for rs in configs.values():
+        r0 = rs[0]
+        good = [r for r in rs if _flag(r, metric) is None]
+        flags = [f"seed {r['seed']}: {_flag(r, metric)}" for r in rs if _flag(r, metric)]
+        per_lambda = (1.0 / r0["geometry"]["dx"]) ** r0["dim"]
+        shared = max(r["cases_sharing"] for r in rs)
+        separate = all(r["timing_mode"] == "separate" for r in rs)
+        seconds = _mean([r["core_seconds"] / r["n_particles"] for r in rs])
+        values = [r["metrics"][metric] for r in good]
+        out.append({
+            **{k: r0[k] for k in AXES if k != "seed"},
+            "h_over_lambda_realised": r0["realised"]["h_over_lambda"],
+            "seeds": len(good), "flags": flags,
+            "error": float(np.mean(values)) if values else math.nan,
+            "error_ci95": (_student_t(len(values)) * float(np.std(values, ddof=1))
+                           / math.sqrt(len(values)) if len(values) >= 2 else math.nan),
+            "particles_per_lambda": per_lambda,
+            "core_s_per_particle": seconds if separate else math.nan,
+            "core_s_per_lambda": seconds * per_lambda if separate else math.nan,
+            "pairs_per_particle": _mean([r["pairs"] / r["n_particles"] for r in rs]),
+            "pairs_per_lambda": _mean([r["pairs"] / r["n_particles"] for r in rs]) * per_lambda,
+            "timing_mode": "separate" if separate else "fused",
+            "shared_by": 1 if separate else shared,
+            "group_core_s_per_particle": seconds,
+        })  # fmt: skip
+    out.sort(key=lambda c: (c["sigma_over_dx"], c["error"] if np.isfinite(c["error"])
+                            else math.inf))  # fmt: skip
+    return out
+
+
+def pareto_front(points) -> list[int]:
+    """Indices of the (cost, error) points no other point beats in both, by increasing cost."""
+    order = sorted(range(len(points)), key=lambda i: (points[i][0], points[i][1]))
+    front, best = [], math.inf
+    for i in order:
+        cost, err = points[i]
+        if np.isfinite(cost) and np.isfinite(err) and err < best:
+            front.append(i)
+            best = err
+    return front
+
+
+def recommend(configs, target_error: float) -> list[dict]:
+    """Per disorder, the cheapest configuration whose error (upper 95% bound) ≤ target.
+
+    Cost is core-seconds per λ^d where every candidate's time was measured alone
+    (``timing = "separate"``), else pair interactions per λ^d; each answer says
+    which.  Returns one dict per σ/Δx: ``best`` (or None), ``cost_key``,
+    ``evidence`` (the candidates reaching the target, cheapest first, plus the
+    lowest-error one that does not) and ``closest`` when nothing reaches it.
+    """
+    if not target_error > 0:
+        raise ReduceError(f"--target-error must be a positive number, got {target_error}")
+    out = []
+    for (sigma,), cs in sorted(_groups(configs, ["sigma_over_dx"]).items()):
+        cost_key = ("core_s_per_lambda" if all(np.isfinite(c["core_s_per_lambda"]) for c in cs)
+                    else "pairs_per_lambda")  # fmt: skip
+        usable = [c for c in cs if not c["flags"] and np.isfinite(c["error"])]
+
+        def upper(c):
+            return c["error"] + (c["error_ci95"] if np.isfinite(c["error_ci95"]) else 0.0)
+
+        reaching = sorted((c for c in usable if upper(c) <= target_error),
+                          key=lambda c: c[cost_key])  # fmt: skip
+        missing = sorted((c for c in usable if upper(c) > target_error), key=upper)
+        out.append({
+            "sigma_over_dx": sigma, "target_error": target_error, "cost_key": cost_key,
+            "best": reaching[0] if reaching else None,
+            "evidence": reaching[:5] + missing[:1],
+            "closest": None if reaching else (missing[0] if missing else None),
+        })  # fmt: skip
+    return out

@@ -1,0 +1,273 @@
+"""Rendering reductions as Markdown, CSV, LaTeX (booktabs) and JSON.
+
+:mod:`sphstudy.reduce` computes the numbers; this module only lays them out.
+Markdown and LaTeX show rounded values (columns with no value anywhere in a
+block are left out); CSV and JSON carry every number at full precision, NaN as
+an empty cell / ``null``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import math
+
+from .reduce import AXIS_LABELS
+
+__all__ = ["render_reduction", "render_work_precision", "render_recommendation", "FORMATS"]
+
+FORMATS = ("md", "csv", "tex", "json")
+TEX_LABELS = {"dx_over_h": r"$\Delta x/h$", "h_over_lambda": r"$h/\lambda$",
+              "sigma_over_dx": r"$\sigma/\Delta x$"}  # fmt: skip
+METRIC_LABELS = {"l2": "L2", "linf": "L∞", "l2_relative": "relative L2",
+                 "l2_smoothing": "smoothing L2",
+                 "l2_discretisation": "discretisation L2"}  # fmt: skip
+TEX_METRIC = {"l2": r"$L_2$", "linf": r"$L_\infty$", "l2_relative": r"rel.\ $L_2$",
+              "l2_smoothing": r"smoothing $L_2$",
+              "l2_discretisation": r"discr.\ $L_2$"}  # fmt: skip
+
+
+def _finite(v) -> bool:
+    return isinstance(v, int | float) and math.isfinite(v)
+
+
+def _e(v, digits=4):
+    return f"{v:.{digits}e}" if _finite(v) else ""
+
+
+def _g(v):
+    return f"{v:.4g}" if _finite(v) else ("" if v is None or isinstance(v, float) else str(v))
+
+
+def _f2(v):
+    return f"{v:.2f}" if _finite(v) else ""
+
+
+def _value(v):
+    return _g(v) if isinstance(v, int | float) else str(v)
+
+
+def _json_safe(obj):
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
+def _tex_escape(text: str) -> str:
+    out = str(text)
+    for a, b in (("\\", r"\textbackslash{}"), ("_", r"\_"), ("%", r"\%"), ("&", r"\&"),
+                 ("#", r"\#"), ("$", r"\$"), ("{", r"\{"), ("}", r"\}")):  # fmt: skip
+        out = out.replace(a, b)
+    for a, b in (("±", r"$\pm$"), ("≥", r"$\geq$"), ("≤", r"$\leq$"), ("∈", r"$\in$"),
+                 ("λ", r"$\lambda$"), ("Δ", r"$\Delta$"), ("σ", r"$\sigma$"),
+                 ("∞", r"$\infty$"), ("µ", r"$\mu$"), ("⚠", "(!)"), ("—", "--"),
+                 ("−", "-"), ("^d", r"$^d$")):  # fmt: skip
+        out = out.replace(a, b)
+    return out
+
+
+@dataclasses.dataclass
+class _Table:
+    """Title, columns (key, Markdown header, LaTeX header), rows of display strings, notes."""
+
+    title: str
+    columns: list
+    rows: list
+    notes: list
+
+
+def _keep_filled(columns, rows):
+    keep = [i for i, _ in enumerate(columns) if any(r[i] != "" for r in rows)]
+    return [columns[i] for i in keep], [[r[i] for i in keep] for r in rows]
+
+
+def _md(tables) -> str:
+    out = []
+    for t in tables:
+        out += [f"### {t.title}", "", "| " + " | ".join(c[1] for c in t.columns) + " |",
+                "|" + "|".join("---" if c[0] in ("text",) else "---:" for c in t.columns) + "|"]
+        out += ["| " + " | ".join(r) + " |" for r in t.rows]
+        out += [""] + [f"- {n}" for n in t.notes] + ([""] if t.notes else [])
+    return "\n".join(out).rstrip() + "\n"
+
+
+def _tex(tables) -> str:
+    out = [r"\documentclass{article}", r"\usepackage{booktabs}", r"\usepackage[margin=1cm]"
+           r"{geometry}", r"\begin{document}", r"\small"]  # fmt: skip
+    for t in tables:
+        spec = "".join("l" if c[0] == "text" else "r" for c in t.columns)
+        out += [r"\noindent", rf"\begin{{tabular}}{{{spec}}}", r"\toprule",
+                rf"\multicolumn{{{len(t.columns)}}}{{l}}{{{_tex_escape(t.title)}}} \\",
+                r"\midrule", " & ".join(c[2] for c in t.columns) + r" \\", r"\midrule"]
+        out += [" & ".join(_tex_escape(v) for v in r) + r" \\" for r in t.rows]
+        out += [r"\bottomrule", r"\end{tabular}", ""]
+        out += [_tex_escape(n) + r"\par" for n in t.notes] + [r"\bigskip", ""]
+    out += [r"\end{document}"]
+    return "\n".join(out) + "\n"
+
+
+def _csv(header, rows) -> str:
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(header)
+    for row in rows:
+        writer.writerow(["" if isinstance(v, float) and not math.isfinite(v) else v
+                         for v in row])  # fmt: skip
+    return buf.getvalue()
+
+
+# ------------------------------------------------------------------ convergence tables
+def _block_title(red, block) -> str:
+    metric = METRIC_LABELS.get(red.metric, red.metric)
+    key = ", ".join(f"{AXIS_LABELS[k]} = {_value(v)}" for k, v in block.key.items())
+    return f"{metric} error along {AXIS_LABELS[red.along]}" + (f" — {key}" if key else "")
+
+
+def _fit_note(red, line) -> str:
+    series = ", ".join(f"{AXIS_LABELS[k]} = {_value(v)}" for k, v in line.series.items())
+    f = line.fit
+    where = f"{series}: " if series else ""
+    if f.levels < 2:
+        return f"{where}least-squares order: fewer than two usable levels"
+    err = f" ± {f.stderr:.2f}" if _finite(f.stderr) else ""
+    return (f"{where}least-squares order {f.order:.3f}{err} over {AXIS_LABELS[red.along]} ∈ "
+            f"[{f.x_lo:.4g}, {f.x_hi:.4g}] ({f.levels} levels)")  # fmt: skip
+
+
+def _reduction_tables(red) -> list:
+    m = METRIC_LABELS.get(red.metric, red.metric)
+    tm = TEX_METRIC.get(red.metric, _tex_escape(red.metric))
+    columns = ([(k, AXIS_LABELS[k], TEX_LABELS.get(k, k)) for k in red.series_keys]
+               + [(red.along, AXIS_LABELS[red.along], TEX_LABELS.get(red.along, red.along))]
+               + [(k, AXIS_LABELS[k], TEX_LABELS.get(k, k)) for k in red.dependent_keys]
+               + [("seeds", "seeds", "seeds"), ("mean", m, tm), ("ci", "±95%", r"$\pm$95\%"),
+                  ("linf", "L∞", r"$L_\infty$"), ("smooth", "smoothing", "smoothing"),
+                  ("disc", "discretisation", "discr."), ("order", "order", "order"),
+                  ("theory", "theory", "theory"), ("diff", f"{m} − theory", "$-$ theory"),
+                  ("text", "flags", "flags")])  # fmt: skip
+    tables = []
+    for block in red.blocks:
+        rows, notes = [], []
+        for line in block.lines:
+            for lv in line.levels:
+                rows.append([_value(v) for v in line.series.values()]
+                            + [_g(lv.x)] + [_value(v) for v in lv.dependents.values()]
+                            + [str(lv.n_seeds), _e(lv.mean) or "—", _e(lv.ci95, 1),
+                               _e(lv.linf, 3), _e(lv.smoothing, 3), _e(lv.discretisation, 3),
+                               _f2(lv.order), _e(lv.theory), _e(lv.theory_diff, 1),
+                               ("⚠ " + "; ".join(lv.flags)) if lv.flags else ""])  # fmt: skip
+            notes.append(_fit_note(red, line))
+        cols, rows = _keep_filled(columns, rows)
+        tables.append(_Table(_block_title(red, block), cols, rows, notes))
+    return tables
+
+
+def render_reduction(red, fmt="md") -> str:
+    if fmt == "json":
+        return json.dumps(_json_safe(dataclasses.asdict(red)), indent=2) + "\n"
+    if fmt == "csv":
+        header = ([*red.by, *red.series_keys, red.along, f"{red.along}_requested",
+                   *red.dependent_keys, "seeds", red.metric, "ci95", "std", "linf",
+                   "l2_smoothing", "l2_discretisation", "order", "theory", "theory_diff",
+                   "fit_order", "fit_stderr", "fit_lo", "fit_hi", "fit_levels",
+                   "flags"])  # fmt: skip
+        rows = []
+        for block in red.blocks:
+            for line in block.lines:
+                f = line.fit
+                for lv in line.levels:
+                    rows.append([*block.key.values(), *line.series.values(), lv.x,
+                                 lv.x_requested, *lv.dependents.values(), lv.n_seeds, lv.mean,
+                                 lv.ci95, lv.std, lv.linf, lv.smoothing, lv.discretisation,
+                                 lv.order, lv.theory, lv.theory_diff, f.order, f.stderr,
+                                 f.x_lo, f.x_hi, f.levels, "; ".join(lv.flags)])  # fmt: skip
+        return _csv(header, rows)
+    tables = _reduction_tables(red)
+    return _tex(tables) if fmt == "tex" else _md(tables)
+
+
+# ------------------------------------------------------------------ cost against error
+WP_FIELDS = ("kernel", "estimator", "volume", "dx_over_h", "h_over_lambda_realised",
+             "sigma_over_dx", "seeds", "error", "error_ci95", "particles_per_lambda",
+             "core_s_per_particle", "core_s_per_lambda", "pairs_per_particle", "pairs_per_lambda",
+             "timing_mode", "shared_by")  # fmt: skip
+
+
+def _wp_tables(configs, metric) -> list:
+    m = METRIC_LABELS.get(metric, metric)
+    columns = [("text", "kernel", "kernel"), ("text", "estimator", "estimator"),
+               ("text", "volume", "volume"), ("dx", "Δx/h", TEX_LABELS["dx_over_h"]),
+               ("hl", "h/λ", TEX_LABELS["h_over_lambda"]), ("seeds", "seeds", "seeds"),
+               ("err", m, TEX_METRIC.get(metric, metric)), ("ci", "±95%", r"$\pm$95\%"),
+               ("ppl", "particles/λ^d", r"particles/$\lambda^d$"),
+               ("sp", "core-µs/particle", r"core-$\mu$s/particle"),
+               ("sl", "core-s/λ^d", r"core-s/$\lambda^d$"),
+               ("pp", "pairs/particle", "pairs/particle"),
+               ("pl", "pairs/λ^d", r"pairs/$\lambda^d$"),
+               ("text", "flags", "flags")]  # fmt: skip
+    tables = []
+    by_sigma = {}
+    for c in configs:
+        by_sigma.setdefault(c["sigma_over_dx"], []).append(c)
+    for sigma, cs in sorted(by_sigma.items()):
+        rows = [[c["kernel"], c["estimator"], c["volume"], _g(c["dx_over_h"]),
+                 _g(c["h_over_lambda_realised"]), str(c["seeds"]), _e(c["error"]) or "—",
+                 _e(c["error_ci95"], 1), _g(c["particles_per_lambda"]),
+                 _g(c["core_s_per_particle"] * 1e6), _e(c["core_s_per_lambda"], 2),
+                 _g(c["pairs_per_particle"]), _e(c["pairs_per_lambda"], 2),
+                 ("⚠ " + "; ".join(c["flags"])) if c["flags"] else ""] for c in cs]  # fmt: skip
+        notes = []
+        if any(c["timing_mode"] == "fused" for c in cs):
+            shared = max(c["shared_by"] for c in cs)
+            notes.append(f"times not attributed: this campaign ran with timing = \"fused\", one "
+                         f"pass shared by up to {shared} cases; rerun it with timing = "
+                         f"\"separate\" to measure each case alone. Pairs are measured "
+                         f"(within the widest support of each geometry group).")  # fmt: skip
+        cols, rows = _keep_filled(columns, rows)
+        tables.append(_Table(f"cost against {m} error — σ/Δx = {sigma:g} (λ = 1; costs per "
+                             f"wavelength cube λ^d)", cols, rows, notes))  # fmt: skip
+    return tables
+
+
+def render_work_precision(configs, metric="l2", fmt="md") -> str:
+    if fmt == "json":
+        return json.dumps(_json_safe(configs), indent=2) + "\n"
+    if fmt == "csv":
+        return _csv([*WP_FIELDS, "flags"],
+                    [[c[k] for k in WP_FIELDS] + ["; ".join(c["flags"])] for c in configs])
+    tables = _wp_tables(configs, metric)
+    return _tex(tables) if fmt == "tex" else _md(tables)
+
+
+def render_recommendation(answers, metric="l2", fmt="md") -> str:
+    if fmt == "json":
+        return json.dumps(_json_safe(answers), indent=2) + "\n"
+    m = METRIC_LABELS.get(metric, metric)
+    lines = []
+    for a in answers:
+        unit = ("core-s per λ^d" if a["cost_key"] == "core_s_per_lambda"
+                else "pair interactions per λ^d (times not measured per case)")  # fmt: skip
+        head = f"σ/Δx = {a['sigma_over_dx']:g}, target {m} ≤ {a['target_error']:g}: "
+        b = a["best"]
+        if b:
+            lines.append(head + f"cheapest is kernel = {b['kernel']}, estimator = "
+                         f"{b['estimator']}, Δx/h = {b['dx_over_h']:g}, h/λ = "
+                         f"{b['h_over_lambda_realised']:.4g} ({b['volume']} volumes): {m} = "
+                         f"{b['error']:.3e} at {b[a['cost_key']]:.3g} {unit}")  # fmt: skip
+        elif a["closest"]:
+            c = a["closest"]
+            lines.append(head + f"no measured configuration reaches it; the lowest error is "
+                         f"{c['error']:.3e} (kernel = {c['kernel']}, estimator = "
+                         f"{c['estimator']}, Δx/h = {c['dx_over_h']:g}, h/λ = "
+                         f"{c['h_over_lambda_realised']:.4g})")  # fmt: skip
+        else:
+            lines.append(head + "no unflagged configuration at this disorder")
+        if a["evidence"]:
+            lines += ["", _md(_wp_tables(a["evidence"], metric)).split("\n", 2)[2]]
+    return "\n".join(lines).rstrip() + "\n"

@@ -1,0 +1,330 @@
+"""The reducer on synthetic result files whose errors follow known laws."""
+
+import csv
+import io
+import json
+import math
+import re
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from sphstudy.kernels import get_kernel
+from sphstudy.lattice import size_box
+from sphstudy.reduce import (
+    ReduceError,
+    least_squares_order,
+    load_rows,
+    pareto_front,
+    parse_where,
+    recommend,
+    reduce,
+    select,
+    work_precision,
+)
+from sphstudy.spec import parse_spec
+from sphstudy.store import Journal, write_hdf5
+from sphstudy.tables import render_recommendation, render_reduction, render_work_precision
+
+SPEC = """
+[campaign]
+name = "synthetic"
+timing = "separate"
+[grid]
+kernel = ["cubic"]
+estimator = ["standard", "corrected"]
+dx_over_h = [0.5]
+h_over_lambda = [0.2, 0.11, 0.05, 0.026, 0.013]
+sigma_over_dx = [0.0, 0.2]
+seed = [0, 1, 2, 3, 4, 5, 6, 7]
+"""
+
+
+def _geometry(p):
+    kernel = get_kernel(p["kernel"])
+    geom = size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kernel.kappa, p["direction"])
+    return geom.as_dict() | {"ranks": 1, "rank_grid": [1, 1, 1]}
+
+
+def write_synthetic(path, spec, law, status=lambda p: "ok"):
+    """A result file through the real store: metrics from ``law(params, realised h/λ)``."""
+    campaign = parse_spec(spec)
+    journal = Journal(path, campaign.fixed_settings)
+    journal.start({"campaign": campaign.name, "cases": len(campaign.cases)})
+    for case in campaign.cases:
+        p = case.params
+        geom = _geometry(p)
+        l2 = law(p, geom["h_over_lambda"])
+        journal.add({
+            "case_id": case.case_id, "name": case.name, "status": status(p), "params": p,
+            "geometry": geom,
+            "metrics": {"l2": l2, "l2_relative": l2 * math.sqrt(2), "linf": 1.5 * l2,
+                        "l2_smoothing": math.nan, "l2_discretisation": math.nan,
+                        "fallbacks": 0},
+            "timings": {"estimators": 1e-6 * geom["n_particles"] * (2 if p["estimator"] ==
+                                                                    "corrected" else 1),
+                        "mode": "separate", "cases_sharing": 1},
+            "neighbours": {"mean": 34.0, "min": 34, "max": 34, "pairs": 33 *
+                           geom["n_particles"]},
+        })  # fmt: skip
+    write_hdf5(path, campaign, journal, 1)
+    return path
+
+
+def _noise(p):
+    """A deterministic, seed-dependent multiplicative factor, mean ≈ 1, spread ≈ 5%."""
+    rng = np.random.default_rng([p["seed"], int(p["h_over_lambda"] * 1e4)])
+    return math.exp(0.05 * rng.standard_normal())
+
+
+def _law(p, h):
+    # the standard estimate converges as h² without disorder and as h^1.5 (noisy) with it
+    if p["sigma_over_dx"] == 0:
+        return 3.0 * h**2
+    return 0.7 * h**1.5 * _noise(p)
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory):
+    return load_rows(write_synthetic(tmp_path_factory.mktemp("syn") / "s.h5", SPEC, _law))
+
+
+def _line(red, **keys):
+    for block in red.blocks:
+        for line in block.lines:
+            if all((block.key | line.series).get(k) == v for k, v in keys.items()):
+                return line
+    raise AssertionError(f"no line {keys}")
+
+
+def test_exact_power_law_gives_its_order_at_every_level(synthetic):
+    # given errors exactly 3·h² in the realised h/λ
+    red = reduce(synthetic, along="h_over_lambda", by=["estimator"])
+    line = _line(red, estimator="standard", sigma_over_dx=0.0)
+    # then every local order and the least-squares order are 2 (far inside 0.01)
+    orders = [lv.order for lv in line.levels[1:]]
+    assert len(orders) == 4 and max(abs(p - 2.0) for p in orders) < 1e-9
+    assert abs(line.fit.order - 2.0) < 1e-9 and line.fit.levels == 5
+    # and the levels run coarse to fine, at the realised (not the requested) h/λ
+    xs = [lv.x for lv in line.levels]
+    assert xs == sorted(xs, reverse=True)
+    assert any(lv.x != lv.x_requested for lv in line.levels)
+    # and seeds of a perfect lattice agree exactly, so their interval has zero width
+    assert all(lv.n_seeds == 8 and lv.ci95 == 0.0 for lv in line.levels)
+
+
+def test_noisy_power_law_gives_its_order_within_a_tenth(synthetic):
+    red = reduce(synthetic, along="h_over_lambda", by=["estimator"])
+    line = _line(red, estimator="standard", sigma_over_dx=0.2)
+    assert all(lv.n_seeds == 8 for lv in line.levels)
+    assert abs(line.fit.order - 1.5) < 0.1
+    assert all(abs(lv.order - 1.5) < 0.3 for lv in line.levels[1:])
+
+
+def test_confidence_interval_is_students_t_over_the_seeds(synthetic):
+    # given the 8 seeds of one level
+    red = reduce(synthetic, along="h_over_lambda", by=["estimator"])
+    level = _line(red, estimator="corrected", sigma_over_dx=0.2).levels[2]
+    values = [r["metrics"]["l2"] for r in synthetic if r["estimator"] == "corrected"
+              and r["sigma_over_dx"] == 0.2 and r["h_over_lambda"] == 0.05]  # fmt: skip
+    # then the mean and interval are scipy's t-interval of those values
+    lo, hi = stats.t.interval(0.95, len(values) - 1, loc=np.mean(values), scale=stats.sem(values))
+    assert level.mean == pytest.approx(np.mean(values), rel=1e-14)
+    assert level.ci95 == pytest.approx((hi - lo) / 2, rel=1e-12)
+
+
+def test_confidence_intervals_cover_the_true_mean_95_percent_of_the_time():
+    # given many independent 4-seed samples of normal errors with a known mean
+    rng = np.random.default_rng(7)
+    true_mean, covered, trials = 1.0, 0, 2000
+    for _ in range(trials):
+        rows = [_row(seed=s, l2=true_mean + 0.1 * rng.standard_normal()) for s in range(4)]
+        level = reduce(rows, along="h_over_lambda", by=[], theory=False).blocks[0].lines[0]
+        lv = level.levels[0]
+        covered += abs(lv.mean - true_mean) <= lv.ci95
+    # then the 95% intervals contain it in 95% of the trials (binomial 3σ: ±1.5%)
+    assert abs(covered / trials - 0.95) < 0.015
+
+
+def _row(seed=0, l2=1.0, h=0.1, status="ok", **params):
+    base = {"kernel": "cubic", "estimator": "standard", "volume": "nominal", "dx_over_h": 0.5,
+            "h_over_lambda": h, "sigma_over_dx": 0.1, "seed": seed, "dim": 3,
+            "direction": [1, 0, 0], "test_function": "sine"}  # fmt: skip
+    base.update(params)
+    return base | {
+        "status": status, "case_id": f"c{seed}", "name": "",
+        "metrics": {"l2": l2, "linf": l2, "l2_smoothing": math.nan,
+                    "l2_discretisation": math.nan},
+        "realised": {"h_over_lambda": h, "dx_over_h": base["dx_over_h"],
+                     "sigma_over_dx": base["sigma_over_dx"]},
+        "geometry": {"dx": 0.05, "n_particles": 8000, "kappa": 2.0}, "n_particles": 8000,
+        "core_seconds": 0.01, "timing_mode": "separate", "cases_sharing": 1, "pairs": 8000 * 33,
+    }  # fmt: skip
+
+
+def test_flagged_cases_are_marked_and_never_averaged_in():
+    # given three seeds at a level, one of which fell back, and a level where all failed
+    rows = [_row(0, 1.0), _row(1, 3.0), _row(2, 100.0, status="fallback"),
+            _row(0, math.nan, h=0.05), _row(1, 5.0, h=0.05, status="non-finite")]  # fmt: skip
+    red = reduce(rows, along="h_over_lambda", by=[], theory=False)
+    coarse, fine = red.blocks[0].lines[0].levels
+    # then the mean is over the two good seeds only, and the flag names the seed and reason
+    assert coarse.n_seeds == 2 and coarse.mean == 2.0 and coarse.flags == ["seed 2: fallback"]
+    # and a level with no good seed keeps its row, flagged, with no value and no order
+    assert fine.n_seeds == 0 and math.isnan(fine.mean) and math.isnan(fine.order)
+    assert fine.flags == ["seed 0: non-finite", "seed 1: non-finite"]
+    md = render_reduction(red, "md")
+    assert "⚠ seed 2: fallback" in md and "| — |" in md
+    assert "⚠ seed 0: non-finite; seed 1: non-finite" in md
+
+
+def test_flagged_case_in_a_file_is_shown_as_flagged(tmp_path):
+    def status(p):
+        return "fallback" if p["seed"] == 3 and p["h_over_lambda"] == 0.05 else "ok"
+
+    rows = load_rows(write_synthetic(tmp_path / "f.h5", SPEC, _law, status))
+    md = render_reduction(reduce(rows, along="h_over_lambda"), "md")
+    assert md.count("⚠ seed 3: fallback") == 4  # 2 estimators × 2 disorders at h/λ = 0.05
+
+
+def test_coupled_axis_is_a_column_not_a_line():
+    # given Δx/h that changes with h/λ (a coupled refinement path) and two disorders
+    rows = [_row(0, h**2, h=h, dx_over_h=0.5 * (h / 0.1) ** 0.1, sigma_over_dx=s)
+            for h in (0.1, 0.05, 0.025) for s in (0.0, 0.2)]  # fmt: skip
+    red = reduce(rows, along="h_over_lambda", by=[], theory=False)
+    # then σ/Δx makes two lines and Δx/h rides along each as a column
+    assert red.series_keys == ["sigma_over_dx"] and red.dependent_keys == ["dx_over_h"]
+    assert len(red.blocks[0].lines) == 2 and all(len(ln.levels) == 3
+                                                 for ln in red.blocks[0].lines)  # fmt: skip
+    assert "Δx/h" in render_reduction(red, "md").splitlines()[2]
+
+
+def test_where_filters_and_explains_bad_keys(synthetic):
+    rows = select(synthetic, parse_where("estimator=corrected,sigma_over_dx=0|0.2"))
+    assert {r["estimator"] for r in rows} == {"corrected"} and len(rows) == 5 * 8 * 2
+    with pytest.raises(ReduceError, match="unknown key 'colour'; allowed: kernel"):
+        parse_where("colour=red")
+    with pytest.raises(ReduceError, match="no case matches .* values present"):
+        select(synthetic, parse_where("kernel=quintic"))
+    with pytest.raises(ReduceError, match="--along 'seed' is not a refinement axis"):
+        reduce(synthetic, along="seed")
+    with pytest.raises(ReduceError, match="--metric 'l3' is not in this file"):
+        reduce(synthetic, metric="l3")
+
+
+def test_fit_range_restricts_the_least_squares_order():
+    x = [0.2, 0.1, 0.05, 0.025]
+    e = [1.0, 0.25, 0.0625, 0.05]  # h² down to 0.05, then a floor
+    assert least_squares_order(x, e, (0.05, 1.0)).order == pytest.approx(2.0, abs=1e-12)
+    fit = least_squares_order(x, e)
+    assert fit.levels == 4 and fit.order < 1.9 and fit.stderr > 0
+
+
+def test_csv_and_json_carry_every_number_at_full_precision(synthetic):
+    red = reduce(synthetic, along="h_over_lambda")
+    table = list(csv.DictReader(io.StringIO(render_reduction(red, "csv"))))
+    levels = [lv for b in red.blocks for ln in b.lines for lv in ln.levels]
+    assert len(table) == len(levels) == 2 * 2 * 5
+    assert [float(r["l2"]) for r in table] == [lv.mean for lv in levels]
+    data = json.loads(render_reduction(red, "json"))
+    assert data["blocks"][0]["lines"][0]["levels"][0]["mean"] == levels[0].mean
+    assert data["blocks"][0]["lines"][0]["levels"][0]["smoothing"] is None  # NaN becomes null
+
+
+def test_latex_is_a_well_formed_booktabs_document(synthetic):
+    tex = render_reduction(reduce(synthetic, along="h_over_lambda"), "tex")
+    assert tex.count(r"\begin{tabular}") == tex.count(r"\end{tabular}") == 2  # 2 estimators
+    assert tex.count(r"\toprule") == tex.count(r"\bottomrule") == 2
+    assert r"\usepackage{booktabs}" in tex and tex.rstrip().endswith(r"\end{document}")
+    for body in re.findall(r"\\begin\{tabular\}\{(\w+)\}(.*?)\\end\{tabular\}", tex, re.S):
+        spec, rows = body
+        for row in rows.split(r"\\")[2:-1]:  # header and data rows (after the title row)
+            if "rule" not in row.strip() or "&" in row:
+                cells = row.replace(r"\midrule", "").strip()
+                if cells:
+                    assert cells.count("&") == len(spec) - 1, cells
+    # no special character outside math or escapes survives
+    text = re.sub(r"\$[^$]*\$", "", tex)
+    assert not re.search(r"(?<!\\)[_%#]", text)
+    assert "±" not in tex and "λ" not in tex and "—" not in tex
+
+
+def test_pareto_front_keeps_exactly_the_undominated_points():
+    rng = np.random.default_rng(3)
+    points = [tuple(p) for p in rng.uniform(0, 1, (60, 2))]
+    front = set(pareto_front(points))
+    for i, (c, e) in enumerate(points):
+        dominated = any(c2 <= c and e2 <= e and (c2, e2) != (c, e) for c2, e2 in points)
+        assert (i in front) == (not dominated)
+
+
+def test_recommend_names_the_cheapest_configuration_reaching_the_target(synthetic):
+    configs = work_precision(synthetic)
+    # with the synthetic costs: corrected costs twice standard, smaller h/λ costs more
+    answers = recommend(configs, target_error=3.0 * 0.05**2 * 1.01)
+    perfect = next(a for a in answers if a["sigma_over_dx"] == 0.0)
+    assert perfect["cost_key"] == "core_s_per_lambda"
+    b = perfect["best"]
+    assert (b["estimator"], round(b["h_over_lambda"], 4)) == ("standard", 0.05)
+    assert all(c[perfect["cost_key"]] >= b[perfect["cost_key"]] for c in configs
+               if c["sigma_over_dx"] == 0 and c["error"] <= 3.0 * 0.05**2 * 1.01)  # fmt: skip
+    # and a disordered level judges by the upper end of the 95% interval
+    noisy = next(a for a in answers if a["sigma_over_dx"] == 0.2)
+    assert noisy["best"]["error"] + noisy["best"]["error_ci95"] <= 3.0 * 0.05**2 * 1.01
+    text = render_recommendation(answers)
+    assert "cheapest is kernel = cubic, estimator = standard" in text
+    # and an unreachable target says so and names the closest
+    none = recommend(configs, target_error=1e-12)
+    assert all(a["best"] is None and a["closest"] for a in none)
+    assert "no measured configuration reaches it" in render_recommendation(none)
+
+
+def test_work_precision_normalises_cost_to_a_wavelength_cube(synthetic):
+    configs = work_precision(synthetic)
+    c = next(c for c in configs if c["estimator"] == "standard")
+    geom = size_box(3, c["dx_over_h"], c["h_over_lambda"], 2.0)
+    assert c["particles_per_lambda"] == pytest.approx(1.0 / geom.dx**3)
+    assert c["core_s_per_particle"] == pytest.approx(1e-6)  # the synthetic timing
+    assert c["pairs_per_particle"] == pytest.approx(33.0)
+    md = render_work_precision(configs)
+    assert "core-s/λ^d" in md and "pairs/λ^d" in md
+
+
+def _cli(*args):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "sphstudy.cli", *map(str, args)],
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+
+
+def test_command_line_writes_each_format_and_refuses_bad_requests(tmp_path):
+    path = write_synthetic(tmp_path / "s.h5", SPEC, _law)
+    for fmt in ("md", "csv", "tex", "json"):
+        proc = _cli("reduce", path, "--format", fmt, "-o", tmp_path / f"t.{fmt}")
+        assert proc.returncode == 0, proc.stderr
+        assert (tmp_path / f"t.{fmt}").stat().st_size > 500
+    proc = _cli("reduce", path, "--where", "estimator=standard", "--recommend",
+                "--target-error", "1e-3")  # fmt: skip
+    assert proc.returncode == 0 and "cheapest is" in proc.stdout
+    refusals = ((["--where", "colour=red"], "--where: unknown key 'colour'"),
+                (["--recommend"], "--recommend needs --target-error"),
+                (["--along", "kernel"], "--along 'kernel' is not a refinement axis"))
+    for args, message in refusals:
+        proc = _cli("reduce", path, *args)
+        assert proc.returncode == 2 and f"sphstudy: error: {message}" in proc.stderr
+        assert "Traceback" not in proc.stderr
+    proc = _cli("reduce", tmp_path / "missing.h5")
+    assert proc.returncode == 2 and "cannot read result file" in proc.stderr
+
+
+@pytest.mark.parametrize(("command", "options"), [
+    ("reduce", ["--along", "--by", "--where", "--metric", "--fit-range", "--format",
+                "--work-precision", "--recommend", "--target-error", "confidence"]),
+    ("plot", ["--along", "--by", "--panels", "--kind", "--formats", "Pareto"]),
+])  # fmt: skip
+def test_help_explains_reduce_and_plot(command, options):
+    out = " ".join(_cli(command, "--help").stdout.split())
+    for option in options:
+        assert option in out
