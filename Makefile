@@ -30,9 +30,11 @@ bench: install
 	$(BIN)/sphstudy bench --json bench.json
 	$(BIN)/sphstudy bench --scaling --n 96 --ranks 1,2 --json bench_scaling.json
 
-# The default campaign on 2 MPI ranks: results/demo.h5 and a convergence table.
+# The default campaign on 2 MPI ranks: results/demo.h5, its convergence tables
+# (the reducer's Markdown) and its figures in figures/.
 demo: install
 	$(BIN)/mpiexec -n 2 $(BIN)/sphstudy run campaigns/demo.toml -o results/demo.h5
+	$(BIN)/sphstudy plot results/demo.h5 --by kernel,estimator --panels sigma_over_dx -o figures
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

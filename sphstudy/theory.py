@@ -227,7 +227,7 @@ LATTICE_EQUIVALENT = {
 
 
 def predicted_l2(prediction: dict, estimator: str, volume: str = "nominal"):
-    """The predicted L2 error of ``estimator`` from :func:`predict`, or None without a closed form."""
+    """Predicted L2 error of ``estimator`` from :func:`predict`; None without a closed form."""
     form = LATTICE_EQUIVALENT.get(volume, {}).get(estimator)
     return None if form is None else prediction[f"l2_{form}"]
 

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from sphstudy.spec import load_spec
 from sphstudy.store import read_cases
 
 pytestmark = pytest.mark.mpi
@@ -17,6 +18,8 @@ pytestmark = pytest.mark.mpi
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "campaigns" / "demo.toml"
 MPIEXEC = Path(sys.executable).parent / "mpiexec"
+DEMO_CASES = len(load_spec(DEMO).cases)  # the spec's own expansion is tested in test_spec
+DEMO_GROUPS = len({c.geometry_key for c in load_spec(DEMO).cases})
 
 
 def _cmd(spec, output, n=2):
@@ -45,7 +48,7 @@ def reference(tmp_path_factory):
 def test_demo_writes_every_case_with_its_parameters(reference):
     out, proc = reference
     cases = read_cases(out)
-    assert len(cases) == 24
+    assert len(cases) == DEMO_CASES
     for rec in cases.values():
         assert {"kernel", "dx_over_h", "h_over_lambda", "sigma_over_dx", "estimator"} <= set(
             rec["params"])  # fmt: skip
@@ -56,8 +59,10 @@ def test_demo_writes_every_case_with_its_parameters(reference):
 
     with h5py.File(out) as f:
         assert f.attrs["mpi_size"] == 2 and f.attrs["spec_toml"] == DEMO.read_text()
-        assert f["table"].shape == (24,)
-    assert "| kernel | estimator |" in proc.stdout and "order" in proc.stdout
+        assert f["table"].shape == (DEMO_CASES,)
+    # and the run ends with the reducer's table: blocks by kernel and estimator, fitted orders
+    assert "### L2 error along h/λ — kernel = cubic, estimator = standard" in proc.stdout
+    assert "least-squares order" in proc.stdout and "±95%" in proc.stdout
 
 
 def test_rerun_recomputes_nothing(reference, tmp_path):
@@ -66,7 +71,7 @@ def test_rerun_recomputes_nothing(reference, tmp_path):
     copy.write_bytes(out.read_bytes())
     Path(str(copy) + ".journal").write_bytes(Path(str(out) + ".journal").read_bytes())
     proc = _run(DEMO, copy)
-    assert "24 already done, 0 to run" in proc.stderr
+    assert f"{DEMO_CASES} already done, 0 to run" in proc.stderr
     assert _l2(copy) == _l2(out)
 
 
@@ -96,9 +101,10 @@ def test_extending_the_grid_runs_only_the_new_cases(reference, tmp_path):
                                                  "h_over_lambda = [0.2, 0.1, 0.05, 0.15]"))
     copy = _copy(out, tmp_path)
     proc = _run(extended, copy)
-    assert "24 already done, 8 to run" in proc.stderr
+    new = len(load_spec(extended).cases) - DEMO_CASES
+    assert new > 0 and f"{DEMO_CASES} already done, {new} to run" in proc.stderr
     l2 = _l2(copy)
-    assert len(l2) == 32 and all(l2[k] == v for k, v in _l2(out).items())
+    assert len(l2) == DEMO_CASES + new and all(l2[k] == v for k, v in _l2(out).items())
 
 
 def test_force_recomputes_everything(reference, tmp_path):
@@ -106,7 +112,7 @@ def test_force_recomputes_everything(reference, tmp_path):
     copy = _copy(out, tmp_path)
     proc = subprocess.run(_cmd(DEMO, copy) + ["--force"], capture_output=True, text=True,
                           timeout=300)  # fmt: skip
-    assert proc.returncode == 0 and "0 already done, 24 to run" in proc.stderr
+    assert proc.returncode == 0 and f"0 already done, {DEMO_CASES} to run" in proc.stderr
     assert _l2(copy) == _l2(out)
 
 
@@ -117,8 +123,8 @@ def test_killed_run_resumes_and_loses_nothing(reference, tmp_path, moment):
     journal = Path(str(out) + ".journal")
     proc = subprocess.Popen(_cmd(DEMO, out), stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
-    # the demo has 6 geometry groups of 4 cases on 2 rank groups: 3 rounds of 8 cases,
-    # so 1 line (header) = computing the first round, 9 lines = the first round written
+    # the demo's geometry groups have 4 cases each and run on 2 rank groups, 8 cases a
+    # round, so 1 line (header) = computing the first round, 9 lines = the first round written
     lines_needed = {"start": 0, "journal_opened": 1, "first_round_done": 9}[moment]
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None:
@@ -150,7 +156,8 @@ def _cli(*args):
 def test_plan_lists_groups_and_refuses_over_budget():
     proc = _cli("plan", DEMO)
     assert proc.returncode == 0
-    assert "24 cases in 6 geometry groups" in proc.stdout and "| group |" in proc.stdout
+    assert f"{DEMO_CASES} cases in {DEMO_GROUPS} geometry groups" in proc.stdout
+    assert "| group |" in proc.stdout
     proc = _cli("plan", DEMO, "--memory-budget-gib", "0.001")
     assert proc.returncode == 2 and "over the memory budget" in proc.stderr
 
@@ -208,3 +215,34 @@ def test_run_refuses_a_campaign_over_the_memory_budget(tmp_path):
     proc = _cli("run", DEMO, "-o", tmp_path / "x.h5", "--memory-budget-gib", "0.001")
     assert proc.returncode == 2 and "over the memory budget" in proc.stderr
     assert not (tmp_path / "x.h5").exists()
+
+
+def test_demo_reduces_beside_theory_and_draws_its_figures(reference, tmp_path):
+    from sphstudy.reduce import load_rows, reduce
+
+    from .test_plots import lines_drawn
+
+    # given the demo's result file
+    out, _ = reference
+    red = reduce(load_rows(out))
+    lines = [ln for b in red.blocks for ln in b.lines]
+    # then every perfect-lattice level matches the exact prediction to round-off
+    perfect = [lv for ln in lines if ln.series["sigma_over_dx"] == 0 for lv in ln.levels]
+    assert len(perfect) == 12 and all(abs(lv.theory_diff) <= 1e-10 * lv.theory
+                                      for lv in perfect)  # fmt: skip
+    # and every disordered level averages its 3 seeds with an interval and no theory
+    noisy = [lv for ln in lines if ln.series["sigma_over_dx"] > 0 for lv in ln.levels]
+    assert all(lv.n_seeds == 3 and lv.ci95 > 0 and lv.theory != lv.theory for lv in noisy)
+    # when the figures are drawn as `make demo` draws them
+    proc = _cli("plot", out, "--by", "kernel,estimator", "--panels", "sigma_over_dx",
+                "-o", tmp_path)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    # then each image shows one colour per kernel × estimator, theory only on the lattice
+    assert lines_drawn(tmp_path / "convergence_h_over_lambda.png") == 4
+    assert lines_drawn(tmp_path / "work_precision.png") == 4
+    data = json.loads((tmp_path / "convergence_h_over_lambda.json").read_text())
+    assert [len(p["lines"]) for p in data["panels"]] == [4, 4]
+    assert all(len(ln["theory"]) == 3 for ln in data["panels"][0]["lines"])
+    assert all(not ln["theory"] for ln in data["panels"][1]["lines"])
+    wp = json.loads((tmp_path / "work_precision.json").read_text())
+    assert wp["panels"][0]["cost"] == "core_s_per_lambda"  # the demo times each case alone
