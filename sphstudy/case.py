@@ -161,8 +161,11 @@ def evaluate_set(
         if isinstance(test_field, PlaneWave):
             smoothing = float(kernel.fourier(np.array([scale * geom.h]), geom.dim)[0])
         res = {"gradient": {}, "laplacian": {}, "fallbacks": {}}
+        periodic = pset.n_targets == pset.n_owned  # every particle a target: pairs both ways
         for name, g in est.gradients[label].items():
             res["gradient"][name] = _norms(g, exact_grad, vol_t, scale, smoothing, pset.domain)
+            res["gradient"][name]["conservation"] = (
+                _conservation(g, vol_t, pset.domain) if periodic else float("nan"))
         lap_scale = scale * float(np.linalg.norm(getattr(test_field, "wave_vector", [1.0])))
         for name, lap in est.laplacians[label].items():
             res["laplacian"][name] = _norms(lap, exact_lap, vol_t, lap_scale, None, pset.domain)
@@ -181,6 +184,13 @@ def _norms(estimate, exact, volumes, scale, smoothing, domain):
     if domain is not None:
         sums = domain.reduce_sums(sums, metrics.SUM_KEYS, metrics.MAX_KEYS)
     return metrics.finish(sums, scale)
+
+
+def _conservation(estimate, volumes, domain) -> float:
+    sums = metrics.conservation_sums(estimate, volumes)
+    if domain is not None:
+        sums = domain.reduce_sums(sums, tuple(sums), ())
+    return metrics.conservation(sums)
 
 
 def _total(count: int, domain) -> int:

@@ -6,7 +6,9 @@ For errors :math:`\mathbf e_a = \widehat{\nabla A}_a - \nabla A(\mathbf x_a)`:
 * relative L2: :math:`\sqrt{\sum_a V_a|\mathbf e_a|^2/\sum_a V_a|\nabla A_a|^2}`
 * L∞: :math:`\max_a|\mathbf e_a|/(A_0|\mathbf k|)`
 
-and, for sinusoids, the split of :math:`\mathbf e_a` into the smoothing error
+the conservation residual :math:`|\sum_a V_a\widehat{\nabla A}_a| / \sum_a V_a
+|\widehat{\nabla A}_a|` (zero to round-off for the antisymmetric "+" form on a
+periodic box, where every pair appears from both sides), and, for sinusoids, the split of :math:`\mathbf e_a` into the smoothing error
 :math:`(\hat W(kh) - 1)\nabla A_a` (the continuous convolution error) and the
 discretisation error (the rest).  Each rank computes :func:`partial_sums`;
 the sums (and the maxima) are reduced and then :func:`finish` takes roots, so
@@ -17,7 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["partial_sums", "finish", "error_norms", "SUM_KEYS", "MAX_KEYS"]
+__all__ = ["partial_sums", "finish", "error_norms", "conservation_sums", "conservation",
+           "SUM_KEYS", "MAX_KEYS"]  # fmt: skip
 
 SUM_KEYS = ("volume", "sq_error", "sq_exact", "sq_smoothing", "sq_discretisation")
 MAX_KEYS = ("max_error",)
@@ -71,3 +74,18 @@ def finish(sums: dict, scale: float) -> dict:
 def error_norms(estimate, exact, volumes, scale, smoothing_factor=None) -> dict:
     """Single-rank convenience: :func:`finish` of :func:`partial_sums`."""
     return finish(partial_sums(estimate, exact, volumes, smoothing_factor), scale)
+
+
+def conservation_sums(estimate, volumes) -> dict:
+    """Σ_a V_a ĝ_a (per component) and Σ_a V_a |ĝ_a| on this rank's targets."""
+    estimate = np.asarray(estimate, dtype=float)
+    out = {f"sum_{i}": float(np.sum(volumes * estimate[:, i])) for i in range(estimate.shape[1])}
+    out["sum_abs"] = float(np.sum(volumes * np.sqrt(np.sum(estimate * estimate, axis=1))))
+    return out
+
+
+def conservation(sums: dict) -> float:
+    """|Σ_a V_a ĝ_a| / Σ_a V_a |ĝ_a| from reduced :func:`conservation_sums`."""
+    vector = np.array([v for k, v in sorted(sums.items()) if k != "sum_abs"])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return float(np.sqrt(np.sum(vector * vector)) / sums["sum_abs"])

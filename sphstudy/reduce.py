@@ -49,7 +49,7 @@ NUMERIC_AXES = ("dx_over_h", "h_over_lambda", "sigma_over_dx", "seed")
 AXIS_LABELS = {"kernel": "kernel", "estimator": "estimator", "volume": "volume",
                "dx_over_h": "Δx/h", "h_over_lambda": "h/λ", "sigma_over_dx": "σ/Δx",
                "seed": "seed"}  # fmt: skip
-METRICS = ("l2", "linf", "l2_relative", "l2_smoothing", "l2_discretisation")
+METRICS = ("l2", "linf", "l2_relative", "l2_smoothing", "l2_discretisation", "conservation")
 TIMING_PARTS = ("lattice", "migration", "exchange", "neighbours", "volumes", "estimators",
                 "metrics")  # fmt: skip
 CONFIDENCE = 0.95

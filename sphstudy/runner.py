@@ -214,8 +214,9 @@ def _record(case, res, geom, comm, domain, timings, neighbours) -> dict:
     for name, norms in res["laplacian"].items():
         metrics[f"laplacian_{name}_l2"] = norms["l2"]
     fallbacks = res["fallbacks"].get(estimator, 0)
+    # the parts of the split and the conservation residual may be undefined (NaN) by design
     finite = all(np.isfinite(v) for key, v in metrics.items()
-                 if "smoothing" not in key and "discretisation" not in key)  # fmt: skip
+                 if key in ("l2", "linf", "l2_relative") or key.startswith("laplacian_"))
     status = "non-finite" if not finite else "fallback" if fallbacks else "ok"
     return {
         "case_id": case.case_id, "name": case.name, "status": status, "params": case.params,

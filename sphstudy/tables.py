@@ -23,7 +23,8 @@ TEX_LABELS = {"dx_over_h": r"$\Delta x/h$", "h_over_lambda": r"$h/\lambda$",
               "sigma_over_dx": r"$\sigma/\Delta x$"}  # fmt: skip
 METRIC_LABELS = {"l2": "L2", "linf": "L∞", "l2_relative": "relative L2",
                  "l2_smoothing": "smoothing L2",
-                 "l2_discretisation": "discretisation L2"}  # fmt: skip
+                 "l2_discretisation": "discretisation L2",
+                 "conservation": "|Σ V ĝ| / Σ V |ĝ|"}  # fmt: skip
 TEX_METRIC = {"l2": r"$L_2$", "linf": r"$L_\infty$", "l2_relative": r"rel.\ $L_2$",
               "l2_smoothing": r"smoothing $L_2$",
               "l2_discretisation": r"discr.\ $L_2$"}  # fmt: skip

@@ -187,3 +187,19 @@ def test_sine_product_field_has_the_right_derivatives():
     lap = sum((field.value(x + e) - 2 * field.value(x) + field.value(x - e)) / 1e-6
               for e in np.eye(3) * 1e-3)  # fmt: skip
     assert np.max(np.abs(lap - field.laplacian(x))) < 1e-5
+
+
+@pytest.mark.parametrize("volume", ["nominal", "summation"])
+def test_recorded_conservation_residual_is_round_off_only_for_the_symmetric_form(volume):
+    from sphstudy.case import evaluate_set
+    from sphstudy.fields import PlaneWave
+
+    # given a disordered periodic box and every gradient estimator
+    geom = size_box(3, 0.8, 0.1, 2.0)
+    pset = build_periodic_set(geom, sigma_over_dx=0.2, seed=5)
+    result = evaluate_set(pset, [get_kernel("cubic")], PlaneWave(geom.wave_vector),
+                          volume=volume)  # fmt: skip
+    residual = {k: v["conservation"] for k, v in result["kernels"]["cubic"]["gradient"].items()}
+    # then |Σ V_a ĝ_a| / Σ V_a |ĝ_a| vanishes for the "+" form and for no other
+    assert residual.pop("symmetric") < 1e-14
+    assert min(residual.values()) > 1e-6
