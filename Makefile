@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 EXTRAS ?= mpich,plot,dev
 PYTEST := $(BIN)/python -m pytest
 
-.PHONY: install test test-all lint bench demo clean
+.PHONY: install test test-all lint bench demo report report-quick clean
 
 install: $(STAMP)
 
@@ -35,6 +35,15 @@ bench: install
 demo: install
 	$(BIN)/mpiexec -n 2 $(BIN)/sphstudy run campaigns/demo.toml -o results/demo.h5
 	$(BIN)/sphstudy plot results/demo.h5 --by kernel,estimator --panels sigma_over_dx -o figures
+
+# The seed's studies (campaigns/seed*.toml) and report/REPORT.md with computed verdicts;
+# about 20 minutes on 2 cores. report-quick: reduced grids, a few minutes, not committed.
+report: install
+	$(BIN)/mpiexec -n 2 $(BIN)/sphstudy report -o report --results results/report
+
+report-quick: install
+	$(BIN)/mpiexec -n 2 $(BIN)/sphstudy report --quick -o results/report-quick/report \
+		--results results/report-quick
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

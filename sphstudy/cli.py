@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from . import __version__
@@ -212,6 +213,18 @@ def _plot(args) -> int:
     return 0
 
 
+def _report(args) -> int:
+    from .domain import is_root, world
+    from .report import run_report
+
+    claims = run_report(args.output, args.results, world(), quick=args.quick)
+    if is_root() and claims is not None:
+        for c in claims:
+            print(f"{c['verdict']:>13}  {c['key']}: {c['evidence']}")
+        print(f"\nreport: {args.output}/REPORT.md")
+    return 0
+
+
 def _plan(args) -> int:
     from .runner import format_plan, plan_campaign
     from .spec import load_spec
@@ -275,10 +288,10 @@ def build_parser() -> argparse.ArgumentParser:
         description="Runs every case of SPEC not already in OUTPUT: cases sharing a particle "
         "set are grouped and evaluated in one fused pass; groups run side by side on rank "
         "groups. Finished cases are journaled (OUTPUT.journal) so a killed run resumes without "
-        "losing any; OUTPUT is rewritten atomically after each group. A spec that adds grid "
-        "values runs only the new cases; one with other fixed settings is refused unless "
-        "--force. Prints a table of L2 "
-        "errors with observed orders along h/λ.",
+        "losing any; OUTPUT is rewritten atomically from the journal every 10 s and at the "
+        "end. A spec that adds grid values runs only the new cases; one with other fixed "
+        "settings is refused unless --force. Prints the convergence tables of `sphstudy "
+        "reduce` (L2 errors over seeds, observed orders along h/λ, theory).",
         epilog=DEFINITIONS,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -375,6 +388,22 @@ def build_parser() -> argparse.ArgumentParser:
     po.add_argument("--formats", default="png,pdf", help="comma list of png, pdf, svg")
     po.set_defaults(func=_plot)
 
+    rp = sub.add_parser(
+        "report",
+        help="run the seed studies (campaigns/seed*.toml) and write REPORT.md with verdicts",
+        description="Runs every study campaign of the seed slides under the MPI ranks it is "
+        "started on (resuming finished cases), reduces them and writes OUTPUT/REPORT.md with "
+        "figures in OUTPUT/figures and the claims with their computed verdicts in "
+        "OUTPUT/verdicts.json. --quick runs reduced grids (a few minutes on 2 cores).",
+        epilog="example:\n  mpiexec -n 2 sphstudy report -o report --results results/report\n",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    rp.add_argument("-o", "--output", default="report", help="report directory (default report)")
+    rp.add_argument("--results", default="results/report",
+                    help="where the campaign HDF5 files go (default results/report)")
+    rp.add_argument("--quick", action="store_true", help="reduced grids, for tests and a look")
+    rp.set_defaults(func=_report)
+
     me = sub.add_parser(
         "merge",
         help="merge result files of the same campaign (e.g. from job arrays)",
@@ -443,6 +472,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
+    except BrokenPipeError:  # output piped into `head` and closed: not an error of ours
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - keeps interpreter exit quiet
+        return 0
     except ValueError as exc:
         # every rank reaches the same verdict on a user mistake; one of them says so
         from .domain import is_root

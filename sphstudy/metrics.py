@@ -8,7 +8,8 @@ For errors :math:`\mathbf e_a = \widehat{\nabla A}_a - \nabla A(\mathbf x_a)`:
 
 the conservation residual :math:`|\sum_a V_a\widehat{\nabla A}_a| / \sum_a V_a
 |\widehat{\nabla A}_a|` (zero to round-off for the antisymmetric "+" form on a
-periodic box, where every pair appears from both sides), and, for sinusoids, the split of :math:`\mathbf e_a` into the smoothing error
+periodic box, where every pair appears from both sides), and, for sinusoids, the
+split of :math:`\mathbf e_a` into the smoothing error
 :math:`(\hat W(kh) - 1)\nabla A_a` (the continuous convolution error) and the
 discretisation error (the rest).  Each rank computes :func:`partial_sums`;
 the sums (and the maxima) are reduced and then :func:`finish` takes roots, so

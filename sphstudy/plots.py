@@ -25,7 +25,8 @@ import numpy as np
 
 from .reduce import AXIS_LABELS, pareto_front, reduce, work_precision
 
-__all__ = ["convergence_figure", "work_precision_figure", "COLOURS", "COLUMN_WIDTH_IN"]
+__all__ = ["convergence_figure", "work_precision_figure", "series_figure", "error_map_figure",
+           "COLOURS", "COLUMN_WIDTH_IN"]
 
 COLUMN_WIDTH_IN = 3.4  # one column of a two-column journal page
 PANEL_HEIGHT_IN = 2.5
@@ -60,6 +61,21 @@ def _label(keys: dict) -> str:
                      for k, v in keys.items()) or "all cases"  # fmt: skip
 
 
+def _clean(obj):
+    """JSON-ready: arrays to lists, NaN and infinities to null."""
+    if isinstance(obj, np.ndarray):
+        obj = obj.tolist()
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    return obj
+
+
 def _save(fig, out_dir: Path, stem: str, formats, data) -> list:
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -68,7 +84,7 @@ def _save(fig, out_dir: Path, stem: str, formats, data) -> list:
         fig.savefig(path, bbox_inches="tight")
         paths.append(path)
     side = out_dir / f"{stem}.json"
-    side.write_text(json.dumps(data, indent=1, default=lambda v: None if v != v else v))
+    side.write_text(json.dumps(_clean(data), indent=1))
     paths.append(side)
     return paths
 
@@ -225,5 +241,101 @@ def work_precision_figure(rows, out_dir, metric="l2", formats=("png", "pdf"),
         axes[0, 0].set_title("times not measured per case (timing = \"fused\")", fontsize=6)
     fig.tight_layout()
     paths = _save(fig, Path(out_dir), stem, formats, data)
+    plt.close(fig)
+    return paths
+
+
+def series_figure(series, path_stem, xlabel, ylabel, title=None, formats=("png", "pdf"),
+                  invert_x=True, log_y=True):  # fmt: skip
+    """A log-log figure of prepared series (the report's custom views).
+
+    ``series``: dicts with ``label``, ``x``, ``y`` and optionally ``yerr``, ``style``
+    (``"markers"``, ``"line"`` or ``"both"``), ``hollow`` and ``colour_of`` (the
+    label whose colour to share, so analysis and computation of one case match).
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(COLUMN_WIDTH_IN, PANEL_HEIGHT_IN))
+    colours = []
+    for s in series:
+        key = s.get("colour_of", s["label"])
+        if key not in colours:
+            colours.append(key)
+    if len(colours) > len(COLOURS):
+        raise ValueError(f"{len(colours)} colours needed, {len(COLOURS)} available")
+    for s in series:
+        i = colours.index(s.get("colour_of", s["label"]))
+        x, y = np.asarray(s["x"], float), np.asarray(s["y"], float)
+        keep = np.isfinite(y) & (y > 0 if log_y else True)
+        style = s.get("style", "both")
+        kwargs = {"color": COLOURS[i], "label": s["label"] if s.get("legend", True) else None}
+        if style in ("markers", "both"):
+            kwargs |= {"marker": MARKERS[i % len(MARKERS)], "ms": 3.2}
+            if s.get("hollow"):
+                kwargs["mfc"] = "none"
+        ax.plot(x[keep], y[keep], ls="-" if style in ("line", "both") else "none",
+                lw=0.9, **kwargs)  # fmt: skip
+        if s.get("yerr") is not None:
+            err = np.nan_to_num(np.asarray(s["yerr"], float))[keep]
+            ax.errorbar(x[keep], y[keep], yerr=np.minimum(err, 0.999 * y[keep]), fmt="none",
+                        ecolor=COLOURS[i], elinewidth=0.6, capsize=1.2)  # fmt: skip
+    ax.set_xscale("log")
+    if log_y:
+        ax.set_yscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title, fontsize=7)
+    if invert_x:
+        ax.invert_xaxis()
+    ax.grid(True, which="major", color="0.9", lw=0.5)
+    ax.legend(loc="best", frameon=False)
+    fig.tight_layout()
+    path_stem = Path(path_stem)
+    paths = _save(fig, path_stem.parent, path_stem.name, formats,
+                  {"xlabel": xlabel, "ylabel": ylabel, "series": series})  # fmt: skip
+    plt.close(fig)
+    return paths
+
+
+def error_map_figure(rows, path_stem, by="estimator", x="dx_over_h", y="h_over_lambda",
+                     metric="l2", formats=("png", "pdf")):  # fmt: skip
+    """log10 of the seed-mean error over a (x, y) grid, one panel per value of ``by``."""
+    plt = _pyplot()
+    values = sorted({r[by] for r in rows}, key=str)
+    xs = sorted({r[x] for r in rows})
+    ys = sorted({r[y] for r in rows})
+    grids = {}
+    for v in values:
+        grid = np.full((len(ys), len(xs)), np.nan)
+        for i, yv in enumerate(ys):
+            for j, xv in enumerate(xs):
+                vals = [r["metrics"][metric] for r in rows if r[by] == v and r[x] == xv
+                        and r[y] == yv and r["status"] == "ok"]  # fmt: skip
+                if vals:
+                    grid[i, j] = np.log10(np.mean(vals))
+        grids[v] = grid
+    finite = np.concatenate([g[np.isfinite(g)] for g in grids.values()])
+    lo, hi = float(finite.min()), float(finite.max())
+    fig, axes = plt.subplots(1, len(values), squeeze=False, sharey=True,
+                             figsize=(2 * COLUMN_WIDTH_IN, PANEL_HEIGHT_IN))
+    for ax, v in zip(axes[0], values, strict=True):
+        image = ax.imshow(grids[v], origin="lower", aspect="auto", vmin=lo, vmax=hi,
+                          cmap="viridis")  # fmt: skip
+        for i in range(len(ys)):
+            for j in range(len(xs)):
+                if np.isfinite(grids[v][i, j]):
+                    ax.text(j, i, f"{grids[v][i, j]:.1f}", ha="center", va="center",
+                            fontsize=5, color="white" if grids[v][i, j] < (lo + hi) / 2
+                            else "black")  # fmt: skip
+        ax.set_xticks(range(len(xs)), [f"{t:g}" for t in xs])
+        ax.set_yticks(range(len(ys)), [f"{t:g}" for t in ys])
+        ax.set_xlabel(TEX_AXIS.get(x, x))
+        ax.set_title(f"{v}", fontsize=7)
+    axes[0, 0].set_ylabel(TEX_AXIS.get(y, y))
+    fig.colorbar(image, ax=axes[0].tolist(), label=f"log10 {metric}")
+    path_stem = Path(path_stem)
+    data = {"x": xs, "y": ys, "by": by, "log10_error": {str(k): g.tolist()
+                                                        for k, g in grids.items()}}  # fmt: skip
+    paths = _save(fig, path_stem.parent, path_stem.name, formats, data)
     plt.close(fig)
     return paths

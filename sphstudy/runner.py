@@ -29,6 +29,9 @@ __all__ = [
 
 # Below ~1e5 particles per rank the halo and the reductions outweigh the work.
 PARTICLES_PER_RANK = 100_000
+# The journal is the durable record of finished cases; the HDF5 file is rebuilt from it
+# (all cases, so O(cases) work) at most this often during a run, and always at the end.
+HDF5_REWRITE_INTERVAL_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -286,6 +289,7 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
               f"({n_groups} groups of {ranks_per_case}); compiled kernels loaded in {warm:.1f} s",
               file=log, flush=True)  # fmt: skip
     finished = 0
+    last_write = -math.inf
     for start_index in range(0, len(groups), n_groups):
         index = start_index + color
         mine = _run_group(*groups[index], campaign.settings, group_comm) if index < len(
@@ -296,7 +300,9 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
                 for record in records:
                     journal.add(record)
                     finished += 1
-            write_hdf5(output, campaign, journal, size)
+            if time.perf_counter() - last_write >= HDF5_REWRITE_INTERVAL_S:
+                write_hdf5(output, campaign, journal, size)
+                last_write = time.perf_counter()
             if not quiet:
                 _progress(log, finished, len(todo), time.perf_counter() - t0,
                           start_index // n_groups + 1, -(-len(groups) // n_groups))  # fmt: skip

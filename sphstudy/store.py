@@ -6,7 +6,7 @@ Crash safety without trusting HDF5 to survive a SIGKILL mid-write:
   fsync'd — a case is in the journal whole or not at all (a torn last line is
   dropped on reading);
 * the HDF5 file is rewritten from the journal into a temporary file and moved
-  into place with an atomic rename, after every geometry group and at the end,
+  into place with an atomic rename, at most every 10 s during a run and at the end,
   so the file on disk is always a complete, readable campaign file;
 * a rerun reads the journal and skips every case already there; a spec that
   adds grid values extends the file, one whose fixed settings (test function,
