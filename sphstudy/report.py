@@ -210,13 +210,15 @@ def _slope_table(rows, dim):
     return table
 
 
-def _ordered_by_beta(table, which):
-    ranked = [(v["beta"], v["fits"][which].order) for k, v in table.items()
+def _beta_order_violations(table, which):
+    """Pairs of kernels whose slopes are not ordered like their β; None if nothing to compare."""
+    ranked = [(v["beta"], k, v["fits"][which].order) for k, v in table.items()
               if k != "gaussian" and math.isfinite(v["fits"][which].order)]  # fmt: skip
     pairs = [(a, b) for a in ranked for b in ranked if a[0] < b[0]]
     if not pairs:
         return None
-    return all(sa < sb for (_, sa), (_, sb) in pairs)
+    return [f"{a[1]} (β={a[0]}) {a[2]:.2f} ≥ {b[1]} (β={b[0]}) {b[2]:.2f}"
+            for a, b in pairs if a[2] >= b[2]]
 
 
 def _study_uniform_dx(rows, figs, root):
@@ -265,15 +267,18 @@ def _study_uniform_dx(rows, figs, root):
                   + ", for every pair of kernels with β₁ < β₂ (Gaussian left out: truncated, "
                   "β = −1), slope₁ < slope₂")  # fmt: skip
         used = {d: t for d, t in tables.items() if which == "generic" or d == 1}
-        results = {d: _ordered_by_beta(t, which) for d, t in used.items()}
-        known = [v for v in results.values() if v is not None]
-        c.verdict = _verdict(all(known) if known else None)
+        results = {d: _beta_order_violations(t, which) for d, t in used.items()}
+        known = {d: v for d, v in results.items() if v is not None}
+        c.verdict = _verdict(not any(known.values()) if known else None)
         c.numbers = {f"{d}d": {k: v["fits"][which].order for k, v in t.items()}
                      for d, t in used.items()}  # fmt: skip
         c.evidence = "; ".join(f"{d}D: " + ", ".join(
             f"{k} (β={v['beta']}) {_fmt(v['fits'][which].order)}"
             for k, v in sorted(t.items(), key=lambda kv: kv[1]["beta"])) for d, t in
             used.items())  # fmt: skip
+        violations = [f"{d}D {v}" for d, vs in known.items() for v in vs]
+        if violations:
+            c.evidence += "; out of order: " + "; ".join(violations)
         claims.append(c)
     def aligned_check(kernels):
         misses, checked = [], 0
@@ -667,7 +672,7 @@ def run_report(out_dir, results_dir, comm, quick=False, log=None):
     log = log or sys.stderr
     out_dir, results_dir = Path(out_dir), Path(results_dir)
     root = comm.Get_rank() == 0
-    seconds = {}
+    seconds, reused = {}, {}
     for names, _ in STUDIES:
         for name in names:
             text = campaign_text(name, quick)
@@ -677,9 +682,14 @@ def run_report(out_dir, results_dir, comm, quick=False, log=None):
                 (results_dir / "campaigns" / f"{campaign.name}.toml").write_text(text)
                 print(f"sphstudy report: {campaign.name}: {len(campaign.cases)} cases",
                       file=log, flush=True)  # fmt: skip
+            output = results_dir / f"{campaign.name}.h5"
+            journal = Path(str(output) + ".journal")
+            before = max(0, len(journal.read_bytes().splitlines()) - 1) if root and \
+                journal.exists() else 0  # fmt: skip
             t0 = time.perf_counter()
-            run_campaign(campaign, results_dir / f"{campaign.name}.h5", comm, quiet=True)
+            run_campaign(campaign, output, comm, quiet=True)
             seconds[name] = time.perf_counter() - t0
+            reused[name] = before
     if not root:
         return None
     suffix = "_quick" if quick else ""
@@ -689,7 +699,7 @@ def run_report(out_dir, results_dir, comm, quick=False, log=None):
     figs.mkdir(parents=True, exist_ok=True)
     sections = [_theory_section(rows)] + [fn({n: rows[n] for n in names}, figs, out_dir)
                                           for names, fn in STUDIES]  # fmt: skip
-    _write(out_dir, sections, seconds, quick, comm.Get_size())
+    _write(out_dir, sections, seconds, reused, quick, comm.Get_size())
     return [asdict(c) | {"study": s.title} for s in sections for c in s.claims]
 
 
@@ -700,7 +710,7 @@ def _theory_section(rows):
                     "Poisson sums where they converge)."])  # fmt: skip
 
 
-def _write(out_dir, sections, seconds, quick, ranks):
+def _write(out_dir, sections, seconds, reused, quick, ranks):
     from . import __version__
     from .store import _git_commit
 
@@ -717,8 +727,10 @@ def _write(out_dir, sections, seconds, quick, ranks):
         "beside it; nothing here is typed in by hand. Errors are the non-dimensional L2 norm "
         "of the gradient error, √(Σ V_a |e_a|² / Σ V_a) / (A₀|k|), of A = sin(k·x), λ = 1.", "",
         f"Regenerate: `{command}`. sphstudy {__version__}, commit {_git_commit()[:12]}, "
-        f"{time.strftime('%Y-%m-%d')}; campaigns ran in {sum(seconds.values()):.0f} s on "
-        f"{ranks} ranks.", "",
+        f"{time.strftime('%Y-%m-%d')}; this invocation spent {sum(seconds.values()):.0f} s "
+        f"running campaigns on {ranks} ranks"
+        + (f" and reused {sum(reused.values())} cases already in its result files"
+           if sum(reused.values()) else "") + ".", "",
         f"**Summary: {counts['confirmed']} confirmed, {counts['not confirmed']} not confirmed, "
         f"{counts['untested']} untested** (of {len(claims)} claims).", "",
         _md_table(["study", "claim", "verdict"],

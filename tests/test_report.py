@@ -1,0 +1,93 @@
+"""The quick seed report, run for real under mpiexec -n 2, and its verdicts checked."""
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from sphstudy.report import QUICK, STUDIES, campaign_text
+from sphstudy.spec import parse_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+MPIEXEC = Path(sys.executable).parent / "mpiexec"
+NAMES = [name for names, _ in STUDIES for name in names]
+pytestmark = pytest.mark.mpi
+
+
+def test_every_seed_campaign_is_a_study_and_its_quick_variant_is_smaller():
+    shipped = {p.stem for p in (ROOT / "campaigns").glob("seed*.toml")}
+    assert shipped == set(NAMES) and set(QUICK) <= shipped
+    for name in NAMES:
+        full, quick = parse_spec(campaign_text(name, False)), parse_spec(campaign_text(name, True))
+        assert quick.name == f"{name}_quick" and len(quick.cases) <= len(full.cases)
+        assert quick.fixed_settings == full.fixed_settings  # same physics, fewer points
+
+
+@pytest.fixture(scope="module")
+def quick_report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("report")
+    proc = subprocess.run(
+        [str(MPIEXEC), "-n", "2", sys.executable, "-m", "sphstudy.cli", "report", "--quick",
+         "-o", str(out / "report"), "--results", str(out / "results")],
+        capture_output=True, text=True, timeout=900,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    verdicts = json.loads((out / "report" / "verdicts.json").read_text())
+    return out / "report", {v["key"]: v for v in verdicts}, proc.stdout
+
+
+def test_report_has_every_study_its_figures_and_the_verdicts_it_computed(quick_report):
+    report, verdicts, stdout = quick_report
+    text = (report / "REPORT.md").read_text()
+    for n in range(1, 8):
+        assert f"## Study {n} — " in text
+    figures = re.findall(r"!\[[^]]*\]\(([^)]+)\)", text)
+    assert len(figures) >= 10
+    for fig in figures:
+        path = report / fig
+        assert path.suffix == ".png" and path.stat().st_size > 10_000, fig
+    # every claim was tested and the printed verdict is the computed one
+    assert all(v["verdict"] in ("confirmed", "not confirmed") for v in verdicts.values())
+    for v in verdicts.values():
+        assert f"**Verdict: {v['verdict']}** — {v['evidence']}." in text
+        assert f"{v['verdict']:>13}  {v['key']}: " in stdout
+
+
+def test_lattice_computation_matches_theory_to_1e_10(quick_report):
+    _, verdicts, _ = quick_report
+    claim = verdicts["lattice_matches_theory"]
+    assert claim["verdict"] == "confirmed"
+    assert claim["numbers"]["levels_compared"] > 100
+    assert claim["numbers"]["max_difference"] <= 1e-10
+
+
+def test_standard_grows_under_disorder_while_corrected_converges_at_second_order(quick_report):
+    _, verdicts, _ = quick_report
+    grows = verdicts["disorder_standard_stops_converging"]
+    assert grows["verdict"] == "confirmed"
+    assert grows["numbers"]["1d"] < 0 and grows["numbers"]["3d"] < 0
+    second = verdicts["disorder_corrected_second_order_smoothing_limited"]
+    assert second["verdict"] == "confirmed"
+    at_high_disorder = {k: v for k, v in second["numbers"].items() if k.endswith("corrected_0.2")}
+    assert at_high_disorder and all(v >= 1.8 for v in at_high_disorder.values())
+
+
+def test_discretisation_slopes_are_ordered_by_beta(quick_report):
+    from sphstudy.kernels import get_kernel
+
+    _, verdicts, _ = quick_report
+    for which in ("generic", "aligned"):
+        claim = verdicts[f"slopes_ordered_by_beta_{which}"]
+        assert claim["verdict"] == "confirmed"
+        for slopes in claim["numbers"].values():
+            ranked = sorted((get_kernel(k).beta, s) for k, s in slopes.items() if k != "gaussian")
+            assert len(ranked) >= 2
+            assert [s for _, s in ranked] == sorted(s for _, s in ranked)
+
+
+def test_symmetric_form_conserves_to_round_off_and_consistent_forms_do_not(quick_report):
+    _, verdicts, _ = quick_report
+    assert verdicts["symmetric_conserves"]["verdict"] == "confirmed"
