@@ -714,7 +714,15 @@ def _write(out_dir, sections, seconds, reused, quick, ranks):
     from . import __version__
     from .store import _git_commit
 
+    import subprocess
+
     claims = [c for s in sections for c in s.claims]
+    try:
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                                    capture_output=True, text=True, timeout=5,
+                                    cwd=CAMPAIGNS.parent).stdout.strip())  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        dirty = False
     counts = {v: sum(c.verdict == v for c in claims) for v in ("confirmed", "not confirmed",
                                                                "untested")}  # fmt: skip
     command = ("make report-quick" if quick else "make report") + f"  (mpiexec -n {ranks} " \
@@ -726,7 +734,8 @@ def _write(out_dir, sections, seconds, reused, quick, ranks):
         "shipped campaign. Every verdict is computed from the numbers by the rule printed "
         "beside it; nothing here is typed in by hand. Errors are the non-dimensional L2 norm "
         "of the gradient error, √(Σ V_a |e_a|² / Σ V_a) / (A₀|k|), of A = sin(k·x), λ = 1.", "",
-        f"Regenerate: `{command}`. sphstudy {__version__}, commit {_git_commit()[:12]}, "
+        f"Regenerate: `{command}`. sphstudy {__version__}, commit {_git_commit()[:12]}"
+        f"{' with local changes' if dirty else ''}, "
         f"{time.strftime('%Y-%m-%d')}; this invocation spent {sum(seconds.values()):.0f} s "
         f"running campaigns on {ranks} ranks"
         + (f" and reused {sum(reused.values())} cases already in its result files"
