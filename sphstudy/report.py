@@ -711,10 +711,10 @@ def _theory_section(rows):
 
 
 def _write(out_dir, sections, seconds, reused, quick, ranks):
+    import subprocess
+
     from . import __version__
     from .store import _git_commit
-
-    import subprocess
 
     claims = [c for s in sections for c in s.claims]
     try:
