@@ -718,7 +718,9 @@ def _write(out_dir, sections, seconds, reused, quick, ranks):
 
     claims = [c for s in sections for c in s.claims]
     try:
-        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+        # the code and the specs decide the numbers; the report's own files do not
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no",
+                                     "--", "sphstudy", "campaigns"],
                                     capture_output=True, text=True, timeout=5,
                                     cwd=CAMPAIGNS.parent).stdout.strip())  # fmt: skip
     except (OSError, subprocess.SubprocessError):
