@@ -27,8 +27,8 @@ lint: install
 	$(BIN)/ruff check sphstudy tests
 
 bench: install
-	$(BIN)/sphstudy bench --json bench.json
-	$(BIN)/sphstudy bench --scaling --n 96 --ranks 1,2 --json bench_scaling.json
+	$(BIN)/sphstudy bench --n 96 --json bench.json
+	$(BIN)/sphstudy bench --scaling --n 128 --ranks 1,2 --json bench_scaling.json
 
 # The default campaign on 2 MPI ranks: results/demo.h5, its convergence tables
 # (the reducer's Markdown) and its figures in figures/.

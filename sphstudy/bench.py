@@ -75,6 +75,25 @@ def run_bench(n=64, dx_over_h=0.5, kernel="cubic", sigma_over_dx=0.0, repeat=2, 
     standard = rows[0]["seconds"]
     for row in rows:
         row["relative_to_standard"] = row["seconds"] / standard
+    # 4 kernels of one support × 5 estimators in one fused pass, against standard alone
+    family = [get_kernel(k) for k in ("cubic", "wendland_c2", "wendland_c4", "wendland_c6")]
+    five = ("standard", "difference", "symmetric", "shepard", "corrected")
+    t_campaign, _ = _best(lambda: evaluate(pset.positions, pset.n_targets, volumes, values,
+                                           family, geom.h, gradients=five, cells=cells,
+                                           dtype=dtype), repeat)  # fmt: skip
+    fused = rows[-1]["seconds"]
+    targets = [
+        _target("standard gradient, pairs/s/core with the neighbour search",
+                pairs / (standard + t_cells), ">=", 1.5e8),
+        _target("all six gradient estimators fused / standard", fused / standard, "<=", 3.0),
+        _target("(neighbour search + ghosts) / fused evaluation",
+                (t_cells + pset.timings["exchange"]) / fused, "<=", 0.15),
+        _target("4 kernels × 5 estimators fused / one kernel-estimator case",
+                (t_campaign + t_cells) / (standard + t_cells), "<=", 2.5),
+        _target("compile time of a second launch (numba cache), s", _startup_seconds(), "<", 1.0),
+        _target("peak traced memory per particle, all estimators, bytes",
+                _bytes_per_particle(geom, sigma_over_dx, kern, dtype), "<=", 250),
+    ]  # fmt: skip
     return {
         "command": f"sphstudy bench --n {n} --dx-over-h {dx_over_h} --kernel {kernel} "
         f"--sigma-over-dx {sigma_over_dx} --repeat {repeat} --dtype {dtype.name}",
@@ -89,8 +108,49 @@ def run_bench(n=64, dx_over_h=0.5, kernel="cubic", sigma_over_dx=0.0, repeat=2, 
         "ghost_seconds": pset.timings["exchange"],
         "cell_list_seconds": t_cells,
         "estimators": rows,
+        "campaign_4x5_seconds": t_campaign,
+        "targets": targets,
         "cores": 1,
     }  # fmt: skip
+
+
+def _target(what, measured, relation, target) -> dict:
+    met = {">=": measured >= target, "<=": measured <= target, "<": measured < target}[relation]
+    return {"figure": what, "measured": float(measured), "target": f"{relation} {target:g}",
+            "met": bool(met)}
+
+
+def _startup_seconds() -> float:
+    """Seconds a fresh process spends loading compiled kernels, on its second launch."""
+    import subprocess
+    import sys
+
+    code = ("import time; t = time.perf_counter(); from sphstudy.runner import _warm_up; "
+            "_warm_up({'dim': 3, 'precision': 'float64', 'operators': ['gradient', "
+            "'laplacian'], 'laplacians': ['brookshaw', 'corrected']}); "
+            "print(time.perf_counter() - t)")  # fmt: skip
+    out = 0.0
+    for _ in range(2):  # the first launch may compile and fill the cache
+        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                              check=True)  # fmt: skip
+        out = float(proc.stdout.strip().splitlines()[-1])
+    return out
+
+
+def _bytes_per_particle(geom, sigma_over_dx, kern, dtype) -> float:
+    """Peak numpy memory (tracemalloc) of build + all estimators, per owned particle."""
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        pset = build_periodic_set(geom, sigma_over_dx, dtype=dtype)
+        volumes = nominal_volumes(geom, pset.positions.shape[0])
+        values = np.zeros(pset.positions.shape[0])
+        evaluate(pset.positions, pset.n_targets, volumes, values, [kern], geom.h, dtype=dtype)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    return peak / geom.n_particles
 
 
 def format_table(result) -> str:
@@ -114,6 +174,10 @@ def format_table(result) -> str:
             f"| {row['estimator']} | {row['seconds']:.3f} | "
             f"{row['pairs_per_second']:.3e} | {row['relative_to_standard']:.2f} |"
         )
+    lines += ["", "| figure (issue 7) | measured | target | met |", "|---|---:|---:|---|"]
+    for t in result.get("targets", []):
+        lines.append(f"| {t['figure']} | {t['measured']:.3g} | {t['target']} | "
+                     f"{'yes' if t['met'] else 'no'} |")  # fmt: skip
     return "\n".join(lines)
 
 

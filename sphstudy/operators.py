@@ -441,6 +441,114 @@ def _fused_pass(
             out_flag[k, t] = fl
 
 
+# ------------------------------------------------------------------ the basic pass
+@nb.njit(cache=True)
+def _basic_pass(
+    pos, vol, field, targets, is_target, origin, cell_size, shape, start, h,
+    kinds, kappas, npieces, edges, centres, coef, dcoef, norms,
+    out_g, out_s, out_count,
+):  # fmt: skip
+    """Σ_b V_b A_b ∇W_ab and Σ_b V_b ∇W_ab for every kernel, each pair visited once.
+
+    The standard, difference and symmetric gradients need only these two sums.
+    A pair of two targets is evaluated from the lower-indexed one and scattered
+    to both with ∇W_ba = −∇W_ab (the sums are over all particles, ghosts
+    included, and a ghost is never a target, so each target still sees every
+    neighbour once).  ``out_g``, ``out_s`` (nk, n, d) and ``out_count`` (n,) are
+    indexed by sorted particle and must start at zero; counts include self.
+    """
+    n_targets = targets.shape[0]
+    dim = pos.shape[1]
+    nk = kinds.shape[0]
+    rmax = 0.0
+    for k in range(nk):
+        rmax = max(rmax, kappas[k] * h)
+    r2max = rmax * rmax
+    inv_h = 1.0 / h
+    gscale = np.empty(nk, dtype=pos.dtype)
+    for k in range(nk):
+        gscale[k] = norms[k] * inv_h ** (dim + 1)
+    ranges = np.zeros((9, 2), dtype=np.int64)
+    for t in range(n_targets):
+        ia = targets[t]
+        a_val = field[ia]
+        n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, ranges)
+        xa0 = pos[ia, 0]
+        xa1 = pos[ia, 1] if dim > 1 else pos[ia, 0]
+        xa2 = pos[ia, 2] if dim > 2 else pos[ia, 0]
+        # one walk per kernel with the target's sums in registers (as in _fused_pass)
+        for k in range(nk):
+            r2k = kappas[k] * h * kappas[k] * h
+            gs = gscale[k]
+            va = vol[k, ia]
+            vaa = va * a_val
+            zero = xa0 * 0.0
+            g0 = zero
+            g1 = zero
+            g2 = zero
+            s0 = zero
+            s1 = zero
+            s2 = zero
+            count = 1  # self
+            for run in range(n_runs):
+                for jb in range(ranges[run, 0], ranges[run, 1]):
+                    both = is_target[jb]
+                    if both and jb <= ia:
+                        continue  # self, or a pair already taken from jb's side
+                    x0 = xa0 - pos[jb, 0]
+                    r2 = x0 * x0
+                    x1 = zero
+                    x2 = zero
+                    if dim > 1:
+                        x1 = xa1 - pos[jb, 1]
+                        r2 += x1 * x1
+                    if dim > 2:
+                        x2 = xa2 - pos[jb, 2]
+                        r2 += x2 * x2
+                    if r2 >= r2max:
+                        continue
+                    if k == 0:
+                        count += 1
+                        if both:
+                            out_count[jb] += 1
+                    if r2 >= r2k:
+                        continue
+                    r = math.sqrt(r2)
+                    f, df = _kernel_f_df(r * inv_h, k, kinds, npieces, edges, centres, coef,
+                                         dcoef)  # fmt: skip
+                    scale = gs * df / r
+                    gw0 = scale * x0
+                    gw1 = scale * x1
+                    gw2 = scale * x2
+                    vb = vol[k, jb]
+                    vbb = vb * field[jb]
+                    g0 += vbb * gw0
+                    s0 += vb * gw0
+                    g1 += vbb * gw1
+                    s1 += vb * gw1
+                    g2 += vbb * gw2
+                    s2 += vb * gw2
+                    if both:  # the same pair seen from jb: ∇W_ba = −∇W_ab
+                        out_g[k, jb, 0] -= vaa * gw0
+                        out_s[k, jb, 0] -= va * gw0
+                        if dim > 1:
+                            out_g[k, jb, 1] -= vaa * gw1
+                            out_s[k, jb, 1] -= va * gw1
+                        if dim > 2:
+                            out_g[k, jb, 2] -= vaa * gw2
+                            out_s[k, jb, 2] -= va * gw2
+            if k == 0:
+                out_count[ia] += count
+            out_g[k, ia, 0] += g0
+            out_s[k, ia, 0] += s0
+            if dim > 1:
+                out_g[k, ia, 1] += g1
+                out_s[k, ia, 1] += s1
+            if dim > 2:
+                out_g[k, ia, 2] += g2
+                out_s[k, ia, 2] += s2
+
+
 # ------------------------------------------------------------------ Python face
 @dataclass
 class Estimates:
@@ -576,6 +684,9 @@ def evaluate(
         flags |= _NEED_LAP_B
     if "corrected" in laplacians:
         flags |= _NEED_LAP_C
+    if flags == 0:  # only Σ V A ∇W and Σ V ∇W are needed: the pair-symmetric pass
+        return _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cells,
+                                h, kernels, gradients, dim, dtype)  # fmt: skip
     want_grad = np.array([e in gradients for e in GRADIENT_ESTIMATORS])
     want_lap = np.array([e in laplacians for e in LAPLACIAN_ESTIMATORS])
     nk = len(kernels)
@@ -613,6 +724,40 @@ def evaluate(
         dens = np.empty(n_targets, dtype=dtype)
         dens[target_original] = out_density[ki]
         result.shepard_sum[label] = dens
+    return result
+
+
+def _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cells, h, kernels,
+                     gradients, dim, dtype):  # fmt: skip
+    """Standard, difference and symmetric gradients from the pair-symmetric pass."""
+    n = pos_s.shape[0]
+    nk = len(kernels)
+    is_target = np.zeros(n, dtype=np.bool_)
+    is_target[target_sorted] = True
+    out_g = np.zeros((nk, n, dim), dtype=dtype)
+    out_s = np.zeros((nk, n, dim), dtype=dtype)
+    out_count = np.zeros(n, dtype=np.int64)
+    _basic_pass(
+        pos_s, vol_s, field_s, target_sorted, is_target,
+        cells.origin, float(cells.cell_size), cells.shape, cells.start,
+        dtype.type(h), *_stack_tables(kernels, dim, dtype), out_g, out_s, out_count,
+    )  # fmt: skip
+    n_targets = target_sorted.shape[0]
+    result = Estimates(neighbour_count=np.empty(n_targets, dtype=np.int64))
+    result.neighbour_count[target_original] = out_count[target_sorted]
+    a_val = field_s[target_sorted][:, None]
+    for ki, kernel in enumerate(kernels):
+        g, s = out_g[ki, target_sorted], out_s[ki, target_sorted]
+        forms = {"standard": g, "difference": g - a_val * s, "symmetric": g + a_val * s}
+        result.gradients[kernel.label] = {}
+        for name in GRADIENT_ESTIMATORS:
+            if name in gradients:
+                out = np.empty((n_targets, dim), dtype=dtype)
+                out[target_original] = forms[name]
+                result.gradients[kernel.label][name] = out
+        result.laplacians[kernel.label] = {}
+        result.fallback_flags[kernel.label] = np.zeros(n_targets, dtype=np.int64)
+        result.shepard_sum[kernel.label] = np.zeros(n_targets, dtype=dtype)
     return result
 
 

@@ -203,3 +203,34 @@ def test_recorded_conservation_residual_is_round_off_only_for_the_symmetric_form
     # then |Σ V_a ĝ_a| / Σ V_a |ĝ_a| vanishes for the "+" form and for no other
     assert residual.pop("symmetric") < 1e-14
     assert min(residual.values()) > 1e-6
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("periodic", [True, False])
+def test_pair_symmetric_pass_equals_the_general_pass(dtype, periodic):
+    # given a disordered box (periodic with ghosts, or open with boundary non-targets) and
+    # two kernels of different support, per-kernel volumes
+    geom = size_box(3, 0.7, 0.1, 3.0)
+    pset = (build_periodic_set(geom, 0.3, seed=2) if periodic
+            else build_open_set(geom, 0.3, seed=2))  # fmt: skip
+    kernels = [get_kernel("cubic"), get_kernel("quintic")]
+    n = pset.positions.shape[0]
+    rng = np.random.default_rng(0)
+    vol = geom.dx**3 * (1 + 0.1 * rng.random((2, n)))
+    values = np.sin(pset.positions @ geom.wave_vector) + 0.5
+    basic = ("standard", "difference", "symmetric")
+    # when the basic estimators come from the pair-symmetric pass, and from the general one
+    # (asking for Shepard too routes every estimator through the general fused pass)
+    fast = evaluate(pset.positions, pset.n_targets, vol, values, kernels, geom.h, basic,
+                    dtype=dtype)  # fmt: skip
+    general = evaluate(pset.positions, pset.n_targets, vol, values, kernels, geom.h,
+                       basic + ("shepard",), dtype=dtype)  # fmt: skip
+    # then they agree to round-off of the summation order (observed 2e-15 and 1.5e-6 of the
+    # gradient scale: ~10 eps of each precision), and so do the neighbour counts
+    tol = 1e-13 if dtype == np.float64 else 2e-5
+    for k in kernels:
+        for name in basic:
+            a, b = fast.gradients[k.label][name], general.gradients[k.label][name]
+            scale = np.max(np.abs(general.gradients[k.label]["standard"]))
+            assert np.max(np.abs(a - b)) <= tol * scale, (k.label, name)
+    assert np.array_equal(fast.neighbour_count, general.neighbour_count)
