@@ -142,7 +142,7 @@ def _sym_pairs(dim):
 # ------------------------------------------------------------------ the fused pass
 @nb.njit(cache=True)
 def _fused_pass(
-    pos, vol, field, targets, origin, cell_size, shape, start, h,
+    pos, vol, field, targets, origin, cell_size, shape, start, reach, h,
     kinds, kappas, npieces, edges, centres, coef, dcoef, norms,
     want_grad, want_lap, flags,
     out_grad, out_lap, out_flag, out_density, out_count,
@@ -190,7 +190,7 @@ def _fused_pass(
     gw = np.zeros(3, dtype=pos.dtype)
     mu = np.zeros(6, dtype=pos.dtype)
     kvec = np.zeros(6, dtype=pos.dtype)
-    ranges = np.zeros((9, 2), dtype=np.int64)
+    ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
     wa = np.zeros((9, 9), dtype=pos.dtype)
     wb = np.zeros((9, 9), dtype=pos.dtype)
     diff = np.zeros(3, dtype=pos.dtype)
@@ -203,7 +203,7 @@ def _fused_pass(
         acc[:, :] = 0.0
         a_val = field[ia]
         count = 0
-        n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, ranges)
+        n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, reach, ranges)
         xa0 = pos[ia, 0]
         xa1 = pos[ia, 1] if dim > 1 else pos[ia, 0]
         xa2 = pos[ia, 2] if dim > 2 else pos[ia, 0]
@@ -444,7 +444,7 @@ def _fused_pass(
 # ------------------------------------------------------------------ the basic pass
 @nb.njit(cache=True)
 def _basic_pass(
-    pos, vol, field, targets, is_target, origin, cell_size, shape, start, h,
+    pos, vol, field, targets, is_target, origin, cell_size, shape, start, reach, h,
     kinds, kappas, npieces, edges, centres, coef, dcoef, norms,
     out_g, out_s, out_count,
 ):  # fmt: skip
@@ -468,11 +468,11 @@ def _basic_pass(
     gscale = np.empty(nk, dtype=pos.dtype)
     for k in range(nk):
         gscale[k] = norms[k] * inv_h ** (dim + 1)
-    ranges = np.zeros((9, 2), dtype=np.int64)
+    ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
     for t in range(n_targets):
         ia = targets[t]
         a_val = field[ia]
-        n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, ranges)
+        n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, reach, ranges)
         xa0 = pos[ia, 0]
         xa1 = pos[ia, 1] if dim > 1 else pos[ia, 0]
         xa2 = pos[ia, 2] if dim > 2 else pos[ia, 0]
@@ -697,7 +697,7 @@ def evaluate(
     out_count = np.zeros(n_targets, dtype=np.int64)
     _fused_pass(
         pos_s, vol_s, field_s, target_sorted,
-        cells.origin, float(cells.cell_size), cells.shape, cells.start,
+        cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach,
         dtype.type(h), *_stack_tables(kernels, dim, dtype),
         want_grad, want_lap, flags,
         out_grad, out_lap, out_flag, out_density, out_count,
@@ -739,7 +739,7 @@ def _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cell
     out_count = np.zeros(n, dtype=np.int64)
     _basic_pass(
         pos_s, vol_s, field_s, target_sorted, is_target,
-        cells.origin, float(cells.cell_size), cells.shape, cells.start,
+        cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach,
         dtype.type(h), *_stack_tables(kernels, dim, dtype), out_g, out_s, out_count,
     )  # fmt: skip
     n_targets = target_sorted.shape[0]

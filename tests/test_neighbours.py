@@ -7,10 +7,11 @@ from sphstudy.neighbours import brute_force_neighbours, neighbour_lists
 
 
 def _compare(positions, n_targets, radius):
-    got = neighbour_lists(positions, n_targets, radius)
     want = brute_force_neighbours(positions, n_targets, radius)
-    np.testing.assert_array_equal(got[0], want[0])
-    np.testing.assert_array_equal(got[1], want[1])
+    for reach in (1, 2, 3):  # cells of side r, r/2, r/3: the same neighbours
+        got = neighbour_lists(positions, n_targets, radius, reach=reach)
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])
 
 
 @pytest.mark.parametrize("dim", [1, 2, 3])
@@ -40,3 +41,5 @@ def test_empty_and_single():
     _compare(np.zeros((1, 3)), 1, 1.0)
     with pytest.raises(ValueError, match="search radius must be positive"):
         neighbour_lists(np.zeros((2, 3)), 1, 0.0)
+    with pytest.raises(ValueError, match="reach must be a positive integer"):
+        neighbour_lists(np.zeros((2, 3)), 1, 1.0, reach=0)
