@@ -9,9 +9,11 @@ the same run on the same machine.
 from __future__ import annotations
 
 import json
+import math
 import platform
 import time
 
+import numba as nb
 import numpy as np
 
 from .case import build_periodic_set
@@ -21,7 +23,8 @@ from .lattice import nominal_volumes, size_box
 from .neighbours import build_cell_list
 from .operators import GRADIENT_ESTIMATORS, evaluate
 
-__all__ = ["run_bench", "format_table", "run_scaling", "format_scaling"]
+__all__ = ["run_bench", "format_table", "run_scaling", "format_scaling",
+           "machine_parallel_capacity"]
 
 TIMING_KEYS = ("lattice", "migration", "exchange", "neighbours", "volumes", "estimators",
                "metrics", "total")  # fmt: skip
@@ -93,6 +96,8 @@ def run_bench(n=64, dx_over_h=0.5, kernel="cubic", sigma_over_dx=0.0, repeat=2, 
         _target("compile time of a second launch (numba cache), s", _startup_seconds(), "<", 1.0),
         _target("peak traced memory per particle, all estimators, bytes",
                 _bytes_per_particle(geom, sigma_over_dx, kern, dtype), "<=", 250),
+        _target("this machine: 2 compute-bound processes / 1 (the ceiling of any 1→2 "
+                "rank speed-up)", machine_parallel_capacity(2), ">=", 1.8),
     ]  # fmt: skip
     return {
         "command": f"sphstudy bench --n {n} --dx-over-h {dx_over_h} --kernel {kernel} "
@@ -118,6 +123,45 @@ def _target(what, measured, relation, target) -> dict:
     met = {">=": measured >= target, "<=": measured <= target, "<": measured < target}[relation]
     return {"figure": what, "measured": float(measured), "target": f"{relation} {target:g}",
             "met": bool(met)}
+
+
+@nb.njit(cache=True)
+def _spin(n):
+    """A compute-bound dependency chain: no memory traffic, nothing to share but the core."""
+    s = 0.0
+    x = 1.0
+    for _ in range(n):
+        x = x * 1.0000001 + 1e-9
+        s += math.sqrt(x)
+    return s
+
+
+def spin_seconds(iterations: int) -> float:
+    _spin(10)
+    t0 = time.perf_counter()
+    _spin(iterations)
+    return time.perf_counter() - t0
+
+
+def machine_parallel_capacity(processes=2, iterations=200_000_000) -> float:
+    """Throughput of ``processes`` copies of a compute-bound loop run at once, relative to one.
+
+    On ``processes`` independent cores this is ≈ ``processes``; hyperthreads of one core
+    or an oversubscribed host give less, and no program can scale beyond it.
+    """
+    import subprocess
+    import sys
+
+    def launch(count):
+        code = f"from sphstudy.bench import spin_seconds; print(spin_seconds({iterations}))"
+        procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+                                  text=True) for _ in range(count)]  # fmt: skip
+        return [float(p.communicate()[0].strip()) for p in procs]
+
+    launch(1)  # compile and cache the loop
+    alone = launch(1)[0]
+    together = launch(processes)
+    return processes * alone / max(together)
 
 
 def _startup_seconds() -> float:
@@ -216,7 +260,9 @@ def run_scaling(n=96, dx_over_h=0.5, kernel="cubic", ranks=(1, 2), estimators=("
     base = rows[0]["timings"]["total"]
     for row in rows:
         row["speedup"] = base / row["timings"]["total"]
+    capacity = machine_parallel_capacity(max(ranks)) if max(ranks) > 1 else 1.0
     return {
+        "machine_parallel_capacity": capacity,
         "command": f"sphstudy bench --scaling --n {n} --dx-over-h {dx_over_h} --kernel {kernel} "
         f"--ranks {','.join(map(str, ranks))} --estimators {','.join(estimators)}",
         "box": {"dim": 3, "n": n, "particles": n**3, "kernel": kernel, "dx_over_h": dx_over_h},
@@ -235,4 +281,7 @@ def format_scaling(result) -> str:
         cells = " | ".join(f"{row['timings'][k]:.3f}" for k in TIMING_KEYS)
         grid = "×".join(map(str, row["rank_grid"]))
         lines.append(f"| {row['ranks']} | {grid} | {cells} | {row['speedup']:.2f} |")
+    lines += ["", f"this machine runs {max(r['ranks'] for r in result['rows'])} compute-bound "
+              f"processes at {result['machine_parallel_capacity']:.2f}× the throughput of one "
+              "(measured in this run): no speed-up can exceed that"]
     return "\n".join(lines)

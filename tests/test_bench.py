@@ -9,7 +9,7 @@ from sphstudy.bench import format_table, run_bench
 def test_bench_reports_each_figure_beside_its_target():
     result = run_bench(n=12, dx_over_h=0.7, repeat=1)
     figures = {t["figure"]: t for t in result["targets"]}
-    assert len(figures) == 6
+    assert len(figures) == 7
     for t in figures.values():
         assert math.isfinite(t["measured"]) and t["measured"] > 0
         assert t["target"].split()[0] in (">=", "<=", "<") and isinstance(t["met"], bool)
