@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .reduce import AXIS_LABELS, pareto_front, reduce, work_precision
+from .tables import json_safe
 
 __all__ = ["convergence_figure", "work_precision_figure", "series_figure", "error_map_figure",
            "COLOURS", "COLUMN_WIDTH_IN"]
@@ -61,21 +62,6 @@ def _label(keys: dict) -> str:
                      for k, v in keys.items()) or "all cases"  # fmt: skip
 
 
-def _clean(obj):
-    """JSON-ready: arrays to lists, NaN and infinities to null."""
-    if isinstance(obj, np.ndarray):
-        obj = obj.tolist()
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    return obj
-
-
 def _save(fig, out_dir: Path, stem: str, formats, data) -> list:
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -84,7 +70,7 @@ def _save(fig, out_dir: Path, stem: str, formats, data) -> list:
         fig.savefig(path, bbox_inches="tight")
         paths.append(path)
     side = out_dir / f"{stem}.json"
-    side.write_text(json.dumps(_clean(data), indent=1))
+    side.write_text(json.dumps(json_safe(data), indent=1))
     paths.append(side)
     return paths
 

@@ -764,7 +764,7 @@ def _write(out_dir, sections, seconds, reused, quick, ranks):
         for block in s.body:
             lines += [block, ""]
     (out_dir / "REPORT.md").write_text("\n".join(lines).rstrip() + "\n")
-    from .plots import _clean
+    from .tables import json_safe
 
-    (out_dir / "verdicts.json").write_text(json.dumps(_clean([asdict(c) for c in claims]),
+    (out_dir / "verdicts.json").write_text(json.dumps(json_safe([asdict(c) for c in claims]),
                                                       indent=1))

@@ -14,9 +14,12 @@ import io
 import json
 import math
 
+import numpy as np
+
 from .reduce import AXIS_LABELS
 
-__all__ = ["render_reduction", "render_work_precision", "render_recommendation", "FORMATS"]
+__all__ = ["render_reduction", "render_work_precision", "render_recommendation", "json_safe",
+           "FORMATS"]
 
 FORMATS = ("md", "csv", "tex", "json")
 TEX_LABELS = {"dx_over_h": r"$\Delta x/h$", "h_over_lambda": r"$h/\lambda$",
@@ -50,13 +53,18 @@ def _value(v):
     return _g(v) if isinstance(v, int | float) else str(v)
 
 
-def _json_safe(obj):
+def json_safe(obj):
+    """JSON-ready copy: numpy arrays and scalars to Python, NaN and infinities to null."""
+    if isinstance(obj, np.ndarray):
+        obj = obj.tolist()
+    if isinstance(obj, np.generic):
+        obj = obj.item()
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):
-        return {str(k): _json_safe(v) for k, v in obj.items()}
+        return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_json_safe(v) for v in obj]
+        return [json_safe(v) for v in obj]
     return obj
 
 
@@ -171,7 +179,7 @@ def _reduction_tables(red) -> list:
 
 def render_reduction(red, fmt="md") -> str:
     if fmt == "json":
-        return json.dumps(_json_safe(dataclasses.asdict(red)), indent=2) + "\n"
+        return json.dumps(json_safe(dataclasses.asdict(red)), indent=2) + "\n"
     if fmt == "csv":
         header = ([*red.by, *red.series_keys, red.along, f"{red.along}_requested",
                    *red.dependent_keys, "seeds", red.metric, "ci95", "std", "linf",
@@ -238,7 +246,7 @@ def _wp_tables(configs, metric) -> list:
 
 def render_work_precision(configs, metric="l2", fmt="md") -> str:
     if fmt == "json":
-        return json.dumps(_json_safe(configs), indent=2) + "\n"
+        return json.dumps(json_safe(configs), indent=2) + "\n"
     if fmt == "csv":
         return _csv([*WP_FIELDS, "flags"],
                     [[c[k] for k in WP_FIELDS] + ["; ".join(c["flags"])] for c in configs])
@@ -248,7 +256,7 @@ def render_work_precision(configs, metric="l2", fmt="md") -> str:
 
 def render_recommendation(answers, metric="l2", fmt="md") -> str:
     if fmt == "json":
-        return json.dumps(_json_safe(answers), indent=2) + "\n"
+        return json.dumps(json_safe(answers), indent=2) + "\n"
     m = METRIC_LABELS.get(metric, metric)
     lines = []
     for a in answers:
