@@ -29,6 +29,7 @@ lint: install
 bench: install
 	$(BIN)/sphstudy bench --n 96 --json bench.json
 	$(BIN)/sphstudy bench --scaling --n 128 --ranks 1,2 --json bench_scaling.json
+	$(BIN)/sphstudy bench --campaign-scaling --ranks 1,2 --json bench_campaign.json
 
 # The default campaign on 2 MPI ranks: results/demo.h5, its convergence tables
 # (the reducer's Markdown) and its figures in figures/.

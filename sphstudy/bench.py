@@ -24,7 +24,7 @@ from .neighbours import build_cell_list
 from .operators import GRADIENT_ESTIMATORS, evaluate
 
 __all__ = ["run_bench", "format_table", "run_scaling", "format_scaling",
-           "machine_parallel_capacity"]
+           "run_campaign_scaling", "format_campaign_scaling", "machine_parallel_capacity"]
 
 TIMING_KEYS = ("lattice", "migration", "exchange", "neighbours", "volumes", "estimators",
                "metrics", "total")  # fmt: skip
@@ -268,6 +268,64 @@ def run_scaling(n=96, dx_over_h=0.5, kernel="cubic", ranks=(1, 2), estimators=("
         "box": {"dim": 3, "n": n, "particles": n**3, "kernel": kernel, "dx_over_h": dx_over_h},
         "rows": rows,
     }
+
+
+CAMPAIGN_SCALING_SPEC = """
+[campaign]
+name = "bench_campaign_scaling"
+description = "200 small 3D cases for sphstudy bench --campaign-scaling"
+[grid]
+kernel = ["cubic"]
+dx_over_h = [0.5, 0.6, 0.7, 0.8, 0.9]
+h_over_lambda = [0.25, 0.2]
+sigma_over_dx = [0.0, 0.1]
+estimator = ["standard"]
+seed = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+"""
+
+
+def run_campaign_scaling(ranks=(1, 2)) -> dict:
+    """Cases per second of a 200-case campaign of small boxes under ``mpiexec -n r``.
+
+    Wall time of the whole ``sphstudy run`` command (start-up included, second of
+    two launches so the compile cache is warm), with the machine's own capacity
+    measured in the same run.
+    """
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        spec = Path(tmp) / "campaign.toml"
+        spec.write_text(CAMPAIGN_SCALING_SPEC)
+        for r in ranks:
+            for attempt in range(2):
+                out = Path(tmp) / f"r{r}_{attempt}.h5"
+                t0 = time.perf_counter()
+                subprocess.run([str(mpiexec), "-n", str(r), sys.executable, "-m", "sphstudy.cli",
+                                "run", str(spec), "-o", str(out), "--quiet"], check=True,
+                               capture_output=True, text=True)  # fmt: skip
+                seconds = time.perf_counter() - t0
+            rows.append({"ranks": r, "seconds": seconds, "cases_per_second": 200 / seconds})
+    for row in rows:
+        row["speedup"] = row["cases_per_second"] / rows[0]["cases_per_second"]
+    return {"command": "sphstudy bench --campaign-scaling --ranks " + ",".join(map(str, ranks)),
+            "cases": 200, "rows": rows,
+            "machine_parallel_capacity": machine_parallel_capacity(max(ranks))}  # fmt: skip
+
+
+def format_campaign_scaling(result) -> str:
+    lines = [f"# {result['command']}", f"{result['cases']} small 3D cases (n = 4..10 per side)",
+             "", "| ranks | seconds | cases/s | speed-up |", "|---:|---:|---:|---:|"]
+    for row in result["rows"]:
+        lines.append(f"| {row['ranks']} | {row['seconds']:.2f} | {row['cases_per_second']:.1f} "
+                     f"| {row['speedup']:.2f} |")  # fmt: skip
+    lines += ["", f"this machine runs 2 compute-bound processes at "
+              f"{result['machine_parallel_capacity']:.2f}× the throughput of one (same run)"]
+    return "\n".join(lines)
 
 
 def format_scaling(result) -> str:

@@ -58,6 +58,14 @@ def _theory(args) -> int:
 def _bench(args) -> int:
     from .bench import format_scaling, format_table, run_bench, run_scaling, write_json
 
+    if args.campaign_scaling:
+        from .bench import format_campaign_scaling, run_campaign_scaling
+
+        result = run_campaign_scaling(tuple(int(r) for r in args.ranks.split(",")))
+        print(format_campaign_scaling(result))
+        if args.json:
+            write_json(result, args.json)
+        return 0
     if args.scaling:
         ranks = tuple(int(r) for r in args.ranks.split(","))
         result = run_scaling(n=args.n, dx_over_h=args.dx_over_h, kernel=args.kernel,
@@ -460,7 +468,10 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--json", default=None, help="write the JSON result to this file")
     be.add_argument("--scaling", action="store_true",
                     help="strong scaling of one case under mpiexec instead (time split per step)")
-    be.add_argument("--ranks", default="1,2", help="with --scaling: rank counts (default 1,2)")
+    be.add_argument("--campaign-scaling", action="store_true",
+                    help="cases per second of a 200-case campaign under mpiexec -n 1 and -n 2")
+    be.add_argument("--ranks", default="1,2",
+                    help="with --scaling / --campaign-scaling: rank counts (default 1,2)")
     be.add_argument("--estimators", default="standard",
                     help="with --scaling: estimators to run (default standard)")
     be.set_defaults(func=_bench)
