@@ -309,13 +309,14 @@ def _study_uniform_dx(rows, figs, root):
                       + ("all within 0.5 of β + 2" if not misses else "off: " + "; ".join(misses)))
         c.numbers = {"misses": misses, "checked": checked}
         claims.append(c)
-    offsets = [v["fits"]["generic"].order - v["beta"] for t in tables.values()
-               for k, v in t.items() if k != "gaussian"
-               and math.isfinite(v["fits"]["generic"].order)]  # fmt: skip
-    if offsets:
-        body.append(f"Observation: at generic Δx/h the slope minus β is "
-                    f"{np.mean(offsets):.2f} on average (range {min(offsets):.2f} to "
-                    f"{max(offsets):.2f}), i.e. slope ≈ β + {np.mean(offsets):.1f}.")
+    for d, t in tables.items():
+        offsets = [v["fits"]["generic"].order - v["beta"] for k, v in t.items()
+                   if k != "gaussian" and math.isfinite(v["fits"]["generic"].order)]
+        if offsets:
+            body.append(f"Observation ({d}D): at generic Δx/h the slope minus β is "
+                        f"{np.mean(offsets):.2f} on average (range {min(offsets):.2f} to "
+                        f"{max(offsets):.2f}, Gaussian left out), i.e. slope ≈ β + "
+                        f"{np.mean(offsets):.1f}.")  # fmt: skip
     return Section("Study 1 — uniform spacing, error against Δx/h",
                    ["seed1_dx_1d", "seed1_dx_3d"], claims, body)
 
