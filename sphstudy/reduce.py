@@ -33,6 +33,7 @@ a closed form (all but ``rk1``), with their difference.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -300,7 +301,6 @@ def reduce(rows, along=None, by=None, metric="l2", fit_range=None, theory=True) 
                  if all(len({_key(r[k]) for r in g}) == 1 for g in at_level.values())]  # fmt: skip
     series_keys = [k for k in others if k not in dependent]
     result = Reduction(along, by, series_keys, dependent, metric, fit_range=fit_range)
-    predictions = {}
     for bkey, brows in sorted(_groups(rows, by).items(), key=lambda kv: str(kv[0])):
         block = Block(dict(zip(by, bkey, strict=True)), [])
         for skey, srows in sorted(_groups(brows, series_keys).items(), key=lambda kv: kv[0]):
@@ -312,18 +312,27 @@ def reduce(rows, along=None, by=None, metric="l2", fit_range=None, theory=True) 
             for lv, p in zip(levels, local_orders(x, e), strict=True):
                 lv.order = p
             if theory:
-                _attach_theory(levels, _groups(srows, [along]), along, metric, predictions)
+                _attach_theory(levels, _groups(srows, [along]), along, metric)
             fit = least_squares_order(x, e, fit_range)
             block.lines.append(Line(dict(zip(series_keys, skey, strict=True)), levels, fit))
         result.blocks.append(block)
     return result
 
 
-def _attach_theory(levels, by_level, along, metric, cache) -> None:
-    """Exact perfect-lattice value beside each σ/Δx = 0 sine level, where a closed form exists."""
+@functools.lru_cache(maxsize=4096)
+def _prediction(kernel, gaussian_kappa, dim, dx_over_h, h_over_lambda, box_kappa, direction):
+    """:func:`sphstudy.theory.predict` for the box a case ran in (sized for ``box_kappa``)."""
     from .kernels import get_kernel
     from .lattice import size_box
-    from .theory import LATTICE_EQUIVALENT, predict
+    from .theory import predict
+
+    geom = size_box(dim, dx_over_h, h_over_lambda, box_kappa, list(direction))
+    return predict(get_kernel(kernel, kappa=gaussian_kappa), geom)
+
+
+def _attach_theory(levels, by_level, along, metric) -> None:
+    """Exact perfect-lattice value beside each σ/Δx = 0 sine level, where a closed form exists."""
+    from .theory import LATTICE_EQUIVALENT
 
     if metric not in ("l2", "l2_discretisation"):
         return
@@ -335,15 +344,11 @@ def _attach_theory(levels, by_level, along, metric, cache) -> None:
         form = LATTICE_EQUIVALENT.get(r["volume"], {}).get(r["estimator"])
         if form is None:
             continue
-        key = (r["kernel"], r.get("gaussian_kappa"), r["dim"], r["dx_over_h"],
-               r["h_over_lambda"], tuple(r["direction"]))  # fmt: skip
-        if key not in cache:
-            kernel = get_kernel(r["kernel"], kappa=r.get("gaussian_kappa"))
-            geom = size_box(r["dim"], r["dx_over_h"], r["h_over_lambda"],
-                            r["geometry"]["kappa"], r["direction"])  # fmt: skip
-            cache[key] = predict(kernel, geom)
+        prediction = _prediction(r["kernel"], r.get("gaussian_kappa"), r["dim"], r["dx_over_h"],
+                                 r["h_over_lambda"], float(r["geometry"]["kappa"]),
+                                 tuple(r["direction"]))  # fmt: skip
         name = "l2" if metric == "l2" else "l2_discretisation"
-        lv.theory = cache[key][f"{name}_{form}"]
+        lv.theory = prediction[f"{name}_{form}"]
         lv.theory_diff = lv.mean - lv.theory
 
 
