@@ -22,6 +22,7 @@ from .kernels import get_kernel
 from .lattice import nominal_volumes, size_box
 from .neighbours import build_cell_list
 from .operators import GRADIENT_ESTIMATORS, evaluate
+from .runner import warm_up
 
 __all__ = ["run_bench", "format_table", "run_scaling", "format_scaling",
            "run_campaign_scaling", "format_campaign_scaling", "machine_parallel_capacity"]
@@ -45,16 +46,8 @@ def run_bench(n=64, dx_over_h=0.5, kernel="cubic", sigma_over_dx=0.0, repeat=2, 
     kern = get_kernel(kernel)
     # choose h/λ so that the box has exactly n particles per side (one wavelength)
     geom = size_box(3, dx_over_h, 1.0 / (n * dx_over_h), kern.kappa)
-    t0 = time.perf_counter()
-    warm = size_box(3, dx_over_h, 1.0 / (8 * dx_over_h), kern.kappa)
-    warm_set = build_periodic_set(warm, sigma_over_dx, dtype=dtype)
-    evaluate(warm_set.positions, warm_set.n_targets, nominal_volumes(warm, len(warm_set.positions)),
-             np.zeros(len(warm_set.positions)), [kern], warm.h, dtype=dtype)  # fmt: skip
-    for name in GRADIENT_ESTIMATORS:
-        evaluate(warm_set.positions, warm_set.n_targets,
-                 nominal_volumes(warm, len(warm_set.positions)), np.zeros(len(warm_set.positions)),
-                 [kern], warm.h, gradients=(name,), dtype=dtype)  # fmt: skip
-    warmup = time.perf_counter() - t0
+    warmup = warm_up({"dim": 3, "precision": dtype.name, "operators": ["gradient"],
+                      "laplacians": []})  # fmt: skip
 
     pset = build_periodic_set(geom, sigma_over_dx, dtype=dtype)
     wave = PlaneWave(geom.wave_vector)
@@ -169,8 +162,8 @@ def _startup_seconds() -> float:
     import subprocess
     import sys
 
-    code = ("import time; t = time.perf_counter(); from sphstudy.runner import _warm_up; "
-            "_warm_up({'dim': 3, 'precision': 'float64', 'operators': ['gradient', "
+    code = ("import time; t = time.perf_counter(); from sphstudy.runner import warm_up; "
+            "warm_up({'dim': 3, 'precision': 'float64', 'operators': ['gradient', "
             "'laplacian'], 'laplacians': ['brookshaw', 'corrected']}); "
             "print(time.perf_counter() - t)")  # fmt: skip
     out = 0.0

@@ -24,7 +24,7 @@ from .operators import GRADIENT_ESTIMATORS as GRADIENTS_ORDER
 
 __all__ = [
     "CaseParams", "expand", "run_cases", "resolve_ranks_per_case", "PARTICLES_PER_RANK",
-    "run_campaign",
+    "run_campaign", "warm_up",
 ]  # fmt: skip
 
 # Below ~1e5 particles per rank the halo and the reductions outweigh the work.
@@ -191,7 +191,8 @@ def _run_group(kernels, geom, cases, settings, comm):
     def case_kernel(c):
         return get_kernel(c.params["kernel"], kappa=c.params.get("gaussian_kappa"))
 
-    if settings.get("timing", "fused") == "separate":
+    mode = settings["timing"]
+    if mode == "separate":
         passes = [([c], evaluate_set(pset, [case_kernel(c)], wave, (c.params["estimator"],),
                                      laplacians, p0["volume"], dtype))
                   for c in cases]  # fmt: skip
@@ -202,8 +203,7 @@ def _run_group(kernels, geom, cases, settings, comm):
                                        p0["volume"], dtype))]  # fmt: skip
     records = []
     for members, result in passes:
-        timings = result["timings"] | {"mode": settings.get("timing", "fused"),
-                                       "cases_sharing": len(members)}  # fmt: skip
+        timings = result["timings"] | {"mode": mode, "cases_sharing": len(members)}
         for c in members:
             res = result["kernels"][case_kernel(c).label]
             records.append(_record(c, res, geom, comm, domain, timings, result["neighbours"]))
@@ -229,20 +229,23 @@ def _record(case, res, geom, comm, domain, timings, neighbours) -> dict:
     }  # fmt: skip
 
 
-def _warm_up(settings) -> float:
+def warm_up(settings) -> float:
     """Load (or compile) every numba kernel a campaign uses on a tiny box, untimed.
 
     Without it the first case of each process would carry the cache-load or
     compile time, and a work-precision figure would show it as that case's cost.
+    Kernels are data to the compiled passes, so one kernel warms them all; the
+    basic estimators alone take the pair-symmetric pass, the rest the general one.
     """
     t0 = time.perf_counter()
     geom = size_box(settings["dim"], 1.0, 0.3, 2.0)
     dtype = np.dtype(settings["precision"])
     pset = build_periodic_set(geom, 0.1, 0, dtype)
     laplacians = tuple(settings["laplacians"]) if "laplacian" in settings["operators"] else ()
+    wave = PlaneWave(geom.wave_vector)
     for volume in ("nominal", "summation"):
-        evaluate_set(pset, [get_kernel("cubic")], PlaneWave(geom.wave_vector), GRADIENTS_ORDER,
-                     laplacians, volume, dtype)  # fmt: skip
+        for gradients in (("standard",), GRADIENTS_ORDER):
+            evaluate_set(pset, [get_kernel("cubic")], wave, gradients, laplacians, volume, dtype)
     return time.perf_counter() - t0
 
 
@@ -281,7 +284,7 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     size = comm.Get_size()
     ranks_per_case = resolve_ranks_per_case(size, ranks_per_case, [g[1] for g in groups])
     group_comm, color, n_groups = split_for_cases(comm, ranks_per_case)
-    warm = _warm_up(campaign.settings) if todo else 0.0
+    warm = warm_up(campaign.settings) if todo else 0.0
     t0 = time.perf_counter()
     if root and not quiet:
         print(f"sphstudy: {campaign.name}: {len(campaign.cases)} cases, {len(done)} already "
@@ -353,7 +356,7 @@ def plan_campaign(campaign, memory_budget_bytes: float):
         particles = geom.n_particles
         pairs = particles * neighbours
         estimators = {c.params["estimator"] for c in cases}
-        if campaign.settings.get("timing") == "separate":  # one pass per case
+        if campaign.settings["timing"] == "separate":  # one pass per case
             seconds = sum(pairs * SECONDS_PER_PAIR[_cost_kind({c.params["estimator"]})]
                           for c in cases)  # fmt: skip
         else:
