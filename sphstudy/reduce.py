@@ -332,23 +332,20 @@ def _prediction(kernel, gaussian_kappa, dim, dx_over_h, h_over_lambda, box_kappa
 
 def _attach_theory(levels, by_level, along, metric) -> None:
     """Exact perfect-lattice value beside each σ/Δx = 0 sine level, where a closed form exists."""
-    from .theory import LATTICE_EQUIVALENT
+    from .theory import LATTICE_EQUIVALENT, predicted_l2
 
     if metric not in ("l2", "l2_discretisation"):
         return
     rows_at = {round(float(rows[0][along]), 12): rows for rows in by_level.values()}
     for lv in levels:
         r = rows_at[round(lv.x_requested, 12)][0]
-        if r["sigma_over_dx"] != 0 or r.get("test_function", "sine") != "sine":
-            continue
-        form = LATTICE_EQUIVALENT.get(r["volume"], {}).get(r["estimator"])
-        if form is None:
-            continue
+        if (r["sigma_over_dx"] != 0 or r.get("test_function", "sine") != "sine"
+                or r["estimator"] not in LATTICE_EQUIVALENT.get(r["volume"], {})):
+            continue  # fmt: skip
         prediction = _prediction(r["kernel"], r.get("gaussian_kappa"), r["dim"], r["dx_over_h"],
                                  r["h_over_lambda"], float(r["geometry"]["kappa"]),
                                  tuple(r["direction"]))  # fmt: skip
-        name = "l2" if metric == "l2" else "l2_discretisation"
-        lv.theory = prediction[f"{name}_{form}"]
+        lv.theory = predicted_l2(prediction, r["estimator"], r["volume"], metric)
         lv.theory_diff = lv.mean - lv.theory
 
 

@@ -449,7 +449,8 @@ def _study_maps(rows, figs, root):
             means.setdefault((r["estimator"], r["dx_over_h"], r["h_over_lambda"]),
                              []).append(r["metrics"]["l2"])
     cells = sorted({(d, h) for _, d, h in means})
-    better = [means[("corrected", d, h)][0] < means[("standard", d, h)][0] for d, h in cells
+    better = [np.mean(means[("corrected", d, h)]) < np.mean(means[("standard", d, h)])
+              for d, h in cells
               if ("corrected", d, h) in means and ("standard", d, h) in means]  # fmt: skip
     columns = sorted({d for d, _ in cells})
     trend = {}

@@ -226,10 +226,15 @@ LATTICE_EQUIVALENT = {
 }  # fmt: skip
 
 
-def predicted_l2(prediction: dict, estimator: str, volume: str = "nominal"):
-    """Predicted L2 error of ``estimator`` from :func:`predict`; None without a closed form."""
+def predicted_l2(prediction: dict, estimator: str, volume: str = "nominal", metric: str = "l2"):
+    """Predicted ``metric`` (``l2`` or ``l2_discretisation``) of ``estimator`` from :func:`predict`.
+
+    None where the estimator has no closed form on the lattice.
+    """
+    if metric not in ("l2", "l2_discretisation"):
+        raise ValueError(f"metric must be l2 or l2_discretisation, got {metric!r}")
     form = LATTICE_EQUIVALENT.get(volume, {}).get(estimator)
-    return None if form is None else prediction[f"l2_{form}"]
+    return None if form is None else prediction[f"{metric}_{form}"]
 
 
 def predict(kernel: Kernel, geom: BoxGeometry, method: str = "auto") -> dict:
