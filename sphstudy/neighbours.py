@@ -113,18 +113,13 @@ def build_cell_list(positions: np.ndarray, radius: float, max_cells: int = 1 << 
     return CellList(origin, cell_size, shape, start, order, float(radius), int(reach))
 
 
-def max_runs(reach: int) -> int:
-    """Rows a ``ranges`` scratch array needs for :func:`candidate_ranges`."""
-    return (2 * reach + 1) ** 2
-
-
 @nb.njit(cache=True, inline="always")
 def candidate_ranges(pos, ia, origin, cell_size, shape, start, reach, ranges):
     """Fill ``ranges`` with the [lo, hi) runs of cell-sorted particles around ``pos[ia]``.
 
     The (2·reach + 1)^d cells around the target's cell are, per (y, z) row, one
     contiguous run of the sorted arrays (x is the fastest cell index), so at most
-    (2·reach + 1)^2 runs (see :func:`max_runs`).  Returns how many were written.
+    (2·reach + 1)^2 runs: size ``ranges`` so.  Returns how many were written.
     """
     # float64 arithmetic whatever the dtype of pos, exactly as in _bucket
     dim = pos.shape[1]

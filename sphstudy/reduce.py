@@ -386,7 +386,6 @@ def work_precision(rows, metric="l2") -> list[dict]:
             "pairs_per_lambda": _mean([r["pairs"] / r["n_particles"] for r in rs]) * per_lambda,
             "timing_mode": "separate" if separate else "fused",
             "shared_by": 1 if separate else shared,
-            "group_core_s_per_particle": seconds,
         })  # fmt: skip
     out.sort(key=lambda c: (c["sigma_over_dx"], c["error"] if np.isfinite(c["error"])
                             else math.inf))  # fmt: skip

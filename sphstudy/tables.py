@@ -18,10 +18,8 @@ import numpy as np
 
 from .reduce import AXIS_LABELS
 
-__all__ = ["render_reduction", "render_work_precision", "render_recommendation", "json_safe",
-           "FORMATS"]
+__all__ = ["render_reduction", "render_work_precision", "render_recommendation", "json_safe"]
 
-FORMATS = ("md", "csv", "tex", "json")
 TEX_LABELS = {"dx_over_h": r"$\Delta x/h$", "h_over_lambda": r"$h/\lambda$",
               "sigma_over_dx": r"$\sigma/\Delta x$"}  # fmt: skip
 METRIC_LABELS = {"l2": "L2", "linf": "L∞", "l2_relative": "relative L2",
