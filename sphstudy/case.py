@@ -18,7 +18,13 @@ from .fields import PlaneWave
 from .kernels import Kernel
 from .lattice import BoxGeometry, interior_mask, lattice_positions, nominal_volumes
 from .neighbours import build_cell_list
-from .operators import FALLBACK_BITS, GRADIENT_ESTIMATORS, evaluate, number_density
+from .operators import (
+    FALLBACK_BITS,
+    GRADIENT_ESTIMATORS,
+    condition_limit,
+    evaluate,
+    number_density,
+)
 
 __all__ = ["ParticleSet", "build_periodic_set", "build_open_set", "evaluate_set", "VOLUMES"]
 
@@ -174,6 +180,12 @@ def evaluate_set(
             name: _total(int(np.count_nonzero(flags & bit)), pset.domain)
             for name, bit in FALLBACK_BITS.items()
         }
+        res["conditioning"] = {
+            name: _condition(cond, condition_limit(dtype), pset.domain)
+            for name, cond in est.condition[label].items()
+        }
+        if np.any(est.shepard_sum[label]):
+            res["conditioning"]["shepard"] = _extremes(est.shepard_sum[label], pset.domain)
         out["kernels"][label] = res
     timings["metrics"] = time.perf_counter() - t_reduce  # norms and their reductions
     return out
@@ -181,9 +193,11 @@ def evaluate_set(
 
 def _norms(estimate, exact, volumes, scale, smoothing, domain):
     sums = metrics.partial_sums(estimate, exact, volumes, smoothing)
+    bad = np.asarray(estimate).reshape(len(estimate), -1)
+    sums["nonfinite"] = float(np.count_nonzero(~np.all(np.isfinite(bad), axis=1)))
     if domain is not None:
-        sums = domain.reduce_sums(sums, metrics.SUM_KEYS, metrics.MAX_KEYS)
-    return metrics.finish(sums, scale)
+        sums = domain.reduce_sums(sums, (*metrics.SUM_KEYS, "nonfinite"), metrics.MAX_KEYS)
+    return metrics.finish(sums, scale) | {"nonfinite_values": int(sums["nonfinite"])}
 
 
 def _conservation(estimate, volumes, domain) -> float:
@@ -191,6 +205,27 @@ def _conservation(estimate, volumes, domain) -> float:
     if domain is not None:
         sums = domain.reduce_sums(sums, tuple(sums), ())
     return metrics.conservation(sums)
+
+
+def _condition(cond, limit, domain) -> dict:
+    """Median, p99, max and ill-conditioned count of κ₁ over every rank's targets."""
+    counts = metrics.condition_counts(cond, limit)
+    finite = cond[np.isfinite(cond)]
+    maximum = float(finite.max()) if finite.size else 0.0
+    if domain is not None:
+        counts = domain.reduce_counts(counts)
+        maximum = domain.reduce_sums({"max": maximum}, (), ("max",))["max"]
+    return metrics.condition_stats(counts, maximum)
+
+
+def _extremes(shepard_sum, domain) -> dict:
+    """Smallest and largest Shepard normalisation Σ_b V_b W_ab (1 on a perfect lattice)."""
+    n = shepard_sum.size
+    local = {"max": float(shepard_sum.max()) if n else -np.inf,
+             "neg_min": -float(shepard_sum.min()) if n else -np.inf}  # fmt: skip
+    if domain is not None:
+        local = domain.reduce_sums(local, (), ("max", "neg_min"))
+    return {"shepard_min": -local["neg_min"], "shepard_max": local["max"]}
 
 
 def _total(count: int, domain) -> int:

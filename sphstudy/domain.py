@@ -301,6 +301,15 @@ class Domain:
         out.update({k: total_max[i] for i, k in enumerate(max_keys)})
         return out
 
+    def reduce_counts(self, counts: np.ndarray) -> np.ndarray:
+        """Allreduce (sum) an integer array of partial counts, e.g. a histogram."""
+        from mpi4py import MPI
+
+        local = np.ascontiguousarray(counts, dtype=np.int64)
+        total = np.zeros_like(local)
+        self.comm.Allreduce(local, total, op=MPI.SUM)
+        return total
+
 
 @dataclass
 class DomainHalo:

@@ -21,7 +21,8 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["partial_sums", "finish", "error_norms", "conservation_sums", "conservation",
-           "SUM_KEYS", "MAX_KEYS"]  # fmt: skip
+           "condition_counts", "condition_stats", "SUM_KEYS", "MAX_KEYS",
+           "CONDITION_BINS_PER_DECADE"]  # fmt: skip
 
 SUM_KEYS = ("volume", "sq_error", "sq_exact", "sq_smoothing", "sq_discretisation")
 MAX_KEYS = ("max_error",)
@@ -90,3 +91,57 @@ def conservation(sums: dict) -> float:
     vector = np.array([v for k, v in sorted(sums.items()) if k != "sum_abs"])
     with np.errstate(invalid="ignore", divide="ignore"):
         return float(np.sqrt(np.sum(vector * vector)) / sums["sum_abs"])
+
+
+# κ₁ ≥ 1 always; 20 decades cover every finite value a float64 inversion can give
+# before it overflows to a zero pivot.  Quantiles are read off this histogram so
+# that they reduce over ranks exactly (integer counts) and do not depend on the split.
+CONDITION_BINS_PER_DECADE = 100
+_CONDITION_DECADES = 20
+
+
+def condition_counts(cond, limit) -> np.ndarray:
+    """Partial counts of condition numbers on this rank, to be summed over ranks.
+
+    Returns an integer array: a histogram of log10 κ₁ in bins of 1/100 decade
+    over [1, 10^20] (values above go to the last bin), then the number of
+    infinite, NaN, and ill-conditioned (κ₁ > ``limit`` or not finite) values.
+    """
+    cond = np.asarray(cond, dtype=float)
+    finite = cond[np.isfinite(cond)]
+    n_bins = CONDITION_BINS_PER_DECADE * _CONDITION_DECADES
+    index = np.floor(np.log10(np.maximum(finite, 1.0)) * CONDITION_BINS_PER_DECADE)
+    hist = np.bincount(np.minimum(index.astype(np.int64), n_bins - 1), minlength=n_bins)
+    n_inf = int(np.count_nonzero(np.isinf(cond)))
+    n_nan = int(np.count_nonzero(np.isnan(cond)))
+    with np.errstate(invalid="ignore"):
+        n_ill = int(np.count_nonzero(~(cond <= limit)))
+    return np.concatenate([hist, [n_inf, n_nan, n_ill]]).astype(np.int64)
+
+
+def condition_stats(counts, maximum) -> dict:
+    """Median, 99th percentile, maximum and ill-conditioned count from reduced counts.
+
+    The quantiles are the upper edges of the histogram bins where the cumulative
+    count first reaches the quantile, capped at the maximum (so they over-state by
+    at most 1/100 decade, 2.3%); infinite and NaN values rank above every finite
+    one.  ``maximum`` is the exact reduced maximum of the finite values.
+    """
+    counts = np.asarray(counts, dtype=np.int64)
+    hist, n_inf, n_nan, n_ill = counts[:-3], counts[-3], counts[-2], counts[-1]
+    n = int(hist.sum() + n_inf + n_nan)
+    cumulative = np.cumsum(hist)
+
+    worst = float("nan") if n_nan else float("inf") if n_inf else float(maximum)
+
+    def quantile(q):
+        if n == 0:
+            return float("nan")
+        i = int(np.searchsorted(cumulative, q * n))  # first bin with cumulative ≥ q n
+        if i >= hist.size:
+            return float("inf")
+        edge = float(10.0 ** ((i + 1) / CONDITION_BINS_PER_DECADE))
+        return min(edge, float(maximum))
+
+    return {"cond_median": quantile(0.5), "cond_p99": quantile(0.99),
+            "cond_max": worst if n else float("nan"), "ill_conditioned": int(n_ill)}

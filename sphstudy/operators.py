@@ -28,11 +28,22 @@ and the corrected gradient :math:`\tilde\nabla A_a` (in the spirit of Fatehi &
 Manzari 2011).  It reproduces every quadratic on any particle set where its
 matrices are regular.
 
-Ill-conditioning rule: each small linear system is solved by Gaussian
-elimination with partial pivoting; a pivot below ``PIVOT_TOLERANCE`` times the
-largest entry of the matrix counts as singular, the particle falls back to the
-uncorrected estimate (``difference`` for ``corrected``, ``shepard`` for ``rk1``,
-``brookshaw`` for the corrected Laplacian) and a bit is set in its flag.
+Ill-conditioning rule: each small matrix (the correction matrix
+:math:`M_a` of ``corrected``, the moment matrix :math:`m_{2,a}` of ``rk1``, the
+Hessian system of the corrected Laplacian) is inverted by Gauss–Jordan
+elimination with partial pivoting and its 1-norm condition number
+:math:`\kappa_1 = \|A\|_1\|A^{-1}\|_1` is recorded.  A particle whose
+:math:`\kappa_1` exceeds :func:`condition_limit` :math:`= \varepsilon^{-1/2}`
+(ε the working precision's machine epsilon: 6.7e7 in float64, 2.9e3 in float32),
+or is infinite (a zero pivot) or NaN, falls back to the uncorrected estimate
+(``difference`` for ``corrected``, ``shepard`` for ``rk1``, ``brookshaw`` for the
+corrected Laplacian) and a bit is set in its flag.  Why ε^(-1/2): the relative
+error of a solve is bounded by about κ₁ε (Higham 2002, §7), so past the limit a
+correction carries fewer than half of the working digits, and it is better
+replaced by the estimate it corrects.  The rule is scale-free (κ₁ does not change
+when A is scaled) and depends only on the matrix, so it can be checked exactly.
+Shepard's normalisation :math:`\sum_b V_b W_{ab}` contains the particle's own
+:math:`V_a W(0) > 0` and never falls back.
 
 Precision: arrays and accumulators take the dtype of the positions (float64 by
 default, float32 selectable).
@@ -52,16 +63,24 @@ __all__ = [
     "GRADIENT_ESTIMATORS",
     "LAPLACIAN_ESTIMATORS",
     "FALLBACK_BITS",
+    "CONDITIONED",
     "Estimates",
+    "condition_limit",
     "evaluate",
     "number_density",
-    "PIVOT_TOLERANCE",
 ]
 
 GRADIENT_ESTIMATORS = ("standard", "difference", "symmetric", "shepard", "corrected", "rk1")
 LAPLACIAN_ESTIMATORS = ("brookshaw", "corrected")
 FALLBACK_BITS = {"corrected": 1, "rk1": 2, "laplacian_corrected": 4}
-PIVOT_TOLERANCE = 1e-12
+# the matrices whose condition is recorded, in the pass's order (slot = index)
+CONDITIONED = ("corrected", "rk1", "laplacian_corrected")
+
+
+def condition_limit(dtype) -> float:
+    """κ₁ above which a correction falls back: ε^(-1/2) of ``dtype`` (see the module notes)."""
+    return float(np.finfo(np.dtype(dtype)).eps ** -0.5)
+
 
 _NEED_SHEPARD = 1
 _NEED_MATRIX = 2
@@ -106,39 +125,54 @@ def _scales(kappas, norms, h, dim, like):
 
 
 @nb.njit(cache=True)
-def _solve(a, b, n, nrhs):
-    """Solve a[:n,:n] x = b[:n,:nrhs] in place (x in b); False if a pivot is negligible."""
-    scale = 0.0
+def _invert(a, inv, n):
+    r"""Invert a[:n,:n] into inv[:n,:n] by Gauss–Jordan elimination with partial pivoting.
+
+    Returns the 1-norm condition number :math:`\kappa_1 = \|A\|_1\,\|A^{-1}\|_1`
+    (Golub & Van Loan 2013, §2.6), ``inf`` for a zero pivot and NaN for a
+    non-finite matrix.  ``a`` is overwritten.  κ₁ is invariant under scaling of A,
+    so the ill-conditioning test built on it needs no scale of its own.
+    """
+    norm_a = 0.0
+    for j in range(n):
+        col = 0.0
+        for i in range(n):
+            col += abs(a[i, j])
+        norm_a = max(norm_a, col)
+    if not math.isfinite(norm_a):
+        return math.nan
     for i in range(n):
         for j in range(n):
-            scale = max(scale, abs(a[i, j]))
-    if not scale > 0.0:
-        return False
+            inv[i, j] = 1.0 if i == j else 0.0
     for col in range(n):
         piv = col
         for i in range(col + 1, n):
             if abs(a[i, col]) > abs(a[piv, col]):
                 piv = i
-        if not abs(a[piv, col]) > PIVOT_TOLERANCE * scale:
-            return False
+        if a[piv, col] == 0.0:
+            return math.inf
         if piv != col:
             for j in range(n):
                 a[col, j], a[piv, j] = a[piv, j], a[col, j]
-            for j in range(nrhs):
-                b[col, j], b[piv, j] = b[piv, j], b[col, j]
-        for i in range(col + 1, n):
-            factor = a[i, col] / a[col, col]
-            for j in range(col, n):
-                a[i, j] -= factor * a[col, j]
-            for j in range(nrhs):
-                b[i, j] -= factor * b[col, j]
-    for col in range(n - 1, -1, -1):
-        for j in range(nrhs):
-            acc = b[col, j]
-            for i in range(col + 1, n):
-                acc -= a[col, i] * b[i, j]
-            b[col, j] = acc / a[col, col]
-    return True
+                inv[col, j], inv[piv, j] = inv[piv, j], inv[col, j]
+        d = 1.0 / a[col, col]
+        for j in range(n):
+            a[col, j] *= d
+            inv[col, j] *= d
+        for i in range(n):
+            if i != col:
+                factor = a[i, col]
+                if factor != 0.0:
+                    for j in range(n):
+                        a[i, j] -= factor * a[col, j]
+                        inv[i, j] -= factor * inv[col, j]
+    norm_inv = 0.0
+    for j in range(n):
+        col = 0.0
+        for i in range(n):
+            col += abs(inv[i, j])
+        norm_inv = max(norm_inv, col)
+    return norm_a * norm_inv
 
 
 @nb.njit(cache=True)
@@ -160,8 +194,8 @@ def _sym_pairs(dim):
 def _fused_pass(
     pos, vol, field, targets, origin, cell_size, shape, start, reach, h,
     kinds, kappas, npieces, edges, centres, coef, dcoef, norms,
-    want_grad, want_lap, flags,
-    out_grad, out_lap, out_flag, out_density, out_count,
+    want_grad, want_lap, flags, cond_limit,
+    out_grad, out_lap, out_flag, out_cond, out_density, out_count,
 ):  # fmt: skip
     n_targets = targets.shape[0]
     dim = pos.shape[1]
@@ -205,6 +239,10 @@ def _fused_pass(
     shep = np.zeros(3, dtype=pos.dtype)
     bvec = np.zeros(3, dtype=pos.dtype)
     dbm = np.zeros((3, 3), dtype=pos.dtype)
+    minv = np.zeros((3, 3), dtype=pos.dtype)
+    m2inv = np.zeros((3, 3), dtype=pos.dtype)
+    evec = np.zeros(6, dtype=pos.dtype)
+    zero = acc[0, 0]  # 0 in the working dtype
     for t in range(n_targets):
         ia = targets[t]
         acc[:, :] = 0.0
@@ -339,10 +377,16 @@ def _fused_pass(
                 for i in range(dim):
                     for j in range(dim):
                         wa[i, j] = ak[oM + i * dim + j]
-                    wb[i, 0] = diff[i]
-                corrected_ok = _solve(wa, wb, dim, 1)
+                cond = _invert(wa, minv, dim)
+                out_cond[k, 0, t] = cond
+                corrected_ok = cond <= cond_limit  # False for NaN
                 for a in range(dim):
-                    gcorr[a] = wb[a, 0] if corrected_ok else diff[a]
+                    value = diff[a]
+                    if corrected_ok:
+                        value = zero
+                        for j in range(dim):
+                            value += minv[a, j] * diff[j]
+                    gcorr[a] = value
                 if not corrected_ok:
                     fl |= 1
                 if want_grad[4]:
@@ -350,15 +394,18 @@ def _fused_pass(
                         out_grad[k, 4, t, a] = gcorr[a]
             if need_rk:
                 m0 = ak[oS0]
-                # rhs columns: m1, then dm1 + dm2 B for each direction (filled after B)
                 for i in range(dim):
                     for j in range(dim):
                         wa[i, j] = ak[om2 + i * dim + j]
-                    wb[i, 0] = ak[om1 + i]
-                ok = _solve(wa, wb, dim, 1)
+                cond = _invert(wa, m2inv, dim)
+                out_cond[k, 1, t] = cond
+                ok = cond <= cond_limit
                 if ok:
-                    for i in range(dim):
-                        bvec[i] = -wb[i, 0]
+                    for i in range(dim):  # B = -m2^-1 m1
+                        value = zero
+                        for j in range(dim):
+                            value -= m2inv[i, j] * ak[om1 + j]
+                        bvec[i] = value
                     corr = m0
                     for i in range(dim):
                         corr += bvec[i] * ak[om1 + i]
@@ -377,14 +424,12 @@ def _fused_pass(
                                     dm2 += ak[om1 + i]
                                 rhs += dm2 * bvec[j]
                             wb[i, g] = rhs
-                    for i in range(dim):
-                        for j in range(dim):
-                            wa[i, j] = ak[om2 + i * dim + j]
-                    ok = _solve(wa, wb, dim, dim)
-                if ok:
-                    for i in range(dim):
+                    for i in range(dim):  # d_g B = -m2^-1 (d_g m1 + d_g m2 B)
                         for g in range(dim):
-                            dbm[i, g] = -wb[i, g]
+                            value = zero
+                            for j in range(dim):
+                                value -= m2inv[i, j] * wb[j, g]
+                            dbm[i, g] = value
                     f0b = ak[oF0]
                     for i in range(dim):
                         f0b += bvec[i] * ak[oF1 + i]
@@ -418,12 +463,11 @@ def _fused_pass(
                 if ok:
                     # Z = M^-1 Q^T  (dim x ns), then T = RK - PK Z, E = EK - PK gcorr
                     for i in range(dim):
-                        for j in range(dim):
-                            wa[i, j] = ak[oM + i * dim + j]
                         for m in range(ns):
-                            wb[i, m] = ak[oQ + m * dim + i]
-                    ok = _solve(wa, wb, dim, ns)
-                if ok:
+                            value = zero
+                            for j in range(dim):
+                                value += minv[i, j] * ak[oQ + m * dim + j]
+                            wb[i, m] = value
                     for m in range(ns):
                         for n2 in range(ns):
                             value = ak[oRK + m * ns + n2]
@@ -434,13 +478,16 @@ def _fused_pass(
                         value = ak[oEK + m]
                         for i in range(dim):
                             value -= ak[oPK + m * dim + i] * gcorr[i]
-                        wb[m, 0] = value
-                    ok = _solve(wa, wb, ns, 1)
+                        evec[m] = value
+                    cond = _invert(wa, wb, ns)
+                    out_cond[k, 2, t] = cond
+                    ok = cond <= cond_limit
                 if ok:
-                    trace = 0.0
+                    trace = zero
                     for m in range(ns):
                         if pk[m] == pl[m]:
-                            trace += wb[m, 0]
+                            for n2 in range(ns):
+                                trace += wb[m, n2] * evec[n2]
                     out_lap[k, 1, t] = trace
                 else:
                     fl |= 4
@@ -565,6 +612,9 @@ class Estimates:
         ``fallback_flags[kernel_label]``: per-target bit mask, see ``FALLBACK_BITS``.
     shepard_sum : dict
         ``Σ_b V_b W_ab`` per kernel (when any estimator needed it, else zeros).
+    condition : dict
+        ``condition[kernel_label][name]``: per-target κ₁ of each matrix in
+        ``CONDITIONED`` that the pass inverted (absent when none was).
     neighbour_count : ndarray
         Neighbours (self included) within the largest support, per target.
     """
@@ -573,6 +623,7 @@ class Estimates:
     laplacians: dict = field(default_factory=dict)
     fallback_flags: dict = field(default_factory=dict)
     shepard_sum: dict = field(default_factory=dict)
+    condition: dict = field(default_factory=dict)
     neighbour_count: np.ndarray | None = None
 
 
@@ -695,13 +746,16 @@ def evaluate(
     out_lap = np.zeros((nk, len(LAPLACIAN_ESTIMATORS), n_targets), dtype=dtype)
     out_flag = np.zeros((nk, n_targets), dtype=np.int64)
     out_density = np.zeros((nk, n_targets), dtype=dtype)
+    out_cond = np.full((nk, len(CONDITIONED), n_targets), np.nan)
     out_count = np.zeros(n_targets, dtype=np.int64)
+    inverted = {"corrected": "corrected" in gradients or "corrected" in laplacians,
+                "rk1": "rk1" in gradients, "laplacian_corrected": "corrected" in laplacians}
     _fused_pass(
         pos_s, vol_s, field_s, target_sorted,
         cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach,
         dtype.type(h), *_stack_tables(kernels, dim, dtype),
-        want_grad, want_lap, flags,
-        out_grad, out_lap, out_flag, out_density, out_count,
+        want_grad, want_lap, flags, condition_limit(dtype),
+        out_grad, out_lap, out_flag, out_cond, out_density, out_count,
     )  # fmt: skip
     result = Estimates(neighbour_count=np.empty(n_targets, dtype=np.int64))
     result.neighbour_count[target_original] = out_count
@@ -725,6 +779,12 @@ def evaluate(
         dens = np.empty(n_targets, dtype=dtype)
         dens[target_original] = out_density[ki]
         result.shepard_sum[label] = dens
+        result.condition[label] = {}
+        for ci, name in enumerate(CONDITIONED):
+            if inverted[name]:
+                cond = np.empty(n_targets)
+                cond[target_original] = out_cond[ki, ci]
+                result.condition[label][name] = cond
     return result
 
 
@@ -759,6 +819,7 @@ def _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cell
         result.laplacians[kernel.label] = {}
         result.fallback_flags[kernel.label] = np.zeros(n_targets, dtype=np.int64)
         result.shepard_sum[kernel.label] = np.zeros(n_targets, dtype=dtype)
+        result.condition[kernel.label] = {}
     return result
 
 

@@ -23,8 +23,11 @@ count; see :func:`sphstudy.lattice.size_box`).
 
 Cases whose status is not ``ok`` (a correction fell back, a value was not
 finite) or whose metric is not finite are *flagged*: shown in the level's flag
-column and never averaged in.  A level with no unflagged seed keeps its row,
-with no value.
+column with the reason and never averaged in.  A level with no unflagged seed
+keeps its row, with no value.  Each level also carries the number of particles
+that fell back (summed over its seeds) and the worst correction condition
+number κ₁ of its seeds (NaN ranks worst), so a table shows where a correction
+stops being applied and how close the others came.
 
 On a perfect lattice (σ/Δx = 0, sine test function) the exact prediction of
 :mod:`sphstudy.theory` is put beside the measured value for every estimator with
@@ -88,7 +91,8 @@ def _flatten(rec: dict) -> dict:
     row = dict(params)
     row.update({
         "case_id": rec.get("case_id", ""), "name": rec.get("name", ""),
-        "status": rec.get("status", "unknown"), "metrics": metrics,
+        "status": rec.get("status", "unknown"), "reason": rec.get("reason", ""),
+        "metrics": metrics,
         "realised": {"h_over_lambda": geom["h_over_lambda"], "dx_over_h": geom["dx_over_h"],
                      "sigma_over_dx": params["sigma_over_dx"]},
         "geometry": geom, "n_particles": int(geom["n_particles"]),
@@ -166,6 +170,8 @@ class Level:
     order: float = math.nan
     theory: float = math.nan
     theory_diff: float = math.nan
+    fallbacks: int = 0
+    cond_max: float | None = None  # None: no estimator of the level inverts a matrix
 
 
 @dataclass
@@ -206,7 +212,7 @@ class Reduction:
 def _flag(row, metric) -> str | None:
     value = row["metrics"].get(metric, math.nan)
     if row["status"] != "ok":
-        return row["status"]
+        return row.get("reason") or row["status"]
     if not np.isfinite(value):
         return "non-finite"
     return None
@@ -239,6 +245,9 @@ def _level(rows, along, metric, dependents) -> Level:
         linf=_mean([r["metrics"].get("linf", math.nan) for r in good]),
         smoothing=_mean([r["metrics"].get("l2_smoothing", math.nan) for r in good]),
         discretisation=_mean([r["metrics"].get("l2_discretisation", math.nan) for r in good]),
+        fallbacks=int(sum(r["metrics"].get("fallbacks", 0) for r in rows)),
+        cond_max=max((float(r["metrics"]["cond_max"]) for r in rows if "cond_max" in r["metrics"]),
+                     default=None, key=lambda v: math.inf if math.isnan(v) else v),
     )  # fmt: skip
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["reference_gradient", "reference_laplacian"]
+__all__ = ["reference_gradient", "reference_laplacian", "reference_matrices"]
 
 _STEP = 1e-30
 
@@ -76,11 +76,26 @@ def reference_gradient(name, positions, n_targets, volumes, values, kernel, h):
         weights = volumes * (values[None, :] + a_val)
     elif name == "corrected":
         diff = np.einsum("ab,abi->ai", volumes * (values[None, :] - a_val), grad)
-        matrix = np.einsum("b,abi,abj->aij", volumes, grad, -x)
+        matrix = reference_matrices("corrected", positions, n_targets, volumes, kernel, h)
         return np.linalg.solve(matrix, diff[..., None])[..., 0]
     else:
         raise ValueError(name)
     return np.einsum("ab,abi->ai", np.broadcast_to(weights, r.shape), grad)
+
+
+def reference_matrices(name, positions, n_targets, volumes, kernel, h):
+    r"""Per-target matrices that ``corrected`` and ``rk1`` invert, (n_targets, d, d).
+
+    ``corrected``: :math:`M_a = \sum_b V_b \nabla W_{ab} \otimes (\mathbf x_b - \mathbf x_a)`;
+    ``rk1``: the second moment :math:`m_{2,a} = \sum_b V_b W_{ab}\,\mathbf x \otimes \mathbf x`.
+    """
+    dim = positions.shape[1]
+    x, r, w, grad = _pairs(positions[:n_targets], positions, kernel, h, dim)
+    if name == "corrected":
+        return np.einsum("b,abi,abj->aij", volumes, grad, -x)
+    if name == "rk1":
+        return np.einsum("ab,abi,abj->aij", volumes * w, x, x)
+    raise ValueError(name)
 
 
 def reference_laplacian(name, positions, n_targets, volumes, values, kernel, h):

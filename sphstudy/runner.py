@@ -210,6 +210,10 @@ def _run_group(kernels, geom, cases, settings, comm):
     return records
 
 
+# the matrix whose condition each gradient estimator's record carries
+CONDITION_OF = {"corrected": "corrected", "rk1": "rk1"}
+
+
 def _record(case, res, geom, comm, domain, timings, neighbours) -> dict:
     """The journal record of one case: parameters, geometry, metrics, status, costs."""
     estimator = case.params["estimator"]
@@ -217,16 +221,40 @@ def _record(case, res, geom, comm, domain, timings, neighbours) -> dict:
     for name, norms in res["laplacian"].items():
         metrics[f"laplacian_{name}_l2"] = norms["l2"]
     fallbacks = res["fallbacks"].get(estimator, 0)
-    # the parts of the split and the conservation residual may be undefined (NaN) by design
-    finite = all(np.isfinite(v) for key, v in metrics.items()
-                 if key in ("l2", "linf", "l2_relative") or key.startswith("laplacian_"))
-    status = "non-finite" if not finite else "fallback" if fallbacks else "ok"
+    conditioning = res["conditioning"]
+    metrics |= conditioning.get(CONDITION_OF.get(estimator), {})
+    metrics |= conditioning.get("shepard", {}) if estimator in ("shepard", "rk1") else {}
+    if "laplacian_corrected" in conditioning:  # its own system, its own fallbacks
+        stats = conditioning["laplacian_corrected"] | {
+            "fallbacks": res["fallbacks"]["laplacian_corrected"]}
+        metrics |= {f"laplacian_corrected_{k}": v for k, v in stats.items()}
+    status, reason = _record_status(metrics, fallbacks)
     return {
-        "case_id": case.case_id, "name": case.name, "status": status, "params": case.params,
+        "case_id": case.case_id, "name": case.name, "status": status, "reason": reason,
+        "params": case.params,
         "geometry": geom.as_dict() | {"ranks": comm.Get_size(), "rank_grid": list(domain.dims)},
         "metrics": metrics | {"fallbacks": fallbacks},
         "timings": timings, "neighbours": neighbours,
     }  # fmt: skip
+
+
+def _record_status(metrics, fallbacks) -> tuple[str, str]:
+    """``("ok" | "fallback" | "non-finite", reason)`` of a case from its metrics.
+
+    A non-finite norm is never silent: the case is flagged and the reason counts
+    the non-finite estimates behind it.  The parts of the error split and the
+    conservation residual may be undefined (NaN) by design and do not count.
+    """
+    bad = [key for key, v in metrics.items()
+           if (key in ("l2", "linf", "l2_relative")
+               or (key.startswith("laplacian_") and key.endswith("_l2")))
+           and not np.isfinite(v)]  # fmt: skip
+    if bad:
+        values = int(metrics.get("nonfinite_values", 0))
+        return "non-finite", f"non-finite {', '.join(bad)} ({values} non-finite values)"
+    if fallbacks:
+        return "fallback", f"fallback ({fallbacks} particles)"
+    return "ok", ""
 
 
 def warm_up(settings) -> float:

@@ -142,6 +142,7 @@ def write_hdf5(output: Path, campaign, journal: Journal, mpi_size: int) -> None:
             g = cases.create_group(case_id)
             g.attrs["name"] = rec["name"]
             g.attrs["status"] = rec["status"]
+            g.attrs["reason"] = rec.get("reason", "")
             for section in CASE_SECTIONS:
                 sub = g.create_group(section)
                 for key, value in rec.get(section, {}).items():
@@ -183,6 +184,7 @@ def read_cases(path) -> dict:
                 raise StoreError(f"{path}: case {case_id} lacks {missing}; the file is damaged")
             out[case_id] = {s: dict(g[s].attrs) for s in g} | {
                 "name": str(g.attrs["name"]), "status": str(g.attrs.get("status", "unknown")),
+                "reason": str(g.attrs.get("reason", "")),
                 "case_id": case_id}
         return out
 

@@ -39,6 +39,13 @@ def _e(v, digits=4):
     return f"{v:.{digits}e}" if _finite(v) else ""
 
 
+def _cond(v):
+    """A condition number: blank where none applies, ∞ for a singular matrix, NaN kept."""
+    if v is None:
+        return ""
+    return "∞" if v == math.inf else "NaN" if math.isnan(v) else f"{v:.2e}"
+
+
 def _g(v):
     return f"{v:.4g}" if _finite(v) else ("" if v is None or isinstance(v, float) else str(v))
 
@@ -157,6 +164,7 @@ def _reduction_tables(red) -> list:
                   ("linf", "L∞", r"$L_\infty$"), ("smooth", "smoothing", "smoothing"),
                   ("disc", "discretisation", "discr."), ("order", "order", "order"),
                   ("theory", "theory", "theory"), ("diff", f"{m} − theory", "$-$ theory"),
+                  ("cond", "max κ₁", r"max $\kappa_1$"), ("fb", "fallbacks", "fallbacks"),
                   ("text", "flags", "flags")])  # fmt: skip
     tables = []
     for block in red.blocks:
@@ -168,6 +176,7 @@ def _reduction_tables(red) -> list:
                             + [str(lv.n_seeds), _e(lv.mean) or "—", _e(lv.ci95, 1),
                                _e(lv.linf, 3), _e(lv.smoothing, 3), _e(lv.discretisation, 3),
                                _f2(lv.order), _e(lv.theory), _e(lv.theory_diff, 1),
+                               _cond(lv.cond_max), str(lv.fallbacks) if lv.fallbacks else "",
                                ("⚠ " + "; ".join(lv.flags)) if lv.flags else ""])  # fmt: skip
             notes.append(_fit_note(red, line))
         cols, rows = _keep_filled(columns, rows)
@@ -182,8 +191,8 @@ def render_reduction(red, fmt="md") -> str:
         header = ([*red.by, *red.series_keys, red.along, f"{red.along}_requested",
                    *red.dependent_keys, "seeds", red.metric, "ci95", "std", "linf",
                    "l2_smoothing", "l2_discretisation", "order", "theory", "theory_diff",
-                   "fit_order", "fit_stderr", "fit_lo", "fit_hi", "fit_levels",
-                   "flags"])  # fmt: skip
+                   "cond_max", "fallbacks", "fit_order", "fit_stderr", "fit_lo", "fit_hi",
+                   "fit_levels", "flags"])  # fmt: skip
         rows = []
         for block in red.blocks:
             for line in block.lines:
@@ -192,7 +201,8 @@ def render_reduction(red, fmt="md") -> str:
                     rows.append([*block.key.values(), *line.series.values(), lv.x,
                                  lv.x_requested, *lv.dependents.values(), lv.n_seeds, lv.mean,
                                  lv.ci95, lv.std, lv.linf, lv.smoothing, lv.discretisation,
-                                 lv.order, lv.theory, lv.theory_diff, f.order, f.stderr,
+                                 lv.order, lv.theory, lv.theory_diff, lv.cond_max,
+                                 lv.fallbacks, f.order, f.stderr,
                                  f.x_lo, f.x_hi, f.levels, "; ".join(lv.flags)])  # fmt: skip
         return _csv(header, rows)
     tables = _reduction_tables(red)

@@ -328,3 +328,35 @@ def test_help_explains_reduce_and_plot(command, options):
     out = " ".join(_cli(command, "--help").stdout.split())
     for option in options:
         assert option in out
+
+
+def test_levels_count_fallbacks_and_show_the_worst_condition_with_reasons():
+    # given corrected cases at one level: two clean seeds and one with 7 fallbacks
+    def row(seed, fallbacks, cond_max, status="ok", reason=""):
+        r = _row(seed, 1.0 + seed, status=status, estimator="corrected")
+        r["metrics"] |= {"fallbacks": fallbacks, "cond_max": cond_max}
+        return r | {"reason": reason}
+
+    rows = [row(0, 0, 3.0), row(1, 0, 12.0),
+            row(2, 7, math.inf, "fallback", "fallback (7 particles)")]  # fmt: skip
+    # when reduced and rendered
+    red = reduce(rows, along="h_over_lambda", by=[], theory=False)
+    (level,) = red.blocks[0].lines[0].levels
+    md = render_reduction(red, "md")
+    csv_text = render_reduction(red, "csv")
+    # then the level sums the fallbacks over its seeds, keeps the worst κ₁ (a singular
+    # matrix is ∞), averages only the clean seeds, and the flag gives the reason
+    assert level.fallbacks == 7 and level.cond_max == math.inf
+    assert level.n_seeds == 2 and level.mean == 1.5
+    assert level.flags == ["seed 2: fallback (7 particles)"]
+    assert "| max κ₁ | fallbacks |" in md and "| ∞ | 7 |" in md
+    header, values = csv_text.splitlines()[:2]
+    assert dict(zip(header.split(","), values.split(","), strict=True))["fallbacks"] == "7"
+
+
+def test_estimators_without_a_matrix_leave_the_condition_columns_out():
+    # given standard-form rows, which invert nothing and never fall back
+    red = reduce([_row(0, 1.0), _row(1, 2.0)], along="h_over_lambda", by=[], theory=False)
+    # when rendered, then no κ₁ or fallback column appears
+    md = render_reduction(red, "md")
+    assert "κ₁" not in md and "fallbacks" not in md
