@@ -118,8 +118,15 @@ def evaluate_set(
     laplacians=(),
     volume="nominal",
     dtype=np.float64,
+    perfect_lattice=False,
 ) -> dict:
     """Evaluate every requested estimator of ``test_field`` for every kernel; return norms.
+
+    With ``perfect_lattice`` (σ/Δx = 0 and a plane wave) each gradient with a
+    closed lattice form also gets ``lattice_residual``: the L2 norm (units of A₀|k|)
+    of the estimate minus its exact perfect-lattice value from
+    :func:`sphstudy.theory.predict`, particle by particle.  What remains is
+    round-off alone, so it measures each form's floor.
 
     Returns
     -------
@@ -168,8 +175,13 @@ def evaluate_set(
             smoothing = float(kernel.fourier(np.array([scale * geom.h]), geom.dim)[0])
         res = {"gradient": {}, "laplacian": {}, "fallbacks": {}}
         periodic = pset.n_targets == pset.n_owned  # every particle a target: pairs both ways
+        lattice = (_lattice_values(kernel, geom, test_field, exact_grad, volume)
+                   if perfect_lattice and isinstance(test_field, PlaneWave) else {})  # fmt: skip
         for name, g in est.gradients[label].items():
             res["gradient"][name] = _norms(g, exact_grad, vol_t, scale, smoothing, pset.domain)
+            res["gradient"][name]["lattice_residual"] = (
+                _norms(g, lattice[name], vol_t, scale, None, pset.domain)["l2"]
+                if name in lattice else float("nan"))  # fmt: skip
             res["gradient"][name]["conservation"] = (
                 _conservation(g, vol_t, pset.domain) if periodic else float("nan"))
         lap_scale = scale * float(np.linalg.norm(getattr(test_field, "wave_vector", [1.0])))
@@ -189,6 +201,17 @@ def evaluate_set(
         out["kernels"][label] = res
     timings["metrics"] = time.perf_counter() - t_reduce  # norms and their reductions
     return out
+
+
+def _lattice_values(kernel, geom, wave, exact_grad, volume) -> dict:
+    """Exact perfect-lattice value of each estimator with a closed form, per target."""
+    from .theory import LATTICE_EQUIVALENT, predict
+
+    prediction = predict(kernel, geom)
+    k = np.asarray(wave.wave_vector, dtype=float)
+    amplitude_cos = exact_grad @ k / float(k @ k)  # A₀ cos(k·x_a + φ)
+    return {name: amplitude_cos[:, None] * (np.array(prediction[f"gh_{form}"]) / geom.h)
+            for name, form in LATTICE_EQUIVALENT[volume].items()}  # fmt: skip
 
 
 def _norms(estimate, exact, volumes, scale, smoothing, domain):

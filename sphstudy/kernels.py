@@ -197,6 +197,24 @@ class Kernel:
             return np.where(qr < self.kappa, -2.0 * q * np.exp(-q * q), 0.0)
         return self._piecewise_eval(q, derivative=True)
 
+    def d2shape(self, q):
+        """d²f/dq², from the exact pieces (the tables carry only f and f')."""
+        q = np.asarray(q, dtype=float)
+        if self.is_gaussian:
+            return np.where(q < self.kappa, (4.0 * q * q - 2.0) * np.exp(-q * q), 0.0)
+        out = np.zeros(q.shape)
+        for p in self.pieces:
+            mask = (q >= float(p.lo)) & (q < float(p.hi))
+            if np.any(mask):
+                c = float((p.lo + p.hi) / 2)
+                second = _to_float(_pderiv(_pderiv(_pshift(p.coeffs, (p.lo + p.hi) / 2))))
+                out[mask] = np.polynomial.polynomial.polyval(q[mask] - c, second)
+        return out
+
+    def d2w_dq2(self, q, dim: int):
+        """d²w_d/dq² = σ_d f''(q): its sign at the neighbour distance is Swegle's criterion."""
+        return self.normalisation(dim) * self.d2shape(q)
+
     @cached_property
     def _midpoint_coeffs(self):
         """Float Taylor coefficients about each piece's midpoint (f and f'), as in the tables."""

@@ -187,6 +187,7 @@ def _run_group(kernels, geom, cases, settings, comm):
     pset = build_periodic_set(geom, p0["sigma_over_dx"], p0["seed"], dtype, domain)
     field_cls = PlaneWave if p0["test_function"] == "sine" else SineProduct
     wave = field_cls(geom.wave_vector, amplitude=p0["amplitude"])
+    perfect = p0["sigma_over_dx"] == 0.0  # the residual against the exact lattice value
 
     def case_kernel(c):
         return get_kernel(c.params["kernel"], kappa=c.params.get("gaussian_kappa"))
@@ -194,13 +195,13 @@ def _run_group(kernels, geom, cases, settings, comm):
     mode = settings["timing"]
     if mode == "separate":
         passes = [([c], evaluate_set(pset, [case_kernel(c)], wave, (c.params["estimator"],),
-                                     laplacians, p0["volume"], dtype))
+                                     laplacians, p0["volume"], dtype, perfect))
                   for c in cases]  # fmt: skip
     else:
         gradients = tuple(e for e in GRADIENTS_ORDER
                           if any(c.params["estimator"] == e for c in cases))  # fmt: skip
         passes = [(cases, evaluate_set(pset, kernels, wave, gradients, laplacians,
-                                       p0["volume"], dtype))]  # fmt: skip
+                                       p0["volume"], dtype, perfect))]  # fmt: skip
     records = []
     for members, result in passes:
         timings = result["timings"] | {"mode": mode, "cases_sharing": len(members)}

@@ -270,6 +270,7 @@ def predict(kernel: Kernel, geom: BoxGeometry, method: str = "auto") -> dict:
     forms = (("standard", primary.gh), ("shepard", primary.gh / density),
              ("corrected", primary.gh / primary.matrix))  # fmt: skip
     for name, gh in forms:
+        out[f"gh_{name}"] = [float(c) for c in gh]  # ĝ_a = A₀ cos(k·x_a + φ) gh / h
         out[f"ratio_{name}"] = float(gh @ kh) / k_norm_h**2
         out[f"l2_{name}"] = float(np.linalg.norm(gh - kh)) / k_norm_h * rms
         out[f"l2_discretisation_{name}"] = (
