@@ -478,11 +478,33 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Interrupted(Exception):
+    """SIGTERM (a scheduler's time limit, scancel, mpiexec passing on a kill)."""
+
+
+def _on_sigterm(signum, frame):
+    raise Interrupted(signum)
+
+
 def main(argv=None) -> int:
+    import signal
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return args.func(args)
+    except (Interrupted, KeyboardInterrupt) as exc:
+        # the journal is fsync'd case by case, so there is nothing to save: say so and
+        # leave without MPI_Finalize, which would wait for ranks that are gone
+        from .domain import is_root
+
+        if is_root():
+            how = "SIGTERM" if isinstance(exc, Interrupted) else "interrupt"
+            print(f"sphstudy: stopped by {how}; every case finished before is kept in the "
+                  "journal beside the output — rerun the same command to resume",
+                  file=sys.stderr, flush=True)  # fmt: skip
+        os._exit(143 if isinstance(exc, Interrupted) else 130)
     except BrokenPipeError:  # output piped into `head` and closed: not an error of ours
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - keeps interpreter exit quiet
         return 0

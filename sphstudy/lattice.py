@@ -162,7 +162,14 @@ def size_box(
     wavelengths = max(min_wavelengths, math.floor(2 * kappa * h_over_lambda / norm_m) + 1)
     while True:
         box_length = wavelengths * norm_m
-        n = max(1, round(box_length / (dx_over_h * h_over_lambda)))
+        per_side = box_length / dx_over_h / h_over_lambda  # inf for tiny inputs
+        _require(  # a loose bound first, so no huge n is ever formed; the exact one follows
+            per_side <= max_particles ** (1.0 / dim) + 1.0,
+            f"box of about {per_side:.3g}^{dim} particles exceeds the memory budget "
+            f"max_particles = {max_particles:,} (dx_over_h={dx_over_h}, "
+            f"h_over_lambda={h_over_lambda}, dim={dim})",
+        )
+        n = max(1, round(per_side))
         dx = box_length / n
         h = dx / dx_over_h
         if kappa * h < box_length / 2:

@@ -41,6 +41,8 @@ import numpy as np
 
 from .kernels import get_kernel
 from .reduce import least_squares_order, load_rows, reduce
+from .report_stability import CAMPAIGNS as CAMPAIGNS_STABILITY
+from .report_stability import study_stability
 
 __all__ = ["run_report", "STUDIES", "QUICK", "campaign_text"]
 
@@ -67,6 +69,8 @@ QUICK = {
     "seed5_coupled_p100": {"seed": [0, 1, 2, 3]},
     "seed6_laplacian_3d": {"seed": [0, 1], "h_over_lambda": [0.2, 0.1, 0.07, 0.05]},
     "seed7_conservation_3d": {"h_over_lambda": [0.2, 0.1, 0.07, 0.05]},
+    "stability": {"kernel": ["cubic"], "dx_over_h": [0.5, 1.0, 1.667, 2.0],
+                  "sigma_over_dx": [0.0, 0.3, 1.0], "seed": [0]},
 }  # fmt: skip
 
 
@@ -161,11 +165,14 @@ def _theory_claim(all_rows) -> Claim:
     claim = Claim("lattice_matches_theory",
                   "On a perfect lattice the computed SPH gradient equals the analysis (the "
                   "exact lattice / Poisson sum) — analysis and computation are the same curve.",
-                  f"max over every perfect-lattice case of every study of |computed L2 − "
+                  f"max over every perfect-lattice case of every seed study of |computed L2 − "
                   f"predicted L2| ≤ {THEORY_TOLERANCE:g} (the norm is already relative to "
-                  f"A₀|k|)")  # fmt: skip
+                  f"A₀|k|; the stability section's round-off campaigns go past this on "
+                  f"purpose and are judged there)")  # fmt: skip
     worst, worst_rel, count = 0.0, 0.0, 0
-    for rows in all_rows.values():
+    for name, rows in all_rows.items():
+        if not name.startswith("seed"):
+            continue
         perfect = [r for r in rows if r["sigma_over_dx"] == 0]
         if not perfect:
             continue
@@ -657,6 +664,7 @@ STUDIES = (
     (("seed5_coupled_fixed", "seed5_coupled_p010", "seed5_coupled_p100"), _study_coupled),
     (("seed6_laplacian_3d",), _study_laplacian),
     (("seed7_conservation_3d",), _study_conservation),
+    (CAMPAIGNS_STABILITY, study_stability),
 )
 
 
@@ -737,7 +745,9 @@ def _write(out_dir, sections, seconds, reused, quick, ranks):
         "particle methods*, IJNME 66 (2006) 2064, and the talk built on it), each tested by a "
         "shipped campaign. Every verdict is computed from the numbers by the rule printed "
         "beside it; nothing here is typed in by hand. Errors are the non-dimensional L2 norm "
-        "of the gradient error, √(Σ V_a |e_a|² / Σ V_a) / (A₀|k|), of A = sin(k·x), λ = 1.", "",
+        "of the gradient error, √(Σ V_a |e_a|² / Σ V_a) / (A₀|k|), of A = sin(k·x), λ = 1. "
+        "The last section stress-tests the estimators and kernels where they break "
+        "(conditioning, round-off, tensile and pairing instability).", "",
         f"Regenerate: `{command}`. sphstudy {__version__}, commit {_git_commit()[:12]}"
         f"{' with local changes' if dirty else ''}, "
         f"{time.strftime('%Y-%m-%d')}; this invocation spent {sum(seconds.values()):.0f} s "

@@ -31,6 +31,9 @@ CELL_RULE = (f"*holds*: L2 < {HOLDS_ERROR} at the finer h/λ, observed order bet
 ROUNDOFF_MODEL = {"standard": -2.0, "difference": -1.0, "corrected": -1.0}
 SLOPE_TOLERANCE = 0.4
 RATIO_TOLERANCE = 3.0
+# the model's ε L/h term dominates the O(ε) noise of evaluating sin, cos and the
+# exact lattice sums only once L/h is large; slopes and ratios are read from here on
+MODEL_RANGE_H = 0.01
 KERNELS = ("cubic", "quintic", "wendland_c2", "wendland_c4", "poly5", "gaussian")
 DX_OVER_H = (0.4, 0.5, 0.6, 0.7, 0.8, 1.0, 1.2)
 TENSION, COMPRESSION = -0.1, 0.5  # P0 in units of rho0 c^2
@@ -118,12 +121,13 @@ def _extremes_tables(cells, md_table):
 
 
 def _regions(cells):
-    """Per estimator: the (h/Δx, σ/Δx) where it holds everywhere, and where it fails."""
+    """Per (estimator, kernel): the (h/Δx, σ/Δx) cells where it holds, and where it fails."""
     out = {}
-    for est in sorted({k[1] for k in cells}):
-        mine = {k: c for k, c in cells.items() if k[1] == est}
-        out[est] = {v: sorted({(round(1 / k[2], 3), k[3]) for k, c in mine.items()
-                               if c["verdict"] == v}) for v in ("holds", "degraded", "fails")}
+    for est, kernel in sorted({(k[1], k[0]) for k in cells}):
+        mine = {k: c for k, c in cells.items() if k[1] == est and k[0] == kernel}
+        out[(est, kernel)] = {v: sorted((round(1 / k[2], 3), k[3]) for k, c in mine.items()
+                                        if c["verdict"] == v)
+                              for v in ("holds", "degraded", "fails")}  # fmt: skip
     return out
 
 
@@ -138,8 +142,10 @@ def roundoff_floors(rows_by_precision) -> dict:
             x = np.array([r["realised"]["h_over_lambda"] for r in mine])
             res = np.array([r["metrics"]["lattice_residual"] for r in mine])
             l2 = np.array([r["metrics"]["l2"] for r in mine])
-            slope = float(np.polyfit(np.log(x), np.log(res), 1)[0]) if len(x) >= 2 else math.nan
-            out[(precision, est)] = {"x": x, "residual": res, "l2": l2, "slope": slope,
+            fit = x <= MODEL_RANGE_H * (1 + 1e-9)
+            slope = (float(np.polyfit(np.log(x[fit]), np.log(res[fit]), 1)[0])
+                     if np.count_nonzero(fit) >= 2 else math.nan)  # fmt: skip
+            out[(precision, est)] = {"x": x, "residual": res, "l2": l2, "slope": slope, "fit": fit,
                                      "best_h_over_lambda": float(x[int(np.argmin(l2))]),
                                      "best_l2": float(l2.min())}  # fmt: skip
     return out
@@ -190,11 +196,11 @@ def study_stability(rows, figs, root):
     body = [f"### Extremes: disorder up to σ/Δx = 1, h/Δx down to 0.8 (3D)\n\nRule: {CELL_RULE}. "
             "✓ holds, ~ degraded, ✗ fails."]  # fmt: skip
     body += _extremes_tables(cells, _md_table)
-    summary = [[est, ", ".join(f"({a:g}, {b:g})" for a, b in reg["holds"]) or "nowhere",
+    summary = [[est, kernel, ", ".join(f"({a:g}, {b:g})" for a, b in reg["holds"]) or "nowhere",
                 ", ".join(f"({a:g}, {b:g})" for a, b in reg["fails"]) or "nowhere"]
-               for est, reg in regions.items()]  # fmt: skip
-    body.append("Regions per estimator, all kernels together, as (h/Δx, σ/Δx):\n\n"
-                + _md_table(["estimator", "holds at", "fails at"], summary))
+               for (est, kernel), reg in regions.items()]  # fmt: skip
+    body.append("Regions as (h/Δx, σ/Δx) cells; the cells in neither list are degraded:\n\n"
+                + _md_table(["estimator", "kernel", "holds at", "fails at"], summary))
     all_rows = rows["stability"] + rows["stability_roundoff_float64"] + \
         rows["stability_roundoff_float32"]  # fmt: skip
 
@@ -208,6 +214,7 @@ def study_stability(rows, figs, root):
                   if int(r["metrics"]["fallbacks"]) != int(r["metrics"]["ill_conditioned"])]
     total_fb = sum(int(r["metrics"]["fallbacks"]) for r in checked)
     c1.verdict = _verdict(not mismatched and total_fb > 0 if checked else None)
+    c1.numbers = {"cases": len(checked), "fallbacks": total_fb, "mismatches": len(mismatched)}
     c1.evidence = (f"{len(checked)} cases checked, {total_fb} fallback particles in all, "
                    f"{len(mismatched)} mismatches" + (f" ({', '.join(mismatched[:3])})"
                                                       if mismatched else ""))  # fmt: skip
@@ -227,7 +234,9 @@ def study_stability(rows, figs, root):
                "The round-off floors follow the model: the standard form's cancellation makes "
                "its floor rise as (h/λ)^-2, the difference and corrected forms' as (h/λ)^-1.",
                f"least-squares slope of the lattice residual against h/λ within ±{SLOPE_TOLERANCE}"
-               " of the model's, in both precisions")  # fmt: skip
+               f" of the model's, in both precisions, over h/λ ≤ {MODEL_RANGE_H:g} (coarser, "
+               "float64's residual is the ~1e-15 noise of evaluating the sines and the exact "
+               "lattice sums, not the ε L/h of the model)")  # fmt: skip
     slopes = {k: v["slope"] for k, v in floors.items()}
     c3.verdict = _verdict(all(abs(s - ROUNDOFF_MODEL[k[1]]) <= SLOPE_TOLERANCE
                               for k, s in slopes.items()) if slopes else None)  # fmt: skip
@@ -236,13 +245,15 @@ def study_stability(rows, figs, root):
                "float32's round-off floor lies above float64's by the ratio of their machine "
                "epsilons, 2^29 ≈ 5.4e8.",
                f"residual(float32)/residual(float64) within a factor {RATIO_TOLERANCE:g} of "
-               "2^29 at every h/λ, for the difference and corrected forms")
+               f"2^29 at every h/λ ≤ {MODEL_RANGE_H:g}, for the difference and corrected forms")
     eps_ratio = np.finfo(np.float32).eps / np.finfo(np.float64).eps
-    ratios = {e: floors[("float32", e)]["residual"] / floors[("float64", e)]["residual"]
+    ratios = {e: (floors[("float32", e)]["residual"] / floors[("float64", e)]["residual"])[
+                  floors[("float64", e)]["fit"]]
               for e in ("difference", "corrected")
               if ("float32", e) in floors and ("float64", e) in floors}  # fmt: skip
     c4.verdict = _verdict(all(np.all(np.abs(np.log(r / eps_ratio)) <= math.log(RATIO_TOLERANCE))
                               for r in ratios.values()) if ratios else None)  # fmt: skip
+    c4.numbers = {e: [float(v) for v in r / eps_ratio] for e, r in ratios.items()}
     c4.evidence = "; ".join(f"{e}: ratio / 2^29 from {np.min(r / eps_ratio):.2f} to "
                             f"{np.max(r / eps_ratio):.2f}" for e, r in ratios.items())
     floor_rows = []
@@ -260,9 +271,10 @@ def study_stability(rows, figs, root):
                 "stops falling — below that h/λ the estimate gets worse with resolution.\n\n"
                 + _md_table(["precision", "estimator"] + [f"h/λ = {x:.2g}" for x in some["x"]]
                             + ["slope (model)", "smallest L2 at h/λ"], floor_rows))
-    paths = series_figure(
-        [(f"{e} {p}", f["x"], f["residual"]) for (p, e), f in sorted(floors.items())],
-        figs, "h/λ", "lattice residual (round-off)", "stability_roundoff")
+    series = [{"label": f"{e}, {p}", "x": f["x"].tolist(), "y": f["residual"].tolist(),
+               "hollow": p == "float32"} for (p, e), f in sorted(floors.items())]
+    paths = series_figure(series, figs / "stability_roundoff", r"$h/\lambda$",
+                          "residual against the exact lattice value")
     body.append(_fig(paths[0], root, "Round-off floors: residual against the exact lattice "
                      "value, float64 and float32"))
 
@@ -272,11 +284,21 @@ def study_stability(rows, figs, root):
                "The dynamic check's disorder grows at the rate the linear theory of the "
                "lattice predicts.",
                f"for every unstable run with a measured rate, |measured − predicted| ≤ "
-               f"{RATE_TOLERANCE:.0%} of predicted")
-    rated = [r for r in runs if r.unstable and math.isfinite(r.rate_measured)]
+               f"{RATE_TOLERANCE:.0%} of predicted, for every kernel that vanishes smoothly "
+               "at its support (not the truncated Gaussian: its jump at r = κh puts a delta "
+               "function in the force, which the linear theory through W'' leaves out, and "
+               "at Δx/h = 0.5, 0.6, 1 a neighbour sits exactly on the jump)")
+    rated = [r for r in runs if r.unstable and math.isfinite(r.rate_measured)
+             and not r.kernel.startswith("gaussian")]  # fmt: skip
     worst = max((abs(r.rate_measured / r.rate_predicted - 1) for r in rated), default=math.nan)
     c5.verdict = _verdict(worst <= RATE_TOLERANCE if rated else None)
-    c5.evidence = f"{len(rated)} unstable runs; largest relative deviation {worst:.1%}"
+    c5.numbers = {"runs": len(rated), "largest_relative_deviation": worst}
+    gauss = [r for r in runs if r.unstable and math.isfinite(r.rate_measured)
+             and r.kernel.startswith("gaussian")]  # fmt: skip
+    c5.evidence = (f"{len(rated)} unstable runs; largest relative deviation {worst:.1%} "
+                   "(truncated Gaussian, outside the rule: " + ", ".join(
+                       f"{r.dx_over_h:g} {r.form} measured {r.rate_measured:.2f} vs "
+                       f"{r.rate_predicted:.2f}" for r in gauss) + ")")  # fmt: skip
     c6 = Claim("swegle_cubic",
                "Swegle's criterion: a lattice in tension is unstable where W''(Δx) > 0 (the "
                "nearest neighbour beyond the inflection point), stable where W''(Δx) < 0.",

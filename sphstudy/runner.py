@@ -302,7 +302,10 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
             journal = Journal(output, campaign.fixed_settings)
             journal.start({"campaign": campaign.name, "cases": len(campaign.cases)})
             done = set(journal.records)
-        except (OSError, ValueError) as exc:
+        except OSError as exc:
+            error = (f"cannot write the output {output}: {exc.strerror} ({exc.filename}); "
+                     "nothing was computed — choose another -o or fix the directory")
+        except ValueError as exc:
             error = f"cannot use output {output}: {exc}"
     error = comm.bcast(error, root=0)
     if error:
@@ -328,21 +331,42 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
             groups) else []  # fmt: skip
         gathered = comm.gather(mine if group_comm.Get_rank() == 0 else [], root=0)
         if root:
-            for records in gathered:
-                for record in records:
-                    journal.add(record)
-                    finished += 1
-            if time.perf_counter() - last_write >= HDF5_REWRITE_INTERVAL_S:
-                write_hdf5(output, campaign, journal, size)
-                last_write = time.perf_counter()
+            try:
+                for records in gathered:
+                    for record in records:
+                        journal.add(record)
+                        finished += 1
+                if time.perf_counter() - last_write >= HDF5_REWRITE_INTERVAL_S:
+                    write_hdf5(output, campaign, journal, size)
+                    last_write = time.perf_counter()
+            except OSError as exc:  # disk full, directory gone read-only, quota
+                error = _write_failure(exc, journal)
+        # every rank learns of a failed write at once, so none waits in a collective
+        error = comm.bcast(error, root=0)
+        if error:
+            group_comm.Free()
+            raise ValueError(error)
+        if root:
             if not quiet:
                 _progress(log, finished, len(todo), time.perf_counter() - t0,
                           start_index // n_groups + 1, -(-len(groups) // n_groups))  # fmt: skip
     group_comm.Free()
     if root:
-        write_hdf5(output, campaign, journal, size)
-        return journal.records
-    return None
+        try:
+            write_hdf5(output, campaign, journal, size)
+        except OSError as exc:
+            error = _write_failure(exc, journal)
+    error = comm.bcast(error, root=0)
+    if error:
+        raise ValueError(error)
+    return journal.records if root else None
+
+
+def _write_failure(exc: OSError, journal) -> str:
+    """The message for a write that failed mid-campaign: what failed, what is safe, what next."""
+    return (f"writing results failed: {exc.strerror} ({exc.filename}); the "
+            f"{len(journal.records)} cases finished before are safe in {journal.path} — free "
+            "space or fix the directory, then rerun the same command to resume")
 
 
 def _progress(log, finished, total, elapsed, round_done, rounds) -> None:

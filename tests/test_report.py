@@ -18,7 +18,8 @@ pytestmark = pytest.mark.mpi
 
 
 def test_every_seed_campaign_is_a_study_and_its_quick_variant_is_smaller():
-    shipped = {p.stem for p in (ROOT / "campaigns").glob("seed*.toml")}
+    shipped = {p.stem for pattern in ("seed*.toml", "stability*.toml")
+               for p in (ROOT / "campaigns").glob(pattern)}  # fmt: skip
     assert shipped == set(NAMES) and set(QUICK) <= shipped
     for name in NAMES:
         full, quick = parse_spec(campaign_text(name, False)), parse_spec(campaign_text(name, True))
@@ -91,3 +92,21 @@ def test_discretisation_slopes_are_ordered_by_beta(quick_report):
 def test_symmetric_form_conserves_to_round_off_and_consistent_forms_do_not(quick_report):
     _, verdicts, _ = quick_report
     assert verdicts["symmetric_conserves"]["verdict"] == "confirmed"
+
+
+def test_stability_section_confirms_the_rules_floors_and_instabilities(quick_report):
+    report, verdicts, _ = quick_report
+    assert "## Stability — " in (report / "REPORT.md").read_text()
+    # fallbacks happened, each where κ₁ exceeded the limit, and nothing non-finite hid
+    fallback = verdicts["fallback_rule"]
+    assert fallback["verdict"] == "confirmed" and fallback["numbers"]["fallbacks"] > 0
+    assert fallback["numbers"]["mismatches"] == 0
+    assert verdicts["nonfinite_flagged"]["verdict"] == "confirmed"
+    # float32's round-off floor is float64's times 2^29 (within 3×), slopes as modelled
+    floor = verdicts["float32_floor"]
+    assert floor["verdict"] == "confirmed"
+    assert all(1 / 3 <= v <= 3 for vs in floor["numbers"].values() for v in vs)
+    assert verdicts["roundoff_model"]["verdict"] == "confirmed"
+    # the dynamic check grows at the linear rate and finds Swegle's tensile instability
+    assert verdicts["dynamic_rate"]["verdict"] == "confirmed"
+    assert verdicts["swegle_cubic"]["verdict"] == "confirmed"
