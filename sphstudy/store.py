@@ -22,8 +22,10 @@ compound dataset) for fast reduction.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
+import re
 import socket
 import subprocess
 import time
@@ -123,11 +125,31 @@ def _attr(value):
 
 
 def write_hdf5(output: Path, campaign, journal: Journal, mpi_size: int) -> None:
-    """Rewrite the campaign file from the journal, atomically (temp file + rename)."""
-    import h5py
+    """Rewrite the campaign file from the journal, atomically (temp file + rename).
 
+    Raises
+    ------
+    OSError
+        The write failed (a full disk, a read-only directory); the partial
+        temporary file is removed so it does not hold the space, and the previous
+        campaign file, if any, is untouched.
+    """
     output = Path(output)
     tmp = output.with_name(output.name + ".tmp")
+    try:
+        _write_hdf5(output, tmp, campaign, journal, mpi_size)
+    except (OSError, RuntimeError) as exc:  # h5py reports a failed flush as RuntimeError
+        tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError) and exc.errno:
+            raise
+        found = re.search(r"errno = (\d+)", str(exc))
+        code = int(found.group(1)) if found else errno.EIO
+        raise OSError(code, os.strerror(code), str(tmp)) from exc
+
+
+def _write_hdf5(output, tmp, campaign, journal, mpi_size) -> None:
+    import h5py
+
     with h5py.File(tmp, "w") as f:
         f.attrs.update({
             "format_version": FORMAT_VERSION, "sphstudy_version": __version__,
