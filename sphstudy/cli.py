@@ -153,8 +153,11 @@ def _run(args) -> int:
     campaign = load_spec(args.spec)  # every rank validates; errors before any work
     plan_campaign(campaign, args.memory_budget_gib * 2**30)  # refuses over budget, everywhere
     records = run_campaign(campaign, args.output, world(), args.ranks_per_case, args.quiet,
-                           force=args.force)  # fmt: skip
-    if is_root() and records is not None:
+                           force=args.force, shard=args.shard)  # fmt: skip
+    if is_root() and records is not None and args.shard:  # a shard's tables would be partial
+        print(f"results: {args.output} ({len(records)} cases of shard {args.shard[0]}/"
+              f"{args.shard[1]}); join the shards with `sphstudy merge`")
+    elif is_root() and records is not None:
         print(render_reduction(reduce(load_rows(args.output))), end="")
         print(f"\nresults: {args.output} ({len(records)} cases); `sphstudy reduce` and "
               "`sphstudy plot` give other views")
@@ -251,6 +254,15 @@ def _merge(args) -> int:
     return 0
 
 
+def _shard(text):
+    from .runner import parse_shard
+
+    try:
+        return parse_shard(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _positive_int(text):
     value = int(text)
     if value < 1:
@@ -312,6 +324,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="discard OUTPUT and its journal and recompute every case")
     ru.add_argument("--memory-budget-gib", type=float, default=16.0,
                     help="refuse before running if a group needs more (default 16 GiB)")
+    ru.add_argument("--shard", type=_shard, default=None, metavar="I/N",
+                    help="run only shard I (0..N-1) of N, balanced by the cost model "
+                    "(job arrays; join the shard files with `sphstudy merge`)")
     ru.set_defaults(func=_run)
 
     pl = sub.add_parser(

@@ -24,7 +24,7 @@ from .operators import GRADIENT_ESTIMATORS as GRADIENTS_ORDER
 
 __all__ = [
     "CaseParams", "expand", "run_cases", "resolve_ranks_per_case", "PARTICLES_PER_RANK",
-    "run_campaign", "warm_up",
+    "run_campaign", "warm_up", "plan_campaign", "plan_shards", "shard_cases", "parse_shard",
 ]  # fmt: skip
 
 # Below ~1e5 particles per rank the halo and the reductions outweigh the work.
@@ -250,9 +250,11 @@ def warm_up(settings) -> float:
 
 
 def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log=None,
-                 force=False):  # fmt: skip
+                 force=False, shard=None):  # fmt: skip
     """Run every case of ``campaign`` not already in ``output``'s journal; write the HDF5 file.
 
+    ``shard = (I, N)`` runs only the cases of shard I of N (:func:`plan_shards`); each shard
+    writes its own file and journal, and ``sphstudy merge`` joins them.
     Returns the journal's records on world rank 0 (None elsewhere).
     """
     import sys
@@ -262,6 +264,8 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     log = log or sys.stderr
     output = Path(output)
     root = comm.Get_rank() == 0
+    cases = campaign.cases if shard is None else shard_cases(campaign, *shard)
+    label = campaign.name if shard is None else f"{campaign.name} shard {shard[0]}/{shard[1]}"
     done = set()
     error = None
     if root:
@@ -271,7 +275,8 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
                 Path(str(output) + ".journal").unlink(missing_ok=True)
                 output.unlink(missing_ok=True)
             journal = Journal(output, campaign.fixed_settings)
-            journal.start({"campaign": campaign.name, "cases": len(campaign.cases)})
+            journal.start({"campaign": campaign.name, "cases": len(cases)}
+                          | ({} if shard is None else {"shard": list(shard)}))
             done = set(journal.records)
         except (OSError, ValueError) as exc:
             error = f"cannot use output {output}: {exc}"
@@ -279,7 +284,7 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     if error:
         raise ValueError(error)
     done = comm.bcast(done, root=0)
-    todo = [c for c in campaign.cases if c.case_id not in done]
+    todo = [c for c in cases if c.case_id not in done]
     groups = _group_cases(todo) if todo else []
     size = comm.Get_size()
     ranks_per_case = resolve_ranks_per_case(size, ranks_per_case, [g[1] for g in groups])
@@ -287,7 +292,7 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     warm = warm_up(campaign.settings) if todo else 0.0
     t0 = time.perf_counter()
     if root and not quiet:
-        print(f"sphstudy: {campaign.name}: {len(campaign.cases)} cases, {len(done)} already "
+        print(f"sphstudy: {label}: {len(cases)} cases, {len(cases) - len(todo)} already "
               f"done, {len(todo)} to run in {len(groups)} geometry groups on {size} ranks "
               f"({n_groups} groups of {ranks_per_case}); compiled kernels loaded in {warm:.1f} s",
               file=log, flush=True)  # fmt: skip
@@ -344,28 +349,31 @@ def _cost_kind(estimators) -> str:
     return "corrected" if estimators & {"corrected", "shepard"} else "basic"
 
 
+def _group_cost(kernels, geom, cases, settings) -> dict:
+    """The cost model's row for one geometry group: particles, pairs, memory, seconds."""
+    kappa = max(k.kappa for k in kernels)
+    neighbours = (4.0 / 3.0 * math.pi if geom.dim == 3 else math.pi if geom.dim == 2
+                  else 2.0) * (kappa / geom.dx_over_h) ** geom.dim  # fmt: skip
+    halo = ((geom.n + 2 * kappa / geom.dx_over_h) / geom.n) ** geom.dim
+    particles = geom.n_particles
+    pairs = particles * neighbours
+    estimators = {c.params["estimator"] for c in cases}
+    if settings["timing"] == "separate":  # one pass per case
+        seconds = sum(pairs * SECONDS_PER_PAIR[_cost_kind({c.params["estimator"]})]
+                      for c in cases)  # fmt: skip
+    else:
+        seconds = pairs * len(kernels) * SECONDS_PER_PAIR[_cost_kind(estimators)]
+    memory = particles * halo * BYTES_PER_PARTICLE * max(1, len(kernels))
+    return {"cases": len(cases), "kernels": [k.label for k in kernels],
+            "estimators": sorted(estimators), "n": geom.n, "dim": geom.dim,
+            "particles": particles, "pairs": pairs, "memory_bytes": memory,
+            "seconds": seconds, "example": cases[0].name}  # fmt: skip
+
+
 def plan_campaign(campaign, memory_budget_bytes: float):
     """Geometry groups with particles, pairs, memory and time estimates; refuses over budget."""
-    groups = _group_cases(list(campaign.cases))
-    rows = []
-    for kernels, geom, cases in groups:
-        kappa = max(k.kappa for k in kernels)
-        neighbours = (4.0 / 3.0 * math.pi if geom.dim == 3 else math.pi if geom.dim == 2
-                      else 2.0) * (kappa / geom.dx_over_h) ** geom.dim  # fmt: skip
-        halo = ((geom.n + 2 * kappa / geom.dx_over_h) / geom.n) ** geom.dim
-        particles = geom.n_particles
-        pairs = particles * neighbours
-        estimators = {c.params["estimator"] for c in cases}
-        if campaign.settings["timing"] == "separate":  # one pass per case
-            seconds = sum(pairs * SECONDS_PER_PAIR[_cost_kind({c.params["estimator"]})]
-                          for c in cases)  # fmt: skip
-        else:
-            seconds = pairs * len(kernels) * SECONDS_PER_PAIR[_cost_kind(estimators)]
-        memory = particles * halo * BYTES_PER_PARTICLE * max(1, len(kernels))
-        rows.append({"cases": len(cases), "kernels": [k.label for k in kernels],
-                     "estimators": sorted(estimators), "n": geom.n, "dim": geom.dim,
-                     "particles": particles, "pairs": pairs, "memory_bytes": memory,
-                     "seconds": seconds, "example": cases[0].name})  # fmt: skip
+    rows = [_group_cost(kernels, geom, cases, campaign.settings)
+            for kernels, geom, cases in _group_cases(list(campaign.cases))]  # fmt: skip
     worst = max(rows, key=lambda r: r["memory_bytes"])
     if worst["memory_bytes"] > memory_budget_bytes:
         raise ValueError(
@@ -373,6 +381,69 @@ def plan_campaign(campaign, memory_budget_bytes: float):
             f"the memory budget of {memory_budget_bytes / 2**30:.1f} GiB (--memory-budget-gib)"
         )
     return rows
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """``"I/N"`` → ``(I, N)``: shard I (counted from 0, as Slurm counts array tasks) of N.
+
+    Raises
+    ------
+    ValueError
+        Anything but two integers with 0 ≤ I < N; the message shows the form.
+    """
+    index, sep, count = str(text).partition("/")
+    try:
+        index, count = int(index), int(count)
+    except ValueError:
+        index = count = -1
+    if not sep or count < 1 or not 0 <= index < count:
+        raise ValueError(f"--shard must be I/N with 0 <= I < N (e.g. 0/4 .. 3/4, the Slurm "
+                         f"array index over N shards), got {text!r}")  # fmt: skip
+    return index, count
+
+
+def plan_shards(campaign, count: int) -> list[list[dict]]:
+    """Split a campaign into ``count`` shards of whole geometry groups, balanced by the cost model.
+
+    Greedy longest-processing-time assignment: groups in decreasing estimated time (ties in
+    the planner's order), each to the shard with the least load so far (ties to the lowest
+    index).  The split depends only on the spec, never on what is already done, so a rerun
+    of a shard recomputes exactly its own missing cases.  Groups are not split, because the
+    cases of one group share one particle set, halo and neighbour search.
+
+    Returns
+    -------
+    list of list of dict
+        Per shard, the plan rows (see :func:`plan_campaign`) of its groups, each with the
+        group's cases under ``"members"``.
+
+    Raises
+    ------
+    ValueError
+        More shards than geometry groups (some shard would have nothing to do).
+    """
+    groups = _group_cases(list(campaign.cases))
+    if not 1 <= count <= len(groups):
+        raise ValueError(f"campaign {campaign.name} has {len(groups)} geometry groups (cases "
+                         f"sharing one particle set), so it splits into 1 to {len(groups)} "
+                         f"shards; got {count}")  # fmt: skip
+    rows = [_group_cost(kernels, geom, cases, campaign.settings) | {"members": cases}
+            for kernels, geom, cases in groups]  # fmt: skip
+    shards = [[] for _ in range(count)]
+    loads = [0.0] * count
+    for g in sorted(range(len(rows)), key=lambda g: (-rows[g]["seconds"], g)):
+        target = min(range(count), key=lambda i: (loads[i], i))
+        shards[target].append(rows[g])
+        loads[target] += rows[g]["seconds"]
+    return shards
+
+
+def shard_cases(campaign, index: int, count: int) -> list:
+    """The cases of shard ``index`` of ``count`` (see :func:`plan_shards`), in spec order."""
+    if not 0 <= index < count:
+        raise ValueError(f"shard index {index} is not in 0..{count - 1}")
+    mine = {c.case_id for row in plan_shards(campaign, count)[index] for c in row["members"]}
+    return [c for c in campaign.cases if c.case_id in mine]
 
 
 def format_plan(campaign, rows) -> str:

@@ -185,9 +185,41 @@ def test_merge_unions_cases_and_refuses_other_specs(reference, tmp_path):
     assert proc.returncode == 2 and "different campaign specs" in proc.stderr
 
 
+def test_shards_merge_into_the_campaign_and_a_rerun_skips_their_cases(reference, tmp_path):
+    from sphstudy.runner import shard_cases
+
+    # given the demo run as 2 shards, each into its own file
+    out = tmp_path / "demo.h5"
+
+    def shard_output(_, i, n):
+        return tmp_path / f"shard-{i}-of-{n}.h5"
+
+    logs = []
+    for i in range(2):
+        cmd = _cmd(DEMO, shard_output(out, i, 2), n=1) + ["--shard", f"{i}/2"]
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        logs.append(proc)
+    # then each holds exactly its shard's cases and says so instead of partial tables
+    campaign = load_spec(DEMO)
+    for i in range(2):
+        want = {c.case_id for c in shard_cases(campaign, i, 2)}
+        assert set(_l2(shard_output(out, i, 2))) == want
+        assert f"cases of shard {i}/2" in logs[i].stdout and "###" not in logs[i].stdout
+    # and merged they equal the run of the whole campaign
+    proc = _cli("merge", shard_output(out, 0, 2), shard_output(out, 1, 2), "-o", out)
+    assert proc.returncode == 0, proc.stderr
+    assert _l2(out) == pytest.approx(_l2(reference[0]), rel=1e-12)
+    # when a shard is run again, it computes nothing
+    proc = subprocess.run(_cmd(DEMO, shard_output(out, 1, 2), n=1) + ["--shard", "1/2"],
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    n1 = len(shard_cases(campaign, 1, 2))
+    assert proc.returncode == 0 and f"{n1} cases, {n1} already done, 0 to run" in proc.stderr
+
+
 @pytest.mark.parametrize(("command", "options"), [
     ("run", ["spec", "--output", "--ranks-per-case", "--quiet", "--force",
-             "--memory-budget-gib"]),
+             "--memory-budget-gib", "--shard"]),
     ("plan", ["spec", "--memory-budget-gib"]),
     ("merge", ["inputs", "--output"]),
 ])  # fmt: skip
