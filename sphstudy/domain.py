@@ -30,7 +30,7 @@ import numpy as np
 
 __all__ = [
     "Halo", "periodic_ghosts", "Domain", "rank_grid", "block_range", "split_for_cases", "world",
-    "is_root",
+    "is_root", "launch_problem",
 ]  # fmt: skip
 
 
@@ -316,10 +316,63 @@ class DomainHalo:
         return self.domain.exchange_fields(self.plan, owned_values)
 
 
+def launch_problem(environ, world_size: int) -> str | None:
+    """Why this process must not run, if Slurm started it without connecting it to MPI.
+
+    ``srun --mpi=none`` (or a PMI that the MPI library does not speak) starts every task
+    as an independent program of one rank: each would compute the whole campaign and
+    write the same file.  Slurm tells each task how many tasks its step has
+    (``SLURM_STEP_NUM_TASKS``); a batch script run without a launcher sees only the
+    allocation's ``SLURM_NTASKS`` (``SLURM_NPROCS`` in old releases).  Under a launcher
+    that connects the ranks (``mpiexec``, ``srun --mpi=pmi2``) the world size is the step
+    size, and ``mpiexec`` ranks see their proxy's one-task step, so neither is refused.
+
+    Parameters
+    ----------
+    environ : mapping
+        The process environment (``os.environ``).
+    world_size : int
+        Size of MPI COMM_WORLD.
+
+    Returns
+    -------
+    str or None
+        The message to refuse with, or None when the launch is sound.
+    """
+    step = environ.get("SLURM_STEP_NUM_TASKS")
+    allocation = environ.get("SLURM_NTASKS") or environ.get("SLURM_NPROCS")
+    try:
+        tasks = int(step or allocation or 1)
+    except ValueError:  # not a number Slurm would set: nothing to judge by
+        return None
+    if world_size != 1 or tasks <= 1:
+        return None
+    fix = ("start it with `mpiexec -n $SLURM_NTASKS sphstudy ...` or `srun --mpi=pmi2 "
+           "sphstudy ...` (see slurm/README.md)")  # fmt: skip
+    if step:
+        return (f"Slurm started this process as one of {tasks} tasks (SLURM_STEP_NUM_TASKS="
+                f"{tasks}) but MPI sees a world of 1 rank, so every task would compute the "
+                f"whole campaign on its own (srun --mpi=none, or an MPI library that does not "
+                f"speak the PMI Slurm offers); {fix}")  # fmt: skip
+    return (f"this job has {tasks} Slurm tasks (SLURM_NTASKS={tasks}) but sphstudy runs as a "
+            f"single process of 1 MPI rank, so {tasks - 1} of them would idle; {fix}")
+
+
 def world():
-    """MPI.COMM_WORLD (the only place the program reaches for it)."""
+    """MPI.COMM_WORLD (the only place the program reaches for it), refused if mislaunched.
+
+    Raises
+    ------
+    ValueError
+        Slurm started more tasks than MPI connected (see :func:`launch_problem`).
+    """
+    import os
+
     from mpi4py import MPI
 
+    problem = launch_problem(os.environ, MPI.COMM_WORLD.Get_size())
+    if problem:
+        raise ValueError(problem)
     return MPI.COMM_WORLD
 
 

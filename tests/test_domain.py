@@ -1,9 +1,16 @@
-"""Decomposition arithmetic (pure functions, no MPI) and the single-rank Domain."""
+"""Decomposition arithmetic (pure functions, no MPI), the single-rank Domain, the launch check."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from sphstudy.domain import block_range, coords_to_rank, owner_coords, rank_grid
+from sphstudy.domain import block_range, coords_to_rank, launch_problem, owner_coords, rank_grid
+
+DEMO = Path(__file__).resolve().parents[1] / "campaigns" / "demo.toml"
 
 
 @pytest.mark.parametrize(("n", "parts"), [(12, 1), (12, 5), (7, 3), (10, 4)])
@@ -76,3 +83,35 @@ def test_auto_ranks_per_case_gives_enough_and_no_more():
         resolve_ranks_per_case(4, "many", [small])
     with pytest.raises(ValueError, match="more ranks along an axis"):
         resolve_ranks_per_case(4, 4, [size_box(1, 4.0, 0.2, 2.0)])
+
+
+# ------------------------------------------------------------------ launch under Slurm
+@pytest.mark.parametrize(("env", "size", "refused"), [
+    ({}, 1, None),                                                    # no Slurm
+    ({"SLURM_NTASKS": "1"}, 1, None),                                 # a 1-task job
+    ({"SLURM_NTASKS": "4", "SLURM_STEP_NUM_TASKS": "4"}, 4, None),    # srun --mpi=pmi2
+    ({"SLURM_NTASKS": "1", "SLURM_STEP_NUM_TASKS": "1"}, 4, None),    # mpiexec's ranks
+    ({"SLURM_NTASKS": "4", "SLURM_STEP_NUM_TASKS": "4"}, 1, "one of 4 tasks"),  # --mpi=none
+    ({"SLURM_NTASKS": "4"}, 1, "this job has 4 Slurm tasks"),         # no launcher at all
+    ({"SLURM_NPROCS": "3"}, 1, "this job has 3 Slurm tasks"),         # old Slurm's name
+    ({"SLURM_NTASKS": "x"}, 1, None),                                 # nothing to judge by
+])  # fmt: skip
+def test_launch_problem_refuses_unconnected_slurm_tasks(env, size, refused):
+    problem = launch_problem(env, size)
+    if refused is None:
+        assert problem is None
+    else:
+        assert refused in problem and "srun --mpi=pmi2" in problem and "mpiexec" in problem
+
+
+def test_run_in_a_multi_task_job_without_launcher_exits_with_the_reason(tmp_path):
+    # given `sphstudy run` started once in a 2-task allocation (no mpiexec, no srun)
+    env = dict(os.environ, SLURM_NTASKS="2")
+    env.pop("SLURM_STEP_NUM_TASKS", None)
+    proc = subprocess.run([sys.executable, "-m", "sphstudy.cli", "run", str(DEMO), "-o",
+                           str(tmp_path / "x.h5")], capture_output=True, text=True, env=env,
+                          timeout=120)  # fmt: skip
+    # then it refuses in one line, before writing anything
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("sphstudy: error: this job has 2 Slurm tasks")
+    assert not (tmp_path / "x.h5").exists() and not (tmp_path / "x.h5.journal").exists()
