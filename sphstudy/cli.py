@@ -263,6 +263,12 @@ def _shard(text):
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _submit(args) -> int:
+    from .submit import main as submit_main
+
+    return submit_main(args)
+
+
 def _positive_int(text):
     value = int(text)
     if value < 1:
@@ -436,6 +442,45 @@ def build_parser() -> argparse.ArgumentParser:
     me.add_argument("inputs", nargs="+", help="result files (.h5, each with its .journal)")
     me.add_argument("-o", "--output", required=True, help="merged result file")
     me.set_defaults(func=_merge)
+
+    su = sub.add_parser(
+        "submit",
+        help="Slurm: fill slurm/*.sbatch from the spec and its plan and submit (or print) them",
+        description="Fills the Slurm templates (slurm/campaign.sbatch, or slurm/array.sbatch "
+        "and slurm/merge.sbatch with --array N) from SPEC and its plan: tasks, a time limit "
+        "from the cost estimate (times --time-factor, at least --min-time) and memory per "
+        "CPU; writes the filled scripts to OUTPUT's stem + .slurm/ and submits them with "
+        "sbatch, the merge job with --dependency=afterok:<array job>. Submitting again "
+        "resumes: finished cases are skipped. See slurm/README.md.",
+        epilog="examples:\n  sphstudy submit campaigns/demo.toml --dry-run\n  sphstudy "
+        "submit campaigns/demo.toml --array 4 -o results/demo.h5 --partition compute\n",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    su.add_argument("spec", help="campaign TOML file")
+    su.add_argument("-o", "--output", default=None,
+                    help="result file (default results/<campaign name>.h5)")
+    su.add_argument("--array", type=_positive_int, default=None, metavar="N",
+                    help="a job array of N shards (sphstudy run --shard I/N) and a merge job")
+    su.add_argument("--ntasks", type=_positive_int, default=None,
+                    help="MPI ranks per job (per shard with --array); default: enough for the "
+                    "largest box, times up to 16 groups side by side for a single job")
+    su.add_argument("--time-factor", type=float, default=3.0,
+                    help="safety factor on the cost model's time estimate (default 3)")
+    su.add_argument("--min-time", type=_positive_int, default=10, metavar="MINUTES",
+                    help="floor of the time limit in minutes (default 10)")
+    su.add_argument("--memory-budget-gib", type=float, default=16.0,
+                    help="refuse a campaign whose group needs more (default 16 GiB)")
+    su.add_argument("--partition", default=None, help="#SBATCH --partition for the site")
+    su.add_argument("--account", default=None, help="#SBATCH --account for the site")
+    su.add_argument("--launch", default=None,
+                    help="command starting the MPI ranks (default: this environment's "
+                    "'mpiexec -n $SLURM_NTASKS'; e.g. 'srun --mpi=pmi2'), never srun --mpi=none")
+    su.add_argument("--templates", default=None, metavar="DIR",
+                    help="directory of the .sbatch templates (default: slurm/ of this checkout)")
+    su.add_argument("--sbatch", default="sbatch", help="the sbatch command (default sbatch)")
+    su.add_argument("--dry-run", action="store_true",
+                    help="print the filled scripts and sbatch commands; submit nothing")
+    su.set_defaults(func=_submit)
 
     ca = sub.add_parser(
         "case",

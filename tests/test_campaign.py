@@ -220,6 +220,8 @@ def test_shards_merge_into_the_campaign_and_a_rerun_skips_their_cases(reference,
 @pytest.mark.parametrize(("command", "options"), [
     ("run", ["spec", "--output", "--ranks-per-case", "--quiet", "--force",
              "--memory-budget-gib", "--shard"]),
+    ("submit", ["spec", "--output", "--array", "--ntasks", "--time-factor", "--min-time",
+                "--partition", "--account", "--launch", "--templates", "--dry-run"]),
     ("plan", ["spec", "--memory-budget-gib"]),
     ("merge", ["inputs", "--output"]),
 ])  # fmt: skip
