@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 EXTRAS ?= mpich,plot,dev
 PYTEST := $(BIN)/python -m pytest
 
-.PHONY: install test test-all lint bench demo report report-quick clean
+.PHONY: install test test-slurm test-all lint bench demo report report-quick clean
 
 install: $(STAMP)
 
@@ -18,7 +18,12 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 test: install
-	$(PYTEST) -q -m "not slow"
+	$(PYTEST) -q -m "not slow and not slurm"
+
+# slurm/ and `sphstudy submit` on a real single-node Slurm started for the test (as root
+# it installs Debian's slurm-wlm when absent); about a minute.
+test-slurm: install
+	$(PYTEST) -q -m slurm
 
 test-all: install
 	$(PYTEST) -q
