@@ -23,12 +23,43 @@ definitions (units: the test wavelength λ = 1):
 """
 
 
+def _stability(kernel, dim, fmt) -> int:
+    from .report_stability import COMPRESSION, DX_OVER_H, TENSION
+    from .stability import linear_growth_rate, pairing, swegle
+
+    rows = [{"dx_over_h": d, "h3_W2_at_dx": swegle(kernel, d),
+             "min_W_hat_1d": pairing(kernel, 1, d), f"min_W_hat_{dim}d": pairing(kernel, dim, d),
+             **{f"growth_{label}_{form}": linear_growth_rate(kernel, d, p, form, 64)
+                for label, p in (("tension", TENSION), ("compression", COMPRESSION))
+                for form in ("symmetric", "standard")}}
+            for d in DX_OVER_H]  # fmt: skip
+    if fmt == "json":
+        print(json.dumps({"kernel": kernel.label, "tension_P0": TENSION,
+                          "compression_P0": COMPRESSION, "rows": rows}, indent=2))
+        return 0
+    print(f"lattice stability of {kernel.label}: h³W''(Δx) > 0 is Swegle-unstable in tension, "
+          f"< 0 in compression; min Ŵ over 0 ≤ kh ≤ 2πh/Δx < 0 is prone to pairing (Dehnen & "
+          f"Aly); γ = fastest growth rate (c/Δx) of a 64-particle 1D lattice under the SPH "
+          f"pressure force with P = P₀ + c²(ρ − ρ₀), P₀ = {TENSION} (tension) and "
+          f"+{COMPRESSION} (compression) ρ₀c², 0 = linearly stable")  # fmt: skip
+    print(f"| Δx/h | h³W''(Δx) | min Ŵ (1D) | min Ŵ ({dim}D) | γ tension sym | γ tension std "
+          "| γ compression sym | γ compression std |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
+        values = list(r.values())
+        print(f"| {values[0]:g} | {values[1]:+.3f} | {values[2]:+.2e} | {values[3]:+.2e} | "
+              + " | ".join(f"{v:.3f}" for v in values[4:]) + " |")
+    return 0
+
+
 def _theory(args) -> int:
     from .kernels import get_kernel
     from .lattice import size_box
     from .theory import predict
 
     kernel = get_kernel(args.kernel, kappa=args.kappa)
+    if args.stability:
+        return _stability(kernel, args.dim, args.format)
     direction = None if args.direction is None else [int(c) for c in args.direction.split(",")]
     geom = size_box(args.dim, args.dx_over_h, args.h_over_lambda, kernel.kappa, direction)
     result = predict(kernel, geom, method=args.method)
@@ -306,6 +337,10 @@ def build_parser() -> argparse.ArgumentParser:
     th.add_argument("--method", default="auto", choices=["auto", "real", "fourier", "both"],
                     help="lattice sums in real space, Fourier space, or both (default auto)")
     th.add_argument("--format", default="text", choices=["text", "json"])
+    th.add_argument("--stability", action="store_true",
+                    help="instead: the kernel's lattice-stability diagnostics at Δx/h = "
+                    "0.4 … 1.2 (Swegle's W''(Δx), Dehnen & Aly's min Ŵ, the exact 1D linear "
+                    "growth rates in tension and compression; see sphstudy.stability)")
     th.set_defaults(func=_theory)
 
     ru = sub.add_parser(

@@ -102,3 +102,21 @@ def test_stable_lattice_keeps_its_disorder_bounded():
 def test_box_too_small_for_the_support_is_refused():
     with pytest.raises(ValueError, match="half the box"):
         tensile_run(CUBIC, 0.1, -0.1, "symmetric", n=16)
+
+
+def test_theory_stability_prints_the_criteria_the_module_computes():
+    import json
+    import subprocess
+    import sys
+
+    # given the command-line view of the diagnostics
+    proc = subprocess.run([sys.executable, "-m", "sphstudy.cli", "theory", "--kernel", "cubic",
+                           "--stability", "--format", "json"],
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    rows = {r["dx_over_h"]: r for r in json.loads(proc.stdout)["rows"]}
+    # then each number is the library's, e.g. Swegle's sign flips between 0.6 and 0.7
+    assert rows[0.6]["h3_W2_at_dx"] == pytest.approx(swegle(CUBIC, 0.6))
+    assert rows[0.6]["h3_W2_at_dx"] < 0 < rows[0.7]["h3_W2_at_dx"]
+    assert rows[1.0]["growth_tension_symmetric"] == pytest.approx(
+        linear_growth_rate(CUBIC, 1.0, -0.1, "symmetric", 64))
