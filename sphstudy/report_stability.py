@@ -19,6 +19,8 @@ import math
 
 import numpy as np
 
+from .tables import condition_text
+
 CAMPAIGNS = ("stability", "stability_roundoff_float64", "stability_roundoff_float32")
 HOLDS_ERROR = 0.1  # L2 in units of A0|k|: a 10% gradient
 FAILS_ERROR = 1.0  # an error as large as the gradient carries no information
@@ -85,12 +87,6 @@ def extremes_map(rows) -> dict:
     return out
 
 
-def _cond(v):
-    if v is None:
-        return ""
-    return "∞" if v == math.inf else "NaN" if math.isnan(v) else f"{v:.1e}"
-
-
 def _extremes_tables(cells, md_table):
     mark = {"holds": "✓", "degraded": "~", "fails": "✗"}
     kernels = sorted({k[0] for k in cells})
@@ -109,7 +105,7 @@ def _extremes_tables(cells, md_table):
                         continue
                     extra = ""
                     if c["cond_max"] is not None:
-                        extra = f", κ₁ ≤ {_cond(c['cond_max'])}"
+                        extra = f", κ₁ ≤ {condition_text(c['cond_max'])}"
                         if c["fallbacks"]:
                             extra += f", {c['fallbacks']} fb"
                     row.append(f"{mark[c['verdict']]} {c['l2']:.1e} (p {c['order']:.2f}{extra})")

@@ -18,7 +18,8 @@ import numpy as np
 
 from .reduce import AXIS_LABELS
 
-__all__ = ["render_reduction", "render_work_precision", "render_recommendation", "json_safe"]
+__all__ = ["render_reduction", "render_work_precision", "render_recommendation", "json_safe",
+           "condition_text"]
 
 TEX_LABELS = {"dx_over_h": r"$\Delta x/h$", "h_over_lambda": r"$h/\lambda$",
               "sigma_over_dx": r"$\sigma/\Delta x$"}  # fmt: skip
@@ -39,7 +40,7 @@ def _e(v, digits=4):
     return f"{v:.{digits}e}" if _finite(v) else ""
 
 
-def _cond(v):
+def condition_text(v):
     """A condition number: blank where none applies, ∞ for a singular matrix, NaN kept."""
     if v is None:
         return ""
@@ -176,7 +177,8 @@ def _reduction_tables(red) -> list:
                             + [str(lv.n_seeds), _e(lv.mean) or "—", _e(lv.ci95, 1),
                                _e(lv.linf, 3), _e(lv.smoothing, 3), _e(lv.discretisation, 3),
                                _f2(lv.order), _e(lv.theory), _e(lv.theory_diff, 1),
-                               _cond(lv.cond_max), str(lv.fallbacks) if lv.fallbacks else "",
+                               condition_text(lv.cond_max),
+                               str(lv.fallbacks) if lv.fallbacks else "",
                                ("⚠ " + "; ".join(lv.flags)) if lv.flags else ""])  # fmt: skip
             notes.append(_fit_note(red, line))
         cols, rows = _keep_filled(columns, rows)
