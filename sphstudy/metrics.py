@@ -62,6 +62,7 @@ def partial_sums(estimate, exact, volumes, smoothing_factor=None) -> dict:
 
 def finish(sums: dict, scale: float) -> dict:
     """Norms from reduced sums; ``scale`` is A₀|k| (the gradient scale)."""
+    sums = {k: np.float64(v) for k, v in sums.items()}  # numpy division: 0/0 is NaN, not an error
     vol = sums["volume"]
     with np.errstate(invalid="ignore", divide="ignore"):
         return {

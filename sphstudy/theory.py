@@ -267,8 +267,11 @@ def predict(kernel: Kernel, geom: BoxGeometry, method: str = "auto") -> dict:
         "lattice_density": density,
         "l2_smoothing": abs(smoothing - 1.0) * rms,
     }
+    # a support holding no lattice neighbour makes M = 0 (κ₁ = ∞): by the operators'
+    # rule every particle then falls back to the difference form, the standard one here
+    corrected = primary.gh / primary.matrix if primary.matrix != 0 else primary.gh
     forms = (("standard", primary.gh), ("shepard", primary.gh / density),
-             ("corrected", primary.gh / primary.matrix))  # fmt: skip
+             ("corrected", corrected))  # fmt: skip
     for name, gh in forms:
         out[f"gh_{name}"] = [float(c) for c in gh]  # ĝ_a = A₀ cos(k·x_a + φ) gh / h
         out[f"ratio_{name}"] = float(gh @ kh) / k_norm_h**2

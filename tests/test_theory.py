@@ -164,3 +164,26 @@ def test_3d_lattice_matches_theory_on_fine_lattices(name, dx_over_h, h_over_lamb
     # the acceptance sweep extended to every compact kernel and to finer, larger
     # boxes (the κ = 5.3 Gaussian would need ~1e4 neighbours per particle here)
     _check_against_theory(kernel_by_name(name), 3, dx_over_h, h_over_lambda)
+
+
+def test_support_without_lattice_neighbours_predicts_the_fallback():
+    # given a support narrower than the spacing (cubic, κh = Δx: no neighbour inside)
+    from sphstudy.case import build_periodic_set, evaluate_set
+    from sphstudy.fields import PlaneWave
+    from sphstudy.kernels import get_kernel
+    from sphstudy.lattice import size_box
+    from sphstudy.theory import predict
+
+    kernel = get_kernel("cubic")
+    geom = size_box(3, 2.0, 0.1, kernel.kappa)
+    # when theory predicts and the pass computes the corrected gradient
+    prediction = predict(kernel, geom)
+    pset = build_periodic_set(geom, 0.0)
+    res = evaluate_set(pset, [kernel], PlaneWave(geom.wave_vector), ("corrected",),
+                       perfect_lattice=True)["kernels"][kernel.label]
+    # then the singular matrix makes every particle fall back, as theory says: the
+    # estimate is the (here zero) standard one, with no NaN on either side
+    assert prediction["correction_matrix"] == 0.0
+    assert prediction["ratio_corrected"] == prediction["ratio_standard"] == 0.0
+    assert res["fallbacks"]["corrected"] == geom.n_particles
+    assert res["gradient"]["corrected"]["lattice_residual"] == 0.0
