@@ -6,6 +6,7 @@ is a call into the module that owns it, and each is timed.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -110,6 +111,58 @@ def build_open_set(geom: BoxGeometry, sigma_over_dx=0.0, seed=0, dtype=np.float6
     )  # fmt: skip
 
 
+@dataclass
+class Partial:
+    """Additive measurements of particle sets, before the reduction over ranks (and batches).
+
+    Keys are ``"<kernel>/<part>/<name>/<quantity>"``; ``sums`` add, ``maxima`` take the
+    largest (NaN wins), ``counts`` are integer arrays (histograms) that add.  All ranks
+    hold the same keys, so one reduction per kind serves every norm of a pass.
+    """
+
+    sums: dict = field(default_factory=dict)
+    maxima: dict = field(default_factory=dict)
+    counts: dict = field(default_factory=dict)
+
+    def merge(self, other: Partial) -> None:
+        for k, v in other.sums.items():
+            self.sums[k] = self.sums.get(k, 0.0) + v
+        for k, v in other.maxima.items():
+            self.maxima[k] = _nan_max(self.maxima.get(k, -np.inf), v)
+        for k, v in other.counts.items():
+            self.counts[k] = self.counts.get(k, 0) + v
+
+    def reduced(self, domain) -> Partial:
+        if domain is None:
+            return self
+        sums = domain.reduce_sums(self.sums, tuple(sorted(self.sums)), ())
+        maxima = domain.reduce_sums(self.maxima, (), tuple(sorted(self.maxima)))
+        keys = sorted(self.counts)
+        counts = {}
+        if keys:  # one reduction for every histogram
+            sizes = [self.counts[k].size for k in keys]
+            flat = domain.reduce_counts(np.concatenate([self.counts[k] for k in keys]))
+            counts = dict(zip(keys, np.split(flat, np.cumsum(sizes)[:-1]), strict=True))
+        return Partial(sums, maxima, counts)
+
+    def group(self, prefix: str) -> dict:
+        """``{quantity: value}`` of the sums and maxima under ``prefix/``."""
+        n = len(prefix) + 1
+        out = {k[n:]: v for k, v in self.sums.items() if k.startswith(prefix + "/")}
+        out.update({k[n:]: v for k, v in self.maxima.items() if k.startswith(prefix + "/")})
+        return out
+
+    def names(self, prefix: str) -> list:
+        """The names directly under ``prefix/`` (estimators, matrices), in first-seen order."""
+        n = len(prefix) + 1
+        keys = [*self.sums, *self.maxima, *self.counts]
+        return list(dict.fromkeys(k[n:].split("/")[0] for k in keys if k.startswith(prefix + "/")))
+
+
+def _nan_max(a, b):
+    return math.nan if math.isnan(a) or math.isnan(b) else max(a, b)
+
+
 def evaluate_set(
     pset: ParticleSet,
     kernels: list[Kernel],
@@ -132,9 +185,20 @@ def evaluate_set(
     -------
     dict
         ``{"kernels": {label: {"gradient": {est: norms}, "laplacian": {...},
-        "fallbacks": {est: count}}}, "timings": {...}, "neighbours": {...},
-        "estimates": Estimates}``.
+        "fallbacks": {est: count}, "conditioning": {...}}}, "timings": {...},
+        "neighbours": {...}, "estimates": Estimates}``.
     """
+    part, est, timings = measure_set(pset, kernels, test_field, gradients, laplacians, volume,
+                                     dtype, perfect_lattice)  # fmt: skip
+    t0 = time.perf_counter()
+    out = finish_set(part.reduced(pset.domain), kernels, test_field, dtype)
+    timings["metrics"] += time.perf_counter() - t0  # norms and their reductions
+    return out | {"timings": timings, "estimates": est}
+
+
+def measure_set(pset, kernels, test_field, gradients=GRADIENT_ESTIMATORS, laplacians=(),
+                volume="nominal", dtype=np.float64, perfect_lattice=False):  # fmt: skip
+    """Run the estimators on one particle set; return (:class:`Partial`, estimates, timings)."""
     if volume not in VOLUMES:
         raise ValueError(f"volume must be one of {VOLUMES}, got {volume!r}")
     geom = pset.geom
@@ -160,46 +224,102 @@ def evaluate_set(
     est = evaluate(pset.positions, pset.n_targets, volumes, values, kernels, geom.h,
                    gradients, laplacians, cells, dtype)  # fmt: skip
     timings["estimators"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     exact_grad = test_field.gradient(targets)
     exact_lap = test_field.laplacian(targets)
     scale = test_field.gradient_scale
-    t_reduce = time.perf_counter()
-    out = {"kernels": {}, "timings": timings, "estimates": est}
+    part = Partial()
     counts = est.neighbour_count
-    out["neighbours"] = _neighbour_stats(counts, pset.domain)
+    part.sums |= {"neighbours/n": float(counts.size), "neighbours/total": float(counts.sum())}
+    part.maxima |= {"neighbours/max": float(counts.max()) if counts.size else 0.0,
+                    "neighbours/neg_min": -float(counts.min()) if counts.size else -np.inf}
+    limit = condition_limit(dtype)
+    periodic = pset.n_targets == pset.n_owned  # every particle a target: pairs both ways
     for i, kernel in enumerate(kernels):
         label = kernel.label
         vol_t = volumes[i, : pset.n_targets]
         smoothing = None
         if isinstance(test_field, PlaneWave):
             smoothing = float(kernel.fourier(np.array([scale * geom.h]), geom.dim)[0])
-        res = {"gradient": {}, "laplacian": {}, "fallbacks": {}}
-        periodic = pset.n_targets == pset.n_owned  # every particle a target: pairs both ways
         lattice = (_lattice_values(kernel, geom, test_field, exact_grad, volume)
                    if perfect_lattice and isinstance(test_field, PlaneWave) else {})  # fmt: skip
         for name, g in est.gradients[label].items():
-            res["gradient"][name] = _norms(g, exact_grad, vol_t, scale, smoothing, pset.domain)
-            res["gradient"][name]["lattice_residual"] = (
-                _norms(g, lattice[name], vol_t, scale, None, pset.domain)["l2"]
-                if name in lattice else float("nan"))  # fmt: skip
-            res["gradient"][name]["conservation"] = (
-                _conservation(g, vol_t, pset.domain) if periodic else float("nan"))
-        lap_scale = scale * float(np.linalg.norm(getattr(test_field, "wave_vector", [1.0])))
+            _add_norms(part, f"{label}/gradient/{name}", g, exact_grad, vol_t, smoothing)
+            if name in lattice:
+                _add_norms(part, f"{label}/residual/{name}", g, lattice[name], vol_t, None)
+            if periodic:
+                sums = metrics.conservation_sums(g, vol_t)
+                part.sums |= {f"{label}/conservation/{name}/{k}": v for k, v in sums.items()}
         for name, lap in est.laplacians[label].items():
-            res["laplacian"][name] = _norms(lap, exact_lap, vol_t, lap_scale, None, pset.domain)
+            _add_norms(part, f"{label}/laplacian/{name}", lap, exact_lap, vol_t, None)
         flags = est.fallback_flags[label]
-        res["fallbacks"] = {
-            name: _total(int(np.count_nonzero(flags & bit)), pset.domain)
-            for name, bit in FALLBACK_BITS.items()
-        }
-        res["conditioning"] = {
-            name: _condition(cond, condition_limit(dtype), pset.domain)
-            for name, cond in est.condition[label].items()
-        }
-        if np.any(est.shepard_sum[label]):
-            res["conditioning"]["shepard"] = _extremes(est.shepard_sum[label], pset.domain)
+        for name, bit in FALLBACK_BITS.items():
+            part.sums[f"{label}/fallbacks/{name}"] = float(np.count_nonzero(flags & bit))
+        for name, cond in est.condition[label].items():
+            part.counts[f"{label}/condition/{name}"] = metrics.condition_counts(cond, limit)
+            finite = cond[np.isfinite(cond)]
+            part.maxima[f"{label}/condition/{name}/max"] = (float(finite.max()) if finite.size
+                                                           else 0.0)  # fmt: skip
+        shepard = est.shepard_sum[label]
+        if np.any(shepard):
+            part.maxima[f"{label}/shepard/max"] = float(shepard.max())
+            part.maxima[f"{label}/shepard/neg_min"] = -float(shepard.min())
+    timings["metrics"] = time.perf_counter() - t0
+    return part, est, timings
+
+
+def _add_norms(part, prefix, estimate, exact, volumes, smoothing):
+    sums = metrics.partial_sums(estimate, exact, volumes, smoothing)
+    bad = np.asarray(estimate).reshape(len(estimate), -1)
+    sums["nonfinite"] = float(np.count_nonzero(~np.all(np.isfinite(bad), axis=1)))
+    for key, value in sums.items():
+        target = part.maxima if key in metrics.MAX_KEYS else part.sums
+        target[f"{prefix}/{key}"] = value
+
+
+def finish_set(part: Partial, kernels, test_field, dtype, sampled=False) -> dict:
+    """Norms, fallbacks, condition statistics and neighbour counts from reduced partials.
+
+    ``sampled``: the targets are a random sample of the box, so each gradient norm
+    also gets ``l2_stderr``, the standard error of its L2 (delta method on the
+    sample mean of |e|², :func:`sphstudy.metrics.sampled_l2_stderr`).
+    """
+    scale = test_field.gradient_scale
+    lap_scale = scale * float(np.linalg.norm(getattr(test_field, "wave_vector", [1.0])))
+    nb = part.group("neighbours")
+    n, total = int(nb["n"]), nb["total"]
+    out = {"kernels": {}, "neighbours": {
+        "mean": total / n if n else 0.0, "min": int(-nb["neg_min"]) if n else 0,
+        "max": int(nb["max"]), "pairs": int(total) - n}}  # fmt: skip
+    for kernel in kernels:
+        label = kernel.label
+        res = {"gradient": {}, "laplacian": {}, "fallbacks": {}, "conditioning": {}}
+        for name in part.names(f"{label}/gradient"):
+            norms = _finish_norms(part.group(f"{label}/gradient/{name}"), scale)
+            residual = part.group(f"{label}/residual/{name}")
+            norms["lattice_residual"] = (_finish_norms(residual, scale)["l2"] if residual
+                                         else math.nan)  # fmt: skip
+            conservation = part.group(f"{label}/conservation/{name}")
+            norms["conservation"] = (metrics.conservation(conservation) if conservation
+                                     else math.nan)  # fmt: skip
+            if sampled:
+                norms["l2_stderr"] = metrics.sampled_l2_stderr(
+                    part.group(f"{label}/gradient/{name}"), scale)
+            res["gradient"][name] = norms
+        for name in part.names(f"{label}/laplacian"):
+            res["laplacian"][name] = _finish_norms(part.group(f"{label}/laplacian/{name}"),
+                                                   lap_scale)  # fmt: skip
+        res["fallbacks"] = {name: int(part.sums[f"{label}/fallbacks/{name}"])
+                            for name in FALLBACK_BITS}  # fmt: skip
+        for name in part.names(f"{label}/condition"):
+            res["conditioning"][name] = metrics.condition_stats(
+                part.counts[f"{label}/condition/{name}"],
+                part.maxima[f"{label}/condition/{name}/max"])
+        shepard = part.group(f"{label}/shepard")
+        if shepard:
+            res["conditioning"]["shepard"] = {"shepard_min": -shepard["neg_min"],
+                                              "shepard_max": shepard["max"]}
         out["kernels"][label] = res
-    timings["metrics"] = time.perf_counter() - t_reduce  # norms and their reductions
     return out
 
 
@@ -214,56 +334,5 @@ def _lattice_values(kernel, geom, wave, exact_grad, volume) -> dict:
             for name, form in LATTICE_EQUIVALENT[volume].items()}  # fmt: skip
 
 
-def _norms(estimate, exact, volumes, scale, smoothing, domain):
-    sums = metrics.partial_sums(estimate, exact, volumes, smoothing)
-    bad = np.asarray(estimate).reshape(len(estimate), -1)
-    sums["nonfinite"] = float(np.count_nonzero(~np.all(np.isfinite(bad), axis=1)))
-    if domain is not None:
-        sums = domain.reduce_sums(sums, (*metrics.SUM_KEYS, "nonfinite"), metrics.MAX_KEYS)
+def _finish_norms(sums, scale) -> dict:
     return metrics.finish(sums, scale) | {"nonfinite_values": int(sums["nonfinite"])}
-
-
-def _conservation(estimate, volumes, domain) -> float:
-    sums = metrics.conservation_sums(estimate, volumes)
-    if domain is not None:
-        sums = domain.reduce_sums(sums, tuple(sums), ())
-    return metrics.conservation(sums)
-
-
-def _condition(cond, limit, domain) -> dict:
-    """Median, p99, max and ill-conditioned count of κ₁ over every rank's targets."""
-    counts = metrics.condition_counts(cond, limit)
-    finite = cond[np.isfinite(cond)]
-    maximum = float(finite.max()) if finite.size else 0.0
-    if domain is not None:
-        counts = domain.reduce_counts(counts)
-        maximum = domain.reduce_sums({"max": maximum}, (), ("max",))["max"]
-    return metrics.condition_stats(counts, maximum)
-
-
-def _extremes(shepard_sum, domain) -> dict:
-    """Smallest and largest Shepard normalisation Σ_b V_b W_ab (1 on a perfect lattice)."""
-    n = shepard_sum.size
-    local = {"max": float(shepard_sum.max()) if n else -np.inf,
-             "neg_min": -float(shepard_sum.min()) if n else -np.inf}  # fmt: skip
-    if domain is not None:
-        local = domain.reduce_sums(local, (), ("max", "neg_min"))
-    return {"shepard_min": -local["neg_min"], "shepard_max": local["max"]}
-
-
-def _total(count: int, domain) -> int:
-    if domain is None:
-        return count
-    return int(domain.reduce_sums({"n": count}, ("n",), ())["n"])
-
-
-def _neighbour_stats(counts, domain) -> dict:
-    """Neighbours per target (self included): mean, min, max, and pairs (self excluded)."""
-    n = counts.size
-    local = {"n": n, "total": float(counts.sum()), "max": float(counts.max()) if n else 0.0,
-             "neg_min": -float(counts.min()) if n else -np.inf}  # fmt: skip
-    if domain is not None:
-        local = domain.reduce_sums(local, ("n", "total"), ("max", "neg_min"))
-    n, total = int(local["n"]), local["total"]
-    return {"mean": total / n if n else 0.0, "min": int(-local["neg_min"]) if n else 0,
-            "max": int(local["max"]), "pairs": int(total) - n}  # fmt: skip

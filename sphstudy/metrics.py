@@ -18,13 +18,16 @@ the result does not depend on the split beyond round-off.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["partial_sums", "finish", "error_norms", "conservation_sums", "conservation",
-           "condition_counts", "condition_stats", "SUM_KEYS", "MAX_KEYS",
+           "condition_counts", "condition_stats", "sampled_l2_stderr", "SUM_KEYS", "MAX_KEYS",
            "CONDITION_BINS_PER_DECADE"]  # fmt: skip
 
-SUM_KEYS = ("volume", "sq_error", "sq_exact", "sq_smoothing", "sq_discretisation")
+SUM_KEYS = ("volume", "sq_error", "sq_exact", "sq_smoothing", "sq_discretisation",
+            "sq4_error", "count")
 MAX_KEYS = ("max_error",)
 
 
@@ -49,6 +52,8 @@ def partial_sums(estimate, exact, volumes, smoothing_factor=None) -> dict:
         "sq_error": float(np.sum(volumes * sq)),
         "sq_exact": float(np.sum(volumes * np.sum(exact * exact, axis=1))),
         "max_error": float(np.sqrt(sq.max())) if sq.size else 0.0,
+        "sq4_error": float(np.sum(volumes * sq * sq)),  # for the sampling uncertainty
+        "count": float(sq.size),
         "sq_smoothing": np.nan,
         "sq_discretisation": np.nan,
     }
@@ -72,6 +77,23 @@ def finish(sums: dict, scale: float) -> dict:
             "l2_smoothing": float(np.sqrt(sums["sq_smoothing"] / vol) / scale),
             "l2_discretisation": float(np.sqrt(sums["sq_discretisation"] / vol) / scale),
         }
+
+
+def sampled_l2_stderr(sums: dict, scale: float) -> float:
+    r"""Standard error of the L2 norm when the targets are a random sample of the box.
+
+    With :math:`m = \sum V|e|^2/\sum V` and :math:`m_4 = \sum V|e|^4/\sum V` over N
+    sampled targets, the mean has standard error :math:`s = \sqrt{(m_4 - m^2)/(N-1)}`
+    and, by the delta method, :math:`L_2 = \sqrt m/(A_0|k|)` has
+    :math:`s/(2\sqrt m\,A_0|k|)`.  (Volumes enter as weights; with nominal volumes
+    this is the textbook standard error of a sample mean.)
+    """
+    n = sums["count"]
+    m = sums["sq_error"] / sums["volume"]
+    m4 = sums["sq4_error"] / sums["volume"]
+    if n < 2 or not m > 0:
+        return math.nan
+    return math.sqrt(max(m4 - m * m, 0.0) / (n - 1)) / (2.0 * math.sqrt(m)) / scale
 
 
 def error_norms(estimate, exact, volumes, scale, smoothing_factor=None) -> dict:
