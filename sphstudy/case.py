@@ -17,7 +17,15 @@ from . import metrics
 from .domain import periodic_ghosts
 from .fields import PlaneWave
 from .kernels import Kernel
-from .lattice import BoxGeometry, interior_mask, lattice_positions, nominal_volumes
+from .lattice import (
+    MAX_DISPLACEMENT,
+    BoxGeometry,
+    interior_mask,
+    lattice_positions,
+    neighbourhood_sites,
+    nominal_volumes,
+    site_positions,
+)
 from .neighbours import build_cell_list
 from .operators import (
     FALLBACK_BITS,
@@ -27,7 +35,9 @@ from .operators import (
     number_density,
 )
 
-__all__ = ["ParticleSet", "build_periodic_set", "build_open_set", "evaluate_set", "VOLUMES"]
+__all__ = ["ParticleSet", "build_periodic_set", "build_open_set", "build_sampled_set",
+           "evaluate_set", "evaluate_sampled", "Partial", "VOLUMES", "SAMPLE_BATCH_SITES",
+           "sample_reach", "sample_batch"]
 
 VOLUMES = ("nominal", "summation")
 
@@ -95,6 +105,86 @@ def build_periodic_set(geom: BoxGeometry, sigma_over_dx=0.0, seed=0, dtype=np.fl
         halo.fill, geom, domain,
         {"lattice": t1 - t0 - migrate, "migration": migrate, "exchange": t2 - t1},
     )  # fmt: skip
+
+
+def sample_reach(geom: BoxGeometry, sigma_over_dx: float, volume: str) -> int:
+    """Lattice sites per axis around a target that can hold a particle its estimate uses.
+
+    A neighbour is within κh of the target, and each sits at most
+    ``MAX_DISPLACEMENT`` σ from its site; summation volumes need the neighbours'
+    own neighbours too, so twice that.
+    """
+    one = geom.support_radius + 2.0 * MAX_DISPLACEMENT * sigma_over_dx * geom.dx
+    rings = 2 if volume == "summation" else 1
+    return int(math.ceil(rings * one / geom.dx))
+
+
+def build_sampled_set(geom: BoxGeometry, target_gids, sigma_over_dx=0.0, seed=0,
+                      dtype=np.float64, volume="nominal"):  # fmt: skip
+    """The given targets and every particle their estimates can use, nothing else.
+
+    Positions are a function of (seed, gid), so the neighbourhood of a sample of a
+    huge box is built without the box; periodic images are placed where they act.
+    """
+    t0 = time.perf_counter()
+    sites = neighbourhood_sites(geom, target_gids, sample_reach(geom, sigma_over_dx, volume))
+    pos, gids = site_positions(geom, sites, sigma_over_dx, seed)
+    n = len(pos)
+    return ParticleSet(pos.astype(dtype, copy=False), len(target_gids), n, gids, np.asarray,
+                       geom, None, {"lattice": time.perf_counter() - t0, "migration": 0.0,
+                                    "exchange": 0.0})  # fmt: skip
+
+
+# Sites built per sampled batch (at most; one target's neighbourhood is never split):
+# bounds a batch's memory at ~4e6 particles, about 1 GB with every estimator.
+SAMPLE_BATCH_SITES = 4_000_000
+
+
+def sample_batch(geom, sigma_over_dx, volume) -> int:
+    """Targets per batch: as many neighbourhoods as fit in ``SAMPLE_BATCH_SITES`` sites."""
+    sites = (2 * sample_reach(geom, sigma_over_dx, volume) + 1) ** geom.dim
+    return max(1, SAMPLE_BATCH_SITES // sites)
+
+
+def evaluate_sampled(geom, target_gids, kernels, test_field, gradients=GRADIENT_ESTIMATORS,
+                     laplacians=(), volume="nominal", dtype=np.float64, sigma_over_dx=0.0,
+                     seed=0, domain=None, perfect_lattice=False):  # fmt: skip
+    """:func:`evaluate_set` on sampled targets, in batches; norms carry ``l2_stderr``.
+
+    ``target_gids`` are this rank's share of the sample; ``domain`` (any object with
+    the :class:`sphstudy.domain.Domain` reductions) adds the shares of all ranks.
+    """
+    part, timings, est = Partial(), {}, None
+    size = sample_batch(geom, sigma_over_dx, volume)
+    for start in range(0, max(len(target_gids), 1), size):
+        batch = target_gids[start:start + size]
+        if len(batch) == 0:
+            break
+        pset = build_sampled_set(geom, batch, sigma_over_dx, seed, dtype, volume)
+        batch_part, est, batch_timings = measure_set(pset, kernels, test_field, gradients,
+                                                     laplacians, volume, dtype,
+                                                     perfect_lattice)  # fmt: skip
+        part.merge(batch_part)
+        for key, value in batch_timings.items():
+            timings[key] = timings.get(key, 0.0) + value
+    t0 = time.perf_counter()
+    if not part.sums:  # a rank with no share still joins the reductions with zeros
+        part = _empty_partial(geom, kernels, test_field, gradients, laplacians, volume, dtype,
+                              perfect_lattice)  # fmt: skip
+    out = finish_set(part.reduced(domain), kernels, test_field, dtype, sampled=True)
+    timings["metrics"] = timings.get("metrics", 0.0) + time.perf_counter() - t0
+    return out | {"timings": timings, "estimates": est}
+
+
+def _empty_partial(geom, kernels, test_field, gradients, laplacians, volume, dtype, perfect):
+    """The keys a batch would produce, with values that leave any reduction unchanged."""
+    pset = build_sampled_set(geom, np.zeros(1, dtype=np.int64), 0.0, 0, dtype, volume)
+    part, _, _ = measure_set(pset, kernels, test_field, gradients, laplacians, volume, dtype,
+                             perfect)  # fmt: skip
+    part.sums = {k: 0.0 for k in part.sums}
+    part.maxima = {k: -np.inf for k in part.maxima}
+    part.counts = {k: np.zeros_like(v) for k, v in part.counts.items()}
+    return part
 
 
 def build_open_set(geom: BoxGeometry, sigma_over_dx=0.0, seed=0, dtype=np.float64):

@@ -596,9 +596,11 @@ def main(argv=None) -> int:
 
         if is_root():
             how = "SIGTERM" if isinstance(exc, Interrupted) else "interrupt"
-            print(f"sphstudy: stopped by {how}; every case finished before is kept in the "
-                  "journal beside the output — rerun the same command to resume",
-                  file=sys.stderr, flush=True)  # fmt: skip
+            # one write, so a launcher's own lines cannot land inside the message
+            sys.stderr.write(f"sphstudy: stopped by {how}; every case finished before is kept "
+                             "in the journal beside the output — rerun the same command to "
+                             "resume\n")  # fmt: skip
+            sys.stderr.flush()
         os._exit(143 if isinstance(exc, Interrupted) else 130)
     except BrokenPipeError:  # output piped into `head` and closed: not an error of ours
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - keeps interpreter exit quiet

@@ -34,6 +34,10 @@ __all__ = [
     "nominal_volumes",
     "interior_mask",
     "DEFAULT_MAX_PARTICLES",
+    "MAX_DISPLACEMENT",
+    "sample_targets",
+    "neighbourhood_sites",
+    "site_positions",
 ]
 
 # A 24 GiB machine at a conservative ~600 bytes per particle (positions, ghosts,
@@ -304,6 +308,81 @@ def lattice_positions(
         # np.mod can return L itself for tiny negative inputs
         positions[positions >= geom.box_length] = 0.0
     return positions
+
+
+# Box–Muller on _uniform53 (u₁ ≥ 2^-54) bounds every displacement coordinate:
+# |ξ| ≤ √(−2 ln 2^-54) ≈ 8.65, so a particle is never farther than this many σ from
+# its lattice site.  Sampled evaluation relies on it to know which sites can matter.
+MAX_DISPLACEMENT = math.sqrt(-2.0 * math.log(2.0**-54))
+
+
+def sample_targets(geom: BoxGeometry, count: int, sample_seed: int) -> np.ndarray:
+    """``count`` distinct global ids drawn uniformly from the box, sorted.
+
+    Drawn in O(count) memory (rejection of repeats), so a 10⁹-particle box needs no
+    array of its size.
+    """
+    total = geom.n_particles
+    _require(isinstance(count, int) and 1 <= count <= total,
+             f"targets must be an integer in [1, {total:,}] (the box's particles), "
+             f"got {count!r}")  # fmt: skip
+    rng = np.random.default_rng([int(sample_seed), 0x5A3D])
+    chosen = np.unique(rng.integers(0, total, size=count))
+    while chosen.size < count:
+        more = rng.integers(0, total, size=count - chosen.size)
+        chosen = np.unique(np.concatenate([chosen, more]))
+    return chosen
+
+
+def _digits(geom, gids):
+    index = np.empty((gids.size, geom.dim), dtype=np.int64)
+    rest = np.asarray(gids, dtype=np.int64).copy()
+    for axis in range(geom.dim):
+        index[:, axis] = rest % geom.n
+        rest //= geom.n
+    return index
+
+
+def neighbourhood_sites(geom: BoxGeometry, target_gids, reach: int) -> np.ndarray:
+    """Lattice sites (unwrapped integer indices) within ``reach`` per axis of the targets.
+
+    The targets' own sites come first, in the order given; every other site once.
+    Indices are not wrapped into the box: a site beyond the boundary is a periodic
+    image, placed where it acts on the target.
+    """
+    targets = _digits(geom, np.asarray(target_gids, dtype=np.int64))
+    span = np.arange(-reach, reach + 1)
+    offsets = np.stack(np.meshgrid(*([span] * geom.dim), indexing="ij"), -1).reshape(-1, geom.dim)
+    # one int64 key per unwrapped site, so the union is a fast 1-D unique
+    base = geom.n + 2 * reach
+    weights = base ** np.arange(geom.dim, dtype=np.int64)
+    target_keys = (targets + reach) @ weights
+    keys = np.unique(((targets[:, None, :] + offsets[None, :, :]) + reach).reshape(-1, geom.dim)
+                     @ weights)  # fmt: skip
+    others = np.setdiff1d(keys, target_keys, assume_unique=False)
+    ordered = np.concatenate([target_keys, others])
+    sites = np.empty((ordered.size, geom.dim), dtype=np.int64)
+    rest = ordered.copy()
+    for axis in range(geom.dim):
+        sites[:, axis] = rest % base - reach
+        rest //= base
+    return sites
+
+
+def site_positions(geom: BoxGeometry, sites, sigma_over_dx: float = 0.0, seed: int = 0):
+    """Positions and global ids of unwrapped lattice sites (see :func:`neighbourhood_sites`).
+
+    The same particle as :func:`lattice_positions` gives for gid = the wrapped site,
+    shifted by the site's periodic image.
+    """
+    sites = np.asarray(sites, dtype=np.int64)
+    gids = np.zeros(sites.shape[0], dtype=np.int64)
+    for axis in range(geom.dim - 1, -1, -1):
+        gids = gids * geom.n + np.mod(sites[:, axis], geom.n)
+    positions = (sites + 0.5) * geom.dx
+    if sigma_over_dx > 0:
+        positions += sigma_over_dx * geom.dx * gaussian_displacements(gids, geom.dim, seed)
+    return positions, gids
 
 
 def nominal_volumes(geom: BoxGeometry, count: int) -> np.ndarray:

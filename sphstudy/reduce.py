@@ -172,6 +172,7 @@ class Level:
     theory_diff: float = math.nan
     fallbacks: int = 0
     cond_max: float | None = None  # None: no estimator of the level inverts a matrix
+    sampling: float = math.nan  # standard error of a sampled-target L2 (mean over seeds)
 
 
 @dataclass
@@ -246,6 +247,8 @@ def _level(rows, along, metric, dependents) -> Level:
         smoothing=_mean([r["metrics"].get("l2_smoothing", math.nan) for r in good]),
         discretisation=_mean([r["metrics"].get("l2_discretisation", math.nan) for r in good]),
         fallbacks=int(sum(r["metrics"].get("fallbacks", 0) for r in rows)),
+        sampling=_mean([r["metrics"].get("l2_stderr", math.nan) for r in good])
+        if metric == "l2" else math.nan,
         cond_max=max((float(r["metrics"]["cond_max"]) for r in rows if "cond_max" in r["metrics"]),
                      default=None, key=lambda v: math.inf if math.isnan(v) else v),
     )  # fmt: skip

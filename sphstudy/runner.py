@@ -15,12 +15,19 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import build_periodic_set, evaluate_set
+from .case import (
+    SAMPLE_BATCH_SITES,
+    build_periodic_set,
+    evaluate_sampled,
+    evaluate_set,
+    sample_reach,
+)
 from .domain import Domain, rank_grid, split_for_cases
 from .fields import PlaneWave, SineProduct
 from .kernels import get_kernel
-from .lattice import size_box
+from .lattice import DEFAULT_MAX_PARTICLES, sample_targets, size_box
 from .operators import GRADIENT_ESTIMATORS as GRADIENTS_ORDER
+from .spec import box_limit
 
 __all__ = [
     "CaseParams", "expand", "run_cases", "resolve_ranks_per_case", "PARTICLES_PER_RANK",
@@ -146,7 +153,7 @@ def _run_one(case, comm, grid, dump):
 
 
 # ------------------------------------------------------------------ campaigns
-def _group_cases(cases):
+def _group_cases(cases, max_particles=DEFAULT_MAX_PARTICLES):
     """Geometry groups, largest box first: ``(kernels, geom, cases)`` sharing one particle set.
 
     The box of a group is sized for its widest kernel; cases are grouped by the box
@@ -157,7 +164,7 @@ def _group_cases(cases):
         p = case.params
         kernel = get_kernel(p["kernel"], kappa=p.get("gaussian_kappa"))
         geom = size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kernel.kappa,
-                        p["direction"])  # fmt: skip
+                        p["direction"], max_particles=max_particles)  # fmt: skip
         key = (geom.dim, geom.n, geom.box_length, geom.dx_over_h, p["sigma_over_dx"],
                p["seed"], p["volume"], tuple(p["direction"]), p["precision"])  # fmt: skip
         kernels, members = groups.setdefault(key, ({}, []))
@@ -167,7 +174,8 @@ def _group_cases(cases):
     for kernels, members in groups.values():
         kappa = max(k.kappa for k in kernels.values())
         p = members[0].params
-        box = size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kappa, p["direction"])
+        box = size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kappa, p["direction"],
+                       max_particles=max_particles)
         out.append((list(kernels.values()), box, members))
     return sorted(out, key=lambda g: -g[1].n_particles)
 
@@ -184,30 +192,42 @@ def _run_group(kernels, geom, cases, settings, comm):
     laplacians = tuple(settings["laplacians"]) if "laplacian" in settings["operators"] else ()
     dtype = np.dtype(p0["precision"])
     domain = Domain.for_box(comm, geom)
-    pset = build_periodic_set(geom, p0["sigma_over_dx"], p0["seed"], dtype, domain)
     field_cls = PlaneWave if p0["test_function"] == "sine" else SineProduct
     wave = field_cls(geom.wave_vector, amplitude=p0["amplitude"])
     perfect = p0["sigma_over_dx"] == 0.0  # the residual against the exact lattice value
+    sigma, seed, volume = p0["sigma_over_dx"], p0["seed"], p0["volume"]
+    sampled = 0 < settings["targets"] < geom.n_particles
+    if sampled:  # this rank's share of the sample; the box itself is never built
+        share = sample_targets(geom, settings["targets"], seed)[comm.Get_rank()::comm.Get_size()]
+
+        def run_pass(ks, gradients):
+            return evaluate_sampled(geom, share, ks, wave, gradients, laplacians, volume, dtype,
+                                    sigma, seed, domain, perfect)  # fmt: skip
+    else:
+        pset = build_periodic_set(geom, sigma, seed, dtype, domain)
+
+        def run_pass(ks, gradients):
+            return evaluate_set(pset, ks, wave, gradients, laplacians, volume, dtype, perfect)
 
     def case_kernel(c):
         return get_kernel(c.params["kernel"], kappa=c.params.get("gaussian_kappa"))
 
     mode = settings["timing"]
     if mode == "separate":
-        passes = [([c], evaluate_set(pset, [case_kernel(c)], wave, (c.params["estimator"],),
-                                     laplacians, p0["volume"], dtype, perfect))
-                  for c in cases]  # fmt: skip
+        passes = [([c], run_pass([case_kernel(c)], (c.params["estimator"],))) for c in cases]
     else:
         gradients = tuple(e for e in GRADIENTS_ORDER
                           if any(c.params["estimator"] == e for c in cases))  # fmt: skip
-        passes = [(cases, evaluate_set(pset, kernels, wave, gradients, laplacians,
-                                       p0["volume"], dtype, perfect))]  # fmt: skip
+        passes = [(cases, run_pass(kernels, gradients))]
     records = []
     for members, result in passes:
         timings = result["timings"] | {"mode": mode, "cases_sharing": len(members)}
         for c in members:
             res = result["kernels"][case_kernel(c).label]
-            records.append(_record(c, res, geom, comm, domain, timings, result["neighbours"]))
+            record = _record(c, res, geom, comm, domain, timings, result["neighbours"])
+            if sampled:
+                record["geometry"]["sampled_targets"] = settings["targets"]
+            records.append(record)
     return records
 
 
@@ -317,7 +337,7 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
         raise ValueError(error)
     done = comm.bcast(done, root=0)
     todo = [c for c in cases if c.case_id not in done]
-    groups = _group_cases(todo) if todo else []
+    groups = _group_cases(todo, box_limit(campaign.settings)) if todo else []
     size = comm.Get_size()
     ranks_per_case = resolve_ranks_per_case(size, ranks_per_case, [g[1] for g in groups])
     group_comm, color, n_groups = split_for_cases(comm, ranks_per_case)
@@ -394,6 +414,9 @@ def _progress(log, finished, total, elapsed, round_done, rounds) -> None:
 # positions, volumes, fields, sort copies and outputs of a fused pass.
 SECONDS_PER_PAIR = {"basic": 6.2e-8, "corrected": 8.2e-8, "rk1": 1.9e-7}
 BYTES_PER_PARTICLE = 400
+# a sampled site: its position (Philox), its place in a batch's cell list, the
+# candidate tests of the targets' walks; measured with the 1024³ sampled case
+SECONDS_PER_SAMPLED_SITE = 3e-7
 
 
 def _cost_kind(estimators) -> str:
@@ -409,14 +432,21 @@ def _group_cost(kernels, geom, cases, settings) -> dict:
                   else 2.0) * (kappa / geom.dx_over_h) ** geom.dim  # fmt: skip
     halo = ((geom.n + 2 * kappa / geom.dx_over_h) / geom.n) ** geom.dim
     particles = geom.n_particles
-    pairs = particles * neighbours
+    built, evaluated, build_seconds = particles * halo, particles, 0.0
+    p = cases[0].params
+    if 0 < settings.get("targets", 0) < particles:  # only the targets' neighbourhoods
+        sites = (2 * sample_reach(geom, p["sigma_over_dx"], p["volume"]) + 1) ** geom.dim
+        evaluated = settings["targets"]
+        built = min(evaluated * sites, max(sites, SAMPLE_BATCH_SITES))  # one batch at a time
+        build_seconds = evaluated * sites * SECONDS_PER_SAMPLED_SITE
+    pairs = evaluated * neighbours
     estimators = {c.params["estimator"] for c in cases}
     if settings["timing"] == "separate":  # one pass per case
         seconds = sum(pairs * SECONDS_PER_PAIR[_cost_kind({c.params["estimator"]})]
-                      for c in cases)  # fmt: skip
+                      + build_seconds for c in cases)  # fmt: skip
     else:
-        seconds = pairs * len(kernels) * SECONDS_PER_PAIR[_cost_kind(estimators)]
-    memory = particles * halo * BYTES_PER_PARTICLE * max(1, len(kernels))
+        seconds = pairs * len(kernels) * SECONDS_PER_PAIR[_cost_kind(estimators)] + build_seconds
+    memory = built * BYTES_PER_PARTICLE * max(1, len(kernels))
     return {"cases": len(cases), "kernels": [k.label for k in kernels],
             "estimators": sorted(estimators), "n": geom.n, "dim": geom.dim,
             "particles": particles, "pairs": pairs, "memory_bytes": memory,
@@ -426,7 +456,8 @@ def _group_cost(kernels, geom, cases, settings) -> dict:
 def plan_campaign(campaign, memory_budget_bytes: float):
     """Geometry groups with particles, pairs, memory and time estimates; refuses over budget."""
     rows = [_group_cost(kernels, geom, cases, campaign.settings)
-            for kernels, geom, cases in _group_cases(list(campaign.cases))]  # fmt: skip
+            for kernels, geom, cases in _group_cases(list(campaign.cases),
+                                                     box_limit(campaign.settings))]  # fmt: skip
     worst = max(rows, key=lambda r: r["memory_bytes"])
     if worst["memory_bytes"] > memory_budget_bytes:
         raise ValueError(
@@ -475,7 +506,7 @@ def plan_shards(campaign, count: int) -> list[list[dict]]:
     ValueError
         More shards than geometry groups (some shard would have nothing to do).
     """
-    groups = _group_cases(list(campaign.cases))
+    groups = _group_cases(list(campaign.cases), box_limit(campaign.settings))
     if not 1 <= count <= len(groups):
         raise ValueError(f"campaign {campaign.name} has {len(groups)} geometry groups (cases "
                          f"sharing one particle set), so it splits into 1 to {len(groups)} "

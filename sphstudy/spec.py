@@ -61,6 +61,8 @@ CAMPAIGN_KEYS = {
     "max_particles": (int, 40_000_000, _range(1, 10**10), "memory budget in particles"),
     "timing": (str, "fused", _in(("fused", "separate")), "one fused pass per geometry group, "
                "or one pass per kernel × estimator so each case's cost is measured alone"),
+    "targets": (int, 0, _range(0, 10**9), "0: every particle is a target; N: N random targets "
+                "per case, built from their neighbourhoods alone, norms with standard errors"),
 }  # fmt: skip
 
 AXES = {
@@ -74,6 +76,16 @@ AXES = {
 }
 REQUIRED_AXES = ("kernel", "dx_over_h", "h_over_lambda", "sigma_over_dx")
 COUPLE_RULES = ("power",)
+
+
+# A sampled campaign never builds its box, only neighbourhoods of its targets, so the
+# box may exceed the memory budget in particles; gids stay far inside int64.
+SAMPLED_BOX_LIMIT = 2**40
+
+
+def box_limit(settings) -> int:
+    """Largest box (particles) a campaign may ask for: the budget, unless it is sampled."""
+    return SAMPLED_BOX_LIMIT if settings.get("targets") else settings["max_particles"]
 
 
 def _kernel_ok(name) -> bool:
@@ -192,7 +204,7 @@ def _check_buildable(cases, settings) -> None:
             continue
         try:
             size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kappa, p["direction"],
-                     max_particles=settings["max_particles"])  # fmt: skip
+                     max_particles=box_limit(settings))  # fmt: skip
         except ValueError as exc:
             raise SpecError(f"case {case.name} cannot be built: {exc}") from None
         checked[key] = True

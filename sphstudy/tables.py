@@ -162,6 +162,7 @@ def _reduction_tables(red) -> list:
                + [(red.along, AXIS_LABELS[red.along], TEX_LABELS.get(red.along, red.along))]
                + [(k, AXIS_LABELS[k], TEX_LABELS.get(k, k)) for k in red.dependent_keys]
                + [("seeds", "seeds", "seeds"), ("mean", m, tm), ("ci", "±95%", r"$\pm$95\%"),
+                  ("samp", "±sampling (1σ)", r"$\pm$sampling"),
                   ("linf", "L∞", r"$L_\infty$"), ("smooth", "smoothing", "smoothing"),
                   ("disc", "discretisation", "discr."), ("order", "order", "order"),
                   ("theory", "theory", "theory"), ("diff", f"{m} − theory", "$-$ theory"),
@@ -175,6 +176,7 @@ def _reduction_tables(red) -> list:
                 rows.append([_value(v) for v in line.series.values()]
                             + [_g(lv.x)] + [_value(v) for v in lv.dependents.values()]
                             + [str(lv.n_seeds), _e(lv.mean) or "—", _e(lv.ci95, 1),
+                               _e(lv.sampling, 1),
                                _e(lv.linf, 3), _e(lv.smoothing, 3), _e(lv.discretisation, 3),
                                _f2(lv.order), _e(lv.theory), _e(lv.theory_diff, 1),
                                condition_text(lv.cond_max),
@@ -191,7 +193,8 @@ def render_reduction(red, fmt="md") -> str:
         return json.dumps(json_safe(dataclasses.asdict(red)), indent=2) + "\n"
     if fmt == "csv":
         header = ([*red.by, *red.series_keys, red.along, f"{red.along}_requested",
-                   *red.dependent_keys, "seeds", red.metric, "ci95", "std", "linf",
+                   *red.dependent_keys, "seeds", red.metric, "ci95", "sampling_stderr", "std",
+                   "linf",
                    "l2_smoothing", "l2_discretisation", "order", "theory", "theory_diff",
                    "cond_max", "fallbacks", "fit_order", "fit_stderr", "fit_lo", "fit_hi",
                    "fit_levels", "flags"])  # fmt: skip
@@ -202,7 +205,8 @@ def render_reduction(red, fmt="md") -> str:
                 for lv in line.levels:
                     rows.append([*block.key.values(), *line.series.values(), lv.x,
                                  lv.x_requested, *lv.dependents.values(), lv.n_seeds, lv.mean,
-                                 lv.ci95, lv.std, lv.linf, lv.smoothing, lv.discretisation,
+                                 lv.ci95, lv.sampling, lv.std, lv.linf, lv.smoothing,
+                                 lv.discretisation,
                                  lv.order, lv.theory, lv.theory_diff, lv.cond_max,
                                  lv.fallbacks, f.order, f.stderr,
                                  f.x_lo, f.x_hi, f.levels, "; ".join(lv.flags)])  # fmt: skip
