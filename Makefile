@@ -21,7 +21,7 @@ test: install
 	$(PYTEST) -q -m "not slow and not slurm"
 
 # slurm/ and `sphstudy submit` on a real single-node Slurm started for the test (as root
-# it installs Debian's slurm-wlm when absent); about a minute.
+# it installs Debian's slurm-wlm when absent); about two minutes on 2 cores.
 test-slurm: install
 	$(PYTEST) -q -m slurm
 

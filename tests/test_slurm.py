@@ -27,6 +27,7 @@ from .slurm_cluster import SlurmCluster, install_reason
 pytestmark = pytest.mark.slurm
 
 SPEC = Path(__file__).resolve().parent / "campaigns" / "slurm.toml"
+LONG_SPEC = SPEC.with_name("slurm-timeout.toml")  # 320 cases, ~45 s on one core
 MPIEXEC = Path(sys.executable).parent / "mpiexec"
 
 
@@ -53,9 +54,28 @@ def reference(tmp_path_factory):
     return out
 
 
-def _submit(cluster, output, *options) -> dict:
+@pytest.fixture
+def long_reference(tmp_path):
+    """The direct run of LONG_SPEC, started beside the test's jobs: call it for its path."""
+    out = tmp_path / "direct-long.h5"
+    cmd = [str(MPIEXEC), "-n", "2", sys.executable, "-m", "sphstudy.cli", "run", str(LONG_SPEC),
+           "-o", str(out), "--quiet"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+    def finished():
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err[-3000:]
+        return out
+
+    yield finished
+    if proc.poll() is None:  # the test failed before it needed the reference
+        proc.kill()
+        proc.communicate()
+
+
+def _submit(cluster, output, *options, spec=SPEC) -> dict:
     """`sphstudy submit` against the test cluster; the job ids it printed, by kind."""
-    proc = subprocess.run([sys.executable, "-m", "sphstudy.cli", "submit", str(SPEC),
+    proc = subprocess.run([sys.executable, "-m", "sphstudy.cli", "submit", str(spec),
                            "-o", str(output), *options],
                           capture_output=True, text=True, env=cluster.env, timeout=120)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
@@ -194,3 +214,58 @@ def test_cancelled_shard_resumes_on_resubmission_without_losing_a_case(cluster, 
     assert len(ids_after) == len(set(ids_after)) == mine
     # and the merge equals the direct run
     assert_same_cases(out, reference)
+
+
+SIGTERM_NOTE = ("sphstudy: stopped by SIGTERM; every case finished before is kept in the "
+                "journal beside the output — rerun the same command to resume")  # fmt: skip
+
+
+def test_timed_out_shard_resumes_on_resubmission_without_losing_a_case(cluster, long_reference,
+                                                                        tmp_path):  # fmt: skip
+    # given a one-shard array (one core; the direct run has the other) of a 45 s campaign
+    # whose time limit is cut to 0 (end time: now) once it has journalled its first
+    # finished group, so that slurmctld's next limit check (every 30 s) times it out the
+    # way a real limit does: SIGTERM, KillWait (2 s), SIGKILL
+    out = tmp_path / "long.h5"
+    ids = _submit(cluster, out, "--array", "1", "--ntasks", "1", spec=LONG_SPEC)
+    shard = shard_output(out, 0, 1)
+    mine = len(load_spec(LONG_SPEC).cases)
+    deadline = time.time() + 120
+    while not _journal_records(shard):
+        assert time.time() < deadline, "the shard finished no case in 120 s"
+        time.sleep(0.05)
+    cluster.run("scontrol", "update", f"JobId={ids['array']}_0", "TimeLimit=0")
+    # when the limit check has ended it
+    (job,) = cluster.wait(ids["array"], timeout=90)
+    log = _log(out, f"shard-{ids['array']}_0.out")
+    # then it ended as a time-out, before its last case, and sphstudy said how to resume
+    assert job["JobState"] == "TIMEOUT" and job["Reason"] == "TimeLimit", (
+        f"not timed out (a COMPLETED shard outran the 30 s check: lengthen {LONG_SPEC.name})",
+        job, log)  # fmt: skip
+    assert "CANCELLED AT" in log and "DUE TO TIME LIMIT" in log, log
+    assert SIGTERM_NOTE in log, log
+    finished = _journal_records(shard)
+    assert 0 < len(finished) < mine, "the shard finished before its time limit"
+    journal = Path(str(shard) + ".journal")
+    kept = b"".join(journal.read_bytes().splitlines(keepends=True)[: 1 + len(finished)])
+    # and the merge never runs (its afterok cannot be met); the stale merge goes
+    deadline = time.time() + 60
+    while cluster.jobs(ids["merge"])[0]["Reason"] != "DependencyNeverSatisfied":
+        assert time.time() < deadline, cluster.jobs(ids["merge"])
+        time.sleep(0.2)
+    assert not out.exists()
+    cluster.run("scancel", ids["merge"])
+    # when the same submission is made again
+    again = _submit(cluster, out, "--array", "1", "--ntasks", "1", spec=LONG_SPEC)
+    (job,) = cluster.wait(again["array"])
+    (merge,) = cluster.wait(again["merge"])
+    log = _log(out, f"shard-{again['array']}_0.out")
+    assert job["JobState"] == "COMPLETED" and merge["JobState"] == "COMPLETED", log
+    # then the shard ran only its missing cases, the finished ones kept as they were
+    assert f"{mine} cases, {len(finished)} already done, {mine - len(finished)} to run" in log
+    assert journal.read_bytes().startswith(kept)
+    ids_after = [r["case_id"] for r in _journal_records(shard)]
+    assert len(ids_after) == len(set(ids_after)) == mine
+    # and the merge equals the direct run case by case
+    assert f"merged 1 files, {mine} cases" in _log(out, f"merge-{again['merge']}.out")
+    assert_same_cases(out, long_reference())
