@@ -343,6 +343,21 @@ def _digits(geom, gids):
     return index
 
 
+@nb.njit(cache=True)
+def _neighbourhood_keys(targets, offsets, reach, weights):
+    """Key Σ_i (t_i + o_i + reach) base^i of every target t and offset o."""
+    n_t, dim = targets.shape
+    n_o = offsets.shape[0]
+    keys = np.empty(n_t * n_o, dtype=np.int64)
+    for t in range(n_t):
+        for o in range(n_o):
+            key = 0
+            for i in range(dim):
+                key += (targets[t, i] + offsets[o, i] + reach) * weights[i]
+            keys[t * n_o + o] = key
+    return keys
+
+
 def neighbourhood_sites(geom: BoxGeometry, target_gids, reach: int) -> np.ndarray:
     """Lattice sites (unwrapped integer indices) within ``reach`` per axis of the targets.
 
@@ -357,10 +372,16 @@ def neighbourhood_sites(geom: BoxGeometry, target_gids, reach: int) -> np.ndarra
     base = geom.n + 2 * reach
     weights = base ** np.arange(geom.dim, dtype=np.int64)
     target_keys = (targets + reach) @ weights
-    keys = np.unique(((targets[:, None, :] + offsets[None, :, :]) + reach).reshape(-1, geom.dim)
-                     @ weights)  # fmt: skip
-    others = np.setdiff1d(keys, target_keys, assume_unique=False)
-    ordered = np.concatenate([target_keys, others])
+    keys = _neighbourhood_keys(targets, offsets, reach, weights)
+    # sort-based union (numpy's hashing unique is several times slower on 4e6 keys)
+    keys.sort()
+    keep = np.empty(keys.size, dtype=bool)
+    keep[:1] = True
+    np.not_equal(keys[1:], keys[:-1], out=keep[1:])
+    keys = keys[keep]
+    keep = np.ones(keys.size, dtype=bool)
+    keep[np.searchsorted(keys, target_keys)] = False  # every target's site is among them
+    ordered = np.concatenate([target_keys, keys[keep]])
     sites = np.empty((ordered.size, geom.dim), dtype=np.int64)
     rest = ordered.copy()
     for axis in range(geom.dim):

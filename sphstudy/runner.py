@@ -415,8 +415,9 @@ def _progress(log, finished, total, elapsed, round_done, rounds) -> None:
 SECONDS_PER_PAIR = {"basic": 6.2e-8, "corrected": 8.2e-8, "rk1": 1.9e-7}
 BYTES_PER_PARTICLE = 400
 # a sampled site: its position (Philox), its place in a batch's cell list, the
-# candidate tests of the targets' walks; measured with the 1024³ sampled case
-SECONDS_PER_SAMPLED_SITE = 3e-7
+# candidate tests of the targets' walks; measured with campaigns/sampled_1024.toml
+# (44 s for 1.1e8 sites per rank, 2 ranks on this 2-vCPU machine)
+SECONDS_PER_SAMPLED_SITE = 4e-7
 
 
 def _cost_kind(estimators) -> str:
