@@ -3,8 +3,9 @@
 Three parts, each with rules fixed before the numbers were seen:
 
 * **extremes** (``campaigns/stability.toml``, 3D): disorder up to σ/Δx = 1 and h/Δx
-  down to 0.8, every estimator; each cell is *holds*, *degraded* or *fails* by
-  the rule in :data:`CELL_RULE`, with its fallback count and worst κ₁;
+  down to 0.5 (supports with a handful of neighbours), every estimator; each
+  cell is *holds*, *degraded* or *fails* by the rule in :data:`CELL_RULE`, with
+  its fallback count and worst κ₁;
 * **round-off floors** (``campaigns/stability_roundoff_float{64,32}.toml``, 1D
   perfect lattice down to h/λ = 1e-4): the residual against the exact lattice
   value, its slope against the round-off model, float32 over float64;
@@ -189,8 +190,8 @@ def study_stability(rows, figs, root):
 
     cells = extremes_map(rows["stability"])
     regions = _regions(cells)
-    body = [f"### Extremes: disorder up to σ/Δx = 1, h/Δx down to 0.8 (3D)\n\nRule: {CELL_RULE}. "
-            "✓ holds, ~ degraded, ✗ fails."]  # fmt: skip
+    body = ["### Extremes: disorder up to σ/Δx = 1, h/Δx from 2 down to 0.5 (3D)\n\n"
+            f"Rule: {CELL_RULE}. ✓ holds, ~ degraded, ✗ fails."]  # fmt: skip
     body += _extremes_tables(cells, _md_table)
     summary = [[est, kernel, ", ".join(f"({a:g}, {b:g})" for a, b in reg["holds"]) or "nowhere",
                 ", ".join(f"({a:g}, {b:g})" for a, b in reg["fails"]) or "nowhere"]
