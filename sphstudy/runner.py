@@ -27,7 +27,7 @@ from .fields import PlaneWave, SineProduct
 from .kernels import get_kernel
 from .lattice import DEFAULT_MAX_PARTICLES, sample_targets, size_box
 from .operators import GRADIENT_ESTIMATORS as GRADIENTS_ORDER
-from .spec import box_limit
+from .spec import SETTING_DEFAULTS, box_limit
 
 __all__ = [
     "CaseParams", "expand", "run_cases", "resolve_ranks_per_case", "PARTICLES_PER_RANK",
@@ -323,7 +323,7 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
             if force:  # start again: every case is recomputed into a fresh journal and file
                 Path(str(output) + ".journal").unlink(missing_ok=True)
                 output.unlink(missing_ok=True)
-            journal = Journal(output, campaign.fixed_settings)
+            journal = Journal(output, campaign.fixed_settings, SETTING_DEFAULTS)
             journal.start({"campaign": campaign.name, "cases": len(cases)}
                           | ({} if shard is None else {"shard": list(shard)}))
             done = set(journal.records)

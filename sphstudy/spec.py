@@ -24,7 +24,7 @@ from pathlib import Path
 from .kernels import available_kernels, get_kernel
 from .operators import GRADIENT_ESTIMATORS, LAPLACIAN_ESTIMATORS
 
-__all__ = ["SpecError", "Campaign", "Case", "load_spec", "parse_spec"]
+__all__ = ["SpecError", "Campaign", "Case", "load_spec", "parse_spec", "SETTING_DEFAULTS"]
 
 
 class SpecError(ValueError):
@@ -77,6 +77,9 @@ AXES = {
 REQUIRED_AXES = ("kernel", "dx_over_h", "h_over_lambda", "sigma_over_dx")
 COUPLE_RULES = ("power",)
 
+
+# What a journal written before a setting existed is taken to have used.
+SETTING_DEFAULTS = {key: default for key, (_, default, _, _) in CAMPAIGN_KEYS.items()}
 
 # A sampled campaign never builds its box, only neighbourhoods of its targets, so the
 # box may exceed the memory budget in particles; gids stay far inside int64.

@@ -65,9 +65,12 @@ class Journal:
     spec with other fixed settings is refused.
     """
 
-    def __init__(self, output: Path, settings: dict):
+    def __init__(self, output: Path, settings: dict, defaults: dict | None = None):
         self.path = Path(str(output) + ".journal")
         self.settings = json.loads(json.dumps(settings))
+        # a setting newer than a journal is taken at its default there, so adding a
+        # setting to sphstudy does not orphan the result files written before it
+        self.defaults = json.loads(json.dumps(defaults or {}))
         self.records = {}
         if self.path.exists():
             self._read()
@@ -86,11 +89,12 @@ class Journal:
                 raise StoreError(f"{self.path}: line {i + 1} is corrupt") from None
             if "header" in record:
                 theirs = record["header"].get("settings", {})
-                if theirs != self.settings:
-                    diff = sorted(k for k in set(theirs) | set(self.settings)
-                                  if theirs.get(k) != self.settings.get(k))  # fmt: skip
-                    changes = ", ".join(f"{k}: {theirs.get(k)!r} -> {self.settings.get(k)!r}"
-                                        for k in diff)  # fmt: skip
+                keys = set(theirs) | set(self.settings)
+                old = {k: theirs.get(k, self.defaults.get(k)) for k in keys}
+                new = {k: self.settings.get(k, self.defaults.get(k)) for k in keys}
+                if old != new:
+                    diff = sorted(k for k in keys if old[k] != new[k])
+                    changes = ", ".join(f"{k}: {old[k]!r} -> {new[k]!r}" for k in diff)
                     raise StoreError(
                         f"{self.path} was written with other fixed settings ({changes}); "
                         "use --force to start it again, or write a new file with -o"
@@ -215,7 +219,7 @@ def merge_files(inputs, output) -> int:
     """Merge the journals of result files of one campaign spec into ``output``."""
     import h5py
 
-    from .spec import parse_spec
+    from .spec import SETTING_DEFAULTS, parse_spec
 
     specs = []
     for path in inputs:
@@ -227,10 +231,11 @@ def merge_files(inputs, output) -> int:
     if len({s for s, _ in specs}) != 1:
         raise StoreError("the files come from different campaign specs; merge refused")
     campaign = parse_spec(specs[0][0])
-    merged = Journal(Path(output), campaign.fixed_settings)
+    merged = Journal(Path(output), campaign.fixed_settings, SETTING_DEFAULTS)
     merged.start({"campaign": campaign.name, "cases": len(campaign.cases)})
     for path in inputs:
-        for case_id, record in Journal(Path(path), campaign.fixed_settings).records.items():
+        for case_id, record in Journal(Path(path), campaign.fixed_settings,
+                                       SETTING_DEFAULTS).records.items():  # fmt: skip
             if case_id not in merged.records:
                 merged.add(record)
     write_hdf5(Path(output), campaign, merged, max(m for _, m in specs))

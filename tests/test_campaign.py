@@ -94,6 +94,25 @@ def test_other_fixed_settings_are_refused_unless_forced(reference, tmp_path):
     assert _l2(copy) == _l2(out)  # nothing lost
 
 
+def test_journal_from_before_a_setting_existed_still_resumes(reference, tmp_path):
+    # given a finished demo whose journal header predates a setting (here: targets)
+    out, _ = reference
+    copy = _copy(out, tmp_path)
+    journal = Path(str(copy) + ".journal")
+    lines = journal.read_bytes().splitlines()
+    header = json.loads(lines[0])
+    del header["header"]["settings"]["targets"]
+    journal.write_bytes(b"\n".join([json.dumps(header).encode(), *lines[1:]]) + b"\n")
+    # when the same spec is run again, then it resumes (the new setting at its default)
+    proc = _run(DEMO, copy)
+    assert f"{DEMO_CASES} already done, 0 to run" in proc.stderr
+    # and a non-default value of the new setting is still a different campaign
+    sampled = tmp_path / "sampled.toml"
+    sampled.write_text(DEMO.read_text().replace("[campaign]\n", "[campaign]\ntargets = 100\n", 1))
+    proc = _run(sampled, copy, check=False)
+    assert proc.returncode == 2 and "(targets: 0 -> 100)" in proc.stderr
+
+
 def test_extending_the_grid_runs_only_the_new_cases(reference, tmp_path):
     out, _ = reference
     extended = tmp_path / "extended.toml"
