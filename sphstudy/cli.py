@@ -591,16 +591,19 @@ def main(argv=None) -> int:
         return args.func(args)
     except (Interrupted, KeyboardInterrupt) as exc:
         # the journal is fsync'd case by case, so there is nothing to save: say so and
-        # leave without MPI_Finalize, which would wait for ranks that are gone
-        from .domain import is_root
+        # leave without MPI_Finalize, which would wait for ranks that are gone.  Every
+        # rank says it: a rank blocked in MPI when the signal comes never gets to run
+        # Python again (its peer left), so rank 0 alone could stay silent.
+        from mpi4py import MPI  # Get_rank is local: safe whatever the other ranks do
 
-        if is_root():
-            how = "SIGTERM" if isinstance(exc, Interrupted) else "interrupt"
-            # one write, so a launcher's own lines cannot land inside the message
-            sys.stderr.write(f"sphstudy: stopped by {how}; every case finished before is kept "
-                             "in the journal beside the output — rerun the same command to "
-                             "resume\n")  # fmt: skip
-            sys.stderr.flush()
+        rank = MPI.COMM_WORLD.Get_rank()
+        how = "SIGTERM" if isinstance(exc, Interrupted) else "interrupt"
+        where = "" if rank == 0 else f" (rank {rank})"
+        # one write, so a launcher's own lines cannot land inside the message
+        sys.stderr.write(f"sphstudy: stopped by {how}{where}; every case finished before is "
+                         "kept in the journal beside the output — rerun the same command to "
+                         "resume\n")  # fmt: skip
+        sys.stderr.flush()
         os._exit(143 if isinstance(exc, Interrupted) else 130)
     except BrokenPipeError:  # output piped into `head` and closed: not an error of ours
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - keeps interpreter exit quiet

@@ -124,6 +124,18 @@ def _scales(kappas, norms, h, dim, like):
     return rmax * rmax, inv_h, wscale, gscale
 
 
+@nb.njit(cache=True, inline="always")
+def _norm1(a, n):
+    """Largest column sum of |a[:n,:n]|, the matrix 1-norm."""
+    norm = 0.0
+    for j in range(n):
+        col = 0.0
+        for i in range(n):
+            col += abs(a[i, j])
+        norm = max(norm, col)
+    return norm
+
+
 @nb.njit(cache=True)
 def _invert(a, inv, n):
     r"""Invert a[:n,:n] into inv[:n,:n] by Gauss–Jordan elimination with partial pivoting.
@@ -133,12 +145,7 @@ def _invert(a, inv, n):
     non-finite matrix.  ``a`` is overwritten.  κ₁ is invariant under scaling of A,
     so the ill-conditioning test built on it needs no scale of its own.
     """
-    norm_a = 0.0
-    for j in range(n):
-        col = 0.0
-        for i in range(n):
-            col += abs(a[i, j])
-        norm_a = max(norm_a, col)
+    norm_a = _norm1(a, n)
     if not math.isfinite(norm_a):
         return math.nan
     for i in range(n):
@@ -166,13 +173,7 @@ def _invert(a, inv, n):
                     for j in range(n):
                         a[i, j] -= factor * a[col, j]
                         inv[i, j] -= factor * inv[col, j]
-    norm_inv = 0.0
-    for j in range(n):
-        col = 0.0
-        for i in range(n):
-            col += abs(inv[i, j])
-        norm_inv = max(norm_inv, col)
-    return norm_a * norm_inv
+    return norm_a * _norm1(inv, n)
 
 
 @nb.njit(cache=True)

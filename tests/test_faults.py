@@ -138,12 +138,32 @@ def test_full_disk_keeps_every_finished_case_and_the_rerun_completes(reference, 
     # then it stops with one message saying what failed and what is safe
     assert proc.returncode == 2
     _assert_one_clear_error(proc.stderr, "No space left on device", "rerun the same command")
-    kept = _journal_cases(target)
-    # and when space is freed and the same command is run again
+    # and when space is freed and the same command is run again, then the finished
+    # cases are reused and the file equals an uninterrupted run
     subprocess.run(["mount", "-o", "remount,size=16m", str(where)], check=True)
+    _assert_rerun_completes(target, reference)
+
+
+def _interrupted_run(target, interrupt):
+    """Start the demo, wait for its first journalled case, ``interrupt(proc)``; (rc, stderr)."""
+    proc = subprocess.Popen(_cmd(target), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True, text=True)  # fmt: skip
+    try:
+        _wait_for_cases(proc, target, 1)
+        interrupt(proc)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    return proc.returncode, stderr
+
+
+def _assert_rerun_completes(target, reference):
+    """A rerun reuses every journalled case and ends equal to an uninterrupted run."""
+    kept = _journal_cases(target)
+    assert kept >= 1
     again = _run(target)
     assert again.returncode == 0, again.stderr[-3000:]
-    # then the finished cases were reused and the file equals an uninterrupted run
     assert f"{kept} already done" in again.stderr
     assert _l2(target) == pytest.approx(reference, rel=1e-12)
 
@@ -151,50 +171,30 @@ def test_full_disk_keeps_every_finished_case_and_the_rerun_completes(reference, 
 def test_killed_rank_aborts_the_job_and_the_rerun_loses_nothing(reference, tmp_path):
     # given a running campaign with finished cases in its journal
     target = tmp_path / "demo.h5"
-    proc = subprocess.Popen(_cmd(target), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True, text=True)  # fmt: skip
-    try:
-        _wait_for_cases(proc, target, 1)
+
+    def kill_rank_1(proc):
         ranks = _rank_pids(proc.pid)
         assert set(ranks) == {0, 1}, ranks
-        # when one rank (not the one that writes) is killed mid-run
-        os.kill(ranks[1], signal.SIGKILL)
-        proc.wait(timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+        os.kill(ranks[1], signal.SIGKILL)  # not the rank that writes
+
+    # when one rank is killed mid-run
+    returncode, _ = _interrupted_run(target, kill_rank_1)
     # then the whole job stops (no rank is left waiting for the dead one)
-    assert proc.returncode != 0
-    kept = _journal_cases(target)
-    assert kept >= 1
+    assert returncode != 0
     # and a rerun reuses what was journalled and completes the campaign exactly
-    again = _run(target)
-    assert again.returncode == 0, again.stderr[-3000:]
-    assert f"{kept} already done" in again.stderr
-    assert _l2(target) == pytest.approx(reference, rel=1e-12)
+    _assert_rerun_completes(target, reference)
 
 
 def test_aborted_job_says_how_to_resume_and_resumes(reference, tmp_path):
     # given a running campaign with finished cases
     target = tmp_path / "demo.h5"
-    proc = subprocess.Popen(_cmd(target), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True, text=True)  # fmt: skip
-    try:
-        _wait_for_cases(proc, target, 1)
-        # when the job is aborted as a scheduler does it: SIGTERM to every process
-        os.killpg(proc.pid, signal.SIGTERM)
-        _, stderr = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+    # when the job is aborted as a scheduler does it: SIGTERM to every process
+    returncode, stderr = _interrupted_run(target, lambda p: os.killpg(p.pid, signal.SIGTERM))
     # then it stops with a message that says how to resume, and no traceback
-    assert proc.returncode != 0
+    assert returncode != 0
     assert "stopped by SIGTERM" in stderr and "rerun the same command" in stderr, stderr
     assert "Traceback" not in stderr
-    kept = _journal_cases(target)
-    again = _run(target)
-    assert again.returncode == 0 and f"{kept} already done" in again.stderr
-    assert _l2(target) == pytest.approx(reference, rel=1e-12)
+    _assert_rerun_completes(target, reference)
 
 
 def test_truncated_result_file_is_named_and_rebuilt_from_the_journal(reference, tmp_path):
