@@ -231,10 +231,6 @@ def _run_group(kernels, geom, cases, settings, comm):
     return records
 
 
-# the matrix whose condition each gradient estimator's record carries
-CONDITION_OF = {"corrected": "corrected", "rk1": "rk1"}
-
-
 def _record(case, res, geom, comm, domain, timings, neighbours) -> dict:
     """The journal record of one case: parameters, geometry, metrics, status, costs."""
     estimator = case.params["estimator"]
@@ -243,7 +239,8 @@ def _record(case, res, geom, comm, domain, timings, neighbours) -> dict:
         metrics[f"laplacian_{name}_l2"] = norms["l2"]
     fallbacks = res["fallbacks"].get(estimator, 0)
     conditioning = res["conditioning"]
-    metrics |= conditioning.get(CONDITION_OF.get(estimator), {})
+    # each estimator's record carries the matrix it inverts (and Shepard's normalisation)
+    metrics |= conditioning.get(estimator, {}) if estimator in ("corrected", "rk1") else {}
     metrics |= conditioning.get("shepard", {}) if estimator in ("shepard", "rk1") else {}
     if "laplacian_corrected" in conditioning:  # its own system, its own fallbacks
         stats = conditioning["laplacian_corrected"] | {

@@ -152,3 +152,29 @@ sigma_over_dx = [0.1]
     assert row["pairs"] < 10_000 * 300 and row["memory_bytes"] < 2**31
     with pytest.raises(SpecError, match="campaign.targets"):
         parse_spec(spec.format(targets="targets = -5"))
+
+
+@pytest.mark.slow
+def test_stated_uncertainty_covers_the_full_box_norm_coverage():
+    # given a 40³ disordered box and its full-box norms
+    kernel = get_kernel("cubic")
+    geom = size_box(3, 0.5, 0.05, kernel.kappa)
+    wave = PlaneWave(geom.wave_vector)
+    names = ("standard", "corrected")
+    full = evaluate_set(build_periodic_set(geom, 0.1, 0), [kernel], wave, names)
+    full = full["kernels"][kernel.label]["gradient"]
+    # when 40 independent samples of 1000 targets each are evaluated
+    z = {name: [] for name in names}
+    for sample_seed in range(1000, 1040):
+        targets = sample_targets(geom, 1000, sample_seed)
+        got = evaluate_sampled(geom, targets, [kernel], wave, names, sigma_over_dx=0.1, seed=0)
+        for name in names:
+            s = got["kernels"][kernel.label]["gradient"][name]
+            z[name].append((s["l2"] - full[name]["l2"]) / s["l2_stderr"])
+    # then the 95% interval (±1.96 standard errors) covers the full norm about 95% of
+    # the time (40 samples: ≥ 85% is 3 binomial standard deviations) and z has unit
+    # spread (within what 40 samples allow)
+    for name, values in z.items():
+        values = np.array(values)
+        assert np.mean(np.abs(values) < 1.96) >= 0.85, (name, values)
+        assert 0.6 < values.std() < 1.4, (name, values.std())
