@@ -394,7 +394,7 @@ def _write_failure(exc: OSError, journal) -> str:
 def _progress(log, finished, total, elapsed, round_done, rounds) -> None:
     """A live bar on a terminal, one plain line per round otherwise (logs, batch jobs)."""
     eta = elapsed / finished * (total - finished) if finished else float("nan")
-    text = (f"{finished}/{total} cases, round {round_done}/{rounds}, elapsed {elapsed:.1f} s, "
+    text = (f"{finished}/{total} cases, round {round_done}/{rounds}, elapsed {elapsed:.2f} s, "
             f"ETA {eta:.1f} s")  # fmt: skip
     if getattr(log, "isatty", lambda: False)():
         filled = int(30 * finished / max(total, 1))
