@@ -350,18 +350,22 @@ def measure_set(pset, kernels, test_field, gradients=GRADIENT_ESTIMATORS, laplac
             finite = cond[np.isfinite(cond)]
             part.maxima[f"{label}/condition/{name}/max"] = (float(finite.max()) if finite.size
                                                            else 0.0)  # fmt: skip
-        shepard = est.shepard_sum[label]
-        if np.any(shepard):
-            part.maxima[f"{label}/shepard/max"] = float(shepard.max())
-            part.maxima[f"{label}/shepard/neg_min"] = -float(shepard.min())
+        # keys follow the request, never the data: every rank must hold the same keys
+        if {"shepard", "rk1"} & set(gradients):
+            shepard = est.shepard_sum[label]
+            empty = shepard.size == 0
+            part.maxima[f"{label}/shepard/max"] = -np.inf if empty else float(shepard.max())
+            part.maxima[f"{label}/shepard/neg_min"] = (-np.inf if empty
+                                                       else -float(shepard.min()))  # fmt: skip
     timings["metrics"] = time.perf_counter() - t0
     return part, est, timings
 
 
 def _add_norms(part, prefix, estimate, exact, volumes, smoothing):
     sums = metrics.partial_sums(estimate, exact, volumes, smoothing)
-    bad = np.asarray(estimate).reshape(len(estimate), -1)
-    sums["nonfinite"] = float(np.count_nonzero(~np.all(np.isfinite(bad), axis=1)))
+    finite = np.isfinite(np.asarray(estimate))
+    per_target = finite.all(axis=tuple(range(1, finite.ndim)))  # safe on an empty rank
+    sums["nonfinite"] = float(np.count_nonzero(~per_target))
     for key, value in sums.items():
         target = part.maxima if key in metrics.MAX_KEYS else part.sums
         target[f"{prefix}/{key}"] = value

@@ -116,9 +116,10 @@ def conservation(sums: dict) -> float:
         return float(np.sqrt(np.sum(vector * vector)) / sums["sum_abs"])
 
 
-# κ₁ ≥ 1 always; 20 decades cover every finite value a float64 inversion can give
-# before it overflows to a zero pivot.  Quantiles are read off this histogram so
-# that they reduce over ranks exactly (integer counts) and do not depend on the split.
+# κ₁ ≥ 1 always; values above 1e20 (far past any fallback limit) share the last
+# bin, so a quantile there reads 1e20 (the maximum is exact).  Quantiles are read off
+# this histogram so that they reduce over ranks exactly (integer counts) and do not
+# depend on the split.
 CONDITION_BINS_PER_DECADE = 100
 _CONDITION_DECADES = 20
 

@@ -126,12 +126,14 @@ def _scales(kappas, norms, h, dim, like):
 
 @nb.njit(cache=True, inline="always")
 def _norm1(a, n):
-    """Largest column sum of |a[:n,:n]|, the matrix 1-norm."""
+    """Largest column sum of |a[:n,:n]|, the matrix 1-norm (NaN if any entry is NaN)."""
     norm = 0.0
     for j in range(n):
         col = 0.0
         for i in range(n):
             col += abs(a[i, j])
+        if math.isnan(col):  # max() would drop it, and a NaN matrix would pass as regular
+            return math.nan
         norm = max(norm, col)
     return norm
 

@@ -205,7 +205,10 @@ def study_stability(rows, figs, root):
                "Corrections fall back exactly where the documented rule says: a particle whose "
                "correction matrix has κ₁ above ε^(-1/2) of the working precision.",
                "in every `corrected` and `rk1` case, the fallback count equals the number of "
-               "particles with recorded κ₁ > ε^(-1/2) (and at least one case falls back)")
+               "particles with recorded κ₁ > ε^(-1/2) (and at least one case falls back). "
+               "Both counts come from the same pass, so this checks the bookkeeping of a whole "
+               "campaign; the independent check, against numpy's κ₁ of reference matrices, "
+               "is tests/test_conditioning.py")
     checked = [r for r in all_rows if "ill_conditioned" in r["metrics"]]
     mismatched = [r["name"] for r in checked
                   if int(r["metrics"]["fallbacks"]) != int(r["metrics"]["ill_conditioned"])]
@@ -299,7 +302,8 @@ def study_stability(rows, figs, root):
     c6 = Claim("swegle_cubic",
                "Swegle's criterion: a lattice in tension is unstable where W''(Δx) > 0 (the "
                "nearest neighbour beyond the inflection point), stable where W''(Δx) < 0.",
-               f"cubic spline, symmetric form, P₀ = {TENSION} ρ₀c², {DURATION:g} Δx/c: the "
+               f"cubic spline, symmetric form, P₀ = {TENSION} ρ₀c² (Δx = m = c = 1, ρ₀ ≈ 1), "
+               f"{DURATION:g} Δx/c: the "
                "dynamic check is unstable exactly where h³W''(Δx) > 0, at every Δx/h with "
                "|h³W''(Δx)| ≥ 0.15 (closer to the inflection point the zig-zag mode grows "
                "too slowly to tell in the window)")

@@ -269,7 +269,8 @@ def _record_status(metrics, fallbacks) -> tuple[str, str]:
            and not np.isfinite(v)]  # fmt: skip
     if bad:
         values = int(metrics.get("nonfinite_values", 0))
-        return "non-finite", f"non-finite {', '.join(bad)} ({values} non-finite values)"
+        count = f" ({values} non-finite gradient values)" if values else ""
+        return "non-finite", f"non-finite {', '.join(bad)}{count}"
     if fallbacks:
         return "fallback", f"fallback ({fallbacks} particles)"
     return "ok", ""

@@ -151,3 +151,20 @@ def test_nonfinite_estimate_flags_its_case_with_the_reason():
     assert status == "non-finite"
     assert k["gradient"]["corrected"]["nonfinite_values"] > 0
     assert "non-finite" in reason and "values" in reason
+
+
+def test_a_nan_in_the_matrix_is_never_taken_for_a_regular_one(rng):
+    # given a disordered box where one particle's volume is NaN
+    positions, n_targets, volumes, h = _flattened_slab(rng)
+    positions[:, 2] = rng.uniform(-0.3, 0.3, len(positions))  # a full 3D support
+    volumes = volumes.copy()
+    volumes[0] = np.nan  # a target: it and its neighbouring targets see it
+    values = positions[:, 0].copy()
+    # when the corrected gradient is evaluated
+    est = evaluate(positions, n_targets, volumes, values, [KERNEL], h, gradients=("corrected",))
+    cond = est.condition[KERNEL.label]["corrected"]
+    flags = est.fallback_flags[KERNEL.label] & FALLBACK_BITS["corrected"] != 0
+    # then every target whose matrix saw it has κ₁ = NaN and falls back; no other does
+    touched = np.isnan(cond)
+    assert touched.any() and not touched.all()
+    np.testing.assert_array_equal(flags, touched)

@@ -3,6 +3,7 @@
 Results are matched by global particle id against the single-rank run.
 """
 
+import json
 import math
 import os
 import subprocess
@@ -174,3 +175,42 @@ def test_summation_volumes_reach_the_ghosts_by_the_field_exchange(tmp_path):
         key = f"gradient/cubic/{name}"
         want, got = _by_gid(one, key), _by_gid(four, key)
         assert np.max(np.abs(got - want)) <= 1e-13 * np.max(np.abs(want)), name
+
+
+EMPTY_RANK_SCRIPT = """
+import json, sys
+from mpi4py import MPI
+from sphstudy.case import build_periodic_set, evaluate_set
+from sphstudy.domain import Domain
+from sphstudy.fields import PlaneWave
+from sphstudy.kernels import get_kernel
+from sphstudy.lattice import size_box
+
+comm = MPI.COMM_WORLD
+geom = size_box(1, 1.0, 0.3, 2.0)  # 7 particles over 4 ranks, displaced by up to ~2 Δx
+domain = Domain.for_box(comm, geom) if comm.Get_size() > 1 else None
+pset = build_periodic_set(geom, 2.0, 3, domain=domain)
+owned = comm.allgather(pset.n_owned)
+res = evaluate_set(pset, [get_kernel("cubic")], PlaneWave(geom.wave_vector),
+                   ("standard", "shepard", "corrected", "rk1"))
+norms = {k: v["l2"] for k, v in res["kernels"]["cubic"]["gradient"].items()}
+if comm.Get_rank() == 0:
+    print(json.dumps({"owned": owned, "l2": norms}))
+"""
+
+
+def test_a_rank_that_owns_no_particle_joins_every_reduction(tmp_path):
+    # given a tiny 1D box so disordered that one of 4 ranks owns no particle
+    script = tmp_path / "empty_rank.py"
+    script.write_text(EMPTY_RANK_SCRIPT)
+    out = {}
+    for n in (1, 4):
+        # when it is evaluated on 1 and on 4 ranks
+        proc = subprocess.run([str(MPIEXEC), "-n", str(n), sys.executable, str(script)],
+                              capture_output=True, text=True, timeout=120)  # fmt: skip
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        out[n] = json.loads(proc.stdout)
+    # then the empty rank neither fails nor hangs, and the norms agree with one rank
+    assert 0 in out[4]["owned"]
+    for name, l2 in out[1]["l2"].items():
+        assert out[4]["l2"][name] == pytest.approx(l2, rel=1e-12), name
