@@ -61,6 +61,9 @@ class ParticleSet:
     domain : Domain or None
         Set when the box is decomposed over MPI ranks; None on one process.
     timings : dict
+    whole_box : bool
+        Every particle of a periodic box is a target (on some rank), so each pair is
+        seen from both sides and the conservation residual is defined.
     """
 
     positions: np.ndarray
@@ -71,6 +74,7 @@ class ParticleSet:
     geom: BoxGeometry
     domain: object = None
     timings: dict = field(default_factory=dict)
+    whole_box: bool = False
 
 
 def build_periodic_set(geom: BoxGeometry, sigma_over_dx=0.0, seed=0, dtype=np.float64,
@@ -103,7 +107,7 @@ def build_periodic_set(geom: BoxGeometry, sigma_over_dx=0.0, seed=0, dtype=np.fl
     return ParticleSet(
         halo.positions.astype(dtype, copy=False), halo.n_owned, halo.n_owned, all_gids,
         halo.fill, geom, domain,
-        {"lattice": t1 - t0 - migrate, "migration": migrate, "exchange": t2 - t1},
+        {"lattice": t1 - t0 - migrate, "migration": migrate, "exchange": t2 - t1}, True,
     )  # fmt: skip
 
 
@@ -156,10 +160,10 @@ def evaluate_sampled(geom, target_gids, kernels, test_field, gradients=GRADIENT_
     """
     part, timings, est = Partial(), {}, None
     size = sample_batch(geom, sigma_over_dx, volume)
+    # a rank without a share measures an empty batch, so it joins the reductions
+    # with the same keys as the others and values that change nothing
     for start in range(0, max(len(target_gids), 1), size):
         batch = target_gids[start:start + size]
-        if len(batch) == 0:
-            break
         pset = build_sampled_set(geom, batch, sigma_over_dx, seed, dtype, volume)
         batch_part, est, batch_timings = measure_set(pset, kernels, test_field, gradients,
                                                      laplacians, volume, dtype,
@@ -168,23 +172,9 @@ def evaluate_sampled(geom, target_gids, kernels, test_field, gradients=GRADIENT_
         for key, value in batch_timings.items():
             timings[key] = timings.get(key, 0.0) + value
     t0 = time.perf_counter()
-    if not part.sums:  # a rank with no share still joins the reductions with zeros
-        part = _empty_partial(geom, kernels, test_field, gradients, laplacians, volume, dtype,
-                              perfect_lattice)  # fmt: skip
-    out = finish_set(part.reduced(domain), kernels, test_field, dtype, sampled=True)
+    out = finish_set(part.reduced(domain), kernels, test_field, sampled=True)
     timings["metrics"] = timings.get("metrics", 0.0) + time.perf_counter() - t0
     return out | {"timings": timings, "estimates": est}
-
-
-def _empty_partial(geom, kernels, test_field, gradients, laplacians, volume, dtype, perfect):
-    """The keys a batch would produce, with values that leave any reduction unchanged."""
-    pset = build_sampled_set(geom, np.zeros(1, dtype=np.int64), 0.0, 0, dtype, volume)
-    part, _, _ = measure_set(pset, kernels, test_field, gradients, laplacians, volume, dtype,
-                             perfect)  # fmt: skip
-    part.sums = {k: 0.0 for k in part.sums}
-    part.maxima = {k: -np.inf for k in part.maxima}
-    part.counts = {k: np.zeros_like(v) for k, v in part.counts.items()}
-    return part
 
 
 def build_open_set(geom: BoxGeometry, sigma_over_dx=0.0, seed=0, dtype=np.float64):
@@ -281,7 +271,7 @@ def evaluate_set(
     part, est, timings = measure_set(pset, kernels, test_field, gradients, laplacians, volume,
                                      dtype, perfect_lattice)  # fmt: skip
     t0 = time.perf_counter()
-    out = finish_set(part.reduced(pset.domain), kernels, test_field, dtype)
+    out = finish_set(part.reduced(pset.domain), kernels, test_field)
     timings["metrics"] += time.perf_counter() - t0  # norms and their reductions
     return out | {"timings": timings, "estimates": est}
 
@@ -324,7 +314,6 @@ def measure_set(pset, kernels, test_field, gradients=GRADIENT_ESTIMATORS, laplac
     part.maxima |= {"neighbours/max": float(counts.max()) if counts.size else 0.0,
                     "neighbours/neg_min": -float(counts.min()) if counts.size else -np.inf}
     limit = condition_limit(dtype)
-    periodic = pset.n_targets == pset.n_owned  # every particle a target: pairs both ways
     for i, kernel in enumerate(kernels):
         label = kernel.label
         vol_t = volumes[i, : pset.n_targets]
@@ -337,7 +326,7 @@ def measure_set(pset, kernels, test_field, gradients=GRADIENT_ESTIMATORS, laplac
             _add_norms(part, f"{label}/gradient/{name}", g, exact_grad, vol_t, smoothing)
             if name in lattice:
                 _add_norms(part, f"{label}/residual/{name}", g, lattice[name], vol_t, None)
-            if periodic:
+            if pset.whole_box:
                 sums = metrics.conservation_sums(g, vol_t)
                 part.sums |= {f"{label}/conservation/{name}/{k}": v for k, v in sums.items()}
         for name, lap in est.laplacians[label].items():
@@ -371,7 +360,7 @@ def _add_norms(part, prefix, estimate, exact, volumes, smoothing):
         target[f"{prefix}/{key}"] = value
 
 
-def finish_set(part: Partial, kernels, test_field, dtype, sampled=False) -> dict:
+def finish_set(part: Partial, kernels, test_field, sampled=False) -> dict:
     """Norms, fallbacks, condition statistics and neighbour counts from reduced partials.
 
     ``sampled``: the targets are a random sample of the box, so each gradient norm

@@ -454,9 +454,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     rp = sub.add_parser(
         "report",
-        help="run the seed studies (campaigns/seed*.toml) and write REPORT.md with verdicts",
-        description="Runs every study campaign of the seed slides under the MPI ranks it is "
-        "started on (resuming finished cases), reduces them and writes OUTPUT/REPORT.md with "
+        help="run the seed studies and stability stress tests (campaigns/seed*.toml, "
+        "stability*.toml) and write REPORT.md with verdicts",
+        description="Runs every study campaign of the seed slides and the stability stress "
+        "tests under the MPI ranks it is started on (resuming finished cases), reduces them "
+        "and writes OUTPUT/REPORT.md with "
         "figures in OUTPUT/figures and the claims with their computed verdicts in "
         "OUTPUT/verdicts.json. --quick runs reduced grids (a few minutes on 2 cores).",
         epilog="example:\n  mpiexec -n 2 sphstudy report -o report --results results/report\n",

@@ -89,9 +89,11 @@ def sampled_l2_stderr(sums: dict, scale: float) -> float:
     this is the textbook standard error of a sample mean.)
     """
     n = sums["count"]
+    if n < 2:
+        return math.nan
     m = sums["sq_error"] / sums["volume"]
     m4 = sums["sq4_error"] / sums["volume"]
-    if n < 2 or not m > 0:
+    if not m > 0:
         return math.nan
     return math.sqrt(max(m4 - m * m, 0.0) / (n - 1)) / (2.0 * math.sqrt(m)) / scale
 

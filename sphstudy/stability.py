@@ -51,7 +51,7 @@ from .kernels import Kernel
 from .operators import _kernel_f_df, _stack_tables
 
 __all__ = ["FORMS", "swegle", "pairing", "dispersion", "linear_growth_rate", "evolve",
-           "TensileRun", "tensile_run", "tensile_map", "GROWTH_THRESHOLD"]  # fmt: skip
+           "TensileRun", "tensile_run", "GROWTH_THRESHOLD"]  # fmt: skip
 
 FORMS = ("symmetric", "standard")
 # a run is "unstable" when its rms displacement grows by this factor: far above
@@ -246,10 +246,3 @@ def tensile_run(kernel, dx_over_h, pressure, form, n=64, duration=20.0, seed=0) 
                       linear_growth_rate(kernel, dx_over_h, pressure, form, n),
                       swegle(kernel, dx_over_h), growth > GROWTH_THRESHOLD)  # fmt: skip
 
-
-def tensile_map(kernels, dx_over_h_values, pressures=(-0.1, 0.5), forms=FORMS, n=64,
-                duration=20.0) -> list[TensileRun]:  # fmt: skip
-    """The dynamic check over kernels × Δx/h × P₀ × form (P₀ in units of ρ₀c²)."""
-    return [tensile_run(kernel, dxh, p, form, n, duration)
-            for kernel in kernels for dxh in dx_over_h_values
-            for p in pressures for form in forms]  # fmt: skip

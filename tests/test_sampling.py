@@ -108,7 +108,7 @@ estimator = ["standard", "corrected"]
 """
     mpiexec = Path(sys.executable).parent / "mpiexec"
     results = {}
-    for name, targets in (("whole", 0), ("sampled", 1500)):
+    for name, targets in (("whole", 0), ("sampled", 1500), ("single", 1)):
         path = tmp_path / f"{name}.toml"
         path.write_text(spec.format(name=name, targets=targets))
         out = tmp_path / f"{name}.h5"
@@ -126,6 +126,10 @@ estimator = ["standard", "corrected"]
         assert case["geometry"]["sampled_targets"] == 1500
         assert abs(got - whole) <= 3 * err, (estimator, got, whole, err)
         assert "l2_stderr" not in results["whole"][estimator]["metrics"]
+    # and a sample smaller than the ranks (one rank with no share) still completes, its
+    # one-target norm finite and its standard error undefined rather than invented
+    for case in results["single"].values():
+        assert np.isfinite(case["metrics"]["l2"]) and np.isnan(case["metrics"]["l2_stderr"])
 
 
 def test_a_huge_box_is_refused_whole_and_planned_sampled():
