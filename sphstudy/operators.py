@@ -125,6 +125,22 @@ def _scales(kappas, norms, h, dim, like):
 
 
 @nb.njit(cache=True, inline="always")
+def _target_scales(kappas, norms, h, dim, wscale, gscale):
+    """:func:`_scales` for one target's h, written into ``wscale``/``gscale`` (no allocation).
+
+    The same expressions as :func:`_scales`, so a constant h gives the same bits.
+    """
+    rmax = 0.0
+    for k in range(kappas.shape[0]):
+        rmax = max(rmax, kappas[k] * h)
+    inv_h = 1.0 / h
+    for k in range(kappas.shape[0]):
+        wscale[k] = norms[k] * inv_h**dim
+        gscale[k] = norms[k] * inv_h ** (dim + 1)
+    return rmax * rmax, inv_h
+
+
+@nb.njit(cache=True, inline="always")
 def _norm1(a, n):
     """Largest column sum of |a[:n,:n]|, the matrix 1-norm (NaN if any entry is NaN)."""
     norm = 0.0
@@ -195,7 +211,7 @@ def _sym_pairs(dim):
 # ------------------------------------------------------------------ the fused pass
 @nb.njit(cache=True)
 def _fused_pass(
-    pos, vol, field, targets, origin, cell_size, shape, start, reach, h,
+    pos, vol, field, targets, origin, cell_size, shape, start, reach, hs,
     kinds, kappas, npieces, edges, centres, coef, dcoef, norms,
     want_grad, want_lap, flags, cond_limit,
     out_grad, out_lap, out_flag, out_cond, out_density, out_count,
@@ -229,7 +245,9 @@ def _fused_pass(
     need_lb = (flags & _NEED_LAP_B) != 0
     need_lc = (flags & _NEED_LAP_C) != 0
     pk, pl = _sym_pairs(dim)
-    r2max, inv_h, wscale, gscale = _scales(kappas, norms, h, dim, pos[:1, 0])
+    # gather form: every kernel of target a is evaluated at the target's own h_a
+    wscale = np.empty(nk, dtype=pos.dtype)
+    gscale = np.empty(nk, dtype=pos.dtype)
     x = np.zeros(3, dtype=pos.dtype)
     gw = np.zeros(3, dtype=pos.dtype)
     mu = np.zeros(6, dtype=pos.dtype)
@@ -250,6 +268,7 @@ def _fused_pass(
         ia = targets[t]
         acc[:, :] = 0.0
         a_val = field[ia]
+        r2max, inv_h = _target_scales(kappas, norms, hs[ia], dim, wscale, gscale)
         count = 0
         n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, reach, ranges)
         xa0 = pos[ia, 0]
@@ -673,7 +692,7 @@ def evaluate(
     cells: CellList | None = None,
     dtype=np.float64,
 ) -> Estimates:
-    """Evaluate estimators of one field for several kernels in one pass over the neighbours.
+    r"""Evaluate estimators of one field for several kernels in one pass over the neighbours.
 
     Parameters
     ----------
@@ -686,8 +705,12 @@ def evaluate(
     field_values : (n,) array
         A_b at every particle.
     kernels : sequence of :class:`~sphstudy.kernels.Kernel`
-    h : float
-        Smoothing length.
+    h : float or (n,) array
+        Smoothing length, one for all or one per particle.  Per particle, every
+        estimate at target a uses the kernel at a's own h_a (the gather form,
+        :math:`\nabla_a W(\mathbf x_a - \mathbf x_b, h_a)`); the pair-symmetric pass
+        needs :math:`\nabla W_{ab} = -\nabla W_{ba}`, so it serves only a constant h,
+        and an h that varies takes the general pass.
     gradients, laplacians : sequence of str
         Estimator names from ``GRADIENT_ESTIMATORS`` / ``LAPLACIAN_ESTIMATORS``.
     cells : CellList, optional
@@ -706,12 +729,11 @@ def evaluate(
     n, dim = positions.shape
     if not 0 <= n_targets <= n:
         raise ValueError(f"n_targets must be in [0, {n}], got {n_targets}")
-    if not h > 0:
-        raise ValueError(f"h must be positive, got {h!r}")
+    h, h_all = _smoothing_lengths(h, n, dtype)
     volumes = np.asarray(volumes, dtype=dtype)
     if volumes.ndim == 1:
         volumes = np.broadcast_to(volumes, (len(kernels), n))
-    radius = max(k.kappa for k in kernels) * h
+    radius = max(k.kappa for k in kernels) * (h if h_all is None else float(h_all.max()))
     if dtype != positions.dtype:
         # bucket the rounded positions the pass will see, so cell indices agree
         positions = positions.astype(dtype)
@@ -739,7 +761,7 @@ def evaluate(
         flags |= _NEED_LAP_B
     if "corrected" in laplacians:
         flags |= _NEED_LAP_C
-    if flags == 0:  # only Σ V A ∇W and Σ V ∇W are needed: the pair-symmetric pass
+    if flags == 0 and h_all is None:  # only Σ V A ∇W and Σ V ∇W: the pair-symmetric pass
         return _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cells,
                                 h, kernels, gradients, dim, dtype)  # fmt: skip
     want_grad = np.array([e in gradients for e in GRADIENT_ESTIMATORS])
@@ -756,8 +778,8 @@ def evaluate(
     _fused_pass(
         pos_s, vol_s, field_s, target_sorted,
         cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach,
-        dtype.type(h), *_stack_tables(kernels, dim, dtype),
-        want_grad, want_lap, flags, condition_limit(dtype),
+        np.full(n, h, dtype=dtype) if h_all is None else h_all[order],
+        *_stack_tables(kernels, dim, dtype), want_grad, want_lap, flags, condition_limit(dtype),
         out_grad, out_lap, out_flag, out_cond, out_density, out_count,
     )  # fmt: skip
     result = Estimates(neighbour_count=np.empty(n_targets, dtype=np.int64))
@@ -789,6 +811,29 @@ def evaluate(
                 cond[target_original] = out_cond[ki, ci]
                 result.condition[label][name] = cond
     return result
+
+
+def _smoothing_lengths(h, n, dtype):
+    """``(h, None)`` for one smoothing length (a scalar or a constant array), else
+    ``(None, h_all)`` with the (n,) per-particle lengths in ``dtype``.
+
+    A constant array is treated as the scalar it is, so it gives the same bits and
+    takes the same (pair-symmetric) pass.
+    """
+    values = np.asarray(h, dtype=float)
+    if values.ndim == 0:
+        values = values.reshape(1)
+    elif values.shape == (0,) == (n,):  # an empty rank: nothing is evaluated
+        return 1.0, None
+    elif values.shape != (n,):
+        raise ValueError(f"h must be a scalar or one value per particle ({n}), "
+                         f"got shape {values.shape}")  # fmt: skip
+    if not (values.size and np.all(values > 0) and np.all(np.isfinite(values))):
+        bad = values[~((values > 0) & np.isfinite(values))]
+        raise ValueError(f"h must be positive and finite, got {bad[:1].tolist() or values}")
+    if np.all(values == values[0]):
+        return float(values[0]), None
+    return None, np.ascontiguousarray(values, dtype=dtype)
 
 
 def _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cells, h, kernels,

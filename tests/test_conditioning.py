@@ -9,7 +9,7 @@ from sphstudy.fields import PlaneWave
 from sphstudy.kernels import get_kernel
 from sphstudy.lattice import size_box
 from sphstudy.operators import FALLBACK_BITS, condition_limit, evaluate
-from sphstudy.reference import reference_gradient, reference_matrices
+from tests.reference import reference_gradient, reference_matrices
 
 KERNEL = get_kernel("cubic")
 

@@ -7,7 +7,7 @@ from sphstudy.case import build_open_set, build_periodic_set
 from sphstudy.kernels import get_kernel
 from sphstudy.lattice import size_box
 from sphstudy.operators import GRADIENT_ESTIMATORS, LAPLACIAN_ESTIMATORS, evaluate
-from sphstudy.reference import reference_gradient, reference_laplacian
+from tests.reference import reference_gradient, reference_laplacian
 
 KERNELS = [get_kernel("cubic"), get_kernel("wendland_c4"), get_kernel("gaussian")]
 
