@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
-EXTRAS ?= mpich,plot,dev
+EXTRAS ?= mpich,plot,dev,snapshots
 PYTEST := $(BIN)/python -m pytest
 
 .PHONY: install test test-slurm test-all lint bench demo report report-quick clean
