@@ -23,7 +23,6 @@ from .lattice import (
     interior_mask,
     lattice_positions,
     neighbourhood_sites,
-    nominal_volumes,
     site_positions,
 )
 from .neighbours import build_cell_list
@@ -37,7 +36,7 @@ from .operators import (
 
 __all__ = ["ParticleSet", "build_periodic_set", "build_open_set", "build_sampled_set",
            "evaluate_set", "evaluate_sampled", "Partial", "VOLUMES", "SAMPLE_BATCH_SITES",
-           "sample_reach", "sample_batch"]
+           "sample_reach", "sample_batch", "particle_volumes"]
 
 VOLUMES = ("nominal", "summation")
 
@@ -64,6 +63,18 @@ class ParticleSet:
     whole_box : bool
         Every particle of a periodic box is a target (on some rank), so each pair is
         seen from both sides and the conservation residual is defined.
+    h : float or (n,) array
+        Smoothing length: one for all, or one per entry (ghosts carry their owner's).
+        None takes the geometry's h.
+    nominal_volume : float or (n,) array
+        V_b of the ``nominal`` volume rule: Δx^d on a lattice, m/ρ (or the file's
+        volumes) for particles read from a snapshot.  None takes Δx^d of the geometry.
+    regions : dict
+        Named subsets of the targets (boolean masks over them), each measured on its
+        own beside all targets, e.g. a free surface's ``interior`` and ``surface``.
+    profile : tuple or None
+        ``(coordinate per target, bin edges)``: the L2 error is also given per bin,
+        e.g. against the distance from a free surface in units of h.
     """
 
     positions: np.ndarray
@@ -75,6 +86,22 @@ class ParticleSet:
     domain: object = None
     timings: dict = field(default_factory=dict)
     whole_box: bool = False
+    h: object = None
+    nominal_volume: object = None
+    regions: dict = field(default_factory=dict)
+    profile: tuple | None = None
+
+    def __post_init__(self):
+        if self.h is None:
+            self.h = self.geom.h
+        if self.nominal_volume is None:
+            self.nominal_volume = self.geom.dx**self.geom.dim
+
+    @property
+    def h_max(self) -> float:
+        """The largest smoothing length of the set (0 for an empty one)."""
+        h = np.asarray(self.h)
+        return float(h.max()) if h.size else 0.0
 
 
 def build_periodic_set(geom: BoxGeometry, sigma_over_dx=0.0, seed=0, dtype=np.float64,
@@ -284,30 +311,21 @@ def measure_set(pset, kernels, test_field, gradients=GRADIENT_ESTIMATORS, laplac
     geom = pset.geom
     timings = dict(pset.timings)
     t0 = time.perf_counter()
-    radius = max(k.kappa for k in kernels) * geom.h
+    radius = max(k.kappa for k in kernels) * max(pset.h_max, geom.h)
     cells = build_cell_list(pset.positions, radius)
     timings["neighbours"] = time.perf_counter() - t0
-    n_all = pset.positions.shape[0]
     t0 = time.perf_counter()
-    if volume == "nominal":
-        volumes = np.broadcast_to(nominal_volumes(geom, n_all), (len(kernels), n_all))
-    else:
-        # V = 1/Σ_c W_ac on owned particles, then sent to the ghosts
-        volumes = np.empty((len(kernels), n_all))
-        for i, kernel in enumerate(kernels):
-            dens = number_density(pset.positions, pset.n_owned, kernel, geom.h, cells, dtype)
-            volumes[i] = pset.fill(1.0 / dens)
+    volumes = particle_volumes(pset, kernels, volume, cells, dtype)
     timings["volumes"] = time.perf_counter() - t0
     targets = pset.positions[: pset.n_targets].astype(float)
     values = pset.fill(test_field.value(pset.positions[: pset.n_owned].astype(float)))
     t0 = time.perf_counter()
-    est = evaluate(pset.positions, pset.n_targets, volumes, values, kernels, geom.h,
+    est = evaluate(pset.positions, pset.n_targets, volumes, values, kernels, pset.h,
                    gradients, laplacians, cells, dtype)  # fmt: skip
     timings["estimators"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     exact_grad = test_field.gradient(targets)
     exact_lap = test_field.laplacian(targets)
-    scale = test_field.gradient_scale
     part = Partial()
     counts = est.neighbour_count
     part.sums |= {"neighbours/n": float(counts.size), "neighbours/total": float(counts.sum())}
@@ -318,14 +336,25 @@ def measure_set(pset, kernels, test_field, gradients=GRADIENT_ESTIMATORS, laplac
         label = kernel.label
         vol_t = volumes[i, : pset.n_targets]
         smoothing = None
-        if isinstance(test_field, PlaneWave):
-            smoothing = float(kernel.fourier(np.array([scale * geom.h]), geom.dim)[0])
+        if isinstance(test_field, PlaneWave):  # Ŵ(|k|h), per target where h varies
+            k_norm = float(np.linalg.norm(test_field.wave_vector))
+            h = np.asarray(pset.h)
+            smoothing = (float(kernel.fourier(np.array([k_norm * geom.h]), geom.dim)[0])
+                         if h.ndim == 0 else
+                         kernel.fourier(k_norm * h[: pset.n_targets], geom.dim)[:, None])
         lattice = (_lattice_values(kernel, geom, test_field, exact_grad, volume)
                    if perfect_lattice and isinstance(test_field, PlaneWave) else {})  # fmt: skip
         for name, g in est.gradients[label].items():
             _add_norms(part, f"{label}/gradient/{name}", g, exact_grad, vol_t, smoothing)
             if name in lattice:
                 _add_norms(part, f"{label}/residual/{name}", g, lattice[name], vol_t, None)
+            for region, mask in pset.regions.items():
+                part_smoothing = smoothing if np.ndim(smoothing) == 0 else smoothing[mask]
+                _add_norms(part, f"{label}/region/{region}/{name}", g[mask], exact_grad[mask],
+                           vol_t[mask], part_smoothing)  # fmt: skip
+            if pset.profile is not None:
+                _add_profile(part, f"{label}/profile/{name}", g, exact_grad, vol_t,
+                             *pset.profile)  # fmt: skip
             if pset.whole_box:
                 sums = metrics.conservation_sums(g, vol_t)
                 part.sums |= {f"{label}/conservation/{name}/{k}": v for k, v in sums.items()}
@@ -350,6 +379,26 @@ def measure_set(pset, kernels, test_field, gradients=GRADIENT_ESTIMATORS, laplac
     return part, est, timings
 
 
+def particle_volumes(pset, kernels, volume, cells, dtype=np.float64) -> np.ndarray:
+    """V_b of every entry (ghosts included) for each kernel, (n_kernels, n).
+
+    ``nominal``: the set's own (Δx^d, or a snapshot's m/ρ), the same for every kernel;
+    ``summation``: 1/Σ_c W_bc on the owned particles (each at its own h), then sent to
+    the ghosts.  ``cells`` is a cell list of the set for the widest support.
+    """
+    if volume not in VOLUMES:
+        raise ValueError(f"volume must be one of {VOLUMES}, got {volume!r}")
+    n_all = pset.positions.shape[0]
+    if volume == "nominal":
+        nominal = np.broadcast_to(np.asarray(pset.nominal_volume, dtype=float), (n_all,))
+        return np.broadcast_to(nominal, (len(kernels), n_all))
+    volumes = np.empty((len(kernels), n_all))
+    for i, kernel in enumerate(kernels):
+        dens = number_density(pset.positions, pset.n_owned, kernel, pset.h, cells, dtype)
+        volumes[i] = pset.fill(1.0 / dens)
+    return volumes
+
+
 def _add_norms(part, prefix, estimate, exact, volumes, smoothing):
     sums = metrics.partial_sums(estimate, exact, volumes, smoothing)
     finite = np.isfinite(np.asarray(estimate))
@@ -358,6 +407,32 @@ def _add_norms(part, prefix, estimate, exact, volumes, smoothing):
     for key, value in sums.items():
         target = part.maxima if key in metrics.MAX_KEYS else part.sums
         target[f"{prefix}/{key}"] = value
+
+
+def _add_profile(part, prefix, estimate, exact, volumes, coordinate, edges):
+    """Σ V|e|² and Σ V per bin of ``coordinate`` (every bin, so all ranks hold the same keys)."""
+    err = np.asarray(estimate, dtype=float) - exact
+    sq = volumes * np.sum(err * err, axis=1)
+    bins = np.digitize(coordinate, edges) - 1  # -1 and len(edges) - 1 lie outside
+    n_bins = len(edges) - 1
+    inside = (bins >= 0) & (bins < n_bins)
+    sq_bins = np.bincount(bins[inside], weights=sq[inside], minlength=n_bins)
+    vol_bins = np.bincount(bins[inside], weights=volumes[inside], minlength=n_bins)
+    for b in range(n_bins):
+        part.sums[f"{prefix}/{b}/sq_error"] = float(sq_bins[b])
+        part.sums[f"{prefix}/{b}/volume"] = float(vol_bins[b])
+
+
+def _finish_profile(part, prefix, scale) -> list:
+    """L2 (units of A₀|k|) per profile bin; NaN for a bin that holds no target."""
+    out = []
+    b = 0
+    while f"{prefix}/{b}/volume" in part.sums:
+        vol = part.sums[f"{prefix}/{b}/volume"]
+        sq = part.sums[f"{prefix}/{b}/sq_error"]
+        out.append(math.sqrt(sq / vol) / scale if vol > 0 else math.nan)
+        b += 1
+    return out
 
 
 def finish_set(part: Partial, kernels, test_field, sampled=False) -> dict:
@@ -376,7 +451,14 @@ def finish_set(part: Partial, kernels, test_field, sampled=False) -> dict:
         "max": int(nb["max"]), "pairs": int(total) - n}}  # fmt: skip
     for kernel in kernels:
         label = kernel.label
-        res = {"gradient": {}, "laplacian": {}, "fallbacks": {}, "conditioning": {}}
+        res = {"gradient": {}, "laplacian": {}, "fallbacks": {}, "conditioning": {},
+               "regions": {}, "profile": {}}  # fmt: skip
+        for region in part.names(f"{label}/region"):
+            res["regions"][region] = {
+                name: _finish_norms(part.group(f"{label}/region/{region}/{name}"), scale)
+                for name in part.names(f"{label}/region/{region}")}
+        for name in part.names(f"{label}/profile"):
+            res["profile"][name] = _finish_profile(part, f"{label}/profile/{name}", scale)
         for name in part.names(f"{label}/gradient"):
             norms = _finish_norms(part.group(f"{label}/gradient/{name}"), scale)
             residual = part.group(f"{label}/residual/{name}")

@@ -575,12 +575,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-class Interrupted(Exception):
-    """SIGTERM (a scheduler's time limit, scancel, mpiexec passing on a kill)."""
+def _stop(how: str, code: int) -> None:
+    """Say how to resume and leave at once (SIGTERM, an interrupt).
+
+    The journal is fsync'd case by case, so there is nothing to save; the process
+    leaves without MPI_Finalize, which would wait for ranks that are gone.  Every rank
+    says it: a rank blocked in MPI when the signal comes never gets to run Python
+    again (its peer left), so rank 0 alone could stay silent.
+    """
+    from mpi4py import MPI  # Get_rank is local: safe whatever the other ranks do
+
+    rank = MPI.COMM_WORLD.Get_rank()
+    where = "" if rank == 0 else f" (rank {rank})"
+    # one write, so a launcher's own lines cannot land inside the message
+    sys.stderr.write(f"sphstudy: stopped by {how}{where}; every case finished before is "
+                     "kept in the journal beside the output — rerun the same command to "
+                     "resume\n")  # fmt: skip
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def _on_sigterm(signum, frame):
-    raise Interrupted(signum)
+    # leave from the handler itself: an exception raised here could land in a weakref
+    # callback or a __del__, where Python prints it as ignored and carries on
+    _stop("SIGTERM", 143)
 
 
 def main(argv=None) -> int:
@@ -591,22 +609,8 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return args.func(args)
-    except (Interrupted, KeyboardInterrupt) as exc:
-        # the journal is fsync'd case by case, so there is nothing to save: say so and
-        # leave without MPI_Finalize, which would wait for ranks that are gone.  Every
-        # rank says it: a rank blocked in MPI when the signal comes never gets to run
-        # Python again (its peer left), so rank 0 alone could stay silent.
-        from mpi4py import MPI  # Get_rank is local: safe whatever the other ranks do
-
-        rank = MPI.COMM_WORLD.Get_rank()
-        how = "SIGTERM" if isinstance(exc, Interrupted) else "interrupt"
-        where = "" if rank == 0 else f" (rank {rank})"
-        # one write, so a launcher's own lines cannot land inside the message
-        sys.stderr.write(f"sphstudy: stopped by {how}{where}; every case finished before is "
-                         "kept in the journal beside the output — rerun the same command to "
-                         "resume\n")  # fmt: skip
-        sys.stderr.flush()
-        os._exit(143 if isinstance(exc, Interrupted) else 130)
+    except KeyboardInterrupt:
+        _stop("interrupt", 130)
     except BrokenPipeError:  # output piped into `head` and closed: not an error of ours
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - keeps interpreter exit quiet
         return 0

@@ -152,44 +152,61 @@ class ExchangePlan:
 
 
 class Domain:
-    """The MPI decomposition of one periodic box (all communication of a case lives here).
+    """The MPI decomposition of one box (all communication of a case lives here).
 
     Parameters
     ----------
     comm : mpi4py communicator
         The ranks that share this box (a sub-communicator for rank groups).
     dim, n_per_side, box_length : int, int, float
-        The lattice box (see :class:`sphstudy.lattice.BoxGeometry`).
+        The box: ``n_per_side`` lattice planes per axis (the most ranks an axis may
+        take) and its side; either may be a sequence with one value per axis.
     grid : sequence of int, optional
         Rank grid; default balanced.
+    periodic : sequence of bool, optional
+        Which axes wrap (default all).  Along an open axis no periodic image is
+        made, and particles beyond the box belong to the nearest slab.
     """
 
-    def __init__(self, comm, dim: int, n_per_side: int, box_length: float, grid=None):
+    def __init__(self, comm, dim: int, n_per_side, box_length, grid=None, periodic=None):
         self.dim = dim
-        self.n = n_per_side
-        self.box_length = float(box_length)
-        self.dims = rank_grid(comm.Get_size(), dim, n_per_side, grid)
+        self.box_lengths = np.broadcast_to(np.asarray(box_length, dtype=float), (dim,)).copy()
+        self.box_length = float(self.box_lengths.max())
+        self.periodic = np.array([True] * dim if periodic is None else periodic, dtype=bool)
+        planes = np.broadcast_to(np.asarray(n_per_side, dtype=np.int64), (dim,))
+        self.planes = planes.copy()
+        self.n = int(planes[0])
+        self.dims = rank_grid(comm.Get_size(), dim, int(planes.min()), grid)
         # reorder=False keeps rank = row-major Cartesian coordinates (coords_to_rank)
-        self.comm = comm.Create_cart(list(self.dims), periods=[True] * dim, reorder=False)
+        self.comm = comm.Create_cart(list(self.dims), periods=self.periodic.tolist(),
+                                     reorder=False)  # fmt: skip
         self.rank = self.comm.Get_rank()
         self.coords = np.array(np.unravel_index(self.rank, self.dims))
-        self.width = self.box_length / np.array(self.dims)
+        self.width = self.box_lengths / np.array(self.dims)
         self.lower = self.coords * self.width
         self.upper = self.lower + self.width
 
     @classmethod
     def for_box(cls, comm, geom, grid=None) -> Domain:
-        return cls(comm, geom.dim, geom.n, geom.box_length, grid)
+        """The decomposition of a geometry (a lattice box, or a scene's own geometry)."""
+        return cls(comm, geom.dim, geom.planes, geom.box_lengths, grid, geom.periodic)
+
+    def free(self) -> None:
+        """Release the Cartesian communicator (callers never call ``Free`` themselves)."""
+        self.comm.Free()
 
     # -------------------------------------------------------------- particles
     def owned_gids(self) -> np.ndarray:
-        """Global ids of the lattice points in this rank's slab (axis 0 fastest)."""
-        ranges = [np.arange(*block_range(self.n, p, c)) for p, c in zip(self.dims, self.coords,
-                                                                         strict=True)]  # fmt: skip
+        """Global ids of the lattice points in this rank's slab (axis 0 fastest).
+
+        Axis i has ``planes[i]`` lattice planes, the gid's base-``planes`` digits.
+        """
+        ranges = [np.arange(*block_range(int(n), p, c))
+                  for n, p, c in zip(self.planes, self.dims, self.coords, strict=True)]
         mesh = np.meshgrid(*ranges, indexing="ij")
         gids = np.zeros(mesh[0].shape, dtype=np.int64)
         for axis in reversed(range(self.dim)):
-            gids = gids * self.n + mesh[axis]
+            gids = gids * int(self.planes[axis]) + mesh[axis]
         return np.sort(gids.ravel())
 
     def _alltoallv(self, data: np.ndarray, send_counts: np.ndarray, recv_counts=None):
@@ -211,29 +228,60 @@ class Domain:
         self.comm.Alltoallv([sendbuf, (sc, sd), mpi_type], [recv.reshape(-1), (rc, rd), mpi_type])
         return recv, recv_counts
 
-    def migrate(self, positions: np.ndarray, gids: np.ndarray):
+    def migrate(self, positions: np.ndarray, gids: np.ndarray, *fields):
         """Send every particle to the rank whose slab holds its (wrapped) position.
 
-        Returns positions and gids of the particles this rank now owns, sorted by gid.
+        Along an open axis a particle beyond the box goes to the slab at that end.
+        Per-particle ``fields`` (h, masses, …; None passes through) travel with them.
+        Returns positions, gids and the fields of the particles this rank now owns,
+        sorted by gid.
         """
-        dest = coords_to_rank(owner_coords(positions, self.box_length, self.dims), self.dims)
+        dest = coords_to_rank(owner_coords(positions, self.box_lengths, self.dims), self.dims)
         order = np.argsort(dest, kind="stable")
         counts = np.bincount(dest, minlength=self.comm.Get_size())
         pos, recv_counts = self._alltoallv(positions[order], counts)
         ids, _ = self._alltoallv(gids[order], counts, recv_counts)
         by_gid = np.argsort(ids, kind="stable")
+        moved = [None if f is None else self._alltoallv(np.asarray(f)[order], counts,
+                                                        recv_counts)[0][by_gid]
+                 for f in fields]  # fmt: skip
+        if fields:
+            return (pos[by_gid], ids[by_gid], *moved)
         return pos[by_gid], ids[by_gid]
 
-    def exchange_halo(self, positions: np.ndarray, gids: np.ndarray, width: float):
+    def exchange_halo(self, positions: np.ndarray, gids: np.ndarray, width: float,
+                      supports=None):  # fmt: skip
         """Ghosts within ``width`` of this rank's slab, with periodic images shifted.
+
+        Parameters
+        ----------
+        width : float
+            The largest support radius of a constant-h box.
+        supports : (n_owned,) array, optional
+            Support radius κh_b of each owned particle, for an h per particle.  Then
+            each rank's halo is as wide as the largest support among its own
+            particles (what its gathers reach), and a particle also goes wherever its
+            own support reaches (what a scatter form needs): particle b is a ghost of
+            rank R when it lies within max(W_R, κh_b) of R's slab.  ``width`` is then
+            ignored.
 
         Returns
         -------
         DomainHalo
             Owned particles followed by ghosts, their gids, and the plan to send fields.
         """
-        if not 0 < width < self.box_length / 2:
-            raise ValueError(f"halo width must be in (0, L/2 = {self.box_length / 2}), got {width}")
+        per_rank = None
+        if supports is not None:
+            from mpi4py import MPI
+
+            supports = np.asarray(supports, dtype=float)
+            mine = float(supports.max()) if supports.size else 0.0
+            per_rank = np.array(self.comm.allgather(mine))
+            width = self.comm.allreduce(mine, op=MPI.MAX)
+        limit = float(self.box_lengths[self.periodic].min()) / 2 if self.periodic.any() else np.inf
+        if not 0 < width < limit:
+            raise ValueError(f"halo width must be in (0, L/2 = {limit}) of the periodic axes, "
+                             f"got {width}")  # fmt: skip
         dims = np.array(self.dims)
         reach = np.ceil(width / self.width).astype(int)  # slabs a support can span per axis
         n_owned = positions.shape[0]
@@ -245,13 +293,16 @@ class Domain:
             target_mod = target - shift * dims
             if not any(offset) and not any(shift):
                 continue
-            lo = target_mod * self.width - width
-            hi = (target_mod + 1) * self.width + width
-            moved = positions - shift * self.box_length
+            if np.any(shift[~self.periodic]):
+                continue  # an open face has no image beyond it
+            rank = int(coords_to_rank(target_mod[None, :], self.dims)[0])
+            reach_w = width if per_rank is None else np.maximum(per_rank[rank], supports)[:, None]
+            lo = target_mod * self.width - reach_w
+            hi = (target_mod + 1) * self.width + reach_w
+            moved = positions - shift * self.box_lengths
             keep = np.all((moved >= lo) & (moved < hi), axis=1)
             idx = np.flatnonzero(keep)
             if idx.size:
-                rank = int(coords_to_rank(target_mod[None, :], self.dims)[0])
                 dest_chunks.append(np.full(idx.size, rank))
                 index_chunks.append(idx)
                 shift_chunks.append(np.repeat(shift[None, :], idx.size, axis=0))
@@ -267,7 +318,7 @@ class Domain:
         order = np.argsort(dest, kind="stable")
         dest, index, shifts = dest[order], index[order], shifts[order]
         counts = np.bincount(dest, minlength=size)
-        send_pos = positions[index] - shifts * self.box_length
+        send_pos = positions[index] - shifts * self.box_lengths
         ghost_pos, recv_counts = self._alltoallv(send_pos, counts)
         ghost_ids, _ = self._alltoallv(gids[index], counts, recv_counts)
         plan = ExchangePlan(index, counts, recv_counts)

@@ -92,6 +92,19 @@ class BoxGeometry:
         return self.kappa * self.h
 
     @property
+    def box_lengths(self) -> tuple:
+        return (self.box_length,) * self.dim
+
+    @property
+    def periodic(self) -> tuple:
+        return (True,) * self.dim
+
+    @property
+    def planes(self) -> tuple:
+        """Lattice planes per axis: the most ranks an axis of the box can take."""
+        return (self.n,) * self.dim
+
+    @property
     def wave_vector(self) -> np.ndarray:
         """k = 2π N_λ m / L, with |k| = 2π (λ = 1)."""
         m = np.array(self.direction, dtype=float)

@@ -24,7 +24,7 @@ import numpy as np
 
 __all__ = ["partial_sums", "finish", "error_norms", "conservation_sums", "conservation",
            "condition_counts", "condition_stats", "sampled_l2_stderr", "SUM_KEYS", "MAX_KEYS",
-           "CONDITION_BINS_PER_DECADE"]  # fmt: skip
+           "CONDITION_BINS_PER_DECADE", "log_counts", "log_quantile"]  # fmt: skip
 
 SUM_KEYS = ("volume", "sq_error", "sq_exact", "sq_smoothing", "sq_discretisation",
             "sq4_error", "count")
@@ -171,3 +171,45 @@ def condition_stats(counts, maximum) -> dict:
 
     return {"cond_median": quantile(0.5), "cond_p99": quantile(0.99),
             "cond_max": worst if n else float("nan"), "ill_conditioned": int(n_ill)}
+
+
+# Positive diagnostics (disorder statistics) from 1e-18 to 1e6 at 1/100 decade: values at or
+# below the floor share the first bin, so a round-off-level residual reads as ≤ 1e-18.
+LOG_FLOOR_DECADE = -18
+_LOG_DECADES = 24
+
+
+def log_counts(values) -> np.ndarray:
+    """Partial histogram of log10 of non-negative ``values`` (to be summed over ranks).
+
+    Bins of 1/100 decade over [1e-18, 1e6] (values outside go to the end bins), then the
+    number of non-finite values.
+    """
+    values = np.asarray(values, dtype=float)
+    finite = values[np.isfinite(values)]
+    n_bins = CONDITION_BINS_PER_DECADE * _LOG_DECADES
+    with np.errstate(divide="ignore"):
+        index = np.floor((np.log10(np.maximum(finite, 10.0**LOG_FLOOR_DECADE)) - LOG_FLOOR_DECADE)
+                         * CONDITION_BINS_PER_DECADE)  # fmt: skip
+    hist = np.bincount(np.clip(index.astype(np.int64), 0, n_bins - 1), minlength=n_bins)
+    return np.concatenate([hist, [values.size - finite.size]]).astype(np.int64)
+
+
+def log_quantile(counts, q: float, lowest=0.0, highest=np.inf) -> float:
+    """The q-quantile read off reduced :func:`log_counts`: the upper edge of its bin.
+
+    Clipped to the exact reduced extremes ``lowest`` and ``highest`` of the values, so it
+    is exact where they agree (a perfect lattice) and over-states by at most 1/100 decade
+    (2.3%) otherwise; NaN when nothing was counted, inf when the quantile falls among
+    the non-finite values.
+    """
+    counts = np.asarray(counts, dtype=np.int64)
+    hist, n_bad = counts[:-1], int(counts[-1])
+    n = int(hist.sum()) + n_bad
+    if n == 0:
+        return float("nan")
+    i = int(np.searchsorted(np.cumsum(hist), q * n))
+    if i >= hist.size:
+        return float("inf")
+    edge = float(10.0 ** (LOG_FLOOR_DECADE + (i + 1) / CONDITION_BINS_PER_DECADE))
+    return float(min(max(edge, lowest), highest))

@@ -47,10 +47,11 @@ __all__ = [
     "recommend", "AXIS_LABELS", "REFINEMENT_AXES", "METRICS", "ReduceError",
 ]  # fmt: skip
 
-AXES = ("kernel", "estimator", "volume", "dx_over_h", "h_over_lambda", "sigma_over_dx", "seed")
+AXES = ("scene", "kernel", "estimator", "volume", "dx_over_h", "h_over_lambda", "sigma_over_dx",
+        "seed")
 REFINEMENT_AXES = ("h_over_lambda", "dx_over_h", "sigma_over_dx")
 NUMERIC_AXES = ("dx_over_h", "h_over_lambda", "sigma_over_dx", "seed")
-AXIS_LABELS = {"kernel": "kernel", "estimator": "estimator", "volume": "volume",
+AXIS_LABELS = {"scene": "scene", "kernel": "kernel", "estimator": "estimator", "volume": "volume",
                "dx_over_h": "Δx/h", "h_over_lambda": "h/λ", "sigma_over_dx": "σ/Δx",
                "seed": "seed"}  # fmt: skip
 METRICS = ("l2", "linf", "l2_relative", "l2_smoothing", "l2_discretisation", "conservation")
@@ -88,13 +89,16 @@ def _flatten(rec: dict) -> dict:
     timings = {k: _plain(v) for k, v in rec.get("timings", {}).items()}
     neighbours = {k: _plain(v) for k, v in rec.get("neighbours", {}).items()}
     seconds = sum(float(timings.get(k, 0.0)) for k in TIMING_PARTS)
-    row = dict(params)
+    # a case without a scene is on the lattice; a scene that fixes Δx/h (a snapshot) has
+    # its realised value, and no σ/Δx or seed
+    row = {"scene": "lattice", "dx_over_h": geom["dx_over_h"], "sigma_over_dx": None,
+           "seed": None} | params
     row.update({
         "case_id": rec.get("case_id", ""), "name": rec.get("name", ""),
         "status": rec.get("status", "unknown"), "reason": rec.get("reason", ""),
         "metrics": metrics,
         "realised": {"h_over_lambda": geom["h_over_lambda"], "dx_over_h": geom["dx_over_h"],
-                     "sigma_over_dx": params["sigma_over_dx"]},
+                     "sigma_over_dx": row["sigma_over_dx"]},
         "geometry": geom, "n_particles": int(geom["n_particles"]),
         "core_seconds": seconds * int(geom.get("ranks", 1)),
         "timing_mode": timings.get("mode", "fused"),
@@ -136,15 +140,15 @@ def _matches(value, allowed) -> bool:
 
 def select(rows: list[dict], where: dict) -> list[dict]:
     """Rows whose parameters take one of the allowed values for every key of ``where``."""
-    chosen = [r for r in rows if all(_matches(r[k], v) for k, v in where.items())]
+    chosen = [r for r in rows if all(_matches(r.get(k), v) for k, v in where.items())]
     if rows and not chosen:
-        present = {k: sorted({r[k] for r in rows}, key=str) for k in where}
+        present = {k: sorted({r.get(k) for r in rows}, key=str) for k in where}
         raise ReduceError(f"no case matches --where {where}; values present: {present}")
     return chosen
 
 
 def _varying(rows, keys):
-    return [k for k in keys if len({_key(r[k]) for r in rows}) > 1]
+    return [k for k in keys if len({_key(r.get(k)) for r in rows}) > 1]
 
 
 def _key(value):

@@ -22,11 +22,13 @@ from .case import (
     evaluate_set,
     sample_reach,
 )
+from .disorder import finish_disorder, measure_disorder
 from .domain import Domain, rank_grid, split_for_cases
 from .fields import PlaneWave, SineProduct
 from .kernels import get_kernel
 from .lattice import DEFAULT_MAX_PARTICLES, sample_targets, size_box
 from .operators import GRADIENT_ESTIMATORS as GRADIENTS_ORDER
+from .scenes import scene_of
 from .spec import SETTING_DEFAULTS, box_limit
 
 __all__ = [
@@ -162,20 +164,17 @@ def _group_cases(cases, max_particles=DEFAULT_MAX_PARTICLES):
     groups = {}
     for case in cases:
         p = case.params
+        scene = scene_of(p)
         kernel = get_kernel(p["kernel"], kappa=p.get("gaussian_kappa"))
-        geom = size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kernel.kappa,
-                        p["direction"], max_particles=max_particles)  # fmt: skip
-        key = (geom.dim, geom.n, geom.box_length, geom.dx_over_h, p["sigma_over_dx"],
-               p["seed"], p["volume"], tuple(p["direction"]), p["precision"])  # fmt: skip
+        geom = scene.geometry(kernel.kappa, max_particles)
+        key = (scene.name, scene.identity(geom), p["volume"], p["precision"])
         kernels, members = groups.setdefault(key, ({}, []))
         kernels[kernel.label] = kernel
         members.append(case)
     out = []
     for kernels, members in groups.values():
         kappa = max(k.kappa for k in kernels.values())
-        p = members[0].params
-        box = size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kappa, p["direction"],
-                       max_particles=max_particles)
+        box = scene_of(members[0].params).geometry(kappa, max_particles)
         out.append((list(kernels.values()), box, members))
     return sorted(out, key=lambda g: -g[1].n_particles)
 
@@ -189,22 +188,27 @@ def _run_group(kernels, geom, cases, settings, comm):
     each record's timings are that case's cost alone (lattice and halo shared).
     """
     p0 = cases[0].params
+    scene = scene_of(p0)
     laplacians = tuple(settings["laplacians"]) if "laplacian" in settings["operators"] else ()
     dtype = np.dtype(p0["precision"])
     domain = Domain.for_box(comm, geom)
     field_cls = PlaneWave if p0["test_function"] == "sine" else SineProduct
     wave = field_cls(geom.wave_vector, amplitude=p0["amplitude"])
-    perfect = p0["sigma_over_dx"] == 0.0  # the residual against the exact lattice value
-    sigma, seed, volume = p0["sigma_over_dx"], p0["seed"], p0["volume"]
-    sampled = 0 < settings["targets"] < geom.n_particles
+    perfect = scene.exact_lattice()  # the residual against the exact lattice value
+    volume = p0["volume"]
+    sampled = scene.sampling and 0 < settings["targets"] < geom.n_particles
     if sampled:  # this rank's share of the sample; the box itself is never built
+        sigma, seed = p0["sigma_over_dx"], p0["seed"]
         share = sample_targets(geom, settings["targets"], seed)[comm.Get_rank()::comm.Get_size()]
 
         def run_pass(ks, gradients):
             return evaluate_sampled(geom, share, ks, wave, gradients, laplacians, volume, dtype,
                                     sigma, seed, domain, perfect)  # fmt: skip
     else:
-        pset = build_periodic_set(geom, sigma, seed, dtype, domain)
+        pset = scene.build(geom, domain, dtype)
+        # once per particle set, whatever the timing mode; its seconds are its own, not a case's
+        part, seconds = measure_disorder(pset, kernels, volume, dtype)
+        disorder = finish_disorder(part.reduced(domain), kernels)
 
         def run_pass(ks, gradients):
             return evaluate_set(pset, ks, wave, gradients, laplacians, volume, dtype, perfect)
@@ -222,12 +226,18 @@ def _run_group(kernels, geom, cases, settings, comm):
     records = []
     for members, result in passes:
         timings = result["timings"] | {"mode": mode, "cases_sharing": len(members)}
+        if not sampled:
+            timings["disorder"] = seconds
         for c in members:
-            res = result["kernels"][case_kernel(c).label]
-            record = _record(c, res, geom, comm, domain, timings, result["neighbours"])
-            if sampled:
+            label = case_kernel(c).label
+            record = _record(c, result["kernels"][label], geom, comm, domain, timings,
+                             result["neighbours"])  # fmt: skip
+            if sampled:  # the statistics need the whole set; a sample has neighbourhoods only
                 record["geometry"]["sampled_targets"] = settings["targets"]
+            else:
+                record["metrics"] |= disorder[label]
             records.append(record)
+    domain.free()
     return records
 
 
@@ -246,6 +256,11 @@ def _record(case, res, geom, comm, domain, timings, neighbours) -> dict:
         stats = conditioning["laplacian_corrected"] | {
             "fallbacks": res["fallbacks"]["laplacian_corrected"]}
         metrics |= {f"laplacian_corrected_{k}": v for k, v in stats.items()}
+    for region, by_estimator in res.get("regions", {}).items():
+        norms = by_estimator[estimator]
+        metrics |= {f"l2_{region}": norms["l2"], f"linf_{region}": norms["linf"]}
+    if estimator in res.get("profile", {}):
+        metrics["profile_l2"] = res["profile"][estimator]
     status, reason = _record_status(metrics, fallbacks)
     return {
         "case_id": case.case_id, "name": case.name, "status": status, "reason": reason,
@@ -429,11 +444,12 @@ def _group_cost(kernels, geom, cases, settings) -> dict:
     kappa = max(k.kappa for k in kernels)
     neighbours = (4.0 / 3.0 * math.pi if geom.dim == 3 else math.pi if geom.dim == 2
                   else 2.0) * (kappa / geom.dx_over_h) ** geom.dim  # fmt: skip
-    halo = ((geom.n + 2 * kappa / geom.dx_over_h) / geom.n) ** geom.dim
+    halo = scene_of(cases[0].params).halo_fraction(geom, kappa)
     particles = geom.n_particles
     built, evaluated, build_seconds = particles * halo, particles, 0.0
     p = cases[0].params
-    if 0 < settings.get("targets", 0) < particles:  # only the targets' neighbourhoods
+    sampled = scene_of(p).sampling and 0 < settings.get("targets", 0) < particles
+    if sampled:  # only the targets' neighbourhoods
         sites = (2 * sample_reach(geom, p["sigma_over_dx"], p["volume"]) + 1) ** geom.dim
         evaluated = settings["targets"]
         built = min(evaluated * sites, max(sites, SAMPLE_BATCH_SITES))  # one batch at a time

@@ -23,6 +23,7 @@ from pathlib import Path
 
 from .kernels import available_kernels, get_kernel
 from .operators import GRADIENT_ESTIMATORS, LAPLACIAN_ESTIMATORS
+from .scenes import DEFAULT_SCENE, LATTICE_AXES, available_scenes, get_scene, scene_of
 
 __all__ = ["SpecError", "Campaign", "Case", "load_spec", "parse_spec", "SETTING_DEFAULTS"]
 
@@ -66,6 +67,7 @@ CAMPAIGN_KEYS = {
 }  # fmt: skip
 
 AXES = {
+    "scene": (str, DEFAULT_SCENE, _in(available_scenes())),
     "kernel": (str, "cubic", (lambda v: _kernel_ok(v), f"one of {available_kernels()}")),
     "dx_over_h": (float, None, _range(0, 4, lo_open=True)),
     "h_over_lambda": (float, None, _range(0, 1, lo_open=True)),
@@ -131,17 +133,21 @@ class Case:
     @property
     def name(self) -> str:
         p = self.params
-        return (
-            f"{p['kernel']}_dxh{p['dx_over_h']:g}_hl{p['h_over_lambda']:g}"
-            f"_sig{p['sigma_over_dx']:g}_{p['estimator']}_{p['volume']}_seed{p['seed']}"
-        )
+        scene = p.get("scene", DEFAULT_SCENE)
+        parts = [] if scene == DEFAULT_SCENE else [scene]
+        parts.append(p["kernel"])
+        parts += [f"{short}{p[axis]:g}" for axis, short in
+                  (("dx_over_h", "dxh"), ("h_over_lambda", "hl"), ("sigma_over_dx", "sig"))
+                  if axis in p]  # fmt: skip
+        parts += [p["estimator"], p["volume"]] + ([f"seed{p['seed']}"] if "seed" in p else [])
+        return "_".join(parts)
 
     @property
     def geometry_key(self) -> tuple:
         """Cases with the same key share one particle set and one neighbour search."""
         p = self.params
-        return (p["dim"], p["dx_over_h"], p["h_over_lambda"], p["sigma_over_dx"], p["seed"],
-                p["volume"], tuple(p["direction"]))  # fmt: skip
+        skip = ("kernel", "estimator", "gaussian_kappa")
+        return tuple(sorted((k, json.dumps(v)) for k, v in p.items() if k not in skip))
 
 
 @dataclass(frozen=True)
@@ -178,7 +184,7 @@ def parse_spec(text: str, origin: str = "<spec>") -> Campaign:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{origin}: not valid TOML: {exc}") from None
-    allowed_top = {"campaign", "grid", "zip", "couple", "exclude"}
+    allowed_top = {"campaign", "grid", "zip", "couple", "exclude", "scene"}
     for key in data:
         if key not in allowed_top:
             raise SpecError(f"unknown table [{key}]; allowed: {sorted(allowed_top)}")
@@ -189,15 +195,18 @@ def parse_spec(text: str, origin: str = "<spec>") -> Campaign:
     zips = [_parse_zip(z, i, grid) for i, z in enumerate(_blocks(data, "zip"))]
     couples = [_parse_couple(c, i, grid, zips) for i, c in enumerate(_blocks(data, "couple"))]
     excludes = [_parse_exclude(e, i) for i, e in enumerate(_blocks(data, "exclude"))]
-    cases = _expand(settings, grid, zips, couples, excludes)
+    scene_keys = _parse_scene_tables(data.get("scene", {}))
+    cases = _expand(settings, grid, zips, couples, excludes, scene_keys)
     _check_buildable(cases, settings)
     return Campaign(settings["name"], settings, tuple(cases), text)
 
 
 def _check_buildable(cases, settings) -> None:
-    """Refuse, before anything runs, a case whose box cannot be built within the budget."""
-    from .lattice import size_box
+    """Refuse, before anything runs, a case whose particle set cannot be built.
 
+    Each scene says what is impossible (a box over the budget, a support wider than
+    half the box, a snapshot file with a bad field).
+    """
     checked = {}
     for case in cases:
         p = case.params
@@ -205,12 +214,46 @@ def _check_buildable(cases, settings) -> None:
         key = (case.geometry_key, kappa)
         if key in checked:
             continue
+        scene = scene_of(p)
         try:
-            size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kappa, p["direction"],
-                     max_particles=box_limit(settings))  # fmt: skip
+            scene.check()
+            scene.geometry(kappa, box_limit(settings))
         except ValueError as exc:
             raise SpecError(f"case {case.name} cannot be built: {exc}") from None
+        if settings["test_function"] not in scene.fields:
+            raise SpecError(f"campaign.test_function = {settings['test_function']!r} is not "
+                            f"valid on scene {scene.name}; allowed: {list(scene.fields)}")
+        if settings["targets"] and not scene.sampling:
+            raise SpecError(f"campaign.targets = {settings['targets']} (sampled evaluation) is "
+                            f"not available on scene {scene.name}; use targets = 0")
         checked[key] = True
+
+
+def _parse_scene_tables(table) -> dict:
+    """``[scene.<name>]`` tables → every scene's keys, validated, defaults filled in.
+
+    A required key (default None) stays None here; :func:`_expand` refuses it
+    missing only for a scene the campaign uses.
+    """
+    if not isinstance(table, dict) or not all(isinstance(t, dict) for t in table.values()):
+        raise SpecError("[scene] holds one table per scene, written [scene.<name>]")
+    for name in table:
+        if name not in available_scenes():
+            raise SpecError(f"unknown scene [scene.{name}]; allowed: {available_scenes()}")
+    out = {}
+    for name in available_scenes():
+        keys = get_scene(name).keys
+        given = table.get(name, {})
+        for key in given:
+            if key not in keys:
+                raise SpecError(f"unknown key scene.{name}.{key}; allowed: {sorted(keys)}")
+        values = {}
+        for key, (kind, default, check, _) in keys.items():
+            value = given.get(key, default)
+            values[key] = (None if value is None
+                           else _check_value(value, kind, check, f"scene.{name}.{key}"))
+        out[name] = values
+    return out
 
 
 def _blocks(data, key):
@@ -321,12 +364,23 @@ def _parse_exclude(block, index):
     return out
 
 
-def _expand(settings, grid, zips, couples, excludes):
+def _expand(settings, grid, zips, couples, excludes, scene_keys):
     # every axis has one source: the grid, a zip, a couple rule, or its default
     set_by = set(grid) | {a for axes, _ in zips for a in axes} | {c[0] for c in couples}
+    scenes = set(grid.get("scene", [])) | {v[a.index("scene")] for a, vs in zips
+                                          for v in vs if "scene" in a}  # fmt: skip
+    scenes = scenes or {DEFAULT_SCENE}
     for axis in REQUIRED_AXES:
         if axis not in set_by and AXES[axis][1] is None:
-            raise SpecError(f"axis {axis!r} is not given; put it in [grid] (a list of values)")
+            readers = sorted(n for n in scenes if axis in get_scene(n).axes or axis == "kernel")
+            if readers:
+                raise SpecError(f"axis {axis!r} is not given; put it in [grid] (a list of "
+                                f"values); scene {readers[0]} reads it")  # fmt: skip
+    for name in scenes:
+        for key, value in scene_keys[name].items():
+            if value is None:
+                raise SpecError(f"scene.{name}.{key} is required (write it under "
+                                f"[scene.{name}]): {get_scene(name).keys[key][3]}")  # fmt: skip
     free = {k: v for k, v in grid.items()}
     for axis, (_, default, _) in AXES.items():
         if axis not in set_by:
@@ -350,10 +404,20 @@ def _expand(settings, grid, zips, couples, excludes):
                       precision=settings["precision"])  # fmt: skip
         if params["kernel"] == "gaussian":
             params["gaussian_kappa"] = settings["gaussian_kappa"]
+        # a scene's cases carry its keys and only the axes it reads; lattice cases carry
+        # no scene at all, so their ids are those of files written before scenes existed
+        scene = get_scene(params.pop("scene"))
+        dropped = [a for a in LATTICE_AXES if a not in scene.axes]
+        for axis in dropped:
+            params.pop(axis)
+        if scene.name != DEFAULT_SCENE:
+            params |= {"scene": scene.name} | scene_keys[scene.name]
         case = Case(params)
         if params["kernel"] != "gaussian":
             params.pop("gaussian_kappa", None)
         if case.case_id in seen:
+            if dropped:  # the grid's values of an axis this scene does not read
+                continue
             raise SpecError(f"duplicate case {case.name} (from the grid, zips or rules)")
         seen[case.case_id] = case
         cases.append(case)

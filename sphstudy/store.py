@@ -173,15 +173,19 @@ def _write_hdf5(output, tmp, campaign, journal, mpi_size) -> None:
                 sub = g.create_group(section)
                 for key, value in rec.get(section, {}).items():
                     sub.attrs[key] = _attr(value)
-            p, m = rec["params"], rec["metrics"]
-            rows.append((case_id, rec["name"], p["kernel"], p["estimator"], p["dx_over_h"],
-                         rec["geometry"]["h_over_lambda"], p["h_over_lambda"],
-                         p["sigma_over_dx"], p["seed"], m["l2"], m["linf"],
+            p, m, geom = rec["params"], rec["metrics"], rec["geometry"]
+            # a scene that fixes an axis itself (a snapshot's spacing) has the realised value
+            # or NaN (no disorder parameter), and seed -1 (no seeded disorder)
+            rows.append((case_id, rec["name"], p.get("scene", "lattice"), p["kernel"],
+                         p["estimator"], p.get("dx_over_h", geom["dx_over_h"]),
+                         geom["h_over_lambda"], p["h_over_lambda"],
+                         p.get("sigma_over_dx", np.nan), p.get("seed", -1), m["l2"], m["linf"],
                          m["l2_smoothing"], m["l2_discretisation"]))  # fmt: skip
-        dtype = [("case_id", "S16"), ("name", "S96"), ("kernel", "S24"), ("estimator", "S16"),
-                 ("dx_over_h", "f8"), ("h_over_lambda", "f8"), ("h_over_lambda_requested", "f8"),
-                 ("sigma_over_dx", "f8"), ("seed", "i8"), ("l2", "f8"), ("linf", "f8"),
-                 ("l2_smoothing", "f8"), ("l2_discretisation", "f8")]  # fmt: skip
+        dtype = [("case_id", "S16"), ("name", "S96"), ("scene", "S24"), ("kernel", "S24"),
+                 ("estimator", "S16"), ("dx_over_h", "f8"), ("h_over_lambda", "f8"),
+                 ("h_over_lambda_requested", "f8"), ("sigma_over_dx", "f8"), ("seed", "i8"),
+                 ("l2", "f8"), ("linf", "f8"), ("l2_smoothing", "f8"),
+                 ("l2_discretisation", "f8")]  # fmt: skip
         f.create_dataset("table", data=np.array(rows, dtype=dtype))
     os.replace(tmp, output)
 

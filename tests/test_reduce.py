@@ -203,7 +203,7 @@ def test_coupled_axis_is_a_column_not_a_line():
 def test_where_filters_and_explains_bad_keys(synthetic):
     rows = select(synthetic, parse_where("estimator=corrected,sigma_over_dx=0|0.2"))
     assert {r["estimator"] for r in rows} == {"corrected"} and len(rows) == 5 * 8 * 2
-    with pytest.raises(ReduceError, match="unknown key 'colour'; allowed: kernel"):
+    with pytest.raises(ReduceError, match="unknown key 'colour'; allowed: scene, kernel"):
         parse_where("colour=red")
     with pytest.raises(ReduceError, match="no case matches .* values present"):
         select(synthetic, parse_where("kernel=quintic"))

@@ -1,0 +1,90 @@
+r"""Disorder statistics of a particle set: how far it is from a lattice, without a test field.
+
+Three per-particle measures, each recorded as its median and 99th percentile over the
+targets (read off a histogram at 1/100 decade, :func:`sphstudy.metrics.log_counts`, so
+they reduce over ranks exactly), so that errors from different scenes can be put on
+one axis:
+
+* **zeroth-moment residual** :math:`|\sum_b V_b \nabla W_{ab}|\,h_a` — the gradient of
+  a constant by the ``standard`` form, non-dimensional; zero on a perfect lattice,
+  O(1) where a support is cut by a free surface (per kernel and volume rule);
+* **correction-matrix deviation** :math:`\|M_a - I\|_F` (Frobenius) with
+  :math:`M_a = \sum_b V_b \nabla W_{ab}\otimes(\mathbf x_b - \mathbf x_a)`, the matrix
+  the ``corrected`` form inverts (Bonet & Lok 1999); the identity in the continuum
+  and on a perfect lattice to its discretisation error (per kernel and volume rule);
+* **nearest-neighbour distance** over the mean spacing, :math:`\min_b r_{ab}/\Delta x`
+  (Δx the lattice spacing, or :math:`(V_{box}/N)^{1/d}` of a snapshot); its median
+  and its 1st and 99th percentiles — close pairs are what pairing leaves.
+
+Both sums come from the estimator pass itself: with A = 1 the ``standard`` estimate
+is :math:`\sum_b V_b\nabla W_{ab}`, and with A = x_j the ``difference`` estimate is
+column j of :math:`M_a` (the ghosts carry their periodic images' coordinates).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from . import metrics
+from .case import Partial, particle_volumes
+from .neighbours import build_cell_list, nearest_distances
+from .operators import evaluate
+
+__all__ = ["measure_disorder", "finish_disorder", "DISORDER_KEYS"]
+
+DISORDER_KEYS = ("zeroth_moment", "matrix_deviation")
+
+
+def measure_disorder(pset, kernels, volume="nominal", dtype=np.float64) -> tuple[Partial, float]:
+    """Partial histograms of the disorder statistics on this rank's targets; and the seconds."""
+    t0 = time.perf_counter()
+    radius = max(k.kappa for k in kernels) * max(pset.h_max, pset.geom.h)
+    cells = build_cell_list(pset.positions, radius)
+    volumes = particle_volumes(pset, kernels, volume, cells, dtype)
+    n, dim = pset.positions.shape
+    n_t = pset.n_targets
+    part = Partial()
+    ones = evaluate(pset.positions, n_t, volumes, np.ones(n), kernels, pset.h, ("standard",),
+                    cells=cells, dtype=dtype)  # fmt: skip
+    columns = [evaluate(pset.positions, n_t, volumes, np.ascontiguousarray(pset.positions[:, j],
+                                                                           dtype=float),
+                        kernels, pset.h, ("difference",), cells=cells, dtype=dtype)
+               for j in range(dim)]  # fmt: skip
+    h_t = np.broadcast_to(np.asarray(pset.h, dtype=float), (n,))[:n_t]
+    for kernel in kernels:
+        label = kernel.label
+        zeroth = np.linalg.norm(ones.gradients[label]["standard"], axis=1) * h_t
+        matrix = np.stack([c.gradients[label]["difference"] for c in columns], axis=2)
+        deviation = np.linalg.norm(matrix - np.eye(dim), axis=(1, 2))
+        _add(part, f"{label}/disorder/zeroth_moment", zeroth)
+        _add(part, f"{label}/disorder/matrix_deviation", deviation)
+    _add(part, "disorder/nearest", nearest_distances(pset.positions, n_t, cells) / pset.geom.dx)
+    return part, time.perf_counter() - t0
+
+
+def _add(part, key, values):
+    part.counts[key] = metrics.log_counts(values)
+    finite = values[np.isfinite(values)]
+    part.maxima[f"{key}/max"] = float(finite.max()) if finite.size else -np.inf
+    part.maxima[f"{key}/neg_min"] = -float(finite.min()) if finite.size else -np.inf
+
+
+def _quantile(part, key, q):
+    return metrics.log_quantile(part.counts[key], q, -part.maxima[f"{key}/neg_min"],
+                                part.maxima[f"{key}/max"])  # fmt: skip
+
+
+def finish_disorder(part: Partial, kernels) -> dict:
+    """``{kernel label: {statistic: value}}`` from reduced partials (see the module notes)."""
+    common = {f"nn_distance_{name}": _quantile(part, "disorder/nearest", q)
+              for name, q in (("median", 0.5), ("p01", 0.01), ("p99", 0.99))}
+    out = {}
+    for kernel in kernels:
+        stats = dict(common)
+        for key in DISORDER_KEYS:
+            stats[f"{key}_median"] = _quantile(part, f"{kernel.label}/disorder/{key}", 0.5)
+            stats[f"{key}_p99"] = _quantile(part, f"{kernel.label}/disorder/{key}", 0.99)
+        out[kernel.label] = stats
+    return out

@@ -1,0 +1,114 @@
+"""Scenes: the kinds of particle set a case can be evaluated on, registered by name.
+
+A scene turns a case's parameters into a geometry (box, periodicity, sizes, the
+wave vector that fits it) and, on a :class:`sphstudy.domain.Domain`, into the
+owned particles and their ghosts (a :class:`sphstudy.case.ParticleSet`: positions,
+an h per particle, nominal volumes, global ids, targets and measured regions).
+Everything else — neighbour search, estimators, norms, the runner, the store, the
+reducer — works on those and never names a scene.  Adding a scene is one module
+in this package with one :class:`Scene` subclass and one line in ``SCENES``
+(``docs/scenes.md`` walks through ``free_surface`` as the example).
+
+Scene modules import numerics only inside their methods, so the spec layer can
+read their keys without loading numba.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+__all__ = ["Scene", "SCENES", "get_scene", "scene_of", "available_scenes", "DEFAULT_SCENE"]
+
+DEFAULT_SCENE = "lattice"
+# The grid axes a scene may read; a scene that fixes an axis itself (a file fixes its
+# spacing and disorder) drops it from its cases' parameters.
+LATTICE_AXES = ("dx_over_h", "h_over_lambda", "sigma_over_dx", "seed")
+
+
+class Scene:
+    """One kind of particle set (subclass it; see the module docstring).
+
+    Class attributes
+    ----------------
+    name : str
+        The value of the ``scene`` axis.
+    keys : dict
+        The scene's own TOML keys (``[scene.<name>]`` in a spec): key →
+        ``(type, default, (check, allowed text), description)``; a default of
+        None makes the key required.
+    axes : tuple
+        The grid axes the scene reads (others are dropped from its cases).
+    fields : tuple
+        Test functions valid on it.
+    sampling : bool
+        Whether ``targets = N`` (sampled evaluation) is available.
+    """
+
+    name: ClassVar[str] = ""
+    keys: ClassVar[dict] = {}
+    axes: ClassVar[tuple] = LATTICE_AXES
+    fields: ClassVar[tuple] = ("sine", "sine_product")
+    sampling: ClassVar[bool] = False
+
+    def __init__(self, params: dict):
+        self.params = params
+
+    def check(self) -> None:
+        """Refuse, before any work, a case that cannot run (raise ValueError); default: none."""
+
+    def geometry(self, kappa: float, max_particles: int):
+        """The case's geometry for a kernel support of ``kappa`` h (raise ValueError if impossible).
+
+        The result has at least ``dim``, ``n_particles``, ``h`` (the nominal smoothing
+        length), ``dx`` (the mean spacing), ``box_lengths``, ``periodic``, ``planes``
+        (the most ranks each axis may take), ``wave_vector`` and ``as_dict()``.
+        """
+        raise NotImplementedError
+
+    def identity(self, geom) -> tuple:
+        """What, beside kernels, volume rule and precision, makes this particle set."""
+        raise NotImplementedError
+
+    def build(self, geom, domain, dtype):
+        """The rank's particles with their ghosts: a :class:`sphstudy.case.ParticleSet`."""
+        raise NotImplementedError
+
+    def exact_lattice(self) -> bool:
+        """Whether the perfect-lattice closed forms of :mod:`sphstudy.theory` hold here."""
+        return False
+
+    def halo_fraction(self, geom, kappa: float) -> float:
+        """Particles built per owned particle (ghosts included), for the cost model."""
+        ghost = 2.0 * kappa * geom.h
+        out = 1.0
+        for length, wraps in zip(geom.box_lengths, geom.periodic, strict=True):
+            out *= (length + ghost) / length if wraps else 1.0
+        return out
+
+
+def _registry() -> dict:
+    from .file import FileScene
+    from .free_surface import FreeSurfaceScene
+    from .lattice import LatticeScene
+
+    return {cls.name: cls for cls in (LatticeScene, FreeSurfaceScene, FileScene)}
+
+
+SCENES = _registry()
+
+
+def available_scenes() -> list:
+    return list(SCENES)
+
+
+def get_scene(name: str) -> type:
+    """The scene class registered as ``name``."""
+    try:
+        return SCENES[name]
+    except KeyError:
+        raise ValueError(f"unknown scene {name!r}; allowed: {available_scenes()}") from None
+
+
+def scene_of(params: dict) -> Scene:
+    """The scene of a case (a case without a ``scene`` parameter is on the lattice)."""
+    return get_scene(params.get("scene", DEFAULT_SCENE))(params)

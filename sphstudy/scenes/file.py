@@ -1,0 +1,215 @@
+r"""Particles read from a snapshot file: SWIFT, GADGET, Phantom or sphstudy's own layout.
+
+Readers and the smoothing-length conventions of each code are in
+:mod:`sphstudy.snapshots`; this module turns a file into a case.  Every rank
+reads its own contiguous share of the file's rows and the particles then migrate
+to the ranks that own their positions, so no rank ever holds the whole file
+(Phantom dumps excepted: the format is read whole, see :mod:`sphstudy.snapshots`).
+
+* **Box**: from the header (``BoxSize``), or ``box`` in the spec, which wins; the
+  box is periodic along every axis, and the support must fit: κ h_max < L/2.
+* **Smoothing length**: the file's, converted to sphstudy's h (h = H/2 with H the
+  code's support radius, so the cubic spline's support is the code's own).
+* **Nominal volumes**: the file's volumes, else m/ρ from its masses and densities,
+  else the mean volume V_box/N; ``volume = "summation"`` computes 1/Σ W as on any
+  scene.
+* **Test field**: the plane wave along ``direction`` with whole wavelengths across
+  the box: :math:`k_i = 2\pi N m_i/L_i`, N the integer that brings h̃/λ nearest the
+  requested ``h_over_lambda`` (h̃ the median smoothing length), realised value
+  recorded.  Δx/h and σ/Δx are the file's and are not axes of a file case; the
+  realised mean spacing :math:`(V_{box}/N)^{1/d}` over h̃ is recorded as Δx/h.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from . import Scene
+
+_SCANS = {}  # (path, format, box, mtime) → header and h statistics, once per process
+
+
+@dataclass(frozen=True)
+class FileGeometry:
+    """The box and sizes of a snapshot, and the plane wave fitted to it."""
+
+    dim: int
+    n_particles: int
+    box_lengths: tuple
+    h: float  # median smoothing length (sphstudy's convention)
+    h_max: float
+    dx: float  # mean spacing (V_box / N)^(1/d)
+    h_over_lambda: float
+    h_over_lambda_requested: float
+    wavelengths: int
+    direction: tuple
+    kappa: float
+    path: str
+    format: str
+    convention: str
+    volume_source: str
+
+    @property
+    def periodic(self) -> tuple:
+        return (True,) * self.dim
+
+    @property
+    def planes(self) -> tuple:
+        """At most as many ranks per axis as a lattice of the same density has planes."""
+        return tuple(max(1, int(length / self.dx)) for length in self.box_lengths)
+
+    @property
+    def box_length(self) -> float:
+        return max(self.box_lengths)
+
+    @property
+    def dx_over_h(self) -> float:
+        return self.dx / self.h
+
+    @property
+    def support_radius(self) -> float:
+        return self.kappa * self.h_max
+
+    @property
+    def wave_vector(self):
+        import numpy as np
+
+        return 2.0 * math.pi * self.wavelengths * np.array(self.direction, float) / np.array(
+            self.box_lengths)
+
+    def as_dict(self) -> dict:
+        return {"dim": self.dim, "n": self.planes[0], "n_particles": self.n_particles,
+                "box_length": self.box_length, "box_lengths": list(self.box_lengths),
+                "dx": self.dx, "h": self.h, "h_max": self.h_max, "dx_over_h": self.dx_over_h,
+                "h_over_lambda": self.h_over_lambda,
+                "h_over_lambda_requested": self.h_over_lambda_requested,
+                "wavelengths": self.wavelengths, "direction": list(self.direction),
+                "kappa": self.kappa, "path": self.path, "format": self.format,
+                "smoothing_convention": self.convention,
+                "volume_source": self.volume_source}  # fmt: skip
+
+
+def _scan(path, fmt, box):
+    """Validate the whole file once (every refusal before any work) and take h's statistics."""
+    import os
+
+    import numpy as np
+
+    from ..snapshots import read_snapshot, validate_snapshot
+
+    try:
+        mtime = os.stat(path).st_mtime_ns
+    except OSError as exc:
+        raise ValueError(f"snapshot {path}: cannot read it ({exc.strerror})") from None
+    key = (path, fmt, tuple(box), mtime)
+    if key not in _SCANS:
+        info = validate_snapshot(path, fmt, box=list(box) or None)
+        lengths = tuple(float(b) for b in (box or info.box or ()))
+        if len(lengths) != info.dim:
+            raise ValueError(f"snapshot {path}: the file gives no box (Header BoxSize); set "
+                             f"box = [{', '.join(['L'] * info.dim)}] under [scene.file]")
+        chunk, h_max, sample = 1_000_000, 0.0, []
+        stride = max(1, info.n_particles // 10_000_000)  # the median of ≤ 1e7 values
+        for start in range(0, info.n_particles, chunk):
+            h = read_snapshot(path, fmt, start, min(start + chunk, info.n_particles))["h"]
+            h_max = max(h_max, float(h.max()))
+            sample.append(h[(-start) % stride::stride])
+        _SCANS[key] = (info, lengths, float(np.median(np.concatenate(sample))), h_max)
+    return _SCANS[key]
+
+
+def _volume_source(fields) -> str:
+    if "volumes" in fields:
+        return "file volumes"
+    if {"masses", "densities"} <= set(fields):
+        return "m/rho"
+    return "mean volume V_box/N"
+
+
+class FileScene(Scene):
+    """``scene = "file"``: see the module docstring."""
+
+    name = "file"
+    keys = {
+        "path": (str, None, (lambda v: bool(v), "the path of a snapshot file"),
+                 "snapshot file (relative paths from the working directory)"),
+        "format": (str, "auto", (lambda v: v in ("auto", "swift", "gadget", "phantom",
+                                                 "sphstudy"),
+                                 "one of ['auto', 'swift', 'gadget', 'phantom', 'sphstudy']"),
+                   "file format; auto tells them apart by their contents"),
+        "box": (list, [], (lambda v: all(isinstance(b, int | float) and b > 0 for b in v),
+                           "a list of positive box sides, one per axis ([] takes the header's)"),
+                "periodic box sides; [] takes the file header's BoxSize"),
+    }  # fmt: skip
+    axes = ("h_over_lambda",)
+    fields = ("sine",)
+
+    def check(self):
+        p = self.params
+        info, lengths, _, _ = _scan(p["path"], p["format"], p["box"])
+        if info.dim != p["dim"]:
+            raise ValueError(f"snapshot {p['path']} is {info.dim}-dimensional; set "
+                             f"campaign.dim = {info.dim}")  # fmt: skip
+
+    def geometry(self, kappa, max_particles):
+        p = self.params
+        self.check()
+        info, lengths, h_median, h_max = _scan(p["path"], p["format"], p["box"])
+        if info.n_particles > max_particles:
+            raise ValueError(f"snapshot {p['path']} holds {info.n_particles:,} particles, over "
+                             f"the memory budget max_particles = {max_particles:,}")
+        if not kappa * h_max < min(lengths) / 2:
+            raise ValueError(f"snapshot {p['path']}: the box {list(lengths)} is too small for "
+                             f"the support: kappa h_max = {kappa:g} x {h_max:.4g} must be below "
+                             f"half the smallest side, {min(lengths) / 2:.4g}")  # fmt: skip
+        direction = tuple(int(c) for c in p["direction"])
+        per_length = math.sqrt(sum((m / length) ** 2 for m, length in
+                                   zip(direction, lengths, strict=True)))  # fmt: skip
+        wavelength = h_median / p["h_over_lambda"]
+        count = max(1, round(1.0 / (wavelength * per_length)))
+        realised = h_median * count * per_length
+        dx = (math.prod(lengths) / info.n_particles) ** (1.0 / info.dim)
+        return FileGeometry(info.dim, info.n_particles, lengths, h_median, h_max, dx, realised,
+                            p["h_over_lambda"], count, direction, float(kappa), p["path"],
+                            info.format, info.convention, _volume_source(info.fields))
+
+    def identity(self, geom):
+        return (geom.path, geom.format, geom.box_lengths, geom.wavelengths, geom.direction)
+
+    def build(self, geom, domain, dtype):
+        import time
+
+        import numpy as np
+
+        from ..case import ParticleSet
+        from ..snapshots import read_snapshot
+
+        t0 = time.perf_counter()
+        rank, size = domain.comm.Get_rank(), domain.comm.Get_size()
+        start = rank * geom.n_particles // size
+        stop = (rank + 1) * geom.n_particles // size
+        data = read_snapshot(geom.path, geom.format, start, stop)
+        if data["volumes"] is not None:
+            volumes = data["volumes"]
+        elif data["masses"] is not None and data["densities"] is not None:
+            volumes = data["masses"] / data["densities"]
+        else:
+            volumes = np.full(stop - start, math.prod(geom.box_lengths) / geom.n_particles)
+        t1 = time.perf_counter()
+        owned, gids, h, volumes = domain.migrate(data["positions"], data["gids"], data["h"],
+                                                 volumes)  # fmt: skip
+        t2 = time.perf_counter()
+        halo = domain.exchange_halo(owned, gids, None, supports=geom.kappa * h)
+        h_all, volumes_all = halo.fill(h), halo.fill(volumes)
+        t3 = time.perf_counter()
+        return ParticleSet(
+            halo.positions.astype(dtype, copy=False), halo.n_owned, halo.n_owned, halo.gids,
+            halo.fill, geom, domain,
+            {"lattice": t1 - t0, "migration": t2 - t1, "exchange": t3 - t2}, True,
+            h=h_all, nominal_volume=volumes_all,
+        )  # fmt: skip
+
+    def halo_fraction(self, geom, kappa):
+        ghost = 2.0 * kappa * geom.h_max
+        return math.prod((length + ghost) / length for length in geom.box_lengths)

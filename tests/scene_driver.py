@@ -1,0 +1,49 @@
+"""Run one scene case under mpiexec and dump every owned particle's estimates by global id.
+
+Usage: ``mpiexec -n N python -m tests.scene_driver SPEC OUT.npz`` — the first case
+of the spec's first geometry group is built on all ranks (one decomposed box), every
+estimator is evaluated, and rank 0 writes gids and estimates of all particles, so a
+test can match them by gid against a run on another number of ranks.
+"""
+
+import sys
+
+import numpy as np
+from mpi4py import MPI
+
+from sphstudy.case import evaluate_set
+from sphstudy.domain import Domain
+from sphstudy.fields import PlaneWave
+from sphstudy.operators import GRADIENT_ESTIMATORS
+from sphstudy.runner import _group_cases
+from sphstudy.scenes import scene_of
+from sphstudy.spec import load_spec
+
+
+def main(spec_path, out_path):
+    comm = MPI.COMM_WORLD
+    campaign = load_spec(spec_path)
+    kernels, geom, cases = _group_cases(list(campaign.cases))[0]
+    scene = scene_of(cases[0].params)
+    domain = Domain.for_box(comm, geom)
+    pset = scene.build(geom, domain, np.float64)
+    wave = PlaneWave(geom.wave_vector)
+    result = evaluate_set(pset, kernels, wave, GRADIENT_ESTIMATORS, ("brookshaw", "corrected"),
+                          cases[0].params["volume"])  # fmt: skip
+    est = result["estimates"]
+    local = {"gids": pset.gids[: pset.n_owned]}
+    for label, by_name in est.gradients.items():
+        for name, g in by_name.items():
+            local[f"gradient/{label}/{name}"] = g
+    parts = comm.gather(local, root=0)
+    norms = {label: res["gradient"] for label, res in result["kernels"].items()}
+    if comm.Get_rank() == 0:
+        merged = {k: np.concatenate([p[k] for p in parts]) for k in local}
+        l2 = {f"l2/{label}/{name}": v["l2"] for label, by in norms.items()
+              for name, v in by.items()}
+        np.savez(out_path, **merged, **l2)
+    domain.free()
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:3])

@@ -1,0 +1,301 @@
+"""Scenes: the lattice as it was, the free surface, particles from snapshot files.
+
+The lattice scene is held bit for bit to result files made before scenes existed;
+the new scenes are pinned by consistency (linear fields reproduced to round-off
+where the estimator's order says so, constants differentiated to zero), by the
+lattice itself (a snapshot of a lattice gives the lattice's gradients), and by
+the decomposition (1 and 3 ranks agree particle by particle).
+"""
+
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from sphstudy.case import evaluate_set
+from sphstudy.domain import Domain
+from sphstudy.fields import PlaneWave
+from sphstudy.kernels import get_kernel
+from sphstudy.operators import GRADIENT_ESTIMATORS, evaluate
+from sphstudy.runner import _group_cases
+from sphstudy.scenes import scene_of
+from sphstudy.snapshots import write_sphstudy_snapshot
+from sphstudy.spec import SpecError, parse_spec
+from sphstudy.store import read_cases
+
+DATA = Path(__file__).parent / "data"
+BIN = Path(sys.executable).parent
+KERNELS = [get_kernel("cubic"), get_kernel("wendland_c4")]
+
+
+def _spec(scene_table="", grid="", campaign=""):
+    return (f'[campaign]\nname = "t"\n{campaign}\n[grid]\nkernel = ["cubic", "wendland_c4"]\n'
+            f"{grid}\n{scene_table}")
+
+
+def _first_group(text):
+    kernels, geom, cases = _group_cases(list(parse_spec(text).cases))[0]
+    return kernels, geom, scene_of(cases[0].params)
+
+
+def _build(text, comm=MPI.COMM_SELF):
+    kernels, geom, scene = _first_group(text)
+    domain = Domain.for_box(comm, geom)
+    return kernels, geom, scene.build(geom, domain, np.float64)
+
+
+# ------------------------------------------------------------------ the lattice, as it was
+@pytest.mark.mpi
+@pytest.mark.parametrize("name", ["lattice_baseline", "lattice_baseline_sampled"])
+def test_lattice_campaigns_reproduce_the_stored_metrics_bit_for_bit(name, tmp_path):
+    # given a result file made before scenes existed, and its spec
+    stored = read_cases(DATA / f"{name}.h5")
+    # when the spec runs again as it was run then (2 ranks, one rank per case)
+    out = tmp_path / f"{name}.h5"
+    cmd = [str(BIN / "mpiexec"), "-n", "2", sys.executable, "-m", "sphstudy.cli", "run",
+           str(DATA / f"{name}.toml"), "-o", str(out), "--quiet"]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    fresh = read_cases(out)
+    # then the same cases come back with every stored metric identical to the last bit
+    assert set(fresh) == set(stored)
+    for case_id, old in stored.items():
+        new = fresh[case_id]
+        assert new["status"] == old["status"]
+        for key, value in old["metrics"].items():
+            got = new["metrics"][key]
+            assert np.array_equal(np.asarray(got), np.asarray(value), equal_nan=True), (
+                old["name"], key, got, value)
+
+
+# ------------------------------------------------------------------ the free surface
+SLAB = _spec('[scene.free_surface]\nthickness_over_h = 8.0\n',
+             'scene = ["free_surface"]\ndx_over_h = [0.8]\nh_over_lambda = [0.12]\n'
+             'sigma_over_dx = [0.1]\nseed = [3]')  # fmt: skip
+
+
+def test_the_slab_is_open_along_its_last_axis_and_measures_both_regions():
+    # given a jittered free-surface slab on one rank
+    kernels, geom, pset = _build(SLAB)
+    owned = pset.positions[: pset.n_owned]
+    # then it holds n² × n_z particles, periodic in x and y and open in z
+    assert pset.n_owned == geom.n**2 * geom.n_open
+    assert geom.periodic == (True, True, False)
+    assert geom.n_open == round(8.0 * geom.h / geom.dx)
+    ghosts = pset.positions[pset.n_owned:]
+    assert ghosts[:, 2].min() >= owned[:, 2].min() and ghosts[:, 2].max() <= owned[:, 2].max()
+    assert ghosts[:, 0].min() < 0 and ghosts[:, 0].max() > geom.box_length  # periodic images
+    # and the regions split the targets by the distance κh from the nearer face
+    depth = np.minimum(owned[:, 2], geom.box_lengths[2] - owned[:, 2])
+    surface = pset.regions["surface"]
+    assert np.array_equal(surface, depth <= geom.kappa * geom.h)
+    assert np.array_equal(pset.regions["interior"], ~surface) and 0 < surface.sum() < surface.size
+
+
+@pytest.mark.parametrize("name", ["corrected", "rk1"])
+def test_corrected_forms_reproduce_linear_fields_up_to_the_surface(name):
+    # given a linear field on the free-surface slab (supports truncated near both faces)
+    kernels, geom, pset = _build(SLAB)
+    slope = np.array([0.3, -1.1, 1.7])
+    # a linear field is not periodic: the ghosts (periodic images in x, y) take their own
+    values = 1.5 + pset.positions @ slope
+    volumes = np.full(pset.positions.shape[0], geom.dx**3)
+    est = evaluate(pset.positions, pset.n_targets, volumes, values, kernels, pset.h,
+                   (name, "standard"))  # fmt: skip
+    for kernel in kernels:
+        # then every particle, surface layer included, has the exact gradient
+        err = np.abs(est.gradients[kernel.label][name] - slope).max(axis=1)
+        assert err.max() <= 1e-12 * np.abs(slope).max(), kernel.label
+        # while the standard form is far off at the surface (its support is cut)
+        standard = np.abs(est.gradients[kernel.label]["standard"] - slope).max(axis=1)
+        assert standard[pset.regions["surface"]].max() > 0.1
+
+
+@pytest.mark.parametrize("name", ["difference", "shepard"])
+def test_zeroth_order_forms_give_zero_for_a_constant_on_the_slab(name):
+    kernels, geom, pset = _build(SLAB)
+    values = np.full(pset.positions.shape[0], 2.5)
+    volumes = np.full(pset.positions.shape[0], geom.dx**3)
+    est = evaluate(pset.positions, pset.n_targets, volumes, values, kernels, pset.h, (name,))
+    for kernel in kernels:
+        assert np.abs(est.gradients[kernel.label][name]).max() <= 1e-12
+
+
+def test_surface_errors_and_the_profile_are_measured_beside_the_whole_slab():
+    # given the slab and a plane wave along x
+    kernels, geom, pset = _build(SLAB)
+    result = evaluate_set(pset, kernels, PlaneWave(geom.wave_vector), GRADIENT_ESTIMATORS)
+    for kernel in kernels:
+        res = result["kernels"][kernel.label]
+        for name in GRADIENT_ESTIMATORS:
+            whole = res["gradient"][name]["l2"]
+            inner = res["regions"]["interior"][name]["l2"]
+            outer = res["regions"]["surface"][name]["l2"]
+            # then the whole slab's mean square error is the volume-weighted mix of the parts
+            surface = pset.regions["surface"]
+            frac = surface.sum() / surface.size  # nominal volumes: equal weights
+            assert whole**2 == pytest.approx(frac * outer**2 + (1 - frac) * inner**2, rel=1e-10)
+            profile = res["profile"][name]
+            assert len(profile) == len(geom.profile_edges) - 1
+        # and the uncorrected forms are worse at the surface than inside
+        for name in ("standard", "symmetric"):
+            assert res["regions"]["surface"][name]["l2"] > res["regions"]["interior"][name]["l2"]
+
+
+def test_free_surface_refuses_a_wave_across_the_open_axis():
+    text = SLAB.replace('name = "t"', 'name = "t"\ndirection = [0, 0, 1]')
+    with pytest.raises(SpecError, match="direction.*last entry"):
+        parse_spec(text)
+    with pytest.raises(SpecError, match="test_function.*not valid on scene free_surface"):
+        parse_spec(SLAB.replace('name = "t"', 'name = "t"\ntest_function = "sine_product"'))
+    with pytest.raises(SpecError, match="targets.*not available on scene free_surface"):
+        parse_spec(SLAB.replace('name = "t"', 'name = "t"\ntargets = 10'))
+
+
+# ------------------------------------------------------------------ snapshot files
+LATTICE = _spec("", 'dx_over_h = [0.7]\nh_over_lambda = [0.1]\nsigma_over_dx = [0.2]\nseed = [5]')
+
+
+def _lattice_snapshot(path, h_factor=1.0, jitter_h=0.0, rng=None):
+    """A snapshot of the lattice scene's particles (sphstudy layout), h scaled or jittered."""
+    kernels, geom, pset = _build(LATTICE)
+    owned = pset.positions[: pset.n_owned]
+    order = np.argsort(pset.gids[: pset.n_owned])
+    h = np.full(pset.n_owned, geom.h * h_factor)
+    if jitter_h:
+        h *= rng.uniform(1 - jitter_h, 1 + jitter_h, h.size)
+    write_sphstudy_snapshot(path, owned[order], h, box=[geom.box_length] * 3)
+    return geom, pset
+
+
+def _file_spec(path, h_over_lambda):
+    return _spec(f'[scene.file]\npath = "{path}"\n',
+                 f'scene = ["file"]\nh_over_lambda = [{h_over_lambda}]')
+
+
+def test_a_snapshot_of_a_lattice_gives_the_lattice_gradients(tmp_path):
+    # given the jittered lattice scene and a snapshot of its particles with its h
+    path = tmp_path / "lattice.h5"
+    geom, lattice = _lattice_snapshot(path)
+    # when the file scene reads it back, with the same wave (h/λ realised as the lattice's)
+    kernels, fgeom, snap = _build(_file_spec(path, geom.h_over_lambda))
+    assert fgeom.wavelengths == geom.wavelengths
+    np.testing.assert_allclose(fgeom.wave_vector, geom.wave_vector, rtol=1e-15)
+    wave = PlaneWave(geom.wave_vector)
+    a = evaluate_set(lattice, kernels, wave, GRADIENT_ESTIMATORS)
+    b = evaluate_set(snap, kernels, PlaneWave(fgeom.wave_vector), GRADIENT_ESTIMATORS)
+    # then every estimate agrees particle by particle (by gid) to round-off
+    ia = np.argsort(lattice.gids[: lattice.n_owned])
+    ib = np.argsort(snap.gids[: snap.n_owned])
+    for kernel in kernels:
+        for name in GRADIENT_ESTIMATORS:
+            ga = a["estimates"].gradients[kernel.label][name][ia]
+            gb = b["estimates"].gradients[kernel.label][name][ib]
+            assert np.abs(ga - gb).max() <= 1e-12 * np.abs(ga).max(), name
+            assert b["kernels"][kernel.label]["gradient"][name]["l2"] == pytest.approx(
+                a["kernels"][kernel.label]["gradient"][name]["l2"], rel=1e-12)
+
+
+def test_a_gadget_snapshot_converts_its_support_radius_to_h(tmp_path):
+    # given the same particles written as GADGET does: SmoothingLength is the support, 2h
+    import h5py
+
+    kernels, geom, lattice = _build(LATTICE)
+    order = np.argsort(lattice.gids[: lattice.n_owned])
+    path = tmp_path / "gadget.hdf5"
+    with h5py.File(path, "w") as f:
+        header = f.create_group("Header")
+        header.attrs["BoxSize"] = geom.box_length
+        header.attrs["NumPart_ThisFile"] = [lattice.n_owned, 0, 0, 0, 0, 0]
+        header.attrs["NumPart_Total"] = [lattice.n_owned, 0, 0, 0, 0, 0]
+        header.attrs["NumFilesPerSnapshot"] = 1
+        header.attrs["MassTable"] = [0.0] * 6
+        gas = f.create_group("PartType0")
+        gas["Coordinates"] = lattice.positions[: lattice.n_owned][order]
+        gas["SmoothingLength"] = np.full(lattice.n_owned, 2.0 * geom.h)
+        gas["Masses"] = np.full(lattice.n_owned, geom.dx**3)
+        gas["Density"] = np.ones(lattice.n_owned)
+    # when it is read as a scene
+    kernels, fgeom, snap = _build(_file_spec(path, geom.h_over_lambda))
+    # then h is the lattice's, and m/ρ gives the nominal volume Δx³
+    assert fgeom.h == pytest.approx(geom.h, rel=1e-15) and fgeom.format == "gadget"
+    assert np.allclose(snap.nominal_volume, geom.dx**3, rtol=1e-15)
+    assert fgeom.convention.endswith("h = h_file/2")
+
+
+def test_variable_h_from_a_file_reproduces_linear_fields(tmp_path, rng):
+    # given a snapshot whose h varies by ±20% particle to particle
+    path = tmp_path / "varied.h5"
+    _lattice_snapshot(path, jitter_h=0.2, rng=rng)
+    kernels, geom, pset = _build(_file_spec(path, 0.1))
+    assert np.ptp(pset.h) > 0
+    slope = np.array([1.0, 0.5, -2.0])
+    # the field follows the ghosts' periodic images, as a linear field must
+    values = 0.2 + pset.positions @ slope
+    est = evaluate(pset.positions, pset.n_targets, np.asarray(pset.nominal_volume), values,
+                   kernels, pset.h, ("corrected", "rk1", "difference"))  # fmt: skip
+    for kernel in kernels:
+        for name in ("corrected", "rk1"):
+            err = np.abs(est.gradients[kernel.label][name] - slope).max()
+            assert err <= 1e-11 * np.abs(slope).max(), (kernel.label, name)
+
+
+def test_a_bad_snapshot_is_refused_before_any_work_naming_the_field(tmp_path):
+    # given a snapshot with one h ≤ 0, and one whose box cannot hold the support
+    bad = tmp_path / "bad.h5"
+    pos = np.random.default_rng(1).uniform(0, 1, (50, 3))
+    h = np.full(50, 0.05)
+    h[7] = -1.0
+    write_sphstudy_snapshot(bad, pos, h, box=[1.0] * 3)
+    with pytest.raises(SpecError, match=r"bad\.h5.*h"):
+        parse_spec(_file_spec(bad, 0.1))
+    small = tmp_path / "small.h5"
+    write_sphstudy_snapshot(small, pos, np.full(50, 0.3), box=[1.0] * 3)
+    with pytest.raises(SpecError, match="too small for the support"):
+        parse_spec(_file_spec(small, 0.1))
+    with pytest.raises(SpecError, match="scene.file.path is required"):
+        parse_spec(_spec("", 'scene = ["file"]\nh_over_lambda = [0.1]'))
+    with pytest.raises(SpecError, match="unknown key scene.file.colour"):
+        parse_spec(_spec(f'[scene.file]\npath = "{bad}"\ncolour = 1\n', 'scene = ["file"]'))
+
+
+# ------------------------------------------------------------------ ranks
+def _driver(spec_text, n_ranks, tmp_path):
+    spec = tmp_path / "spec.toml"
+    spec.write_text(spec_text)
+    out = tmp_path / f"dump{n_ranks}.npz"
+    env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
+    cmd = [str(BIN / "mpiexec"), "-n", str(n_ranks), sys.executable, "-m", "tests.scene_driver",
+           str(spec), str(out)]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env,
+                          cwd=Path(__file__).parent.parent)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return np.load(out)
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("scene", ["free_surface", "file"])
+def test_one_and_three_ranks_agree_particle_by_particle(scene, tmp_path, rng):
+    # given a free-surface slab, or a snapshot with an h per particle
+    if scene == "free_surface":
+        text = SLAB
+    else:
+        path = tmp_path / "varied.h5"
+        _lattice_snapshot(path, jitter_h=0.2, rng=rng)
+        text = _file_spec(path, 0.1)
+    # when it runs on one rank and decomposed over three
+    one, three = _driver(text, 1, tmp_path), _driver(text, 3, tmp_path)
+    # then every particle, matched by global id, has the same estimates to 1e-12
+    a, b = np.argsort(one["gids"]), np.argsort(three["gids"])
+    assert np.array_equal(one["gids"][a], three["gids"][b])
+    for key in one.files:
+        if key.startswith("gradient/"):
+            want, got = one[key][a], three[key][b]
+            assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max(), key
+        elif key.startswith("l2/"):
+            assert math.isclose(float(one[key]), float(three[key]), rel_tol=1e-12), key
