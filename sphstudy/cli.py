@@ -130,47 +130,61 @@ def _names(text):
     return [v.strip() for v in text.split(",") if v.strip()]
 
 
+def case_spec(args) -> str:
+    """The campaign TOML of a ``sphstudy case`` command line: one in-memory campaign."""
+    from .operators import GRADIENT_ESTIMATORS
+
+    gradients = list(GRADIENT_ESTIMATORS) if args.estimators == ["all"] else args.estimators
+    laplacians = [] if args.laplacians == ["none"] else args.laplacians
+    lines = ["[campaign]", 'name = "case"', f"dim = {args.dim}",
+             f"operators = {json.dumps(['gradient'] + (['laplacian'] if laplacians else []))}",
+             f"laplacians = {json.dumps(laplacians or ['brookshaw'])}", 'timing = "fused"']
+    if args.kappa is not None:
+        lines.append(f"gaussian_kappa = {args.kappa}")
+    lines += ["[grid]", f"kernel = {json.dumps(args.kernels)}",
+              f"dx_over_h = {json.dumps(args.dx_over_h)}",
+              f"h_over_lambda = {json.dumps(args.h_over_lambda)}",
+              f"sigma_over_dx = {json.dumps(args.sigma_over_dx)}",
+              f"seed = {json.dumps([int(s) for s in args.seed])}",
+              f"estimator = {json.dumps(gradients)}", f"volume = {json.dumps([args.volume])}"]
+    return "\n".join(lines) + "\n"
+
+
 def _case(args) -> int:
     import numpy as np
 
     from .domain import world
-    from .operators import GRADIENT_ESTIMATORS
-    from .runner import expand, run_cases
+    from .reduce import reduce as reduce_rows
+    from .reduce import rows_from_records
+    from .runner import run_campaign
+    from .spec import parse_spec
+    from .tables import render_reduction
 
     comm = world()
-    gradients = GRADIENT_ESTIMATORS if args.estimators == ["all"] else tuple(args.estimators)
-    laplacians = () if args.laplacians == ["none"] else tuple(args.laplacians)
-    cases = expand(args.dim, args.dx_over_h, args.h_over_lambda, args.sigma_over_dx,
-                   [int(s) for s in args.seed], kernels=tuple(args.kernels),
-                   gradients=gradients, laplacians=laplacians, volume=args.volume,
-                   gaussian_kappa=args.kappa)  # fmt: skip
-    for case in cases:  # validate names and ranges everywhere before any work
-        case.kernel_objects()
-        case.geometry()
+    try:
+        seeds = [int(s) for s in args.seed]
+    except ValueError:
+        raise ValueError(f"--seed expects comma-separated integers, got {args.seed}") from None
+    args.seed = seeds
+    campaign = parse_spec(case_spec(args), "sphstudy case")  # every rank: errors before work
     grid = None if args.rank_grid is None else [int(v) for v in args.rank_grid.split(",")]
-    results = run_cases(cases, comm, args.ranks_per_case, grid, dump=bool(args.dump))
-    if results is None:
+    records = run_campaign(campaign, None, comm, args.ranks_per_case, quiet=True, grid=grid,
+                           dump=bool(args.dump))  # fmt: skip
+    if records is None:
         return 0
+    order = {c.case_id: i for i, c in enumerate(campaign.cases)}
+    results = sorted(records.values(), key=lambda r: order[r["case_id"]])
     if args.dump:
         arrays = {}
-        for i, res in enumerate(results):
-            for key, value in res.pop("particles").items():
-                arrays[f"case{i}/{key}"] = value
+        dumped = [r.pop("particles") for r in results if "particles" in r]
+        for i, particles in enumerate(dumped):
+            for key, value in particles.items():
+                arrays[f"group{i}/{key}"] = value
         np.savez(args.dump, **arrays)
     if args.format == "json":
         print(json.dumps(results, indent=2, default=float))
         return 0
-    print("| dim | Δx/h | h/λ (realised) | σ/Δx | seed | n | ranks | kernel | estimator "
-          "| L2 | L∞ | neighbours |")
-    print("|---|---:|---:|---:|---:|---:|---:|---|---|---:|---:|---:|")
-    for res in results:
-        c, g = res["case"], res["geometry"]
-        for label, by_kernel in res["kernels"].items():
-            for name, norms in by_kernel["gradient"].items():
-                print(f"| {c['dim']} | {c['dx_over_h']:g} | {g['h_over_lambda']:.5g} | "
-                      f"{c['sigma_over_dx']:g} | {c['seed']} | {g['n']} | {res['ranks']} | "
-                      f"{label} | {name} | {norms['l2']:.4e} | {norms['linf']:.4e} | "
-                      f"{res['neighbours']['mean']:.1f} |")  # fmt: skip
+    print(render_reduction(reduce_rows(rows_from_records(results))), end="")
     return 0
 
 
@@ -521,11 +535,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     ca = sub.add_parser(
         "case",
-        help="evaluate estimators on periodic boxes (comma lists make a grid); MPI-aware",
-        description="Builds periodic boxes (one per combination of the comma-separated "
-        "values), decomposed over the MPI ranks it runs on, evaluates the gradient "
-        "estimators of A = sin(k·x) and prints the error norms. Run it under "
-        "mpiexec -n N to decompose boxes and to run cases side by side in rank groups.",
+        help="evaluate estimators on periodic lattices (comma lists make a grid); MPI-aware",
+        description="Runs the grid of the comma-separated values as an in-memory campaign "
+        "(the same path as `sphstudy run`, with no journal and no file): periodic "
+        "lattices decomposed over the MPI ranks it runs on, the gradient estimators of "
+        "A = sin(k·x), and prints the convergence tables (or every case's record with "
+        "--format json). Run it under mpiexec -n N to decompose boxes and to run geometry "
+        "groups side by side in rank groups. Other scenes: write a campaign and use "
+        "`sphstudy run`.",
         epilog=DEFINITIONS,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -546,7 +563,9 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("--rank-grid", default=None, help="ranks per axis, e.g. 2,1,1 (default auto)")
     ca.add_argument("--ranks-per-case", default="auto",
                     help="ranks per box: 'auto' (enough for the largest case) or N")
-    ca.add_argument("--dump", default=None, help="write per-particle gradients by gid (.npz)")
+    ca.add_argument("--dump", default=None,
+                    help="write per-particle gradients by gid (.npz, keys group<i>/...: one "
+                    "group per particle set)")
     ca.add_argument("--format", default="md", choices=["md", "json"])
     ca.set_defaults(func=_case)
 

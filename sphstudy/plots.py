@@ -232,7 +232,7 @@ def work_precision_figure(rows, out_dir, metric="l2", formats=("png", "pdf"),
 
 
 def series_figure(series, path_stem, xlabel, ylabel, title=None, formats=("png", "pdf"),
-                  invert_x=True, log_y=True):  # fmt: skip
+                  invert_x=True, log_y=True, log_x=True):  # fmt: skip
     """A log-log figure of prepared series (the report's custom views).
 
     ``series``: dicts with ``label``, ``x``, ``y`` and optionally ``yerr``, ``style``
@@ -264,7 +264,8 @@ def series_figure(series, path_stem, xlabel, ylabel, title=None, formats=("png",
             err = np.nan_to_num(np.asarray(s["yerr"], float))[keep]
             ax.errorbar(x[keep], y[keep], yerr=np.minimum(err, 0.999 * y[keep]), fmt="none",
                         ecolor=COLOURS[i], elinewidth=0.6, capsize=1.2)  # fmt: skip
-    ax.set_xscale("log")
+    if log_x:
+        ax.set_xscale("log")
     if log_y:
         ax.set_yscale("log")
     ax.set_xlabel(xlabel)

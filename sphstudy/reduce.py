@@ -43,7 +43,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = [
-    "load_rows", "parse_where", "select", "reduce", "Reduction", "work_precision",
+    "load_rows", "rows_from_records", "parse_where", "select", "reduce", "Reduction",
+    "work_precision",
     "recommend", "AXIS_LABELS", "REFINEMENT_AXES", "METRICS", "ReduceError",
 ]  # fmt: skip
 
@@ -69,7 +70,12 @@ def load_rows(path) -> list[dict]:
     """One flat dict per case of a result file: parameters, realised values, metrics, costs."""
     from .store import read_cases
 
-    return [_flatten(rec) for rec in read_cases(path).values()]
+    return rows_from_records(read_cases(path).values())
+
+
+def rows_from_records(records) -> list[dict]:
+    """:func:`load_rows` of records in memory (an in-memory campaign's, ``sphstudy case``)."""
+    return [_flatten(rec) for rec in records]
 
 
 def _plain(value):
@@ -355,7 +361,10 @@ def _attach_theory(levels, by_level, along, metric) -> None:
     rows_at = {round(float(rows[0][along]), 12): rows for rows in by_level.values()}
     for lv in levels:
         r = rows_at[round(lv.x_requested, 12)][0]
-        if (r["sigma_over_dx"] != 0 or r.get("test_function", "sine") != "sine"
+        # the run records whether its particles are a perfect periodic lattice; a file
+        # written before scenes existed holds lattice cases only
+        exact = r["geometry"].get("exact_lattice", r["sigma_over_dx"] == 0)
+        if (not exact or r.get("test_function", "sine") != "sine"
                 or r["estimator"] not in LATTICE_EQUIVALENT.get(r["volume"], {})):
             continue  # fmt: skip
         prediction = _prediction(r["kernel"], r.get("gaussian_kappa"), r["dim"], r["dx_over_h"],

@@ -34,13 +34,20 @@ import json
 import math
 import re
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+from .claims import Claim, Section
+from .claims import figure_link as _fig
+from .claims import fmt as _fmt
+from .claims import md_table as _md_table
+from .claims import verdict as _verdict
 from .kernels import get_kernel
 from .reduce import least_squares_order, load_rows, reduce
+from .report_scenes import CAMPAIGNS as CAMPAIGNS_SCENES
+from .report_scenes import study_scenes
 from .report_stability import CAMPAIGNS as CAMPAIGNS_STABILITY
 from .report_stability import study_stability
 
@@ -69,6 +76,7 @@ QUICK = {
     "seed5_coupled_p100": {"seed": [0, 1, 2, 3]},
     "seed6_laplacian_3d": {"seed": [0, 1], "h_over_lambda": [0.2, 0.1, 0.07, 0.05]},
     "seed7_conservation_3d": {"h_over_lambda": [0.2, 0.1, 0.07, 0.05]},
+    "scenes": {"kernel": ["cubic"], "h_over_lambda": [0.2, 0.14, 0.1, 0.07]},
     "stability": {"kernel": ["cubic"], "dx_over_h": [0.5, 1.0, 1.667, 2.0],
                   "sigma_over_dx": [0.0, 0.3, 1.0], "seed": [0]},
 }  # fmt: skip
@@ -85,45 +93,6 @@ def campaign_text(name: str, quick: bool) -> str:
             raise ValueError(f"quick override {name}.{axis}: no single-line '{axis} = [...]'")
         text = pattern.sub(f"{axis} = {json.dumps(values)}", text, count=1)
     return text.replace(f'name = "{name}"', f'name = "{name}_quick"', 1)
-
-
-# ------------------------------------------------------------------ claim records
-@dataclass
-class Claim:
-    """One claim of the slides, the rule that tests it, and what the numbers said."""
-
-    key: str
-    claim: str
-    rule: str
-    verdict: str = "untested"  # confirmed | not confirmed | untested (not enough data)
-    evidence: str = ""
-    numbers: dict = field(default_factory=dict)
-
-
-def _verdict(ok) -> str:
-    return "untested" if ok is None else "confirmed" if ok else "not confirmed"
-
-
-@dataclass
-class Section:
-    title: str
-    campaigns: list
-    claims: list
-    body: list  # Markdown blocks: tables, figure links, observations
-
-
-def _fmt(v, digits=3):
-    return f"{v:.{digits}g}" if isinstance(v, float) and math.isfinite(v) else "—"
-
-
-def _md_table(header, rows) -> str:
-    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
-    return "\n".join(out)
-
-
-def _fig(path: Path, root: Path, caption: str) -> str:
-    return f"![{caption}]({path.relative_to(root).as_posix()})\n\n*{caption}*"
 
 
 def _line_levels(line):
@@ -664,6 +633,7 @@ STUDIES = (
     (("seed5_coupled_fixed", "seed5_coupled_p010", "seed5_coupled_p100"), _study_coupled),
     (("seed6_laplacian_3d",), _study_laplacian),
     (("seed7_conservation_3d",), _study_conservation),
+    (CAMPAIGNS_SCENES, study_scenes),
     (CAMPAIGNS_STABILITY, study_stability),
 )
 

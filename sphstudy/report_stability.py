@@ -185,8 +185,11 @@ def _kernel_md(rows, md_table):
 
 # ------------------------------------------------------------------ the section
 def study_stability(rows, figs, root):
+    from .claims import Claim, Section
+    from .claims import figure_link as _fig
+    from .claims import md_table as _md_table
+    from .claims import verdict as _verdict
     from .plots import series_figure
-    from .report import Claim, Section, _fig, _md_table, _verdict
 
     cells = extremes_map(rows["stability"])
     regions = _regions(cells)

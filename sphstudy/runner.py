@@ -1,16 +1,14 @@
-"""Executing cases over MPI: rank groups side by side, one decomposed box per case.
+"""Executing campaigns over MPI: geometry groups on rank groups, one decomposed box each.
 
-The campaign layer (specs, planning, HDF5, resume) builds on :func:`run_cases`;
-today it serves ``sphstudy case``, which takes its grid from the command line.
-All communication goes through :mod:`sphstudy.domain`.
+One path for every campaign: ``sphstudy run`` (a spec, a journal, an HDF5 file) and
+``sphstudy case`` (a grid from the command line, run in memory) both go through
+:func:`run_campaign`.  All communication goes through :mod:`sphstudy.domain`.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -32,8 +30,8 @@ from .scenes import scene_of
 from .spec import SETTING_DEFAULTS, box_limit
 
 __all__ = [
-    "CaseParams", "expand", "run_cases", "resolve_ranks_per_case", "PARTICLES_PER_RANK",
-    "run_campaign", "warm_up", "plan_campaign", "plan_shards", "shard_cases", "parse_shard",
+    "resolve_ranks_per_case", "PARTICLES_PER_RANK", "run_campaign", "warm_up", "plan_campaign",
+    "plan_shards", "shard_cases", "parse_shard",
 ]  # fmt: skip
 
 # Below ~1e5 particles per rank the halo and the reductions outweigh the work.
@@ -41,37 +39,6 @@ PARTICLES_PER_RANK = 100_000
 # The journal is the durable record of finished cases; the HDF5 file is rebuilt from it
 # (all cases, so O(cases) work) at most this often during a run, and always at the end.
 HDF5_REWRITE_INTERVAL_S = 10.0
-
-
-@dataclass(frozen=True)
-class CaseParams:
-    """One particle set and everything evaluated on it."""
-
-    dim: int
-    dx_over_h: float
-    h_over_lambda: float
-    sigma_over_dx: float
-    seed: int
-    kernels: tuple
-    gradients: tuple
-    laplacians: tuple = ()
-    volume: str = "nominal"
-    gaussian_kappa: float | None = None
-
-    def kernel_objects(self):
-        return [get_kernel(k, kappa=self.gaussian_kappa) if k == "gaussian" else get_kernel(k)
-                for k in self.kernels]  # fmt: skip
-
-    def geometry(self):
-        kappa = max(k.kappa for k in self.kernel_objects())
-        return size_box(self.dim, self.dx_over_h, self.h_over_lambda, kappa)
-
-
-def expand(dim, dx_over_h, h_over_lambda, sigma_over_dx, seeds, **common):
-    """Cartesian product of the list-valued axes into cases."""
-    return [CaseParams(dim, d, hl, s, seed, **common)
-            for d, hl, s, seed in itertools.product(dx_over_h, h_over_lambda, sigma_over_dx,
-                                                    seeds)]  # fmt: skip
 
 
 def resolve_ranks_per_case(size: int, ranks_per_case, boxes, grid=None) -> int:
@@ -94,64 +61,6 @@ def resolve_ranks_per_case(size: int, ranks_per_case, boxes, grid=None) -> int:
         for group_size in {ranks_per_case, size - ranks_per_case * (n_groups - 1)}:
             rank_grid(group_size, box.dim, box.n, grid)
     return ranks_per_case
-
-
-def run_cases(cases, comm, ranks_per_case="auto", grid=None, dump=False):
-    """Run ``cases`` over ``comm``; world rank 0 returns every result, other ranks None.
-
-    Each case is validated (box size, rank grid) on every rank before any work,
-    so an impossible case is refused with the same message everywhere.
-    """
-    boxes = [case.geometry() for case in cases]
-    ranks_per_case = resolve_ranks_per_case(comm.Get_size(), ranks_per_case, boxes, grid)
-    group, color, n_groups = split_for_cases(comm, ranks_per_case)
-    mine = []
-    for index, case in enumerate(cases):
-        if index % n_groups != color:
-            continue
-        mine.append((index, _run_one(case, group, grid, dump)))
-    gathered = comm.gather(mine if group.Get_rank() == 0 else [], root=0)
-    group.Free()
-    if comm.Get_rank() != 0:
-        return None
-    results = sorted(itertools.chain.from_iterable(gathered), key=lambda item: item[0])
-    return [r for _, r in results]
-
-
-def _run_one(case, comm, grid, dump):
-    t0 = time.perf_counter()
-    geom = case.geometry()
-    kernels = case.kernel_objects()
-    domain = Domain.for_box(comm, geom, grid)
-    pset = build_periodic_set(geom, case.sigma_over_dx, case.seed, domain=domain)
-    wave = PlaneWave(geom.wave_vector)
-    result = evaluate_set(pset, kernels, wave, case.gradients, case.laplacians, case.volume)
-    est = result.pop("estimates")
-    out = {
-        "case": case.__dict__ | {"kernels": list(case.kernels)},
-        "geometry": geom.as_dict(),
-        "ranks": comm.Get_size(),
-        "rank_grid": list(domain.dims),
-        "kernels": result["kernels"],
-        "neighbours": result["neighbours"],
-        "timings": result["timings"],
-    }
-    if dump:
-        owned = slice(0, pset.n_owned)
-        local = {
-            "gids": pset.gids[owned],
-            "ghosts": np.array([pset.positions.shape[0] - pset.n_owned]),
-            "owned": np.array([pset.n_owned]),
-            "coords": np.asarray(domain.coords)[None, :],
-        }
-        for label, by_est in est.gradients.items():
-            for name, g in by_est.items():
-                local[f"gradient/{label}/{name}"] = g
-        parts = comm.gather(local, root=0)
-        if comm.Get_rank() == 0:
-            out["particles"] = {key: np.concatenate([p[key] for p in parts]) for key in local}
-    out["timings"]["total"] = time.perf_counter() - t0
-    return out
 
 
 # ------------------------------------------------------------------ campaigns
@@ -179,19 +88,21 @@ def _group_cases(cases, max_particles=DEFAULT_MAX_PARTICLES):
     return sorted(out, key=lambda g: -g[1].n_particles)
 
 
-def _run_group(kernels, geom, cases, settings, comm):
+def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
     """Every case of one geometry group on one particle set; a record per case.
 
     ``timing = "fused"`` evaluates all kernels and estimators in one pass (the
     fast way; each record carries the group's timings, shared by its cases);
     ``"separate"`` gives each kernel × estimator its own cell list and pass, so
     each record's timings are that case's cost alone (lattice and halo shared).
+    ``grid`` fixes the rank grid; ``dump`` puts every particle's gradients, by global
+    id, under ``"particles"`` of the group's first record (on the group's rank 0).
     """
     p0 = cases[0].params
     scene = scene_of(p0)
     laplacians = tuple(settings["laplacians"]) if "laplacian" in settings["operators"] else ()
     dtype = np.dtype(p0["precision"])
-    domain = Domain.for_box(comm, geom)
+    domain = Domain.for_box(comm, geom, grid)
     field_cls = PlaneWave if p0["test_function"] == "sine" else SineProduct
     wave = field_cls(geom.wave_vector, amplitude=p0["amplitude"])
     perfect = scene.exact_lattice()  # the residual against the exact lattice value
@@ -232,13 +143,31 @@ def _run_group(kernels, geom, cases, settings, comm):
             label = case_kernel(c).label
             record = _record(c, result["kernels"][label], geom, comm, domain, timings,
                              result["neighbours"])  # fmt: skip
+            record["geometry"]["exact_lattice"] = perfect
             if sampled:  # the statistics need the whole set; a sample has neighbourhoods only
                 record["geometry"]["sampled_targets"] = settings["targets"]
             else:
                 record["metrics"] |= disorder[label]
             records.append(record)
+    if dump and not sampled:
+        _dump_particles(records, passes, pset, comm, domain)
     domain.free()
     return records
+
+
+def _dump_particles(records, passes, pset, comm, domain) -> None:
+    """Gather every owned particle's gradients (and ghost counts) to the group's rank 0."""
+    owned = slice(0, pset.n_owned)
+    local = {"gids": pset.gids[owned], "owned": np.array([pset.n_owned]),
+             "ghosts": np.array([pset.positions.shape[0] - pset.n_owned]),
+             "coords": np.asarray(domain.coords)[None, :]}  # fmt: skip
+    for _, result in passes:
+        for label, by_name in result["estimates"].gradients.items():
+            for name, g in by_name.items():
+                local[f"gradient/{label}/{name}"] = g
+    parts = comm.gather(local, root=0)
+    if comm.Get_rank() == 0 and records:
+        records[0]["particles"] = {k: np.concatenate([p[k] for p in parts]) for k in local}
 
 
 def _record(case, res, geom, comm, domain, timings, neighbours) -> dict:
@@ -311,12 +240,25 @@ def warm_up(settings) -> float:
     return time.perf_counter() - t0
 
 
+class _MemoryJournal:
+    """The records of an in-memory campaign (``output=None``): nothing is written."""
+
+    def __init__(self):
+        self.records = {}
+
+    def add(self, record: dict) -> None:
+        self.records[record["case_id"]] = record
+
+
 def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log=None,
-                 force=False, shard=None):  # fmt: skip
+                 force=False, shard=None, grid=None, dump=False):  # fmt: skip
     """Run every case of ``campaign`` not already in ``output``'s journal; write the HDF5 file.
 
     ``shard = (I, N)`` runs only the cases of shard I of N (:func:`plan_shards`); each shard
-    writes its own file and journal, and ``sphstudy merge`` joins them.
+    writes its own file and journal, and ``sphstudy merge`` joins them.  ``output=None``
+    runs the campaign in memory (``sphstudy case``): the same groups, decomposition and
+    records, no journal, no file; ``grid`` fixes the rank grid of every box and ``dump``
+    adds each group's per-particle gradients to its first record (:func:`_run_group`).
     Returns the journal's records on world rank 0 (None elsewhere).
     """
     import sys
@@ -324,13 +266,18 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     from .store import Journal, write_hdf5
 
     log = log or sys.stderr
-    output = Path(output)
+    in_memory = output is None
+    write = _no_file if in_memory else write_hdf5
+    if in_memory:
+        journal = _MemoryJournal()
+    else:
+        output = Path(output)
     root = comm.Get_rank() == 0
     cases = campaign.cases if shard is None else shard_cases(campaign, *shard)
     label = campaign.name if shard is None else f"{campaign.name} shard {shard[0]}/{shard[1]}"
     done = set()
     error = None
-    if root:
+    if root and not in_memory:
         try:
             output.parent.mkdir(parents=True, exist_ok=True)
             if force:  # start again: every case is recomputed into a fresh journal and file
@@ -352,7 +299,7 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     todo = [c for c in cases if c.case_id not in done]
     groups = _group_cases(todo, box_limit(campaign.settings)) if todo else []
     size = comm.Get_size()
-    ranks_per_case = resolve_ranks_per_case(size, ranks_per_case, [g[1] for g in groups])
+    ranks_per_case = resolve_ranks_per_case(size, ranks_per_case, [g[1] for g in groups], grid)
     group_comm, color, n_groups = split_for_cases(comm, ranks_per_case)
     warm = warm_up(campaign.settings) if todo else 0.0
     t0 = time.perf_counter()
@@ -365,8 +312,8 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     last_write = -math.inf
     for start_index in range(0, len(groups), n_groups):
         index = start_index + color
-        mine = _run_group(*groups[index], campaign.settings, group_comm) if index < len(
-            groups) else []  # fmt: skip
+        mine = _run_group(*groups[index], campaign.settings, group_comm, grid, dump) if (
+            index < len(groups)) else []  # fmt: skip
         gathered = comm.gather(mine if group_comm.Get_rank() == 0 else [], root=0)
         if root:
             try:
@@ -375,7 +322,7 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
                         journal.add(record)
                         finished += 1
                 if time.perf_counter() - last_write >= HDF5_REWRITE_INTERVAL_S:
-                    write_hdf5(output, campaign, journal, size)
+                    write(output, campaign, journal, size)
                     last_write = time.perf_counter()
             except OSError as exc:  # disk full, directory gone read-only, quota
                 error = _write_failure(exc, journal)
@@ -391,13 +338,17 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     group_comm.Free()
     if root:
         try:
-            write_hdf5(output, campaign, journal, size)
+            write(output, campaign, journal, size)
         except OSError as exc:
             error = _write_failure(exc, journal)
     error = comm.bcast(error, root=0)
     if error:
         raise ValueError(error)
     return journal.records if root else None
+
+
+def _no_file(*args) -> None:
+    """The HDF5 writer of an in-memory campaign."""
 
 
 def _write_failure(exc: OSError, journal) -> str:

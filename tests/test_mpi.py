@@ -52,8 +52,8 @@ def runs(tmp_path_factory):
 
 
 def _by_gid(data, key):
-    order = np.argsort(data["case0/gids"])
-    return data[f"case0/{key}"][order]
+    order = np.argsort(data["group0/gids"])
+    return data[f"group0/{key}"][order]
 
 
 @pytest.mark.parametrize("sigma", ["0", "0.3"])
@@ -73,13 +73,16 @@ def test_every_particle_matches_the_single_rank_run(runs, sigma, n_ranks):
 @pytest.mark.parametrize("sigma", ["0", "0.3"])
 @pytest.mark.parametrize("n_ranks", [2, 3, 4])
 def test_l2_norms_match_the_single_rank_run(runs, sigma, n_ranks):
-    import json
+    one, many = _l2(runs[sigma, 1][1]), _l2(runs[sigma, n_ranks][1])
+    assert set(one) == {(k, e) for k in KERNELS.split(",") for e in GRADIENT_ESTIMATORS}
+    for key, l2 in one.items():
+        assert many[key] == pytest.approx(l2, rel=1e-12), key
 
-    one = json.loads(runs[sigma, 1][1])[0]["kernels"]
-    many = json.loads(runs[sigma, n_ranks][1])[0]["kernels"]
-    for kernel in one:
-        for name, norms in one[kernel]["gradient"].items():
-            assert many[kernel]["gradient"][name]["l2"] == pytest.approx(norms["l2"], rel=1e-12)
+
+def _l2(stdout):
+    """``{(kernel, estimator): L2}`` of the records `sphstudy case --format json` printed."""
+    return {(r["params"]["kernel"], r["params"]["estimator"]): r["metrics"]["l2"]
+            for r in json.loads(stdout)}
 
 
 @pytest.mark.parametrize("n_ranks", [3, 4])
@@ -91,8 +94,8 @@ def test_migration_conserves_particles_at_large_disorder(n_ranks, tmp_path):
     data = np.load(dump)
     n_total = size_box(3, 0.7, 0.1, 2.0).n_particles
     # then every global id is owned exactly once
-    np.testing.assert_array_equal(np.sort(data["case0/gids"]), np.arange(n_total))
-    assert data["case0/owned"].sum() == n_total
+    np.testing.assert_array_equal(np.sort(data["group0/gids"]), np.arange(n_total))
+    assert data["group0/owned"].sum() == n_total
 
 
 def _planes(lo, hi, dx):
@@ -106,7 +109,7 @@ def test_ghost_counts_on_a_perfect_lattice_are_the_analytic_ones(runs, n_ranks):
     geom = size_box(3, 0.7, 0.1, 2.0)
     width = geom.support_radius
     dims = {1: (1, 1, 1), 2: (2, 1, 1), 3: (3, 1, 1), 4: (2, 2, 1)}[n_ranks]
-    for coords, ghosts in zip(data["case0/coords"], data["case0/ghosts"], strict=True):
+    for coords, ghosts in zip(data["group0/coords"], data["group0/ghosts"], strict=True):
         own, ext = 1, 1
         for axis in range(3):
             slab = geom.box_length / dims[axis]
@@ -123,17 +126,15 @@ def test_rank_groups_run_cases_side_by_side(tmp_path):
     proc, _ = _run(4, args, tmp_path)
     import json
 
-    results = json.loads(proc.stdout)
+    results = {r["case_id"]: r for r in json.loads(proc.stdout)}
     serial, _ = _run(1, args[:-1] + ["1"], tmp_path)
-    serial_results = json.loads(serial.stdout)
-    # then each case ran on its own group of 2 and gives the single-rank norms
-    assert [r["ranks"] for r in results] == [2, 2]
-    for r, s in zip(results, serial_results, strict=True):
-        assert r["case"]["dx_over_h"] == s["case"]["dx_over_h"]
-        for name, norms in s["kernels"]["cubic"]["gradient"].items():
-            assert r["kernels"]["cubic"]["gradient"][name]["l2"] == pytest.approx(
-                norms["l2"], rel=1e-12
-            )
+    serial_results = {r["case_id"]: r for r in json.loads(serial.stdout)}
+    # then each particle set ran on its own group of 2 and gives the single-rank norms
+    assert {r["geometry"]["ranks"] for r in results.values()} == {2}
+    assert len({r["geometry"]["dx_over_h"] for r in results.values()}) == 2
+    assert set(results) == set(serial_results) and len(results) == 4
+    for case_id, s in serial_results.items():
+        assert results[case_id]["metrics"]["l2"] == pytest.approx(s["metrics"]["l2"], rel=1e-12)
 
 
 def test_impossible_rank_grid_is_refused_before_any_work(tmp_path):

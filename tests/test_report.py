@@ -18,7 +18,7 @@ pytestmark = pytest.mark.mpi
 
 
 def test_every_seed_campaign_is_a_study_and_its_quick_variant_is_smaller():
-    shipped = {p.stem for pattern in ("seed*.toml", "stability*.toml")
+    shipped = {p.stem for pattern in ("seed*.toml", "stability*.toml", "scenes.toml")
                for p in (ROOT / "campaigns").glob(pattern)}  # fmt: skip
     assert shipped == set(NAMES) and set(QUICK) <= shipped
     for name in NAMES:
@@ -110,3 +110,18 @@ def test_stability_section_confirms_the_rules_floors_and_instabilities(quick_rep
     # the dynamic check grows at the linear rate and finds Swegle's tensile instability
     assert verdicts["dynamic_rate"]["verdict"] == "confirmed"
     assert verdicts["swegle_cubic"]["verdict"] == "confirmed"
+
+
+def test_scenes_section_decides_the_boundary_claim(quick_report):
+    report, verdicts, _ = quick_report
+    assert "## Scenes — " in (report / "REPORT.md").read_text()
+    # the slab's interior is the periodic lattice (a check of the scene, not a claim)
+    assert verdicts["slab_interior_is_lattice"]["verdict"] == "confirmed"
+    # a cut support makes the standard error grow as 1/(kh)
+    truncation = verdicts["standard_diverges_at_surface"]
+    assert truncation["verdict"] == "confirmed"
+    assert all(-1.3 < order < -0.7 for order in truncation["numbers"].values())
+    # the corrected forms are better at the surface; by more than 2× once kh is small
+    boundary = verdicts["corrected_better_at_surface"]
+    assert boundary["numbers"]["largest_ratio"] < 1.0
+    assert boundary["numbers"]["largest_at_finest"] < 0.5

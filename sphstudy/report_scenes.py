@@ -1,0 +1,212 @@
+r"""The report's "Scenes" section: the lattice against a free surface, and the boundary claim.
+
+``campaigns/scenes.toml``: standard, corrected and rk1 gradients at Δx/h = 0.5 on the
+perfect and jittered lattice and on a free-surface slab (vacuum beyond both z-faces),
+error against h/λ.  On the slab each case also records its error in the *interior*
+(farther than κh from a face: a full support) and in the *surface layer* (within κh:
+a truncated support), and its error profile against the distance from the face.
+
+The rules were fixed before the campaign was first run:
+
+* **boundary claim** (seed: corrected kernels "give better approximations near
+  boundaries"): at every h/λ, σ/Δx and kernel, the surface-layer L2 of ``corrected``
+  and of ``rk1`` is below half that of ``standard``;
+* **truncation** (a consequence the slides imply: a cut support leaves
+  :math:`\sum_b V_b A_b\nabla W_{ab} \approx A_a\,O(1/h)` of its zeroth moment, so the
+  standard error in units of A₀|k| grows as 1/(kh)): the finest-half order of
+  ``standard``'s surface-layer L2 is negative for every kernel and σ/Δx;
+* **verification** — the slab's interior is the lattice: on the perfect lattice
+  (σ = 0) interior particles have the periodic lattice's full neighbourhood and the
+  wave depends on x alone, so the interior L2 equals the lattice scene's to 1e-10
+  (relative), every estimator, kernel and h/λ.  This checks the scene's geometry,
+  it does not test a claim.
+"""
+
+from __future__ import annotations
+
+import math
+
+from .claims import Claim, Section, figure_link, fmt, md_table, verdict
+from .reduce import least_squares_order
+
+__all__ = ["CAMPAIGNS", "study_scenes"]
+
+CAMPAIGNS = ("scenes",)
+BOUNDARY_FACTOR = 0.5
+INTERIOR_TOLERANCE = 1e-10
+CORRECTED = ("corrected", "rk1")
+STATISTICS = (("zeroth_moment_median", "|ΣV∇W|h median"), ("zeroth_moment_p99", "p99"),
+              ("matrix_deviation_median", "‖M−I‖ median"), ("matrix_deviation_p99", "p99"),
+              ("nn_distance_p01", "r_nn/Δx p01"), ("nn_distance_median", "median"))
+
+
+def _key(r):
+    return (r["scene"], r["sigma_over_dx"], r["kernel"], r["estimator"])
+
+
+def _lines(rows):
+    """``{(scene, σ, kernel, estimator): [rows by decreasing h/λ]}``."""
+    out = {}
+    for r in rows:
+        out.setdefault(_key(r), []).append(r)
+    return {k: sorted(v, key=lambda r: -r["realised"]["h_over_lambda"]) for k, v in out.items()}
+
+
+def _finest_half_order(line, metric):
+    half = line[len(line) // 2:] if len(line) >= 4 else line[-2:]
+    return least_squares_order([r["realised"]["h_over_lambda"] for r in half],
+                               [r["metrics"].get(metric, math.nan) for r in half]).order
+
+
+def _boundary_claim(lines):
+    c = Claim("corrected_better_at_surface",
+              "Corrected kernels give better approximations near boundaries: at a free "
+              "surface, where the support is cut, the corrected gradients stay accurate.",
+              f"at every h/λ, σ/Δx and kernel of the free-surface slab, the surface-layer L2 "
+              f"of `corrected` and of `rk1` is below {BOUNDARY_FACTOR:g}× that of `standard`")
+    ratios = {}  # (estimator, kernel, σ, realised h/λ) → surface L2 / standard's
+    for (scene, sigma, kernel, est), line in lines.items():
+        if scene != "free_surface" or est not in CORRECTED:
+            continue
+        standard = {r["h_over_lambda"]: r for r in lines[(scene, sigma, kernel, "standard")]}
+        for r in line:
+            ratios[est, kernel, sigma, r["realised"]["h_over_lambda"]] = (
+                r["metrics"]["l2_surface"]
+                / standard[r["h_over_lambda"]]["metrics"]["l2_surface"])
+    if not ratios:
+        return c
+    (est, kernel, sigma, h_lambda), worst = max(ratios.items(), key=lambda kv: kv[1])
+    passing = sum(v < BOUNDARY_FACTOR for v in ratios.values())
+    finest = min(k[3] for k in ratios)
+    at_finest = [v for k, v in ratios.items() if k[3] == finest]
+    c.verdict = verdict(worst < BOUNDARY_FACTOR)
+    c.numbers = {"comparisons": len(ratios), "below_factor": passing, "largest_ratio": worst,
+                 "largest_at_finest": max(at_finest)}
+    c.evidence = (f"{passing} of {len(ratios)} comparisons below {BOUNDARY_FACTOR:g}; every "
+                  f"ratio below {max(ratios.values()):.3g}, the largest for `{est}` ({kernel}, "
+                  f"σ/Δx = {sigma:g}) at h/λ = {h_lambda:.3g}; at the finest h/λ = {finest:.3g} "
+                  f"the largest ratio is {max(at_finest):.3g}")
+    return c
+
+
+def _truncation_claim(lines):
+    c = Claim("standard_diverges_at_surface",
+              "Near a free surface the standard estimate does not converge: the cut support "
+              "leaves an error that grows as h falls (of order 1/(kh)).",
+              "finest-half least-squares order of `standard`'s surface-layer L2 against h/λ is "
+              "negative for every kernel and σ/Δx")
+    orders = {(sigma, kernel): _finest_half_order(line, "l2_surface")
+              for (scene, sigma, kernel, est), line in lines.items()
+              if scene == "free_surface" and est == "standard"}
+    finite = [o for o in orders.values() if math.isfinite(o)]
+    c.verdict = verdict(all(o < 0 for o in finite) if finite else None)
+    c.numbers = {f"{k}_sigma{s:g}": o for (s, k), o in orders.items()}
+    c.evidence = ", ".join(f"{k} σ/Δx={s:g}: {o:.2f}" for (s, k), o in sorted(orders.items()))
+    return c, orders
+
+
+def _interior_check(lines):
+    c = Claim("slab_interior_is_lattice",
+              "(Verification) Farther than κh from its faces the perfect-lattice slab is the "
+              "periodic lattice.",
+              f"at σ/Δx = 0: interior L2 of the slab / L2 of the lattice scene − 1 within "
+              f"±{INTERIOR_TOLERANCE:g}, every estimator, kernel and h/λ")
+    worst, checked = 0.0, 0
+    for (scene, sigma, kernel, est), line in lines.items():
+        if scene != "free_surface" or sigma != 0.0 or ("lattice", 0.0, kernel, est) not in lines:
+            continue
+        lattice = {r["h_over_lambda"]: r for r in lines[("lattice", 0.0, kernel, est)]}
+        for r in line:
+            ref = lattice[r["h_over_lambda"]]["metrics"]["l2"]
+            worst = max(worst, abs(r["metrics"]["l2_interior"] / ref - 1.0))
+            checked += 1
+    c.verdict = verdict(worst <= INTERIOR_TOLERANCE if checked else None)
+    c.evidence = f"{checked} comparisons, largest relative difference {worst:.1e}"
+    return c
+
+
+def _tables(lines, orders):
+    head = ["scene", "σ/Δx", "kernel", "estimator", "L2 (all)", "interior", "surface layer",
+            "order (all)", "order (surface)"]
+    body = []
+    for (scene, sigma, kernel, est), line in sorted(lines.items()):
+        m = line[-1]["metrics"]
+        body.append([scene, fmt(sigma), kernel, est, fmt(m["l2"]), fmt(m.get("l2_interior")),
+                     fmt(m.get("l2_surface")), fmt(_finest_half_order(line, "l2")),
+                     fmt(_finest_half_order(line, "l2_surface")) if scene == "free_surface"
+                     else "—"])  # fmt: skip
+    errors = md_table(head, body)
+    stats = []
+    for (scene, sigma, kernel, est), line in sorted(lines.items()):
+        if est != "standard":  # the statistics belong to the particle set and kernel
+            continue
+        m = line[-1]["metrics"]
+        stats.append([scene, fmt(sigma), kernel] + [fmt(m.get(k), 2) for k, _ in STATISTICS])
+    disorder = md_table(["scene", "σ/Δx", "kernel"] + [label for _, label in STATISTICS], stats)
+    return errors, disorder
+
+
+def _figures(lines, rows, figs, root):
+    from .plots import series_figure
+
+    out = []
+    kernel = "cubic"
+    for est in ("standard", "corrected", "rk1"):
+        series = []
+        for sigma in (0.0, 0.2):
+            lattice = lines.get(("lattice", sigma, kernel, est))
+            slab = lines.get(("free_surface", sigma, kernel, est))
+            if not lattice or not slab:
+                continue
+            x = [r["realised"]["h_over_lambda"] for r in lattice]
+            series.append({"label": f"lattice σ/Δx={sigma:g}", "x": x,
+                           "y": [r["metrics"]["l2"] for r in lattice]})
+            xs = [r["realised"]["h_over_lambda"] for r in slab]
+            series.append({"label": f"slab interior σ/Δx={sigma:g}", "x": xs, "hollow": True,
+                           "y": [r["metrics"]["l2_interior"] for r in slab]})
+            series.append({"label": f"slab surface σ/Δx={sigma:g}", "x": xs,
+                           "y": [r["metrics"]["l2_surface"] for r in slab]})
+        if series:
+            paths = series_figure(series, figs / f"scenes_{est}", "h/λ", "L2 / (A₀|k|)",
+                                  title=f"{est}, {kernel}, Δx/h = 0.5")
+            out.append(figure_link(paths[0], root, f"Scenes: `{est}` gradient error against "
+                                   "h/λ on the lattice and on the free-surface slab (cubic; "
+                                   "at σ/Δx = 0 the lattice's line lies under the slab "
+                                   "interior's)"))
+    # the error profile against the distance from the face, at the middle h/λ
+    series = []
+    for est in ("standard", "corrected", "rk1"):
+        slab = lines.get(("free_surface", 0.05, kernel, est))
+        if not slab:
+            continue
+        r = slab[len(slab) // 2]
+        edges = r["geometry"]["profile_edges_over_h"]
+        centres = [(a + b) / 2 for a, b in zip(edges[:-1], edges[1:], strict=True)]
+        series.append({"label": est, "x": centres, "y": r["metrics"]["profile_l2"]})
+    if series:
+        h_lambda = r["realised"]["h_over_lambda"]
+        paths = series_figure(series, figs / "scenes_profile", "distance from the face / h",
+                              "L2 / (A₀|k|)", invert_x=False, log_x=False,
+                              title=f"slab, σ/Δx = 0.05, h/λ = {h_lambda:.3g}, {kernel}")
+        out.append(figure_link(paths[0], root, "Scenes: gradient error against the distance "
+                               "from the free surface (bins of h/2; κh = 2h is the layer)"))
+    return out
+
+
+def study_scenes(rows, figs, root):
+    """The Scenes section from the rows of ``campaigns/scenes.toml``."""
+    rs = rows["scenes"]
+    lines = _lines(rs)
+    boundary = _boundary_claim(lines)
+    truncation, orders = _truncation_claim(lines)
+    interior = _interior_check(lines)
+    errors, disorder = _tables(lines, orders)
+    body = ["L2 errors at the finest h/λ (units of A₀|k|) and finest-half orders; the surface "
+            "layer is the particles within κh of a face, the interior the rest:\n\n" + errors,
+            "Disorder statistics of each particle set at the finest h/λ (no test field: "
+            "zeroth-moment residual |Σ_b V_b ∇W_ab| h_a, correction-matrix deviation ‖M_a − I‖_F, "
+            "nearest-neighbour distance over Δx; percentiles over the particles, read off "
+            "1/100-decade histograms):\n\n" + disorder]
+    body += _figures(lines, rs, figs, root)
+    return Section("Scenes — a free surface beside the lattice", list(CAMPAIGNS),
+                   [boundary, truncation, interior], body)
