@@ -132,7 +132,7 @@ def _names(text):
 
 def case_spec(args) -> str:
     """The campaign TOML of a ``sphstudy case`` command line: one in-memory campaign."""
-    from .operators import GRADIENT_ESTIMATORS
+    from .estimators import GRADIENT_ESTIMATORS
 
     gradients = list(GRADIENT_ESTIMATORS) if args.estimators == ["all"] else args.estimators
     laplacians = [] if args.laplacians == ["none"] else args.laplacians
@@ -195,9 +195,10 @@ def _run(args) -> int:
     from .spec import load_spec
     from .tables import render_reduction
 
+    comm = world()  # MPI first, so that a refusal below is said by rank 0 alone
     campaign = load_spec(args.spec)  # every rank validates; errors before any work
     plan_campaign(campaign, args.memory_budget_gib * 2**30)  # refuses over budget, everywhere
-    records = run_campaign(campaign, args.output, world(), args.ranks_per_case, args.quiet,
+    records = run_campaign(campaign, args.output, comm, args.ranks_per_case, args.quiet,
                            force=args.force, shard=args.shard)  # fmt: skip
     if is_root() and records is not None and args.shard:  # a shard's tables would be partial
         print(f"results: {args.output} ({len(records)} cases of shard {args.shard[0]}/"

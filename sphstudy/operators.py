@@ -57,6 +57,15 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
+# the registry owns the names, their order (the pass's output slots) and the matrices
+from .estimators import (
+    CONDITIONED,
+    FALLBACK_BITS,
+    GRADIENT_ESTIMATORS,
+    GRADIENTS,
+    LAPLACIAN_ESTIMATORS,
+    LAPLACIANS,
+)
 from .neighbours import CellList, build_cell_list, candidate_ranges
 
 __all__ = [
@@ -70,11 +79,6 @@ __all__ = [
     "number_density",
 ]
 
-GRADIENT_ESTIMATORS = ("standard", "difference", "symmetric", "shepard", "corrected", "rk1")
-LAPLACIAN_ESTIMATORS = ("brookshaw", "corrected")
-FALLBACK_BITS = {"corrected": 1, "rk1": 2, "laplacian_corrected": 4}
-# the matrices whose condition is recorded, in the pass's order (slot = index)
-CONDITIONED = ("corrected", "rk1", "laplacian_corrected")
 
 
 def condition_limit(dtype) -> float:
@@ -87,6 +91,9 @@ _NEED_MATRIX = 2
 _NEED_RK = 4
 _NEED_LAP_B = 8
 _NEED_LAP_C = 16
+# the registry's sum names (sphstudy.estimators) → the pass's switches
+_NEED_BITS = {"shepard": _NEED_SHEPARD, "matrix": _NEED_MATRIX, "rk": _NEED_RK,
+              "lap_b": _NEED_LAP_B, "lap_c": _NEED_LAP_C}
 
 
 # ------------------------------------------------------------------ small helpers
@@ -750,17 +757,11 @@ def evaluate(
     target_sorted = np.sort(rank[:n_targets])
     target_original = order[target_sorted]
 
+    requested = [GRADIENTS[e] for e in gradients] + [LAPLACIANS[e] for e in laplacians]
     flags = 0
-    if "shepard" in gradients:
-        flags |= _NEED_SHEPARD
-    if "corrected" in gradients:
-        flags |= _NEED_MATRIX
-    if "rk1" in gradients:
-        flags |= _NEED_RK
-    if "brookshaw" in laplacians:
-        flags |= _NEED_LAP_B
-    if "corrected" in laplacians:
-        flags |= _NEED_LAP_C
+    for entry in requested:
+        for need in entry.needs:
+            flags |= _NEED_BITS.get(need, 0)
     if flags == 0 and h_all is None:  # only Σ V A ∇W and Σ V ∇W: the pair-symmetric pass
         return _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cells,
                                 h, kernels, gradients, dim, dtype)  # fmt: skip
@@ -773,8 +774,7 @@ def evaluate(
     out_density = np.zeros((nk, n_targets), dtype=dtype)
     out_cond = np.full((nk, len(CONDITIONED), n_targets), np.nan)
     out_count = np.zeros(n_targets, dtype=np.int64)
-    inverted = {"corrected": "corrected" in gradients or "corrected" in laplacians,
-                "rk1": "rk1" in gradients, "laplacian_corrected": "corrected" in laplacians}
+    inverted = {name: any(name in e.inverts for e in requested) for name in CONDITIONED}
     _fused_pass(
         pos_s, vol_s, field_s, target_sorted,
         cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach,

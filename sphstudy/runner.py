@@ -22,10 +22,11 @@ from .case import (
 )
 from .disorder import finish_disorder, measure_disorder
 from .domain import Domain, rank_grid, split_for_cases
+from .estimators import GRADIENT_ESTIMATORS as GRADIENTS_ORDER
+from .estimators import GRADIENTS, cost_class
 from .fields import PlaneWave, SineProduct
 from .kernels import get_kernel
 from .lattice import DEFAULT_MAX_PARTICLES, sample_targets, size_box
-from .operators import GRADIENT_ESTIMATORS as GRADIENTS_ORDER
 from .scenes import scene_of
 from .spec import SETTING_DEFAULTS, box_limit
 
@@ -59,7 +60,7 @@ def resolve_ranks_per_case(size: int, ranks_per_case, boxes, grid=None) -> int:
     n_groups = size // ranks_per_case
     for box in boxes:
         for group_size in {ranks_per_case, size - ranks_per_case * (n_groups - 1)}:
-            rank_grid(group_size, box.dim, box.n, grid)
+            rank_grid(group_size, box.dim, box.planes, grid)
     return ranks_per_case
 
 
@@ -179,8 +180,8 @@ def _record(case, res, geom, comm, domain, timings, neighbours) -> dict:
     fallbacks = res["fallbacks"].get(estimator, 0)
     conditioning = res["conditioning"]
     # each estimator's record carries the matrix it inverts (and Shepard's normalisation)
-    metrics |= conditioning.get(estimator, {}) if estimator in ("corrected", "rk1") else {}
-    metrics |= conditioning.get("shepard", {}) if estimator in ("shepard", "rk1") else {}
+    for entry in GRADIENTS[estimator].records:
+        metrics |= conditioning.get(entry, {})
     if "laplacian_corrected" in conditioning:  # its own system, its own fallbacks
         stats = conditioning["laplacian_corrected"] | {
             "fallbacks": res["fallbacks"]["laplacian_corrected"]}
@@ -384,12 +385,6 @@ BYTES_PER_PARTICLE = 400
 SECONDS_PER_SAMPLED_SITE = 4e-7
 
 
-def _cost_kind(estimators) -> str:
-    if "rk1" in estimators:
-        return "rk1"
-    return "corrected" if estimators & {"corrected", "shepard"} else "basic"
-
-
 def _group_cost(kernels, geom, cases, settings) -> dict:
     """The cost model's row for one geometry group: particles, pairs, memory, seconds."""
     kappa = max(k.kappa for k in kernels)
@@ -408,10 +403,10 @@ def _group_cost(kernels, geom, cases, settings) -> dict:
     pairs = evaluated * neighbours
     estimators = {c.params["estimator"] for c in cases}
     if settings["timing"] == "separate":  # one pass per case
-        seconds = sum(pairs * SECONDS_PER_PAIR[_cost_kind({c.params["estimator"]})]
+        seconds = sum(pairs * SECONDS_PER_PAIR[cost_class({c.params["estimator"]})]
                       + build_seconds for c in cases)  # fmt: skip
     else:
-        seconds = pairs * len(kernels) * SECONDS_PER_PAIR[_cost_kind(estimators)] + build_seconds
+        seconds = pairs * len(kernels) * SECONDS_PER_PAIR[cost_class(estimators)] + build_seconds
     memory = built * BYTES_PER_PARTICLE * max(1, len(kernels))
     return {"cases": len(cases), "kernels": [k.label for k in kernels],
             "estimators": sorted(estimators), "n": geom.n, "dim": geom.dim,

@@ -21,8 +21,8 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from .estimators import GRADIENT_ESTIMATORS, LAPLACIAN_ESTIMATORS
 from .kernels import available_kernels, get_kernel
-from .operators import GRADIENT_ESTIMATORS, LAPLACIAN_ESTIMATORS
 from .scenes import DEFAULT_SCENE, LATTICE_AXES, available_scenes, get_scene, scene_of
 
 __all__ = ["SpecError", "Campaign", "Case", "load_spec", "parse_spec", "SETTING_DEFAULTS"]

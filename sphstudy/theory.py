@@ -45,6 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .estimators import GRADIENTS
 from .kernels import Kernel
 from .lattice import BoxGeometry
 
@@ -218,12 +219,9 @@ def _mean_cos_squared(geom: BoxGeometry) -> float:
 
 
 # Perfect-lattice equivalents: which closed form each estimator reduces to, by volume.
-LATTICE_EQUIVALENT = {
-    "nominal": {"standard": "standard", "difference": "standard", "symmetric": "standard",
-                "shepard": "shepard", "corrected": "corrected"},
-    "summation": {"standard": "shepard", "difference": "shepard", "symmetric": "shepard",
-                  "shepard": "shepard", "corrected": "corrected"},
-}  # fmt: skip
+LATTICE_EQUIVALENT = {volume: {name: e.lattice_form[volume] for name, e in GRADIENTS.items()
+                                if e.lattice_form}
+                      for volume in ("nominal", "summation")}  # fmt: skip
 
 
 def predicted_l2(prediction: dict, estimator: str, volume: str = "nominal", metric: str = "l2"):
