@@ -69,9 +69,11 @@ class ParticleSet:
     nominal_volume : float or (n,) array
         V_b of the ``nominal`` volume rule: Δx^d on a lattice, m/ρ (or the file's
         volumes) for particles read from a snapshot.  None takes Δx^d of the geometry.
-    regions : dict
+    regions : dict or callable
         Named subsets of the targets (boolean masks over them), each measured on its
-        own beside all targets, e.g. a free surface's ``interior`` and ``surface``.
+        own beside all targets, e.g. a free surface's ``interior`` and ``surface``; or a
+        function of a kernel's support κ (units of h) that gives them, where a region
+        depends on the kernel (a surface layer κh deep).
     profile : tuple or None
         ``(coordinate per target, bin edges)``: the L2 error is also given per bin,
         e.g. against the distance from a free surface in units of h.
@@ -335,6 +337,7 @@ def measure_set(pset, kernels, test_field, gradients=GRADIENT_ESTIMATORS, laplac
     for i, kernel in enumerate(kernels):
         label = kernel.label
         vol_t = volumes[i, : pset.n_targets]
+        regions = pset.regions(kernel.kappa) if callable(pset.regions) else pset.regions
         smoothing = None
         if isinstance(test_field, PlaneWave):  # Ŵ(|k|h), per target where h varies
             k_norm = float(np.linalg.norm(test_field.wave_vector))
@@ -348,7 +351,7 @@ def measure_set(pset, kernels, test_field, gradients=GRADIENT_ESTIMATORS, laplac
             _add_norms(part, f"{label}/gradient/{name}", g, exact_grad, vol_t, smoothing)
             if name in lattice:
                 _add_norms(part, f"{label}/residual/{name}", g, lattice[name], vol_t, None)
-            for region, mask in pset.regions.items():
+            for region, mask in regions.items():
                 part_smoothing = smoothing if np.ndim(smoothing) == 0 else smoothing[mask]
                 _add_norms(part, f"{label}/region/{region}/{name}", g[mask], exact_grad[mask],
                            vol_t[mask], part_smoothing)  # fmt: skip
@@ -413,8 +416,10 @@ def _add_profile(part, prefix, estimate, exact, volumes, coordinate, edges):
     """Σ V|e|² and Σ V per bin of ``coordinate`` (every bin, so all ranks hold the same keys)."""
     err = np.asarray(estimate, dtype=float) - exact
     sq = volumes * np.sum(err * err, axis=1)
-    bins = np.digitize(coordinate, edges) - 1  # -1 and len(edges) - 1 lie outside
     n_bins = len(edges) - 1
+    # bins are [e_i, e_i+1); the last edge itself (a mid-plane) belongs to the last bin
+    bins = np.searchsorted(edges, coordinate, side="right") - 1
+    bins[np.asarray(coordinate) == edges[-1]] = n_bins - 1
     inside = (bins >= 0) & (bins < n_bins)
     sq_bins = np.bincount(bins[inside], weights=sq[inside], minlength=n_bins)
     vol_bins = np.bincount(bins[inside], weights=volumes[inside], minlength=n_bins)

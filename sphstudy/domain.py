@@ -35,8 +35,12 @@ __all__ = [
 
 
 # ------------------------------------------------------------------ pure functions
-def rank_grid(n_ranks: int, dim: int, n_per_side: int, given=None) -> tuple:
-    """The rank grid for ``n_ranks`` over a cubic box of ``n_per_side`` lattice planes per axis.
+def rank_grid(n_ranks: int, dim: int, n_per_side, given=None) -> tuple:
+    """The rank grid for ``n_ranks`` over a box of ``n_per_side`` lattice planes per axis.
+
+    ``n_per_side`` is one count for a cubic box or one per axis (a slab).  Without
+    ``given``, the most cubic factorisation that puts no more ranks along an axis than
+    it has planes, largest factor first where that fits (what MPI_Dims_create does).
 
     Raises
     ------
@@ -44,6 +48,7 @@ def rank_grid(n_ranks: int, dim: int, n_per_side: int, given=None) -> tuple:
         A grid with more ranks along an axis than lattice planes, or one whose
         product is not the number of ranks; the message names what would work.
     """
+    planes = tuple(int(n) for n in np.broadcast_to(np.asarray(n_per_side), (dim,)))
     if given is not None:
         dims = tuple(int(p) for p in given)
         if len(dims) != dim or math.prod(dims) != n_ranks or min(dims) < 1:
@@ -52,27 +57,33 @@ def rank_grid(n_ranks: int, dim: int, n_per_side: int, given=None) -> tuple:
                 f"(its {dim} entries must multiply to {n_ranks})"
             )
     else:
-        dims = _balanced_dims(n_ranks, dim)
-    if max(dims) > n_per_side:
-        largest = n_per_side**dim
+        dims = _balanced_dims(n_ranks, dim, planes)
+    if any(d > n for d, n in zip(dims, planes, strict=True)):
+        cubic = len(set(planes)) == 1
+        per_axis = f"n = {planes[0]} per side" if cubic else f"{planes} planes per axis"
+        most = f"{planes[0]} ranks per axis" if cubic else f"{planes} ranks along the axes"
         raise ValueError(
             f"rank grid {dims} has more ranks along an axis than the box has lattice planes "
-            f"(n = {n_per_side} per side); use at most {n_per_side} ranks per axis, "
-            f"i.e. at most {largest} ranks for this box, or a larger box"
+            f"({per_axis}); use at most {most}, i.e. at most {math.prod(planes)} ranks for "
+            "this box, or a larger box"
         )
     return dims
 
 
-def _balanced_dims(n_ranks: int, dim: int) -> tuple:
-    """Most cubic factorisation, largest factor first (what MPI_Dims_create does)."""
-    best = None
+def _balanced_dims(n_ranks: int, dim: int, planes=None) -> tuple:
+    """Most cubic factorisation that fits ``planes``, largest factor first among equals.
+
+    With no factorisation that fits, the most cubic one (which :func:`rank_grid` refuses).
+    """
+    best, best_any = None, None
     for dims in itertools.product(range(1, n_ranks + 1), repeat=dim):
-        if math.prod(dims) != n_ranks or list(dims) != sorted(dims, reverse=True):
+        if math.prod(dims) != n_ranks:
             continue
-        spread = max(dims) / min(dims)
-        if best is None or spread < best[0]:
-            best = (spread, dims)
-    return best[1]
+        key = (max(dims) / min(dims), tuple(-d for d in dims))
+        best_any = min(best_any or (key, dims), (key, dims))
+        if planes is None or all(d <= n for d, n in zip(dims, planes, strict=True)):
+            best = min(best or (key, dims), (key, dims))
+    return (best or best_any)[1]
 
 
 def block_range(n: int, parts: int, index: int) -> tuple[int, int]:
@@ -176,7 +187,7 @@ class Domain:
         planes = np.broadcast_to(np.asarray(n_per_side, dtype=np.int64), (dim,))
         self.planes = planes.copy()
         self.n = int(planes[0])
-        self.dims = rank_grid(comm.Get_size(), dim, int(planes.min()), grid)
+        self.dims = rank_grid(comm.Get_size(), dim, tuple(planes), grid)
         # reorder=False keeps rank = row-major Cartesian coordinates (coords_to_rank)
         self.comm = comm.Create_cart(list(self.dims), periods=self.periodic.tolist(),
                                      reorder=False)  # fmt: skip
@@ -299,6 +310,13 @@ class Domain:
             reach_w = width if per_rank is None else np.maximum(per_rank[rank], supports)[:, None]
             lo = target_mod * self.width - reach_w
             hi = (target_mod + 1) * self.width + reach_w
+            # the end slabs of an open axis own everything beyond its faces (migrate puts
+            # it there), so their windows reach out without bound
+            open_lo = ~self.periodic & (target_mod == 0)
+            open_hi = ~self.periodic & (target_mod == dims - 1)
+            if open_lo.any() or open_hi.any():
+                lo = np.where(open_lo, -np.inf, lo)
+                hi = np.where(open_hi, np.inf, hi)
             moved = positions - shift * self.box_lengths
             keep = np.all((moved >= lo) & (moved < hi), axis=1)
             idx = np.flatnonzero(keep)

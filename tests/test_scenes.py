@@ -92,9 +92,10 @@ def test_the_slab_is_open_along_its_last_axis_and_measures_both_regions():
     assert ghosts[:, 0].min() < 0 and ghosts[:, 0].max() > geom.box_length  # periodic images
     # and the regions split the targets by the distance κh from the nearer face
     depth = np.minimum(owned[:, 2], geom.box_lengths[2] - owned[:, 2])
-    surface = pset.regions["surface"]
-    assert np.array_equal(surface, depth <= geom.kappa * geom.h)
-    assert np.array_equal(pset.regions["interior"], ~surface) and 0 < surface.sum() < surface.size
+    regions = pset.regions(2.0)  # the cubic spline's and Wendland C4's support, 2h
+    surface = regions["surface"]
+    assert np.array_equal(surface, depth <= 2.0 * geom.h)
+    assert np.array_equal(regions["interior"], ~surface) and 0 < surface.sum() < surface.size
 
 
 @pytest.mark.parametrize("name", ["corrected", "rk1"])
@@ -113,7 +114,7 @@ def test_corrected_forms_reproduce_linear_fields_up_to_the_surface(name):
         assert err.max() <= 1e-12 * np.abs(slope).max(), kernel.label
         # while the standard form is far off at the surface (its support is cut)
         standard = np.abs(est.gradients[kernel.label]["standard"] - slope).max(axis=1)
-        assert standard[pset.regions["surface"]].max() > 0.1
+        assert standard[pset.regions(kernel.kappa)["surface"]].max() > 0.1
 
 
 @pytest.mark.parametrize("name", ["difference", "shepard"])
@@ -137,7 +138,7 @@ def test_surface_errors_and_the_profile_are_measured_beside_the_whole_slab():
             inner = res["regions"]["interior"][name]["l2"]
             outer = res["regions"]["surface"][name]["l2"]
             # then the whole slab's mean square error is the volume-weighted mix of the parts
-            surface = pset.regions["surface"]
+            surface = pset.regions(kernel.kappa)["surface"]
             frac = surface.sum() / surface.size  # nominal volumes: equal weights
             assert whole**2 == pytest.approx(frac * outer**2 + (1 - frac) * inner**2, rel=1e-10)
             profile = res["profile"][name]
@@ -145,6 +146,53 @@ def test_surface_errors_and_the_profile_are_measured_beside_the_whole_slab():
         # and the uncorrected forms are worse at the surface than inside
         for name in ("standard", "symmetric"):
             assert res["regions"]["surface"][name]["l2"] > res["regions"]["interior"][name]["l2"]
+
+
+def test_particles_beyond_a_face_keep_every_neighbour():
+    # given a slab so disordered (σ/Δx = 2) that particles lie far beyond its faces
+    text = SLAB.replace("sigma_over_dx = [0.1]", "sigma_over_dx = [2.0]")
+    kernels, geom, pset = _build(text)
+    owned = pset.positions[: pset.n_owned]
+    assert owned[:, 2].min() < -geom.kappa * geom.h  # some sit beyond the halo width
+    volumes = np.full(pset.positions.shape[0], geom.dx**3)
+    est = evaluate(pset.positions, pset.n_targets, volumes, np.zeros(pset.positions.shape[0]),
+                   kernels, pset.h, ("standard",))  # fmt: skip
+    # then each target counts the neighbours a brute-force minimum-image search finds
+    # (periodic in x and y, open in z)
+    sep = owned[:, None, :] - owned[None, :, :]
+    sep[..., :2] -= geom.box_length * np.round(sep[..., :2] / geom.box_length)
+    brute = np.sum(np.sum(sep**2, axis=2) < (geom.kappa * geom.h) ** 2, axis=1)
+    np.testing.assert_array_equal(est.neighbour_count, brute)
+
+
+def test_the_profile_bins_hold_every_target_mid_plane_included():
+    from sphstudy.case import Partial, _add_profile
+
+    # given an odd number of planes at σ = 0, so one plane lies exactly on the mid-plane
+    text = SLAB.replace("sigma_over_dx = [0.1]", "sigma_over_dx = [0.0]").replace(
+        "thickness_over_h = 8.0", "thickness_over_h = 7.2")
+    kernels, geom, pset = _build(text)
+    coordinate, edges = pset.profile
+    assert geom.n_open % 2 == 1 and np.any(coordinate == edges[-1])
+    # when unit errors on unit volumes are binned
+    part = Partial()
+    n = pset.n_targets
+    _add_profile(part, "p", np.ones((n, 3)), np.zeros((n, 3)), np.ones(n), coordinate, edges)
+    # then the bins hold every target once, the mid-plane's in the last bin
+    volumes = [part.sums[f"p/{b}/volume"] for b in range(len(edges) - 1)]
+    assert sum(volumes) == n and volumes[-1] >= geom.n**2
+
+
+def test_a_thin_slab_takes_a_rank_grid_that_fits_its_planes():
+    from sphstudy.domain import rank_grid
+
+    # given a slab one plane thick: 8 ranks go along its periodic axes only
+    assert rank_grid(8, 3, (10, 10, 1)) == (4, 2, 1)
+    # and the budget is the slab's own, not the cube's that sizes its periodic axes
+    text = SLAB.replace("h_over_lambda = [0.12]", "h_over_lambda = [0.003]").replace(
+        "thickness_over_h = 8.0", "thickness_over_h = 2.0")
+    kernels, geom, _ = _first_group(text)
+    assert geom.n**3 > 40_000_000 > geom.n_particles
 
 
 def test_free_surface_refuses_a_wave_across_the_open_axis():
@@ -299,3 +347,60 @@ def test_one_and_three_ranks_agree_particle_by_particle(scene, tmp_path, rng):
             assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max(), key
         elif key.startswith("l2/"):
             assert math.isclose(float(one[key]), float(three[key]), rel_tol=1e-12), key
+
+
+# ------------------------------------------------------------------ the command line
+def _cli(*args, n_ranks=2, cwd=None):
+    cmd = [str(BIN / "mpiexec"), "-n", str(n_ranks), sys.executable, "-m", "sphstudy.cli",
+           *map(str, args)]  # fmt: skip
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=cwd)
+
+
+@pytest.mark.mpi
+def test_every_scene_runs_plans_and_reduces_from_the_command_line(tmp_path, rng):
+    # given one campaign over the lattice and the slab, and one over a snapshot
+    spec = tmp_path / "scenes.toml"
+    spec.write_text(SLAB.replace('scene = ["free_surface"]', 'scene = ["lattice", "free_surface"]')
+                    .replace('kernel = ["cubic", "wendland_c4"]', 'kernel = ["cubic"]')
+                    .replace("seed = [3]", 'seed = [3]\nestimator = ["standard", "corrected"]'))
+    snapshot = tmp_path / "varied.h5"
+    _lattice_snapshot(snapshot, jitter_h=0.2, rng=rng)
+    file_spec = tmp_path / "file.toml"
+    file_spec.write_text(_file_spec(snapshot, 0.1))
+    for path in (spec, file_spec):
+        # when each is planned, run on 2 ranks and reduced
+        plan = _cli("plan", path, n_ranks=1)
+        assert plan.returncode == 0, plan.stderr[-2000:]
+        out = tmp_path / f"{path.stem}.h5"
+        run = _cli("run", path, "-o", out, "--quiet")
+        assert run.returncode == 0, run.stderr[-2000:]
+        reduce = _cli("reduce", out, "--by", "scene,kernel,estimator", n_ranks=1)
+        assert reduce.returncode == 0, reduce.stderr[-2000:]
+        records = read_cases(out)
+        # then every case has its scene's measurements and the disorder statistics
+        for rec in records.values():
+            m, scene = rec["metrics"], rec["params"].get("scene", "lattice")
+            assert rec["status"] in ("ok", "fallback") and m["zeroth_moment_p99"] >= 0
+            assert ("l2_surface" in m) == (scene == "free_surface"), scene
+            assert f"scene = {scene}" in reduce.stdout
+    assert {r["params"].get("scene", "lattice") for r in read_cases(tmp_path / "scenes.h5")
+            .values()} == {"lattice", "free_surface"}  # fmt: skip
+
+
+@pytest.mark.mpi
+def test_a_refused_snapshot_writes_nothing(tmp_path):
+    # given a snapshot whose coordinates hold a NaN
+    bad = tmp_path / "nan.h5"
+    pos = np.random.default_rng(2).uniform(0, 1, (60, 3))
+    pos[11, 1] = np.nan
+    write_sphstudy_snapshot(bad, pos, np.full(60, 0.05), box=[1.0] * 3)
+    spec = tmp_path / "bad.toml"
+    spec.write_text(_file_spec(bad, 0.1))
+    out = tmp_path / "out.h5"
+    # when it is run
+    proc = _cli("run", spec, "-o", out)
+    # then one message names the file and the field, and no output or journal exists
+    assert proc.returncode == 2
+    assert proc.stderr.count("sphstudy: error:") == 1 and "nan.h5" in proc.stderr
+    assert "positions" in proc.stderr or "Coordinates" in proc.stderr, proc.stderr
+    assert not out.exists() and not Path(str(out) + ".journal").exists()

@@ -60,6 +60,11 @@ class FileGeometry:
         return tuple(max(1, int(length / self.dx)) for length in self.box_lengths)
 
     @property
+    def n(self) -> int:
+        """Particles per side of a cube of the same count (the planner's size column)."""
+        return round(self.n_particles ** (1.0 / self.dim))
+
+    @property
     def box_length(self) -> float:
         return max(self.box_lengths)
 
@@ -175,7 +180,9 @@ class FileScene(Scene):
                             info.format, info.convention, _volume_source(info.fields))
 
     def identity(self, geom):
-        return (geom.path, geom.format, geom.box_lengths, geom.wavelengths, geom.direction)
+        # the requested h/λ too: two that round to one wavelength count still record their own
+        return (geom.path, geom.format, geom.box_lengths, geom.wavelengths, geom.direction,
+                geom.h_over_lambda_requested)
 
     def build(self, geom, domain, dtype):
         import time

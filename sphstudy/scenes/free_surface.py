@@ -14,7 +14,7 @@ are not wrapped along the open axis.
 Every particle is a target.  Beside all targets the errors are measured on two
 regions, by the distance :math:`d_a = \min(z_a, L_z - z_a)` from the nearer face:
 ``interior`` (:math:`d_a > \kappa h`, whole support inside the slab) and
-``surface`` (:math:`d_a \le \kappa h`, truncated support), κ the widest kernel's,
+``surface`` (:math:`d_a \le \kappa h`, truncated support), κ the case's kernel's,
 and as a profile of the L2 error against :math:`d_a/h` in bins of ``profile_bin_h``.
 """
 
@@ -59,11 +59,6 @@ class SlabGeometry:
         return self.base.n ** (self.dim - 1) * self.n_open
 
     @property
-    def surface_width(self) -> float:
-        """κh: particles nearer a face than this have truncated supports."""
-        return self.kappa * self.h
-
-    @property
     def profile_edges(self) -> list:
         """Bin edges of d/h, 0 to the slab's mid-plane."""
         half = self.n_open * self.dx / 2 / self.h
@@ -75,7 +70,7 @@ class SlabGeometry:
         out.update(n_particles=self.n_particles, n_open=self.n_open,
                    box_lengths=list(self.box_lengths),
                    thickness_over_h=self.n_open * self.dx / self.h,
-                   surface_width_over_h=self.kappa, profile_edges_over_h=self.profile_edges,
+                   profile_edges_over_h=self.profile_edges,
                    profile_bin_h=self.profile_bin_h)  # fmt: skip
         return out
 
@@ -105,8 +100,9 @@ class FreeSurfaceScene(Scene):
 
         p = self.params
         self.check()
+        # the budget is the slab's, not the cube's that sizes its periodic axes
         base = size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kappa, p["direction"],
-                        max_particles=max_particles)  # fmt: skip
+                        max_particles=10**18)  # fmt: skip
         n_open = max(1, round(p["thickness_over_h"] * base.h / base.dx))
         geom = SlabGeometry(base, n_open, p["profile_bin_h"])
         if geom.n_particles > max_particles:
@@ -149,11 +145,15 @@ class FreeSurfaceScene(Scene):
         t3 = time.perf_counter()
         z = owned[:, -1]
         depth = np.minimum(z, geom.box_lengths[-1] - z)
-        surface = depth <= geom.surface_width
+
+        def regions(kappa):  # each kernel's own layer: truncated supports, κh deep
+            surface = depth <= kappa * geom.h
+            return {"interior": ~surface, "surface": surface}
+
         return ParticleSet(
             halo.positions.astype(dtype, copy=False), halo.n_owned, halo.n_owned, halo.gids,
             halo.fill, geom, domain,
             {"lattice": t1 - t0, "migration": t2 - t1, "exchange": t3 - t2}, True,
-            regions={"interior": ~surface, "surface": surface},
+            regions=regions,
             profile=(np.maximum(depth, 0.0) / geom.h, np.array(geom.profile_edges)),
         )  # fmt: skip
