@@ -42,7 +42,6 @@ from fractions import Fraction
 from functools import cached_property
 
 import numpy as np
-from scipy import special
 
 __all__ = [
     "Kernel",
@@ -359,6 +358,8 @@ class Kernel:
 
     def _fourier_quadrature(self, s: np.ndarray, dim: int) -> np.ndarray:
         """Piecewise Gauss–Legendre, node count grown with s·(piece length)."""
+        from scipy import special  # here, so the spec layer can name kernels without scipy
+
         total = np.zeros_like(s)
         for lo, hi, base in self._segments():
             length = hi - lo

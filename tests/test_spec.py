@@ -137,3 +137,19 @@ def test_impossible_case_is_refused_with_the_case_named():
 def test_missing_file_is_a_clear_error(tmp_path):
     with pytest.raises(SpecError, match="cannot read campaign spec"):
         load_spec(tmp_path / "nope.toml")
+
+
+def test_the_spec_layer_loads_no_numerics():
+    import subprocess
+    import sys
+
+    # given a fresh interpreter that parses and expands a shipped spec of two scenes
+    code = ("import sys; from sphstudy.spec import load_spec; load_spec('campaigns/scenes.toml');"
+            "print(sorted(m for m in ('numba', 'scipy', 'mpi4py', 'sphstudy.operators') "
+            "if m in sys.modules))")  # fmt: skip
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=root, timeout=120)  # fmt: skip
+    # then neither numba, scipy, MPI nor the estimator passes were imported
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"

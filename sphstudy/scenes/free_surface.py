@@ -96,7 +96,7 @@ class FreeSurfaceScene(Scene):
                              "its last entry (the wave lies in the periodic axes)")  # fmt: skip
 
     def geometry(self, kappa, max_particles):
-        from ..lattice import size_box
+        from ..boxes import size_box
 
         p = self.params
         self.check()

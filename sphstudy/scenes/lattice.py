@@ -19,7 +19,7 @@ class LatticeScene(Scene):
     sampling = True
 
     def geometry(self, kappa, max_particles):
-        from ..lattice import size_box
+        from ..boxes import size_box
 
         p = self.params
         return size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kappa, p["direction"],
