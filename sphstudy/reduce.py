@@ -247,15 +247,20 @@ def _level(rows, along, metric, dependents) -> Level:
     n = values.size
     std = float(np.std(values, ddof=1)) if n >= 2 else math.nan
     ci95 = _student_t(n) * std / math.sqrt(n) if n >= 2 else math.nan
+    # a region's L2 (l2_surface) has its region's L∞ and split beside it, where recorded
+    region = metric[3:] if metric.startswith("l2_") and good and all(
+        f"linf_{metric[3:]}" in r["metrics"] for r in good) else None
+    suffix = f"_{region}" if region else ""
     return Level(
         x=float(np.mean([r["realised"][along] for r in rows])),
         x_requested=float(rows[0][along]),
         dependents={k: rows[0][k] for k in dependents},
         n_seeds=n, flags=flags, mean=float(values.mean()) if n else math.nan,
         ci95=ci95, std=std,
-        linf=_mean([r["metrics"].get("linf", math.nan) for r in good]),
-        smoothing=_mean([r["metrics"].get("l2_smoothing", math.nan) for r in good]),
-        discretisation=_mean([r["metrics"].get("l2_discretisation", math.nan) for r in good]),
+        linf=_mean([r["metrics"].get(f"linf{suffix}", math.nan) for r in good]),
+        smoothing=_mean([r["metrics"].get(f"l2_smoothing{suffix}", math.nan) for r in good]),
+        discretisation=_mean([r["metrics"].get(f"l2_discretisation{suffix}", math.nan)
+                              for r in good]),
         fallbacks=int(sum(r["metrics"].get("fallbacks", 0) for r in rows)),
         sampling=_mean([r["metrics"].get("l2_stderr", math.nan) for r in good])
         if metric == "l2" else math.nan,

@@ -188,7 +188,8 @@ def _record(case, res, geom, comm, domain, timings, neighbours) -> dict:
         metrics |= {f"laplacian_corrected_{k}": v for k, v in stats.items()}
     for region, by_estimator in res.get("regions", {}).items():
         norms = by_estimator[estimator]
-        metrics |= {f"l2_{region}": norms["l2"], f"linf_{region}": norms["linf"]}
+        metrics |= {f"{key}_{region}": norms[key]
+                    for key in ("l2", "linf", "l2_smoothing", "l2_discretisation")}
     if estimator in res.get("profile", {}):
         metrics["profile_l2"] = res["profile"][estimator]
     status, reason = _record_status(metrics, fallbacks)
@@ -407,6 +408,8 @@ def _group_cost(kernels, geom, cases, settings) -> dict:
                       + build_seconds for c in cases)  # fmt: skip
     else:
         seconds = pairs * len(kernels) * SECONDS_PER_PAIR[cost_class(estimators)] + build_seconds
+    if not sampled:  # the disorder statistics: d + 1 basic passes over the set, once
+        seconds += (geom.dim + 1) * pairs * len(kernels) * SECONDS_PER_PAIR["basic"]
     memory = built * BYTES_PER_PARTICLE * max(1, len(kernels))
     return {"cases": len(cases), "kernels": [k.label for k in kernels],
             "estimators": sorted(estimators), "n": geom.n, "dim": geom.dim,
