@@ -276,6 +276,52 @@ def test_a_gadget_snapshot_converts_its_support_radius_to_h(tmp_path):
     assert fgeom.convention.endswith("h = h_file/2")
 
 
+def _lattice_in_swift_format(path):
+    """The lattice scene's particles written by swiftsimio's own writer, SWIFT's h = 2h/γ."""
+    pytest.importorskip("swiftsimio")
+    import unyt
+    from swiftsimio import Writer, cosmo_array
+    from swiftsimio.metadata.writer.unit_systems import cosmo_units
+
+    kernels, geom, lattice = _build(LATTICE)
+    order = np.argsort(lattice.gids[: lattice.n_owned])
+    owned = lattice.positions[: lattice.n_owned][order]
+
+    def comoving(values, unit, exponent):
+        return cosmo_array(values, unit, comoving=True, scale_factor=1.0,
+                           scale_exponent=exponent)  # fmt: skip
+
+    gamma = 1.825742  # SWIFT's cubic spline (Dehnen & Aly 2012), assumed by the reader
+    n = owned.shape[0]
+    writer = Writer(unit_system=cosmo_units, boxsize=comoving([geom.box_length] * 3, unyt.Mpc,
+                                                              1), compress=False)  # fmt: skip
+    writer.gas.coordinates = comoving(owned, unyt.Mpc, 1)
+    writer.gas.velocities = comoving(np.zeros_like(owned), unyt.km / unyt.s, 0)
+    writer.gas.masses = comoving(np.full(n, 1e-4), 1e10 * unyt.Msun, 0)
+    writer.gas.internal_energy = comoving(np.ones(n), unyt.km**2 / unyt.s**2, -2)
+    writer.gas.smoothing_lengths = comoving(np.full(n, 2.0 * geom.h / gamma), unyt.Mpc, 1)
+    writer.write(str(path))
+    return kernels, geom, lattice
+
+
+def test_a_swift_snapshot_of_a_lattice_gives_the_lattice_gradients(tmp_path):
+    # given the lattice scene's particles in a file written by swiftsimio (SWIFT's h)
+    path = tmp_path / "swift.hdf5"
+    kernels, geom, lattice = _lattice_in_swift_format(path)
+    # when the file scene reads it (format detected, h = γ h_file / 2)
+    _, fgeom, snap = _build(_file_spec(path, geom.h_over_lambda))
+    # (the reader takes γ as SWIFT holds it, in float32: 3.5e-9 from the decimal written here)
+    assert fgeom.format == "swift" and fgeom.h == pytest.approx(geom.h, rel=1e-8)
+    a = evaluate_set(lattice, kernels, PlaneWave(geom.wave_vector), ("standard", "corrected"))
+    b = evaluate_set(snap, kernels, PlaneWave(fgeom.wave_vector), ("standard", "corrected"))
+    # then the norms agree to what that difference in h allows
+    for kernel in kernels:
+        for name in ("standard", "corrected"):
+            want = a["kernels"][kernel.label]["gradient"][name]["l2"]
+            got = b["kernels"][kernel.label]["gradient"][name]["l2"]
+            assert got == pytest.approx(want, rel=1e-7), name
+
+
 def test_variable_h_from_a_file_reproduces_linear_fields(tmp_path, rng):
     # given a snapshot whose h varies by ±20% particle to particle
     path = tmp_path / "varied.h5"

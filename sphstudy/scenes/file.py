@@ -114,7 +114,9 @@ def _scan(path, fmt, box):
         if len(lengths) != info.dim:
             raise ValueError(f"snapshot {path}: the file gives no box (Header BoxSize); set "
                              f"box = [{', '.join(['L'] * info.dim)}] under [scene.file]")
-        chunk, h_max, sample = 1_000_000, 0.0, []
+        # a Phantom dump has no partial read: take it whole once, not once per chunk
+        chunk = info.n_particles if info.format == "phantom" else 1_000_000
+        h_max, sample = 0.0, []
         stride = max(1, info.n_particles // 10_000_000)  # the median of ≤ 1e7 values
         for start in range(0, info.n_particles, chunk):
             h = read_snapshot(path, fmt, start, min(start + chunk, info.n_particles))["h"]
