@@ -626,6 +626,99 @@ def _basic_pass(
                 out_s[k, ia, 2] += s2
 
 
+# ------------------------------------------------------------------ the basic pass, h varying
+@nb.njit(cache=True)
+def _basic_pass_varied(
+    pos, vol, field, targets, is_target, origin, cell_size, shape, start, reach, hs,
+    kinds, kappas, npieces, edges, centres, coef, dcoef, norms,
+    out_g, out_s, out_count,
+):  # fmt: skip
+    """:func:`_basic_pass` with an h per particle (gather form), each pair visited once.
+
+    Seen from a, a pair uses W(·, h_a); seen from b, W(·, h_b): ∇W_ba(h_b) is not
+    −∇W_ab(h_a) when h_a ≠ h_b, so the walk from the lower-indexed target evaluates
+    the kernel on each side at that side's own h (once, when they are equal), and a
+    candidate counts for either side within that side's own support.  The walk
+    itself, the distance test and the loads are shared, which is what the pair
+    symmetry saves.  Same outputs and conventions as :func:`_basic_pass`.
+    """
+    n_targets = targets.shape[0]
+    dim = pos.shape[1]
+    nk = kinds.shape[0]
+    wscale = np.empty(nk, dtype=pos.dtype)
+    gs_a = np.empty(nk, dtype=pos.dtype)
+    gs_b = np.empty(nk, dtype=pos.dtype)
+    ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
+    for t in range(n_targets):
+        ia = targets[t]
+        ha = hs[ia]
+        r2a, inv_ha = _target_scales(kappas, norms, ha, dim, wscale, gs_a)
+        a_val = field[ia]
+        n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, reach, ranges)
+        count = 1  # self
+        for run in range(n_runs):
+            for jb in range(ranges[run, 0], ranges[run, 1]):
+                both = is_target[jb]
+                if both and jb <= ia:
+                    continue  # self, or a pair already taken from jb's side
+                x0 = pos[ia, 0] - pos[jb, 0]
+                r2 = x0 * x0
+                x1 = x0 * 0.0
+                x2 = x0 * 0.0
+                if dim > 1:
+                    x1 = pos[ia, 1] - pos[jb, 1]
+                    r2 += x1 * x1
+                if dim > 2:
+                    x2 = pos[ia, 2] - pos[jb, 2]
+                    r2 += x2 * x2
+                hb = hs[jb]
+                r2b, inv_hb = r2a, inv_ha
+                if both and hb != ha:
+                    r2b, inv_hb = _target_scales(kappas, norms, hb, dim, wscale, gs_b)
+                if r2 >= r2a and not (both and r2 < r2b):
+                    continue
+                if r2 < r2a:
+                    count += 1
+                if both and r2 < r2b:
+                    out_count[jb] += 1
+                r = math.sqrt(r2)
+                for k in range(nk):
+                    reach_a = kappas[k] * ha
+                    scale = x0 * 0.0
+                    if r2 < reach_a * reach_a:
+                        f, df = _kernel_f_df(r * inv_ha, k, kinds, npieces, edges, centres,
+                                             coef, dcoef)  # fmt: skip
+                        scale = gs_a[k] * df / r
+                        vb = vol[k, jb]
+                        vbb = vb * field[jb]
+                        out_g[k, ia, 0] += vbb * scale * x0
+                        out_s[k, ia, 0] += vb * scale * x0
+                        if dim > 1:
+                            out_g[k, ia, 1] += vbb * scale * x1
+                            out_s[k, ia, 1] += vb * scale * x1
+                        if dim > 2:
+                            out_g[k, ia, 2] += vbb * scale * x2
+                            out_s[k, ia, 2] += vb * scale * x2
+                    reach_b = kappas[k] * hb
+                    if both and r2 < reach_b * reach_b:
+                        if hb != ha:  # equal h: a's kernel value serves b too
+                            f, df = _kernel_f_df(r * inv_hb, k, kinds, npieces, edges, centres,
+                                                 coef, dcoef)  # fmt: skip
+                            scale = gs_b[k] * df / r
+                        va = vol[k, ia]
+                        vaa = va * a_val
+                        # seen from b: ∇_b W(x_b − x_a, h_b) = −scale · (x_a − x_b)
+                        out_g[k, jb, 0] -= vaa * scale * x0
+                        out_s[k, jb, 0] -= va * scale * x0
+                        if dim > 1:
+                            out_g[k, jb, 1] -= vaa * scale * x1
+                            out_s[k, jb, 1] -= va * scale * x1
+                        if dim > 2:
+                            out_g[k, jb, 2] -= vaa * scale * x2
+                            out_s[k, jb, 2] -= va * scale * x2
+        out_count[ia] += count
+
+
 # ------------------------------------------------------------------ Python face
 @dataclass
 class Estimates:
@@ -716,8 +809,8 @@ def evaluate(
         Smoothing length, one for all or one per particle.  Per particle, every
         estimate at target a uses the kernel at a's own h_a (the gather form,
         :math:`\nabla_a W(\mathbf x_a - \mathbf x_b, h_a)`); the pair-symmetric pass
-        needs :math:`\nabla W_{ab} = -\nabla W_{ba}`, so it serves only a constant h,
-        and an h that varies takes the general pass.
+        evaluates the kernel on each side of a pair at that side's h (once, where they
+        are equal).
     gradients, laplacians : sequence of str
         Estimator names from ``GRADIENT_ESTIMATORS`` / ``LAPLACIAN_ESTIMATORS``.
     cells : CellList, optional
@@ -762,9 +855,10 @@ def evaluate(
     for entry in requested:
         for need in entry.needs:
             flags |= _NEED_BITS.get(need, 0)
-    if flags == 0 and h_all is None:  # only Σ V A ∇W and Σ V ∇W: the pair-symmetric pass
+    if flags == 0:  # only Σ V A ∇W and Σ V ∇W are needed: the pair-symmetric pass
         return _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cells,
-                                h, kernels, gradients, dim, dtype)  # fmt: skip
+                                h if h_all is None else h_all[order], kernels, gradients, dim,
+                                dtype)  # fmt: skip
     want_grad = np.array([e in gradients for e in GRADIENT_ESTIMATORS])
     want_lap = np.array([e in laplacians for e in LAPLACIAN_ESTIMATORS])
     nk = len(kernels)
@@ -838,7 +932,11 @@ def _smoothing_lengths(h, n, dtype):
 
 def _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cells, h, kernels,
                      gradients, dim, dtype):  # fmt: skip
-    """Standard, difference and symmetric gradients from the pair-symmetric pass."""
+    """Standard, difference and symmetric gradients from the pair-symmetric pass.
+
+    ``h`` is one smoothing length, or one per (cell-sorted) particle for the pass that
+    evaluates each side of a pair at its own h.
+    """
     n = pos_s.shape[0]
     nk = len(kernels)
     is_target = np.zeros(n, dtype=np.bool_)
@@ -846,10 +944,12 @@ def _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cell
     out_g = np.zeros((nk, n, dim), dtype=dtype)
     out_s = np.zeros((nk, n, dim), dtype=dtype)
     out_count = np.zeros(n, dtype=np.int64)
-    _basic_pass(
+    varied = np.ndim(h) == 1
+    (_basic_pass_varied if varied else _basic_pass)(
         pos_s, vol_s, field_s, target_sorted, is_target,
         cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach,
-        dtype.type(h), *_stack_tables(kernels, dim, dtype), out_g, out_s, out_count,
+        h if varied else dtype.type(h), *_stack_tables(kernels, dim, dtype), out_g, out_s,
+        out_count,
     )  # fmt: skip
     n_targets = target_sorted.shape[0]
     result = Estimates(neighbour_count=np.empty(n_targets, dtype=np.int64))

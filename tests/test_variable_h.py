@@ -99,3 +99,31 @@ def test_h_must_be_positive_and_one_per_particle(rng):
         evaluate(positions, n_targets, volumes, values, KERNELS, bad)
     with pytest.raises(ValueError, match="one value per particle"):
         evaluate(positions, n_targets, volumes, values, KERNELS, np.full(5, h))
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_the_pair_symmetric_pass_with_varying_h_matches_the_reference(dim, rng):
+    # given a disordered box with h varying ±25% in space and ±5% particle to particle
+    positions, n_targets, volumes, h = _random_box(dim, rng)
+    hs = _varied_h(positions, h, rng)
+    values = np.cos(2.5 * positions[:, 0] - 0.3) + positions @ np.linspace(0.2, 0.6, dim)
+    basic = ("standard", "difference", "symmetric")
+    # when only the basic forms are asked (each pair visited once, each side at its own h)
+    pairs = evaluate(positions, n_targets, volumes, values, KERNELS, hs, basic)
+    # and when the general pass computes them beside the others (each target walks alone)
+    general = evaluate(positions, n_targets, volumes, values, KERNELS, hs, GRADIENT_ESTIMATORS)
+    # then both agree to round-off, neighbour counts included
+    np.testing.assert_array_equal(pairs.neighbour_count, general.neighbour_count)
+    for kernel in KERNELS:
+        for name in basic:
+            want = general.gradients[kernel.label][name]
+            got = pairs.gradients[kernel.label][name]
+            assert np.abs(got - want).max() <= 1e-13 * np.abs(want).max(), name
+    # and each target's estimate is the scalar-h reference at its own h_a
+    for a in range(0, n_targets, max(1, n_targets // 8)):
+        order = _alone(positions, a)
+        args = (positions[order], 1, volumes[order], values[order], KERNELS[0], hs[a])
+        for name in basic:
+            want = reference_gradient(name, *args)[0]
+            got = pairs.gradients[KERNELS[0].label][name][a]
+            assert np.abs(got - want).max() <= 1e-12 * max(np.abs(want).max(), 1.0), name
