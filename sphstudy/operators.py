@@ -638,75 +638,94 @@ def _basic_pass_varied(
     Seen from a, a pair uses W(·, h_a); seen from b, W(·, h_b): ∇W_ba(h_b) is not
     −∇W_ab(h_a) when h_a ≠ h_b, so the walk from the lower-indexed target evaluates
     the kernel on each side at that side's own h (once, when they are equal), and a
-    candidate counts for either side within that side's own support.  The walk
-    itself, the distance test and the loads are shared, which is what the pair
-    symmetry saves.  Same outputs and conventions as :func:`_basic_pass`.
+    candidate counts for either side within that side's own support.  The walk, the
+    distance test and the loads of a pair are shared, which is what the symmetry
+    saves.  Per-particle scales are computed once, before the walk.  Same outputs and
+    conventions as :func:`_basic_pass`.
     """
     n_targets = targets.shape[0]
-    dim = pos.shape[1]
+    n, dim = pos.shape
     nk = kinds.shape[0]
-    wscale = np.empty(nk, dtype=pos.dtype)
-    gs_a = np.empty(nk, dtype=pos.dtype)
-    gs_b = np.empty(nk, dtype=pos.dtype)
+    kappa_max = 0.0
+    for k in range(nk):
+        kappa_max = max(kappa_max, kappas[k])
+    inv_h = np.empty(n, dtype=pos.dtype)
+    gscale = np.empty((nk, n), dtype=pos.dtype)
+    for i in range(n):
+        inv_h[i] = 1.0 / hs[i]
+        for k in range(nk):
+            gscale[k, i] = norms[k] * inv_h[i] ** (dim + 1)
     ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
     for t in range(n_targets):
         ia = targets[t]
         ha = hs[ia]
-        r2a, inv_ha = _target_scales(kappas, norms, ha, dim, wscale, gs_a)
         a_val = field[ia]
         n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, reach, ranges)
-        count = 1  # self
-        for run in range(n_runs):
-            for jb in range(ranges[run, 0], ranges[run, 1]):
-                both = is_target[jb]
-                if both and jb <= ia:
-                    continue  # self, or a pair already taken from jb's side
-                x0 = pos[ia, 0] - pos[jb, 0]
-                r2 = x0 * x0
-                x1 = x0 * 0.0
-                x2 = x0 * 0.0
-                if dim > 1:
-                    x1 = pos[ia, 1] - pos[jb, 1]
-                    r2 += x1 * x1
-                if dim > 2:
-                    x2 = pos[ia, 2] - pos[jb, 2]
-                    r2 += x2 * x2
-                hb = hs[jb]
-                r2b, inv_hb = r2a, inv_ha
-                if both and hb != ha:
-                    r2b, inv_hb = _target_scales(kappas, norms, hb, dim, wscale, gs_b)
-                if r2 >= r2a and not (both and r2 < r2b):
-                    continue
-                if r2 < r2a:
-                    count += 1
-                if both and r2 < r2b:
-                    out_count[jb] += 1
-                r = math.sqrt(r2)
-                for k in range(nk):
-                    reach_a = kappas[k] * ha
-                    scale = x0 * 0.0
-                    if r2 < reach_a * reach_a:
-                        f, df = _kernel_f_df(r * inv_ha, k, kinds, npieces, edges, centres,
+        xa0 = pos[ia, 0]
+        xa1 = pos[ia, 1] if dim > 1 else pos[ia, 0]
+        xa2 = pos[ia, 2] if dim > 2 else pos[ia, 0]
+        r2max_a = kappa_max * ha * kappa_max * ha
+        for k in range(nk):
+            r2k_a = kappas[k] * ha * kappas[k] * ha
+            gs_a = gscale[k, ia]
+            va = vol[k, ia]
+            vaa = va * a_val
+            zero = xa0 * 0.0
+            g0 = zero
+            g1 = zero
+            g2 = zero
+            s0 = zero
+            s1 = zero
+            s2 = zero
+            count = 1  # self
+            for run in range(n_runs):
+                for jb in range(ranges[run, 0], ranges[run, 1]):
+                    both = is_target[jb]
+                    if both and jb <= ia:
+                        continue  # self, or a pair already taken from jb's side
+                    x0 = xa0 - pos[jb, 0]
+                    r2 = x0 * x0
+                    x1 = zero
+                    x2 = zero
+                    if dim > 1:
+                        x1 = xa1 - pos[jb, 1]
+                        r2 += x1 * x1
+                    if dim > 2:
+                        x2 = xa2 - pos[jb, 2]
+                        r2 += x2 * x2
+                    hb = hs[jb]
+                    r2max_b = kappa_max * hb * kappa_max * hb
+                    if r2 >= r2max_a and not (both and r2 < r2max_b):
+                        continue
+                    if k == 0:
+                        if r2 < r2max_a:
+                            count += 1
+                        if both and r2 < r2max_b:
+                            out_count[jb] += 1
+                    r2k_b = kappas[k] * hb * kappas[k] * hb
+                    in_a = r2 < r2k_a
+                    in_b = both and r2 < r2k_b
+                    if not (in_a or in_b):
+                        continue
+                    r = math.sqrt(r2)
+                    scale = zero
+                    if in_a:
+                        f, df = _kernel_f_df(r * inv_h[ia], k, kinds, npieces, edges, centres,
                                              coef, dcoef)  # fmt: skip
-                        scale = gs_a[k] * df / r
+                        scale = gs_a * df / r
                         vb = vol[k, jb]
                         vbb = vb * field[jb]
-                        out_g[k, ia, 0] += vbb * scale * x0
-                        out_s[k, ia, 0] += vb * scale * x0
-                        if dim > 1:
-                            out_g[k, ia, 1] += vbb * scale * x1
-                            out_s[k, ia, 1] += vb * scale * x1
-                        if dim > 2:
-                            out_g[k, ia, 2] += vbb * scale * x2
-                            out_s[k, ia, 2] += vb * scale * x2
-                    reach_b = kappas[k] * hb
-                    if both and r2 < reach_b * reach_b:
+                        g0 += vbb * scale * x0
+                        s0 += vb * scale * x0
+                        g1 += vbb * scale * x1
+                        s1 += vb * scale * x1
+                        g2 += vbb * scale * x2
+                        s2 += vb * scale * x2
+                    if in_b:
                         if hb != ha:  # equal h: a's kernel value serves b too
-                            f, df = _kernel_f_df(r * inv_hb, k, kinds, npieces, edges, centres,
-                                                 coef, dcoef)  # fmt: skip
-                            scale = gs_b[k] * df / r
-                        va = vol[k, ia]
-                        vaa = va * a_val
+                            f, df = _kernel_f_df(r * inv_h[jb], k, kinds, npieces, edges,
+                                                 centres, coef, dcoef)  # fmt: skip
+                            scale = gscale[k, jb] * df / r
                         # seen from b: ∇_b W(x_b − x_a, h_b) = −scale · (x_a − x_b)
                         out_g[k, jb, 0] -= vaa * scale * x0
                         out_s[k, jb, 0] -= va * scale * x0
@@ -716,7 +735,16 @@ def _basic_pass_varied(
                         if dim > 2:
                             out_g[k, jb, 2] -= vaa * scale * x2
                             out_s[k, jb, 2] -= va * scale * x2
-        out_count[ia] += count
+            if k == 0:
+                out_count[ia] += count
+            out_g[k, ia, 0] += g0
+            out_s[k, ia, 0] += s0
+            if dim > 1:
+                out_g[k, ia, 1] += g1
+                out_s[k, ia, 1] += s1
+            if dim > 2:
+                out_g[k, ia, 2] += g2
+                out_s[k, ia, 2] += s2
 
 
 # ------------------------------------------------------------------ Python face
