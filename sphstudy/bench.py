@@ -24,7 +24,8 @@ from .neighbours import build_cell_list
 from .operators import GRADIENT_ESTIMATORS, evaluate
 from .runner import warm_up
 
-__all__ = ["run_bench", "format_table", "run_scaling", "format_scaling",
+__all__ = ["run_bench", "format_table", "run_scaling", "format_scaling", "run_varied_h",
+           "format_varied_h",
            "run_campaign_scaling", "format_campaign_scaling", "machine_parallel_capacity"]
 
 TIMING_KEYS = ("lattice", "migration", "exchange", "neighbours", "volumes", "estimators",
@@ -215,6 +216,60 @@ def format_table(result) -> str:
     for t in result.get("targets", []):
         lines.append(f"| {t['figure']} | {t['measured']:.3g} | {t['target']} | "
                      f"{'yes' if t['met'] else 'no'} |")  # fmt: skip
+    return "\n".join(lines)
+
+
+def run_varied_h(n=64, dx_over_h=0.5, kernel="cubic", sigma_over_dx=0.1, spread=0.1, repeat=2):
+    """What an h per particle costs: the same box with one h, and with h_a ∈ h·[1 − s, 1].
+
+    h_a is drawn uniformly (seeded) below the box's h, so the ghosts made for the
+    constant-h box hold every support.  Rows: the standard gradient (the pair-symmetric
+    passes: one h, and each side of a pair at its own h) and all six gradients fused
+    (the general pass), each constant and varying, best of ``repeat`` in this process.
+    """
+    kern = get_kernel(kernel)
+    geom = size_box(3, dx_over_h, 1.0 / (n * dx_over_h), kern.kappa)
+    pset = build_periodic_set(geom, sigma_over_dx)
+    n_all = pset.positions.shape[0]
+    varied = geom.h * np.random.default_rng(20261215).uniform(1 - spread, 1.0, n_all)
+    values = pset.fill(PlaneWave(geom.wave_vector).value(pset.positions[: pset.n_owned]))
+    volumes = nominal_volumes(geom, n_all)
+    cells = build_cell_list(pset.positions, kern.kappa * geom.h)
+    cases = [("standard", ("standard",)), ("all six fused", GRADIENT_ESTIMATORS)]
+    for h in (geom.h, varied):  # compile (or load) both variants of both passes, untimed
+        evaluate(pset.positions, 8, volumes, values, [kern], h, GRADIENT_ESTIMATORS, cells=cells)
+        evaluate(pset.positions, 8, volumes, values, [kern], h, ("standard",), cells=cells)
+    rows = []
+    for label, names in cases:
+        times, rates = {}, {}
+        for which, h in (("constant h", geom.h), ("h varying", varied)):
+            times[which], est = _best(lambda h=h, names=names: evaluate(
+                pset.positions, pset.n_targets, volumes, values, [kern], h, names, cells=cells),
+                repeat)  # fmt: skip
+            # smaller supports hold fewer pairs: compare pairs per second, not seconds
+            pairs = float(est.neighbour_count.sum() - est.neighbour_count.size)
+            rates[which] = pairs / times[which]
+        rows.append({"estimators": label, "constant_seconds": times["constant h"],
+                     "varying_seconds": times["h varying"],
+                     "constant_pairs_per_second": rates["constant h"],
+                     "varying_pairs_per_second": rates["h varying"],
+                     "throughput_ratio": rates["h varying"] / rates["constant h"]})
+    command = (f"sphstudy bench --h-spread {spread} --n {n} --dx-over-h {dx_over_h} "
+               f"--kernel {kernel} --sigma-over-dx {sigma_over_dx} --repeat {repeat}")
+    return {"command": command, "particles": pset.n_targets, "spread": spread, "rows": rows,
+            "machine": platform.processor() or platform.machine()}
+
+
+def format_varied_h(result) -> str:
+    """Readable table of a :func:`run_varied_h` result."""
+    lines = [f"# {result['command']}",
+             f"{result['particles']:,} particles, h_a uniform in h·[{1 - result['spread']:g}, 1], "
+             "one core", "", "| estimators | constant h: s | pairs/s | h varying: s | pairs/s "
+             "| throughput varying / constant |", "|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for r in result["rows"]:
+        lines.append(f"| {r['estimators']} | {r['constant_seconds']:.3f} | "
+                     f"{r['constant_pairs_per_second']:.3e} | {r['varying_seconds']:.3f} | "
+                     f"{r['varying_pairs_per_second']:.3e} | {r['throughput_ratio']:.2f} |")
     return "\n".join(lines)
 
 

@@ -97,6 +97,16 @@ def _bench(args) -> int:
         if args.json:
             write_json(result, args.json)
         return 0
+    if args.h_spread is not None:
+        from .bench import format_varied_h, run_varied_h
+
+        result = run_varied_h(n=args.n, dx_over_h=args.dx_over_h, kernel=args.kernel,
+                              sigma_over_dx=args.sigma_over_dx, spread=args.h_spread,
+                              repeat=args.repeat)  # fmt: skip
+        print(format_varied_h(result))
+        if args.json:
+            write_json(result, args.json)
+        return 0
     if args.scaling:
         ranks = tuple(int(r) for r in args.ranks.split(","))
         result = run_scaling(n=args.n, dx_over_h=args.dx_over_h, kernel=args.kernel,
@@ -591,6 +601,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --scaling / --campaign-scaling: rank counts (default 1,2)")
     be.add_argument("--estimators", default="standard",
                     help="with --scaling: estimators to run (default standard)")
+    be.add_argument("--h-spread", type=float, default=None,
+                    help="instead: the cost of an h per particle, h_a uniform in h·[1 − S, 1], "
+                    "against one h, in the pair-symmetric and the general pass")
     be.set_defaults(func=_bench)
     return parser
 

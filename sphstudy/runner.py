@@ -27,6 +27,7 @@ from .estimators import GRADIENTS, cost_class
 from .fields import PlaneWave, SineProduct
 from .kernels import get_kernel
 from .lattice import DEFAULT_MAX_PARTICLES, sample_targets, size_box
+from .operators import evaluate
 from .scenes import scene_of
 from .spec import SETTING_DEFAULTS, box_limit
 
@@ -228,7 +229,8 @@ def warm_up(settings) -> float:
     Without it the first case of each process would carry the cache-load or
     compile time, and a work-precision figure would show it as that case's cost.
     Kernels are data to the compiled passes, so one kernel warms them all; the
-    basic estimators alone take the pair-symmetric pass, the rest the general one.
+    basic estimators alone take a pair-symmetric pass (one for a constant h, one for an
+    h per particle), the rest the general one; the disorder statistics use them too.
     """
     t0 = time.perf_counter()
     geom = size_box(settings["dim"], 1.0, 0.3, 2.0)
@@ -239,6 +241,9 @@ def warm_up(settings) -> float:
     for volume in ("nominal", "summation"):
         for gradients in (("standard",), GRADIENTS_ORDER):
             evaluate_set(pset, [get_kernel("cubic")], wave, gradients, laplacians, volume, dtype)
+    varied = geom.h * np.linspace(0.9, 1.0, pset.positions.shape[0])
+    evaluate(pset.positions, pset.n_targets, np.ones(varied.size), np.zeros(varied.size),
+             [get_kernel("cubic")], varied, ("standard",), dtype=dtype)  # fmt: skip
     return time.perf_counter() - t0
 
 
