@@ -335,7 +335,9 @@ def _positive_int(text):
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sphstudy",
-        description="Convergence studies of SPH derivative estimates in periodic particle boxes.",
+        description="Convergence studies of SPH derivative estimates on particle sets: "
+        "periodic lattices (perfect or jittered), free-surface slabs and snapshots of SWIFT, "
+        "GADGET and Phantom runs (the scene axis of a campaign; see docs/scenes.md).",
         epilog=DEFINITIONS,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -377,7 +379,9 @@ def build_parser() -> argparse.ArgumentParser:
         "losing any; OUTPUT is rewritten atomically from the journal every 10 s and at the "
         "end. A spec that adds grid values runs only the new cases; one with other fixed "
         "settings is refused unless --force. Prints the convergence tables of `sphstudy "
-        "reduce` (L2 errors over seeds, observed orders along h/λ, theory).",
+        "reduce` (L2 errors over seeds, observed orders along h/λ, theory). The particles "
+        "are the cases' scene: `scene` in [grid] (lattice, free_surface, file) with each "
+        "scene's keys under [scene.<name>] (campaigns/scenes.toml, docs/scenes.md).",
         epilog=DEFINITIONS,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -479,8 +483,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     rp = sub.add_parser(
         "report",
-        help="run the seed studies and stability stress tests (campaigns/seed*.toml, "
-        "stability*.toml) and write REPORT.md with verdicts",
+        help="run the seed studies, the scenes study and the stability stress tests "
+        "(campaigns/seed*.toml, scenes.toml, stability*.toml) and write REPORT.md with verdicts",
         description="Runs every study campaign of the seed slides and the stability stress "
         "tests under the MPI ranks it is started on (resuming finished cases), reduces them "
         "and writes OUTPUT/REPORT.md with "
