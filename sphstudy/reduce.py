@@ -42,6 +42,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .scenes import DEFAULT_SCENE
+
 __all__ = [
     "load_rows", "rows_from_records", "parse_where", "select", "reduce", "Reduction",
     "work_precision",
@@ -97,7 +99,7 @@ def _flatten(rec: dict) -> dict:
     seconds = sum(float(timings.get(k, 0.0)) for k in TIMING_PARTS)
     # a case without a scene is on the lattice; a scene that fixes Δx/h (a snapshot) has
     # its realised value, and no σ/Δx or seed
-    row = {"scene": "lattice", "dx_over_h": geom["dx_over_h"], "sigma_over_dx": None,
+    row = {"scene": DEFAULT_SCENE, "dx_over_h": geom["dx_over_h"], "sigma_over_dx": None,
            "seed": None} | params
     row.update({
         "case_id": rec.get("case_id", ""), "name": rec.get("name", ""),

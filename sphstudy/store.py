@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .scenes import DEFAULT_SCENE
 
 __all__ = ["Journal", "write_hdf5", "read_cases", "merge_files", "FORMAT_VERSION", "StoreError"]
 
@@ -176,7 +177,7 @@ def _write_hdf5(output, tmp, campaign, journal, mpi_size) -> None:
             p, m, geom = rec["params"], rec["metrics"], rec["geometry"]
             # a scene that fixes an axis itself (a snapshot's spacing) has the realised value
             # or NaN (no disorder parameter), and seed -1 (no seeded disorder)
-            rows.append((case_id, rec["name"], p.get("scene", "lattice"), p["kernel"],
+            rows.append((case_id, rec["name"], p.get("scene", DEFAULT_SCENE), p["kernel"],
                          p["estimator"], p.get("dx_over_h", geom["dx_over_h"]),
                          geom["h_over_lambda"], p["h_over_lambda"],
                          p.get("sigma_over_dx", np.nan), p.get("seed", -1), m["l2"], m["linf"],

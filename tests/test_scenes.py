@@ -337,6 +337,13 @@ def test_variable_h_from_a_file_reproduces_linear_fields(tmp_path, rng):
         for name in ("corrected", "rk1"):
             err = np.abs(est.gradients[kernel.label][name] - slope).max()
             assert err <= 1e-11 * np.abs(slope).max(), (kernel.label, name)
+    # and the zeroth-order forms give zero for a constant
+    const = evaluate(pset.positions, pset.n_targets, np.asarray(pset.nominal_volume),
+                     np.full(pset.positions.shape[0], 4.0), kernels, pset.h,
+                     ("difference", "shepard"))  # fmt: skip
+    for kernel in kernels:
+        for name in ("difference", "shepard"):
+            assert np.abs(const.gradients[kernel.label][name]).max() <= 1e-11, name
 
 
 def test_a_bad_snapshot_is_refused_before_any_work_naming_the_field(tmp_path):
