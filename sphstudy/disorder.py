@@ -16,9 +16,10 @@ one axis:
   (Δx the lattice spacing, or :math:`(V_{box}/N)^{1/d}` of a snapshot); its median
   and its 1st and 99th percentiles — close pairs are what pairing leaves.
 
-Both sums come from the estimator pass itself: with A = 1 the ``standard`` estimate
-is :math:`\sum_b V_b\nabla W_{ab}`, and with A = x_j the ``difference`` estimate is
-column j of :math:`M_a` (the ghosts carry their periodic images' coordinates).
+All three come from one walk over the neighbours (:func:`sphstudy.operators.disorder_sums`);
+its sums are those of the estimators (with A = 1 the ``standard`` estimate is
+:math:`\sum_b V_b\nabla W_{ab}`, and with A = x_j the ``difference`` estimate is column
+j of :math:`M_a`), which ``tests/test_disorder.py`` checks.
 """
 
 from __future__ import annotations
@@ -29,8 +30,8 @@ import numpy as np
 
 from . import metrics
 from .case import Partial, particle_volumes
-from .neighbours import build_cell_list, nearest_distances
-from .operators import evaluate
+from .neighbours import build_cell_list
+from .operators import disorder_sums
 
 __all__ = ["measure_disorder", "finish_disorder", "DISORDER_KEYS"]
 
@@ -43,24 +44,17 @@ def measure_disorder(pset, kernels, volume="nominal", dtype=np.float64) -> tuple
     radius = max(k.kappa for k in kernels) * max(pset.h_max, pset.geom.h)
     cells = build_cell_list(pset.positions, radius)
     volumes = particle_volumes(pset, kernels, volume, cells, dtype)
-    n, dim = pset.positions.shape
-    n_t = pset.n_targets
+    n_t, dim = pset.n_targets, pset.positions.shape[1]
     part = Partial()
-    ones = evaluate(pset.positions, n_t, volumes, np.ones(n), kernels, pset.h, ("standard",),
-                    cells=cells, dtype=dtype)  # fmt: skip
-    columns = [evaluate(pset.positions, n_t, volumes, np.ascontiguousarray(pset.positions[:, j],
-                                                                           dtype=float),
-                        kernels, pset.h, ("difference",), cells=cells, dtype=dtype)
-               for j in range(dim)]  # fmt: skip
-    h_t = np.broadcast_to(np.asarray(pset.h, dtype=float), (n,))[:n_t]
-    for kernel in kernels:
+    zeroth, matrix, nearest = disorder_sums(pset.positions, n_t, volumes, kernels, pset.h, cells,
+                                            dtype)  # fmt: skip
+    h_t = np.broadcast_to(np.asarray(pset.h, dtype=float), (pset.positions.shape[0],))[:n_t]
+    for i, kernel in enumerate(kernels):
         label = kernel.label
-        zeroth = np.linalg.norm(ones.gradients[label]["standard"], axis=1) * h_t
-        matrix = np.stack([c.gradients[label]["difference"] for c in columns], axis=2)
-        deviation = np.linalg.norm(matrix - np.eye(dim), axis=(1, 2))
-        _add(part, f"{label}/disorder/zeroth_moment", zeroth)
-        _add(part, f"{label}/disorder/matrix_deviation", deviation)
-    _add(part, "disorder/nearest", nearest_distances(pset.positions, n_t, cells) / pset.geom.dx)
+        _add(part, f"{label}/disorder/zeroth_moment", np.linalg.norm(zeroth[i], axis=1) * h_t)
+        _add(part, f"{label}/disorder/matrix_deviation",
+             np.linalg.norm(matrix[i] - np.eye(dim), axis=(1, 2)))
+    _add(part, "disorder/nearest", nearest / pset.geom.dx)
     return part, time.perf_counter() - t0
 
 

@@ -14,8 +14,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-__all__ = ["CellList", "build_cell_list", "neighbour_lists", "brute_force_neighbours",
-           "nearest_distances"]
+__all__ = ["CellList", "build_cell_list", "neighbour_lists", "brute_force_neighbours"]
 
 
 @dataclass(frozen=True)
@@ -208,38 +207,3 @@ def brute_force_neighbours(positions: np.ndarray, n_targets: int, radius: float)
         offsets.append(offsets[-1] + found.size)
     return np.array(offsets), np.concatenate(lists) if lists else np.empty(0, dtype=np.int64)
 
-
-@nb.njit(cache=True)
-def _nearest(sorted_pos, targets_sorted, origin, cell_size, shape, start, reach, out):
-    dim = sorted_pos.shape[1]
-    ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
-    for t in range(targets_sorted.shape[0]):
-        ia = targets_sorted[t]
-        best = np.inf
-        n_runs = candidate_ranges(sorted_pos, ia, origin, cell_size, shape, start, reach, ranges)
-        for run in range(n_runs):
-            for jb in range(ranges[run, 0], ranges[run, 1]):
-                if jb == ia:
-                    continue
-                r2 = 0.0
-                for a in range(dim):
-                    d = sorted_pos[ia, a] - sorted_pos[jb, a]
-                    r2 += d * d
-                best = min(best, r2)
-        out[t] = np.sqrt(best)
-
-
-def nearest_distances(positions: np.ndarray, n_targets: int, cells: CellList) -> np.ndarray:
-    """Distance from each of the first ``n_targets`` particles to its nearest other particle.
-
-    Only neighbours within ``cells.radius`` are seen; a particle with none there gets inf.
-    ``cells`` must be built on ``positions``.
-    """
-    order = cells.order
-    rank = np.empty_like(order)
-    rank[order] = np.arange(order.size)
-    sorted_pos = np.ascontiguousarray(positions[order], dtype=float)
-    out = np.empty(n_targets)
-    _nearest(sorted_pos, rank[:n_targets], cells.origin, cells.cell_size, cells.shape,
-             cells.start, cells.reach, out)  # fmt: skip
-    return out

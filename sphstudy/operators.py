@@ -77,6 +77,7 @@ __all__ = [
     "condition_limit",
     "evaluate",
     "number_density",
+    "disorder_sums",
 ]
 
 
@@ -1009,3 +1010,91 @@ def number_density(positions, n_targets, kernel, h, cells=None, dtype=np.float64
     est = evaluate(positions, n_targets, ones, zero_field, [kernel], h,
                    gradients=("shepard",), cells=cells, dtype=dtype)  # fmt: skip
     return est.shepard_sum[kernel.label]
+
+
+# ------------------------------------------------------------------ disorder sums
+@nb.njit(cache=True)
+def _disorder_pass(
+    pos, vol, targets, origin, cell_size, shape, start, reach, hs,
+    kinds, kappas, npieces, edges, centres, coef, dcoef, norms,
+    out_zeroth, out_matrix, out_nearest,
+):  # fmt: skip
+    """Σ_b V_b ∇W_ab, Σ_b V_b ∇W_ab ⊗ (x_b − x_a) per kernel, and min_b r_ab, in one walk.
+
+    Gather form (h_a at target a).  The nearest distance is over every candidate of the
+    walk (the cells within the largest support), inf where there is none.
+    """
+    dim = pos.shape[1]
+    nk = kinds.shape[0]
+    wscale = np.empty(nk, dtype=pos.dtype)
+    gscale = np.empty(nk, dtype=pos.dtype)
+    ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
+    x = np.zeros(3, dtype=pos.dtype)
+    for t in range(targets.shape[0]):
+        ia = targets[t]
+        r2max, inv_h = _target_scales(kappas, norms, hs[ia], dim, wscale, gscale)
+        n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, reach, ranges)
+        nearest = np.inf
+        for run in range(n_runs):
+            for jb in range(ranges[run, 0], ranges[run, 1]):
+                if jb == ia:
+                    continue
+                r2 = 0.0
+                for i in range(dim):
+                    x[i] = pos[ia, i] - pos[jb, i]
+                    r2 += x[i] * x[i]
+                nearest = min(nearest, r2)
+                if r2 >= r2max or r2 == 0.0:
+                    continue
+                r = math.sqrt(r2)
+                q = r * inv_h
+                for k in range(nk):
+                    if q >= kappas[k]:
+                        continue
+                    f, df = _kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef)
+                    scale = vol[k, jb] * gscale[k] * df / r  # V_b ∇W_ab = scale · x
+                    for i in range(dim):
+                        out_zeroth[k, t, i] += scale * x[i]
+                        for j in range(dim):
+                            out_matrix[k, t, i, j] -= scale * x[i] * x[j]
+        out_nearest[t] = math.sqrt(nearest)
+
+
+def disorder_sums(positions, n_targets, volumes, kernels, h, cells=None, dtype=np.float64):
+    r"""The sums of the disorder statistics for the first ``n_targets`` particles, one walk.
+
+    Returns ``(zeroth, matrix, nearest)``: :math:`\sum_b V_b\nabla W_{ab}` (n_kernels,
+    n_targets, d), the correction matrix :math:`M_a = \sum_b V_b \nabla W_{ab}\otimes
+    (\mathbf x_b - \mathbf x_a)` (n_kernels, n_targets, d, d) — the same sums the
+    ``standard`` estimate of A = 1 and the ``difference`` estimates of A = x_j give —
+    and the nearest-neighbour distance (n_targets,).  ``h`` and ``volumes`` as in
+    :func:`evaluate`.
+    """
+    dtype = np.dtype(dtype)
+    positions = np.asarray(positions)
+    n, dim = positions.shape
+    kernels = list(kernels)
+    h, h_all = _smoothing_lengths(h, n, dtype)
+    volumes = np.broadcast_to(np.asarray(volumes, dtype=dtype), (len(kernels), n))
+    radius = max(k.kappa for k in kernels) * (h if h_all is None else float(h_all.max()))
+    if dtype != positions.dtype:
+        positions = positions.astype(dtype)
+        cells = None
+    if cells is None or cells.radius < radius:
+        cells = build_cell_list(positions, radius)
+    order = cells.order
+    rank = np.empty_like(order)
+    rank[order] = np.arange(n)
+    targets = rank[:n_targets]
+    nk = len(kernels)
+    zeroth = np.zeros((nk, n_targets, dim), dtype=dtype)
+    matrix = np.zeros((nk, n_targets, dim, dim), dtype=dtype)
+    nearest = np.empty(n_targets)
+    _disorder_pass(
+        np.ascontiguousarray(positions[order], dtype=dtype),
+        np.ascontiguousarray(volumes[:, order]), targets,
+        cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach,
+        np.full(n, h, dtype=dtype) if h_all is None else h_all[order],
+        *_stack_tables(kernels, dim, dtype), zeroth, matrix, nearest,
+    )  # fmt: skip
+    return zeroth, matrix, nearest

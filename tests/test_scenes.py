@@ -457,3 +457,27 @@ def test_a_refused_snapshot_writes_nothing(tmp_path):
     assert proc.stderr.count("sphstudy: error:") == 1 and "nan.h5" in proc.stderr
     assert "positions" in proc.stderr or "Coordinates" in proc.stderr, proc.stderr
     assert not out.exists() and not Path(str(out) + ".journal").exists()
+
+
+@pytest.mark.mpi
+def test_disorder_statistics_do_not_depend_on_the_decomposition(tmp_path):
+    # given a jittered lattice and a slab, each run whole on one rank and decomposed over two
+    spec = tmp_path / "d.toml"
+    spec.write_text(SLAB.replace('scene = ["free_surface"]', 'scene = ["lattice", "free_surface"]')
+                    .replace('kernel = ["cubic", "wendland_c4"]', 'kernel = ["cubic"]'))
+    runs = {}
+    for n_ranks in (1, 2):
+        out = tmp_path / f"d{n_ranks}.h5"
+        proc = _cli("run", spec, "-o", out, "--quiet", "--ranks-per-case", n_ranks,
+                    n_ranks=n_ranks)  # fmt: skip
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        runs[n_ranks] = read_cases(out)
+    assert {r["geometry"]["ranks"] for r in runs[2].values()} == {2}
+    # then every statistic (exact histograms and extremes, reduced over ranks) is the same
+    keys = [k for k in runs[1][next(iter(runs[1]))]["metrics"]
+            if k.startswith(("zeroth_moment", "matrix_deviation", "nn_distance"))]
+    assert len(keys) == 7
+    for case_id, rec in runs[1].items():
+        for key in keys:
+            assert runs[2][case_id]["metrics"][key] == pytest.approx(rec["metrics"][key],
+                                                                     rel=1e-9), key
