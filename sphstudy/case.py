@@ -77,6 +77,9 @@ class ParticleSet:
     profile : tuple or None
         ``(coordinate per target, bin edges)``: the L2 error is also given per bin,
         e.g. against the distance from a free surface in units of h.
+    cache : dict
+        The last cell list and volumes :func:`measure_set` built, so a later walk over
+        the same set (the disorder statistics) does not build them again.
     """
 
     positions: np.ndarray
@@ -92,6 +95,7 @@ class ParticleSet:
     nominal_volume: object = None
     regions: dict = field(default_factory=dict)
     profile: tuple | None = None
+    cache: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if self.h is None:
@@ -319,6 +323,7 @@ def measure_set(pset, kernels, test_field, gradients=GRADIENT_ESTIMATORS, laplac
     t0 = time.perf_counter()
     volumes = particle_volumes(pset, kernels, volume, cells, dtype)
     timings["volumes"] = time.perf_counter() - t0
+    pset.cache.update(cells=cells, volumes=((volume, tuple(k.label for k in kernels)), volumes))
     targets = pset.positions[: pset.n_targets].astype(float)
     values = pset.fill(test_field.value(pset.positions[: pset.n_owned].astype(float)))
     t0 = time.perf_counter()

@@ -42,8 +42,13 @@ def measure_disorder(pset, kernels, volume="nominal", dtype=np.float64) -> tuple
     """Partial histograms of the disorder statistics on this rank's targets; and the seconds."""
     t0 = time.perf_counter()
     radius = max(k.kappa for k in kernels) * max(pset.h_max, pset.geom.h)
-    cells = build_cell_list(pset.positions, radius)
-    volumes = particle_volumes(pset, kernels, volume, cells, dtype)
+    # the estimators' pass over the same set built these already, where it ran every kernel
+    cells = pset.cache.get("cells")
+    if cells is None or cells.radius < radius:
+        cells = build_cell_list(pset.positions, radius)
+    key, volumes = pset.cache.get("volumes", (None, None))
+    if key != (volume, tuple(k.label for k in kernels)):
+        volumes = particle_volumes(pset, kernels, volume, cells, dtype)
     n_t, dim = pset.n_targets, pset.positions.shape[1]
     part = Partial()
     zeroth, matrix, nearest = disorder_sums(pset.positions, n_t, volumes, kernels, pset.h, cells,

@@ -119,9 +119,6 @@ def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
                                     sigma, seed, domain, perfect)  # fmt: skip
     else:
         pset = scene.build(geom, domain, dtype)
-        # once per particle set, whatever the timing mode; its seconds are its own, not a case's
-        part, seconds = measure_disorder(pset, kernels, volume, dtype)
-        disorder = finish_disorder(part.reduced(domain), kernels)
 
         def run_pass(ks, gradients):
             return evaluate_set(pset, ks, wave, gradients, laplacians, volume, dtype, perfect)
@@ -136,6 +133,10 @@ def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
         gradients = tuple(e for e in GRADIENTS_ORDER
                           if any(c.params["estimator"] == e for c in cases))  # fmt: skip
         passes = [(cases, run_pass(kernels, gradients))]
+    if not sampled:
+        # once per particle set, whatever the timing mode; its seconds are its own, not a case's
+        part, seconds = measure_disorder(pset, kernels, volume, dtype)
+        disorder = finish_disorder(part.reduced(domain), kernels)
     records = []
     for members, result in passes:
         timings = result["timings"] | {"mode": mode, "cases_sharing": len(members)}
