@@ -182,11 +182,9 @@ class Domain:
     def __init__(self, comm, dim: int, n_per_side, box_length, grid=None, periodic=None):
         self.dim = dim
         self.box_lengths = np.broadcast_to(np.asarray(box_length, dtype=float), (dim,)).copy()
-        self.box_length = float(self.box_lengths.max())
         self.periodic = np.array([True] * dim if periodic is None else periodic, dtype=bool)
         planes = np.broadcast_to(np.asarray(n_per_side, dtype=np.int64), (dim,))
         self.planes = planes.copy()
-        self.n = int(planes[0])
         self.dims = rank_grid(comm.Get_size(), dim, tuple(planes), grid)
         # reorder=False keeps rank = row-major Cartesian coordinates (coords_to_rank)
         self.comm = comm.Create_cart(list(self.dims), periods=self.periodic.tolist(),

@@ -116,28 +116,10 @@ def _kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef):
     return f, df
 
 
-@nb.njit(cache=True)
-def _scales(kappas, norms, h, dim, like):
-    """(κ_max h)², 1/h, and per kernel σ_d/h^d (for W) and σ_d/h^(d+1) (for ∇W), in like's dtype."""
-    nk = kappas.shape[0]
-    rmax = 0.0
-    for k in range(nk):
-        rmax = max(rmax, kappas[k] * h)
-    inv_h = 1.0 / h
-    wscale = np.empty(nk, dtype=like.dtype)
-    gscale = np.empty(nk, dtype=like.dtype)
-    for k in range(nk):
-        wscale[k] = norms[k] * inv_h**dim
-        gscale[k] = norms[k] * inv_h ** (dim + 1)
-    return rmax * rmax, inv_h, wscale, gscale
-
-
 @nb.njit(cache=True, inline="always")
 def _target_scales(kappas, norms, h, dim, wscale, gscale):
-    """:func:`_scales` for one target's h, written into ``wscale``/``gscale`` (no allocation).
-
-    The same expressions as :func:`_scales`, so a constant h gives the same bits.
-    """
+    """(κ_max h)² and 1/h; σ_d/h^d (for W) and σ_d/h^(d+1) (for ∇W) per kernel, written
+    into ``wscale`` and ``gscale`` in their dtype (no allocation: it runs per target)."""
     rmax = 0.0
     for k in range(kappas.shape[0]):
         rmax = max(rmax, kappas[k] * h)
@@ -247,8 +229,9 @@ def _fused_pass(
     oQ = oRK + ns * ns
     n_acc = oQ + ns * dim
     acc = np.zeros((nk, n_acc), dtype=pos.dtype)
-    need_shep = (flags & (_NEED_SHEPARD | _NEED_RK)) != 0
-    need_mat = (flags & (_NEED_MATRIX | _NEED_RK | _NEED_LAP_C)) != 0
+    # the registry's needs are complete (rk1 and the corrected Laplacian name the matrix)
+    need_shep = (flags & _NEED_SHEPARD) != 0
+    need_mat = (flags & _NEED_MATRIX) != 0
     need_rk = (flags & _NEED_RK) != 0
     need_lb = (flags & _NEED_LAP_B) != 0
     need_lc = (flags & _NEED_LAP_C) != 0
@@ -544,7 +527,9 @@ def _basic_pass(
     n_targets = targets.shape[0]
     dim = pos.shape[1]
     nk = kinds.shape[0]
-    r2max, inv_h, _, gscale = _scales(kappas, norms, h, dim, pos[:1, 0])
+    wscale = np.empty(nk, dtype=pos.dtype)
+    gscale = np.empty(nk, dtype=pos.dtype)
+    r2max, inv_h = _target_scales(kappas, norms, h, dim, wscale, gscale)
     ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
     for t in range(n_targets):
         ia = targets[t]

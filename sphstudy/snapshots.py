@@ -240,7 +240,8 @@ def read_snapshot(path, format="auto", start=0, stop=None) -> dict:
         return _finish(source, source.read(start, stop), start, stop)
 
 
-def validate_snapshot(path, format="auto", box=None, chunk=1_000_000) -> SnapshotInfo:
+def validate_snapshot(path, format="auto", box=None, chunk=1_000_000,
+                      on_rows=None) -> SnapshotInfo:
     """Check a whole snapshot before any work, reading ``chunk`` rows at a time.
 
     Checks: coordinates and smoothing lengths present; all arrays (and the header
@@ -260,6 +261,9 @@ def validate_snapshot(path, format="auto", box=None, chunk=1_000_000) -> Snapsho
         the header's box; with neither, the in-box test is skipped.
     chunk : int
         Rows read at a time (bounds the memory of the check).
+    on_rows : callable, optional
+        Called with each checked chunk, as :func:`read_snapshot` returns it (sphstudy's
+        h), so a caller that needs statistics of the file reads it once, not twice.
 
     Returns
     -------
@@ -279,7 +283,10 @@ def validate_snapshot(path, format="auto", box=None, chunk=1_000_000) -> Snapsho
         sides = info.box if box is None else _box_sides(path, "box", box, info.dim)
         for lo in range(0, info.n_particles, int(chunk)):
             hi = min(info.n_particles, lo + int(chunk))
-            _check_rows(source, source.read(lo, hi), lo, sides)
+            rows = source.read(lo, hi)
+            _check_rows(source, rows, lo, sides)
+            if on_rows is not None:
+                on_rows(_finish(source, rows, lo, hi))
         return info
 
 

@@ -101,7 +101,7 @@ def _scan(path, fmt, box):
 
     import numpy as np
 
-    from ..snapshots import read_snapshot, validate_snapshot
+    from ..snapshots import snapshot_info, validate_snapshot
 
     try:
         mtime = os.stat(path).st_mtime_ns
@@ -109,20 +109,21 @@ def _scan(path, fmt, box):
         raise ValueError(f"snapshot {path}: cannot read it ({exc.strerror})") from None
     key = (path, fmt, tuple(box), mtime)
     if key not in _SCANS:
-        info = validate_snapshot(path, fmt, box=list(box) or None)
+        h_max, sample = [0.0], []
+        info = snapshot_info(path, fmt)
+        stride = max(1, info.n_particles // 10_000_000)  # the median of ≤ 1e7 values
+
+        def statistics(rows):  # h's, taken in the one read that validates the file
+            h = rows["h"]
+            h_max[0] = max(h_max[0], float(h.max()))
+            sample.append(h[-int(rows["gids"][0]) % stride::stride])
+
+        info = validate_snapshot(path, fmt, box=list(box) or None, on_rows=statistics)
         lengths = tuple(float(b) for b in (box or info.box or ()))
         if len(lengths) != info.dim:
             raise ValueError(f"snapshot {path}: the file gives no box (Header BoxSize); set "
                              f"box = [{', '.join(['L'] * info.dim)}] under [scene.file]")
-        # a Phantom dump has no partial read: take it whole once, not once per chunk
-        chunk = info.n_particles if info.format == "phantom" else 1_000_000
-        h_max, sample = 0.0, []
-        stride = max(1, info.n_particles // 10_000_000)  # the median of ≤ 1e7 values
-        for start in range(0, info.n_particles, chunk):
-            h = read_snapshot(path, fmt, start, min(start + chunk, info.n_particles))["h"]
-            h_max = max(h_max, float(h.max()))
-            sample.append(h[(-start) % stride::stride])
-        _SCANS[key] = (info, lengths, float(np.median(np.concatenate(sample))), h_max)
+        _SCANS[key] = (info, lengths, float(np.median(np.concatenate(sample))), h_max[0])
     return _SCANS[key]
 
 
@@ -161,7 +162,6 @@ class FileScene(Scene):
 
     def geometry(self, kappa, max_particles):
         p = self.params
-        self.check()
         info, lengths, h_median, h_max = _scan(p["path"], p["format"], p["box"])
         if info.n_particles > max_particles:
             raise ValueError(f"snapshot {p['path']} holds {info.n_particles:,} particles, over "

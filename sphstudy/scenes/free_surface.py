@@ -99,7 +99,6 @@ class FreeSurfaceScene(Scene):
         from ..boxes import size_box
 
         p = self.params
-        self.check()
         # the budget is the slab's, not the cube's that sizes its periodic axes
         base = size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kappa, p["direction"],
                         max_particles=10**18)  # fmt: skip
