@@ -17,7 +17,24 @@ sum name      what the pass accumulates   used by
 ``rk``        moments of W up to 2nd      ``rk1``
 ``lap_b``     Brookshaw's sum             ``brookshaw``
 ``lap_c``     the Hessian system          the corrected Laplacian
+``dwdh``      Σ V A ∂W/∂h                 ``standard_gradh``
 ============  ==========================  ========================================
+
+Where h varies, the kernel of a pair is one of the ``H_FORMS`` (the ``h_form`` axis),
+the same for every sum of the pass; with one h for all they coincide, bit for bit:
+
+===============  ===========================================================
+``gather``       :math:`W(\mathbf x_{ab}, h_a)` (the target's h; the default)
+``scatter``      :math:`W(\mathbf x_{ab}, h_b)` (the neighbour's h)
+``mean_h``       :math:`W(\mathbf x_{ab}, h_{ab})`, :math:`h_{ab} = (h_a + h_b)/2`
+``mean_kernel``  :math:`\tfrac12[W(\mathbf x_{ab}, h_a) + W(\mathbf x_{ab}, h_b)]`
+===============  ===========================================================
+
+(Hernquist & Katz 1989 for the symmetrised forms; Price 2012, §2.5, for their
+properties.)  ``H_RULES`` are the smoothing-length rules of the ``h_rule`` axis:
+``scene`` takes the scene's own h (η times the local spacing, or a snapshot's h),
+``adaptive`` solves :math:`h_a = \eta\,(m_a/\rho_a)^{1/d}` with
+:math:`\rho_a = \sum_b m_b W(r_{ab}, h_a)` per particle (:mod:`sphstudy.smoothing`).
 """
 
 from __future__ import annotations
@@ -25,7 +42,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 __all__ = ["Estimator", "GRADIENTS", "LAPLACIANS", "GRADIENT_ESTIMATORS",
-           "LAPLACIAN_ESTIMATORS", "CONDITIONED", "FALLBACK_BITS", "cost_class"]
+           "LAPLACIAN_ESTIMATORS", "CONDITIONED", "FALLBACK_BITS", "cost_class", "H_FORMS",
+           "H_RULES", "NEEDS_ADAPTIVE", "FIXED_H_GRADIENTS", "ADAPTIVE_FIRST_CAP"]
+
+# the order is the passes' form code (operators indexes by it)
+H_FORMS = ("gather", "scatter", "mean_h", "mean_kernel")
+H_RULES = ("scene", "adaptive")
+# an adaptive solve first caps h at this multiple of the scene's largest h (and grows the cap
+# where a root lies beyond it): the halo it needs, κ times the cap, must fit in half the box
+ADAPTIVE_FIRST_CAP = 1.3
 
 
 @dataclass(frozen=True)
@@ -89,7 +114,13 @@ GRADIENTS = {e.name: e for e in (
     Estimator("rk1", ("basic", "shepard", "matrix", "rk"), inverts=("rk1",), fallback="shepard",
               records=("rk1", "shepard"), cost="rk1", reproduces=1,
               reference="Liu et al. 1995; Frontiere, Raskin & Owen 2017"),
+    # the gradient of the standard interpolant with h = h(x) from the density constraint:
+    # Σ V_b A_b [∇W_ab + ∂W_ab/∂h_a ∇h_a], ∇h_a = −h_a ∇ρ_a / (d ρ_a Ω_a); for A = ρ it is
+    # Price 2012's (1/Ω_a) Σ m_b ∇W_ab(h_a).  Gather form, adaptive h only.
+    Estimator("standard_gradh", ("basic", "dwdh"),
+              reference="Springel & Hernquist 2002; Price 2012, eqs. 29-30"),
 )}  # fmt: skip
+
 
 LAPLACIANS = {e.name: e for e in (
     Estimator("brookshaw", ("lap_b",), reference="Brookshaw 1985"),
@@ -100,6 +131,10 @@ LAPLACIANS = {e.name: e for e in (
 
 GRADIENT_ESTIMATORS = tuple(GRADIENTS)
 LAPLACIAN_ESTIMATORS = tuple(LAPLACIANS)
+# estimators defined only where h comes from the density (they need its Ω and ∇h), and all
+# the others, which run on any particle set (the passes' default)
+NEEDS_ADAPTIVE = ("standard_gradh",)
+FIXED_H_GRADIENTS = tuple(e for e in GRADIENT_ESTIMATORS if e not in NEEDS_ADAPTIVE)
 # the matrices whose condition is recorded, in the pass's order (slot = index), and the bit
 # a fallback of each sets in a particle's flags
 CONDITIONED = ("corrected", "rk1", "laplacian_corrected")

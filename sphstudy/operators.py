@@ -61,8 +61,10 @@ import numpy as np
 from .estimators import (
     CONDITIONED,
     FALLBACK_BITS,
+    FIXED_H_GRADIENTS,
     GRADIENT_ESTIMATORS,
     GRADIENTS,
+    H_FORMS,
     LAPLACIAN_ESTIMATORS,
     LAPLACIANS,
 )
@@ -70,6 +72,7 @@ from .neighbours import CellList, build_cell_list, candidate_ranges
 
 __all__ = [
     "GRADIENT_ESTIMATORS",
+    "FIXED_H_GRADIENTS",
     "LAPLACIAN_ESTIMATORS",
     "FALLBACK_BITS",
     "CONDITIONED",
@@ -92,9 +95,14 @@ _NEED_MATRIX = 2
 _NEED_RK = 4
 _NEED_LAP_B = 8
 _NEED_LAP_C = 16
+_NEED_DWDH = 32
 # the registry's sum names (sphstudy.estimators) → the pass's switches
 _NEED_BITS = {"shepard": _NEED_SHEPARD, "matrix": _NEED_MATRIX, "rk": _NEED_RK,
-              "lap_b": _NEED_LAP_B, "lap_c": _NEED_LAP_C}
+              "lap_b": _NEED_LAP_B, "lap_c": _NEED_LAP_C, "dwdh": _NEED_DWDH}
+# the passes' code of each h_form (its index in the registry)
+_FORM_CODES = {name: code for code, name in enumerate(H_FORMS)}
+_GATHER, _SCATTER, _MEAN_H, _MEAN_KERNEL = (_FORM_CODES[f] for f in
+                                            ("gather", "scatter", "mean_h", "mean_kernel"))
 
 
 # ------------------------------------------------------------------ small helpers
@@ -128,6 +136,15 @@ def _target_scales(kappas, norms, h, dim, wscale, gscale):
         wscale[k] = norms[k] * inv_h**dim
         gscale[k] = norms[k] * inv_h ** (dim + 1)
     return rmax * rmax, inv_h
+
+
+@nb.njit(cache=True, inline="always")
+def _power(x, p):
+    """x**p for a small integer p by repeated multiplication (no call to pow)."""
+    out = x
+    for _ in range(p - 1):
+        out = out * x
+    return out
 
 
 @nb.njit(cache=True, inline="always")
@@ -201,11 +218,13 @@ def _sym_pairs(dim):
 # ------------------------------------------------------------------ the fused pass
 @nb.njit(cache=True)
 def _fused_pass(
-    pos, vol, field, targets, origin, cell_size, shape, start, reach, hs,
+    pos, vol, field, targets, origin, cell_size, shape, start, reach, hs, form, grad_h,
     kinds, kappas, npieces, edges, centres, coef, dcoef, norms,
     want_grad, want_lap, flags, cond_limit,
     out_grad, out_lap, out_flag, out_cond, out_density, out_count,
 ):  # fmt: skip
+    """The general pass (module notes); ``form`` is the h_form's code, ``grad_h`` ∇h per
+    target (read by ``standard_gradh`` only)."""
     n_targets = targets.shape[0]
     dim = pos.shape[1]
     nk = kinds.shape[0]
@@ -227,7 +246,8 @@ def _fused_pass(
     oPK = oEK + ns
     oRK = oPK + ns * dim
     oQ = oRK + ns * ns
-    n_acc = oQ + ns * dim
+    oDH = oQ + ns * dim
+    n_acc = oDH + 1
     acc = np.zeros((nk, n_acc), dtype=pos.dtype)
     # the registry's needs are complete (rk1 and the corrected Laplacian name the matrix)
     need_shep = (flags & _NEED_SHEPARD) != 0
@@ -235,7 +255,25 @@ def _fused_pass(
     need_rk = (flags & _NEED_RK) != 0
     need_lb = (flags & _NEED_LAP_B) != 0
     need_lc = (flags & _NEED_LAP_C) != 0
+    need_dh = (flags & _NEED_DWDH) != 0
     pk, pl = _sym_pairs(dim)
+    # per-particle scales for the forms that evaluate a kernel at the neighbour's h, written
+    # as _target_scales writes the target's, so that one h for all gives the gather bits
+    n_all = pos.shape[0]
+    kappa_max = 0.0
+    h_max = 0.0
+    for k in range(nk):
+        kappa_max = max(kappa_max, kappas[k])
+    n_pp = n_all if form != _GATHER else 0
+    inv_hs = np.empty(n_pp, dtype=pos.dtype)
+    pws = np.empty((nk, n_pp), dtype=pos.dtype)
+    pgs = np.empty((nk, n_pp), dtype=pos.dtype)
+    for i in range(n_pp):
+        h_max = max(h_max, hs[i])
+        inv_hs[i] = 1.0 / hs[i]
+        for k in range(nk):
+            pws[k, i] = norms[k] * inv_hs[i] ** dim
+            pgs[k, i] = norms[k] * inv_hs[i] ** (dim + 1)
     # gather form: every kernel of target a is evaluated at the target's own h_a
     wscale = np.empty(nk, dtype=pos.dtype)
     gscale = np.empty(nk, dtype=pos.dtype)
@@ -259,7 +297,10 @@ def _fused_pass(
         ia = targets[t]
         acc[:, :] = 0.0
         a_val = field[ia]
-        r2max, inv_h = _target_scales(kappas, norms, hs[ia], dim, wscale, gscale)
+        ha = hs[ia]
+        r2max, inv_h = _target_scales(kappas, norms, ha, dim, wscale, gscale)
+        if form != _GATHER:  # a neighbour's h may widen the pair's support
+            r2max = max(r2max, (kappa_max * h_max) ** 2)
         count = 0
         n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, reach, ranges)
         xa0 = pos[ia, 0]
@@ -290,6 +331,12 @@ def _fused_pass(
                         r2 += x2 * x2
                     if r2 >= r2max:
                         continue
+                    if form != _GATHER:  # the pair's own support (largest kernel)
+                        hb = hs[jb]
+                        hp = hb if form == _SCATTER else (
+                            0.5 * (ha + hb) if form == _MEAN_H else max(ha, hb))
+                        if r2 >= (kappa_max * hp) ** 2:
+                            continue
                     x[0] = x0
                     x[1] = x1
                     x[2] = x2
@@ -297,14 +344,52 @@ def _fused_pass(
                         count += 1
                     r = math.sqrt(r2)
                     q = r * inv_h
-                    if q >= kappa_k:
-                        continue
+                    if form == _GATHER:
+                        if q >= kappa_k:
+                            continue
+                        f, df = _kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef)
+                        w = wscale[k] * f
+                        dwdr = gscale[k] * df
+                    elif form == _MEAN_KERNEL:  # ½[W(h_a) + W(h_b)], each side where it reaches
+                        w = zero
+                        dwdr = zero
+                        qb = r * inv_hs[jb]
+                        if q >= kappa_k and qb >= kappa_k:
+                            continue
+                        if q < kappa_k:
+                            f, df = _kernel_f_df(q, k, kinds, npieces, edges, centres, coef,
+                                                 dcoef)  # fmt: skip
+                            w += wscale[k] * f
+                            dwdr += gscale[k] * df
+                        if qb < kappa_k:
+                            f, df = _kernel_f_df(qb, k, kinds, npieces, edges, centres, coef,
+                                                 dcoef)  # fmt: skip
+                            w += pws[k, jb] * f
+                            dwdr += pgs[k, jb] * df
+                        w *= 0.5
+                        dwdr *= 0.5
+                    else:  # one kernel at h_b (scatter) or at h_ab = (h_a + h_b)/2
+                        if form == _SCATTER:
+                            ih = inv_hs[jb]
+                            ws = pws[k, jb]
+                            gs = pgs[k, jb]
+                        elif hs[jb] == ha:  # the target's own scales: gather's bits
+                            ih = inv_h
+                            ws = wscale[k]
+                            gs = gscale[k]
+                        else:
+                            ih = 1.0 / (0.5 * (ha + hs[jb]))
+                            ws = norms[k] * _power(ih, dim)
+                            gs = ws * ih
+                        qp = r * ih
+                        if qp >= kappa_k:
+                            continue
+                        f, df = _kernel_f_df(qp, k, kinds, npieces, edges, centres, coef, dcoef)
+                        w = ws * f
+                        dwdr = gs * df
                     inv_r = 1.0 / r if r > 0.0 else 0.0
                     b_val = field[jb]
-                    f, df = _kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef)
                     v = vol[k, jb]
-                    w = wscale[k] * f
-                    dwdr = gscale[k] * df
                     scale = dwdr * inv_r
                     gw[0] = scale * x0
                     gw[1] = scale * x1
@@ -318,6 +403,8 @@ def _fused_pass(
                     if dim > 2:
                         g2 += vb * gw[2]
                         s2 += v * gw[2]
+                    if need_dh:  # ∂W/∂h_a = −(d W + q σ h^-d w'(q)) / h_a (gather form)
+                        acc[k, oDH] -= vb * inv_h * (dim * w + q * wscale[k] * df)
                     if need_shep:
                         acc[k, oS0] += v * w
                         acc[k, oF0] += v * b_val * w
@@ -378,6 +465,9 @@ def _fused_pass(
             if want_grad[2]:
                 for a in range(dim):
                     out_grad[k, 2, t, a] = ak[oG + a] + a_val * ak[oG1 + a]
+            if want_grad[6]:  # the interpolant's gradient along h(x): + Σ V A ∂W/∂h · ∇h_a
+                for a in range(dim):
+                    out_grad[k, 6, t, a] = ak[oG + a] + ak[oDH] * grad_h[t, a]
             if need_shep:
                 interp = ak[oF0] / ak[oS0]
                 for a in range(dim):
@@ -613,20 +703,30 @@ def _basic_pass(
 
 
 # ------------------------------------------------------------------ the basic pass, h varying
+@nb.njit(cache=True, inline="always")
+def _side_scale(r, h, inv_h, gscale, kappa_k, k, kinds, npieces, edges, centres, coef, dcoef):
+    """∂W/∂r / r of kernel k at smoothing length h (0 beyond its support), in r's dtype."""
+    if r >= kappa_k * h:
+        return r - r
+    f, df = _kernel_f_df(r * inv_h, k, kinds, npieces, edges, centres, coef, dcoef)
+    return gscale * df / r
+
+
 @nb.njit(cache=True)
 def _basic_pass_varied(
-    pos, vol, field, targets, is_target, origin, cell_size, shape, start, reach, hs,
+    pos, vol, field, targets, is_target, origin, cell_size, shape, start, reach, hs, form,
     kinds, kappas, npieces, edges, centres, coef, dcoef, norms,
     out_g, out_s, out_count,
 ):  # fmt: skip
-    """:func:`_basic_pass` with an h per particle (gather form), each pair visited once.
+    """:func:`_basic_pass` with an h per particle in one of the h forms, each pair visited once.
 
-    Seen from a, a pair uses W(·, h_a); seen from b, W(·, h_b): ∇W_ba(h_b) is not
-    −∇W_ab(h_a) when h_a ≠ h_b, so the walk from the lower-indexed target evaluates
-    the kernel on each side at that side's own h (once, when they are equal), and a
-    candidate counts for either side within that side's own support.  The walk, the
-    distance test and the loads of a pair are shared, which is what the symmetry
-    saves.  Per-particle scales are computed once, before the walk.  Same outputs and
+    Seen from a, a pair's kernel is the form's (``gather``: h_a; ``scatter``: h_b;
+    ``mean_h``: h_ab; ``mean_kernel``: ½[W(h_a) + W(h_b)]); seen from b, the same
+    form with a and b exchanged.  The symmetrised forms are the same from both sides
+    (∇W_ba = −∇W_ab, one evaluation per pair); gather and scatter evaluate the kernel
+    on each side at that side's h (once where the two are equal).  A candidate counts
+    for a side within that side's support.  The walk, the distance test and the loads
+    of a pair are shared, which is what the symmetry saves.  Same outputs and
     conventions as :func:`_basic_pass`.
     """
     n_targets = targets.shape[0]
@@ -637,11 +737,14 @@ def _basic_pass_varied(
         kappa_max = max(kappa_max, kappas[k])
     inv_h = np.empty(n, dtype=pos.dtype)
     gscale = np.empty((nk, n), dtype=pos.dtype)
+    h_max = 0.0
     for i in range(n):
+        h_max = max(h_max, hs[i])
         inv_h[i] = 1.0 / hs[i]
         for k in range(nk):
             gscale[k, i] = norms[k] * inv_h[i] ** (dim + 1)
     ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
+    symmetric_form = form == _MEAN_H or form == _MEAN_KERNEL
     for t in range(n_targets):
         ia = targets[t]
         ha = hs[ia]
@@ -650,10 +753,11 @@ def _basic_pass_varied(
         xa0 = pos[ia, 0]
         xa1 = pos[ia, 1] if dim > 1 else pos[ia, 0]
         xa2 = pos[ia, 2] if dim > 2 else pos[ia, 0]
-        r2max_a = kappa_max * ha * kappa_max * ha
+        # no pair's support exceeds κ max(h_a, h_b): a bound that rejects the far candidates
+        # before their h is loaded (most candidates of a cell walk are rejected)
+        r2_any = (kappa_max * max(ha, h_max)) ** 2
         for k in range(nk):
-            r2k_a = kappas[k] * ha * kappas[k] * ha
-            gs_a = gscale[k, ia]
+            kappa_k = kappas[k]
             va = vol[k, ia]
             vaa = va * a_val
             zero = xa0 * 0.0
@@ -679,48 +783,70 @@ def _basic_pass_varied(
                     if dim > 2:
                         x2 = xa2 - pos[jb, 2]
                         r2 += x2 * x2
+                    if r2 >= r2_any:
+                        continue
                     hb = hs[jb]
-                    r2max_b = kappa_max * hb * kappa_max * hb
-                    if r2 >= r2max_a and not (both and r2 < r2max_b):
+                    # the h that sets each side's support
+                    if form == _GATHER:
+                        h_a_side = ha
+                        h_b_side = hb
+                    elif form == _SCATTER:
+                        h_a_side = hb
+                        h_b_side = ha
+                    elif form == _MEAN_H:
+                        h_a_side = 0.5 * (ha + hb)
+                        h_b_side = h_a_side
+                    else:
+                        h_a_side = max(ha, hb)
+                        h_b_side = h_a_side
+                    reach_a = r2 < (kappa_max * h_a_side) ** 2
+                    reach_b = both and r2 < (kappa_max * h_b_side) ** 2
+                    if not (reach_a or reach_b):
                         continue
                     if k == 0:
-                        if r2 < r2max_a:
+                        if reach_a:
                             count += 1
-                        if both and r2 < r2max_b:
+                        if reach_b:
                             out_count[jb] += 1
-                    r2k_b = kappas[k] * hb * kappas[k] * hb
-                    in_a = r2 < r2k_a
-                    in_b = both and r2 < r2k_b
-                    if not (in_a or in_b):
-                        continue
                     r = math.sqrt(r2)
-                    scale = zero
-                    if in_a:
-                        f, df = _kernel_f_df(r * inv_h[ia], k, kinds, npieces, edges, centres,
-                                             coef, dcoef)  # fmt: skip
-                        scale = gs_a * df / r
-                        vb = vol[k, jb]
-                        vbb = vb * field[jb]
-                        g0 += vbb * scale * x0
-                        s0 += vb * scale * x0
-                        g1 += vbb * scale * x1
-                        s1 += vb * scale * x1
-                        g2 += vbb * scale * x2
-                        s2 += vb * scale * x2
-                    if in_b:
-                        if hb != ha:  # equal h: a's kernel value serves b too
-                            f, df = _kernel_f_df(r * inv_h[jb], k, kinds, npieces, edges,
-                                                 centres, coef, dcoef)  # fmt: skip
-                            scale = gscale[k, jb] * df / r
-                        # seen from b: ∇_b W(x_b − x_a, h_b) = −scale · (x_a − x_b)
-                        out_g[k, jb, 0] -= vaa * scale * x0
-                        out_s[k, jb, 0] -= va * scale * x0
+                    if form == _MEAN_H and hb != ha:
+                        ih = 1.0 / h_a_side
+                        scale_a = _side_scale(r, h_a_side, ih, norms[k] * _power(ih, dim + 1),
+                                              kappa_k, k, kinds, npieces, edges, centres, coef,
+                                              dcoef)  # fmt: skip
+                    elif form == _MEAN_KERNEL:
+                        scale_a = 0.5 * (
+                            _side_scale(r, ha, inv_h[ia], gscale[k, ia], kappa_k, k, kinds,
+                                        npieces, edges, centres, coef, dcoef)
+                            + _side_scale(r, hb, inv_h[jb], gscale[k, jb], kappa_k, k, kinds,
+                                          npieces, edges, centres, coef, dcoef))  # fmt: skip
+                    else:  # the kernel at the h of a's side: a's own (gather, or h_ab = h_a) or b's
+                        ja = jb if form == _SCATTER else ia
+                        scale_a = _side_scale(r, hs[ja], inv_h[ja], gscale[k, ja], kappa_k, k,
+                                              kinds, npieces, edges, centres, coef,
+                                              dcoef)  # fmt: skip
+                    g0 += vol[k, jb] * field[jb] * scale_a * x0
+                    s0 += vol[k, jb] * scale_a * x0
+                    g1 += vol[k, jb] * field[jb] * scale_a * x1
+                    s1 += vol[k, jb] * scale_a * x1
+                    g2 += vol[k, jb] * field[jb] * scale_a * x2
+                    s2 += vol[k, jb] * scale_a * x2
+                    if both:
+                        scale_b = scale_a
+                        if not symmetric_form and hb != ha:  # equal h: a's side serves b too
+                            jo = jb if form == _GATHER else ia
+                            scale_b = _side_scale(r, hs[jo], inv_h[jo], gscale[k, jo], kappa_k,
+                                                  k, kinds, npieces, edges, centres, coef,
+                                                  dcoef)  # fmt: skip
+                        # seen from b: ∇_b W(x_b − x_a) = −scale_b · (x_a − x_b)
+                        out_g[k, jb, 0] -= vaa * scale_b * x0
+                        out_s[k, jb, 0] -= va * scale_b * x0
                         if dim > 1:
-                            out_g[k, jb, 1] -= vaa * scale * x1
-                            out_s[k, jb, 1] -= va * scale * x1
+                            out_g[k, jb, 1] -= vaa * scale_b * x1
+                            out_s[k, jb, 1] -= va * scale_b * x1
                         if dim > 2:
-                            out_g[k, jb, 2] -= vaa * scale * x2
-                            out_s[k, jb, 2] -= va * scale * x2
+                            out_g[k, jb, 2] -= vaa * scale_b * x2
+                            out_s[k, jb, 2] -= va * scale_b * x2
             if k == 0:
                 out_count[ia] += count
             out_g[k, ia, 0] += g0
@@ -801,10 +927,12 @@ def evaluate(
     field_values: np.ndarray,
     kernels,
     h: float,
-    gradients=GRADIENT_ESTIMATORS,
+    gradients=FIXED_H_GRADIENTS,
     laplacians=(),
     cells: CellList | None = None,
     dtype=np.float64,
+    h_form: str = "gather",
+    grad_h: np.ndarray | None = None,
 ) -> Estimates:
     r"""Evaluate estimators of one field for several kernels in one pass over the neighbours.
 
@@ -820,11 +948,16 @@ def evaluate(
         A_b at every particle.
     kernels : sequence of :class:`~sphstudy.kernels.Kernel`
     h : float or (n,) array
-        Smoothing length, one for all or one per particle.  Per particle, every
-        estimate at target a uses the kernel at a's own h_a (the gather form,
-        :math:`\nabla_a W(\mathbf x_a - \mathbf x_b, h_a)`); the pair-symmetric pass
-        evaluates the kernel on each side of a pair at that side's h (once, where they
-        are equal).
+        Smoothing length, one for all or one per particle.  Per particle, the kernel of
+        each pair is that of ``h_form``.
+    h_form : str
+        One of ``H_FORMS`` (:mod:`sphstudy.estimators`): ``gather`` (the kernel at the
+        target's h_a), ``scatter`` (at the neighbour's h_b), ``mean_h`` (at
+        (h_a + h_b)/2) or ``mean_kernel`` (½[W(h_a) + W(h_b)]), for every sum of the
+        pass.  With one h for all they are the same, bit for bit.
+    grad_h : (n_targets, d) array, optional
+        ∇h at each target, for ``standard_gradh`` (:mod:`sphstudy.smoothing`); with one
+        h for all it defaults to zero (then ``standard_gradh`` is ``standard``).
     gradients, laplacians : sequence of str
         Estimator names from ``GRADIENT_ESTIMATORS`` / ``LAPLACIAN_ESTIMATORS``.
     cells : CellList, optional
@@ -844,6 +977,17 @@ def evaluate(
     if not 0 <= n_targets <= n:
         raise ValueError(f"n_targets must be in [0, {n}], got {n_targets}")
     h, h_all = _smoothing_lengths(h, n, dtype)
+    if h_form not in _FORM_CODES:
+        raise ValueError(f"unknown h_form {h_form!r}; allowed: {', '.join(H_FORMS)}")
+    if "standard_gradh" in gradients:
+        if h_form != "gather":
+            raise ValueError(f"standard_gradh is the gather form's correction; h_form must be "
+                             f"'gather', got {h_form!r}")  # fmt: skip
+        if grad_h is None and h_all is not None:
+            raise ValueError("standard_gradh with an h per particle needs grad_h (∇h per "
+                             "target, from an adaptive h)")  # fmt: skip
+    grad_h = (np.zeros((n_targets, dim)) if grad_h is None
+              else np.asarray(grad_h, dtype=float).reshape(n_targets, dim))  # fmt: skip
     volumes = np.asarray(volumes, dtype=dtype)
     if volumes.ndim == 1:
         volumes = np.broadcast_to(volumes, (len(kernels), n))
@@ -872,7 +1016,7 @@ def evaluate(
     if flags == 0:  # only Σ V A ∇W and Σ V ∇W are needed: the pair-symmetric pass
         return _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cells,
                                 h if h_all is None else h_all[order], kernels, gradients, dim,
-                                dtype)  # fmt: skip
+                                dtype, _FORM_CODES[h_form])  # fmt: skip
     want_grad = np.array([e in gradients for e in GRADIENT_ESTIMATORS])
     want_lap = np.array([e in laplacians for e in LAPLACIAN_ESTIMATORS])
     nk = len(kernels)
@@ -887,6 +1031,7 @@ def evaluate(
         pos_s, vol_s, field_s, target_sorted,
         cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach,
         np.full(n, h, dtype=dtype) if h_all is None else h_all[order],
+        _FORM_CODES[h_form], np.ascontiguousarray(grad_h[target_original], dtype=dtype),
         *_stack_tables(kernels, dim, dtype), want_grad, want_lap, flags, condition_limit(dtype),
         out_grad, out_lap, out_flag, out_cond, out_density, out_count,
     )  # fmt: skip
@@ -945,11 +1090,11 @@ def _smoothing_lengths(h, n, dtype):
 
 
 def _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cells, h, kernels,
-                     gradients, dim, dtype):  # fmt: skip
+                     gradients, dim, dtype, form):  # fmt: skip
     """Standard, difference and symmetric gradients from the pair-symmetric pass.
 
-    ``h`` is one smoothing length, or one per (cell-sorted) particle for the pass that
-    evaluates each side of a pair at its own h.
+    ``h`` is one smoothing length (every form is the same), or one per (cell-sorted)
+    particle for the pass that evaluates each pair in the h form coded ``form``.
     """
     n = pos_s.shape[0]
     nk = len(kernels)
@@ -959,12 +1104,14 @@ def _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cell
     out_s = np.zeros((nk, n, dim), dtype=dtype)
     out_count = np.zeros(n, dtype=np.int64)
     varied = np.ndim(h) == 1
-    (_basic_pass_varied if varied else _basic_pass)(
-        pos_s, vol_s, field_s, target_sorted, is_target,
-        cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach,
-        h if varied else dtype.type(h), *_stack_tables(kernels, dim, dtype), out_g, out_s,
-        out_count,
-    )  # fmt: skip
+    common = (pos_s, vol_s, field_s, target_sorted, is_target, cells.origin,
+              float(cells.cell_size), cells.shape, cells.start, cells.reach)  # fmt: skip
+    if varied:
+        _basic_pass_varied(*common, h, form, *_stack_tables(kernels, dim, dtype), out_g, out_s,
+                           out_count)  # fmt: skip
+    else:
+        _basic_pass(*common, dtype.type(h), *_stack_tables(kernels, dim, dtype), out_g, out_s,
+                    out_count)  # fmt: skip
     n_targets = target_sorted.shape[0]
     result = Estimates(neighbour_count=np.empty(n_targets, dtype=np.int64))
     result.neighbour_count[target_original] = out_count[target_sorted]

@@ -15,7 +15,28 @@ __all__ = ["reference_gradient", "reference_laplacian", "reference_matrices"]
 _STEP = 1e-30
 
 
+def _pair_h(h, n_targets):
+    """``h`` per (target, particle) pair: a scalar, or ``(form, hs)`` with an h per particle.
+
+    The forms of :mod:`sphstudy.estimators` written from their definitions; ``mean_kernel``
+    gives the pair of smoothing lengths whose kernels are averaged.
+    """
+    if not isinstance(h, tuple):
+        return (h,)
+    form, hs = h
+    ha, hb = hs[:n_targets, None], hs[None, :]
+    return {"gather": (ha,), "scatter": (hb,), "mean_h": ((ha + hb) / 2,),
+            "mean_kernel": (ha, hb)}[form]
+
+
 def _pairs(targets, positions, kernel, h, dim):
+    """x_a − x_b, r, W and ∇_a W of every (target, particle) pair; ``h`` as in _pair_h."""
+    hs = _pair_h(h, targets.shape[0])
+    if len(hs) > 1:  # ½[W(h_a) + W(h_b)]
+        parts = [_pairs(targets, positions, kernel, one, dim) for one in hs]
+        x, r = parts[0][:2]
+        return x, r, sum(p[2] for p in parts) / 2, sum(p[3] for p in parts) / 2
+    h = hs[0]
     x = targets[:, None, :] - positions[None, :, :]  # x_a - x_b
     r = np.sqrt(np.sum(x * x, axis=2))
     q = r / h
@@ -23,7 +44,7 @@ def _pairs(targets, positions, kernel, h, dim):
     dwdr = kernel.dw_dq(q, dim) / h ** (dim + 1)
     with np.errstate(invalid="ignore", divide="ignore"):
         grad = np.where(r[..., None] > 0, dwdr[..., None] * x / r[..., None], 0.0)
-    return x, r, w, grad
+    return x, r, np.broadcast_to(w, r.shape), grad
 
 
 def _shepard_value(point, positions, volumes, values, kernel, h, dim):
@@ -57,7 +78,11 @@ def _complex_step_gradient(value_fn, targets, positions, volumes, values, kernel
 
 
 def reference_gradient(name, positions, n_targets, volumes, values, kernel, h):
-    """Gradient estimate ``name`` at the first ``n_targets`` particles (see operators)."""
+    """Gradient estimate ``name`` at the first ``n_targets`` particles (see operators).
+
+    ``h``: a scalar, or ``(h_form, h per particle)`` for every estimator but the two
+    complex-step ones (``shepard``, ``rk1``), which take a scalar.
+    """
     dim = positions.shape[1]
     targets = positions[:n_targets]
     if name == "shepard":

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sphstudy.estimators import CONDITIONED, FALLBACK_BITS, GRADIENTS, LAPLACIANS
+from sphstudy.estimators import CONDITIONED, FALLBACK_BITS, GRADIENTS, LAPLACIANS, NEEDS_ADAPTIVE
 from sphstudy.kernels import get_kernel
 from sphstudy.operators import evaluate
 from tests.test_operators import _random_box
@@ -19,8 +19,11 @@ def test_each_gradient_reproduces_the_degree_the_registry_states(name, varied_h,
     hs = h * rng.uniform(0.85, 1.15, positions.shape[0]) if varied_h else h
     slope = np.array([0.9, -0.4, 1.6])
     fields = {0: np.full(positions.shape[0], 2.0), 1: 2.0 + positions @ slope}
+    # (an estimator of the adaptive h gets its ∇h; zero here, the degree does not depend on it)
+    grad_h = np.zeros((n_targets, 3)) if name in NEEDS_ADAPTIVE else None
     for degree, values in fields.items():
-        est = evaluate(positions, n_targets, volumes, values, KERNELS, hs, (name,))
+        est = evaluate(positions, n_targets, volumes, values, KERNELS, hs, (name,),
+                       grad_h=grad_h)  # fmt: skip
         exact = np.zeros(3) if degree == 0 else slope
         for kernel in KERNELS:
             err = np.abs(est.gradients[kernel.label][name] - exact).max()

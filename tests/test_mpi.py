@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from sphstudy.lattice import size_box
-from sphstudy.operators import GRADIENT_ESTIMATORS
+from sphstudy.operators import FIXED_H_GRADIENTS
 
 pytestmark = pytest.mark.mpi
 
@@ -64,7 +64,7 @@ def test_every_particle_matches_the_single_rank_run(runs, sigma, n_ranks):
     many, _ = runs[sigma, n_ranks]
     # then each particle, matched by global id, has the same gradient to round-off
     for kernel in KERNELS.split(","):
-        for name in GRADIENT_ESTIMATORS:
+        for name in FIXED_H_GRADIENTS:
             key = f"gradient/{kernel}/{name}"
             want, got = _by_gid(one, key), _by_gid(many, key)
             assert np.max(np.abs(got - want)) <= 1e-13 * np.max(np.abs(want)), key
@@ -74,7 +74,7 @@ def test_every_particle_matches_the_single_rank_run(runs, sigma, n_ranks):
 @pytest.mark.parametrize("n_ranks", [2, 3, 4])
 def test_l2_norms_match_the_single_rank_run(runs, sigma, n_ranks):
     one, many = _l2(runs[sigma, 1][1]), _l2(runs[sigma, n_ranks][1])
-    assert set(one) == {(k, e) for k in KERNELS.split(",") for e in GRADIENT_ESTIMATORS}
+    assert set(one) == {(k, e) for k in KERNELS.split(",") for e in FIXED_H_GRADIENTS}
     for key, l2 in one.items():
         assert many[key] == pytest.approx(l2, rel=1e-12), key
 

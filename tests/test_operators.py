@@ -6,7 +6,7 @@ import pytest
 from sphstudy.case import build_open_set, build_periodic_set
 from sphstudy.kernels import get_kernel
 from sphstudy.lattice import size_box
-from sphstudy.operators import GRADIENT_ESTIMATORS, LAPLACIAN_ESTIMATORS, evaluate
+from sphstudy.operators import FIXED_H_GRADIENTS, LAPLACIAN_ESTIMATORS, evaluate
 from tests.reference import reference_gradient, reference_laplacian
 
 KERNELS = [get_kernel("cubic"), get_kernel("wendland_c4"), get_kernel("gaussian")]
@@ -45,9 +45,9 @@ def test_numba_matches_numpy_reference(dim, kernel, rng):
     values = np.sin(3.0 * positions[:, 0] + 1.0) + np.cos(2.0 * positions @ np.ones(dim))
     # when every estimator runs in one fused pass
     est = evaluate(positions, n_targets, volumes, values, [kernel], h,
-                   gradients=GRADIENT_ESTIMATORS, laplacians=LAPLACIAN_ESTIMATORS)  # fmt: skip
+                   gradients=FIXED_H_GRADIENTS, laplacians=LAPLACIAN_ESTIMATORS)  # fmt: skip
     # then each matches its independent reference to round-off
-    for name in GRADIENT_ESTIMATORS:
+    for name in FIXED_H_GRADIENTS:
         want = reference_gradient(name, positions, n_targets, volumes, values, kernel, h)
         got = est.gradients[kernel.label][name]
         assert np.max(np.abs(got - want)) <= 1e-13 * np.max(np.abs(want)), name
@@ -145,7 +145,7 @@ def test_fused_pass_equals_separate_passes(rng):
     fused = evaluate(positions, n_targets, volumes, values, KERNELS[:2], h,
                      laplacians=LAPLACIAN_ESTIMATORS)  # fmt: skip
     for kernel in KERNELS[:2]:
-        for name in GRADIENT_ESTIMATORS:
+        for name in FIXED_H_GRADIENTS:
             alone = evaluate(positions, n_targets, volumes, values, [kernel], h, gradients=(name,))
             np.testing.assert_allclose(alone.gradients[kernel.label][name],
                                        fused.gradients[kernel.label][name], rtol=0, atol=1e-14)
@@ -156,7 +156,7 @@ def test_float32_is_selectable_and_close(rng):
     values = np.sin(positions[:, 0] * 4)
     est64 = evaluate(positions, n_targets, volumes, values, [KERNELS[0]], h)
     est32 = evaluate(positions, n_targets, volumes, values, [KERNELS[0]], h, dtype=np.float32)
-    for name in GRADIENT_ESTIMATORS:
+    for name in FIXED_H_GRADIENTS:
         g32 = est32.gradients["cubic"][name]
         assert g32.dtype == np.float32
         g64 = est64.gradients["cubic"][name]

@@ -7,7 +7,7 @@ from sphstudy.case import build_periodic_set, build_sampled_set, evaluate_sample
 from sphstudy.fields import PlaneWave
 from sphstudy.kernels import get_kernel
 from sphstudy.lattice import MAX_DISPLACEMENT, gaussian_displacements, sample_targets, size_box
-from sphstudy.operators import GRADIENT_ESTIMATORS, LAPLACIAN_ESTIMATORS
+from sphstudy.operators import FIXED_H_GRADIENTS, LAPLACIAN_ESTIMATORS
 
 KERNELS = [get_kernel("cubic"), get_kernel("quintic")]
 
@@ -37,18 +37,18 @@ def test_sampled_estimates_equal_the_full_box_particle_by_particle(volume):
     sigma, seed = 0.2, 4
     wave = PlaneWave(geom.wave_vector)
     full = build_periodic_set(geom, sigma, seed)
-    whole = evaluate_set(full, KERNELS, wave, GRADIENT_ESTIMATORS, LAPLACIAN_ESTIMATORS,
+    whole = evaluate_set(full, KERNELS, wave, FIXED_H_GRADIENTS, LAPLACIAN_ESTIMATORS,
                          volume)["estimates"]  # fmt: skip
     index = {g: i for i, g in enumerate(full.gids[: full.n_owned])}
     # when a few hundred random targets are evaluated from their neighbourhoods alone
     targets = sample_targets(geom, 120, 11)
     part = build_sampled_set(geom, targets, sigma, seed, volume=volume)
-    sampled = evaluate_set(part, KERNELS, wave, GRADIENT_ESTIMATORS, LAPLACIAN_ESTIMATORS,
+    sampled = evaluate_set(part, KERNELS, wave, FIXED_H_GRADIENTS, LAPLACIAN_ESTIMATORS,
                            volume)["estimates"]  # fmt: skip
     # then every estimate at every target is the full box's, to round-off
     rows = np.array([index[g] for g in targets])
     for kernel in KERNELS:
-        for name in GRADIENT_ESTIMATORS:
+        for name in FIXED_H_GRADIENTS:
             got = sampled.gradients[kernel.label][name]
             want = whole.gradients[kernel.label][name][rows]
             assert np.max(np.abs(got - want)) <= 1e-12 * np.max(np.abs(want)), (kernel, name)

@@ -21,7 +21,7 @@ from sphstudy.case import evaluate_set
 from sphstudy.domain import Domain
 from sphstudy.fields import PlaneWave
 from sphstudy.kernels import get_kernel
-from sphstudy.operators import GRADIENT_ESTIMATORS, evaluate
+from sphstudy.operators import FIXED_H_GRADIENTS, evaluate
 from sphstudy.runner import _group_cases
 from sphstudy.scenes import scene_of
 from sphstudy.snapshots import write_sphstudy_snapshot
@@ -130,10 +130,10 @@ def test_zeroth_order_forms_give_zero_for_a_constant_on_the_slab(name):
 def test_surface_errors_and_the_profile_are_measured_beside_the_whole_slab():
     # given the slab and a plane wave along x
     kernels, geom, pset = _build(SLAB)
-    result = evaluate_set(pset, kernels, PlaneWave(geom.wave_vector), GRADIENT_ESTIMATORS)
+    result = evaluate_set(pset, kernels, PlaneWave(geom.wave_vector), FIXED_H_GRADIENTS)
     for kernel in kernels:
         res = result["kernels"][kernel.label]
-        for name in GRADIENT_ESTIMATORS:
+        for name in FIXED_H_GRADIENTS:
             whole = res["gradient"][name]["l2"]
             inner = res["regions"]["interior"][name]["l2"]
             outer = res["regions"]["surface"][name]["l2"]
@@ -235,13 +235,13 @@ def test_a_snapshot_of_a_lattice_gives_the_lattice_gradients(tmp_path):
     assert fgeom.wavelengths == geom.wavelengths
     np.testing.assert_allclose(fgeom.wave_vector, geom.wave_vector, rtol=1e-15)
     wave = PlaneWave(geom.wave_vector)
-    a = evaluate_set(lattice, kernels, wave, GRADIENT_ESTIMATORS)
-    b = evaluate_set(snap, kernels, PlaneWave(fgeom.wave_vector), GRADIENT_ESTIMATORS)
+    a = evaluate_set(lattice, kernels, wave, FIXED_H_GRADIENTS)
+    b = evaluate_set(snap, kernels, PlaneWave(fgeom.wave_vector), FIXED_H_GRADIENTS)
     # then every estimate agrees particle by particle (by gid) to round-off
     ia = np.argsort(lattice.gids[: lattice.n_owned])
     ib = np.argsort(snap.gids[: snap.n_owned])
     for kernel in kernels:
-        for name in GRADIENT_ESTIMATORS:
+        for name in FIXED_H_GRADIENTS:
             ga = a["estimates"].gradients[kernel.label][name][ia]
             gb = b["estimates"].gradients[kernel.label][name][ib]
             assert np.abs(ga - gb).max() <= 1e-12 * np.abs(ga).max(), name

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sphstudy.kernels import get_kernel
-from sphstudy.operators import GRADIENT_ESTIMATORS, LAPLACIAN_ESTIMATORS, evaluate
+from sphstudy.operators import FIXED_H_GRADIENTS, LAPLACIAN_ESTIMATORS, evaluate
 from tests.reference import reference_gradient, reference_laplacian
 from tests.test_operators import _random_box
 
@@ -37,12 +37,12 @@ def test_per_particle_h_matches_the_reference_at_each_targets_own_h(dim, kernel,
     values = np.sin(3.0 * positions[:, 0] + 1.0) + np.cos(2.0 * positions @ np.ones(dim))
     # when every estimator runs with the per-particle h
     est = evaluate(positions, n_targets, volumes, values, [kernel], hs,
-                   gradients=GRADIENT_ESTIMATORS, laplacians=LAPLACIAN_ESTIMATORS)  # fmt: skip
+                   gradients=FIXED_H_GRADIENTS, laplacians=LAPLACIAN_ESTIMATORS)  # fmt: skip
     # then each target's estimate is the scalar-h reference at its own h_a
     for a in range(0, n_targets, max(1, n_targets // 12)):
         order = _alone(positions, a)
         args = (positions[order], 1, volumes[order], values[order], kernel, hs[a])
-        for name in GRADIENT_ESTIMATORS:
+        for name in FIXED_H_GRADIENTS:
             want = reference_gradient(name, *args)[0]
             got = est.gradients[kernel.label][name][a]
             assert np.max(np.abs(got - want)) <= 1e-12 * max(np.max(np.abs(want)), 1.0), name
@@ -56,7 +56,7 @@ def test_a_constant_h_array_gives_the_scalar_bits(rng):
     # given one box, evaluated once with a scalar h and once with that h per particle
     positions, n_targets, volumes, h = _random_box(3, rng)
     values = np.sin(3.0 * positions[:, 0])
-    for gradients in (("standard", "difference", "symmetric"), GRADIENT_ESTIMATORS):
+    for gradients in (("standard", "difference", "symmetric"), FIXED_H_GRADIENTS):
         scalar = evaluate(positions, n_targets, volumes, values, KERNELS, h, gradients,
                           LAPLACIAN_ESTIMATORS)  # fmt: skip
         array = evaluate(positions, n_targets, volumes, values, KERNELS,
@@ -111,7 +111,7 @@ def test_the_pair_symmetric_pass_with_varying_h_matches_the_reference(dim, rng):
     # when only the basic forms are asked (each pair visited once, each side at its own h)
     pairs = evaluate(positions, n_targets, volumes, values, KERNELS, hs, basic)
     # and when the general pass computes them beside the others (each target walks alone)
-    general = evaluate(positions, n_targets, volumes, values, KERNELS, hs, GRADIENT_ESTIMATORS)
+    general = evaluate(positions, n_targets, volumes, values, KERNELS, hs, FIXED_H_GRADIENTS)
     # then both agree to round-off, neighbour counts included
     np.testing.assert_array_equal(pairs.neighbour_count, general.neighbour_count)
     for kernel in KERNELS:
