@@ -51,15 +51,15 @@ __all__ = [
 ]  # fmt: skip
 
 AXES = ("scene", "kernel", "estimator", "volume", "dx_over_h", "h_over_lambda", "sigma_over_dx",
-        "seed")
+        "seed", "grading", "h_rule", "h_form")
 REFINEMENT_AXES = ("h_over_lambda", "dx_over_h", "sigma_over_dx")
-NUMERIC_AXES = ("dx_over_h", "h_over_lambda", "sigma_over_dx", "seed")
+NUMERIC_AXES = ("dx_over_h", "h_over_lambda", "sigma_over_dx", "seed", "grading")
 AXIS_LABELS = {"scene": "scene", "kernel": "kernel", "estimator": "estimator", "volume": "volume",
                "dx_over_h": "Δx/h", "h_over_lambda": "h/λ", "sigma_over_dx": "σ/Δx",
-               "seed": "seed"}  # fmt: skip
+               "seed": "seed", "grading": "a", "h_rule": "h rule", "h_form": "h form"}  # fmt: skip
 METRICS = ("l2", "linf", "l2_relative", "l2_smoothing", "l2_discretisation", "conservation")
-TIMING_PARTS = ("lattice", "migration", "exchange", "neighbours", "volumes", "estimators",
-                "metrics")  # fmt: skip
+TIMING_PARTS = ("lattice", "migration", "exchange", "smoothing", "neighbours", "volumes",
+                "estimators", "metrics")  # fmt: skip
 CONFIDENCE = 0.95
 
 
@@ -99,8 +99,9 @@ def _flatten(rec: dict) -> dict:
     seconds = sum(float(timings.get(k, 0.0)) for k in TIMING_PARTS)
     # a case without a scene is on the lattice; a scene that fixes Δx/h (a snapshot) has
     # its realised value, and no σ/Δx or seed
+    # (no grading off the graded scene; the smoothing axes at their defaults where omitted)
     row = {"scene": DEFAULT_SCENE, "dx_over_h": geom["dx_over_h"], "sigma_over_dx": None,
-           "seed": None} | params
+           "seed": None, "grading": None, "h_rule": "scene", "h_form": "gather"} | params
     row.update({
         "case_id": rec.get("case_id", ""), "name": rec.get("name", ""),
         "status": rec.get("status", "unknown"), "reason": rec.get("reason", ""),
@@ -109,6 +110,7 @@ def _flatten(rec: dict) -> dict:
                      "sigma_over_dx": row["sigma_over_dx"]},
         "geometry": geom, "n_particles": int(geom["n_particles"]),
         "core_seconds": seconds * int(geom.get("ranks", 1)),
+        "timings": timings,
         "timing_mode": timings.get("mode", "fused"),
         "cases_sharing": int(timings.get("cases_sharing", 0)),
         "pairs": float(neighbours.get("pairs", float("nan"))),

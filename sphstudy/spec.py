@@ -21,9 +21,16 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from .estimators import GRADIENT_ESTIMATORS, LAPLACIAN_ESTIMATORS
+from .estimators import (
+    ADAPTIVE_FIRST_CAP,
+    GRADIENT_ESTIMATORS,
+    H_FORMS,
+    H_RULES,
+    LAPLACIAN_ESTIMATORS,
+    NEEDS_ADAPTIVE,
+)
 from .kernels import available_kernels, get_kernel
-from .scenes import DEFAULT_SCENE, LATTICE_AXES, available_scenes, get_scene, scene_of
+from .scenes import DEFAULT_SCENE, SCENE_AXES, available_scenes, get_scene, scene_of
 
 __all__ = ["SpecError", "Campaign", "Case", "load_spec", "parse_spec", "SETTING_DEFAULTS"]
 
@@ -62,6 +69,8 @@ CAMPAIGN_KEYS = {
     "max_particles": (int, 40_000_000, _range(1, 10**10), "memory budget in particles"),
     "timing": (str, "fused", _in(("fused", "separate")), "one fused pass per geometry group, "
                "or one pass per kernel × estimator so each case's cost is measured alone"),
+    "h_tolerance": (float, 1e-12, _range(1e-15, 1e-2), "relative change of h at which the "
+                    "adaptive solve stops (h_rule = 'adaptive')"),
     "targets": (int, 0, _range(0, 10**9), "0: every particle is a target; N: N random targets "
                 "per case, built from their neighbourhoods alone, norms with standard errors"),
 }  # fmt: skip
@@ -75,7 +84,13 @@ AXES = {
     "estimator": (str, "standard", _in(GRADIENT_ESTIMATORS)),
     "volume": (str, "nominal", _in(("nominal", "summation"))),
     "seed": (int, 0, _range(0, 2**63 - 1)),
+    "grading": (float, 0.0, _range(0, 0.95)),
+    "h_rule": (str, "scene", _in(H_RULES)),
+    "h_form": (str, "gather", _in(H_FORMS)),
 }
+# Axes left out of a case's parameters at their default, so that the ids of cases (and of
+# the files) written before the axis existed stay valid.
+OMITTED_AT_DEFAULT = ("h_rule", "h_form")
 REQUIRED_AXES = ("kernel", "dx_over_h", "h_over_lambda", "sigma_over_dx")
 COUPLE_RULES = ("power",)
 
@@ -139,6 +154,8 @@ class Case:
         parts += [f"{short}{p[axis]:g}" for axis, short in
                   (("dx_over_h", "dxh"), ("h_over_lambda", "hl"), ("sigma_over_dx", "sig"))
                   if axis in p]  # fmt: skip
+        parts += [f"a{p['grading']:g}"] if "grading" in p else []
+        parts += [p[axis] for axis in ("h_rule", "h_form") if axis in p]
         parts += [p["estimator"], p["volume"]] + ([f"seed{p['seed']}"] if "seed" in p else [])
         return "_".join(parts)
 
@@ -210,6 +227,7 @@ def _check_buildable(cases, settings) -> None:
     checked = {}
     for case in cases:
         p = case.params
+        _check_smoothing(case, settings)
         kappa = get_kernel(p["kernel"], kappa=p.get("gaussian_kappa")).kappa
         key = (case.geometry_key, kappa)
         if key in checked:
@@ -217,9 +235,18 @@ def _check_buildable(cases, settings) -> None:
         scene = scene_of(p)
         try:
             scene.check()
-            scene.geometry(kappa, box_limit(settings))
+            geom = scene.geometry(kappa, box_limit(settings))
         except ValueError as exc:
             raise SpecError(f"case {case.name} cannot be built: {exc}") from None
+        if p.get("h_rule") == "adaptive":
+            halo = kappa * ADAPTIVE_FIRST_CAP * getattr(geom, "h_max", geom.h)
+            periodic = [n for n, wraps in zip(geom.box_lengths, geom.periodic, strict=True)
+                        if wraps]  # fmt: skip
+            if periodic and halo >= min(periodic) / 2:
+                raise SpecError(f"case {case.name} cannot be built: its adaptive solve needs a "
+                                f"halo of {halo:.4g} (κ·{ADAPTIVE_FIRST_CAP}·h), wider than "
+                                f"half the box ({min(periodic) / 2:.4g}); take a smaller "
+                                "h_over_lambda")  # fmt: skip
         if settings["test_function"] not in scene.fields:
             raise SpecError(f"campaign.test_function = {settings['test_function']!r} is not "
                             f"valid on scene {scene.name}; allowed: {list(scene.fields)}")
@@ -227,6 +254,31 @@ def _check_buildable(cases, settings) -> None:
             raise SpecError(f"campaign.targets = {settings['targets']} (sampled evaluation) is "
                             f"not available on scene {scene.name}; use targets = 0")
         checked[key] = True
+
+
+def _check_smoothing(case, settings) -> None:
+    """Refuse the smoothing-length combinations that have no meaning."""
+    p = case.params
+    rule = p.get("h_rule", AXES["h_rule"][1])
+    form = p.get("h_form", AXES["h_form"][1])
+    if p["estimator"] in NEEDS_ADAPTIVE and rule != "adaptive":
+        raise SpecError(f"case {case.name}: estimator {p['estimator']!r} needs the Ω and ∇h of "
+                        "an adaptive h; set h_rule = ['adaptive'] (allowed: "
+                        f"{list(H_RULES)}) or drop it")  # fmt: skip
+    if p["estimator"] in NEEDS_ADAPTIVE and form != "gather":
+        raise SpecError(f"case {case.name}: estimator {p['estimator']!r} is the gather form's "
+                        f"grad-h correction; h_form must be 'gather', got {form!r}")
+    if rule == "adaptive" and "dx_over_h" in p:
+        kernel = get_kernel(p["kernel"], kappa=p.get("gaussian_kappa"))
+        limit = float(kernel.w(0.0, p["dim"])) ** (-1.0 / p["dim"])
+        if p["dx_over_h"] >= limit:
+            raise SpecError(f"case {case.name}: there is no adaptive h at dx_over_h = "
+                            f"{p['dx_over_h']:g}: a particle's own W(0) outweighs the target "
+                            f"density m(η/h)^d at every h (too few neighbours); {kernel.label} "
+                            f"in {p['dim']}D needs dx_over_h < {limit:.4g}")  # fmt: skip
+    if rule == "adaptive" and settings["targets"]:
+        raise SpecError(f"case {case.name}: h_rule = 'adaptive' solves h over the whole set; "
+                        "it cannot run on sampled targets (use targets = 0)")
 
 
 def _parse_scene_tables(table) -> dict:
@@ -407,11 +459,14 @@ def _expand(settings, grid, zips, couples, excludes, scene_keys):
         # a scene's cases carry its keys and only the axes it reads; lattice cases carry
         # no scene at all, so their ids are those of files written before scenes existed
         scene = get_scene(params.pop("scene"))
-        dropped = [a for a in LATTICE_AXES if a not in scene.axes]
+        dropped = [a for a in SCENE_AXES if a not in scene.axes]
         for axis in dropped:
             params.pop(axis)
         if scene.name != DEFAULT_SCENE:
             params |= {"scene": scene.name} | scene_keys[scene.name]
+        for axis in OMITTED_AT_DEFAULT:
+            if params[axis] == AXES[axis][1]:
+                params.pop(axis)
         case = Case(params)
         if params["kernel"] != "gaussian":
             params.pop("gaussian_kappa", None)

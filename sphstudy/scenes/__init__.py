@@ -17,12 +17,16 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-__all__ = ["Scene", "SCENES", "get_scene", "scene_of", "available_scenes", "DEFAULT_SCENE"]
+__all__ = ["Scene", "SCENES", "get_scene", "scene_of", "available_scenes", "DEFAULT_SCENE",
+           "LATTICE_AXES", "SCENE_AXES"]
 
 DEFAULT_SCENE = "lattice"
 # The grid axes a scene may read; a scene that fixes an axis itself (a file fixes its
 # spacing and disorder) drops it from its cases' parameters.
 LATTICE_AXES = ("dx_over_h", "h_over_lambda", "sigma_over_dx", "seed")
+# Every grid axis that belongs to some scene; an axis a scene does not read is dropped from
+# its cases (``grading`` is read by the graded scene alone).
+SCENE_AXES = LATTICE_AXES + ("grading",)
 
 
 class Scene:
@@ -89,9 +93,10 @@ class Scene:
 def _registry() -> dict:
     from .file import FileScene
     from .free_surface import FreeSurfaceScene
+    from .graded import GradedScene
     from .lattice import LatticeScene
 
-    return {cls.name: cls for cls in (LatticeScene, FreeSurfaceScene, FileScene)}
+    return {cls.name: cls for cls in (LatticeScene, FreeSurfaceScene, FileScene, GradedScene)}
 
 
 SCENES = _registry()
