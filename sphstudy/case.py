@@ -28,7 +28,7 @@ from .lattice import (
 from .neighbours import build_cell_list
 from .operators import (
     FALLBACK_BITS,
-    GRADIENT_ESTIMATORS,
+    FIXED_H_GRADIENTS,
     condition_limit,
     evaluate,
     number_density,
@@ -80,6 +80,11 @@ class ParticleSet:
     cache : dict
         The last cell list and volumes :func:`measure_set` built, so a later walk over
         the same set (the disorder statistics) does not build them again.
+    grad_h : (n_targets, d) array or None
+        ∇h at each target where h comes from the density (:mod:`sphstudy.smoothing`);
+        None elsewhere.
+    smoothing : dict
+        Statistics of the adaptive solve that made ``h`` (empty for a scene's own h).
     """
 
     positions: np.ndarray
@@ -96,6 +101,8 @@ class ParticleSet:
     regions: dict = field(default_factory=dict)
     profile: tuple | None = None
     cache: dict = field(default_factory=dict)
+    grad_h: np.ndarray | None = None
+    smoothing: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if self.h is None:
@@ -183,7 +190,7 @@ def sample_batch(geom, sigma_over_dx, volume) -> int:
     return max(1, SAMPLE_BATCH_SITES // sites)
 
 
-def evaluate_sampled(geom, target_gids, kernels, test_field, gradients=GRADIENT_ESTIMATORS,
+def evaluate_sampled(geom, target_gids, kernels, test_field, gradients=FIXED_H_GRADIENTS,
                      laplacians=(), volume="nominal", dtype=np.float64, sigma_over_dx=0.0,
                      seed=0, domain=None, perfect_lattice=False):  # fmt: skip
     """:func:`evaluate_set` on sampled targets, in batches; norms carry ``l2_stderr``.
@@ -280,11 +287,12 @@ def evaluate_set(
     pset: ParticleSet,
     kernels: list[Kernel],
     test_field,
-    gradients=GRADIENT_ESTIMATORS,
+    gradients=FIXED_H_GRADIENTS,
     laplacians=(),
     volume="nominal",
     dtype=np.float64,
     perfect_lattice=False,
+    h_form="gather",
 ) -> dict:
     """Evaluate every requested estimator of ``test_field`` for every kernel; return norms.
 
@@ -292,7 +300,8 @@ def evaluate_set(
     closed lattice form also gets ``lattice_residual``: the L2 norm (units of A₀|k|)
     of the estimate minus its exact perfect-lattice value from
     :func:`sphstudy.theory.predict`, particle by particle.  What remains is
-    round-off alone, so it measures each form's floor.
+    round-off alone, so it measures each form's floor.  ``h_form`` is the kernel of a
+    pair where h varies (:func:`sphstudy.operators.evaluate`).
 
     Returns
     -------
@@ -302,15 +311,16 @@ def evaluate_set(
         "neighbours": {...}, "estimates": Estimates}``.
     """
     part, est, timings = measure_set(pset, kernels, test_field, gradients, laplacians, volume,
-                                     dtype, perfect_lattice)  # fmt: skip
+                                     dtype, perfect_lattice, h_form)  # fmt: skip
     t0 = time.perf_counter()
     out = finish_set(part.reduced(pset.domain), kernels, test_field)
     timings["metrics"] += time.perf_counter() - t0  # norms and their reductions
     return out | {"timings": timings, "estimates": est}
 
 
-def measure_set(pset, kernels, test_field, gradients=GRADIENT_ESTIMATORS, laplacians=(),
-                volume="nominal", dtype=np.float64, perfect_lattice=False):  # fmt: skip
+def measure_set(pset, kernels, test_field, gradients=FIXED_H_GRADIENTS, laplacians=(),
+                volume="nominal", dtype=np.float64, perfect_lattice=False,
+                h_form="gather"):  # fmt: skip
     """Run the estimators on one particle set; return (:class:`Partial`, estimates, timings)."""
     if volume not in VOLUMES:
         raise ValueError(f"volume must be one of {VOLUMES}, got {volume!r}")
@@ -328,7 +338,7 @@ def measure_set(pset, kernels, test_field, gradients=GRADIENT_ESTIMATORS, laplac
     values = pset.fill(test_field.value(pset.positions[: pset.n_owned].astype(float)))
     t0 = time.perf_counter()
     est = evaluate(pset.positions, pset.n_targets, volumes, values, kernels, pset.h,
-                   gradients, laplacians, cells, dtype)  # fmt: skip
+                   gradients, laplacians, cells, dtype, h_form, pset.grad_h)  # fmt: skip
     timings["estimators"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     exact_grad = test_field.gradient(targets)

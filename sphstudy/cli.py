@@ -97,6 +97,16 @@ def _bench(args) -> int:
         if args.json:
             write_json(result, args.json)
         return 0
+    if args.scene == "graded":
+        from .bench import format_graded, run_graded
+
+        result = run_graded(n=args.n, dx_over_h=args.dx_over_h, kernel=args.kernel,
+                            sigma_over_dx=args.sigma_over_dx, grading=args.grading,
+                            repeat=args.repeat)  # fmt: skip
+        print(format_graded(result))
+        if args.json:
+            write_json(result, args.json)
+        return 0
     if args.h_spread is not None:
         from .bench import format_varied_h, run_varied_h
 
@@ -142,9 +152,10 @@ def _names(text):
 
 def case_spec(args) -> str:
     """The campaign TOML of a ``sphstudy case`` command line: one in-memory campaign."""
-    from .estimators import GRADIENT_ESTIMATORS
+    from .estimators import FIXED_H_GRADIENTS
 
-    gradients = list(GRADIENT_ESTIMATORS) if args.estimators == ["all"] else args.estimators
+    # 'all': every estimator that runs on any h (standard_gradh needs --h-rule adaptive)
+    gradients = list(FIXED_H_GRADIENTS) if args.estimators == ["all"] else args.estimators
     laplacians = [] if args.laplacians == ["none"] else args.laplacians
     lines = ["[campaign]", 'name = "case"', f"dim = {args.dim}",
              f"operators = {json.dumps(['gradient'] + (['laplacian'] if laplacians else []))}",
@@ -156,7 +167,8 @@ def case_spec(args) -> str:
               f"h_over_lambda = {json.dumps(args.h_over_lambda)}",
               f"sigma_over_dx = {json.dumps(args.sigma_over_dx)}",
               f"seed = {json.dumps([int(s) for s in args.seed])}",
-              f"estimator = {json.dumps(gradients)}", f"volume = {json.dumps([args.volume])}"]
+              f"estimator = {json.dumps(gradients)}", f"volume = {json.dumps([args.volume])}",
+              f"h_rule = {json.dumps(args.h_rule)}", f"h_form = {json.dumps(args.h_form)}"]
     return "\n".join(lines) + "\n"
 
 
@@ -575,6 +587,12 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("--laplacians", type=_names, default=["none"],
                     help="brookshaw,corrected or 'none' (default none)")
     ca.add_argument("--volume", default="nominal", choices=["nominal", "summation"])
+    ca.add_argument("--h-rule", type=_names, default=["scene"],
+                    help="smoothing-length rule, comma list: scene (η·Δx, the default) or "
+                    "adaptive (h_a = η (m_a/ρ_a)^(1/d) from the density)")
+    ca.add_argument("--h-form", type=_names, default=["gather"],
+                    help="kernel of a pair where h varies, comma list: gather (default), "
+                    "scatter, mean_h, mean_kernel")
     ca.add_argument("--rank-grid", default=None, help="ranks per axis, e.g. 2,1,1 (default auto)")
     ca.add_argument("--ranks-per-case", default="auto",
                     help="ranks per box: 'auto' (enough for the largest case) or N")
@@ -608,6 +626,13 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--h-spread", type=float, default=None,
                     help="instead: the cost of an h per particle, h_a uniform in h·[1 − S, 1], "
                     "against one h, in the pair-symmetric and the general pass")
+    be.add_argument("--scene", default=None, choices=["graded"],
+                    help="instead: graded: pairs/s of an h per particle (η × the local spacing "
+                    "of a graded lattice) in every h form, and of adaptive h with and without "
+                    "the grad-h terms, beside one h, in one run (set --n, --dx-over-h, "
+                    "--sigma-over-dx; e.g. --n 48 --dx-over-h 0.8 --sigma-over-dx 0.1)")
+    be.add_argument("--grading", type=float, default=0.5,
+                    help="with --scene graded: amplitude a of Δx₀(1 + a sin 2πx/L) (default 0.5)")
     be.set_defaults(func=_bench)
     return parser
 

@@ -29,6 +29,7 @@ from .kernels import get_kernel
 from .lattice import DEFAULT_MAX_PARTICLES, sample_targets, size_box
 from .operators import evaluate
 from .scenes import scene_of
+from .smoothing import adaptive_h, solve_adaptive
 from .spec import SETTING_DEFAULTS, box_limit
 
 __all__ = [
@@ -78,7 +79,10 @@ def _group_cases(cases, max_particles=DEFAULT_MAX_PARTICLES):
         scene = scene_of(p)
         kernel = get_kernel(p["kernel"], kappa=p.get("gaussian_kappa"))
         geom = scene.geometry(kernel.kappa, max_particles)
-        key = (scene.name, scene.identity(geom), p["volume"], p["precision"])
+        rule = p.get("h_rule", "scene")
+        # an adaptive h is the kernel's own (ρ is its sum), so each kernel has its own set
+        key = (scene.name, scene.identity(geom), p["volume"], p["precision"], rule,
+               kernel.label if rule == "adaptive" else None)
         kernels, members = groups.setdefault(key, ({}, []))
         kernels[kernel.label] = kernel
         members.append(case)
@@ -107,32 +111,44 @@ def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
     domain = Domain.for_box(comm, geom, grid)
     field_cls = PlaneWave if p0["test_function"] == "sine" else SineProduct
     wave = field_cls(geom.wave_vector, amplitude=p0["amplitude"])
-    perfect = scene.exact_lattice()  # the residual against the exact lattice value
+    adaptive = p0.get("h_rule") == "adaptive"
+    # the residual against the exact lattice value (at the lattice's h, not a solved one)
+    perfect = scene.exact_lattice() and not adaptive
     volume = p0["volume"]
     sampled = scene.sampling and 0 < settings["targets"] < geom.n_particles
     if sampled:  # this rank's share of the sample; the box itself is never built
         sigma, seed = p0["sigma_over_dx"], p0["seed"]
         share = sample_targets(geom, settings["targets"], seed)[comm.Get_rank()::comm.Get_size()]
 
-        def run_pass(ks, gradients):
+        def run_pass(ks, gradients, form="gather"):  # one h for all: every form is gather's
             return evaluate_sampled(geom, share, ks, wave, gradients, laplacians, volume, dtype,
                                     sigma, seed, domain, perfect)  # fmt: skip
     else:
         pset = scene.build(geom, domain, dtype)
+        if adaptive:  # one kernel per group (see _group_cases)
+            pset = solve_adaptive(pset, kernels[0], settings["h_tolerance"])
 
-        def run_pass(ks, gradients):
-            return evaluate_set(pset, ks, wave, gradients, laplacians, volume, dtype, perfect)
+        def run_pass(ks, gradients, form="gather"):
+            return evaluate_set(pset, ks, wave, gradients, laplacians, volume, dtype, perfect,
+                                form)  # fmt: skip
 
     def case_kernel(c):
         return get_kernel(c.params["kernel"], kappa=c.params.get("gaussian_kappa"))
 
+    def case_form(c):
+        return c.params.get("h_form", "gather")
+
     mode = settings["timing"]
     if mode == "separate":
-        passes = [([c], run_pass([case_kernel(c)], (c.params["estimator"],))) for c in cases]
-    else:
-        gradients = tuple(e for e in GRADIENTS_ORDER
-                          if any(c.params["estimator"] == e for c in cases))  # fmt: skip
-        passes = [(cases, run_pass(kernels, gradients))]
+        passes = [([c], run_pass([case_kernel(c)], (c.params["estimator"],), case_form(c)))
+                  for c in cases]  # fmt: skip
+    else:  # one pass per h form (a form is every sum's kernel)
+        passes = []
+        for form in dict.fromkeys(case_form(c) for c in cases):
+            members = [c for c in cases if case_form(c) == form]
+            gradients = tuple(e for e in GRADIENTS_ORDER
+                              if any(c.params["estimator"] == e for c in members))  # fmt: skip
+            passes.append((members, run_pass(kernels, gradients, form)))
     if not sampled:
         # once per particle set, whatever the timing mode; its seconds are its own, not a case's
         part, seconds = measure_disorder(pset, kernels, volume, dtype)
@@ -150,7 +166,7 @@ def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
             if sampled:  # the statistics need the whole set; a sample has neighbourhoods only
                 record["geometry"]["sampled_targets"] = settings["targets"]
             else:
-                record["metrics"] |= disorder[label]
+                record["metrics"] |= disorder[label] | pset.smoothing
             records.append(record)
     if dump and not sampled:
         _dump_particles(records, passes, pset, comm, domain)
@@ -245,6 +261,8 @@ def warm_up(settings) -> float:
     varied = geom.h * np.linspace(0.9, 1.0, pset.positions.shape[0])
     evaluate(pset.positions, pset.n_targets, np.ones(varied.size), np.zeros(varied.size),
              [get_kernel("cubic")], varied, ("standard",), dtype=dtype)  # fmt: skip
+    adaptive_h(pset.positions.astype(float), pset.n_targets, geom.dx**geom.dim,
+               get_kernel("cubic"), 1.0, varied[: pset.n_targets].astype(float), 2 * geom.h)
     return time.perf_counter() - t0
 
 

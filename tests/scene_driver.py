@@ -1,9 +1,10 @@
 """Run one scene case under mpiexec and dump every owned particle's estimates by global id.
 
 Usage: ``mpiexec -n N python -m tests.scene_driver SPEC OUT.npz`` — the first case
-of the spec's first geometry group is built on all ranks (one decomposed box), every
-estimator is evaluated, and rank 0 writes gids and estimates of all particles, so a
-test can match them by gid against a run on another number of ranks.
+of the spec's first geometry group is built on all ranks (one decomposed box), with
+the case's h rule (an adaptive solve) and h form, every estimator is evaluated, and
+rank 0 writes gids, h and estimates of all particles, so a test can match them by gid
+against a run on another number of ranks.
 """
 
 import sys
@@ -14,9 +15,10 @@ from mpi4py import MPI
 from sphstudy.case import evaluate_set
 from sphstudy.domain import Domain
 from sphstudy.fields import PlaneWave
-from sphstudy.operators import GRADIENT_ESTIMATORS
+from sphstudy.operators import FIXED_H_GRADIENTS
 from sphstudy.runner import _group_cases
 from sphstudy.scenes import scene_of
+from sphstudy.smoothing import solve_adaptive
 from sphstudy.spec import load_spec
 
 
@@ -27,11 +29,18 @@ def main(spec_path, out_path):
     scene = scene_of(cases[0].params)
     domain = Domain.for_box(comm, geom)
     pset = scene.build(geom, domain, np.float64)
+    params = cases[0].params
+    gradients = FIXED_H_GRADIENTS
+    if params.get("h_rule") == "adaptive":
+        pset = solve_adaptive(pset, kernels[0])
+        gradients += ("standard_gradh",) if params.get("h_form", "gather") == "gather" else ()
     wave = PlaneWave(geom.wave_vector)
-    result = evaluate_set(pset, kernels, wave, GRADIENT_ESTIMATORS, ("brookshaw", "corrected"),
-                          cases[0].params["volume"])  # fmt: skip
+    result = evaluate_set(pset, kernels, wave, gradients, ("brookshaw", "corrected"),
+                          params["volume"], h_form=params.get("h_form", "gather"))  # fmt: skip
     est = result["estimates"]
-    local = {"gids": pset.gids[: pset.n_owned]}
+    local = {"gids": pset.gids[: pset.n_owned],
+             "h": np.broadcast_to(np.asarray(pset.h, dtype=float),
+                                  pset.gids.shape)[: pset.n_owned]}  # fmt: skip
     for label, by_name in est.gradients.items():
         for name, g in by_name.items():
             local[f"gradient/{label}/{name}"] = g
