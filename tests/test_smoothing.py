@@ -13,11 +13,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from scipy.optimize import brentq
 
 from sphstudy import smoothing
 from sphstudy.boxes import size_box
 from sphstudy.case import build_periodic_set
+from sphstudy.estimators import H_FORMS, H_RULES
 from sphstudy.kernels import get_kernel
 from sphstudy.operators import evaluate
 from sphstudy.smoothing import adaptive_h
@@ -221,3 +224,53 @@ def test_one_and_three_ranks_give_the_same_adaptive_h_and_estimates(tmp_path):
         if key.startswith("gradient/"):
             want, got = one[key][a], three[key][b]
             assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max(), key
+
+
+# ------------------------------------------------------------------ robustness
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(grading=st.floats(0.0, 0.95), form=st.sampled_from(H_FORMS),
+       rule=st.sampled_from(H_RULES), estimator=st.sampled_from(["standard", "corrected",
+                                                                  "standard_gradh"]),
+       dx_over_h=st.sampled_from([0.6, 0.8, 1.2, 1.5]),
+       h_over_lambda=st.sampled_from([0.25, 0.125]), sigma=st.sampled_from([0.0, 0.3]),
+       axes=st.sampled_from([[0], [0, 1], [2], [0, 3]]))  # fmt: skip
+def test_every_form_and_grading_runs_or_is_refused_with_one_clear_message(
+        grading, form, rule, estimator, dx_over_h, h_over_lambda, sigma, axes):
+    from mpi4py import MPI
+
+    from sphstudy.runner import run_campaign
+
+    # given a graded case with any form, rule and grading up to 0.95
+    text = f"""
+[campaign]
+name = "prop"
+dim = 3
+[grid]
+scene = ["graded"]
+kernel = ["cubic"]
+dx_over_h = [{dx_over_h}]
+h_over_lambda = [{h_over_lambda}]
+sigma_over_dx = [{sigma}]
+grading = [{grading}]
+h_rule = ["{rule}"]
+h_form = ["{form}"]
+estimator = ["{estimator}"]
+[scene.graded]
+graded_axes = {axes}
+"""
+    # when it is parsed and run
+    try:
+        campaign = parse_spec(text)
+    except SpecError as exc:
+        # then either it is refused before any work, in one line naming what is wrong
+        message = str(exc)
+        assert "\n" not in message
+        assert any(word in message for word in ("grading", "graded_axes", "h_rule", "h_form",
+                                                "dx_over_h", "h_over_lambda")), message
+        return
+    records = run_campaign(campaign, None, MPI.COMM_WORLD, quiet=True)
+    # or every case runs to finite norms
+    assert len(records) == len(campaign.cases)
+    for record in records.values() if isinstance(records, dict) else records:
+        assert record["status"] in ("ok", "fallback"), record["reason"]
+        assert np.isfinite(record["metrics"]["l2"])
