@@ -21,7 +21,7 @@ from .fields import PlaneWave
 from .kernels import get_kernel
 from .lattice import nominal_volumes, size_box
 from .neighbours import build_cell_list
-from .operators import GRADIENT_ESTIMATORS, evaluate
+from .operators import FIXED_H_GRADIENTS, evaluate
 from .runner import warm_up
 
 __all__ = ["run_bench", "format_table", "run_scaling", "format_scaling", "run_varied_h",
@@ -58,8 +58,8 @@ def run_bench(n=64, dx_over_h=0.5, kernel="cubic", sigma_over_dx=0.0, repeat=2, 
     t_cells, cells = _best(lambda: build_cell_list(pset.positions, radius), repeat)
     rows = []
     pairs = None
-    for label, names in [(e, (e,)) for e in GRADIENT_ESTIMATORS] + [("all (fused)",
-                                                                    GRADIENT_ESTIMATORS)]:
+    for label, names in [(e, (e,)) for e in FIXED_H_GRADIENTS] + [("all (fused)",
+                                                                    FIXED_H_GRADIENTS)]:
         seconds, est = _best(
             lambda names=names: evaluate(pset.positions, pset.n_targets, volumes, values,
                                          [kern], geom.h, gradients=names, cells=cells,
@@ -235,9 +235,9 @@ def run_varied_h(n=64, dx_over_h=0.5, kernel="cubic", sigma_over_dx=0.1, spread=
     values = pset.fill(PlaneWave(geom.wave_vector).value(pset.positions[: pset.n_owned]))
     volumes = nominal_volumes(geom, n_all)
     cells = build_cell_list(pset.positions, kern.kappa * geom.h)
-    cases = [("standard", ("standard",)), ("all six fused", GRADIENT_ESTIMATORS)]
+    cases = [("standard", ("standard",)), ("all six fused", FIXED_H_GRADIENTS)]
     for h in (geom.h, varied):  # compile (or load) both variants of both passes, untimed
-        evaluate(pset.positions, 8, volumes, values, [kern], h, GRADIENT_ESTIMATORS, cells=cells)
+        evaluate(pset.positions, 8, volumes, values, [kern], h, FIXED_H_GRADIENTS, cells=cells)
         evaluate(pset.positions, 8, volumes, values, [kern], h, ("standard",), cells=cells)
     rows = []
     for label, names in cases:
@@ -270,6 +270,114 @@ def format_varied_h(result) -> str:
         lines.append(f"| {r['estimators']} | {r['constant_seconds']:.3f} | "
                      f"{r['constant_pairs_per_second']:.3e} | {r['varying_seconds']:.3f} | "
                      f"{r['varying_pairs_per_second']:.3e} | {r['throughput_ratio']:.2f} |")
+    return "\n".join(lines)
+
+
+def run_graded(n=48, dx_over_h=0.8, kernel="cubic", sigma_over_dx=0.1, grading=0.5, repeat=2):
+    """What a graded h costs per pair, beside one h, in one process (ratios of one run).
+
+    The same n³ lattice (jittered by σ/Δx) twice: as the lattice scene (one h, the
+    specialised passes) and as the graded scene along x with amplitude ``grading``
+    (an h per particle, η times the local spacing).  Rows: the standard gradient (the
+    pair-symmetric passes) and the corrected one (the general pass), each h form on
+    the graded box beside one h; then, with h adaptive on the graded box, the solve
+    itself and ``standard_gradh`` beside ``standard`` (the grad-h terms' cost: their
+    extra sum in the pass, and Ω and ∇h from the solve's last walk).  Throughput is
+    pairs per second per core (smaller supports hold fewer pairs, so seconds alone
+    would flatter a smaller h).  Best of ``repeat``.
+    """
+    from mpi4py import MPI
+
+    from .domain import Domain
+    from .estimators import H_FORMS
+    from .scenes import get_scene
+    from .smoothing import solve_adaptive
+
+    kern = get_kernel(kernel)
+    base = {"dim": 3, "dx_over_h": dx_over_h, "h_over_lambda": 1.0 / (n * dx_over_h),
+            "sigma_over_dx": sigma_over_dx, "seed": 0, "direction": [1, 0, 0]}  # fmt: skip
+    scenes = {"lattice": get_scene("lattice")(base),
+              "graded": get_scene("graded")(base | {"grading": grading, "graded_axes": [0]})}
+    sets, domains = {}, []
+    for name, scene in scenes.items():
+        geom = scene.geometry(kern.kappa, 10**9)
+        domains.append(Domain.for_box(MPI.COMM_SELF.Dup(), geom))
+        sets[name] = scene.build(geom, domains[-1], np.float64)
+    solve_adaptive(sets["graded"], kern)  # load the compiled solve, untimed
+    t0 = time.perf_counter()
+    sets["adaptive"] = solve_adaptive(sets["graded"], kern)
+    solve_seconds = time.perf_counter() - t0
+
+    def timed(pset, names, form="gather", repeat=repeat):
+        geom = pset.geom
+        n_all = pset.positions.shape[0]
+        values = pset.fill(PlaneWave(geom.wave_vector).value(pset.positions[: pset.n_owned]))
+        volumes = np.broadcast_to(np.asarray(pset.nominal_volume, dtype=float), (n_all,))
+        h_all = np.asarray(pset.h)  # cells as a campaign builds them (sphstudy.case)
+        cells = build_cell_list(pset.positions, kern.kappa * float(np.max(h_all)))
+        seconds, est = _best(lambda: evaluate(
+            pset.positions, pset.n_targets, volumes, values, [kern], pset.h, names, cells=cells,
+            h_form=form, grad_h=pset.grad_h), repeat)  # fmt: skip
+        pairs = float(est.neighbour_count.sum() - est.neighbour_count.size)
+        return seconds, pairs / seconds
+
+    for pset in sets.values():  # compile (or load) every pass variant, untimed
+        for names in (("standard",), ("corrected",)):
+            timed(pset, names, repeat=1)
+    rows = []
+    for label, names in (("standard (pair-symmetric pass)", ("standard",)),
+                         ("corrected (general pass)", ("corrected",))):
+        one_s, one_rate = timed(sets["lattice"], names)
+        for form in H_FORMS:
+            seconds, rate = timed(sets["graded"], names, form)
+            rows.append({"estimator": label, "h": f"graded, {form}", "seconds": seconds,
+                         "constant_seconds": one_s, "pairs_per_second": rate,
+                         "cost_per_pair": one_rate / rate})  # fmt: skip
+    std_s, std_rate = timed(sets["adaptive"], ("standard",))
+    gradh_s, _ = timed(sets["adaptive"], ("standard_gradh",))
+    command = (f"sphstudy bench --scene graded --grading {grading} --n {n} "
+               f"--dx-over-h {dx_over_h} --kernel {kernel} --sigma-over-dx {sigma_over_dx} "
+               f"--repeat {repeat}")  # fmt: skip
+    for d in domains:
+        d.free()
+    worst = max(r["cost_per_pair"] for r in rows)
+    return {
+        "command": command, "particles": sets["graded"].n_targets, "grading": grading,
+        "rows": rows, "adaptive": {
+            "solve_seconds": solve_seconds, "standard_seconds": std_s, "gradh_seconds": gradh_s,
+            "gradh_extra_over_standard": gradh_s / std_s - 1.0,
+            "gradh_extra_with_solve": (gradh_s - std_s) / (std_s + solve_seconds),
+            "iterations_mean": sets["adaptive"].smoothing["adaptive_iterations_mean"],
+            "pairs_per_second": std_rate},
+        "targets": [{"figure": "variable-h cost per pair / constant h (worst form and pass)",
+                     "measured": worst, "target": "<= 1.3", "met": worst <= 1.3}],
+        "machine": platform.processor() or platform.machine(),
+    }  # fmt: skip
+
+
+def format_graded(result) -> str:
+    """Readable tables of a :func:`run_graded` result."""
+    a = result["adaptive"]
+    lines = [f"# {result['command']}",
+             f"{result['particles']:,} particles, spacing Δx₀(1 + a sin 2πx/L), a = "
+             f"{result['grading']:g}, h = η × local spacing; one core", "",
+             "| estimator | h | seconds | one h: seconds | pairs/s/core | cost per pair / one h |",
+             "|---|---|---:|---:|---:|---:|"]  # fmt: skip
+    for r in result["rows"]:
+        lines.append(f"| {r['estimator']} | {r['h']} | {r['seconds']:.3f} | "
+                     f"{r['constant_seconds']:.3f} | {r['pairs_per_second']:.3e} | "
+                     f"{r['cost_per_pair']:.2f} |")  # fmt: skip
+    lines += ["", "Adaptive h on the graded box (gather form):",
+              f"- solve: {a['solve_seconds']:.3f} s ({a['iterations_mean']:.1f} Newton steps "
+              "per particle on average, Ω and ∇h included)",
+              f"- standard: {a['standard_seconds']:.3f} s (the pair-symmetric pass); "
+              f"standard_gradh: {a['gradh_seconds']:.3f} s (the general pass, one more sum)",
+              f"- grad-h terms: +{100 * a['gradh_extra_over_standard']:.0f}% of the standard "
+              f"pass, +{100 * a['gradh_extra_with_solve']:.0f}% of pass and solve together",
+              "", "| figure | measured | target | met |", "|---|---:|---:|---|"]
+    for t in result["targets"]:
+        lines.append(f"| {t['figure']} | {t['measured']:.3g} | {t['target']} | "
+                     f"{'yes' if t['met'] else 'no'} |")  # fmt: skip
     return "\n".join(lines)
 
 
