@@ -50,6 +50,8 @@ from .report_scenes import CAMPAIGNS as CAMPAIGNS_SCENES
 from .report_scenes import study_scenes
 from .report_stability import CAMPAIGNS as CAMPAIGNS_STABILITY
 from .report_stability import study_stability
+from .report_variable_h import CAMPAIGNS as CAMPAIGNS_VARIABLE_H
+from .report_variable_h import study_variable_h
 
 __all__ = ["run_report", "STUDIES", "QUICK", "campaign_text"]
 
@@ -77,6 +79,7 @@ QUICK = {
     "seed6_laplacian_3d": {"seed": [0, 1], "h_over_lambda": [0.2, 0.1, 0.07, 0.05]},
     "seed7_conservation_3d": {"h_over_lambda": [0.2, 0.1, 0.07, 0.05]},
     "scenes": {"kernel": ["cubic"], "h_over_lambda": [0.2, 0.14, 0.1, 0.07]},
+    "variable_h": {"kernel": ["cubic"], "h_over_lambda": [0.1, 0.07, 0.05]},
     "stability": {"kernel": ["cubic"], "dx_over_h": [0.5, 1.0, 1.667, 2.0],
                   "sigma_over_dx": [0.0, 0.3, 1.0], "seed": [0]},
 }  # fmt: skip
@@ -634,6 +637,7 @@ STUDIES = (
     (("seed6_laplacian_3d",), _study_laplacian),
     (("seed7_conservation_3d",), _study_conservation),
     (CAMPAIGNS_SCENES, study_scenes),
+    (CAMPAIGNS_VARIABLE_H, study_variable_h),
     (CAMPAIGNS_STABILITY, study_stability),
 )
 

@@ -18,8 +18,8 @@ pytestmark = pytest.mark.mpi
 
 
 def test_every_seed_campaign_is_a_study_and_its_quick_variant_is_smaller():
-    shipped = {p.stem for pattern in ("seed*.toml", "stability*.toml", "scenes.toml")
-               for p in (ROOT / "campaigns").glob(pattern)}  # fmt: skip
+    patterns = ("seed*.toml", "stability*.toml", "scenes.toml", "variable_h.toml")
+    shipped = {p.stem for pattern in patterns for p in (ROOT / "campaigns").glob(pattern)}
     assert shipped == set(NAMES) and set(QUICK) <= shipped
     for name in NAMES:
         full, quick = parse_spec(campaign_text(name, False)), parse_spec(campaign_text(name, True))
