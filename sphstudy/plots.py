@@ -58,8 +58,9 @@ def _pyplot():
 
 
 def _label(keys: dict) -> str:
+    # (an axis the scene does not read, a lattice case's grading, is None: left out)
     return ", ".join(f"{AXIS_LABELS[k]}={v:g}" if isinstance(v, float) else f"{v}"
-                     for k, v in keys.items()) or "all cases"  # fmt: skip
+                     for k, v in keys.items() if v is not None) or "all cases"  # fmt: skip
 
 
 def _save(fig, out_dir: Path, stem: str, formats, data) -> list:

@@ -177,14 +177,19 @@ def _write_hdf5(output, tmp, campaign, journal, mpi_size) -> None:
             p, m, geom = rec["params"], rec["metrics"], rec["geometry"]
             # a scene that fixes an axis itself (a snapshot's spacing) has the realised value
             # or NaN (no disorder parameter), and seed -1 (no seeded disorder)
+            # (the smoothing axes at their defaults where a case leaves them out; no grading
+            # off the graded scene: NaN)
             rows.append((case_id, rec["name"], p.get("scene", DEFAULT_SCENE), p["kernel"],
                          p["estimator"], p.get("dx_over_h", geom["dx_over_h"]),
                          geom["h_over_lambda"], p["h_over_lambda"],
-                         p.get("sigma_over_dx", np.nan), p.get("seed", -1), m["l2"], m["linf"],
+                         p.get("sigma_over_dx", np.nan), p.get("seed", -1),
+                         p.get("h_rule", "scene"), p.get("h_form", "gather"),
+                         p.get("grading", np.nan), m["l2"], m["linf"],
                          m["l2_smoothing"], m["l2_discretisation"]))  # fmt: skip
         dtype = [("case_id", "S16"), ("name", "S96"), ("scene", "S24"), ("kernel", "S24"),
                  ("estimator", "S16"), ("dx_over_h", "f8"), ("h_over_lambda", "f8"),
                  ("h_over_lambda_requested", "f8"), ("sigma_over_dx", "f8"), ("seed", "i8"),
+                 ("h_rule", "S16"), ("h_form", "S16"), ("grading", "f8"),
                  ("l2", "f8"), ("linf", "f8"), ("l2_smoothing", "f8"),
                  ("l2_discretisation", "f8")]  # fmt: skip
         f.create_dataset("table", data=np.array(rows, dtype=dtype))

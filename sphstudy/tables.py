@@ -56,6 +56,8 @@ def _f2(v):
 
 
 def _value(v):
+    if v is None:  # an axis the case's scene does not read (a lattice case's grading)
+        return "—"
     return _g(v) if isinstance(v, int | float) else str(v)
 
 
