@@ -80,6 +80,11 @@ class ParticleSet:
     cache : dict
         The last cell list and volumes :func:`measure_set` built, so a later walk over
         the same set (the disorder statistics) does not build them again.
+    masses : (n,) array or None
+        Particle masses, for an adaptive h (ρ_a = Σ_b m_b W_ab): a snapshot's own; None
+        takes equal masses Δx̄^d (Δx̄ the geometry's mean spacing: unit mean density),
+        so that on a graded set the density carries the grading, as in a code with
+        equal-mass particles.
     grad_h : (n_targets, d) array or None
         ∇h at each target where h comes from the density (:mod:`sphstudy.smoothing`);
         None elsewhere.
@@ -101,6 +106,7 @@ class ParticleSet:
     regions: dict = field(default_factory=dict)
     profile: tuple | None = None
     cache: dict = field(default_factory=dict)
+    masses: np.ndarray | None = None
     grad_h: np.ndarray | None = None
     smoothing: dict = field(default_factory=dict)
 

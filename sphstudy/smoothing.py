@@ -32,8 +32,9 @@ At the solution (Price 2012, eq. 29; :math:`\partial h/\partial\rho = -h/(d\rho)
 the second from differentiating the density sum along h(x) (Price 2012, eq. 30).
 :math:`\nabla h_a` feeds the ``standard_gradh`` gradient.
 
-Masses are the scene's nominal volumes (unit density: Δx^d on a lattice, m/ρ of a
-snapshot), η is the scene's h/Δx, and the scene's own h is the first guess.  The
+Masses are a snapshot's own, else equal, Δx̄^d with Δx̄ the mean spacing (unit mean
+density: on a graded lattice the density then carries the grading, as in a code with
+equal-mass particles); η is the scene's h/Δx̄, and the scene's own h is the first guess.  The
 solve runs in float64 whatever the campaign's precision.
 """
 
@@ -201,7 +202,7 @@ class AdaptiveH:
     grad_h : (n_solve, d) array
         ∇h (module notes).
     iterations : (n_solve,) int
-        Newton and bisection steps taken (0 where not bracketed).
+        Newton and bisection steps taken.
     residual : (n_solve,) array
         |ρ − ρ_h|/ρ_h at the final h.
     neighbours : (n_solve,) int
@@ -292,7 +293,9 @@ def solve_adaptive(pset, kernel, tolerance=DEFAULT_TOLERANCE):
     owned = np.asarray(pset.positions[:n_owned], dtype=np.float64)
     gids = pset.gids[:n_owned]
     n_all = pset.positions.shape[0]
-    mass = np.broadcast_to(np.asarray(pset.nominal_volume, dtype=np.float64), (n_all,))[:n_owned]
+    # equal masses unless the set has its own: the density then carries a graded spacing
+    masses = geom.dx**geom.dim if pset.masses is None else pset.masses
+    mass = np.broadcast_to(np.asarray(masses, dtype=np.float64), (n_all,))[:n_owned]
     guess = np.broadcast_to(np.asarray(pset.h, dtype=np.float64), (n_all,))[:n_owned]
     eta = geom.h / geom.dx
     w0 = float(kernel.w(0.0, geom.dim))
@@ -347,12 +350,19 @@ def solve_adaptive(pset, kernel, tolerance=DEFAULT_TOLERANCE):
         "adaptive_omega_min": -stats["omega_neg_min"], "adaptive_omega_max": stats["omega_max"],
         "adaptive_cap_rounds": rounds, "adaptive_tolerance": tolerance, "adaptive_eta": eta,
     }  # fmt: skip
-    nominal = pset.nominal_volume
     timings = dict(pset.timings)
     timings["smoothing"] = time.perf_counter() - t0
     return dataclasses.replace(
         pset, positions=halo.positions.astype(pset.positions.dtype, copy=False), gids=halo.gids,
         fill=halo.fill, h=halo.fill(result.h),
-        nominal_volume=nominal if np.ndim(nominal) == 0 else halo.fill(mass),
+        nominal_volume=_refill(pset.nominal_volume, n_owned, halo),
+        masses=None if pset.masses is None else halo.fill(mass),
         grad_h=result.grad_h[: pset.n_targets], smoothing=smoothing, cache={}, timings=timings,
     )  # fmt: skip
+
+
+def _refill(values, n_owned, halo):
+    """A per-entry field of the old set on the new halo (a scalar stays one)."""
+    if np.ndim(values) == 0:
+        return values
+    return halo.fill(np.asarray(values)[:n_owned])

@@ -155,6 +155,36 @@ def test_a_cap_below_the_roots_grows_until_every_particle_has_one(monkeypatch):
     assert all(owner[g] == h for g, h in zip(default.gids, default.h, strict=True))
 
 
+def test_on_a_graded_lattice_grad_h_follows_the_grading_of_equal_mass_particles():
+    from mpi4py import MPI
+
+    from sphstudy.domain import Domain
+    from sphstudy.scenes import get_scene
+
+    # given a perfect lattice graded along x (spacing Δx₀(1 + a sin kx)), equal masses
+    kernel = get_kernel("cubic")
+    a = 0.5
+    params = {"dim": 3, "dx_over_h": 0.8, "h_over_lambda": 0.1, "sigma_over_dx": 0.0,
+              "seed": 0, "direction": [1, 0, 0], "grading": a, "graded_axes": [0]}
+    scene = get_scene("graded")(params)
+    geom = scene.geometry(kernel.kappa, 10**6)
+    domain = Domain.for_box(MPI.COMM_SELF.Dup(), geom)
+    # when h is solved from the density
+    pset = smoothing.solve_adaptive(scene.build(geom, domain, np.float64), kernel)
+    domain.free()
+    n = pset.n_owned
+    x, h, grad_h = pset.positions[:n], np.asarray(pset.h)[:n], pset.grad_h
+    # then ∇h follows the smooth law h ∝ (local spacing)^(1/3) of the grading: along x,
+    # dh/dx = h (a k cos kx) / (3 (1 + a sin kx)), to the lattice-scale wiggle of the
+    # density sum (∇h_a is the derivative of h(x) at the particle, which the probe test
+    # above pins exactly; a mass per volume instead would leave ∇h ≈ 0 here)
+    k = 2 * np.pi / geom.box_lengths[0]
+    law = h * a * k * np.cos(k * x[:, 0]) / (3 * (1 + a * np.sin(k * x[:, 0])))
+    assert np.corrcoef(grad_h[:, 0], law)[0, 1] > 0.98
+    assert abs(np.sqrt(np.mean(grad_h[:, 0] ** 2)) / np.sqrt(np.mean(law**2)) - 1) < 0.1
+    assert np.abs(grad_h[:, 1:]).max() < 1e-12 * np.abs(grad_h[:, 0]).max()
+
+
 def _spec(grid, extra=""):
     return f"""
 [campaign]

@@ -206,17 +206,18 @@ class FileScene(Scene):
         else:
             volumes = np.full(stop - start, math.prod(geom.box_lengths) / geom.n_particles)
         t1 = time.perf_counter()
-        owned, gids, h, volumes = domain.migrate(data["positions"], data["gids"], data["h"],
-                                                 volumes)  # fmt: skip
+        owned, gids, h, volumes, masses = domain.migrate(data["positions"], data["gids"],
+                                                         data["h"], volumes, data["masses"])
         t2 = time.perf_counter()
         halo = domain.exchange_halo(owned, gids, None, supports=geom.kappa * h)
         h_all, volumes_all = halo.fill(h), halo.fill(volumes)
+        masses_all = None if masses is None else halo.fill(masses)
         t3 = time.perf_counter()
         return ParticleSet(
             halo.positions.astype(dtype, copy=False), halo.n_owned, halo.n_owned, halo.gids,
             halo.fill, geom, domain,
             {"lattice": t1 - t0, "migration": t2 - t1, "exchange": t3 - t2}, True,
-            h=h_all, nominal_volume=volumes_all,
+            h=h_all, nominal_volume=volumes_all, masses=masses_all,
         )  # fmt: skip
 
     def halo_fraction(self, geom, kappa):
