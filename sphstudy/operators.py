@@ -265,7 +265,8 @@ def _fused_pass(
     for k in range(nk):
         kappa_max = max(kappa_max, kappas[k])
     n_pp = n_all if form != _GATHER else 0
-    inv_hs = np.empty(n_pp, dtype=pos.dtype)
+    # 1/h in float64, as _target_scales has the target's (1.0 / h is float64 in numba)
+    inv_hs = np.empty(n_pp, dtype=np.float64)
     pws = np.empty((nk, n_pp), dtype=pos.dtype)
     pgs = np.empty((nk, n_pp), dtype=pos.dtype)
     for i in range(n_pp):
@@ -712,11 +713,22 @@ def _side_scale(r, h, inv_h, gscale, kappa_k, k, kinds, npieces, edges, centres,
     return gscale * df / r
 
 
+@nb.njit(cache=True, inline="always")
+def _side_terms(r, h, inv_h, gscale, wscale, kappa_k, k, dim, kinds, npieces, edges, centres,
+                coef, dcoef):  # fmt: skip
+    """:func:`_side_scale` and ∂W/∂h = −(d W + q σ h^-d w'(q)) / h from one kernel value."""
+    if r >= kappa_k * h:
+        return r - r, r - r
+    q = r * inv_h
+    f, df = _kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef)
+    return gscale * df / r, -wscale * inv_h * (dim * f + q * df)
+
+
 @nb.njit(cache=True)
 def _basic_pass_varied(
     pos, vol, field, targets, is_target, origin, cell_size, shape, start, reach, hs, form,
     kinds, kappas, npieces, edges, centres, coef, dcoef, norms,
-    out_g, out_s, out_count,
+    want_dh, out_g, out_s, out_count, out_dh,
 ):  # fmt: skip
     """:func:`_basic_pass` with an h per particle in one of the h forms, each pair visited once.
 
@@ -727,7 +739,8 @@ def _basic_pass_varied(
     on each side at that side's h (once where the two are equal).  A candidate counts
     for a side within that side's support.  The walk, the distance test and the loads
     of a pair are shared, which is what the symmetry saves.  Same outputs and
-    conventions as :func:`_basic_pass`.
+    conventions as :func:`_basic_pass`.  ``want_dh`` (gather form only) also gives
+    ``out_dh`` (nk, n) = Σ_b V_b A_b ∂W_ab/∂h_a, self included, for ``standard_gradh``.
     """
     n_targets = targets.shape[0]
     n, dim = pos.shape
@@ -737,12 +750,14 @@ def _basic_pass_varied(
         kappa_max = max(kappa_max, kappas[k])
     inv_h = np.empty(n, dtype=pos.dtype)
     gscale = np.empty((nk, n), dtype=pos.dtype)
+    wscale = np.empty((nk, n), dtype=pos.dtype)
     h_max = 0.0
     for i in range(n):
         h_max = max(h_max, hs[i])
         inv_h[i] = 1.0 / hs[i]
         for k in range(nk):
             gscale[k, i] = norms[k] * inv_h[i] ** (dim + 1)
+            wscale[k, i] = norms[k] * inv_h[i] ** dim
     ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
     symmetric_form = form == _MEAN_H or form == _MEAN_KERNEL
     for t in range(n_targets):
@@ -767,6 +782,10 @@ def _basic_pass_varied(
             s0 = zero
             s1 = zero
             s2 = zero
+            dh = zero
+            if want_dh:  # the self term: ∂W(0, h_a)/∂h_a = −d W(0)/h_a
+                f0, _ = _kernel_f_df(0.0, k, kinds, npieces, edges, centres, coef, dcoef)
+                dh = -va * a_val * wscale[k, ia] * inv_h[ia] * dim * f0
             count = 1  # self
             for run in range(n_runs):
                 for jb in range(ranges[run, 0], ranges[run, 1]):
@@ -820,6 +839,12 @@ def _basic_pass_varied(
                                         npieces, edges, centres, coef, dcoef)
                             + _side_scale(r, hb, inv_h[jb], gscale[k, jb], kappa_k, k, kinds,
                                           npieces, edges, centres, coef, dcoef))  # fmt: skip
+                    elif want_dh:  # (gather only) the grad-h term from the same kernel value
+                        scale_a, dwdh_a = _side_terms(r, ha, inv_h[ia], gscale[k, ia],
+                                                      wscale[k, ia], kappa_k, k, dim, kinds,
+                                                      npieces, edges, centres, coef,
+                                                      dcoef)  # fmt: skip
+                        dh += vol[k, jb] * field[jb] * dwdh_a
                     else:  # the kernel at the h of a's side: a's own (gather, or h_ab = h_a) or b's
                         ja = jb if form == _SCATTER else ia
                         scale_a = _side_scale(r, hs[ja], inv_h[ja], gscale[k, ja], kappa_k, k,
@@ -833,7 +858,15 @@ def _basic_pass_varied(
                     s2 += vol[k, jb] * scale_a * x2
                     if both:
                         scale_b = scale_a
-                        if not symmetric_form and hb != ha:  # equal h: a's side serves b too
+                        if want_dh:  # (gather only) b's own h, its kernel value once
+                            dwdh_b = dwdh_a
+                            if hb != ha:
+                                scale_b, dwdh_b = _side_terms(r, hb, inv_h[jb], gscale[k, jb],
+                                                              wscale[k, jb], kappa_k, k, dim,
+                                                              kinds, npieces, edges, centres,
+                                                              coef, dcoef)  # fmt: skip
+                            out_dh[k, jb] += vaa * dwdh_b
+                        elif not symmetric_form and hb != ha:  # equal h: a's side serves b
                             jo = jb if form == _GATHER else ia
                             scale_b = _side_scale(r, hs[jo], inv_h[jo], gscale[k, jo], kappa_k,
                                                   k, kinds, npieces, edges, centres, coef,
@@ -851,6 +884,8 @@ def _basic_pass_varied(
                 out_count[ia] += count
             out_g[k, ia, 0] += g0
             out_s[k, ia, 0] += s0
+            if want_dh:
+                out_dh[k, ia] += dh
             if dim > 1:
                 out_g[k, ia, 1] += g1
                 out_s[k, ia, 1] += s1
@@ -1013,10 +1048,12 @@ def evaluate(
     for entry in requested:
         for need in entry.needs:
             flags |= _NEED_BITS.get(need, 0)
-    if flags == 0:  # only Σ V A ∇W and Σ V ∇W are needed: the pair-symmetric pass
+    # only Σ V A ∇W and Σ V ∇W are needed (and, where h varies in the gather form, the
+    # grad-h sum): the pair-symmetric pass
+    if flags == 0 or (flags == _NEED_DWDH and h_all is not None and h_form == "gather"):
         return _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cells,
                                 h if h_all is None else h_all[order], kernels, gradients, dim,
-                                dtype, _FORM_CODES[h_form])  # fmt: skip
+                                dtype, _FORM_CODES[h_form], grad_h[target_original])  # fmt: skip
     want_grad = np.array([e in gradients for e in GRADIENT_ESTIMATORS])
     want_lap = np.array([e in laplacians for e in LAPLACIAN_ESTIMATORS])
     nk = len(kernels)
@@ -1090,11 +1127,12 @@ def _smoothing_lengths(h, n, dtype):
 
 
 def _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cells, h, kernels,
-                     gradients, dim, dtype, form):  # fmt: skip
-    """Standard, difference and symmetric gradients from the pair-symmetric pass.
+                     gradients, dim, dtype, form, grad_h):  # fmt: skip
+    """Standard, difference, symmetric (and grad-h) gradients from the pair-symmetric pass.
 
     ``h`` is one smoothing length (every form is the same), or one per (cell-sorted)
-    particle for the pass that evaluates each pair in the h form coded ``form``.
+    particle for the pass that evaluates each pair in the h form coded ``form``;
+    ``grad_h`` is ∇h per target in sorted-target order (read by ``standard_gradh``).
     """
     n = pos_s.shape[0]
     nk = len(kernels)
@@ -1106,9 +1144,11 @@ def _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cell
     varied = np.ndim(h) == 1
     common = (pos_s, vol_s, field_s, target_sorted, is_target, cells.origin,
               float(cells.cell_size), cells.shape, cells.start, cells.reach)  # fmt: skip
+    want_dh = "standard_gradh" in gradients  # (routed here with a varying h only)
+    out_dh = np.zeros((nk, n if want_dh else 0), dtype=dtype)
     if varied:
-        _basic_pass_varied(*common, h, form, *_stack_tables(kernels, dim, dtype), out_g, out_s,
-                           out_count)  # fmt: skip
+        _basic_pass_varied(*common, h, form, *_stack_tables(kernels, dim, dtype), want_dh,
+                           out_g, out_s, out_count, out_dh)  # fmt: skip
     else:
         _basic_pass(*common, dtype.type(h), *_stack_tables(kernels, dim, dtype), out_g, out_s,
                     out_count)  # fmt: skip
@@ -1119,6 +1159,8 @@ def _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cell
     for ki, kernel in enumerate(kernels):
         g, s = out_g[ki, target_sorted], out_s[ki, target_sorted]
         forms = {"standard": g, "difference": g - a_val * s, "symmetric": g + a_val * s}
+        if want_dh:
+            forms["standard_gradh"] = g + out_dh[ki, target_sorted][:, None] * grad_h
         result.gradients[kernel.label] = {}
         for name in GRADIENT_ESTIMATORS:
             if name in gradients:

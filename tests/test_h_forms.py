@@ -101,14 +101,16 @@ def test_first_order_forms_reproduce_linear_fields_for_every_form(form, name, rn
         assert err < 1e-12, (kernel.name, err)
 
 
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
 @pytest.mark.parametrize("form", H_FORMS)
-def test_with_one_h_every_form_gives_the_gather_bits(form, rng):
-    # given a box with one h for every particle
+def test_with_one_h_every_form_gives_the_gather_bits(form, dtype, rng):
+    # given a box with one h for every particle, in either precision
     positions, n_targets, volumes, h = _random_box(3, rng)
     values = np.sin(3.0 * positions[:, 0])
     # when each form evaluates every estimator (the general pass runs the form's code)
-    gather = evaluate(positions, n_targets, volumes, values, KERNELS, h, ESTIMATORS)
-    other = evaluate(positions, n_targets, volumes, values, KERNELS, h, ESTIMATORS, h_form=form)
+    gather = evaluate(positions, n_targets, volumes, values, KERNELS, h, ESTIMATORS, dtype=dtype)
+    other = evaluate(positions, n_targets, volumes, values, KERNELS, h, ESTIMATORS, h_form=form,
+                     dtype=dtype)  # fmt: skip
     # then the bits are those of the gather form
     for kernel in KERNELS:
         for name in ESTIMATORS:
@@ -121,3 +123,22 @@ def test_an_unknown_form_is_refused_naming_the_allowed_ones(rng):
     with pytest.raises(ValueError, match="unknown h_form 'gathered'.*mean_kernel"):
         evaluate(positions, n_targets, volumes, np.zeros(len(positions)), KERNELS, h,
                  ("standard",), h_form="gathered")  # fmt: skip
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_both_passes_give_the_same_grad_h_gradient(dim, rng):
+    # given a box with a varying h and some ∇h per target
+    positions, n_targets, volumes, h = _random_box(dim, rng)
+    hs = _graded_h(positions, h) * rng.uniform(0.97, 1.03, positions.shape[0])
+    values = np.sin(3.0 * positions[:, 0] + 1.0) + positions[:, -1]
+    grad_h = rng.standard_normal((n_targets, dim))
+    # when standard_gradh runs alone (the pair-symmetric pass) and beside shepard (general)
+    alone = evaluate(positions, n_targets, volumes, values, KERNELS, hs, ("standard_gradh",),
+                     grad_h=grad_h)  # fmt: skip
+    fused = evaluate(positions, n_targets, volumes, values, KERNELS, hs,
+                     ("standard_gradh", "shepard"), grad_h=grad_h)  # fmt: skip
+    # then the two implementations of Σ V A [∇W + ∂W/∂h ∇h] agree to round-off
+    for kernel in KERNELS:
+        a = alone.gradients[kernel.label]["standard_gradh"]
+        b = fused.gradients[kernel.label]["standard_gradh"]
+        assert np.abs(a - b).max() <= 1e-13 * np.abs(b).max(), kernel.name
