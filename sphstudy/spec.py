@@ -239,6 +239,7 @@ def _check_buildable(cases, settings) -> None:
         except ValueError as exc:
             raise SpecError(f"case {case.name} cannot be built: {exc}") from None
         if p.get("h_rule") == "adaptive":
+            _check_adaptive_root(case, geom)
             halo = kappa * ADAPTIVE_FIRST_CAP * getattr(geom, "h_max", geom.h)
             periodic = [n for n, wraps in zip(geom.box_lengths, geom.periodic, strict=True)
                         if wraps]  # fmt: skip
@@ -268,17 +269,26 @@ def _check_smoothing(case, settings) -> None:
     if p["estimator"] in NEEDS_ADAPTIVE and form != "gather":
         raise SpecError(f"case {case.name}: estimator {p['estimator']!r} is the gather form's "
                         f"grad-h correction; h_form must be 'gather', got {form!r}")
-    if rule == "adaptive" and "dx_over_h" in p:
-        kernel = get_kernel(p["kernel"], kappa=p.get("gaussian_kappa"))
-        limit = float(kernel.w(0.0, p["dim"])) ** (-1.0 / p["dim"])
-        if p["dx_over_h"] >= limit:
-            raise SpecError(f"case {case.name}: there is no adaptive h at dx_over_h = "
-                            f"{p['dx_over_h']:g}: a particle's own W(0) outweighs the target "
-                            f"density m(η/h)^d at every h (too few neighbours); {kernel.label} "
-                            f"in {p['dim']}D needs dx_over_h < {limit:.4g}")  # fmt: skip
     if rule == "adaptive" and settings["targets"]:
         raise SpecError(f"case {case.name}: h_rule = 'adaptive' solves h over the whole set; "
                         "it cannot run on sampled targets (use targets = 0)")
+
+
+def _check_adaptive_root(case, geom) -> None:
+    """Refuse an adaptive h that has no root: a particle's own W(0) above m (η/h)^d at every h.
+
+    η = h/Δx of the scene (a snapshot's median h over its mean spacing): h^d ρ(h)/m grows
+    from W(0) h^d (the particle alone) with h, so a root needs W(0) h^d < η^d.
+    """
+    p = case.params
+    kernel = get_kernel(p["kernel"], kappa=p.get("gaussian_kappa"))
+    limit = float(kernel.w(0.0, geom.dim)) ** (-1.0 / geom.dim)
+    dx_over_h = geom.dx / geom.h
+    if dx_over_h >= limit:
+        raise SpecError(f"case {case.name}: there is no adaptive h at dx_over_h = "
+                        f"{dx_over_h:.4g}: a particle's own W(0) outweighs the target density "
+                        f"m(η/h)^d at every h (too few neighbours); {kernel.label} in "
+                        f"{geom.dim}D needs dx_over_h < {limit:.4g}")  # fmt: skip
 
 
 def _parse_scene_tables(table) -> dict:
@@ -471,7 +481,7 @@ def _expand(settings, grid, zips, couples, excludes, scene_keys):
         if params["kernel"] != "gaussian":
             params.pop("gaussian_kappa", None)
         if case.case_id in seen:
-            if dropped:  # the grid's values of an axis this scene does not read
+            if any(a in set_by for a in dropped):  # the grid's values of an axis not read here
                 continue
             raise SpecError(f"duplicate case {case.name} (from the grid, zips or rules)")
         seen[case.case_id] = case

@@ -186,7 +186,7 @@ def _write_hdf5(output, tmp, campaign, journal, mpi_size) -> None:
                          p.get("h_rule", "scene"), p.get("h_form", "gather"),
                          p.get("grading", np.nan), m["l2"], m["linf"],
                          m["l2_smoothing"], m["l2_discretisation"]))  # fmt: skip
-        dtype = [("case_id", "S16"), ("name", "S96"), ("scene", "S24"), ("kernel", "S24"),
+        dtype = [("case_id", "S16"), ("name", "S160"), ("scene", "S24"), ("kernel", "S24"),
                  ("estimator", "S16"), ("dx_over_h", "f8"), ("h_over_lambda", "f8"),
                  ("h_over_lambda_requested", "f8"), ("sigma_over_dx", "f8"), ("seed", "i8"),
                  ("h_rule", "S16"), ("h_form", "S16"), ("grading", "f8"),

@@ -109,6 +109,9 @@ MALFORMED_BLOCKS = [  # (block, message, axis the block takes over from the grid
      None),
     ("[[exclude]]\nkernel='nope'", "exclude[0].kernel = 'nope' is not allowed", None),
     ("[[exclude]]\nkernel='cubic'", "the campaign has no cases", None),
+    # a repeated zip row is a duplicate, whatever axes other scenes read (grading)
+    ("[[zip]]\naxes=['dx_over_h', 'seed']\nvalues=[[0.8, 1], [0.8, 1]]", "duplicate case",
+     "dx_over_h"),
 ]
 
 
