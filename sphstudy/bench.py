@@ -282,7 +282,7 @@ def run_graded(n=48, dx_over_h=0.8, kernel="cubic", sigma_over_dx=0.1, grading=0
     pair-symmetric passes) and the corrected one (the general pass), each h form on
     the graded box beside one h; then, with h adaptive on the graded box, the solve
     itself and ``standard_gradh`` beside ``standard`` (the grad-h terms' cost: their
-    extra sum in the pass, and Ω and ∇h from the solve's last walk).  Throughput is
+    extra sum in the same pass, and Ω and ∇h from the solve's last walk).  Throughput is
     pairs per second per core (smaller supports hold fewer pairs, so seconds alone
     would flatter a smaller h).  Best of ``repeat``.
     """
@@ -370,8 +370,8 @@ def format_graded(result) -> str:
     lines += ["", "Adaptive h on the graded box (gather form):",
               f"- solve: {a['solve_seconds']:.3f} s ({a['iterations_mean']:.1f} Newton steps "
               "per particle on average, Ω and ∇h included)",
-              f"- standard: {a['standard_seconds']:.3f} s (the pair-symmetric pass); "
-              f"standard_gradh: {a['gradh_seconds']:.3f} s (the general pass, one more sum)",
+              f"- standard: {a['standard_seconds']:.3f} s; standard_gradh: "
+              f"{a['gradh_seconds']:.3f} s (both the pair-symmetric pass; one more sum)",
               f"- grad-h terms: +{100 * a['gradh_extra_over_standard']:.0f}% of the standard "
               f"pass, +{100 * a['gradh_extra_with_solve']:.0f}% of pass and solve together",
               "", "| figure | measured | target | met |", "|---|---:|---:|---|"]

@@ -18,7 +18,8 @@ The rules were fixed before the campaign was first run:
 * **their cost** (seed, after Nelson & Papaloizou 1994: "about 10% CPU time"): the extra
   time of ``standard_gradh`` over ``standard``, over the work of the standard gradient
   with adaptive h (its pass and the h solve), median over the graded adaptive cases at
-  the two finest h/λ, lies within a factor 2 of 10% (in [0.05, 0.2]);
+  the two finest h/λ, lies within a factor 2 of 10% (in [0.05, 0.2]); both run in the
+  pair-symmetric pass, so the difference is the grad-h sum alone;
 * **verification** — on the perfect uniform lattice the adaptive h is one value to
   round-off, so the four h forms give the same L2 to 1e-12 (relative) and the solve's
   residual is below 1e-12.  This checks the solve and the forms, it does not test a claim.
@@ -58,6 +59,14 @@ def _order(line):
     half = line[len(line) // 2:] if len(line) >= 4 else line[-2:]
     return least_squares_order([r["realised"]["h_over_lambda"] for r in half],
                                [r["metrics"]["l2"] for r in half]).order
+
+
+def _matched(line, other, finest=None):
+    """``(row, other's row)`` at every h/λ both lines hold (decreasing h/λ; the last
+    ``finest`` of them if given)."""
+    theirs = {r["h_over_lambda"]: r for r in other or []}
+    out = [(r, theirs[r["h_over_lambda"]]) for r in line if r["h_over_lambda"] in theirs]
+    return out if finest is None else out[-finest:]
 
 
 def _pairs(lines):
@@ -112,7 +121,7 @@ def _gradh_cost_claim(lines):
               "within a factor 2)")
     costs, pass_only = [], []
     for _, std, gradh in _pairs(lines):
-        for s, g in zip(std[-2:], gradh[-2:], strict=True):
+        for s, g in _matched(std, gradh, finest=2):
             costs.append(_extra_cost(s, g))
             pass_only.append(g["timings"]["estimators"] / s["timings"]["estimators"] - 1)
     if not costs:
@@ -139,7 +148,7 @@ def _uniform_check(lines):
         if scene != "lattice" or sigma != 0.0 or rule != "adaptive":
             continue
         gather = lines.get((scene, a, sigma, kernel, rule, "gather", est))
-        for r, g in zip(line, gather or [], strict=False):
+        for r, g in _matched(line, gather):
             m = r["metrics"]
             worst_form = max(worst_form, abs(m["l2"] / g["metrics"]["l2"] - 1))
             worst_h = max(worst_h, m["adaptive_h_max_over_h0"] / m["adaptive_h_min_over_h0"] - 1)
@@ -176,7 +185,7 @@ def _cost_table(lines):
         gather = lines.get((scene, a, sigma, kernel, rule, "gather", est))
         if scene != "graded" or not gather or est == "standard_gradh":
             continue
-        for r, g in zip(line[-2:], gather[-2:], strict=True):
+        for r, g in _matched(line, gather, finest=2):
             ratios.setdefault((est, form), []).append(
                 r["timings"]["estimators"] / g["timings"]["estimators"])
     head = ["estimator"] + list(H_FORMS)
