@@ -11,7 +11,8 @@ import json
 import os
 import sys
 
-from . import __version__
+from .extras import MissingExtra
+from .resources import version_text
 
 DEFINITIONS = """\
 definitions (units: the test wavelength λ = 1):
@@ -322,6 +323,25 @@ def _merge(args) -> int:
     return 0
 
 
+def _campaigns(args) -> int:
+    from .resources import copy_campaign, shipped_campaigns, shipped_dir
+
+    if args.action == "list":
+        names = shipped_campaigns()
+        width = max(map(len, names))
+        print(f"shipped campaigns ({shipped_dir('campaigns')}):")
+        for name, summary in names.items():
+            print(f"  {name:<{width}}  {summary}")
+        print("copy one to start from: sphstudy campaigns copy NAME [DIR]")
+        return 0
+    if not args.name:
+        raise ValueError("campaigns copy needs a NAME (sphstudy campaigns list shows them)")
+    target = copy_campaign(args.name, args.directory)
+    print(f"copied {args.name} -> {target}; run it with: mpiexec -n 2 sphstudy run {target} "
+          f"-o results/{target.stem}.h5")
+    return 0
+
+
 def _shard(text):
     from .runner import parse_shard
 
@@ -353,7 +373,8 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=DEFINITIONS,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--version", action="version", version=f"sphstudy {__version__}")
+    parser.add_argument("--version", action="version", version=version_text(),
+                        help="the version, and the commit where sphstudy runs from a checkout")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     th = sub.add_parser(
@@ -521,6 +542,19 @@ def build_parser() -> argparse.ArgumentParser:
     me.add_argument("-o", "--output", required=True, help="merged result file")
     me.set_defaults(func=_merge)
 
+    cp = sub.add_parser(
+        "campaigns",
+        help="list the shipped campaign specs, or copy one to start from",
+        description="The campaigns shipped with sphstudy (the demo, the seed studies of "
+        "`sphstudy report`, the scene, variable-h and stability studies, the sampled "
+        "campaigns): `list` shows each with its first comment line; `copy NAME [DIR]` "
+        "writes NAME.toml into DIR (default: the current directory), never over a file.",
+    )
+    cp.add_argument("action", choices=["list", "copy"], help="list, or copy one")
+    cp.add_argument("name", nargs="?", default=None, help="with copy: the campaign's name")
+    cp.add_argument("directory", nargs="?", default=".", help="with copy: target directory")
+    cp.set_defaults(func=_campaigns)
+
     su = sub.add_parser(
         "submit",
         help="Slurm: fill slurm/*.sbatch from the spec and its plan and submit (or print) them",
@@ -676,8 +710,9 @@ def main(argv=None) -> int:
     except BrokenPipeError:  # output piped into `head` and closed: not an error of ours
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - keeps interpreter exit quiet
         return 0
-    except ValueError as exc:
-        # every rank reaches the same verdict on a user mistake; one of them says so
+    except (ValueError, MissingExtra) as exc:
+        # every rank reaches the same verdict on a user mistake (or a missing optional
+        # dependency); one of them says so
         from .domain import is_root
 
         if is_root():

@@ -46,8 +46,9 @@ TEX_METRIC = {"l2": r"$L_2$ error of $\nabla A$ / $(A_0|\mathbf{k}|)$",
 
 
 def _pyplot():
-    import matplotlib
+    from .extras import require
 
+    matplotlib = require("matplotlib", "plot", "drawing figures (sphstudy plot, report)")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 

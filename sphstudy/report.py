@@ -52,10 +52,11 @@ from .report_stability import CAMPAIGNS as CAMPAIGNS_STABILITY
 from .report_stability import study_stability
 from .report_variable_h import CAMPAIGNS as CAMPAIGNS_VARIABLE_H
 from .report_variable_h import study_variable_h
+from .resources import shipped_dir
 
 __all__ = ["run_report", "STUDIES", "QUICK", "campaign_text"]
 
-CAMPAIGNS = Path(__file__).resolve().parents[1] / "campaigns"
+CAMPAIGNS = shipped_dir("campaigns")  # the study specs: package data (sphstudy.resources)
 FLOOR = 1e-11
 SMOOTHING_LIMIT_H = 0.1
 LATTICE_DOMINANCE = 10.0  # coherent parts add linearly
@@ -706,7 +707,7 @@ def _write(out_dir, sections, seconds, reused, quick, ranks):
         dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no",
                                      "--", "sphstudy", "campaigns"],
                                     capture_output=True, text=True, timeout=5,
-                                    cwd=CAMPAIGNS.parent).stdout.strip())  # fmt: skip
+                                    cwd=CAMPAIGNS.resolve().parent).stdout.strip())  # fmt: skip
     except (OSError, subprocess.SubprocessError):
         dirty = False
     counts = {v: sum(c.verdict == v for c in claims) for v in ("confirmed", "not confirmed",

@@ -547,12 +547,9 @@ class _HDF5Source:
 
 # ------------------------------------------------------------------ Phantom
 def _import_sarracen():
-    try:
-        import sarracen
-    except ImportError as exc:
-        raise ImportError(f"reading Phantom dumps needs sarracen ({exc}); install the "
-                          f"snapshots extra: {INSTALL_HINT}") from exc  # fmt: skip
-    return sarracen
+    from .extras import require
+
+    return require("sarracen", "snapshots", "reading Phantom dumps")
 
 
 class _PhantomSource:

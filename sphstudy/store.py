@@ -27,7 +27,6 @@ import json
 import os
 import re
 import socket
-import subprocess
 import time
 from pathlib import Path
 
@@ -50,12 +49,9 @@ class StoreError(ValueError):
 
 
 def _git_commit() -> str:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                             timeout=5, cwd=Path(__file__).parent)  # fmt: skip
-        return out.stdout.strip() if out.returncode == 0 else "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
+    from .resources import checkout_commit
+
+    return checkout_commit()
 
 
 class Journal:

@@ -30,13 +30,14 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from .resources import shipped_dir
 from .runner import PARTICLES_PER_RANK, plan_campaign, plan_shards
 from .spec import load_spec
 
 __all__ = ["Job", "plan_jobs", "job_estimate", "render", "slurm_time", "submit_jobs",
            "shard_output", "main", "TEMPLATES"]  # fmt: skip
 
-TEMPLATES = Path(__file__).resolve().parents[1] / "slurm"
+TEMPLATES = shipped_dir("slurm")  # the batch templates: package data (sphstudy.resources)
 # A single job runs at most this many geometry groups side by side unless --ntasks says
 # otherwise: beyond that a campaign queues better as an array of small jobs (--array).
 DEFAULT_RANK_GROUPS = 16
