@@ -17,9 +17,11 @@ The rules were fixed before the campaign was first run:
   every amplitude, σ/Δx and kernel;
 * **their cost** (seed, after Nelson & Papaloizou 1994: "about 10% CPU time"): the extra
   time of ``standard_gradh`` over ``standard``, over the work of the standard gradient
-  with adaptive h (its pass and the h solve), median over the graded adaptive cases at
-  the two finest h/λ, lies within a factor 2 of 10% (in [0.05, 0.2]); both run in the
-  pair-symmetric pass, so the difference is the grad-h sum alone;
+  with adaptive h (its pass and the h solve), lies within a factor 2 of 10% (in
+  [0.05, 0.2]); both run in the pair-symmetric pass, so the difference is the grad-h sum
+  alone.  Timed in the report's own run by :func:`sphstudy.bench.run_graded` (best of 5,
+  36³ graded at a = 0.6, cubic), because the campaign's one-shot case timings spread
+  from −9% to +16% between two runs; their median is shown beside it;
 * **verification** — on the perfect uniform lattice the adaptive h is one value to
   round-off, so the four h forms give the same L2 to 1e-12 (relative) and the solve's
   residual is below 1e-12.  This checks the solve and the forms, it does not test a claim.
@@ -40,6 +42,9 @@ CAMPAIGNS = ("variable_h",)
 ORDER_OF_TEN_PERCENT = (0.1 / math.sqrt(10), 0.1 * math.sqrt(10))
 COST_BAND = (0.05, 0.2)
 UNIFORM_TOLERANCE = 1e-12
+COST_REPEAT = 5
+# the timed set of the cost claim: the campaign's finest graded box at its larger amplitude
+COST_BOX = {"n": 36, "dx_over_h": 0.8, "kernel": "cubic", "sigma_over_dx": 0.0, "grading": 0.6}
 
 
 def _key(r):
@@ -110,29 +115,32 @@ def _extra_cost(std_row, gradh_row):
     return (t_gradh - t_std) / (t_std + std_row["timings"].get("smoothing", 0.0))
 
 
-def _gradh_cost_claim(lines):
+def _gradh_cost_claim(lines, timing):
     lo, hi = COST_BAND
     c = Claim("gradh_terms_cost_10_percent",
               "Correcting for the ∇h terms costs about 10% more CPU time (Nelson & Papaloizou "
               "1994).",
-              f"extra estimator time of `standard_gradh` over `standard`, over the standard "
-              f"gradient's work with adaptive h (its pass + the h solve), median over the "
-              f"graded adaptive cases at the two finest h/λ, in [{lo:g}, {hi:g}] (about 10%, "
-              "within a factor 2)")
-    costs, pass_only = [], []
-    for _, std, gradh in _pairs(lines):
-        for s, g in _matched(std, gradh, finest=2):
-            costs.append(_extra_cost(s, g))
-            pass_only.append(g["timings"]["estimators"] / s["timings"]["estimators"] - 1)
-    if not costs:
-        return c
-    median = statistics.median(costs)
-    c.verdict = verdict(lo <= median <= hi)
-    c.numbers = {"median_extra": median, "min_extra": min(costs), "max_extra": max(costs),
-                 "median_extra_pass_only": statistics.median(pass_only)}
-    c.evidence = (f"median {median:.1%} over {len(costs)} cases (range {min(costs):.1%} to "
-                  f"{max(costs):.1%}); against the standard pass alone, without the solve: "
-                  f"median {statistics.median(pass_only):.1%}")
+              f"extra time of `standard_gradh` over `standard` (the same pass, one more sum), "
+              f"over the standard gradient's work with adaptive h (its pass + the h solve), "
+              f"in [{lo:g}, {hi:g}] (about 10%, within a factor 2); timed best of "
+              f"{COST_REPEAT} in this run (`{timing['command']}`)")
+    a = timing["adaptive"]
+    extra = (a["gradh_seconds"] - a["standard_seconds"]) / (a["standard_seconds"]
+                                                            + a["solve_seconds"])
+    pass_only = a["gradh_seconds"] / a["standard_seconds"] - 1
+    costs = [_extra_cost(s, g) for _, std, gradh in _pairs(lines)
+             for s, g in _matched(std, gradh, finest=2)]
+    c.verdict = verdict(lo <= extra <= hi)
+    c.numbers = {"extra": extra, "extra_pass_only": pass_only,
+                 "solve_seconds": a["solve_seconds"], "standard_seconds": a["standard_seconds"],
+                 "gradh_seconds": a["gradh_seconds"]}
+    c.evidence = (f"{extra:.1%} (standard {a['standard_seconds']:.3f} s, standard_gradh "
+                  f"{a['gradh_seconds']:.3f} s, solve {a['solve_seconds']:.3f} s); against the "
+                  f"standard pass alone, without the solve: {pass_only:.1%}")
+    if costs:
+        c.evidence += (f"; the campaign's one-shot case timings (graded adaptive, two finest "
+                       f"h/λ): median {statistics.median(costs):.1%} of pass + solve over "
+                       f"{len(costs)} cases, range {min(costs):.1%} to {max(costs):.1%}")
     return c
 
 
@@ -253,7 +261,11 @@ def study_variable_h(rows, figs, root):
     """The Variable smoothing length section from the rows of ``campaigns/variable_h.toml``."""
     lines = _lines(rows["variable_h"])
     kernel = "cubic"
-    claims = [_gradh_effect_claim(lines), _gradh_cost_claim(lines), _uniform_check(lines)]
+    from .bench import run_graded
+
+    timing = run_graded(**COST_BOX, repeat=COST_REPEAT)
+    claims = [_gradh_effect_claim(lines), _gradh_cost_claim(lines, timing),
+              _uniform_check(lines)]
     body = [f"L2 errors at the finest h/λ (units of A₀|k|, {kernel}) for each h form, and the "
             "finest-half order of the gather form; `a` is the grading amplitude, the h rule "
             "`scene` is η × the local spacing:\n\n" + _error_table(lines, kernel),
