@@ -7,7 +7,10 @@ rank 0 writes gids, h and estimates of all particles, so a test can match them b
 against a run on another number of ranks.
 """
 
+import os
+import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
@@ -20,6 +23,21 @@ from sphstudy.runner import _group_cases
 from sphstudy.scenes import scene_of
 from sphstudy.smoothing import solve_adaptive
 from sphstudy.spec import load_spec
+
+
+def launch(spec_text, n_ranks, tmp_path, module="tests.scene_driver"):
+    """Write ``spec_text``, run ``module`` (a driver like this one) on ``n_ranks`` under
+    mpiexec, and load the .npz its rank 0 wrote (one thread per rank)."""
+    spec = tmp_path / "spec.toml"
+    spec.write_text(spec_text)
+    out = tmp_path / f"dump{n_ranks}.npz"
+    env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
+    cmd = [str(Path(sys.executable).parent / "mpiexec"), "-n", str(n_ranks), sys.executable,
+           "-m", module, str(spec), str(out)]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env,
+                          cwd=Path(__file__).parent.parent)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return np.load(out)
 
 
 def main(spec_path, out_path):

@@ -13,10 +13,7 @@ not).
 """
 
 import math
-import os
-import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -30,8 +27,8 @@ from sphstudy.runner import _group_cases
 from sphstudy.scenes import scene_of
 from sphstudy.scenes.graded import graded_jacobian, graded_map
 from sphstudy.spec import SpecError, parse_spec
+from tests.scene_driver import launch
 
-BIN = Path(sys.executable).parent
 # every gradient but standard_gradh, which needs the Ω and ∇h of an adaptive h
 ESTIMATORS = ("standard", "difference", "symmetric", "shepard", "corrected", "rk1")
 
@@ -256,16 +253,8 @@ def test_a_case_that_cannot_be_graded_is_refused_naming_the_key():
 
 # ------------------------------------------------------------------ ranks
 def _run_driver(spec_text, n_ranks, tmp_path):
-    spec = tmp_path / "spec.toml"
-    spec.write_text(spec_text)
-    out = tmp_path / f"dump{n_ranks}.npz"
-    env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
-    cmd = [str(BIN / "mpiexec"), "-n", str(n_ranks), sys.executable, "-m", "tests.test_graded",
-           str(spec), str(out)]  # fmt: skip
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env,
-                          cwd=Path(__file__).parent.parent)  # fmt: skip
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return np.load(out)
+    # this module is its own driver: it dumps positions and volumes too
+    return launch(spec_text, n_ranks, tmp_path, module="tests.test_graded")
 
 
 @pytest.mark.mpi

@@ -8,7 +8,6 @@ the decomposition (1 and 3 ranks agree particle by particle).
 """
 
 import math
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -27,6 +26,7 @@ from sphstudy.scenes import scene_of
 from sphstudy.snapshots import write_sphstudy_snapshot
 from sphstudy.spec import SpecError, parse_spec
 from sphstudy.store import read_cases
+from tests.scene_driver import launch
 
 DATA = Path(__file__).parent / "data"
 BIN = Path(sys.executable).parent
@@ -367,16 +367,7 @@ def test_a_bad_snapshot_is_refused_before_any_work_naming_the_field(tmp_path):
 
 # ------------------------------------------------------------------ ranks
 def _driver(spec_text, n_ranks, tmp_path):
-    spec = tmp_path / "spec.toml"
-    spec.write_text(spec_text)
-    out = tmp_path / f"dump{n_ranks}.npz"
-    env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
-    cmd = [str(BIN / "mpiexec"), "-n", str(n_ranks), sys.executable, "-m", "tests.scene_driver",
-           str(spec), str(out)]  # fmt: skip
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env,
-                          cwd=Path(__file__).parent.parent)  # fmt: skip
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return np.load(out)
+    return launch(spec_text, n_ranks, tmp_path)
 
 
 @pytest.mark.mpi

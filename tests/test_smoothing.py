@@ -6,10 +6,6 @@ derivatives by central finite differences, so they share no algebra with the
 Newton–Raphson solve, its analytic ∂W/∂h, Ω or ∇h.
 """
 
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,9 +21,9 @@ from sphstudy.kernels import get_kernel
 from sphstudy.operators import evaluate
 from sphstudy.smoothing import adaptive_h
 from sphstudy.spec import SpecError, parse_spec
+from tests.scene_driver import launch
 from tests.test_operators import _random_box
 
-BIN = Path(sys.executable).parent
 KERNELS = [get_kernel("cubic"), get_kernel("wendland_c4")]
 
 
@@ -230,21 +226,11 @@ def test_default_smoothing_axes_leave_the_case_ids_as_they_were():
 @pytest.mark.mpi
 def test_one_and_three_ranks_give_the_same_adaptive_h_and_estimates(tmp_path):
     # given a jittered box with adaptive h in a symmetrised form
-    spec = tmp_path / "spec.toml"
-    spec.write_text(_spec('h_rule = ["adaptive"]\nh_form = ["mean_kernel"]')
-                    .replace("sigma_over_dx = [0.0]", "sigma_over_dx = [0.2]")
-                    .replace("h_over_lambda = [0.2]", "h_over_lambda = [0.15]"))
-    env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
-    dumps = []
-    for n_ranks in (1, 3):
-        out = tmp_path / f"dump{n_ranks}.npz"
-        cmd = [str(BIN / "mpiexec"), "-n", str(n_ranks), sys.executable, "-m",
-               "tests.scene_driver", str(spec), str(out)]  # fmt: skip
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env,
-                              cwd=Path(__file__).parent.parent)  # fmt: skip
-        assert proc.returncode == 0, proc.stderr[-3000:]
-        dumps.append(np.load(out))
-    one, three = dumps
+    text = (_spec('h_rule = ["adaptive"]\nh_form = ["mean_kernel"]')
+            .replace("sigma_over_dx = [0.0]", "sigma_over_dx = [0.2]")
+            .replace("h_over_lambda = [0.2]", "h_over_lambda = [0.15]"))
+    # when it runs on one rank and decomposed over three
+    one, three = (launch(text, n_ranks, tmp_path) for n_ranks in (1, 3))
     # then every particle, matched by global id, has the same h and estimates to 1e-12
     a, b = np.argsort(one["gids"]), np.argsort(three["gids"])
     assert np.array_equal(one["gids"][a], three["gids"][b])
