@@ -240,6 +240,14 @@ class Kernel:
         """Normalised dimensionless kernel w_d(q) = σ_d f(q)."""
         return self.normalisation(dim) * self.shape(q)
 
+    def self_weight_dx_over_h(self, dim: int) -> float:
+        r"""Δx/h at which a particle's own weight W(0) h^d equals (h/Δx)^d: W(0)^(-1/d).
+
+        An adaptive h, :math:`h = \eta (m/\rho)^{1/d}` with ρ a kernel sum that holds the
+        particle itself, has a root only below it (:mod:`sphstudy.smoothing`).
+        """
+        return float(self.w(0.0, dim)) ** (-1.0 / dim)
+
     def dw_dq(self, q, dim: int):
         """dw_d/dq = σ_d f'(q)."""
         return self.normalisation(dim) * self.dshape(q)

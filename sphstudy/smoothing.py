@@ -55,8 +55,8 @@ __all__ = ["solve_adaptive", "adaptive_h", "AdaptiveH", "DEFAULT_TOLERANCE", "MA
 
 DEFAULT_TOLERANCE = 1e-12
 MAX_ITERATIONS = 200
-# the first cap on h, as a multiple of the scene's largest h; grown by CAP_GROWTH until
-# every particle's root is bracketed
+# each particle's first cap on h, as a multiple of its scene h; all grown by CAP_GROWTH
+# until every particle's root is bracketed
 FIRST_CAP = ADAPTIVE_FIRST_CAP
 CAP_GROWTH = 1.5
 MAX_CAP_ROUNDS = 8
@@ -298,10 +298,10 @@ def solve_adaptive(pset, kernel, tolerance=DEFAULT_TOLERANCE):
     mass = np.broadcast_to(np.asarray(masses, dtype=np.float64), (n_all,))[:n_owned]
     guess = np.broadcast_to(np.asarray(pset.h, dtype=np.float64), (n_all,))[:n_owned]
     eta = geom.h / geom.dx
-    w0 = float(kernel.w(0.0, geom.dim))
-    if w0 >= eta**geom.dim:  # the self term alone exceeds m (η/h)^d at every h
-        raise ValueError(f"there is no adaptive h at h/Δx = {eta:.4g}: {kernel.label} in "
-                         f"{geom.dim}D needs h/Δx > {w0 ** (1 / geom.dim):.4g}")  # fmt: skip
+    limit = kernel.self_weight_dx_over_h(geom.dim)
+    if 1.0 / eta >= limit:  # the self term alone exceeds m (η/h)^d at every h
+        raise ValueError(f"there is no adaptive h at Δx/h = {1 / eta:.4g}: {kernel.label} in "
+                         f"{geom.dim}D needs Δx/h < {limit:.4g}")  # fmt: skip
     # each particle's cap is FIRST_CAP times its own first guess (its scene h), so a graded
     # set's small-h particles do not walk the neighbourhoods of its largest h
     factor = FIRST_CAP
@@ -348,7 +348,7 @@ def solve_adaptive(pset, kernel, tolerance=DEFAULT_TOLERANCE):
         "adaptive_residual_max": stats["residual_max"],
         "adaptive_h_min_over_h0": -stats["h_neg_min"], "adaptive_h_max_over_h0": stats["h_max"],
         "adaptive_omega_min": -stats["omega_neg_min"], "adaptive_omega_max": stats["omega_max"],
-        "adaptive_cap_rounds": rounds, "adaptive_tolerance": tolerance, "adaptive_eta": eta,
+        "adaptive_cap_rounds": rounds,  # (η is the geometry's h/Δx, the tolerance a setting)
     }  # fmt: skip
     timings = dict(pset.timings)
     timings["smoothing"] = time.perf_counter() - t0

@@ -282,7 +282,7 @@ def _check_adaptive_root(case, geom) -> None:
     """
     p = case.params
     kernel = get_kernel(p["kernel"], kappa=p.get("gaussian_kappa"))
-    limit = float(kernel.w(0.0, geom.dim)) ** (-1.0 / geom.dim)
+    limit = kernel.self_weight_dx_over_h(geom.dim)
     dx_over_h = geom.dx / geom.h
     if dx_over_h >= limit:
         raise SpecError(f"case {case.name}: there is no adaptive h at dx_over_h = "

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-__all__ = ["Scene", "SCENES", "get_scene", "scene_of", "available_scenes", "DEFAULT_SCENE",
-           "LATTICE_AXES", "SCENE_AXES"]
+__all__ = ["Scene", "DerivedGeometry", "SCENES", "get_scene", "scene_of", "available_scenes",
+           "DEFAULT_SCENE", "LATTICE_AXES", "SCENE_AXES"]
 
 DEFAULT_SCENE = "lattice"
 # The grid axes a scene may read; a scene that fixes an axis itself (a file fixes its
@@ -27,6 +27,16 @@ LATTICE_AXES = ("dx_over_h", "h_over_lambda", "sigma_over_dx", "seed")
 # Every grid axis that belongs to some scene; an axis a scene does not read is dropped from
 # its cases (``grading`` is read by the graded scene alone).
 SCENE_AXES = LATTICE_AXES + ("grading",)
+
+
+class DerivedGeometry:
+    """A scene's geometry built on a base box (``self.base``): every attribute it does not
+    define is the base's (dim, n, dx, h, dx_over_h, h_over_lambda, wave_vector, …)."""
+
+    def __getattr__(self, name):
+        if name == "base":  # not yet set (a copy being made): no recursion
+            raise AttributeError(name)
+        return getattr(self.base, name)
 
 
 class Scene:

@@ -23,11 +23,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from . import Scene
+from . import DerivedGeometry, Scene
 
 
 @dataclass(frozen=True)
-class SlabGeometry:
+class SlabGeometry(DerivedGeometry):
     """A lattice box periodic along all axes but the last, which holds ``n_open`` planes.
 
     ``base`` is the periodic box the other axes come from (its n, Δx, h, wave vector).
@@ -36,11 +36,6 @@ class SlabGeometry:
     base: object
     n_open: int
     profile_bin_h: float
-
-    def __getattr__(self, name):  # dim, n, dx, h, dx_over_h, h_over_lambda, wave_vector, …
-        if name == "base":  # not yet set (a copy being made): no recursion
-            raise AttributeError(name)
-        return getattr(self.base, name)
 
     @property
     def box_lengths(self) -> tuple:

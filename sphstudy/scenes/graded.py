@@ -84,7 +84,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from . import LATTICE_AXES, Scene
+from . import LATTICE_AXES, DerivedGeometry, Scene
 
 __all__ = ["GradedScene", "GradedGeometry", "graded_map", "graded_jacobian"]
 
@@ -136,7 +136,7 @@ def graded_jacobian(x, grading: float, box_length: float):
 
 
 @dataclass(frozen=True)
-class GradedGeometry:
+class GradedGeometry(DerivedGeometry):
     """The lattice box of the case, graded along ``graded_axes`` with amplitude ``grading``.
 
     ``base`` is the periodic box (its n, L, Δx̄ = L/n, h = Δx̄/(Δx/h), wave vector);
@@ -146,11 +146,6 @@ class GradedGeometry:
     base: object
     grading: float
     graded_axes: tuple
-
-    def __getattr__(self, name):  # dim, n, dx, h, dx_over_h, h_over_lambda, wave_vector, …
-        if name == "base":  # not yet set (a copy being made): no recursion
-            raise AttributeError(name)
-        return getattr(self.base, name)
 
     @property
     def dx0(self) -> float:
