@@ -139,6 +139,18 @@ def _target_scales(kappas, norms, h, dim, wscale, gscale):
 
 
 @nb.njit(cache=True, inline="always")
+def _support_h(form, h_own, h_other):
+    """The h whose κh bounds a pair's support seen from the particle with ``h_own``."""
+    if form == _GATHER:
+        return h_own
+    if form == _SCATTER:
+        return h_other
+    if form == _MEAN_H:
+        return 0.5 * (h_own + h_other)
+    return max(h_own, h_other)  # mean_kernel: either side's kernel may reach
+
+
+@nb.njit(cache=True, inline="always")
 def _power(x, p):
     """x**p for a small integer p by repeated multiplication (no call to pow)."""
     out = x
@@ -333,10 +345,7 @@ def _fused_pass(
                     if r2 >= r2max:
                         continue
                     if form != _GATHER:  # the pair's own support (largest kernel)
-                        hb = hs[jb]
-                        hp = hb if form == _SCATTER else (
-                            0.5 * (ha + hb) if form == _MEAN_H else max(ha, hb))
-                        if r2 >= (kappa_max * hp) ** 2:
+                        if r2 >= (kappa_max * _support_h(form, ha, hs[jb])) ** 2:
                             continue
                     x[0] = x0
                     x[1] = x1
@@ -716,7 +725,11 @@ def _side_scale(r, h, inv_h, gscale, kappa_k, k, kinds, npieces, edges, centres,
 @nb.njit(cache=True, inline="always")
 def _side_terms(r, h, inv_h, gscale, wscale, kappa_k, k, dim, kinds, npieces, edges, centres,
                 coef, dcoef):  # fmt: skip
-    """:func:`_side_scale` and ∂W/∂h = −(d W + q σ h^-d w'(q)) / h from one kernel value."""
+    """:func:`_side_scale` and ∂W/∂h = −(d W + q σ h^-d w'(q)) / h from one kernel value.
+
+    Kept apart from :func:`_side_scale` on purpose: one helper for both, its ∂W/∂h unused
+    outside ``standard_gradh``, measured 3–5% slower in the varied pass (A/B in one run).
+    """
     if r >= kappa_k * h:
         return r - r, r - r
     q = r * inv_h
@@ -805,19 +818,9 @@ def _basic_pass_varied(
                     if r2 >= r2_any:
                         continue
                     hb = hs[jb]
-                    # the h that sets each side's support
-                    if form == _GATHER:
-                        h_a_side = ha
-                        h_b_side = hb
-                    elif form == _SCATTER:
-                        h_a_side = hb
-                        h_b_side = ha
-                    elif form == _MEAN_H:
-                        h_a_side = 0.5 * (ha + hb)
-                        h_b_side = h_a_side
-                    else:
-                        h_a_side = max(ha, hb)
-                        h_b_side = h_a_side
+                    # the h that sets each side's support (the same for the symmetric forms)
+                    h_a_side = _support_h(form, ha, hb)
+                    h_b_side = _support_h(form, hb, ha)
                     reach_a = r2 < (kappa_max * h_a_side) ** 2
                     reach_b = both and r2 < (kappa_max * h_b_side) ** 2
                     if not (reach_a or reach_b):
