@@ -88,51 +88,39 @@ def _theory(args) -> int:
 
 
 def _bench(args) -> int:
-    from .bench import format_scaling, format_table, run_bench, run_scaling, write_json
+    from . import bench
 
-    if args.campaign_scaling:
-        from .bench import format_campaign_scaling, run_campaign_scaling
-
-        result = run_campaign_scaling(tuple(int(r) for r in args.ranks.split(",")))
-        print(format_campaign_scaling(result))
-        if args.json:
-            write_json(result, args.json)
-        return 0
-    if args.scene == "graded":
-        from .bench import format_graded, run_graded
-
-        result = run_graded(n=args.n, dx_over_h=args.dx_over_h, kernel=args.kernel,
-                            sigma_over_dx=args.sigma_over_dx, grading=args.grading,
-                            repeat=args.repeat)  # fmt: skip
-        print(format_graded(result))
-        if args.json:
-            write_json(result, args.json)
-        return 0
-    if args.h_spread is not None:
-        from .bench import format_varied_h, run_varied_h
-
-        result = run_varied_h(n=args.n, dx_over_h=args.dx_over_h, kernel=args.kernel,
-                              sigma_over_dx=args.sigma_over_dx, spread=args.h_spread,
-                              repeat=args.repeat)  # fmt: skip
-        print(format_varied_h(result))
-        if args.json:
-            write_json(result, args.json)
-        return 0
-    if args.scaling:
-        ranks = tuple(int(r) for r in args.ranks.split(","))
-        result = run_scaling(n=args.n, dx_over_h=args.dx_over_h, kernel=args.kernel,
-                             ranks=ranks, estimators=tuple(args.estimators.split(",")),
-                             sigma_over_dx=args.sigma_over_dx)  # fmt: skip
-        print(format_scaling(result))
-        if args.json:
-            write_json(result, args.json)
-        return 0
-    result = run_bench(n=args.n, dx_over_h=args.dx_over_h, kernel=args.kernel,
-                       sigma_over_dx=args.sigma_over_dx, repeat=args.repeat,
-                       dtype=args.dtype)  # fmt: skip
-    print(format_table(result))
+    # the alternative measurements: (chosen?, run it, its table)
+    modes = (
+        (args.campaign_scaling, lambda: bench.run_campaign_scaling(
+            tuple(int(r) for r in args.ranks.split(","))), bench.format_campaign_scaling),
+        (args.scene == "graded", lambda: bench.run_graded(
+            n=args.n, dx_over_h=args.dx_over_h, kernel=args.kernel,
+            sigma_over_dx=args.sigma_over_dx, grading=args.grading, repeat=args.repeat),
+         bench.format_graded),
+        (args.h_spread is not None, lambda: bench.run_varied_h(
+            n=args.n, dx_over_h=args.dx_over_h, kernel=args.kernel,
+            sigma_over_dx=args.sigma_over_dx, spread=args.h_spread, repeat=args.repeat),
+         bench.format_varied_h),
+        (args.scaling, lambda: bench.run_scaling(
+            n=args.n, dx_over_h=args.dx_over_h, kernel=args.kernel,
+            ranks=tuple(int(r) for r in args.ranks.split(",")),
+            estimators=tuple(args.estimators.split(",")), sigma_over_dx=args.sigma_over_dx),
+         bench.format_scaling),
+    )  # fmt: skip
+    for chosen, run, table in modes:
+        if chosen:
+            result = run()
+            print(table(result))
+            if args.json:
+                bench.write_json(result, args.json)
+            return 0
+    result = bench.run_bench(n=args.n, dx_over_h=args.dx_over_h, kernel=args.kernel,
+                             sigma_over_dx=args.sigma_over_dx, repeat=args.repeat,
+                             dtype=args.dtype)  # fmt: skip
+    print(bench.format_table(result))
     if args.json:
-        write_json(result, args.json)
+        bench.write_json(result, args.json)
         print(f"\nJSON written to {args.json}")
     else:
         print("\n" + json.dumps(result, indent=2))
