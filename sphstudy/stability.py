@@ -51,7 +51,8 @@ from .kernels import Kernel
 from .operators import _kernel_f_df, _stack_tables
 
 __all__ = ["FORMS", "swegle", "pairing", "dispersion", "linear_growth_rate", "evolve",
-           "TensileRun", "tensile_run", "GROWTH_THRESHOLD"]  # fmt: skip
+           "TensileRun", "tensile_run", "GROWTH_THRESHOLD", "dispersion_3d", "dispersion_3d_matrix",
+           "box_modes_3d", "linear_growth_rate_3d", "TensileRun3D", "tensile_run_3d"]  # fmt: skip
 
 FORMS = ("symmetric", "standard")
 # a run is "unstable" when its rms displacement grows by this factor: far above
@@ -246,3 +247,218 @@ def tensile_run(kernel, dx_over_h, pressure, form, n=64, duration=20.0, seed=0) 
                       linear_growth_rate(kernel, dx_over_h, pressure, form, n),
                       swegle(kernel, dx_over_h), growth > GROWTH_THRESHOLD)  # fmt: skip
 
+
+
+# ------------------------------------------------------------------ the 3D lattice, linearised
+def _lattice_sites_3d(kernel, h):
+    """Lattice vectors j ≠ 0 of the unit cubic lattice inside the support κh."""
+    reach = int(math.ceil(kernel.kappa * h))
+    axis = np.arange(-reach, reach + 1, dtype=float)
+    sites = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+    r = np.linalg.norm(sites, axis=1)
+    keep = (r > 0) & (r < kernel.kappa * h)
+    return sites[keep], r[keep]
+
+
+def _radial_sums(sites, r, d1, d2, k):
+    r"""S(k) = Σ_j H_j (1 − cos k·j) and D(k) = Σ_j φ'(r_j) r̂_j sin k·j of a radial φ.
+
+    H_j = φ'' r̂r̂ᵀ + (φ'/r)(I − r̂r̂ᵀ) is φ's Hessian at j; ``d1``, ``d2`` are φ', φ''.
+    """
+    unit = sites / r[:, None]
+    outer = unit[:, :, None] * unit[:, None, :]
+    hessian = (d2 - d1 / r)[:, None, None] * outer + (d1 / r)[:, None, None] * np.eye(3)
+    phase = k @ sites.T  # (modes, sites)
+    s = np.einsum("ms,sij->mij", 1.0 - np.cos(phase), hessian)
+    d = np.einsum("ms,si->mi", np.sin(phase), d1[:, None] * unit)
+    return s, d
+
+
+def dispersion_3d(kernel, dx_over_h, pressure, form, k, sound_speed=1.0, stress_epsilon=0.0,
+                  stress_exponent=4.0):  # fmt: skip
+    """Eigenvalues ω² (modes, 3) of :func:`dispersion_3d_matrix`; negative or complex ones grow."""
+    return np.linalg.eigvals(dispersion_3d_matrix(kernel, dx_over_h, pressure, form, k,
+                                                  sound_speed, stress_epsilon, stress_exponent))
+
+
+def dispersion_3d_matrix(kernel, dx_over_h, pressure, form, k, sound_speed=1.0,
+                         stress_epsilon=0.0, stress_exponent=4.0):  # fmt: skip
+    r"""M(k), whose eigenvalues are ω² of the linearised 3D cubic lattice (Δx = m = 1) for wave vectors ``k``.
+
+    A displacement :math:`\boldsymbol\delta_a = \boldsymbol\varepsilon\,e^{i\mathbf k\cdot
+    \mathbf x_a}` of the lattice under the forces of :mod:`sphstudy.dynamics` obeys
+    :math:`\ddot{\boldsymbol\varepsilon} = -M(\mathbf k)\boldsymbol\varepsilon` with, for
+    the ``symmetric`` ("+") form,
+
+    .. math::
+
+        M = m\,[2\Pi_0 S(\mathbf k) + \Pi' m\,\mathbf D\mathbf D^{\mathsf T}]
+            + m\,[2R_0 S_\Psi(\mathbf k) + R' m\,\mathbf D_\Psi\mathbf D^{\mathsf T}],
+
+    and for the ``difference`` form :math:`M = (m c/\rho_0)^2\mathbf D\mathbf D^{\mathsf T}`
+    plus the same stress term: :math:`S = \sum_{\mathbf j\ne0} \nabla\nabla W(\mathbf j)
+    (1 - \cos\mathbf k\cdot\mathbf j)`, :math:`\mathbf D = \sum_{\mathbf j\ne 0}\nabla
+    W(\mathbf j)\sin\mathbf k\cdot\mathbf j`, Π = P/ρ², Π' = c²/ρ₀² − 2P₀/ρ₀³, and the
+    artificial stress :math:`f^n\nabla W = \nabla\Psi` with
+    :math:`\Psi = W^{n+1}/((n+1)W(\Delta x)^n)`, :math:`R_0 = -\varepsilon\Pi_0`,
+    :math:`R' = -\varepsilon\Pi'` where P₀ < 0 (zero otherwise).  The derivation
+    (docs/dynamics.md) is the 1D one of :func:`dispersion` with W″ replaced by the
+    Hessian; along a lattice axis with ε ∥ k it reduces to the 1D sums of the lattice's
+    planes.  Negative (or complex) ω² grow at :math:`\mathrm{Re}\sqrt{-\omega^2}`.
+
+    Returns
+    -------
+    (modes, 3, 3) ndarray
+    """
+    if form not in ("symmetric", "difference"):
+        raise ValueError(f"form must be 'symmetric' or 'difference', got {form!r}")
+    h = 1.0 / dx_over_h
+    sites, r = _lattice_sites_3d(kernel, h)
+    q = r / h
+    w = kernel.w(q, 3) / h**3
+    dw = kernel.dw_dq(q, 3) / h**4
+    d2w = kernel.d2w_dq2(q, 3) / h**5
+    rho0 = float(kernel.w(np.array([0.0]), 3)[0] / h**3 + w.sum())
+    k = np.atleast_2d(np.asarray(k, dtype=float))
+    s, d = _radial_sums(sites, r, dw, d2w, k)
+    ddt = d[:, :, None] * d[:, None, :]
+    c2 = sound_speed**2
+    pi0 = pressure / rho0**2
+    pi_prime = c2 / rho0**2 - 2.0 * pressure / rho0**3
+    if form == "symmetric":
+        matrix = 2.0 * pi0 * s + pi_prime * ddt
+    else:
+        matrix = c2 / rho0**2 * ddt
+    if stress_epsilon > 0 and pressure < 0:
+        w_dx = float(kernel.w(np.array([dx_over_h]), 3)[0] / h**3)
+        ratio = w / w_dx
+        psi1 = ratio**stress_exponent * dw
+        psi2 = stress_exponent * ratio ** (stress_exponent - 1) * dw * dw / w_dx \
+            + ratio**stress_exponent * d2w  # fmt: skip
+        s_psi, d_psi = _radial_sums(sites, r, psi1, psi2, k)
+        matrix = matrix + 2.0 * (-stress_epsilon * pi0) * s_psi \
+            + (-stress_epsilon * pi_prime) * d_psi[:, :, None] * d[:, None, :]  # fmt: skip
+    return matrix
+
+
+def box_modes_3d(n: int) -> np.ndarray:
+    """Wave vectors 2π m/n (m ∈ {0..n−1}³, m ≠ 0) of an n³ periodic unit lattice."""
+    m = np.stack(np.meshgrid(*([np.arange(n)] * 3), indexing="ij"), -1).reshape(-1, 3)[1:]
+    return 2.0 * math.pi * m / n
+
+
+def linear_growth_rate_3d(kernel, dx_over_h, pressure, form, n, sound_speed=1.0,
+                          stress_epsilon=0.0, stress_exponent=4.0) -> float:  # fmt: skip
+    """Fastest growth rate Re√(−ω²) over the modes of an n³ box (0 if none grows)."""
+    omega2 = dispersion_3d(kernel, dx_over_h, pressure, form, box_modes_3d(n), sound_speed,
+                           stress_epsilon, stress_exponent)  # fmt: skip
+    return float(_growth(omega2).max())
+
+
+def _growth(omega2):
+    """Re√(−ω²), zero where −ω² is round-off of a neutral mode (the sums' own scale)."""
+    rates = np.sqrt(-omega2.astype(complex)).real
+    noise = 1e-10 * float(np.abs(omega2).max(initial=0.0))
+    return np.where(-omega2.real > noise, rates, 0.0)
+
+
+@dataclass
+class TensileRun3D:
+    """The dynamic check in 3D: a seeded mode or noise on an n³ lattice, and its growth."""
+
+    kernel: str
+    dx_over_h: float
+    pressure: float
+    start: str  # "mode" (the fastest eigenmode of the linear theory) or "noise"
+    stress_epsilon: float
+    rate_measured: float  # slope of ln rms over its linear stretch (10× to 1e4×); nan if none
+    rate_predicted: float  # linear_growth_rate_3d
+    growth: float  # max_t rms(t) / rms(0)
+    swegle: float  # h⁴ W''(Δx) in 3D (its sign, as in 1D)
+    times: np.ndarray
+    rms: np.ndarray
+
+    @property
+    def unstable(self) -> bool:
+        return self.growth > GROWTH_THRESHOLD
+
+
+def tensile_run_3d(kernel, dx_over_h, pressure, n=10, start="mode", duration=None,
+                   stress_epsilon=0.0, stress_exponent=4.0, amplitude=1e-7, seed=0,
+                   comm=None) -> TensileRun3D:  # fmt: skip
+    """Integrate a perturbed n³ lattice (Δx = m = c = 1) under the "+" form and measure growth.
+
+    ``start = "mode"`` seeds the fastest eigenmode of :func:`dispersion_3d` (its measured
+    rate is the linear theory's test); ``"noise"`` a Gaussian displacement per particle
+    (what a real lattice meets).  The step is a twentieth of the fastest growth or
+    oscillation time, fixed; the run stops when the rms displacement reaches 0.1 Δx or
+    after ``duration`` (default 25 e-folds of the predicted rate, or 50 Δx/c).
+    """
+    from mpi4py import MPI
+
+    from .domain import Domain
+    from .dynamics import Forces, integrate, lattice_density, start_state
+
+    comm = MPI.COMM_SELF if comm is None else comm
+    h = 1.0 / dx_over_h
+    if kernel.kappa * h >= n / 2:
+        raise ValueError(f"support κh = {kernel.kappa * h:g} Δx must be below half the box "
+                         f"({n / 2:g} Δx); use more particles")  # fmt: skip
+    modes = box_modes_3d(n)
+    omega2 = dispersion_3d(kernel, dx_over_h, pressure, "symmetric", modes, 1.0,
+                           stress_epsilon, stress_exponent)  # fmt: skip
+    rates = _growth(omega2)
+    predicted = float(rates.max())
+    fastest = math.sqrt(float(np.abs(omega2).max()))
+    dt = 0.05 / fastest
+    if duration is None:
+        duration = 25.0 / predicted if predicted > 0 else 50.0
+    domain = Domain(comm, 3, n, float(n))
+    gids = domain.owned_gids()
+
+    def sites(g):
+        return np.stack([g % n, (g // n) % n, g // (n * n)], axis=1) + 0.5
+
+    lattice = sites(gids)
+    if start == "mode":
+        m, e = np.unravel_index(int(np.argmax(rates)), rates.shape)
+        k = modes[m]
+        # the eigenvector of that mode's matrix: recompute it (eigvals gives values only)
+        matrix_modes = dispersion_3d_matrix(kernel, dx_over_h, pressure, "symmetric", k[None],
+                                            1.0, stress_epsilon, stress_exponent)[0]  # fmt: skip
+        values, vectors = np.linalg.eig(matrix_modes)
+        polarisation = vectors[:, int(np.argmin(values.real))].real
+        phase = lattice @ k
+        displacement = np.outer(np.cos(phase) + np.sin(phase), polarisation)
+    elif start == "noise":
+        displacement = np.random.default_rng([seed, 0]).standard_normal((n**3, 3))[gids]
+    else:
+        raise ValueError(f"start must be 'mode' or 'noise', got {start!r}")
+    forces = Forces(kernel, h, 1.0, lattice_density(kernel, 3, 1.0, h), pressure,
+                    stress_epsilon=stress_epsilon, stress_exponent=stress_exponent)  # fmt: skip
+    state = start_state(domain, lattice + amplitude * displacement, gids)
+    times, rms = [], []
+
+    def observe(s):
+        d = s.positions - sites(s.gids)
+        d -= n * np.round(d / n)
+        sums = domain.reduce_sums({"x": float(d[:, 0].sum()), "y": float(d[:, 1].sum()),
+                                   "z": float(d[:, 2].sum())}, ("x", "y", "z"), ())
+        d -= np.array([sums["x"], sums["y"], sums["z"]]) / n**3  # a drift is not disorder
+        total = domain.reduce_sums({"r2": float((d * d).sum())}, ("r2",), ())["r2"]
+        times.append(s.time)
+        rms.append(math.sqrt(total / n**3))
+        return rms[-1] > 0.1 or s.time >= duration
+
+    integrate(state, forces, int(math.ceil(duration / dt)) + 1, dt=dt, observe=observe)
+    domain.free()
+    times, rms = np.array(times), np.array(rms)
+    ratio = rms / rms[0]
+    inside = np.flatnonzero((ratio > 10.0) & (ratio < 1e4))
+    breaks = np.flatnonzero(np.diff(inside) > 1)
+    stretch = inside[: breaks[0] + 1] if breaks.size else inside
+    rate = float(np.polyfit(times[stretch], np.log(rms[stretch]), 1)[0]) \
+        if stretch.size >= 3 else math.nan  # fmt: skip
+    swegle_3d = float(kernel.d2w_dq2(np.array([dx_over_h]), 3)[0])
+    return TensileRun3D(kernel.label, dx_over_h, pressure, start, stress_epsilon, rate,
+                        predicted, float(ratio.max()), swegle_3d, times, rms)  # fmt: skip
