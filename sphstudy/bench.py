@@ -347,7 +347,7 @@ def run_graded(n=48, dx_over_h=0.8, kernel="cubic", sigma_over_dx=0.1, grading=0
             "solve_seconds": solve_seconds, "standard_seconds": std_s, "gradh_seconds": gradh_s,
             "gradh_extra_over_standard": gradh_s / std_s - 1.0,
             "gradh_extra_with_solve": (gradh_s - std_s) / (std_s + solve_seconds),
-            "iterations_mean": sets["adaptive"].smoothing["adaptive_iterations_mean"],
+            "iterations_mean": sets["adaptive"].provenance["adaptive_iterations_mean"],
             "pairs_per_second": std_rate},
         "targets": [{"figure": "variable-h cost per pair / constant h (worst form and pass)",
                      "measured": worst, "target": "<= 1.3", "met": worst <= 1.3}],

@@ -88,8 +88,10 @@ class ParticleSet:
     grad_h : (n_targets, d) array or None
         ∇h at each target where h comes from the density (:mod:`sphstudy.smoothing`);
         None elsewhere.
-    smoothing : dict
-        Statistics of the adaptive solve that made ``h`` (empty for a scene's own h).
+    provenance : dict
+        Scalars that say how the set was made, added to every record's metrics: the
+        statistics of an adaptive solve of ``h`` (:mod:`sphstudy.smoothing`), a glass's
+        relaxation (:mod:`sphstudy.glass`); empty for a scene built from its parameters.
     """
 
     positions: np.ndarray
@@ -108,7 +110,7 @@ class ParticleSet:
     cache: dict = field(default_factory=dict)
     masses: np.ndarray | None = None
     grad_h: np.ndarray | None = None
-    smoothing: dict = field(default_factory=dict)
+    provenance: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if self.h is None:

@@ -166,7 +166,7 @@ def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
             if sampled:  # the statistics need the whole set; a sample has neighbourhoods only
                 record["geometry"]["sampled_targets"] = settings["targets"]
             else:
-                record["metrics"] |= disorder[label] | pset.smoothing
+                record["metrics"] |= disorder[label] | pset.provenance
             records.append(record)
     if dump and not sampled:
         _dump_particles(records, passes, pset, comm, domain)

@@ -357,7 +357,7 @@ def solve_adaptive(pset, kernel, tolerance=DEFAULT_TOLERANCE):
         fill=halo.fill, h=halo.fill(result.h),
         nominal_volume=_refill(pset.nominal_volume, n_owned, halo),
         masses=None if pset.masses is None else halo.fill(mass),
-        grad_h=result.grad_h[: pset.n_targets], smoothing=smoothing, cache={}, timings=timings,
+        grad_h=result.grad_h[: pset.n_targets], provenance=smoothing, cache={}, timings=timings,
     )  # fmt: skip
 
 

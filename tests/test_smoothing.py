@@ -141,8 +141,8 @@ def test_a_cap_below_the_roots_grows_until_every_particle_has_one(monkeypatch):
     first_cap = smoothing.FIRST_CAP
     small, default = solve(0.9), solve(first_cap)
     # then the small cap took more rounds and gives the same h for every particle
-    assert small.smoothing["adaptive_cap_rounds"] > 1
-    assert default.smoothing["adaptive_cap_rounds"] == 1
+    assert small.provenance["adaptive_cap_rounds"] > 1
+    assert default.provenance["adaptive_cap_rounds"] == 1
     n = small.n_owned
     assert np.array_equal(small.gids[:n], default.gids[:n])
     assert np.abs(small.h[:n] / default.h[:n] - 1).max() < 1e-12

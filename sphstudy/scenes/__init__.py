@@ -103,10 +103,12 @@ class Scene:
 def _registry() -> dict:
     from .file import FileScene
     from .free_surface import FreeSurfaceScene
+    from .glass import GlassScene
     from .graded import GradedScene
     from .lattice import LatticeScene
 
-    return {cls.name: cls for cls in (LatticeScene, FreeSurfaceScene, FileScene, GradedScene)}
+    return {cls.name: cls for cls in (LatticeScene, FreeSurfaceScene, FileScene, GradedScene,
+                                      GlassScene)}
 
 
 SCENES = _registry()

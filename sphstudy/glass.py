@@ -1,0 +1,316 @@
+r"""Relaxed glasses: a random periodic set integrated with damping until its disorder settles.
+
+A glass is what a "+" form SPH code at positive pressure leaves behind (Price 2012,
+§3.2.2: the pressure force of every pair repels, so particles tend towards regular
+distributions); it is the particle set many codes start from (e.g. SWIFT's and
+Gadget's glass files).  Here one is made by :mod:`sphstudy.dynamics`:
+
+* **start**: ``random`` — uniform positions in the box, keyed by (seed, gid)
+  (the standard normal of :func:`sphstudy.lattice.gaussian_displacements` through its
+  CDF); or ``jittered`` — the lattice with Gaussian jitter ``start_sigma_over_dx``;
+* **forces**: the chosen form with :math:`P = c^2\rho` (:math:`P_0 = c^2\rho_0`), the
+  relaxing kernel at the case's h, unit mass, Δx = c = 1, damping time τ (units h/c);
+* **stopping rule**: every ``check_every`` steps the disorder statistics of
+  :mod:`sphstudy.disorder` (zeroth-moment residual and correction-matrix deviation,
+  medians, nominal volumes; nearest-neighbour distance, median and 1st percentile) are
+  measured (quantiles read at 1/100 decade, i.e. in steps of 2.3%); the glass has
+  **settled** when, over the last ``settle_checks`` checks, the range of each of the
+  first three lies within ``settle_tolerance`` of its mean (the 1st percentile, a few
+  particles in a small box, is recorded but not used).  A relaxation that reaches ``max_steps`` first stops there, recorded as not
+  settled.  Steps, time, the statistics at every check and the settled flag are kept.
+
+**Cache.** A glass is stored once per key (kernel, d, n, Δx/h, seed and every rule
+setting) in ``glass-<digest>.h5`` under the cache directory (``[scene.glass] cache``,
+else ``$SPHSTUDY_GLASS_CACHE``, else ``$XDG_CACHE_HOME/sphstudy/glass`` or
+``~/.cache/sphstudy/glass``), in units of Δx, rows by gid, with the SHA-256 of its
+positions.  A file whose key or hash does not match, or that cannot be read, is
+reported and rebuilt.  While it relaxes, the state (positions, velocities, time,
+steps, the statistics so far) is checkpointed every ``checkpoint_every`` checks to
+``glass-<digest>.checkpoint.h5``; a relaxation that was killed resumes from its last
+checkpoint and ends bit for bit where an uninterrupted one would (on the same number
+of ranks).  Files are written to a temporary name and renamed, so a reader never sees
+half a file.  A glass is made on the ranks of the case that first needs it; built on
+another number of ranks it would differ at round-off, amplified by the dynamics, so
+the cached one is the glass of the key, with the ranks that made it recorded.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["GlassRule", "RULE_DEFAULTS", "glass_path", "cache_dir", "load_or_relax", "relax",
+           "STATISTICS", "FORMAT_VERSION"]  # fmt: skip
+
+FORMAT_VERSION = 1
+# the statistics of the stopping rule (keys of sphstudy.disorder.finish_disorder)
+STATISTICS = ("zeroth_moment_median", "matrix_deviation_median", "nn_distance_median",
+              "nn_distance_p01")  # fmt: skip
+# the 1st percentile is recorded but too noisy at small n to stop on (a few particles)
+SETTLE_STATISTICS = STATISTICS[:3]
+
+
+@dataclass(frozen=True)
+class GlassRule:
+    """How a glass is made (every field is part of its cache key; see the module notes)."""
+
+    start: str = "random"
+    start_sigma_over_dx: float = 0.3
+    form: str = "symmetric"
+    damping_time: float = 2.0  # units of h/c
+    stress_epsilon: float = 0.0
+    cfl: float = 0.25
+    max_steps: int = 4000
+    check_every: int = 25
+    settle_tolerance: float = 0.05
+    settle_checks: int = 4
+    checkpoint_every: int = 4  # checks
+
+
+RULE_DEFAULTS = asdict(GlassRule())
+
+
+def cache_dir(setting: str = "") -> Path:
+    """The glass cache directory (see the module notes for the order of precedence)."""
+    if setting:
+        return Path(setting).expanduser()
+    if os.environ.get("SPHSTUDY_GLASS_CACHE"):
+        return Path(os.environ["SPHSTUDY_GLASS_CACHE"]).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "sphstudy" / "glass"
+
+
+def glass_key(kernel_label, dim, n, dx_over_h, seed, rule: GlassRule) -> dict:
+    return {"format": FORMAT_VERSION, "kernel": kernel_label, "dim": int(dim), "n": int(n),
+            "dx_over_h": float(dx_over_h), "seed": int(seed), "rule": asdict(rule)}
+
+
+def glass_path(directory: Path, key: dict) -> Path:
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
+    return Path(directory) / f"glass-{digest}.h5"
+
+
+def _checkpoint_path(path: Path) -> Path:
+    return path.with_suffix(".checkpoint.h5")
+
+
+def _digest(positions: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(positions, dtype="<f8").tobytes()).hexdigest()
+
+
+def _say(comm, text: str) -> None:
+    if comm.Get_rank() == 0:
+        print(f"sphstudy: {text}", file=sys.stderr, flush=True)
+
+
+def _valid(path: Path, key: dict) -> str:
+    """'' when ``path`` holds the glass of ``key`` with its hash intact; else why not."""
+    import h5py
+
+    if not path.exists():
+        return "absent"
+    try:
+        with h5py.File(path, "r") as f:
+            if json.loads(f.attrs["key"]) != key:
+                return "its key differs"
+            if _digest(f["positions"][...]) != f.attrs["sha256"]:
+                return "its positions do not match their stored SHA-256"
+    except (OSError, KeyError, ValueError) as exc:
+        return f"it cannot be read ({exc})"
+    return ""
+
+
+def load_or_relax(comm, dim, kernel, n, dx_over_h, seed, rule: GlassRule, directory: Path):
+    """A share of the rows of the glass of the key, in units of Δx: (positions, gids, info).
+
+    Each rank of ``comm`` gets a contiguous block of gids (not yet migrated to the
+    ranks that own their positions).
+
+    Loads the cached glass when it is intact, else relaxes one (resuming from a
+    checkpoint where there is one) and stores it.  ``info`` holds the relaxation's
+    record: steps, time (h/c), settled, whether it was cached, the step it resumed
+    from, the ranks that made it, and the statistics of its last check.
+    """
+    import h5py
+
+    key = glass_key(kernel.label, dim, n, dx_over_h, seed, rule)
+    path = glass_path(directory, key)
+    why = comm.bcast(_valid(path, key) if comm.Get_rank() == 0 else None, root=0)
+    if why and why != "absent":
+        _say(comm, f"glass cache entry {path} is not usable ({why}); rebuilding it")
+        if comm.Get_rank() == 0:
+            path.unlink(missing_ok=True)
+    if why:
+        from .domain import Domain
+
+        domain = Domain(comm, dim, n, float(n))  # the relaxation's own units: Δx = 1
+        try:
+            relax(domain, kernel, n, dx_over_h, seed, rule, path, key)
+        finally:
+            domain.free()
+    total = n**dim
+    lo = comm.Get_rank() * total // comm.Get_size()
+    hi = (comm.Get_rank() + 1) * total // comm.Get_size()
+    with h5py.File(path, "r") as f:
+        positions = f["positions"][lo:hi]
+        info = json.loads(f.attrs["info"])
+    info["cached"] = not why
+    return positions, np.arange(lo, hi, dtype=np.int64), info
+
+
+def _start(gids, dim, n, seed, rule):
+    from scipy.special import ndtr
+
+    from .lattice import gaussian_displacements
+
+    noise = gaussian_displacements(gids, dim, seed)
+    if rule.start == "random":
+        return n * ndtr(noise)
+    index = np.empty((gids.size, dim), dtype=np.int64)
+    rest = gids.copy()
+    for axis in range(dim):
+        index[:, axis] = rest % n
+        rest //= n
+    return index + 0.5 + rule.start_sigma_over_dx * noise
+
+
+def _gather_by_gid(comm, state):
+    parts = comm.gather((state.gids, state.positions, state.velocities), root=0)
+    if comm.Get_rank() != 0:
+        return None, None
+    gids = np.concatenate([p[0] for p in parts])
+    order = np.argsort(gids)
+    return (np.concatenate([p[1] for p in parts])[order],
+            np.concatenate([p[2] for p in parts])[order])  # fmt: skip
+
+
+def _write(path: Path, datasets: dict, attrs: dict) -> None:
+    import h5py
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    with h5py.File(tmp, "w") as f:
+        for name, value in datasets.items():
+            f.create_dataset(name, data=value, fletcher32=np.ndim(value) > 0)
+        for name, value in attrs.items():
+            f.attrs[name] = value
+    os.replace(tmp, path)
+
+
+def _settled(history, rule) -> bool:
+    """Each rule statistic's range over the last ``settle_checks`` checks within
+    ``settle_tolerance`` of its mean there."""
+    if len(history) < rule.settle_checks + 1:  # the start is never one of the window
+        return False
+    window = history[-rule.settle_checks:]
+    for name in SETTLE_STATISTICS:
+        values = [check[name] for check in window]
+        if not max(values) - min(values) <= rule.settle_tolerance * abs(sum(values) / len(values)):
+            return False
+    return True
+
+
+def relax(domain, kernel, n, dx_over_h, seed, rule: GlassRule, path: Path, key: dict) -> dict:
+    """Relax the glass of ``key`` on ``domain``'s ranks and store it at ``path``; its info."""
+    import h5py
+
+    from .boxes import BoxGeometry
+    from .case import ParticleSet
+    from .disorder import finish_disorder, measure_disorder
+    from .dynamics import Forces, State, accelerations, lattice_density, start_state, step, \
+        time_step  # fmt: skip
+
+    comm, dim = domain.comm, domain.dim
+    t0 = time.perf_counter()
+    h = 1.0 / dx_over_h
+    rho0 = lattice_density(kernel, dim, 1.0, h)
+    forces = Forces(kernel, h, 1.0, rho0, rho0, 1.0, rule.form, rule.stress_epsilon, 4.0, 1.0,
+                    rule.damping_time * h)  # fmt: skip
+    geom = BoxGeometry(dim, n, float(n), 1.0, h, dx_over_h, math.nan, math.nan, 1,
+                       (1,) + (0,) * (dim - 1), kernel.kappa)  # fmt: skip
+    checkpoint = _checkpoint_path(path)
+    resume = None
+    if comm.Get_rank() == 0 and checkpoint.exists():
+        try:
+            with h5py.File(checkpoint, "r") as f:
+                if json.loads(f.attrs["key"]) == key and f["positions"].shape[0] == n**dim:
+                    resume = {"time": float(f.attrs["time"]), "steps": int(f.attrs["steps"]),
+                              "history": json.loads(f.attrs["history"])}  # fmt: skip
+        except (OSError, KeyError, ValueError) as exc:
+            _say(comm, f"glass checkpoint {checkpoint} cannot be read ({exc}); starting afresh")
+    resume = comm.bcast(resume, root=0)
+    total = n**dim
+    lo = comm.Get_rank() * total // comm.Get_size()
+    hi = (comm.Get_rank() + 1) * total // comm.Get_size()
+    gids = np.arange(lo, hi, dtype=np.int64)
+    if resume is None:
+        state = start_state(domain, _start(gids, dim, n, seed, rule), gids)
+        history = []
+        resumed_from = 0
+    else:
+        full = _checkpoint_rows(comm, checkpoint, lo, hi)
+        state = start_state(domain, full[0], gids, full[1])
+        state.time, state.steps = resume["time"], resume["steps"]
+        history = resume["history"]
+        resumed_from = state.steps
+        _say(comm, f"glass {path.name}: resuming its relaxation from step {state.steps}")
+
+    def check(s: State) -> None:
+        halo = s.last["halo"]
+        pset = ParticleSet(halo.positions, halo.n_owned, halo.n_owned, halo.gids, halo.fill,
+                           geom, domain, whole_box=True, h=h)  # fmt: skip
+        part, _ = measure_disorder(pset, [kernel], "nominal")
+        stats = finish_disorder(part.reduced(domain), [kernel])[kernel.label]
+        history.append({"step": s.steps, "time_hc": s.time / h} |
+                       {name: float(stats[name]) for name in STATISTICS})  # fmt: skip
+
+    accelerations(state, forces)
+    if not history:
+        check(state)
+    settled = _settled(history, rule)
+    while not settled and state.steps < rule.max_steps:
+        step(state, forces, time_step(state, forces, rule.cfl))
+        if state.steps % rule.check_every:
+            continue
+        check(state)
+        settled = _settled(history, rule)
+        if not settled and (state.steps // rule.check_every) % rule.checkpoint_every == 0:
+            positions, velocities = _gather_by_gid(comm, state)
+            if comm.Get_rank() == 0:
+                _write(checkpoint, {"positions": positions, "velocities": velocities},
+                       {"key": json.dumps(key, sort_keys=True), "time": state.time,
+                        "steps": state.steps, "history": json.dumps(history)})  # fmt: skip
+    positions, _ = _gather_by_gid(comm, state)
+    info = {"steps": state.steps, "time_hc": state.time / h, "settled": bool(settled),
+            "resumed_from_step": resumed_from, "ranks": comm.Get_size(),
+            "seconds": time.perf_counter() - t0} | {
+        f"final_{name}": history[-1][name] for name in STATISTICS}  # fmt: skip
+    if comm.Get_rank() == 0:
+        positions = np.mod(positions, n)
+        _write(path, {"positions": positions,
+                      "history": np.array([[c[k] for k in ("step", "time_hc", *STATISTICS)]
+                                           for c in history])},
+               {"key": json.dumps(key, sort_keys=True), "sha256": _digest(positions),
+                "info": json.dumps(info), "history_columns": json.dumps(["step", "time_hc",
+                                                                         *STATISTICS])})
+        checkpoint.unlink(missing_ok=True)
+    comm.Barrier()
+    _say(comm, f"glass {path.name}: {'settled' if settled else 'NOT settled'} after "
+               f"{state.steps} steps (t = {state.time / h:.1f} h/c, {info['seconds']:.1f} s)")
+    return info
+
+
+def _checkpoint_rows(comm, checkpoint, lo, hi):
+    """Rows [lo, hi) of a checkpoint's positions and velocities (each rank reads its own)."""
+    import h5py
+
+    with h5py.File(checkpoint, "r") as f:
+        return f["positions"][lo:hi], f["velocities"][lo:hi]
