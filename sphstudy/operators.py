@@ -679,7 +679,8 @@ def _basic_pass(
                     r = math.sqrt(r2)
                     f, df = _kernel_f_df(r * inv_h, k, kinds, npieces, edges, centres, coef,
                                          dcoef)  # fmt: skip
-                    scale = gs * df / r
+                    # a coincident neighbour (r = 0) adds no gradient: ∇W(0) = 0 by symmetry
+                    scale = gs * df / r if r > zero else zero
                     gw0 = scale * x0
                     gw1 = scale * x1
                     gw2 = scale * x2
@@ -719,7 +720,7 @@ def _side_scale(r, h, inv_h, gscale, kappa_k, k, kinds, npieces, edges, centres,
     if r >= kappa_k * h:
         return r - r
     f, df = _kernel_f_df(r * inv_h, k, kinds, npieces, edges, centres, coef, dcoef)
-    return gscale * df / r
+    return gscale * df / r if r > 0 else r - r  # coincident: ∇W(0) = 0 by symmetry
 
 
 @nb.njit(cache=True, inline="always")
@@ -734,7 +735,7 @@ def _side_terms(r, h, inv_h, gscale, wscale, kappa_k, k, dim, kinds, npieces, ed
         return r - r, r - r
     q = r * inv_h
     f, df = _kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef)
-    return gscale * df / r, -wscale * inv_h * (dim * f + q * df)
+    return (gscale * df / r if r > 0 else r - r), -wscale * inv_h * (dim * f + q * df)
 
 
 @nb.njit(cache=True)

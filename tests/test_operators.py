@@ -234,3 +234,35 @@ def test_pair_symmetric_pass_equals_the_general_pass(dtype, periodic):
             scale = np.max(np.abs(general.gradients[k.label]["standard"]))
             assert np.max(np.abs(a - b)) <= tol * scale, (k.label, name)
     assert np.array_equal(fast.neighbour_count, general.neighbour_count)
+
+
+@pytest.mark.parametrize("varied", [False, True])
+def test_coincident_particles_add_no_gradient_and_break_no_pass(varied):
+    # given a disordered open set in which two targets sit at exactly one point, and a
+    # non-target exactly on a third (what a paired glass leaves: nearest distance 0)
+    geom = size_box(3, 0.7, 0.1, 2.0)
+    pset = build_open_set(geom, 0.3, seed=4)
+    positions = pset.positions.copy()
+    positions[1] = positions[0]
+    positions[-1] = positions[2]
+    n = positions.shape[0]
+    kernel = get_kernel("cubic")
+    rng = np.random.default_rng(3)
+    volumes = geom.dx**3 * (1 + 0.1 * rng.random(n))
+    values = np.sin(positions @ geom.wave_vector) + 0.5
+    h = geom.h * (1 - 0.1 * rng.random(n)) if varied else geom.h
+    ref_h = ("gather", h) if varied else h
+    # when the pair-symmetric pass (basic estimators) and the general pass evaluate it
+    basic = ("standard", "difference", "symmetric")
+    fast = evaluate(positions, pset.n_targets, volumes[None], values, [kernel], h, basic)
+    general = evaluate(positions, pset.n_targets, volumes[None], values, [kernel], h,
+                       basic + ("corrected",))  # fmt: skip
+    # then every estimate is finite and the reference's, in which ∇W(0) = 0
+    for name in basic:
+        expected = reference_gradient(name, positions, pset.n_targets, volumes, values, kernel,
+                                      ref_h)  # fmt: skip
+        scale = np.max(np.abs(expected))
+        for est in (fast, general):
+            got = est.gradients["cubic"][name]
+            assert np.all(np.isfinite(got))
+            assert np.max(np.abs(got - expected)) <= 1e-12 * scale, name
