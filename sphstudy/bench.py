@@ -26,7 +26,8 @@ from .runner import warm_up
 
 __all__ = ["run_bench", "format_table", "run_scaling", "format_scaling", "run_varied_h",
            "format_varied_h",
-           "run_campaign_scaling", "format_campaign_scaling", "machine_parallel_capacity"]
+           "run_campaign_scaling", "format_campaign_scaling", "machine_parallel_capacity",
+           "run_dynamics", "format_dynamics"]
 
 TIMING_KEYS = ("lattice", "migration", "exchange", "neighbours", "volumes", "estimators",
                "metrics", "total")  # fmt: skip
@@ -375,6 +376,94 @@ def format_graded(result) -> str:
               f"- grad-h terms: +{100 * a['gradh_extra_over_standard']:.0f}% of the standard "
               f"pass, +{100 * a['gradh_extra_with_solve']:.0f}% of pass and solve together",
               "", "| figure | measured | target | met |", "|---|---:|---:|---|"]
+    for t in result["targets"]:
+        lines.append(f"| {t['figure']} | {t['measured']:.3g} | {t['target']} | "
+                     f"{'yes' if t['met'] else 'no'} |")  # fmt: skip
+    return "\n".join(lines)
+
+
+def run_dynamics(n=64, dx_over_h=0.5, kernel="cubic", sigma_over_dx=0.1, steps=5, repeat=3):
+    """One relaxation step (:mod:`sphstudy.dynamics`) against one standard-gradient pass.
+
+    Runs on the ranks it was started on (``mpiexec -n 2 sphstudy bench --dynamics``): an
+    n³ jittered lattice (Δx = 1) decomposed over them, a "+" form step at P = c²ρ with
+    damping, and on the same particles and halo the standard gradient of a plane wave by
+    :func:`sphstudy.operators.evaluate` with its own cell list (the fused pass the
+    campaign runs).  Each figure is the slowest rank's wall time between barriers (what
+    a parallel step costs), best of ``steps`` steps and of ``repeat`` passes, after a
+    warm-up that compiles both.
+    """
+    from mpi4py import MPI
+
+    from .domain import Domain, world
+    from .dynamics import Forces, accelerations, lattice_density, start_state, step, time_step
+    from .lattice import gaussian_displacements
+
+    comm = world()
+    kern = get_kernel(kernel)
+    h = 1.0 / dx_over_h
+    domain = Domain(comm, 3, n, float(n))
+    gids = domain.owned_gids()
+    sites = np.stack([gids % n, (gids // n) % n, gids // (n * n)], axis=1) + 0.5
+    positions = sites + sigma_over_dx * gaussian_displacements(gids, 3, 0)
+    rho0 = lattice_density(kern, 3, 1.0, h)
+    forces = Forces(kern, h, 1.0, rho0, rho0, damping_time=2.0 * h)
+    state = start_state(domain, positions, gids)
+    accelerations(state, forces)
+    step(state, forces, time_step(state, forces, 0.25))  # compile (or load) the passes
+
+    def timed(fn):
+        comm.Barrier()
+        t0 = time.perf_counter()
+        fn()
+        return comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
+
+    halo = state.last["halo"]
+    n_owned = state.positions.shape[0]
+    values = halo.fill(PlaneWave(np.array([2.0 * math.pi / n, 0.0, 0.0])).value(state.positions))
+    volumes = np.ones(halo.positions.shape[0])
+
+    def gradient():
+        return evaluate(halo.positions, n_owned, volumes, values, [kern], h, ("standard",))
+
+    est = gradient()
+    pairs = comm.allreduce(int(est.neighbour_count.sum()) - n_owned)
+    pass_seconds = min(timed(gradient) for _ in range(repeat))
+    before = dict(state.seconds)
+    step_seconds = min(timed(lambda: step(state, forces, time_step(state, forces, 0.25)))
+                       for _ in range(steps))  # fmt: skip
+    parts = {k: comm.allreduce((state.seconds[k] - before.get(k, 0.0)) / steps, op=MPI.MAX)
+             for k in state.seconds}  # fmt: skip
+    domain.free()
+    ranks = comm.Get_size()
+    ratio = step_seconds / pass_seconds
+    return {
+        "command": f"mpiexec -n {ranks} sphstudy bench --dynamics --n {n} --dx-over-h "
+                   f"{dx_over_h} --kernel {kernel} --sigma-over-dx {sigma_over_dx}",
+        "particles": n**3, "ranks": ranks, "pairs": pairs,
+        "pass_seconds": pass_seconds, "step_seconds": step_seconds,
+        "step_parts_mean_seconds": parts, "step_over_pass": ratio,
+        "pass_pairs_per_second_per_core": pairs / pass_seconds / ranks,
+        # a step is two pair passes (density, force)
+        "step_pairs_per_second_per_core": 2 * pairs / step_seconds / ranks,
+        "targets": [_target("relaxation step / standard-gradient pass", ratio, "<=", 3.0)],
+        "machine": platform.processor() or platform.machine(),
+    }  # fmt: skip
+
+
+def format_dynamics(result) -> str:
+    """A readable table of a :func:`run_dynamics` result."""
+    lines = [f"# {result['command']}",
+             f"{result['particles']:,} particles on {result['ranks']} ranks, "
+             f"{result['pairs']:,} pairs (0 < r < κh); slowest rank's wall time", "",
+             "| what | seconds | pairs/s/core |", "|---|---:|---:|",
+             f"| standard gradient (fused pass, own cell list) | {result['pass_seconds']:.3f} | "
+             f"{result['pass_pairs_per_second_per_core']:.3e} |",
+             f"| relaxation step (migrate, halo, cells, ρ, exchange, force) | "
+             f"{result['step_seconds']:.3f} | {result['step_pairs_per_second_per_core']:.3e} |",
+             "", "Step, mean per part (slowest rank): " + ", ".join(
+                 f"{k} {v:.3f} s" for k, v in result["step_parts_mean_seconds"].items()),
+             "", "| figure | measured | target | met |", "|---|---:|---:|---|"]  # fmt: skip
     for t in result["targets"]:
         lines.append(f"| {t['figure']} | {t['measured']:.3g} | {t['target']} | "
                      f"{'yes' if t['met'] else 'no'} |")  # fmt: skip

@@ -89,9 +89,13 @@ def _theory(args) -> int:
 
 def _bench(args) -> int:
     from . import bench
+    from .domain import is_root
 
     # the alternative measurements: (chosen?, run it, its table)
     modes = (
+        (args.dynamics, lambda: bench.run_dynamics(
+            n=args.n, dx_over_h=args.dx_over_h, kernel=args.kernel,
+            sigma_over_dx=args.sigma_over_dx, repeat=args.repeat), bench.format_dynamics),
         (args.campaign_scaling, lambda: bench.run_campaign_scaling(
             tuple(int(r) for r in args.ranks.split(","))), bench.format_campaign_scaling),
         (args.scene == "graded", lambda: bench.run_graded(
@@ -111,6 +115,8 @@ def _bench(args) -> int:
     for chosen, run, table in modes:
         if chosen:
             result = run()
+            if not is_root():  # --dynamics runs on every rank of its mpiexec
+                return 0
             print(table(result))
             if args.json:
                 bench.write_json(result, args.json)
@@ -645,6 +651,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --scaling / --campaign-scaling: rank counts (default 1,2)")
     be.add_argument("--estimators", default="standard",
                     help="with --scaling: estimators to run (default standard)")
+    be.add_argument("--dynamics", action="store_true",
+                    help="instead: one relaxation step of sphstudy.dynamics against one "
+                    "standard-gradient pass on the same particles, on the ranks it is started "
+                    "on (mpiexec -n 2 sphstudy bench --dynamics --n 64; σ/Δx default 0 here "
+                    "too, set --sigma-over-dx 0.1 for a jittered start)")
     be.add_argument("--h-spread", type=float, default=None,
                     help="instead: the cost of an h per particle, h_a uniform in h·[1 − S, 1], "
                     "against one h, in the pair-symmetric and the general pass")

@@ -47,3 +47,27 @@ def test_bench_measures_what_an_h_per_particle_costs():
     for r in result["rows"]:
         assert r["constant_pairs_per_second"] > 0 and r["varying_pairs_per_second"] > 0
     assert format_varied_h(result).startswith("# sphstudy bench --h-spread 0.1 --n 10")
+
+
+def test_bench_times_a_relaxation_step_against_a_gradient_pass_on_two_ranks():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    # given the benchmark started as a user starts it, under mpiexec on 2 ranks
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    proc = subprocess.run([str(mpiexec), "-n", "2", sys.executable, "-m", "sphstudy.cli", "bench",
+                           "--dynamics", "--n", "12", "--dx-over-h", "0.7", "--repeat", "1"],
+                          capture_output=True, text=True, timeout=300,
+                          cwd=Path(__file__).parent.parent)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    # then one table (rank 0 alone prints), with the pairs of the 12³ lattice, both timings
+    # and the figure beside its target
+    out = proc.stdout
+    assert out.count("# mpiexec -n 2 sphstudy bench --dynamics --n 12") == 1
+    reach = np.arange(-3, 4)
+    j = np.stack(np.meshgrid(reach, reach, reach), -1).reshape(-1, 3)
+    pairs = 12**3 * int(np.count_nonzero((lambda r: (r > 0) & (r < 2.0))(
+        np.sqrt((j**2).sum(axis=1)) * 0.7)))
+    assert f"1,728 particles on 2 ranks, {pairs:,} pairs" in out
+    assert "| relaxation step / standard-gradient pass |" in out and "| <= 3 |" in out
