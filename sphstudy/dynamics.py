@@ -27,7 +27,10 @@ spacing; ``stress_epsilon = 0`` switches it off.
 
 Time integration is kick–drift–kick leapfrog with the step
 
-.. math::  \Delta t = C\,\min\!\big(h/(c + \max_a|\mathbf v_a|),\ \sqrt{h/\max_a|\ddot{\mathbf x}_a|}\big)
+.. math::
+
+    \Delta t = C\,\min\!\big(h/(c + \max_a|\mathbf v_a|),
+               \ \sqrt{h/\max_a|\ddot{\mathbf x}_a|}\big)
 
 (C = ``cfl``), and an optional damping :math:`\dot{\mathbf v} = -\mathbf v/\tau` applied
 exactly, :math:`\mathbf v \leftarrow \mathbf v\,e^{-\Delta t/\tau}`, after each step.  Each
@@ -242,7 +245,8 @@ def _force_pass(pos, rho, pressure, is_owned, targets, origin, cell_size, shape,
                 if stress_epsilon > 0.0:
                     stress_b = stress_epsilon * -pib if pb < 0.0 else 0.0
                     if stress_a + stress_b > 0.0:
-                        anti += mass * (stress_a + stress_b) * (wscale * f * inv_w_spacing) ** stress_exponent
+                        ratio = wscale * f * inv_w_spacing
+                        anti += mass * (stress_a + stress_b) * ratio**stress_exponent
                 ca = (anti + same) * scale
                 acc0 -= ca * grad[0]
                 if dim > 1:

@@ -16,8 +16,9 @@ Gadget's glass files).  Here one is made by :mod:`sphstudy.dynamics`:
   measured (quantiles read at 1/100 decade, i.e. in steps of 2.3%); the glass has
   **settled** when, over the last ``settle_checks`` checks, the range of each of the
   first three lies within ``settle_tolerance`` of its mean (the 1st percentile, a few
-  particles in a small box, is recorded but not used).  A relaxation that reaches ``max_steps`` first stops there, recorded as not
-  settled.  Steps, time, the statistics at every check and the settled flag are kept.
+  particles in a small box, is recorded but not used).  A relaxation that reaches
+  ``max_steps`` first stops there, recorded as not settled.  Steps, time, the
+  statistics at every check and the settled flag are kept.
 
 **Cache.** A glass is stored once per key (kernel, d, n, Δx/h, seed and every rule
 setting) in ``glass-<digest>.h5`` under the cache directory (``[scene.glass] cache``,
@@ -48,7 +49,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["GlassRule", "RULE_DEFAULTS", "glass_path", "cache_dir", "load_or_relax", "relax",
-           "STATISTICS", "FORMAT_VERSION"]  # fmt: skip
+           "read_history", "STATISTICS", "FORMAT_VERSION"]  # fmt: skip
 
 FORMAT_VERSION = 1
 # the statistics of the stopping rule (keys of sphstudy.disorder.finish_disorder)
@@ -225,8 +226,15 @@ def relax(domain, kernel, n, dx_over_h, seed, rule: GlassRule, path: Path, key: 
     from .boxes import BoxGeometry
     from .case import ParticleSet
     from .disorder import finish_disorder, measure_disorder
-    from .dynamics import Forces, State, accelerations, lattice_density, start_state, step, \
-        time_step  # fmt: skip
+    from .dynamics import (
+        Forces,
+        State,
+        accelerations,
+        lattice_density,
+        start_state,
+        step,
+        time_step,  # fmt: skip
+    )
 
     comm, dim = domain.comm, domain.dim
     t0 = time.perf_counter()
@@ -306,6 +314,16 @@ def relax(domain, kernel, n, dx_over_h, seed, rule: GlassRule, path: Path, key: 
     _say(comm, f"glass {path.name}: {'settled' if settled else 'NOT settled'} after "
                f"{state.steps} steps (t = {state.time / h:.1f} h/c, {info['seconds']:.1f} s)")
     return info
+
+
+def read_history(path: Path) -> dict:
+    """``{column: array}`` of a stored glass's checks: step, time (h/c) and every statistic."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        columns = json.loads(f.attrs["history_columns"])
+        data = f["history"][...]
+    return {name: data[:, i] for i, name in enumerate(columns)}
 
 
 def _checkpoint_rows(comm, checkpoint, lo, hi):

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import time
 from dataclasses import asdict
@@ -46,6 +47,16 @@ from .claims import md_table as _md_table
 from .claims import verdict as _verdict
 from .kernels import get_kernel
 from .reduce import least_squares_order, load_rows, reduce
+from .report_dynamics import (
+    CAMPAIGNS_GLASS,
+    CAMPAIGNS_ORDER,
+    CAMPAIGNS_PAIRING,
+    study_glass_vs_jitter,
+    study_order,
+    study_pairing,
+    study_tension,
+    study_tension_quick,
+)
 from .report_scenes import CAMPAIGNS as CAMPAIGNS_SCENES
 from .report_scenes import study_scenes
 from .report_stability import CAMPAIGNS as CAMPAIGNS_STABILITY
@@ -83,6 +94,11 @@ QUICK = {
     "variable_h": {"kernel": ["cubic"], "h_over_lambda": [0.1, 0.07, 0.05]},
     "stability": {"kernel": ["cubic"], "dx_over_h": [0.5, 1.0, 1.667, 2.0],
                   "sigma_over_dx": [0.0, 0.3, 1.0], "seed": [0]},
+    "dynamics_glass_symmetric": {"seed": [0]},
+    "dynamics_glass_difference": {"seed": [0]},
+    "dynamics_jitter": {"sigma_over_dx": [0.0, 0.001, 0.003, 0.01, 0.03, 0.1, 0.3]},
+    "dynamics_pairing": {"kernel": ["cubic", "wendland_c4"],
+                         "dx_over_h": [0.8333333333333334, 0.5]},
 }  # fmt: skip
 
 
@@ -640,7 +656,13 @@ STUDIES = (
     (CAMPAIGNS_SCENES, study_scenes),
     (CAMPAIGNS_VARIABLE_H, study_variable_h),
     (CAMPAIGNS_STABILITY, study_stability),
+    (CAMPAIGNS_ORDER, study_order),
+    (CAMPAIGNS_GLASS, study_glass_vs_jitter),
+    ((), study_tension),
+    (CAMPAIGNS_PAIRING, study_pairing),
 )
+# studies that compute instead of reading a campaign, and their quick variants
+QUICK_STUDIES = {study_tension: study_tension_quick}
 
 
 # ------------------------------------------------------------------ running and writing
@@ -658,8 +680,12 @@ def run_report(out_dir, results_dir, comm, quick=False, log=None):
     out_dir, results_dir = Path(out_dir), Path(results_dir)
     root = comm.Get_rank() == 0
     seconds, reused = {}, {}
+    # the report keeps the glasses it relaxes beside its results, unless told otherwise
+    os.environ.setdefault("SPHSTUDY_GLASS_CACHE", str((results_dir / "glass").resolve()))
     for names, _ in STUDIES:
         for name in names:
+            if name in seconds:  # a campaign two studies read runs once
+                continue
             text = campaign_text(name, quick)
             campaign = parse_spec(text, name)
             if root:
@@ -682,8 +708,9 @@ def run_report(out_dir, results_dir, comm, quick=False, log=None):
             for names, _ in STUDIES for name in names}  # fmt: skip
     figs = out_dir / "figures"
     figs.mkdir(parents=True, exist_ok=True)
-    sections = [_theory_section(rows)] + [fn({n: rows[n] for n in names}, figs, out_dir)
-                                          for names, fn in STUDIES]  # fmt: skip
+    sections = [_theory_section(rows)] + [
+        (QUICK_STUDIES.get(fn, fn) if quick else fn)({n: rows[n] for n in names}, figs, out_dir)
+        for names, fn in STUDIES]  # fmt: skip
     _write(out_dir, sections, seconds, reused, quick, comm.Get_size())
     return [asdict(c) | {"study": s.title} for s in sections for c in s.claims]
 

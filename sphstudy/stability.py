@@ -52,7 +52,8 @@ from .operators import _kernel_f_df, _stack_tables
 
 __all__ = ["FORMS", "swegle", "pairing", "dispersion", "linear_growth_rate", "evolve",
            "TensileRun", "tensile_run", "GROWTH_THRESHOLD", "dispersion_3d", "dispersion_3d_matrix",
-           "box_modes_3d", "linear_growth_rate_3d", "TensileRun3D", "tensile_run_3d"]  # fmt: skip
+           "box_modes_3d", "linear_growth_rate_3d", "TensileRun3D", "tensile_run_3d",
+           "relaxed_state_errors"]  # fmt: skip
 
 FORMS = ("symmetric", "standard")
 # a run is "unstable" when its rms displacement grows by this factor: far above
@@ -283,7 +284,9 @@ def dispersion_3d(kernel, dx_over_h, pressure, form, k, sound_speed=1.0, stress_
 
 def dispersion_3d_matrix(kernel, dx_over_h, pressure, form, k, sound_speed=1.0,
                          stress_epsilon=0.0, stress_exponent=4.0):  # fmt: skip
-    r"""M(k), whose eigenvalues are ω² of the linearised 3D cubic lattice (Δx = m = 1) for wave vectors ``k``.
+    r"""M(k), whose eigenvalues are ω² of the linearised 3D cubic lattice (Δx = m = 1).
+
+    For each wave vector of ``k``.
 
     A displacement :math:`\boldsymbol\delta_a = \boldsymbol\varepsilon\,e^{i\mathbf k\cdot
     \mathbf x_a}` of the lattice under the forces of :mod:`sphstudy.dynamics` obeys
@@ -390,9 +393,11 @@ def tensile_run_3d(kernel, dx_over_h, pressure, n=10, start="mode", duration=Non
 
     ``start = "mode"`` seeds the fastest eigenmode of :func:`dispersion_3d` (its measured
     rate is the linear theory's test); ``"noise"`` a Gaussian displacement per particle
-    (what a real lattice meets).  The step is a twentieth of the fastest growth or
-    oscillation time, fixed; the run stops when the rms displacement reaches 0.1 Δx or
-    after ``duration`` (default 25 e-folds of the predicted rate, or 50 Δx/c).
+    (what a real lattice meets).  The step is a tenth of the fastest growth or
+    oscillation time, fixed (leapfrog's error in a rate is then (γΔt)²/24 ≤ 4e-4); the
+    run stops when the rms displacement has grown 1e5-fold (past the fit's window and the
+    instability threshold) or reached 0.1 Δx, or after ``duration`` (default 14 e-folds
+    of the predicted rate, or 20 Δx/c where no mode grows).
     """
     from mpi4py import MPI
 
@@ -410,9 +415,9 @@ def tensile_run_3d(kernel, dx_over_h, pressure, n=10, start="mode", duration=Non
     rates = _growth(omega2)
     predicted = float(rates.max())
     fastest = math.sqrt(float(np.abs(omega2).max()))
-    dt = 0.05 / fastest
+    dt = 0.1 / fastest
     if duration is None:
-        duration = 25.0 / predicted if predicted > 0 else 50.0
+        duration = 14.0 / predicted if predicted > 0 else 20.0
     domain = Domain(comm, 3, n, float(n))
     gids = domain.owned_gids()
 
@@ -448,7 +453,7 @@ def tensile_run_3d(kernel, dx_over_h, pressure, n=10, start="mode", duration=Non
         total = domain.reduce_sums({"r2": float((d * d).sum())}, ("r2",), ())["r2"]
         times.append(s.time)
         rms.append(math.sqrt(total / n**3))
-        return rms[-1] > 0.1 or s.time >= duration
+        return rms[-1] > min(0.1, 1e5 * rms[0]) or s.time >= duration
 
     integrate(state, forces, int(math.ceil(duration / dt)) + 1, dt=dt, observe=observe)
     domain.free()
@@ -462,3 +467,64 @@ def tensile_run_3d(kernel, dx_over_h, pressure, n=10, start="mode", duration=Non
     swegle_3d = float(kernel.d2w_dq2(np.array([dx_over_h]), 3)[0])
     return TensileRun3D(kernel.label, dx_over_h, pressure, start, stress_epsilon, rate,
                         predicted, float(ratio.max()), swegle_3d, times, rms)  # fmt: skip
+
+
+def relaxed_state_errors(kernel, dx_over_h, pressure, n=10, duration=40.0, stress_epsilon=0.0,
+                         stress_exponent=4.0, damping_time=2.0, amplitude=1e-3,
+                         seed=0) -> dict:  # fmt: skip
+    """Gradient errors on the set a damped lattice under ``pressure`` leaves after ``duration``.
+
+    An n³ lattice (Δx = m = c = 1) with Gaussian noise of ``amplitude`` Δx moves under the
+    "+" form with damping time ``damping_time`` h/c (and the artificial stress) for
+    ``duration`` h/c, at the fixed step of :func:`tensile_run_3d`; then the ``standard``
+    and ``corrected`` gradients of the plane wave with one wavelength across the box are
+    measured on the particles (nominal volumes Δx³), beside those on the perfect lattice.
+
+    Returns
+    -------
+    dict
+        ``{"lattice": {est: L2}, "relaxed": {est: L2}, "rms_displacement": float}``
+        (L2 in units of A₀|k|, the displacement from the lattice sites in Δx).
+    """
+    from mpi4py import MPI
+
+    from .boxes import BoxGeometry
+    from .case import ParticleSet, evaluate_set
+    from .domain import Domain
+    from .dynamics import Forces, accelerations, integrate, lattice_density, start_state
+    from .fields import PlaneWave
+
+    h = 1.0 / dx_over_h
+    omega2 = dispersion_3d(kernel, dx_over_h, pressure, "symmetric", box_modes_3d(n), 1.0,
+                           stress_epsilon, stress_exponent)  # fmt: skip
+    dt = 0.1 / math.sqrt(float(np.abs(omega2).max()))
+    domain = Domain(MPI.COMM_SELF, 3, n, float(n))
+    gids = domain.owned_gids()
+    sites = np.stack([gids % n, (gids // n) % n, gids // (n * n)], axis=1) + 0.5
+    geom = BoxGeometry(3, n, float(n), 1.0, h, dx_over_h, h / n, h / n, 1, (1, 0, 0), kernel.kappa)
+    wave = PlaneWave(geom.wave_vector)
+    forces = Forces(kernel, h, 1.0, lattice_density(kernel, 3, 1.0, h), pressure,
+                    stress_epsilon=stress_epsilon, stress_exponent=stress_exponent,
+                    damping_time=damping_time * h)  # fmt: skip
+    out = {}
+    for which, start in (("lattice", sites), ("relaxed", sites + amplitude *
+                         np.random.default_rng([seed, 1]).standard_normal(sites.shape))):
+        state = start_state(domain, start, gids)
+        if which == "relaxed":
+            integrate(state, forces, int(math.ceil(duration * h / dt)), dt=dt)
+        else:
+            accelerations(state, forces)  # the halo of the set, nothing moves
+        halo = state.last["halo"]
+        pset = ParticleSet(halo.positions, halo.n_owned, halo.n_owned, halo.gids, halo.fill,
+                           geom, domain, whole_box=True, h=h)  # fmt: skip
+        result = evaluate_set(pset, [kernel], wave, ("standard", "corrected"))
+        norms = result["kernels"][kernel.label]["gradient"]
+        out[which] = {est: float(norms[est]["l2"]) for est in ("standard", "corrected")}
+        d = state.positions - (np.stack([state.gids % n, (state.gids // n) % n,
+                                         state.gids // (n * n)], axis=1) + 0.5)  # fmt: skip
+        d -= n * np.round(d / n)
+        d -= d.mean(axis=0)
+        out[f"{which}_rms"] = float(np.sqrt((d * d).sum(axis=1).mean()))
+    domain.free()
+    return {"lattice": out["lattice"], "relaxed": out["relaxed"],
+            "rms_displacement": out["relaxed_rms"]}

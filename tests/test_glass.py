@@ -111,7 +111,9 @@ def test_the_plus_form_orders_a_random_start_and_the_difference_form_does_not(tm
     # residual and correction-matrix deviation than the difference form (Price 2012)
     assert plus_info["settled"] and diff_info["settled"]
     assert plus_info["final_zeroth_moment_median"] < 0.2 * diff_info["final_zeroth_moment_median"]
-    assert plus_info["final_matrix_deviation_median"] < 0.5 * diff_info["final_matrix_deviation_median"]
+    plus_matrix, diff_matrix = (info["final_matrix_deviation_median"]
+                                for info in (plus_info, diff_info))  # fmt: skip
+    assert plus_matrix < 0.5 * diff_matrix
 
 
 def _history(values):
@@ -129,9 +131,12 @@ def test_the_stopping_rule_needs_a_full_window_within_the_tolerance():
 
 
 @pytest.mark.parametrize("key,value,message", [
-    ("start", '"lattice"', "scene.glass.start = 'lattice' is not allowed; expected 'random' or 'jittered'"),
-    ("form", '"plus"', "scene.glass.form = 'plus' is not allowed; expected 'symmetric' or 'difference'"),
-    ("damping_time", "0", "scene.glass.damping_time = 0.0 is not allowed; expected a positive number"),
+    ("start", '"lattice"',
+     "scene.glass.start = 'lattice' is not allowed; expected 'random' or 'jittered'"),
+    ("form", '"plus"',
+     "scene.glass.form = 'plus' is not allowed; expected 'symmetric' or 'difference'"),
+    ("damping_time", "0",
+     "scene.glass.damping_time = 0.0 is not allowed; expected a positive number"),
     ("max_steps", "10", "scene.glass.max_steps = 10 is below check_every"),
 ])  # fmt: skip
 def test_a_bad_glass_key_is_refused_naming_it_and_the_allowed_values(key, value, message):

@@ -18,7 +18,8 @@ pytestmark = pytest.mark.mpi
 
 
 def test_every_seed_campaign_is_a_study_and_its_quick_variant_is_smaller():
-    patterns = ("seed*.toml", "stability*.toml", "scenes.toml", "variable_h.toml")
+    patterns = ("seed*.toml", "stability*.toml", "scenes.toml", "variable_h.toml",
+                "dynamics*.toml")
     shipped = {p.stem for pattern in patterns for p in (ROOT / "campaigns").glob(pattern)}
     assert shipped == set(NAMES) and set(QUICK) <= shipped
     for name in NAMES:
@@ -125,3 +126,21 @@ def test_scenes_section_decides_the_boundary_claim(quick_report):
     boundary = verdicts["corrected_better_at_surface"]
     assert boundary["numbers"]["largest_ratio"] < 1.0
     assert boundary["numbers"]["largest_at_finest"] < 0.5
+
+
+def test_dynamics_sections_decide_order_glasses_tension_and_pairing(quick_report):
+    report, verdicts, _ = quick_report
+    text = (report / "REPORT.md").read_text()
+    for n in range(1, 5):
+        assert f"## Dynamics {n} — " in text
+    # every dynamics claim was decided from its numbers (none left untested)
+    keys = ("order_plus_form", "glass_matched_statistic", "tension_linear_theory",
+            "tension_swegle_3d", "tension_artificial_stress", "tension_stress_cost",
+            "pairing_dehnen_aly", "pairing_wendland")
+    assert all(verdicts[k]["verdict"] in ("confirmed", "not confirmed") for k in keys)
+    # the verification: seeded modes grow at the 3D linear theory's rate
+    assert verdicts["tension_linear_theory"]["verdict"] == "confirmed"
+    # the two forms were compared on the same starts, and the glasses were matched
+    assert verdicts["order_plus_form"]["numbers"]["sets"] == 4
+    assert verdicts["glass_matched_statistic"]["numbers"]["cases"] > 0
+    assert verdicts["pairing_dehnen_aly"]["numbers"]["cases"] == 4

@@ -41,7 +41,8 @@ def _rule_keys():
     }  # fmt: skip
     keys = {name: (type(RULE_DEFAULTS[name]), RULE_DEFAULTS[name], *text[name]) for name in text}
     keys["cache"] = (str, "", (lambda v: True, "a directory"),
-                     "glass cache directory (default $SPHSTUDY_GLASS_CACHE or ~/.cache/sphstudy/glass)")
+                     "glass cache directory (default $SPHSTUDY_GLASS_CACHE or "
+                     "~/.cache/sphstudy/glass)")
     return keys
 
 
@@ -62,6 +63,14 @@ class GlassScene(Scene):
 
         return get_kernel(self.params["kernel"], kappa=self.params.get("gaussian_kappa"))
 
+    def glass_file(self, geom):
+        """Where the cache keeps this case's glass (:func:`sphstudy.glass.glass_path`)."""
+        from ..glass import cache_dir, glass_key, glass_path
+
+        key = glass_key(self.kernel().label, geom.dim, geom.n, geom.dx_over_h, self.params["seed"],
+                        self.rule())  # fmt: skip
+        return glass_path(cache_dir(self.params["cache"]), key)
+
     def check(self):
         p = self.params
         if p["max_steps"] < p["check_every"] * p["settle_checks"]:
@@ -79,8 +88,8 @@ class GlassScene(Scene):
     def identity(self, geom):
         p = self.params
         return (geom.dim, geom.n, geom.box_length, geom.dx_over_h, p["seed"],
-                tuple(p["direction"]), self.kernel().label, tuple(sorted(vars(self.rule()).items())),
-                p["cache"])  # fmt: skip
+                tuple(p["direction"]), self.kernel().label,
+                tuple(sorted(vars(self.rule()).items())), p["cache"])  # fmt: skip
 
     def build(self, geom, domain, dtype):
         import time
