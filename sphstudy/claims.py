@@ -32,6 +32,7 @@ class Section:
     campaigns: list
     claims: list
     body: list  # Markdown blocks: tables, figure links, observations
+    seconds: float = 0.0  # a section that computes rather than reads campaigns: its time
 
 
 def verdict(ok) -> str:

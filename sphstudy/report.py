@@ -96,7 +96,7 @@ QUICK = {
                   "sigma_over_dx": [0.0, 0.3, 1.0], "seed": [0]},
     "dynamics_glass_symmetric": {"seed": [0]},
     "dynamics_glass_difference": {"seed": [0]},
-    "dynamics_jitter": {"sigma_over_dx": [0.0, 0.001, 0.003, 0.01, 0.03, 0.1, 0.3]},
+    "dynamics_jitter": {"sigma_over_dx": [0.0, 0.0001, 0.001, 0.003, 0.01, 0.03, 0.1, 0.3]},
     "dynamics_pairing": {"kernel": ["cubic", "wendland_c4"],
                          "dx_over_h": [0.8333333333333334, 0.5]},
 }  # fmt: skip
@@ -770,8 +770,10 @@ def _write(out_dir, sections, seconds, reused, quick, ranks):
         "grows as h falls). Discretisation errors below 1e-11 (round-off) are not fitted.", "",
     ]  # fmt: skip
     for s in sections:
-        lines += [f"## {s.title}", "", "Campaigns: " + ", ".join(
-            f"`campaigns/{n}.toml` ({seconds.get(n, 0):.0f} s)" for n in s.campaigns), ""]
+        source = ("Campaigns: " + ", ".join(f"`campaigns/{n}.toml` ({seconds.get(n, 0):.0f} s)"
+                                            for n in s.campaigns) if s.campaigns
+                  else f"Computed in the report's own run ({s.seconds:.0f} s), no campaign.")
+        lines += [f"## {s.title}", "", source, ""]
         for c in s.claims:
             lines += [f"**Claim.** {c.claim}", "", f"*Rule:* {c.rule}.", "",
                       f"**Verdict: {c.verdict}** — {c.evidence}.", ""]

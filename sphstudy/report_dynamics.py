@@ -262,7 +262,7 @@ def study_glass_vs_jitter(rows, figs, root) -> Section:
                *(fmt(statistics.fmean(c[s])) if c[s] else "—" for s in MATCH_STATISTICS)]
               for k, c in sorted(table.items())]  # fmt: skip
     body = ["Each glass of `dynamics_glass_symmetric` against the jittered lattices of "
-            "`dynamics_jitter` (σ/Δx from 0.001 to 0.5, 3 seeds), matched by one statistic at a "
+            "`dynamics_jitter` (σ/Δx from 0.0001 to 0.5, 3 seeds), matched by one statistic at a "
             "time. How well each statistic predicts the discretisation part of the L2 error "
             "(factor = 10^|Δlog₁₀|):\n\n"
             + md_table(["statistic", "cases predicted", "outside the jitter range",
@@ -338,6 +338,9 @@ def tension_table(kernels=TENSION_KERNELS, dx_over_h=TENSION_DX_OVER_H):
 
 def study_tension(rows, figs, root, kernels=TENSION_KERNELS,
                   dx_over_h=TENSION_DX_OVER_H) -> Section:  # fmt: skip
+    import time
+
+    t0 = time.perf_counter()
     runs = tension_table(kernels, dx_over_h)
     verify = Claim("tension_linear_theory",
                    "Verification: a seeded eigenmode of the 3D lattice under tension grows at the "
@@ -410,7 +413,7 @@ def study_tension(rows, figs, root, kernels=TENSION_KERNELS,
             "pressure and that instability takes over, so the stress slows the tension mode "
             "but does not remove every growing mode (tests/test_dynamics.py)."]
     return Section("Dynamics 3 — tensile instability in 3D and the artificial-stress remedy", [],
-                   [verify, swegle, remedy, cost], body)
+                   [verify, swegle, remedy, cost], body, time.perf_counter() - t0)
 
 
 def study_tension_quick(rows, figs, root) -> Section:
@@ -451,7 +454,7 @@ def study_pairing(rows, figs, root) -> Section:
     criterion.evidence = (f"{len(cells)} glasses, {len(wrong)} disagree" + (
         ": " + ", ".join(f"{c['kernel']} h/Δx={1 / c['dxh']:.3g}" for c in wrong)
         if wrong else ""))  # fmt: skip
-    family = Claim("pairing_wendland",
+    family = Claim("pairing_glass_wendland",
                    "Wendland kernels are free of the pairing instability at any neighbour number; "
                    "B-splines pair with many neighbours (Dehnen & Aly 2012, §5).",
                    "no Wendland glass is paired, and every B-spline glass at h/Δx = 2 is")

@@ -6,7 +6,6 @@ force pass gives a lattice displaced by one small mode (the linearisation itself
 against the growth of that mode over time (the dynamics).
 """
 
-import math
 
 import numpy as np
 import pytest
@@ -15,7 +14,12 @@ from mpi4py import MPI
 from sphstudy.domain import Domain
 from sphstudy.dynamics import Forces, accelerations, lattice_density, start_state
 from sphstudy.kernels import get_kernel
-from sphstudy.stability import box_modes_3d, dispersion_3d_matrix, linear_growth_rate_3d, tensile_run_3d
+from sphstudy.stability import (
+    box_modes_3d,
+    dispersion_3d_matrix,
+    linear_growth_rate_3d,
+    tensile_run_3d,
+)
 from tests.scene_driver import launch
 
 SETTINGS = """

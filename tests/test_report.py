@@ -136,7 +136,7 @@ def test_dynamics_sections_decide_order_glasses_tension_and_pairing(quick_report
     # every dynamics claim was decided from its numbers (none left untested)
     keys = ("order_plus_form", "glass_matched_statistic", "tension_linear_theory",
             "tension_swegle_3d", "tension_artificial_stress", "tension_stress_cost",
-            "pairing_dehnen_aly", "pairing_wendland")
+            "pairing_dehnen_aly", "pairing_glass_wendland")
     assert all(verdicts[k]["verdict"] in ("confirmed", "not confirmed") for k in keys)
     # the verification: seeded modes grow at the 3D linear theory's rate
     assert verdicts["tension_linear_theory"]["verdict"] == "confirmed"
