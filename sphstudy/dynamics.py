@@ -40,8 +40,20 @@ their densities from their owners by a field exchange.  Both passes visit each p
 of owned particles once and give both sides their share (∇W_ba = −∇W_ab), so the
 "+" form conserves momentum to round-off.
 
-Constant h only: an adaptive h (:mod:`sphstudy.smoothing`) would need the grad-h
-force (Price 2012, eq. 38) and a solve per step; not built (see docs/decisions.md).
+**Adaptive h** (``h_rule = "adaptive"``): every evaluation solves
+:math:`h_a = \eta (m/\rho_a)^{1/d}` with :math:`\rho_a = \sum_b m W(r_{ab}, h_a)`
+(:func:`sphstudy.smoothing.adaptive_h`, from the last step's h) and uses the grad-h
+form of the forces (Springel & Hernquist 2002; Price 2012, eq. 38):
+
+.. math::
+
+    \ddot{\mathbf x}_a = -\sum_b m\Big[\frac{P_a}{\Omega_a\rho_a^2}\nabla_a W_{ab}(h_a)
+                     + \frac{P_b}{\Omega_b\rho_b^2}\nabla_a W_{ab}(h_b)\Big],
+
+still antisymmetric per pair; the difference form takes
+:math:`\nabla_a W_{ab}(h_a)/\Omega_a` on a's side and :math:`\nabla_a W_{ab}(h_b)/\Omega_b`
+on b's.  The artificial stress is not built for it (refused).  The linear theory of
+:mod:`sphstudy.stability` is for constant h only.
 
 Units: those of the box (λ = 1 in a scene's geometry, Δx = 1 in the stability tests);
 times are reported in h/c.
@@ -60,10 +72,11 @@ from .kernels import Kernel
 from .neighbours import build_cell_list, candidate_ranges
 from .operators import _kernel_f_df, _stack_tables
 
-__all__ = ["FORMS", "Forces", "State", "start_state", "accelerations", "step", "time_step",
-           "integrate", "lattice_density", "momentum"]  # fmt: skip
+__all__ = ["FORMS", "H_RULES", "Forces", "State", "start_state", "accelerations", "step",
+           "time_step", "integrate", "lattice_density", "momentum", "energy"]  # fmt: skip
 
 FORMS = ("symmetric", "difference")
+H_RULES = ("constant", "adaptive")
 
 
 @dataclass(frozen=True)
@@ -85,6 +98,11 @@ class Forces:
         ε, n and Δp of the artificial stress (ε = 0: none).
     damping_time : float
         τ of the damping (inf: none).
+    h_rule : str
+        ``constant`` (``h`` for every particle) or ``adaptive`` (η = h/Δx with Δx =
+        m^(1/d), ``h`` the first guess; see the module notes).
+    h_tolerance : float
+        Relative tolerance of the adaptive solve.
     """
 
     kernel: Kernel
@@ -98,6 +116,8 @@ class Forces:
     stress_exponent: float = 4.0
     stress_spacing: float = 1.0
     damping_time: float = math.inf
+    h_rule: str = "constant"
+    h_tolerance: float = 1e-12
 
     def __post_init__(self):
         if self.form not in FORMS:
@@ -106,6 +126,11 @@ class Forces:
             raise ValueError("h, mass and sound_speed must be positive")
         if self.stress_epsilon < 0 or not self.damping_time > 0:
             raise ValueError("stress_epsilon must be >= 0 and damping_time > 0")
+        if self.h_rule not in H_RULES:
+            raise ValueError(f"h_rule must be one of {H_RULES}, got {self.h_rule!r}")
+        if self.h_rule == "adaptive" and self.stress_epsilon > 0:
+            raise ValueError("the artificial stress is not built for an adaptive h; use "
+                             "h_rule = 'constant' or stress_epsilon = 0")  # fmt: skip
 
     @property
     def support(self) -> float:
@@ -137,6 +162,7 @@ class State:
     gids: np.ndarray
     acc: np.ndarray | None = None
     rho: np.ndarray | None = None
+    h: np.ndarray | None = None  # per owned particle, with an adaptive h
     time: float = 0.0
     steps: int = 0
     last: dict = field(default_factory=dict)
@@ -269,6 +295,9 @@ def accelerations(state: State, forces: Forces) -> None:
 
     The halo is rebuilt κh wide; the densities of ghosts come from their owners.
     """
+    if forces.h_rule == "adaptive":
+        _accelerations_adaptive(state, forces)
+        return
     t0 = time.perf_counter()
     domain = state.domain
     halo = domain.exchange_halo(state.positions, state.gids, forces.support)
@@ -308,14 +337,138 @@ def accelerations(state: State, forces: Forces) -> None:
         state.seconds[key] = state.seconds.get(key, 0.0) + seconds
 
 
+@nb.njit(cache=True)
+def _force_pass_varied(pos, h, rho, omega, pressure, is_owned, targets, origin, cell_size,
+                       shape, start, reach, mass, symmetric,
+                       kinds, kappas, npieces, edges, centres, coef, dcoef, norms,
+                       out_acc):  # fmt: skip
+    """The grad-h forces (module notes) of the owned (sorted) ``targets``, pairs once."""
+    dim = pos.shape[1]
+    kappa = kappas[0]
+    ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
+    grad = np.zeros(3)
+    for t in range(targets.shape[0]):
+        ia = targets[t]
+        ha = h[ia]
+        pa = pressure[ia]
+        ra = rho[ia]
+        # P/(Ω ρ²) of the "+" form, 1/(Ω ρ) of the difference form's gather side
+        side_a = pa / (omega[ia] * ra * ra) if symmetric else 1.0 / (omega[ia] * ra)
+        gscale_a = norms[0] / ha ** (dim + 1)
+        acc0 = 0.0
+        acc1 = 0.0
+        acc2 = 0.0
+        n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, reach, ranges)
+        for run in range(n_runs):
+            for jb in range(ranges[run, 0], ranges[run, 1]):
+                both = is_owned[jb]
+                if both and jb <= ia:
+                    continue
+                hb = h[jb]
+                r2 = 0.0
+                for d in range(dim):
+                    grad[d] = pos[ia, d] - pos[jb, d]
+                    r2 += grad[d] * grad[d]
+                reach_ab = kappa * max(ha, hb)
+                if r2 >= reach_ab * reach_ab or r2 == 0.0:
+                    continue
+                r = math.sqrt(r2)
+                # ∂W/∂r / r at each side's h (zero beyond that side's support)
+                scale_a = 0.0
+                if r < kappa * ha:
+                    _, df = _kernel_f_df(r / ha, 0, kinds, npieces, edges, centres, coef, dcoef)
+                    scale_a = gscale_a * df / r
+                scale_b = 0.0
+                if r < kappa * hb:
+                    _, df = _kernel_f_df(r / hb, 0, kinds, npieces, edges, centres, coef, dcoef)
+                    scale_b = norms[0] / hb ** (dim + 1) * df / r
+                pb = pressure[jb]
+                rb = rho[jb]
+                if symmetric:
+                    # antisymmetric: a gets −c ∇, b gets +c ∇ (the same pair seen from b)
+                    c = mass * (side_a * scale_a + pb / (omega[jb] * rb * rb) * scale_b)
+                    ca = c
+                    cb = c
+                else:
+                    diff = mass * (pb - pa)
+                    ca = diff * side_a * scale_a / rb
+                    cb = -diff * scale_b / (omega[jb] * rb * ra)
+                acc0 -= ca * grad[0]
+                if dim > 1:
+                    acc1 -= ca * grad[1]
+                if dim > 2:
+                    acc2 -= ca * grad[2]
+                if both:
+                    for d in range(dim):
+                        out_acc[jb, d] += cb * grad[d]
+        out_acc[ia, 0] += acc0
+        if dim > 1:
+            out_acc[ia, 1] += acc1
+        if dim > 2:
+            out_acc[ia, 2] += acc2
+
+
+def _accelerations_adaptive(state: State, forces: Forces) -> None:
+    """:func:`accelerations` with h solved from the density at the current positions."""
+    from .estimators import ADAPTIVE_FIRST_CAP
+    from .smoothing import CAP_GROWTH, MAX_CAP_ROUNDS, adaptive_h
+
+    t0 = time.perf_counter()
+    domain = state.domain
+    dim = state.positions.shape[1]
+    n_owned = state.positions.shape[0]
+    guess = np.full(n_owned, forces.h) if state.h is None else state.h
+    eta = forces.h / forces.mass ** (1.0 / dim)
+    factor = ADAPTIVE_FIRST_CAP
+    for _ in range(MAX_CAP_ROUNDS):
+        caps = factor * guess
+        cap = domain.reduce_sums({"h": float(caps.max(initial=0.0))}, (), ("h",))["h"]
+        halo = domain.exchange_halo(state.positions, state.gids, forces.kernel.kappa * cap)
+        solved = adaptive_h(halo.positions, n_owned, forces.mass, forces.kernel, eta, guess,
+                            caps, forces.h_tolerance)  # fmt: skip
+        missing = domain.reduce_sums({"n": float(np.count_nonzero(~solved.bracketed))},
+                                     ("n",), ())["n"]  # fmt: skip
+        if missing == 0:
+            break
+        factor *= CAP_GROWTH
+    else:
+        raise ValueError(f"adaptive h: {int(missing)} particles found no root below "
+                         f"{factor:.3g} times their last h")  # fmt: skip
+    t1 = time.perf_counter()
+    pressure = forces.pressure0 + forces.sound_speed**2 * (solved.rho - forces.rho0)
+    fields = halo.fill(np.column_stack([solved.h, solved.rho, solved.omega, pressure]))
+    t2 = time.perf_counter()
+    cells = build_cell_list(halo.positions, forces.kernel.kappa * float(fields[:, 0].max()))
+    order = cells.order
+    pos_s = np.ascontiguousarray(halo.positions[order])
+    f_s = fields[order]
+    is_owned = order < n_owned
+    targets = np.flatnonzero(is_owned)
+    acc_s = np.zeros_like(pos_s)
+    _force_pass_varied(pos_s, *(np.ascontiguousarray(f_s[:, i]) for i in range(4)), is_owned,
+                       targets, cells.origin, float(cells.cell_size), cells.shape, cells.start,
+                       cells.reach, float(forces.mass), forces.form == "symmetric",
+                       *_stack_tables([forces.kernel], dim, np.float64), acc_s)  # fmt: skip
+    acc = np.empty((n_owned, dim))
+    acc[order[targets]] = acc_s[targets]
+    t3 = time.perf_counter()
+    state.acc, state.rho, state.h = acc, solved.rho, solved.h
+    state.last = {"halo": halo, "cells": cells, "h": fields[:, 0]}
+    for key, seconds in (("halo", t2 - t1), ("smoothing", t1 - t0), ("passes", t3 - t2)):
+        state.seconds[key] = state.seconds.get(key, 0.0) + seconds
+
+
 def time_step(state: State, forces: Forces, cfl: float) -> float:
     """The CFL step (module notes), the same on every rank (maxima reduced exactly)."""
     speed = float(np.sqrt((state.velocities**2).sum(axis=1)).max(initial=0.0))
     accel = float(np.sqrt((state.acc**2).sum(axis=1)).max(initial=0.0))
-    top = state.domain.reduce_sums({"v": speed, "a": accel}, (), ("v", "a"))
-    limit = forces.h / (forces.sound_speed + top["v"])
+    h_min = forces.h if state.h is None else float(state.h.min(initial=np.inf))
+    top = state.domain.reduce_sums({"v": speed, "a": accel, "neg_h": -h_min}, (),
+                                   ("v", "a", "neg_h"))  # fmt: skip
+    h = -top["neg_h"]
+    limit = h / (forces.sound_speed + top["v"])
     if top["a"] > 0:
-        limit = min(limit, math.sqrt(forces.h / top["a"]))
+        limit = min(limit, math.sqrt(h / top["a"]))
     return cfl * limit
 
 
@@ -326,8 +479,12 @@ def step(state: State, forces: Forces, dt: float) -> None:
     t0 = time.perf_counter()
     state.velocities += 0.5 * dt * state.acc
     moved = _wrap(state.positions + dt * state.velocities, state.domain.box_lengths)
-    state.positions, state.gids, state.velocities = state.domain.migrate(
-        moved, state.gids, state.velocities)
+    if state.h is None:
+        state.positions, state.gids, state.velocities = state.domain.migrate(
+            moved, state.gids, state.velocities)
+    else:  # the last h travels with its particle: the next solve's first guess
+        state.positions, state.gids, state.velocities, state.h = state.domain.migrate(
+            moved, state.gids, state.velocities, state.h)
     state.seconds["migration"] = state.seconds.get("migration", 0.0) + time.perf_counter() - t0
     accelerations(state, forces)
     state.velocities += 0.5 * dt * state.acc
@@ -362,3 +519,20 @@ def momentum(state: State, forces: Forces) -> tuple[np.ndarray, float]:
     total = state.domain.reduce_sums(local, tuple(local), ())
     return (np.array([total[f"p{d}"] for d in range(state.positions.shape[1])]),
             total["scale"])  # fmt: skip
+
+
+def energy(state: State, forces: Forces) -> tuple[float, float]:
+    r"""Total energy :math:`\sum_a \tfrac12 m v_a^2 + m\,u(\rho_a)` over every rank, and its
+    kinetic part.
+
+    :math:`u(\rho) = -A/\rho + c^2\ln\rho` with :math:`A = P_0 - c^2\rho_0` is the internal
+    energy of the barotropic EOS (du = P dρ/ρ²).  The "+" form (with its grad-h terms
+    where h is adaptive) is the Euler–Lagrange equation of this energy, so leapfrog
+    conserves it to O(Δt²) without damping (Price 2012, §2.3, §3.3).
+    """
+    c2 = forces.sound_speed**2
+    a = forces.pressure0 - c2 * forces.rho0
+    kinetic = 0.5 * forces.mass * float((state.velocities**2).sum())
+    internal = forces.mass * float((-a / state.rho + c2 * np.log(state.rho)).sum())
+    total = state.domain.reduce_sums({"k": kinetic, "u": internal}, ("k", "u"), ())
+    return total["k"] + total["u"], total["k"]

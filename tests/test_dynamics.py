@@ -32,21 +32,25 @@ stress_epsilon = {stress}
 sigma_over_dx = 0.1
 seed = 3
 steps = {steps}
+h_rule = "{h_rule}"
 """
 
 
 def _settings(kernel="cubic", dx_over_h=1.0, pressure0=1.0, form="symmetric", stress=0.0,
-              steps=100):  # fmt: skip
+              steps=100, h_rule="constant"):  # fmt: skip
     return SETTINGS.format(kernel=kernel, dx_over_h=dx_over_h, pressure0=pressure0, form=form,
-                           stress=stress, steps=steps)  # fmt: skip
+                           stress=stress, steps=steps, h_rule=h_rule)  # fmt: skip
 
 
 @pytest.mark.parametrize("n_ranks", [1, 3])
-def test_the_plus_form_conserves_momentum_to_round_off_over_100_steps(tmp_path, n_ranks):
-    # given a jittered lattice at rest (zero momentum) under positive pressure, with
-    # artificial stress on (it is antisymmetric too)
-    out = launch(_settings(pressure0=-0.05, stress=0.3, steps=100), n_ranks, tmp_path,
-                 module="tests.dynamics_driver")  # fmt: skip
+@pytest.mark.parametrize("h_rule", ["constant", "adaptive"])
+def test_the_plus_form_conserves_momentum_to_round_off_over_100_steps(tmp_path, n_ranks, h_rule):
+    # given a jittered lattice at rest (zero momentum) under tension, with artificial
+    # stress on (it is antisymmetric too) at one h, and with the grad-h forces where h is
+    # solved from the density at every step
+    text = (_settings(pressure0=-0.05, stress=0.3, steps=100) if h_rule == "constant"
+            else _settings(pressure0=0.5, steps=100, h_rule="adaptive"))  # fmt: skip
+    out = launch(text, n_ranks, tmp_path, module="tests.dynamics_driver")
     # when it has moved for 100 CFL steps, then the total momentum is round-off of Σ m|v|
     assert out["steps"] == 100 and out["scale"] > 1.0  # the particles did move
     assert np.abs(out["momentum"]).max() <= 1e-13 * out["scale"]
@@ -60,11 +64,13 @@ def test_the_difference_form_does_not_conserve_momentum(tmp_path):
     assert np.abs(out["momentum"]).max() > 1e-8 * out["scale"]
 
 
-@pytest.mark.parametrize("form", ["symmetric", "difference"])
-def test_one_and_three_ranks_give_the_same_trajectory_for_20_steps(tmp_path, form):
+@pytest.mark.parametrize("form,h_rule", [("symmetric", "constant"), ("difference", "constant"),
+                                         ("symmetric", "adaptive")])
+def test_one_and_three_ranks_give_the_same_trajectory_for_20_steps(tmp_path, form, h_rule):
     # given the same start on one rank and decomposed over three (particles migrate
-    # between ranks as they move, halos are rebuilt every step)
-    text = _settings(pressure0=1.0, form=form, steps=20)
+    # between ranks as they move, halos are rebuilt every step; an adaptive h is solved
+    # again at every step)
+    text = _settings(pressure0=1.0, form=form, steps=20, h_rule=h_rule)
     one, three = (launch(text, n_ranks, tmp_path, module="tests.dynamics_driver")
                   for n_ranks in (1, 3))  # fmt: skip
     # then every particle is where it would be on one rank, to 1e-12 of the spacing
@@ -72,7 +78,9 @@ def test_one_and_three_ranks_give_the_same_trajectory_for_20_steps(tmp_path, for
     assert np.abs(one["positions"] - three["positions"]).max() <= 1e-12
     assert np.abs(one["velocities"] - three["velocities"]).max() <= 1e-12
     assert abs(float(one["time"]) - float(three["time"])) <= 1e-12 * float(one["time"])
-    assert np.abs(one["positions"] - three["positions"]).max() >= 0.0
+    assert np.abs(one["h"] - three["h"]).max() <= 1e-12
+    if h_rule == "adaptive":  # the solve moved h off the first guess, per particle
+        assert np.ptp(one["h"]) > 1e-3
 
 
 def _mode_accelerations(kernel, dx_over_h, pressure, form, k, polarisation, amplitude, stress):
@@ -162,3 +170,54 @@ def test_monaghans_artificial_stress_slows_the_fastest_tension_mode(dx_over_h):
     # repulsion then acts like a pressure, and the simple cubic lattice is unstable under
     # compression too; the report's tension section shows it)
     assert rates[0] > rates[1] > rates[2] > 0
+
+
+def _energy_drift(h_rule, dt, steps):
+    from sphstudy.dynamics import energy, integrate
+
+    n, dx_over_h = 8, 0.8
+    kernel = get_kernel("cubic")
+    h = 1.0 / dx_over_h
+    domain = Domain(MPI.COMM_SELF, 3, n, float(n))
+    gids = domain.owned_gids()
+    sites = np.stack([gids % n, (gids // n) % n, gids // (n * n)], axis=1) + 0.5
+    start = sites + 0.15 * np.random.default_rng([7, 0]).standard_normal(sites.shape)
+    forces = Forces(kernel, h, 1.0, lattice_density(kernel, 3, 1.0, h), 1.0, h_rule=h_rule)
+    state = start_state(domain, start, gids)
+    accelerations(state, forces)
+    e0, _ = energy(state, forces)
+    integrate(state, forces, steps, dt=dt)
+    e1, kinetic = energy(state, forces)
+    domain.free()
+    return abs(e1 - e0) / kinetic
+
+
+@pytest.mark.parametrize("h_rule", ["constant", "adaptive"])
+def test_the_plus_form_conserves_energy_at_second_order_in_the_step(h_rule):
+    # given a jittered lattice released at positive pressure, integrated to the same time
+    # with a step and with half of it (no damping)
+    coarse = _energy_drift(h_rule, 0.08, 25)
+    fine = _energy_drift(h_rule, 0.04, 50)
+    # then the energy error is small against the kinetic energy gained, and falls as Δt²:
+    # with an adaptive h this holds only with the grad-h (Ω) terms in the force
+    assert coarse < 5e-3
+    assert 3.5 < coarse / fine < 4.5
+
+
+def test_without_the_grad_h_terms_the_energy_error_does_not_fall_with_the_step(monkeypatch):
+    # given the adaptive-h forces with Ω forced to 1 (the grad-h terms dropped)
+    import dataclasses
+
+    import sphstudy.smoothing
+
+    solve = sphstudy.smoothing.adaptive_h
+
+    def without_omega(*args, **kwargs):
+        out = solve(*args, **kwargs)
+        return dataclasses.replace(out, omega=np.ones_like(out.omega))
+
+    monkeypatch.setattr(sphstudy.smoothing, "adaptive_h", without_omega)
+    coarse = _energy_drift("adaptive", 0.08, 25)
+    fine = _energy_drift("adaptive", 0.04, 50)
+    # then halving the step no longer divides the error by four: the check above can fail
+    assert coarse / fine < 2.0
