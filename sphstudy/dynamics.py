@@ -438,7 +438,8 @@ def _accelerations_adaptive(state: State, forces: Forces) -> None:
     pressure = forces.pressure0 + forces.sound_speed**2 * (solved.rho - forces.rho0)
     fields = halo.fill(np.column_stack([solved.h, solved.rho, solved.omega, pressure]))
     t2 = time.perf_counter()
-    cells = build_cell_list(halo.positions, forces.kernel.kappa * float(fields[:, 0].max()))
+    cells = build_cell_list(halo.positions,
+                            forces.kernel.kappa * float(fields[:, 0].max(initial=forces.h)))
     order = cells.order
     pos_s = np.ascontiguousarray(halo.positions[order])
     f_s = fields[order]

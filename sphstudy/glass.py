@@ -107,6 +107,48 @@ def _digest(positions: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(positions, dtype="<f8").tobytes()).hexdigest()
 
 
+def _on_root(comm, fn):
+    """``fn()`` on rank 0, its result on every rank; an exception there is raised on every
+    rank (so no rank waits in a collective for one that failed)."""
+    outcome = None
+    if comm.Get_rank() == 0:
+        try:
+            outcome = (True, fn())
+        except Exception as exc:  # noqa: BLE001 - re-raised on every rank below
+            outcome = (False, exc)
+    ok, value = comm.bcast(outcome, root=0)
+    if not ok:
+        raise value
+    return value
+
+
+def _root_rows(comm, read):
+    """This rank's block of rows of every array, and the metadata, of one ``read()`` on rank 0.
+
+    ``read()`` returns ``(arrays, meta)`` (arrays of N rows in gid order) or None; it runs
+    once, on rank 0, so every rank's rows come from one version of the file.  A failure
+    there is raised on every rank.  Returns ``(rows, meta)``, or None where ``read`` did.
+    """
+    size = comm.Get_size()
+    payload = None
+    if comm.Get_rank() == 0:
+        try:
+            got = read()
+            if got is None:
+                payload = [(True, None)] * size
+            else:
+                arrays, meta = got
+                cuts = [r * arrays[0].shape[0] // size for r in range(size + 1)]
+                payload = [(True, (tuple(a[cuts[r]:cuts[r + 1]] for a in arrays), meta))
+                           for r in range(size)]  # fmt: skip
+        except Exception as exc:  # noqa: BLE001 - re-raised on every rank below
+            payload = [(False, exc)] * size
+    ok, value = comm.scatter(payload, root=0)
+    if not ok:
+        raise value
+    return value
+
+
 def _say(comm, text: str) -> None:
     if comm.Get_rank() == 0:
         print(f"sphstudy: {text}", file=sys.stderr, flush=True)
@@ -144,11 +186,10 @@ def load_or_relax(comm, dim, kernel, n, dx_over_h, seed, rule: GlassRule, direct
 
     key = glass_key(kernel.label, dim, n, dx_over_h, seed, rule)
     path = glass_path(directory, key)
-    why = comm.bcast(_valid(path, key) if comm.Get_rank() == 0 else None, root=0)
+    why = _on_root(comm, lambda: _valid(path, key))
     if why and why != "absent":
         _say(comm, f"glass cache entry {path} is not usable ({why}); rebuilding it")
-        if comm.Get_rank() == 0:
-            path.unlink(missing_ok=True)
+        _on_root(comm, lambda: path.unlink(missing_ok=True))
     if why:
         from .domain import Domain
 
@@ -157,12 +198,14 @@ def load_or_relax(comm, dim, kernel, n, dx_over_h, seed, rule: GlassRule, direct
             relax(domain, kernel, n, dx_over_h, seed, rule, path, key)
         finally:
             domain.free()
+    def read():
+        with h5py.File(path, "r") as f:
+            return (f["positions"][...],), json.loads(f.attrs["info"])
+
+    (positions,), info = _root_rows(comm, read)
     total = n**dim
     lo = comm.Get_rank() * total // comm.Get_size()
     hi = (comm.Get_rank() + 1) * total // comm.Get_size()
-    with h5py.File(path, "r") as f:
-        positions = f["positions"][lo:hi]
-        info = json.loads(f.attrs["info"])
     info["cached"] = not why
     return positions, np.arange(lo, hi, dtype=np.int64), info
 
@@ -245,31 +288,42 @@ def relax(domain, kernel, n, dx_over_h, seed, rule: GlassRule, path: Path, key: 
     geom = BoxGeometry(dim, n, float(n), 1.0, h, dx_over_h, math.nan, math.nan, 1,
                        (1,) + (0,) * (dim - 1), kernel.kappa)  # fmt: skip
     checkpoint = _checkpoint_path(path)
-    resume = None
-    if comm.Get_rank() == 0 and checkpoint.exists():
+    def read_checkpoint():  # one open: its rows and its step belong together
+        if not checkpoint.exists():
+            return None
         try:
             with h5py.File(checkpoint, "r") as f:
-                if json.loads(f.attrs["key"]) == key and f["positions"].shape[0] == n**dim:
-                    resume = {"time": float(f.attrs["time"]), "steps": int(f.attrs["steps"]),
-                              "history": json.loads(f.attrs["history"])}  # fmt: skip
+                if json.loads(f.attrs["key"]) != key or f["positions"].shape[0] != n**dim:
+                    return None
+                return ((f["positions"][...], f["velocities"][...]),
+                        {"time": float(f.attrs["time"]), "steps": int(f.attrs["steps"]),
+                         "ranks": int(f.attrs.get("ranks", 0)),
+                         "history": json.loads(f.attrs["history"])})  # fmt: skip
         except (OSError, KeyError, ValueError) as exc:
-            _say(comm, f"glass checkpoint {checkpoint} cannot be read ({exc}); starting afresh")
-    resume = comm.bcast(resume, root=0)
+            print(f"sphstudy: glass checkpoint {checkpoint} cannot be read ({exc}); starting "
+                  "afresh", file=sys.stderr, flush=True)  # fmt: skip
+            return None
+
+    resume = _root_rows(comm, read_checkpoint)
     total = n**dim
     lo = comm.Get_rank() * total // comm.Get_size()
     hi = (comm.Get_rank() + 1) * total // comm.Get_size()
     gids = np.arange(lo, hi, dtype=np.int64)
+    resumed_ranks = 0
     if resume is None:
         state = start_state(domain, _start(gids, dim, n, seed, rule), gids)
         history = []
         resumed_from = 0
     else:
-        full = _checkpoint_rows(comm, checkpoint, lo, hi)
-        state = start_state(domain, full[0], gids, full[1])
-        state.time, state.steps = resume["time"], resume["steps"]
-        history = resume["history"]
-        resumed_from = state.steps
-        _say(comm, f"glass {path.name}: resuming its relaxation from step {state.steps}")
+        (positions, velocities), meta = resume
+        state = start_state(domain, positions, gids, velocities)
+        state.time, state.steps = meta["time"], meta["steps"]
+        history = meta["history"]
+        resumed_from, resumed_ranks = state.steps, meta["ranks"]
+        _say(comm, f"glass {path.name}: resuming its relaxation from step {state.steps}"
+                   + (f" (checkpointed on {resumed_ranks} ranks, now {comm.Get_size()}: the "
+                      "glass is then not bit for bit an unbroken run's)"
+                      if resumed_ranks != comm.Get_size() else ""))  # fmt: skip
 
     def check(s: State) -> None:
         halo = s.last["halo"]
@@ -292,25 +346,30 @@ def relax(domain, kernel, n, dx_over_h, seed, rule: GlassRule, path: Path, key: 
         settled = _settled(history, rule)
         if not settled and (state.steps // rule.check_every) % rule.checkpoint_every == 0:
             positions, velocities = _gather_by_gid(comm, state)
-            if comm.Get_rank() == 0:
-                _write(checkpoint, {"positions": positions, "velocities": velocities},
-                       {"key": json.dumps(key, sort_keys=True), "time": state.time,
-                        "steps": state.steps, "history": json.dumps(history)})  # fmt: skip
+            _on_root(comm, lambda p=positions, v=velocities: _write(
+                checkpoint, {"positions": p, "velocities": v},
+                {"key": json.dumps(key, sort_keys=True), "time": state.time,
+                 "steps": state.steps, "ranks": comm.Get_size(),
+                 "history": json.dumps(history)}))  # fmt: skip
+    if history[-1]["step"] != state.steps:  # max_steps off the check grid: the final state
+        check(state)
     positions, _ = _gather_by_gid(comm, state)
     info = {"steps": state.steps, "time_hc": state.time / h, "settled": bool(settled),
-            "resumed_from_step": resumed_from, "ranks": comm.Get_size(),
-            "seconds": time.perf_counter() - t0} | {
+            "resumed_from_step": resumed_from, "resumed_ranks": resumed_ranks,
+            "ranks": comm.Get_size(), "seconds": time.perf_counter() - t0} | {
         f"final_{name}": history[-1][name] for name in STATISTICS}  # fmt: skip
-    if comm.Get_rank() == 0:
-        positions = np.mod(positions, n)
-        _write(path, {"positions": positions,
+
+    def store():
+        wrapped = np.mod(positions, n)
+        _write(path, {"positions": wrapped,
                       "history": np.array([[c[k] for k in ("step", "time_hc", *STATISTICS)]
                                            for c in history])},
-               {"key": json.dumps(key, sort_keys=True), "sha256": _digest(positions),
+               {"key": json.dumps(key, sort_keys=True), "sha256": _digest(wrapped),
                 "info": json.dumps(info), "history_columns": json.dumps(["step", "time_hc",
                                                                          *STATISTICS])})
         checkpoint.unlink(missing_ok=True)
-    comm.Barrier()
+
+    _on_root(comm, store)
     _say(comm, f"glass {path.name}: {'settled' if settled else 'NOT settled'} after "
                f"{state.steps} steps (t = {state.time / h:.1f} h/c, {info['seconds']:.1f} s)")
     return info
@@ -324,11 +383,3 @@ def read_history(path: Path) -> dict:
         columns = json.loads(f.attrs["history_columns"])
         data = f["history"][...]
     return {name: data[:, i] for i, name in enumerate(columns)}
-
-
-def _checkpoint_rows(comm, checkpoint, lo, hi):
-    """Rows [lo, hi) of a checkpoint's positions and velocities (each rank reads its own)."""
-    import h5py
-
-    with h5py.File(checkpoint, "r") as f:
-        return f["positions"][lo:hi], f["velocities"][lo:hi]

@@ -8,10 +8,11 @@ where a rule's threshold comes from them):
    same uniform random starts relaxed by the "+" form and by the difference form
    (:mod:`sphstudy.glass`).  Claim (Price 2012, §3.2.2): the "+" form, whose pair forces
    all repel at P > 0, orders the particles; the difference form, exact for a constant
-   P, does not.  Rule: for every (kernel, Δx/h, seed) the "+" form's settled glass has a
-   zeroth-moment residual (median) at least 10× and a correction-matrix deviation
-   (median) at least 2× below the difference form's (pilot, cubic at h/Δx = 1.2: 22× and
-   3.8×).
+   P, does not.  Rule: for every (kernel, Δx/h, seed) the "+" form's final glass (settled,
+   or stopped at ``max_steps``: the table says which) has a zeroth-moment residual
+   (median) at least 10× and a correction-matrix deviation (median) at least 2× below the
+   difference form's (pilot, cubic at h/Δx = 1.2: 22× and 3.8×); a start relaxed by one
+   form only leaves the claim untested.
 2. **Glass against jitter** (``dynamics_glass_symmetric``, ``dynamics_jitter``): each
    glass case is matched, statistic by statistic, to the jittered lattice of its kernel,
    box and estimator with the same value (log-log interpolation along σ/Δx over the
@@ -86,13 +87,17 @@ PAIRING_NOISE = 1e-12
 
 
 def _glass_history(row):
-    """The stored statistics over time of the glass a case was evaluated on."""
+    """The stored statistics over time of the glass a case was evaluated on; None when the
+    cache no longer holds it (the figure then leaves it out and says so)."""
     from .glass import read_history
     from .scenes import scene_of
 
     scene = scene_of(row)
     geom = scene.geometry(scene.kernel().kappa, 10**12)
-    return read_history(scene.glass_file(geom))
+    try:
+        return read_history(scene.glass_file(geom))
+    except (OSError, KeyError):
+        return None
 
 
 def _standard(rows):
@@ -116,13 +121,16 @@ def study_order(rows, figs, root) -> Section:
                   f"correction-matrix deviation (median) ≥ {ORDER_MATRIX_RATIO:g}× below the "
                   "difference form's, both at the end of their relaxations")
     table, ratios, histories = [], [], {}
+    unmatched = sorted(plus.keys() ^ diff.keys())  # a start relaxed by one form only
     for key in sorted(plus.keys() & diff.keys()):
         p, d = plus[key]["metrics"], diff[key]["metrics"]
         z = d["relax_final_zeroth_moment_median"] / p["relax_final_zeroth_moment_median"]
         m = d["relax_final_matrix_deviation_median"] / p["relax_final_matrix_deviation_median"]
         ratios.append((key, z, m))
         if key[2] == 0:
-            histories[key] = (_glass_history(plus[key]), _glass_history(diff[key]))
+            pair = (_glass_history(plus[key]), _glass_history(diff[key]))
+            if None not in pair:
+                histories[key] = pair
     by_set = {}
     for (kernel, dxh, _), z, m in ratios:
         by_set.setdefault((kernel, dxh), []).append((z, m))
@@ -138,7 +146,8 @@ def study_order(rows, figs, root) -> Section:
                           *(fmt(mean[s]) for s in mean)])
     if ratios:
         ok = all(z >= ORDER_ZEROTH_RATIO and m >= ORDER_MATRIX_RATIO for _, z, m in ratios)
-        claim.verdict = verdict(ok)
+        # a set relaxed by one form only cannot confirm the claim (nor refute it)
+        claim.verdict = verdict(None if unmatched and ok else ok)
         worst_z = min(ratios, key=lambda t: t[1])
         worst_m = min(ratios, key=lambda t: t[2])
         claim.numbers = {"sets": len(ratios), "min_zeroth_ratio": worst_z[1],
@@ -146,7 +155,9 @@ def study_order(rows, figs, root) -> Section:
         claim.evidence = (f"{len(ratios)} (kernel, Δx/h, seed) sets; smallest ratios "
                           f"{worst_z[1]:.3g}× (zeroth moment, {worst_z[0][0]} h/Δx = "
                           f"{1 / worst_z[0][1]:.3g}) and {worst_m[2]:.3g}× (matrix, "
-                          f"{worst_m[0][0]} h/Δx = {1 / worst_m[0][1]:.3g})")  # fmt: skip
+                          f"{worst_m[0][0]} h/Δx = {1 / worst_m[0][1]:.3g})"
+                          + (f"; {len(unmatched)} sets relaxed by one form only"
+                             if unmatched else ""))  # fmt: skip
     else:
         claim.evidence = "no pair of glasses in the campaigns"
     series = []
@@ -195,7 +206,9 @@ def _jitter_lines(rows):
 
 def _predict(line, statistic, value):
     """(predicted log L2, matched σ) at ``value`` of ``statistic`` along a jitter line; None
-    when the value lies outside the line's range."""
+    when the value lies outside the line's range.  Interpolated in log of the statistic
+    (linear in the nearest-neighbour distance, an O(1) ratio), log of the error, over the
+    line's points sorted by the statistic."""
     x = np.array([s[statistic] for _, s, _ in line])
     logs = x > 0
     if statistic != "nn_distance_median":
@@ -231,7 +244,9 @@ def study_glass_vs_jitter(rows, figs, root) -> Section:
     for r in glasses:
         key = (r["kernel"], r["dx_over_h"], r["h_over_lambda"], r["estimator"])
         line = lines.get(key)
-        if not line:
+        if not line:  # no jitter line to match it on: unpredicted by every statistic
+            for s in MATCH_STATISTICS:
+                missing[s] += 1
             continue
         measured = math.log10(r["metrics"][ERROR])
         cell = table.setdefault(key, {"l2": [], **{s: [] for s in MATCH_STATISTICS}})
@@ -404,7 +419,7 @@ def study_tension(rows, figs, root, kernels=TENSION_KERNELS,
             "lattice, and standard and corrected L2 after 40 h/c of damped dynamics (τ = 2 h/c) "
             "from noise of 1e-3 Δx with the stress (a plane wave, one wavelength across the "
             "box), where the stress suppresses the growth.\n\n" + md_table(
-                ["kernel", "h/Δx", "n", "h⁴W″(Δx)", "rate (theory)", "rate (seeded mode)",
+                ["kernel", "h/Δx", "n", "h⁵W″(Δx)", "rate (theory)", "rate (seeded mode)",
                  "growth (noise)", "rate with stress (theory)", "growth with stress (noise)",
                  "L2 lattice", "L2 after, stress", "corrected L2 after, stress"], table),
             "The linear theory also shows the simple cubic lattice unstable in *compression* "

@@ -377,7 +377,7 @@ class TensileRun3D:
     rate_measured: float  # slope of ln rms over its linear stretch (10× to 1e4×); nan if none
     rate_predicted: float  # linear_growth_rate_3d
     growth: float  # max_t rms(t) / rms(0)
-    swegle: float  # h⁴ W''(Δx) in 3D (its sign, as in 1D)
+    swegle: float  # h⁵ W''(Δx) in 3D (its sign, as in 1D)
     times: np.ndarray
     rms: np.ndarray
 
@@ -426,13 +426,15 @@ def tensile_run_3d(kernel, dx_over_h, pressure, n=10, start="mode", duration=Non
 
     lattice = sites(gids)
     if start == "mode":
-        m, e = np.unravel_index(int(np.argmax(rates)), rates.shape)
+        m = np.unravel_index(int(np.argmax(rates)), rates.shape)[0]
         k = modes[m]
         # the eigenvector of that mode's matrix: recompute it (eigvals gives values only)
         matrix_modes = dispersion_3d_matrix(kernel, dx_over_h, pressure, "symmetric", k[None],
                                             1.0, stress_epsilon, stress_exponent)[0]  # fmt: skip
         values, vectors = np.linalg.eig(matrix_modes)
-        polarisation = vectors[:, int(np.argmin(values.real))].real
+        # the eigenvector of that mode's fastest-growing eigenvalue (real where it grows
+        # without oscillating, the case of every tension mode without stress)
+        polarisation = vectors[:, int(np.argmax(_growth(values)))].real
         phase = lattice @ k
         displacement = np.outer(np.cos(phase) + np.sin(phase), polarisation)
     elif start == "noise":
