@@ -43,7 +43,8 @@ demo: install
 	$(BIN)/sphstudy plot results/demo.h5 --by kernel,estimator --panels sigma_over_dx -o figures
 
 # The seed's studies (campaigns/seed*.toml) and report/REPORT.md with computed verdicts;
-# about 5 minutes on 2 cores. report-quick: reduced grids, under 2 minutes, not committed.
+# about 20 minutes on 2 cores from nothing (the dynamics sections 10 of them); a rerun reuses
+# results and glasses (~6 minutes). report-quick: reduced grids, ~6 minutes, not committed.
 report: install
 	$(BIN)/mpiexec -n 2 $(BIN)/sphstudy report -o report --results results/report
 
