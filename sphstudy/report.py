@@ -94,11 +94,14 @@ QUICK = {
     "variable_h": {"kernel": ["cubic"], "h_over_lambda": [0.1, 0.07, 0.05]},
     "stability": {"kernel": ["cubic"], "dx_over_h": [0.5, 1.0, 1.667, 2.0],
                   "sigma_over_dx": [0.0, 0.3, 1.0], "seed": [0]},
-    "dynamics_glass_symmetric": {"seed": [0]},
-    "dynamics_glass_difference": {"seed": [0]},
-    "dynamics_jitter": {"sigma_over_dx": [0.0, 0.0001, 0.001, 0.003, 0.01, 0.03, 0.1, 0.3]},
-    "dynamics_pairing": {"kernel": ["cubic", "wendland_c4"],
-                         "dx_over_h": [0.8333333333333334, 0.5]},
+    # one glass per form, and a pair of glasses at h/Δx = 1.5 (cubic pairs there already)
+    "dynamics_glass_symmetric": {"kernel": ["cubic"], "dx_over_h": [0.8333333333333334],
+                                 "seed": [0]},
+    "dynamics_glass_difference": {"kernel": ["cubic"], "dx_over_h": [0.8333333333333334],
+                                  "seed": [0]},
+    "dynamics_jitter": {"kernel": ["cubic"], "dx_over_h": [0.8333333333333334],
+                        "sigma_over_dx": [0.0, 0.0001, 0.001, 0.003, 0.01, 0.03, 0.1, 0.3]},
+    "dynamics_pairing": {"kernel": ["cubic", "wendland_c4"], "dx_over_h": [0.6666666666666666]},
 }  # fmt: skip
 
 

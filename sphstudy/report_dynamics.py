@@ -44,7 +44,8 @@ where a rule's threshold comes from them):
    Wendlands.  A glass has *paired* when the 1st percentile of its nearest-neighbour
    distance is below 0.5 Δx.  Claims: (a) Dehnen & Aly's criterion (Ŵ < 0 within
    s ≤ 2πh/Δx, :func:`sphstudy.stability.pairing`) predicts which glasses pair;
-   (b) Wendland kernels never pair, B-splines do at h/Δx = 2 (Dehnen & Aly 2012, §5).
+   (b) Wendland kernels never pair, B-splines do at the campaign's largest h/Δx (2; the
+   quick report's 1.5) (Dehnen & Aly 2012, §5).
    The sign of Ŵ was first read with a margin of 10⁻³, which no kernel's 3D transform
    reaches (the B-splines' lobes are −5·10⁻⁴ and −2·10⁻⁵); the criterion is the sign
    itself, so it was restated to the transform's accuracy (10⁻¹²) before the report.
@@ -472,16 +473,18 @@ def study_pairing(rows, figs, root) -> Section:
     family = Claim("pairing_glass_wendland",
                    "Wendland kernels are free of the pairing instability at any neighbour number; "
                    "B-splines pair with many neighbours (Dehnen & Aly 2012, §5).",
-                   "no Wendland glass is paired, and every B-spline glass at h/Δx = 2 is")
+                   "no Wendland glass is paired, and every B-spline glass at the campaign's "
+                   "largest h/Δx is")
     wendland = [c for c in cells if c["kernel"].startswith("wendland")]
+    smallest = min((c["dxh"] for c in cells), default=math.nan)
     splines = [c for c in cells if not c["kernel"].startswith("wendland")
-               and abs(c["dxh"] - 0.5) < 1e-9]  # fmt: skip
+               and c["dxh"] == smallest]  # fmt: skip
     family.verdict = verdict((not any(c["paired"] for c in wendland)
                               and all(c["paired"] for c in splines))
                              if wendland and splines else None)  # fmt: skip
     family.evidence = (f"{sum(c['paired'] for c in wendland)}/{len(wendland)} Wendland glasses "
                        f"paired; {sum(c['paired'] for c in splines)}/{len(splines)} B-spline "
-                       "glasses at h/Δx = 2 paired")
+                       f"glasses at h/Δx = {1 / smallest:.3g} paired")
     table = [[c["kernel"], fmt(1 / c["dxh"]), fmt(c["lobe"]), "yes" if c["predicted"] else "no",
               fmt(c["nn_median"]), fmt(c["nn_p01"]), "yes" if c["paired"] else "no",
               f"{c['steps']:.0f}" + ("" if c["settled"] else " (not settled)"),

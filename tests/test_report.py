@@ -141,6 +141,6 @@ def test_dynamics_sections_decide_order_glasses_tension_and_pairing(quick_report
     # the verification: seeded modes grow at the 3D linear theory's rate
     assert verdicts["tension_linear_theory"]["verdict"] == "confirmed"
     # the two forms were compared on the same starts, and the glasses were matched
-    assert verdicts["order_plus_form"]["numbers"]["sets"] == 4
+    assert verdicts["order_plus_form"]["numbers"]["sets"] == 1
     assert verdicts["glass_matched_statistic"]["numbers"]["cases"] > 0
-    assert verdicts["pairing_dehnen_aly"]["numbers"]["cases"] == 4
+    assert verdicts["pairing_dehnen_aly"]["numbers"]["cases"] == 2
