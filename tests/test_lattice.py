@@ -121,3 +121,25 @@ def test_negative_sigma_is_refused():
 def test_interior_mask_keeps_whole_supports_only():
     pos = np.array([[0.1, 0.5], [0.5, 0.5], [0.5, 0.95]])
     assert interior_mask(pos, 0.0, 1.0, 0.2).tolist() == [False, True, False]
+
+
+# Issue 20: the (seed, gid, axis) → Philox counter and key mapping decides every disordered
+# particle set sphstudy has written; these are its displacements as of 2026-12-15 (3D),
+# seeds and gids on both sides of 2³² (the high words of the counter and the key).
+GOLDEN_DISPLACEMENTS = [
+    (0, 0, [-0.12151796233958032, -1.3500326583619138, 1.0711732613570553]),
+    (0, 1, [-0.0818742106090954, -0.22270905091535637, -0.6843032843286478]),
+    (0, 12345, [2.0692302997200356, -0.8211986892849843, -0.08458688365767907]),
+    (7, 2**31 + 5, [-1.4133992816803354, 0.6025668243332449, 0.1993501995855104]),
+    (2**32 + 3, 0, [-1.4630088604904201, -0.17954356520326645, -1.4956360065963303]),
+    (2**32 + 3, 99, [0.002977209640054709, -0.9992501615344817, 0.8826433735002257]),
+    (2**62 + 11, 2**40 + 1, [0.06788411041042461, -0.0376610717604506, -2.017248744698577]),
+]
+
+
+@pytest.mark.parametrize("seed,gid,expected", GOLDEN_DISPLACEMENTS)
+def test_the_disorder_of_every_published_result_is_pinned(seed, gid, expected):
+    # given a (seed, gid) — then its displacement is the one every earlier result used,
+    # bit for bit (a refactor of the counter/key layout would change them all)
+    got = gaussian_displacements(np.array([gid], dtype=np.int64), 3, seed)[0]
+    assert got.tolist() == expected

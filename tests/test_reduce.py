@@ -360,3 +360,17 @@ def test_estimators_without_a_matrix_leave_the_condition_columns_out():
     # when rendered, then no κ₁ or fallback column appears
     md = render_reduction(red, "md")
     assert "κ₁" not in md and "fallbacks" not in md
+
+
+def test_the_observed_order_and_its_standard_error_are_scipys():
+    # given a noisy power law (issue 20: only stderr > 0 was checked, so n for n − 2 passed)
+    from scipy.stats import linregress
+
+    x = np.array([0.2, 0.1, 0.05, 0.025, 0.0125])
+    e = 3.0 * x**2 * np.array([1.05, 0.97, 1.02, 0.99, 1.01])
+    fit = least_squares_order(x, e)
+    reference = linregress(np.log(x), np.log(e))
+    # then the order and its standard error are those of ordinary least squares on the logs
+    assert fit.order == pytest.approx(reference.slope, rel=1e-12)
+    assert fit.stderr == pytest.approx(reference.stderr, rel=1e-12)
+    assert fit.levels == 5
