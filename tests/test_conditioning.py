@@ -168,3 +168,24 @@ def test_a_nan_in_the_matrix_is_never_taken_for_a_regular_one(rng):
     touched = np.isnan(cond)
     assert touched.any() and not touched.all()
     np.testing.assert_array_equal(flags, touched)
+
+
+def test_a_corrected_laplacian_that_falls_back_carries_brookshaws_value(rng):
+    # given the slab, where the corrected Laplacian's system is singular for the thinnest
+    # supports (issue 20: no test drove this fallback, so returning 0 passed)
+    positions, n_targets, volumes, h = _flattened_slab(rng)
+    values = np.sin(4.0 * positions[:, 0]) + positions[:, 1] ** 2
+    est = evaluate(positions, n_targets, volumes, values, [KERNEL], h, gradients=("corrected",),
+                   laplacians=("brookshaw", "corrected"))  # fmt: skip
+    label = KERNEL.label
+    flags = est.fallback_flags[label] & FALLBACK_BITS["laplacian_corrected"] != 0
+    cond = est.condition[label]["laplacian_corrected"]
+    laps = est.laplacians[label]
+    # then particles fall back and keep well-conditioned company (both sides populated)
+    assert 10 <= np.count_nonzero(flags) <= n_targets - 10
+    # and exactly those whose recorded κ₁ is above the limit (or undefined: a singular
+    # system records NaN) fall back, each with Brookshaw's value
+    limit = condition_limit(np.float64)
+    np.testing.assert_array_equal(flags, ~(cond <= limit))
+    np.testing.assert_array_equal(laps["corrected"][flags], laps["brookshaw"][flags])
+    assert np.all(np.isfinite(laps["corrected"]))
