@@ -17,8 +17,8 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-__all__ = ["Scene", "DerivedGeometry", "SCENES", "get_scene", "scene_of", "available_scenes",
-           "DEFAULT_SCENE", "LATTICE_AXES", "SCENE_AXES"]
+__all__ = ["Scene", "DerivedGeometry", "lattice_box", "SCENES", "get_scene", "scene_of",
+           "available_scenes", "DEFAULT_SCENE", "LATTICE_AXES", "SCENE_AXES"]
 
 DEFAULT_SCENE = "lattice"
 # The grid axes a scene may read; a scene that fixes an axis itself (a file fixes its
@@ -27,6 +27,18 @@ LATTICE_AXES = ("dx_over_h", "h_over_lambda", "sigma_over_dx", "seed")
 # Every grid axis that belongs to some scene; an axis a scene does not read is dropped from
 # its cases (``grading`` is read by the graded scene alone).
 SCENE_AXES = LATTICE_AXES + ("grading",)
+
+
+def lattice_box(params: dict, kappa: float, max_particles: int):
+    """The periodic lattice box of a case's Δx/h, h/λ and direction, sized for support κ.
+
+    :func:`sphstudy.boxes.size_box` of the case's parameters: the box of the lattice scene,
+    and the base box of every scene built on it (glass, graded, free surface).
+    """
+    from ..boxes import size_box
+
+    return size_box(params["dim"], params["dx_over_h"], params["h_over_lambda"], kappa,
+                    params["direction"], max_particles=max_particles)  # fmt: skip
 
 
 class DerivedGeometry:

@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from . import DerivedGeometry, Scene
+from . import DerivedGeometry, Scene, lattice_box
 
 
 @dataclass(frozen=True)
@@ -91,12 +91,9 @@ class FreeSurfaceScene(Scene):
                              "its last entry (the wave lies in the periodic axes)")  # fmt: skip
 
     def geometry(self, kappa, max_particles):
-        from ..boxes import size_box
-
         p = self.params
         # the budget is the slab's, not the cube's that sizes its periodic axes
-        base = size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kappa, p["direction"],
-                        max_particles=10**18)  # fmt: skip
+        base = lattice_box(p, kappa, 10**18)
         n_open = max(1, round(p["thickness_over_h"] * base.h / base.dx))
         geom = SlabGeometry(base, n_open, p["profile_bin_h"])
         if geom.n_particles > max_particles:

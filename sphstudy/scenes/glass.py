@@ -12,7 +12,7 @@ when it was built) and the statistics of the last check.
 
 from __future__ import annotations
 
-from . import Scene
+from . import Scene, lattice_box
 
 _POSITIVE = (lambda v: v > 0, "a positive number")
 
@@ -79,11 +79,7 @@ class GlassScene(Scene):
                              "stopping rule could never be met")  # fmt: skip
 
     def geometry(self, kappa, max_particles):
-        from ..boxes import size_box
-
-        p = self.params
-        return size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kappa, p["direction"],
-                        max_particles=max_particles)  # fmt: skip
+        return lattice_box(self.params, kappa, max_particles)
 
     def identity(self, geom):
         p = self.params

@@ -84,7 +84,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from . import LATTICE_AXES, DerivedGeometry, Scene
+from . import LATTICE_AXES, DerivedGeometry, Scene, lattice_box
 
 __all__ = ["GradedScene", "GradedGeometry", "graded_map", "graded_jacobian"]
 
@@ -205,11 +205,8 @@ class GradedScene(Scene):
             raise ValueError(f"grading = {p['grading']} must be in [0, 1)")
 
     def geometry(self, kappa, max_particles):
-        from ..boxes import size_box
-
         p = self.params
-        base = size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kappa, p["direction"],
-                        max_particles=max_particles)  # fmt: skip
+        base = lattice_box(p, kappa, max_particles)
         geom = GradedGeometry(base, float(p["grading"]), tuple(p["graded_axes"]))
         half = base.box_length / 2
         if not kappa * geom.h_max < half:

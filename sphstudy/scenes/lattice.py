@@ -8,7 +8,7 @@ stay as they were.
 
 from __future__ import annotations
 
-from . import Scene
+from . import Scene, lattice_box
 
 
 class LatticeScene(Scene):
@@ -19,11 +19,7 @@ class LatticeScene(Scene):
     sampling = True
 
     def geometry(self, kappa, max_particles):
-        from ..boxes import size_box
-
-        p = self.params
-        return size_box(p["dim"], p["dx_over_h"], p["h_over_lambda"], kappa, p["direction"],
-                        max_particles=max_particles)  # fmt: skip
+        return lattice_box(self.params, kappa, max_particles)
 
     def identity(self, geom):
         p = self.params
