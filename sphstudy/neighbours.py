@@ -2,7 +2,8 @@
 
 Periodic images arrive as ghosts (from :mod:`sphstudy.domain`), so the search
 never wraps: the same code serves one rank or many.  Particles are bucketed by
-a counting sort into cubic cells of side ≥ radius / reach (reach 2 by default);
+a counting sort into cubic cells of side ≥ radius / reach (reach 2 by default),
+each cell sorted in x, so that every row of cells is one run sorted in x;
 the estimators in :mod:`sphstudy.operators` walk the (2·reach + 1)^d cells around
 each target over the cell-sorted arrays, so no neighbour list is ever stored.
 """
@@ -32,7 +33,8 @@ class CellList:
     start : (n_cells + 1,) int64
         Particles of cell c are ``order[start[c]:start[c + 1]]``.
     order : (n,) int64
-        Permutation that sorts particles by cell (x fastest).
+        Permutation that sorts particles by cell (x fastest) and, within a cell, by x
+        (ties in input order).
     radius : float
         The search radius the list was built for.
     reach : int
@@ -70,6 +72,17 @@ def _bucket(positions, origin, cell_size, shape):
     for i in range(n):
         order[fill[cell[i]]] = i
         fill[cell[i]] += 1
+    # each cell sorted in x (insertion sort: a few particles per cell, stable), so that a row
+    # of cells is one run sorted in x, which the specialised passes trim to a sphere's reach
+    for c in range(n_cells):
+        for i in range(counts[c] + 1, counts[c + 1]):
+            moving = order[i]
+            x = positions[moving, 0]
+            j = i - 1
+            while j >= counts[c] and positions[order[j], 0] > x:
+                order[j + 1] = order[j]
+                j -= 1
+            order[j + 1] = moving
     return counts, order
 
 

@@ -69,6 +69,7 @@ from .estimators import (
     LAPLACIANS,
 )
 from .neighbours import CellList, build_cell_list, candidate_ranges
+from .passes import gradient_pass
 
 __all__ = [
     "GRADIENT_ESTIMATORS",
@@ -608,111 +609,6 @@ def _fused_pass(
             out_flag[k, t] = fl
 
 
-# ------------------------------------------------------------------ the basic pass
-@nb.njit(cache=True)
-def _basic_pass(
-    pos, vol, field, targets, is_target, origin, cell_size, shape, start, reach, h,
-    kinds, kappas, npieces, edges, centres, coef, dcoef, norms,
-    out_g, out_s, out_count,
-):  # fmt: skip
-    """Σ_b V_b A_b ∇W_ab and Σ_b V_b ∇W_ab for every kernel, each pair visited once.
-
-    The standard, difference and symmetric gradients need only these two sums.
-    A pair of two targets is evaluated from the lower-indexed one and scattered
-    to both with ∇W_ba = −∇W_ab (the sums are over all particles, ghosts
-    included, and a ghost is never a target, so each target still sees every
-    neighbour once).  ``out_g``, ``out_s`` (nk, n, d) and ``out_count`` (n,) are
-    indexed by sorted particle and must start at zero; counts include self.
-    """
-    n_targets = targets.shape[0]
-    dim = pos.shape[1]
-    nk = kinds.shape[0]
-    wscale = np.empty(nk, dtype=pos.dtype)
-    gscale = np.empty(nk, dtype=pos.dtype)
-    r2max, inv_h = _target_scales(kappas, norms, h, dim, wscale, gscale)
-    ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
-    for t in range(n_targets):
-        ia = targets[t]
-        a_val = field[ia]
-        n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, reach, ranges)
-        xa0 = pos[ia, 0]
-        xa1 = pos[ia, 1] if dim > 1 else pos[ia, 0]
-        xa2 = pos[ia, 2] if dim > 2 else pos[ia, 0]
-        # one walk per kernel with the target's sums in registers (as in _fused_pass)
-        for k in range(nk):
-            r2k = kappas[k] * h * kappas[k] * h
-            gs = gscale[k]
-            va = vol[k, ia]
-            vaa = va * a_val
-            zero = xa0 * 0.0
-            g0 = zero
-            g1 = zero
-            g2 = zero
-            s0 = zero
-            s1 = zero
-            s2 = zero
-            count = 1  # self
-            for run in range(n_runs):
-                for jb in range(ranges[run, 0], ranges[run, 1]):
-                    both = is_target[jb]
-                    if both and jb <= ia:
-                        continue  # self, or a pair already taken from jb's side
-                    # written out as in _fused_pass: a tuple-returning helper measured 2× slower
-                    x0 = xa0 - pos[jb, 0]
-                    r2 = x0 * x0
-                    x1 = zero
-                    x2 = zero
-                    if dim > 1:
-                        x1 = xa1 - pos[jb, 1]
-                        r2 += x1 * x1
-                    if dim > 2:
-                        x2 = xa2 - pos[jb, 2]
-                        r2 += x2 * x2
-                    if r2 >= r2max:
-                        continue
-                    if k == 0:
-                        count += 1
-                        if both:
-                            out_count[jb] += 1
-                    if r2 >= r2k:
-                        continue
-                    r = math.sqrt(r2)
-                    f, df = _kernel_f_df(r * inv_h, k, kinds, npieces, edges, centres, coef,
-                                         dcoef)  # fmt: skip
-                    # a coincident neighbour (r = 0) adds no gradient: ∇W(0) = 0 by symmetry
-                    scale = gs * df / r if r > zero else zero
-                    gw0 = scale * x0
-                    gw1 = scale * x1
-                    gw2 = scale * x2
-                    vb = vol[k, jb]
-                    vbb = vb * field[jb]
-                    g0 += vbb * gw0
-                    s0 += vb * gw0
-                    g1 += vbb * gw1
-                    s1 += vb * gw1
-                    g2 += vbb * gw2
-                    s2 += vb * gw2
-                    if both:  # the same pair seen from jb: ∇W_ba = −∇W_ab
-                        out_g[k, jb, 0] -= vaa * gw0
-                        out_s[k, jb, 0] -= va * gw0
-                        if dim > 1:
-                            out_g[k, jb, 1] -= vaa * gw1
-                            out_s[k, jb, 1] -= va * gw1
-                        if dim > 2:
-                            out_g[k, jb, 2] -= vaa * gw2
-                            out_s[k, jb, 2] -= va * gw2
-            if k == 0:
-                out_count[ia] += count
-            out_g[k, ia, 0] += g0
-            out_s[k, ia, 0] += s0
-            if dim > 1:
-                out_g[k, ia, 1] += g1
-                out_s[k, ia, 1] += s1
-            if dim > 2:
-                out_g[k, ia, 2] += g2
-                out_s[k, ia, 2] += s2
-
-
 # ------------------------------------------------------------------ the basic pass, h varying
 @nb.njit(cache=True, inline="always")
 def _side_scale(r, h, inv_h, gscale, kappa_k, k, kinds, npieces, edges, centres, coef, dcoef):
@@ -1138,6 +1034,9 @@ def _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cell
     particle for the pass that evaluates each pair in the h form coded ``form``;
     ``grad_h`` is ∇h per target in sorted-target order (read by ``standard_gradh``).
     """
+    if np.ndim(h) == 0:
+        return _constant_h_estimates(pos_s, vol_s, field_s, target_sorted, target_original,
+                                     cells, h, kernels, gradients, dim, dtype)  # fmt: skip
     n = pos_s.shape[0]
     nk = len(kernels)
     is_target = np.zeros(n, dtype=np.bool_)
@@ -1145,26 +1044,54 @@ def _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cell
     out_g = np.zeros((nk, n, dim), dtype=dtype)
     out_s = np.zeros((nk, n, dim), dtype=dtype)
     out_count = np.zeros(n, dtype=np.int64)
-    varied = np.ndim(h) == 1
     common = (pos_s, vol_s, field_s, target_sorted, is_target, cells.origin,
               float(cells.cell_size), cells.shape, cells.start, cells.reach)  # fmt: skip
     want_dh = "standard_gradh" in gradients  # (routed here with a varying h only)
     out_dh = np.zeros((nk, n if want_dh else 0), dtype=dtype)
-    if varied:
-        _basic_pass_varied(*common, h, form, *_stack_tables(kernels, dim, dtype), want_dh,
-                           out_g, out_s, out_count, out_dh)  # fmt: skip
-    else:
-        _basic_pass(*common, dtype.type(h), *_stack_tables(kernels, dim, dtype), out_g, out_s,
-                    out_count)  # fmt: skip
+    _basic_pass_varied(*common, h, form, *_stack_tables(kernels, dim, dtype), want_dh,
+                       out_g, out_s, out_count, out_dh)  # fmt: skip
+    dh = out_dh[:, target_sorted] if want_dh else None
+    return _gradient_forms(out_g[:, target_sorted], out_s[:, target_sorted],
+                           out_count[target_sorted], field_s[target_sorted], dh, grad_h,
+                           target_original, kernels, gradients, dim, dtype)  # fmt: skip
+
+
+def _constant_h_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cells, h,
+                          kernels, gradients, dim, dtype):  # fmt: skip
+    """Standard, difference and symmetric gradients at one h from the specialised pass
+    (:mod:`sphstudy.passes`): one walk for every kernel, Σ V ∇W only when asked for."""
     n_targets = target_sorted.shape[0]
+    nk = len(kernels)
+    want_s = any(name in gradients for name in ("difference", "symmetric"))
+    out_g = np.zeros((nk, n_targets, dim), dtype=dtype)
+    out_s = np.zeros((nk, n_targets if want_s else 0, dim), dtype=dtype)
+    out_count = np.zeros(n_targets, dtype=np.int64)
+    columns = [np.ascontiguousarray(pos_s[:, a]) for a in range(dim)]
+    gradient_pass(kernels, dim, want_s, dtype)(
+        *columns, vol_s, field_s, target_sorted, cells.origin, float(cells.cell_size),
+        cells.shape, cells.start, cells.reach, dtype.type(h), out_g, out_s, out_count)  # fmt: skip
+    return _gradient_forms(out_g, out_s if want_s else None, out_count,
+                           field_s[target_sorted], None, None, target_original, kernels,
+                           gradients, dim, dtype)  # fmt: skip
+
+
+def _gradient_forms(g_all, s_all, count, a_sorted, dh, grad_h, target_original, kernels,
+                    gradients, dim, dtype):  # fmt: skip
+    """The Estimates of the basic forms from Σ V A ∇W (``g_all``), Σ V ∇W (``s_all``, or
+    None when neither difference nor symmetric is asked) and the grad-h sum (``dh``), all
+    in sorted-target order."""
+    n_targets = target_original.shape[0]
     result = Estimates(neighbour_count=np.empty(n_targets, dtype=np.int64))
-    result.neighbour_count[target_original] = out_count[target_sorted]
-    a_val = field_s[target_sorted][:, None]
+    result.neighbour_count[target_original] = count
+    a_val = a_sorted[:, None]
     for ki, kernel in enumerate(kernels):
-        g, s = out_g[ki, target_sorted], out_s[ki, target_sorted]
-        forms = {"standard": g, "difference": g - a_val * s, "symmetric": g + a_val * s}
-        if want_dh:
-            forms["standard_gradh"] = g + out_dh[ki, target_sorted][:, None] * grad_h
+        g = g_all[ki]
+        forms = {"standard": g}
+        if s_all is not None:
+            s = s_all[ki]
+            forms.update(difference=g - a_val * s, symmetric=g + a_val * s)
+        if dh is not None:
+            forms["standard_gradh"] = g + dh[ki][:, None] * grad_h
         result.gradients[kernel.label] = {}
         for name in GRADIENT_ESTIMATORS:
             if name in gradients:

@@ -240,14 +240,16 @@ def _record_status(metrics, fallbacks) -> tuple[str, str]:
     return "ok", ""
 
 
-def warm_up(settings) -> float:
+def warm_up(settings, kernel_sets=()) -> float:
     """Load (or compile) every numba kernel a campaign uses on a tiny box, untimed.
 
     Without it the first case of each process would carry the cache-load or
     compile time, and a work-precision figure would show it as that case's cost.
-    Kernels are data to the compiled passes, so one kernel warms them all; the
-    basic estimators alone take a pair-symmetric pass (one for a constant h, one for an
-    h per particle), the rest the general one; the disorder statistics use them too.
+    Kernels are data to the general passes, so one kernel warms them all; the basic
+    estimators at one h take a pass specialised for its kernels (:mod:`sphstudy.passes`),
+    one per set in ``kernel_sets`` (a sequence of kernel lists, as the campaign passes
+    them), an h per particle the pair-symmetric pass, the rest the general one; the
+    disorder statistics use them too.
     """
     t0 = time.perf_counter()
     geom = size_box(settings["dim"], 1.0, 0.3, 2.0)
@@ -255,6 +257,11 @@ def warm_up(settings) -> float:
     pset = build_periodic_set(geom, 0.1, 0, dtype)
     laplacians = tuple(settings["laplacians"]) if "laplacian" in settings["operators"] else ()
     wave = PlaneWave(geom.wave_vector)
+    for kernels in kernel_sets:
+        for gradients in (("standard",), ("difference",)):  # with and without Σ V ∇W
+            evaluate(pset.positions, pset.n_targets, np.ones(pset.positions.shape[0]),
+                     np.zeros(pset.positions.shape[0]), list(kernels), geom.h, gradients,
+                     dtype=dtype)  # fmt: skip
     for volume in ("nominal", "summation"):
         for gradients in (("standard",), GRADIENTS_ORDER):
             evaluate_set(pset, [get_kernel("cubic")], wave, gradients, laplacians, volume, dtype)
@@ -327,7 +334,10 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     size = comm.Get_size()
     ranks_per_case = resolve_ranks_per_case(size, ranks_per_case, [g[1] for g in groups], grid)
     group_comm, color, n_groups = split_for_cases(comm, ranks_per_case)
-    warm = warm_up(campaign.settings) if todo else 0.0
+    kernel_sets = {tuple(k.label for k in ks): ks for ks, _, _ in groups}
+    if campaign.settings["timing"] == "separate":  # a pass per case: each kernel alone
+        kernel_sets |= {(k.label,): [k] for ks, _, _ in groups for k in ks}
+    warm = warm_up(campaign.settings, kernel_sets.values()) if todo else 0.0
     t0 = time.perf_counter()
     if root and not quiet:
         print(f"sphstudy: {label}: {len(cases)} cases, {len(cases) - len(todo)} already "

@@ -6,6 +6,7 @@ import math
 import numpy as np
 
 from sphstudy.bench import format_table, format_varied_h, run_bench, run_varied_h
+from sphstudy.kernels import get_kernel
 
 
 def test_bench_reports_each_figure_beside_its_target():
@@ -27,15 +28,20 @@ def test_bench_reports_each_figure_beside_its_target():
     assert result["pairs"] == 12**3 * per_particle
 
 
-def test_warm_up_loads_both_compiled_passes_for_the_campaigns_precision():
-    # given a fresh view of the dispatchers, when a float32 campaign warms up
-    from sphstudy.operators import _basic_pass, _basic_pass_varied, _fused_pass
+def test_warm_up_loads_every_compiled_pass_for_the_campaigns_precision_and_kernels():
+    # given a fresh view of the dispatchers, when a float32 campaign of two kernels warms up
+    from sphstudy.operators import _basic_pass_varied, _fused_pass
+    from sphstudy.passes import gradient_pass
     from sphstudy.runner import warm_up
 
-    warm_up({"dim": 3, "precision": "float32", "operators": ["gradient"], "laplacians": []})
-    # then both pair-symmetric passes (one h, an h per particle) and the general pass hold a
-    # float32 specialisation, so no case's timing includes loading any of them
-    for dispatcher in (_basic_pass, _basic_pass_varied, _fused_pass):
+    kernels = [get_kernel("cubic"), get_kernel("wendland_c2")]
+    warm_up({"dim": 3, "precision": "float32", "operators": ["gradient"], "laplacians": []},
+            [kernels])  # fmt: skip
+    # then the pass specialised for those kernels (with and without Σ V ∇W), the
+    # pair-symmetric pass of an h per particle and the general pass hold a float32
+    # specialisation, so no case's timing includes loading any of them
+    specialised = [gradient_pass(kernels, 3, want_s, np.float32) for want_s in (False, True)]
+    for dispatcher in (*specialised, _basic_pass_varied, _fused_pass):
         assert any("float32" in str(sig[0]) for sig in dispatcher.signatures), dispatcher
 
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sphstudy.neighbours import brute_force_neighbours, neighbour_lists
+from sphstudy.neighbours import brute_force_neighbours, build_cell_list, neighbour_lists
 
 
 def _compare(positions, n_targets, radius):
@@ -43,3 +43,21 @@ def test_empty_and_single():
         neighbour_lists(np.zeros((2, 3)), 1, 0.0)
     with pytest.raises(ValueError, match="reach must be a positive integer"):
         neighbour_lists(np.zeros((2, 3)), 1, 1.0, reach=0)
+
+
+def test_each_cell_is_sorted_in_x_so_every_row_of_cells_is_one_sorted_run():
+    # given a clumped random set (many particles per cell, ties in x included)
+    rng = np.random.default_rng(3)
+    positions = rng.random((3000, 3)) ** 2
+    positions[::7, 0] = positions[1::7, 0][: positions[::7, 0].size]
+    # when it is bucketed
+    cells = build_cell_list(positions, 0.2)
+    # then within every cell the particles run in non-decreasing x, ties in input order
+    x = positions[cells.order, 0]
+    for c in range(cells.start.size - 1):
+        lo, hi = cells.start[c], cells.start[c + 1]
+        assert np.all(np.diff(x[lo:hi]) >= 0)
+        ties = np.flatnonzero(np.diff(x[lo:hi]) == 0)
+        assert np.all(cells.order[lo:hi][ties] < cells.order[lo:hi][ties + 1])
+    # and the permutation is still one
+    assert np.array_equal(np.sort(cells.order), np.arange(positions.shape[0]))

@@ -266,3 +266,59 @@ def test_coincident_particles_add_no_gradient_and_break_no_pass(varied):
             got = est.gradients["cubic"][name]
             assert np.all(np.isfinite(got))
             assert np.max(np.abs(got - expected)) <= 1e-12 * scale, name
+
+
+ALL_KERNELS = ["cubic", "quintic", "wendland_c2", "wendland_c4", "wendland_c6", "gaussian",
+               "poly5"]  # fmt: skip
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("dim", [1, 2, 3])
+@pytest.mark.parametrize("name", ALL_KERNELS)
+def test_specialised_constant_h_pass_matches_the_numpy_reference(name, dim, dtype, rng):
+    # given a disordered open box with random volumes and a smooth random field
+    positions, n_targets, volumes, h = _random_box(dim, rng)
+    values = np.sin(3.0 * positions[:, 0] + 1.0) + np.cos(2.0 * positions @ np.ones(dim))
+    kernel = get_kernel(name)
+    basic = ("standard", "difference", "symmetric")
+    # when the basic gradients alone are asked for at one h: the pass generated for this
+    # kernel, dimension and dtype (sphstudy.passes)
+    est = evaluate(positions, n_targets, volumes, values, [kernel], h, basic, dtype=dtype)
+    # then each matches its independent reference to round-off of the working precision
+    tol = 1e-13 if dtype == np.float64 else 3e-5
+    for estimator in basic:
+        want = reference_gradient(estimator, positions, n_targets, volumes, values, kernel, h)
+        got = est.gradients[kernel.label][estimator]
+        assert got.dtype == dtype
+        assert np.max(np.abs(got - want)) <= tol * np.max(np.abs(want)), estimator
+    # and every target counts exactly the particles within its support (self included)
+    r2 = np.sum((positions[:n_targets, None, :] - positions[None, :, :]) ** 2, axis=2)
+    assert np.array_equal(est.neighbour_count, np.sum(r2 < (kernel.kappa * h) ** 2, axis=1))
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_sphere_clipped_rows_miss_no_pair_at_the_edge_of_the_support(dtype):
+    # given targets on cell corners, faces and edges of the cell list, each with neighbours
+    # at r = R(1 − 1e-4) (inside) and R(1 + 1e-4) (outside) in many directions, axes and
+    # diagonals included (R = κh, the cells of side R/2 start at the lowest particle)
+    rng = np.random.default_rng(5)
+    h, kappa = 0.1, 2.0
+    radius = kappa * h
+    directions = np.concatenate([np.eye(3), -np.eye(3), rng.standard_normal((120, 3)),
+                                 np.array(np.meshgrid(*[[-1, 1]] * 3)).reshape(3, -1).T])
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    centres = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.1, 0.1, 0.0], [0.1, 0.1, 0.1],
+                        [0.05, 0.1, 0.2]]) + 1.0  # fmt: skip
+    shells = [centres[i] + radius * f * directions for i in range(len(centres))
+              for f in (1 - 1e-4, 1 + 1e-4)]  # fmt: skip
+    positions = np.concatenate([centres, *shells]).astype(dtype)
+    n = positions.shape[0]
+    # when the standard gradient of the centres is evaluated at one h
+    est = evaluate(positions, len(centres), np.ones(n), np.ones(n), [get_kernel("cubic")], h,
+                   ("standard",), dtype=dtype)  # fmt: skip
+    # then each centre counts itself and exactly its inner shell (and the other centres
+    # within R): no row was clipped short, none too long
+    x = positions.astype(float)
+    r2 = np.sum((x[: len(centres), None, :] - x[None, :, :]) ** 2, axis=2)
+    assert np.array_equal(est.neighbour_count, np.sum(r2 < radius**2, axis=1))
+    assert np.all(est.neighbour_count >= 1 + len(directions))

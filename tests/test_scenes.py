@@ -52,8 +52,9 @@ def _build(text, comm=MPI.COMM_SELF):
 # ------------------------------------------------------------------ the lattice, as it was
 @pytest.mark.mpi
 @pytest.mark.parametrize("name", ["lattice_baseline", "lattice_baseline_sampled"])
-def test_lattice_campaigns_reproduce_the_stored_metrics_bit_for_bit(name, tmp_path):
-    # given a result file made before scenes existed, and its spec
+def test_lattice_campaigns_reproduce_the_stored_metrics_to_round_off(name, tmp_path):
+    # given a result file made before scenes existed (and before the specialised passes and
+    # the x-sorted cells, which add each sum in another order), and its spec
     stored = read_cases(DATA / f"{name}.h5")
     # when the spec runs again as it was run then (2 ranks, one rank per case)
     out = tmp_path / f"{name}.h5"
@@ -62,15 +63,17 @@ def test_lattice_campaigns_reproduce_the_stored_metrics_bit_for_bit(name, tmp_pa
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     fresh = read_cases(out)
-    # then the same cases come back with every stored metric identical to the last bit
+    # then the same cases come back with every stored metric equal to round-off of the
+    # summation order: observed ≤ 3e-14 relative (and 2e-17 absolute on the lattice
+    # residual, itself a round-off quantity); a wrong term moves them by ≥ 1e-6
     assert set(fresh) == set(stored)
     for case_id, old in stored.items():
         new = fresh[case_id]
         assert new["status"] == old["status"]
         for key, value in old["metrics"].items():
             got = new["metrics"][key]
-            assert np.array_equal(np.asarray(got), np.asarray(value), equal_nan=True), (
-                old["name"], key, got, value)
+            assert np.allclose(np.asarray(got), np.asarray(value), rtol=1e-12, atol=1e-15,
+                               equal_nan=True), (old["name"], key, got, value)  # fmt: skip
 
 
 # ------------------------------------------------------------------ the free surface
