@@ -27,7 +27,8 @@ from .runner import warm_up
 __all__ = ["run_bench", "format_table", "run_scaling", "format_scaling", "run_varied_h",
            "format_varied_h",
            "run_campaign_scaling", "format_campaign_scaling", "machine_parallel_capacity",
-           "run_dynamics", "format_dynamics"]
+           "run_dynamics", "format_dynamics", "run_vs_c", "format_vs_c", "run_whole",
+           "format_whole"]
 
 TIMING_KEYS = ("lattice", "migration", "exchange", "neighbours", "volumes", "estimators",
                "metrics", "total")  # fmt: skip
@@ -611,4 +612,230 @@ def format_scaling(result) -> str:
               f"(target >= 1.8: {met}); this machine runs {last['ranks']} compute-bound "
               f"processes at {result['machine_parallel_capacity']:.2f}× the throughput of one "
               "(measured in this run): no speed-up can exceed that"]
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ against plain C
+def _nominal_mhz() -> float | None:
+    """The CPU clock Linux reports (the nominal one on most VMs), for cycle estimates."""
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("cpu MHz"):
+                return float(line.split(":")[1])
+    except OSError:
+        pass
+    return None
+
+
+def _probe_table(kern, dim, dtype):
+    """A stand-in kernel of the same support and norm whose w'(q) is a constant: the pass
+    built on it does all but the kernel evaluation, so the time difference is its share."""
+    from .kernels import KIND_PIECEWISE, KernelTable
+
+    t = kern.table(dim, dtype)
+    return KernelTable(KIND_PIECEWISE, t.kappa, np.array([0.0, t.kappa], dtype=dtype),
+                       np.zeros(1, dtype=dtype), np.ones((1, 1), dtype=dtype),
+                       -np.ones((1, 1), dtype=dtype), t.norm)  # fmt: skip
+
+
+def _pass_anatomy(pset, volumes, values, kern, h, dtype, repeat):
+    """Candidates per pair, ns per candidate and per pair, and the kernel's share of the
+    specialised standard pass, timed on the cell-sorted arrays (the pass alone)."""
+    from .passes import _load, gradient_source
+
+    cells = build_cell_list(pset.positions, kern.kappa * h)
+    order = cells.order
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    sorted_pos = pset.positions[order]
+    columns = [np.ascontiguousarray(sorted_pos[:, a], dtype=dtype) for a in range(3)]
+    vol = np.ascontiguousarray(np.broadcast_to(volumes[order], (1, order.size)), dtype=dtype)
+    field = np.ascontiguousarray(values[order], dtype=dtype)
+    targets = np.sort(rank[: pset.n_targets])
+    out = {}
+    for label, table in (("pass", kern.table(3, dtype)), ("probe", _probe_table(kern, 3, dtype))):
+        fn = _load(gradient_source([table], 3, False, dtype))
+        grad = np.zeros((1, targets.size, 3), dtype=dtype)
+        count = np.zeros(targets.size, dtype=np.int64)
+
+        def once(fn=fn, grad=grad, count=count):
+            return fn(*columns, vol, field, targets, cells.origin, float(cells.cell_size),
+                      cells.shape, cells.start, cells.reach, dtype.type(h), grad, grad, count)
+
+        once()
+        out[label], candidates = _best(once, repeat)
+    pairs = int(count.sum()) - targets.size
+    mhz = _nominal_mhz()
+    return {"candidates": int(candidates), "pairs": pairs,
+            "candidates_per_pair": candidates / pairs,
+            "ns_per_candidate": 1e9 * out["pass"] / candidates,
+            "ns_per_pair": 1e9 * out["pass"] / pairs,
+            "cycles_per_pair_nominal": None if mhz is None else 1e6 * mhz * out["pass"] / pairs,
+            "nominal_mhz": mhz, "kernel_share": 1.0 - out["probe"] / out["pass"]}
+
+
+def run_vs_c(n=96, dx_over_h=0.5, sigma_over_dx=0.0, repeat=3) -> dict:
+    """sphstudy's standard gradient (cell list + pass) against a plain C cell-list loop.
+
+    Both run on the same particles (targets and ghosts) on one core, alternated ``repeat``
+    times, best of each; the C result is checked against sphstudy's before its time is
+    used.  float32 is timed against the float64 C program (the issue's yardstick) and
+    its own float32 build is shown beside it.
+    """
+    from . import bench_c
+
+    if bench_c.compiler() is None:
+        return {"skipped": "no C compiler ($CC, gcc or cc) on this machine: --vs-c skipped"}
+    kern = get_kernel("cubic")
+    geom = size_box(3, dx_over_h, 1.0 / (n * dx_over_h), kern.kappa)
+    sets = {}
+    for dtype in (np.dtype(np.float64), np.dtype(np.float32)):
+        warm_up({"dim": 3, "precision": dtype.name, "operators": ["gradient"],
+                 "laplacians": []}, [[kern]])  # fmt: skip
+        pset = build_periodic_set(geom, sigma_over_dx, dtype=dtype)
+        wave = PlaneWave(geom.wave_vector)
+        values = pset.fill(wave.value(pset.positions[: pset.n_owned].astype(float)))
+        volumes = nominal_volumes(geom, pset.positions.shape[0])
+        sets[dtype.name] = (pset, values, volumes, bench_c.build(dtype))
+
+    def ours(name):
+        pset, values, volumes, _ = sets[name]
+        t0 = time.perf_counter()
+        cells = build_cell_list(pset.positions, kern.kappa * geom.h)
+        est = evaluate(pset.positions, pset.n_targets, volumes, values, [kern], geom.h,
+                       gradients=("standard",), cells=cells, dtype=name)  # fmt: skip
+        return time.perf_counter() - t0, est.gradients[kern.label]["standard"]
+
+    def theirs(name):
+        pset, values, volumes, exe = sets[name]
+        out = bench_c.run_reference(pset.positions, pset.n_targets, volumes, values, geom.h,
+                                    name, exe)  # fmt: skip
+        return out["cells_seconds"] + out["loop_seconds"], out
+
+    best = {}
+    checks = {}
+    for _ in range(repeat):
+        for name in sets:
+            for who, fn in (("sphstudy", ours), ("C", theirs)):
+                seconds, out = fn(name)
+                key = (who, name)
+                best[key] = min(best.get(key, np.inf), seconds)
+                checks[key] = out
+    tolerance = {"float64": 1e-12, "float32": 1e-4}
+    for name in sets:
+        mine, ref = checks[("sphstudy", name)], checks[("C", name)]["gradient"]
+        error = float(np.max(np.abs(mine - ref)) / np.max(np.abs(ref)))
+        if not error <= tolerance[name]:
+            raise RuntimeError(f"the C reference and sphstudy disagree in {name}: max relative "
+                               f"difference {error:.2e} > {tolerance[name]:g}")  # fmt: skip
+        checks[name] = error
+    pairs = checks[("C", "float64")]["pairs"]
+    pset64, values64, volumes64, _ = sets["float64"]
+    anatomy = _pass_anatomy(pset64, volumes64, values64, kern, geom.h, np.dtype(np.float64),
+                            repeat)  # fmt: skip
+    c64 = best[("C", "float64")]
+    ratio64 = best[("sphstudy", "float64")] / c64
+    ratio32 = best[("sphstudy", "float32")] / c64
+    return {
+        "command": f"sphstudy bench --vs-c --n {n} --dx-over-h {dx_over_h} "
+        f"--sigma-over-dx {sigma_over_dx} --repeat {repeat}",
+        "particles": geom.n_particles, "pairs": pairs,
+        "c_flags": " ".join(bench_c.FLAGS), "c_compiler": bench_c.compiler(),
+        "seconds": {f"{who} {name}": s for (who, name), s in best.items()},
+        "pairs_per_second": {f"{who} {name}": pairs / s for (who, name), s in best.items()},
+        "max_relative_difference": {name: checks[name] for name in sets},
+        "anatomy": anatomy,
+        "targets": [
+            _target("standard f64, sphstudy time / C time (cell list included)", ratio64, "<=",
+                    0.6),
+            _target("standard f32, sphstudy time / C float64 time", ratio32, "<=", 0.35),
+        ],
+    }  # fmt: skip
+
+
+def format_vs_c(result) -> str:
+    if "skipped" in result:
+        return result["skipped"]
+    a = result["anatomy"]
+    cycles = ("" if a["cycles_per_pair_nominal"] is None else
+              f", {a['cycles_per_pair_nominal']:.1f} cycles per pair at the nominal "
+              f"{a['nominal_mhz']:.0f} MHz")  # fmt: skip
+    lines = [f"# {result['command']}",
+             f"cubic, {result['particles']:,} particles, {result['pairs']:,} pairs; C: "
+             f"{result['c_compiler']} {result['c_flags']}, 27 cells of side 2h, full loop",
+             "", "| program | seconds | pairs/s/core |", "|---|---:|---:|"]  # fmt: skip
+    for key, seconds in result["seconds"].items():
+        lines.append(f"| {key} | {seconds:.3f} | {result['pairs_per_second'][key]:.3e} |")
+    lines += ["", f"results agree to {result['max_relative_difference']['float64']:.1e} "
+              f"(f64) and {result['max_relative_difference']['float32']:.1e} (f32) of the "
+              "largest gradient",
+              f"the pass alone (f64): {a['candidates_per_pair']:.2f} candidates per pair, "
+              f"{a['ns_per_candidate']:.2f} ns per candidate, {a['ns_per_pair']:.2f} ns per "
+              f"pair{cycles}; kernel evaluation {100 * a['kernel_share']:.0f}% of it",
+              "", "| figure | measured | target | met |", "|---|---:|---:|---|"]  # fmt: skip
+    for t in result["targets"]:
+        lines.append(f"| {t['figure']} | {t['measured']:.3g} | {t['target']} | "
+                     f"{'yes' if t['met'] else 'no'} |")  # fmt: skip
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ a whole run
+def run_whole(n=128, repeat=2) -> dict:
+    """Wall time of a whole ``sphstudy run`` of one n³ standard case on one rank, warm.
+
+    The campaign is one case (cubic, Δx/h = 0.5, a perfect lattice of n³ particles, the
+    standard gradient); the process is started ``repeat + 1`` times (the first fills the
+    compile cache and is not counted), each into a fresh output, and timed from outside.
+    The record's own timings give the split; the figure is wall time over the pass alone.
+    """
+    import subprocess
+    import sys
+    import tempfile
+
+    from .store import read_cases
+
+    exe = [sys.executable, "-m", "sphstudy.cli"]  # this interpreter's sphstudy
+    spec = (f'[campaign]\nname = "whole-run"\ntiming = "fused"\n[grid]\nkernel = ["cubic"]\n'
+            f"dx_over_h = [0.5]\nh_over_lambda = [{1.0 / (n * 0.5)!r}]\n"
+            'sigma_over_dx = [0.0]\nestimator = ["standard"]\n')  # fmt: skip
+    best = None
+    with tempfile.TemporaryDirectory() as tmp:
+        path = f"{tmp}/whole.toml"
+        with open(path, "w") as fh:
+            fh.write(spec)
+        for i in range(repeat + 1):
+            out = f"{tmp}/run{i}.h5"
+            t0 = time.perf_counter()
+            subprocess.run([*exe, "run", path, "-o", out, "--quiet"], check=True,
+                           capture_output=True, text=True)  # fmt: skip
+            wall = time.perf_counter() - t0
+            record = next(iter(read_cases(out).values()))
+            if i and (best is None or wall < best[0]):
+                best = (wall, {k: float(v) for k, v in record["timings"].items()
+                               if isinstance(v, (int, float, np.floating))})  # fmt: skip
+    wall, timings = best
+    accounted = sum(timings.get(k, 0.0) for k in TIMING_KEYS if k != "total")
+    return {"command": f"sphstudy bench --whole-run --n {n} --repeat {repeat}",
+            "particles": n**3, "wall_seconds": wall, "timings": timings,
+            "outside_the_case_seconds": wall - accounted,
+            "targets": [_target("whole warm run / pass alone", wall / timings["estimators"],
+                                "<=", 1.3)]}  # fmt: skip
+
+
+def format_whole(result) -> str:
+    t = result["timings"]
+    lines = [f"# {result['command']}",
+             f"one {result['particles']:,}-particle standard case, one rank, warm: "
+             f"{result['wall_seconds']:.2f} s from outside", "",
+             "| step | seconds | share |", "|---|---:|---:|"]  # fmt: skip
+    for key in TIMING_KEYS:
+        if key in t and key != "total":
+            lines.append(f"| {key} | {t[key]:.3f} | {t[key] / result['wall_seconds']:.0%} |")
+    rest = result["outside_the_case_seconds"]
+    lines.append(f"| start-up, planning, HDF5, exit (outside the case) | {rest:.3f} | "
+                 f"{rest / result['wall_seconds']:.0%} |")
+    lines += ["", "| figure | measured | target | met |", "|---|---:|---:|---|"]
+    for x in result["targets"]:
+        lines.append(f"| {x['figure']} | {x['measured']:.3g} | {x['target']} | "
+                     f"{'yes' if x['met'] else 'no'} |")  # fmt: skip
     return "\n".join(lines)

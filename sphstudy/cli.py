@@ -93,6 +93,11 @@ def _bench(args) -> int:
 
     # the alternative measurements: (chosen?, run it, its table)
     modes = (
+        (args.vs_c, lambda: bench.run_vs_c(
+            n=args.n, dx_over_h=args.dx_over_h, sigma_over_dx=args.sigma_over_dx,
+            repeat=max(args.repeat, 3)), bench.format_vs_c),
+        (args.whole_run, lambda: bench.run_whole(n=args.n, repeat=args.repeat),
+         bench.format_whole),
         (args.dynamics, lambda: bench.run_dynamics(
             n=args.n, dx_over_h=args.dx_over_h, kernel=args.kernel,
             sigma_over_dx=args.sigma_over_dx, repeat=args.repeat), bench.format_dynamics),
@@ -651,6 +656,17 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --scaling / --campaign-scaling: rank counts (default 1,2)")
     be.add_argument("--estimators", default="standard",
                     help="with --scaling: estimators to run (default standard)")
+    be.add_argument("--vs-c", action="store_true",
+                    help="instead: the standard gradient (cubic, cell list included, one core) "
+                    "against a plain C cell-list loop built here with gcc -O3 -march=native, "
+                    "in float64 and float32, alternated, best of max(--repeat, 3); prints the "
+                    "time ratios (targets <= 0.6 and, float32 against C's float64, <= 0.35), "
+                    "candidates per pair, ns per candidate and pair and the kernel's share "
+                    "(e.g. --vs-c --n 96)")
+    be.add_argument("--whole-run", action="store_true",
+                    help="instead: a whole warm `sphstudy run` of one n³ standard case on one "
+                    "rank (start-up, lattice, halo, search, pass, norms, HDF5) against its "
+                    "pass alone, with the split (target <= 1.3; e.g. --whole-run --n 128)")
     be.add_argument("--dynamics", action="store_true",
                     help="instead: one relaxation step of sphstudy.dynamics against one "
                     "standard-gradient pass on the same particles, on the ranks it is started "

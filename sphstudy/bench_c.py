@@ -1,0 +1,199 @@
+r"""A plain C cell-list reference of the standard gradient, for ``sphstudy bench --vs-c``.
+
+Absolute pair rates move by ±30 % between days on shared machines, so the speed of
+the numba passes is judged by a ratio measured in one run against this program: what
+a careful C programmer writes first for :math:`\sum_b V_b A_b \nabla W_{ab}` with the
+M4 cubic spline in 3D (Monaghan 2005, eq. 2.10; σ₃ = 1/π).  It buckets the particles
+(targets and ghosts, as the numba pass gets them) by a counting sort into cells of
+side ≥ κh = 2h, walks the 27 cells around each target in a full (not pair-symmetric)
+loop and evaluates the kernel in closed form.  The build and the loop are timed
+inside the program (``clock_gettime``); reading the input is not.  It is compiled
+with ``gcc -O3 -march=native`` (the host's vector units, as numba's LLVM gets them),
+once per working precision, and its result is checked against sphstudy's before
+its time is used.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["C_SOURCE", "compiler", "build", "run_reference"]
+
+FLAGS = ("-O3", "-march=native", "-std=c11")
+
+C_SOURCE = r"""
+#define _GNU_SOURCE /* clock_gettime, M_PI */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+
+/* REAL is double or float (-DREAL=...). Input (binary, native endian):
+   int64 n_all, int64 n_targets, double h, then n_all*3 REAL positions,
+   n_all REAL volumes, n_all REAL values. Output: n_targets*3 REAL gradient,
+   then the seconds of (cell build, gradient loop) and the pair count. */
+#ifndef REAL
+#define REAL double
+#endif
+
+static double now(void) {
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return t.tv_sec + 1e-9 * t.tv_nsec;
+}
+
+int main(int argc, char **argv) {
+    if (argc != 3) { fprintf(stderr, "usage: %s IN OUT\n", argv[0]); return 2; }
+    FILE *in = fopen(argv[1], "rb");
+    if (!in) { perror(argv[1]); return 1; }
+    long long n_all, n_t; double h_in;
+    if (fread(&n_all, 8, 1, in) != 1 || fread(&n_t, 8, 1, in) != 1 ||
+        fread(&h_in, 8, 1, in) != 1) { fprintf(stderr, "short header\n"); return 1; }
+    REAL *pos = malloc(sizeof(REAL) * 3 * n_all), *vol = malloc(sizeof(REAL) * n_all);
+    REAL *val = malloc(sizeof(REAL) * n_all), *grad = calloc(3 * n_t, sizeof(REAL));
+    if ((long long)fread(pos, sizeof(REAL), 3 * n_all, in) != 3 * n_all ||
+        (long long)fread(vol, sizeof(REAL), n_all, in) != n_all ||
+        (long long)fread(val, sizeof(REAL), n_all, in) != n_all) {
+        fprintf(stderr, "short body\n"); return 1;
+    }
+    fclose(in);
+    const REAL h = (REAL)h_in, radius = 2 * h, r2max = radius * radius;
+    const REAL inv_h = 1 / h, gnorm = (REAL)(1.0 / M_PI) / (h * h * h * h);
+
+    double t0 = now();
+    double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
+    for (long long i = 0; i < n_all; i++)
+        for (int a = 0; a < 3; a++) {
+            if (pos[3 * i + a] < lo[a]) lo[a] = pos[3 * i + a];
+            if (pos[3 * i + a] > hi[a]) hi[a] = pos[3 * i + a];
+        }
+    double side = radius * (1 + 1e-12);
+    long long nc[3];
+    for (int a = 0; a < 3; a++) nc[a] = (long long)((hi[a] - lo[a]) / side) + 1;
+    long long ncell = nc[0] * nc[1] * nc[2];
+    long long *cell = malloc(8 * n_all), *start = calloc(ncell + 1, 8), *fill = malloc(8 * ncell);
+    for (long long i = 0; i < n_all; i++) {
+        long long c[3];
+        for (int a = 0; a < 3; a++) {
+            c[a] = (long long)((pos[3 * i + a] - lo[a]) / side);
+            if (c[a] >= nc[a]) c[a] = nc[a] - 1;
+        }
+        cell[i] = c[0] + nc[0] * (c[1] + nc[1] * c[2]);
+        start[cell[i] + 1]++;
+    }
+    for (long long c = 0; c < ncell; c++) start[c + 1] += start[c];
+    for (long long c = 0; c < ncell; c++) fill[c] = start[c];
+    REAL *sp = malloc(sizeof(REAL) * 3 * n_all), *sw = malloc(sizeof(REAL) * n_all);
+    for (long long i = 0; i < n_all; i++) {  /* cell-sorted copies: V_b A_b in one array */
+        long long j = fill[cell[i]]++;
+        for (int a = 0; a < 3; a++) sp[3 * j + a] = pos[3 * i + a];
+        sw[j] = vol[i] * val[i];
+    }
+    double t1 = now();
+
+    long long pairs = 0;
+    for (long long t = 0; t < n_t; t++) {
+        const REAL xa = pos[3 * t], ya = pos[3 * t + 1], za = pos[3 * t + 2];
+        long long ct = cell[t];
+        long long cx = ct % nc[0], cy = (ct / nc[0]) % nc[1], cz = ct / (nc[0] * nc[1]);
+        REAL g0 = 0, g1 = 0, g2 = 0;
+        for (long long z = cz - 1; z <= cz + 1; z++) {
+            if (z < 0 || z >= nc[2]) continue;
+            for (long long y = cy - 1; y <= cy + 1; y++) {
+                if (y < 0 || y >= nc[1]) continue;
+                long long x0 = cx > 0 ? cx - 1 : 0, x1 = cx + 1 < nc[0] ? cx + 1 : nc[0] - 1;
+                long long row = nc[0] * (y + nc[1] * z);
+                for (long long j = start[row + x0]; j < start[row + x1 + 1]; j++) {
+                    REAL dx = xa - sp[3 * j], dy = ya - sp[3 * j + 1], dz = za - sp[3 * j + 2];
+                    REAL r2 = dx * dx + dy * dy + dz * dz;
+                    if (r2 >= r2max || r2 == 0) continue;
+                    REAL r = sqrt(r2), q = r * inv_h, dw;
+                    if (q < 1) dw = q * (-3 + (REAL)2.25 * q);
+                    else { REAL s = 2 - q; dw = (REAL)-0.75 * s * s; }
+                    REAL scale = sw[j] * gnorm * dw / r;
+                    g0 += scale * dx; g1 += scale * dy; g2 += scale * dz;
+                    pairs++;
+                }
+            }
+        }
+        grad[3 * t] = g0; grad[3 * t + 1] = g1; grad[3 * t + 2] = g2;
+    }
+    double t2 = now();
+    FILE *out = fopen(argv[2], "wb");
+    if (!out) { perror(argv[2]); return 1; }
+    double times[2] = {t1 - t0, t2 - t1};
+    fwrite(grad, sizeof(REAL), 3 * n_t, out);
+    fwrite(times, 8, 2, out);
+    fwrite(&pairs, 8, 1, out);
+    fclose(out);
+    return 0;
+}
+"""
+
+
+def compiler() -> str | None:
+    """The C compiler ``bench --vs-c`` uses ($CC, else gcc, else cc), or None."""
+    for name in (os.environ.get("CC"), "gcc", "cc"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+def build(dtype, directory: Path | None = None) -> Path:
+    """Compile the reference for ``dtype`` (float64 or float32) once; return the executable.
+
+    The executable is kept under ``directory`` (default the system temporary directory),
+    named by a digest of the source, the compiler and its flags.
+    """
+    cc = compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler found ($CC, gcc or cc)")
+    real = {"float64": "double", "float32": "float"}[np.dtype(dtype).name]
+    flags = (*FLAGS, f"-DREAL={real}")
+    digest = hashlib.sha256((C_SOURCE + cc + " ".join(flags)).encode()).hexdigest()[:16]
+    directory = Path(directory or tempfile.gettempdir()) / "sphstudy-c-reference"
+    directory.mkdir(parents=True, exist_ok=True)
+    exe = directory / f"gradient-{real}-{digest}"
+    if not exe.exists():
+        source = directory / f"gradient-{digest}.c"
+        source.write_text(C_SOURCE)
+        partial = exe.with_suffix(f".{os.getpid()}.tmp")
+        done = subprocess.run([cc, *flags, str(source), "-o", str(partial), "-lm"],
+                              capture_output=True, text=True)  # fmt: skip
+        if done.returncode:
+            raise RuntimeError(f"{cc} failed on the C reference:\n{done.stderr}")
+        os.replace(partial, exe)  # never a half-written executable under the final name
+    return exe
+
+
+def run_reference(positions, n_targets, volumes, values, h, dtype, exe: Path) -> dict:
+    """Run the compiled reference on one particle set.
+
+    Returns ``{"gradient": (n_targets, 3), "cells_seconds", "loop_seconds", "pairs"}``;
+    ``pairs`` counts (target, neighbour) pairs with 0 < r < 2h.
+    """
+    dtype = np.dtype(dtype)
+    n_all = positions.shape[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        src, dst = Path(tmp) / "in.bin", Path(tmp) / "out.bin"
+        with open(src, "wb") as f:
+            np.array([n_all, n_targets], dtype=np.int64).tofile(f)
+            np.array([h], dtype=np.float64).tofile(f)
+            np.ascontiguousarray(positions, dtype=dtype).tofile(f)
+            np.ascontiguousarray(volumes, dtype=dtype).tofile(f)
+            np.ascontiguousarray(values, dtype=dtype).tofile(f)
+        subprocess.run([str(exe), str(src), str(dst)], check=True, capture_output=True)
+        raw = dst.read_bytes()
+    size = 3 * n_targets * dtype.itemsize
+    gradient = np.frombuffer(raw[:size], dtype=dtype).reshape(n_targets, 3)
+    times = np.frombuffer(raw[size:size + 16], dtype=np.float64)
+    pairs = int(np.frombuffer(raw[size + 16:size + 24], dtype=np.int64)[0])
+    return {"gradient": gradient.copy(), "cells_seconds": float(times[0]),
+            "loop_seconds": float(times[1]), "pairs": pairs}
