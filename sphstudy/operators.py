@@ -69,7 +69,7 @@ from .estimators import (
     LAPLACIANS,
 )
 from .neighbours import CellList, build_cell_list, candidate_ranges
-from .passes import gradient_pass
+from .passes import disorder_pass, gradient_pass
 
 __all__ = [
     "GRADIENT_ESTIMATORS",
@@ -1126,8 +1126,8 @@ def _disorder_pass(
 ):  # fmt: skip
     """Σ_b V_b ∇W_ab, Σ_b V_b ∇W_ab ⊗ (x_b − x_a) per kernel, and min_b r_ab, in one walk.
 
-    Gather form (h_a at target a).  The nearest distance is over every candidate of the
-    walk (the cells within the largest support), inf where there is none.
+    Gather form (h_a at target a).  The nearest distance is over the other particles within
+    the largest support (coincident ones give 0), inf where there is none.
     """
     dim = pos.shape[1]
     nk = kinds.shape[0]
@@ -1148,8 +1148,10 @@ def _disorder_pass(
                 for i in range(dim):
                     x[i] = pos[ia, i] - pos[jb, i]
                     r2 += x[i] * x[i]
+                if r2 >= r2max:
+                    continue
                 nearest = min(nearest, r2)
-                if r2 >= r2max or r2 == 0.0:
+                if r2 == 0.0:
                     continue
                 r = math.sqrt(r2)
                 q = r * inv_h
@@ -1195,6 +1197,18 @@ def disorder_sums(positions, n_targets, volumes, kernels, h, cells=None, dtype=n
     zeroth = np.zeros((nk, n_targets, dim), dtype=dtype)
     matrix = np.zeros((nk, n_targets, dim, dim), dtype=dtype)
     nearest = np.empty(n_targets)
+    if h_all is None:  # one h: the pass specialised for these kernels, in cell order
+        sorted_pos = positions[order]
+        walk = np.sort(targets)
+        back = np.empty(n_targets, dtype=np.int64)
+        back[np.argsort(targets)] = np.arange(n_targets)  # walk position of each target
+        columns = [np.ascontiguousarray(sorted_pos[:, a], dtype=dtype) for a in range(dim)]
+        grid = (walk, cells.origin, float(cells.cell_size), cells.shape, cells.start,
+                cells.reach, dtype.type(h))  # fmt: skip
+        sums, closest = disorder_pass(kernels, dim, dtype)
+        sums(*columns, np.ascontiguousarray(volumes[:, order]), *grid, zeroth, matrix)
+        closest(*columns, *grid, nearest)
+        return zeroth[:, back], matrix[:, back], nearest[back]
     _disorder_pass(
         np.ascontiguousarray(positions[order], dtype=dtype),
         np.ascontiguousarray(volumes[:, order]), targets,

@@ -27,7 +27,7 @@ from .estimators import GRADIENTS, cost_class
 from .fields import PlaneWave, SineProduct
 from .kernels import get_kernel
 from .lattice import DEFAULT_MAX_PARTICLES, sample_targets, size_box
-from .operators import evaluate
+from .operators import disorder_sums, evaluate
 from .scenes import scene_of
 from .smoothing import adaptive_h, solve_adaptive
 from .spec import SETTING_DEFAULTS, box_limit
@@ -246,10 +246,10 @@ def warm_up(settings, kernel_sets=()) -> float:
     Without it the first case of each process would carry the cache-load or
     compile time, and a work-precision figure would show it as that case's cost.
     Kernels are data to the general passes, so one kernel warms them all; the basic
-    estimators at one h take a pass specialised for its kernels (:mod:`sphstudy.passes`),
-    one per set in ``kernel_sets`` (a sequence of kernel lists, as the campaign passes
-    them), an h per particle the pair-symmetric pass, the rest the general one; the
-    disorder statistics use them too.
+    estimators and the disorder statistics at one h take passes specialised for their
+    kernels (:mod:`sphstudy.passes`), one per set in ``kernel_sets`` (a sequence of kernel
+    lists, as the campaign passes them), an h per particle the pair-symmetric pass, the
+    rest the general one.
     """
     t0 = time.perf_counter()
     geom = size_box(settings["dim"], 1.0, 0.3, 2.0)
@@ -257,11 +257,12 @@ def warm_up(settings, kernel_sets=()) -> float:
     pset = build_periodic_set(geom, 0.1, 0, dtype)
     laplacians = tuple(settings["laplacians"]) if "laplacian" in settings["operators"] else ()
     wave = PlaneWave(geom.wave_vector)
+    ones = np.ones(pset.positions.shape[0])
     for kernels in kernel_sets:
         for gradients in (("standard",), ("difference",)):  # with and without Σ V ∇W
-            evaluate(pset.positions, pset.n_targets, np.ones(pset.positions.shape[0]),
-                     np.zeros(pset.positions.shape[0]), list(kernels), geom.h, gradients,
-                     dtype=dtype)  # fmt: skip
+            evaluate(pset.positions, pset.n_targets, ones, 0 * ones, list(kernels), geom.h,
+                     gradients, dtype=dtype)  # fmt: skip
+        disorder_sums(pset.positions, pset.n_targets, ones, list(kernels), geom.h, dtype=dtype)
     for volume in ("nominal", "summation"):
         for gradients in (("standard",), GRADIENTS_ORDER):
             evaluate_set(pset, [get_kernel("cubic")], wave, gradients, laplacians, volume, dtype)

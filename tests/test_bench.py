@@ -31,16 +31,17 @@ def test_bench_reports_each_figure_beside_its_target():
 def test_warm_up_loads_every_compiled_pass_for_the_campaigns_precision_and_kernels():
     # given a fresh view of the dispatchers, when a float32 campaign of two kernels warms up
     from sphstudy.operators import _basic_pass_varied, _fused_pass
-    from sphstudy.passes import gradient_pass
+    from sphstudy.passes import disorder_pass, gradient_pass
     from sphstudy.runner import warm_up
 
     kernels = [get_kernel("cubic"), get_kernel("wendland_c2")]
     warm_up({"dim": 3, "precision": "float32", "operators": ["gradient"], "laplacians": []},
             [kernels])  # fmt: skip
-    # then the pass specialised for those kernels (with and without Σ V ∇W), the
+    # then the passes specialised for those kernels (with and without Σ V ∇W, disorder), the
     # pair-symmetric pass of an h per particle and the general pass hold a float32
     # specialisation, so no case's timing includes loading any of them
     specialised = [gradient_pass(kernels, 3, want_s, np.float32) for want_s in (False, True)]
+    specialised += list(disorder_pass(kernels, 3, np.float32))
     for dispatcher in (*specialised, _basic_pass_varied, _fused_pass):
         assert any("float32" in str(sig[0]) for sig in dispatcher.signatures), dispatcher
 

@@ -11,16 +11,18 @@ from tests.test_operators import _random_box
 KERNELS = [get_kernel("cubic"), get_kernel("wendland_c4")]
 
 
+@pytest.mark.parametrize("dim", [1, 2, 3])
 @pytest.mark.parametrize("varied_h", [False, True])
-def test_the_sums_are_the_estimates_of_one_and_of_the_coordinates(varied_h, rng):
-    # given a disordered box, h constant or varying ±20% particle to particle
-    positions, n_targets, volumes, h = _random_box(3, rng)
+def test_the_sums_are_the_estimates_of_one_and_of_the_coordinates(varied_h, dim, rng):
+    # given a disordered box, h constant (the specialised passes) or varying ±20% particle
+    # to particle (the general one)
+    positions, n_targets, volumes, h = _random_box(dim, rng)
     hs = h * rng.uniform(0.8, 1.2, positions.shape[0]) if varied_h else h
     zeroth, matrix, nearest = disorder_sums(positions, n_targets, volumes, KERNELS, hs)
     ones = evaluate(positions, n_targets, volumes, np.ones(positions.shape[0]), KERNELS, hs,
                     ("standard",))  # fmt: skip
     columns = [evaluate(positions, n_targets, volumes, positions[:, j].copy(), KERNELS, hs,
-                        ("difference",)) for j in range(3)]  # fmt: skip
+                        ("difference",)) for j in range(dim)]  # fmt: skip
     for i, kernel in enumerate(KERNELS):
         # then Σ V ∇W is the standard estimate of A = 1, column j of M the difference of x_j
         want = ones.gradients[kernel.label]["standard"]
