@@ -1207,7 +1207,16 @@ def disorder_sums(positions, n_targets, volumes, kernels, h, cells=None, dtype=n
                 cells.reach, dtype.type(h))  # fmt: skip
         sums, closest = disorder_pass(kernels, dim, dtype)
         sums(*columns, np.ascontiguousarray(volumes[:, order]), *grid, zeroth, matrix)
-        closest(*columns, *grid, nearest)
+        # the nearest particle is searched first within 1.5 mean spacings (a few rows of
+        # cells), and within the whole support only for targets with none that close
+        spacing = (np.prod(cells.shape[:dim] * cells.cell_size) / max(n, 1)) ** (1 / dim)
+        small = min(1.0, 1.5 * spacing / radius)
+        closest(*columns, *grid[:-1], dtype.type(h * small), nearest)
+        far = np.flatnonzero(~np.isfinite(nearest))
+        if small < 1.0 and far.size:
+            rest = np.empty(far.size)
+            closest(*columns, walk[far], *grid[1:], rest)
+            nearest[far] = rest
         return zeroth[:, back], matrix[:, back], nearest[back]
     _disorder_pass(
         np.ascontiguousarray(positions[order], dtype=dtype),
