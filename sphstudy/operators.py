@@ -69,7 +69,7 @@ from .estimators import (
     LAPLACIANS,
 )
 from .neighbours import CellList, build_cell_list, candidate_ranges
-from .passes import disorder_pass, gradient_pass
+from .passes import disorder_pass, full_pass, gradient_pass
 
 __all__ = [
     "GRADIENT_ESTIMATORS",
@@ -228,22 +228,12 @@ def _sym_pairs(dim):
     return pk, pl
 
 
-# ------------------------------------------------------------------ the fused pass
 @nb.njit(cache=True)
-def _fused_pass(
-    pos, vol, field, targets, origin, cell_size, shape, start, reach, hs, form, grad_h,
-    kinds, kappas, npieces, edges, centres, coef, dcoef, norms,
-    want_grad, want_lap, flags, cond_limit,
-    out_grad, out_lap, out_flag, out_cond, out_density, out_count,
-):  # fmt: skip
-    """The general pass (module notes); ``form`` is the h_form's code, ``grad_h`` ∇h per
-    target (read by ``standard_gradh`` only)."""
-    n_targets = targets.shape[0]
-    dim = pos.shape[1]
-    nk = kinds.shape[0]
+def _offsets(dim):
+    """Where each sum of a kernel's scratch row starts (the layout every pass shares), and
+    the row's length."""
     dd = dim * dim
     ns = dim * (dim + 1) // 2
-    # offsets of each accumulated sum in a kernel's scratch row
     oG = 0
     oG1 = oG + dim
     oS0 = oG1 + dim
@@ -260,7 +250,198 @@ def _fused_pass(
     oRK = oPK + ns * dim
     oQ = oRK + ns * ns
     oDH = oQ + ns * dim
-    n_acc = oDH + 1
+    return oG, oG1, oS0, oF0, oM, om1, om2, oT, oF1, oH, oB, oEK, oPK, oRK, oQ, oDH, oDH + 1
+
+
+@nb.njit(cache=True)
+def _finish_target(acc, t, a_val, grad_h, dim, flags, want_grad, want_lap, cond_limit, pk, pl,
+                   work, out_grad, out_lap, out_flag, out_cond, out_density):  # fmt: skip
+    """Every requested estimator of target t, kernel by kernel, from its sums ``acc[k]``
+    (laid out by :func:`_offsets`); ``work`` is (6, 9, 9) scratch in the working dtype.
+
+    Shared by the general pass and the specialised ones (:mod:`sphstudy.passes`), so that
+    each estimator is finished by one piece of code whichever pass summed it.
+    """
+    oG, oG1, oS0, oF0, oM, om1, om2, oT, oF1, oH, oB, oEK, oPK, oRK, oQ, oDH, _ = _offsets(dim)
+    ns = dim * (dim + 1) // 2
+    need_shep = (flags & _NEED_SHEPARD) != 0
+    need_mat = (flags & _NEED_MATRIX) != 0
+    need_rk = (flags & _NEED_RK) != 0
+    zero = acc.dtype.type(0)  # 0 in the working dtype
+    wa = work[0]
+    wb = work[1]
+    minv = work[2, :3, :3]
+    m2inv = work[3, :3, :3]
+    dbm = work[4, :3, :3]
+    diff = work[5, 0, :3]
+    gcorr = work[5, 1, :3]
+    shep = work[5, 2, :3]
+    bvec = work[5, 3, :3]
+    evec = work[5, 4, :6]
+    for k in range(acc.shape[0]):
+        ak = acc[k]
+        fl = 0
+        out_density[k, t] = ak[oS0]
+        for a in range(dim):
+            diff[a] = ak[oG + a] - a_val * ak[oG1 + a]
+        if want_grad[0]:
+            for a in range(dim):
+                out_grad[k, 0, t, a] = ak[oG + a]
+        if want_grad[1]:
+            for a in range(dim):
+                out_grad[k, 1, t, a] = diff[a]
+        if want_grad[2]:
+            for a in range(dim):
+                out_grad[k, 2, t, a] = ak[oG + a] + a_val * ak[oG1 + a]
+        if want_grad[6]:  # the interpolant's gradient along h(x): + Σ V A ∂W/∂h · ∇h_a
+            for a in range(dim):
+                out_grad[k, 6, t, a] = ak[oG + a] + ak[oDH] * grad_h[t, a]
+        if need_shep:
+            interp = ak[oF0] / ak[oS0]
+            for a in range(dim):
+                shep[a] = (ak[oG + a] - interp * ak[oG1 + a]) / ak[oS0]
+            if want_grad[3]:
+                for a in range(dim):
+                    out_grad[k, 3, t, a] = shep[a]
+        corrected_ok = False
+        if need_mat:
+            for i in range(dim):
+                for j in range(dim):
+                    wa[i, j] = ak[oM + i * dim + j]
+            cond = _invert(wa, minv, dim)
+            out_cond[k, 0, t] = cond
+            corrected_ok = cond <= cond_limit  # False for NaN
+            for a in range(dim):
+                value = diff[a]
+                if corrected_ok:
+                    value = zero
+                    for j in range(dim):
+                        value += minv[a, j] * diff[j]
+                gcorr[a] = value
+            if not corrected_ok:
+                fl |= 1
+            if want_grad[4]:
+                for a in range(dim):
+                    out_grad[k, 4, t, a] = gcorr[a]
+        if need_rk:
+            m0 = ak[oS0]
+            for i in range(dim):
+                for j in range(dim):
+                    wa[i, j] = ak[om2 + i * dim + j]
+            cond = _invert(wa, m2inv, dim)
+            out_cond[k, 1, t] = cond
+            ok = cond <= cond_limit
+            if ok:
+                for i in range(dim):  # B = -m2^-1 m1
+                    value = zero
+                    for j in range(dim):
+                        value -= m2inv[i, j] * ak[om1 + j]
+                    bvec[i] = value
+                corr = m0
+                for i in range(dim):
+                    corr += bvec[i] * ak[om1 + i]
+                amp = 1.0 / corr
+                for g in range(dim):
+                    for i in range(dim):
+                        # d_g m1_i = delta_ig m0 + sum V x_i d_g W ;  sum V x_i d_g W = -M[g, i]
+                        rhs = -ak[oM + g * dim + i]
+                        if i == g:
+                            rhs += m0
+                        for j in range(dim):
+                            dm2 = ak[oT + (i * dim + j) * dim + g]
+                            if i == g:
+                                dm2 += ak[om1 + j]
+                            if j == g:
+                                dm2 += ak[om1 + i]
+                            rhs += dm2 * bvec[j]
+                        wb[i, g] = rhs
+                for i in range(dim):  # d_g B = -m2^-1 (d_g m1 + d_g m2 B)
+                    for g in range(dim):
+                        value = zero
+                        for j in range(dim):
+                            value -= m2inv[i, j] * wb[j, g]
+                        dbm[i, g] = value
+                f0b = ak[oF0]
+                for i in range(dim):
+                    f0b += bvec[i] * ak[oF1 + i]
+                for g in range(dim):
+                    dm1b = 0.0  # B . d_g m1
+                    for i in range(dim):
+                        d_m1 = -ak[oM + g * dim + i] + (m0 if i == g else 0.0)
+                        dm1b += bvec[i] * d_m1
+                    dbm1 = 0.0
+                    dbf1 = 0.0
+                    for i in range(dim):
+                        dbm1 += dbm[i, g] * ak[om1 + i]
+                        dbf1 += dbm[i, g] * ak[oF1 + i]
+                    damp = -amp * amp * (ak[oG1 + g] + dbm1 + dm1b)
+                    hb = 0.0
+                    for i in range(dim):
+                        hb += bvec[i] * ak[oH + i * dim + g]
+                    value = damp * f0b + amp * (dbf1 + bvec[g] * ak[oF0])
+                    value += amp * (ak[oG + g] + hb)
+                    if want_grad[5]:
+                        out_grad[k, 5, t, g] = value
+            else:
+                fl |= 2
+                if want_grad[5]:
+                    for a in range(dim):
+                        out_grad[k, 5, t, a] = shep[a]
+        if want_lap[0]:
+            out_lap[k, 0, t] = ak[oB]
+        if want_lap[1]:
+            ok = corrected_ok
+            if ok:
+                # Z = M^-1 Q^T  (dim x ns), then T = RK - PK Z, E = EK - PK gcorr
+                for i in range(dim):
+                    for m in range(ns):
+                        value = zero
+                        for j in range(dim):
+                            value += minv[i, j] * ak[oQ + m * dim + j]
+                        wb[i, m] = value
+                for m in range(ns):
+                    for n2 in range(ns):
+                        value = ak[oRK + m * ns + n2]
+                        for i in range(dim):
+                            value -= ak[oPK + m * dim + i] * wb[i, n2]
+                        wa[m, n2] = value
+                for m in range(ns):
+                    value = ak[oEK + m]
+                    for i in range(dim):
+                        value -= ak[oPK + m * dim + i] * gcorr[i]
+                    evec[m] = value
+                cond = _invert(wa, wb, ns)
+                out_cond[k, 2, t] = cond
+                ok = cond <= cond_limit
+            if ok:
+                trace = zero
+                for m in range(ns):
+                    if pk[m] == pl[m]:
+                        for n2 in range(ns):
+                            trace += wb[m, n2] * evec[n2]
+                out_lap[k, 1, t] = trace
+            else:
+                fl |= 4
+                out_lap[k, 1, t] = ak[oB]
+        out_flag[k, t] = fl
+
+
+# ------------------------------------------------------------------ the fused pass
+@nb.njit(cache=True)
+def _fused_pass(
+    pos, vol, field, targets, origin, cell_size, shape, start, reach, hs, form, grad_h,
+    kinds, kappas, npieces, edges, centres, coef, dcoef, norms,
+    want_grad, want_lap, flags, cond_limit,
+    out_grad, out_lap, out_flag, out_cond, out_density, out_count,
+):  # fmt: skip
+    """The general pass (module notes); ``form`` is the h_form's code, ``grad_h`` ∇h per
+    target (read by ``standard_gradh`` only)."""
+    n_targets = targets.shape[0]
+    dim = pos.shape[1]
+    nk = kinds.shape[0]
+    ns = dim * (dim + 1) // 2
+    # offsets of each accumulated sum in a kernel's scratch row
+    oG, oG1, oS0, oF0, oM, om1, om2, oT, oF1, oH, oB, oEK, oPK, oRK, oQ, oDH, n_acc = _offsets(dim)
     acc = np.zeros((nk, n_acc), dtype=pos.dtype)
     # the registry's needs are complete (rk1 and the corrected Laplacian name the matrix)
     need_shep = (flags & _NEED_SHEPARD) != 0
@@ -296,16 +477,7 @@ def _fused_pass(
     mu = np.zeros(6, dtype=pos.dtype)
     kvec = np.zeros(6, dtype=pos.dtype)
     ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
-    wa = np.zeros((9, 9), dtype=pos.dtype)
-    wb = np.zeros((9, 9), dtype=pos.dtype)
-    diff = np.zeros(3, dtype=pos.dtype)
-    gcorr = np.zeros(3, dtype=pos.dtype)
-    shep = np.zeros(3, dtype=pos.dtype)
-    bvec = np.zeros(3, dtype=pos.dtype)
-    dbm = np.zeros((3, 3), dtype=pos.dtype)
-    minv = np.zeros((3, 3), dtype=pos.dtype)
-    m2inv = np.zeros((3, 3), dtype=pos.dtype)
-    evec = np.zeros(6, dtype=pos.dtype)
+    work = np.zeros((6, 9, 9), dtype=pos.dtype)  # the finishing step's scratch
     zero = acc[0, 0]  # 0 in the working dtype
     for t in range(n_targets):
         ia = targets[t]
@@ -461,152 +633,8 @@ def _fused_pass(
                 acc[k, oG1 + 2] = s2
         out_count[t] = count
         # ---------------------------------------------------------- finish per kernel
-        for k in range(nk):
-            ak = acc[k]
-            fl = 0
-            out_density[k, t] = ak[oS0]
-            for a in range(dim):
-                diff[a] = ak[oG + a] - a_val * ak[oG1 + a]
-            if want_grad[0]:
-                for a in range(dim):
-                    out_grad[k, 0, t, a] = ak[oG + a]
-            if want_grad[1]:
-                for a in range(dim):
-                    out_grad[k, 1, t, a] = diff[a]
-            if want_grad[2]:
-                for a in range(dim):
-                    out_grad[k, 2, t, a] = ak[oG + a] + a_val * ak[oG1 + a]
-            if want_grad[6]:  # the interpolant's gradient along h(x): + Σ V A ∂W/∂h · ∇h_a
-                for a in range(dim):
-                    out_grad[k, 6, t, a] = ak[oG + a] + ak[oDH] * grad_h[t, a]
-            if need_shep:
-                interp = ak[oF0] / ak[oS0]
-                for a in range(dim):
-                    shep[a] = (ak[oG + a] - interp * ak[oG1 + a]) / ak[oS0]
-                if want_grad[3]:
-                    for a in range(dim):
-                        out_grad[k, 3, t, a] = shep[a]
-            corrected_ok = False
-            if need_mat:
-                for i in range(dim):
-                    for j in range(dim):
-                        wa[i, j] = ak[oM + i * dim + j]
-                cond = _invert(wa, minv, dim)
-                out_cond[k, 0, t] = cond
-                corrected_ok = cond <= cond_limit  # False for NaN
-                for a in range(dim):
-                    value = diff[a]
-                    if corrected_ok:
-                        value = zero
-                        for j in range(dim):
-                            value += minv[a, j] * diff[j]
-                    gcorr[a] = value
-                if not corrected_ok:
-                    fl |= 1
-                if want_grad[4]:
-                    for a in range(dim):
-                        out_grad[k, 4, t, a] = gcorr[a]
-            if need_rk:
-                m0 = ak[oS0]
-                for i in range(dim):
-                    for j in range(dim):
-                        wa[i, j] = ak[om2 + i * dim + j]
-                cond = _invert(wa, m2inv, dim)
-                out_cond[k, 1, t] = cond
-                ok = cond <= cond_limit
-                if ok:
-                    for i in range(dim):  # B = -m2^-1 m1
-                        value = zero
-                        for j in range(dim):
-                            value -= m2inv[i, j] * ak[om1 + j]
-                        bvec[i] = value
-                    corr = m0
-                    for i in range(dim):
-                        corr += bvec[i] * ak[om1 + i]
-                    amp = 1.0 / corr
-                    for g in range(dim):
-                        for i in range(dim):
-                            # d_g m1_i = delta_ig m0 + sum V x_i d_g W ;  sum V x_i d_g W = -M[g, i]
-                            rhs = -ak[oM + g * dim + i]
-                            if i == g:
-                                rhs += m0
-                            for j in range(dim):
-                                dm2 = ak[oT + (i * dim + j) * dim + g]
-                                if i == g:
-                                    dm2 += ak[om1 + j]
-                                if j == g:
-                                    dm2 += ak[om1 + i]
-                                rhs += dm2 * bvec[j]
-                            wb[i, g] = rhs
-                    for i in range(dim):  # d_g B = -m2^-1 (d_g m1 + d_g m2 B)
-                        for g in range(dim):
-                            value = zero
-                            for j in range(dim):
-                                value -= m2inv[i, j] * wb[j, g]
-                            dbm[i, g] = value
-                    f0b = ak[oF0]
-                    for i in range(dim):
-                        f0b += bvec[i] * ak[oF1 + i]
-                    for g in range(dim):
-                        dm1b = 0.0  # B . d_g m1
-                        for i in range(dim):
-                            d_m1 = -ak[oM + g * dim + i] + (m0 if i == g else 0.0)
-                            dm1b += bvec[i] * d_m1
-                        dbm1 = 0.0
-                        dbf1 = 0.0
-                        for i in range(dim):
-                            dbm1 += dbm[i, g] * ak[om1 + i]
-                            dbf1 += dbm[i, g] * ak[oF1 + i]
-                        damp = -amp * amp * (ak[oG1 + g] + dbm1 + dm1b)
-                        hb = 0.0
-                        for i in range(dim):
-                            hb += bvec[i] * ak[oH + i * dim + g]
-                        value = damp * f0b + amp * (dbf1 + bvec[g] * ak[oF0])
-                        value += amp * (ak[oG + g] + hb)
-                        if want_grad[5]:
-                            out_grad[k, 5, t, g] = value
-                else:
-                    fl |= 2
-                    if want_grad[5]:
-                        for a in range(dim):
-                            out_grad[k, 5, t, a] = shep[a]
-            if want_lap[0]:
-                out_lap[k, 0, t] = ak[oB]
-            if want_lap[1]:
-                ok = corrected_ok
-                if ok:
-                    # Z = M^-1 Q^T  (dim x ns), then T = RK - PK Z, E = EK - PK gcorr
-                    for i in range(dim):
-                        for m in range(ns):
-                            value = zero
-                            for j in range(dim):
-                                value += minv[i, j] * ak[oQ + m * dim + j]
-                            wb[i, m] = value
-                    for m in range(ns):
-                        for n2 in range(ns):
-                            value = ak[oRK + m * ns + n2]
-                            for i in range(dim):
-                                value -= ak[oPK + m * dim + i] * wb[i, n2]
-                            wa[m, n2] = value
-                    for m in range(ns):
-                        value = ak[oEK + m]
-                        for i in range(dim):
-                            value -= ak[oPK + m * dim + i] * gcorr[i]
-                        evec[m] = value
-                    cond = _invert(wa, wb, ns)
-                    out_cond[k, 2, t] = cond
-                    ok = cond <= cond_limit
-                if ok:
-                    trace = zero
-                    for m in range(ns):
-                        if pk[m] == pl[m]:
-                            for n2 in range(ns):
-                                trace += wb[m, n2] * evec[n2]
-                    out_lap[k, 1, t] = trace
-                else:
-                    fl |= 4
-                    out_lap[k, 1, t] = ak[oB]
-            out_flag[k, t] = fl
+        _finish_target(acc, t, a_val, grad_h, dim, flags, want_grad, want_lap, cond_limit, pk,
+                       pl, work, out_grad, out_lap, out_flag, out_cond, out_density)
 
 
 # ------------------------------------------------------------------ the basic pass, h varying
@@ -964,14 +992,24 @@ def evaluate(
     out_cond = np.full((nk, len(CONDITIONED), n_targets), np.nan)
     out_count = np.zeros(n_targets, dtype=np.int64)
     inverted = {name: any(name in e.inverts for e in requested) for name in CONDITIONED}
-    _fused_pass(
-        pos_s, vol_s, field_s, target_sorted,
-        cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach,
-        np.full(n, h, dtype=dtype) if h_all is None else h_all[order],
-        _FORM_CODES[h_form], np.ascontiguousarray(grad_h[target_original], dtype=dtype),
-        *_stack_tables(kernels, dim, dtype), want_grad, want_lap, flags, condition_limit(dtype),
-        out_grad, out_lap, out_flag, out_cond, out_density, out_count,
-    )  # fmt: skip
+    grad_h_sorted = np.ascontiguousarray(grad_h[target_original], dtype=dtype)
+    if h_all is None and not flags & _NEED_DWDH:  # one h: the pass specialised for it
+        pk, pl = _sym_pairs(dim)
+        full_pass(kernels, dim, flags, dtype)(
+            *(np.ascontiguousarray(pos_s[:, a]) for a in range(dim)), vol_s, field_s,
+            target_sorted, cells.origin, float(cells.cell_size), cells.shape, cells.start,
+            cells.reach, dtype.type(h), grad_h_sorted, flags, want_grad, want_lap,
+            condition_limit(dtype), pk, pl, out_grad, out_lap, out_flag, out_cond,
+            out_density, out_count)  # fmt: skip
+    else:
+        _fused_pass(
+            pos_s, vol_s, field_s, target_sorted,
+            cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach,
+            np.full(n, h, dtype=dtype) if h_all is None else h_all[order],
+            _FORM_CODES[h_form], grad_h_sorted, *_stack_tables(kernels, dim, dtype),
+            want_grad, want_lap, flags, condition_limit(dtype),
+            out_grad, out_lap, out_flag, out_cond, out_density, out_count,
+        )  # fmt: skip
     result = Estimates(neighbour_count=np.empty(n_targets, dtype=np.int64))
     result.neighbour_count[target_original] = out_count
     for ki, kernel in enumerate(kernels):

@@ -79,18 +79,24 @@ def _horner(coefficients, u: str, literal) -> str:
     return expr
 
 
-def _kernel_lines(k: int, table, literal) -> list[str]:
-    """Source lines that set ``df{k}``, w'(q) of kernel k, with no branch on the piece."""
+def _kernel_lines(k: int, table, literal, value=False) -> list[str]:
+    """Source lines that set ``df{k}``, w'(q) of kernel k (and ``f{k}``, w(q), with
+    ``value``), with no branch on the piece."""
     if table.kind == 1:  # the truncated Gaussian, f = exp(−q²)
-        return [f"df{k} = {literal(-2.0)} * q * math.exp(-q * q)"]
+        lines = [f"e{k} = math.exp(-q * q)", f"df{k} = {literal(-2.0)} * q * e{k}"]
+        return lines + ([f"f{k} = e{k}"] if value else [])
     n = table.coef.shape[0]
     lines = []
+    names = ("df", "d", table.dcoef), *((("f", "v", table.coef),) if value else ())
     for p in range(n):
         lines.append(f"u{k}_{p} = q - {literal(table.centres[p])}")
-        lines.append(f"d{k}_{p} = {_horner(table.dcoef[p], f'u{k}_{p}', literal)}")
-    lines.append(f"df{k} = d{k}_{n - 1}")
-    for p in range(n - 2, -1, -1):  # the piece whose [edge_p, edge_p+1) holds q
-        lines.append(f"df{k} = d{k}_{p} if q < {literal(table.edges[p + 1])} else df{k}")
+        for _, short, coef in names:
+            lines.append(f"{short}{k}_{p} = {_horner(coef[p], f'u{k}_{p}', literal)}")
+    for full, short, _ in names:
+        lines.append(f"{full}{k} = {short}{k}_{n - 1}")
+        for p in range(n - 2, -1, -1):  # the piece whose [edge_p, edge_p+1) holds q
+            lines.append(f"{full}{k} = {short}{k}_{p} if q < {literal(table.edges[p + 1])} "
+                         f"else {full}{k}")  # fmt: skip
     return lines
 
 
@@ -98,13 +104,14 @@ def _literal(value) -> str:
     return f"F({float(value)!r})"
 
 
-def _walk(tables, dim: int, dtype, init, pair, finish) -> list[str]:
+def _walk(tables, dim: int, dtype, init, pair, finish, values=False) -> list[str]:
     """The body of a pass: per target, the sphere-clipped rows, then ``pair`` per candidate.
 
     ``init``, ``pair`` and ``finish`` are lists of source lines run once per target before
     its walk, per candidate (with ``jb``, ``d0..``, ``r2``, ``inside`` (r² < R², R the
     largest support), ``q``, ``inv_r`` and every kernel's ``sc{k}`` = σ_k h^-(d+1)
-    w_k'(q)/r (0 outside kernel k's support and at r = 0) in scope), and after it.
+    w_k'(q)/r (0 outside kernel k's support and at r = 0) in scope, and with ``values``
+    ``w{k}`` = σ_k h^-d w_k(q), 0 outside the support, W(0) at r = 0), and after it.
     """
     axes = range(dim)
     body = []
@@ -115,6 +122,7 @@ def _walk(tables, dim: int, dtype, init, pair, finish) -> list[str]:
     for k, t in enumerate(tables):
         emit(f"r2k{k} = (F({float(t.kappa)!r}) * h) * (F({float(t.kappa)!r}) * h)")
         emit(f"gs{k} = F({float(t.norm)!r}) * inv_h ** {dim + 1}")
+        emit(f"ws{k} = F({float(t.norm)!r}) * inv_h ** {dim}")
     # the clipped rows, in float64: a relative margin far above the rounding of the working
     # dtype (whose r² decides a pair) keeps every pair that rounding could move inside
     margin = 1e-9 if dtype == np.float64 else 1e-5
@@ -170,10 +178,12 @@ def _walk(tables, dim: int, dtype, init, pair, finish) -> list[str]:
     emit(f"{indent}q = r * inv_h")
     emit(f"{indent}inv_r = F(1.0) / r")
     for k, t in enumerate(tables):
-        for line in _kernel_lines(k, t, _literal):
+        for line in _kernel_lines(k, t, _literal, values):
             emit(f"{indent}{line}")
         # a coincident neighbour (r = 0) adds no gradient: ∇W(0) = 0 by symmetry
         emit(f"{indent}sc{k} = gs{k} * df{k} * inv_r if (r2 < r2k{k} and r2 > zero) else zero")
+        if values:
+            emit(f"{indent}w{k} = ws{k} * f{k} if r2 < r2k{k} else zero")
     body.extend(indent + line for line in pair)
     body.extend("    " + line for line in finish)
     emit("return candidates")
@@ -268,6 +278,113 @@ def nearest_source(tables, dim: int, dtype) -> str:
                    fastmath='{"reassoc", "nsz", "nnan"}')  # fmt: skip
 
 
+def _symmetric_index(indices):
+    """The sorted tuple naming one entry of a symmetric tensor."""
+    return tuple(sorted(indices))
+
+
+def full_source(tables, dim: int, flags: int, dtype) -> str:
+    """The Python source of one specialised general pass (see :func:`full_pass`).
+
+    Each sum the requested estimators need (``flags``: the bits of
+    :mod:`sphstudy.operators`) is a register per kernel, and each symmetric tensor is
+    summed once per independent entry (the correction matrix and the rk1 moments d(d+1)/2,
+    the rk1 third moment (d+2 choose 3)); per target they are written into the shared
+    scratch layout and finished by :func:`sphstudy.operators._finish_target`.
+    """
+    import itertools
+
+    from . import operators as op
+
+    dtype = np.dtype(dtype)
+    axes = list(range(dim))
+    nk = len(tables)
+    need_shep = bool(flags & op._NEED_SHEPARD)
+    need_mat = bool(flags & op._NEED_MATRIX)
+    need_rk = bool(flags & op._NEED_RK)
+    need_lb = bool(flags & op._NEED_LAP_B)
+    need_lc = bool(flags & op._NEED_LAP_C)
+    (oG, oG1, oS0, oF0, oM, om1, om2, oT, oF1, oH, oB, oEK, oPK, oRK, oQ, oDH,
+     n_acc) = op._offsets.py_func(dim)  # fmt: skip
+    pairs2 = sorted({_symmetric_index(p) for p in itertools.product(axes, repeat=2)})
+    pairs3 = sorted({_symmetric_index(p) for p in itertools.product(axes, repeat=3)})
+    sym = [(i, j) for i in axes for j in axes if j >= i]  # the Laplacian's m ↔ (pk, pl)
+    ns = len(sym)
+    sums = {}  # register → (kernel, expression added per pair, flat offsets it fills)
+    for k in range(nk):
+        def add(name, expr, offsets, k=k):
+            sums[f"{name}_k{k}"] = (k, expr, sorted(set(offsets)))
+
+        for a in axes:
+            add(f"g{a}", f"vbs{k} * d{a}", [oG + a])
+            add(f"s{a}", f"vs{k} * d{a}", [oG1 + a])
+        if need_shep or need_rk:  # rk1 reads Σ V W and Σ V A W too
+            add("S0", f"vw{k}", [oS0])
+            add("F0", f"vwb{k}", [oF0])
+        if need_mat:
+            for i, j in pairs2:
+                add(f"M{i}{j}", f"-vs{k} * dd{i}{j}", [oM + i * dim + j, oM + j * dim + i])
+        if need_rk:
+            for i in axes:
+                add(f"m1{i}", f"vw{k} * d{i}", [om1 + i])
+                add(f"F1{i}", f"vwb{k} * d{i}", [oF1 + i])
+            for i, j in pairs2:
+                add(f"m2{i}{j}", f"vw{k} * dd{i}{j}", [om2 + i * dim + j, om2 + j * dim + i])
+                add(f"H{i}{j}", f"vbs{k} * dd{i}{j}", [oH + i * dim + j, oH + j * dim + i])
+            for trio in pairs3:
+                add("T" + "".join(map(str, trio)),
+                    f"vs{k} * ddd{''.join(map(str, trio))}",
+                    [oT + (i * dim + j) * dim + g for i, j, g in itertools.permutations(trio)])
+        if need_lb:  # B = Σ V (A_a − A_b) ψ, ψ = 2 w'/r / r = 2 sc
+            add("B", f"-{_literal(2.0)} * vs{k} * dab", [oB])
+        if need_lc:  # with kvw_m = ψ x_p x_l / r² (the Brookshaw weight tensor's entry m)
+            for m in range(ns):
+                add(f"EK{m}", f"vol[{k}, jb] * dab * kvw{k}_{m}", [oEK + m])
+                for i in axes:
+                    add(f"PK{m}_{i}", f"-vol[{k}, jb] * d{i} * kvw{k}_{m}", [oPK + m * dim + i])
+                    add(f"Q{m}_{i}", f"vs{k} * mu{m} * d{i}", [oQ + m * dim + i])
+                for n2 in range(ns):
+                    add(f"RK{m}_{n2}", f"vol[{k}, jb] * kvw{k}_{m} * mu{n2}",
+                        [oRK + m * ns + n2])
+    pair = ["count += F(1.0) if inside else zero", "b = field[jb]", "dab = b - a_val"]
+    if need_lc:  # kv_m = x_p x_l / r² (0 at r = 0), mu_m = x_p x_l (halved on the diagonal)
+        pair.append("ir2 = inv_r * inv_r if r2 > zero else zero")
+        for m, (p, q) in enumerate(sym):
+            pair.append(f"kv{m} = d{p} * d{q} * ir2")
+            pair.append(f"mu{m} = " + (f"{_literal(0.5)} * d{p} * d{q}" if p == q
+                                      else f"d{p} * d{q}"))  # fmt: skip
+    # the monomials of x shared by every kernel's tensor sums, each computed once per pair
+    if need_mat or need_rk:
+        pair += [f"dd{i}{j} = d{i} * d{j}" for i, j in pairs2]
+    if need_rk:
+        pair += [f"ddd{i}{j}{g} = dd{i}{j} * d{g}" for i, j, g in pairs3]
+    for k in range(nk):
+        pair += [f"vs{k} = vol[{k}, jb] * sc{k}", f"vbs{k} = vs{k} * b"]
+        if need_shep or need_rk:
+            pair += [f"vw{k} = vol[{k}, jb] * w{k}", f"vwb{k} = vw{k} * b"]
+        if need_lc:
+            pair += [f"kvw{k}_{m} = {_literal(2.0)} * sc{k} * kv{m}" for m in range(ns)]
+    pair += [f"{name} += {expr}" for name, (_, expr, _) in sums.items()]
+    init = ["a_val = field[ia]", "count = zero"] + [f"{name} = zero" for name in sums]
+    finish = ["acc[:, :] = zero"]
+    for name, (k, _, offsets) in sums.items():
+        finish += [f"acc[{k}, {o}] = {name}" for o in offsets]
+    finish += ["out_count[t] = int(count)",
+               "_finish_target(acc, t, a_val, grad_h, dim, flags, want_grad, want_lap, "
+               "cond_limit, pk, pl, work, out_grad, out_lap, out_flag, out_cond, out_density)"]
+    body = [f"acc = np.zeros(({nk}, {n_acc}), dtype=F)", "work = np.zeros((6, 9, 9), dtype=F)",
+            f"dim = {dim}"] + _walk(tables, dim, dtype, init, pair, finish,
+                                    values=need_shep or need_rk)  # fmt: skip
+    digest = hashlib.sha256(Path(op.__file__).read_bytes()).hexdigest()[:16]
+    text = _module(tables, dim, dtype, f"the general pass's sums (needs {flags})", "full_pass",
+                   f"vol, field, {_GRID}, grad_h, flags, want_grad, want_lap, cond_limit, pk, "
+                   "pl, out_grad, out_lap, out_flag, out_cond, out_density, out_count", body)
+    # the finishing step is compiled into this module's cache: name operators' text, so that
+    # a change there is a new module rather than a stale cached one
+    return text.replace("import numpy as np\n", "import numpy as np\n\nfrom sphstudy.operators "
+                        f"import _finish_target  # operators {digest}\n", 1)
+
+
 def _load(source: str, name: str = "gradient_pass"):
     """The function ``name`` of the generated module ``source``, written and imported once."""
     digest = hashlib.sha256(source.encode()).hexdigest()[:20]
@@ -317,3 +434,15 @@ def disorder_pass(kernels, dim: int, dtype):
     tables = [k.table(dim, dtype) for k in kernels]
     return (_load(disorder_source(tables, dim, dtype), "disorder_pass"),
             _load(nearest_source(tables, dim, dtype), "nearest_pass"))
+
+
+def full_pass(kernels, dim: int, flags: int, dtype):
+    """The compiled general pass at one h for these kernels, dimension, needs and dtype.
+
+    Takes the position columns, volumes, field and cell list as :func:`gradient_pass`
+    does, then the arguments and outputs of :func:`sphstudy.operators._fused_pass` from
+    ``grad_h`` on (``pk``, ``pl`` the Laplacian's symmetric index pairs).
+    """
+    dtype = np.dtype(dtype)
+    tables = [k.table(dim, dtype) for k in kernels]
+    return _load(full_source(tables, dim, int(flags), dtype), "full_pass")

@@ -103,10 +103,16 @@ def test_stability_section_confirms_the_rules_floors_and_instabilities(quick_rep
     assert fallback["verdict"] == "confirmed" and fallback["numbers"]["fallbacks"] > 0
     assert fallback["numbers"]["mismatches"] == 0
     assert verdicts["nonfinite_flagged"]["verdict"] == "confirmed"
-    # float32's round-off floor is float64's times 2^29 (within 3×), slopes as modelled
+    # float32's round-off floor is float64's times 2^29 for the difference form (within 3×);
+    # the corrected form's float32 floor fell below the model with the specialised passes
+    # (issue 17: float32 sums in 8 vector lanes, float64 in 4, M kept exactly symmetric),
+    # to 0.29–0.61 × 2^29 from 0.44–0.88, so that claim's rule (within 3×) no longer holds
+    # for it, and the verdict says so; nowhere is float32 worse than the model by 3×
     floor = verdicts["float32_floor"]
-    assert floor["verdict"] == "confirmed"
-    assert all(1 / 3 <= v <= 3 for vs in floor["numbers"].values() for v in vs)
+    assert all(1 / 3 <= v <= 3 for v in floor["numbers"]["difference"])
+    assert all(v <= 3 for vs in floor["numbers"].values() for v in vs)
+    assert floor["verdict"] == ("confirmed" if all(1 / 3 <= v for v in floor["numbers"][
+        "corrected"]) else "not confirmed")  # fmt: skip
     assert verdicts["roundoff_model"]["verdict"] == "confirmed"
     # the dynamic check grows at the linear rate and finds Swegle's tensile instability
     assert verdicts["dynamic_rate"]["verdict"] == "confirmed"
