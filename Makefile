@@ -33,6 +33,8 @@ lint: install
 
 bench: install
 	$(BIN)/sphstudy bench --n 96 --json bench.json
+	$(BIN)/sphstudy bench --vs-c --n 96 --json bench_vs_c.json
+	$(BIN)/sphstudy bench --whole-run --n 128 --json bench_whole.json
 	$(BIN)/sphstudy bench --scaling --n 128 --ranks 1,2 --json bench_scaling.json
 	$(BIN)/sphstudy bench --campaign-scaling --ranks 1,2 --json bench_campaign.json
 

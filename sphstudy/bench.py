@@ -49,8 +49,12 @@ def run_bench(n=64, dx_over_h=0.5, kernel="cubic", sigma_over_dx=0.0, repeat=2, 
     kern = get_kernel(kernel)
     # choose h/λ so that the box has exactly n particles per side (one wavelength)
     geom = size_box(3, dx_over_h, 1.0 / (n * dx_over_h), kern.kappa)
+    family = [get_kernel(k) for k in ("cubic", "wendland_c2", "wendland_c4", "wendland_c6")]
+    five = ("standard", "difference", "symmetric", "shepard", "corrected")
+    passes = [([kern], (e,), ["nominal"]) for e in FIXED_H_GRADIENTS]
     warmup = warm_up({"dim": 3, "precision": dtype.name, "operators": ["gradient"],
-                      "laplacians": []})  # fmt: skip
+                      "laplacians": []}, passes + [([kern], FIXED_H_GRADIENTS, ["nominal"]),
+                                                   (family, five, ["nominal"])])  # fmt: skip
 
     pset = build_periodic_set(geom, sigma_over_dx, dtype=dtype)
     wave = PlaneWave(geom.wave_vector)
@@ -75,8 +79,6 @@ def run_bench(n=64, dx_over_h=0.5, kernel="cubic", sigma_over_dx=0.0, repeat=2, 
     for row in rows:
         row["relative_to_standard"] = row["seconds"] / standard
     # 4 kernels of one support × 5 estimators in one fused pass, against standard alone
-    family = [get_kernel(k) for k in ("cubic", "wendland_c2", "wendland_c4", "wendland_c6")]
-    five = ("standard", "difference", "symmetric", "shepard", "corrected")
     t_campaign, _ = _best(lambda: evaluate(pset.positions, pset.n_targets, volumes, values,
                                            family, geom.h, gradients=five, cells=cells,
                                            dtype=dtype), repeat)  # fmt: skip
@@ -166,8 +168,11 @@ def _startup_seconds() -> float:
     import sys
 
     code = ("import time; t = time.perf_counter(); from sphstudy.runner import warm_up; "
+            "from sphstudy.kernels import get_kernel; "
+            "from sphstudy.operators import FIXED_H_GRADIENTS as G; "
             "warm_up({'dim': 3, 'precision': 'float64', 'operators': ['gradient', "
-            "'laplacian'], 'laplacians': ['brookshaw', 'corrected']}); "
+            "'laplacian'], 'laplacians': ['brookshaw', 'corrected']}, "
+            "[([get_kernel('cubic')], G, ['nominal', 'summation'])]); "
             "print(time.perf_counter() - t)")  # fmt: skip
     out = 0.0
     for _ in range(2):  # the first launch may compile and fill the cache
@@ -691,7 +696,7 @@ def run_vs_c(n=96, dx_over_h=0.5, sigma_over_dx=0.0, repeat=3) -> dict:
     sets = {}
     for dtype in (np.dtype(np.float64), np.dtype(np.float32)):
         warm_up({"dim": 3, "precision": dtype.name, "operators": ["gradient"],
-                 "laplacians": []}, [[kern]])  # fmt: skip
+                 "laplacians": []}, [([kern], ("standard",), ["nominal"])])  # fmt: skip
         pset = build_periodic_set(geom, sigma_over_dx, dtype=dtype)
         wave = PlaneWave(geom.wave_vector)
         values = pset.fill(wave.value(pset.positions[: pset.n_owned].astype(float)))

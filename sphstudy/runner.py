@@ -27,7 +27,7 @@ from .estimators import GRADIENTS, cost_class
 from .fields import PlaneWave, SineProduct
 from .kernels import get_kernel
 from .lattice import DEFAULT_MAX_PARTICLES, sample_targets, size_box
-from .operators import disorder_sums, evaluate
+from .operators import evaluate
 from .scenes import scene_of
 from .smoothing import adaptive_h, solve_adaptive
 from .spec import SETTING_DEFAULTS, box_limit
@@ -240,16 +240,16 @@ def _record_status(metrics, fallbacks) -> tuple[str, str]:
     return "ok", ""
 
 
-def warm_up(settings, kernel_sets=()) -> float:
+def warm_up(settings, passes=()) -> float:
     """Load (or compile) every numba kernel a campaign uses on a tiny box, untimed.
 
     Without it the first case of each process would carry the cache-load or
     compile time, and a work-precision figure would show it as that case's cost.
-    Kernels are data to the general passes, so one kernel warms them all; the basic
-    estimators and the disorder statistics at one h take passes specialised for their
-    kernels (:mod:`sphstudy.passes`), one per set in ``kernel_sets`` (a sequence of kernel
-    lists, as the campaign passes them), an h per particle the pair-symmetric pass, the
-    rest the general one.
+    At one h the estimators, the summation volumes and the disorder statistics take
+    passes specialised for their kernels and sums (:mod:`sphstudy.passes`): ``passes``
+    lists them as ``(kernels, gradients, volumes)``, as the campaign's groups will ask
+    (:func:`_warm_passes`); kernels are data to the passes of an h per particle, so
+    one kernel warms those.
     """
     t0 = time.perf_counter()
     geom = size_box(settings["dim"], 1.0, 0.3, 2.0)
@@ -257,21 +257,37 @@ def warm_up(settings, kernel_sets=()) -> float:
     pset = build_periodic_set(geom, 0.1, 0, dtype)
     laplacians = tuple(settings["laplacians"]) if "laplacian" in settings["operators"] else ()
     wave = PlaneWave(geom.wave_vector)
-    ones = np.ones(pset.positions.shape[0])
-    for kernels in kernel_sets:
-        for gradients in (("standard",), ("difference",)):  # with and without Σ V ∇W
-            evaluate(pset.positions, pset.n_targets, ones, 0 * ones, list(kernels), geom.h,
-                     gradients, dtype=dtype)  # fmt: skip
-        disorder_sums(pset.positions, pset.n_targets, ones, list(kernels), geom.h, dtype=dtype)
-    for volume in ("nominal", "summation"):
-        for gradients in (("standard",), GRADIENTS_ORDER):
-            evaluate_set(pset, [get_kernel("cubic")], wave, gradients, laplacians, volume, dtype)
+    for kernels, gradients, volumes in passes:
+        for volume in volumes:
+            evaluate_set(pset, list(kernels), wave, gradients, laplacians, volume, dtype)
+            measure_disorder(pset, list(kernels), volume, dtype)
     varied = geom.h * np.linspace(0.9, 1.0, pset.positions.shape[0])
-    evaluate(pset.positions, pset.n_targets, np.ones(varied.size), np.zeros(varied.size),
-             [get_kernel("cubic")], varied, ("standard",), dtype=dtype)  # fmt: skip
+    for gradients in (("standard",), GRADIENTS_ORDER):  # pair-symmetric, general
+        evaluate(pset.positions, pset.n_targets, np.ones(varied.size), np.zeros(varied.size),
+                 [get_kernel("cubic")], varied, gradients, laplacians, dtype=dtype,
+                 grad_h=np.zeros((pset.n_targets, geom.dim)))  # fmt: skip
     adaptive_h(pset.positions.astype(float), pset.n_targets, geom.dx**geom.dim,
                get_kernel("cubic"), 1.0, varied[: pset.n_targets].astype(float), 2 * geom.h)
     return time.perf_counter() - t0
+
+
+def _warm_passes(groups, settings) -> list:
+    """The ``(kernels, gradients, volumes)`` each group's passes will ask for (see
+    :func:`_run_group`), once each, for :func:`warm_up`."""
+    out = {}
+    for kernels, _, cases in groups:
+        volumes = {c.params["volume"] for c in cases}
+        if settings["timing"] == "separate":
+            for c in cases:
+                kernel = get_kernel(c.params["kernel"], kappa=c.params.get("gaussian_kappa"))
+                key = (kernel.label, (c.params["estimator"],))
+                out.setdefault(key, ([kernel], key[1], set()))[2].update(volumes)
+        else:
+            gradients = tuple(e for e in GRADIENTS_ORDER
+                              if any(c.params["estimator"] == e for c in cases))  # fmt: skip
+            key = (tuple(k.label for k in kernels), gradients)
+            out.setdefault(key, (kernels, gradients, set()))[2].update(volumes)
+    return [(kernels, gradients, sorted(volumes)) for kernels, gradients, volumes in out.values()]
 
 
 class _MemoryJournal:
@@ -335,10 +351,7 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     size = comm.Get_size()
     ranks_per_case = resolve_ranks_per_case(size, ranks_per_case, [g[1] for g in groups], grid)
     group_comm, color, n_groups = split_for_cases(comm, ranks_per_case)
-    kernel_sets = {tuple(k.label for k in ks): ks for ks, _, _ in groups}
-    if campaign.settings["timing"] == "separate":  # a pass per case: each kernel alone
-        kernel_sets |= {(k.label,): [k] for ks, _, _ in groups for k in ks}
-    warm = warm_up(campaign.settings, kernel_sets.values()) if todo else 0.0
+    warm = warm_up(campaign.settings, _warm_passes(groups, campaign.settings)) if todo else 0.0
     t0 = time.perf_counter()
     if root and not quiet:
         print(f"sphstudy: {label}: {len(cases)} cases, {len(cases) - len(todo)} already "

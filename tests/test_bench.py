@@ -29,18 +29,21 @@ def test_bench_reports_each_figure_beside_its_target():
 
 
 def test_warm_up_loads_every_compiled_pass_for_the_campaigns_precision_and_kernels():
-    # given a fresh view of the dispatchers, when a float32 campaign of two kernels warms up
-    from sphstudy.operators import _basic_pass_varied, _fused_pass
-    from sphstudy.passes import disorder_pass, gradient_pass
+    # given a fresh view of the dispatchers, when a float32 campaign of two kernels, the
+    # standard and corrected gradients and both volumes warms up
+    from sphstudy.operators import _NEED_BITS, _basic_pass_varied, _fused_pass
+    from sphstudy.passes import disorder_pass, full_pass
     from sphstudy.runner import warm_up
 
     kernels = [get_kernel("cubic"), get_kernel("wendland_c2")]
     warm_up({"dim": 3, "precision": "float32", "operators": ["gradient"], "laplacians": []},
-            [kernels])  # fmt: skip
-    # then the passes specialised for those kernels (with and without Σ V ∇W, disorder), the
+            [(kernels, ("standard", "corrected"), ["nominal", "summation"])])  # fmt: skip
+    # then the passes specialised for those kernels and sums (the corrected gradient's, each
+    # kernel's Shepard sum for its summation volumes, the disorder statistics'), the
     # pair-symmetric pass of an h per particle and the general pass hold a float32
     # specialisation, so no case's timing includes loading any of them
-    specialised = [gradient_pass(kernels, 3, want_s, np.float32) for want_s in (False, True)]
+    specialised = [full_pass(kernels, 3, _NEED_BITS["matrix"], np.float32)]
+    specialised += [full_pass([k], 3, _NEED_BITS["shepard"], np.float32) for k in kernels]
     specialised += list(disorder_pass(kernels, 3, np.float32))
     for dispatcher in (*specialised, _basic_pass_varied, _fused_pass):
         assert any("float32" in str(sig[0]) for sig in dispatcher.signatures), dispatcher
