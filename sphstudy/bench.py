@@ -819,7 +819,8 @@ def run_whole(n=128, repeat=2) -> dict:
                 best = (wall, {k: float(v) for k, v in record["timings"].items()
                                if isinstance(v, (int, float, np.floating))})  # fmt: skip
     wall, timings = best
-    accounted = sum(timings.get(k, 0.0) for k in TIMING_KEYS if k != "total")
+    timings.pop("cases_sharing", None)
+    accounted = sum(v for k, v in timings.items() if k != "total")
     return {"command": f"sphstudy bench --whole-run --n {n} --repeat {repeat}",
             "particles": n**3, "wall_seconds": wall, "timings": timings,
             "outside_the_case_seconds": wall - accounted,
@@ -833,11 +834,11 @@ def format_whole(result) -> str:
              f"one {result['particles']:,}-particle standard case, one rank, warm: "
              f"{result['wall_seconds']:.2f} s from outside", "",
              "| step | seconds | share |", "|---|---:|---:|"]  # fmt: skip
-    for key in TIMING_KEYS:
-        if key in t and key != "total":
+    for key in [k for k in TIMING_KEYS if k in t] + sorted(set(t) - set(TIMING_KEYS)):
+        if key != "total":  # the disorder statistics are the set's, outside the case's steps
             lines.append(f"| {key} | {t[key]:.3f} | {t[key] / result['wall_seconds']:.0%} |")
     rest = result["outside_the_case_seconds"]
-    lines.append(f"| start-up, planning, HDF5, exit (outside the case) | {rest:.3f} | "
+    lines.append(f"| start-up, warm-up, planning, HDF5, exit | {rest:.3f} | "
                  f"{rest / result['wall_seconds']:.0%} |")
     lines += ["", "| figure | measured | target | met |", "|---|---:|---:|---|"]
     for x in result["targets"]:

@@ -422,11 +422,16 @@ def _progress(log, finished, total, elapsed, round_done, rounds) -> None:
 
 
 # ------------------------------------------------------------------ planning
-# Cost model, calibrated on this project's 2-core machine with `sphstudy bench`
-# (64³, cubic, Δx/h = 0.5): seconds per pair interaction for the basic gradient
-# pass and the extra cost of the correction sums; bytes per particle for the
-# positions, volumes, fields, sort copies and outputs of a fused pass.
-SECONDS_PER_PAIR = {"basic": 6.2e-8, "corrected": 8.2e-8, "rk1": 1.9e-7}
+# Cost model, calibrated on this project's 2-core machine (one core, 2026-12-15, the
+# specialised passes): seconds per pair interaction of a whole case — its pass and its
+# share of lattice, halo, norms and records (`sphstudy bench --whole-run --n 128`: 9.6e-9
+# pass + 5e-9 the rest per pair for `standard`), the corrected and rk1 classes adding
+# their passes' extra (1.68× and 2.65× the standard pass, `sphstudy bench --n 96`); the
+# disorder statistics, once per set, 0.9 of a basic case (7.0 s of a 9.6e-9 × 5.3e8 case);
+# bytes per particle for the positions, volumes, fields, sort copies and outputs of a
+# fused pass.
+SECONDS_PER_PAIR = {"basic": 1.5e-8, "corrected": 2.2e-8, "rk1": 3.2e-8}
+DISORDER_CASES = 0.9
 BYTES_PER_PARTICLE = 400
 # a sampled site: its position (Philox), its place in a batch's cell list, the
 # candidate tests of the targets' walks; measured with campaigns/sampled_1024.toml
@@ -456,8 +461,8 @@ def _group_cost(kernels, geom, cases, settings) -> dict:
                       + build_seconds for c in cases)  # fmt: skip
     else:
         seconds = pairs * len(kernels) * SECONDS_PER_PAIR[cost_class(estimators)] + build_seconds
-    if not sampled:  # the disorder statistics: d + 1 basic passes over the set, once
-        seconds += (geom.dim + 1) * pairs * len(kernels) * SECONDS_PER_PAIR["basic"]
+    if not sampled:  # the disorder statistics, once per set
+        seconds += DISORDER_CASES * pairs * len(kernels) * SECONDS_PER_PAIR["basic"]
     memory = built * BYTES_PER_PARTICLE * max(1, len(kernels))
     return {"cases": len(cases), "kernels": [k.label for k in kernels],
             "estimators": sorted(estimators), "n": geom.n, "dim": geom.dim,
