@@ -207,7 +207,7 @@ def test_recorded_conservation_residual_is_round_off_only_for_the_symmetric_form
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 @pytest.mark.parametrize("periodic", [True, False])
-def test_pair_symmetric_pass_equals_the_general_pass(dtype, periodic):
+def test_basic_sums_pass_equals_the_full_pass(dtype, periodic):
     # given a disordered box (periodic with ghosts, or open with boundary non-targets) and
     # two kernels of different support, per-kernel volumes
     geom = size_box(3, 0.7, 0.1, 3.0)
@@ -219,8 +219,8 @@ def test_pair_symmetric_pass_equals_the_general_pass(dtype, periodic):
     vol = geom.dx**3 * (1 + 0.1 * rng.random((2, n)))
     values = np.sin(pset.positions @ geom.wave_vector) + 0.5
     basic = ("standard", "difference", "symmetric")
-    # when the basic estimators come from the pair-symmetric pass, and from the general one
-    # (asking for Shepard too routes every estimator through the general fused pass)
+    # when the basic estimators come from the pass of the basic sums, and from the pass of
+    # every sum (asking for Shepard too routes every estimator through it)
     fast = evaluate(pset.positions, pset.n_targets, vol, values, kernels, geom.h, basic,
                     dtype=dtype)  # fmt: skip
     general = evaluate(pset.positions, pset.n_targets, vol, values, kernels, geom.h,
@@ -322,3 +322,98 @@ def test_sphere_clipped_rows_miss_no_pair_at_the_edge_of_the_support(dtype):
     r2 = np.sum((x[: len(centres), None, :] - x[None, :, :]) ** 2, axis=2)
     assert np.array_equal(est.neighbour_count, np.sum(r2 < radius**2, axis=1))
     assert np.all(est.neighbour_count >= 1 + len(directions))
+
+
+def _general_pass(positions, n_targets, volumes, values, kernels, h, gradients, laplacians):
+    """The estimates of the general (run-time tables) pass at one h, which evaluate() no
+    longer takes there: the same inputs, cells and finishing, the loops of _fused_pass."""
+    from sphstudy.estimators import CONDITIONED, GRADIENTS, LAPLACIANS
+    from sphstudy.neighbours import build_cell_list
+    from sphstudy.operators import (
+        _FORM_CODES,
+        _NEED_BITS,
+        GRADIENT_ESTIMATORS,
+        _fused_pass,
+        _stack_tables,
+        condition_limit,  # fmt: skip
+    )
+
+    n, dim = positions.shape
+    nk = len(kernels)
+    cells = build_cell_list(positions, max(k.kappa for k in kernels) * h)
+    order = cells.order
+    rank = np.empty_like(order)
+    rank[order] = np.arange(n)
+    targets = np.sort(rank[:n_targets])
+    flags = 0
+    for entry in [GRADIENTS[e] for e in gradients] + [LAPLACIANS[e] for e in laplacians]:
+        for need in entry.needs:
+            flags |= _NEED_BITS.get(need, 0)
+    out_grad = np.zeros((nk, len(GRADIENT_ESTIMATORS), n_targets, dim))
+    out_lap = np.zeros((nk, len(LAPLACIAN_ESTIMATORS), n_targets))
+    out_flag = np.zeros((nk, n_targets), dtype=np.int64)
+    out_density = np.zeros((nk, n_targets))
+    out_cond = np.full((nk, len(CONDITIONED), n_targets), np.nan)
+    out_count = np.zeros(n_targets, dtype=np.int64)
+    vol = np.ascontiguousarray(np.broadcast_to(volumes, (nk, n))[:, order])
+    _fused_pass(np.ascontiguousarray(positions[order]), vol, np.ascontiguousarray(values[order]),
+                targets, cells.origin, float(cells.cell_size), cells.shape, cells.start,
+                cells.reach, np.full(n, h), _FORM_CODES["gather"], np.zeros((n_targets, dim)),
+                *_stack_tables(kernels, dim, np.float64),
+                np.array([e in gradients for e in GRADIENT_ESTIMATORS]),
+                np.array([e in laplacians for e in LAPLACIAN_ESTIMATORS]), flags,
+                condition_limit(np.float64), out_grad, out_lap, out_flag, out_cond, out_density,
+                out_count)  # fmt: skip
+    back = np.empty(n_targets, dtype=np.int64)
+    back[order[targets]] = np.arange(n_targets)  # sorted slot of each original target
+    return out_grad[:, :, back], out_lap[:, :, back], out_flag[:, back], out_cond[:, :, back]
+
+
+KERNEL_SETS = [("cubic",), ("cubic", "wendland_c4"), ("cubic", "quintic"), ("gaussian",),
+               ("cubic", "wendland_c2", "wendland_c4", "wendland_c6")]  # fmt: skip
+ESTIMATOR_SETS = [(("shepard",), ()), (("standard", "corrected"), ()),
+                  (FIXED_H_GRADIENTS, ()), (("difference",), LAPLACIAN_ESTIMATORS)]  # fmt: skip
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+@pytest.mark.parametrize("names", KERNEL_SETS, ids="+".join)
+@pytest.mark.parametrize("estimators", ESTIMATOR_SETS, ids=lambda e: "+".join(e[0] + e[1]))
+def test_specialised_general_pass_equals_the_run_time_table_pass(dim, names, estimators, rng):
+    # given a disordered open box, random volumes, a smooth field, kernels as the campaigns
+    # combine them (one support or two) and estimator sets as they ask for them
+    positions, n_targets, volumes, h = _random_box(dim, rng)
+    values = np.sin(3.0 * positions[:, 0] + 1.0) + np.cos(2.0 * positions @ np.ones(dim))
+    kernels = [get_kernel(n) for n in names]
+    gradients, laplacians = estimators
+    # when evaluate() runs the pass generated for them, and the general pass runs as before
+    est = evaluate(positions, n_targets, volumes, values, kernels, h, gradients, laplacians)
+    grad, lap, flag, cond = _general_pass(positions, n_targets, volumes, values, kernels, h,
+                                          gradients, laplacians)  # fmt: skip
+    # then every estimate agrees to round-off of the summation order, and so do the
+    # fallback flags and condition numbers
+    from sphstudy.estimators import CONDITIONED
+    from sphstudy.operators import GRADIENT_ESTIMATORS
+
+    for k, kernel in enumerate(kernels):
+        for name in gradients:
+            want = grad[k, GRADIENT_ESTIMATORS.index(name)]
+            got = est.gradients[kernel.label][name]
+            assert np.max(np.abs(got - want)) <= 1e-12 * np.max(np.abs(want)), (name, kernel)
+        for name in laplacians:
+            want = lap[k, LAPLACIAN_ESTIMATORS.index(name)]
+            got = est.laplacians[kernel.label][name]
+            scale = _laplacian_term_scale(positions, n_targets, volumes, values, kernel, h)
+            bound = 1e-13 * scale
+            if name == "corrected":
+                # its Hessian system's Schur complement cancels (Wendland C6 in 1D: either
+                # pass is 2.5e-12 of the term scale from the dense reference), so the
+                # specialised pass is held to the general one's own distance from that
+                # independent evaluation (which the specialised one cannot widen)
+                ref = reference_laplacian(name, positions, n_targets, volumes, values, kernel, h)
+                bound = bound + 4 * np.max(np.abs(want - ref))
+            assert np.all(np.abs(got - want) <= bound), (name, kernel)
+        assert np.array_equal(est.fallback_flags[kernel.label], flag[k])
+        for c, name in enumerate(CONDITIONED):
+            if name in est.condition[kernel.label]:
+                np.testing.assert_allclose(est.condition[kernel.label][name], cond[k, c],
+                                           rtol=1e-10)  # fmt: skip
