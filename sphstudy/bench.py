@@ -28,7 +28,7 @@ __all__ = ["run_bench", "format_table", "run_scaling", "format_scaling", "run_va
            "format_varied_h",
            "run_campaign_scaling", "format_campaign_scaling", "machine_parallel_capacity",
            "run_dynamics", "format_dynamics", "run_vs_c", "format_vs_c", "run_whole",
-           "format_whole"]
+           "format_whole", "run_memory", "format_memory"]
 
 TIMING_KEYS = ("lattice", "migration", "exchange", "neighbours", "volumes", "estimators",
                "metrics", "total")  # fmt: skip
@@ -841,6 +841,77 @@ def format_whole(result) -> str:
     lines.append(f"| start-up, warm-up, planning, HDF5, exit | {rest:.3f} | "
                  f"{rest / result['wall_seconds']:.0%} |")
     lines += ["", "| figure | measured | target | met |", "|---|---:|---:|---|"]
+    for x in result["targets"]:
+        lines.append(f"| {x['figure']} | {x['measured']:.3g} | {x['target']} | "
+                     f"{'yes' if x['met'] else 'no'} |")  # fmt: skip
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ peak memory
+_RSS_SCRIPT = """
+import resource, sys
+from mpi4py import MPI
+from sphstudy.cli import main
+base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+code = main(["run", sys.argv[1], "-o", sys.argv[2], "--quiet", "--force"])
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+rows = MPI.COMM_WORLD.gather((base, peak), root=0)
+if MPI.COMM_WORLD.Get_rank() == 0:
+    print("RSS", *[f"{b},{p}" for b, p in rows])
+"""
+
+
+def run_memory(n=256, ranks=2) -> dict:
+    """Peak resident memory of a whole ``sphstudy run`` of one n³ case, all six gradients.
+
+    The case (cubic, Δx/h = 0.5, a jittered lattice at σ/Δx = 0.1, every gradient
+    estimator of one h fused in one pass) runs under ``mpiexec -n ranks``; each rank
+    reports its peak RSS (``getrusage``, kB) and its RSS after start-up. The figure is
+    the ranks' peaks summed over the particles (ghosts, the halo and the interpreter
+    included).
+    """
+    import os
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    mpiexec = Path(sys.executable).with_name("mpiexec")
+    spec = (f'[campaign]\nname = "memory"\ntiming = "fused"\n[grid]\nkernel = ["cubic"]\n'
+            f"dx_over_h = [0.5]\nh_over_lambda = [{1.0 / (n * 0.5)!r}]\n"
+            'sigma_over_dx = [0.1]\nestimator = ["standard", "difference", "symmetric", '
+            '"shepard", "corrected", "rk1"]\n')  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "memory.toml")
+        with open(path, "w") as fh:
+            fh.write(spec)
+        t0 = time.perf_counter()
+        proc = subprocess.run([str(mpiexec if mpiexec.exists() else "mpiexec"), "-n",
+                               str(ranks), sys.executable, "-c", _RSS_SCRIPT, path,
+                               os.path.join(tmp, "memory.h5")], capture_output=True,
+                              text=True, check=True)  # fmt: skip
+        wall = time.perf_counter() - t0
+    line = next(x for x in proc.stdout.splitlines() if x.startswith("RSS"))
+    pairs = [tuple(int(v) * 1024 for v in item.split(",")) for item in line.split()[1:]]
+    peak = sum(p for _, p in pairs)
+    base = sum(b for b, _ in pairs)
+    return {"command": f"sphstudy bench --memory --n {n} --ranks {ranks}", "particles": n**3,
+            "ranks": ranks, "wall_seconds": wall, "peak_bytes": peak, "startup_bytes": base,
+            "targets": [_target("peak RSS per particle, all gradient estimators, bytes",
+                                peak / n**3, "<=", 250)],
+            "per_rank": [{"startup_bytes": b, "peak_bytes": p} for b, p in pairs]}  # fmt: skip
+
+
+def format_memory(result) -> str:
+    n = result["particles"]
+    lines = [f"# {result['command']}",
+             f"one {n:,}-particle case, all six gradient estimators, on {result['ranks']} "
+             f"ranks: {result['wall_seconds']:.1f} s",
+             f"peak RSS {result['peak_bytes'] / 2**20:.0f} MiB over the ranks "
+             f"({result['peak_bytes'] / n:.0f} B per particle), of which "
+             f"{result['startup_bytes'] / 2**20:.0f} MiB the interpreters and libraries at "
+             f"start-up ({result['startup_bytes'] / n:.0f} B per particle)", "",
+             "| figure | measured | target | met |", "|---|---:|---:|---|"]  # fmt: skip
     for x in result["targets"]:
         lines.append(f"| {x['figure']} | {x['measured']:.3g} | {x['target']} | "
                      f"{'yes' if x['met'] else 'no'} |")  # fmt: skip

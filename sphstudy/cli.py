@@ -98,6 +98,8 @@ def _bench(args) -> int:
             repeat=max(args.repeat, 3)), bench.format_vs_c),
         (args.whole_run, lambda: bench.run_whole(n=args.n, repeat=args.repeat),
          bench.format_whole),
+        (args.memory, lambda: bench.run_memory(n=args.n, ranks=int(args.ranks.split(",")[-1])),
+         bench.format_memory),
         (args.dynamics, lambda: bench.run_dynamics(
             n=args.n, dx_over_h=args.dx_over_h, kernel=args.kernel,
             sigma_over_dx=args.sigma_over_dx, repeat=args.repeat), bench.format_dynamics),
@@ -667,6 +669,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="instead: a whole warm `sphstudy run` of one n³ standard case on one "
                     "rank (start-up, lattice, halo, search, pass, norms, HDF5) against its "
                     "pass alone, with the split (target <= 1.3; e.g. --whole-run --n 128)")
+    be.add_argument("--memory", action="store_true",
+                    help="instead: peak resident memory of a whole run of one n³ case with all "
+                    "six gradient estimators under mpiexec -n (the last of --ranks), per "
+                    "particle, interpreters included (target <= 250 B; e.g. --memory --n 256 "
+                    "--ranks 2)")
     be.add_argument("--dynamics", action="store_true",
                     help="instead: one relaxation step of sphstudy.dynamics against one "
                     "standard-gradient pass on the same particles, on the ranks it is started "

@@ -4,6 +4,7 @@ speed is measured in benchmarks, never in timed tests)."""
 import math
 
 import numpy as np
+import pytest
 
 from sphstudy.bench import format_table, format_varied_h, run_bench, run_varied_h
 from sphstudy.kernels import get_kernel
@@ -81,3 +82,42 @@ def test_bench_times_a_relaxation_step_against_a_gradient_pass_on_two_ranks():
         np.sqrt((j**2).sum(axis=1)) * 0.7)))
     assert f"1,728 particles on 2 ranks, {pairs:,} pairs" in out
     assert "| relaxation step / standard-gradient pass |" in out and "| <= 3 |" in out
+
+
+def test_vs_c_checks_the_c_reference_and_reports_the_ratios_and_the_walk():
+    # given a small box, when sphstudy's standard gradient is timed against the C loop
+    from sphstudy.bench import format_vs_c, run_vs_c
+    from sphstudy.bench_c import compiler
+
+    if compiler() is None:
+        pytest.skip("no C compiler on this machine")
+    # (Δx/h = 0.7: no lattice neighbour sits at r = 2h, where round-off alone would decide)
+    result = run_vs_c(n=12, dx_over_h=0.7, repeat=1)
+    # then the C gradient agreed with sphstudy's to round-off before any time was used, both
+    # counted every pair of the lattice, and the walk's anatomy adds up
+    assert result["max_relative_difference"]["float64"] <= 1e-12
+    r = np.sqrt(np.sum(np.stack(np.meshgrid(*[np.arange(-3, 4)] * 3), -1).reshape(-1, 3) ** 2,
+                       axis=1)) * 0.7  # fmt: skip
+    assert result["pairs"] == 12**3 * int(np.count_nonzero((r > 0) & (r < 2.0)))
+    a = result["anatomy"]
+    assert a["pairs"] == result["pairs"] and a["candidates"] >= a["pairs"]
+    assert a["ns_per_pair"] == pytest.approx(a["ns_per_candidate"] * a["candidates_per_pair"])
+    assert [t["target"] for t in result["targets"]] == ["<= 0.6", "<= 0.35"]
+    assert format_vs_c(result).startswith("# sphstudy bench --vs-c --n 12 --dx-over-h 0.7")
+
+
+def test_whole_run_and_memory_benches_time_and_weigh_a_real_run():
+    # given one small case, when a whole run is timed from outside and weighed on 2 ranks
+    from sphstudy.bench import format_memory, format_whole, run_memory, run_whole
+
+    whole = run_whole(n=16, repeat=1)
+    memory = run_memory(n=12, ranks=2)
+    # then the run's own steps fit inside its wall time, and each rank reports a peak
+    # above its start-up
+    steps = sum(v for k, v in whole["timings"].items() if k != "total")
+    assert 0 < steps < whole["wall_seconds"]
+    assert whole["outside_the_case_seconds"] == pytest.approx(whole["wall_seconds"] - steps)
+    assert len(memory["per_rank"]) == 2
+    assert all(r["peak_bytes"] > r["startup_bytes"] > 0 for r in memory["per_rank"])
+    assert "whole warm run / pass alone" in format_whole(whole)
+    assert "B per particle" in format_memory(memory)
