@@ -296,6 +296,22 @@ class Domain:
         n_owned = positions.shape[0]
         dest_chunks, index_chunks, shift_chunks = [], [], []
         offsets = [range(-r, r + 1) for r in reach]
+        axis_windows = {}
+
+        def axis_window(a, o):
+            """Owned particles inside rank (coords + o)'s window along axis a alone: with one
+            width, a window is a product of these, each computed once, not once per offset."""
+            if (a, o) not in axis_windows:
+                t = self.coords[a] + o
+                s = t // dims[a]
+                tm = t - s * dims[a]
+                lo = -np.inf if not self.periodic[a] and tm == 0 else tm * self.width[a] - width
+                hi = (np.inf if not self.periodic[a] and tm == dims[a] - 1
+                      else (tm + 1) * self.width[a] + width)  # fmt: skip
+                x = positions[:, a] - s * self.box_lengths[a]
+                axis_windows[(a, o)] = (x >= lo) & (x < hi)
+            return axis_windows[(a, o)]
+
         for offset in itertools.product(*offsets):
             target = self.coords + np.array(offset)
             shift = np.floor_divide(target, dims)  # images across the periodic wrap
@@ -305,18 +321,23 @@ class Domain:
             if np.any(shift[~self.periodic]):
                 continue  # an open face has no image beyond it
             rank = int(coords_to_rank(target_mod[None, :], self.dims)[0])
-            reach_w = width if per_rank is None else np.maximum(per_rank[rank], supports)[:, None]
-            lo = target_mod * self.width - reach_w
-            hi = (target_mod + 1) * self.width + reach_w
-            # the end slabs of an open axis own everything beyond its faces (migrate puts
-            # it there), so their windows reach out without bound
-            open_lo = ~self.periodic & (target_mod == 0)
-            open_hi = ~self.periodic & (target_mod == dims - 1)
-            if open_lo.any() or open_hi.any():
-                lo = np.where(open_lo, -np.inf, lo)
-                hi = np.where(open_hi, np.inf, hi)
-            moved = positions - shift * self.box_lengths
-            keep = np.all((moved >= lo) & (moved < hi), axis=1)
+            if per_rank is None:
+                keep = axis_window(0, offset[0])
+                for a in range(1, self.dim):
+                    keep = keep & axis_window(a, offset[a])
+            else:
+                reach_w = np.maximum(per_rank[rank], supports)[:, None]
+                lo = target_mod * self.width - reach_w
+                hi = (target_mod + 1) * self.width + reach_w
+                # the end slabs of an open axis own everything beyond its faces (migrate puts
+                # it there), so their windows reach out without bound
+                open_lo = ~self.periodic & (target_mod == 0)
+                open_hi = ~self.periodic & (target_mod == dims - 1)
+                if open_lo.any() or open_hi.any():
+                    lo = np.where(open_lo, -np.inf, lo)
+                    hi = np.where(open_hi, np.inf, hi)
+                moved = positions - shift * self.box_lengths
+                keep = np.all((moved >= lo) & (moved < hi), axis=1)
             idx = np.flatnonzero(keep)
             if idx.size:
                 dest_chunks.append(np.full(idx.size, rank))
