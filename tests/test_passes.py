@@ -1,0 +1,53 @@
+"""Generated passes: where they are written, that the text is the pass, and what it fixes."""
+
+import numpy as np
+
+from sphstudy import passes
+from sphstudy.kernels import get_kernel
+
+
+def test_a_new_specialisation_is_written_to_the_pass_cache_and_loaded_once(tmp_path,
+                                                                           monkeypatch):  # fmt: skip
+    # given a pass cache of its own (a fresh directory) and no pass loaded in this process
+    monkeypatch.setenv("SPHSTUDY_PASS_CACHE", str(tmp_path / "passes"))
+    monkeypatch.setattr(passes, "_LOADED", {})
+    kernels = [get_kernel("poly7"), get_kernel("cubic")]
+    # when a 2D float32 gradient pass for two kernels is asked for twice
+    first = passes.gradient_pass(kernels, 2, True, np.float32)
+    again = passes.gradient_pass(kernels, 2, True, np.float32)
+    # then one module holding exactly the generated text was written there, and the second
+    # request is the same compiled function
+    files = list((tmp_path / "passes").glob("gradient_pass_*.py"))
+    tables = [k.table(2, np.float32) for k in kernels]
+    assert len(files) == 1
+    assert files[0].read_text() == passes.gradient_source(tables, 2, True, np.float32)
+    assert first is again
+
+
+def test_the_source_fixes_the_kernels_pieces_and_sums_it_was_asked_for():
+    # given the cubic spline's table in 3D
+    table = get_kernel("cubic").table(3, np.float64)
+    # when the source of its standard-only pass and of its pass with Σ V ∇W are written
+    only_g = passes.gradient_source([table], 3, False, np.float64)
+    with_s = passes.gradient_source([table], 3, True, np.float64)
+    # then each piece's derivative coefficients are literals (no table is read at run
+    # time), the piece boundary q = 1 is a literal, and Σ V ∇W is summed only when asked
+    for coefficient in table.dcoef[0][:3]:
+        assert f"F({float(coefficient)!r})" in only_g
+    assert "q < F(1.0)" in only_g and "edges" not in only_g
+    assert "s0_0" not in only_g and "s0_0 +=" in with_s
+
+
+def test_symmetric_tensors_are_summed_once_per_independent_entry():
+    # given the corrected and rk1 gradients' needs in 3D
+    from sphstudy.operators import _NEED_BITS
+
+    table = get_kernel("cubic").table(3, np.float64)
+    flags = _NEED_BITS["shepard"] | _NEED_BITS["matrix"] | _NEED_BITS["rk"]
+    # when their pass's source is written
+    source = passes.full_source([table], 3, flags, np.float64)
+    # then M, m2 and H have 6 registers each (of 9 entries) and the third moment 10 (of 27)
+    for name, count in (("M", 6), ("m2", 6), ("H", 6), ("T", 10)):
+        registers = {line.split("=")[0].strip() for line in source.splitlines()
+                     if line.strip().startswith(name) and line.strip().endswith("= zero")}
+        assert len(registers) == count, (name, sorted(registers))
