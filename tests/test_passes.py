@@ -6,8 +6,7 @@ from sphstudy import passes
 from sphstudy.kernels import get_kernel
 
 
-def test_a_new_specialisation_is_written_to_the_pass_cache_and_loaded_once(tmp_path,
-                                                                           monkeypatch):  # fmt: skip
+def test_a_new_specialisation_is_written_to_the_pass_cache_once(tmp_path, monkeypatch):
     # given a pass cache of its own (a fresh directory) and no pass loaded in this process
     monkeypatch.setenv("SPHSTUDY_PASS_CACHE", str(tmp_path / "passes"))
     monkeypatch.setattr(passes, "_LOADED", {})
