@@ -664,8 +664,9 @@ def _pass_anatomy(pset, volumes, values, kern, h, dtype, repeat):
         count = np.zeros(targets.size, dtype=np.int64)
 
         def once(fn=fn, grad=grad, count=count):
-            return fn(*columns, vol, field, targets, cells.origin, float(cells.cell_size),
-                      cells.shape, cells.start, cells.reach, dtype.type(h), grad, grad, count)
+            return fn(*columns, vol, field, targets, np.arange(targets.size), cells.origin,
+                      float(cells.cell_size), cells.shape, cells.start, cells.reach,
+                      dtype.type(h), grad, grad, count)
 
         once()
         out[label], candidates = _best(once, repeat)

@@ -256,8 +256,9 @@ def _offsets(dim):
 @nb.njit(cache=True)
 def _finish_target(acc, t, a_val, grad_h, dim, flags, want_grad, want_lap, cond_limit, pk, pl,
                    work, out_grad, out_lap, out_flag, out_cond, out_density):  # fmt: skip
-    """Every requested estimator of target t, kernel by kernel, from its sums ``acc[k]``
-    (laid out by :func:`_offsets`); ``work`` is (6, 9, 9) scratch in the working dtype.
+    """Every requested estimator of one target, kernel by kernel, from its sums ``acc[k]``
+    (laid out by :func:`_offsets`), written to row ``t`` of the outputs (and ``grad_h[t]``
+    read); ``work`` is (6, 9, 9) scratch in the working dtype.
 
     Shared by the general pass and the specialised ones (:mod:`sphstudy.passes`), so that
     each estimator is finished by one piece of code whichever pass summed it.
@@ -992,13 +993,14 @@ def evaluate(
     out_cond = np.full((nk, len(CONDITIONED), n_targets), np.nan)
     out_count = np.zeros(n_targets, dtype=np.int64)
     inverted = {name: any(name in e.inverts for e in requested) for name in CONDITIONED}
-    grad_h_sorted = np.ascontiguousarray(grad_h[target_original], dtype=dtype)
-    if h_all is None and not flags & _NEED_DWDH:  # one h: the pass specialised for it
+    specialised = h_all is None and not flags & _NEED_DWDH
+    if specialised:  # one h: the pass specialised for it, writing each target in its row
         pk, pl = _sym_pairs(dim)
         full_pass(kernels, dim, flags, dtype)(
             *(np.ascontiguousarray(pos_s[:, a]) for a in range(dim)), vol_s, field_s,
-            target_sorted, cells.origin, float(cells.cell_size), cells.shape, cells.start,
-            cells.reach, dtype.type(h), grad_h_sorted, flags, want_grad, want_lap,
+            target_sorted, target_original, cells.origin, float(cells.cell_size),
+            cells.shape, cells.start, cells.reach, dtype.type(h),
+            np.ascontiguousarray(grad_h, dtype=dtype), flags, want_grad, want_lap,
             condition_limit(dtype), pk, pl, out_grad, out_lap, out_flag, out_cond,
             out_density, out_count)  # fmt: skip
     else:
@@ -1006,38 +1008,32 @@ def evaluate(
             pos_s, vol_s, field_s, target_sorted,
             cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach,
             np.full(n, h, dtype=dtype) if h_all is None else h_all[order],
-            _FORM_CODES[h_form], grad_h_sorted, *_stack_tables(kernels, dim, dtype),
-            want_grad, want_lap, flags, condition_limit(dtype),
-            out_grad, out_lap, out_flag, out_cond, out_density, out_count,
+            _FORM_CODES[h_form], np.ascontiguousarray(grad_h[target_original], dtype=dtype),
+            *_stack_tables(kernels, dim, dtype), want_grad, want_lap, flags,
+            condition_limit(dtype), out_grad, out_lap, out_flag, out_cond, out_density,
+            out_count,
         )  # fmt: skip
-    result = Estimates(neighbour_count=np.empty(n_targets, dtype=np.int64))
-    result.neighbour_count[target_original] = out_count
+
+    def in_order(values):  # the general pass wrote sorted rows; the specialised, in order
+        if specialised:
+            return values
+        out = np.empty_like(values)
+        out[target_original] = values
+        return out
+
+    result = Estimates(neighbour_count=in_order(out_count))
     for ki, kernel in enumerate(kernels):
         label = kernel.label
-        result.gradients[label] = {}
-        for ei, name in enumerate(GRADIENT_ESTIMATORS):
-            if name in gradients:
-                g = np.empty((n_targets, dim), dtype=dtype)
-                g[target_original] = out_grad[ki, ei]
-                result.gradients[label][name] = g
-        result.laplacians[label] = {}
-        for ei, name in enumerate(LAPLACIAN_ESTIMATORS):
-            if name in laplacians:
-                lap = np.empty(n_targets, dtype=dtype)
-                lap[target_original] = out_lap[ki, ei]
-                result.laplacians[label][name] = lap
-        flags_k = np.empty(n_targets, dtype=np.int64)
-        flags_k[target_original] = out_flag[ki]
-        result.fallback_flags[label] = flags_k
-        dens = np.empty(n_targets, dtype=dtype)
-        dens[target_original] = out_density[ki]
-        result.shepard_sum[label] = dens
-        result.condition[label] = {}
-        for ci, name in enumerate(CONDITIONED):
-            if inverted[name]:
-                cond = np.empty(n_targets)
-                cond[target_original] = out_cond[ki, ci]
-                result.condition[label][name] = cond
+        result.gradients[label] = {name: in_order(out_grad[ki, ei])
+                                   for ei, name in enumerate(GRADIENT_ESTIMATORS)
+                                   if name in gradients}  # fmt: skip
+        result.laplacians[label] = {name: in_order(out_lap[ki, ei])
+                                    for ei, name in enumerate(LAPLACIAN_ESTIMATORS)
+                                    if name in laplacians}  # fmt: skip
+        result.fallback_flags[label] = in_order(out_flag[ki])
+        result.shepard_sum[label] = in_order(out_density[ki])
+        result.condition[label] = {name: in_order(out_cond[ki, ci])
+                                   for ci, name in enumerate(CONDITIONED) if inverted[name]}
     return result
 
 
@@ -1106,22 +1102,32 @@ def _constant_h_estimates(pos_s, vol_s, field_s, target_sorted, target_original,
     out_count = np.zeros(n_targets, dtype=np.int64)
     columns = [np.ascontiguousarray(pos_s[:, a]) for a in range(dim)]
     gradient_pass(kernels, dim, want_s, dtype)(
-        *columns, vol_s, field_s, target_sorted, cells.origin, float(cells.cell_size),
-        cells.shape, cells.start, cells.reach, dtype.type(h), out_g, out_s, out_count)  # fmt: skip
-    return _gradient_forms(out_g, out_s if want_s else None, out_count,
-                           field_s[target_sorted], None, None, target_original, kernels,
-                           gradients, dim, dtype)  # fmt: skip
+        *columns, vol_s, field_s, target_sorted, target_original, cells.origin,
+        float(cells.cell_size), cells.shape, cells.start, cells.reach, dtype.type(h), out_g,
+        out_s, out_count)  # fmt: skip
+    a_val = np.empty(n_targets, dtype=dtype)
+    a_val[target_original] = field_s[target_sorted]
+    return _gradient_forms(out_g, out_s if want_s else None, out_count, a_val, None, None,
+                           None, kernels, gradients, dim, dtype)  # fmt: skip
 
 
-def _gradient_forms(g_all, s_all, count, a_sorted, dh, grad_h, target_original, kernels,
+def _gradient_forms(g_all, s_all, count, a_values, dh, grad_h, target_original, kernels,
                     gradients, dim, dtype):  # fmt: skip
     """The Estimates of the basic forms from Σ V A ∇W (``g_all``), Σ V ∇W (``s_all``, or
     None when neither difference nor symmetric is asked) and the grad-h sum (``dh``), all
-    in sorted-target order."""
-    n_targets = target_original.shape[0]
-    result = Estimates(neighbour_count=np.empty(n_targets, dtype=np.int64))
-    result.neighbour_count[target_original] = count
-    a_val = a_sorted[:, None]
+    in sorted-target order, put back in the targets' order by ``target_original`` (or
+    already in it, and used as they are, where that is None)."""
+    n_targets = count.shape[0]
+
+    def in_order(values):
+        if target_original is None:
+            return values
+        out = np.empty_like(values)
+        out[target_original] = values
+        return out
+
+    result = Estimates(neighbour_count=in_order(count))
+    a_val = a_values[:, None]
     for ki, kernel in enumerate(kernels):
         g = g_all[ki]
         forms = {"standard": g}
@@ -1130,12 +1136,8 @@ def _gradient_forms(g_all, s_all, count, a_sorted, dh, grad_h, target_original, 
             forms.update(difference=g - a_val * s, symmetric=g + a_val * s)
         if dh is not None:
             forms["standard_gradh"] = g + dh[ki][:, None] * grad_h
-        result.gradients[kernel.label] = {}
-        for name in GRADIENT_ESTIMATORS:
-            if name in gradients:
-                out = np.empty((n_targets, dim), dtype=dtype)
-                out[target_original] = forms[name]
-                result.gradients[kernel.label][name] = out
+        result.gradients[kernel.label] = {name: in_order(forms[name])
+                                          for name in GRADIENT_ESTIMATORS if name in gradients}
         result.laplacians[kernel.label] = {}
         result.fallback_flags[kernel.label] = np.zeros(n_targets, dtype=np.int64)
         result.shepard_sum[kernel.label] = np.zeros(n_targets, dtype=dtype)
@@ -1238,11 +1240,9 @@ def disorder_sums(positions, n_targets, volumes, kernels, h, cells=None, dtype=n
     if h_all is None:  # one h: the pass specialised for these kernels, in cell order
         sorted_pos = positions[order]
         walk = np.sort(targets)
-        back = np.empty(n_targets, dtype=np.int64)
-        back[np.argsort(targets)] = np.arange(n_targets)  # walk position of each target
         columns = [np.ascontiguousarray(sorted_pos[:, a], dtype=dtype) for a in range(dim)]
-        grid = (walk, cells.origin, float(cells.cell_size), cells.shape, cells.start,
-                cells.reach, dtype.type(h))  # fmt: skip
+        grid = (walk, order[walk], cells.origin, float(cells.cell_size), cells.shape,
+                cells.start, cells.reach, dtype.type(h))  # fmt: skip
         sums, closest = disorder_pass(kernels, dim, dtype)
         sums(*columns, np.ascontiguousarray(volumes[:, order]), *grid, zeroth, matrix)
         # the nearest particle is searched first within 1.5 mean spacings (a few rows of
@@ -1250,12 +1250,10 @@ def disorder_sums(positions, n_targets, volumes, kernels, h, cells=None, dtype=n
         spacing = (np.prod(cells.shape[:dim] * cells.cell_size) / max(n, 1)) ** (1 / dim)
         small = min(1.0, 1.5 * spacing / radius)
         closest(*columns, *grid[:-1], dtype.type(h * small), nearest)
-        far = np.flatnonzero(~np.isfinite(nearest))
+        far = np.flatnonzero(~np.isfinite(nearest))  # original indices, which are the slots
         if small < 1.0 and far.size:
-            rest = np.empty(far.size)
-            closest(*columns, walk[far], *grid[1:], rest)
-            nearest[far] = rest
-        return zeroth[:, back], matrix[:, back], nearest[back]
+            closest(*columns, rank[far], far, *grid[2:], nearest)
+        return zeroth, matrix, nearest
     _disorder_pass(
         np.ascontiguousarray(positions[order], dtype=dtype),
         np.ascontiguousarray(volumes[:, order]), targets,

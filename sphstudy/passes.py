@@ -131,6 +131,7 @@ def _walk(tables, dim: int, dtype, init, pair, finish, values=False) -> list[str
     emit("candidates = 0")
     emit("for t in range(targets.shape[0]):")
     emit("    ia = targets[t]")
+    emit("    o = slots[t]  # the target's row in the outputs")
     for a in axes:
         emit(f"    xa{a} = p{a}[ia]")
         emit(f"    rel{a} = float(xa{a}) - origin[{a}]")
@@ -212,7 +213,7 @@ def _module(tables, dim, dtype, what, name, args, body, fastmath='{"reassoc", "n
     ])  # fmt: skip
 
 
-_GRID = "targets, origin, cell_size, shape, start, reach, h"
+_GRID = "targets, slots, origin, cell_size, shape, start, reach, h"
 
 
 def gradient_source(tables, dim: int, want_s: bool, dtype) -> str:
@@ -228,9 +229,9 @@ def gradient_source(tables, dim: int, want_s: bool, dtype) -> str:
         pair += [f"vs{k} = vol[{k}, jb] * sc{k}", f"vas{k} = vs{k} * ab"]
         pair += [f"g{k}_{a} += vas{k} * d{a}" for a in axes]
         pair += [f"s{k}_{a} += vs{k} * d{a}" for a in axes] if want_s else []
-    finish = [f"out_g[{k}, t, {a}] = g{k}_{a}" for k in range(nk) for a in axes]
-    finish += [f"out_s[{k}, t, {a}] = s{k}_{a}" for k in range(nk) for a in axes] if want_s else []
-    finish += ["out_count[t] = int(count)"]
+    finish = [f"out_g[{k}, o, {a}] = g{k}_{a}" for k in range(nk) for a in axes]
+    finish += [f"out_s[{k}, o, {a}] = s{k}_{a}" for k in range(nk) for a in axes] if want_s else []
+    finish += ["out_count[o] = int(count)"]
     what = "Σ V A ∇W and Σ V ∇W" if want_s else "Σ V A ∇W"
     return _module(tables, dim, dtype, what, "gradient_pass",
                    f"vol, field, {_GRID}, out_g, out_s, out_count",
@@ -250,11 +251,11 @@ def disorder_source(tables, dim: int, dtype) -> str:
         pair += [f"vs{k} = vol[{k}, jb] * sc{k}"]
         pair += [f"z{k}_{a} += vs{k} * d{a}" for a in axes]
         pair += [f"m{k}_{i}{j} -= vs{k} * d{i} * d{j}" for i, j in upper]
-    finish = [f"out_zeroth[{k}, t, {a}] = z{k}_{a}" for k in range(nk) for a in axes]
+    finish = [f"out_zeroth[{k}, o, {a}] = z{k}_{a}" for k in range(nk) for a in axes]
     for k in range(nk):
         for i, j in upper:
-            finish += [f"out_matrix[{k}, t, {i}, {j}] = m{k}_{i}{j}"]
-            finish += [f"out_matrix[{k}, t, {j}, {i}] = m{k}_{i}{j}"] if i != j else []
+            finish += [f"out_matrix[{k}, o, {i}, {j}] = m{k}_{i}{j}"]
+            finish += [f"out_matrix[{k}, o, {j}, {i}] = m{k}_{i}{j}"] if i != j else []
     return _module(tables, dim, dtype, "Σ V ∇W and Σ V ∇W ⊗ (x_b − x_a)", "disorder_pass",
                    f"vol, {_GRID}, out_zeroth, out_matrix",
                    _walk(tables, dim, dtype, init, pair, finish))  # fmt: skip
@@ -274,7 +275,7 @@ def nearest_source(tables, dim: int, dtype) -> str:
     return _module(tables, dim, dtype, "the nearest distance", "nearest_pass",
                    f"{_GRID}, out_nearest",
                    _walk(tables, dim, dtype, ["nearest = np.inf"], pair,
-                         ["out_nearest[t] = math.sqrt(nearest)"]),
+                         ["out_nearest[o] = math.sqrt(nearest)"]),
                    fastmath='{"reassoc", "nsz", "nnan"}')  # fmt: skip
 
 
@@ -369,8 +370,8 @@ def full_source(tables, dim: int, flags: int, dtype) -> str:
     finish = ["acc[:, :] = zero"]
     for name, (k, _, offsets) in sums.items():
         finish += [f"acc[{k}, {o}] = {name}" for o in offsets]
-    finish += ["out_count[t] = int(count)",
-               "_finish_target(acc, t, a_val, grad_h, dim, flags, want_grad, want_lap, "
+    finish += ["out_count[o] = int(count)",
+               "_finish_target(acc, o, a_val, grad_h, dim, flags, want_grad, want_lap, "
                "cond_limit, pk, pl, work, out_grad, out_lap, out_flag, out_cond, out_density)"]
     body = [f"acc = np.zeros(({nk}, {n_acc}), dtype=F)", "work = np.zeros((6, 9, 9), dtype=F)",
             f"dim = {dim}"] + _walk(tables, dim, dtype, init, pair, finish,
@@ -408,12 +409,13 @@ def gradient_pass(kernels, dim: int, want_s: bool, dtype):
     r"""The compiled pass for these kernels (in order), dimension, sums and dtype.
 
     The returned function takes the cell-sorted position columns ``p0..p{d-1}``, the
-    volumes (n_kernels, n), the field (n,), the cell-sorted target indices, the cell
-    list's ``origin``, ``cell_size``, ``shape``, ``start`` and ``reach``, one ``h``, and
-    writes, for target t and kernel k, :math:`\sum_b V_b A_b \nabla W_{ab}` to
-    ``out_g[k, t]``, :math:`\sum_b V_b \nabla W_{ab}` to ``out_s[k, t]`` (when
-    ``want_s``) and the number of particles within the largest support (self
-    included) to ``out_count[t]``.
+    volumes (n_kernels, n), the field (n,), the cell-sorted target indices, each
+    target's row ``o`` in the outputs (``slots``: its index before sorting, so that the
+    outputs need no reordering), the cell list's ``origin``, ``cell_size``, ``shape``,
+    ``start`` and ``reach``, one ``h``, and writes, for kernel k,
+    :math:`\sum_b V_b A_b \nabla W_{ab}` to ``out_g[k, o]``, :math:`\sum_b V_b \nabla W_{ab}`
+    to ``out_s[k, o]`` (when ``want_s``) and the number of particles within the largest
+    support (self included) to ``out_count[o]``.
     """
     dtype = np.dtype(dtype)
     tables = [k.table(dim, dtype) for k in kernels]
@@ -425,10 +427,10 @@ def disorder_pass(kernels, dim: int, dtype):
 
     Both take the position columns and the cell list as :func:`gradient_pass` does;
     ``sums`` also the volumes (n_kernels, n) first and writes
-    :math:`\sum_b V_b \nabla W_{ab}` to ``out_zeroth[k, t]`` and
+    :math:`\sum_b V_b \nabla W_{ab}` to ``out_zeroth[k, o]`` and
     :math:`\sum_b V_b \nabla W_{ab}\otimes(\mathbf x_b - \mathbf x_a)` to
-    ``out_matrix[k, t]``; ``nearest`` writes the distance to the nearest other particle
-    within the largest support (inf where there is none) to ``out_nearest[t]``.
+    ``out_matrix[k, o]``; ``nearest`` writes the distance to the nearest other particle
+    within the largest support (inf where there is none) to ``out_nearest[o]``.
     """
     dtype = np.dtype(dtype)
     tables = [k.table(dim, dtype) for k in kernels]
@@ -441,7 +443,8 @@ def full_pass(kernels, dim: int, flags: int, dtype):
 
     Takes the position columns, volumes, field and cell list as :func:`gradient_pass`
     does, then the arguments and outputs of :func:`sphstudy.operators._fused_pass` from
-    ``grad_h`` on (``pk``, ``pl`` the Laplacian's symmetric index pairs).
+    ``grad_h`` on (``pk``, ``pl`` the Laplacian's symmetric index pairs), every per-target
+    array (``grad_h`` included) in slot order.
     """
     dtype = np.dtype(dtype)
     tables = [k.table(dim, dtype) for k in kernels]
