@@ -1,11 +1,14 @@
-r"""Gradient passes specialised at compile time: one numba function per (d, kernels, sums, dtype).
+r"""Passes specialised at compile time: one numba function per (d, kernels, sums, dtype).
 
 The general passes of :mod:`sphstudy.operators` take the dimension, the number of
 kernels and each kernel's piecewise table as run-time data, so numba cannot unroll
-their loops nor keep the kernels' coefficients in registers.  For the constant-h
-``standard``, ``difference`` and ``symmetric`` gradients (the sums
-:math:`\sum_b V_b A_b \nabla W_{ab}` and :math:`\sum_b V_b \nabla W_{ab}`) this module
-writes the pass out as Python source with all of that fixed:
+their loops nor keep the kernels' coefficients in registers.  At one h this module
+writes each pass out as Python source with all of that fixed: :func:`gradient_pass`
+(the sums :math:`\sum_b V_b A_b \nabla W_{ab}` and :math:`\sum_b V_b \nabla W_{ab}` of
+``standard``, ``difference`` and ``symmetric``), :func:`full_pass` (every sum of the
+other estimators and the Laplacians, finished by ``operators._finish_target``) and
+:func:`disorder_pass` (the disorder statistics' sums and the nearest distance).  All
+share one walk (:func:`_walk`):
 
 * the dimension's coordinates are separate scalars and separate (structure of
   arrays) position columns, so LLVM vectorises the candidate loop;
@@ -18,11 +21,14 @@ writes the pass out as Python source with all of that fixed:
 * each (y, z) row of cells around a target is clipped to the x-range that the
   sphere of the largest support can reach through it
   (:math:`|x_b - x_a| < \sqrt{R^2 - \delta_y^2 - \delta_z^2}`, δ the target's distance
-  to the row), which removes about a third of the candidates of a 5³ block;
+  to the row), and its run, sorted in x within each cell by the cell list, is trimmed
+  at both ends to that range: 1.9 candidates per pair against ~3.7 for the 5³ block;
+* every sum is a register, a symmetric tensor's once per independent entry;
 * ``fastmath`` with reassociation only (no ``nnan``/``ninf``: a non-finite
   value must still be seen), which lets the per-target sums be vector reductions.
   The sums therefore differ from the general pass's in the order of their
-  additions: by round-off, which the tests bound.
+  additions: by round-off, which the tests bound.  Only the nearest-distance walk
+  adds ``nnan`` (see :func:`nearest_source`).
 
 The source is written once per key into the pass cache (``$SPHSTUDY_PASS_CACHE``,
 else ``$XDG_CACHE_HOME/sphstudy/passes``, else ``~/.cache/sphstudy/passes``) under
@@ -43,7 +49,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["pass_cache_dir", "gradient_source", "gradient_pass", "disorder_source",
-           "nearest_source", "disorder_pass"]
+           "nearest_source", "disorder_pass", "full_source", "full_pass"]
 
 _LOADED: dict = {}
 
