@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
+import inspect
 import os
 import sys
 import tempfile
@@ -382,14 +383,17 @@ def full_source(tables, dim: int, flags: int, dtype) -> str:
     body = [f"acc = np.zeros(({nk}, {n_acc}), dtype=F)", "work = np.zeros((6, 9, 9), dtype=F)",
             f"dim = {dim}"] + _walk(tables, dim, dtype, init, pair, finish,
                                     values=need_shep or need_rk)  # fmt: skip
-    digest = hashlib.sha256(Path(op.__file__).read_bytes()).hexdigest()[:16]
+    # the finishing step and what it calls are compiled into this module's cache: name their
+    # source, so that a change there is a new module rather than a stale cached one
+    finishing = "".join(inspect.getsource(f.py_func) for f in
+                        (op._finish_target, op._offsets, op._invert, op._norm1))  # fmt: skip
+    finishing += repr(op._NEED_BITS)  # the globals it reads
+    digest = hashlib.sha256(finishing.encode()).hexdigest()[:16]
     text = _module(tables, dim, dtype, f"the general pass's sums (needs {flags})", "full_pass",
                    f"vol, field, {_GRID}, grad_h, flags, want_grad, want_lap, cond_limit, pk, "
                    "pl, out_grad, out_lap, out_flag, out_cond, out_density, out_count", body)
-    # the finishing step is compiled into this module's cache: name operators' text, so that
-    # a change there is a new module rather than a stale cached one
     return text.replace("import numpy as np\n", "import numpy as np\n\nfrom sphstudy.operators "
-                        f"import _finish_target  # operators {digest}\n", 1)
+                        f"import _finish_target  # finishing {digest}\n", 1)
 
 
 def _load(source: str, name: str = "gradient_pass"):

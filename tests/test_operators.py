@@ -375,8 +375,13 @@ ESTIMATOR_SETS = [(("shepard",), ()), (("standard", "corrected"), ()),
                   (FIXED_H_GRADIENTS, ()), (("difference",), LAPLACIAN_ESTIMATORS)]  # fmt: skip
 
 
-@pytest.mark.parametrize("dim", [1, 2, 3])
-@pytest.mark.parametrize("names", KERNEL_SETS, ids="+".join)
+# every kernel set in 3D, and two supports in 1D and 2D (each case is a compiled pass)
+DIM_KERNELS = [(3, names) for names in KERNEL_SETS] + [(1, ("cubic", "quintic")),
+                                                       (2, ("cubic", "quintic"))]  # fmt: skip
+
+
+@pytest.mark.parametrize(("dim", "names"), DIM_KERNELS, ids=lambda x: str(x) if
+                         isinstance(x, int) else "+".join(x))  # fmt: skip
 @pytest.mark.parametrize("estimators", ESTIMATOR_SETS, ids=lambda e: "+".join(e[0] + e[1]))
 def test_specialised_general_pass_equals_the_run_time_table_pass(dim, names, estimators, rng):
     # given a disordered open box, random volumes, a smooth field, kernels as the campaigns
