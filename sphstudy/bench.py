@@ -21,7 +21,7 @@ from .fields import PlaneWave
 from .kernels import get_kernel
 from .lattice import nominal_volumes, size_box
 from .neighbours import build_cell_list
-from .operators import FIXED_H_GRADIENTS, evaluate
+from .operators import FIXED_H_GRADIENTS, evaluate, sorted_columns
 from .runner import warm_up
 
 __all__ = ["run_bench", "format_table", "run_scaling", "format_scaling", "run_varied_h",
@@ -652,8 +652,7 @@ def _pass_anatomy(pset, volumes, values, kern, h, dtype, repeat):
     order = cells.order
     rank = np.empty_like(order)
     rank[order] = np.arange(order.size)
-    sorted_pos = pset.positions[order]
-    columns = [np.ascontiguousarray(sorted_pos[:, a], dtype=dtype) for a in range(3)]
+    columns = sorted_columns(pset.positions, order, dtype)
     vol = np.ascontiguousarray(np.broadcast_to(volumes[order], (1, order.size)), dtype=dtype)
     field = np.ascontiguousarray(values[order], dtype=dtype)
     targets = np.sort(rank[: pset.n_targets])

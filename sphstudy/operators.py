@@ -965,7 +965,6 @@ def evaluate(
     order = cells.order
     rank = np.empty_like(order)
     rank[order] = np.arange(n)
-    pos_s = np.ascontiguousarray(positions[order], dtype=dtype)
     vol_s = np.ascontiguousarray(volumes[:, order])
     field_s = np.ascontiguousarray(np.asarray(field_values, dtype=dtype)[order])
     # targets in cell order for locality; results land at their original index
@@ -980,7 +979,8 @@ def evaluate(
     # only Σ V A ∇W and Σ V ∇W are needed (and, where h varies in the gather form, the
     # grad-h sum): the pair-symmetric pass
     if flags == 0 or (flags == _NEED_DWDH and h_all is not None and h_form == "gather"):
-        return _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cells,
+        return _basic_estimates(positions, order, vol_s, field_s, target_sorted,
+                                target_original, cells,
                                 h if h_all is None else h_all[order], kernels, gradients, dim,
                                 dtype, _FORM_CODES[h_form], grad_h[target_original])  # fmt: skip
     want_grad = np.array([e in gradients for e in GRADIENT_ESTIMATORS])
@@ -997,7 +997,7 @@ def evaluate(
     if specialised:  # one h: the pass specialised for it, writing each target in its row
         pk, pl = _sym_pairs(dim)
         full_pass(kernels, dim, flags, dtype)(
-            *(np.ascontiguousarray(pos_s[:, a]) for a in range(dim)), vol_s, field_s,
+            *sorted_columns(positions, order, dtype), vol_s, field_s,
             target_sorted, target_original, cells.origin, float(cells.cell_size),
             cells.shape, cells.start, cells.reach, dtype.type(h),
             np.ascontiguousarray(grad_h, dtype=dtype), flags, want_grad, want_lap,
@@ -1005,7 +1005,7 @@ def evaluate(
             out_density, out_count)  # fmt: skip
     else:
         _fused_pass(
-            pos_s, vol_s, field_s, target_sorted,
+            np.ascontiguousarray(positions[order], dtype=dtype), vol_s, field_s, target_sorted,
             cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach,
             np.full(n, h, dtype=dtype) if h_all is None else h_all[order],
             _FORM_CODES[h_form], np.ascontiguousarray(grad_h[target_original], dtype=dtype),
@@ -1014,12 +1014,9 @@ def evaluate(
             out_count,
         )  # fmt: skip
 
-    def in_order(values):  # the general pass wrote sorted rows; the specialised, in order
-        if specialised:
-            return values
-        out = np.empty_like(values)
-        out[target_original] = values
-        return out
+    # the general pass wrote sorted rows; the specialised one, each target's own
+    def in_order(values):
+        return _in_target_order(values, None if specialised else target_original)
 
     result = Estimates(neighbour_count=in_order(out_count))
     for ki, kernel in enumerate(kernels):
@@ -1035,6 +1032,23 @@ def evaluate(
         result.condition[label] = {name: in_order(out_cond[ki, ci])
                                    for ci, name in enumerate(CONDITIONED) if inverted[name]}
     return result
+
+
+def sorted_columns(positions, order, dtype):
+    """The cell-sorted coordinates, one contiguous column per axis, as the specialised
+    passes (:mod:`sphstudy.passes`) read them."""
+    return [np.ascontiguousarray(positions[order, a], dtype=dtype)
+            for a in range(positions.shape[1])]  # fmt: skip
+
+
+def _in_target_order(values, target_original):
+    """Per-target ``values`` (first axis) written in sorted-target order, put back in the
+    targets' own order; as they are where ``target_original`` is None (already in it)."""
+    if target_original is None:
+        return values
+    out = np.empty_like(values)
+    out[target_original] = values
+    return out
 
 
 def _smoothing_lengths(h, n, dtype):
@@ -1060,17 +1074,20 @@ def _smoothing_lengths(h, n, dtype):
     return None, np.ascontiguousarray(values, dtype=dtype)
 
 
-def _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cells, h, kernels,
-                     gradients, dim, dtype, form, grad_h):  # fmt: skip
-    """Standard, difference, symmetric (and grad-h) gradients from the pair-symmetric pass.
+def _basic_estimates(positions, order, vol_s, field_s, target_sorted, target_original, cells,
+                     h, kernels, gradients, dim, dtype, form, grad_h):  # fmt: skip
+    """Standard, difference, symmetric (and grad-h) gradients: at one h from the pass
+    specialised for it, else from the pair-symmetric pass.
 
     ``h`` is one smoothing length (every form is the same), or one per (cell-sorted)
     particle for the pass that evaluates each pair in the h form coded ``form``;
     ``grad_h`` is ∇h per target in sorted-target order (read by ``standard_gradh``).
     """
     if np.ndim(h) == 0:
-        return _constant_h_estimates(pos_s, vol_s, field_s, target_sorted, target_original,
-                                     cells, h, kernels, gradients, dim, dtype)  # fmt: skip
+        return _constant_h_estimates(sorted_columns(positions, order, dtype), vol_s, field_s,
+                                     target_sorted, target_original, cells, h, kernels,
+                                     gradients, dim, dtype)  # fmt: skip
+    pos_s = np.ascontiguousarray(positions[order], dtype=dtype)
     n = pos_s.shape[0]
     nk = len(kernels)
     is_target = np.zeros(n, dtype=np.bool_)
@@ -1090,7 +1107,7 @@ def _basic_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cell
                            target_original, kernels, gradients, dim, dtype)  # fmt: skip
 
 
-def _constant_h_estimates(pos_s, vol_s, field_s, target_sorted, target_original, cells, h,
+def _constant_h_estimates(columns, vol_s, field_s, target_sorted, target_original, cells, h,
                           kernels, gradients, dim, dtype):  # fmt: skip
     """Standard, difference and symmetric gradients at one h from the specialised pass
     (:mod:`sphstudy.passes`): one walk for every kernel, Σ V ∇W only when asked for."""
@@ -1100,7 +1117,6 @@ def _constant_h_estimates(pos_s, vol_s, field_s, target_sorted, target_original,
     out_g = np.zeros((nk, n_targets, dim), dtype=dtype)
     out_s = np.zeros((nk, n_targets if want_s else 0, dim), dtype=dtype)
     out_count = np.zeros(n_targets, dtype=np.int64)
-    columns = [np.ascontiguousarray(pos_s[:, a]) for a in range(dim)]
     gradient_pass(kernels, dim, want_s, dtype)(
         *columns, vol_s, field_s, target_sorted, target_original, cells.origin,
         float(cells.cell_size), cells.shape, cells.start, cells.reach, dtype.type(h), out_g,
@@ -1120,11 +1136,7 @@ def _gradient_forms(g_all, s_all, count, a_values, dh, grad_h, target_original, 
     n_targets = count.shape[0]
 
     def in_order(values):
-        if target_original is None:
-            return values
-        out = np.empty_like(values)
-        out[target_original] = values
-        return out
+        return _in_target_order(values, target_original)
 
     result = Estimates(neighbour_count=in_order(count))
     a_val = a_values[:, None]
@@ -1238,9 +1250,8 @@ def disorder_sums(positions, n_targets, volumes, kernels, h, cells=None, dtype=n
     matrix = np.zeros((nk, n_targets, dim, dim), dtype=dtype)
     nearest = np.empty(n_targets)
     if h_all is None:  # one h: the pass specialised for these kernels, in cell order
-        sorted_pos = positions[order]
         walk = np.sort(targets)
-        columns = [np.ascontiguousarray(sorted_pos[:, a], dtype=dtype) for a in range(dim)]
+        columns = sorted_columns(positions, order, dtype)
         grid = (walk, order[walk], cells.origin, float(cells.cell_size), cells.shape,
                 cells.start, cells.reach, dtype.type(h))  # fmt: skip
         sums, closest = disorder_pass(kernels, dim, dtype)

@@ -22,7 +22,8 @@ share one walk (:func:`_walk`):
   sphere of the largest support can reach through it
   (:math:`|x_b - x_a| < \sqrt{R^2 - \delta_y^2 - \delta_z^2}`, δ the target's distance
   to the row), and its run, sorted in x within each cell by the cell list, is trimmed
-  at both ends to that range: 1.9 candidates per pair against ~3.7 for the 5³ block;
+  at both ends to that range: 1.9 candidates per pair against 4.0 for the whole 5³ block
+  (125 cells of 8 particles for 253 pairs on the lattice at Δx/h = 0.5);
 * every sum is a register, a symmetric tensor's once per independent entry;
 * ``fastmath`` with reassociation only (no ``nnan``/``ninf``: a non-finite
   value must still be seen), which lets the per-target sums be vector reductions.
@@ -42,12 +43,15 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import inspect
+import itertools
 import os
 import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from .kernels import KIND_GAUSSIAN
 
 __all__ = ["pass_cache_dir", "gradient_source", "gradient_pass", "disorder_source",
            "nearest_source", "disorder_pass", "full_source", "full_pass"]
@@ -75,40 +79,47 @@ def pass_cache_dir() -> Path:
     return fallback
 
 
-def _horner(coefficients, u: str, literal) -> str:
+def _literal(value) -> str:
+    """A constant of the working dtype (F is the generated module's float type)."""
+    return f"F({float(value)!r})"
+
+
+def _upper(dim: int, order: int = 2) -> list[tuple]:
+    """The independent entries (i ≤ j ≤ …) of a symmetric tensor of this order, in the
+    order of ``operators._sym_pairs`` (which the corrected Laplacian's index m follows)."""
+    return list(itertools.combinations_with_replacement(range(dim), order))
+
+
+def _horner(coefficients, u: str) -> str:
     """Σ c_i u^i as nested products, highest degree first (as ``_kernel_f_df`` does)."""
     coefficients = list(coefficients)
     while len(coefficients) > 1 and coefficients[-1] == 0.0:
         coefficients.pop()  # zero padding of the table: no work, same value
-    expr = literal(coefficients[-1])
+    expr = _literal(coefficients[-1])
     for c in reversed(coefficients[:-1]):
-        expr = f"({expr} * {u} + {literal(c)})"
+        expr = f"({expr} * {u} + {_literal(c)})"
     return expr
 
 
-def _kernel_lines(k: int, table, literal, value=False) -> list[str]:
+def _kernel_lines(k: int, table, value=False) -> list[str]:
     """Source lines that set ``df{k}``, w'(q) of kernel k (and ``f{k}``, w(q), with
     ``value``), with no branch on the piece."""
-    if table.kind == 1:  # the truncated Gaussian, f = exp(−q²)
-        lines = [f"e{k} = math.exp(-q * q)", f"df{k} = {literal(-2.0)} * q * e{k}"]
+    if table.kind == KIND_GAUSSIAN:  # the truncated Gaussian, f = exp(−q²)
+        lines = [f"e{k} = math.exp(-q * q)", f"df{k} = {_literal(-2.0)} * q * e{k}"]
         return lines + ([f"f{k} = e{k}"] if value else [])
     n = table.coef.shape[0]
     lines = []
     names = ("df", "d", table.dcoef), *((("f", "v", table.coef),) if value else ())
     for p in range(n):
-        lines.append(f"u{k}_{p} = q - {literal(table.centres[p])}")
+        lines.append(f"u{k}_{p} = q - {_literal(table.centres[p])}")
         for _, short, coef in names:
-            lines.append(f"{short}{k}_{p} = {_horner(coef[p], f'u{k}_{p}', literal)}")
+            lines.append(f"{short}{k}_{p} = {_horner(coef[p], f'u{k}_{p}')}")
     for full, short, _ in names:
         lines.append(f"{full}{k} = {short}{k}_{n - 1}")
         for p in range(n - 2, -1, -1):  # the piece whose [edge_p, edge_p+1) holds q
-            lines.append(f"{full}{k} = {short}{k}_{p} if q < {literal(table.edges[p + 1])} "
+            lines.append(f"{full}{k} = {short}{k}_{p} if q < {_literal(table.edges[p + 1])} "
                          f"else {full}{k}")  # fmt: skip
     return lines
-
-
-def _literal(value) -> str:
-    return f"F({float(value)!r})"
 
 
 def _walk(tables, dim: int, dtype, init, pair, finish, values=False) -> list[str]:
@@ -186,7 +197,7 @@ def _walk(tables, dim: int, dtype, init, pair, finish, values=False) -> list[str
     emit(f"{indent}q = r * inv_h")
     emit(f"{indent}inv_r = F(1.0) / r")
     for k, t in enumerate(tables):
-        for line in _kernel_lines(k, t, _literal, values):
+        for line in _kernel_lines(k, t, values):
             emit(f"{indent}{line}")
         # a coincident neighbour (r = 0) adds no gradient: ∇W(0) = 0 by symmetry
         emit(f"{indent}sc{k} = gs{k} * df{k} * inv_r if (r2 < r2k{k} and r2 > zero) else zero")
@@ -250,7 +261,7 @@ def disorder_source(tables, dim: int, dtype) -> str:
     dtype = np.dtype(dtype)
     axes = range(dim)
     nk = len(tables)
-    upper = [(i, j) for i in axes for j in axes if j >= i]  # M is symmetric: d(d+1)/2 sums
+    upper = _upper(dim)  # M is symmetric: d(d+1)/2 sums
     init = [f"z{k}_{a} = zero" for k in range(nk) for a in axes]
     init += [f"m{k}_{i}{j} = zero" for k in range(nk) for i, j in upper]
     pair = []
@@ -286,11 +297,6 @@ def nearest_source(tables, dim: int, dtype) -> str:
                    fastmath='{"reassoc", "nsz", "nnan"}')  # fmt: skip
 
 
-def _symmetric_index(indices):
-    """The sorted tuple naming one entry of a symmetric tensor."""
-    return tuple(sorted(indices))
-
-
 def full_source(tables, dim: int, flags: int, dtype) -> str:
     """The Python source of one specialised general pass (see :func:`full_pass`).
 
@@ -300,8 +306,6 @@ def full_source(tables, dim: int, flags: int, dtype) -> str:
     the rk1 third moment (d+2 choose 3)); per target they are written into the shared
     scratch layout and finished by :func:`sphstudy.operators._finish_target`.
     """
-    import itertools
-
     from . import operators as op
 
     dtype = np.dtype(dtype)
@@ -314,10 +318,9 @@ def full_source(tables, dim: int, flags: int, dtype) -> str:
     need_lc = bool(flags & op._NEED_LAP_C)
     (oG, oG1, oS0, oF0, oM, om1, om2, oT, oF1, oH, oB, oEK, oPK, oRK, oQ, oDH,
      n_acc) = op._offsets.py_func(dim)  # fmt: skip
-    pairs2 = sorted({_symmetric_index(p) for p in itertools.product(axes, repeat=2)})
-    pairs3 = sorted({_symmetric_index(p) for p in itertools.product(axes, repeat=3)})
-    sym = [(i, j) for i in axes for j in axes if j >= i]  # the Laplacian's m ↔ (pk, pl)
-    ns = len(sym)
+    pairs2 = _upper(dim)  # also the Laplacian's m ↔ (pk, pl)
+    pairs3 = _upper(dim, 3)
+    ns = len(pairs2)
     sums = {}  # register → (kernel, expression added per pair, flat offsets it fills)
     for k in range(nk):
         def add(name, expr, offsets, k=k):
@@ -357,7 +360,7 @@ def full_source(tables, dim: int, flags: int, dtype) -> str:
     pair = ["count += F(1.0) if inside else zero", "b = field[jb]", "dab = b - a_val"]
     if need_lc:  # kv_m = x_p x_l / r² (0 at r = 0), mu_m = x_p x_l (halved on the diagonal)
         pair.append("ir2 = inv_r * inv_r if r2 > zero else zero")
-        for m, (p, q) in enumerate(sym):
+        for m, (p, q) in enumerate(pairs2):
             pair.append(f"kv{m} = d{p} * d{q} * ir2")
             pair.append(f"mu{m} = " + (f"{_literal(0.5)} * d{p} * d{q}" if p == q
                                       else f"d{p} * d{q}"))  # fmt: skip

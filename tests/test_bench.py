@@ -101,7 +101,10 @@ def test_vs_c_checks_the_c_reference_and_reports_the_ratios_and_the_walk():
     assert result["pairs"] == 12**3 * int(np.count_nonzero((r > 0) & (r < 2.0)))
     a = result["anatomy"]
     assert a["pairs"] == result["pairs"] and a["candidates"] >= a["pairs"]
-    assert a["ns_per_pair"] == pytest.approx(a["ns_per_candidate"] * a["candidates_per_pair"])
+    # the rows clipped to the sphere and trimmed in x walk at most 3/4 of the candidates of
+    # the 5³ block of cells of side h (125 (h/Δx)³ particles per target on the lattice)
+    assert a["candidates"] < 0.75 * 125 * (1 / 0.7) ** 3 * 12**3
+    assert 0.0 <= a["kernel_share"] < 1.0
     assert [t["target"] for t in result["targets"]] == ["<= 0.6", "<= 0.35"]
     assert format_vs_c(result).startswith("# sphstudy bench --vs-c --n 12 --dx-over-h 0.7")
 
@@ -116,7 +119,7 @@ def test_whole_run_and_memory_benches_time_and_weigh_a_real_run():
     # above its start-up
     steps = sum(v for k, v in whole["timings"].items() if k != "total")
     assert 0 < steps < whole["wall_seconds"]
-    assert whole["outside_the_case_seconds"] == pytest.approx(whole["wall_seconds"] - steps)
+    assert whole["timings"]["estimators"] > 0 and "disorder" in whole["timings"]
     assert len(memory["per_rank"]) == 2
     assert all(r["peak_bytes"] > r["startup_bytes"] > 0 for r in memory["per_rank"])
     assert "whole warm run / pass alone" in format_whole(whole)
