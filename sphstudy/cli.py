@@ -254,6 +254,7 @@ def _reduce(args) -> int:
     from .tables import render_recommendation, render_reduction, render_work_precision
 
     rows = select(load_rows(args.file), parse_where(args.where))
+    note = _partial(args.file)
     if args.recommend and args.target_error is None:
         raise ValueError("--recommend needs --target-error E (the error to reach)")
     if args.recommend:
@@ -265,6 +266,8 @@ def _reduce(args) -> int:
     else:
         red = reduce(rows, args.along, args.by, args.metric, args.fit_range, not args.no_theory)
         text = render_reduction(red, args.format)
+    if note and args.format == "md":  # the tables of a partial file must say so in themselves
+        text = f"> **Partial results.** {note}\n\n{text}"
     if args.output:
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)
         Path(args.output).write_text(text)
@@ -279,6 +282,7 @@ def _plot(args) -> int:
     from .reduce import load_rows, parse_where, select
 
     rows = select(load_rows(args.file), parse_where(args.where))
+    _partial(args.file)
     formats = _names(args.formats)
     for fmt in formats:
         if fmt not in ("png", "pdf", "svg"):
@@ -292,6 +296,16 @@ def _plot(args) -> int:
     for path in paths:
         print(f"written {path}")
     return 0
+
+
+def _partial(path) -> str | None:
+    """Say on stderr that a result file is partial (and return the line); None if complete."""
+    from .store import partial_note
+
+    note = partial_note(path)
+    if note:
+        print(f"sphstudy: note: {note}", file=sys.stderr)
+    return note
 
 
 def _report(args) -> int:
@@ -319,7 +333,7 @@ def _plan(args) -> int:
 def _merge(args) -> int:
     from .store import merge_files
 
-    n = merge_files(args.inputs, args.output)
+    n = merge_files(args.inputs, args.output, args.force)
     print(f"merged {len(args.inputs)} files, {n} cases -> {args.output}")
     return 0
 
@@ -411,8 +425,15 @@ def build_parser() -> argparse.ArgumentParser:
         "set are grouped and evaluated in one fused pass; groups run side by side on rank "
         "groups. Finished cases are journaled (OUTPUT.journal) so a killed run resumes without "
         "losing any; OUTPUT is rewritten atomically from the journal every 10 s and at the "
-        "end. A spec that adds grid values runs only the new cases; one with other fixed "
-        "settings is refused unless --force. Prints the convergence tables of `sphstudy "
+        "end, with `complete` and the counts of cases expected and done as attributes. "
+        "OUTPUT carries a copy of its journal, so a file copied without OUTPUT.journal "
+        "resumes too. A spec that adds grid values runs only the new cases. OUTPUT is only "
+        "ever written over by the same campaign: a file that is not a sphstudy result, "
+        "another campaign's results, or the same campaign with other fixed settings is "
+        "refused unless --force, and a second run on an OUTPUT that a run holds "
+        "(OUTPUT.lock) is refused before it computes. A closed output stream (`| head`) "
+        "stops the run with a non-zero status, every finished case kept. Prints the "
+        "convergence tables of `sphstudy "
         "reduce` (L2 errors over seeds, observed orders along h/λ, theory). The particles "
         "are the cases' scene: `scene` in [grid] (lattice, free_surface, file) with each "
         "scene's keys under [scene.<name>] (campaigns/scenes.toml, docs/scenes.md).",
@@ -425,7 +446,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="ranks per box: 'auto' (enough for the largest box) or N")
     ru.add_argument("--quiet", action="store_true", help="no progress on stderr")
     ru.add_argument("--force", action="store_true",
-                    help="discard OUTPUT and its journal and recompute every case")
+                    help="replace whatever OUTPUT holds (and its journal) and recompute every "
+                    "case")
     ru.add_argument("--memory-budget-gib", type=float, default=16.0,
                     help="refuse before running if a group needs more (default 16 GiB)")
     ru.add_argument("--shard", type=_shard, default=None, metavar="I/N",
@@ -537,10 +559,14 @@ def build_parser() -> argparse.ArgumentParser:
         "merge",
         help="merge result files of the same campaign (e.g. from job arrays)",
         description="Merges the journals of INPUT files of one campaign spec into OUTPUT "
-        "(and its journal); files of different specs are refused.",
+        "(and its journal); files of different specs are refused, and so is an OUTPUT that "
+        "holds anything but results of the same campaign, unless --force.",
     )
-    me.add_argument("inputs", nargs="+", help="result files (.h5, each with its .journal)")
+    me.add_argument("inputs", nargs="+",
+                    help="result files (.h5; each file's .journal, or the copy the file holds)")
     me.add_argument("-o", "--output", required=True, help="merged result file")
+    me.add_argument("--force", action="store_true",
+                    help="replace whatever OUTPUT holds instead of refusing")
     me.set_defaults(func=_merge)
 
     cp = sub.add_parser(
@@ -729,17 +755,30 @@ def main(argv=None) -> int:
         return args.func(args)
     except KeyboardInterrupt:
         _stop("interrupt", 130)
-    except BrokenPipeError:  # output piped into `head` and closed: not an error of ours
-        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - keeps interpreter exit quiet
-        return 0
+    except BrokenPipeError:  # output piped into `head` and closed
+        _drop_streams()
+        # a view (reduce, theory, …) was read as far as its reader wanted; a run's exit
+        # status is what a pipeline or a batch system checks, so it must not say success
+        # when its table never arrived
+        return 1 if args.func is _run else 0
     except (ValueError, MissingExtra) as exc:
         # every rank reaches the same verdict on a user mistake (or a missing optional
         # dependency); one of them says so
         from .domain import is_root
 
         if is_root():
-            print(f"sphstudy: error: {exc}", file=sys.stderr)
+            try:
+                print(f"sphstudy: error: {exc}", file=sys.stderr, flush=True)
+            except OSError:  # stderr itself is gone (a closed pipe): the status says it
+                _drop_streams()
         return 2
+
+
+def _drop_streams() -> None:
+    """Point stdout and stderr at /dev/null, so the interpreter's exit flush cannot fail
+    on a closed pipe and replace the exit status with its own."""
+    null = open(os.devnull, "w")  # noqa: SIM115 - lives until the process ends
+    sys.stdout = sys.stderr = null
 
 
 if __name__ == "__main__":

@@ -313,27 +313,58 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     """
     import sys
 
-    from .store import Journal, write_hdf5
+    from .store import OutputLock
 
     log = log or sys.stderr
+    lock, error = None, None
+    if comm.Get_rank() == 0 and output is not None:
+        try:  # before anything is read or removed: one run per output
+            Path(output).parent.mkdir(parents=True, exist_ok=True)
+            lock = OutputLock(output).acquire()
+        except OSError as exc:
+            error = (f"cannot write the output {output}: {exc.strerror} ({exc.filename}); "
+                     "nothing was computed — choose another -o or fix the directory")
+        except ValueError as exc:  # another run holds it
+            error = str(exc)
+    error = comm.bcast(error, root=0)
+    if error:
+        raise ValueError(error)
+    try:
+        return _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard,
+                           grid, dump)  # fmt: skip
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard, grid, dump):
+    """:func:`run_campaign` once rank 0 holds the output's lock."""
+    from .store import Journal, check_output, write_hdf5
+
     in_memory = output is None
-    write = _no_file if in_memory else write_hdf5
     if in_memory:
         journal = _MemoryJournal()
     else:
         output = Path(output)
     root = comm.Get_rank() == 0
     cases = campaign.cases if shard is None else shard_cases(campaign, *shard)
+    expected = [c.case_id for c in cases]
+
+    def write(out, campaign, journal, size):
+        if not in_memory:
+            write_hdf5(out, campaign, journal, size, expected)
+
     label = campaign.name if shard is None else f"{campaign.name} shard {shard[0]}/{shard[1]}"
     done = set()
     error = None
     if root and not in_memory:
         try:
-            output.parent.mkdir(parents=True, exist_ok=True)
             if force:  # start again: every case is recomputed into a fresh journal and file
                 Path(str(output) + ".journal").unlink(missing_ok=True)
                 output.unlink(missing_ok=True)
-            journal = Journal(output, campaign.fixed_settings, SETTING_DEFAULTS)
+            else:  # never over anything but this campaign's own results
+                check_output(output, campaign.name, campaign.fixed_settings, SETTING_DEFAULTS)
+            journal = Journal(output, campaign.fixed_settings, SETTING_DEFAULTS, campaign.name)
             journal.start({"campaign": campaign.name, "cases": len(cases)}
                           | ({} if shard is None else {"shard": list(shard)}))
             done = set(journal.records)
@@ -353,11 +384,13 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     group_comm, color, n_groups = split_for_cases(comm, ranks_per_case)
     warm = warm_up(campaign.settings, _warm_passes(groups, campaign.settings)) if todo else 0.0
     t0 = time.perf_counter()
-    if root and not quiet:
-        print(f"sphstudy: {label}: {len(cases)} cases, {len(cases) - len(todo)} already "
-              f"done, {len(todo)} to run in {len(groups)} geometry groups on {size} ranks "
-              f"({n_groups} groups of {ranks_per_case}); compiled kernels loaded in {warm:.1f} s",
-              file=log, flush=True)  # fmt: skip
+    say = _Say(log, quiet or not root)
+    restored = getattr(journal, "restored", 0) if root else 0
+    say(f"sphstudy: {label}: {len(cases)} cases, {len(cases) - len(todo)} already done"
+        + (f" ({restored} restored from the copy of the journal in {output})" if restored
+           else "")
+        + f", {len(todo)} to run in {len(groups)} geometry groups on {size} ranks "
+        f"({_rank_groups(n_groups, ranks_per_case)}); compiled kernels loaded in {warm:.1f} s")
     finished = 0
     last_write = -math.inf
     for start_index in range(0, len(groups), n_groups):
@@ -376,15 +409,18 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
                     last_write = time.perf_counter()
             except OSError as exc:  # disk full, directory gone read-only, quota
                 error = _write_failure(exc, journal)
-        # every rank learns of a failed write at once, so none waits in a collective
+            if not error:
+                _progress(say, finished, len(todo), time.perf_counter() - t0,
+                          start_index // n_groups + 1, -(-len(groups) // n_groups))  # fmt: skip
+                error = say.lost(journal, output, in_memory)
+                if error:  # what is finished goes into the file before the run ends
+                    _write_quietly(write, output, campaign, journal, size)
+        # every rank learns of a failed write or a lost stream at once, so none waits in a
+        # collective
         error = comm.bcast(error, root=0)
         if error:
             group_comm.Free()
             raise ValueError(error)
-        if root:
-            if not quiet:
-                _progress(log, finished, len(todo), time.perf_counter() - t0,
-                          start_index // n_groups + 1, -(-len(groups) // n_groups))  # fmt: skip
     group_comm.Free()
     if root:
         try:
@@ -397,8 +433,50 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     return journal.records if root else None
 
 
-def _no_file(*args) -> None:
-    """The HDF5 writer of an in-memory campaign."""
+def _rank_groups(n_groups: int, ranks_per_case: int) -> str:
+    """``"2 rank groups of 1 rank each"``: how many geometry groups run at once, on how many."""
+    return (f"{n_groups} rank group{'s' if n_groups != 1 else ''} of {ranks_per_case} "
+            f"rank{'s' if ranks_per_case != 1 else ''}"
+            + (" each" if n_groups != 1 else "") + ", one geometry group at a time per rank group")
+
+
+class _Say:
+    """Rank 0's progress stream; remembers a stream that went away (a closed pipe).
+
+    A lost stream must end the run (its exit status is what a pipeline or a batch
+    system sees), but not in the middle of a collective: the loop asks :meth:`lost`
+    after each round and broadcasts the answer.
+    """
+
+    def __init__(self, log, silent: bool):
+        self.log, self.silent, self.failure = log, silent, None
+
+    def __call__(self, text: str, end: str = "\n") -> None:
+        if self.silent or self.failure is not None:
+            return
+        try:
+            print(text, end=end, file=self.log, flush=True)
+        except (OSError, ValueError) as exc:  # EPIPE, EIO, a closed file object
+            self.failure = exc
+
+    @property
+    def isatty(self) -> bool:
+        return getattr(self.log, "isatty", lambda: False)()
+
+    def lost(self, journal, output, in_memory) -> str | None:
+        if self.failure is None:
+            return None
+        where = "" if in_memory else f" (in {journal.path} and {output})"
+        return (f"the output stream went away ({self.failure.__class__.__name__}: "
+                f"{self.failure}); stopped after {len(journal.records)} finished cases{where} "
+                "— rerun the same command to resume")  # fmt: skip
+
+
+def _write_quietly(write, output, campaign, journal, size) -> None:
+    try:
+        write(output, campaign, journal, size)
+    except OSError:
+        pass  # the journal holds every finished case; the rerun rewrites the file
 
 
 def _write_failure(exc: OSError, journal) -> str:
@@ -408,17 +486,17 @@ def _write_failure(exc: OSError, journal) -> str:
             "space or fix the directory, then rerun the same command to resume")
 
 
-def _progress(log, finished, total, elapsed, round_done, rounds) -> None:
+def _progress(say, finished, total, elapsed, round_done, rounds) -> None:
     """A live bar on a terminal, one plain line per round otherwise (logs, batch jobs)."""
     eta = elapsed / finished * (total - finished) if finished else float("nan")
     text = (f"{finished}/{total} cases, round {round_done}/{rounds}, elapsed {elapsed:.2f} s, "
             f"ETA {eta:.1f} s")  # fmt: skip
-    if getattr(log, "isatty", lambda: False)():
+    if say.isatty:
         filled = int(30 * finished / max(total, 1))
-        end = "\n" if finished >= total else ""
-        print(f"\r[{'#' * filled}{'.' * (30 - filled)}] {text}", end=end, file=log, flush=True)
+        say(f"\r[{'#' * filled}{'.' * (30 - filled)}] {text}",
+            end="\n" if finished >= total else "")
     else:
-        print(f"sphstudy: {text}", file=log, flush=True)
+        say(f"sphstudy: {text}")
 
 
 # ------------------------------------------------------------------ planning

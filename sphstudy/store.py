@@ -10,38 +10,97 @@ Crash safety without trusting HDF5 to survive a SIGKILL mid-write:
   so the file on disk is always a complete, readable campaign file;
 * a rerun reads the journal and skips every case already there; a spec that
   adds grid values extends the file, one whose fixed settings (test function,
-  precision, …) differ is refused unless forced.
+  precision, …) differ is refused unless forced;
+* an output path is only ever written by a run of its own campaign: anything else
+  there (a text file, an HDF5 file sphstudy did not write, another campaign's
+  result) is refused unless forced (:func:`check_output`), one run at a time holds
+  it (:class:`OutputLock`), and the file carries its journal, so a copy without the
+  ``.journal`` beside it still resumes.
 
-HDF5 layout (``FORMAT_VERSION``): root attributes are the provenance
-(format and package versions, campaign name, spec TOML verbatim and its
-SHA-256, creation time, git commit where known, MPI size, hostname);
+HDF5 layout (``FORMAT_VERSION`` 2; version 1 files, without ``/journal``, the
+completeness attributes and the checksums, are still read): root attributes are the
+provenance (format and package versions, campaign name, its fixed settings as JSON,
+spec TOML verbatim and its SHA-256, creation time, git commit where known, MPI size,
+hostname) and the completeness (``complete``, ``cases_expected``, ``cases_done``);
 ``/cases/<case_id>`` holds every parameter, realised geometry, metric, timing
 and neighbour statistic as attributes; ``/table`` has one row per case (a
-compound dataset) for fast reduction.
+compound dataset, :data:`TABLE_COLUMNS`, each column's unit and meaning in the
+attributes ``units`` and ``descriptions``) for fast reduction and for readers of
+the file (:func:`sphstudy.load`); ``/journal`` is the journal's lines verbatim.
+Both datasets carry HDF5 Fletcher-32 checksums, so damaged bytes are an error on
+reading, not a number; the object headers (libver 1.10) carry their own.
 """
 
 from __future__ import annotations
 
 import errno
+import fcntl
 import json
 import os
 import re
 import socket
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__
-from .scenes import DEFAULT_SCENE
 
-__all__ = ["Journal", "write_hdf5", "read_cases", "merge_files", "FORMAT_VERSION", "StoreError"]
+__all__ = ["Journal", "write_hdf5", "read_cases", "merge_files", "FORMAT_VERSION", "StoreError",
+           "OutputLock", "check_output", "completeness", "TABLE_COLUMNS"]  # fmt: skip
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
+# HDF5 1.10 object headers carry checksums of their own (attributes included)
+LIBVER = ("v110", "v110")
 CASE_SECTIONS = ("params", "geometry", "metrics", "timings", "neighbours")
 REQUIRED_METRICS = ("l2", "l2_relative", "linf", "l2_smoothing", "l2_discretisation")
 ROOT_ATTRS = ("format_version", "sphstudy_version", "campaign", "spec_toml", "spec_sha256",
               "created", "git_commit", "mpi_size", "hostname")  # fmt: skip
+
+# /table: (name, HDF5 type, unit, meaning).  Strings are UTF-8; every axis of a campaign
+# grid and every status column is here, so a reader of the table alone cannot average
+# nominal with summation volumes, or flagged with clean cases, by accident.
+TABLE_COLUMNS = (
+    ("case_id", "S16", "", "case identifier: SHA-256 of the case's parameters, 16 hex digits"),
+    ("name", "S160", "", "readable case name"),
+    ("status", "S12", "", "ok | fallback | non-finite (see reason)"),
+    ("reason", "S120", "", "why a case is flagged; empty when ok"),
+    ("scene", "S24", "", "particle set (lattice, glass, free_surface, file, …)"),
+    ("dim", "i8", "", "spatial dimension d"),
+    ("kernel", "S24", "", "kernel name"),
+    ("kappa", "f8", "h", "the kernel's support radius κ, in units of h"),
+    ("estimator", "S16", "", "gradient estimator"),
+    ("volume", "S12", "", "particle volumes: nominal (Δx^d) or summation (1/Σ W)"),
+    ("precision", "S8", "", "floating-point precision of the evaluation"),
+    ("test_function", "S12", "", "analytic field: sine (plane wave) or product"),
+    ("dx_over_h", "f8", "1", "Δx/h, particle spacing over smoothing length (realised where "
+                             "the scene fixes it)"),
+    ("h_over_lambda", "f8", "1", "h/λ realised (λ the test wave's wavelength)"),
+    ("h_over_lambda_requested", "f8", "1", "h/λ as requested by the spec"),
+    ("sigma_over_dx", "f8", "1", "disorder: Gaussian jitter σ/Δx (NaN: no such axis)"),
+    ("seed", "i8", "", "disorder seed (-1: no seeded disorder)"),
+    ("h_rule", "S16", "", "how h is set: scene, adaptive, …"),
+    ("h_form", "S16", "", "gather, scatter or symmetrised kernel"),
+    ("grading", "f8", "1", "graded scene's spacing amplitude a (NaN off that scene)"),
+    ("n_particles", "i8", "", "particles in the box"),
+    ("pairs_per_particle", "f8", "", "mean neighbours within this kernel's support, self "
+                                     "excluded"),
+    ("l2", "f8", "A₀|k|", "L2 gradient error √(Σ V|e|²/Σ V), relative to A₀|k|"),
+    ("l2_relative", "f8", "1", "L2 error over the L2 norm of the exact gradient"),
+    ("linf", "f8", "A₀|k|", "largest |e| over the targets, relative to A₀|k|"),
+    ("l2_smoothing", "f8", "A₀|k|", "L2 of the smoothing part of the error (lattice theory)"),
+    ("l2_discretisation", "f8", "A₀|k|", "L2 of the discretisation part of the error"),
+    ("fallbacks", "i8", "", "particles where a corrected estimator fell back (ill-conditioned)"),
+    ("nonfinite_values", "i8", "", "non-finite gradient components"),
+    ("cond_median", "f8", "1", "median condition number κ₁ of the inverted matrix (NaN: none)"),
+    ("cond_p99", "f8", "1", "99th percentile of κ₁"),
+    ("cond_max", "f8", "1", "largest κ₁"),
+    ("core_seconds", "f8", "s", "wall seconds × ranks of the case's pass (shared under fused "
+                                "timing, see cases_sharing)"),
+    ("cases_sharing", "i8", "", "cases sharing the timed pass (1: timed alone)"),
+)  # fmt: skip
 
 
 class StoreError(ValueError):
@@ -57,23 +116,34 @@ def _git_commit() -> str:
 class Journal:
     """Append-only record of finished cases, keyed by case id (rank 0 only).
 
-    A journal belongs to one set of fixed campaign settings (test function,
-    precision, dimension, …): a spec that only adds grid values extends it, a
-    spec with other fixed settings is refused.
+    A journal belongs to one campaign (its name) and one set of fixed campaign settings
+    (test function, precision, dimension, …): a spec that only adds grid values extends
+    it, another campaign or other fixed settings are refused.  Where the journal is
+    missing and ``output`` is a result file of the same campaign (copied without its
+    journal), the journal is restored from the copy the file carries.
     """
 
-    def __init__(self, output: Path, settings: dict, defaults: dict | None = None):
+    def __init__(self, output: Path, settings: dict, defaults: dict | None = None,
+                 campaign: str | None = None, restore: bool = True):  # fmt: skip
         self.path = Path(str(output) + ".journal")
         self.settings = json.loads(json.dumps(settings))
         # a setting newer than a journal is taken at its default there, so adding a
         # setting to sphstudy does not orphan the result files written before it
         self.defaults = json.loads(json.dumps(defaults or {}))
+        self.campaign = campaign
         self.records = {}
+        self.restored = 0  # cases read from the file's own copy (its journal was missing)
         if self.path.exists():
-            self._read()
+            self._read(self.path.read_bytes(), from_file=True)
+        elif Path(output).exists():
+            lines = _stored_journal(Path(output))
+            self._read(lines, from_file=False)
+            self.restored = len(self.records)
+            if restore and lines:  # durable before any case is added after it
+                _write_durably(self.path, lines)
 
-    def _read(self) -> None:
-        lines = self.path.read_bytes().split(b"\n")
+    def _read(self, data: bytes, from_file: bool) -> None:
+        lines = data.split(b"\n")
         good = 0
         for i, raw in enumerate(lines):
             if not raw.strip():
@@ -85,22 +155,32 @@ class Journal:
                     break  # a torn last line from a kill mid-write: that case is not done
                 raise StoreError(f"{self.path}: line {i + 1} is corrupt") from None
             if "header" in record:
-                theirs = record["header"].get("settings", {})
-                keys = set(theirs) | set(self.settings)
-                old = {k: theirs.get(k, self.defaults.get(k)) for k in keys}
-                new = {k: self.settings.get(k, self.defaults.get(k)) for k in keys}
-                if old != new:
-                    diff = sorted(k for k in keys if old[k] != new[k])
-                    changes = ", ".join(f"{k}: {old[k]!r} -> {new[k]!r}" for k in diff)
-                    raise StoreError(
-                        f"{self.path} was written with other fixed settings ({changes}); "
-                        "use --force to start it again, or write a new file with -o"
-                    )
+                self._check_header(record["header"])
             else:
                 self.records[record["case_id"]] = record
             good += len(raw) + 1
-        with open(self.path, "r+b") as fh:  # drop the torn tail so appends stay well formed
-            fh.truncate(good)
+        if from_file:
+            with open(self.path, "r+b") as fh:  # drop the torn tail so appends stay well formed
+                fh.truncate(good)
+
+    def _check_header(self, header: dict) -> None:
+        theirs = header.get("campaign")
+        if self.campaign is not None and theirs is not None and theirs != self.campaign:
+            raise StoreError(
+                f"{self.path} is the journal of campaign {theirs!r}, not {self.campaign!r}; "
+                "use another -o, or --force to discard it and start again"
+            )
+        theirs = header.get("settings", {})
+        keys = set(theirs) | set(self.settings)
+        old = {k: theirs.get(k, self.defaults.get(k)) for k in keys}
+        new = {k: self.settings.get(k, self.defaults.get(k)) for k in keys}
+        if old != new:
+            diff = sorted(k for k in keys if old[k] != new[k])
+            changes = ", ".join(f"{k}: {old[k]!r} -> {new[k]!r}" for k in diff)
+            raise StoreError(
+                f"{self.path} was written with other fixed settings ({changes}); "
+                "use --force to start it again, or write a new file with -o"
+            )
 
     def start(self, header: dict) -> None:
         if not self.path.exists():
@@ -125,8 +205,210 @@ def _attr(value):
     return value
 
 
-def write_hdf5(output: Path, campaign, journal: Journal, mpi_size: int) -> None:
+# ------------------------------------------------------------------ what an output path holds
+def describe_output(path) -> dict:
+    """What ``path`` holds, for :func:`check_output` and its messages.
+
+    Returns
+    -------
+    dict
+        ``kind``: ``"missing"``, ``"other"`` (not an HDF5 file), ``"damaged"`` (HDF5
+        signature, unreadable), ``"foreign"`` (HDF5 that sphstudy did not write) or
+        ``"result"``; for a result also ``campaign``, ``settings`` (its fixed settings,
+        or None where a version-1 file does not say), ``cases``, ``created``; ``what``
+        is one phrase for a message.
+    """
+    import h5py
+
+    path = Path(path)
+    if not path.exists():
+        return {"kind": "missing", "what": "nothing"}
+    if not path.is_file():
+        return {"kind": "other", "what": "a directory" if path.is_dir() else "not a file"}
+    size = path.stat().st_size
+    if not h5py.is_hdf5(path):
+        head = path.read_bytes()[:40]
+        printable = head.decode("utf-8", "replace").splitlines()[0] if head.strip() else ""
+        start = f", starting {printable[:30]!r}" if printable else ""
+        return {"kind": "other", "what": f"a file that is not HDF5 ({size} bytes{start})"}
+    try:
+        with h5py.File(path, "r") as f:
+            attrs = dict(f.attrs)
+            top = sorted(f.keys())
+            n_cases = len(f["cases"]) if "cases" in f else 0
+    except OSError:
+        return {"kind": "damaged", "what": f"a damaged HDF5 file ({size} bytes)"}
+    if any(a not in attrs for a in ROOT_ATTRS):
+        shown = ", ".join(top[:5]) + (" …" if len(top) > 5 else "")
+        return {"kind": "foreign", "what": f"an HDF5 file sphstudy did not write (top level: "
+                                           f"{shown or 'empty'})"}  # fmt: skip
+    campaign = _text(attrs["campaign"])
+    if "fixed_settings" in attrs:
+        settings = json.loads(_text(attrs["fixed_settings"]))
+    else:  # a version-1 file: its spec says
+        from .spec import SpecError, parse_spec
+
+        try:
+            settings = parse_spec(_text(attrs["spec_toml"])).fixed_settings
+        except SpecError:
+            settings = None
+    created = _text(attrs.get("created", "?"))
+    return {"kind": "result", "campaign": campaign, "settings": settings, "cases": n_cases,
+            "created": created,
+            "what": f"the results of campaign {campaign!r} ({n_cases} cases, written {created})"}
+
+
+def _text(value) -> str:
+    return value.decode() if isinstance(value, bytes) else str(value)
+
+
+def check_output(output, campaign: str, settings: dict, defaults: dict) -> None:
+    """Refuse an output path that holds anything but a result of this campaign.
+
+    A result of the same campaign (name and fixed settings) is resumed or extended; an
+    HDF5 file that is damaged is rebuilt only where this campaign's journal is beside it
+    (the journal is the record, the file is made from it).  Anything else — a text
+    file, a CSV, an HDF5 file sphstudy did not write, another campaign's results — would
+    be destroyed or mixed, so it is refused; ``--force`` (the caller) is the only way
+    past.
+
+    Raises
+    ------
+    StoreError
+        Naming the path, what is there, and the ways on.
+    """
+    found = describe_output(output)
+    ways = "choose another -o, or pass --force to replace it"
+    if found["kind"] in ("missing",):
+        return
+    if found["kind"] == "damaged" and Path(str(output) + ".journal").exists():
+        return  # the journal (checked against this campaign by Journal) rebuilds the file
+    if found["kind"] != "result":
+        raise StoreError(f"{output} exists and is {found['what']}; sphstudy writes only over "
+                         f"its own results of the same campaign — {ways}")  # fmt: skip
+    if found["campaign"] != campaign:
+        raise StoreError(f"{output} holds {found['what']}, not of campaign {campaign!r}; "
+                         f"writing there would mix the two — {ways}")  # fmt: skip
+    theirs = found["settings"]
+    if theirs is not None:
+        keys = set(theirs) | set(settings)
+        norm = json.loads(json.dumps(settings))
+        diff = sorted(k for k in keys
+                      if theirs.get(k, defaults.get(k)) != norm.get(k, defaults.get(k)))
+        if diff:
+            changes = ", ".join(f"{k}: {theirs.get(k, defaults.get(k))!r} -> "
+                                f"{norm.get(k, defaults.get(k))!r}" for k in diff)
+            raise StoreError(f"{output} holds {found['what']} with other fixed settings "
+                             f"({changes}); {ways}")  # fmt: skip
+
+
+def _stored_journal(output: Path) -> bytes:
+    """The journal lines a result file carries (empty where it cannot say).
+
+    Version-1 files carry none: their records are rebuilt from ``/cases``, whose
+    attributes hold every section of each record.
+    """
+    import h5py
+
+    try:
+        with h5py.File(output, "r") as f:
+            if "journal" in f:
+                return f["journal"][()].tobytes()
+    except OSError:
+        return b""  # unreadable: check_output refused it unless a journal was beside it
+    try:
+        records = read_cases(output).values()
+    except StoreError:
+        return b""
+    return "".join(json.dumps({k: _json_ready(v) for k, v in r.items()}) + "\n"
+                   for r in records).encode()  # fmt: skip
+
+
+def _write_durably(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _json_ready(value):
+    if isinstance(value, dict):
+        return {k: _json_ready(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray):
+        return [_json_ready(v) for v in value.tolist()]
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, bytes):
+        value = value.decode()
+    return None if isinstance(value, str) and value == "none" else value
+
+
+class OutputLock:
+    """An exclusive lock on an output path for the length of a run (rank 0 only).
+
+    ``<output>.lock`` is locked with ``fcntl.lockf`` (POSIX record locks, which NFS
+    carries) and holds who took it; the kernel releases the lock when the process ends,
+    however it ends, so a killed run leaves no stale lock.  A second run on the same
+    output is refused before it computes anything, with the holder's host, pid, start
+    time and command.
+    """
+
+    def __init__(self, output):
+        self.path = Path(str(output) + ".lock")
+        self.fh = None
+
+    def acquire(self) -> OutputLock:
+        while True:
+            fh = open(self.path, "a+")  # noqa: SIM115 - held open for the run
+            try:
+                fcntl.lockf(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as exc:
+                fh.seek(0)
+                holder = fh.read().strip()
+                fh.close()
+                if exc.errno not in (errno.EACCES, errno.EAGAIN):
+                    raise
+                raise StoreError(f"{self.path.with_suffix('')} is being written by another "
+                                 f"sphstudy run ({holder or 'holder unknown'}); wait for it "
+                                 "to finish, or write elsewhere with -o") from None  # fmt: skip
+            # a run that finished between our open and our lock unlinked the file: lock anew
+            try:
+                same = os.stat(self.path).st_ino == os.fstat(fh.fileno()).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            fh.close()
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"pid {os.getpid()} on {socket.gethostname()}, started "
+                 f"{time.strftime('%Y-%m-%d %H:%M:%S')}: {' '.join(sys.argv)}\n")  # fmt: skip
+        fh.flush()
+        self.fh = fh
+        return self
+
+    def release(self) -> None:
+        if self.fh is not None:
+            self.path.unlink(missing_ok=True)
+            self.fh.close()  # closing drops the lock
+            self.fh = None
+
+    def __enter__(self):
+        return self.acquire()
+
+    def __exit__(self, *exc):
+        self.release()
+
+
+# ------------------------------------------------------------------ writing
+def write_hdf5(output: Path, campaign, journal: Journal, mpi_size: int,
+               expected=None) -> None:  # fmt: skip
     """Rewrite the campaign file from the journal, atomically (temp file + rename).
+
+    ``expected`` is the case ids this run is to produce (a shard's, or the campaign's
+    by default); ``complete`` says whether the journal holds every one.
 
     Raises
     ------
@@ -137,8 +419,9 @@ def write_hdf5(output: Path, campaign, journal: Journal, mpi_size: int) -> None:
     """
     output = Path(output)
     tmp = output.with_name(output.name + ".tmp")
+    expected = {c.case_id for c in campaign.cases} if expected is None else set(expected)
     try:
-        _write_hdf5(output, tmp, campaign, journal, mpi_size)
+        _write_hdf5(output, tmp, campaign, journal, mpi_size, expected)
     except (OSError, RuntimeError) as exc:  # h5py reports a failed flush as RuntimeError
         tmp.unlink(missing_ok=True)
         if isinstance(exc, OSError) and exc.errno:
@@ -148,21 +431,25 @@ def write_hdf5(output: Path, campaign, journal: Journal, mpi_size: int) -> None:
         raise OSError(code, os.strerror(code), str(tmp)) from exc
 
 
-def _write_hdf5(output, tmp, campaign, journal, mpi_size) -> None:
+def _write_hdf5(output, tmp, campaign, journal, mpi_size, expected) -> None:
     import h5py
 
-    with h5py.File(tmp, "w") as f:
+    done = len(expected & set(journal.records))
+    with h5py.File(tmp, "w", libver=LIBVER) as f:
         f.attrs.update({
             "format_version": FORMAT_VERSION, "sphstudy_version": __version__,
             "campaign": campaign.name, "spec_toml": campaign.source,
             "spec_sha256": campaign.spec_hash,
+            "fixed_settings": json.dumps(campaign.fixed_settings, sort_keys=True),
             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "git_commit": _git_commit(),
             "mpi_size": mpi_size, "hostname": socket.gethostname(),
+            "complete": done == len(expected), "cases_expected": len(expected),
+            "cases_done": done,
         })  # fmt: skip
         cases = f.create_group("cases")
-        rows = []
-        for case_id, rec in sorted(journal.records.items()):
-            g = cases.create_group(case_id)
+        records = [rec for _, rec in sorted(journal.records.items())]
+        for rec in records:
+            g = cases.create_group(rec["case_id"])
             g.attrs["name"] = rec["name"]
             g.attrs["status"] = rec["status"]
             g.attrs["reason"] = rec.get("reason", "")
@@ -170,59 +457,135 @@ def _write_hdf5(output, tmp, campaign, journal, mpi_size) -> None:
                 sub = g.create_group(section)
                 for key, value in rec.get(section, {}).items():
                     sub.attrs[key] = _attr(value)
-            p, m, geom = rec["params"], rec["metrics"], rec["geometry"]
-            # a scene that fixes an axis itself (a snapshot's spacing) has the realised value
-            # or NaN (no disorder parameter), and seed -1 (no seeded disorder)
-            # (the smoothing axes at their defaults where a case leaves them out; no grading
-            # off the graded scene: NaN)
-            rows.append((case_id, rec["name"], p.get("scene", DEFAULT_SCENE), p["kernel"],
-                         p["estimator"], p.get("dx_over_h", geom["dx_over_h"]),
-                         geom["h_over_lambda"], p["h_over_lambda"],
-                         p.get("sigma_over_dx", np.nan), p.get("seed", -1),
-                         p.get("h_rule", "scene"), p.get("h_form", "gather"),
-                         p.get("grading", np.nan), m["l2"], m["linf"],
-                         m["l2_smoothing"], m["l2_discretisation"]))  # fmt: skip
-        dtype = [("case_id", "S16"), ("name", "S160"), ("scene", "S24"), ("kernel", "S24"),
-                 ("estimator", "S16"), ("dx_over_h", "f8"), ("h_over_lambda", "f8"),
-                 ("h_over_lambda_requested", "f8"), ("sigma_over_dx", "f8"), ("seed", "i8"),
-                 ("h_rule", "S16"), ("h_form", "S16"), ("grading", "f8"),
-                 ("l2", "f8"), ("linf", "f8"), ("l2_smoothing", "f8"),
-                 ("l2_discretisation", "f8")]  # fmt: skip
-        f.create_dataset("table", data=np.array(rows, dtype=dtype))
+        _write_table(f, records)
+        lines = np.frombuffer(journal.path.read_bytes() if journal.path.exists() else b"",
+                              dtype=np.uint8)  # fmt: skip
+        f.create_dataset("journal", data=lines, **(
+            {"fletcher32": True, "compression": "gzip", "chunks": True} if lines.size else {}))
     os.replace(tmp, output)
 
 
+def _table_rows(records) -> list[tuple]:
+    """One :data:`TABLE_COLUMNS` row per record, from the reducer's own reading of it."""
+    from .reduce import rows_from_records
+
+    out = []
+    for row in rows_from_records(records):
+        m, geom = row["metrics"], row["geometry"]
+        values = {
+            **{k: row.get(k) for k in ("case_id", "name", "status", "reason", "scene", "dim",
+                                       "kernel", "estimator", "volume", "precision",
+                                       "h_rule", "h_form", "n_particles",
+                                       "core_seconds", "cases_sharing")},
+            "test_function": row.get("test_function", "sine"),
+            "kappa": geom.get("kappa"), "dx_over_h": row["dx_over_h"],
+            "h_over_lambda": row["realised"]["h_over_lambda"],
+            "h_over_lambda_requested": row["h_over_lambda"],
+            "sigma_over_dx": row["sigma_over_dx"], "seed": row["seed"],
+            "grading": row["grading"], "pairs_per_particle": row["pairs"] / row["n_particles"],
+            **{k: m.get(k) for k in ("l2", "l2_relative", "linf", "l2_smoothing",
+                                     "l2_discretisation", "fallbacks", "nonfinite_values",
+                                     "cond_median", "cond_p99", "cond_max")},
+        }  # fmt: skip
+        out.append(tuple(_cell(values[name], kind) for name, kind, _, _ in TABLE_COLUMNS))
+    return out
+
+
+def _cell(value, kind: str):
+    if kind.startswith("S"):
+        return ("" if value is None else str(value)).encode()[: int(kind[1:])]
+    if value is None:
+        return -1 if kind == "i8" else np.nan
+    return int(value) if kind == "i8" else float(value)
+
+
+def _write_table(f, records) -> None:
+    import h5py
+
+    dtype = np.dtype([(name, h5py.string_dtype("utf-8", int(kind[1:])) if kind.startswith("S")
+                       else kind) for name, kind, _, _ in TABLE_COLUMNS])  # fmt: skip
+    rows = np.array(_table_rows(records), dtype=dtype)
+    table = f.create_dataset("table", data=rows, **({"fletcher32": True, "chunks": True}
+                                                    if rows.size else {}))  # fmt: skip
+    table.attrs["units"] = json.dumps({name: unit for name, _, unit, _ in TABLE_COLUMNS})
+    table.attrs["descriptions"] = json.dumps({name: text for name, _, _, text in TABLE_COLUMNS})
+
+
+# ------------------------------------------------------------------ reading
+def _damaged(path, what: str) -> StoreError:
+    journal = Path(str(path) + ".journal")
+    rebuild = (f"rerunning the same `sphstudy run` rebuilds it from its journal {journal}"
+               if journal.exists() else
+               "its journal is not beside it, so only a rerun of the campaign can replace it")
+    return StoreError(f"cannot read result file {path}: {what}; {rebuild}")
+
+
 def read_cases(path) -> dict:
-    """Case id → record dict from a campaign file; refuses other format versions."""
+    """Case id → record dict from a campaign file; refuses other format versions.
+
+    Every checksummed dataset is read through, so a damaged file is an error here,
+    not a wrong number later.
+    """
     import h5py
 
     try:
         f = h5py.File(path, "r")
+    except FileNotFoundError:
+        raise StoreError(f"cannot read result file {path}: there is no such file") from None
     except OSError as exc:
-        raise StoreError(f"cannot read result file {path}: {exc}") from None
+        raise _damaged(path, f"{exc}") from None
     with f:
         missing = [a for a in ROOT_ATTRS if a not in f.attrs]
         if missing:
             raise StoreError(f"{path} is not a sphstudy result file (missing {missing})")
-        if int(f.attrs["format_version"]) != FORMAT_VERSION:
+        if int(f.attrs["format_version"]) not in READABLE_VERSIONS:
             raise StoreError(f"{path} has format version {f.attrs['format_version']}; this "
-                             f"sphstudy reads version {FORMAT_VERSION}")  # fmt: skip
-        out = {}
-        for case_id, g in f["cases"].items():
-            missing = [s for s in CASE_SECTIONS if s not in g]
-            if "metrics" in g:
-                missing += [m for m in REQUIRED_METRICS if m not in g["metrics"].attrs]
-            if missing:
-                raise StoreError(f"{path}: case {case_id} lacks {missing}; the file is damaged")
-            out[case_id] = {s: dict(g[s].attrs) for s in g} | {
-                "name": str(g.attrs["name"]), "status": str(g.attrs.get("status", "unknown")),
-                "reason": str(g.attrs.get("reason", "")),
-                "case_id": case_id}
+                             f"sphstudy reads versions "
+                             f"{', '.join(map(str, READABLE_VERSIONS))}")  # fmt: skip
+        try:
+            for name in ("table", "journal"):
+                if name in f:
+                    f[name][()]
+            out = {}
+            for case_id, g in f["cases"].items():
+                missing = [s for s in CASE_SECTIONS if s not in g]
+                if "metrics" in g:
+                    missing += [m for m in REQUIRED_METRICS if m not in g["metrics"].attrs]
+                if missing:
+                    raise _damaged(path, f"case {case_id} lacks {missing}")
+                out[case_id] = {s: dict(g[s].attrs) for s in g} | {
+                    "name": str(g.attrs["name"]),
+                    "status": str(g.attrs.get("status", "unknown")),
+                    "reason": str(g.attrs.get("reason", "")),
+                    "case_id": case_id}
+        except OSError as exc:  # a checksum that does not match, a torn object header
+            raise _damaged(path, f"its data fail their checksums ({exc})") from None
         return out
 
 
-def merge_files(inputs, output) -> int:
-    """Merge the journals of result files of one campaign spec into ``output``."""
+def completeness(path) -> dict | None:
+    """``{"complete", "expected", "done"}`` of a result file; None where it does not say."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        if "complete" not in f.attrs:
+            return None
+        return {"complete": bool(f.attrs["complete"]), "expected": int(f.attrs["cases_expected"]),
+                "done": int(f.attrs["cases_done"])}
+
+
+def partial_note(path) -> str | None:
+    """A line for a reader of a partial result file (reduce, plot); None when complete."""
+    state = completeness(path)
+    if state is None or state["complete"]:
+        return None
+    return (f"{path} is partial: {state['done']} of {state['expected']} cases (its run was "
+            "stopped before the end; rerun the same `sphstudy run` to finish it)")
+
+
+def merge_files(inputs, output, force=False) -> int:
+    """Merge result files of one campaign spec into ``output`` (each file's journal, or the
+    copy of it the file carries)."""
     import h5py
 
     from .spec import SETTING_DEFAULTS, parse_spec
@@ -237,12 +600,17 @@ def merge_files(inputs, output) -> int:
     if len({s for s, _ in specs}) != 1:
         raise StoreError("the files come from different campaign specs; merge refused")
     campaign = parse_spec(specs[0][0])
-    merged = Journal(Path(output), campaign.fixed_settings, SETTING_DEFAULTS)
-    merged.start({"campaign": campaign.name, "cases": len(campaign.cases)})
-    for path in inputs:
-        for case_id, record in Journal(Path(path), campaign.fixed_settings,
-                                       SETTING_DEFAULTS).records.items():  # fmt: skip
-            if case_id not in merged.records:
-                merged.add(record)
-    write_hdf5(Path(output), campaign, merged, max(m for _, m in specs))
+    with OutputLock(output):
+        if force:
+            Path(str(output) + ".journal").unlink(missing_ok=True)
+        else:
+            check_output(output, campaign.name, campaign.fixed_settings, SETTING_DEFAULTS)
+        merged = Journal(Path(output), campaign.fixed_settings, SETTING_DEFAULTS, campaign.name)
+        merged.start({"campaign": campaign.name, "cases": len(campaign.cases)})
+        for path in inputs:
+            for case_id, record in Journal(Path(path), campaign.fixed_settings, SETTING_DEFAULTS,
+                                           campaign.name, restore=False).records.items():
+                if case_id not in merged.records:
+                    merged.add(record)
+        write_hdf5(Path(output), campaign, merged, max(m for _, m in specs))
     return len(merged.records)

@@ -260,7 +260,7 @@ def test_other_format_version_is_refused(reference, tmp_path):
     copy.write_bytes(out.read_bytes())
     with h5py.File(copy, "a") as f:
         f.attrs["format_version"] = 99
-    with pytest.raises(StoreError, match="format version 99; this sphstudy reads version 1"):
+    with pytest.raises(StoreError, match="format version 99; this sphstudy reads versions 1, 2"):
         read_cases(copy)
 
 
