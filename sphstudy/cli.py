@@ -446,11 +446,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="refuse groups needing more memory than this (default 16 GiB)")
     pl.set_defaults(func=_plan)
 
+    # argparse %-formats the help of arguments but prints descriptions as written, so a
+    # per cent sign is single here and doubled (%%) only in help= strings
     re_ = sub.add_parser(
         "reduce",
         help="convergence tables with observed orders and theory; cost against error",
         description="Reduces a result file to convergence tables: per level of the refinement "
-        "axis (--along, coarse to fine) the mean error over seeds with its 95%% confidence "
+        "axis (--along, coarse to fine) the mean error over seeds with its 95% confidence "
         "interval (Student t), L∞, the smoothing and discretisation parts, the local observed "
         "order p = ln(e_{i-1}/e_i)/ln(x_{i-1}/x_i) and a least-squares order over the levels; "
         "on perfect lattices the exact prediction of `sphstudy theory` beside each value. "
@@ -492,7 +494,7 @@ def build_parser() -> argparse.ArgumentParser:
         "plot",
         help="log-log convergence and work-precision figures (PNG, PDF) of a result file",
         description="Draws the convergence figure (error against --along, one colour per "
-        "--by group and series, markers with 95%% error bars for the computation, solid lines "
+        "--by group and series, markers with 95% error bars for the computation, solid lines "
         "for the perfect-lattice theory, reference slope triangles) and the work-precision "
         "figure (error against core-seconds and pair interactions per wavelength cube, "
         "Pareto front per σ/Δx). Each figure gets a .json beside it with the plotted numbers.",

@@ -45,3 +45,14 @@ def test_console_script_help_explains_definitions():
     out = subprocess.run([sys.executable, "-m", "sphstudy.cli", "theory", "--help"],
                          capture_output=True, text=True, check=True).stdout  # fmt: skip
     assert "Δx/h" in out and "h/λ" in out and "--method" in out
+
+
+@pytest.mark.parametrize("command", ["reduce", "plot"])
+def test_help_shows_a_single_per_cent_sign(command, capsys):
+    # given the help of a command whose description speaks of 95% intervals
+    with pytest.raises(SystemExit) as stop:
+        main([command, "--help"])
+    out = capsys.readouterr().out
+    # then it reads "95%", as a person would write it, not the escaped "95%%"
+    assert stop.value.code == 0
+    assert "95%" in out and "%%" not in out
