@@ -253,18 +253,24 @@ def _reduce(args) -> int:
     from .reduce import load_rows, parse_where, recommend, reduce, select, work_precision
     from .tables import render_recommendation, render_reduction, render_work_precision
 
+    if args.tex_standalone and args.format not in (None, "tex"):
+        raise ValueError(f"--tex-standalone is a LaTeX document; it goes with --format tex, "
+                         f"not --format {args.format}")  # fmt: skip
+    # --tex-standalone by itself asks for LaTeX, so it needs no --format beside it
+    fmt = args.format or ("tex" if args.tex_standalone else "md")
     rows = select(load_rows(args.file), parse_where(args.where))
     if args.recommend and args.target_error is None:
         raise ValueError("--recommend needs --target-error E (the error to reach)")
     if args.recommend:
         answers = recommend(work_precision(rows, args.metric), args.target_error)
-        text = render_recommendation(answers, args.metric, "json" if args.format == "json"
+        text = render_recommendation(answers, args.metric, "json" if fmt == "json"
                                      else "md")  # fmt: skip
     elif args.work_precision:
-        text = render_work_precision(work_precision(rows, args.metric), args.metric, args.format)
+        text = render_work_precision(work_precision(rows, args.metric), args.metric, fmt,
+                                     args.tex_standalone)  # fmt: skip
     else:
         red = reduce(rows, args.along, args.by, args.metric, args.fit_range, not args.no_theory)
-        text = render_reduction(red, args.format)
+        text = render_reduction(red, fmt, args.tex_standalone)
     if args.output:
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)
         Path(args.output).write_text(text)
@@ -486,7 +492,12 @@ def build_parser() -> argparse.ArgumentParser:
     re_.add_argument("--recommend", action="store_true",
                      help="name the cheapest configuration reaching --target-error, per σ/Δx")
     re_.add_argument("--target-error", type=float, default=None, help="with --recommend")
-    re_.add_argument("--format", default="md", choices=["md", "csv", "tex", "json"])
+    re_.add_argument("--format", default=None, choices=["md", "csv", "tex", "json"],
+                     help="md (default), csv, json, or tex: booktabs tables to \\input into a "
+                     "paper (no preamble)")
+    re_.add_argument("--tex-standalone", action="store_true",
+                     help="LaTeX as a whole document that compiles by itself (implies "
+                     "--format tex)")
     re_.add_argument("-o", "--output", default=None, help="write here instead of stdout")
     re_.set_defaults(func=_reduce)
 

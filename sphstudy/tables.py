@@ -3,7 +3,8 @@
 :mod:`sphstudy.reduce` computes the numbers; this module only lays them out.
 Markdown and LaTeX show rounded values (columns with no value anywhere in a
 block are left out); CSV and JSON carry every number at full precision, NaN as
-an empty cell / ``null``.
+an empty cell / ``null``.  LaTeX is a fragment for ``\\input`` into a paper
+(booktabs tables, no preamble) unless a standalone document is asked for.
 """
 
 from __future__ import annotations
@@ -114,9 +115,14 @@ def _md(tables) -> str:
     return "\n".join(out).rstrip() + "\n"
 
 
-def _tex(tables) -> str:
-    out = [r"\documentclass{article}", r"\usepackage{booktabs}", r"\usepackage[margin=1cm]"
-           r"{geometry}", r"\begin{document}", r"\small"]  # fmt: skip
+def _tex(tables, standalone=False) -> str:
+    """LaTeX of ``tables``: a fragment to ``\\input`` (needs booktabs), or a whole document.
+
+    The fragment keeps its ``\\small`` inside a group, so text after the ``\\input``
+    keeps the document's size.
+    """
+    out = [r"% sphstudy tables: \input into a document that loads booktabs "
+           r"(\usepackage{booktabs})", r"\begingroup", r"\small"]  # fmt: skip
     for t in tables:
         spec = "".join("l" if c[0] == "text" else "r" for c in t.columns)
         out += [r"\noindent", rf"\begin{{tabular}}{{{spec}}}", r"\toprule",
@@ -125,7 +131,11 @@ def _tex(tables) -> str:
         out += [" & ".join(_tex_escape(v) for v in r) + r" \\" for r in t.rows]
         out += [r"\bottomrule", r"\end{tabular}", ""]
         out += [_tex_escape(n) + r"\par" for n in t.notes] + [r"\bigskip", ""]
-    out += [r"\end{document}"]
+    out += [r"\endgroup"]
+    if standalone:
+        out = [r"\documentclass{article}", r"\usepackage{booktabs}",
+               r"\usepackage[margin=1cm]{geometry}", r"\begin{document}", *out,
+               r"\end{document}"]  # fmt: skip
     return "\n".join(out) + "\n"
 
 
@@ -190,7 +200,8 @@ def _reduction_tables(red) -> list:
     return tables
 
 
-def render_reduction(red, fmt="md") -> str:
+def render_reduction(red, fmt="md", standalone=False) -> str:
+    """``red`` as ``fmt``: md, csv, json, or tex (a fragment; ``standalone``: a document)."""
     if fmt == "json":
         return json.dumps(json_safe(dataclasses.asdict(red)), indent=2) + "\n"
     if fmt == "csv":
@@ -214,7 +225,7 @@ def render_reduction(red, fmt="md") -> str:
                                  f.x_lo, f.x_hi, f.levels, "; ".join(lv.flags)])  # fmt: skip
         return _csv(header, rows)
     tables = _reduction_tables(red)
-    return _tex(tables) if fmt == "tex" else _md(tables)
+    return _tex(tables, standalone) if fmt == "tex" else _md(tables)
 
 
 # ------------------------------------------------------------------ cost against error
@@ -229,7 +240,8 @@ def _wp_tables(configs, metric) -> list:
     columns = [("text", "kernel", "kernel"), ("text", "estimator", "estimator"),
                ("text", "volume", "volume"), ("dx", "Δx/h", TEX_LABELS["dx_over_h"]),
                ("hl", "h/λ", TEX_LABELS["h_over_lambda"]), ("seeds", "seeds", "seeds"),
-               ("err", m, TEX_METRIC.get(metric, metric)), ("ci", "±95%", r"$\pm$95\%"),
+               ("err", m, TEX_METRIC.get(metric, metric)),
+               ("ci", "±95%", r"$\pm$95\%"),
                ("ppl", "particles/λ^d", r"particles/$\lambda^d$"),
                ("sp", "core-µs/particle", r"core-$\mu$s/particle"),
                ("sl", "core-s/λ^d", r"core-s/$\lambda^d$"),
@@ -260,14 +272,15 @@ def _wp_tables(configs, metric) -> list:
     return tables
 
 
-def render_work_precision(configs, metric="l2", fmt="md") -> str:
+def render_work_precision(configs, metric="l2", fmt="md", standalone=False) -> str:
+    """Cost against error as ``fmt``, like :func:`render_reduction`."""
     if fmt == "json":
         return json.dumps(json_safe(configs), indent=2) + "\n"
     if fmt == "csv":
         return _csv([*WP_FIELDS, "flags"],
                     [[c[k] for k in WP_FIELDS] + ["; ".join(c["flags"])] for c in configs])
     tables = _wp_tables(configs, metric)
-    return _tex(tables) if fmt == "tex" else _md(tables)
+    return _tex(tables, standalone) if fmt == "tex" else _md(tables)
 
 
 def render_recommendation(answers, metric="l2", fmt="md") -> str:

@@ -5,6 +5,8 @@ import io
 import json
 import math
 import re
+import shutil
+import subprocess
 
 import numpy as np
 import pytest
@@ -232,11 +234,10 @@ def test_csv_and_json_carry_every_number_at_full_precision(synthetic):
     assert data["blocks"][0]["lines"][0]["levels"][0]["smoothing"] is None  # NaN becomes null
 
 
-def test_latex_is_a_well_formed_booktabs_document(synthetic):
+def test_latex_is_well_formed_booktabs_tables(synthetic):
     tex = render_reduction(reduce(synthetic, along="h_over_lambda"), "tex")
     assert tex.count(r"\begin{tabular}") == tex.count(r"\end{tabular}") == 2  # 2 estimators
     assert tex.count(r"\toprule") == tex.count(r"\bottomrule") == 2
-    assert r"\usepackage{booktabs}" in tex and tex.rstrip().endswith(r"\end{document}")
     for body in re.findall(r"\\begin\{tabular\}\{(\w+)\}(.*?)\\end\{tabular\}", tex, re.S):
         spec, rows = body
         for row in rows.split(r"\\")[2:-1]:  # header and data rows (after the title row)
@@ -244,10 +245,51 @@ def test_latex_is_a_well_formed_booktabs_document(synthetic):
                 cells = row.replace(r"\midrule", "").strip()
                 if cells:
                     assert cells.count("&") == len(spec) - 1, cells
-    # no special character outside math or escapes survives
-    text = re.sub(r"\$[^$]*\$", "", tex)
+    # no special character outside math or escapes survives (the % of a comment aside)
+    text = re.sub(r"\$[^$]*\$", "", "\n".join(line for line in tex.splitlines()
+                                             if not line.startswith("%")))  # fmt: skip
     assert not re.search(r"(?<!\\)[_%#]", text)
     assert "±" not in tex and "λ" not in tex and "—" not in tex
+
+
+def test_latex_by_default_is_a_fragment_to_input_into_a_paper(synthetic):
+    # given a reduction rendered as LaTeX with no other choice made
+    tex = render_reduction(reduce(synthetic, along="h_over_lambda"), "tex")
+    # then it is the tables alone: no preamble, no document of its own to clash with the
+    # paper's, and its font size change ends where the fragment ends
+    assert r"\documentclass" not in tex and r"\begin{document}" not in tex
+    assert r"\end{document}" not in tex and not re.search(r"^\\usepackage", tex, re.M)
+    assert tex.count(r"\toprule") == 2
+    assert tex.count(r"\begingroup") == tex.count(r"\endgroup") == 1
+    assert tex.index(r"\begingroup") < tex.index(r"\small") < tex.index(r"\endgroup")
+
+
+def test_standalone_latex_is_the_fragment_inside_a_document(synthetic):
+    red = reduce(synthetic, along="h_over_lambda")
+    fragment = render_reduction(red, "tex")
+    # when a standalone document is asked for
+    doc = render_reduction(red, "tex", standalone=True)
+    # then it declares a class, loads booktabs and holds the fragment inside its body
+    assert doc.startswith(r"\documentclass") and r"\usepackage{booktabs}" in doc
+    begin, end = doc.index(r"\begin{document}"), doc.index(r"\end{document}")
+    assert doc.index(r"\usepackage{booktabs}") < begin
+    assert fragment.strip() in doc[begin:end]
+    assert doc.rstrip().endswith(r"\end{document}")
+
+
+@pytest.mark.skipif(shutil.which("pdflatex") is None, reason="no pdflatex on this machine")
+def test_standalone_latex_and_an_input_fragment_compile(synthetic, tmp_path):
+    red = reduce(synthetic, along="h_over_lambda")
+    (tmp_path / "fragment.tex").write_text(render_reduction(red, "tex"))
+    (tmp_path / "standalone.tex").write_text(render_reduction(red, "tex", standalone=True))
+    (tmp_path / "paper.tex").write_text("\\documentclass{article}\\usepackage{booktabs}"
+                                        "\\begin{document}\\input{fragment}\\end{document}\n")
+    for name in ("standalone", "paper"):
+        proc = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error",
+                               f"{name}.tex"], cwd=tmp_path, capture_output=True, text=True,
+                              timeout=120)  # fmt: skip
+        assert proc.returncode == 0, proc.stdout[-2000:]
+        assert (tmp_path / f"{name}.pdf").stat().st_size > 1000
 
 
 def test_pareto_front_keeps_exactly_the_undominated_points():
@@ -319,8 +361,26 @@ def test_command_line_writes_each_format_and_refuses_bad_requests(tmp_path):
     assert proc.returncode == 2 and "cannot read result file" in proc.stderr
 
 
+def test_command_line_gives_a_fragment_or_with_tex_standalone_a_document(tmp_path, capsys):
+    from sphstudy.cli import main
+
+    path = write_synthetic(tmp_path / "s.h5", SPEC, _law)
+    # when LaTeX is asked for plainly, then the tables come without a document around them
+    assert main(["reduce", str(path), "--format", "tex"]) == 0
+    assert r"\documentclass" not in capsys.readouterr().out
+    # and --tex-standalone, by itself or with --format tex, gives a whole document
+    for extra in ([], ["--format", "tex"]):
+        assert main(["reduce", str(path), "--tex-standalone", *extra]) == 0
+        out = capsys.readouterr().out
+        assert out.startswith(r"\documentclass") and r"\end{document}" in out
+    # but beside another format it is refused in one line
+    assert main(["reduce", str(path), "--tex-standalone", "--format", "md"]) == 2
+    assert "--tex-standalone" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(("command", "options"), [
-    ("reduce", ["--along", "--by", "--where", "--metric", "--fit-range", "--format",
+    ("reduce", ["--along", "--by", "--where", "--metric", "--fit-range", "--format", "\\input",
+                "--tex-standalone",
                 "--work-precision", "--recommend", "--target-error", "confidence"]),
     ("plot", ["--along", "--by", "--panels", "--kind", "--formats", "Pareto"]),
 ])  # fmt: skip
