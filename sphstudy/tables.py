@@ -177,7 +177,7 @@ def _reduction_tables(red) -> list:
                   ("samp", "±sampling (1σ)", r"$\pm$sampling"),
                   ("linf", "L∞", r"$L_\infty$"), ("smooth", "smoothing", "smoothing"),
                   ("disc", "discretisation", "discr."), ("order", "order", "order"),
-                  ("theory", "theory", "theory"), ("diff", f"{m} − theory", "$-$ theory"),
+                  ("theory", "theory", "theory"), ("diff", f"{m} − theory", f"{tm} $-$ theory"),
                   ("cond", "max κ₁", r"max $\kappa_1$"), ("fb", "fallbacks", "fallbacks"),
                   ("text", "flags", "flags")])  # fmt: skip
     tables = []
@@ -240,7 +240,7 @@ def _wp_tables(configs, metric) -> list:
     columns = [("text", "kernel", "kernel"), ("text", "estimator", "estimator"),
                ("text", "volume", "volume"), ("dx", "Δx/h", TEX_LABELS["dx_over_h"]),
                ("hl", "h/λ", TEX_LABELS["h_over_lambda"]), ("seeds", "seeds", "seeds"),
-               ("err", m, TEX_METRIC.get(metric, metric)),
+               ("err", m, TEX_METRIC.get(metric, _tex_escape(metric))),
                ("ci", "±95%", r"$\pm$95\%"),
                ("ppl", "particles/λ^d", r"particles/$\lambda^d$"),
                ("sp", "core-µs/particle", r"core-$\mu$s/particle"),

@@ -292,6 +292,21 @@ def test_standalone_latex_and_an_input_fragment_compile(synthetic, tmp_path):
         assert (tmp_path / f"{name}.pdf").stat().st_size > 1000
 
 
+def test_latex_headers_name_the_metric_where_markdown_does(synthetic):
+    # given perfect-lattice lines, whose tables have a column of the difference from theory
+    red = reduce(synthetic, along="h_over_lambda")
+    md_header = render_reduction(red, "md").splitlines()[2]
+    tex = render_reduction(red, "tex")
+    tex_header = tex.split(r"\midrule")[1].strip().removesuffix(r"\\").strip()
+    md_cells = [c.strip() for c in md_header.strip("|").split("|")]
+    tex_cells = [c.strip() for c in tex_header.split("&")]
+    assert len(md_cells) == len(tex_cells) and "L2 − theory" in md_cells
+    # then every header that says L2 in Markdown says $L_2$ in LaTeX
+    for md_cell, tex_cell in zip(md_cells, tex_cells, strict=True):
+        if "L2" in md_cell:
+            assert "$L_2$" in tex_cell, (md_cell, tex_cell)
+
+
 def test_pareto_front_keeps_exactly_the_undominated_points():
     rng = np.random.default_rng(3)
     points = [tuple(p) for p in rng.uniform(0, 1, (60, 2))]
