@@ -237,10 +237,14 @@ def _run(args) -> int:
 def _fit_range(text):
     lo, sep, hi = text.partition(":")
     try:
-        return (float(lo) if lo else float("-inf"), float(hi) if hi else float("inf"))
+        bounds = (float(lo) if lo else float("-inf"), float(hi) if hi else float("inf"))
     except ValueError:
         message = f"expected LO:HI (either may be empty), got {text!r}"
         raise argparse.ArgumentTypeError(message) from None
+    # an empty or reversed range would fit no level at all, and say so only as a blank order
+    if not bounds[0] < bounds[1]:
+        raise argparse.ArgumentTypeError(f"LO:HI needs LO < HI, got {text!r}")
+    return bounds
 
 
 def _by(text):

@@ -56,3 +56,24 @@ def test_help_shows_a_single_per_cent_sign(command, capsys):
     # then it reads "95%", as a person would write it, not the escaped "95%%"
     assert stop.value.code == 0
     assert "95%" in out and "%%" not in out
+
+
+@pytest.mark.parametrize("command", ["reduce", "plot"])
+@pytest.mark.parametrize("bounds", ["1:0", "0.05:0.05"])
+def test_a_fit_range_that_holds_no_level_is_refused(command, bounds, capsys):
+    # given a --fit-range whose low end is not below its high end
+    with pytest.raises(SystemExit) as stop:
+        main([command, "results.h5", "--fit-range", bounds])
+    # then the command stops before reading anything, naming the option and the rule
+    err = capsys.readouterr().err
+    assert stop.value.code == 2
+    assert "argument --fit-range" in err and "LO < HI" in err and repr(bounds) in err
+
+
+def test_a_fit_range_open_at_either_end_is_accepted():
+    from sphstudy.cli import build_parser
+
+    parse = build_parser().parse_args
+    assert parse(["reduce", "r.h5", "--fit-range", "0.01:0.1"]).fit_range == (0.01, 0.1)
+    assert parse(["plot", "r.h5", "--fit-range", ":0.1"]).fit_range == (float("-inf"), 0.1)
+    assert parse(["plot", "r.h5", "--fit-range", "0.01:"]).fit_range == (0.01, float("inf"))
