@@ -307,16 +307,39 @@ def _groups(rows, keys):
     return out
 
 
+def _one_value(rows, along, varying) -> str:
+    """Why ``along`` cannot refine these rows, and which axes could."""
+    value = rows[0].get(along)
+    shown = f"{value:g}" if isinstance(value, float) else str(value)
+    candidates = [a for a in REFINEMENT_AXES if a in varying]
+    instead = (f"the axes that vary, and can be --along: {', '.join(candidates)}" if candidates
+               else f"none of {', '.join(REFINEMENT_AXES)} varies in them")  # fmt: skip
+    return (f"--along {along} has one value in these cases ({along} = {shown}), so every "
+            f"line would be a single level; {instead}")
+
+
 def reduce(rows, along=None, by=None, metric="l2", fit_range=None, theory=True) -> Reduction:
-    """Arrange ``rows`` into blocks × lines × levels (see the module docstring)."""
+    """Arrange ``rows`` into blocks × lines × levels (see the module docstring).
+
+    Raises
+    ------
+    ReduceError
+        For no rows, an unknown ``along``, ``by`` or ``metric``, or an ``along`` named
+        explicitly that has one value in ``rows`` (the default ``along`` may have one).
+    """
     if not rows:
         raise ReduceError("no cases to reduce")
     varying = _varying(rows, AXES)
+    # the default may fall on an axis with one value (one case, `sphstudy case`): a table of
+    # single levels is then all there is; an axis asked for by name must refine
+    asked = along is not None
     if along is None:
         along = next((a for a in REFINEMENT_AXES if a in varying), "h_over_lambda")
     if along not in REFINEMENT_AXES:
         raise ReduceError(f"--along {along!r} is not a refinement axis; allowed: "
                           f"{', '.join(REFINEMENT_AXES)}")  # fmt: skip
+    if asked and along not in varying:
+        raise ReduceError(_one_value(rows, along, varying))
     by = list(by) if by is not None else ["kernel", "estimator"]
     for key in by:
         if key not in AXES or key in (along, "seed"):

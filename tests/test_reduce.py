@@ -142,7 +142,7 @@ def test_confidence_intervals_cover_the_true_mean_95_percent_of_the_time():
     true_mean, covered, trials = 1.0, 0, 2000
     for _ in range(trials):
         rows = [_row(seed=s, l2=true_mean + 0.1 * rng.standard_normal()) for s in range(4)]
-        level = reduce(rows, along="h_over_lambda", by=[], theory=False).blocks[0].lines[0]
+        level = reduce(rows, by=[], theory=False).blocks[0].lines[0]
         lv = level.levels[0]
         covered += abs(lv.mean - true_mean) <= lv.ci95
     # then the 95% intervals contain it in 95% of the trials (binomial 3σ: ±1.5%)
@@ -213,6 +213,22 @@ def test_where_filters_and_explains_bad_keys(synthetic):
         reduce(synthetic, along="seed")
     with pytest.raises(ReduceError, match="--metric 'l3' is not in this file"):
         reduce(synthetic, metric="l3")
+
+
+def test_an_along_axis_with_one_value_is_refused_naming_the_axes_that_vary(synthetic):
+    # given cases at one h/λ that vary in σ/Δx (selected from a file, as --where does)
+    rows = select(synthetic, parse_where("h_over_lambda=0.05"))
+    # when they are reduced along h/λ, then the refusal says h/λ has one value, which,
+    # and names σ/Δx as the axis to refine along instead
+    with pytest.raises(ValueError, match=r"--along h_over_lambda has one value .*"
+                       r"h_over_lambda = 0\.05.*can be --along: sigma_over_dx$"):
+        reduce(rows, along="h_over_lambda")
+    # and cases where no refinement axis varies say that none does
+    one_level = [_row(seed=s) for s in range(3)]
+    with pytest.raises(ValueError, match="none of h_over_lambda, dx_over_h, sigma_over_dx"):
+        reduce(one_level, along="sigma_over_dx")
+    # while the default axis of a one-level set (one case, `sphstudy case`) still tabulates
+    assert len(reduce(one_level, by=[]).blocks[0].lines[0].levels) == 1
 
 
 def test_fit_range_restricts_the_least_squares_order():
@@ -367,7 +383,9 @@ def test_command_line_writes_each_format_and_refuses_bad_requests(tmp_path):
     assert proc.returncode == 0 and "cheapest is" in proc.stdout
     refusals = ((["--where", "colour=red"], "--where: unknown key 'colour'"),
                 (["--recommend"], "--recommend needs --target-error"),
-                (["--along", "kernel"], "--along 'kernel' is not a refinement axis"))
+                (["--along", "kernel"], "--along 'kernel' is not a refinement axis"),
+                (["--where", "h_over_lambda=0.05", "--along", "h_over_lambda"],
+                 "--along h_over_lambda has one value"))
     for args, message in refusals:
         proc = _cli("reduce", path, *args)
         assert proc.returncode == 2 and f"sphstudy: error: {message}" in proc.stderr
@@ -415,7 +433,7 @@ def test_levels_count_fallbacks_and_show_the_worst_condition_with_reasons():
     rows = [row(0, 0, 3.0), row(1, 0, 12.0),
             row(2, 7, math.inf, "fallback", "fallback (7 particles)")]  # fmt: skip
     # when reduced and rendered
-    red = reduce(rows, along="h_over_lambda", by=[], theory=False)
+    red = reduce(rows, by=[], theory=False)
     (level,) = red.blocks[0].lines[0].levels
     md = render_reduction(red, "md")
     csv_text = render_reduction(red, "csv")
@@ -431,7 +449,7 @@ def test_levels_count_fallbacks_and_show_the_worst_condition_with_reasons():
 
 def test_estimators_without_a_matrix_leave_the_condition_columns_out():
     # given standard-form rows, which invert nothing and never fall back
-    red = reduce([_row(0, 1.0), _row(1, 2.0)], along="h_over_lambda", by=[], theory=False)
+    red = reduce([_row(0, 1.0), _row(1, 2.0)], by=[], theory=False)
     # when rendered, then no κ₁ or fallback column appears
     md = render_reduction(red, "md")
     assert "κ₁" not in md and "fallbacks" not in md
