@@ -45,7 +45,8 @@ import numpy as np
 from .scenes import DEFAULT_SCENE
 
 __all__ = [
-    "load_rows", "rows_from_records", "parse_where", "select", "reduce", "Reduction",
+    "load_rows", "rows_from_records", "parse_where", "select", "reduce", "resolve_along",
+    "Reduction",
     "work_precision",
     "recommend", "AXIS_LABELS", "REFINEMENT_AXES", "METRICS", "ReduceError",
 ]  # fmt: skip
@@ -307,12 +308,39 @@ def _groups(rows, keys):
     return out
 
 
+def resolve_along(rows, along=None) -> str:
+    """The refinement axis of ``rows``: ``along`` checked, or the first that varies.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Cases, as :func:`load_rows` gives them (not empty).
+    along : str, optional
+        An axis of :data:`REFINEMENT_AXES`; None picks the first of them that varies.
+
+    Raises
+    ------
+    ReduceError
+        If ``along`` is not a refinement axis, or is named and has one value in ``rows``.
+    """
+    varying = _varying(rows, REFINEMENT_AXES)
+    # the default may fall on an axis with one value (one case, `sphstudy case`): a table of
+    # single levels is then all there is; an axis asked for by name must refine
+    if along is None:
+        return varying[0] if varying else "h_over_lambda"
+    if along not in REFINEMENT_AXES:
+        raise ReduceError(f"--along {along!r} is not a refinement axis; allowed: "
+                          f"{', '.join(REFINEMENT_AXES)}")  # fmt: skip
+    if along not in varying:
+        raise ReduceError(_one_value(rows, along, varying))
+    return along
+
+
 def _one_value(rows, along, varying) -> str:
     """Why ``along`` cannot refine these rows, and which axes could."""
     value = rows[0].get(along)
     shown = f"{value:g}" if isinstance(value, float) else str(value)
-    candidates = [a for a in REFINEMENT_AXES if a in varying]
-    instead = (f"the axes that vary, and can be --along: {', '.join(candidates)}" if candidates
+    instead = (f"the axes that vary, and can be --along: {', '.join(varying)}" if varying
                else f"none of {', '.join(REFINEMENT_AXES)} varies in them")  # fmt: skip
     return (f"--along {along} has one value in these cases ({along} = {shown}), so every "
             f"line would be a single level; {instead}")
@@ -330,16 +358,7 @@ def reduce(rows, along=None, by=None, metric="l2", fit_range=None, theory=True) 
     if not rows:
         raise ReduceError("no cases to reduce")
     varying = _varying(rows, AXES)
-    # the default may fall on an axis with one value (one case, `sphstudy case`): a table of
-    # single levels is then all there is; an axis asked for by name must refine
-    asked = along is not None
-    if along is None:
-        along = next((a for a in REFINEMENT_AXES if a in varying), "h_over_lambda")
-    if along not in REFINEMENT_AXES:
-        raise ReduceError(f"--along {along!r} is not a refinement axis; allowed: "
-                          f"{', '.join(REFINEMENT_AXES)}")  # fmt: skip
-    if asked and along not in varying:
-        raise ReduceError(_one_value(rows, along, varying))
+    along = resolve_along(rows, along)
     by = list(by) if by is not None else ["kernel", "estimator"]
     for key in by:
         if key not in AXES or key in (along, "seed"):
