@@ -12,7 +12,8 @@
   more accurate than a point on it).
 
 Every figure is written as PNG and PDF at a paper-column width, with a JSON file
-beside it holding the plotted numbers, so a figure can be checked or redrawn.
+beside it holding the plotted numbers, so a figure can be checked or redrawn.  Its
+legend sits below the panels, where it cannot hide a point or a triangle.
 """
 
 from __future__ import annotations
@@ -23,11 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .reduce import AXIS_LABELS, pareto_front, reduce, work_precision
+from .reduce import AXIS_LABELS, ReduceError, pareto_front, reduce, resolve_along, work_precision
 from .tables import json_safe
 
-__all__ = ["convergence_figure", "work_precision_figure", "series_figure", "error_map_figure",
-           "COLOURS", "COLUMN_WIDTH_IN"]
+__all__ = ["convergence_figure", "convergence_plot", "work_precision_figure",
+           "work_precision_plot", "series_figure", "error_map_figure", "COLOURS",
+           "COLUMN_WIDTH_IN"]
 
 COLUMN_WIDTH_IN = 3.4  # one column of a two-column journal page
 PANEL_HEIGHT_IN = 2.5
@@ -78,43 +80,103 @@ def _save(fig, out_dir: Path, stem: str, formats, data) -> list:
 
 
 def _slope_triangle(ax, order, x_range, y_ref, position):
-    """A grey triangle of slope ``order`` under the data, labelled with the order."""
+    """A grey triangle of slope ``order`` under the data, labelled with the order.
+
+    The label sits outside the triangle, beside its vertical leg (on the left when the
+    axis runs from coarse to fine, inverted).
+    """
     lo, hi = x_range
     span = (hi / lo) ** 0.25
     x0 = lo * (hi / lo) ** (0.15 + 0.45 * position)
     x1 = x0 * span
     y0 = y_ref
     y1 = y0 * span**order
-    ax.plot([x0, x1, x1, x0], [y0, y0, y1, y0], color="0.45", lw=0.7, zorder=1)
-    ax.annotate(f"{order:g}", (x1, math.sqrt(y0 * y1)), xytext=(2, 0),
-                textcoords="offset points", va="center", fontsize=6, color="0.3")  # fmt: skip
+    ax.plot([x0, x1, x1, x0], [y0, y0, y1, y0], color="0.45", lw=0.7, zorder=1,
+            gid="slope-triangle")  # fmt: skip
+    outward = -1 if ax.xaxis_inverted() else 1
+    ax.annotate(f"{order:g}", (x1, math.sqrt(y0 * y1)), xytext=(2 * outward, 0),
+                textcoords="offset points", va="center", ha="right" if outward < 0 else "left",
+                fontsize=6, color="0.3", gid="slope-label")  # fmt: skip
 
 
-def convergence_figure(rows, out_dir, along=None, by=None, metric="l2", panels=None,
-                       fit_range=None, formats=("png", "pdf"), stem=None):  # fmt: skip
-    """Log-log error against ``along``; one panel per value of ``panels`` (an axis key).
+def _readable_log_ticks(axis):
+    """Tick labels of a log axis that cannot overlap: 1-9, 1-2-5 or powers of ten × 10^k.
 
-    Returns the written paths.  The JSON beside the figure lists, per panel, every
-    line's label, colour, computed points (x, mean, ci95, flagged) and theory points.
+    Matplotlib labels some minor ticks of a log axis spanning a decade or two, and
+    their labels ran into each other; here the labelled ticks thin out as the span grows
+    and minor ticks carry none.
     """
-    plt = _pyplot()
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    lo, hi = sorted(axis.get_view_interval())
+    if lo > 0 and hi / lo < 100:
+        subs = tuple(range(1, 10)) if hi / lo < 3 else (1.0, 2.0, 5.0)
+        axis.set_major_locator(LogLocator(base=10, subs=subs))
+        axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    axis.set_minor_formatter(NullFormatter())
+
+
+def _legend_below(fig, handles, labels, title=None):
+    """One legend for the whole figure, under its panels, so it never covers data or marks.
+
+    Call after ``tight_layout``: the legend hangs from the figure's lower edge and
+    ``bbox_inches="tight"`` grows the saved picture to hold it.
+    """
+    ncol = 1 if max(map(len, labels), default=0) > 30 else 2
+    return fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0),
+                      ncol=ncol, frameon=False, title=title, title_fontsize=5.5)  # fmt: skip
+
+
+def _shown(value) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _panel_reductions(rows, along, by, metric, panels, fit_range):
+    """Panel values and one reduction per panel, all along the one axis ``along``."""
     panel_values = sorted({r[panels] for r in rows}, key=str) if panels else [None]
-    reductions = [reduce([r for r in rows if panels is None or r[panels] == v], along, by,
-                         metric, fit_range) for v in panel_values]  # fmt: skip
-    along = reductions[0].along
-    labels = []
+    reductions = []
+    for value in panel_values:
+        chosen = [r for r in rows if panels is None or r[panels] == value]
+        try:
+            reductions.append(reduce(chosen, along, by, metric, fit_range))
+        except ReduceError as exc:
+            if panels is None:
+                raise
+            raise ReduceError(f"panel {panels} = {_shown(value)}: {exc}") from None
+    return panel_values, reductions
+
+
+def _line_labels(reductions) -> dict:
+    """Each line's label (in drawing order) → its keys and values (the ``by`` key first)."""
+    labels = {}
     for red in reductions:
         for block in red.blocks:
             for line in block.lines:
-                label = _label(block.key | line.series)
-                if label not in labels:
-                    labels.append(label)
+                labels.setdefault(_label(block.key | line.series), block.key | line.series)
+    return labels
+
+
+def convergence_plot(rows, along=None, by=None, metric="l2", panels=None, fit_range=None,
+                     title=None):  # fmt: skip
+    """The convergence figure of ``rows``, drawn and not saved: ``(figure, plotted data)``.
+
+    One panel per value of ``panels`` (an axis key), one colour and marker per line,
+    one legend for the figure below its panels.  ``title`` heads every panel (a split
+    figure's share of the lines).  Raises ValueError for more lines than
+    :data:`COLOURS`; :func:`convergence_figure` splits them instead.
+    """
+    plt = _pyplot()
+    from matplotlib.lines import Line2D
+
+    along = resolve_along(rows, along)
+    panel_values, reductions = _panel_reductions(rows, along, by, metric, panels, fit_range)
+    labels = list(_line_labels(reductions))
     if len(labels) > len(COLOURS):
         raise ValueError(f"{len(labels)} lines is more than a figure can tell apart "
                          f"({len(COLOURS)}); narrow it with --where or split with --panels")
     fig, axes = plt.subplots(len(panel_values), 1, squeeze=False, sharex=True,
                              figsize=(COLUMN_WIDTH_IN, PANEL_HEIGHT_IN * len(panel_values)))
-    data = {"along": along, "metric": metric, "panels": []}
+    data = {"along": along, "metric": metric, "title": title, "panels": []}
     for ax, value, red in zip(axes[:, 0], panel_values, reductions, strict=True):
         panel = {"panel": None if value is None else {panels: value}, "lines": []}
         orders, xs, ys = [], [], []
@@ -132,10 +194,10 @@ def convergence_figure(rows, out_dir, along=None, by=None, metric="l2", panels=N
                             elinewidth=0.7, capsize=1.5)  # fmt: skip
                 ax.plot(x, y, ls=":", lw=0.6, color=colour)
                 ax.plot(x[~flagged], y[~flagged], ls="none", marker=marker, ms=3.5,
-                        color=colour, label=label)  # fmt: skip
+                        color=colour, gid="computed")  # fmt: skip
                 if flagged.any():
                     ax.plot(x[flagged], y[flagged], ls="none", marker=marker, ms=4.5,
-                            mfc="none", color=colour)  # fmt: skip
+                            mfc="none", color=colour, gid="computed")  # fmt: skip
                 theory = [(v.x, v.theory) for v in line.levels
                           if math.isfinite(v.theory) and v.theory > 0]  # fmt: skip
                 if theory:
@@ -151,55 +213,92 @@ def convergence_figure(rows, out_dir, along=None, by=None, metric="l2", panels=N
                     "flagged": flagged.tolist(), "theory": [list(t) for t in theory],
                     "fit_order": line.fit.order,
                 })  # fmt: skip
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        # coarse to fine, left to right; before the triangles, whose labels look for it
+        if not ax.xaxis_inverted():
+            ax.invert_xaxis()
         if xs:
             common = sorted(set(orders), key=lambda o: -orders.count(o))[:2]
             for i, order in enumerate(sorted(common)):
                 _slope_triangle(ax, order, (min(xs), max(xs)), min(ys) * 0.4, i)
             panel["slope_triangles"] = sorted(common)
-        ax.set_xscale("log")
-        ax.set_yscale("log")
         ax.set_ylabel(TEX_METRIC.get(metric, metric))
-        if value is not None:
-            ax.set_title(f"{AXIS_LABELS.get(panels, panels)} = {value:g}" if isinstance(
-                value, float) else f"{panels} = {value}", fontsize=7)  # fmt: skip
+        heading = None if value is None else (
+            f"{AXIS_LABELS.get(panels, panels)} = {_shown(value)}")  # fmt: skip
+        if title or heading:
+            ax.set_title(" · ".join(t for t in (title, heading) if t), fontsize=7)
         ax.grid(True, which="major", color="0.9", lw=0.5)
-        ax.legend(loc="best", frameon=False, ncol=1,
-                  title="markers: computed; solid: theory", title_fontsize=5.5)  # fmt: skip
+        _readable_log_ticks(ax.yaxis)
         data["panels"].append(panel)
+    _readable_log_ticks(axes[-1, 0].xaxis)
     axes[-1, 0].set_xlabel(TEX_AXIS.get(along, along) + "  (refinement →)")
-    axes[-1, 0].invert_xaxis()
     fig.tight_layout()
-    paths = _save(fig, Path(out_dir), stem or f"convergence_{along}", formats, data)
+    handles = [Line2D([], [], ls="none", marker=MARKERS[i % len(MARKERS)], ms=3.5,
+                          color=COLOURS[i]) for i in range(len(labels))]  # fmt: skip
+    _legend_below(fig, handles, labels, title="markers: computed; solid: theory")
+    return fig, data
+
+
+def convergence_figure(rows, out_dir, along=None, by=None, metric="l2", panels=None,
+                       fit_range=None, formats=("png", "pdf"), stem=None):  # fmt: skip
+    """Log-log error against ``along``, saved; one panel per value of ``panels`` (an axis key).
+
+    Returns the written paths.  The JSON beside the figure lists, per panel, every
+    line's label, colour, computed points (x, mean, ci95, flagged) and theory points.
+    """
+    plt = _pyplot()
+    fig, data = convergence_plot(rows, along, by, metric, panels, fit_range)
+    paths = _save(fig, Path(out_dir), stem or f"convergence_{data['along']}", formats, data)
     plt.close(fig)
     return paths
 
 
-def work_precision_figure(rows, out_dir, metric="l2", formats=("png", "pdf"),
-                          stem="work_precision"):  # fmt: skip
-    """Error against core-seconds and pair interactions per λ^d, with Pareto fronts."""
+def _drawable(rows, metric):
+    """The configurations of a work-precision figure: unflagged, with a positive error."""
+    return [c for c in work_precision(rows, metric) if not c["flags"]
+            and math.isfinite(c["error"]) and c["error"] > 0]  # fmt: skip
+
+
+def _wp_label(c) -> str:
+    return f"{c['kernel']}, {c['estimator']}"
+
+
+FRONT_STYLES = ("-", "--", ":", "-.")
+
+
+def work_precision_plot(rows, metric="l2", title=None):
+    """The work-precision figure of ``rows``, drawn and not saved: ``(figure, plotted data)``.
+
+    Error against core-seconds (where every case was timed alone) and pair interactions
+    per λ^d, one colour per kernel × estimator, one marker per σ/Δx and its Pareto
+    front, one legend for the figure below its panels.  Raises ValueError for more of
+    either than :data:`COLOURS` / :data:`MARKERS`.
+    """
     plt = _pyplot()
-    configs = [c for c in work_precision(rows, metric) if not c["flags"]
-               and math.isfinite(c["error"]) and c["error"] > 0]  # fmt: skip
+    from matplotlib.lines import Line2D
+
+    configs = _drawable(rows, metric)
     if not configs:
         raise ValueError("no unflagged case with a finite error to draw")
     costs = [("pairs_per_lambda", r"pair interactions per $\lambda^d$")]
     if all(math.isfinite(c["core_s_per_lambda"]) for c in configs):
         costs.insert(0, ("core_s_per_lambda", r"core-seconds per $\lambda^d$"))
-    labels = sorted({f"{c['kernel']}, {c['estimator']}" for c in configs})
+    labels = sorted({_wp_label(c) for c in configs})
     sigmas = sorted({c["sigma_over_dx"] for c in configs})
     if len(labels) > len(COLOURS) or len(sigmas) > len(MARKERS):
         raise ValueError("too many kernel × estimator or σ/Δx values for one figure; "
                          "narrow it with --where")  # fmt: skip
     fig, axes = plt.subplots(len(costs), 1, squeeze=False,
                              figsize=(COLUMN_WIDTH_IN, PANEL_HEIGHT_IN * len(costs)))
-    data = {"metric": metric, "panels": []}
+    data = {"metric": metric, "title": title, "panels": []}
     for ax, (key, xlabel) in zip(axes[:, 0], costs, strict=True):
         panel = {"cost": key, "points": [], "fronts": []}
         for c in configs:
-            label = f"{c['kernel']}, {c['estimator']}"
+            label = _wp_label(c)
             colour = COLOURS[labels.index(label)]
             ax.plot(c[key], c["error"], ls="none", marker=MARKERS[sigmas.index(
-                c["sigma_over_dx"])], ms=3.5, color=colour)  # fmt: skip
+                c["sigma_over_dx"])], ms=3.5, color=colour, gid="computed")  # fmt: skip
             panel["points"].append({"label": label, "colour": colour, "cost": c[key],
                                     "error": c["error"], "sigma_over_dx": c["sigma_over_dx"],
                                     "dx_over_h": c["dx_over_h"],
@@ -210,24 +309,34 @@ def work_precision_figure(rows, out_dir, metric="l2", formats=("png", "pdf"),
             fx = [c[key] for c in front]
             fy = [c["error"] for c in front]
             ax.step(fx, fy, where="post", color="black", lw=0.8,
-                    ls=("-", "--", ":", "-.")[i % 4])  # fmt: skip
+                    ls=FRONT_STYLES[i % len(FRONT_STYLES)])  # fmt: skip
             panel["fronts"].append({"sigma_over_dx": sigma, "cost": fx, "error": fy})
-        for label in labels:  # legend entries: colours for kernel × estimator
-            ax.plot([], [], ls="none", marker="o", ms=3.5, color=COLOURS[labels.index(label)],
-                    label=label)  # fmt: skip
-        for i, sigma in enumerate(sigmas):
-            ax.plot([], [], ls=("-", "--", ":", "-.")[i % 4], marker=MARKERS[i], ms=3.5,
-                    color="black", label=f"σ/Δx = {sigma:g} (front)")  # fmt: skip
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel(xlabel)
         ax.set_ylabel(TEX_METRIC.get(metric, metric))
         ax.grid(True, which="major", color="0.9", lw=0.5)
-        ax.legend(loc="best", frameon=False)
+        _readable_log_ticks(ax.xaxis)
+        _readable_log_ticks(ax.yaxis)
         data["panels"].append(panel)
-    if len(costs) == 1:
-        axes[0, 0].set_title("times not measured per case (timing = \"fused\")", fontsize=6)
+    fused = "times not measured per case (timing = \"fused\")" if len(costs) == 1 else None
+    if title or fused:
+        axes[0, 0].set_title(" · ".join(t for t in (title, fused) if t), fontsize=6)
     fig.tight_layout()
+    # colours for kernel × estimator, then marker and line style for each disorder's front
+    handles = [Line2D([], [], ls="none", marker="o", ms=3.5, color=COLOURS[i])
+               for i in range(len(labels))]  # fmt: skip
+    handles += [Line2D([], [], ls=FRONT_STYLES[i % len(FRONT_STYLES)], marker=MARKERS[i],
+                       ms=3.5, color="black") for i in range(len(sigmas))]  # fmt: skip
+    _legend_below(fig, handles, labels + [f"σ/Δx = {s:g} (front)" for s in sigmas])
+    return fig, data
+
+
+def work_precision_figure(rows, out_dir, metric="l2", formats=("png", "pdf"),
+                          stem="work_precision"):  # fmt: skip
+    """Error against core-seconds and pair interactions per λ^d with Pareto fronts, saved."""
+    plt = _pyplot()
+    fig, data = work_precision_plot(rows, metric)
     paths = _save(fig, Path(out_dir), stem, formats, data)
     plt.close(fig)
     return paths

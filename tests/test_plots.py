@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 from matplotlib import image
 
-from sphstudy.plots import COLOURS, COLUMN_WIDTH_IN, convergence_figure, work_precision_figure
+from sphstudy.plots import (
+    COLOURS,
+    COLUMN_WIDTH_IN,
+    convergence_figure,
+    convergence_plot,
+    work_precision_figure,
+    work_precision_plot,
+)
 from sphstudy.reduce import load_rows
 
 from .test_reduce import SPEC, _law, write_synthetic
@@ -70,3 +77,76 @@ def test_too_many_lines_for_one_figure_is_refused(rows, tmp_path):
     many = [r | {"kernel": f"k{i % 10}"} for i, r in enumerate(rows) if r["sigma_over_dx"] > 0]
     with pytest.raises(ValueError, match="more than a figure can tell apart"):
         convergence_figure(many, tmp_path, by=["kernel", "estimator"])
+
+
+def _overlap(a, b, tolerance=0.5) -> bool:
+    """Whether two window extents share more than a touching edge (pixels)."""
+    width = min(a.x1, b.x1) - max(a.x0, b.x0)
+    height = min(a.y1, b.y1) - max(a.y0, b.y0)
+    return width > tolerance and height > tolerance
+
+
+def _texts(fig):
+    """Every visible, non-empty text of a drawn figure: tick labels in view, axis labels,
+    titles, annotations (the slope labels) and the legend's."""
+    out = []
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            lo, hi = sorted(axis.get_view_interval())
+            for tick in (*axis.get_major_ticks(), *axis.get_minor_ticks()):
+                if lo * (1 - 1e-9) <= tick.get_loc() <= hi * (1 + 1e-9):
+                    out.append(tick.label1)
+            out.append(axis.label)
+        out += [ax.title, *ax.texts]
+    for legend in fig.legends:
+        out += [*legend.get_texts(), legend.get_title()]
+    return [t for t in out if t.get_visible() and t.get_text().strip()]
+
+
+def _check_nothing_hidden(fig):
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    (legend,) = fig.legends
+    box = legend.get_window_extent(renderer)
+    # the legend is off every panel, so it can cover no marker and no triangle
+    for ax in fig.axes:
+        assert not _overlap(box, ax.get_window_extent(renderer))
+        for line in ax.lines:
+            if line.get_gid() in ("slope-triangle", "computed"):
+                assert not _overlap(box, line.get_window_extent(renderer)), line.get_gid()
+    # and each slope label sits beside its triangle, not inside it
+    for ax in fig.axes:
+        triangles = [ln.get_window_extent(renderer) for ln in ax.lines
+                     if ln.get_gid() == "slope-triangle"]  # fmt: skip
+        for text in ax.texts:
+            assert not any(_overlap(text.get_window_extent(renderer), t) for t in triangles)
+    # and no two texts run into each other
+    texts = _texts(fig)
+    extents = [t.get_window_extent(renderer) for t in texts]
+    for i in range(len(texts)):
+        for j in range(i):
+            assert not _overlap(extents[i], extents[j]), (texts[i].get_text(),
+                                                          texts[j].get_text())  # fmt: skip
+    return texts
+
+
+@pytest.mark.parametrize("panels", [None, "sigma_over_dx"])
+def test_the_legend_covers_no_triangle_or_marker_and_no_labels_overlap(rows, panels):
+    import matplotlib.pyplot as plt
+
+    # given a drawn convergence figure with its slope triangles
+    fig, data = convergence_plot(rows, along="h_over_lambda", by=["estimator"], panels=panels)
+    triangles = [ln for ax in fig.axes for ln in ax.lines if ln.get_gid() == "slope-triangle"]
+    assert len(triangles) == sum(len(p["slope_triangles"]) for p in data["panels"]) >= 2
+    # then the legend keeps off them and the markers, and no two texts overlap
+    texts = [t.get_text() for t in _check_nothing_hidden(fig)]
+    assert {"2", "1.5"} <= set(texts) and "0.1" in texts  # slope labels and h/λ ticks seen
+    plt.close(fig)
+
+
+def test_the_work_precision_legend_covers_no_point(rows):
+    import matplotlib.pyplot as plt
+
+    fig, _ = work_precision_plot(rows)
+    _check_nothing_hidden(fig)
+    plt.close(fig)
