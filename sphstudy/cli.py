@@ -512,7 +512,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--by group and series, markers with 95% error bars for the computation, solid lines "
         "for the perfect-lattice theory, reference slope triangles) and the work-precision "
         "figure (error against core-seconds and pair interactions per wavelength cube, "
-        "Pareto front per σ/Δx). Each figure gets a .json beside it with the plotted numbers.",
+        "Pareto front per σ/Δx). Each figure gets a .json beside it with the plotted numbers. "
+        "More lines than a figure has colours for are drawn over several figures, NAME_1, "
+        "NAME_2 …, the lines of one kernel (or other key) kept together.",
         epilog="example:\n  sphstudy plot results/demo.h5 --by kernel,estimator --panels "
         "sigma_over_dx -o figures/\n",
         formatter_class=argparse.RawDescriptionHelpFormatter,

@@ -13,7 +13,9 @@
 
 Every figure is written as PNG and PDF at a paper-column width, with a JSON file
 beside it holding the plotted numbers, so a figure can be checked or redrawn.  Its
-legend sits below the panels, where it cannot hide a point or a triangle.
+legend sits below the panels, where it cannot hide a point or a triangle.  Lines
+beyond the colours one figure tells apart are drawn over several figures
+(``<stem>_1``, ``<stem>_2`` …), the lines of one kernel (or other key) kept together.
 """
 
 from __future__ import annotations
@@ -127,6 +129,41 @@ def _legend_below(fig, handles, labels, title=None):
                       ncol=ncol, frameon=False, title=title, title_fontsize=5.5)  # fmt: skip
 
 
+def _pack(lines, keys, limit):
+    """Groups of at most ``limit`` lines, keeping together the lines that share a key value.
+
+    ``lines`` are dicts (a line's keys → values).  Each key in turn is tried: its values,
+    in order, are packed into consecutive groups of at most ``limit`` lines; the key
+    giving the fewest groups wins (the first on a tie).  Returns ``(key, groups)``, each
+    group a list of the key's values; where no key keeps its lines together within the
+    limit, ``(None, groups)`` with groups of line indices, ``limit`` at a time.
+    """
+    best = None
+    for key in keys:
+        counts = {}
+        for line in lines:
+            counts[_key_of(line.get(key))] = counts.get(_key_of(line.get(key)), 0) + 1
+        if len(counts) < 2 or max(counts.values()) > limit:
+            continue
+        groups, size = [], limit
+        for value in sorted(counts, key=str):
+            if size + counts[value] > limit:
+                groups.append([])
+                size = 0
+            groups[-1].append(value)
+            size += counts[value]
+        if best is None or len(groups) < len(best[1]):
+            best = (key, groups)
+    if best:
+        return best
+    indices = list(range(len(lines)))
+    return None, [indices[i : i + limit] for i in range(0, len(indices), limit)]
+
+
+def _key_of(value):
+    return round(value, 12) if isinstance(value, float) else value
+
+
 def _shown(value) -> str:
     return f"{value:g}" if isinstance(value, float) else str(value)
 
@@ -173,7 +210,7 @@ def convergence_plot(rows, along=None, by=None, metric="l2", panels=None, fit_ra
     labels = list(_line_labels(reductions))
     if len(labels) > len(COLOURS):
         raise ValueError(f"{len(labels)} lines is more than a figure can tell apart "
-                         f"({len(COLOURS)}); narrow it with --where or split with --panels")
+                         f"({len(COLOURS)}); convergence_figure splits them")  # fmt: skip
     fig, axes = plt.subplots(len(panel_values), 1, squeeze=False, sharex=True,
                              figsize=(COLUMN_WIDTH_IN, PANEL_HEIGHT_IN * len(panel_values)))
     data = {"along": along, "metric": metric, "title": title, "panels": []}
@@ -241,16 +278,52 @@ def convergence_plot(rows, along=None, by=None, metric="l2", panels=None, fit_ra
 
 
 def convergence_figure(rows, out_dir, along=None, by=None, metric="l2", panels=None,
-                       fit_range=None, formats=("png", "pdf"), stem=None):  # fmt: skip
+                       fit_range=None, formats=("png", "pdf"), stem=None, log=print):  # fmt: skip
     """Log-log error against ``along``, saved; one panel per value of ``panels`` (an axis key).
 
-    Returns the written paths.  The JSON beside the figure lists, per panel, every
-    line's label, colour, computed points (x, mean, ci95, flagged) and theory points.
+    Lines beyond what one figure can tell apart (:data:`COLOURS`) are split over
+    several figures, ``<stem>_1``, ``<stem>_2`` …, keeping together the lines of one
+    value of a ``by`` or series key where that key allows (else in order), and ``log``
+    gets one line saying how.  Returns the written paths.  The JSON beside a figure
+    lists, per panel, every line's label, colour, computed points (x, mean, ci95,
+    flagged) and theory points.
     """
     plt = _pyplot()
-    fig, data = convergence_plot(rows, along, by, metric, panels, fit_range)
-    paths = _save(fig, Path(out_dir), stem or f"convergence_{data['along']}", formats, data)
-    plt.close(fig)
+    along = resolve_along(rows, along)
+    stem = stem or f"convergence_{along}"
+    panel_values, reductions = _panel_reductions(rows, along, by, metric, panels, fit_range)
+    lines = _line_labels(reductions)
+    of_panel = dict(zip(map(_key_of, panel_values), reductions, strict=True))
+
+    def line_of(row):  # the label of the line a row is drawn on, in its panel's reduction
+        red = of_panel[_key_of(row[panels]) if panels else None]
+        return _label({k: row.get(k) for k in (*red.by, *red.series_keys)})
+
+    parts = [(None, rows)]
+    if len(lines) > len(COLOURS):
+        series_keys = dict.fromkeys(k for red in reductions for k in red.series_keys)
+        keys = [k for k in (*reductions[0].by, *series_keys) if k != panels]
+        key, groups = _pack(list(lines.values()), keys, len(COLOURS))
+        if key is None:
+            names = list(lines)
+            parts = []
+            for group in groups:
+                chosen = {names[i] for i in group}
+                parts.append((f"lines {group[0] + 1}–{group[-1] + 1} of {len(names)}",
+                              [r for r in rows if line_of(r) in chosen]))
+            how = f"in order, {len(COLOURS)} lines at most"
+        else:
+            parts = [(f"{AXIS_LABELS.get(key, key)} = {', '.join(map(_shown, values))}",
+                      [r for r in rows if _key_of(r.get(key)) in values]) for values in groups]
+            how = f"by {key}, keeping each {key}'s lines together"
+        log(f"{len(lines)} lines are more than one figure can tell apart ({len(COLOURS)}): "
+            f"drawn as {len(parts)} figures {stem}_1 … {stem}_{len(parts)}, {how}")
+    paths = []
+    for i, (title, chosen) in enumerate(parts):
+        fig, data = convergence_plot(chosen, along, by, metric, panels, fit_range, title)
+        name = stem if len(parts) == 1 else f"{stem}_{i + 1}"
+        paths += _save(fig, Path(out_dir), name, formats, data)
+        plt.close(fig)
     return paths
 
 
@@ -273,7 +346,7 @@ def work_precision_plot(rows, metric="l2", title=None):
     Error against core-seconds (where every case was timed alone) and pair interactions
     per λ^d, one colour per kernel × estimator, one marker per σ/Δx and its Pareto
     front, one legend for the figure below its panels.  Raises ValueError for more of
-    either than :data:`COLOURS` / :data:`MARKERS`.
+    either than :data:`COLOURS` / :data:`MARKERS`; :func:`work_precision_figure` splits.
     """
     plt = _pyplot()
     from matplotlib.lines import Line2D
@@ -288,7 +361,7 @@ def work_precision_plot(rows, metric="l2", title=None):
     sigmas = sorted({c["sigma_over_dx"] for c in configs})
     if len(labels) > len(COLOURS) or len(sigmas) > len(MARKERS):
         raise ValueError("too many kernel × estimator or σ/Δx values for one figure; "
-                         "narrow it with --where")  # fmt: skip
+                         "work_precision_figure splits them")  # fmt: skip
     fig, axes = plt.subplots(len(costs), 1, squeeze=False,
                              figsize=(COLUMN_WIDTH_IN, PANEL_HEIGHT_IN * len(costs)))
     data = {"metric": metric, "title": title, "panels": []}
@@ -333,12 +406,54 @@ def work_precision_plot(rows, metric="l2", title=None):
 
 
 def work_precision_figure(rows, out_dir, metric="l2", formats=("png", "pdf"),
-                          stem="work_precision"):  # fmt: skip
-    """Error against core-seconds and pair interactions per λ^d with Pareto fronts, saved."""
+                          stem="work_precision", log=print):  # fmt: skip
+    """Error against core-seconds and pair interactions per λ^d with Pareto fronts, saved.
+
+    More kernel × estimator pairs than :data:`COLOURS` (kept together by kernel where
+    that allows), or more σ/Δx than :data:`MARKERS`, are split over several figures,
+    ``<stem>_1``, ``<stem>_2`` …, and ``log`` gets one line saying how.  Returns the
+    written paths.
+    """
     plt = _pyplot()
-    fig, data = work_precision_plot(rows, metric)
-    paths = _save(fig, Path(out_dir), stem, formats, data)
-    plt.close(fig)
+    configs = _drawable(rows, metric)
+    if not configs:
+        raise ValueError("no unflagged case with a finite error to draw")
+    pairs = sorted({(c["kernel"], c["estimator"]) for c in configs})
+    sigmas = sorted({c["sigma_over_dx"] for c in configs})
+    label_parts, sigma_parts, hows = [(None, None)], [(None, None)], []
+    if len(pairs) > len(COLOURS):
+        lines = [{"kernel": k, "estimator": e} for k, e in pairs]
+        key, groups = _pack(lines, ["kernel", "estimator"], len(COLOURS))
+        if key is None:
+            label_parts = [(f"kernel × estimator {g[0] + 1}–{g[-1] + 1} of {len(pairs)}",
+                            {_wp_label(lines[i]) for i in g}) for g in groups]  # fmt: skip
+            hows.append(f"{len(COLOURS)} kernel × estimator pairs at most")
+        else:
+            label_parts = [(f"{key} = {', '.join(values)}",
+                            {_wp_label(ln) for ln in lines if ln[key] in values})
+                           for values in groups]  # fmt: skip
+            hows.append(f"by {key}")
+    if len(sigmas) > len(MARKERS):
+        chunks = [sigmas[i : i + len(MARKERS)] for i in range(0, len(sigmas), len(MARKERS))]
+        sigma_parts = [(f"σ/Δx = {chunk[0]:g} … {chunk[-1]:g}", set(chunk)) for chunk in chunks]
+        hows.append(f"{len(MARKERS)} σ/Δx at most")
+    parts = [(" · ".join(t for t in (lt, st) if t) or None,
+              [r for r in rows if (ls is None or _wp_label(r) in ls)
+               and (ss is None or r["sigma_over_dx"] in ss)])
+             for lt, ls in label_parts for st, ss in sigma_parts]  # fmt: skip
+    if len(parts) > 1:
+        many = [f"{len(pairs)} kernel × estimator pairs ({len(COLOURS)} colours)"
+                if len(pairs) > len(COLOURS) else "",
+                f"{len(sigmas)} σ/Δx ({len(MARKERS)} markers)"
+                if len(sigmas) > len(MARKERS) else ""]  # fmt: skip
+        log(f"{' and '.join(m for m in many if m)} are more than one figure can tell apart: "
+            f"drawn as {len(parts)} figures {stem}_1 … {stem}_{len(parts)}, {' and '.join(hows)}")
+    paths = []
+    for i, (title, chosen) in enumerate(parts):
+        fig, data = work_precision_plot(chosen, metric, title)
+        name = stem if len(parts) == 1 else f"{stem}_{i + 1}"
+        paths += _save(fig, Path(out_dir), name, formats, data)
+        plt.close(fig)
     return paths
 
 

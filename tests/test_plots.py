@@ -73,10 +73,55 @@ def test_work_precision_figure_has_both_costs_and_a_front(rows, tmp_path):
             assert front["cost"] == sorted(front["cost"])
 
 
-def test_too_many_lines_for_one_figure_is_refused(rows, tmp_path):
-    many = [r | {"kernel": f"k{i % 10}"} for i, r in enumerate(rows) if r["sigma_over_dx"] > 0]
-    with pytest.raises(ValueError, match="more than a figure can tell apart"):
-        convergence_figure(many, tmp_path, by=["kernel", "estimator"])
+def _many_kernels(rows, count=10):
+    """The disordered rows copied under ``count`` kernel names, each kernel's errors scaled."""
+    out = []
+    for j in range(count):
+        for r in rows:
+            if r["sigma_over_dx"] > 0:
+                out.append(r | {"kernel": f"k{j}",
+                                "metrics": r["metrics"] | {"l2": r["metrics"]["l2"] * 1.3**j}})
+    return out
+
+
+def test_too_many_lines_for_one_figure_are_split_keeping_each_kernels_lines_together(
+        rows, tmp_path):  # fmt: skip
+    # given 10 kernels × 2 estimators: 20 lines, more than a figure has colours for
+    many = _many_kernels(rows)
+    said = []
+    # when their convergence figure is drawn
+    paths = convergence_figure(many, tmp_path, by=["kernel", "estimator"], formats=("png",),
+                               log=said.append)  # fmt: skip
+    # then it comes as several figures, each telling its lines apart by colour
+    sides = sorted(p for p in paths if p.suffix == ".json")
+    pngs = sorted(p for p in paths if p.suffix == ".png")
+    assert len(sides) == len(pngs) == 3
+    drawn = [[line["label"] for panel in json.loads(side.read_text())["panels"]
+              for line in panel["lines"]] for side in sides]  # fmt: skip
+    assert all(len(labels) <= len(COLOURS) for labels in drawn)
+    assert [lines_drawn(png) for png in pngs] == [len(labels) for labels in drawn]
+    # and every line is drawn once, both estimators of a kernel in the same figure
+    everything = [label for labels in drawn for label in labels]
+    assert len(everything) == len(set(everything)) == 20
+    for j in range(10):
+        assert sum(f"k{j}, corrected" in labels and f"k{j}, standard" in labels
+                   for labels in drawn) == 1  # fmt: skip
+    # and one line says how it split
+    assert len(said) == 1 and "20 lines" in said[0] and "3 figures" in said[0]
+    assert "by kernel" in said[0]
+
+
+def test_too_many_kernels_for_one_work_precision_figure_are_split(rows, tmp_path):
+    said = []
+    paths = work_precision_figure(_many_kernels(rows), tmp_path, formats=("png",),
+                                  log=said.append)  # fmt: skip
+    sides = [p for p in paths if p.suffix == ".json"]
+    labels = [{pt["label"] for pt in json.loads(side.read_text())["panels"][0]["points"]}
+              for side in sides]  # fmt: skip
+    assert len(sides) == 3 and all(len(group) <= len(COLOURS) for group in labels)
+    assert sorted(x for group in labels for x in group) == sorted(
+        f"k{j}, {e}" for j in range(10) for e in ("corrected", "standard"))  # fmt: skip
+    assert len(said) == 1 and "3 figures" in said[0] and "by kernel" in said[0]
 
 
 def _overlap(a, b, tolerance=0.5) -> bool:
@@ -150,3 +195,23 @@ def test_the_work_precision_legend_covers_no_point(rows):
     fig, _ = work_precision_plot(rows)
     _check_nothing_hidden(fig)
     plt.close(fig)
+
+
+def test_plot_command_splits_a_figure_with_too_many_lines_and_says_how(tmp_path, capsys):
+    from sphstudy.cli import main
+
+    # given a file with 5 kernels × 2 estimators under disorder: 10 lines, 9 colours
+    spec = SPEC.replace('kernel = ["cubic"]', 'kernel = ["cubic", "quintic", "wendland_c2", '
+                        '"wendland_c4", "poly5"]').replace("sigma_over_dx = [0.0, 0.2]",
+                        "sigma_over_dx = [0.2]").replace("seed = [0, 1, 2, 3, 4, 5, 6, 7]",
+                        "seed = [0, 1]")  # fmt: skip
+    path = write_synthetic(tmp_path / "k.h5", spec, _law)
+    # when `sphstudy plot` draws it
+    assert main(["plot", str(path), "-o", str(tmp_path / "figs"), "--formats", "png"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    # then each kind of figure says in one line how it split, and writes every part
+    said = [line for line in out if "more than one figure can tell apart" in line]
+    assert len(said) == 2 and all("2 figures" in line for line in said)
+    written = sorted(p.name for p in (tmp_path / "figs").glob("*.png"))
+    assert written == ["convergence_h_over_lambda_1.png", "convergence_h_over_lambda_2.png",
+                       "work_precision_1.png", "work_precision_2.png"]  # fmt: skip
