@@ -237,10 +237,14 @@ def _run(args) -> int:
 def _fit_range(text):
     lo, sep, hi = text.partition(":")
     try:
-        return (float(lo) if lo else float("-inf"), float(hi) if hi else float("inf"))
+        bounds = (float(lo) if lo else float("-inf"), float(hi) if hi else float("inf"))
     except ValueError:
         message = f"expected LO:HI (either may be empty), got {text!r}"
         raise argparse.ArgumentTypeError(message) from None
+    # an empty or reversed range would fit no level at all, and say so only as a blank order
+    if not bounds[0] < bounds[1]:
+        raise argparse.ArgumentTypeError(f"LO:HI needs LO < HI, got {text!r}")
+    return bounds
 
 
 def _by(text):
@@ -253,20 +257,26 @@ def _reduce(args) -> int:
     from .reduce import load_rows, parse_where, recommend, reduce, select, work_precision
     from .tables import render_recommendation, render_reduction, render_work_precision
 
+    if args.tex_standalone and args.format not in (None, "tex"):
+        raise ValueError(f"--tex-standalone is a LaTeX document; it goes with --format tex, "
+                         f"not --format {args.format}")  # fmt: skip
+    # --tex-standalone by itself asks for LaTeX, so it needs no --format beside it
+    fmt = args.format or ("tex" if args.tex_standalone else "md")
     rows = select(load_rows(args.file), parse_where(args.where))
     note = _partial(args.file)
     if args.recommend and args.target_error is None:
         raise ValueError("--recommend needs --target-error E (the error to reach)")
     if args.recommend:
         answers = recommend(work_precision(rows, args.metric), args.target_error)
-        text = render_recommendation(answers, args.metric, "json" if args.format == "json"
+        text = render_recommendation(answers, args.metric, "json" if fmt == "json"
                                      else "md")  # fmt: skip
     elif args.work_precision:
-        text = render_work_precision(work_precision(rows, args.metric), args.metric, args.format)
+        text = render_work_precision(work_precision(rows, args.metric), args.metric, fmt,
+                                     args.tex_standalone)  # fmt: skip
     else:
         red = reduce(rows, args.along, args.by, args.metric, args.fit_range, not args.no_theory)
-        text = render_reduction(red, args.format)
-    if note and args.format == "md":  # the tables of a partial file must say so in themselves
+        text = render_reduction(red, fmt, args.tex_standalone)
+    if note and fmt == "md":  # the tables of a partial file must say so in themselves
         text = f"> **Partial results.** {note}\n\n{text}"
     if args.output:
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)
@@ -468,11 +478,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="refuse groups needing more memory than this (default 16 GiB)")
     pl.set_defaults(func=_plan)
 
+    # argparse %-formats the help of arguments but prints descriptions as written, so a
+    # per cent sign is single here and doubled (%%) only in help= strings
     re_ = sub.add_parser(
         "reduce",
         help="convergence tables with observed orders and theory; cost against error",
         description="Reduces a result file to convergence tables: per level of the refinement "
-        "axis (--along, coarse to fine) the mean error over seeds with its 95%% confidence "
+        "axis (--along, coarse to fine) the mean error over seeds with its 95% confidence "
         "interval (Student t), L∞, the smoothing and discretisation parts, the local observed "
         "order p = ln(e_{i-1}/e_i)/ln(x_{i-1}/x_i) and a least-squares order over the levels; "
         "on perfect lattices the exact prediction of `sphstudy theory` beside each value. "
@@ -506,7 +518,12 @@ def build_parser() -> argparse.ArgumentParser:
     re_.add_argument("--recommend", action="store_true",
                      help="name the cheapest configuration reaching --target-error, per σ/Δx")
     re_.add_argument("--target-error", type=float, default=None, help="with --recommend")
-    re_.add_argument("--format", default="md", choices=["md", "csv", "tex", "json"])
+    re_.add_argument("--format", default=None, choices=["md", "csv", "tex", "json"],
+                     help="md (default), csv, json, or tex: booktabs tables to \\input into a "
+                     "paper (no preamble)")
+    re_.add_argument("--tex-standalone", action="store_true",
+                     help="LaTeX as a whole document that compiles by itself (implies "
+                     "--format tex)")
     re_.add_argument("-o", "--output", default=None, help="write here instead of stdout")
     re_.set_defaults(func=_reduce)
 
@@ -514,10 +531,12 @@ def build_parser() -> argparse.ArgumentParser:
         "plot",
         help="log-log convergence and work-precision figures (PNG, PDF) of a result file",
         description="Draws the convergence figure (error against --along, one colour per "
-        "--by group and series, markers with 95%% error bars for the computation, solid lines "
+        "--by group and series, markers with 95% error bars for the computation, solid lines "
         "for the perfect-lattice theory, reference slope triangles) and the work-precision "
         "figure (error against core-seconds and pair interactions per wavelength cube, "
-        "Pareto front per σ/Δx). Each figure gets a .json beside it with the plotted numbers.",
+        "Pareto front per σ/Δx). Each figure gets a .json beside it with the plotted numbers. "
+        "More lines than a figure has colours for are drawn over several figures, NAME_1, "
+        "NAME_2 …, the lines of one kernel (or other key) kept together.",
         epilog="example:\n  sphstudy plot results/demo.h5 --by kernel,estimator --panels "
         "sigma_over_dx -o figures/\n",
         formatter_class=argparse.RawDescriptionHelpFormatter,

@@ -12,7 +12,10 @@
   more accurate than a point on it).
 
 Every figure is written as PNG and PDF at a paper-column width, with a JSON file
-beside it holding the plotted numbers, so a figure can be checked or redrawn.
+beside it holding the plotted numbers, so a figure can be checked or redrawn.  Its
+legend sits below the panels, where it cannot hide a point or a triangle.  Lines
+beyond the colours one figure tells apart are drawn over several figures
+(``<stem>_1``, ``<stem>_2`` …), the lines of one kernel (or other key) kept together.
 """
 
 from __future__ import annotations
@@ -23,11 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .reduce import AXIS_LABELS, pareto_front, reduce, work_precision
+from .reduce import AXIS_LABELS, ReduceError, pareto_front, reduce, resolve_along, work_precision
 from .tables import json_safe
 
-__all__ = ["convergence_figure", "work_precision_figure", "series_figure", "error_map_figure",
-           "COLOURS", "COLUMN_WIDTH_IN"]
+__all__ = ["convergence_figure", "convergence_plot", "work_precision_figure",
+           "work_precision_plot", "series_figure", "error_map_figure", "COLOURS",
+           "COLUMN_WIDTH_IN"]
 
 COLUMN_WIDTH_IN = 3.4  # one column of a two-column journal page
 PANEL_HEIGHT_IN = 2.5
@@ -78,43 +82,138 @@ def _save(fig, out_dir: Path, stem: str, formats, data) -> list:
 
 
 def _slope_triangle(ax, order, x_range, y_ref, position):
-    """A grey triangle of slope ``order`` under the data, labelled with the order."""
+    """A grey triangle of slope ``order`` under the data, labelled with the order.
+
+    The label sits outside the triangle, beside its vertical leg (on the left when the
+    axis runs from coarse to fine, inverted).
+    """
     lo, hi = x_range
     span = (hi / lo) ** 0.25
     x0 = lo * (hi / lo) ** (0.15 + 0.45 * position)
     x1 = x0 * span
     y0 = y_ref
     y1 = y0 * span**order
-    ax.plot([x0, x1, x1, x0], [y0, y0, y1, y0], color="0.45", lw=0.7, zorder=1)
-    ax.annotate(f"{order:g}", (x1, math.sqrt(y0 * y1)), xytext=(2, 0),
-                textcoords="offset points", va="center", fontsize=6, color="0.3")  # fmt: skip
+    ax.plot([x0, x1, x1, x0], [y0, y0, y1, y0], color="0.45", lw=0.7, zorder=1,
+            gid="slope-triangle")  # fmt: skip
+    outward = -1 if ax.xaxis_inverted() else 1
+    ax.annotate(f"{order:g}", (x1, math.sqrt(y0 * y1)), xytext=(2 * outward, 0),
+                textcoords="offset points", va="center", ha="right" if outward < 0 else "left",
+                fontsize=6, color="0.3", gid="slope-label")  # fmt: skip
 
 
-def convergence_figure(rows, out_dir, along=None, by=None, metric="l2", panels=None,
-                       fit_range=None, formats=("png", "pdf"), stem=None):  # fmt: skip
-    """Log-log error against ``along``; one panel per value of ``panels`` (an axis key).
+def _readable_log_ticks(axis):
+    """Tick labels of a log axis that cannot overlap: 1-9, 1-2-5 or powers of ten × 10^k.
 
-    Returns the written paths.  The JSON beside the figure lists, per panel, every
-    line's label, colour, computed points (x, mean, ci95, flagged) and theory points.
+    Matplotlib labels some minor ticks of a log axis spanning a decade or two, and
+    their labels ran into each other; here the labelled ticks thin out as the span grows
+    and minor ticks carry none.
     """
-    plt = _pyplot()
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    lo, hi = sorted(axis.get_view_interval())
+    if lo > 0 and hi / lo < 100:
+        subs = tuple(range(1, 10)) if hi / lo < 3 else (1.0, 2.0, 5.0)
+        axis.set_major_locator(LogLocator(base=10, subs=subs))
+        axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    axis.set_minor_formatter(NullFormatter())
+
+
+def _legend_below(fig, handles, labels, title=None):
+    """One legend for the whole figure, under its panels, so it never covers data or marks.
+
+    Call after ``tight_layout``: the legend hangs from the figure's lower edge and
+    ``bbox_inches="tight"`` grows the saved picture to hold it.
+    """
+    ncol = 1 if max(map(len, labels), default=0) > 30 else 2
+    return fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0),
+                      ncol=ncol, frameon=False, title=title, title_fontsize=5.5)  # fmt: skip
+
+
+def _pack(lines, keys, limit):
+    """Groups of at most ``limit`` lines, keeping together the lines that share a key value.
+
+    ``lines`` are dicts (a line's keys → values).  Each key in turn is tried: its values,
+    in order, are packed into consecutive groups of at most ``limit`` lines; the key
+    giving the fewest groups wins (the first on a tie).  Returns ``(key, groups)``, each
+    group a list of the key's values; where no key keeps its lines together within the
+    limit, ``(None, groups)`` with groups of line indices, ``limit`` at a time.
+    """
+    best = None
+    for key in keys:
+        counts = {}
+        for line in lines:
+            counts[_key_of(line.get(key))] = counts.get(_key_of(line.get(key)), 0) + 1
+        if len(counts) < 2 or max(counts.values()) > limit:
+            continue
+        groups, size = [], limit
+        for value in sorted(counts, key=str):
+            if size + counts[value] > limit:
+                groups.append([])
+                size = 0
+            groups[-1].append(value)
+            size += counts[value]
+        if best is None or len(groups) < len(best[1]):
+            best = (key, groups)
+    if best:
+        return best
+    indices = list(range(len(lines)))
+    return None, [indices[i : i + limit] for i in range(0, len(indices), limit)]
+
+
+def _key_of(value):
+    return round(value, 12) if isinstance(value, float) else value
+
+
+def _shown(value) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _panel_reductions(rows, along, by, metric, panels, fit_range):
+    """Panel values and one reduction per panel, all along the one axis ``along``."""
     panel_values = sorted({r[panels] for r in rows}, key=str) if panels else [None]
-    reductions = [reduce([r for r in rows if panels is None or r[panels] == v], along, by,
-                         metric, fit_range) for v in panel_values]  # fmt: skip
-    along = reductions[0].along
-    labels = []
+    reductions = []
+    for value in panel_values:
+        chosen = [r for r in rows if panels is None or r[panels] == value]
+        try:
+            reductions.append(reduce(chosen, along, by, metric, fit_range))
+        except ReduceError as exc:
+            if panels is None:
+                raise
+            raise ReduceError(f"panel {panels} = {_shown(value)}: {exc}") from None
+    return panel_values, reductions
+
+
+def _line_labels(reductions) -> dict:
+    """Each line's label (in drawing order) → its keys and values (the ``by`` key first)."""
+    labels = {}
     for red in reductions:
         for block in red.blocks:
             for line in block.lines:
-                label = _label(block.key | line.series)
-                if label not in labels:
-                    labels.append(label)
+                labels.setdefault(_label(block.key | line.series), block.key | line.series)
+    return labels
+
+
+def convergence_plot(rows, along=None, by=None, metric="l2", panels=None, fit_range=None,
+                     title=None):  # fmt: skip
+    """The convergence figure of ``rows``, drawn and not saved: ``(figure, plotted data)``.
+
+    One panel per value of ``panels`` (an axis key), one colour and marker per line,
+    one legend for the figure below its panels.  ``title`` heads every panel (a split
+    figure's share of the lines).  Raises ValueError for more lines than
+    :data:`COLOURS`; :func:`convergence_figure` splits them instead.
+    """
+    plt = _pyplot()
+    from matplotlib.lines import Line2D
+
+    along = resolve_along(rows, along)
+    panel_values, reductions = _panel_reductions(rows, along, by, metric, panels, fit_range)
+    labels = list(_line_labels(reductions))
     if len(labels) > len(COLOURS):
         raise ValueError(f"{len(labels)} lines is more than a figure can tell apart "
-                         f"({len(COLOURS)}); narrow it with --where or split with --panels")
+                         f"({len(COLOURS)}); convergence_figure splits them")  # fmt: skip
     fig, axes = plt.subplots(len(panel_values), 1, squeeze=False, sharex=True,
                              figsize=(COLUMN_WIDTH_IN, PANEL_HEIGHT_IN * len(panel_values)))
-    data = {"along": along, "metric": metric, "panels": []}
+    data = {"along": along, "metric": metric, "title": title, "panels": []}
     for ax, value, red in zip(axes[:, 0], panel_values, reductions, strict=True):
         panel = {"panel": None if value is None else {panels: value}, "lines": []}
         orders, xs, ys = [], [], []
@@ -132,10 +231,10 @@ def convergence_figure(rows, out_dir, along=None, by=None, metric="l2", panels=N
                             elinewidth=0.7, capsize=1.5)  # fmt: skip
                 ax.plot(x, y, ls=":", lw=0.6, color=colour)
                 ax.plot(x[~flagged], y[~flagged], ls="none", marker=marker, ms=3.5,
-                        color=colour, label=label)  # fmt: skip
+                        color=colour, gid="computed")  # fmt: skip
                 if flagged.any():
                     ax.plot(x[flagged], y[flagged], ls="none", marker=marker, ms=4.5,
-                            mfc="none", color=colour)  # fmt: skip
+                            mfc="none", color=colour, gid="computed")  # fmt: skip
                 theory = [(v.x, v.theory) for v in line.levels
                           if math.isfinite(v.theory) and v.theory > 0]  # fmt: skip
                 if theory:
@@ -151,55 +250,128 @@ def convergence_figure(rows, out_dir, along=None, by=None, metric="l2", panels=N
                     "flagged": flagged.tolist(), "theory": [list(t) for t in theory],
                     "fit_order": line.fit.order,
                 })  # fmt: skip
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        # coarse to fine, left to right; before the triangles, whose labels look for it
+        if not ax.xaxis_inverted():
+            ax.invert_xaxis()
         if xs:
             common = sorted(set(orders), key=lambda o: -orders.count(o))[:2]
             for i, order in enumerate(sorted(common)):
                 _slope_triangle(ax, order, (min(xs), max(xs)), min(ys) * 0.4, i)
             panel["slope_triangles"] = sorted(common)
-        ax.set_xscale("log")
-        ax.set_yscale("log")
         ax.set_ylabel(TEX_METRIC.get(metric, metric))
-        if value is not None:
-            ax.set_title(f"{AXIS_LABELS.get(panels, panels)} = {value:g}" if isinstance(
-                value, float) else f"{panels} = {value}", fontsize=7)  # fmt: skip
+        heading = None if value is None else (
+            f"{AXIS_LABELS.get(panels, panels)} = {_shown(value)}")  # fmt: skip
+        if title or heading:
+            ax.set_title(" · ".join(t for t in (title, heading) if t), fontsize=7)
         ax.grid(True, which="major", color="0.9", lw=0.5)
-        ax.legend(loc="best", frameon=False, ncol=1,
-                  title="markers: computed; solid: theory", title_fontsize=5.5)  # fmt: skip
+        _readable_log_ticks(ax.yaxis)
         data["panels"].append(panel)
+    _readable_log_ticks(axes[-1, 0].xaxis)
     axes[-1, 0].set_xlabel(TEX_AXIS.get(along, along) + "  (refinement →)")
-    axes[-1, 0].invert_xaxis()
     fig.tight_layout()
-    paths = _save(fig, Path(out_dir), stem or f"convergence_{along}", formats, data)
-    plt.close(fig)
+    handles = [Line2D([], [], ls="none", marker=MARKERS[i % len(MARKERS)], ms=3.5,
+                          color=COLOURS[i]) for i in range(len(labels))]  # fmt: skip
+    _legend_below(fig, handles, labels, title="markers: computed; solid: theory")
+    return fig, data
+
+
+def convergence_figure(rows, out_dir, along=None, by=None, metric="l2", panels=None,
+                       fit_range=None, formats=("png", "pdf"), stem=None, log=print):  # fmt: skip
+    """Log-log error against ``along``, saved; one panel per value of ``panels`` (an axis key).
+
+    Lines beyond what one figure can tell apart (:data:`COLOURS`) are split over
+    several figures, ``<stem>_1``, ``<stem>_2`` …, keeping together the lines of one
+    value of a ``by`` or series key where that key allows (else in order), and ``log``
+    gets one line saying how.  Returns the written paths.  The JSON beside a figure
+    lists, per panel, every line's label, colour, computed points (x, mean, ci95,
+    flagged) and theory points.
+    """
+    plt = _pyplot()
+    along = resolve_along(rows, along)
+    stem = stem or f"convergence_{along}"
+    panel_values, reductions = _panel_reductions(rows, along, by, metric, panels, fit_range)
+    lines = _line_labels(reductions)
+    of_panel = dict(zip(map(_key_of, panel_values), reductions, strict=True))
+
+    def line_of(row):  # the label of the line a row is drawn on, in its panel's reduction
+        red = of_panel[_key_of(row[panels]) if panels else None]
+        return _label({k: row.get(k) for k in (*red.by, *red.series_keys)})
+
+    parts = [(None, rows)]
+    if len(lines) > len(COLOURS):
+        series_keys = dict.fromkeys(k for red in reductions for k in red.series_keys)
+        keys = [k for k in (*reductions[0].by, *series_keys) if k != panels]
+        key, groups = _pack(list(lines.values()), keys, len(COLOURS))
+        if key is None:
+            names = list(lines)
+            parts = []
+            for group in groups:
+                chosen = {names[i] for i in group}
+                parts.append((f"lines {group[0] + 1}–{group[-1] + 1} of {len(names)}",
+                              [r for r in rows if line_of(r) in chosen]))
+            how = f"in order, {len(COLOURS)} lines at most"
+        else:
+            parts = [(f"{AXIS_LABELS.get(key, key)} = {', '.join(map(_shown, values))}",
+                      [r for r in rows if _key_of(r.get(key)) in values]) for values in groups]
+            how = f"by {key}, keeping each {key}'s lines together"
+        log(f"{len(lines)} lines are more than one figure can tell apart ({len(COLOURS)}): "
+            f"drawn as {len(parts)} figures {stem}_1 … {stem}_{len(parts)}, {how}")
+    paths = []
+    for i, (title, chosen) in enumerate(parts):
+        fig, data = convergence_plot(chosen, along, by, metric, panels, fit_range, title)
+        name = stem if len(parts) == 1 else f"{stem}_{i + 1}"
+        paths += _save(fig, Path(out_dir), name, formats, data)
+        plt.close(fig)
     return paths
 
 
-def work_precision_figure(rows, out_dir, metric="l2", formats=("png", "pdf"),
-                          stem="work_precision"):  # fmt: skip
-    """Error against core-seconds and pair interactions per λ^d, with Pareto fronts."""
+def _drawable(rows, metric):
+    """The configurations of a work-precision figure: unflagged, with a positive error."""
+    return [c for c in work_precision(rows, metric) if not c["flags"]
+            and math.isfinite(c["error"]) and c["error"] > 0]  # fmt: skip
+
+
+def _wp_label(c) -> str:
+    return f"{c['kernel']}, {c['estimator']}"
+
+
+FRONT_STYLES = ("-", "--", ":", "-.")
+
+
+def work_precision_plot(rows, metric="l2", title=None):
+    """The work-precision figure of ``rows``, drawn and not saved: ``(figure, plotted data)``.
+
+    Error against core-seconds (where every case was timed alone) and pair interactions
+    per λ^d, one colour per kernel × estimator, one marker per σ/Δx and its Pareto
+    front, one legend for the figure below its panels.  Raises ValueError for more of
+    either than :data:`COLOURS` / :data:`MARKERS`; :func:`work_precision_figure` splits.
+    """
     plt = _pyplot()
-    configs = [c for c in work_precision(rows, metric) if not c["flags"]
-               and math.isfinite(c["error"]) and c["error"] > 0]  # fmt: skip
+    from matplotlib.lines import Line2D
+
+    configs = _drawable(rows, metric)
     if not configs:
         raise ValueError("no unflagged case with a finite error to draw")
     costs = [("pairs_per_lambda", r"pair interactions per $\lambda^d$")]
     if all(math.isfinite(c["core_s_per_lambda"]) for c in configs):
         costs.insert(0, ("core_s_per_lambda", r"core-seconds per $\lambda^d$"))
-    labels = sorted({f"{c['kernel']}, {c['estimator']}" for c in configs})
+    labels = sorted({_wp_label(c) for c in configs})
     sigmas = sorted({c["sigma_over_dx"] for c in configs})
     if len(labels) > len(COLOURS) or len(sigmas) > len(MARKERS):
         raise ValueError("too many kernel × estimator or σ/Δx values for one figure; "
-                         "narrow it with --where")  # fmt: skip
+                         "work_precision_figure splits them")  # fmt: skip
     fig, axes = plt.subplots(len(costs), 1, squeeze=False,
                              figsize=(COLUMN_WIDTH_IN, PANEL_HEIGHT_IN * len(costs)))
-    data = {"metric": metric, "panels": []}
+    data = {"metric": metric, "title": title, "panels": []}
     for ax, (key, xlabel) in zip(axes[:, 0], costs, strict=True):
         panel = {"cost": key, "points": [], "fronts": []}
         for c in configs:
-            label = f"{c['kernel']}, {c['estimator']}"
+            label = _wp_label(c)
             colour = COLOURS[labels.index(label)]
             ax.plot(c[key], c["error"], ls="none", marker=MARKERS[sigmas.index(
-                c["sigma_over_dx"])], ms=3.5, color=colour)  # fmt: skip
+                c["sigma_over_dx"])], ms=3.5, color=colour, gid="computed")  # fmt: skip
             panel["points"].append({"label": label, "colour": colour, "cost": c[key],
                                     "error": c["error"], "sigma_over_dx": c["sigma_over_dx"],
                                     "dx_over_h": c["dx_over_h"],
@@ -210,26 +382,78 @@ def work_precision_figure(rows, out_dir, metric="l2", formats=("png", "pdf"),
             fx = [c[key] for c in front]
             fy = [c["error"] for c in front]
             ax.step(fx, fy, where="post", color="black", lw=0.8,
-                    ls=("-", "--", ":", "-.")[i % 4])  # fmt: skip
+                    ls=FRONT_STYLES[i % len(FRONT_STYLES)])  # fmt: skip
             panel["fronts"].append({"sigma_over_dx": sigma, "cost": fx, "error": fy})
-        for label in labels:  # legend entries: colours for kernel × estimator
-            ax.plot([], [], ls="none", marker="o", ms=3.5, color=COLOURS[labels.index(label)],
-                    label=label)  # fmt: skip
-        for i, sigma in enumerate(sigmas):
-            ax.plot([], [], ls=("-", "--", ":", "-.")[i % 4], marker=MARKERS[i], ms=3.5,
-                    color="black", label=f"σ/Δx = {sigma:g} (front)")  # fmt: skip
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel(xlabel)
         ax.set_ylabel(TEX_METRIC.get(metric, metric))
         ax.grid(True, which="major", color="0.9", lw=0.5)
-        ax.legend(loc="best", frameon=False)
+        _readable_log_ticks(ax.xaxis)
+        _readable_log_ticks(ax.yaxis)
         data["panels"].append(panel)
-    if len(costs) == 1:
-        axes[0, 0].set_title("times not measured per case (timing = \"fused\")", fontsize=6)
+    fused = "times not measured per case (timing = \"fused\")" if len(costs) == 1 else None
+    if title or fused:
+        axes[0, 0].set_title(" · ".join(t for t in (title, fused) if t), fontsize=6)
     fig.tight_layout()
-    paths = _save(fig, Path(out_dir), stem, formats, data)
-    plt.close(fig)
+    # colours for kernel × estimator, then marker and line style for each disorder's front
+    handles = [Line2D([], [], ls="none", marker="o", ms=3.5, color=COLOURS[i])
+               for i in range(len(labels))]  # fmt: skip
+    handles += [Line2D([], [], ls=FRONT_STYLES[i % len(FRONT_STYLES)], marker=MARKERS[i],
+                       ms=3.5, color="black") for i in range(len(sigmas))]  # fmt: skip
+    _legend_below(fig, handles, labels + [f"σ/Δx = {s:g} (front)" for s in sigmas])
+    return fig, data
+
+
+def work_precision_figure(rows, out_dir, metric="l2", formats=("png", "pdf"),
+                          stem="work_precision", log=print):  # fmt: skip
+    """Error against core-seconds and pair interactions per λ^d with Pareto fronts, saved.
+
+    More kernel × estimator pairs than :data:`COLOURS` (kept together by kernel where
+    that allows), or more σ/Δx than :data:`MARKERS`, are split over several figures,
+    ``<stem>_1``, ``<stem>_2`` …, and ``log`` gets one line saying how.  Returns the
+    written paths.
+    """
+    plt = _pyplot()
+    configs = _drawable(rows, metric)
+    if not configs:
+        raise ValueError("no unflagged case with a finite error to draw")
+    pairs = sorted({(c["kernel"], c["estimator"]) for c in configs})
+    sigmas = sorted({c["sigma_over_dx"] for c in configs})
+    label_parts, sigma_parts, hows = [(None, None)], [(None, None)], []
+    if len(pairs) > len(COLOURS):
+        lines = [{"kernel": k, "estimator": e} for k, e in pairs]
+        key, groups = _pack(lines, ["kernel", "estimator"], len(COLOURS))
+        if key is None:
+            label_parts = [(f"kernel × estimator {g[0] + 1}–{g[-1] + 1} of {len(pairs)}",
+                            {_wp_label(lines[i]) for i in g}) for g in groups]  # fmt: skip
+            hows.append(f"{len(COLOURS)} kernel × estimator pairs at most")
+        else:
+            label_parts = [(f"{key} = {', '.join(values)}",
+                            {_wp_label(ln) for ln in lines if ln[key] in values})
+                           for values in groups]  # fmt: skip
+            hows.append(f"by {key}")
+    if len(sigmas) > len(MARKERS):
+        chunks = [sigmas[i : i + len(MARKERS)] for i in range(0, len(sigmas), len(MARKERS))]
+        sigma_parts = [(f"σ/Δx = {chunk[0]:g} … {chunk[-1]:g}", set(chunk)) for chunk in chunks]
+        hows.append(f"{len(MARKERS)} σ/Δx at most")
+    parts = [(" · ".join(t for t in (lt, st) if t) or None,
+              [r for r in rows if (ls is None or _wp_label(r) in ls)
+               and (ss is None or r["sigma_over_dx"] in ss)])
+             for lt, ls in label_parts for st, ss in sigma_parts]  # fmt: skip
+    if len(parts) > 1:
+        many = [f"{len(pairs)} kernel × estimator pairs ({len(COLOURS)} colours)"
+                if len(pairs) > len(COLOURS) else "",
+                f"{len(sigmas)} σ/Δx ({len(MARKERS)} markers)"
+                if len(sigmas) > len(MARKERS) else ""]  # fmt: skip
+        log(f"{' and '.join(m for m in many if m)} are more than one figure can tell apart: "
+            f"drawn as {len(parts)} figures {stem}_1 … {stem}_{len(parts)}, {' and '.join(hows)}")
+    paths = []
+    for i, (title, chosen) in enumerate(parts):
+        fig, data = work_precision_plot(chosen, metric, title)
+        name = stem if len(parts) == 1 else f"{stem}_{i + 1}"
+        paths += _save(fig, Path(out_dir), name, formats, data)
+        plt.close(fig)
     return paths
 
 

@@ -5,6 +5,8 @@ import io
 import json
 import math
 import re
+import shutil
+import subprocess
 
 import numpy as np
 import pytest
@@ -140,7 +142,7 @@ def test_confidence_intervals_cover_the_true_mean_95_percent_of_the_time():
     true_mean, covered, trials = 1.0, 0, 2000
     for _ in range(trials):
         rows = [_row(seed=s, l2=true_mean + 0.1 * rng.standard_normal()) for s in range(4)]
-        level = reduce(rows, along="h_over_lambda", by=[], theory=False).blocks[0].lines[0]
+        level = reduce(rows, by=[], theory=False).blocks[0].lines[0]
         lv = level.levels[0]
         covered += abs(lv.mean - true_mean) <= lv.ci95
     # then the 95% intervals contain it in 95% of the trials (binomial 3σ: ±1.5%)
@@ -213,6 +215,22 @@ def test_where_filters_and_explains_bad_keys(synthetic):
         reduce(synthetic, metric="l3")
 
 
+def test_an_along_axis_with_one_value_is_refused_naming_the_axes_that_vary(synthetic):
+    # given cases at one h/λ that vary in σ/Δx (selected from a file, as --where does)
+    rows = select(synthetic, parse_where("h_over_lambda=0.05"))
+    # when they are reduced along h/λ, then the refusal says h/λ has one value, which,
+    # and names σ/Δx as the axis to refine along instead
+    with pytest.raises(ValueError, match=r"--along h_over_lambda has one value .*"
+                       r"h_over_lambda = 0\.05.*can be --along: sigma_over_dx$"):
+        reduce(rows, along="h_over_lambda")
+    # and cases where no refinement axis varies say that none does
+    one_level = [_row(seed=s) for s in range(3)]
+    with pytest.raises(ValueError, match="none of h_over_lambda, dx_over_h, sigma_over_dx"):
+        reduce(one_level, along="sigma_over_dx")
+    # while the default axis of a one-level set (one case, `sphstudy case`) still tabulates
+    assert len(reduce(one_level, by=[]).blocks[0].lines[0].levels) == 1
+
+
 def test_fit_range_restricts_the_least_squares_order():
     x = [0.2, 0.1, 0.05, 0.025]
     e = [1.0, 0.25, 0.0625, 0.05]  # h² down to 0.05, then a floor
@@ -232,11 +250,10 @@ def test_csv_and_json_carry_every_number_at_full_precision(synthetic):
     assert data["blocks"][0]["lines"][0]["levels"][0]["smoothing"] is None  # NaN becomes null
 
 
-def test_latex_is_a_well_formed_booktabs_document(synthetic):
+def test_latex_is_well_formed_booktabs_tables(synthetic):
     tex = render_reduction(reduce(synthetic, along="h_over_lambda"), "tex")
     assert tex.count(r"\begin{tabular}") == tex.count(r"\end{tabular}") == 2  # 2 estimators
     assert tex.count(r"\toprule") == tex.count(r"\bottomrule") == 2
-    assert r"\usepackage{booktabs}" in tex and tex.rstrip().endswith(r"\end{document}")
     for body in re.findall(r"\\begin\{tabular\}\{(\w+)\}(.*?)\\end\{tabular\}", tex, re.S):
         spec, rows = body
         for row in rows.split(r"\\")[2:-1]:  # header and data rows (after the title row)
@@ -244,10 +261,66 @@ def test_latex_is_a_well_formed_booktabs_document(synthetic):
                 cells = row.replace(r"\midrule", "").strip()
                 if cells:
                     assert cells.count("&") == len(spec) - 1, cells
-    # no special character outside math or escapes survives
-    text = re.sub(r"\$[^$]*\$", "", tex)
+    # no special character outside math or escapes survives (the % of a comment aside)
+    text = re.sub(r"\$[^$]*\$", "", "\n".join(line for line in tex.splitlines()
+                                             if not line.startswith("%")))  # fmt: skip
     assert not re.search(r"(?<!\\)[_%#]", text)
     assert "±" not in tex and "λ" not in tex and "—" not in tex
+
+
+def test_latex_by_default_is_a_fragment_to_input_into_a_paper(synthetic):
+    # given a reduction rendered as LaTeX with no other choice made
+    tex = render_reduction(reduce(synthetic, along="h_over_lambda"), "tex")
+    # then it is the tables alone: no preamble, no document of its own to clash with the
+    # paper's, and its font size change ends where the fragment ends
+    assert r"\documentclass" not in tex and r"\begin{document}" not in tex
+    assert r"\end{document}" not in tex and not re.search(r"^\\usepackage", tex, re.M)
+    assert tex.count(r"\toprule") == 2
+    assert tex.count(r"\begingroup") == tex.count(r"\endgroup") == 1
+    assert tex.index(r"\begingroup") < tex.index(r"\small") < tex.index(r"\endgroup")
+
+
+def test_standalone_latex_is_the_fragment_inside_a_document(synthetic):
+    red = reduce(synthetic, along="h_over_lambda")
+    fragment = render_reduction(red, "tex")
+    # when a standalone document is asked for
+    doc = render_reduction(red, "tex", standalone=True)
+    # then it declares a class, loads booktabs and holds the fragment inside its body
+    assert doc.startswith(r"\documentclass") and r"\usepackage{booktabs}" in doc
+    begin, end = doc.index(r"\begin{document}"), doc.index(r"\end{document}")
+    assert doc.index(r"\usepackage{booktabs}") < begin
+    assert fragment.strip() in doc[begin:end]
+    assert doc.rstrip().endswith(r"\end{document}")
+
+
+@pytest.mark.skipif(shutil.which("pdflatex") is None, reason="no pdflatex on this machine")
+def test_standalone_latex_and_an_input_fragment_compile(synthetic, tmp_path):
+    red = reduce(synthetic, along="h_over_lambda")
+    (tmp_path / "fragment.tex").write_text(render_reduction(red, "tex"))
+    (tmp_path / "standalone.tex").write_text(render_reduction(red, "tex", standalone=True))
+    (tmp_path / "paper.tex").write_text("\\documentclass{article}\\usepackage{booktabs}"
+                                        "\\begin{document}\\input{fragment}\\end{document}\n")
+    for name in ("standalone", "paper"):
+        proc = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error",
+                               f"{name}.tex"], cwd=tmp_path, capture_output=True, text=True,
+                              timeout=120)  # fmt: skip
+        assert proc.returncode == 0, proc.stdout[-2000:]
+        assert (tmp_path / f"{name}.pdf").stat().st_size > 1000
+
+
+def test_latex_headers_name_the_metric_where_markdown_does(synthetic):
+    # given perfect-lattice lines, whose tables have a column of the difference from theory
+    red = reduce(synthetic, along="h_over_lambda")
+    md_header = render_reduction(red, "md").splitlines()[2]
+    tex = render_reduction(red, "tex")
+    tex_header = tex.split(r"\midrule")[1].strip().removesuffix(r"\\").strip()
+    md_cells = [c.strip() for c in md_header.strip("|").split("|")]
+    tex_cells = [c.strip() for c in tex_header.split("&")]
+    assert len(md_cells) == len(tex_cells) and "L2 − theory" in md_cells
+    # then every header that says L2 in Markdown says $L_2$ in LaTeX
+    for md_cell, tex_cell in zip(md_cells, tex_cells, strict=True):
+        if "L2" in md_cell:
+            assert "$L_2$" in tex_cell, (md_cell, tex_cell)
 
 
 def test_pareto_front_keeps_exactly_the_undominated_points():
@@ -310,7 +383,9 @@ def test_command_line_writes_each_format_and_refuses_bad_requests(tmp_path):
     assert proc.returncode == 0 and "cheapest is" in proc.stdout
     refusals = ((["--where", "colour=red"], "--where: unknown key 'colour'"),
                 (["--recommend"], "--recommend needs --target-error"),
-                (["--along", "kernel"], "--along 'kernel' is not a refinement axis"))
+                (["--along", "kernel"], "--along 'kernel' is not a refinement axis"),
+                (["--where", "h_over_lambda=0.05", "--along", "h_over_lambda"],
+                 "--along h_over_lambda has one value"))
     for args, message in refusals:
         proc = _cli("reduce", path, *args)
         assert proc.returncode == 2 and f"sphstudy: error: {message}" in proc.stderr
@@ -319,8 +394,26 @@ def test_command_line_writes_each_format_and_refuses_bad_requests(tmp_path):
     assert proc.returncode == 2 and "cannot read result file" in proc.stderr
 
 
+def test_command_line_gives_a_fragment_or_with_tex_standalone_a_document(tmp_path, capsys):
+    from sphstudy.cli import main
+
+    path = write_synthetic(tmp_path / "s.h5", SPEC, _law)
+    # when LaTeX is asked for plainly, then the tables come without a document around them
+    assert main(["reduce", str(path), "--format", "tex"]) == 0
+    assert r"\documentclass" not in capsys.readouterr().out
+    # and --tex-standalone, by itself or with --format tex, gives a whole document
+    for extra in ([], ["--format", "tex"]):
+        assert main(["reduce", str(path), "--tex-standalone", *extra]) == 0
+        out = capsys.readouterr().out
+        assert out.startswith(r"\documentclass") and r"\end{document}" in out
+    # but beside another format it is refused in one line
+    assert main(["reduce", str(path), "--tex-standalone", "--format", "md"]) == 2
+    assert "--tex-standalone" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(("command", "options"), [
-    ("reduce", ["--along", "--by", "--where", "--metric", "--fit-range", "--format",
+    ("reduce", ["--along", "--by", "--where", "--metric", "--fit-range", "--format", "\\input",
+                "--tex-standalone",
                 "--work-precision", "--recommend", "--target-error", "confidence"]),
     ("plot", ["--along", "--by", "--panels", "--kind", "--formats", "Pareto"]),
 ])  # fmt: skip
@@ -340,7 +433,7 @@ def test_levels_count_fallbacks_and_show_the_worst_condition_with_reasons():
     rows = [row(0, 0, 3.0), row(1, 0, 12.0),
             row(2, 7, math.inf, "fallback", "fallback (7 particles)")]  # fmt: skip
     # when reduced and rendered
-    red = reduce(rows, along="h_over_lambda", by=[], theory=False)
+    red = reduce(rows, by=[], theory=False)
     (level,) = red.blocks[0].lines[0].levels
     md = render_reduction(red, "md")
     csv_text = render_reduction(red, "csv")
@@ -356,7 +449,7 @@ def test_levels_count_fallbacks_and_show_the_worst_condition_with_reasons():
 
 def test_estimators_without_a_matrix_leave_the_condition_columns_out():
     # given standard-form rows, which invert nothing and never fall back
-    red = reduce([_row(0, 1.0), _row(1, 2.0)], along="h_over_lambda", by=[], theory=False)
+    red = reduce([_row(0, 1.0), _row(1, 2.0)], by=[], theory=False)
     # when rendered, then no κ₁ or fallback column appears
     md = render_reduction(red, "md")
     assert "κ₁" not in md and "fallbacks" not in md
