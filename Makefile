@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
-EXTRAS ?= mpich,plot,dev,snapshots
+EXTRAS ?= mpich,plot,dev,snapshots,pandas
 PYTEST := $(BIN)/python -m pytest
 
 .PHONY: install test test-slurm test-all lint bench demo report report-quick clean

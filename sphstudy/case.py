@@ -25,7 +25,7 @@ from .lattice import (
     neighbourhood_sites,
     site_positions,
 )
-from .neighbours import build_cell_list
+from .neighbours import build_cell_list, support_counts
 from .operators import (
     FALLBACK_BITS,
     FIXED_H_GRADIENTS,
@@ -352,10 +352,14 @@ def measure_set(pset, kernels, test_field, gradients=FIXED_H_GRADIENTS, laplacia
     exact_grad = test_field.gradient(targets)
     exact_lap = test_field.laplacian(targets)
     part = Partial()
-    counts = est.neighbour_count
-    part.sums |= {"neighbours/n": float(counts.size), "neighbours/total": float(counts.sum())}
-    part.maxima |= {"neighbours/max": float(counts.max()) if counts.size else 0.0,
-                    "neighbours/neg_min": -float(counts.min()) if counts.size else -np.inf}
+    _add_counts(part, "neighbours", est.neighbour_count)
+    widest = max(k.kappa for k in kernels)
+    for kernel in kernels:  # each kernel's own pairs, where a wider one set the search
+        if kernel.kappa < widest:
+            h_t = np.asarray(pset.h, dtype=float)
+            h_t = h_t[: pset.n_targets] if h_t.ndim else h_t
+            _add_counts(part, f"{kernel.label}/neighbours",
+                        support_counts(pset.positions, pset.n_targets, kernel.kappa * h_t, cells))
     limit = condition_limit(dtype)
     for i, kernel in enumerate(kernels):
         label = kernel.label
@@ -463,6 +467,20 @@ def _finish_profile(part, prefix, scale) -> list:
     return out
 
 
+def _add_counts(part: Partial, key: str, counts) -> None:
+    part.sums |= {f"{key}/n": float(counts.size), f"{key}/total": float(counts.sum())}
+    part.maxima |= {f"{key}/max": float(counts.max()) if counts.size else 0.0,
+                    f"{key}/neg_min": -float(counts.min()) if counts.size else -np.inf}
+
+
+def _finish_counts(part: Partial, key: str) -> dict:
+    """Mean, min, max neighbours (self included) and pairs (self excluded) of reduced counts."""
+    nb = part.group(key)
+    n, total = int(nb["n"]), nb["total"]
+    return {"mean": total / n if n else 0.0, "min": int(-nb["neg_min"]) if n else 0,
+            "max": int(nb["max"]), "pairs": int(total) - n}  # fmt: skip
+
+
 def finish_set(part: Partial, kernels, test_field, sampled=False) -> dict:
     """Norms, fallbacks, condition statistics and neighbour counts from reduced partials.
 
@@ -472,15 +490,13 @@ def finish_set(part: Partial, kernels, test_field, sampled=False) -> dict:
     """
     scale = test_field.gradient_scale
     lap_scale = scale * float(np.linalg.norm(getattr(test_field, "wave_vector", [1.0])))
-    nb = part.group("neighbours")
-    n, total = int(nb["n"]), nb["total"]
-    out = {"kernels": {}, "neighbours": {
-        "mean": total / n if n else 0.0, "min": int(-nb["neg_min"]) if n else 0,
-        "max": int(nb["max"]), "pairs": int(total) - n}}  # fmt: skip
+    out = {"kernels": {}, "neighbours": _finish_counts(part, "neighbours")}
     for kernel in kernels:
         label = kernel.label
         res = {"gradient": {}, "laplacian": {}, "fallbacks": {}, "conditioning": {},
-               "regions": {}, "profile": {}}  # fmt: skip
+               "regions": {}, "profile": {},
+               "neighbours": (_finish_counts(part, f"{label}/neighbours")
+                              if part.group(f"{label}/neighbours") else out["neighbours"])}
         for region in part.names(f"{label}/region"):
             res["regions"][region] = {
                 name: _finish_norms(part.group(f"{label}/region/{region}/{name}"), scale)

@@ -179,6 +179,47 @@ def _count_and_fill(sorted_pos, targets_sorted, origin, cell_size, shape, start,
     return total
 
 
+@nb.njit(cache=True)
+def _support_counts(sorted_pos, targets_sorted, origin, cell_size, shape, start, reach, radii,
+                    out):  # fmt: skip
+    """``out[t]`` = particles within ``radii[t]`` of target t (r < radius, self included)."""
+    dim = sorted_pos.shape[1]
+    ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
+    for t in range(targets_sorted.shape[0]):
+        ia = targets_sorted[t]
+        r2max = radii[t] * radii[t]
+        count = 0
+        n_runs = candidate_ranges(sorted_pos, ia, origin, cell_size, shape, start, reach, ranges)
+        for run in range(n_runs):
+            for jb in range(ranges[run, 0], ranges[run, 1]):
+                r2 = 0.0
+                for a in range(dim):
+                    d = sorted_pos[ia, a] - sorted_pos[jb, a]
+                    r2 += d * d
+                count += r2 < r2max
+        out[t] = count
+
+
+def support_counts(positions: np.ndarray, n_targets: int, radii, cells: CellList) -> np.ndarray:
+    """Neighbours of each of the first ``n_targets`` particles within its own radius.
+
+    The neighbour count of a kernel narrower than the cell list's search radius (a
+    kernel sharing a particle set with a wider one): ``radii`` is κ h_a per target (a
+    scalar for one h), each at most ``cells.radius``.  Self included, as in the passes'
+    ``neighbour_count``.
+    """
+    radii = np.broadcast_to(np.asarray(radii, dtype=np.float64), (n_targets,))
+    if radii.size and radii.max() > cells.radius * (1.0 + 1e-12):
+        raise ValueError(f"radius {radii.max()} exceeds the cell list's {cells.radius}")
+    sorted_pos = np.ascontiguousarray(positions[cells.order])
+    rank = np.empty_like(cells.order)
+    rank[cells.order] = np.arange(cells.order.size)
+    out = np.empty(n_targets, dtype=np.int64)
+    _support_counts(sorted_pos, rank[:n_targets], cells.origin, cells.cell_size, cells.shape,
+                    cells.start, cells.reach, np.ascontiguousarray(radii), out)  # fmt: skip
+    return out
+
+
 def neighbour_lists(positions: np.ndarray, n_targets: int, radius: float,
                     reach: int = DEFAULT_REACH):  # fmt: skip
     """CSR neighbour lists of the first ``n_targets`` particles (self included).

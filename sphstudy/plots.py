@@ -26,7 +26,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .reduce import AXIS_LABELS, ReduceError, pareto_front, reduce, resolve_along, work_precision
+from .reduce import (
+    AXIS_LABELS,
+    ReduceError,
+    as_rows,
+    pareto_front,
+    reduce,
+    resolve_along,
+    work_precision,
+)
 from .tables import json_safe
 
 __all__ = ["convergence_figure", "convergence_plot", "work_precision_figure",
@@ -202,6 +210,7 @@ def convergence_plot(rows, along=None, by=None, metric="l2", panels=None, fit_ra
     figure's share of the lines).  Raises ValueError for more lines than
     :data:`COLOURS`; :func:`convergence_figure` splits them instead.
     """
+    rows = as_rows(rows)  # a file, rows, or a sphstudy.load DataFrame
     plt = _pyplot()
     from matplotlib.lines import Line2D
 
@@ -288,6 +297,7 @@ def convergence_figure(rows, out_dir, along=None, by=None, metric="l2", panels=N
     lists, per panel, every line's label, colour, computed points (x, mean, ci95,
     flagged) and theory points.
     """
+    rows = as_rows(rows)  # a file, rows, or a sphstudy.load DataFrame
     plt = _pyplot()
     along = resolve_along(rows, along)
     stem = stem or f"convergence_{along}"
@@ -348,6 +358,7 @@ def work_precision_plot(rows, metric="l2", title=None):
     front, one legend for the figure below its panels.  Raises ValueError for more of
     either than :data:`COLOURS` / :data:`MARKERS`; :func:`work_precision_figure` splits.
     """
+    rows = as_rows(rows)  # a file, rows, or a sphstudy.load DataFrame
     plt = _pyplot()
     from matplotlib.lines import Line2D
 
@@ -414,6 +425,7 @@ def work_precision_figure(rows, out_dir, metric="l2", formats=("png", "pdf"),
     ``<stem>_1``, ``<stem>_2`` …, and ``log`` gets one line saying how.  Returns the
     written paths.
     """
+    rows = as_rows(rows)  # a file, rows, or a sphstudy.load DataFrame
     plt = _pyplot()
     configs = _drawable(rows, metric)
     if not configs:

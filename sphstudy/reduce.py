@@ -39,6 +39,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -74,6 +75,21 @@ def load_rows(path) -> list[dict]:
     from .store import read_cases
 
     return rows_from_records(read_cases(path).values())
+
+
+def as_rows(source) -> list[dict]:
+    """The rows of a reduction from a result file's path, rows already, or a DataFrame of
+    :func:`sphstudy.load` (or any selection of its rows: the cases it names, in its order).
+    """
+    if isinstance(source, str | Path):
+        return load_rows(source)
+    if hasattr(source, "attrs") and "case_id" in getattr(source, "columns", ()):
+        if "source" not in source.attrs:
+            raise ReduceError("a DataFrame to reduce must come from sphstudy.load (it names "
+                              "its file in .attrs['source'])")  # fmt: skip
+        by_id = {r["case_id"]: r for r in load_rows(source.attrs["source"])}
+        return [by_id[case_id] for case_id in source["case_id"]]
+    return list(source)
 
 
 def rows_from_records(records) -> list[dict]:
@@ -355,6 +371,7 @@ def reduce(rows, along=None, by=None, metric="l2", fit_range=None, theory=True) 
         For no rows, an unknown ``along``, ``by`` or ``metric``, or an ``along`` named
         explicitly that has one value in ``rows`` (the default ``along`` may have one).
     """
+    rows = as_rows(rows)
     if not rows:
         raise ReduceError("no cases to reduce")
     varying = _varying(rows, AXES)
@@ -418,9 +435,10 @@ def _attach_theory(levels, by_level, along, metric) -> None:
         if (not exact or r.get("test_function", "sine") != "sine"
                 or r["estimator"] not in LATTICE_EQUIVALENT.get(r["volume"], {})):
             continue  # fmt: skip
+        # the box was sized for the group's widest kernel (older files: kappa is the box's)
+        box_kappa = float(r["geometry"].get("box_kappa", r["geometry"]["kappa"]))
         prediction = _prediction(r["kernel"], r.get("gaussian_kappa"), r["dim"], r["dx_over_h"],
-                                 r["h_over_lambda"], float(r["geometry"]["kappa"]),
-                                 tuple(r["direction"]))  # fmt: skip
+                                 r["h_over_lambda"], box_kappa, tuple(r["direction"]))
         lv.theory = predicted_l2(prediction, r["estimator"], r["volume"], metric)
         lv.theory_diff = lv.mean - lv.theory
 
@@ -437,6 +455,7 @@ def work_precision(rows, metric="l2") -> list[dict]:
     is shared by every case of a geometry group, so it is reported as
     ``shared_by`` > 1 and not attributed.
     """
+    rows = as_rows(rows)
     configs = _groups(rows, [k for k in AXES if k != "seed"])
     out = []
     for rs in configs.values():

@@ -159,14 +159,16 @@ def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
         if not sampled:
             timings["disorder"] = seconds
         for c in members:
-            label = case_kernel(c).label
-            record = _record(c, result["kernels"][label], geom, comm, domain, timings,
-                             result["neighbours"])  # fmt: skip
+            kernel = case_kernel(c)
+            res = result["kernels"][kernel.label]
+            # each kernel's own support and pairs; the box's κ (the widest kernel's) beside
+            record = _record(c, res, geom, comm, domain, timings, res["neighbours"])
+            record["geometry"] |= {"kappa": kernel.kappa, "box_kappa": geom.kappa}
             record["geometry"]["exact_lattice"] = perfect
             if sampled:  # the statistics need the whole set; a sample has neighbourhoods only
                 record["geometry"]["sampled_targets"] = settings["targets"]
             else:
-                record["metrics"] |= disorder[label] | pset.provenance
+                record["metrics"] |= disorder[kernel.label] | pset.provenance
             records.append(record)
     if dump and not sampled:
         _dump_particles(records, passes, pset, comm, domain)

@@ -48,7 +48,7 @@ import numpy as np
 from . import __version__
 
 __all__ = ["Journal", "write_hdf5", "read_cases", "merge_files", "FORMAT_VERSION", "StoreError",
-           "OutputLock", "check_output", "completeness", "TABLE_COLUMNS"]  # fmt: skip
+           "OutputLock", "check_output", "completeness", "TABLE_COLUMNS", "load"]  # fmt: skip
 
 FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)
@@ -561,6 +561,56 @@ def read_cases(path) -> dict:
         except OSError as exc:  # a checksum that does not match, a torn object header
             raise _damaged(path, f"its data fail their checksums ({exc})") from None
         return out
+
+
+# columns of /table that take a few values each: categorical in a DataFrame
+CATEGORICAL = ("status", "scene", "kernel", "estimator", "volume", "precision", "test_function",
+               "h_rule", "h_form")  # fmt: skip
+
+
+def load(path):
+    """A result file's table as a pandas DataFrame: one row per case, every axis and status.
+
+    Columns are :data:`TABLE_COLUMNS` (units and meanings in ``df.attrs["units"]`` and
+    ``df.attrs["descriptions"]``); strings are ``str``, the axes with few values
+    categorical; ``df.attrs`` also holds the file's path, campaign and completeness.  The
+    file's checksums are verified first (:func:`read_cases`), so a damaged file is an
+    error here.  A version-1 file (no such table) gets the same columns from its cases.
+    ``sphstudy.reduce.reduce`` and the figures take the frame, or a selection of its
+    rows, in place of a file's rows.
+
+    Examples
+    --------
+    >>> import sphstudy
+    >>> df = sphstudy.load("results/demo.h5")  # doctest: +SKIP
+    >>> df[df.status == "ok"].groupby(["kernel", "estimator"]).l2.mean()  # doctest: +SKIP
+    """
+    import h5py
+
+    from .extras import require
+
+    pd = require("pandas", "pandas", "sphstudy.load")
+    records = read_cases(path)
+    with h5py.File(path, "r") as f:
+        version = int(f.attrs["format_version"])
+        table = f["table"][()] if version >= 2 else None
+        campaign = _text(f.attrs["campaign"])
+    if table is None:
+        table = np.array(_table_rows(records.values()), dtype=[(name, kind) for name, kind, _, _
+                                                                in TABLE_COLUMNS])  # fmt: skip
+    frame = pd.DataFrame({name: (np.char.decode(table[name].astype(bytes), "utf-8")
+                                 if table.dtype[name].kind in "SO" else table[name])
+                          for name in table.dtype.names})  # fmt: skip
+    for name in CATEGORICAL:
+        if name in frame:
+            frame[name] = frame[name].astype("category")
+    frame.attrs.update({
+        "source": str(path), "campaign": campaign,
+        "units": {name: unit for name, _, unit, _ in TABLE_COLUMNS},
+        "descriptions": {name: text for name, _, _, text in TABLE_COLUMNS},
+        "completeness": completeness(path),
+    })  # fmt: skip
+    return frame
 
 
 def completeness(path) -> dict | None:

@@ -264,8 +264,8 @@ def _wp_tables(configs, metric) -> list:
             shared = max(c["shared_by"] for c in cs)
             notes.append(f"times not attributed: this campaign ran with timing = \"fused\", one "
                          f"pass shared by up to {shared} cases; rerun it with timing = "
-                         f"\"separate\" to measure each case alone. Pairs are measured "
-                         f"(within the widest support of each geometry group).")  # fmt: skip
+                         f"\"separate\" to measure each case alone. Pairs are each "
+                         f"kernel's own (within its support).")  # fmt: skip
         cols, rows = _keep_filled(columns, rows)
         tables.append(_Table(f"cost against {m} error — σ/Δx = {sigma:g} (λ = 1; costs per "
                              f"wavelength cube λ^d)", cols, rows, notes))  # fmt: skip
