@@ -220,7 +220,10 @@ def _run(args) -> int:
     from .tables import render_reduction
 
     comm = world()  # MPI first, so that a refusal below is said by rank 0 alone
-    campaign = load_spec(args.spec)  # every rank validates; errors before any work
+    _RUN_OUTPUT[:] = [args.output]
+    campaign = load_spec(args.spec, args.max_cases)  # every rank validates; errors before work
+    if is_root():
+        _warn(campaign)
     plan_campaign(campaign, args.memory_budget_gib * 2**30)  # refuses over budget, everywhere
     records = run_campaign(campaign, args.output, comm, args.ranks_per_case, args.quiet,
                            force=args.force, shard=args.shard)  # fmt: skip
@@ -334,10 +337,16 @@ def _plan(args) -> int:
     from .runner import format_plan, plan_campaign
     from .spec import load_spec
 
-    campaign = load_spec(args.spec)
+    campaign = load_spec(args.spec, args.max_cases)
+    _warn(campaign)
     rows = plan_campaign(campaign, args.memory_budget_gib * 2**30)
     print(format_plan(campaign, rows))
     return 0
+
+
+def _warn(campaign) -> None:
+    for warning in campaign.warnings:
+        print(f"sphstudy: warning: {warning}", file=sys.stderr)
 
 
 def _merge(args) -> int:
@@ -390,6 +399,8 @@ def _positive_int(text):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .spec import MAX_CASES
+
     parser = argparse.ArgumentParser(
         prog="sphstudy",
         description="Convergence studies of SPH derivative estimates on particle sets: "
@@ -458,6 +469,9 @@ def build_parser() -> argparse.ArgumentParser:
     ru.add_argument("--force", action="store_true",
                     help="replace whatever OUTPUT holds (and its journal) and recompute every "
                     "case")
+    ru.add_argument("--max-cases", type=_positive_int, default=MAX_CASES, metavar="N",
+                    help=f"refuse a grid of more combinations than N before expanding it "
+                    f"(default {MAX_CASES:,}: more is usually an axis too many)")
     ru.add_argument("--memory-budget-gib", type=float, default=16.0,
                     help="refuse before running if a group needs more (default 16 GiB)")
     ru.add_argument("--shard", type=_shard, default=None, metavar="I/N",
@@ -474,6 +488,8 @@ def build_parser() -> argparse.ArgumentParser:
         "largest group would exceed the memory budget.",
     )
     pl.add_argument("spec", help="campaign TOML file")
+    pl.add_argument("--max-cases", type=_positive_int, default=MAX_CASES, metavar="N",
+                    help=f"as for run (default {MAX_CASES:,})")
     pl.add_argument("--memory-budget-gib", type=float, default=16.0,
                     help="refuse groups needing more memory than this (default 16 GiB)")
     pl.set_defaults(func=_plan)
@@ -751,11 +767,31 @@ def _stop(how: str, code: int) -> None:
     rank = MPI.COMM_WORLD.Get_rank()
     where = "" if rank == 0 else f" (rank {rank})"
     # one write, so a launcher's own lines cannot land inside the message
-    sys.stderr.write(f"sphstudy: stopped by {how}{where}; every case finished before is "
-                     "kept in the journal beside the output — rerun the same command to "
-                     "resume\n")  # fmt: skip
-    sys.stderr.flush()
+    try:
+        sys.stderr.write(f"sphstudy: stopped by {how}{where}; {_kept()}\n")
+        sys.stderr.flush()
+    except OSError:
+        pass  # stderr is gone too: the exit status says it
     os._exit(code)
+
+
+_RUN_OUTPUT = []  # the output of the `run` in progress, for _kept
+
+
+def _kept() -> str:
+    """What a stopped run leaves: the finished cases in its journal, or that there are none."""
+    if not _RUN_OUTPUT:
+        return "every result finished before is kept — rerun the same command to resume"
+    journal = f"{_RUN_OUTPUT[0]}.journal"
+    try:
+        with open(journal, "rb") as fh:
+            finished = sum(1 for line in fh if line.strip() and not line.startswith(b'{"header"'))
+    except OSError:
+        finished = 0
+    if not finished:
+        return "no case had finished, so nothing is lost — rerun the same command to start"
+    return (f"the {finished} cases finished before are kept in {journal} — rerun the same "
+            "command to resume")
 
 
 def _on_sigterm(signum, frame):
@@ -769,6 +805,11 @@ def main(argv=None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.func not in (_run, _case, _report, _bench):
+        from .domain import launcher_rank
+
+        if launcher_rank(os.environ) > 0:  # one answer from `mpiexec -n N sphstudy plan …`
+            return 0
     signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return args.func(args)

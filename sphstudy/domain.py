@@ -413,6 +413,24 @@ class DomainHalo:
         return self.domain.exchange_fields(self.plan, owned_values)
 
 
+# where launchers put a process's rank: MPICH's hydra, Open MPI, PMIx, Slurm's srun
+RANK_VARIABLES = ("PMI_RANK", "OMPI_COMM_WORLD_RANK", "PMIX_RANK", "SLURM_PROCID")
+
+
+def launcher_rank(environ) -> int:
+    """This process's rank as its launcher says, without starting MPI (0 when not launched).
+
+    For the commands that do not use MPI (``plan``, ``reduce``, ``plot`` …) started under
+    ``mpiexec -n N`` anyway: every process would print (and write) the same thing, so
+    all but rank 0 leave at once.
+    """
+    for name in RANK_VARIABLES:
+        value = environ.get(name, "")
+        if value.isdigit():
+            return int(value)
+    return 0
+
+
 def launch_problem(environ, world_size: int) -> str | None:
     """Why this process must not run, if Slurm started it without connecting it to MPI.
 

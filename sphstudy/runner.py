@@ -386,7 +386,10 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
     group_comm, color, n_groups = split_for_cases(comm, ranks_per_case)
     warm = warm_up(campaign.settings, _warm_passes(groups, campaign.settings)) if todo else 0.0
     t0 = time.perf_counter()
-    say = _Say(log, quiet or not root)
+    # the ETA follows the cost model, not the count of cases: groups differ by orders of
+    # magnitude in size (the largest first)
+    costs = [_group_cost(*g, campaign.settings)["seconds"] for g in groups]
+    say = _Progress(log, quiet or not root, len(todo))
     restored = getattr(journal, "restored", 0) if root else 0
     say(f"sphstudy: {label}: {len(cases)} cases, {len(cases) - len(todo)} already done"
         + (f" ({restored} restored from the copy of the journal in {output})" if restored
@@ -412,7 +415,8 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
             except OSError as exc:  # disk full, directory gone read-only, quota
                 error = _write_failure(exc, journal)
             if not error:
-                _progress(say, finished, len(todo), time.perf_counter() - t0,
+                done = sum(costs[: start_index + n_groups])
+                say.round(finished, time.perf_counter() - t0, done / (sum(costs) or 1.0),
                           start_index // n_groups + 1, -(-len(groups) // n_groups))  # fmt: skip
                 error = say.lost(journal, output, in_memory)
                 if error:  # what is finished goes into the file before the run ends
@@ -421,8 +425,10 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
         # collective
         error = comm.bcast(error, root=0)
         if error:
+            say.close()
             group_comm.Free()
             raise ValueError(error)
+    say.close()
     group_comm.Free()
     if root:
         try:
@@ -442,28 +448,56 @@ def _rank_groups(n_groups: int, ranks_per_case: int) -> str:
             + (" each" if n_groups != 1 else "") + ", one geometry group at a time per rank group")
 
 
-class _Say:
-    """Rank 0's progress stream; remembers a stream that went away (a closed pipe).
+class _Progress:
+    """Rank 0's progress: a tqdm bar on a terminal, one plain line per round otherwise
+    (logs, batch jobs); and the memory of a stream that went away (a closed pipe).
 
     A lost stream must end the run (its exit status is what a pipeline or a batch
     system sees), but not in the middle of a collective: the loop asks :meth:`lost`
-    after each round and broadcasts the answer.
+    after each round and broadcasts the answer.  The ETA is the elapsed time scaled by
+    the cost model's share of the work still to do.
     """
 
-    def __init__(self, log, silent: bool):
-        self.log, self.silent, self.failure = log, silent, None
+    def __init__(self, log, silent: bool, total: int):
+        self.log, self.silent, self.total, self.failure, self.bar = log, silent, total, None, None
+        if not silent and getattr(log, "isatty", lambda: False)():
+            from tqdm import tqdm
 
-    def __call__(self, text: str, end: str = "\n") -> None:
+            self.bar = self._guard(lambda: tqdm(
+                total=total, file=log, unit="case", dynamic_ncols=True, delay=0.1,
+                bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} cases [{elapsed}{postfix}]"))
+
+    def _guard(self, action):
         if self.silent or self.failure is not None:
-            return
+            return None
         try:
-            print(text, end=end, file=self.log, flush=True)
+            return action()
         except (OSError, ValueError) as exc:  # EPIPE, EIO, a closed file object
             self.failure = exc
+            return None
 
-    @property
-    def isatty(self) -> bool:
-        return getattr(self.log, "isatty", lambda: False)()
+    def __call__(self, text: str) -> None:
+        if self.bar is not None:
+            self._guard(lambda: self.bar.write(text, file=self.log))
+        else:
+            self._guard(lambda: print(text, file=self.log, flush=True))
+
+    def round(self, finished, elapsed, done_share, round_done, rounds) -> None:
+        eta = elapsed * (1.0 - done_share) / done_share if done_share > 0 else float("nan")
+        where = f"round {round_done}/{rounds}, ETA {eta:.1f} s (cost model)"
+        if self.bar is not None:
+            def advance():
+                self.bar.set_postfix_str(where, refresh=False)
+                self.bar.update(finished - self.bar.n)
+
+            self._guard(advance)
+        else:
+            self(f"sphstudy: {finished}/{self.total} cases, {where}, elapsed {elapsed:.2f} s")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self._guard(self.bar.close)
+            self.bar = None
 
     def lost(self, journal, output, in_memory) -> str | None:
         if self.failure is None:
@@ -486,19 +520,6 @@ def _write_failure(exc: OSError, journal) -> str:
     return (f"writing results failed: {exc.strerror} ({exc.filename}); the "
             f"{len(journal.records)} cases finished before are safe in {journal.path} — free "
             "space or fix the directory, then rerun the same command to resume")
-
-
-def _progress(say, finished, total, elapsed, round_done, rounds) -> None:
-    """A live bar on a terminal, one plain line per round otherwise (logs, batch jobs)."""
-    eta = elapsed / finished * (total - finished) if finished else float("nan")
-    text = (f"{finished}/{total} cases, round {round_done}/{rounds}, elapsed {elapsed:.2f} s, "
-            f"ETA {eta:.1f} s")  # fmt: skip
-    if say.isatty:
-        filled = int(30 * finished / max(total, 1))
-        say(f"\r[{'#' * filled}{'.' * (30 - filled)}] {text}",
-            end="\n" if finished >= total else "")
-    else:
-        say(f"sphstudy: {text}")
 
 
 # ------------------------------------------------------------------ planning
@@ -544,8 +565,12 @@ def _group_cost(kernels, geom, cases, settings) -> dict:
     if not sampled:  # the disorder statistics, once per set
         seconds += DISORDER_CASES * pairs * len(kernels) * SECONDS_PER_PAIR["basic"]
     memory = built * BYTES_PER_PARTICLE * max(1, len(kernels))
+    values = {axis: sorted({c.params[axis] for c in cases if axis in c.params})
+              for axis in ("h_over_lambda", "sigma_over_dx", "seed")}  # fmt: skip
     return {"cases": len(cases), "kernels": [k.label for k in kernels],
             "estimators": sorted(estimators), "n": geom.n, "dim": geom.dim,
+            "h_over_lambda": values["h_over_lambda"], "sigma_over_dx": values["sigma_over_dx"],
+            "seeds": values["seed"],
             "particles": particles, "pairs": pairs, "memory_bytes": memory,
             "seconds": seconds, "example": cases[0].name}  # fmt: skip
 
@@ -634,11 +659,18 @@ def format_plan(campaign, rows) -> str:
              f"groups; {sum(r['particles'] for r in rows):,} particles, {total_pairs:.3g} pair "
              f"interactions per kernel pass, about {total_s:.0f} s on one core "
              f"(peak memory ~{max(r['memory_bytes'] for r in rows) / 2**20:.0f} MiB per group)",
-             "", "| group | cases | kernels | estimators | n | particles | pairs | MiB | s |",
-             "|---:|---:|---|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+             "", "| group | cases | kernels | estimators | h/λ | σ/Δx | seed | n | particles "
+             "| pairs | MiB | s |",
+             "|---:|---:|---|---|---|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for i, r in enumerate(rows):
         lines.append(f"| {i} | {r['cases']} | {','.join(r['kernels'])} | "
-                     f"{','.join(r['estimators'])} | {r['n']} | {r['particles']:,} | "
-                     f"{r['pairs']:.3g} | {r['memory_bytes'] / 2**20:.0f} | "
-                     f"{r['seconds']:.1f} |")  # fmt: skip
+                     f"{','.join(r['estimators'])} | {_values(r['h_over_lambda'])} | "
+                     f"{_values(r['sigma_over_dx'])} | {_values(r['seeds'])} | {r['n']} | "
+                     f"{r['particles']:,} | {r['pairs']:.3g} | "
+                     f"{r['memory_bytes'] / 2**20:.0f} | {r['seconds']:.1f} |")  # fmt: skip
     return "\n".join(lines)
+
+
+def _values(values) -> str:
+    """A group's values of an axis for the plan table: ``0.05``, ``0.1,0.2`` or ``—``."""
+    return ",".join(f"{v:g}" for v in values) if values else "—"

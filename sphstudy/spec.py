@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -95,6 +96,9 @@ REQUIRED_AXES = ("kernel", "dx_over_h", "h_over_lambda", "sigma_over_dx")
 COUPLE_RULES = ("power",)
 
 
+# A grid this large is more likely a typo (one axis too many) than a study: expanding
+# 10⁶ cases takes minutes and a GiB before anything runs.  --max-cases raises it.
+MAX_CASES = 100_000
 # What a journal written before a setting existed is taken to have used.
 SETTING_DEFAULTS = {key: default for key, (_, default, _, _) in CAMPAIGN_KEYS.items()}
 
@@ -173,6 +177,7 @@ class Campaign:
     settings: dict
     cases: tuple
     source: str
+    warnings: tuple = ()  # axes that cannot change a result (see _warnings)
 
     @property
     def spec_hash(self) -> str:
@@ -185,18 +190,23 @@ class Campaign:
                 if k not in ("name", "description", "max_particles", "timing")}  # fmt: skip
 
 
-def load_spec(path) -> Campaign:
-    """Read and validate a TOML campaign file."""
+def load_spec(path, max_cases: int | None = MAX_CASES) -> Campaign:
+    """Read and validate a TOML campaign file (``max_cases``: see :func:`parse_spec`)."""
     path = Path(path)
     try:
         text = path.read_text()
     except OSError as exc:
         raise SpecError(f"cannot read campaign spec {path}: {exc.strerror}") from None
-    return parse_spec(text, str(path))
+    return parse_spec(text, str(path), max_cases)
 
 
-def parse_spec(text: str, origin: str = "<spec>") -> Campaign:
-    """Validate a spec given as TOML text and expand it into cases."""
+def parse_spec(text: str, origin: str = "<spec>", max_cases: int | None = MAX_CASES) -> Campaign:
+    """Validate a spec given as TOML text and expand it into cases.
+
+    ``max_cases`` refuses, before expanding, a grid whose combinations (the product of
+    its axes' and zips' lengths, before excludes) exceed it; None: no limit (a stored
+    spec, already run).
+    """
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -213,9 +223,39 @@ def parse_spec(text: str, origin: str = "<spec>") -> Campaign:
     couples = [_parse_couple(c, i, grid, zips) for i, c in enumerate(_blocks(data, "couple"))]
     excludes = [_parse_exclude(e, i) for i, e in enumerate(_blocks(data, "exclude"))]
     scene_keys = _parse_scene_tables(data.get("scene", {}))
+    _check_size(grid, zips, max_cases)
     cases = _expand(settings, grid, zips, couples, excludes, scene_keys)
     _check_buildable(cases, settings)
-    return Campaign(settings["name"], settings, tuple(cases), text)
+    return Campaign(settings["name"], settings, tuple(cases), text, _warnings(cases))
+
+
+def _check_size(grid, zips, max_cases) -> None:
+    sizes = [(axis, len(values)) for axis, values in grid.items() if len(values) > 1]
+    sizes += [("+".join(axes), len(values)) for axes, values in zips]
+    combinations = math.prod(n for _, n in sizes)
+    if max_cases is not None and combinations > max_cases:
+        product = " × ".join(f"{axis} {n}" for axis, n in sizes)
+        raise SpecError(f"the grid has {combinations:,} combinations ({product}), over the "
+                        f"limit of {max_cases:,} cases; if that many are meant, pass "
+                        f"--max-cases {combinations} (and see `sphstudy plan` first)")
+
+
+def _warnings(cases) -> tuple:
+    """Axes of the grid that cannot change a result: seeds where there is no disorder."""
+    still = {}
+    for case in cases:
+        p = case.params
+        if p.get("sigma_over_dx") == 0.0 and "seed" in p:
+            rest = tuple(sorted((k, repr(v)) for k, v in p.items() if k != "seed"))
+            still.setdefault(rest, set()).add(p["seed"])
+    repeats = sum(len(seeds) - 1 for seeds in still.values())
+    if not repeats:
+        return ()
+    seeds = sorted({s for group in still.values() for s in group})
+    return (f"seed takes {len(seeds)} values at sigma_over_dx = 0, where the particles do "
+            f"not depend on it: {repeats} cases repeat others exactly; drop them with "
+            f"[[exclude]] sigma_over_dx = 0.0, seed = {seeds[-1]} (one block per extra seed, "
+            "as campaigns/demo.toml does)",)
 
 
 def _check_buildable(cases, settings) -> None:

@@ -249,7 +249,7 @@ def describe_output(path) -> dict:
         from .spec import SpecError, parse_spec
 
         try:
-            settings = parse_spec(_text(attrs["spec_toml"])).fixed_settings
+            settings = parse_spec(_text(attrs["spec_toml"]), max_cases=None).fixed_settings
         except SpecError:
             settings = None
     created = _text(attrs.get("created", "?"))
@@ -649,7 +649,7 @@ def merge_files(inputs, output, force=False) -> int:
             raise StoreError(f"{path} is not a readable sphstudy result file") from None
     if len({s for s, _ in specs}) != 1:
         raise StoreError("the files come from different campaign specs; merge refused")
-    campaign = parse_spec(specs[0][0])
+    campaign = parse_spec(specs[0][0], max_cases=None)
     with OutputLock(output):
         if force:
             Path(str(output) + ".journal").unlink(missing_ok=True)

@@ -216,8 +216,8 @@ def test_cancelled_shard_resumes_on_resubmission_without_losing_a_case(cluster, 
     assert_same_cases(out, reference)
 
 
-SIGTERM_NOTE = ("sphstudy: stopped by SIGTERM; every case finished before is kept in the "
-                "journal beside the output — rerun the same command to resume")  # fmt: skip
+SIGTERM_NOTE = re.compile(r"sphstudy: stopped by SIGTERM; the \d+ cases finished before are "
+                          r"kept in \S+\.journal — rerun the same command to resume")
 
 
 def test_timed_out_shard_resumes_on_resubmission_without_losing_a_case(cluster, long_reference,
@@ -243,7 +243,7 @@ def test_timed_out_shard_resumes_on_resubmission_without_losing_a_case(cluster, 
         f"not timed out (a COMPLETED shard outran the 30 s check: lengthen {LONG_SPEC.name})",
         job, log)  # fmt: skip
     assert "CANCELLED AT" in log and "DUE TO TIME LIMIT" in log, log
-    assert SIGTERM_NOTE in log, log
+    assert SIGTERM_NOTE.search(log), log
     finished = _journal_records(shard)
     assert 0 < len(finished) < mine, "the shard finished before its time limit"
     journal = Path(str(shard) + ".journal")
