@@ -464,7 +464,7 @@ class _Progress:
             from tqdm import tqdm
 
             self.bar = self._guard(lambda: tqdm(
-                total=total, file=log, unit="case", dynamic_ncols=True, delay=0.1,
+                total=total, file=log, unit="case", dynamic_ncols=True,
                 bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} cases [{elapsed}{postfix}]"))
 
     def _guard(self, action):

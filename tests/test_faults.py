@@ -208,7 +208,7 @@ def test_truncated_result_file_is_named_and_rebuilt_from_the_journal(reference, 
     proc = subprocess.run([sys.executable, "-m", "sphstudy.cli", "reduce", str(target)],
                           capture_output=True, text=True, timeout=120)  # fmt: skip
     assert proc.returncode == 2
-    _assert_one_clear_error(proc.stderr, str(target))
+    _assert_one_clear_error(proc.stderr, str(target), "rebuilds it from its journal")
     # and rerunning the campaign rebuilds it from the journal without recomputing
     again = _run(target)
     assert again.returncode == 0 and "0 to run" in again.stderr
