@@ -10,12 +10,14 @@ each target over the cell-sorted arrays, so no neighbour list is ever stored.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
 
-__all__ = ["CellList", "build_cell_list", "neighbour_lists", "brute_force_neighbours"]
+__all__ = ["CellList", "build_cell_list", "neighbour_lists", "brute_force_neighbours",
+           "support_counts"]
 
 
 @dataclass(frozen=True)
@@ -180,23 +182,49 @@ def _count_and_fill(sorted_pos, targets_sorted, origin, cell_size, shape, start,
 
 
 @nb.njit(cache=True)
-def _support_counts(sorted_pos, targets_sorted, origin, cell_size, shape, start, reach, radii,
-                    out):  # fmt: skip
-    """``out[t]`` = particles within ``radii[t]`` of target t (r < radius, self included)."""
+def _support_counts(sorted_pos, targets_sorted, origin, cell_size, shape, start, radii, out):
+    """``out[t]`` = particles within ``radii[t]`` of target t (r < radius, self included).
+
+    Only the cells the target's own sphere reaches: rows whose (y, z) gap exceeds the
+    radius are skipped and each row's x-range is cut to the sphere's chord, so a narrow
+    kernel's count costs its own support, not the cell list's.
+    """
     dim = sorted_pos.shape[1]
-    ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
     for t in range(targets_sorted.shape[0]):
         ia = targets_sorted[t]
-        r2max = radii[t] * radii[t]
+        radius = radii[t]
+        r2max = radius * radius
+        # the cell ranges a hair wider than the sphere, so rounding never drops a neighbour
+        reach = radius * (1.0 + 1e-12)
+        rel = np.zeros(3)
+        lo = np.zeros(3, dtype=np.int64)
+        hi = np.zeros(3, dtype=np.int64)
+        for a in range(dim):
+            rel[a] = float(sorted_pos[ia, a]) - origin[a]
+            lo[a] = max(int((rel[a] - reach) / cell_size), 0)
+            hi[a] = min(int((rel[a] + reach) / cell_size), shape[a] - 1)
         count = 0
-        n_runs = candidate_ranges(sorted_pos, ia, origin, cell_size, shape, start, reach, ranges)
-        for run in range(n_runs):
-            for jb in range(ranges[run, 0], ranges[run, 1]):
-                r2 = 0.0
-                for a in range(dim):
-                    d = sorted_pos[ia, a] - sorted_pos[jb, a]
-                    r2 += d * d
-                count += r2 < r2max
+        for cz in range(lo[2], hi[2] + 1):
+            gz = 0.0
+            if dim > 2:
+                gz = max(rel[2] - (cz + 1) * cell_size, cz * cell_size - rel[2], 0.0)
+            for cy in range(lo[1], hi[1] + 1):
+                gy = 0.0
+                if dim > 1:
+                    gy = max(rel[1] - (cy + 1) * cell_size, cy * cell_size - rel[1], 0.0)
+                rest = reach * reach - gy * gy - gz * gz
+                if rest <= 0.0:
+                    continue
+                half = math.sqrt(rest)
+                x_lo = max(int((rel[0] - half) / cell_size), lo[0])
+                x_hi = min(int((rel[0] + half) / cell_size), hi[0])
+                row = shape[0] * (cy + shape[1] * cz)
+                for jb in range(start[row + x_lo], start[row + x_hi + 1]):
+                    r2 = 0.0
+                    for a in range(dim):
+                        d = sorted_pos[ia, a] - sorted_pos[jb, a]
+                        r2 += d * d
+                    count += r2 < r2max
         out[t] = count
 
 
@@ -216,7 +244,7 @@ def support_counts(positions: np.ndarray, n_targets: int, radii, cells: CellList
     rank[cells.order] = np.arange(cells.order.size)
     out = np.empty(n_targets, dtype=np.int64)
     _support_counts(sorted_pos, rank[:n_targets], cells.origin, cells.cell_size, cells.shape,
-                    cells.start, cells.reach, np.ascontiguousarray(radii), out)  # fmt: skip
+                    cells.start, np.ascontiguousarray(radii), out)  # fmt: skip
     return out
 
 

@@ -61,3 +61,22 @@ def test_each_cell_is_sorted_in_x_so_every_row_of_cells_is_one_sorted_run():
         assert np.all(cells.order[lo:hi][ties] < cells.order[lo:hi][ties + 1])
     # and the permutation is still one
     assert np.array_equal(np.sort(cells.order), np.arange(positions.shape[0]))
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_support_counts_match_brute_force_for_radii_below_the_search_radius(dim):
+    # given random particles, a cell list for radius 0.3 and a radius per target below it
+    from sphstudy.neighbours import support_counts
+
+    rng = np.random.default_rng(dim)
+    positions = rng.uniform(0, 1, (700, dim))
+    cells = build_cell_list(positions, 0.3)
+    radii = rng.uniform(0.05, 0.3, 200)
+    # when each target's neighbours within its own radius are counted
+    counts = support_counts(positions, 200, radii, cells)
+    # then they are the brute-force counts (self included, r < radius)
+    r = np.linalg.norm(positions[:200, None, :] - positions[None, :, :], axis=-1)
+    np.testing.assert_array_equal(counts, np.sum(r < radii[:, None], axis=1))
+    # and a radius beyond the cell list's is refused
+    with pytest.raises(ValueError, match="exceeds"):
+        support_counts(positions, 200, 0.31, cells)
