@@ -492,8 +492,9 @@ def _table_rows(records) -> list[tuple]:
 
 
 def _cell(value, kind: str):
-    if kind.startswith("S"):
-        return ("" if value is None else str(value)).encode()[: int(kind[1:])]
+    if kind.startswith("S"):  # cut to the column's bytes, never inside a UTF-8 character
+        raw = ("" if value is None else str(value)).encode()[: int(kind[1:])]
+        return raw.decode("utf-8", "ignore").encode()
     if value is None:
         return -1 if kind == "i8" else np.nan
     return int(value) if kind == "i8" else float(value)
@@ -650,6 +651,7 @@ def merge_files(inputs, output, force=False) -> int:
     if len({s for s, _ in specs}) != 1:
         raise StoreError("the files come from different campaign specs; merge refused")
     campaign = parse_spec(specs[0][0], max_cases=None)
+    Path(output).parent.mkdir(parents=True, exist_ok=True)
     with OutputLock(output):
         if force:
             Path(str(output) + ".journal").unlink(missing_ok=True)

@@ -234,3 +234,20 @@ def test_a_stale_lock_file_from_a_killed_run_does_not_block_the_next(tmp_path):
     proc = _run(spec, out)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert not Path(str(out) + ".lock").exists()
+
+
+def test_merge_refuses_an_output_that_is_not_its_campaigns(finished, tmp_path):
+    # given a finished result, and a text file where the merge would write
+    _, source = finished
+    target = tmp_path / "merged.h5"
+    target.write_text("do not lose me\n")
+    # when the result is merged onto it, then it is refused and the file kept
+    cmd = [sys.executable, "-m", "sphstudy.cli", "merge", str(source), "-o", str(target)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "not HDF5" in _error(proc)
+    assert target.read_text() == "do not lose me\n"
+    # and into a new directory it merges, restoring nothing beside its input
+    fresh = tmp_path / "new" / "merged.h5"
+    proc = subprocess.run(cmd[:-1] + [str(fresh)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert _l2(fresh) == _l2(source)
