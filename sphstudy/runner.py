@@ -29,6 +29,7 @@ from .kernels import get_kernel
 from .lattice import DEFAULT_MAX_PARTICLES, sample_targets, size_box
 from .operators import evaluate
 from .scenes import scene_of
+from .schedule import run_groups
 from .smoothing import adaptive_h, solve_adaptive
 from .spec import SETTING_DEFAULTS, box_limit
 
@@ -396,39 +397,36 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
            else "")
         + f", {len(todo)} to run in {len(groups)} geometry groups on {size} ranks "
         f"({_rank_groups(n_groups, ranks_per_case)}); compiled kernels loaded in {warm:.1f} s")
-    finished = 0
-    last_write = -math.inf
-    for start_index in range(0, len(groups), n_groups):
-        index = start_index + color
-        mine = _run_group(*groups[index], campaign.settings, group_comm, grid, dump) if (
-            index < len(groups)) else []  # fmt: skip
-        gathered = comm.gather(mine if group_comm.Get_rank() == 0 else [], root=0)
-        if root:
-            try:
-                for records in gathered:
-                    for record in records:
-                        journal.add(record)
-                        finished += 1
-                if time.perf_counter() - last_write >= HDF5_REWRITE_INTERVAL_S:
-                    write(output, campaign, journal, size)
-                    last_write = time.perf_counter()
-            except OSError as exc:  # disk full, directory gone read-only, quota
-                error = _write_failure(exc, journal)
-            if not error:
-                done = sum(costs[: start_index + n_groups])
-                say.round(finished, time.perf_counter() - t0, done / (sum(costs) or 1.0),
-                          start_index // n_groups + 1, -(-len(groups) // n_groups))  # fmt: skip
-                error = say.lost(journal, output, in_memory)
-                if error:  # what is finished goes into the file before the run ends
-                    _write_quietly(write, output, campaign, journal, size)
-        # every rank learns of a failed write or a lost stream at once, so none waits in a
-        # collective
-        error = comm.bcast(error, root=0)
-        if error:
-            say.close()
-            group_comm.Free()
-            raise ValueError(error)
+    state = {"finished": 0, "cost": 0.0, "groups": 0, "last_write": -math.inf}
+
+    def on_records(index, records):  # world rank 0: the books, between groups
+        try:
+            for record in records:
+                journal.add(record)
+                state["finished"] += 1
+            if time.perf_counter() - state["last_write"] >= HDF5_REWRITE_INTERVAL_S:
+                write(output, campaign, journal, size)
+                state["last_write"] = time.perf_counter()
+        except OSError as exc:  # disk full, directory gone read-only, quota
+            return _write_failure(exc, journal)
+        state["cost"] += costs[index]
+        state["groups"] += 1
+        say.update(state["finished"], time.perf_counter() - t0,
+                   state["cost"] / (sum(costs) or 1.0), state["groups"], len(groups))
+        error = say.lost(journal, output, in_memory)
+        if error:  # what is finished goes into the file before the run ends
+            _write_quietly(write, output, campaign, journal, size)
+        return error
+
+    def run(index):
+        return _run_group(*groups[index], campaign.settings, group_comm, grid, dump)
+
+    order = sorted(range(len(groups)), key=lambda i: (-costs[i], i))
+    error = run_groups(n_groups, run, on_records, comm, group_comm, color, ranks_per_case, order)
     say.close()
+    if error:
+        group_comm.Free()
+        raise ValueError(error)
     group_comm.Free()
     if root:
         try:
@@ -449,12 +447,12 @@ def _rank_groups(n_groups: int, ranks_per_case: int) -> str:
 
 
 class _Progress:
-    """Rank 0's progress: a tqdm bar on a terminal, one plain line per round otherwise
+    """Rank 0's progress: a tqdm bar on a terminal, one plain line per group otherwise
     (logs, batch jobs); and the memory of a stream that went away (a closed pipe).
 
     A lost stream must end the run (its exit status is what a pipeline or a batch
-    system sees), but not in the middle of a collective: the loop asks :meth:`lost`
-    after each round and broadcasts the answer.  The ETA is the elapsed time scaled by
+    system sees), but not in the middle of a group: the scheduler asks :meth:`lost`
+    after each group (:mod:`sphstudy.schedule`) and tells every rank.  The ETA is the elapsed time scaled by
     the cost model's share of the work still to do.
     """
 
@@ -482,9 +480,9 @@ class _Progress:
         else:
             self._guard(lambda: print(text, file=self.log, flush=True))
 
-    def round(self, finished, elapsed, done_share, round_done, rounds) -> None:
+    def update(self, finished, elapsed, done_share, groups_done, groups) -> None:
         eta = elapsed * (1.0 - done_share) / done_share if done_share > 0 else float("nan")
-        where = f"round {round_done}/{rounds}, ETA {eta:.1f} s (cost model)"
+        where = f"group {groups_done}/{groups}, ETA {eta:.1f} s (cost model)"
         if self.bar is not None:
             def advance():
                 self.bar.set_postfix_str(where, refresh=False)

@@ -177,7 +177,8 @@ def test_a_closed_pipe_ends_the_run_non_zero_and_keeps_its_cases(tmp_path):
     assert f"partial: {done} of {CASES} cases" in reduced.stdout
     assert f"partial: {done} of {CASES} cases" in reduced.stderr
     plotted = subprocess.run([sys.executable, "-m", "sphstudy.cli", "plot", str(out), "-o",
-                              str(tmp_path / "figures"), "--formats", "png"],
+                              str(tmp_path / "figures"), "--formats", "png", "--kind",
+                              "work-precision"],
                              capture_output=True, text=True, timeout=120)  # fmt: skip
     assert plotted.returncode == 0 and f"partial: {done} of {CASES}" in plotted.stderr
     # and the rerun completes it

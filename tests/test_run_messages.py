@@ -102,7 +102,7 @@ def test_the_eta_is_the_cost_models_share_of_the_work_left():
     log = io.StringIO()
     progress = _Progress(log, silent=False, total=4)
     # when its progress is told after 6 s, then the ETA is 2 s (a case count would say 18 s)
-    progress.round(1, 6.0, 0.75, 1, 4)
+    progress.update(1, 6.0, 0.75, 1, 4)
     assert "1/4 cases" in log.getvalue() and "ETA 2.0 s (cost model)" in log.getvalue()
 
 
@@ -116,8 +116,8 @@ def test_a_terminal_gets_a_bar_and_a_log_gets_lines():
     # given a terminal, when two rounds are told, then it is one tqdm bar, not lines
     screen = Terminal()
     bar = _Progress(screen, silent=False, total=10)
-    bar.round(4, 1.0, 0.5, 1, 2)
-    bar.round(10, 2.0, 1.0, 2, 2)
+    bar.update(4, 1.0, 0.5, 1, 2)
+    bar.update(10, 2.0, 1.0, 2, 2)
     bar.close()
     text = screen.getvalue()
     assert "10/10 cases" in text and "|" in text and "\r" in text
@@ -125,8 +125,8 @@ def test_a_terminal_gets_a_bar_and_a_log_gets_lines():
     # and a log file gets one plain line per round
     log = io.StringIO()
     lines = _Progress(log, silent=False, total=10)
-    lines.round(4, 1.0, 0.5, 1, 2)
-    assert log.getvalue().startswith("sphstudy: 4/10 cases, round 1/2")
+    lines.update(4, 1.0, 0.5, 1, 2)
+    assert log.getvalue().startswith("sphstudy: 4/10 cases, group 1/2")
 
 
 def test_a_run_stopped_before_any_case_finished_says_nothing_is_lost(tmp_path):
