@@ -572,6 +572,17 @@ def run_campaign_scaling(ranks=(1, 2)) -> dict:
             rows.append({"ranks": r, "seconds": seconds, "cases_per_second": 200 / seconds,
                          "running_seconds": running,
                          "running_cases_per_second": 200 / running})  # fmt: skip
+            if r == min(ranks):  # each group's own measured time, for the simulator
+                from .runner import measured_group_seconds
+                from .spec import load_spec
+
+                campaign = load_spec(spec)
+                measured = measured_group_seconds(campaign, out)
+    from .schedule import simulate
+
+    for row in rows:  # the scheduler's simulator on the measured times, beside the measurement
+        row["predicted_running_seconds"] = simulate(sorted(measured, reverse=True),
+                                                    row["ranks"])["seconds"]  # fmt: skip
     for row in rows:
         row["speedup"] = row["cases_per_second"] / rows[0]["cases_per_second"]
         row["running_speedup"] = (row["running_cases_per_second"]
@@ -583,20 +594,28 @@ def run_campaign_scaling(ranks=(1, 2)) -> dict:
 
 def format_campaign_scaling(result) -> str:
     lines = [f"# {result['command']}", f"{result['cases']} small 3D cases (n = 4..10 per side)",
-             "", "| ranks | wall s | cases/s | speed-up | running s | cases/s | speed-up |",
-             "|---:|---:|---:|---:|---:|---:|---:|"]
+             "", "| ranks | wall s | cases/s | speed-up | running s | cases/s | speed-up | "
+             "simulated running s |", "|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for row in result["rows"]:
+        predicted = row.get("predicted_running_seconds", float("nan"))
         lines.append(f"| {row['ranks']} | {row['seconds']:.2f} | {row['cases_per_second']:.1f} "
                      f"| {row['speedup']:.2f} | {row['running_seconds']:.2f} | "
-                     f"{row['running_cases_per_second']:.1f} | {row['running_speedup']:.2f} |")
+                     f"{row['running_cases_per_second']:.1f} | {row['running_speedup']:.2f} | "
+                     f"{predicted:.2f} ({predicted / row['running_seconds'] - 1:+.0%}) |")
     last = result["rows"][-1]
+    capacity = result["machine_parallel_capacity"]
     met = "met" if last["running_speedup"] >= 1.8 else "not met"
     lines += ["", "wall: the whole command; running: first to last case (start-up and the final "
               "file and tables are the same on any number of ranks)",
               f"issue 7: campaign throughput 1 → {last['ranks']} ranks "
               f"{last['running_speedup']:.2f}× (target >= 1.8: {met}); this machine runs "
               "2 compute-bound processes at "
-              f"{result['machine_parallel_capacity']:.2f}× the throughput of one (same run)"]
+              f"{result['machine_parallel_capacity']:.2f}× the throughput of one (same run)",
+              f"issue 21: running throughput {last['running_speedup'] / capacity:.2f}× the "
+              f"machine's own {last['ranks']}-process capacity (target >= 0.9: "
+              f"{'met' if last['running_speedup'] >= 0.9 * capacity else 'not met'}); "
+              "simulated: `sphstudy plan --simulate` on the groups' times measured on "
+              f"{result['rows'][0]['ranks']} rank(s) (target: within 15%)"]
     return "\n".join(lines)
 
 

@@ -340,6 +340,13 @@ def _plan(args) -> int:
     campaign = load_spec(args.spec, args.max_cases)
     _warn(campaign)
     rows = plan_campaign(campaign, args.memory_budget_gib * 2**30)
+    if args.simulate:
+        from .runner import format_simulation, simulate_campaign
+
+        ranks = [int(r) for r in _names(args.ranks)]
+        result = simulate_campaign(campaign, ranks, args.ranks_per_case, args.times_from)
+        print(format_simulation(campaign, result))
+        return 0
     print(format_plan(campaign, rows))
     return 0
 
@@ -492,6 +499,17 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"as for run (default {MAX_CASES:,})")
     pl.add_argument("--memory-budget-gib", type=float, default=16.0,
                     help="refuse groups needing more memory than this (default 16 GiB)")
+    pl.add_argument("--simulate", action="store_true",
+                    help="replay the groups' costs through the static (lockstep rounds) and "
+                    "the dynamic scheduler (sphstudy/schedule.py) for each --ranks; print "
+                    "predicted wall time and efficiency")
+    pl.add_argument("--ranks", default="1,2,4,8,16,32,64,128,256,512,1024",
+                    help="with --simulate: comma list of world sizes (default 1 … 1024)")
+    pl.add_argument("--ranks-per-case", default="auto",
+                    help="with --simulate: as for run (auto: enough for the largest box)")
+    pl.add_argument("--times-from", default=None, metavar="FILE",
+                    help="with --simulate: each group's measured seconds from this result "
+                    "file of the campaign (its cases' own timings) instead of the cost model")
     pl.set_defaults(func=_plan)
 
     # argparse %-formats the help of arguments but prints descriptions as written, so a

@@ -35,7 +35,8 @@ from .spec import SETTING_DEFAULTS, box_limit
 
 __all__ = [
     "resolve_ranks_per_case", "PARTICLES_PER_RANK", "run_campaign", "warm_up", "plan_campaign",
-    "plan_shards", "shard_cases", "parse_shard",
+    "plan_shards", "shard_cases", "parse_shard", "simulate_campaign", "format_simulation",
+    "measured_group_seconds",
 ]  # fmt: skip
 
 # Below ~1e5 particles per rank the halo and the reductions outweigh the work.
@@ -299,8 +300,9 @@ class _MemoryJournal:
     def __init__(self):
         self.records = {}
 
-    def add(self, record: dict) -> None:
-        self.records[record["case_id"]] = record
+    def add(self, *records: dict) -> None:
+        for record in records:
+            self.records[record["case_id"]] = record
 
 
 def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log=None,
@@ -401,9 +403,8 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
 
     def on_records(index, records):  # world rank 0: the books, between groups
         try:
-            for record in records:
-                journal.add(record)
-                state["finished"] += 1
+            journal.add(*records)
+            state["finished"] += len(records)
             if time.perf_counter() - state["last_write"] >= HDF5_REWRITE_INTERVAL_S:
                 write(output, campaign, journal, size)
                 state["last_write"] = time.perf_counter()
@@ -421,8 +422,8 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
     def run(index):
         return _run_group(*groups[index], campaign.settings, group_comm, grid, dump)
 
-    order = sorted(range(len(groups)), key=lambda i: (-costs[i], i))
-    error = run_groups(n_groups, run, on_records, comm, group_comm, color, ranks_per_case, order)
+    error = run_groups(costs, n_groups, run, on_records, comm, group_comm, color,
+                       ranks_per_case)  # fmt: skip
     say.close()
     if error:
         group_comm.Free()
@@ -452,8 +453,8 @@ class _Progress:
 
     A lost stream must end the run (its exit status is what a pipeline or a batch
     system sees), but not in the middle of a group: the scheduler asks :meth:`lost`
-    after each group (:mod:`sphstudy.schedule`) and tells every rank.  The ETA is the elapsed time scaled by
-    the cost model's share of the work still to do.
+    after each group (:mod:`sphstudy.schedule`) and tells every rank.  The ETA is the
+    elapsed time scaled by the cost model's share of the work still to do.
     """
 
     def __init__(self, log, silent: bool, total: int):
@@ -672,3 +673,79 @@ def format_plan(campaign, rows) -> str:
 def _values(values) -> str:
     """A group's values of an axis for the plan table: ``0.05``, ``0.1,0.2`` or ``—``."""
     return ",".join(f"{v:g}" for v in values) if values else "—"
+
+
+def measured_group_seconds(campaign, path) -> list:
+    """Each geometry group's own measured seconds (in :func:`_group_cases` order) from a
+    result file of the campaign: its passes' timed parts (one per pass: a fused group's
+    cases share theirs) and the disorder statistics, × the ranks the group ran on.
+
+    Raises
+    ------
+    ValueError
+        A group with no case in the file (the file is partial, or of another grid).
+    """
+    import json
+
+    from .reduce import TIMING_PARTS
+    from .store import read_cases
+
+    records = read_cases(path)
+    out = []
+    for _, _, cases in _group_cases(list(campaign.cases), box_limit(campaign.settings)):
+        mine = [records[c.case_id] for c in cases if c.case_id in records]
+        if not mine:
+            raise ValueError(f"{path} holds no case of the geometry group of {cases[0].name}; "
+                             "simulate from a complete result of this campaign")  # fmt: skip
+        passes = {json.dumps({k: float(v) for k, v in r["timings"].items()
+                              if k in TIMING_PARTS}, sort_keys=True): r for r in mine}
+        seconds = sum(sum(json.loads(key).values()) for key in passes)
+        seconds += float(mine[0]["timings"].get("disorder", 0.0))
+        out.append(seconds * int(mine[0]["geometry"].get("ranks", 1)))
+    return out
+
+
+def simulate_campaign(campaign, ranks, ranks_per_case="auto", times_from=None) -> dict:
+    """Predicted wall time and efficiency of the campaign on each world size in ``ranks``,
+    under the static (lockstep rounds) and the dynamic policy (:func:`sphstudy.schedule.simulate`).
+
+    A group's seconds are the cost model's (one core), or measured (``times_from``);
+    on r ranks per case a group takes its seconds / r (the boxes scale as the issue-7
+    strong-scaling bench measures, ~1.8× on 2 ranks; taken as perfect here).
+    """
+    from .schedule import simulate
+
+    groups = _group_cases(list(campaign.cases), box_limit(campaign.settings))
+    if times_from is None:
+        seconds = [_group_cost(*g, campaign.settings)["seconds"] for g in groups]
+        source = "the cost model (`sphstudy plan`)"
+    else:
+        seconds = measured_group_seconds(campaign, times_from)
+        source = f"measured in {times_from}"
+    rows = []
+    for size in ranks:
+        per_case = resolve_ranks_per_case(size, ranks_per_case, [g[1] for g in groups])
+        n_groups = size // per_case
+        costs = sorted((s / per_case for s in seconds), reverse=True)
+        static = simulate(costs, n_groups, "static")
+        dynamic = simulate(costs, n_groups, "dynamic")
+        rows.append({"ranks": size, "ranks_per_case": per_case, "rank_groups": n_groups,
+                     "static_seconds": static["seconds"], "static_efficiency":
+                     static["efficiency"], "dynamic_seconds": dynamic["seconds"],
+                     "dynamic_efficiency": dynamic["efficiency"]})  # fmt: skip
+    return {"groups": len(groups), "seconds": sum(seconds), "source": source, "rows": rows}
+
+
+def format_simulation(campaign, result) -> str:
+    lines = [f"campaign {campaign.name}: {len(campaign.cases)} cases in {result['groups']} "
+             f"geometry groups, {result['seconds']:.1f} core-seconds ({result['source']})",
+             "", "| ranks | per case | rank groups | static s | static eff. | dynamic s | "
+             "dynamic eff. |", "|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for r in result["rows"]:
+        lines.append(f"| {r['ranks']} | {r['ranks_per_case']} | {r['rank_groups']} | "
+                     f"{r['static_seconds']:.2f} | {r['static_efficiency']:.0%} | "
+                     f"{r['dynamic_seconds']:.2f} | {r['dynamic_efficiency']:.0%} |")
+    lines += ["", "efficiency: core-seconds / (ranks × wall); static: lockstep rounds of one "
+              "group per rank group; dynamic: sphstudy's scheduler (sphstudy/schedule.py: "
+              "rank 0 computes and keeps the books)"]
+    return "\n".join(lines)

@@ -7,14 +7,13 @@ so no rank is lost to scheduling on a small machine; the others are workers.
 
 **Protocol** (point-to-point on the world communicator, tags ``GRANT`` and ``REPORT``):
 
-* groups are queued largest estimated cost first (the cost model, :mod:`sphstudy.runner`);
-* each worker's leader is granted up to ``PREFETCH`` groups ahead, so it never waits for
-  rank 0, which answers only between its own groups; after each group it sends the
-  group's records (a non-blocking send, so it goes straight on with its next group) and
-  rank 0 tops it up from the front of the queue;
-* rank 0 itself takes groups from the *back* of the queue, the smallest, so it is back at
-  its mailbox soon (and, with no workers, simply runs them all);
-* when the queue is empty a worker whose grants are all reported gets ``stop`` (with the
+* rank 0 decides between its own groups (:class:`Planner`): it takes the largest group
+  left (by the cost model) and grants each worker's leader the next ones until that
+  worker is estimated to be busy past rank 0's next look at its mailbox;
+* a worker runs its granted groups back to back and sends each group's records (a
+  non-blocking send, stamped with the time it finished), so it never waits for rank 0
+  while it holds work;
+* when nothing is left, a worker whose grants are all reported gets ``stop`` (with the
   run's error, if a write failed or the output stream was lost), ends with a ``DONE``
   report, and rank 0 returns once every worker has said ``DONE``.
 
@@ -33,104 +32,150 @@ from __future__ import annotations
 import heapq
 from collections import deque
 
-__all__ = ["run_groups", "simulate", "PREFETCH", "SERVE_SECONDS"]
+__all__ = ["run_groups", "simulate", "Planner", "SERVE_SECONDS"]
 
 GRANT, REPORT = 71, 72
-PREFETCH = 2
 DONE = "done"
-# rank 0's time to take one worker's report into the journal (a JSON line each, one fsync
-# per report): measured on this machine's disk, ~2 ms per report of a few cases
-SERVE_SECONDS = 2e-3
+# rank 0's time to take one worker's report into the books (journal lines, one fsync, the
+# progress line): 0.62 ms per report measured over the 200 one-case groups of
+# `sphstudy bench --campaign-scaling` on this machine (HDF5 rewrites, every 10 s, apart)
+SERVE_SECONDS = 6e-4
 
 
-def run_groups(n_groups, run, on_records, comm, group_comm, color, ranks_per_case, order):
-    """Run geometry groups ``order`` (indices, largest first) dynamically; see module notes.
+class Planner:
+    """The scheduling policy, shared by the run (:func:`run_groups`) and :func:`simulate`.
+
+    World rank 0 is free at ``now`` (between its own groups): it takes the front group
+    of the queue (largest first) itself, and each worker is granted the next ones while
+    it would otherwise idle through most of the next one before ``now + SLACK × cost`` of
+    rank 0's group — the moment rank 0 will next read its mailbox — so no worker waits
+    long for rank 0 while rank 0 computes, and none is handed work that another could
+    start sooner.
+    Estimates are the cost model's; each report corrects a worker's estimate with the
+    time it really finished (list scheduling on the cost model, LPT order).
+    """
+
+    SLACK = 1.25  # rank 0's own group may run longer than its estimate
+
+    def __init__(self, costs, workers):
+        self.costs = [float(c) for c in costs]
+        self.queue = deque(sorted(range(len(self.costs)), key=lambda i: (-self.costs[i], i)))
+        self.held = {w: deque() for w in workers}  # granted, not yet reported, in order
+        self.dry = {w: 0.0 for w in workers}  # when each is estimated to run out of work
+
+    def report(self, worker, when: float) -> None:
+        """``worker`` finished its oldest granted group at ``when``."""
+        self.held[worker].popleft()
+        self.dry[worker] = when + sum(self.costs[i] for i in self.held[worker])
+
+    def decide(self, now: float):
+        """``(grants {worker: [group, …]}, rank 0's next group or None)``."""
+        grants = {}
+        own = self.queue.popleft() if self.queue else None
+        if own is not None:
+            horizon = now + self.SLACK * self.costs[own]
+            for worker in sorted(self.dry, key=lambda w: (self.dry[w], w)):
+                # a group goes to a worker if it would otherwise idle through most of it
+                while self.queue and (max(self.dry[worker], now)
+                                      + 0.5 * self.costs[self.queue[0]] < horizon):
+                    group = self.queue.popleft()
+                    self.held[worker].append(group)
+                    self.dry[worker] = max(self.dry[worker], now) + self.costs[group]
+                    grants.setdefault(worker, []).append(group)
+        return grants, own
+
+    def busy(self) -> bool:
+        return any(self.held.values())
+
+
+def run_groups(costs, n_groups, run, on_records, comm, group_comm, color, ranks_per_case):
+    """Run every geometry group (estimated ``costs`` in seconds) by :class:`Planner`.
 
     Parameters
     ----------
     run : callable
         ``run(index) -> records``, collective over ``group_comm``; its leader's records
-        count (the other members return their own, ignored).
+        count (the other members' are ignored).
     on_records : callable
         ``on_records(index, records) -> error or None`` on world rank 0: journal them;
         an error (a failed write, a lost stream) stops the run.
     n_groups : int
-        Rank groups (``color`` is this rank's, 0 holds world rank 0).
+        Rank groups of ``ranks_per_case`` ranks (``color`` is this rank's; 0 holds world
+        rank 0, whose leader is the book-keeper).
 
     Returns
     -------
     str or None
         The error that stopped the run, on every rank; None when every group ran.
     """
-    if color == 0:
-        return _book_keeper(n_groups, run, on_records, comm, group_comm, ranks_per_case, order)
-    return _worker(run, comm, group_comm)
+    if color != 0:
+        return _worker(run, comm, group_comm)
+    if comm.Get_rank() != 0:  # a member of rank 0's group: follow its leader
+        while True:
+            index, error = group_comm.bcast(None, root=0)
+            if index is None:
+                return error
+            run(index)
+    return _book_keeper(costs, n_groups, run, on_records, comm, group_comm, ranks_per_case)
 
 
-def _book_keeper(n_groups, run, on_records, comm, group_comm, ranks_per_case, order):
+def _book_keeper(costs, n_groups, run, on_records, comm, group_comm, ranks_per_case):
+    import time
+
     from mpi4py import MPI
 
-    queue = deque(order)
-    error = None
-    if comm.Get_rank() == 0:
-        workers = [c * ranks_per_case for c in range(1, n_groups)]
-        granted = {w: 0 for w in workers}  # granted, not yet reported
-        stopped, done = set(), set()
+    workers = [c * ranks_per_case for c in range(1, n_groups)]
+    planner = Planner(costs, workers)
+    start = time.time()  # workers stamp reports with time.time(): one clock on every node
+    state = {"error": None, "done": set(), "stopped": set()}
 
-        def top_up(w):
-            give = []
-            while error is None and queue and granted[w] + len(give) < PREFETCH:
-                give.append(queue.popleft())
-            if give:
-                comm.send(give, dest=w, tag=GRANT)
-                granted[w] += len(give)
-            elif w not in stopped and (granted[w] == 0 or error is not None):
-                comm.send(("stop", error), dest=w, tag=GRANT)
-                stopped.add(w)
+    def serve(block):
+        status = MPI.Status()
+        while block or comm.Iprobe(source=MPI.ANY_SOURCE, tag=REPORT, status=status):
+            message = comm.recv(source=MPI.ANY_SOURCE, tag=REPORT, status=status)
+            worker, block = status.Get_source(), False
+            if message == DONE:
+                state["done"].add(worker)
+                continue
+            index, records, when = message
+            planner.report(worker, when - start)
+            if state["error"] is None:
+                state["error"] = on_records(index, records)
 
-        def serve(block):
-            nonlocal error
-            status = MPI.Status()
-            while (block and len(done) < len(workers)) or comm.Iprobe(
-                    source=MPI.ANY_SOURCE, tag=REPORT, status=status):  # fmt: skip
-                message = comm.recv(source=MPI.ANY_SOURCE, tag=REPORT, status=status)
-                w = status.Get_source()
-                block = False
-                if message == DONE:
-                    done.add(w)
-                    continue
-                index, records = message
-                granted[w] -= 1
-                if error is None:
-                    error = on_records(index, records)
-                top_up(w)
+    def stop_idle():
+        for worker in workers:
+            if worker not in state["stopped"] and (
+                    state["error"] is not None or not (planner.queue or planner.held[worker])):
+                comm.send(("stop", state["error"]), dest=worker, tag=GRANT)
+                state["stopped"].add(worker)
 
-        for w in workers:
-            top_up(w)
-        while True:
-            serve(block=False)
-            if error is not None or not queue:
+    while state["error"] is None:
+        serve(block=False)
+        if state["error"] is not None:
+            break
+        grants, own = planner.decide(time.time() - start)
+        for worker, groups in grants.items():
+            comm.send(groups, dest=worker, tag=GRANT)
+        if own is None:
+            stop_idle()
+            if not planner.busy():
                 break
-            index = queue.pop()  # the smallest: back at the mailbox soon
-            group_comm.bcast((index, None), root=0)
-            records = run(index)
-            error = error or on_records(index, records)
-        for w in workers:  # nothing left to grant (or an error): each is stopped once idle
-            top_up(w)
-        while len(done) < len(workers):
-            serve(block=True)
-            for w in workers:
-                top_up(w)
-        group_comm.bcast((None, error), root=0)
-        return error
-    while True:  # a member of rank 0's group: follow its leader
-        index, error = group_comm.bcast(None, root=0)
-        if index is None:
-            return error
-        run(index)
+            serve(block=True)  # nothing left for rank 0: wait for a report
+            continue
+        group_comm.bcast((own, None), root=0)
+        records = run(own)
+        state["error"] = state["error"] or on_records(own, records)
+    stop_idle()
+    while len(state["done"]) < len(workers):
+        serve(block=True)
+        stop_idle()
+    group_comm.bcast((None, state["error"]), root=0)
+    return state["error"]
 
 
 def _worker(run, comm, group_comm):
+    import time
+
     leader = group_comm.Get_rank() == 0
     queue, pending, error, stop = deque(), None, None, False
     while True:
@@ -152,7 +197,7 @@ def _worker(run, comm, group_comm):
         if leader:
             if pending is not None:
                 pending.wait()
-            pending = comm.isend((index, records), dest=0, tag=REPORT)
+            pending = comm.isend((index, records, time.time()), dest=0, tag=REPORT)
     if leader:
         if pending is not None:
             pending.wait()
@@ -161,14 +206,17 @@ def _worker(run, comm, group_comm):
 
 
 # ------------------------------------------------------------------ simulation
-def simulate(costs, n_groups, policy="dynamic", serve_seconds=SERVE_SECONDS) -> dict:
-    """Predicted wall time and efficiency of running groups of ``costs`` (seconds each,
-    largest first) on ``n_groups`` rank groups.
+def simulate(costs, n_groups, policy="dynamic", serve_seconds=SERVE_SECONDS,
+             estimates=None) -> dict:  # fmt: skip
+    """Predicted wall time and efficiency of running groups of ``costs`` (seconds each) on
+    ``n_groups`` rank groups.
 
-    ``"static"``: lockstep rounds, group i on rank group i mod N, every round as long as
-    its slowest member plus rank 0's bookkeeping of the round.  ``"dynamic"``: the
-    protocol of this module — workers take from the front with ``PREFETCH`` grants,
-    rank 0 from the back and serves each report (``serve_seconds``) between its groups.
+    ``"static"``: lockstep rounds (the scheduler this one replaced), largest first, group
+    i on rank group i mod N, every round as long as its slowest member plus rank 0's
+    bookkeeping of the round.  ``"dynamic"``: :class:`Planner` deciding on ``estimates``
+    (the cost model's; default: ``costs`` themselves) while groups take ``costs``; rank 0
+    reads its mailbox only between its own groups and spends ``serve_seconds`` on each
+    report.
 
     Returns
     -------
@@ -176,55 +224,50 @@ def simulate(costs, n_groups, policy="dynamic", serve_seconds=SERVE_SECONDS) -> 
         ``seconds`` (the makespan), ``efficiency`` (Σ costs / (N × seconds)).
     """
     costs = [float(c) for c in costs]
-    total = sum(costs)
     if not costs:
         return {"seconds": 0.0, "efficiency": 1.0}
     if policy == "static":
-        seconds = 0.0
-        for start in range(0, len(costs), n_groups):
-            batch = costs[start : start + n_groups]
-            seconds += max(batch) + serve_seconds * len(batch)
+        ordered = sorted(costs, reverse=True)
+        rounds = [ordered[i : i + n_groups] for i in range(0, len(ordered), n_groups)]
+        seconds = sum(max(r) + serve_seconds * len(r) for r in rounds)
     elif policy == "dynamic":
-        seconds = _simulate_dynamic(costs, n_groups, serve_seconds)
+        seconds = _simulate_dynamic(costs, n_groups, serve_seconds,
+                                    costs if estimates is None else estimates)  # fmt: skip
     else:
         raise ValueError(f"policy must be static or dynamic, got {policy!r}")
-    return {"seconds": seconds, "efficiency": total / (n_groups * seconds) if seconds else 1.0}
+    return {"seconds": seconds, "efficiency": sum(costs) / (n_groups * seconds)}
 
 
-def _simulate_dynamic(costs, n_groups, serve_seconds) -> float:
-    """Event-driven replay of :func:`run_groups` (rank 0's mailbox is read between its
-    groups, or at once when it has nothing left to run)."""
-    queue = deque(range(len(costs)))
-    workers = range(1, n_groups)
-    granted = {w: deque() for w in workers}
-    running = {}  # worker -> end time of its current group
-    events = []  # (time a report reaches rank 0, worker)
-    clock0 = 0.0  # rank 0's own time line
-    finish = 0.0
+def _simulate_dynamic(costs, n_groups, serve_seconds, estimates) -> float:
+    """Event-driven replay of :func:`_book_keeper` and :func:`_worker` on one clock."""
+    workers = list(range(1, n_groups))
+    planner = Planner(estimates, workers)
+    local = {w: deque() for w in workers}  # granted, not started
+    running = set()
+    events = []  # (end of a worker's group, worker)
+    clock = finish = 0.0  # rank 0's time line; the last group's end
 
-    def top_up(w, now):
-        while queue and len(granted[w]) + (w in running) < PREFETCH:
-            granted[w].append(queue.popleft())
-        start_next(w, now)
+    def begin(worker, when):
+        if worker not in running and local[worker]:
+            running.add(worker)
+            heapq.heappush(events, (when + costs[local[worker].popleft()], worker))
 
-    def start_next(w, now):
-        if w not in running and granted[w]:
-            end = now + costs[granted[w].popleft()]
-            running[w] = end
-            heapq.heappush(events, (end, w))
-
-    for w in workers:
-        top_up(w, 0.0)
-    while queue or events:
-        # serve every report that has arrived by rank 0's present moment
-        while events and (events[0][0] <= clock0 or not queue):
-            when, w = heapq.heappop(events)
-            del running[w]
+    while True:
+        while events and events[0][0] <= clock:  # reports waiting in rank 0's mailbox
+            when, worker = heapq.heappop(events)
+            running.discard(worker)
             finish = max(finish, when)
-            clock0 = max(clock0, when) + serve_seconds
-            start_next(w, when)  # its prefetched group starts at once, without rank 0
-            top_up(w, clock0)
-        if queue:
-            clock0 += costs[queue.pop()]
-            finish = max(finish, clock0)
-    return max(finish, clock0)
+            begin(worker, when)  # its next granted group starts without rank 0
+            planner.report(worker, when)
+            clock += serve_seconds
+        grants, own = planner.decide(clock)
+        for worker, groups in grants.items():
+            local[worker].extend(groups)
+            begin(worker, clock)
+        if own is None:
+            if not events:
+                return max(finish, clock)
+            clock = max(clock, events[0][0])  # wait for the next report
+            continue
+        clock += costs[own]
+        finish = max(finish, clock)

@@ -186,15 +186,19 @@ class Journal:
         if not self.path.exists():
             self._append({"header": header | {"settings": self.settings}})
 
-    def _append(self, record: dict) -> None:
+    def _append(self, *records: dict) -> None:
+        # one write and one fsync for all: a report's cases are durable together
         with open(self.path, "ab") as fh:
-            fh.write(json.dumps(record, default=float).encode() + b"\n")
+            fh.write(b"".join(json.dumps(r, default=float).encode() + b"\n" for r in records))
             fh.flush()
             os.fsync(fh.fileno())
 
-    def add(self, record: dict) -> None:
-        self._append(record)
-        self.records[record["case_id"]] = record
+    def add(self, *records: dict) -> None:
+        """Append finished cases (a torn last line on a kill is dropped on reading)."""
+        if records:
+            self._append(*records)
+        for record in records:
+            self.records[record["case_id"]] = record
 
 
 def _attr(value):
