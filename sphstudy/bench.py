@@ -578,11 +578,16 @@ def run_campaign_scaling(ranks=(1, 2)) -> dict:
 
                 campaign = load_spec(spec)
                 measured = measured_group_seconds(campaign, out)
-    from .schedule import simulate
+    from .schedule import SERVE_SECONDS, simulate
 
-    for row in rows:  # the scheduler's simulator on the measured times, beside the measurement
-        row["predicted_running_seconds"] = simulate(sorted(measured, reverse=True),
-                                                    row["ranks"])["seconds"]  # fmt: skip
+    # the simulator on the groups' times measured on the fewest ranks, each with its share
+    # of what the timings leave out (records, Python between the timed parts), read off
+    # that same run: so the first row matches by construction and the others are predicted
+    extra = max(0.0, (rows[0]["running_seconds"] - sum(measured) - SERVE_SECONDS * len(measured))
+                / len(measured))  # fmt: skip
+    costs = sorted((m + extra for m in measured), reverse=True)
+    for row in rows:
+        row["predicted_running_seconds"] = simulate(costs, row["ranks"])["seconds"]
     for row in rows:
         row["speedup"] = row["cases_per_second"] / rows[0]["cases_per_second"]
         row["running_speedup"] = (row["running_cases_per_second"]
@@ -614,8 +619,9 @@ def format_campaign_scaling(result) -> str:
               f"issue 21: running throughput {last['running_speedup'] / capacity:.2f}× the "
               f"machine's own {last['ranks']}-process capacity (target >= 0.9: "
               f"{'met' if last['running_speedup'] >= 0.9 * capacity else 'not met'}); "
-              "simulated: `sphstudy plan --simulate` on the groups' times measured on "
-              f"{result['rows'][0]['ranks']} rank(s) (target: within 15%)"]
+              "simulated: sphstudy.schedule.simulate on the groups' times measured on "
+              f"{result['rows'][0]['ranks']} rank(s) with that run's untimed share per group "
+              "(so its own row matches by construction; target: the others within 15%)"]
     return "\n".join(lines)
 
 

@@ -215,8 +215,8 @@ def simulate(costs, n_groups, policy="dynamic", serve_seconds=SERVE_SECONDS,
     i on rank group i mod N, every round as long as its slowest member plus rank 0's
     bookkeeping of the round.  ``"dynamic"``: :class:`Planner` deciding on ``estimates``
     (the cost model's; default: ``costs`` themselves) while groups take ``costs``; rank 0
-    reads its mailbox only between its own groups and spends ``serve_seconds`` on each
-    report.
+    reads its mailbox only between its own groups and spends ``serve_seconds`` on the
+    books of each group, its own and each worker's report.
 
     Returns
     -------
@@ -269,5 +269,5 @@ def _simulate_dynamic(costs, n_groups, serve_seconds, estimates) -> float:
                 return max(finish, clock)
             clock = max(clock, events[0][0])  # wait for the next report
             continue
-        clock += costs[own]
+        clock += costs[own] + serve_seconds  # its own group, then its own books
         finish = max(finish, clock)
