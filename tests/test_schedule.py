@@ -107,4 +107,12 @@ estimator = ["standard", "corrected"]
     rows = [line.split("|") for line in proc.stdout.splitlines() if line.startswith("| 1 ")
             or line.startswith("| 2 ") or line.startswith("| 4 ")]  # fmt: skip
     assert len(rows) == 3 and f"measured in {tmp_path / 'one.h5'}" in proc.stdout
-    assert rows[0][7].strip() == "100%"  # one rank: all its time is work
+    # one rank: the measured times in sequence, plus rank 0's books for each group
+    from sphstudy.runner import measured_group_seconds
+    from sphstudy.schedule import SERVE_SECONDS
+    from sphstudy.spec import load_spec
+
+    times = measured_group_seconds(load_spec(spec), tmp_path / "one.h5")
+    wall = sum(times) + SERVE_SECONDS * len(times)
+    assert float(rows[0][6]) == pytest.approx(wall, abs=0.006)
+    assert float(rows[0][7].strip().rstrip("%")) == pytest.approx(100 * sum(times) / wall, abs=0.6)
