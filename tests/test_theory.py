@@ -187,3 +187,80 @@ def test_support_without_lattice_neighbours_predicts_the_fallback():
     assert prediction["ratio_corrected"] == prediction["ratio_standard"] == 0.0
     assert res["fallbacks"]["corrected"] == geom.n_particles
     assert res["gradient"]["corrected"]["lattice_residual"] == 0.0
+
+
+# ------------------------------------------------- the split into smoothing and discretisation
+def _cubic_spline_w(q, dim):
+    """Monaghan's M4 cubic spline w_d(q), support 2 (Monaghan 1992, ARA&A 30, 543, Eq. 2.6),
+    σ₁ = 2/3, σ₃ = 1/π — written out here, not taken from sphstudy.kernels."""
+    sigma = {1: 2.0 / 3.0, 3: 1.0 / np.pi}[dim]
+    q = np.abs(q)
+    inner = 1.0 - 1.5 * q**2 + 0.75 * q**3
+    outer = 0.25 * (2.0 - q) ** 3
+    return sigma * np.where(q < 1.0, inner, np.where(q < 2.0, outer, 0.0))
+
+
+def _cubic_spline_w_hat(s, dim):
+    """Ŵ(kh) of the cubic spline, independently of sphstudy: in 1D the M4 B-spline's
+    transform sinc⁴(kh/2) (Schoenberg 1946; Monaghan 1985, J. Comput. Phys. 60, 253), in 3D
+    4π∫ w₃(q) q² sin(sq)/(sq) dq by adaptive quadrature of the literal polynomial."""
+    from scipy.integrate import quad
+
+    if dim == 1:
+        return (np.sin(s / 2) / (s / 2)) ** 4
+
+    def integrand(q):
+        return 4 * np.pi * _cubic_spline_w(q, 3) * q * np.sin(s * q) / s
+
+    return sum(quad(integrand, a, b, epsabs=1e-14, epsrel=1e-13)[0] for a, b in ((0, 1), (1, 2)))
+
+
+@pytest.mark.parametrize(("dim", "h_over_lambda"), [(1, 0.1), (3, 0.2)])
+def test_smoothing_and_discretisation_parts_match_theory_on_lattices(dim, h_over_lambda):
+    from mpi4py import MPI
+
+    from sphstudy.runner import run_campaign
+    from sphstudy.spec import parse_spec
+
+    # given perfect cubic-spline lattices at two Δx/h, with the standard and corrected
+    # gradients, run as a campaign through the public path (in memory)
+    campaign = parse_spec(f"""
+[campaign]
+name = "split"
+dim = {dim}
+[grid]
+kernel = ["cubic"]
+dx_over_h = [0.7, 0.9]
+h_over_lambda = [{h_over_lambda}]
+sigma_over_dx = [0.0]
+estimator = ["standard", "corrected"]
+""")
+    # when each case's error is split into the smoothing part (Ŵ(kh) − 1)∇A and the rest
+    records = run_campaign(campaign, None, MPI.COMM_WORLD, quiet=True)
+    assert len(records) == 4
+    kernel = get_kernel("cubic")
+    for record in records.values():
+        params, measured = record["params"], record["metrics"]
+        geom = size_box(dim, params["dx_over_h"], params["h_over_lambda"], kernel.kappa)
+        assert record["geometry"]["n"] == geom.n and record["geometry"]["h"] == geom.h
+        where = f"{params['estimator']} at Δx/h = {params['dx_over_h']}"
+        # then the smoothing part is |Ŵ(kh) − 1| times the rms of cos(k·x_a), √½ here (more
+        # than 2 particles per wavelength, so 2k does not alias to zero), with Ŵ computed
+        # independently of sphstudy (measured agreement ≤ 7e-16 relative)
+        assert geom.dx * np.linalg.norm(geom.wave_vector) < np.pi / 2
+        w_hat = _cubic_spline_w_hat(np.linalg.norm(geom.wave_vector) * geom.h, dim)
+        smoothing = abs(w_hat - 1.0) * np.sqrt(0.5)
+        assert measured["l2_smoothing"] == pytest.approx(smoothing, rel=1e-13), where
+        # and theory predicts both parts as they are measured (discretisation: measured worst
+        # 3.9e-15 absolute, 1.3e-11 relative of a 3e-4 part; allowed 1e-13 absolute)
+        pred = theory.predict(kernel, geom)
+        assert pred["l2_smoothing"] == pytest.approx(smoothing, rel=1e-13), where
+        disc = theory.predicted_l2(pred, params["estimator"], metric="l2_discretisation")
+        assert measured["l2_discretisation"] == pytest.approx(disc, rel=0, abs=1e-13), where
+        # and the parts are far enough apart, and from the whole error, that a swap of the
+        # two or a split with Ŵ = 1 (discretisation part = the whole error) could not pass
+        assert disc < 0.5 * smoothing and abs(measured["l2"] - disc) > 0.5 * measured["l2"]
+        # and on the lattice the error is along k, so the parts add up to it, with a sign
+        # (measured ≤ 1e-13 relative)
+        l2 = measured["l2"]
+        assert min(abs(l2 - abs(smoothing - disc)), abs(l2 - (smoothing + disc))) <= 1e-12 * l2
