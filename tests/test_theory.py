@@ -250,11 +250,11 @@ estimator = ["standard", "corrected"]
         assert geom.dx * np.linalg.norm(geom.wave_vector) < np.pi / 2
         w_hat = _cubic_spline_w_hat(np.linalg.norm(geom.wave_vector) * geom.h, dim)
         smoothing = abs(w_hat - 1.0) * np.sqrt(0.5)
-        assert measured["l2_smoothing"] == pytest.approx(smoothing, rel=1e-13), where
+        assert measured["l2_smoothing"] == pytest.approx(smoothing, rel=1e-13, abs=0), where
         # and theory predicts both parts as they are measured (discretisation: measured worst
         # 3.9e-15 absolute, 1.3e-11 relative of a 3e-4 part; allowed 1e-13 absolute)
         pred = theory.predict(kernel, geom)
-        assert pred["l2_smoothing"] == pytest.approx(smoothing, rel=1e-13), where
+        assert pred["l2_smoothing"] == pytest.approx(smoothing, rel=1e-13, abs=0), where
         disc = theory.predicted_l2(pred, params["estimator"], metric="l2_discretisation")
         assert measured["l2_discretisation"] == pytest.approx(disc, rel=0, abs=1e-13), where
         # and the parts are far enough apart, and from the whole error, that a swap of the
