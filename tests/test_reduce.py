@@ -372,12 +372,55 @@ def _cli(*args):
                           capture_output=True, text=True, timeout=120)  # fmt: skip
 
 
+def _law_levels():
+    """Each level of the synthetic campaign by the law itself, not by the reducer:
+    ``{(estimator, σ/Δx, realised h/λ): (mean L2 over the seeds, seeds)}``."""
+    out = {}
+    for case in parse_spec(SPEC).cases:
+        p = case.params
+        h = _geometry(p)["h_over_lambda"]
+        out.setdefault((p["estimator"], p["sigma_over_dx"], h), []).append(_law(p, h))
+    return {k: (float(np.mean(v)), len(v)) for k, v in out.items()}
+
+
 def test_command_line_writes_each_format_and_refuses_bad_requests(tmp_path):
+    # given a result file whose errors follow a known law
     path = write_synthetic(tmp_path / "s.h5", SPEC, _law)
+    law = _law_levels()
+    assert len(law) == 2 * 2 * 5
+    red = reduce(load_rows(path))
     for fmt in ("md", "csv", "tex", "json"):
+        # when each format is written to a file
         proc = _cli("reduce", path, "--format", fmt, "-o", tmp_path / f"t.{fmt}")
         assert proc.returncode == 0, proc.stderr
-        assert (tmp_path / f"t.{fmt}").stat().st_size > 500
+        text = (tmp_path / f"t.{fmt}").read_text()
+        # then the file is what the python API renders for the same reduction
+        assert text == render_reduction(red, fmt), fmt
+    # and its values are the law's: every level, its seeds, L2 and L∞ = 1.5 L2 (CSV, JSON)
+    table = list(csv.DictReader(io.StringIO((tmp_path / "t.csv").read_text())))
+    assert len(table) == len(law)
+    for row in table:
+        mean, seeds = law[(row["estimator"], float(row["sigma_over_dx"]),
+                           float(row["h_over_lambda"]))]  # fmt: skip
+        assert float(row["l2"]) == pytest.approx(mean, rel=1e-14, abs=0)
+        assert int(row["seeds"]) == seeds
+        assert float(row["linf"]) == pytest.approx(1.5 * mean, rel=1e-14, abs=0)
+        if float(row["sigma_over_dx"]) == 0:  # 3 h²: order 2, theory beside it
+            assert float(row["fit_order"]) == pytest.approx(2.0, abs=1e-12)
+            assert math.isfinite(float(row["theory"]))
+    data = json.loads((tmp_path / "t.json").read_text())
+    levels = [(b["key"]["estimator"], ln["series"]["sigma_over_dx"], lv)
+              for b in data["blocks"] for ln in b["lines"] for lv in ln["levels"]]  # fmt: skip
+    assert len(levels) == len(law)
+    for estimator, sigma, lv in levels:
+        mean, seeds = law[(estimator, sigma, lv["x"])]
+        assert lv["mean"] == pytest.approx(mean, rel=1e-14, abs=0) and lv["n_seeds"] == seeds
+    # and the Markdown and LaTeX tables print each perfect-lattice level's law value
+    md, tex = (tmp_path / "t.md").read_text(), (tmp_path / "t.tex").read_text()
+    for (_, sigma, h), (mean, seeds) in law.items():
+        if sigma == 0:
+            assert f"| 0 | {h:.4g} | {seeds} | {mean:.4e} |" in md
+            assert f"0 & {h:.4g} & {seeds} & {mean:.4e} &" in tex
     proc = _cli("reduce", path, "--where", "estimator=standard", "--recommend",
                 "--target-error", "1e-3")  # fmt: skip
     assert proc.returncode == 0 and "cheapest is" in proc.stdout
