@@ -18,11 +18,31 @@ def test_theory_prints_ratio_and_errors(capsys):
 
 
 def test_theory_json_matches_the_python_api(capsys):
-    main(["theory", "--kernel", "quintic", "--dim", "1", "--dx-over-h", "0.8",
-          "--h-over-lambda", "0.02", "--format", "json"])  # fmt: skip
+    import math
+
+    from sphstudy.kernels import get_kernel
+    from sphstudy.lattice import size_box
+    from sphstudy.theory import predict
+
+    # given the python API's prediction for a 1D quintic-spline lattice
+    kernel = get_kernel("quintic")
+    expected = predict(kernel, size_box(1, 0.8, 0.02, kernel.kappa))
+    # when the same box is asked for on the command line as JSON
+    assert main(["theory", "--kernel", "quintic", "--dim", "1", "--dx-over-h", "0.8",
+                 "--h-over-lambda", "0.02", "--format", "json"]) == 0  # fmt: skip
     result = json.loads(capsys.readouterr().out)
-    assert result["method"] == "fourier" and result["dim"] == 1
-    assert 0 < result["l2_standard"] < 1
+    # then it holds every key of the API's answer with the same value (JSON writes a
+    # float's repr, which reads back as the same double)
+    assert result == expected
+    assert result["method"] == "fourier" and result["dim"] == 1 and result["dx_over_h"] == 0.8
+    # and the values are the mathematics', not only the API's: Ŵ of the quintic (M6)
+    # spline in 1D is sinc⁶(kh/2) (Schoenberg 1946), and in 1D the error is along k, so
+    # L2 = |ĝ·k/|k|² − 1| · rms cos(kx_a), the rms being √½ (measured to 4e-14 relative)
+    kh = 2 * math.pi * result["h_over_lambda"]
+    assert result["W_hat"] == pytest.approx((math.sin(kh / 2) / (kh / 2)) ** 6, rel=1e-14, abs=0)
+    for name in ("standard", "shepard", "corrected"):
+        assert result[f"l2_{name}"] == pytest.approx(
+            abs(result[f"ratio_{name}"] - 1) * math.sqrt(0.5), rel=1e-12, abs=0), name
 
 
 @pytest.mark.parametrize(
