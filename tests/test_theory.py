@@ -89,21 +89,33 @@ def test_fourier_and_real_space_sums_agree_in_1d(name, dx_over_h):
         # then the Fourier sum has converged for every kernel smoother than β = 1
         # (Ŵ ~ s^-(β+2) in 1D), and agrees with the exact real-space sum to
         # round-off or, where it has not converged, to within its own estimate
+        # (measured over these kernels, Δx/h and kh where the sum converged: ĝ to 9.97e-13
+        # relative, poly5 at Δx/h = 1.3, and M to 2.9e-14 absolute; where it has not
+        # converged, poly2, the differences are at most 1.00003× the truncation estimate)
         if kernel.beta >= 2 or kernel.is_gaussian:
             assert fourier.truncation < 1e-13
         bound = max(1e-12 * abs(real.gh[0]), 10 * fourier.truncation)
         assert abs(fourier.gh[0] - real.gh[0]) <= bound
-        assert abs(fourier.matrix - real.matrix) <= max(1e-12, 10 * fourier.truncation)
+        assert abs(fourier.matrix - real.matrix) <= max(1e-13, 10 * fourier.truncation)
 
 
-def test_fourier_and_real_space_sums_agree_in_3d_for_a_smooth_kernel():
-    # Wendland C6 (β = 7) converges in 3D within the term budget
+# Measured |Fourier − real| of Wendland C6 in 3D (ĝh, M): 1.09e-13 and 2.9e-14 at Δx/h = 0.6,
+# 2.48e-12 and 4.09e-12 at Δx/h = 1.0, where the term budget stops the Fourier sum short
+# (estimated truncation 5.2e-10).  Each tolerance is 2.4–3.4× the measured value.
+C6_3D_TOLERANCE = {0.6: (3e-13, 1e-13), 1.0: (7.5e-12, 1e-11)}
+
+
+@pytest.mark.parametrize("dx_over_h", sorted(C6_3D_TOLERANCE))
+def test_fourier_and_real_space_sums_agree_in_3d_for_a_smooth_kernel(dx_over_h):
+    # given Wendland C6 (β = 7), whose Fourier sum converges in 3D within the term budget
     kernel = get_kernel("wendland_c6")
-    for dx_over_h in (0.6, 1.0):
-        real, fourier = theory.lattice_sums(kernel, 3, dx_over_h, np.array([0.6, 0, 0]), "both")
-        assert fourier.truncation < 1e-9
-        assert np.max(np.abs(fourier.gh - real.gh)) < 1e-11
-        assert abs(fourier.matrix - real.matrix) < 1e-11
+    # when both forms of the lattice sum are computed
+    real, fourier = theory.lattice_sums(kernel, 3, dx_over_h, np.array([0.6, 0, 0]), "both")
+    # then they agree to what is measured for them, not to a bound 100× looser
+    gh_tolerance, matrix_tolerance = C6_3D_TOLERANCE[dx_over_h]
+    assert fourier.truncation < 1e-9
+    assert np.max(np.abs(fourier.gh - real.gh)) <= gh_tolerance
+    assert abs(fourier.matrix - real.matrix) <= matrix_tolerance
 
 
 def test_fourier_and_real_space_sums_agree_in_3d_for_the_gaussian():
