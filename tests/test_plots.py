@@ -29,6 +29,28 @@ def colour_pixels(png) -> dict:
     return out
 
 
+def pdf_page(pdf):
+    """(pages, MediaBox size in points, line colours stroked) of a matplotlib PDF, read from
+    its decompressed content streams: a vector line is ``r g b RG`` then a path."""
+    import re
+    import zlib
+
+    data = pdf.read_bytes()
+    pages = len(re.findall(rb"/Type /Page\b", data))
+    box = [float(v) for v in re.search(rb"/MediaBox \[([^\]]*)\]", data).group(1).split()]
+    content = b""
+    for stream in re.findall(rb"stream\r?\n(.*?)\r?\nendstream", data, re.S):
+        try:
+            content += zlib.decompress(stream)
+        except zlib.error:  # fonts and images are not content
+            pass
+    stroked = [np.array([float(c) for c in m]) * 255
+               for m in re.findall(rb"([\d.]+) ([\d.]+) ([\d.]+) RG", content)]  # fmt: skip
+    colours = {c for c in COLOURS for rgb in stroked
+               if np.all(np.abs(rgb - [int(c[i : i + 2], 16) for i in (1, 3, 5)]) <= 1.5)}
+    return pages, (box[2] - box[0], box[3] - box[1]), colours
+
+
 def lines_drawn(png) -> int:
     """Distinct line colours in the image: each line has one colour, annotations are grey."""
     return sum(count >= 30 for count in colour_pixels(png).values())
@@ -50,7 +72,13 @@ def test_convergence_figure_draws_one_line_per_group(rows, tmp_path):
     assert img.shape[0] > 300 and img.shape[1] <= 1.2 * COLUMN_WIDTH_IN * 250
     assert img[..., :3].std() > 0.05
     assert lines_drawn(png) == 2
-    assert pdf.read_bytes().startswith(b"%PDF") and pdf.stat().st_size > 5000
+    # and the PDF is the same figure, in vector form: one page of the PNG's size (250 dpi,
+    # 72 points an inch; measured within 0.7%) stroking the same two line colours
+    assert pdf.read_bytes().startswith(b"%PDF")
+    pages, (width_pt, height_pt), colours = pdf_page(pdf)
+    assert pages == 1 and colours == {c for c, n in colour_pixels(png).items() if n >= 30}
+    assert width_pt * 250 / 72 == pytest.approx(img.shape[1], rel=0.02)
+    assert height_pt * 250 / 72 == pytest.approx(img.shape[0], rel=0.02)
     # and the data beside it has two panels of two lines with the reduced points
     data = json.loads(side.read_text())
     assert [len(p["lines"]) for p in data["panels"]] == [2, 2]
