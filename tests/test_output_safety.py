@@ -230,3 +230,88 @@ def test_a_stale_lock_file_from_a_killed_run_does_not_block_the_next(tmp_path):
     proc = _run(spec, out)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert not Path(str(out) + ".lock").exists()
+
+
+# The run with its rewrite interval set to 0 (a rewrite after every round of geometry
+# groups) and each group held 0.2 s, so a reader outside the process can watch each
+# version of the file appear; everything else is the real `sphstudy run`.
+_WATCHED_RUN = """
+import sys, time
+import sphstudy.runner as runner
+runner.HDF5_REWRITE_INTERVAL_S = 0.0
+group = runner._run_group
+def held(*args, **kwargs):
+    out = group(*args, **kwargs)
+    time.sleep(0.2)
+    return out
+runner._run_group = held
+from sphstudy.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def _version(path):
+    """One version of a result file as ``read_cases`` and its root attributes see it, or the
+    error that reading it raised."""
+    from sphstudy.store import StoreError
+
+    try:
+        cases = read_cases(path)
+        with h5py.File(path, "r") as f:
+            attrs = {k: f.attrs[k].item() for k in ("cases_done", "cases_expected", "complete")}
+    except (StoreError, OSError, KeyError) as exc:
+        return None, f"{type(exc).__name__}: {exc}"
+    return {cid: rec["metrics"]["l2"] for cid, rec in cases.items()}, attrs
+
+
+def test_the_result_file_is_rewritten_whole_while_the_run_goes_on(tmp_path):
+    import os
+
+    from sphstudy import runner
+
+    # given the promise: the file is rewritten atomically from the journal during a run
+    # (every HDF5_REWRITE_INTERVAL_S, which the README states as 10 s) and at the end
+    assert runner.HDF5_REWRITE_INTERVAL_S <= 10.0
+    spec, out = _spec(tmp_path, "rewrite"), tmp_path / "rewrite.h5"
+    # when a campaign of 6 geometry groups runs and a reader polls its output, pinning each
+    # version it sees by a hard link (the same inode, so a later rename cannot change it)
+    proc = subprocess.Popen([sys.executable, "-c", _WATCHED_RUN, "run", str(spec), "-o",
+                             str(out), "--quiet"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    versions, last, deadline = [], None, time.time() + 120
+    while time.time() < deadline:
+        running = proc.poll() is None
+        try:
+            snap = tmp_path / f"version-{len(versions)}.h5"
+            os.link(out, snap)
+        except FileNotFoundError:  # not written yet
+            snap = None
+        if snap is not None:
+            st = snap.stat()
+            if (st.st_ino, st.st_mtime_ns, st.st_size) != last:
+                last = (st.st_ino, st.st_mtime_ns, st.st_size)
+                versions.append((running, *_version(snap)))
+            else:
+                snap.unlink()
+        if not running:
+            break
+        time.sleep(0.005)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 0, stderr[-3000:]
+    # then every version seen on disk was a whole result file, never a torn one
+    torn = [attrs for _, cases, attrs in versions if cases is None]
+    assert not torn, torn
+    # and each says how many cases it holds, holds exactly those, and keeps every case
+    # of the version before it with the same value
+    before = {}
+    for _, cases, attrs in versions:
+        assert attrs["cases_expected"] == CASES and len(cases) == attrs["cases_done"]
+        assert attrs["complete"] == (len(cases) == CASES)
+        assert all(cases[cid] == l2 for cid, l2 in before.items())
+        before = cases
+    # and the file was rewritten while the run was still going: at least two partial
+    # versions, growing, before the process ended
+    partial = [len(c) for running, c, _ in versions if running and len(c) < CASES]
+    assert len(partial) >= 2 and partial == sorted(set(partial)), partial
+    # and the last version is the whole campaign
+    assert len(read_cases(out)) == CASES and versions[-1][2]["complete"]
