@@ -1,6 +1,9 @@
 """sphstudy: MPI-parallel convergence studies of SPH derivative estimates."""
 
+import time as _time
+
 __version__ = "0.1.0"
+IMPORTED = _time.perf_counter()  # for start-up times where /proc is not there
 
 
 def __getattr__(name):

@@ -219,6 +219,17 @@ def _run(args) -> int:
     from .spec import load_spec
     from .tables import render_reduction
 
+    if args.warm_only:
+        from .passes import pass_cache_dir
+        from .runner import prebuild
+
+        seconds = prebuild(load_spec(args.spec, args.max_cases))
+        print(f"compiled or loaded every pass of {args.spec} in {seconds:.1f} s; generated "
+              f"passes and their compiled code: {pass_cache_dir()}; the package's own "
+              "kernels: sphstudy/__pycache__, or $NUMBA_CACHE_DIR when set")  # fmt: skip
+        return 0
+    if args.output is None:
+        raise ValueError("run needs -o/--output (the HDF5 result file), except with --warm-only")
     comm = world()  # MPI first, so that a refusal below is said by rank 0 alone
     _RUN_OUTPUT[:] = [args.output]
     campaign = load_spec(args.spec, args.max_cases)  # every rank validates; errors before work
@@ -470,7 +481,12 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ru.add_argument("spec", help="campaign TOML file (see campaigns/demo.toml)")
-    ru.add_argument("-o", "--output", required=True, help="HDF5 result file to write or resume")
+    ru.add_argument("-o", "--output", default=None,
+                    help="HDF5 result file to write or resume (required but with --warm-only)")
+    ru.add_argument("--warm-only", action="store_true",
+                    help="compile (or load) every pass the campaign needs and stop: run it "
+                    "once, on one process, before a large job, with SPHSTUDY_PASS_CACHE and "
+                    "NUMBA_CACHE_DIR on a shared file system, so no rank compiles")
     ru.add_argument("--ranks-per-case", default="auto",
                     help="ranks per box: 'auto' (enough for the largest box) or N")
     ru.add_argument("--quiet", action="store_true", help="no progress on stderr")

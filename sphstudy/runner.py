@@ -36,7 +36,7 @@ from .spec import SETTING_DEFAULTS, box_limit
 __all__ = [
     "resolve_ranks_per_case", "PARTICLES_PER_RANK", "run_campaign", "warm_up", "plan_campaign",
     "plan_shards", "shard_cases", "parse_shard", "simulate_campaign", "format_simulation",
-    "measured_group_seconds",
+    "measured_group_seconds", "prebuild", "process_age",
 ]  # fmt: skip
 
 # Below ~1e5 particles per rank the halo and the reductions outweigh the work.
@@ -388,6 +388,10 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
     ranks_per_case = resolve_ranks_per_case(size, ranks_per_case, [g[1] for g in groups], grid)
     group_comm, color, n_groups = split_for_cases(comm, ranks_per_case)
     warm = warm_up(campaign.settings, _warm_passes(groups, campaign.settings)) if todo else 0.0
+    # each rank's start-up (interpreter, imports, MPI, compiled-code cache) up to here: on a
+    # shared file system it is what could grow with the number of ranks
+    startups = comm.allgather(process_age())
+    startup = {"startup_mean": float(np.mean(startups)), "startup_max": float(max(startups))}
     t0 = time.perf_counter()
     # the ETA follows the cost model, not the count of cases: groups differ by orders of
     # magnitude in size (the largest first)
@@ -398,10 +402,13 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
         + (f" ({restored} restored from the copy of the journal in {output})" if restored
            else "")
         + f", {len(todo)} to run in {len(groups)} geometry groups on {size} ranks "
-        f"({_rank_groups(n_groups, ranks_per_case)}); compiled kernels loaded in {warm:.1f} s")
+        f"({_rank_groups(n_groups, ranks_per_case)}); compiled kernels loaded in {warm:.1f} s, "
+        f"start-up {startup['startup_mean']:.1f} s per rank (max {startup['startup_max']:.1f} s)")
     state = {"finished": 0, "cost": 0.0, "groups": 0, "last_write": -math.inf}
 
     def on_records(index, records):  # world rank 0: the books, between groups
+        for record in records:  # the run's start-up, in every record it writes
+            record["timings"] |= startup
         try:
             journal.add(*records)
             state["finished"] += len(records)
@@ -438,6 +445,31 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
     if error:
         raise ValueError(error)
     return journal.records if root else None
+
+
+def process_age() -> float:
+    """Seconds since this process started (Linux: ``/proc``; elsewhere since sphstudy was
+    imported, :data:`sphstudy.IMPORTED`)."""
+    try:
+        start_ticks = float(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[19])
+        uptime = float(Path("/proc/uptime").read_text().split()[0])
+        import os
+
+        return max(0.0, uptime - start_ticks / os.sysconf("SC_CLK_TCK"))
+    except (OSError, ValueError, IndexError):
+        from . import IMPORTED
+
+        return time.perf_counter() - IMPORTED
+
+
+def prebuild(campaign) -> float:
+    """Compile (or load) every pass the campaign's groups will ask for, untimed; the seconds.
+
+    What a site runs once on a login node before a large job, so that every rank loads
+    the cache instead of compiling at once (``sphstudy run SPEC --warm-only``).
+    """
+    groups = _group_cases(list(campaign.cases), box_limit(campaign.settings))
+    return warm_up(campaign.settings, _warm_passes(groups, campaign.settings))
 
 
 def _rank_groups(n_groups: int, ranks_per_case: int) -> str:

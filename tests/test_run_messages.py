@@ -148,3 +148,40 @@ def test_a_run_stopped_before_any_case_finished_says_nothing_is_lost(tmp_path):
     assert proc.returncode == 143
     assert "no case had finished, so nothing is lost" in stderr, stderr
     assert journal.read_bytes().count(b"\n") == 1  # the header alone
+
+
+def test_each_record_carries_the_runs_start_up_over_its_ranks(tmp_path):
+    # given a campaign run on 2 ranks
+    from sphstudy.store import read_cases
+
+    spec = tmp_path / "startup.toml"
+    spec.write_text(GRID)
+    out = tmp_path / "startup.h5"
+    proc = _cli("run", spec, "-o", out, launcher=(str(MPIEXEC), "-n", "2"))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    # then every record has the mean and the largest start-up of the run's ranks, which
+    # the run's first line also shows
+    timings = [rec["timings"] for rec in read_cases(out).values()]
+    assert len({(t["startup_mean"], t["startup_max"]) for t in timings}) == 1
+    mean, largest = timings[0]["startup_mean"], timings[0]["startup_max"]
+    assert 0 < mean <= largest < 300
+    assert f"start-up {mean:.1f} s per rank (max {largest:.1f} s)" in proc.stderr
+
+
+def test_warm_only_fills_the_pass_cache_and_writes_no_result(tmp_path):
+    # given an empty pass cache
+    spec = tmp_path / "warm.toml"
+    spec.write_text(GRID)
+    cache = tmp_path / "cache"
+    env = os.environ | {"SPHSTUDY_PASS_CACHE": str(cache)}
+    # when the campaign is only warmed, then its passes are in the cache and nothing else
+    proc = subprocess.run([sys.executable, "-m", "sphstudy.cli", "run", str(spec),
+                           "--warm-only"], capture_output=True, text=True, timeout=300,
+                          env=env, cwd=tmp_path)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert str(cache) in proc.stdout
+    assert list(cache.glob("*.py")), "no generated pass was written"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cache", "warm.toml"]
+    # and a run without an output (and without --warm-only) is refused, naming the option
+    refused = _cli("run", spec)
+    assert refused.returncode == 2 and "-o/--output" in refused.stderr
