@@ -567,8 +567,9 @@ def run_campaign_scaling(ranks=(1, 2)) -> dict:
                                       check=True, capture_output=True, text=True)  # fmt: skip
                 if attempt:
                     seconds = min(seconds, time.perf_counter() - t0)
-                    running = min(running, float(re.findall(r"elapsed ([0-9.]+) s",
-                                                            proc.stderr)[-1]))  # fmt: skip
+                    this = float(re.findall(r"elapsed ([0-9.]+) s", proc.stderr)[-1])
+                    if this < running:
+                        running, best = this, out
             rows.append({"ranks": r, "seconds": seconds, "cases_per_second": 200 / seconds,
                          "running_seconds": running,
                          "running_cases_per_second": 200 / running})  # fmt: skip
@@ -577,14 +578,14 @@ def run_campaign_scaling(ranks=(1, 2)) -> dict:
                 from .spec import load_spec
 
                 campaign = load_spec(spec)
-                measured = measured_group_seconds(campaign, out)
+                measured = measured_group_seconds(campaign, best)  # the run of that row
     from .schedule import SERVE_SECONDS, simulate
 
     # the simulator on the groups' times measured on the fewest ranks, each with its share
     # of what the timings leave out (records, Python between the timed parts), read off
     # that same run: so the first row matches by construction and the others are predicted
-    extra = max(0.0, (rows[0]["running_seconds"] - sum(measured) - SERVE_SECONDS * len(measured))
-                / len(measured))  # fmt: skip
+    extra = (rows[0]["running_seconds"] - sum(measured) - SERVE_SECONDS * len(measured)) / len(
+        measured)
     costs = sorted((m + extra for m in measured), reverse=True)
     for row in rows:
         row["predicted_running_seconds"] = simulate(costs, row["ranks"])["seconds"]

@@ -74,14 +74,21 @@ class Planner:
         own = self.queue.popleft() if self.queue else None
         if own is not None:
             horizon = now + self.SLACK * self.costs[own]
-            for worker in sorted(self.dry, key=lambda w: (self.dry[w], w)):
-                # a group goes to a worker if it would otherwise idle through most of it
-                while self.queue and (max(self.dry[worker], now)
-                                      + 0.5 * self.costs[self.queue[0]] < horizon):
-                    group = self.queue.popleft()
-                    self.held[worker].append(group)
-                    self.dry[worker] = max(self.dry[worker], now) + self.costs[group]
-                    grants.setdefault(worker, []).append(group)
+            # each next group to the worker that runs dry first (list scheduling), while it
+            # would run dry before rank 0 is back — with a group in hand beyond that while
+            # the queue is long (a report and its answer take rank 0 a moment), and in the
+            # end game only where it would otherwise idle through most of the group
+            while self.queue and self.dry:
+                worker = min(self.dry, key=lambda w: (max(self.dry[w], now), w))
+                group = self.queue[0]
+                start = max(self.dry[worker], now)
+                long = len(self.queue) >= 2 * (len(self.dry) + 1)
+                if start + (0.0 if long else 0.5 * self.costs[group]) >= horizon:
+                    break
+                self.queue.popleft()
+                self.held[worker].append(group)
+                self.dry[worker] = start + self.costs[group]
+                grants.setdefault(worker, []).append(group)
         return grants, own
 
     def busy(self) -> bool:
