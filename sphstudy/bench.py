@@ -846,10 +846,14 @@ def run_whole(n=128, repeat=2) -> dict:
                                if isinstance(v, (int, float, np.floating))})  # fmt: skip
     wall, timings = best
     timings.pop("cases_sharing", None)
+    # the process's start-up (interpreter to loaded kernels) is not a step of the case
+    startup = timings.pop("startup_max", 0.0)
+    timings.pop("startup_mean", None)
     accounted = sum(v for k, v in timings.items() if k != "total")
     return {"command": f"sphstudy bench --whole-run --n {n} --repeat {repeat}",
             "particles": n**3, "wall_seconds": wall, "timings": timings,
-            "outside_the_case_seconds": wall - accounted,
+            "startup_seconds": startup,
+            "outside_the_case_seconds": wall - accounted - startup,
             "targets": [_target("whole warm run / pass alone", wall / timings["estimators"],
                                 "<=", 1.3)]}  # fmt: skip
 
@@ -863,9 +867,10 @@ def format_whole(result) -> str:
     for key in [k for k in TIMING_KEYS if k in t] + sorted(set(t) - set(TIMING_KEYS)):
         if key != "total":  # the disorder statistics are the set's, outside the case's steps
             lines.append(f"| {key} | {t[key]:.3f} | {t[key] / result['wall_seconds']:.0%} |")
-    rest = result["outside_the_case_seconds"]
-    lines.append(f"| start-up, warm-up, planning, HDF5, exit | {rest:.3f} | "
-                 f"{rest / result['wall_seconds']:.0%} |")
+    startup, rest = result["startup_seconds"], result["outside_the_case_seconds"]
+    lines.append(f"| start-up (interpreter, imports, MPI, loaded kernels) | {startup:.3f} | "
+                 f"{startup / result['wall_seconds']:.0%} |")
+    lines.append(f"| planning, HDF5, exit | {rest:.3f} | {rest / result['wall_seconds']:.0%} |")
     lines += ["", "| figure | measured | target | met |", "|---|---:|---:|---|"]
     for x in result["targets"]:
         lines.append(f"| {x['figure']} | {x['measured']:.3g} | {x['target']} | "

@@ -5,6 +5,7 @@ that closes, a corrupted byte.
 """
 
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -135,7 +136,8 @@ def test_a_copy_without_its_journal_resumes_from_the_file(finished, tmp_path):
 
 
 def test_a_second_run_on_a_held_output_is_refused_before_computing(tmp_path):
-    # given a run writing its output
+    # given a run that holds its output (frozen by SIGSTOP once it has taken the lock, so
+    # the second run cannot miss it however fast the first would finish)
     spec, out = _spec(tmp_path), tmp_path / "busy.h5"
     first = subprocess.Popen([sys.executable, "-m", "sphstudy.cli", "run", str(spec), "-o",
                               str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -144,9 +146,13 @@ def test_a_second_run_on_a_held_output_is_refused_before_computing(tmp_path):
     deadline = time.monotonic() + 120
     while not (lock.exists() and lock.read_text().strip()) and first.poll() is None:
         assert time.monotonic() < deadline, "the first run never took its lock"
-        time.sleep(0.05)
-    # when a second run is pointed at the same output while the first holds it
-    second = _run(spec, out)
+        time.sleep(0.01)
+    first.send_signal(signal.SIGSTOP)
+    try:
+        # when a second run is pointed at the same output while the first holds it
+        second = _run(spec, out)
+    finally:
+        first.send_signal(signal.SIGCONT)
     # then the second says who holds it and stops without computing; the first is unharmed
     assert second.returncode == 2
     message = _error(second)
