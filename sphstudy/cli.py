@@ -232,7 +232,8 @@ def _run(args) -> int:
         raise ValueError("run needs -o/--output (the HDF5 result file), except with --warm-only")
     comm = world()  # MPI first, so that a refusal below is said by rank 0 alone
     _RUN_OUTPUT[:] = [args.output]
-    campaign = load_spec(args.spec, args.max_cases)  # every rank validates; errors before work
+    campaign = load_spec(args.spec, args.max_cases,  # every rank validates; errors before work
+                         _say if is_root() else None)  # fmt: skip
     if is_root():
         _warn(campaign)
     plan_campaign(campaign, args.memory_budget_gib * 2**30)  # refuses over budget, everywhere
@@ -348,7 +349,7 @@ def _plan(args) -> int:
     from .runner import format_plan, plan_campaign
     from .spec import load_spec
 
-    campaign = load_spec(args.spec, args.max_cases)
+    campaign = load_spec(args.spec, args.max_cases, _say)
     _warn(campaign)
     rows = plan_campaign(campaign, args.memory_budget_gib * 2**30)
     if args.simulate:
@@ -360,6 +361,10 @@ def _plan(args) -> int:
         return 0
     print(format_plan(campaign, rows))
     return 0
+
+
+def _say(text) -> None:
+    print(f"sphstudy: {text}", file=sys.stderr, flush=True)
 
 
 def _warn(campaign) -> None:

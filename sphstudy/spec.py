@@ -190,22 +190,25 @@ class Campaign:
                 if k not in ("name", "description", "max_particles", "timing")}  # fmt: skip
 
 
-def load_spec(path, max_cases: int | None = MAX_CASES) -> Campaign:
-    """Read and validate a TOML campaign file (``max_cases``: see :func:`parse_spec`)."""
+def load_spec(path, max_cases: int | None = MAX_CASES, progress=None) -> Campaign:
+    """Read and validate a TOML campaign file (``max_cases``, ``progress``: see
+    :func:`parse_spec`)."""
     path = Path(path)
     try:
         text = path.read_text()
     except OSError as exc:
         raise SpecError(f"cannot read campaign spec {path}: {exc.strerror}") from None
-    return parse_spec(text, str(path), max_cases)
+    return parse_spec(text, str(path), max_cases, progress)
 
 
-def parse_spec(text: str, origin: str = "<spec>", max_cases: int | None = MAX_CASES) -> Campaign:
+def parse_spec(text: str, origin: str = "<spec>", max_cases: int | None = MAX_CASES,
+               progress=None) -> Campaign:  # fmt: skip
     """Validate a spec given as TOML text and expand it into cases.
 
     ``max_cases`` refuses, before expanding, a grid whose combinations (the product of
     its axes' and zips' lengths, before excludes) exceed it; None: no limit (a stored
-    spec, already run).
+    spec, already run).  ``progress(text)``, when given, hears about a grid large enough
+    to take a while (about 20,000 combinations a second here).
     """
     try:
         data = tomllib.loads(text)
@@ -223,13 +226,16 @@ def parse_spec(text: str, origin: str = "<spec>", max_cases: int | None = MAX_CA
     couples = [_parse_couple(c, i, grid, zips) for i, c in enumerate(_blocks(data, "couple"))]
     excludes = [_parse_exclude(e, i) for i, e in enumerate(_blocks(data, "exclude"))]
     scene_keys = _parse_scene_tables(data.get("scene", {}))
-    _check_size(grid, zips, max_cases)
+    combinations = _check_size(grid, zips, max_cases)
+    if progress is not None and combinations > 20_000:
+        progress(f"expanding and checking {combinations:,} combinations (about "
+                 f"{combinations / 20_000:.0f} s) …")
     cases = _expand(settings, grid, zips, couples, excludes, scene_keys)
     _check_buildable(cases, settings)
     return Campaign(settings["name"], settings, tuple(cases), text, _warnings(cases))
 
 
-def _check_size(grid, zips, max_cases) -> None:
+def _check_size(grid, zips, max_cases) -> int:
     sizes = [(axis, len(values)) for axis, values in grid.items() if len(values) > 1]
     sizes += [("+".join(axes), len(values)) for axes, values in zips]
     combinations = math.prod(n for _, n in sizes)
@@ -238,6 +244,7 @@ def _check_size(grid, zips, max_cases) -> None:
         raise SpecError(f"the grid has {combinations:,} combinations ({product}), over the "
                         f"limit of {max_cases:,} cases; if that many are meant, pass "
                         f"--max-cases {combinations} (and see `sphstudy plan` first)")
+    return combinations
 
 
 def _warnings(cases) -> tuple:

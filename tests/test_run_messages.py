@@ -185,3 +185,17 @@ def test_warm_only_fills_the_pass_cache_and_writes_no_result(tmp_path):
     # and a run without an output (and without --warm-only) is refused, naming the option
     refused = _cli("run", spec)
     assert refused.returncode == 2 and "-o/--output" in refused.stderr
+
+
+def test_a_large_grid_says_it_is_being_expanded(tmp_path):
+    # given a grid of 24,000 combinations (under the limit, but seconds to expand)
+    seeds = ", ".join(str(i) for i in range(2000))
+    spec = tmp_path / "large.toml"
+    spec.write_text(GRID.replace("seed = [0, 1]", f"seed = [{seeds}]").replace(
+        "sigma_over_dx = [0.0, 0.1]", "sigma_over_dx = [0.1, 0.2, 0.3]").replace(
+        "h_over_lambda = [0.2, 0.1]", "h_over_lambda = [0.2, 0.1, 0.05, 0.04]"))  # fmt: skip
+    # when it is planned, then a line says so before the table
+    proc = _cli("plan", spec)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "expanding and checking 24,000 combinations" in proc.stderr
+    assert "campaign messages: 24000 cases" in proc.stdout
