@@ -24,10 +24,12 @@ provenance (format and package versions, campaign name, its fixed settings as JS
 spec TOML verbatim and its SHA-256, creation time, git commit where known, MPI size,
 hostname) and the completeness (``complete``, ``cases_expected``, ``cases_done``);
 ``/cases/<case_id>`` holds every parameter, realised geometry, metric, timing
-and neighbour statistic as attributes; ``/table`` has one row per case (a
-compound dataset, :data:`TABLE_COLUMNS`, each column's unit and meaning in the
-attributes ``units`` and ``descriptions``) for fast reduction and for readers of
-the file (:func:`sphstudy.load`); ``/journal`` is the journal's lines verbatim.
+and neighbour statistic as attributes; ``/table`` has one row per case (in the order
+the cases were written; a compound dataset, :data:`TABLE_COLUMNS`, each column's unit
+and meaning in the attributes ``units`` and ``descriptions``) for fast reduction and for
+readers of the file (:func:`sphstudy.load`); ``/journal`` is the journal's lines
+verbatim.  Both are resizable, so a rewrite during a run appends the new cases to a copy
+of the file instead of writing it whole.
 Both datasets carry HDF5 Fletcher-32 checksums, so damaged bytes are an error on
 reading, not a number; the object headers (libver 1.10) carry their own.
 """
@@ -437,37 +439,121 @@ def write_hdf5(output: Path, campaign, journal: Journal, mpi_size: int,
 
 
 def _write_hdf5(output, tmp, campaign, journal, mpi_size, expected) -> None:
+    """The new file in ``tmp``, then renamed over ``output``: a copy of the previous file
+    with the journal's new cases added where it can be (:func:`_extendable`), else the
+    file written whole.  One open of ``tmp`` either way, so a failed write (a full disk)
+    fails once, as a whole write would."""
+    import shutil
+
     import h5py
 
-    done = len(expected & set(journal.records))
-    with h5py.File(tmp, "w", libver=LIBVER) as f:
-        f.attrs.update({
-            "format_version": FORMAT_VERSION, "sphstudy_version": __version__,
-            "campaign": campaign.name, "spec_toml": campaign.source,
-            "spec_sha256": campaign.spec_hash,
-            "fixed_settings": json.dumps(campaign.fixed_settings, sort_keys=True),
-            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "git_commit": _git_commit(),
-            "mpi_size": mpi_size, "hostname": socket.gethostname(),
-            "complete": done == len(expected), "cases_expected": len(expected),
-            "cases_done": done,
-        })  # fmt: skip
-        cases = f.create_group("cases")
-        records = [rec for _, rec in sorted(journal.records.items())]
-        for rec in records:
-            g = cases.create_group(rec["case_id"])
-            g.attrs["name"] = rec["name"]
-            g.attrs["status"] = rec["status"]
-            g.attrs["reason"] = rec.get("reason", "")
-            for section in CASE_SECTIONS:
-                sub = g.create_group(section)
-                for key, value in rec.get(section, {}).items():
-                    sub.attrs[key] = _attr(value)
-        _write_table(f, records)
-        lines = np.frombuffer(journal.path.read_bytes() if journal.path.exists() else b"",
-                              dtype=np.uint8)  # fmt: skip
-        f.create_dataset("journal", data=lines, **(
-            {"fletcher32": True, "compression": "gzip", "chunks": True} if lines.size else {}))
+    lines = journal.path.read_bytes() if journal.path.exists() else b""
+    _check_room(output, tmp, journal, lines)
+    if _extendable(output, campaign, journal, lines):
+        shutil.copyfile(output, tmp)
+        with h5py.File(tmp, "a") as f:
+            _extend(f, journal, lines)
+            _provenance(f, campaign, journal, mpi_size, expected)
+    else:
+        with h5py.File(tmp, "w", libver=LIBVER) as f:
+            records = [rec for _, rec in sorted(journal.records.items())]
+            _write_cases(f.create_group("cases"), records)
+            _write_table(f, records)
+            # resizable and chunked, so that a later rewrite appends instead of rewriting
+            f.create_dataset("journal", data=np.frombuffer(lines, dtype=np.uint8),
+                             maxshape=(None,), chunks=(JOURNAL_CHUNK,), fletcher32=True,
+                             compression="gzip")  # fmt: skip
+            _provenance(f, campaign, journal, mpi_size, expected)
     os.replace(tmp, output)
+
+
+# Rewriting /cases whole costs ~4.5 ms per case (h5py creating its ~60 attributes), so a
+# 3,000-case campaign would spend ~15 s on each rewrite: the file is extended instead
+# (10 new cases on a 190-case file: 0.08 s against 0.76 s written whole).
+JOURNAL_CHUNK = 1 << 16
+TABLE_CHUNK = 64
+
+
+# bytes a case takes in the file, at most (measured 1–10 kB), and room to spare besides
+BYTES_PER_CASE = 16 << 10
+SPARE_BYTES = 1 << 20
+
+
+def _check_room(output, tmp, journal, lines) -> None:
+    """Refuse, before HDF5 writes a byte, a rewrite the disk has no room for.
+
+    HDF5 failing mid-write on a full disk leaves h5py's objects half-closed (a chunked,
+    filtered dataset that cannot be flushed crashed the interpreter at exit), so the room
+    is checked first: the previous file, the journal and the new cases, with a margin.
+    A quota the file system does not report still fails inside HDF5, as before.
+    """
+    previous = Path(output).stat().st_size if Path(output).is_file() else 0
+    need = previous + len(lines) + BYTES_PER_CASE * len(journal.records) + SPARE_BYTES
+    try:
+        stat = os.statvfs(Path(tmp).parent)
+    except OSError:
+        return
+    if stat.f_bavail * stat.f_frsize < need:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp))
+
+
+def _extendable(output, campaign, journal, lines) -> bool:
+    """Whether ``output`` is a format-2 file of this campaign with resizable datasets,
+    whose cases are all in the journal and whose journal copy is no longer than the
+    journal: cases are only ever added, so all it lacks is the journal's new cases."""
+    import h5py
+
+    if not Path(output).is_file():
+        return False
+    try:
+        with h5py.File(output, "r") as f:
+            return (int(f.attrs.get("format_version", 0)) == FORMAT_VERSION
+                    and _text(f.attrs.get("campaign", "")) == campaign.name
+                    and f["table"].maxshape[0] is None and f["journal"].maxshape[0] is None
+                    and f["journal"].shape[0] <= len(lines)
+                    and set(f["cases"]) <= set(journal.records))  # fmt: skip
+    except (OSError, KeyError, ValueError):
+        return False
+
+
+def _extend(f, journal, lines) -> None:
+    """Add to an open copy the cases, table rows and journal bytes it lacks."""
+    have = set(f["cases"])
+    new = [rec for case_id, rec in sorted(journal.records.items()) if case_id not in have]
+    _write_cases(f["cases"], new)
+    table = f["table"]
+    rows = np.array(_table_rows(new), dtype=table.dtype)
+    table.resize(table.shape[0] + rows.size, axis=0)
+    table[table.shape[0] - rows.size :] = rows
+    stored = f["journal"].shape[0]
+    f["journal"].resize(len(lines), axis=0)
+    f["journal"][stored:] = np.frombuffer(lines[stored:], dtype=np.uint8)
+
+
+def _write_cases(cases, records) -> None:
+    for rec in records:
+        g = cases.create_group(rec["case_id"])
+        g.attrs["name"] = rec["name"]
+        g.attrs["status"] = rec["status"]
+        g.attrs["reason"] = rec.get("reason", "")
+        for section in CASE_SECTIONS:
+            sub = g.create_group(section)
+            for key, value in rec.get(section, {}).items():
+                sub.attrs[key] = _attr(value)
+
+
+def _provenance(f, campaign, journal, mpi_size, expected) -> None:
+    done = len(expected & set(journal.records))
+    f.attrs.update({
+        "format_version": FORMAT_VERSION, "sphstudy_version": __version__,
+        "campaign": campaign.name, "spec_toml": campaign.source,
+        "spec_sha256": campaign.spec_hash,
+        "fixed_settings": json.dumps(campaign.fixed_settings, sort_keys=True),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "git_commit": _git_commit(),
+        "mpi_size": mpi_size, "hostname": socket.gethostname(),
+        "complete": done == len(expected), "cases_expected": len(expected),
+        "cases_done": done,
+    })  # fmt: skip
 
 
 def _table_rows(records) -> list[tuple]:
@@ -511,8 +597,8 @@ def _write_table(f, records) -> None:
     dtype = np.dtype([(name, h5py.string_dtype("utf-8", int(kind[1:])) if kind.startswith("S")
                        else kind) for name, kind, _, _ in TABLE_COLUMNS])  # fmt: skip
     rows = np.array(_table_rows(records), dtype=dtype)
-    table = f.create_dataset("table", data=rows, **({"fletcher32": True, "chunks": True}
-                                                    if rows.size else {}))  # fmt: skip
+    table = f.create_dataset("table", data=rows, maxshape=(None,), chunks=(TABLE_CHUNK,),
+                             fletcher32=True, compression="gzip")  # fmt: skip
     table.attrs["units"] = json.dumps({name: unit for name, _, unit, _ in TABLE_COLUMNS})
     table.attrs["descriptions"] = json.dumps({name: text for name, _, _, text in TABLE_COLUMNS})
 

@@ -343,3 +343,33 @@ def test_the_result_file_is_rewritten_whole_while_the_run_goes_on(tmp_path):
     assert len(partial) >= 2 and partial == sorted(set(partial)), partial
     # and the last version is the whole campaign
     assert len(read_cases(out)) == CASES and versions[-1][2]["complete"]
+
+
+def test_a_rewrite_extends_the_file_to_what_a_whole_write_gives(finished, tmp_path):
+    # given the first half of a finished campaign's journal written to a file
+    from sphstudy.spec import SETTING_DEFAULTS, load_spec
+    from sphstudy.store import Journal, write_hdf5
+
+    spec, source = finished
+    campaign = load_spec(spec)
+    lines = Path(str(source) + ".journal").read_bytes().splitlines(keepends=True)
+    grown, whole = tmp_path / "grown.h5", tmp_path / "whole.h5"
+    Path(str(grown) + ".journal").write_bytes(b"".join(lines[:4]))
+    write_hdf5(grown, campaign, Journal(grown, campaign.fixed_settings, SETTING_DEFAULTS), 1)
+    with h5py.File(grown) as f:
+        assert len(f["cases"]) == 3 and not f.attrs["complete"]
+    # when the rest is journaled and the file rewritten (extended: the cases it has stay)
+    with open(str(grown) + ".journal", "ab") as fh:
+        fh.write(b"".join(lines[4:]))
+    write_hdf5(grown, campaign, Journal(grown, campaign.fixed_settings, SETTING_DEFAULTS), 1)
+    # then it holds what a whole write of the full journal holds
+    Path(str(whole) + ".journal").write_bytes(b"".join(lines))
+    write_hdf5(whole, campaign, Journal(whole, campaign.fixed_settings, SETTING_DEFAULTS), 1)
+    assert json.dumps(read_cases(grown), sort_keys=True, default=str) == json.dumps(
+        read_cases(whole), sort_keys=True, default=str)
+    with h5py.File(grown) as g, h5py.File(whole) as w:
+        # (rows compared by their text, so that NaN columns compare equal)
+        assert sorted(map(repr, g["table"][()].tolist())) == sorted(
+            map(repr, w["table"][()].tolist()))
+        assert g["journal"][()].tobytes() == w["journal"][()].tobytes() == b"".join(lines)
+        assert g.attrs["complete"] and g.attrs["cases_done"] == CASES
