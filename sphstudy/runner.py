@@ -385,8 +385,7 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
     todo = [c for c in cases if c.case_id not in done]
     groups = _group_cases(todo, box_limit(campaign.settings)) if todo else []
     size = comm.Get_size()
-    ranks_per_case = resolve_ranks_per_case(size, ranks_per_case, [g[1] for g in groups], grid)
-    group_comm, color, n_groups = split_for_cases(comm, ranks_per_case)
+    phases = _phases(size, ranks_per_case, groups, grid)
     warm = warm_up(campaign.settings, _warm_passes(groups, campaign.settings)) if todo else 0.0
     # each rank's start-up (interpreter, imports, MPI, compiled-code cache) up to here: on a
     # shared file system it is what could grow with the number of ranks
@@ -402,7 +401,7 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
         + (f" ({restored} restored from the copy of the journal in {output})" if restored
            else "")
         + f", {len(todo)} to run in {len(groups)} geometry groups on {size} ranks "
-        f"({_rank_groups(n_groups, ranks_per_case)}); compiled kernels loaded in {warm:.1f} s, "
+        f"({_phase_text(phases, size)}); compiled kernels loaded in {warm:.1f} s, "
         f"start-up {startup['startup_mean']:.1f} s per rank (max {startup['startup_max']:.1f} s)")
     state = {"finished": 0, "cost": 0.0, "groups": 0, "last_write": -math.inf}
 
@@ -426,16 +425,23 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
             _write_quietly(write, output, campaign, journal, size)
         return error
 
-    def run(index):
-        return _run_group(*groups[index], campaign.settings, group_comm, grid, dump)
+    for per_case, members in phases:  # boxes that need more ranks first
+        group_comm, color, n_groups = split_for_cases(comm, per_case)
 
-    error = run_groups(costs, n_groups, run, on_records, comm, group_comm, color,
-                       ranks_per_case)  # fmt: skip
-    say.close()
-    if error:
+        def run(j, members=members, group_comm=group_comm):
+            return _run_group(*groups[members[j]], campaign.settings, group_comm, grid, dump)
+
+        def books(j, records, members=members):
+            return on_records(members[j], records)
+
+        # the planner weighs wall time: a group's core-seconds over the ranks it runs on
+        error = run_groups([costs[i] / per_case for i in members], n_groups, run, books, comm,
+                           group_comm, color, per_case)  # fmt: skip
         group_comm.Free()
-        raise ValueError(error)
-    group_comm.Free()
+        if error:
+            say.close()
+            raise ValueError(error)
+    say.close()
     if root:
         try:
             write(output, campaign, journal, size)
@@ -472,11 +478,36 @@ def prebuild(campaign) -> float:
     return warm_up(campaign.settings, _warm_passes(groups, campaign.settings))
 
 
+def _phases(size, ranks_per_case, groups, grid) -> list:
+    """``[(ranks per case, [group indices])]``, most ranks first.
+
+    ``auto`` gives each box its own count (enough for ≥ PARTICLES_PER_RANK particles per
+    rank, and no more), so a few large boxes run on many ranks and the many small ones
+    side by side on one each, one phase per count; an explicit N is one phase.  Every
+    count is checked against its boxes before any work.
+    """
+    if not groups:
+        return []
+    if ranks_per_case != "auto":
+        per_case = resolve_ranks_per_case(size, ranks_per_case, [g[1] for g in groups], grid)
+        return [(per_case, list(range(len(groups))))]
+    phases = {}
+    for i, (_, geom, _) in enumerate(groups):
+        phases.setdefault(resolve_ranks_per_case(size, "auto", [geom], grid), []).append(i)
+    return sorted(phases.items(), reverse=True)
+
+
+def _phase_text(phases, size) -> str:
+    """How the rank groups are laid out, phase by phase, for the run's first line."""
+    parts = [f"{len(members)} groups on {_rank_groups(size // per_case, per_case)}"
+             for per_case, members in phases]
+    return "; then ".join(parts) if parts else "nothing to run"
+
+
 def _rank_groups(n_groups: int, ranks_per_case: int) -> str:
     """``"2 rank groups of 1 rank each"``: how many geometry groups run at once, on how many."""
     return (f"{n_groups} rank group{'s' if n_groups != 1 else ''} of {ranks_per_case} "
-            f"rank{'s' if ranks_per_case != 1 else ''}"
-            + (" each" if n_groups != 1 else "") + ", one geometry group at a time per rank group")
+            f"rank{'s' if ranks_per_case != 1 else ''}" + (" each" if n_groups != 1 else ""))
 
 
 class _Progress:
@@ -756,15 +787,20 @@ def simulate_campaign(campaign, ranks, ranks_per_case="auto", times_from=None) -
         source = f"measured in {times_from}"
     rows = []
     for size in ranks:
-        per_case = resolve_ranks_per_case(size, ranks_per_case, [g[1] for g in groups])
-        n_groups = size // per_case
-        costs = sorted((s / per_case for s in seconds), reverse=True)
-        static = simulate(costs, n_groups, "static")
-        dynamic = simulate(costs, n_groups, "dynamic")
-        rows.append({"ranks": size, "ranks_per_case": per_case, "rank_groups": n_groups,
-                     "static_seconds": static["seconds"], "static_efficiency":
-                     static["efficiency"], "dynamic_seconds": dynamic["seconds"],
-                     "dynamic_efficiency": dynamic["efficiency"]})  # fmt: skip
+        phases = _phases(size, ranks_per_case, groups, None)
+        walls = {"static": 0.0, "dynamic": 0.0}
+        for per_case, members in phases:  # phase after phase, as the run does
+            costs = sorted((seconds[i] / per_case for i in members), reverse=True)
+            for policy in walls:
+                walls[policy] += simulate(costs, size // per_case, policy)["seconds"]
+        total = sum(seconds)
+        rows.append({"ranks": size,
+                     "ranks_per_case": ",".join(str(p) for p, _ in phases),
+                     "rank_groups": ",".join(str(size // p) for p, _ in phases),
+                     "static_seconds": walls["static"],
+                     "static_efficiency": total / (size * walls["static"]),
+                     "dynamic_seconds": walls["dynamic"],
+                     "dynamic_efficiency": total / (size * walls["dynamic"])})  # fmt: skip
     return {"groups": len(groups), "seconds": sum(seconds), "source": source, "rows": rows}
 
 

@@ -116,3 +116,29 @@ estimator = ["standard", "corrected"]
     wall = sum(times) + SERVE_SECONDS * len(times)
     assert float(rows[0][6]) == pytest.approx(wall, abs=0.006)
     assert float(rows[0][7].strip().rstrip("%")) == pytest.approx(100 * sum(times) / wall, abs=0.6)
+
+
+@pytest.mark.mpi
+def test_a_large_box_runs_on_every_rank_and_the_small_ones_side_by_side(tmp_path):
+    # given one box of 110,592 particles (two ranks' worth at 10⁵ a rank) and three small
+    spec = tmp_path / "mixed.toml"
+    spec.write_text("""
+[campaign]
+name = "mixed"
+timing = "separate"
+
+[grid]
+kernel = ["cubic"]
+dx_over_h = [0.7]
+h_over_lambda = [0.03, 0.2, 0.15, 0.1]
+sigma_over_dx = [0.0]
+estimator = ["standard"]
+""")
+    # when it runs on 2 ranks with ranks_per_case auto
+    proc = _run(spec, tmp_path / "mixed.h5", 2)
+    # then the large box ran first on both ranks, the small ones on one rank each
+    assert ("1 groups on 1 rank group of 2 ranks; then 3 groups on 2 rank groups of 1 rank "
+            "each") in proc.stderr
+    ranks = {r["geometry"]["n_particles"]: r["geometry"]["ranks"]
+             for r in read_cases(tmp_path / "mixed.h5").values()}  # fmt: skip
+    assert ranks == {110_592: 2, 2_744: 1, 1_000: 1, 343: 1}
