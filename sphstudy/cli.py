@@ -493,7 +493,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "once, on one process, before a large job, with SPHSTUDY_PASS_CACHE and "
                     "NUMBA_CACHE_DIR on a shared file system, so no rank compiles")
     ru.add_argument("--ranks-per-case", default="auto",
-                    help="ranks per box: 'auto' (enough for the largest box) or N")
+                    help="ranks per box: 'auto' (each box enough ranks for 10⁵ particles a "
+                    "rank, the campaign in phases, most ranks first) or N for every box")
     ru.add_argument("--quiet", action="store_true", help="no progress on stderr")
     ru.add_argument("--force", action="store_true",
                     help="replace whatever OUTPUT holds (and its journal) and recompute every "
@@ -528,7 +529,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--ranks", default="1,2,4,8,16,32,64,128,256,512,1024",
                     help="with --simulate: comma list of world sizes (default 1 … 1024)")
     pl.add_argument("--ranks-per-case", default="auto",
-                    help="with --simulate: as for run (auto: enough for the largest box)")
+                    help="with --simulate: as for run (auto: each box its own count, in phases)")
     pl.add_argument("--times-from", default=None, metavar="FILE",
                     help="with --simulate: each group's measured seconds from this result "
                     "file of the campaign (its cases' own timings) instead of the cost model")

@@ -488,6 +488,8 @@ def _phases(size, ranks_per_case, groups, grid) -> list:
     """
     if not groups:
         return []
+    if ranks_per_case == "auto" and grid is not None:  # a fixed rank grid says how many
+        ranks_per_case = math.prod(grid)
     if ranks_per_case != "auto":
         per_case = resolve_ranks_per_case(size, ranks_per_case, [g[1] for g in groups], grid)
         return [(per_case, list(range(len(groups))))]
