@@ -2,7 +2,8 @@
 
 One path for every campaign: ``sphstudy run`` (a spec, a journal, an HDF5 file) and
 ``sphstudy case`` (a grid from the command line, run in memory) both go through
-:func:`run_campaign`.  All communication goes through :mod:`sphstudy.domain`.
+:func:`run_campaign`.  All communication goes through :mod:`sphstudy.domain` and the
+scheduler's request/grant protocol (:mod:`sphstudy.schedule`).
 """
 
 from __future__ import annotations
@@ -314,6 +315,9 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     runs the campaign in memory (``sphstudy case``): the same groups, decomposition and
     records, no journal, no file; ``grid`` fixes the rank grid of every box and ``dump``
     adds each group's per-particle gradients to its first record (:func:`_run_group`).
+    Rank 0 first locks the output and refuses one that is not this campaign's
+    (:func:`sphstudy.store.check_output`); groups then run in phases of one rank count,
+    each scheduled dynamically (:func:`_phases`, :mod:`sphstudy.schedule`).
     Returns the journal's records on world rank 0 (None elsewhere).
     """
     import sys
