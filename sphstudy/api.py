@@ -120,7 +120,7 @@ def estimate(positions, h, values, *, box=None, periodic=True, volumes=None, vol
     from .estimators import FIXED_H_GRADIENTS, H_FORMS, LAPLACIAN_ESTIMATORS
     from .kernels import get_kernel
     from .neighbours import build_cell_list
-    from .operators import evaluate, number_density
+    from .operators import _validate, evaluate, number_density
 
     positions = _array("positions", positions, ndim=2)
     n, dim = positions.shape
@@ -129,11 +129,11 @@ def estimate(positions, h, values, *, box=None, periodic=True, volumes=None, vol
     h_per = _array("h", h, shape=(n,), positive=True)
     values = _array("values", values, shape=(n,))
     kernel = get_kernel(kernel)
-    _names("gradients", gradients, FIXED_H_GRADIENTS)
-    _names("laplacians", laplacians, LAPLACIAN_ESTIMATORS)
-    _names("h_form", [h_form], H_FORMS)
-    _names("volume", [volume], ("nominal", "summation"))
-    _names("precision", [precision], ("float64", "float32"))
+    _validate(gradients, FIXED_H_GRADIENTS, "gradients")
+    _validate(laplacians, LAPLACIAN_ESTIMATORS, "laplacians")
+    _validate([h_form], H_FORMS, "h_form")
+    _validate([volume], ("nominal", "summation"), "volume")
+    _validate([precision], ("float64", "float32"), "precision")
     dtype = np.dtype(precision)
     lengths, wraps, origin = _box(positions, box, periodic, kernel.kappa * float(h_per.max()))
     if volumes is None:
@@ -186,12 +186,6 @@ def _array(name, value, ndim=None, shape=None, positive=False) -> np.ndarray:
         raise ValueError(f"{name} must be positive (first bad at "
                          f"{np.argwhere(~(arr > 0))[0].tolist()})")  # fmt: skip
     return np.ascontiguousarray(arr)
-
-
-def _names(what, names, allowed) -> None:
-    for name in names:
-        if name not in allowed:
-            raise ValueError(f"{what}: unknown name {name!r}; allowed: {', '.join(allowed)}")
 
 
 def _box(positions, box, periodic, reach):

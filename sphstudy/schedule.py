@@ -20,7 +20,7 @@ so no rank is lost to scheduling on a small machine; the others are workers.
 No global barrier per group: a worker waits only when it has nothing granted.  MPI's
 passive-target one-sided operations (a fetch-and-add counter) were measured first:
 MPICH completes them only when the target enters MPI, i.e. after rank 0's current group
-(2.0 s of a 2.0 s busy target, /tmp/rma.py in the issue-21 notes), and its asynchronous
+(2.0 s of a 2.0 s busy target, ``tools/mpi_progress.py``), and its asynchronous
 progress thread, which would fix that, halves the throughput of 2 ranks on 2 cores.
 
 :func:`simulate` replays the same policy, and the static lockstep rounds it replaces,
@@ -37,7 +37,7 @@ __all__ = ["run_groups", "simulate", "Planner", "SERVE_SECONDS"]
 GRANT, REPORT = 71, 72
 DONE = "done"
 # rank 0's time to take one worker's report into the books (journal lines, one fsync, the
-# progress line): 0.62 ms per report measured over the 200 one-case groups of
+# progress line): 0.6–0.8 ms per report (``tools/measure_bookkeeping.py``) over the 200 groups of
 # `sphstudy bench --campaign-scaling` on this machine (HDF5 rewrites, every 10 s, apart)
 SERVE_SECONDS = 6e-4
 

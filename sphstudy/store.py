@@ -341,15 +341,13 @@ def _write_durably(path: Path, data: bytes) -> None:
 
 
 def _json_ready(value):
+    """A record section read from HDF5 attributes, as its journal line had it."""
+    from .reduce import _plain  # numpy scalars and arrays, bytes: as the reducer reads them
+
     if isinstance(value, dict):
         return {k: _json_ready(v) for k, v in value.items()}
-    if isinstance(value, np.ndarray):
-        return [_json_ready(v) for v in value.tolist()]
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, bytes):
-        value = value.decode()
-    return None if isinstance(value, str) and value == "none" else value
+    value = _plain(value)
+    return None if value == "none" else value
 
 
 class OutputLock:

@@ -373,3 +373,23 @@ def test_a_rewrite_extends_the_file_to_what_a_whole_write_gives(finished, tmp_pa
             map(repr, w["table"][()].tolist()))
         assert g["journal"][()].tobytes() == w["journal"][()].tobytes() == b"".join(lines)
         assert g.attrs["complete"] and g.attrs["cases_done"] == CASES
+
+
+def test_a_version_1_file_without_its_journal_gives_back_its_cases(tmp_path):
+    # given a result written by format version 1 (no copy of its journal), alone
+    from sphstudy.spec import SETTING_DEFAULTS, parse_spec
+    from sphstudy.store import Journal
+
+    out = tmp_path / "old.h5"
+    out.write_bytes((Path(__file__).parent / "data" / "lattice_baseline.h5").read_bytes())
+    with h5py.File(out) as f:
+        assert int(f.attrs["format_version"]) == 1 and "journal" not in f
+        campaign = parse_spec(f.attrs["spec_toml"], max_cases=None)
+    # when a journal is opened beside it, then its cases come back from /cases, whole
+    journal = Journal(out, campaign.fixed_settings, SETTING_DEFAULTS, campaign.name)
+    stored = read_cases(out)
+    assert journal.restored == len(stored) > 0
+    for case_id, rec in stored.items():
+        assert journal.records[case_id]["metrics"]["l2"] == rec["metrics"]["l2"]
+        assert journal.records[case_id]["params"] == json.loads(json.dumps(
+            {k: v.tolist() if hasattr(v, "tolist") else v for k, v in rec["params"].items()}))
