@@ -11,19 +11,49 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["Claim", "Section", "verdict", "fmt", "md_table", "figure_link"]
+__all__ = ["Claim", "Section", "verdict", "fmt", "md_table", "figure_link", "CLAIM",
+           "VERIFICATION"]
+
+
+CLAIM, VERIFICATION = "claim", "verification"
+# a claim: confirmed | contradicted | inconclusive (the interval straddles the rule's
+# threshold) | untested (the data hold no instance the rule can judge);
+# a verification (of the code or the set-up, not of the slides): passed | failed | untested
+CLAIM_VERDICTS = ("confirmed", "contradicted", "inconclusive", "untested")
+VERIFICATION_VERDICTS = ("passed", "failed", "untested")
 
 
 @dataclass
 class Claim:
-    """One claim of the slides, the rule that tests it, and what the numbers said."""
+    """One claim of the slides (or one verification), the rule that decides it, and the verdict.
+
+    ``kind`` is :data:`CLAIM` for a statement of the slides or of the literature the
+    numbers can confirm or contradict, :data:`VERIFICATION` for a check that the code
+    computes what it should (the lattice oracle, a conservation that holds by
+    construction, bookkeeping): passing it tests no analysis.  Rules set ``verdict`` in
+    the claim vocabulary; :meth:`settle` renames it for a verification.
+    """
 
     key: str
     claim: str
     rule: str
-    verdict: str = "untested"  # confirmed | not confirmed | untested (not enough data)
+    verdict: str = "untested"
     evidence: str = ""
     numbers: dict = field(default_factory=dict)
+    kind: str = CLAIM
+
+    def settle(self) -> Claim:
+        """Put the verdict in its kind's vocabulary, and check it is one of them."""
+        if self.kind == VERIFICATION:
+            self.verdict = {"confirmed": "passed", "contradicted": "failed"}.get(self.verdict,
+                                                                                  self.verdict)
+            allowed = VERIFICATION_VERDICTS
+        else:
+            allowed = CLAIM_VERDICTS
+        if self.verdict not in allowed:
+            raise ValueError(f"claim {self.key}: verdict {self.verdict!r} is not one of "
+                             f"{', '.join(allowed)} (its kind is {self.kind})")
+        return self
 
 
 @dataclass
@@ -36,8 +66,8 @@ class Section:
 
 
 def verdict(ok) -> str:
-    """``None`` → untested (the data cannot decide), else confirmed / not confirmed."""
-    return "untested" if ok is None else "confirmed" if ok else "not confirmed"
+    """A yes/no rule: ``None`` → untested (no instance to judge), else confirmed / contradicted."""
+    return "untested" if ok is None else "confirmed" if ok else "contradicted"
 
 
 def fmt(v, digits=3) -> str:

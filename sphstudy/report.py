@@ -40,13 +40,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .claims import Claim, Section
+from . import rules
+from .claims import CLAIM_VERDICTS, VERIFICATION, VERIFICATION_VERDICTS, Claim, Section
 from .claims import figure_link as _fig
 from .claims import fmt as _fmt
 from .claims import md_table as _md_table
 from .claims import verdict as _verdict
 from .kernels import get_kernel
-from .reduce import least_squares_order, load_rows, reduce
+from .reduce import load_rows, reduce
 from .report_dynamics import (
     CAMPAIGNS_GLASS,
     CAMPAIGNS_ORDER,
@@ -74,22 +75,37 @@ LATTICE_DOMINANCE = 10.0  # coherent parts add linearly
 DISORDER_DOMINANCE = 3.0  # incoherent parts add in quadrature
 THEORY_TOLERANCE = 1e-10  # in units of A0|k|, the norm's own scale
 
+# Study 5's campaigns: name → (dimension, exponent p of Δx/h = 0.9 (h/λ / 0.1)^p)
+COUPLED = {"seed5_coupled_fixed": (1, 0.0), "seed5_coupled_p010": (1, 0.1),
+           "seed5_coupled_p050": (1, 0.5), "seed5_coupled_p060": (1, 0.6),
+           "seed5_coupled_p067": (1, 2 / 3), "seed5_coupled_p075": (1, 0.75),
+           "seed5_coupled_p090": (1, 0.9), "seed5_coupled_p100": (1, 1.0),
+           "seed5_coupled_3d_fixed": (3, 0.0), "seed5_coupled_3d_p010": (3, 0.1),
+           "seed5_coupled_3d_p050": (3, 0.5), "seed5_coupled_3d_p060": (3, 0.6),
+           "seed5_coupled_3d_p067": (3, 2 / 3), "seed5_coupled_3d_p075": (3, 0.75),
+           "seed5_coupled_3d_p090": (3, 0.9)}  # fmt: skip
+
 # Quick variants: grid axes replaced before parsing (the full grids are the files).
 QUICK = {
     "seed1_dx_1d": {"kernel": ["cubic", "poly5", "wendland_c4"]},
     "seed1_dx_3d": {"kernel": ["cubic", "wendland_c4"],
                     "dx_over_h": [0.528, 0.5714285714285714, 0.613, 0.694, 0.8, 0.827, 0.913,
-                                  1.05]},
-    "seed2_h_1d": {"h_over_lambda": [0.2, 0.1, 0.05, 0.025, 0.005, 0.0012, 0.0005, 0.0003]},
-    "seed3_disorder_1d": {"seed": [0, 1, 2, 3],
+                                  1.05], "volume": ["nominal"]},
+    "seed2_h_1d": {"h_over_lambda": [0.2, 0.1, 0.07, 0.05, 0.035, 0.025, 0.005, 0.0012, 0.0005,
+                                     0.0003]},
+    "seed3_disorder_1d": {"seed": [0, 1, 2, 3], "volume": ["nominal"],
                           "h_over_lambda": [0.2, 0.1, 0.05, 0.025, 0.012, 0.006, 0.003]},
-    "seed3_disorder_3d": {"seed": [0, 1], "h_over_lambda": [0.2, 0.14, 0.1, 0.07, 0.05]},
-    "seed4_maps_3d": {"dx_over_h": [0.5, 0.7, 1.0], "h_over_lambda": [0.2, 0.1, 0.07]},
-    "seed5_coupled_fixed": {"seed": [0, 1, 2, 3]},
-    "seed5_coupled_p010": {"seed": [0, 1, 2, 3]},
-    "seed5_coupled_p100": {"seed": [0, 1, 2, 3]},
-    "seed6_laplacian_3d": {"seed": [0, 1], "h_over_lambda": [0.2, 0.1, 0.07, 0.05]},
-    "seed7_conservation_3d": {"h_over_lambda": [0.2, 0.1, 0.07, 0.05]},
+    "seed3_disorder_3d": {"seed": [0, 1, 2], "volume": ["nominal"],
+                          "h_over_lambda": [0.2, 0.14, 0.1, 0.07, 0.05]},
+    "seed3_disorder_3d_oblique": {"seed": [0, 1, 2], "volume": ["nominal"],
+                                  "sigma_over_dx": [0.0, 0.2],
+                                  "h_over_lambda": [0.2, 0.14, 0.1, 0.07]},
+    "seed4_maps_3d": {"dx_over_h": [0.5, 0.7, 1.0], "h_over_lambda": [0.2, 0.14, 0.1, 0.07],
+                      "seed": [0, 1, 2], "volume": ["nominal"]},
+    "seed6_laplacian_3d": {"seed": [0, 1, 2], "h_over_lambda": [0.2, 0.14, 0.1, 0.07],
+                           "volume": ["nominal"]},
+    "seed7_conservation_3d": {"h_over_lambda": [0.2, 0.14, 0.1, 0.07], "seed": [0, 1, 2],
+                              "volume": ["nominal"]},
     "scenes": {"kernel": ["cubic"], "h_over_lambda": [0.2, 0.14, 0.1, 0.07]},
     "variable_h": {"kernel": ["cubic"], "h_over_lambda": [0.1, 0.07, 0.05]},
     "stability": {"kernel": ["cubic"], "dx_over_h": [0.5, 1.0, 1.667, 2.0],
@@ -103,6 +119,8 @@ QUICK = {
                         "sigma_over_dx": [0.0, 0.0001, 0.001, 0.003, 0.01, 0.03, 0.1, 0.3]},
     "dynamics_pairing": {"kernel": ["cubic", "wendland_c4"], "dx_over_h": [0.6666666666666666]},
 }  # fmt: skip
+QUICK |= {name: {"seed": [0, 1, 2, 3] if dim == 1 else [0, 1, 2], "volume": ["nominal"]}
+          for name, (dim, _) in COUPLED.items()}
 
 
 def campaign_text(name: str, quick: bool) -> str:
@@ -118,25 +136,10 @@ def campaign_text(name: str, quick: bool) -> str:
     return text.replace(f'name = "{name}"', f'name = "{name}_quick"', 1)
 
 
-def _line_levels(line):
-    return [lv for lv in line.levels if math.isfinite(lv.mean) and lv.mean > 0]
-
-
-def _finest_half(line):
-    levels = _line_levels(line)
-    half = levels[len(levels) // 2:] if len(levels) >= 4 else levels[-2:]
-    return least_squares_order([lv.x for lv in half], [lv.mean for lv in half])
-
-
-def _smoothing_limited(line, dominance, cap=None):
-    levels = [lv for lv in _line_levels(line) if (cap is None or lv.x_requested <= cap)
-              and lv.smoothing >= dominance * lv.discretisation]  # fmt: skip
-    return least_squares_order([lv.x for lv in levels], [lv.mean for lv in levels])
-
-
-def _discretisation_limited(line, dominance):
-    levels = [lv for lv in _line_levels(line) if lv.discretisation >= dominance * lv.smoothing]
-    return least_squares_order([lv.x for lv in levels], [lv.mean for lv in levels]), levels
+def _label_text(label, keys=("volume",)):
+    """The series keys beside a line's main key, e.g. ", summation" (nominal not named)."""
+    parts = [str(label[k]) for k in keys if k in label and label[k] != "nominal"]
+    return (", " + ", ".join(parts)) if parts else ""
 
 
 def _lines(red):
@@ -145,22 +148,32 @@ def _lines(red):
             yield block.key | line.series, line
 
 
-def _find(red, **keys):
-    for label, line in _lines(red):
-        if all(label.get(k) == v for k, v in keys.items()):
-            return line
-    return None
+def _o(order) -> str:
+    """An order and its interval as the tables print them; — where no fit was possible."""
+    return "—" if order is None else str(order)
+
+
+def _decided(verdicts_by_line) -> dict:
+    return {k: v for k, v in verdicts_by_line.items() if v != rules.UNTESTED}
+
+
+def _evidence(items) -> str:
+    """'name: order [lo, hi] → verdict; …' for a claim's evidence line."""
+    return "; ".join(f"{name}: {_o(order)} → {v}" for name, order, v in items) or \
+        "no line with enough levels"
 
 
 # ------------------------------------------------------------------ studies
 def _theory_claim(all_rows) -> Claim:
     claim = Claim("lattice_matches_theory",
-                  "On a perfect lattice the computed SPH gradient equals the analysis (the "
-                  "exact lattice / Poisson sum) — analysis and computation are the same curve.",
+                  "On a perfect lattice the computed SPH gradient equals the exact lattice sum "
+                  "(`sphstudy theory`). In 3D that sum is the same sum in real space, so this "
+                  "verifies the code; it does not test the slides' asymptotic analysis, which "
+                  "the studies below draw beside it.",
                   f"max over every perfect-lattice case of every seed study of |computed L2 − "
                   f"predicted L2| ≤ {THEORY_TOLERANCE:g} (the norm is already relative to "
                   f"A₀|k|; the stability section's round-off campaigns go past this on "
-                  f"purpose and are judged there)")  # fmt: skip
+                  f"purpose and are judged there)", kind=VERIFICATION)  # fmt: skip
     worst, worst_rel, count = 0.0, 0.0, 0
     for name, rows in all_rows.items():
         if not name.startswith("seed"):
@@ -186,136 +199,170 @@ def _theory_claim(all_rows) -> Claim:
     return claim
 
 
-def _slope_table(rows, dim):
-    """Per kernel: β, slope over generic Δx/h and along Δx/h = 2κ/(2n+1), with fits."""
+def _slope_table(rows):
+    """Per kernel × volume: β, the fitted slope (with interval) over generic Δx/h and along
+    Δx/h = 2κ/(2n+1), and the levels of each sequence."""
     red = reduce(rows, along="dx_over_h", by=["kernel"], metric="l2_discretisation")
+    realised = {round(r["dx_over_h"], 12): r["realised"]["h_over_lambda"] for r in rows}
     table = {}
     for label, line in _lines(red):
         kernel = get_kernel(label["kernel"])
         generic, aligned = [], []
-        for lv in _line_levels(line):
+        for lv in rules.usable(line.levels):
             m = 2 * kernel.kappa / lv.x
-            near = abs(m - round(m)) < 1e-6
-            if near and round(m) % 2 == 1:
+            if abs(m - round(m)) < 1e-6 and round(m) % 2 == 1:
                 aligned.append(lv)
             elif abs(m - round(m)) > 0.1:
                 generic.append(lv)
-        fits = {}
-        for name, lvs in (("generic", generic), ("aligned", aligned)):
-            above = [lv for lv in lvs if lv.mean > FLOOR]
-            fits[name] = least_squares_order([lv.x for lv in above], [lv.mean for lv in above])
-        table[label["kernel"]] = {"beta": kernel.beta, "kappa": kernel.kappa, "fits": fits,
-                                  "generic": generic, "aligned": aligned}  # fmt: skip
+        for lv in generic + aligned:  # the realised h/λ of each level, for the asymptotics
+            lv.h_over_lambda = realised[round(lv.x_requested, 12)]
+        fits = {name: rules.fit_order([lv for lv in lvs if lv.mean > FLOOR])
+                for name, lvs in (("generic", generic), ("aligned", aligned))}  # fmt: skip
+        table[(label["kernel"], label.get("volume", rows[0]["volume"]))] = {
+            "beta": kernel.beta, "kappa": kernel.kappa, "fits": fits, "generic": generic,
+            "aligned": aligned}  # fmt: skip
     return table
 
 
-def _beta_order_violations(table, which):
-    """Pairs of kernels whose slopes are not ordered like their β; None if nothing to compare."""
-    ranked = [(v["beta"], k, v["fits"][which].order) for k, v in table.items()
-              if k != "gaussian" and math.isfinite(v["fits"][which].order)]  # fmt: skip
-    pairs = [(a, b) for a in ranked for b in ranked if a[0] < b[0]]
-    if not pairs:
+def _em_order(kernel_name):
+    """The generalised Euler–Maclaurin leading order along the aligned sequence (1D)."""
+    from .asymptotics import leading_order_1d
+
+    return leading_order_1d(get_kernel(kernel_name), aligned=True)
+
+
+def _study1_figure(table, dim, figs, root):
+    """Study 1's figure: one panel per Δx/h sequence (generic, aligned), nominal volumes.
+
+    Per kernel: markers computed, solid line the exact lattice sum over that panel's
+    levels only (a line through both sequences zig-zags between them), and in 1D the
+    leading Euler–Maclaurin term (dashed, :mod:`sphstudy.asymptotics`).
+    """
+    from .plots import series_figure
+
+    series = []
+    for (k, vol), v in sorted(table.items(), key=lambda kv: (kv[1]["beta"], kv[0])):
+        if vol != "nominal":
+            continue
+        label = f"{k} (β={v['beta']})"
+        for panel in ("generic", "aligned"):
+            levels = sorted(v[panel], key=lambda lv: lv.x)
+            if not levels:
+                continue
+            x = [lv.x for lv in levels]
+            series.append({"label": label, "panel": panel, "x": x,
+                           "y": [lv.mean for lv in levels], "style": "markers"})
+            series.append({"label": f"{k} exact sum", "colour_of": label, "legend": False,
+                           "panel": panel, "x": x, "y": [lv.theory for lv in levels],
+                           "style": "line"})
+            em = _em_line(k, dim, levels)
+            if em is not None:
+                series.append({"label": f"{k} Euler–Maclaurin", "colour_of": label,
+                               "legend": False, "panel": panel, "x": x, "y": em,
+                               "style": "line", "dashed": True})
+    paths = series_figure(series, figs / f"s1_discretisation_dx_{dim}d", r"$\Delta x/h$",
+                          r"discretisation $L_2$ error / $(A_0|\mathbf{k}|)$",
+                          title=f"{dim}D perfect lattice, h/λ fixed")
+    return _fig(paths[0], root, f"Study 1, {dim}D: discretisation error against Δx/h, "
+                "generic Δx/h (left) and Δx/h = 2κ/(2n+1) (right); markers computed, solid "
+                "the exact lattice sum" + (", dashed the leading Euler–Maclaurin term"
+                                            if dim == 1 else ""))
+
+
+def _em_line(kernel_name, dim, levels):
+    """The leading 1D Euler–Maclaurin prediction at each level; None in 3D (none derived)."""
+    if dim != 1 or kernel_name == "gaussian":
         return None
-    return [f"{a[1]} (β={a[0]}) {a[2]:.2f} ≥ {b[1]} (β={b[0]}) {b[2]:.2f}"
-            for a, b in pairs if a[2] >= b[2]]
+    from .asymptotics import discretisation_error_1d
+
+    kh = [2 * math.pi * lv.h_over_lambda for lv in levels]
+    return [float(v) for v in discretisation_error_1d(get_kernel(kernel_name),
+                                                      np.array([lv.x for lv in levels]),
+                                                      np.array(kh))]
 
 
 def _study_uniform_dx(rows, figs, root):
-    body, claims = [], []
-    tables = {}
+    body, claims, tables = [], [], {}
     for name, dim in (("seed1_dx_1d", 1), ("seed1_dx_3d", 3)):
         if name not in rows:
             continue
-        table = _slope_table(rows[name], dim)
+        table = _slope_table(rows[name])
         tables[dim] = table
         body.append(f"**{dim}D** (h/λ = {rows[name][0]['h_over_lambda']:g}, perfect lattice, "
                     f"`standard`): least-squares slope of the discretisation L2 error against "
-                    f"Δx/h, over generic Δx/h and along Δx/h = 2κ/(2n+1) (support ending midway "
-                    f"between particles), values above {FLOOR:g} only.")  # fmt: skip
-        body.append(_md_table(
-            ["kernel", "β", "generic slope", "points", "aligned slope", "points", "β + 1",
-             "β + 2"],
-            [[k, v["beta"], _fmt(v["fits"]["generic"].order), v["fits"]["generic"].levels,
-              _fmt(v["fits"]["aligned"].order), v["fits"]["aligned"].levels, v["beta"] + 1,
-              v["beta"] + 2] for k, v in sorted(table.items(), key=lambda kv: kv[1]["beta"])]))
-        series = []
-        for k, v in sorted(table.items(), key=lambda kv: kv[1]["beta"]):
-            label = f"{k} (β={v['beta']})"
-            allv = sorted(v["generic"] + v["aligned"], key=lambda lv: lv.x)
-            series.append({"label": label, "x": [lv.x for lv in allv],
-                           "y": [lv.theory for lv in allv], "style": "line"})
-            series.append({"label": f"{k} generic", "colour_of": label, "legend": False,
-                           "x": [lv.x for lv in v["generic"]],
-                           "y": [lv.mean for lv in v["generic"]], "style": "markers"})
-            series.append({"label": f"{k} aligned", "colour_of": label, "legend": False,
-                           "hollow": True, "x": [lv.x for lv in v["aligned"]],
-                           "y": [lv.mean for lv in v["aligned"]], "style": "markers"})
-        from .plots import series_figure
-
-        paths = series_figure(series, figs / f"s1_discretisation_dx_{dim}d", r"$\Delta x/h$",
-                              "discretisation $L_2$ error",
-                              title=f"{dim}D: lines theory, filled generic, open aligned")
-        body.append(_fig(paths[0], root, f"Study 1, {dim}D: discretisation error against Δx/h "
-                         "(lines: analysis; filled markers: computed at generic Δx/h; open: "
-                         "computed along Δx/h = 2κ/(2n+1))"))  # fmt: skip
-    for which, text in (("aligned", "along Δx/h = 2κ/(2n+1)"), ("generic", "at generic Δx/h")):
+                    f"Δx/h with its 95% interval, over generic Δx/h and along Δx/h = 2κ/(2n+1) "
+                    f"(support ending midway between particles), values above {FLOOR:g} "
+                    f"only.")  # fmt: skip
+        header = ["kernel", "volume", "β", "generic slope", "points", "aligned slope", "points",
+                  "β + 1", "β + 2"]
+        out = []
+        for (k, vol), v in sorted(table.items(), key=lambda kv: (kv[1]["beta"], kv[0])):
+            g, a = v["fits"]["generic"], v["fits"]["aligned"]
+            out.append([k, vol, v["beta"], _o(g), g.levels if g else len(v["generic"]), _o(a),
+                        a.levels if a else len(v["aligned"]), v["beta"] + 1, v["beta"] + 2])
+        body.append(_md_table(header, out))
+        body.append(_study1_figure(table, dim, figs, root))
+    for which, text, dims in (
+        ("aligned", "along Δx/h = 2κ/(2n+1), in 1D", (1,)),
+        ("generic", "at generic Δx/h, in 1D and 3D — an empirical statement: the slides' "
+         "analysis covers the aligned 1D sequence, and no derivation is given for generic "
+         "Δx/h or for 3D", (1, 3)),
+    ):  # fmt: skip
         c = Claim(f"slopes_ordered_by_beta_{which}",
                   f"The discretisation error falls as a power of Δx/h that grows with the "
                   f"kernel's boundary smoothness β ({text}): smoother kernels converge faster.",
-                  ("in 1D" if which == "aligned" else "in 1D and 3D")
-                  + ", for every pair of kernels with β₁ < β₂ (Gaussian left out: truncated, "
-                  "β = −1), slope₁ < slope₂")  # fmt: skip
-        used = {d: t for d, t in tables.items() if which == "generic" or d == 1}
-        results = {d: _beta_order_violations(t, which) for d, t in used.items()}
-        known = {d: v for d, v in results.items() if v is not None}
-        c.verdict = _verdict(not any(known.values()) if known else None)
-        c.numbers = {f"{d}d": {k: v["fits"][which].order for k, v in t.items()}
-                     for d, t in used.items()}  # fmt: skip
-        c.evidence = "; ".join(f"{d}D: " + ", ".join(
-            f"{k} (β={v['beta']}) {_fmt(v['fits'][which].order)}"
-            for k, v in sorted(t.items(), key=lambda kv: kv[1]["beta"])) for d, t in
-            used.items())  # fmt: skip
-        violations = [f"{d}D {v}" for d, vs in known.items() for v in vs]
-        if violations:
-            c.evidence += "; out of order: " + "; ".join(violations)
+                  "for every pair of kernels with β₁ < β₂ (Gaussian left out: truncated, β = "
+                  "−1), per dimension and volume: slope₁'s interval below slope₂'s (confirmed),"
+                  " above it (contradicted), overlapping (inconclusive)")  # fmt: skip
+        verdicts, notes = [], []
+        for d in dims:
+            for vol in sorted({vol for _, vol in tables.get(d, {})}):
+                orders = {(v["beta"], k): v["fits"][which] for (k, vv), v in
+                          tables[d].items() if vv == vol and k != "gaussian"}  # fmt: skip
+                verdict_, pairs = rules.ordered(orders)
+                verdicts.append(verdict_)
+                notes += [f"{d}D {vol}: {p}" for p in pairs]
+                c.numbers[f"{d}d_{vol}"] = {k: o.value if o else None for (_, k), o in
+                                            orders.items()}  # fmt: skip
+        c.verdict = rules.combine(verdicts)
+        c.evidence = "; ".join(f"{d}D {vol}: " + ", ".join(
+            f"{k} (β={v['beta']}) {_o(v['fits'][which])}"
+            for (k, vv), v in sorted(tables[d].items(), key=lambda kv: kv[1]["beta"])
+            if vv == vol) for d in dims if d in tables
+            for vol in sorted({vol for _, vol in tables[d]}))  # fmt: skip
+        if notes:
+            c.evidence += "; not in order: " + "; ".join(notes)
         claims.append(c)
-    def aligned_check(kernels):
-        misses, checked = [], 0
-        for k, v in tables.get(1, {}).items():
-            slope = v["fits"]["aligned"].order
-            if k not in kernels or not math.isfinite(slope):
+    # the slides' statement, for a kernel smooth inside its support
+    smooth = Claim("aligned_slope_smooth_kernel",
+                   "For uniform spacing with the support ending midway between particles "
+                   "(Δx/h = 2κ/(2n+1)), the second Euler–Maclaurin formula gives a "
+                   "discretisation error of order (Δx/h)^(β+2) for a kernel smooth inside its "
+                   "support — the slides' 10th-order polynomial kernel, poly5 = (4 − q²)⁵, β = "
+                   "4 (the only shipped kernel whose every derivative is continuous for 0 ≤ q "
+                   "< κ).",
+                   "1D, each volume: the aligned slope's 95% interval inside β + 2 ± 0.5")
+    analysis = Claim("aligned_slope_breakpoints",
+                     "(This report's analysis, docs/asymptotics.md, not the slides'.) Counting "
+                     "the interior breakpoints where a kernel is not smooth — the B-splines' "
+                     "knots, and q = 0 where the d = 3 Wendland forms have odd powers of |q| in"
+                     " 1D — the generalised Euler–Maclaurin formula predicts each kernel's "
+                     "aligned slope: the lowest order any breakpoint contributes.",
+                     "1D, each kernel but the Gaussian and each volume: the aligned slope's 95%"
+                     " interval inside the predicted order ± 0.5")  # fmt: skip
+    for c, kernels in ((smooth, ("poly5",)), (analysis, None)):
+        items = []
+        for (k, vol), v in sorted(tables.get(1, {}).items()):
+            if k == "gaussian" or (kernels and k not in kernels):
                 continue
-            checked += 1
-            if abs(slope - (v["beta"] + 2)) > 0.5:
-                misses.append(f"{k}: {slope:.2f} vs β + 2 = {v['beta'] + 2}")
-        return misses, checked
-
-    rule = ("1D (a spherical support cannot end midway between particles in every "
-            "direction, so the aligned sequence is a 1D notion): |aligned slope − (β + 2)| ≤ 0.5")
-    for key, kernels, text in (
-        ("aligned_slope_poly5", ("poly5",), "the slides' 10th-order polynomial kernel (poly5, "
-         "β = 4)"),
-        ("aligned_slope_every_kernel", tuple(k for k in tables.get(1, {}) if k != "gaussian"),
-         "every compactly supported kernel (a generalisation of the slides' statement)"),
-    ):  # fmt: skip
-        c = Claim(key,
-                  f"For uniform spacing with the support ending midway between particles "
-                  f"(Δx/h = 4/(2n+1) for a support of 2h), the Euler–Maclaurin formula gives "
-                  f"a discretisation error of order (Δx/h)^(β+2) — for {text}.", rule)
-        misses, checked = aligned_check(kernels)
-        c.verdict = _verdict(not misses if checked else None)
-        c.evidence = (f"{checked} kernel(s) checked; "
-                      + ("all within 0.5 of β + 2" if not misses else "off: " + "; ".join(misses)))
-        c.numbers = {"misses": misses, "checked": checked}
+            expected = v["beta"] + 2 if kernels else _em_order(k)
+            fit = v["fits"]["aligned"]
+            items.append((f"{k} {vol} (expected {expected:g})", fit,
+                          rules.band(fit, expected, 0.5)))
+            c.numbers[f"{k}_{vol}"] = {"expected": expected, "order": fit.value if fit else None}
+        c.verdict = rules.combine(v for _, _, v in items)
+        c.evidence = _evidence(items)
         claims.append(c)
-    for d, t in tables.items():
-        offsets = [v["fits"]["generic"].order - v["beta"] for k, v in t.items()
-                   if k != "gaussian" and math.isfinite(v["fits"]["generic"].order)]
-        if offsets:
-            body.append(f"Observation ({d}D): at generic Δx/h the slope minus β is "
-                        f"{np.mean(offsets):.2f} on average (range {min(offsets):.2f} to "
-                        f"{max(offsets):.2f}, Gaussian left out), i.e. slope ≈ β + "
-                        f"{np.mean(offsets):.1f}.")  # fmt: skip
     return Section("Study 1 — uniform spacing, error against Δx/h",
                    ["seed1_dx_1d", "seed1_dx_3d"], claims, body)
 
@@ -323,280 +370,335 @@ def _study_uniform_dx(rows, figs, root):
 def _study_uniform_h(rows, figs, root):
     rs = rows["seed2_h_1d"]
     red = reduce(rs, along="h_over_lambda", by=["kernel"], metric="l2")
-    table, orders_ok, floor_ok = [], [], []
+    table, smooth_items, floor_items = [], [], []
     for label, line in _lines(red):
-        fit = _smoothing_limited(line, LATTICE_DOMINANCE, SMOOTHING_LIMIT_H)
-        floor = [lv for lv in _line_levels(line)
-                 if lv.discretisation >= LATTICE_DOMINANCE * lv.smoothing]  # fmt: skip
-        flat = None
-        if len(floor) >= 2:
-            totals = [lv.mean for lv in floor]
-            flat = max(totals) / min(totals) <= 1.5
-            floor_ok.append(flat)
-        if fit.levels >= 3:
-            orders_ok.append(abs(fit.order - 2) <= 0.1)
-        table.append([label["kernel"], _fmt(label["dx_over_h"]), _fmt(fit.order), fit.levels,
-                      len(floor), _fmt(floor[-1].discretisation) if floor else "—",
-                      "yes" if flat else "no" if flat is not None else "—"])
+        name = f"{label['kernel']} Δx/h={label['dx_over_h']:g}{_label_text(label)}"
+        fit = rules.fit_order(rules.smoothing_limited(line.levels, LATTICE_DOMINANCE,
+                                                      SMOOTHING_LIMIT_H))  # fmt: skip
+        floor = rules.discretisation_limited(line.levels, LATTICE_DOMINANCE)
+        flat = rules.fit_order(floor)
+        smooth_items.append((name, fit, rules.band(fit, 2.0, 0.1)))
+        floor_items.append((name, flat, rules.band(flat, 0.0, 0.1)))
+        table.append([label["kernel"], _fmt(label["dx_over_h"]), label.get("volume", "nominal"),
+                      _o(fit), fit.levels if fit else 0, _o(flat), len(floor),
+                      _fmt(floor[-1].discretisation) if floor else "—"])
     c1 = Claim("smoothing_regime_h2",
                "While the smoothing error dominates, the error of the standard estimate on a "
                "uniform lattice falls as h².",
-               f"for each kernel × Δx/h with ≥ 3 smoothing-limited levels (h/λ ≤ "
-               f"{SMOOTHING_LIMIT_H}, smoothing ≥ {LATTICE_DOMINANCE:g}× discretisation): "
-               "|least-squares order − 2| ≤ 0.1")  # fmt: skip
-    c1.verdict = _verdict(all(orders_ok) if orders_ok else None)
-    c1.evidence = (f"{sum(orders_ok)} of {len(orders_ok)} lines with enough levels within 0.1 "
-                   f"of order 2")  # fmt: skip
+               f"for each kernel × Δx/h × volume with ≥ {rules.MIN_LEVELS} smoothing-limited "
+               f"levels (h/λ ≤ {SMOOTHING_LIMIT_H}, smoothing ≥ {LATTICE_DOMINANCE:g}× "
+               "discretisation): the order's 95% interval inside 2 ± 0.1")  # fmt: skip
+    c1.verdict = rules.combine(v for _, _, v in smooth_items)
+    c1.evidence = _evidence(smooth_items)
     c2 = Claim("discretisation_floor",
                "As h/λ falls further the error stops falling and levels off at the "
                "discretisation error, which at fixed Δx/h does not depend on h/λ.",
-               f"for each line with ≥ 2 discretisation-limited levels (discretisation ≥ "
-               f"{LATTICE_DOMINANCE:g}× smoothing): the L2 error varies by ≤ 1.5× over them")
-    c2.verdict = _verdict(all(floor_ok) if floor_ok else None)
-    c2.evidence = (f"{sum(floor_ok)} of {len(floor_ok)} lines with enough levels level off at "
-                   f"their floor")  # fmt: skip
+               f"for each line with ≥ {rules.MIN_LEVELS} discretisation-limited levels "
+               f"(discretisation ≥ {LATTICE_DOMINANCE:g}× smoothing): the order's 95% interval "
+               "inside 0 ± 0.1")  # fmt: skip
+    c2.verdict = rules.combine(v for _, _, v in floor_items)
+    c2.evidence = _evidence(floor_items)
     from .plots import convergence_figure
 
     paths = convergence_figure(rs, figs, along="h_over_lambda", by=["kernel"],
                                panels="dx_over_h", stem="s2_error_h_1d")  # fmt: skip
-    body = [_md_table(["kernel", "Δx/h", "order (smoothing-limited)", "levels",
-                       "floor levels", "floor", "levels off"], table),
+    body = [_md_table(["kernel", "Δx/h", "volume", "order (smoothing-limited)", "levels",
+                       "order (floor)", "floor levels", "floor"], table),
             _fig(paths[0], root, "Study 2: L2 error against h/λ, 1D perfect lattice (markers "
-                 "computed, lines analysis)")]  # fmt: skip
+                 "computed, lines the exact lattice sum)")]  # fmt: skip
     return Section("Study 2 — uniform spacing, error against h/λ", ["seed2_h_1d"],
                    [c1, c2], body)
+
+
+DISORDER_CAMPAIGNS = (("seed3_disorder_1d", "1D"), ("seed3_disorder_3d", "3D"),
+                      ("seed3_disorder_3d_oblique", "3D oblique"))
 
 
 def _study_disorder(rows, figs, root):
     from .plots import convergence_figure
 
-    body, grows, smooth_orders, disc_orders, keeps, table = [], {}, {}, {}, {}, []
-    for name, dim in (("seed3_disorder_1d", 1), ("seed3_disorder_3d", 3)):
+    body, table = [], []
+    grows, smooth, disc, keeps = [], [], [], []
+    for name, where in DISORDER_CAMPAIGNS:
+        if name not in rows:
+            continue
         rs = rows[name]
         red = reduce(rs, along="h_over_lambda", by=["estimator"], metric="l2")
         for label, line in _lines(red):
             est, sigma = label["estimator"], label["sigma_over_dx"]
+            tag = f"{where} {est} σ/Δx={sigma:g}{_label_text(label)}"
             dominance = DISORDER_DOMINANCE if sigma > 0 else LATTICE_DOMINANCE
-            fine = _finest_half(line)
-            smooth = _smoothing_limited(line, dominance, SMOOTHING_LIMIT_H if sigma == 0 else None)
-            disc, disc_levels = _discretisation_limited(line, dominance)
-            best = min(_line_levels(line), key=lambda lv: lv.mean)
-            table.append([f"{dim}D", est, _fmt(sigma), _fmt(fine.order), _fmt(smooth.order),
-                          smooth.levels, _fmt(disc.order), disc.levels, _fmt(best.x),
-                          _fmt(_line_levels(line)[-1].mean)])  # fmt: skip
+            fine = rules.fit_order(rules.finest(line.levels))
+            sm = rules.fit_order(rules.smoothing_limited(
+                line.levels, dominance, SMOOTHING_LIMIT_H if sigma == 0 else None))
+            di = rules.fit_order(rules.discretisation_limited(line.levels, dominance))
+            levels = rules.usable(line.levels)
+            table.append([where, est, _fmt(sigma), label.get("volume", "nominal"), _o(fine),
+                          _o(sm), _o(di), levels[0].n_seeds if levels else 0,
+                          _fmt(levels[-1].mean) if levels else "—"])
             if sigma == 0.2 and est == "standard":
-                grows[dim] = fine.order
+                grows.append((tag, fine, rules.side(fine, 0.0, "below")))
             if est in ("corrected", "rk1"):
-                if smooth.levels >= 2:
-                    smooth_orders[(dim, est, sigma)] = smooth.order
-                if sigma > 0 and disc.levels >= 2:
-                    disc_orders[(dim, est, sigma)] = disc.order
+                smooth.append((tag, sm, rules.band(sm, 2.0, 0.2)))
+                if sigma > 0:
+                    disc.append((tag, di, rules.band(di, 1.0, 0.3)))
                 if sigma == 0.2:
-                    keeps[(dim, est)] = fine.order
+                    keeps.append((tag, fine, rules.side(fine, 0.0, "above")))
         paths = convergence_figure(rs, figs, along="h_over_lambda", by=["estimator"],
-                                   panels="sigma_over_dx", stem=f"s3_disorder_{dim}d")
-        body.append(_fig(paths[0], root, f"Study 3, {dim}D: L2 error against h/λ per σ/Δx "
+                                   panels="sigma_over_dx",
+                                   stem=f"s3_disorder_{where.replace(' ', '_').lower()}")
+        body.append(_fig(paths[0], root, f"Study 3, {where}: L2 error against h/λ per σ/Δx "
                          "(error bars: 95% over seeds)"))  # fmt: skip
-    body.insert(0, _md_table(["dim", "estimator", "σ/Δx", "finest-half order",
-                              "smoothing-limited order", "levels", "discretisation-limited "
-                              "order", "levels", "h/λ of least error", "error at finest h/λ"],
-                             table))  # fmt: skip
+    body.insert(0, _md_table(["where", "estimator", "σ/Δx", "volume", "finest-levels order",
+                              "smoothing-limited order", "discretisation-limited order",
+                              "seeds", "error at finest h/λ"], table))  # fmt: skip
     c1 = Claim("disorder_standard_stops_converging",
                "Once disorder dominates (σ/Δx = 0.2), the standard SPH gradient stops "
                "converging: its error grows as h falls.",
-               "finest-half order of `standard` at σ/Δx = 0.2 < 0, in 1D and in 3D")
-    c1.verdict = _verdict(all(v < 0 for v in grows.values()) if grows else None)
-    c1.numbers = {f"{d}d": v for d, v in grows.items()}
-    c1.evidence = ", ".join(f"{d}D finest-half order {v:.2f}" for d, v in grows.items())
+               "for `standard` at σ/Δx = 0.2, each dimension, wave direction and volume: the "
+               "order over the finest levels has its 95% interval below 0")
     c2 = Claim("disorder_corrected_second_order_smoothing_limited",
                "First-order consistent estimates (corrected SPH, RKPM) converge at second "
                "order while the smoothing error dominates, with or without disorder.",
-               "least-squares order ≥ 1.8 over the smoothing-limited levels of `corrected` "
-               "and `rk1`, for every σ/Δx and dimension with ≥ 2 such levels")
-    c2.verdict = _verdict(all(v >= 1.8 for v in smooth_orders.values())
-                          if smooth_orders else None)  # fmt: skip
-    c2.numbers = {f"{d}d_{e}_{s:g}": v for (d, e, s), v in smooth_orders.items()}
-    c2.evidence = "; ".join(f"{d}D {e} σ/Δx={s:g}: {v:.2f}"
-                            for (d, e, s), v in sorted(smooth_orders.items()))
+               f"`corrected` and `rk1`, every σ/Δx, dimension, direction and volume with ≥ "
+               f"{rules.MIN_LEVELS} smoothing-limited levels: the order's 95% interval inside 2 "
+               "± 0.2")  # fmt: skip
     c3 = Claim("disorder_corrected_first_order_discretisation_limited",
                "In their discretisation-limited range under disorder they converge at first "
                "order.",
-               "least-squares order within 1 ± 0.3 over the discretisation-limited levels of "
-               "`corrected` and `rk1`, for every σ/Δx > 0 and dimension with ≥ 2 such levels")
-    c3.verdict = _verdict(all(abs(v - 1) <= 0.3 for v in disc_orders.values())
-                          if disc_orders else None)  # fmt: skip
-    c3.numbers = {f"{d}d_{e}_{s:g}": v for (d, e, s), v in disc_orders.items()}
-    c3.evidence = "; ".join(f"{d}D {e} σ/Δx={s:g}: {v:.2f}"
-                            for (d, e, s), v in sorted(disc_orders.items())) or "no such range"
+               f"`corrected` and `rk1`, every σ/Δx > 0 with ≥ {rules.MIN_LEVELS} "
+               "discretisation-limited levels: the order's 95% interval inside 1 ± 0.3")
     c4 = Claim("disorder_corrected_keeps_converging",
                "Unlike the standard estimate, they keep converging at σ/Δx = 0.2.",
-               "finest-half order of `corrected` and `rk1` at σ/Δx = 0.2 > 0.5, 1D and 3D")
-    c4.verdict = _verdict(all(v > 0.5 for v in keeps.values()) if keeps else None)
-    c4.numbers = {f"{d}d_{e}": v for (d, e), v in keeps.items()}
-    c4.evidence = "; ".join(f"{d}D {e}: {v:.2f}" for (d, e), v in sorted(keeps.items()))
+               "`corrected` and `rk1` at σ/Δx = 0.2: the order over the finest levels has its "
+               "95% interval above 0")  # fmt: skip
+    for c, items in ((c1, grows), (c2, smooth), (c3, disc), (c4, keeps)):
+        c.verdict = rules.combine(v for _, _, v in items)
+        c.evidence = _evidence(items)
+        c.numbers = {tag: o.value if o else None for tag, o, _ in items}
     return Section("Study 3 — disorder: standard against Shepard, corrected and rk1",
-                   ["seed3_disorder_1d", "seed3_disorder_3d"], [c1, c2, c3, c4], body)
+                   [n for n, _ in DISORDER_CAMPAIGNS], [c1, c2, c3, c4], body)
 
 
 def _study_maps(rows, figs, root):
     from .plots import error_map_figure
 
     rs = rows["seed4_maps_3d"]
-    means = {}
-    for r in rs:
-        if r["status"] == "ok":
-            means.setdefault((r["estimator"], r["dx_over_h"], r["h_over_lambda"]),
-                             []).append(r["metrics"]["l2"])
-    cells = sorted({(d, h) for _, d, h in means})
-    better = [np.mean(means[("corrected", d, h)]) < np.mean(means[("standard", d, h)])
-              for d, h in cells
-              if ("corrected", d, h) in means and ("standard", d, h) in means]  # fmt: skip
-    columns = sorted({d for d, _ in cells})
-    trend = {}
-    for est in ("standard", "corrected"):
-        for d in columns:
-            hs = sorted(h for e, dd, h in means if e == est and dd == d)
-            if len(hs) >= 2:
-                trend[(est, d)] = np.mean(means[(est, d, hs[0])]) / np.mean(
-                    means[(est, d, hs[-1])])  # finest / coarsest  # fmt: skip
+    red = reduce(rs, along="h_over_lambda", by=["estimator", "dx_over_h"], metric="l2")
+    lines = {(label["estimator"], label["dx_over_h"], label.get("volume", "nominal")): line
+             for label, line in _lines(red)}  # fmt: skip
+    cells, trends = [], []
+    for (est, dxh, vol), line in sorted(lines.items()):
+        if est != "corrected" or ("standard", dxh, vol) not in lines:
+            continue
+        standard = {round(lv.x_requested, 12): lv for lv in lines[("standard", dxh, vol)].levels}
+        for lv in rules.usable(line.levels):
+            other = standard.get(round(lv.x_requested, 12))
+            if other is None:
+                continue
+            ratio = rules.ratio_interval(rules.seed_map(lv), rules.seed_map(other))
+            cells.append((f"Δx/h={dxh:g} h/λ={lv.x_requested:g} {vol}", ratio,
+                          rules.side(ratio, 1.0, "below")))
+    for (est, dxh, vol), line in sorted(lines.items()):
+        fit = rules.fit_order(line.levels)
+        claimed = "below" if est == "standard" else "above"
+        trends.append((f"{est} Δx/h={dxh:g} {vol}", fit, rules.side(fit, 0.0, claimed)))
     c1 = Claim("maps_corrected_below_standard",
                "In 3D at high disorder (σ/Δx = 0.2) corrected SPH is more accurate than "
                "standard SPH over the whole (Δx/h, h/λ) map.",
-               "corrected L2 < standard L2 in every cell of the map")
-    c1.verdict = _verdict(all(better) if better else None)
-    c1.evidence = f"corrected below standard in {sum(better)} of {len(better)} cells"
+               "every cell: the ratio corrected L2 / standard L2, paired by seed, has its 95% "
+               "interval below 1")
+    c1.verdict = rules.combine(v for _, _, v in cells)
+    decided = {v: sum(1 for *_, w in cells if w == v) for v in
+               (rules.CONFIRMED, rules.CONTRADICTED, rules.INCONCLUSIVE)}  # fmt: skip
+    c1.evidence = (f"{len(cells)} cells: {decided[rules.CONFIRMED]} below 1, "
+                   f"{decided[rules.CONTRADICTED]} above, {decided[rules.INCONCLUSIVE]} "
+                   "undecided; largest ratio " + max((str(r) for _, r, _ in cells if r),
+                                                     key=lambda s: float(s.split()[0]),
+                                                     default="—"))  # fmt: skip
+    c1.numbers = {tag: r.value if r else None for tag, r, _ in cells}
     c2 = Claim("maps_trends",
                "At σ/Δx = 0.2 the standard error grows as h/λ falls at every Δx/h, while the "
                "corrected error falls.",
-               "per Δx/h column: standard error at the finest h/λ > at the coarsest; corrected "
-               "error at the finest < at the coarsest")  # fmt: skip
-    ok = [trend[("standard", d)] > 1 for d in columns if ("standard", d) in trend] + [
-        trend[("corrected", d)] < 1 for d in columns if ("corrected", d) in trend]
-    c2.verdict = _verdict(all(ok) if ok else None)
-    c2.numbers = {f"{e}_{d:g}": v for (e, d), v in trend.items()}
-    c2.evidence = "finest/coarsest error ratio per Δx/h — " + "; ".join(
-        f"{e} {d:g}: {v:.2g}" for (e, d), v in sorted(trend.items()))
-    paths = error_map_figure(rs, figs / "s4_error_maps_3d", by="estimator")
+               "per Δx/h column, the order over all its h/λ levels: `standard`'s 95% interval "
+               "below 0, `corrected`'s above 0")  # fmt: skip
+    c2.verdict = rules.combine(v for _, _, v in trends)
+    c2.evidence = _evidence(trends)
+    c2.numbers = {tag: o.value if o else None for tag, o, _ in trends}
+    paths = error_map_figure([r for r in rs if r.get("volume", "nominal") == "nominal"],
+                             figs / "s4_error_maps_3d", by="estimator")
     body = [_fig(paths[0], root, "Study 4: log10 L2 error over (Δx/h, h/λ) at σ/Δx = 0.2, 3D, "
-                 "cubic spline")]  # fmt: skip
+                 "cubic spline, nominal volumes, mean over seeds")]  # fmt: skip
     return Section("Study 4 — 3D standard against corrected at high disorder",
                    ["seed4_maps_3d"], [c1, c2], body)
+
+
+
+
+def _model_order(dim, p):
+    """This report's disorder model: (σ/Δx)(Δx/h)^(d/2+1)/(kh) along Δx/h ∝ h^p."""
+    return (dim / 2 + 1) * p - 1
 
 
 def _study_coupled(rows, figs, root):
     from .plots import series_figure
 
-    names = {"fixed": 0.0, "p010": 0.1, "p100": 1.0}
-    table, orders, body = [], {}, []
+    table, body, fine, model = [], [], {}, []
     for sigma in (0.02, 0.2):
-        series = []
-        for tag, p in names.items():
-            name = f"seed5_coupled_{tag}"
-            if name not in rows:
-                continue
-            rs = [r for r in rows[name] if r["sigma_over_dx"] == sigma]
-            red = reduce(rs, along="h_over_lambda", by=["estimator"], metric="l2")
-            for label, line in _lines(red):
-                fine = _finest_half(line)
-                orders[(sigma, p, label["estimator"])] = fine.order
-                levels = _line_levels(line)
-                table.append([_fmt(sigma), _fmt(p), label["estimator"], _fmt(fine.order),
-                              _fmt(1.5 * p - 1) if label["estimator"] == "standard" else "—",
-                              _fmt(levels[-1].dependents.get("dx_over_h", rs[0]["dx_over_h"])
-                                   if levels else float("nan")),
-                              _fmt(levels[-1].mean) if levels else "—"])
-                if label["estimator"] == "standard" or p == 0.0:
-                    series.append({"label": f"{label['estimator']}, p = {p:g}",
-                                   "x": [lv.x for lv in levels], "y": [lv.mean for lv in levels],
-                                   "yerr": [lv.ci95 for lv in levels]})
-        paths = series_figure(series, figs / f"s5_coupled_sigma{sigma:g}", r"$h/\lambda$",
-                              r"$L_2$ error", title=f"σ/Δx = {sigma:g}; Δx/h = 0.9 (h/λ/0.1)^p")
-        body.append(_fig(paths[0], root, f"Study 5: coupled refinement at σ/Δx = {sigma:g}"))
-    body.insert(0, _md_table(["σ/Δx", "p", "estimator", "finest-half order",
-                              "scaling estimate 1.5p − 1", "Δx/h at finest", "error at finest"],
-                             table))  # fmt: skip
-    body.insert(1, "The scaling estimate is this report's, not the slides': the standard "
-                "estimate's disorder error in d dimensions behaves like (σ/Δx)(Δx/h)^(d/2+1)"
-                "/(kh), so along Δx/h ∝ h^p it goes as h^((d/2+1)p − 1), 1.5p − 1 in 1D.")
+        for dim in (1, 3):
+            series = []
+            for name, (d, p) in COUPLED.items():
+                if d != dim or name not in rows:
+                    continue
+                rs = [r for r in rows[name] if r["sigma_over_dx"] == sigma]
+                if not rs:
+                    continue
+                red = reduce(rs, along="h_over_lambda", by=["estimator"], metric="l2")
+                for label, line in _lines(red):
+                    est, vol = label["estimator"], label.get("volume", "nominal")
+                    order = rules.fit_order(rules.finest(line.levels))
+                    fine[(dim, sigma, p, est, vol)] = order
+                    levels = rules.usable(line.levels)
+                    dominated = rules.fit_order(rules.discretisation_limited(
+                        line.levels, DISORDER_DOMINANCE))
+                    if est == "standard":
+                        expected = _model_order(dim, p)
+                        model.append((f"{dim}D σ/Δx={sigma:g} p={p:.3g} {vol} (model "
+                                       f"{expected:.2f})", dominated,
+                                       rules.band(dominated, expected, 0.2)))  # fmt: skip
+                    table.append([f"{dim}D", _fmt(sigma), f"{p:.3g}", est, vol, _o(order),
+                                  _o(dominated) if est == "standard" else "—",
+                                  f"{_model_order(dim, p):.2f}" if est == "standard" else "—",
+                                  _fmt(levels[-1].dependents.get("dx_over_h", rs[0]["dx_over_h"])
+                                       if levels else float("nan")),
+                                  _fmt(levels[-1].mean) if levels else "—"])
+                    if vol == "nominal" and (est == "standard" or p == 0.0):
+                        series.append({"label": f"{est}, p = {p:.3g}",
+                                       "x": [lv.x for lv in levels],
+                                       "y": [lv.mean for lv in levels],
+                                       "yerr": [lv.ci95 for lv in levels]})
+            if series:
+                paths = series_figure(series, figs / f"s5_coupled_{dim}d_sigma{sigma:g}",
+                                      r"$h/\lambda$", r"$L_2$ error / $(A_0|\mathbf{k}|)$",
+                                      title=f"{dim}D, σ/Δx = {sigma:g}; Δx/h = 0.9 (h/λ/0.1)^p")
+                body.append(_fig(paths[0], root, f"Study 5: coupled refinement, {dim}D, σ/Δx = "
+                                 f"{sigma:g}, nominal volumes (95% over seeds)"))
+    body.insert(0, _md_table(["dim", "σ/Δx", "p", "estimator", "volume", "finest-levels order",
+                              "disorder-limited order", "model (d/2+1)p − 1", "Δx/h at finest",
+                              "error at finest"], table))  # fmt: skip
+    body.insert(1, "The model is this report's, not the slides': the standard estimate's "
+                "disorder error in d dimensions behaves like (σ/Δx)(Δx/h)^(d/2+1)/(kh) "
+                "(docs/asymptotics.md derives the coefficient), so along Δx/h ∝ h^p it goes "
+                "as h^((d/2+1)p − 1): it converges only for p > 2/(d+2), 2/3 in 1D and 0.4 in "
+                "3D. The slides' p = 1/10 would need p above that threshold; "
+                + _threshold_text(fine))
+    items_fixed = [(f"{d}D σ/Δx={s:g} {v}", o, rules.side(o, 0.0, "below"))
+                   for (d, s, p, e, v), o in sorted(fine.items()) if p == 0 and e == "standard"]
+    items_tenth = [(f"{d}D σ/Δx={s:g} {v}", o, rules.side(o, 0.0, "above"))
+                   for (d, s, p, e, v), o in sorted(fine.items()) if p == 0.1 and e == "standard"]
     c1 = Claim("coupled_fixed_does_not_converge",
                "With Δx/h fixed, the standard estimate on a disordered lattice does not "
                "converge as h/λ falls.",
-               "finest-half order of `standard` with p = 0 < 0 at σ/Δx = 0.02 and 0.2")
-    fixed = [orders.get((s, 0.0, "standard")) for s in (0.02, 0.2)]
-    c1.verdict = _verdict(all(v < 0 for v in fixed) if None not in fixed else None)
-    c1.evidence = ", ".join(f"σ/Δx = {s:g}: {_fmt(v)}" for s, v in zip((0.02, 0.2), fixed,
-                                                                     strict=True))  # fmt: skip
+               "`standard` with p = 0, each σ/Δx, dimension and volume: the order over the "
+               "finest levels has its 95% interval below 0")
     c2 = Claim("coupled_p010_restores_convergence",
                "Shrinking Δx/h with h as Δx/h ∝ (h/λ)^(1/10) restores convergence of the "
                "standard estimate.",
-               "finest-half order of `standard` with p = 0.1 > 0 at σ/Δx = 0.02 and 0.2")
-    tenth = [orders.get((s, 0.1, "standard")) for s in (0.02, 0.2)]
-    c2.verdict = _verdict(all(v > 0 for v in tenth) if None not in tenth else None)
-    c2.evidence = ", ".join(f"σ/Δx = {s:g}: {_fmt(v)}" for s, v in zip((0.02, 0.2), tenth,
-                                                                     strict=True))  # fmt: skip
-    c2.numbers = {f"{s:g}_{p:g}_{e}": v for (s, p, e), v in orders.items()}
+               "`standard` with p = 0.1, each σ/Δx, dimension and volume: the order over the "
+               "finest levels has its 95% interval above 0")
     c3 = Claim("coupled_scaling_estimate",
                "(This report's model, not the slides'.) Along Δx/h ∝ (h/λ)^p the standard "
-               "estimate's disorder error goes as h^(1.5p − 1) in 1D, so it converges only "
-               "for p > 2/3.",
-               "|finest-half order − (1.5p − 1)| ≤ 0.2 for `standard` at every p and σ/Δx")
-    model = {k: v for k, v in orders.items() if k[2] == "standard"}
-    c3.verdict = _verdict(all(abs(v - (1.5 * p - 1)) <= 0.2 for (_, p, _), v in model.items())
-                          if model else None)  # fmt: skip
-    c3.evidence = "; ".join(f"σ/Δx={s:g} p={p:g}: {v:.2f} vs {1.5 * p - 1:.2f}"
-                            for (s, p, _), v in sorted(model.items()))
-    return Section("Study 5 — coupled refinement of Δx/h and h/λ",
-                   [f"seed5_coupled_{t}" for t in names], [c1, c2, c3], body)
+               "estimate's disorder error goes as h^((d/2+1)p − 1), so it converges only for "
+               "p > 2/(d+2): 2/3 in 1D, 0.4 in 3D.",
+               f"`standard`, every p, σ/Δx, dimension and volume with ≥ {rules.MIN_LEVELS} "
+               f"disorder-limited levels (discretisation part ≥ {DISORDER_DOMINANCE:g}× the "
+               "smoothing part): the order's 95% interval inside (d/2+1)p − 1 ± 0.2")
+    for c, items in ((c1, items_fixed), (c2, items_tenth), (c3, model)):
+        c.verdict = rules.combine(v for _, _, v in items)
+        c.evidence = _evidence(items)
+        c.numbers = {tag: o.value if o else None for tag, o, _ in items}
+    return Section("Study 5 — coupled refinement of Δx/h and h/λ", list(COUPLED),
+                   [c1, c2, c3], body)
+
+
+def _threshold_text(fine) -> str:
+    """Where the measured finest-levels order of `standard` crosses 0, by interpolation in p."""
+    parts = []
+    for dim in (1, 3):
+        for sigma in (0.02, 0.2):
+            pts = sorted((p, o.value) for (d, s, p, e, v), o in fine.items()
+                         if d == dim and s == sigma and e == "standard" and v == "nominal"
+                         and o is not None)  # fmt: skip
+            cross = [p0 + (p1 - p0) * (-o0) / (o1 - o0) for (p0, o0), (p1, o1) in
+                     zip(pts, pts[1:], strict=False) if o0 < 0 <= o1]  # fmt: skip
+            if cross:
+                parts.append(f"{dim}D σ/Δx = {sigma:g}: measured order crosses 0 at p ≈ "
+                             f"{cross[0]:.2f} (model {2 / (dim + 2):.2f})")
+    return ("; ".join(parts) + ".") if parts else "the scan holds no crossing of order 0."
 
 
 def _study_laplacian(rows, figs, root):
     from .plots import series_figure
 
     rs = rows["seed6_laplacian_3d"]
-    orders, finest, table, series = {}, {}, [], []
+    lines, table, series = {}, [], []
     for form in ("brookshaw", "corrected"):
-        for sigma in (0.0, 0.1):
-            sel = [r for r in rs if r["sigma_over_dx"] == sigma]
-            red = reduce(sel, along="h_over_lambda", by=[], metric=f"laplacian_{form}_l2")
-            for label, line in _lines(red):
-                dxh = label.get("dx_over_h", sel[0]["dx_over_h"])
-                h_over_dx = 1 / dxh
-                fine = _finest_half(line)
-                levels = _line_levels(line)
-                orders[(form, sigma, round(h_over_dx, 3))] = fine.order
-                finest[(form, sigma, round(h_over_dx, 3))] = levels[-1].mean
-                table.append([form, _fmt(sigma), f"{h_over_dx:.2g}", _fmt(fine.order),
-                              _fmt(levels[-1].mean)])
-                if sigma > 0:
-                    series.append({"label": f"{form}, h = {h_over_dx:.2g}Δx",
-                                   "x": [lv.x for lv in levels], "y": [lv.mean for lv in levels],
-                                   "yerr": [lv.ci95 for lv in levels]})
+        red = reduce(rs, along="h_over_lambda", by=["dx_over_h", "sigma_over_dx"],
+                     metric=f"laplacian_{form}_l2")
+        for label, line in _lines(red):
+            h_over_dx = round(1 / label["dx_over_h"], 3)
+            key = (form, label["sigma_over_dx"], h_over_dx, label.get("volume", "nominal"))
+            lines[key] = line
+            levels = rules.usable(line.levels)
+            table.append([form, _fmt(key[1]), f"{h_over_dx:.2g}", key[3],
+                          _o(rules.fit_order(rules.finest(line.levels))),
+                          _fmt(levels[-1].mean) if levels else "—"])
+            if key[1] > 0 and key[3] == "nominal":
+                series.append({"label": f"{form}, h = {h_over_dx:.2g}Δx",
+                               "x": [lv.x for lv in levels], "y": [lv.mean for lv in levels],
+                               "yerr": [lv.ci95 for lv in levels]})
     paths = series_figure(series, figs / "s6_laplacian_3d", r"$h/\lambda$",
                           r"$L_2$ error of $\nabla^2 A$ / $(A_0|\mathbf{k}|^2)$",
                           title="σ/Δx = 0.1, 3D, cubic spline")  # fmt: skip
+    diverge, worse, converge = [], [], []
+    for (form, sigma, hdx, vol), line in sorted(lines.items()):
+        if sigma == 0:
+            continue
+        if form == "brookshaw":
+            floor = lines.get((form, 0.0, hdx, vol))
+            verdict_, nums = rules.grows_above_floor(line.levels, floor.levels if floor else [])
+            diverge.append((f"h = {hdx:g}Δx {vol}: order {_o(nums['order'])}, finest / lattice"
+                            f" {_o(nums['ratio'])}", None, verdict_))  # fmt: skip
+            other = lines.get((form, sigma, 1.5, vol))
+            if hdx == 1.0 and other is not None:
+                a, b = rules.usable(line.levels), rules.usable(other.levels)
+                ratio = rules.ratio_interval(rules.seed_map(a[-1]), rules.seed_map(b[-1]))
+                worse.append((f"{vol}: h = Δx / h = 1.5Δx at finest", ratio,
+                              rules.side(ratio, 1.0, "above")))
+        else:
+            fit = rules.fit_order(rules.finest(line.levels))
+            converge.append((f"h = {hdx:g}Δx {vol}", fit, rules.side(fit, 0.0, "above")))
     c1 = Claim("brookshaw_fails_under_disorder",
                "The Brookshaw Laplacian (the popular form for viscous stress) does not "
                "converge on disordered particles.",
-               "finest-half order of `brookshaw` at σ/Δx = 0.1 < 0.5 for h = Δx and h = 1.5Δx")
-    b = [v for (f, s, _), v in orders.items() if f == "brookshaw" and s == 0.1]
-    c1.verdict = _verdict(all(v < 0.5 for v in b) if b else None)
-    c1.evidence = ", ".join(f"h = {k[2]:g}Δx: {v:.2f}" for k, v in orders.items()
-                            if k[0] == "brookshaw" and k[1] == 0.1)  # fmt: skip
+               "σ/Δx = 0.1, each h/Δx and volume: the order over the finest levels has its 95% "
+               "interval below 0 *and* the error at the finest level is above 3× the same "
+               "line's perfect-lattice error (95% over seeds) — the order alone cannot tell "
+               "divergence from a lattice's cancellation dip followed by its floor")
     c2 = Claim("brookshaw_worse_with_fewer_neighbours",
                "Its error is larger with h = Δx than with h = 1.5Δx.",
-               "Brookshaw error at the finest h/λ, σ/Δx = 0.1: h = Δx > h = 1.5Δx")
-    e1, e15 = finest.get(("brookshaw", 0.1, 1.0)), finest.get(("brookshaw", 0.1, 1.5))
-    c2.verdict = _verdict(e1 > e15 if e1 and e15 else None)
-    c2.evidence = f"h = Δx: {_fmt(e1)}, h = 1.5Δx: {_fmt(e15)}"
+               "σ/Δx = 0.1, finest h/λ, each volume: the ratio of the two errors, paired by "
+               "seed, has its 95% interval above 1")
     c3 = Claim("corrected_laplacian_converges",
                "A consistency-corrected Laplacian keeps converging under the same disorder.",
-               "finest-half order of the corrected Laplacian at σ/Δx = 0.1 > 0.5 for both h")
-    cc = [v for (f, s, _), v in orders.items() if f == "corrected" and s == 0.1]
-    c3.verdict = _verdict(all(v > 0.5 for v in cc) if cc else None)
-    c3.evidence = ", ".join(f"h = {k[2]:g}Δx: {v:.2f}" for k, v in orders.items()
-                            if k[0] == "corrected" and k[1] == 0.1)  # fmt: skip
-    body = [_md_table(["Laplacian", "σ/Δx", "h/Δx", "finest-half order", "error at finest"],
-                      table),
+               "σ/Δx = 0.1, each h/Δx and volume: the corrected Laplacian's order over the "
+               "finest levels has its 95% interval above 0")
+    for c, items in ((c1, diverge), (c2, worse), (c3, converge)):
+        c.verdict = rules.combine(v for _, _, v in items)
+        c.evidence = "; ".join(f"{t} → {v}" if o is None else f"{t}: {_o(o)} → {v}"
+                               for t, o, v in items) or "no line to judge"
+    body = [_md_table(["Laplacian", "σ/Δx", "h/Δx", "volume", "finest-levels order",
+                       "error at finest"], table),
             _fig(paths[0], root, "Study 6: Laplacian error against h/λ at σ/Δx = 0.1 (95% "
                  "over seeds)")]  # fmt: skip
     return Section("Study 6 — second derivatives", ["seed6_laplacian_3d"], [c1, c2, c3], body)
@@ -611,37 +713,50 @@ def _study_conservation(rows, figs, root):
         key = (r["estimator"], r["sigma_over_dx"])
         residual[key] = max(residual.get(key, 0.0), r["metrics"].get("conservation", math.nan))
     red = reduce(rs, along="h_over_lambda", by=["estimator"], metric="l2")
-    table, fine, last = [], {}, {}
+    table, lines = [], {}
     for label, line in _lines(red):
-        key = (label["estimator"], label["sigma_over_dx"])
-        fine[key] = _finest_half(line).order
-        last[key] = _line_levels(line)[-1].mean
-        table.append([key[0], _fmt(key[1]), _fmt(fine[key]), _fmt(last[key]),
-                      f"{residual[key]:.1e}"])
+        key = (label["estimator"], label["sigma_over_dx"], label.get("volume", "nominal"))
+        lines[key] = line
+        levels = rules.usable(line.levels)
+        table.append([key[0], _fmt(key[1]), key[2], _o(rules.fit_order(rules.finest(
+            line.levels))), _fmt(levels[-1].mean) if levels else "—",
+            f"{residual[key[:2]]:.1e}"])  # fmt: skip
     sym = [v for (e, _), v in residual.items() if e == "symmetric"]
     others = [v for (e, s), v in residual.items() if e != "symmetric" and s > 0]
     c1 = Claim("symmetric_conserves",
-               "The symmetric (“+”) form that emerges from the Lagrangian conserves momentum "
-               "exactly, and the consistent (difference, corrected) forms do not.",
+               "The symmetric (“+”) form conserves momentum to round-off and the consistent "
+               "(difference, corrected) forms do not. The first holds by the antisymmetry of "
+               "∇W_ab, so this checks the code, not a claim about accuracy.",
                "conservation residual |Σ V_a ĝ_a| / Σ V_a |ĝ_a| ≤ 1e-12 for every `symmetric` "
-               "case and > 1e-8 for every `difference` and `corrected` case at σ/Δx = 0.2")
+               "case and > 1e-8 for every `difference` and `corrected` case under disorder",
+               kind=VERIFICATION)  # fmt: skip
     c1.verdict = _verdict(max(sym) <= 1e-12 and min(others) > 1e-8 if sym and others else None)
     c1.evidence = (f"symmetric: largest {max(sym):.1e}; difference/corrected under disorder: "
-                   f"smallest {min(others):.1e}")  # fmt: skip
+                   f"smallest {min(others):.1e}") if sym and others else "no cases"
+    items = []
+    for (est, sigma, vol), line in sorted(lines.items()):
+        corrected = lines.get(("corrected", sigma, vol))
+        if est != "symmetric" or sigma != 0.2 or corrected is None:
+            continue
+        fit = rules.fit_order(rules.finest(line.levels))
+        a, b = rules.usable(line.levels), rules.usable(corrected.levels)
+        ratio = rules.ratio_interval(rules.seed_map(a[-1]), rules.seed_map(b[-1]))
+        trend, far = rules.side(fit, 0.0, "below"), rules.side(ratio, 10.0, "above")
+        both = rules.combine([trend, far])
+        items.append((f"{vol}: order {_o(fit)}, finest symmetric / corrected {_o(ratio)}", None,
+                      both))
     c2 = Claim("symmetric_is_a_bad_derivative",
                "…but it is a bad derivative: under disorder its gradient error does not "
                "converge, far above the corrected one.",
-               "at σ/Δx = 0.2: finest-half order of `symmetric` < 0.5 and its error at the "
-               "finest h/λ ≥ 10× that of `corrected`")  # fmt: skip
-    s, c = ("symmetric", 0.2), ("corrected", 0.2)
-    c2.verdict = _verdict(fine[s] < 0.5 and last[s] >= 10 * last[c] if s in fine and c in fine
-                          else None)  # fmt: skip
-    c2.evidence = (f"symmetric finest-half order {_fmt(fine.get(s))}, error at finest "
-                   f"{_fmt(last.get(s))} vs corrected {_fmt(last.get(c))}")
+               "at σ/Δx = 0.2, each volume: `symmetric`'s order over the finest levels has its "
+               "95% interval below 0, and its error at the finest h/λ over `corrected`'s, "
+               "paired by seed, has its interval above 10")  # fmt: skip
+    c2.verdict = rules.combine(v for _, _, v in items)
+    c2.evidence = "; ".join(f"{t} → {v}" for t, _, v in items) or "no line to judge"
     paths = convergence_figure(rs, figs, along="h_over_lambda", by=["estimator"],
                                panels="sigma_over_dx", stem="s7_conservation_3d")
-    body = [_md_table(["estimator", "σ/Δx", "finest-half order", "error at finest h/λ",
-                       "largest conservation residual"], table),
+    body = [_md_table(["estimator", "σ/Δx", "volume", "finest-levels order",
+                       "error at finest h/λ", "largest conservation residual"], table),
             _fig(paths[0], root, "Study 7: gradient error of the symmetric, difference and "
                  "corrected forms")]  # fmt: skip
     return Section("Study 7 — conservation against consistency", ["seed7_conservation_3d"],
@@ -651,9 +766,9 @@ def _study_conservation(rows, figs, root):
 STUDIES = (
     (("seed1_dx_1d", "seed1_dx_3d"), _study_uniform_dx),
     (("seed2_h_1d",), _study_uniform_h),
-    (("seed3_disorder_1d", "seed3_disorder_3d"), _study_disorder),
+    (tuple(name for name, _ in DISORDER_CAMPAIGNS), _study_disorder),
     (("seed4_maps_3d",), _study_maps),
-    (("seed5_coupled_fixed", "seed5_coupled_p010", "seed5_coupled_p100"), _study_coupled),
+    (tuple(COUPLED), _study_coupled),
     (("seed6_laplacian_3d",), _study_laplacian),
     (("seed7_conservation_3d",), _study_conservation),
     (CAMPAIGNS_SCENES, study_scenes),
@@ -740,8 +855,15 @@ def _write(out_dir, sections, seconds, reused, quick, ranks):
                                     cwd=CAMPAIGNS.resolve().parent).stdout.strip())  # fmt: skip
     except (OSError, subprocess.SubprocessError):
         dirty = False
-    counts = {v: sum(c.verdict == v for c in claims) for v in ("confirmed", "not confirmed",
-                                                               "untested")}  # fmt: skip
+    for c in claims:
+        c.settle()
+    checks = [(s, c) for s in sections for c in s.claims if c.kind == VERIFICATION]
+    stated = [(s, c) for s in sections for c in s.claims if c.kind != VERIFICATION]
+
+    def summary(pairs, verdicts):
+        counts = {v: sum(c.verdict == v for _, c in pairs) for v in verdicts}
+        return ", ".join(f"{n} {v}" for v, n in counts.items())
+
     command = ("make report-quick" if quick else "make report") + f"  (mpiexec -n {ranks} " \
         f"sphstudy report{' --quick' if quick else ''})"
     lines = [
@@ -759,18 +881,37 @@ def _write(out_dir, sections, seconds, reused, quick, ranks):
         f"running campaigns on {ranks} ranks"
         + (f" and reused {sum(reused.values())} cases already in its result files"
            if sum(reused.values()) else "") + ".", "",
-        f"**Summary: {counts['confirmed']} confirmed, {counts['not confirmed']} not confirmed, "
-        f"{counts['untested']} untested** (of {len(claims)} claims).", "",
+        "The report keeps two kinds of entry apart. A **verification** checks that the code "
+        "computes what it should (the exact lattice sum, a conservation that holds by "
+        "construction, the fallback bookkeeping): passing it tests no analysis. A **claim** is "
+        "a statement of the slides or the literature (or, marked so, of this report's own "
+        "analysis) that the numbers can confirm or contradict. A check or rule that found no "
+        "instance to judge is *untested*, never passed.", "",
+        f"**Claims: {summary(stated, CLAIM_VERDICTS)}** (of {len(stated)}). "
+        f"**Verifications: {summary(checks, VERIFICATION_VERDICTS)}** (of {len(checks)}).", "",
+        "### Claims", "",
         _md_table(["study", "claim", "verdict"],
-                  [[s.title.split(" — ")[0], c.claim, f"**{c.verdict}**"] for s in sections
-                   for c in s.claims]), "",
-        "Rules use these definitions. *Smoothing-limited* levels: on a perfect lattice h/λ ≤ "
+                  [[s.title.split(" — ")[0], c.claim, f"**{c.verdict}**"] for s, c in stated]),
+        "", "### Verifications", "",
+        _md_table(["study", "check", "result"],
+                  [[s.title.split(" — ")[0], c.claim, f"**{c.verdict}**"] for s, c in checks]),
+        "",
+        "Rules on fitted orders decide by intervals (`sphstudy/rules.py`): the order is the "
+        "least-squares slope of ln e against ln x over the levels the rule names, fitted to "
+        "the seed means, with a 95% interval whose half-width is the wider of t·(the slope's "
+        "standard error from the residuals, n − 2 degrees of freedom) and t·(the spread of the "
+        "slopes fitted to each seed alone, /√S). A claim is *confirmed* when the interval lies "
+        "wholly on the claimed side of its threshold (or inside its band), *contradicted* when "
+        f"wholly on the other, *inconclusive* when it straddles; a fit needs ≥ "
+        f"{rules.MIN_LEVELS} levels. Ratios of two errors use the per-seed log ratios, paired "
+        "by seed. *Smoothing-limited* levels: on a perfect lattice h/λ ≤ "
         "0.1 and smoothing error ≥ 10× discretisation error (both parts share the phase of "
         "cos k·x and add linearly, so a tenth can bias an order by 0.2); on disordered "
         "particles smoothing ≥ 3× discretisation (the parts are incoherent and add in "
-        "quadrature: bias ≤ 0.1). *Discretisation-limited*: the reverse. *Finest-half order*: "
-        "the least-squares order over the finer half of a line's levels (negative: the error "
-        "grows as h falls). Discretisation errors below 1e-11 (round-off) are not fitted.", "",
+        "quadrature: bias ≤ 0.1). *Discretisation-limited*: the reverse. *Finest levels*: the "
+        f"finer half of a line's levels, and never fewer than {rules.MIN_LEVELS} (negative "
+        "order: the error grows as h falls). Discretisation errors below 1e-11 (round-off) "
+        "are not fitted.", "",
     ]  # fmt: skip
     for s in sections:
         source = ("Campaigns: " + ", ".join(f"`campaigns/{n}.toml` ({seconds.get(n, 0):.0f} s)"
@@ -778,7 +919,8 @@ def _write(out_dir, sections, seconds, reused, quick, ranks):
                   else f"Computed in the report's own run ({s.seconds:.0f} s), no campaign.")
         lines += [f"## {s.title}", "", source, ""]
         for c in s.claims:
-            lines += [f"**Claim.** {c.claim}", "", f"*Rule:* {c.rule}.", "",
+            lines += [f"**{'Verification' if c.kind == VERIFICATION else 'Claim'}.** {c.claim}",
+                      "", f"*Rule:* {c.rule}.", "",
                       f"**Verdict: {c.verdict}** — {c.evidence}.", ""]
         for block in s.body:
             lines += [block, ""]

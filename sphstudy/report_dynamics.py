@@ -58,7 +58,7 @@ import statistics
 
 import numpy as np
 
-from .claims import Claim, Section, figure_link, fmt, md_table, verdict
+from .claims import VERIFICATION, Claim, Section, figure_link, fmt, md_table, verdict
 
 __all__ = ["CAMPAIGNS_ORDER", "CAMPAIGNS_GLASS", "CAMPAIGNS_PAIRING", "study_order",
            "study_glass_vs_jitter", "study_tension", "study_tension_quick",
@@ -362,7 +362,8 @@ def study_tension(rows, figs, root, kernels=TENSION_KERNELS,
                    "Verification: a seeded eigenmode of the 3D lattice under tension grows at the "
                    "rate of the 3D lattice linear theory (docs/dynamics.md).",
                    f"|measured/predicted − 1| ≤ {RATE_TOLERANCE:g} for every unstable "
-                   "(kernel, Δx/h); this checks the code against its own derivation")
+                   "(kernel, Δx/h); this checks the code against its own derivation",
+                   kind=VERIFICATION)
     unstable = {k: v for k, v in runs.items() if v["rate_theory"] > 0}
     devs = [abs(v["rate_mode"] / v["rate_theory"] - 1) for v in unstable.values()
             if math.isfinite(v["rate_mode"])]  # fmt: skip

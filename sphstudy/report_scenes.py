@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 
-from .claims import Claim, Section, figure_link, fmt, md_table, verdict
+from .claims import VERIFICATION, Claim, Section, figure_link, fmt, md_table, verdict
 from .reduce import least_squares_order
 
 __all__ = ["CAMPAIGNS", "study_scenes"]
@@ -90,18 +90,24 @@ def _boundary_claim(lines):
 
 
 def _truncation_claim(lines):
+    from . import rules
+    from .reduce import reduce
+
     c = Claim("standard_diverges_at_surface",
               "Near a free surface the standard estimate does not converge: the cut support "
               "leaves an error that grows as h falls (of order 1/(kh)).",
-              "finest-half least-squares order of `standard`'s surface-layer L2 against h/λ is "
-              "negative for every kernel and σ/Δx")
-    orders = {(sigma, kernel): _finest_half_order(line, "l2_surface")
-              for (scene, sigma, kernel, est), line in lines.items()
-              if scene == "free_surface" and est == "standard"}
-    finite = [o for o in orders.values() if math.isfinite(o)]
-    c.verdict = verdict(all(o < 0 for o in finite) if finite else None)
+              "for every kernel and σ/Δx, the order of `standard`'s surface-layer L2 against "
+              "h/λ over the finest levels has its 95% interval below 0")
+    fits = {}
+    for (scene, sigma, kernel, est), line in lines.items():
+        if scene == "free_surface" and est == "standard":
+            red = reduce(line, along="h_over_lambda", by=[], metric="l2_surface", theory=False)
+            fits[(sigma, kernel)] = rules.fit_order(rules.finest(red.blocks[0].lines[0].levels))
+    c.verdict = rules.combine(rules.side(o, 0.0, "below") for o in fits.values())
+    orders = {k: o.value if o else math.nan for k, o in fits.items()}
     c.numbers = {f"{k}_sigma{s:g}": o for (s, k), o in orders.items()}
-    c.evidence = ", ".join(f"{k} σ/Δx={s:g}: {o:.2f}" for (s, k), o in sorted(orders.items()))
+    c.evidence = ", ".join(f"{k} σ/Δx={s:g}: {o if o else '—'}"
+                           for (s, k), o in sorted(fits.items()))
     return c, orders
 
 
@@ -110,7 +116,7 @@ def _interior_check(lines):
               "(Verification) Farther than κh from its faces the perfect-lattice slab is the "
               "periodic lattice.",
               f"at σ/Δx = 0: interior L2 of the slab / L2 of the lattice scene − 1 within "
-              f"±{INTERIOR_TOLERANCE:g}, every estimator, kernel and h/λ")
+              f"±{INTERIOR_TOLERANCE:g}, every estimator, kernel and h/λ", kind=VERIFICATION)
     worst, checked = 0.0, 0
     for (scene, sigma, kernel, est), line in lines.items():
         if scene != "free_surface" or sigma != 0.0 or ("lattice", 0.0, kernel, est) not in lines:

@@ -17,9 +17,11 @@ Three parts, each with rules fixed before the numbers were seen:
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 
+from . import rules
 from .tables import condition_text
 
 CAMPAIGNS = ("stability", "stability_roundoff_float64", "stability_roundoff_float32")
@@ -140,9 +142,11 @@ def roundoff_floors(rows_by_precision) -> dict:
             res = np.array([r["metrics"]["lattice_residual"] for r in mine])
             l2 = np.array([r["metrics"]["l2"] for r in mine])
             fit = x <= MODEL_RANGE_H * (1 + 1e-9)
-            slope = (float(np.polyfit(np.log(x[fit]), np.log(res[fit]), 1)[0])
-                     if np.count_nonzero(fit) >= 2 else math.nan)  # fmt: skip
+            order = rules.fit_order([SimpleNamespace(x=float(a), mean=float(b), seed_values=[])
+                                     for a, b in zip(x[fit], res[fit], strict=True)])
+            slope = order.value if order else math.nan
             out[(precision, est)] = {"x": x, "residual": res, "l2": l2, "slope": slope, "fit": fit,
+                                     "order": order,
                                      "best_h_over_lambda": float(x[int(np.argmin(l2))]),
                                      "best_l2": float(l2.min())}  # fmt: skip
     return out
@@ -185,7 +189,7 @@ def _kernel_md(rows, md_table):
 
 # ------------------------------------------------------------------ the section
 def study_stability(rows, figs, root):
-    from .claims import Claim, Section
+    from .claims import VERIFICATION, Claim, Section
     from .claims import figure_link as _fig
     from .claims import md_table as _md_table
     from .claims import verdict as _verdict
@@ -211,7 +215,7 @@ def study_stability(rows, figs, root):
                "particles with recorded κ₁ > ε^(-1/2) (and at least one case falls back). "
                "Both counts come from the same pass, so this checks the bookkeeping of a whole "
                "campaign; the independent check, against numpy's κ₁ of reference matrices, "
-               "is tests/test_conditioning.py")
+               "is tests/test_conditioning.py", kind=VERIFICATION)
     checked = [r for r in all_rows if "ill_conditioned" in r["metrics"]]
     mismatched = [r["name"] for r in checked
                   if int(r["metrics"]["fallbacks"]) != int(r["metrics"]["ill_conditioned"])]
@@ -223,27 +227,32 @@ def study_stability(rows, figs, root):
                                                       if mismatched else ""))  # fmt: skip
     c2 = Claim("nonfinite_flagged",
                "No non-finite value reaches a table unflagged.",
-               "every case whose L2 or L∞ is not finite has status `non-finite` with a reason")
+               "every case whose L2 or L∞ is not finite has status `non-finite` with a reason; "
+               "untested where no case of these campaigns produced a non-finite value (the "
+               "flagging itself is exercised by tests/test_conditioning.py)", kind=VERIFICATION)
     bad = [r["name"] for r in all_rows
            if not (math.isfinite(r["metrics"]["l2"]) and math.isfinite(r["metrics"]["linf"]))
            and r["status"] != "non-finite"]  # fmt: skip
     n_nonfinite = sum(r["status"] == "non-finite" for r in all_rows)
-    c2.verdict = _verdict(not bad)
-    c2.evidence = f"{n_nonfinite} non-finite cases, all flagged; {len(bad)} unflagged"
+    c2.verdict = _verdict(not bad if n_nonfinite or bad else None)
+    c2.numbers = {"nonfinite": n_nonfinite, "unflagged": len(bad)}
+    c2.evidence = (f"{n_nonfinite} non-finite cases, {len(bad)} unflagged" if n_nonfinite or bad
+                   else "no case produced a non-finite value, so the check saw no instance")
 
     floors = roundoff_floors({"float64": rows["stability_roundoff_float64"],
                               "float32": rows["stability_roundoff_float32"]})
     c3 = Claim("roundoff_model",
                "The round-off floors follow the model: the standard form's cancellation makes "
                "its floor rise as (h/λ)^-2, the difference and corrected forms' as (h/λ)^-1.",
-               f"least-squares slope of the lattice residual against h/λ within ±{SLOPE_TOLERANCE}"
-               f" of the model's, in both precisions, over h/λ ≤ {MODEL_RANGE_H:g} (coarser, "
+               f"least-squares slope of the lattice residual against h/λ, its 95% interval "
+               f"within ±{SLOPE_TOLERANCE} of the model's, in both precisions, over h/λ ≤ "
+               f"{MODEL_RANGE_H:g} (coarser, "
                "float64's residual is the ~1e-15 noise of evaluating the sines and the exact "
                "lattice sums, not the ε L/h of the model)")  # fmt: skip
-    slopes = {k: v["slope"] for k, v in floors.items()}
-    c3.verdict = _verdict(all(abs(s - ROUNDOFF_MODEL[k[1]]) <= SLOPE_TOLERANCE
-                              for k, s in slopes.items()) if slopes else None)  # fmt: skip
-    c3.evidence = ", ".join(f"{e} {p} {s:.2f}" for (p, e), s in sorted(slopes.items()))
+    c3.verdict = rules.combine(rules.band(v["order"], ROUNDOFF_MODEL[k[1]], SLOPE_TOLERANCE)
+                               for k, v in floors.items())  # fmt: skip
+    c3.evidence = ", ".join(f"{e} {p} {v['order'] or '—'}" for (p, e), v in
+                            sorted(floors.items()))  # fmt: skip
     c4 = Claim("float32_floor",
                "float32's round-off floor lies above float64's by the ratio of their machine "
                "epsilons, 2^29 ≈ 5.4e8.",
@@ -290,7 +299,7 @@ def study_stability(rows, figs, root):
                f"{RATE_TOLERANCE:.0%} of predicted, for every kernel that vanishes smoothly "
                "at its support (not the truncated Gaussian: its jump at r = κh puts a delta "
                "function in the force, which the linear theory through W'' leaves out, and "
-               "at Δx/h = 0.5, 0.6, 1 a neighbour sits exactly on the jump)")
+               "at Δx/h = 0.5, 0.6, 1 a neighbour sits exactly on the jump)", kind=VERIFICATION)
     rated = [r for r in runs if r.unstable and math.isfinite(r.rate_measured)
              and not r.kernel.startswith("gaussian")]  # fmt: skip
     worst = max((abs(r.rate_measured / r.rate_predicted - 1) for r in rated), default=math.nan)

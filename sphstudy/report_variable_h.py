@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 import statistics
 
-from .claims import Claim, Section, figure_link, fmt, md_table, verdict
+from .claims import VERIFICATION, Claim, Section, figure_link, fmt, md_table, verdict
 from .estimators import H_FORMS
 from .reduce import least_squares_order
 
@@ -150,7 +150,7 @@ def _uniform_check(lines):
               "every h form gives the gather form's error.",
               f"σ/Δx = 0, lattice, adaptive: L2 of each form / L2 of gather − 1 within "
               f"±{UNIFORM_TOLERANCE:g}, h_max/h_min − 1 and the solve's residual below "
-              f"{UNIFORM_TOLERANCE:g}, every kernel, estimator and h/λ")
+              f"{UNIFORM_TOLERANCE:g}, every kernel, estimator and h/λ", kind=VERIFICATION)
     worst_form, worst_h, worst_residual, checked = 0.0, 0.0, 0.0, 0
     for (scene, a, sigma, kernel, rule, _, est), line in lines.items():
         if scene != "lattice" or sigma != 0.0 or rule != "adaptive":

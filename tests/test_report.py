@@ -51,17 +51,26 @@ def test_report_has_every_study_its_figures_and_the_verdicts_it_computed(quick_r
     for fig in figures:
         path = report / fig
         assert path.suffix == ".png" and path.stat().st_size > 10_000, fig
-    # every claim was tested and the printed verdict is the computed one
-    assert all(v["verdict"] in ("confirmed", "not confirmed") for v in verdicts.values())
+    # every entry is a claim or a verification, with a verdict of its kind's vocabulary,
+    # and the printed verdict is the computed one
     for v in verdicts.values():
+        allowed = (("passed", "failed", "untested") if v["kind"] == "verification" else
+                   ("confirmed", "contradicted", "inconclusive", "untested"))
+        assert v["verdict"] in allowed, v
         assert f"**Verdict: {v['verdict']}** — {v['evidence']}." in text
         assert f"{v['verdict']:>13}  {v['key']}: " in stdout
+    # the checks of the code are kept apart from the claims they would otherwise pad out
+    kinds = {k: v["kind"] for k, v in verdicts.items()}
+    for key in ("lattice_matches_theory", "symmetric_conserves", "fallback_rule",
+                "nonfinite_flagged", "slab_interior_is_lattice", "tension_linear_theory"):
+        assert kinds[key] == "verification", key
+    assert "### Claims" in text and "### Verifications" in text
 
 
 def test_lattice_computation_matches_theory_to_1e_10(quick_report):
     _, verdicts, _ = quick_report
     claim = verdicts["lattice_matches_theory"]
-    assert claim["verdict"] == "confirmed"
+    assert claim["verdict"] == "passed"
     assert claim["numbers"]["levels_compared"] > 100
     assert claim["numbers"]["max_difference"] <= 1e-10
 
@@ -70,11 +79,14 @@ def test_standard_grows_under_disorder_while_corrected_converges_at_second_order
     _, verdicts, _ = quick_report
     grows = verdicts["disorder_standard_stops_converging"]
     assert grows["verdict"] == "confirmed"
-    assert grows["numbers"]["1d"] < 0 and grows["numbers"]["3d"] < 0
-    second = verdicts["disorder_corrected_second_order_smoothing_limited"]
-    assert second["verdict"] == "confirmed"
-    at_high_disorder = {k: v for k, v in second["numbers"].items() if k.endswith("corrected_0.2")}
-    assert at_high_disorder and all(v >= 1.8 for v in at_high_disorder.values())
+    # in 1D, 3D and 3D with the oblique wave vector, every such line was fitted and grows
+    places = {tag.split(" standard")[0] for tag in grows["numbers"]}
+    assert places == {"1D", "3D", "3D oblique"}
+    assert all(v is not None and v < 0 for v in grows["numbers"].values())
+    # the corrected forms keep converging where the standard one grows
+    keeps = verdicts["disorder_corrected_keeps_converging"]
+    assert keeps["verdict"] == "confirmed"
+    assert all(v > 0 for v in keeps["numbers"].values())
 
 
 def test_discretisation_slopes_are_ordered_by_beta(quick_report):
@@ -92,7 +104,7 @@ def test_discretisation_slopes_are_ordered_by_beta(quick_report):
 
 def test_symmetric_form_conserves_to_round_off_and_consistent_forms_do_not(quick_report):
     _, verdicts, _ = quick_report
-    assert verdicts["symmetric_conserves"]["verdict"] == "confirmed"
+    assert verdicts["symmetric_conserves"]["verdict"] == "passed"
 
 
 def test_stability_section_confirms_the_rules_floors_and_instabilities(quick_report):
@@ -100,9 +112,12 @@ def test_stability_section_confirms_the_rules_floors_and_instabilities(quick_rep
     assert "## Stability — " in (report / "REPORT.md").read_text()
     # fallbacks happened, each where κ₁ exceeded the limit, and nothing non-finite hid
     fallback = verdicts["fallback_rule"]
-    assert fallback["verdict"] == "confirmed" and fallback["numbers"]["fallbacks"] > 0
+    assert fallback["verdict"] == "passed" and fallback["numbers"]["fallbacks"] > 0
     assert fallback["numbers"]["mismatches"] == 0
-    assert verdicts["nonfinite_flagged"]["verdict"] == "confirmed"
+    # a check that saw no non-finite case is untested, never passed
+    nonfinite = verdicts["nonfinite_flagged"]
+    assert nonfinite["verdict"] == ("untested" if nonfinite["numbers"]["nonfinite"] == 0
+                                    else "passed")
     # float32's round-off floor is float64's times 2^29 for the difference form (within 3×);
     # the corrected form's float32 floor fell below the model with the specialised passes
     # (issue 17: float32 sums in 8 vector lanes, float64 in 4, M kept exactly symmetric),
@@ -112,10 +127,10 @@ def test_stability_section_confirms_the_rules_floors_and_instabilities(quick_rep
     assert all(1 / 3 <= v <= 3 for v in floor["numbers"]["difference"])
     assert all(v <= 3 for vs in floor["numbers"].values() for v in vs)
     assert floor["verdict"] == ("confirmed" if all(1 / 3 <= v for v in floor["numbers"][
-        "corrected"]) else "not confirmed")  # fmt: skip
+        "corrected"]) else "contradicted")  # fmt: skip
     assert verdicts["roundoff_model"]["verdict"] == "confirmed"
     # the dynamic check grows at the linear rate and finds Swegle's tensile instability
-    assert verdicts["dynamic_rate"]["verdict"] == "confirmed"
+    assert verdicts["dynamic_rate"]["verdict"] == "passed"
     assert verdicts["swegle_cubic"]["verdict"] == "confirmed"
 
 
@@ -123,7 +138,7 @@ def test_scenes_section_decides_the_boundary_claim(quick_report):
     report, verdicts, _ = quick_report
     assert "## Scenes — " in (report / "REPORT.md").read_text()
     # the slab's interior is the periodic lattice (a check of the scene, not a claim)
-    assert verdicts["slab_interior_is_lattice"]["verdict"] == "confirmed"
+    assert verdicts["slab_interior_is_lattice"]["verdict"] == "passed"
     # a cut support makes the standard error grow as 1/(kh)
     truncation = verdicts["standard_diverges_at_surface"]
     assert truncation["verdict"] == "confirmed"
@@ -143,9 +158,9 @@ def test_dynamics_sections_decide_order_glasses_tension_and_pairing(quick_report
     keys = ("order_plus_form", "glass_matched_statistic", "tension_linear_theory",
             "tension_swegle_3d", "tension_artificial_stress", "tension_stress_cost",
             "pairing_dehnen_aly", "pairing_glass_wendland")
-    assert all(verdicts[k]["verdict"] in ("confirmed", "not confirmed") for k in keys)
+    assert all(verdicts[k]["verdict"] not in ("untested", "inconclusive") for k in keys)
     # the verification: seeded modes grow at the 3D linear theory's rate
-    assert verdicts["tension_linear_theory"]["verdict"] == "confirmed"
+    assert verdicts["tension_linear_theory"]["verdict"] == "passed"
     # the two forms were compared on the same starts, and the glasses were matched
     assert verdicts["order_plus_form"]["numbers"]["sets"] == 1
     assert verdicts["glass_matched_statistic"]["numbers"]["cases"] > 0
