@@ -104,7 +104,7 @@ def _radial_integral(k: Kernel, power: int):
 
 
 def smoothing_moments(kernel, dim: int, n_max: int) -> list:
-    r"""Directional moments :math:`\mu_{2n}=\int(\hat{\mathbf k}\cdot\mathbf q)^{2n}w\,d^dq`, n ≤ N.
+    r"""Even moments :math:`\mu_{2n}=\int(\hat{\mathbf k}\cdot\mathbf q)^{2n}w\,d^dq`, n ≤ n_max.
 
     For a radial kernel :math:`\mu_{2n} = c_{d,n}\int |\mathbf q|^{2n} w_d\,d^dq` with the
     angular factor :math:`c_{1,n}=1`, :math:`c_{2,n}=\binom{2n}{n}/4^n`,
@@ -156,7 +156,10 @@ def smoothing_error(kernel, dim: int, kh, terms: int = 1, rms: float = RMS_COS) 
     term :math:`(kh)^2\mu_2/2` (1D: :math:`(kh)^2 M_2/2`), which is the paper's
     :math:`h^2 A'''/6\int s^3 W'(s)\,ds` (Quinlan et al. 2006) after integration by
     parts, :math:`\int s^3W'\,ds = -3\int s^2 W\,ds = -3h^2M_2` for a kernel continuous
-    at κ (:func:`derivative_third_moment`); with :math:`A''' = -k^2A'` the two agree.
+    at κ (:func:`derivative_third_moment`), s in units of h; with :math:`A''' = -k^2A'`
+    the two agree in magnitude (the paper's sign follows its orientation of W′; here
+    :math:`\langle A'\rangle - A' = -\tfrac{A'''}{6}\int s^3W'(s)\,ds` for
+    :math:`\langle A'\rangle = \int A(x-s)W'(s)\,ds`).
 
     Parameters
     ----------
@@ -369,10 +372,19 @@ def discretisation_series_1d(kernel, dx_over_h, kh, terms: int | None = 1) -> np
 
     Returns
     -------
-    ndarray: :math:`(gh - \hat W(s)s)/s`, the signed relative amplitude error.
+    ndarray: :math:`(gh - \hat W(s)s)/s`, the signed relative amplitude error (kh > 0).
+
+    Notes
+    -----
+    Where a breakpoint with a jump of w itself (the Gaussian's ±κ) falls exactly on
+    a particle, the formula takes the mean of the two sides, while the lattice sum
+    takes whichever side round-off picks (:mod:`sphstudy.theory` counts only
+    q < κ): the two then differ by :math:`\Delta\,|[G](\kappa)|`.
     """
     k = _kernel(kernel)
     delta, s = np.broadcast_arrays(np.asarray(dx_over_h, dtype=float), np.asarray(kh, dtype=float))
+    if np.any(s <= 0) or np.any(delta <= 0):
+        raise ValueError("kh and dx_over_h must be positive (the error is relative to kh)")
     br = _breaks(k)
     total = np.zeros(delta.shape)
     kept = np.zeros(delta.shape, dtype=int)
