@@ -385,6 +385,8 @@ def discretisation_series_1d(kernel, dx_over_h, kh, terms: int | None = 1) -> np
     delta, s = np.broadcast_arrays(np.asarray(dx_over_h, dtype=float), np.asarray(kh, dtype=float))
     if np.any(s <= 0) or np.any(delta <= 0):
         raise ValueError("kh and dx_over_h must be positive (the error is relative to kh)")
+    if terms is None and np.any(s * delta >= 2 * np.pi):
+        raise ValueError("terms=None sums a series that converges only for kΔx < 2π")
     br = _breaks(k)
     total = np.zeros(delta.shape)
     kept = np.zeros(delta.shape, dtype=int)
@@ -549,7 +551,8 @@ def hessian_square_integral(kernel, dim: int):
 
     Returns ``(rational, pi_power)`` with :math:`I_d = \text{rational}\cdot\pi^{-\text{pi\_power}}`
     for polynomial kernels (exact; f′(0) = 0 makes f′/q a polynomial), a float for the
-    Gaussian (classical derivatives inside κ, Gauss–Legendre).
+    Gaussian (classical derivatives inside κ, Gauss–Legendre) and for piecewise kernels
+    in 2D (∫f′²/q over a piece off 0 holds a logarithm; Gauss–Legendre per piece).
     """
     k = _kernel(kernel)
     if k.is_gaussian:
