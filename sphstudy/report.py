@@ -157,6 +157,12 @@ def _decided(verdicts_by_line) -> dict:
     return {k: v for k, v in verdicts_by_line.items() if v != rules.UNTESTED}
 
 
+def _numbers(items) -> dict:
+    """verdicts.json's record of each line a claim judged: value, interval and verdict."""
+    return {tag: {"value": o.value, "lo": o.lo, "hi": o.hi, "verdict": v} if o is not None
+            else {"value": None, "verdict": v} for tag, o, v in items}  # fmt: skip
+
+
 def _evidence(items) -> str:
     """'name: order [lo, hi] → verdict; …' for a claim's evidence line."""
     return "; ".join(f"{name}: {_o(order)} → {v}" for name, order, v in items) or \
@@ -228,7 +234,7 @@ def _em_order(kernel_name):
     """The generalised Euler–Maclaurin leading order along the aligned sequence (1D)."""
     from .asymptotics import leading_order_1d
 
-    return leading_order_1d(get_kernel(kernel_name), aligned=True)
+    return leading_order_1d(get_kernel(kernel_name), aligned=True).power
 
 
 def _study1_figure(table, dim, figs, root):
@@ -349,7 +355,9 @@ def _study_uniform_dx(rows, figs, root):
                      " 1D — the generalised Euler–Maclaurin formula predicts each kernel's "
                      "aligned slope: the lowest order any breakpoint contributes.",
                      "1D, each kernel but the Gaussian and each volume: the aligned slope's 95%"
-                     " interval inside the predicted order ± 0.5")  # fmt: skip
+                     " interval inside the predicted order ± 0.5 (the quintic spline's knots "
+                     "make its predicted power alternate along the sequence, 6 at n ≡ 1 mod 3 "
+                     "and 5 elsewhere: the lower sets the envelope the fit follows)")  # fmt: skip
     for c, kernels in ((smooth, ("poly5",)), (analysis, None)):
         items = []
         for (k, vol), v in sorted(tables.get(1, {}).items()):
@@ -475,7 +483,7 @@ def _study_disorder(rows, figs, root):
     for c, items in ((c1, grows), (c2, smooth), (c3, disc), (c4, keeps)):
         c.verdict = rules.combine(v for _, _, v in items)
         c.evidence = _evidence(items)
-        c.numbers = {tag: o.value if o else None for tag, o, _ in items}
+        c.numbers = _numbers(items)
     return Section("Study 3 — disorder: standard against Shepard, corrected and rk1",
                    [n for n, _ in DISORDER_CAMPAIGNS], [c1, c2, c3, c4], body)
 
@@ -516,7 +524,7 @@ def _study_maps(rows, figs, root):
                    "undecided; largest ratio " + max((str(r) for _, r, _ in cells if r),
                                                      key=lambda s: float(s.split()[0]),
                                                      default="—"))  # fmt: skip
-    c1.numbers = {tag: r.value if r else None for tag, r, _ in cells}
+    c1.numbers = _numbers(cells)
     c2 = Claim("maps_trends",
                "At σ/Δx = 0.2 the standard error grows as h/λ falls at every Δx/h, while the "
                "corrected error falls.",
@@ -524,7 +532,7 @@ def _study_maps(rows, figs, root):
                "below 0, `corrected`'s above 0")  # fmt: skip
     c2.verdict = rules.combine(v for _, _, v in trends)
     c2.evidence = _evidence(trends)
-    c2.numbers = {tag: o.value if o else None for tag, o, _ in trends}
+    c2.numbers = _numbers(trends)
     paths = error_map_figure([r for r in rs if r.get("volume", "nominal") == "nominal"],
                              figs / "s4_error_maps_3d", by="estimator")
     body = [_fig(paths[0], root, "Study 4: log10 L2 error over (Δx/h, h/λ) at σ/Δx = 0.2, 3D, "
@@ -616,7 +624,7 @@ def _study_coupled(rows, figs, root):
     for c, items in ((c1, items_fixed), (c2, items_tenth), (c3, model)):
         c.verdict = rules.combine(v for _, _, v in items)
         c.evidence = _evidence(items)
-        c.numbers = {tag: o.value if o else None for tag, o, _ in items}
+        c.numbers = _numbers(items)
     return Section("Study 5 — coupled refinement of Δx/h and h/λ", list(COUPLED),
                    [c1, c2, c3], body)
 

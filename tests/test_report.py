@@ -78,15 +78,23 @@ def test_lattice_computation_matches_theory_to_1e_10(quick_report):
 def test_standard_grows_under_disorder_while_corrected_converges_at_second_order(quick_report):
     _, verdicts, _ = quick_report
     grows = verdicts["disorder_standard_stops_converging"]
-    assert grows["verdict"] == "confirmed"
-    # in 1D, 3D and 3D with the oblique wave vector, every such line was fitted and grows
-    places = {tag.split(" standard")[0] for tag in grows["numbers"]}
-    assert places == {"1D", "3D", "3D oblique"}
-    assert all(v is not None and v < 0 for v in grows["numbers"].values())
+    # in 1D, 3D and 3D with the oblique wave vector every such line was fitted; in 1D and
+    # along x in 3D the interval says the error grows, so the claim is not contradicted
+    lines = grows["numbers"]
+    assert {tag.split(" standard")[0] for tag in lines} == {"1D", "3D", "3D oblique"}
+    for tag, line in lines.items():
+        assert line["value"] is not None and line["value"] < 0, tag
+        if not tag.startswith("3D oblique"):
+            assert line["verdict"] == "confirmed" and line["hi"] < 0, tag
+    assert grows["verdict"] in ("confirmed", "inconclusive")
     # the corrected forms keep converging where the standard one grows
     keeps = verdicts["disorder_corrected_keeps_converging"]
     assert keeps["verdict"] == "confirmed"
-    assert all(v > 0 for v in keeps["numbers"].values())
+    assert all(line["lo"] > 0 for line in keeps["numbers"].values())
+    # the slides' h/10 coupling does not restore convergence: the one real disagreement
+    tenth = verdicts["coupled_p010_restores_convergence"]
+    assert tenth["verdict"] == "contradicted"
+    assert all(line["hi"] < 0 for line in tenth["numbers"].values())
 
 
 def test_discretisation_slopes_are_ordered_by_beta(quick_report):
@@ -165,3 +173,174 @@ def test_dynamics_sections_decide_order_glasses_tension_and_pairing(quick_report
     assert verdicts["order_plus_form"]["numbers"]["sets"] == 1
     assert verdicts["glass_matched_statistic"]["numbers"]["cases"] > 0
     assert verdicts["pairing_dehnen_aly"]["numbers"]["cases"] == 2
+
+
+# ------------------------------------------------------------------ each rule, fed a false claim
+# The quick report's own rows, changed so that one claim becomes false (or, for the claim
+# the numbers contradict, true), then the study is decided again: its rule must say so.
+@pytest.fixture(scope="module")
+def quick_rows(quick_report):
+    from sphstudy.reduce import load_rows
+
+    results = quick_report[0].parent / "results"
+    return {name: load_rows(results / f"{name}_quick.h5") for name in set(NAMES)}
+
+
+def _decide(study, rows, names, tmp_path):
+    section = study({n: rows[n] for n in names}, tmp_path, tmp_path)
+    return {c.key: c.verdict for c in section.claims}
+
+
+def _scale(rows, metric, factor, **where):
+    """Copies of ``rows`` with ``metric`` multiplied by factor(row) where ``where`` matches."""
+    import copy
+
+    out = []
+    for r in rows:
+        r = copy.deepcopy(r)
+        if all(r[k] == v for k, v in where.items()):
+            r["metrics"][metric] *= factor(r)
+        out.append(r)
+    return out
+
+
+def _relabel(rows, key, swap):
+    import copy
+
+    out = []
+    for r in rows:
+        r = copy.deepcopy(r)
+        r[key] = swap.get(r[key], r[key])
+        out.append(r)
+    return out
+
+
+def test_study_3_rules_contradict_a_converging_standard_and_a_diverging_corrected(
+        quick_rows, tmp_path):
+    from sphstudy import report
+
+    names = [n for n, _ in report.DISORDER_CAMPAIGNS]
+    rows = dict(quick_rows)
+    # given the standard error made to fall as h² at σ/Δx = 0.2, and the corrected one to
+    # grow as h⁻³ there
+    for n in names:
+        rows[n] = _scale(rows[n], "l2", lambda r: r["h_over_lambda"] ** 2, estimator="standard",
+                         sigma_over_dx=0.2)
+        rows[n] = _scale(rows[n], "l2", lambda r: r["h_over_lambda"] ** -3,
+                         estimator="corrected", sigma_over_dx=0.2)
+    verdicts = _decide(report._study_disorder, rows, names, tmp_path)
+    # then "standard stops converging" and "corrected keeps converging" are contradicted
+    assert verdicts["disorder_standard_stops_converging"] == "contradicted"
+    assert verdicts["disorder_corrected_keeps_converging"] == "contradicted"
+
+
+def test_study_3_second_order_rule_contradicts_a_first_order_line(quick_rows, tmp_path):
+    from sphstudy import report
+
+    names = [n for n, _ in report.DISORDER_CAMPAIGNS]
+    # given the corrected error made one order slower everywhere
+    rows = dict(quick_rows)
+    for n in names:
+        rows[n] = _scale(rows[n], "l2", lambda r: 1 / r["h_over_lambda"], estimator="corrected")
+    verdicts = _decide(report._study_disorder, rows, names, tmp_path)
+    assert verdicts["disorder_corrected_second_order_smoothing_limited"] == "contradicted"
+
+
+def test_study_1_rules_contradict_kernels_out_of_order_and_a_wrong_aligned_slope(
+        quick_rows, tmp_path):
+    from sphstudy import report
+
+    names = ("seed1_dx_1d", "seed1_dx_3d")
+    # given the cubic spline's and Wendland C4's errors swapped, and poly5's slowed by two
+    rows = {n: _relabel(quick_rows[n], "kernel", {"cubic": "wendland_c4",
+                                                  "wendland_c4": "cubic"}) for n in names}
+    rows["seed1_dx_1d"] = _scale(rows["seed1_dx_1d"], "l2_discretisation",
+                                 lambda r: r["dx_over_h"] ** -2, kernel="poly5")
+    verdicts = _decide(report._study_uniform_dx, rows, names, tmp_path)
+    assert verdicts["slopes_ordered_by_beta_aligned"] == "contradicted"
+    assert verdicts["slopes_ordered_by_beta_generic"] == "contradicted"
+    assert verdicts["aligned_slope_smooth_kernel"] == "contradicted"
+    assert verdicts["aligned_slope_breakpoints"] == "contradicted"
+
+
+def test_study_2_rules_contradict_a_third_order_line_and_a_sloping_floor(quick_rows, tmp_path):
+    from sphstudy import report
+
+    # given every error multiplied by h/λ: smoothing-limited order 3, the floor falling as h
+    rows = {"seed2_h_1d": _scale(quick_rows["seed2_h_1d"], "l2", lambda r: r["h_over_lambda"])}
+    verdicts = _decide(report._study_uniform_h, rows, ["seed2_h_1d"], tmp_path)
+    assert verdicts["smoothing_regime_h2"] == "contradicted"
+    assert verdicts["discretisation_floor"] == "contradicted"
+
+
+def test_study_4_rules_contradict_a_map_where_standard_wins(quick_rows, tmp_path):
+    from sphstudy import report
+
+    rows = {"seed4_maps_3d": _relabel(quick_rows["seed4_maps_3d"], "estimator",
+                                      {"standard": "corrected", "corrected": "standard"})}
+    verdicts = _decide(report._study_maps, rows, ["seed4_maps_3d"], tmp_path)
+    assert verdicts["maps_corrected_below_standard"] == "contradicted"
+    assert verdicts["maps_trends"] == "contradicted"
+
+
+def test_study_5_rules_confirm_convergence_where_it_is_made_true(quick_rows, tmp_path):
+    from sphstudy import report
+
+    names = list(report.COUPLED)
+    # given the p = 0.1 lines made to converge as h² and the fixed ones as h
+    rows = dict(quick_rows)
+    rows["seed5_coupled_p010"] = _scale(rows["seed5_coupled_p010"], "l2",
+                                        lambda r: r["h_over_lambda"] ** 2.5)
+    rows["seed5_coupled_3d_p010"] = _scale(rows["seed5_coupled_3d_p010"], "l2",
+                                           lambda r: r["h_over_lambda"] ** 2.5)
+    rows["seed5_coupled_fixed"] = _scale(rows["seed5_coupled_fixed"], "l2",
+                                         lambda r: r["h_over_lambda"] ** 2)
+    verdicts = _decide(report._study_coupled, rows, names, tmp_path)
+    # then the slides' claim, contradicted by the real numbers, is confirmed, and the fixed
+    # coupling's "does not converge" is contradicted
+    assert verdicts["coupled_p010_restores_convergence"] == "confirmed"
+    assert verdicts["coupled_fixed_does_not_converge"] == "contradicted"
+
+
+def test_study_6_brookshaw_rule_does_not_call_the_lattice_floor_divergence(quick_rows, tmp_path):
+    import copy
+
+    from sphstudy import report
+
+    # given the disordered Brookshaw lines replaced by the perfect lattice's own values
+    # (its finest-levels order is negative: a cancellation dip rising to its floor)
+    rows = quick_rows["seed6_laplacian_3d"]
+    lattice = {(r["dx_over_h"], r["h_over_lambda"]): r["metrics"]["laplacian_brookshaw_l2"]
+               for r in rows if r["sigma_over_dx"] == 0}
+    faked = []
+    for r in rows:
+        r = copy.deepcopy(r)
+        if r["sigma_over_dx"] > 0:
+            r["metrics"]["laplacian_brookshaw_l2"] = lattice[(r["dx_over_h"], r["h_over_lambda"])]
+        faked.append(r)
+    verdicts = _decide(report._study_laplacian, {"seed6_laplacian_3d": faked},
+                       ["seed6_laplacian_3d"], tmp_path)
+    assert verdicts["brookshaw_fails_under_disorder"] == "contradicted"
+
+
+def test_study_7_rule_contradicts_a_converging_symmetric_form(quick_rows, tmp_path):
+    from sphstudy import report
+
+    rows = {"seed7_conservation_3d": _scale(quick_rows["seed7_conservation_3d"], "l2",
+                                            lambda r: r["h_over_lambda"] ** 3,
+                                            estimator="symmetric")}
+    verdicts = _decide(report._study_conservation, rows, ["seed7_conservation_3d"], tmp_path)
+    assert verdicts["symmetric_is_a_bad_derivative"] == "contradicted"
+
+
+def test_scenes_rules_contradict_a_converging_surface_error_and_a_worse_correction(
+        quick_rows, tmp_path):
+    from sphstudy.report_scenes import study_scenes
+
+    rows = _relabel(quick_rows["scenes"], "estimator", {"standard": "corrected",
+                                                        "corrected": "standard"})
+    rows = _scale(rows, "l2_surface", lambda r: r["h_over_lambda"] ** 4, estimator="standard",
+                  scene="free_surface")
+    verdicts = _decide(study_scenes, {"scenes": rows}, ["scenes"], tmp_path)
+    assert verdicts["corrected_better_at_surface"] == "contradicted"
+    assert verdicts["standard_diverges_at_surface"] == "contradicted"
