@@ -253,6 +253,10 @@ def study_stability(rows, figs, root):
                                for k, v in floors.items())  # fmt: skip
     c3.evidence = ", ".join(f"{e} {p} {v['order'] or '—'}" for (p, e), v in
                             sorted(floors.items()))  # fmt: skip
+    c3.numbers = {f"{p}_{e}": {"model": ROUNDOFF_MODEL[e], "value": v["slope"],
+                               "lo": v["order"].lo if v["order"] else None,
+                               "hi": v["order"].hi if v["order"] else None}
+                  for (p, e), v in floors.items()}  # fmt: skip
     c4 = Claim("float32_floor",
                "float32's round-off floor lies above float64's by the ratio of their machine "
                "epsilons, 2^29 ≈ 5.4e8.",

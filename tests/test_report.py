@@ -136,7 +136,11 @@ def test_stability_section_confirms_the_rules_floors_and_instabilities(quick_rep
     assert all(v <= 3 for vs in floor["numbers"].values() for v in vs)
     assert floor["verdict"] == ("confirmed" if all(1 / 3 <= v for v in floor["numbers"][
         "corrected"]) else "contradicted")  # fmt: skip
-    assert verdicts["roundoff_model"]["verdict"] == "confirmed"
+    # the round-off floors' slopes sit on the model's; five noisy levels leave intervals that
+    # may reach past its ±0.4 band, so the verdict is confirmed or inconclusive, not contradicted
+    roundoff = verdicts["roundoff_model"]
+    assert all(abs(line["value"] - line["model"]) <= 0.4 for line in roundoff["numbers"].values())
+    assert roundoff["verdict"] in ("confirmed", "inconclusive")
     # the dynamic check grows at the linear rate and finds Swegle's tensile instability
     assert verdicts["dynamic_rate"]["verdict"] == "passed"
     assert verdicts["swegle_cubic"]["verdict"] == "confirmed"
@@ -344,3 +348,30 @@ def test_scenes_rules_contradict_a_converging_surface_error_and_a_worse_correcti
     verdicts = _decide(study_scenes, {"scenes": rows}, ["scenes"], tmp_path)
     assert verdicts["corrected_better_at_surface"] == "contradicted"
     assert verdicts["standard_diverges_at_surface"] == "contradicted"
+
+
+def test_stability_rules_contradict_a_steeper_floor_and_a_float32_floor_off_the_model(
+        quick_rows, tmp_path):
+    from sphstudy.report_stability import CAMPAIGNS, study_stability
+
+    rows = dict(quick_rows)
+    # given float64's standard residual made two powers of h/λ steeper, float32's 100× larger
+    rows["stability_roundoff_float64"] = _scale(rows["stability_roundoff_float64"],
+                                                "lattice_residual",
+                                                lambda r: r["h_over_lambda"] ** -2,
+                                                estimator="standard")
+    rows["stability_roundoff_float32"] = _scale(rows["stability_roundoff_float32"],
+                                                "lattice_residual", lambda r: 100.0)
+    verdicts = _decide(study_stability, rows, CAMPAIGNS, tmp_path)
+    assert verdicts["roundoff_model"] == "contradicted"
+    assert verdicts["float32_floor"] == "contradicted"
+
+
+def test_variable_h_rule_contradicts_grad_h_terms_far_from_ten_percent(quick_rows, tmp_path):
+    from sphstudy.report_variable_h import CAMPAIGNS, study_variable_h
+
+    # given the grad-h corrected error made 3× the uncorrected one (a 67% effect)
+    rows = {"variable_h": _scale(quick_rows["variable_h"], "l2", lambda r: 3.0,
+                                 estimator="standard_gradh")}
+    verdicts = _decide(study_variable_h, rows, CAMPAIGNS, tmp_path)
+    assert verdicts["gradh_terms_order_10_percent"] == "contradicted"
