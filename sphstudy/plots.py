@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +39,8 @@ from .reduce import (
 from .tables import json_safe
 
 __all__ = ["convergence_figure", "convergence_plot", "work_precision_figure",
-           "work_precision_plot", "series_figure", "error_map_figure", "COLOURS",
+           "work_precision_plot", "series_figure", "error_map_figure", "layout_problems",
+           "COLOURS",
            "COLUMN_WIDTH_IN"]
 
 COLUMN_WIDTH_IN = 3.4  # one column of a two-column journal page
@@ -77,7 +79,18 @@ def _label(keys: dict) -> str:
 
 
 def _save(fig, out_dir: Path, stem: str, formats, data) -> list:
+    """Write ``fig`` as ``<stem>.<fmt>`` for each format and its data as ``<stem>.json``.
+
+    The picture is checked first (:func:`layout_problems`) and each problem printed to
+    stderr as a warning naming the file: a report run must not die of a cosmetic
+    problem, but nobody should have to find it by eye either.  The JSON records the
+    problems under ``layout_problems`` (empty for a clean picture).
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
+    problems = layout_problems(fig)
+    for problem in problems:
+        print(f"warning: figure {out_dir / stem}: {problem}", file=sys.stderr)
+    data = dict(data) | {"layout_problems": problems}  # beside the figure, for its readers
     paths = []
     for fmt in formats:
         path = out_dir / f"{stem}.{fmt}"
@@ -564,3 +577,157 @@ def error_map_figure(rows, path_stem, by="estimator", x="dx_over_h", y="h_over_l
     paths = _save(fig, path_stem.parent, path_stem.name, formats, data)
     plt.close(fig)
     return paths
+
+
+# ------------------------------------------------------------------ picture checks
+def _in_view(axis, loc) -> bool:
+    lo, hi = sorted(axis.get_view_interval())
+    tol = 1e-9 * max(abs(lo), abs(hi), 1e-300)
+    return lo - tol <= loc <= hi + tol
+
+
+def _visible_texts(fig) -> list:
+    """Every drawn, non-empty text of ``fig``: tick labels in view, offset texts, axis
+    labels, titles, annotations and texts, legend entries and titles, figure texts."""
+    out = []
+    for ax in fig.axes:
+        if not ax.get_visible():
+            continue
+        for axis in (ax.xaxis, ax.yaxis):
+            for tick in (*axis.get_major_ticks(), *axis.get_minor_ticks()):
+                if _in_view(axis, tick.get_loc()):
+                    out += [tick.label1, tick.label2]
+            out += [axis.label, axis.get_offset_text()]
+        out += [ax.title, ax._left_title, ax._right_title, *ax.texts]
+        if ax.get_legend() is not None:
+            out += [*ax.get_legend().get_texts(), ax.get_legend().get_title()]
+    for legend in fig.legends:
+        out += [*legend.get_texts(), legend.get_title()]
+    out += list(fig.texts)
+    for name in ("_suptitle", "_supxlabel", "_supylabel"):
+        if getattr(fig, name, None) is not None:
+            out.append(getattr(fig, name))
+    seen, texts = set(), []
+    for t in out:
+        if id(t) in seen or not t.get_visible() or not t.get_text().strip():
+            continue
+        if t.axes is not None and not t.axes.get_visible():
+            continue
+        seen.add(id(t))
+        texts.append(t)
+    return texts
+
+
+def _overlap(a, b, tolerance=0.5) -> bool:
+    """Whether two display boxes share more than a touching edge (pixels)."""
+    return (min(a.x1, b.x1) - max(a.x0, b.x0) > tolerance
+            and min(a.y1, b.y1) - max(a.y0, b.y0) > tolerance)  # fmt: skip
+
+
+def _densify(points, closed=False, step=2.0):
+    """Display points along a polyline, at most ``step`` pixels apart."""
+    points = np.asarray(points, float)
+    if closed and len(points) > 1:
+        points = np.vstack([points, points[:1]])
+    out = [points[:1]] if len(points) else []
+    for a, b in zip(points[:-1], points[1:], strict=True):
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+            continue
+        n = max(1, int(np.hypot(*(b - a)) / step))
+        out.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
+    return np.vstack(out) if out else np.zeros((0, 2))
+
+
+def _marks(ax, renderer):
+    """``(what, display points)`` of every data mark an axes draws and a legend must not
+    hide: Line2D markers, scatter offsets, error bars and slope triangles or references
+    (both as points along them), kept to those inside the axes when clipped."""
+    from matplotlib.collections import LineCollection, PathCollection
+
+    box = ax.get_window_extent(renderer)
+    marks = []
+
+    def keep(points, artist):
+        points = np.asarray(points, float).reshape(-1, 2)
+        points = points[np.all(np.isfinite(points), axis=1)]
+        if artist.get_clip_on():
+            inside = ((points[:, 0] >= box.x0 - 0.5) & (points[:, 0] <= box.x1 + 0.5)
+                      & (points[:, 1] >= box.y0 - 0.5) & (points[:, 1] <= box.y1 + 0.5))
+            points = points[inside]
+        return points
+
+    for line in ax.lines:
+        if not line.get_visible():
+            continue
+        xy = line.get_transform().transform(np.column_stack(line.get_data()).astype(float))
+        if line.get_gid() in ("slope-triangle", "reference"):
+            what = "a slope triangle" if line.get_gid() == "slope-triangle" else "a reference line"
+            marks.append((what, keep(_densify(xy), line)))
+        elif line.get_marker() not in (None, "", " ", "None", "none"):
+            marks.append(("a marker", keep(xy, line)))
+    for coll in ax.collections:
+        if not coll.get_visible():
+            continue
+        if isinstance(coll, PathCollection):  # scatter
+            offsets = coll.get_offset_transform().transform(coll.get_offsets())
+            marks.append(("a scatter point", keep(offsets, coll)))
+        elif isinstance(coll, LineCollection):  # error bars
+            for seg in coll.get_segments():
+                xy = coll.get_transform().transform(np.asarray(seg, float))
+                marks.append(("an error bar", keep(_densify(xy), coll)))
+    return marks
+
+
+def layout_problems(fig) -> list[str]:
+    """What a reader of the drawn ``fig`` would see go wrong, one sentence each.
+
+    Draws the canvas, then reports
+
+    * two visible texts (tick labels, axis labels, titles, legend entries and titles,
+      annotations such as the slope labels, figure texts) whose extents overlap;
+    * a legend (of an axes or of the figure) whose box covers a data mark: a marker of
+      a ``Line2D``, a scatter point, a point along an error bar, a slope triangle or a
+      reference line;
+    * a text reaching outside the figure's canvas (cut off when saved without
+      ``bbox_inches="tight"``, and a sign the layout lost track of it).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        A figure, drawn or not.
+
+    Returns
+    -------
+    list of str
+        Empty when the picture is clean.
+    """
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    problems = []
+    texts = _visible_texts(fig)
+    boxes = [t.get_window_extent(renderer) for t in texts]
+    for i in range(len(texts)):
+        for j in range(i):
+            if _overlap(boxes[i], boxes[j]):
+                problems.append(f"texts overlap: {texts[j].get_text()!r} and "
+                                f"{texts[i].get_text()!r}")  # fmt: skip
+    legends = [*fig.legends, *(ax.get_legend() for ax in fig.axes if ax.get_legend())]
+    for legend in legends:
+        if not legend.get_visible():
+            continue
+        lb = legend.get_window_extent(renderer)
+        name = legend.get_title().get_text() or ", ".join(
+            t.get_text() for t in legend.get_texts()[:2])
+        for ax in fig.axes:
+            for what, points in _marks(ax, renderer):
+                inside = ((points[:, 0] > lb.x0) & (points[:, 0] < lb.x1)
+                          & (points[:, 1] > lb.y0) & (points[:, 1] < lb.y1))
+                if inside.any():
+                    problems.append(f"legend ({name!r}) covers {inside.sum()} point(s) of "
+                                    f"{what} in the panel {ax.get_title()!r}")
+    canvas = fig.bbox
+    for t, b in zip(texts, boxes, strict=True):
+        if (b.x0 < canvas.x0 - 1 or b.y0 < canvas.y0 - 1 or b.x1 > canvas.x1 + 1
+                or b.y1 > canvas.y1 + 1):
+            problems.append(f"text outside the figure: {t.get_text()!r}")
+    return problems
