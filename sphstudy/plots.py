@@ -40,7 +40,7 @@ from .tables import json_safe
 
 __all__ = ["convergence_figure", "convergence_plot", "work_precision_figure",
            "work_precision_plot", "series_figure", "error_map_figure", "layout_problems",
-           "COLOURS",
+           "metric_label", "COLOURS",
            "COLUMN_WIDTH_IN"]
 
 COLUMN_WIDTH_IN = 3.4  # one column of a two-column journal page
@@ -52,11 +52,45 @@ COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">")
 TEX_AXIS = {"h_over_lambda": r"$h/\lambda$", "dx_over_h": r"$\Delta x/h$",
             "sigma_over_dx": r"$\sigma/\Delta x$"}  # fmt: skip
-TEX_METRIC = {"l2": r"$L_2$ error of $\nabla A$ / $(A_0|\mathbf{k}|)$",
-              "linf": r"$L_\infty$ error of $\nabla A$ / $(A_0|\mathbf{k}|)$",
-              "l2_relative": r"relative $L_2$ error of $\nabla A$",
-              "l2_smoothing": r"smoothing $L_2$ error",
-              "l2_discretisation": r"discretisation $L_2$ error"}  # fmt: skip
+_GRADIENT_SCALE = r"$(A_0|\mathbf{k}|)$"
+_LAPLACIAN_SCALE = r"$(A_0|\mathbf{k}|^2)$"
+# what each stored metric measures (store.TABLE_COLUMNS, runner._record): a campaign
+# divides a gradient's error by A₀|k| and a Laplacian's by A₀|k|², and an axis says so
+TEX_METRIC = {"l2": r"$L_2$ error / " + _GRADIENT_SCALE,
+              "linf": r"$L_\infty$ error / " + _GRADIENT_SCALE,
+              "l2_relative": r"$L_2$ error / $L_2$ of exact $\nabla A$",
+              "l2_smoothing": r"smoothing $L_2$ error / " + _GRADIENT_SCALE,
+              "l2_discretisation": r"discretisation $L_2$ error / " + _GRADIENT_SCALE,
+              "lattice_residual": r"lattice residual $L_2$ / " + _GRADIENT_SCALE}  # fmt: skip
+
+
+def metric_label(metric: str) -> str:
+    r"""The axis label of ``metric``, with the normalisation its values carry.
+
+    Parameters
+    ----------
+    metric : str
+        A metric name of the result table: ``l2``, ``linf``, ``l2_relative``,
+        ``l2_smoothing``, ``l2_discretisation``, ``lattice_residual``, a region's
+        gradient norm (``l2_interior``, ``linf_surface`` …) or a Laplacian's
+        ``laplacian_<form>_l2``.
+
+    Returns
+    -------
+    str
+        Mathtext label, e.g. ``$L_2$ error / $(A_0|\mathbf{k}|)$`` for gradient norms and
+        ``$L_2$ error of $\nabla^2 A$ (<form>) / $(A_0|\mathbf{k}|^2)$`` for a Laplacian's;
+        an unknown name comes back as it is.
+    """
+    if metric in TEX_METRIC:
+        return TEX_METRIC[metric]
+    if metric.startswith("laplacian_") and metric.endswith("_l2"):
+        form = metric[len("laplacian_") : -len("_l2")]
+        return rf"$L_2$ error of $\nabla^2 A$ ({form}) / " + _LAPLACIAN_SCALE
+    base, _, region = metric.rpartition("_")
+    if base in TEX_METRIC and region in ("interior", "surface"):
+        return TEX_METRIC[base].replace(" error", f" error ({region})", 1)
+    return metric
 
 
 def _pyplot():
@@ -102,24 +136,117 @@ def _save(fig, out_dir: Path, stem: str, formats, data) -> list:
     return paths
 
 
-def _slope_triangle(ax, order, x_range, y_ref, position):
-    """A grey triangle of slope ``order`` under the data, labelled with the order.
+def _freeze_limits(ax):
+    """Fix the axes' limits where autoscaling puts them, so marks added now (triangles)
+    neither move the data nor are moved by it."""
+    ax.autoscale_view()
+    ax.set_xlim(ax.get_xlim())
+    ax.set_ylim(ax.get_ylim())
 
-    The label sits outside the triangle, beside its vertical leg (on the left when the
-    axis runs from coarse to fine, inverted).
+
+def _obstacles(ax):
+    """Axes-fraction points along everything an axes draws (lines, markers, error bars,
+    triangles): where a new mark must not go."""
+    from matplotlib.collections import LineCollection
+
+    to_axes = ax.transAxes.inverted()
+    out = []
+    for line in ax.lines:
+        if line.get_visible():
+            xy = line.get_transform().transform(np.column_stack(line.get_data()).astype(float))
+            out.append(_densify(xy, step=3.0))
+    for coll in ax.collections:
+        if isinstance(coll, LineCollection) and coll.get_visible():
+            for seg in coll.get_segments():
+                out.append(_densify(coll.get_transform().transform(np.asarray(seg, float)),
+                                    step=3.0))  # fmt: skip
+    for text in ax.texts:
+        box = text.get_window_extent(ax.figure.canvas.get_renderer())
+        out.append(np.array([[box.x0, box.y0], [box.x1, box.y1], [box.x0, box.y1],
+                             [box.x1, box.y0]]))  # fmt: skip
+    points = np.vstack(out) if out else np.zeros((0, 2))
+    points = points[np.all(np.isfinite(points), axis=1)]
+    return to_axes.transform(points) if len(points) else points
+
+
+def _slope_label(order) -> str:
+    return f"{order:g}".replace("-", "\N{MINUS SIGN}")
+
+
+def _slope_triangle(ax, order, taken=()):
+    """A grey triangle of slope ``order`` where the axes are empty, labelled with the order.
+
+    The hypotenuse runs as error ∝ (axis)^order: for a positive order the error falls
+    towards the fine end, for a negative one it grows there (the triangle hangs from its
+    horizontal leg).  The label sits outside the triangle beside its vertical leg, on the
+    coarse side.  The triangle goes where no line, marker, error bar or other mark (nor
+    an axes legend, nor the rectangles in ``taken``) is; where the panel has no such
+    room, its lower limit is lowered until there is.  Call with the data drawn and the
+    scales and inversion set.  Returns the triangle's rectangle (label included) as two
+    corners in data coordinates, for the next triangle to avoid.
     """
-    lo, hi = x_range
-    span = (hi / lo) ** 0.25
-    x0 = lo * (hi / lo) ** (0.15 + 0.45 * position)
-    x1 = x0 * span
-    y0 = y_ref
-    y1 = y0 * span**order
-    ax.plot([x0, x1, x1, x0], [y0, y0, y1, y0], color="0.45", lw=0.7, zorder=1,
-            gid="slope-triangle")  # fmt: skip
-    outward = -1 if ax.xaxis_inverted() else 1
-    ax.annotate(f"{order:g}", (x1, math.sqrt(y0 * y1)), xytext=(2 * outward, 0),
-                textcoords="offset points", va="center", ha="right" if outward < 0 else "left",
-                fontsize=6, color="0.3", gid="slope-label")  # fmt: skip
+    fig = ax.figure
+    renderer = fig.canvas.get_renderer()
+    _freeze_limits(ax)
+    inverted = ax.xaxis_inverted()
+    text = _slope_label(order)
+    box = ax.get_window_extent(renderer)
+    label_w = (len(text) * 3.6 + 3) * fig.dpi / 72 / box.width  # 6 pt digits, 2 pt gap
+    x_dec = abs(math.log10(ax.get_xlim()[1] / ax.get_xlim()[0]))
+    for _ in range(4):
+        y_lo, y_hi = ax.get_ylim()
+        y_dec = math.log10(y_hi / y_lo)
+        # horizontal leg 16% of the panel, less where the vertical leg would pass 35%
+        w = 0.16
+        h = abs(order) * w * x_dec / y_dec
+        if h > 0.35:
+            w, h = w * 0.35 / h, 0.35
+        points = _obstacles(ax)
+        legend = ax.get_legend()
+        # earlier triangles, kept in data coordinates: a lowered limit moves them
+        to_axes = ax.transAxes.inverted()
+        rects = [tuple(to_axes.transform(ax.transData.transform(r)).ravel()) for r in taken]
+        if legend is not None:
+            lb = legend.get_window_extent(renderer).transformed(ax.transAxes.inverted())
+            rects.append((lb.x0, lb.y0, lb.x1, lb.y1))
+        best = None
+        pad = 0.025
+        for fy in np.linspace(0.04, 0.96 - h, 12):
+            for fx in np.linspace(0.03, 0.97 - w - label_w, 14):
+                x0, x1 = fx, fx + w + label_w
+                hits = np.count_nonzero((points[:, 0] > x0 - pad) & (points[:, 0] < x1 + pad)
+                                        & (points[:, 1] > fy - pad)
+                                        & (points[:, 1] < fy + h + pad))  # fmt: skip
+                hits += 1000 * sum(_overlap_rect((x0, fy, x1, fy + h), r) for r in rects)
+                if best is None or hits < best[0]:
+                    best = (hits, fx, fy)
+        if best[0] == 0:
+            break
+        # no room: make some below the data (by the triangle's height and a margin)
+        ax.set_ylim(y_lo / 10 ** ((h + 0.1) * y_dec / (1 - h - 0.1)), y_hi)
+    _, fx, fy = best
+    # the coarse side (where the vertical leg goes) is on the left of an inverted axis
+    left = fx + (label_w if inverted else 0.0)
+    right = left + w
+    coarse = left if inverted else right
+    fine = right if inverted else left
+    bottom, top = fy, fy + h
+    base = bottom if order > 0 else top  # the horizontal leg
+    tip = top if order > 0 else bottom
+    corners = [(fine, base), (coarse, base), (coarse, tip), (fine, base)]
+    xy = ax.transData.inverted().transform(ax.transAxes.transform(corners))
+    ax.plot(xy[:, 0], xy[:, 1], color="0.45", lw=0.7, zorder=1, gid="slope-triangle")
+    mid = ax.transData.inverted().transform(ax.transAxes.transform([(coarse, (base + tip) / 2)]))
+    outward = -1 if inverted else 1
+    ax.annotate(text, tuple(mid[0]), xytext=(2 * outward, 0), textcoords="offset points",
+                va="center", ha="right" if outward < 0 else "left", fontsize=6, color="0.3",
+                gid="slope-label")  # fmt: skip
+    return ax.transData.inverted().transform(ax.transAxes.transform(
+        [(fx, fy), (fx + w + label_w, fy + h)]))  # fmt: skip
+
+
+def _overlap_rect(a, b) -> bool:
+    return min(a[2], b[2]) > max(a[0], b[0]) and min(a[3], b[3]) > max(a[1], b[1])
 
 
 def _readable_log_ticks(axis):
@@ -142,12 +269,25 @@ def _readable_log_ticks(axis):
 def _legend_below(fig, handles, labels, title=None):
     """One legend for the whole figure, under its panels, so it never covers data or marks.
 
-    Call after ``tight_layout``: the legend hangs from the figure's lower edge and
-    ``bbox_inches="tight"`` grows the saved picture to hold it.
+    The figure grows by the legend's height and the panels are laid out above it
+    (``tight_layout`` with the legend's band kept free), so the legend lies inside the
+    canvas: a figure is whole without ``bbox_inches="tight"``, and
+    :func:`layout_problems` can tell a text that escaped the canvas from one that was
+    meant to hang there.  Call after drawing the panels.
     """
-    ncol = 1 if max(map(len, labels), default=0) > 30 else 2
-    return fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0),
-                      ncol=ncol, frameon=False, title=title, title_fontsize=5.5)  # fmt: skip
+    # as many columns as the figure's width holds (an entry: its handle and ~0.55 em a
+    # character of 5.5 pt text), at most 4
+    entry_pt = 22 + 0.55 * 5.5 * max(map(len, labels), default=0)
+    ncol = max(1, min(4, len(labels), int(0.95 * fig.get_figwidth() * 72 // entry_pt)))
+    legend = fig.legend(handles, labels, loc="lower center", bbox_to_anchor=(0.5, 0.0),
+                        ncol=ncol, frameon=False, title=title, title_fontsize=5.5,
+                        borderaxespad=0.3)  # fmt: skip
+    renderer = fig.canvas.get_renderer()
+    tall = legend.get_window_extent(renderer).height / fig.dpi + 0.05
+    height = fig.get_figheight()
+    fig.set_figheight(height + tall)
+    fig.tight_layout(rect=(0, tall / (height + tall), 1, 1))
+    return legend
 
 
 def _pack(lines, keys, limit):
@@ -214,14 +354,56 @@ def _line_labels(reductions) -> dict:
     return labels
 
 
+def _panel_slopes(slopes, value) -> list:
+    """The slope orders to draw in the panel of ``value``: ``slopes`` is None, a sequence
+    of orders for every panel, or a mapping of panel value to such a sequence."""
+    if slopes is None:
+        return []
+    if isinstance(slopes, dict):
+        chosen = next((v for k, v in slopes.items() if _key_of(k) == _key_of(value)), ())
+    else:
+        chosen = slopes
+    chosen = [chosen] if isinstance(chosen, (int, float)) else list(chosen)
+    if any(not math.isfinite(o) or o == 0 for o in chosen):
+        raise ValueError(f"slope orders must be finite and non-zero, not {chosen}")
+    return chosen
+
+
 def convergence_plot(rows, along=None, by=None, metric="l2", panels=None, fit_range=None,
-                     title=None):  # fmt: skip
+                     title=None, slopes=None):  # fmt: skip
     """The convergence figure of ``rows``, drawn and not saved: ``(figure, plotted data)``.
 
     One panel per value of ``panels`` (an axis key), one colour and marker per line,
-    one legend for the figure below its panels.  ``title`` heads every panel (a split
-    figure's share of the lines).  Raises ValueError for more lines than
-    :data:`COLOURS`; :func:`convergence_figure` splits them instead.
+    one legend for the figure below its panels.
+
+    Parameters
+    ----------
+    rows : rows, a result file or a ``sphstudy.load`` DataFrame
+    along, by, metric, panels, fit_range
+        As for :func:`sphstudy.reduce.reduce`; ``panels`` an axis key.
+    title : str, optional
+        Heads every panel (a split figure's share of the lines).
+    slopes : sequence of float, or dict of panel value to sequence, optional
+        The orders a claim is about, drawn as slope triangles (``(2,)`` for an h² claim;
+        a negative order draws an error growing as the axis falls).  A dict gives each
+        panel its own (a panel left out gets none).  None (the default) draws no
+        triangle: a triangle states an order, and only the caller knows which one the
+        figure is evidence for (a fitted order is in the JSON beside the figure).
+
+    Returns
+    -------
+    (matplotlib.figure.Figure, dict)
+
+    Raises
+    ------
+    ValueError
+        For more lines than :data:`COLOURS` (:func:`convergence_figure` splits them
+        instead) or a zero or non-finite slope order.
+
+    Examples
+    --------
+    >>> fig, data = convergence_plot(rows, along="h_over_lambda", by=["estimator"],
+    ...                              panels="sigma_over_dx", slopes={0.0: (2,), 0.2: (-0.5,)})
     """
     rows = as_rows(rows)  # a file, rows, or a sphstudy.load DataFrame
     plt = _pyplot()
@@ -236,9 +418,10 @@ def convergence_plot(rows, along=None, by=None, metric="l2", panels=None, fit_ra
     fig, axes = plt.subplots(len(panel_values), 1, squeeze=False, sharex=True,
                              figsize=(COLUMN_WIDTH_IN, PANEL_HEIGHT_IN * len(panel_values)))
     data = {"along": along, "metric": metric, "title": title, "panels": []}
+    drew_theory = drew_flagged = False
     for ax, value, red in zip(axes[:, 0], panel_values, reductions, strict=True):
         panel = {"panel": None if value is None else {panels: value}, "lines": []}
-        orders, xs, ys = [], [], []
+        xs = []
         for block in red.blocks:
             for line in block.lines:
                 label = _label(block.key | line.series)
@@ -262,10 +445,9 @@ def convergence_plot(rows, along=None, by=None, metric="l2", panels=None, fit_ra
                 if theory:
                     tx, ty = zip(*theory, strict=True)
                     ax.plot(tx, ty, ls="-", lw=1.1, color=colour, alpha=0.8)
-                if math.isfinite(line.fit.order) and line.fit.order > 0.25:
-                    orders.append(round(line.fit.order * 2) / 2)
+                drew_theory = drew_theory or bool(theory)
+                drew_flagged = drew_flagged or bool(flagged.any())
                 xs += list(x)
-                ys += list(y)
                 panel["lines"].append({
                     "label": label, "colour": colour,
                     "x": x.tolist(), "mean": y.tolist(), "ci95": err.tolist(),
@@ -274,33 +456,40 @@ def convergence_plot(rows, along=None, by=None, metric="l2", panels=None, fit_ra
                 })  # fmt: skip
         ax.set_xscale("log")
         ax.set_yscale("log")
-        # coarse to fine, left to right; before the triangles, whose labels look for it
+        # coarse to fine, left to right; the triangles' labels look for it
         if not ax.xaxis_inverted():
             ax.invert_xaxis()
-        if xs:
-            common = sorted(set(orders), key=lambda o: -orders.count(o))[:2]
-            for i, order in enumerate(sorted(common)):
-                _slope_triangle(ax, order, (min(xs), max(xs)), min(ys) * 0.4, i)
-            panel["slope_triangles"] = sorted(common)
-        ax.set_ylabel(TEX_METRIC.get(metric, metric))
+        panel["slope_triangles"] = _panel_slopes(slopes, value) if xs else []
+        ax.set_ylabel(metric_label(metric))
         heading = None if value is None else (
             f"{AXIS_LABELS.get(panels, panels)} = {_shown(value)}")  # fmt: skip
         if title or heading:
-            ax.set_title(" · ".join(t for t in (title, heading) if t), fontsize=7)
+            ax.set_title(_wrapped(" · ".join(t for t in (title, heading) if t),
+                                  COLUMN_WIDTH_IN), fontsize=7)  # fmt: skip
         ax.grid(True, which="major", color="0.9", lw=0.5)
-        _readable_log_ticks(ax.yaxis)
         data["panels"].append(panel)
-    _readable_log_ticks(axes[-1, 0].xaxis)
     axes[-1, 0].set_xlabel(TEX_AXIS.get(along, along) + "  (refinement →)")
-    fig.tight_layout()
     handles = [Line2D([], [], ls="none", marker=MARKERS[i % len(MARKERS)], ms=3.5,
                           color=COLOURS[i]) for i in range(len(labels))]  # fmt: skip
-    _legend_below(fig, handles, labels, title="markers: computed; solid: theory")
+    # the key names only what is drawn: no theory line, no word about theory lines
+    key = "; ".join(["markers: computed"] + (["solid: theory"] if drew_theory else [])
+                    + (["open: level with flagged seeds"] if drew_flagged else []))
+    # the triangles where the data leaves room (placed in axes fraction with the limits
+    # frozen, so the layout below moves them with their panel)
+    for ax, panel in zip(axes[:, 0], data["panels"], strict=True):
+        taken = []
+        for order in panel["slope_triangles"]:
+            taken.append(_slope_triangle(ax, order, taken))
+        _readable_log_ticks(ax.yaxis)
+    _readable_log_ticks(axes[-1, 0].xaxis)
+    fig.tight_layout()
+    _legend_below(fig, handles, labels, title=key)
     return fig, data
 
 
 def convergence_figure(rows, out_dir, along=None, by=None, metric="l2", panels=None,
-                       fit_range=None, formats=("png", "pdf"), stem=None, log=print):  # fmt: skip
+                       fit_range=None, formats=("png", "pdf"), stem=None, log=print,
+                       slopes=None):  # fmt: skip
     """Log-log error against ``along``, saved; one panel per value of ``panels`` (an axis key).
 
     Lines beyond what one figure can tell apart (:data:`COLOURS`) are split over
@@ -308,7 +497,15 @@ def convergence_figure(rows, out_dir, along=None, by=None, metric="l2", panels=N
     value of a ``by`` or series key where that key allows (else in order), and ``log``
     gets one line saying how.  Returns the written paths.  The JSON beside a figure
     lists, per panel, every line's label, colour, computed points (x, mean, ci95,
-    flagged) and theory points.
+    flagged), theory points, fitted order and the slope triangles drawn.  ``slopes``
+    as for :func:`convergence_plot` (default: no triangle).
+
+    Examples
+    --------
+    Study 2's claim is about h² while the smoothing error dominates:
+
+    >>> convergence_figure(rows, "figs", along="h_over_lambda", by=["kernel"],
+    ...                    panels="dx_over_h", stem="s2_error_h_1d", slopes=(2,))
     """
     rows = as_rows(rows)  # a file, rows, or a sphstudy.load DataFrame
     plt = _pyplot()
@@ -343,7 +540,8 @@ def convergence_figure(rows, out_dir, along=None, by=None, metric="l2", panels=N
             f"drawn as {len(parts)} figures {stem}_1 … {stem}_{len(parts)}, {how}")
     paths = []
     for i, (title, chosen) in enumerate(parts):
-        fig, data = convergence_plot(chosen, along, by, metric, panels, fit_range, title)
+        fig, data = convergence_plot(chosen, along, by, metric, panels, fit_range, title,
+                                      slopes)
         name = stem if len(parts) == 1 else f"{stem}_{i + 1}"
         paths += _save(fig, Path(out_dir), name, formats, data)
         plt.close(fig)
@@ -411,7 +609,7 @@ def work_precision_plot(rows, metric="l2", title=None):
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel(xlabel)
-        ax.set_ylabel(TEX_METRIC.get(metric, metric))
+        ax.set_ylabel(metric_label(metric))
         ax.grid(True, which="major", color="0.9", lw=0.5)
         _readable_log_ticks(ax.xaxis)
         _readable_log_ticks(ax.yaxis)
@@ -482,6 +680,13 @@ def work_precision_figure(rows, out_dir, metric="l2", formats=("png", "pdf"),
     return paths
 
 
+def _wrapped(title, width_in, fontsize=7):
+    """``title`` broken into lines that fit ``width_in`` inches (≈ 0.55 em a character)."""
+    import textwrap
+
+    return textwrap.fill(title, max(16, int(width_in * 72 / (0.55 * fontsize))))
+
+
 def series_figure(series, path_stem, xlabel, ylabel, title=None, formats=("png", "pdf"),
                   invert_x=True, log_y=True, log_x=True):  # fmt: skip
     """A log-log figure of prepared series (the report's custom views).
@@ -537,7 +742,11 @@ def series_figure(series, path_stem, xlabel, ylabel, title=None, formats=("png",
 
 def error_map_figure(rows, path_stem, by="estimator", x="dx_over_h", y="h_over_lambda",
                      metric="l2", formats=("png", "pdf")):  # fmt: skip
-    """log10 of the seed-mean error over a (x, y) grid, one panel per value of ``by``."""
+    """log10 of the seed-mean error over a (x, y) grid, one panel per value of ``by``, saved.
+
+    Each cell is printed with its value; the colour bar is labelled with the metric and
+    its normalisation (:func:`metric_label`).  Returns the written paths.
+    """
     plt = _pyplot()
     values = sorted({r[by] for r in rows}, key=str)
     xs = sorted({r[x] for r in rows})
@@ -554,7 +763,9 @@ def error_map_figure(rows, path_stem, by="estimator", x="dx_over_h", y="h_over_l
         grids[v] = grid
     finite = np.concatenate([g[np.isfinite(g)] for g in grids.values()])
     lo, hi = float(finite.min()), float(finite.max())
-    fig, axes = plt.subplots(1, len(values), squeeze=False, sharey=True,
+    # constrained layout: the colorbar spans the panels, which tight_layout cannot lay out,
+    # and without a layout the axis labels ran off the canvas
+    fig, axes = plt.subplots(1, len(values), squeeze=False, sharey=True, layout="constrained",
                              figsize=(2 * COLUMN_WIDTH_IN, PANEL_HEIGHT_IN))
     for ax, v in zip(axes[0], values, strict=True):
         image = ax.imshow(grids[v], origin="lower", aspect="auto", vmin=lo, vmax=hi,
@@ -570,7 +781,7 @@ def error_map_figure(rows, path_stem, by="estimator", x="dx_over_h", y="h_over_l
         ax.set_xlabel(TEX_AXIS.get(x, x))
         ax.set_title(f"{v}", fontsize=7)
     axes[0, 0].set_ylabel(TEX_AXIS.get(y, y))
-    fig.colorbar(image, ax=axes[0].tolist(), label=f"log10 {metric}")
+    fig.colorbar(image, ax=axes[0].tolist(), label=r"$\log_{10}$ of " + metric_label(metric))
     path_stem = Path(path_stem)
     data = {"x": xs, "y": ys, "by": by, "log10_error": {str(k): g.tolist()
                                                         for k, g in grids.items()}}  # fmt: skip

@@ -1,17 +1,36 @@
-"""Figures checked as pictures: the checker (:func:`sphstudy.plots.layout_problems`) must
-report overlapping texts, a legend over data marks and text off the canvas when they are
-there, and stay quiet on a clean figure; ``_save`` warns of each and writes the figure."""
+"""Every figure the package draws, checked as a picture: no text runs into another, no
+legend hides a data mark, nothing leaves the canvas (:func:`sphstudy.plots.layout_problems`),
+and the checker itself reports each of those when it is there.
+
+The figures are drawn from synthetic data shaped like each report's (the report
+modules build their series from campaigns too large for a test); a figure written by
+``_save`` carries the checker's findings in its JSON, which is what most tests read.
+"""
 
 import json
+import math
 
 import matplotlib
 import numpy as np
+import pytest
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from sphstudy import plots  # noqa: E402
-from sphstudy.plots import layout_problems  # noqa: E402
+from sphstudy.plots import (  # noqa: E402
+    convergence_figure,
+    convergence_plot,
+    error_map_figure,
+    layout_problems,
+    metric_label,
+    work_precision_figure,
+)
+from sphstudy.reduce import load_rows  # noqa: E402
+
+from .test_reduce import SPEC, write_synthetic  # noqa: E402
+
+H = np.array([0.2, 0.1, 0.05, 0.025, 0.0125])
 
 
 def _problems(paths) -> list:
@@ -107,3 +126,114 @@ def test_save_warns_on_stderr_naming_the_file_and_still_writes_it(tmp_path, caps
     assert _problems(paths) and "clash" in _problems(paths)[0]
     err = capsys.readouterr().err
     assert "warning: figure" in err and str(tmp_path / "bad") in err and "clash" in err
+
+
+# ------------------------------------------------------------------ convergence figures
+def _law(p, h):
+    # three estimators: h² on the lattice; under disorder standard grows as h^-0.5,
+    # corrected falls as h, rk1 as h^1.5 — lines that separate, as a study's do
+    scale = {"standard": 3.0, "corrected": 1.0, "rk1": 0.4}[p["estimator"]]
+    if p["sigma_over_dx"] == 0:
+        return scale * h**2
+    noise = 1 + 0.05 * math.sin(7 * p["seed"] + 40 * h)
+    order = {"standard": -0.5, "corrected": 1.0, "rk1": 1.5}[p["estimator"]]
+    return 0.01 * scale * (h / 0.05) ** order * noise
+
+
+@pytest.fixture(scope="module")
+def rows(tmp_path_factory):
+    spec = SPEC.replace('estimator = ["standard", "corrected"]',
+                        'estimator = ["standard", "corrected", "rk1"]').replace(
+        "seed = [0, 1, 2, 3, 4, 5, 6, 7]", "seed = [0, 1, 2]")  # fmt: skip
+    return load_rows(write_synthetic(tmp_path_factory.mktemp("layout") / "s.h5", spec, _law))
+
+
+def _triangles(fig):
+    return [ln for ax in fig.axes for ln in ax.lines if ln.get_gid() == "slope-triangle"]
+
+
+def test_convergence_figure_draws_the_claimed_slopes_negative_too_and_is_clean(rows, tmp_path):
+    # given a claim of h² on the lattice and, under disorder, standard growing as h^-0.5
+    slopes = {0.0: (2,), 0.2: (-0.5, 1)}
+    # when the figure is drawn with those slopes
+    fig, data = convergence_plot(rows, along="h_over_lambda", by=["estimator"],
+                                 panels="sigma_over_dx", slopes=slopes)  # fmt: skip
+    # then each panel has the triangles asked for, and each hypotenuse has that slope
+    assert [p["slope_triangles"] for p in data["panels"]] == [[2], [-0.5, 1]]
+    drawn = []
+    for ax in fig.axes:
+        for line in ax.lines:
+            if line.get_gid() == "slope-triangle":
+                x, y = line.get_data()
+                drawn.append(math.log(y[2] / y[0]) / math.log(x[2] / x[0]))
+    assert drawn == pytest.approx([2, -0.5, 1])
+    # and a negative order's triangle rises towards the fine end (smaller h/λ)
+    x, y = _triangles(fig)[1].get_data()
+    fine, coarse = (0, 2) if x[0] < x[2] else (2, 0)
+    assert y[fine] > y[coarse]
+    # and each triangle's label is its order, minus sign included
+    labels = {t.get_text() for ax in fig.axes for t in ax.texts if t.get_gid() == "slope-label"}
+    assert labels == {"2", "\N{MINUS SIGN}0.5", "1"}
+    # and the picture is clean: no overlap, no legend over a mark, nothing off the canvas
+    assert layout_problems(fig) == []
+    # and the axis says what the error is measured in
+    assert fig.axes[0].get_ylabel() == r"$L_2$ error / $(A_0|\mathbf{k}|)$"
+    plt.close(fig)
+    # and saved, it is clean too (the JSON records the check)
+    paths = convergence_figure(rows, tmp_path, along="h_over_lambda", by=["estimator"],
+                               panels="sigma_over_dx", slopes=slopes, formats=("png",),
+                               stem="convergence_slopes")  # fmt: skip
+    assert _problems(paths) == []
+
+
+def test_no_slopes_no_triangle_and_no_theory_no_word_of_theory(rows):
+    # given only the disordered rows (no lattice theory) and no slopes asked for
+    disordered = [r for r in rows if r["sigma_over_dx"] > 0]
+    # when the figure is drawn
+    fig, data = convergence_plot(disordered, along="h_over_lambda", by=["estimator"])
+    # then there is no triangle and the key does not mention theory lines
+    assert not _triangles(fig) and data["panels"][0]["slope_triangles"] == []
+    (legend,) = fig.legends
+    assert legend.get_title().get_text() == "markers: computed"
+    assert layout_problems(fig) == []
+    plt.close(fig)
+    # and with the lattice rows, whose theory lines are drawn, the key says "solid: theory"
+    fig, _ = convergence_plot(rows, along="h_over_lambda", by=["estimator"],
+                              panels="sigma_over_dx")  # fmt: skip
+    assert "solid: theory" in fig.legends[0].get_title().get_text()
+    plt.close(fig)
+
+
+def test_a_slope_of_zero_is_refused(rows):
+    with pytest.raises(ValueError, match="non-zero"):
+        convergence_plot(rows, along="h_over_lambda", by=["estimator"], slopes=(0,))
+
+
+@pytest.mark.parametrize(("metric", "scale"), [
+    ("l2", r"$(A_0|\mathbf{k}|)$"), ("linf", r"$(A_0|\mathbf{k}|)$"),
+    ("l2_discretisation", r"$(A_0|\mathbf{k}|)$"), ("l2_surface", r"$(A_0|\mathbf{k}|)$"),
+    ("laplacian_brookshaw_l2", r"$(A_0|\mathbf{k}|^2)$")])  # fmt: skip
+def test_axis_labels_carry_the_normalisation(metric, scale):
+    assert metric_label(metric).endswith(" / " + scale)
+
+
+def test_many_lines_split_over_figures_are_each_clean(rows, tmp_path):
+    # given 10 kernels × 3 estimators under disorder: split over several figures
+    many = [r | {"kernel": f"k{j}", "metrics": r["metrics"] | {"l2": r["metrics"]["l2"] * 1.3**j}}
+            for j in range(4) for r in rows if r["sigma_over_dx"] > 0]
+    # when they are drawn with a slope
+    paths = convergence_figure(many, tmp_path, by=["kernel", "estimator"], formats=(),
+                               log=lambda _: None, slopes=(1,))  # fmt: skip
+    # then each figure is clean
+    sides = [p for p in paths if p.suffix == ".json"]
+    assert len(sides) == 2
+    assert all(json.loads(s.read_text())["layout_problems"] == [] for s in sides)
+
+
+def test_work_precision_and_error_map_figures_are_clean(rows, tmp_path):
+    assert _problems(work_precision_figure(rows, tmp_path, formats=("png",))) == []
+    # an error map of 2 estimators over a 5 × 3 grid of cells with their values printed
+    cells = [r | {"dx_over_h": d} for r in rows if r["sigma_over_dx"] > 0
+             for d in (0.5, 0.7, 0.9)]  # fmt: skip
+    paths = error_map_figure(cells, tmp_path / "maps", by="estimator", formats=("png",))
+    assert _problems(paths) == []

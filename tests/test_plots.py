@@ -64,7 +64,7 @@ def rows(tmp_path_factory):
 def test_convergence_figure_draws_one_line_per_group(rows, tmp_path):
     # when the convergence figure is drawn by estimator, one panel per disorder
     paths = convergence_figure(rows, tmp_path, along="h_over_lambda", by=["estimator"],
-                               panels="sigma_over_dx")  # fmt: skip
+                               panels="sigma_over_dx", slopes=(2,))  # fmt: skip
     png, pdf, side = (tmp_path / f"convergence_h_over_lambda.{e}" for e in ("png", "pdf", "json"))
     assert set(paths) == {png, pdf, side}
     # then the image is a non-empty column-width picture with exactly two line colours
@@ -85,7 +85,7 @@ def test_convergence_figure_draws_one_line_per_group(rows, tmp_path):
     perfect = data["panels"][0]["lines"][1]
     assert perfect["label"] == "standard" and len(perfect["x"]) == 5
     assert perfect["fit_order"] == pytest.approx(2.0, abs=1e-9)
-    assert 2.0 in data["panels"][0]["slope_triangles"]
+    assert data["panels"][0]["slope_triangles"] == [2]
 
 
 def test_work_precision_figure_has_both_costs_and_a_front(rows, tmp_path):
@@ -208,7 +208,8 @@ def test_the_legend_covers_no_triangle_or_marker_and_no_labels_overlap(rows, pan
     import matplotlib.pyplot as plt
 
     # given a drawn convergence figure with its slope triangles
-    fig, data = convergence_plot(rows, along="h_over_lambda", by=["estimator"], panels=panels)
+    fig, data = convergence_plot(rows, along="h_over_lambda", by=["estimator"], panels=panels,
+                                 slopes=(2, 1.5))  # fmt: skip
     triangles = [ln for ax in fig.axes for ln in ax.lines if ln.get_gid() == "slope-triangle"]
     assert len(triangles) == sum(len(p["slope_triangles"]) for p in data["panels"]) >= 2
     # then the legend keeps off them and the markers, and no two texts overlap
