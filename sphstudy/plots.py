@@ -680,6 +680,29 @@ def work_precision_figure(rows, out_dir, metric="l2", formats=("png", "pdf"),
     return paths
 
 
+def _spread_labels(ax, gid):
+    """Move the annotations ``gid`` of an axes apart vertically where they overlap.
+
+    Reference lines of equal slope end side by side, and so do their labels; each label
+    that runs into the one below it is lifted just clear of it (by its offset in
+    points, so the label stays beside its line's end as far as it can).
+    """
+    fig = ax.figure
+    renderer = fig.canvas.get_renderer()
+    labels = [t for t in ax.texts if t.get_gid() == gid]
+    boxes = {id(t): t.get_window_extent(renderer) for t in labels}
+    labels.sort(key=lambda t: boxes[id(t)].y0)
+    placed = []
+    for text in labels:
+        box = boxes[id(text)]
+        lift = max((b.y1 + 0.5 - box.y0 for b in placed if _overlap(box, b)), default=0.0)
+        if lift > 0:
+            dx, dy = text.xyann
+            text.xyann = (dx, dy + lift * 72 / fig.dpi)
+            box = box.translated(0, lift)
+        placed.append(box)
+
+
 def _wrapped(title, width_in, fontsize=7):
     """``title`` broken into lines that fit ``width_in`` inches (≈ 0.55 em a character)."""
     import textwrap
@@ -688,15 +711,61 @@ def _wrapped(title, width_in, fontsize=7):
 
 
 def series_figure(series, path_stem, xlabel, ylabel, title=None, formats=("png", "pdf"),
-                  invert_x=True, log_y=True, log_x=True):  # fmt: skip
-    """A log-log figure of prepared series (the report's custom views).
+                  invert_x=True, log_y=True, log_x=True, references=None,
+                  sharex=False):  # fmt: skip
+    r"""A log-log figure of prepared series (the report's custom views), saved.
 
-    ``series``: dicts with ``label``, ``x``, ``y`` and optionally ``yerr``, ``style``
-    (``"markers"``, ``"line"`` or ``"both"``), ``hollow`` and ``colour_of`` (the
-    label whose colour to share, so analysis and computation of one case match).
+    Parameters
+    ----------
+    series : list of dict
+        Each with ``label``, ``x``, ``y`` and optionally ``yerr``, ``style``
+        (``"markers"``, ``"line"`` or ``"both"``), ``hollow``, ``legend`` (False: no
+        legend entry), ``colour_of`` (the label whose colour to share, so analysis and
+        computation of one case match, across panels too) and ``panel``: the series of
+        one ``panel`` value share a subplot, one subplot per distinct value in order of
+        first appearance, side by side with a shared y axis, each headed by its value.
+        Series without ``panel`` make one subplot (as before panels existed).
+    path_stem : str or Path
+        Written as ``<path_stem>.<fmt>`` and ``<path_stem>.json``.
+    xlabel, ylabel, title : str
+        ``xlabel`` under every subplot, ``ylabel`` left of the first; ``title`` heads
+        the figure (wrapped to its width).
+    references : list of dict, optional
+        Reference slopes, each a dashed line y = y0 (x/x[0])^order from ``x[0]`` to
+        ``x[1]``, with ``order``, ``x`` (two values) and ``y0`` (y at x[0]); optionally
+        ``panel`` (the panel to draw in; absent: every panel), ``colour_of`` (a series
+        label whose colour to take; absent: grey), ``label`` (text beside the line's
+        ``x[1]`` end) and ``legend`` (an entry in the figure legend, one per distinct
+        text, drawn as a dashed line in the reference's colour).
+    sharex : bool
+        Whether the panels share one x range.
+
+    Returns
+    -------
+    list of Path
+        The written files.
+
+    Examples
+    --------
+    Study 1: one panel per Δx/h sequence, each kernel's theory line and its own
+    reference slope (β + 1 at generic Δx/h, β + 2 along the aligned sequence):
+
+    >>> series = [{"label": "cubic (β=2)", "panel": "generic Δx/h", "x": xg, "y": tg,
+    ...            "style": "line"},
+    ...           {"label": "cubic generic", "colour_of": "cubic (β=2)", "legend": False,
+    ...            "panel": "generic Δx/h", "x": xg, "y": eg, "style": "markers"},
+    ...           {"label": "cubic (β=2)", "panel": "aligned Δx/h", "x": xa, "y": ta,
+    ...            "style": "line"}, ...]
+    >>> refs = [{"panel": "generic Δx/h", "order": 3, "x": [1.0, 0.5], "y0": 3 * tg[0],
+    ...          "colour_of": "cubic (β=2)", "label": "3"}, ...]
+    >>> series_figure(series, figs / "s1_discretisation_dx_1d", r"$\Delta x/h$",
+    ...               metric_label("l2_discretisation"), references=refs)
     """
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(COLUMN_WIDTH_IN, PANEL_HEIGHT_IN))
+    from matplotlib.lines import Line2D
+
+    references = list(references or [])
+    panels = list(dict.fromkeys(_key_of(s.get("panel")) for s in series)) or [None]
     colours = []
     for s in series:
         key = s.get("colour_of", s["label"])
@@ -704,38 +773,90 @@ def series_figure(series, path_stem, xlabel, ylabel, title=None, formats=("png",
             colours.append(key)
     if len(colours) > len(COLOURS):
         raise ValueError(f"{len(colours)} colours needed, {len(COLOURS)} available")
+    for ref in references:
+        if ref.get("colour_of") is not None and ref["colour_of"] not in colours:
+            raise ValueError(f"reference colour_of {ref['colour_of']!r} names no series")
+        if ref.get("panel") is not None and _key_of(ref["panel"]) not in panels:
+            raise ValueError(f"reference panel {ref['panel']!r} has no series")
+    ncol = min(len(panels), 2)
+    nrow = math.ceil(len(panels) / ncol)
+    width = COLUMN_WIDTH_IN if ncol == 1 else 2 * COLUMN_WIDTH_IN  # one column or the page
+    fig, axes = plt.subplots(nrow, ncol, squeeze=False, sharey=True, sharex=sharex,
+                             figsize=(width, PANEL_HEIGHT_IN * nrow))  # fmt: skip
+    axes_of = dict(zip(panels, axes.flat, strict=False))
+    for ax in list(axes.flat)[len(panels):]:
+        ax.set_visible(False)
+    entries = {}  # legend label → handle, in order, once across panels
     for s in series:
+        ax = axes_of[_key_of(s.get("panel"))]
         i = colours.index(s.get("colour_of", s["label"]))
         x, y = np.asarray(s["x"], float), np.asarray(s["y"], float)
         keep = np.isfinite(y) & (y > 0 if log_y else True)
         style = s.get("style", "both")
-        kwargs = {"color": COLOURS[i], "label": s["label"] if s.get("legend", True) else None}
+        kwargs = {"color": COLOURS[i]}
         if style in ("markers", "both"):
             kwargs |= {"marker": MARKERS[i % len(MARKERS)], "ms": 3.2}
             if s.get("hollow"):
                 kwargs["mfc"] = "none"
-        ax.plot(x[keep], y[keep], ls="-" if style in ("line", "both") else "none",
-                lw=0.9, **kwargs)  # fmt: skip
+        (drawn,) = ax.plot(x[keep], y[keep], ls="-" if style in ("line", "both") else "none",
+                           lw=0.9, **kwargs)  # fmt: skip
+        if s.get("legend", True):
+            entries.setdefault(s["label"], drawn)
         if s.get("yerr") is not None:
             err = np.nan_to_num(np.asarray(s["yerr"], float))[keep]
             ax.errorbar(x[keep], y[keep], yerr=np.minimum(err, 0.999 * y[keep]), fmt="none",
                         ecolor=COLOURS[i], elinewidth=0.6, capsize=1.2)  # fmt: skip
-    if log_x:
-        ax.set_xscale("log")
-    if log_y:
-        ax.set_yscale("log")
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    if title:
-        ax.set_title(title, fontsize=7)
-    if invert_x:
-        ax.invert_xaxis()
-    ax.grid(True, which="major", color="0.9", lw=0.5)
-    ax.legend(loc="best", frameon=False)
+    for ax in axes_of.values():
+        if log_x:
+            ax.set_xscale("log")
+        if log_y:
+            ax.set_yscale("log")
+        if invert_x and not ax.xaxis_inverted():
+            ax.invert_xaxis()
+    drawn_refs = []
+    for ref in references:
+        colour = (COLOURS[colours.index(ref["colour_of"])] if ref.get("colour_of") is not None
+                  else "0.35")  # fmt: skip
+        x = np.geomspace(*ref["x"], 2) if log_x else np.linspace(*ref["x"], 2)
+        y = ref["y0"] * (x / x[0]) ** ref["order"]
+        where = [_key_of(ref["panel"])] if ref.get("panel") is not None else panels
+        for key in where:
+            ax = axes_of[key]
+            ax.plot(x, y, ls="--", lw=0.7, color=colour, zorder=1.5, gid="reference")
+            if ref.get("label"):
+                # beside the x[1] end, on the side away from the line
+                right = (x[1] > x[0]) != ax.xaxis_inverted()
+                ax.annotate(ref["label"], (x[1], y[1]), xytext=(2 if right else -2, 0),
+                            textcoords="offset points", va="center",
+                            ha="left" if right else "right", fontsize=5.5, color=colour,
+                            gid="reference-label")  # fmt: skip
+        if ref.get("legend"):
+            entries.setdefault(ref["legend"], Line2D([], [], ls="--", lw=0.7, color="0.35"))
+        drawn_refs.append(ref | {"x": [float(v) for v in x], "y": [float(v) for v in y]})
+    for key, ax in axes_of.items():
+        ax.set_xlabel(xlabel)
+        if key is not None:
+            ax.set_title(_wrapped(str(key), width / ncol), fontsize=7)
+        ax.grid(True, which="major", color="0.9", lw=0.5)
+    axes[0, 0].set_ylabel(ylabel)
+    if title and panels == [None]:
+        axes[0, 0].set_title(_wrapped(title, width), fontsize=7)
+    elif title:
+        fig.suptitle(_wrapped(title, width), fontsize=7)
+    for ax in axes_of.values():
+        if log_x:
+            _readable_log_ticks(ax.xaxis)
+        if log_y:
+            _readable_log_ticks(ax.yaxis)
     fig.tight_layout()
+    if entries:  # under the panels, where it can cover no point
+        _legend_below(fig, list(entries.values()), list(entries))
+    for ax in axes_of.values():  # in the final layout: labels of parallel lines collide
+        _spread_labels(ax, "reference-label")
     path_stem = Path(path_stem)
     paths = _save(fig, path_stem.parent, path_stem.name, formats,
-                  {"xlabel": xlabel, "ylabel": ylabel, "series": series})  # fmt: skip
+                  {"xlabel": xlabel, "ylabel": ylabel, "series": series,
+                   "panels": panels, "references": drawn_refs})  # fmt: skip
     plt.close(fig)
     return paths
 

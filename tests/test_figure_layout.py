@@ -18,12 +18,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from sphstudy import plots  # noqa: E402
+from sphstudy.kernels import get_kernel  # noqa: E402
 from sphstudy.plots import (  # noqa: E402
     convergence_figure,
     convergence_plot,
     error_map_figure,
     layout_problems,
     metric_label,
+    series_figure,
     work_precision_figure,
 )
 from sphstudy.reduce import load_rows  # noqa: E402
@@ -236,4 +238,190 @@ def test_work_precision_and_error_map_figures_are_clean(rows, tmp_path):
     cells = [r | {"dx_over_h": d} for r in rows if r["sigma_over_dx"] > 0
              for d in (0.5, 0.7, 0.9)]  # fmt: skip
     paths = error_map_figure(cells, tmp_path / "maps", by="estimator", formats=("png",))
+    assert _problems(paths) == []
+
+
+# ------------------------------------------------------------------ Study 1: panels
+STUDY1_DX = (0.152, 0.16, 0.168, 0.17391304347826086, 0.185, 0.19047619047619047, 0.202,
+             0.20689655172413793, 0.21052631578947367, 0.2222222222222222, 0.226,
+             0.23529411764705882, 0.24, 0.246, 0.2608695652173913, 0.26666666666666666,
+             0.276, 0.2857142857142857, 0.304, 0.3076923076923077, 0.3157894736842105, 0.339,
+             0.35294117647058826, 0.36363636363636365, 0.371, 0.4, 0.409, 0.4444444444444444,
+             0.452, 0.46153846153846156, 0.511, 0.5454545454545454, 0.557,
+             0.5714285714285714, 0.616, 0.6666666666666666, 0.689, 0.731, 0.8, 0.83,
+             0.8571428571428571, 0.892, 1.04, 1.09, 1.24)  # campaigns/seed1_dx_1d.toml
+GENERIC, ALIGNED = "generic Δx/h", "aligned Δx/h = 2κ/(2n+1)"
+
+
+def study1_series():
+    """Study 1 shaped like the report's: six kernels, errors c·(Δx/h)^(β+1) at generic
+    Δx/h and c·(Δx/h)^(β+2) along the aligned sequence, each sequence its own panel with
+    its own theory line, and a reference slope per kernel and panel near the fine end."""
+    series, refs = [], []
+    x = np.array(STUDY1_DX)
+    kernels = ("cubic", "wendland_c2", "poly5", "quintic", "wendland_c4", "gaussian")
+    for i, name in enumerate(kernels):
+        kernel = get_kernel(name)
+        m = 2 * kernel.kappa / x
+        aligned = (np.abs(m - np.round(m)) < 1e-6) & (np.round(m) % 2 == 1)
+        generic = np.abs(m - np.round(m)) > 0.1
+        label = f"{name} (β={kernel.beta})"
+        c = 0.02 * 1.5**i
+        for panel, chosen, order, f in ((GENERIC, generic, kernel.beta + 1, 1.0),
+                                        (ALIGNED, aligned, kernel.beta + 2, 0.3)):
+            xs = x[chosen]
+            theory = c * f * xs**order
+            series.append({"label": label, "panel": panel, "x": xs, "y": theory,
+                           "style": "line"})
+            series.append({"label": f"{name} {panel}", "colour_of": label, "legend": False,
+                           "panel": panel, "x": xs, "y": theory * (1 + 0.1 * np.sin(7 * xs)),
+                           "style": "markers", "hollow": panel == ALIGNED})  # fmt: skip
+            mid = xs.min() * (xs.max() / xs.min()) ** 0.4
+            refs.append({"panel": panel, "order": order, "x": [mid, xs.min()],
+                         "y0": 0.25 * c * f * mid**order, "colour_of": label,
+                         "label": f"{order}"})
+    refs[0]["legend"] = "dashed: slope β+1 | β+2"
+    return series, refs
+
+
+def test_study1_has_one_panel_per_sequence_with_its_own_theory_and_reference_slopes(tmp_path):
+    # given Study-1 series carrying a panel each, and per-panel reference slopes
+    series, refs = study1_series()
+    # when the figure is drawn
+    paths = series_figure(series, tmp_path / "s1_discretisation_dx_1d", r"$\Delta x/h$",
+                          metric_label("l2_discretisation"), references=refs,
+                          title="1D, h/λ = 0.05: lines analysis, markers computed",
+                          formats=("png",))  # fmt: skip
+    # then it is clean: the six kernels' labels and the reference labels collide nowhere
+    assert _problems(paths) == []
+    data = json.loads(paths[-1].read_text())
+    # and it has the two panels, each reference slope drawn in its own panel only
+    assert data["panels"] == [GENERIC, ALIGNED]
+    assert len(data["references"]) == 12
+    for ref in data["references"]:
+        x, y = ref["x"], ref["y"]
+        assert math.log(y[1] / y[0]) / math.log(x[1] / x[0]) == pytest.approx(ref["order"])
+    # and each panel's theory line has only that sequence's points (no zig-zag)
+    cubic = [s for s in data["series"] if s["label"] == "cubic (β=2)"]
+    assert [s["panel"] for s in cubic] == [GENERIC, ALIGNED]
+    assert all(np.all(np.diff(s["x"]) > 0) for s in cubic)
+
+
+def test_series_figure_refuses_a_reference_to_no_panel(tmp_path):
+    series = [{"label": "a", "panel": "one", "x": H, "y": H**2}]
+    with pytest.raises(ValueError, match="panel"):
+        series_figure(series, tmp_path / "x", "x", "y", formats=(),
+                      references=[{"panel": "two", "order": 2, "x": [0.1, 0.01], "y0": 1}])
+
+
+# ------------------------------------------------------------------ the reports' series
+def _coupled():  # report.py, Study 5
+    return [{"label": f"{e}, p = {p:g}", "x": H, "y": 0.3 * H ** (1.5 * p - 1) * f,
+             "yerr": 0.03 * H ** (1.5 * p - 1) * f}
+            for p in (0.0, 0.1, 1.0) for e, f in (("standard", 1.0), ("corrected", 0.01))
+            if e == "standard" or p == 0]  # fmt: skip
+
+
+def _laplacian():  # report.py, Study 6
+    return [{"label": f"{form}, h = {hdx:.2g}Δx", "x": H,
+             "y": (0.5 / H if form == "brookshaw" else 3 * H**2) / hdx, "yerr": 0.05 * H}
+            for form in ("brookshaw", "corrected") for hdx in (1.0, 1.5)]  # fmt: skip
+
+
+def _roundoff():  # report_stability.py
+    return [{"label": f"{e}, {p}", "x": H, "hollow": p == "float32",
+             "y": (1e-16 if p == "float64" else 5e-8) * H**s}
+            for p in ("float32", "float64")
+            for e, s in (("corrected", -1), ("difference", -1), ("standard", -2))]
+
+
+def _scenes():  # report_scenes.py, one estimator
+    out = []
+    for sigma in (0.0, 0.2):
+        out += [{"label": f"lattice σ/Δx={sigma:g}", "x": H, "y": 3 * H**2 + sigma * 0.01 / H},
+                {"label": f"slab interior σ/Δx={sigma:g}", "x": H, "hollow": True,
+                 "y": 3 * H**2 + sigma * 0.01 / H},
+                {"label": f"slab surface σ/Δx={sigma:g}", "x": H, "y": 0.3 * H + sigma / H}]
+    return out
+
+
+def _profile():  # report_scenes.py, against the distance from the face
+    d = np.arange(0.25, 4, 0.5)
+    return [{"label": e, "x": d, "y": 0.1 * np.exp(-d) * f + 1e-4}
+            for e, f in (("standard", 1), ("corrected", 0.1), ("rk1", 0.05))]
+
+
+def _h_forms():  # report_variable_h.py
+    return [{"label": f, "x": H, "y": 3 * H**2 * (1 + 0.3 * i)}
+            for i, f in enumerate(("gather", "scatter", "mean_h", "mean_kernel"))]
+
+
+def _gradh():  # report_variable_h.py
+    return [{"label": f"{e} a={a:g} σ/Δx={s:g}", "hollow": hollow, "x": H,
+             "y": (1 + a) * (3 * H**2 + s * 0.01 / H) * (0.5 if hollow else 1)}
+            for a in (0.3, 0.6) for s in (0.0, 0.1)
+            for e, hollow in (("standard", False), ("standard_gradh", True))]  # fmt: skip
+
+
+def _order():  # report_dynamics.py, over time
+    t = np.linspace(0, 50, 30)
+    out = []
+    for k in ("cubic", "wendland_c4"):
+        for hdx in (1.2, 1.5):
+            label = f"{k} h/Δx={hdx:.3g}"
+            out += [{"label": label, "x": t, "y": 0.1 * np.exp(-t / 10) + 1e-3, "style": "line"},
+                    {"label": f"difference {label}", "colour_of": label, "legend": False,
+                     "x": t, "y": 0.1 * np.exp(-t / 30) + 1e-2, "style": "both",
+                     "hollow": True}]  # fmt: skip
+    return out
+
+
+def _jitter():  # report_dynamics.py, glass against jitter
+    sigma = np.array([1e-4, 1e-3, 1e-2, 0.1, 0.3, 0.5])
+    out = []
+    for k in ("cubic", "wendland_c4"):
+        for e in ("standard", "corrected"):
+            label = f"{k} {e}"
+            out += [{"label": label, "style": "line", "x": sigma * 0.3, "y": sigma * 0.05},
+                    {"label": f"{label} (glass)", "colour_of": label, "style": "markers",
+                     "hollow": True, "legend": False, "x": [0.01, 0.012, 0.011],
+                     "y": [5e-4, 6e-4, 5.5e-4]}]  # fmt: skip
+    return out
+
+
+REPORT_FIGURES = {  # name: (series, xlabel, ylabel, keyword arguments), as each report calls
+    "s5_coupled": (_coupled, r"$h/\lambda$", r"$L_2$ error",
+                   {"title": "σ/Δx = 0.2; Δx/h = 0.9 (h/λ/0.1)^p"}),
+    "s6_laplacian": (_laplacian, r"$h/\lambda$",
+                     r"$L_2$ error of $\nabla^2 A$ / $(A_0|\mathbf{k}|^2)$",
+                     {"title": "σ/Δx = 0.1, 3D, cubic spline"}),
+    "stability_roundoff": (_roundoff, r"$h/\lambda$", "residual against the exact lattice value",
+                           {}),
+    "scenes_standard": (_scenes, "h/λ", "L2 / (A₀|k|)",
+                        {"title": "standard, cubic, Δx/h = 0.5"}),
+    "scenes_profile": (_profile, "distance from the face / h", "L2 / (A₀|k|)",
+                       {"invert_x": False, "log_x": False,
+                        "title": "slab, σ/Δx = 0.05, h/λ = 0.0513, cubic"}),
+    "variable_h_forms": (_h_forms, "h/λ", "L2 / (A₀|k|)",
+                         {"title": "standard, graded a = 0.6, σ/Δx = 0, cubic, h = η × local "
+                          "spacing"}),
+    "variable_h_gradh": (_gradh, "h/λ", "L2 / (A₀|k|)",
+                         {"title": "adaptive h, graded, cubic: without and with ∇h terms"}),
+    "dynamics_order": (_order, "t / (h/c)", "zeroth-moment residual (median)",
+                       {"log_x": False, "invert_x": False,
+                        "title": "random start, seed 0: '+' (lines) and difference (open)"}),
+    "dynamics_glass_jitter": (_jitter, "zeroth-moment residual (median)",
+                              "L2 discretisation / (A₀|k|)",
+                              {"invert_x": False, "title": "h/Δx = 1.2, h/λ = 0.1: jitter "
+                               "lines, glasses (open)"}),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", list(REPORT_FIGURES))
+def test_each_report_series_figure_is_clean(name, tmp_path):
+    # given series shaped like those a report module builds for this figure
+    make, xlabel, ylabel, kwargs = REPORT_FIGURES[name]
+    # when it is drawn the way that module calls series_figure
+    paths = series_figure(make(), tmp_path / name, xlabel, ylabel, formats=("png",), **kwargs)
+    # then no text overlaps, no legend hides a point, nothing leaves the canvas
     assert _problems(paths) == []
