@@ -9,6 +9,7 @@ modules build their series from campaigns too large for a test); a figure writte
 
 import json
 import math
+import os
 
 import matplotlib
 import numpy as np
@@ -33,6 +34,9 @@ from sphstudy.reduce import load_rows  # noqa: E402
 from .test_reduce import SPEC, write_synthetic  # noqa: E402
 
 H = np.array([0.2, 0.1, 0.05, 0.025, 0.0125])
+# The checks draw each figure on the canvas; writing its 250-dpi PNG is only for a person
+# to look at (SPHSTUDY_TEST_PNG=1, with pytest's --basetemp to find them) and costs time.
+FORMATS = ("png",) if os.environ.get("SPHSTUDY_TEST_PNG") else ()
 
 
 def _problems(paths) -> list:
@@ -183,7 +187,7 @@ def test_convergence_figure_draws_the_claimed_slopes_negative_too_and_is_clean(r
     plt.close(fig)
     # and saved, it is clean too (the JSON records the check)
     paths = convergence_figure(rows, tmp_path, along="h_over_lambda", by=["estimator"],
-                               panels="sigma_over_dx", slopes=slopes, formats=("png",),
+                               panels="sigma_over_dx", slopes=slopes, formats=FORMATS,
                                stem="convergence_slopes")  # fmt: skip
     assert _problems(paths) == []
 
@@ -233,11 +237,11 @@ def test_many_lines_split_over_figures_are_each_clean(rows, tmp_path):
 
 
 def test_work_precision_and_error_map_figures_are_clean(rows, tmp_path):
-    assert _problems(work_precision_figure(rows, tmp_path, formats=("png",))) == []
+    assert _problems(work_precision_figure(rows, tmp_path, formats=FORMATS)) == []
     # an error map of 2 estimators over a 5 × 3 grid of cells with their values printed
     cells = [r | {"dx_over_h": d} for r in rows if r["sigma_over_dx"] > 0
              for d in (0.5, 0.7, 0.9)]  # fmt: skip
-    paths = error_map_figure(cells, tmp_path / "maps", by="estimator", formats=("png",))
+    paths = error_map_figure(cells, tmp_path / "maps", by="estimator", formats=FORMATS)
     assert _problems(paths) == []
 
 
@@ -291,7 +295,7 @@ def test_study1_has_one_panel_per_sequence_with_its_own_theory_and_reference_slo
     paths = series_figure(series, tmp_path / "s1_discretisation_dx_1d", r"$\Delta x/h$",
                           metric_label("l2_discretisation"), references=refs,
                           title="1D, h/λ = 0.05: lines analysis, markers computed",
-                          formats=("png",))  # fmt: skip
+                          formats=FORMATS)  # fmt: skip
     # then it is clean: the six kernels' labels and the reference labels collide nowhere
     assert _problems(paths) == []
     data = json.loads(paths[-1].read_text())
@@ -422,6 +426,6 @@ def test_each_report_series_figure_is_clean(name, tmp_path):
     # given series shaped like those a report module builds for this figure
     make, xlabel, ylabel, kwargs = REPORT_FIGURES[name]
     # when it is drawn the way that module calls series_figure
-    paths = series_figure(make(), tmp_path / name, xlabel, ylabel, formats=("png",), **kwargs)
+    paths = series_figure(make(), tmp_path / name, xlabel, ylabel, formats=FORMATS, **kwargs)
     # then no text overlaps, no legend hides a point, nothing leaves the canvas
     assert _problems(paths) == []
