@@ -721,7 +721,8 @@ def series_figure(series, path_stem, xlabel, ylabel, title=None, formats=("png",
         Each with ``label``, ``x``, ``y`` and optionally ``yerr``, ``style``
         (``"markers"``, ``"line"`` or ``"both"``), ``hollow``, ``legend`` (False: no
         legend entry), ``colour_of`` (the label whose colour to share, so analysis and
-        computation of one case match, across panels too) and ``panel``: the series of
+        computation of one case match, across panels too), ``linestyle`` (a matplotlib
+        line style for a line, ``"-"`` by default) and ``panel``: the series of
         one ``panel`` value share a subplot, one subplot per distinct value in order of
         first appearance, side by side with a shared y axis, each headed by its value.
         Series without ``panel`` make one subplot (as before panels existed).
@@ -798,8 +799,8 @@ def series_figure(series, path_stem, xlabel, ylabel, title=None, formats=("png",
             kwargs |= {"marker": MARKERS[i % len(MARKERS)], "ms": 3.2}
             if s.get("hollow"):
                 kwargs["mfc"] = "none"
-        (drawn,) = ax.plot(x[keep], y[keep], ls="-" if style in ("line", "both") else "none",
-                           lw=0.9, **kwargs)  # fmt: skip
+        ls = s.get("linestyle", "-") if style in ("line", "both") else "none"
+        (drawn,) = ax.plot(x[keep], y[keep], ls=ls, lw=0.9, **kwargs)
         if s.get("legend", True):
             entries.setdefault(s["label"], drawn)
         if s.get("yerr") is not None:

@@ -241,38 +241,56 @@ def _study1_figure(table, dim, figs, root):
     """Study 1's figure: one panel per Δx/h sequence (generic, aligned), nominal volumes.
 
     Per kernel: markers computed, solid line the exact lattice sum over that panel's
-    levels only (a line through both sequences zig-zags between them), and in 1D the
-    leading Euler–Maclaurin term (dashed, :mod:`sphstudy.asymptotics`).
+    levels only (a line through both sequences zig-zags between them), in 1D the
+    leading Euler–Maclaurin term (dotted, :mod:`sphstudy.asymptotics`), and a dashed
+    reference slope β + 1 (generic) or β + 2 (aligned) through the kernel's finest point.
     """
-    from .plots import series_figure
+    from .plots import metric_label, series_figure
 
-    series = []
+    panels = ({"generic": "generic Δx/h", "aligned": "aligned Δx/h = 2κ/(2n+1)"} if dim == 1
+              else {"generic": "every Δx/h"})
+    series, references = [], []
     for (k, vol), v in sorted(table.items(), key=lambda kv: (kv[1]["beta"], kv[0])):
         if vol != "nominal":
             continue
         label = f"{k} (β={v['beta']})"
-        for panel in ("generic", "aligned"):
-            levels = sorted(v[panel], key=lambda lv: lv.x)
+        for panel, title in panels.items():
+            # in 3D a spherical support cannot end midway between particles in every
+            # direction: one panel of every Δx/h
+            chosen = v[panel] if dim == 1 else (v["generic"] + v["aligned"] if panel ==
+                                                "generic" else [])  # fmt: skip
+            levels = sorted((lv for lv in chosen if lv.mean > FLOOR), key=lambda lv: lv.x)
             if not levels:
                 continue
             x = [lv.x for lv in levels]
-            series.append({"label": label, "panel": panel, "x": x,
-                           "y": [lv.mean for lv in levels], "style": "markers"})
+            series.append({"label": label, "panel": title, "x": x,
+                           "y": [lv.mean for lv in levels], "style": "markers",
+                           "hollow": panel == "aligned"})
             series.append({"label": f"{k} exact sum", "colour_of": label, "legend": False,
-                           "panel": panel, "x": x, "y": [lv.theory for lv in levels],
+                           "panel": title, "x": x, "y": [lv.theory for lv in levels],
                            "style": "line"})
             em = _em_line(k, dim, levels)
             if em is not None:
                 series.append({"label": f"{k} Euler–Maclaurin", "colour_of": label,
-                               "legend": False, "panel": panel, "x": x, "y": em,
-                               "style": "line", "dashed": True})
+                               "legend": False, "panel": title, "x": x, "y": em,
+                               "style": "line", "linestyle": ":"})
+            if k != "gaussian" and len(x) >= 2:
+                order = v["beta"] + (1 if panel == "generic" else 2)
+                references.append({"panel": title, "order": order,
+                                   "x": [x[0], min(2 * x[0], x[-1])],
+                                   "y0": levels[0].mean / 3, "colour_of": label,
+                                   "label": f"{order}"})
     paths = series_figure(series, figs / f"s1_discretisation_dx_{dim}d", r"$\Delta x/h$",
-                          r"discretisation $L_2$ error / $(A_0|\mathbf{k}|)$",
-                          title=f"{dim}D perfect lattice, h/λ fixed")
-    return _fig(paths[0], root, f"Study 1, {dim}D: discretisation error against Δx/h, "
-                "generic Δx/h (left) and Δx/h = 2κ/(2n+1) (right); markers computed, solid "
-                "the exact lattice sum" + (", dashed the leading Euler–Maclaurin term"
-                                            if dim == 1 else ""))
+                          metric_label("l2_discretisation"), references=references,
+                          title=f"{dim}D perfect lattice; dashed: slopes β+1 (generic)"
+                          + (", β+2 (aligned)" if dim == 1 else ""), invert_x=False)
+    return _fig(paths[0], root, f"Study 1, {dim}D: discretisation error against Δx/h"
+                + (", generic Δx/h (left) and Δx/h = 2κ/(2n+1) (right)" if dim == 1 else "")
+                + "; markers computed, solid "
+                "the exact lattice sum" + (", dotted the leading Euler–Maclaurin term"
+                                            if dim == 1 else " (no asymptotic derivation in "
+                                            "3D)") + ", dashed reference slopes β + 1"
+                + (" and β + 2" if dim == 1 else ""))
 
 
 def _em_line(kernel_name, dim, levels):
@@ -375,6 +393,46 @@ def _study_uniform_dx(rows, figs, root):
                    ["seed1_dx_1d", "seed1_dx_3d"], claims, body)
 
 
+def _study2_figure(red, figs, root):
+    """Study 2's figure: a panel per Δx/h; per kernel the computed error (markers), the
+    exact lattice sum (solid) and the asymptotics (dotted): the leading Taylor smoothing
+    term −μ₂(kh)²/2 and the first two Euler–Maclaurin powers added with their signs (on a
+    lattice both multiply cos k·x_a, so they add linearly and can cancel; two powers,
+    because near an aligned Δx/h the leading one nearly vanishes)."""
+    from .asymptotics import discretisation_series_1d, smoothing_series
+    from .plots import metric_label, series_figure
+
+    series, references = [], []
+    for label, line in _lines(red):
+        if label.get("volume", "nominal") != "nominal":
+            continue
+        kernel = get_kernel(label["kernel"])
+        panel = f"Δx/h = {label['dx_over_h']:g}"
+        levels = rules.usable(line.levels)
+        x = np.array([lv.x for lv in levels])
+        kh = 2 * math.pi * x
+        asymptotic = np.abs(discretisation_series_1d(kernel, label["dx_over_h"], kh, terms=2)
+                            - smoothing_series(kernel, 1, kh)) / math.sqrt(2)  # fmt: skip
+        name = f"{kernel.name} (β={kernel.beta})"
+        series += [{"label": name, "panel": panel, "x": x.tolist(),
+                    "y": [lv.mean for lv in levels], "style": "markers"},
+                   {"label": f"{name} exact", "colour_of": name, "legend": False,
+                    "panel": panel, "x": x.tolist(), "y": [lv.theory for lv in levels],
+                    "style": "line"},
+                   {"label": f"{name} asymptotic", "colour_of": name, "legend": False,
+                    "panel": panel, "x": x.tolist(), "y": asymptotic.tolist(), "style": "line",
+                    "linestyle": ":"}]  # fmt: skip
+        if len(x) >= 3 and kernel.name == "poly5":
+            references.append({"panel": panel, "order": 2, "x": [x[0], x[2]],
+                               "y0": levels[0].mean / 5, "label": "2"})
+    paths = series_figure(series, figs / "s2_error_h_1d", r"$h/\lambda$", metric_label("l2"),
+                          references=references, title="1D perfect lattice, nominal volumes")
+    return _fig(paths[0], root, "Study 2: L2 error against h/λ, 1D perfect lattice (markers "
+                "computed; solid: exact lattice sum; dotted: leading Taylor smoothing term and "
+                "first two Euler–Maclaurin powers with their signs, which hold while Δx/h is "
+                "small and fail at Δx/h = 0.7 for poly5; grey: slope 2)")
+
+
 def _study_uniform_h(rows, figs, root):
     rs = rows["seed2_h_1d"]
     red = reduce(rs, along="h_over_lambda", by=["kernel"], metric="l2")
@@ -406,14 +464,9 @@ def _study_uniform_h(rows, figs, root):
                "inside 0 ± 0.1")  # fmt: skip
     c2.verdict = rules.combine(v for _, _, v in floor_items)
     c2.evidence = _evidence(floor_items)
-    from .plots import convergence_figure
-
-    paths = convergence_figure(rs, figs, along="h_over_lambda", by=["kernel"],
-                               panels="dx_over_h", stem="s2_error_h_1d")  # fmt: skip
     body = [_md_table(["kernel", "Δx/h", "volume", "order (smoothing-limited)", "levels",
                        "order (floor)", "floor levels", "floor"], table),
-            _fig(paths[0], root, "Study 2: L2 error against h/λ, 1D perfect lattice (markers "
-                 "computed, lines the exact lattice sum)")]  # fmt: skip
+            _study2_figure(red, figs, root)]
     return Section("Study 2 — uniform spacing, error against h/λ", ["seed2_h_1d"],
                    [c1, c2], body)
 
@@ -422,9 +475,55 @@ DISORDER_CAMPAIGNS = (("seed3_disorder_1d", "1D"), ("seed3_disorder_3d", "3D"),
                       ("seed3_disorder_3d_oblique", "3D oblique"))
 
 
-def _study_disorder(rows, figs, root):
-    from .plots import convergence_figure
+def _study3_figure(red, rs, where, figs, root):
+    """Study 3's figure: a panel per σ/Δx, each estimator's error (95% over seeds); on the
+    perfect lattice the exact sum (solid), under disorder this report's model for
+    `standard` (dashed): the lattice's error and C(σ/Δx)(Δx/h)^(d/2+1)/(kh) in quadrature
+    (:func:`sphstudy.asymptotics.disorder_error`, the lattice-sum coefficient)."""
+    from .asymptotics import disorder_error
+    from .plots import metric_label, series_figure
 
+    kernel, dim = get_kernel(rs[0]["kernel"]), rs[0]["dim"]
+    lines = {(label["estimator"], label["sigma_over_dx"]): line for label, line in _lines(red)
+             if label.get("volume", "nominal") == "nominal"}  # fmt: skip
+    lattice = {round(lv.x_requested, 12): lv.theory for lv in
+               lines[("standard", 0.0)].levels} if ("standard", 0.0) in lines else {}
+    series, references = [], []
+    for (est, sigma), line in sorted(lines.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+        levels = rules.usable(line.levels)
+        panel = f"σ/Δx = {sigma:g}"
+        x = [lv.x for lv in levels]
+        series.append({"label": est, "panel": panel, "x": x, "y": [lv.mean for lv in levels],
+                       "yerr": [lv.ci95 for lv in levels], "style": "markers"})
+        if sigma == 0 and any(math.isfinite(lv.theory) for lv in levels):
+            series.append({"label": f"{est} exact sum", "colour_of": est, "legend": False,
+                           "panel": panel, "x": x, "y": [lv.theory for lv in levels],
+                           "style": "line"})
+        if sigma > 0 and est == "standard" and lattice:
+            dxh = rs[0]["dx_over_h"]
+            kh = 2 * math.pi * np.array(x)
+            random = disorder_error(kernel, dim, sigma, dxh, kh, lattice=True)
+            floor = np.array([lattice.get(round(lv.x_requested, 12), math.nan) for lv in levels])
+            series.append({"label": "standard, model", "colour_of": est, "legend": False,
+                           "panel": panel, "x": x, "y": np.hypot(floor, random).tolist(),
+                           "style": "line", "linestyle": "--"})
+        if est == "corrected" and sigma == 0 and len(x) >= 2:
+            references.append({"panel": panel, "order": 2, "x": [x[0], x[len(x) // 2]],
+                               "y0": levels[0].mean / 4, "label": "2"})
+        if est == "standard" and sigma == 0.2 and len(x) >= 2:
+            references.append({"panel": panel, "order": -1, "x": [x[-1], x[len(x) // 2]],
+                               "y0": levels[-1].mean * 2, "label": "−1"})
+    stem = f"s3_disorder_{where.replace(' ', '_').lower()}"
+    paths = series_figure(series, figs / stem, r"$h/\lambda$", metric_label("l2"),
+                          references=references, title=f"{where}, {kernel.name}, Δx/h = "
+                          f"{rs[0]['dx_over_h']:g}, nominal volumes")
+    return _fig(paths[0], root, f"Study 3, {where}: L2 error against h/λ per σ/Δx (error "
+                "bars: 95% over seeds; solid: exact lattice sum; dashed: this report's "
+                "disorder model for `standard`, C(σ/Δx)(Δx/h)^(d/2+1)/(kh) in quadrature with "
+                "the lattice error; grey: the claims' slopes 2 and −1)")
+
+
+def _study_disorder(rows, figs, root):
     body, table = [], []
     grows, smooth, disc, keeps = [], [], [], []
     for name, where in DISORDER_CAMPAIGNS:
@@ -452,11 +551,7 @@ def _study_disorder(rows, figs, root):
                     disc.append((tag, di, rules.band(di, 1.0, 0.3)))
                 if sigma == 0.2:
                     keeps.append((tag, fine, rules.side(fine, 0.0, "above")))
-        paths = convergence_figure(rs, figs, along="h_over_lambda", by=["estimator"],
-                                   panels="sigma_over_dx",
-                                   stem=f"s3_disorder_{where.replace(' ', '_').lower()}")
-        body.append(_fig(paths[0], root, f"Study 3, {where}: L2 error against h/λ per σ/Δx "
-                         "(error bars: 95% over seeds)"))  # fmt: skip
+        body.append(_study3_figure(red, rs, where, figs, root))
     body.insert(0, _md_table(["where", "estimator", "σ/Δx", "volume", "finest-levels order",
                               "smoothing-limited order", "discretisation-limited order",
                               "seeds", "error at finest h/λ"], table))  # fmt: skip
@@ -581,16 +676,23 @@ def _study_coupled(rows, figs, root):
                                        if levels else float("nan")),
                                   _fmt(levels[-1].mean) if levels else "—"])
                     if vol == "nominal" and (est == "standard" or p == 0.0):
-                        series.append({"label": f"{est}, p = {p:.3g}",
-                                       "x": [lv.x for lv in levels],
-                                       "y": [lv.mean for lv in levels],
+                        label = f"{est}, p = {p:.3g}"
+                        series.append({"label": label, "x": [lv.x for lv in levels],
+                                       "y": [lv.mean for lv in levels], "style": "markers",
                                        "yerr": [lv.ci95 for lv in levels]})
+                        if est == "standard":
+                            series.append({"label": f"{label} model", "colour_of": label,
+                                           "legend": False, "x": [lv.x for lv in levels],
+                                           "y": _coupled_model(rs[0], levels), "style": "line",
+                                           "linestyle": "--"})
             if series:
                 paths = series_figure(series, figs / f"s5_coupled_{dim}d_sigma{sigma:g}",
                                       r"$h/\lambda$", r"$L_2$ error / $(A_0|\mathbf{k}|)$",
                                       title=f"{dim}D, σ/Δx = {sigma:g}; Δx/h = 0.9 (h/λ/0.1)^p")
                 body.append(_fig(paths[0], root, f"Study 5: coupled refinement, {dim}D, σ/Δx = "
-                                 f"{sigma:g}, nominal volumes (95% over seeds)"))
+                                 f"{sigma:g}, nominal volumes (markers computed, 95% over "
+                                 "seeds; dashed: this report's model, the Taylor smoothing "
+                                 "error and C(σ/Δx)(Δx/h)^(d/2+1)/(kh) in quadrature)"))
     body.insert(0, _md_table(["dim", "σ/Δx", "p", "estimator", "volume", "finest-levels order",
                               "disorder-limited order", "model (d/2+1)p − 1", "Δx/h at finest",
                               "error at finest"], table))  # fmt: skip
@@ -627,6 +729,18 @@ def _study_coupled(rows, figs, root):
         c.numbers = _numbers(items)
     return Section("Study 5 — coupled refinement of Δx/h and h/λ", list(COUPLED),
                    [c1, c2, c3], body)
+
+
+def _coupled_model(row, levels) -> list:
+    """This report's model of a coupled line's `standard` error at each level: the leading
+    Taylor smoothing error and the disorder term (lattice-sum coefficient) in quadrature."""
+    from .asymptotics import disorder_error, smoothing_error
+
+    kernel, dim = get_kernel(row["kernel"]), row["dim"]
+    kh = 2 * math.pi * np.array([lv.x for lv in levels])
+    dxh = np.array([lv.dependents.get("dx_over_h", row["dx_over_h"]) for lv in levels])
+    random = disorder_error(kernel, dim, row["sigma_over_dx"], dxh, kh, lattice=True)
+    return np.hypot(smoothing_error(kernel, dim, kh), random).tolist()
 
 
 def _threshold_text(fine) -> str:
