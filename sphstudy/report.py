@@ -775,13 +775,17 @@ def _study_laplacian(rows, figs, root):
             table.append([form, _fmt(key[1]), f"{h_over_dx:.2g}", key[3],
                           _o(rules.fit_order(rules.finest(line.levels))),
                           _fmt(levels[-1].mean) if levels else "—"])
-            if key[1] > 0 and key[3] == "nominal":
-                series.append({"label": f"{form}, h = {h_over_dx:.2g}Δx",
+            if key[3] == "nominal":
+                name = f"{form}, h = {h_over_dx:.2g}Δx"
+                series.append({"label": name if key[1] > 0 else f"{name}, lattice",
+                               "colour_of": name, "legend": key[1] > 0,
                                "x": [lv.x for lv in levels], "y": [lv.mean for lv in levels],
-                               "yerr": [lv.ci95 for lv in levels]})
+                               "yerr": [lv.ci95 for lv in levels] if key[1] > 0 else None,
+                               "style": "both" if key[1] > 0 else "line",
+                               "linestyle": "-" if key[1] > 0 else ":"})
     paths = series_figure(series, figs / "s6_laplacian_3d", r"$h/\lambda$",
                           r"$L_2$ error of $\nabla^2 A$ / $(A_0|\mathbf{k}|^2)$",
-                          title="σ/Δx = 0.1, 3D, cubic spline")  # fmt: skip
+                          title="σ/Δx = 0.1 (dotted: σ/Δx = 0), 3D, cubic spline")  # fmt: skip
     diverge, worse, converge = [], [], []
     for (form, sigma, hdx, vol), line in sorted(lines.items()):
         if sigma == 0:
@@ -822,7 +826,8 @@ def _study_laplacian(rows, figs, root):
     body = [_md_table(["Laplacian", "σ/Δx", "h/Δx", "volume", "finest-levels order",
                        "error at finest"], table),
             _fig(paths[0], root, "Study 6: Laplacian error against h/λ at σ/Δx = 0.1 (95% "
-                 "over seeds)")]  # fmt: skip
+                 "over seeds); dotted: the same form on the perfect lattice, the floor the "
+                 "divergence rule compares with")]  # fmt: skip
     return Section("Study 6 — second derivatives", ["seed6_laplacian_3d"], [c1, c2, c3], body)
 
 
@@ -875,12 +880,14 @@ def _study_conservation(rows, figs, root):
                "paired by seed, has its interval above 10")  # fmt: skip
     c2.verdict = rules.combine(v for _, _, v in items)
     c2.evidence = "; ".join(f"{t} → {v}" for t, _, v in items) or "no line to judge"
-    paths = convergence_figure(rs, figs, along="h_over_lambda", by=["estimator"],
-                               panels="sigma_over_dx", stem="s7_conservation_3d")
+    paths = convergence_figure([r for r in rs if r["volume"] == "nominal"], figs,
+                               along="h_over_lambda", by=["estimator"], panels="sigma_over_dx",
+                               stem="s7_conservation_3d", slopes={0.2: (-1,)})
     body = [_md_table(["estimator", "σ/Δx", "volume", "finest-levels order",
                        "error at finest h/λ", "largest conservation residual"], table),
             _fig(paths[0], root, "Study 7: gradient error of the symmetric, difference and "
-                 "corrected forms")]  # fmt: skip
+                 "corrected forms, nominal volumes (the triangle: the order −1 of an error "
+                 "growing as 1/(kh))")]  # fmt: skip
     return Section("Study 7 — conservation against consistency", ["seed7_conservation_3d"],
                    [c1, c2], body)
 
