@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 EXTRAS ?= mpich,plot,dev,snapshots,pandas
 PYTEST := $(BIN)/python -m pytest
 
-.PHONY: install test test-slurm test-all lint bench demo report report-quick clean
+.PHONY: install test test-slurm test-all lint bench demo report report-quick crosscheck clean
 
 install: $(STAMP)
 
@@ -54,5 +54,29 @@ report-quick: install
 	$(BIN)/mpiexec -n 2 $(BIN)/sphstudy report --quick -o results/report-quick/report \
 		--results results/report-quick
 
+# sphstudy's standard, difference, shepard and corrected gradients against PySPH's own
+# equations on a jittered periodic 16³ set, particle by particle (tools/crosscheck/;
+# report/crosscheck.json).  PySPH gets its own environment: it builds from its sdist
+# (PyPI has no wheel) with build dependencies pinned in the file below, installed first so
+# that the build uses them (--no-build-isolation) rather than whatever is newest that day.
+# Not part of `make test`: the PySPH build costs minutes.
+XVENV  := .crosscheck-venv
+XSTAMP := $(XVENV)/.installed
+XREQ   := tools/crosscheck/requirements
+XOUT   := results/crosscheck
+
+$(XSTAMP): $(XREQ)-build.txt $(XREQ)-pysph.txt
+	$(PYTHON) -m venv $(XVENV)
+	$(XVENV)/bin/python -m pip install --quiet --upgrade pip
+	$(XVENV)/bin/python -m pip install --quiet -r $(XREQ)-build.txt
+	$(XVENV)/bin/python -m pip install --quiet --no-build-isolation -r $(XREQ)-pysph.txt
+	touch $(XSTAMP)
+
+crosscheck: install $(XSTAMP)
+	$(BIN)/python tools/crosscheck/sphstudy_side.py -o $(XOUT)/sphstudy.npz
+	$(XVENV)/bin/python tools/crosscheck/pysph_side.py $(XOUT)/sphstudy.npz -o $(XOUT)/pysph.npz
+	$(BIN)/python tools/crosscheck/compare.py $(XOUT)/sphstudy.npz $(XOUT)/pysph.npz \
+		--json report/crosscheck.json
+
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache
+	rm -rf $(VENV) $(XVENV) build *.egg-info .pytest_cache
