@@ -16,7 +16,9 @@ The kernels are compared first, as :math:`\max_r|W^{\rm s} - W^{\rm P}| / \max_r
 and the same for :math:`\partial W/\partial r`: if the two codes' cubic splines differed
 (another h convention or normalisation) every gradient would differ for that reason alone.
 
-Exits 1 when any relative difference exceeds ``TOLERANCE``.
+Exits 1 when any relative difference exceeds ``TOLERANCE``, or when a control run of
+``pysph_side.py --controls`` (PySPH's default correction gate; no periodicity), which must
+disagree, does not.
 """
 
 from __future__ import annotations
@@ -70,6 +72,17 @@ def main(argv=None):
             "max_abs_error_vs_exact": float(np.max(np.abs(g_ours - ours["exact"]))),
             "passed": rel <= TOLERANCE,
         }
+    # pysph_side.py --controls: runs that must disagree, to show that this comparison can
+    # fail (PySPH's default gate on `corrected`; `difference` without periodicity)
+    controls = {}
+    for key in (k for k in theirs.files if k.startswith("control_")):
+        name = key.rsplit("_", 1)[1]
+        rel_per_particle = (np.max(np.abs(ours[f"grad_{name}"] - theirs[key]), axis=1)
+                            / np.max(np.abs(ours[f"grad_{name}"])))  # fmt: skip
+        controls[key.removeprefix("control_")] = {
+            "max_rel_diff": float(rel_per_particle.max()),
+            "particles_beyond_tolerance": int(np.count_nonzero(rel_per_particle > TOLERANCE)),
+        }
     checks = [e["max_rel_diff"] for e in estimators.values()]
     checks += [k["max_rel_diff"] for k in kernel.values()]
     report = {
@@ -83,8 +96,11 @@ def main(argv=None):
         "tolerance_rel": TOLERANCE,
         "kernel": kernel,
         "estimators": estimators,
-        "passed": all(c <= TOLERANCE for c in checks),
+        "passed": all(c <= TOLERANCE for c in checks)
+        and all(c["particles_beyond_tolerance"] > 0 for c in controls.values()),
     }
+    if controls:
+        report["controls"] = controls
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(report, indent=2) + "\n")
 
@@ -96,6 +112,10 @@ def main(argv=None):
     for name, e in estimators.items():
         print(f"{name:12s} {e['max_abs_diff']:10.2e} {e['max_rel_diff']:14.2e} "
               f"{e['max_abs_error_vs_exact']:10.2e}  {'ok' if e['passed'] else 'DISAGREES'}")
+    for name, c in controls.items():
+        print(f"control {name}: {c['particles_beyond_tolerance']} particles beyond the "
+              f"tolerance, max {c['max_rel_diff']:.2e}  "
+              f"{'ok (disagrees, as it must)' if c['particles_beyond_tolerance'] else 'AGREES'}")
     print(f"-> {args.json}")
     return 0 if report["passed"] else 1
 

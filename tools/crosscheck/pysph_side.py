@@ -138,12 +138,14 @@ def fluid(data):
     return pa
 
 
-def evaluate(data, groups, box):
-    """Run ``groups`` on a fresh array of the set in the periodic cube of side ``box``;
-    returns the real particles' arrays, in the input's order."""
+def evaluate(data, groups, box, periodic=True):
+    """Run ``groups`` on a fresh array of the set in the periodic cube of side ``box``
+    (``periodic=False``: without PySPH's DomainManager, an open box); returns the real
+    particles' arrays, in the input's order."""
     pa = fluid(data)
     domain = DomainManager(xmin=0.0, xmax=box, ymin=0.0, ymax=box, zmin=0.0, zmax=box,
-                           periodic_in_x=True, periodic_in_y=True, periodic_in_z=True)
+                           periodic_in_x=True, periodic_in_y=True, periodic_in_z=True
+                           ) if periodic else None  # fmt: skip
     evaluator = SPHEvaluator([pa], groups, dim=3, kernel=CubicSpline(dim=3),
                              domain_manager=domain)  # fmt: skip
     evaluator.evaluate()
@@ -169,10 +171,39 @@ def kernel_check(data):
     return np.array(w), np.array(dwdr)
 
 
+def corrected_groups(tol):
+    """PySPH's Bonet–Lok pair with gate ``tol``, then ``VelocityGradient3D``."""
+    return [
+        Group(equations=[GradientCorrectionPreStep(dest="fluid", sources=["fluid"], dim=3)]),
+        Group(equations=[
+            GradientCorrection(dest="fluid", sources=["fluid"], dim=3, tol=tol),
+            VelocityGradient3D(dest="fluid", sources=["fluid"]),
+        ]),
+    ]  # fmt: skip
+
+
+def row0(out):
+    """``VelocityGradient3D``'s first row, the gradient of u = A, as (n, 3)."""
+    return np.stack([out["v00"], out["v01"], out["v02"]], axis=1)
+
+
+def controls(data, box):
+    """Two runs that must disagree with sphstudy, to show the comparison can fail:
+    ``corrected`` with PySPH's default gate (tol = 0.1, where pairs fall back to the
+    uncorrected ∇W) and ``difference`` without periodicity."""
+    return {
+        "control_default_gate_corrected": row0(evaluate(data, corrected_groups(0.1), box)),
+        "control_open_box_difference": row0(evaluate(data, [Group(equations=[
+            VelocityGradient3D(dest="fluid", sources=["fluid"])])], box, periodic=False)),
+    }  # fmt: skip
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("input", type=Path, help="the sphstudy side's .npz")
     parser.add_argument("-o", "--output", type=Path, required=True, help=".npz to write")
+    parser.add_argument("--controls", action="store_true",
+                        help="also the two runs that must disagree (see controls())")
     args = parser.parse_args(argv)
     data = dict(np.load(args.input))
     box = float(json.loads(str(data["set"]))["box"])
@@ -183,23 +214,14 @@ def main(argv=None):
         KernelCorrection(dest="fluid", sources=["fluid"]),
         ShepardGradient(dest="fluid", sources=["fluid"]),
     ])], box)  # fmt: skip
-    corrected = evaluate(data, [
-        Group(equations=[GradientCorrectionPreStep(dest="fluid", sources=["fluid"], dim=3)]),
-        Group(equations=[
-            GradientCorrection(dest="fluid", sources=["fluid"], dim=3, tol=OPEN_GATE),
-            VelocityGradient3D(dest="fluid", sources=["fluid"]),
-        ]),
-    ], box)  # fmt: skip
-
-    def row0(out):
-        return np.stack([out["v00"], out["v01"], out["v02"]], axis=1)
-
+    corrected = evaluate(data, corrected_groups(OPEN_GATE), box)
     w, dwdr = kernel_check(data)
     np.savez(args.output, pysph_version=pysph.__version__, kernel_w=w, kernel_dwdr=dwdr,
              grad_standard=np.stack([uncorrected[f"gs{c}"] for c in "xyz"], axis=1),
              grad_difference=row0(uncorrected),
              grad_shepard=np.stack([uncorrected[f"gp{c}"] for c in "xyz"], axis=1),
-             grad_corrected=row0(corrected))  # fmt: skip
+             grad_corrected=row0(corrected),
+             **(controls(data, box) if args.controls else {}))  # fmt: skip
     print(f"PySPH {pysph.__version__}: {len(data['values'])} particles -> {args.output}")
 
 
