@@ -56,10 +56,11 @@ report-quick: install
 
 # sphstudy's standard, difference, shepard and corrected gradients against PySPH's own
 # equations on a jittered periodic 16³ set, particle by particle (tools/crosscheck/;
-# report/crosscheck.json).  PySPH gets its own environment: it builds from its sdist
-# (PyPI has no wheel) with build dependencies pinned in the file below, installed first so
-# that the build uses them (--no-build-isolation) rather than whatever is newest that day.
-# Not part of `make test`: the PySPH build costs minutes.
+# report/crosscheck.json), and two control runs that must disagree.  PySPH gets its own
+# environment: it builds from its sdist (PyPI has no wheel) against build dependencies
+# pinned in the file below and installed first (--no-build-isolation), not whatever is
+# newest that day, one compiler per core (setuptools reads build_ext's options from
+# DIST_EXTRA_CONFIG).  Not part of `make test`: the PySPH build costs minutes.
 XVENV  := .crosscheck-venv
 XSTAMP := $(XVENV)/.installed
 XREQ   := tools/crosscheck/requirements
@@ -69,12 +70,15 @@ $(XSTAMP): $(XREQ)-build.txt $(XREQ)-pysph.txt
 	$(PYTHON) -m venv $(XVENV)
 	$(XVENV)/bin/python -m pip install --quiet --upgrade pip
 	$(XVENV)/bin/python -m pip install --quiet -r $(XREQ)-build.txt
-	$(XVENV)/bin/python -m pip install --quiet --no-build-isolation -r $(XREQ)-pysph.txt
+	printf '[build_ext]\nparallel = %s\n' "$$(nproc)" > $(XVENV)/build_ext.cfg
+	DIST_EXTRA_CONFIG=$(XVENV)/build_ext.cfg \
+		$(XVENV)/bin/python -m pip install --quiet --no-build-isolation -r $(XREQ)-pysph.txt
 	touch $(XSTAMP)
 
 crosscheck: install $(XSTAMP)
 	$(BIN)/python tools/crosscheck/sphstudy_side.py -o $(XOUT)/sphstudy.npz
-	$(XVENV)/bin/python tools/crosscheck/pysph_side.py $(XOUT)/sphstudy.npz -o $(XOUT)/pysph.npz
+	$(XVENV)/bin/python tools/crosscheck/pysph_side.py $(XOUT)/sphstudy.npz \
+		-o $(XOUT)/pysph.npz --controls
 	$(BIN)/python tools/crosscheck/compare.py $(XOUT)/sphstudy.npz $(XOUT)/pysph.npz \
 		--json report/crosscheck.json
 
