@@ -61,7 +61,7 @@ def particle_set(n_side, box, sigma_over_dx, h_over_dx, seed, wave_numbers):
     positions : (n, 3) array
         :math:`\mathbf x_a` in :math:`[0, L)^3`.
     h : float
-        :math:`1.3\,\Delta x` (or ``h_over_dx`` Δx).
+        ``h_over_dx`` × Δx (1.3 Δx in ``SET``).
     volumes : (n,) array
         :math:`\Delta x^3` for every particle.
     values : (n,) array
