@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 EXTRAS ?= mpich,plot,dev,snapshots,pandas
 PYTEST := $(BIN)/python -m pytest
 
-.PHONY: install test test-slurm test-all lint bench demo report report-quick clean
+.PHONY: install test test-slurm test-all lint bench demo report report-quick crosscheck clean
 
 install: $(STAMP)
 
@@ -54,5 +54,33 @@ report-quick: install
 	$(BIN)/mpiexec -n 2 $(BIN)/sphstudy report --quick -o results/report-quick/report \
 		--results results/report-quick
 
+# sphstudy's standard, difference, shepard and corrected gradients against PySPH's own
+# equations on a jittered periodic 16³ set, particle by particle (tools/crosscheck/;
+# report/crosscheck.json), and two control runs that must disagree.  PySPH gets its own
+# environment: it builds from its sdist (PyPI has no wheel) against build dependencies
+# pinned in the file below and installed first (--no-build-isolation), not whatever is
+# newest that day, one compiler per core (setuptools reads build_ext's options from
+# DIST_EXTRA_CONFIG).  Not part of `make test`: the PySPH build costs minutes.
+XVENV  := .crosscheck-venv
+XSTAMP := $(XVENV)/.installed
+XREQ   := tools/crosscheck/requirements
+XOUT   := results/crosscheck
+
+$(XSTAMP): $(XREQ)-build.txt $(XREQ)-pysph.txt
+	$(PYTHON) -m venv $(XVENV)
+	$(XVENV)/bin/python -m pip install --quiet --upgrade pip
+	$(XVENV)/bin/python -m pip install --quiet -r $(XREQ)-build.txt
+	printf '[build_ext]\nparallel = %s\n' "$$(nproc)" > $(XVENV)/build_ext.cfg
+	DIST_EXTRA_CONFIG=$(XVENV)/build_ext.cfg \
+		$(XVENV)/bin/python -m pip install --quiet --no-build-isolation -r $(XREQ)-pysph.txt
+	touch $(XSTAMP)
+
+crosscheck: install $(XSTAMP)
+	$(BIN)/python tools/crosscheck/sphstudy_side.py -o $(XOUT)/sphstudy.npz
+	$(XVENV)/bin/python tools/crosscheck/pysph_side.py $(XOUT)/sphstudy.npz \
+		-o $(XOUT)/pysph.npz --controls
+	$(BIN)/python tools/crosscheck/compare.py $(XOUT)/sphstudy.npz $(XOUT)/pysph.npz \
+		--json report/crosscheck.json
+
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache
+	rm -rf $(VENV) $(XVENV) build *.egg-info .pytest_cache
