@@ -962,8 +962,44 @@ def run_report(out_dir, results_dir, comm, quick=False, log=None):
     return [asdict(c) | {"study": s.title} for s in sections for c in s.claims]
 
 
+CROSSCHECK = CAMPAIGNS.resolve().parent / "report" / "crosscheck.json"
+
+
+def _crosscheck_claim(path=CROSSCHECK) -> Claim:
+    """The external cross-check (``make crosscheck``), read from the JSON it wrote."""
+    claim = Claim("pysph_crosscheck",
+                  "sphstudy's standard, difference, Shepard and corrected gradients equal "
+                  "PySPH's own equations (its VelocityGradient3D, KernelCorrection, "
+                  "GradientCorrectionPreStep/GradientCorrection with the gate opened; Σ V A ∇W "
+                  "and the Shepard gradient as minimal PySPH Equations), particle by particle, "
+                  "on a disordered periodic 3D set.",
+                  "max over particles and components of |sphstudy − PySPH| / max|ĝ| ≤ the "
+                  "tolerance `make crosscheck` states, for all four, and its two controls "
+                  "(PySPH's default gate, an open box) disagree; read from "
+                  "`report/crosscheck.json`, which `make crosscheck` writes (not rerun by the "
+                  "report: it builds PySPH in its own environment, ~7 minutes)",
+                  kind=VERIFICATION)  # fmt: skip
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        claim.evidence = f"no {Path(path).name}: run `make crosscheck`"
+        return claim
+    worst = {e: v["max_rel_diff"] for e, v in data["estimators"].items()}
+    claim.verdict = _verdict(bool(data.get("passed")) and all(
+        v <= data["tolerance_rel"] for v in worst.values()))
+    claim.numbers = {"max_rel_diff": worst, "tolerance": data["tolerance_rel"],
+                     "particles": data["particles"], "pysph": data.get("pysph_version")}
+    claim.evidence = (f"PySPH {data.get('pysph_version')}, {data['particles']} particles, "
+                      f"σ/Δx = {data['set']['sigma_over_dx']:g}, h = "
+                      f"{data['set']['h_over_dx']:g}Δx: largest relative difference "
+                      + ", ".join(f"{e} {v:.1e}" for e, v in worst.items())
+                      + f" (tolerance {data['tolerance_rel']:g})")  # fmt: skip
+    return claim
+
+
 def _theory_section(rows):
-    return Section("Analysis and computation", list(rows), [_theory_claim(rows)],
+    return Section("Analysis and computation", list(rows), [_theory_claim(rows),
+                                                           _crosscheck_claim()],
                    ["Every perfect-lattice case of every study is compared with the exact "
                     "prediction of `sphstudy theory` (finite lattice sums in real space, "
                     "Poisson sums where they converge)."])  # fmt: skip

@@ -62,7 +62,8 @@ def test_report_has_every_study_its_figures_and_the_verdicts_it_computed(quick_r
     # the checks of the code are kept apart from the claims they would otherwise pad out
     kinds = {k: v["kind"] for k, v in verdicts.items()}
     for key in ("lattice_matches_theory", "symmetric_conserves", "fallback_rule",
-                "nonfinite_flagged", "slab_interior_is_lattice", "tension_linear_theory"):
+                "nonfinite_flagged", "slab_interior_is_lattice", "tension_linear_theory",
+                "pysph_crosscheck"):
         assert kinds[key] == "verification", key
     assert "### Claims" in text and "### Verifications" in text
 
@@ -375,3 +376,17 @@ def test_variable_h_rule_contradicts_grad_h_terms_far_from_ten_percent(quick_row
                                  estimator="standard_gradh")}
     verdicts = _decide(study_variable_h, rows, CAMPAIGNS, tmp_path)
     assert verdicts["gradh_terms_order_10_percent"] == "contradicted"
+
+
+def test_the_pysph_crosscheck_entry_fails_on_a_disagreement_and_is_untested_without_its_file(
+        tmp_path):
+    from sphstudy.report import CROSSCHECK, _crosscheck_claim
+
+    # given the shipped cross-check, and a copy with one estimator 1000× past the tolerance
+    data = json.loads(CROSSCHECK.read_text())
+    assert _crosscheck_claim(CROSSCHECK).settle().verdict == "passed"
+    data["estimators"]["corrected"]["max_rel_diff"] = 1000 * data["tolerance_rel"]
+    (tmp_path / "bad.json").write_text(json.dumps(data))
+    # then the verification fails on the copy, and is untested where no file was written
+    assert _crosscheck_claim(tmp_path / "bad.json").settle().verdict == "failed"
+    assert _crosscheck_claim(tmp_path / "none.json").settle().verdict == "untested"
