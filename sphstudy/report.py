@@ -164,9 +164,13 @@ def _numbers(items) -> dict:
 
 
 def _evidence(items) -> str:
-    """'name: order [lo, hi] → verdict; …' for a claim's evidence line."""
-    return "; ".join(f"{name}: {_o(order)} → {v}" for name, order, v in items) or \
-        "no line with enough levels"
+    """'name: order [lo, hi] → verdict; …' for a claim's evidence line, the lines the rule
+    could not judge (too few qualifying levels) counted at the end rather than listed."""
+    judged = [f"{name}: {_o(order)} → {v}" for name, order, v in items if v != rules.UNTESTED]
+    left = len(items) - len(judged)
+    text = "; ".join(judged) or "no line with enough qualifying levels"
+    return text + (f"; {left} line(s) with fewer than {rules.MIN_LEVELS} qualifying levels, "
+                   "not judged" if left and judged else "")
 
 
 # ------------------------------------------------------------------ studies
