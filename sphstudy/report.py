@@ -106,7 +106,7 @@ QUICK = {
                            "volume": ["nominal"]},
     "seed7_conservation_3d": {"h_over_lambda": [0.2, 0.14, 0.1, 0.07], "seed": [0, 1, 2],
                               "volume": ["nominal"]},
-    "scenes": {"kernel": ["cubic"], "h_over_lambda": [0.2, 0.14, 0.1, 0.07]},
+    "scenes": {"kernel": ["cubic"], "h_over_lambda": [0.2, 0.14, 0.1, 0.07], "seed": [0, 1, 2]},
     "variable_h": {"kernel": ["cubic"], "h_over_lambda": [0.1, 0.07, 0.05]},
     "stability": {"kernel": ["cubic"], "dx_over_h": [0.5, 1.0, 1.667, 2.0],
                   "sigma_over_dx": [0.0, 0.3, 1.0], "seed": [0]},

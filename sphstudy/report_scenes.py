@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from .claims import VERIFICATION, Claim, Section, figure_link, fmt, md_table, verdict
 from .reduce import least_squares_order
 
@@ -44,12 +46,48 @@ def _key(r):
     return (r["scene"], r["sigma_over_dx"], r["kernel"], r["estimator"])
 
 
+def _seed_means(rows):
+    """One row per case but the seed: its metrics the mean over the seeds (lists, such as
+    the error profile, element by element); a single seed is left as it is."""
+    import copy
+
+    groups = {}
+    for r in rows:
+        groups.setdefault((*_key(r), r["h_over_lambda"]), []).append(r)
+    out = []
+    for group in groups.values():
+        if len(group) == 1:
+            out.append(group[0])
+            continue
+        mean = copy.deepcopy(group[0])
+        for name, value in group[0]["metrics"].items():
+            values = [g["metrics"].get(name) for g in group]
+            if isinstance(value, (int, float)) and all(isinstance(v, (int, float))
+                                                       for v in values):  # fmt: skip
+                mean["metrics"][name] = float(np.mean(values))
+            elif isinstance(value, list) and all(isinstance(v, list) and len(v) == len(value)
+                                                 for v in values):  # fmt: skip
+                mean["metrics"][name] = np.mean(np.array(values, dtype=float), axis=0).tolist()
+        mean["seeds"] = len(group)
+        out.append(mean)
+    return out
+
+
 def _lines(rows):
-    """``{(scene, σ, kernel, estimator): [rows by decreasing h/λ]}``."""
+    """``{(scene, σ, kernel, estimator): [rows by decreasing h/λ]}``, one row per h/λ
+    (seeds averaged, :func:`_seed_means`)."""
+    out = {}
+    for r in _seed_means(rows):
+        out.setdefault(_key(r), []).append(r)
+    return {k: sorted(v, key=lambda r: -r["realised"]["h_over_lambda"]) for k, v in out.items()}
+
+
+def _raw_lines(rows):
+    """``{(scene, σ, kernel, estimator): [every row, seeds apart]}``, for the order rules."""
     out = {}
     for r in rows:
         out.setdefault(_key(r), []).append(r)
-    return {k: sorted(v, key=lambda r: -r["realised"]["h_over_lambda"]) for k, v in out.items()}
+    return out
 
 
 def _finest_half_order(line, metric):
@@ -204,7 +242,7 @@ def study_scenes(rows, figs, root):
     rs = rows["scenes"]
     lines = _lines(rs)
     boundary = _boundary_claim(lines)
-    truncation, orders = _truncation_claim(lines)
+    truncation, orders = _truncation_claim(_raw_lines(rs))
     interior = _interior_check(lines)
     errors, disorder = _tables(lines, orders)
     body = ["L2 errors at the finest h/λ (units of A₀|k|) and finest-half orders; the surface "
