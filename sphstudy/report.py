@@ -52,11 +52,15 @@ from .report_dynamics import (
     CAMPAIGNS_GLASS,
     CAMPAIGNS_ORDER,
     CAMPAIGNS_PAIRING,
+    TENSION_DX_OVER_H,
+    TENSION_KERNELS,
+    TENSION_QUICK,
     study_glass_vs_jitter,
     study_order,
     study_pairing,
     study_tension,
     study_tension_quick,
+    tension_table,
 )
 from .report_scenes import CAMPAIGNS as CAMPAIGNS_SCENES
 from .report_scenes import study_scenes
@@ -952,6 +956,12 @@ def run_report(out_dir, results_dir, comm, quick=False, log=None):
             run_campaign(campaign, output, comm, quiet=True)
             seconds[name] = time.perf_counter() - t0
             reused[name] = before
+    # the tension section's dynamic runs are the report's largest computation outside a
+    # campaign: shared over the ranks here, before only rank 0 goes on to write
+    t0 = time.perf_counter()
+    tension = tension_table(*(TENSION_QUICK if quick else (TENSION_KERNELS, TENSION_DX_OVER_H)),
+                            comm=comm)  # fmt: skip
+    tension_seconds = time.perf_counter() - t0
     if not root:
         return None
     suffix = "_quick" if quick else ""
@@ -959,9 +969,11 @@ def run_report(out_dir, results_dir, comm, quick=False, log=None):
             for names, _ in STUDIES for name in names}  # fmt: skip
     figs = out_dir / "figures"
     figs.mkdir(parents=True, exist_ok=True)
-    sections = [_theory_section(rows)] + [
-        (QUICK_STUDIES.get(fn, fn) if quick else fn)({n: rows[n] for n in names}, figs, out_dir)
-        for names, fn in STUDIES]  # fmt: skip
+    sections = [_theory_section(rows)]
+    for names, fn in STUDIES:
+        study = QUICK_STUDIES.get(fn, fn) if quick else fn
+        extra = {"runs": tension, "seconds": tension_seconds} if fn is study_tension else {}
+        sections.append(study({n: rows[n] for n in names}, figs, out_dir, **extra))
     _write(out_dir, sections, seconds, reused, quick, comm.Get_size())
     return [asdict(c) | {"study": s.title} for s in sections for c in s.claims]
 

@@ -323,41 +323,65 @@ def _tension_n(kernel, dx_over_h):
     return max(8, 2 * math.ceil(kernel.kappa / dx_over_h) + 2)
 
 
-def tension_table(kernels=TENSION_KERNELS, dx_over_h=TENSION_DX_OVER_H):
-    """Every run of the tension section: ``{(kernel, Δx/h): {...}}`` (see the module notes)."""
+def tension_table(kernels=TENSION_KERNELS, dx_over_h=TENSION_DX_OVER_H, comm=None):
+    """Every run of the tension section: ``{(kernel, Δx/h): {...}}`` (see the module notes).
+
+    With ``comm`` the (kernel, Δx/h) runs are shared out over its ranks, the largest boxes
+    first, each to the rank with the least work so far (cost ∝ n³), and gathered on rank
+    0, which returns the table; the other ranks return None.
+    """
+    from .kernels import get_kernel
+
+    jobs = [(name, dxh, _tension_n(get_kernel(name), dxh)) for name in kernels
+            for dxh in dx_over_h]  # fmt: skip
+    jobs = [j for j in jobs if j[2] <= TENSION_MAX_N]
+    if comm is None or comm.Get_size() == 1:
+        return dict(_tension_run(name, dxh, n) for name, dxh, n in jobs)
+    load = [0.0] * comm.Get_size()
+    mine = []
+    for name, dxh, n in sorted(jobs, key=lambda j: -j[2]):
+        rank = load.index(min(load))
+        load[rank] += n**3
+        if rank == comm.Get_rank():
+            mine.append(_tension_run(name, dxh, n))
+    parts = comm.gather(mine, root=0)
+    if comm.Get_rank() != 0:
+        return None
+    done = dict(item for part in parts for item in part)
+    return {(name, dxh): done[(name, dxh)] for name, dxh, _ in jobs}  # the table's order
+
+
+def _tension_run(name, dxh, n):
+    """One (kernel, Δx/h) of :func:`tension_table`: ``((kernel, Δx/h), {...})``."""
     from .kernels import get_kernel
     from .stability import linear_growth_rate_3d, relaxed_state_errors, tensile_run_3d
 
-    out = {}
-    for name in kernels:
-        kernel = get_kernel(name)
-        for dxh in dx_over_h:
-            n = _tension_n(kernel, dxh)
-            if n > TENSION_MAX_N:
-                continue
-            seeded = tensile_run_3d(kernel, dxh, TENSION_PRESSURE, n, start="mode")
-            noise = tensile_run_3d(kernel, dxh, TENSION_PRESSURE, n, start="noise")
-            stressed = tensile_run_3d(kernel, dxh, TENSION_PRESSURE, n, start="noise", **STRESS)
-            cost = None
-            if seeded.swegle > 0 and not stressed.unstable:
-                cost = relaxed_state_errors(kernel, dxh, TENSION_PRESSURE, n, **STRESS)
-            out[(name, dxh)] = {
-                "n": n, "swegle": seeded.swegle, "rate_theory": seeded.rate_predicted,
-                "rate_mode": seeded.rate_measured, "noise_growth": noise.growth,
-                "noise_unstable": noise.unstable,
-                "rate_theory_stress": linear_growth_rate_3d(kernel, dxh, TENSION_PRESSURE,
-                                                            "symmetric", n, **STRESS),
-                "stress_growth": stressed.growth, "stress_unstable": stressed.unstable,
-                "cost": cost}  # fmt: skip
-    return out
+    kernel = get_kernel(name)
+    seeded = tensile_run_3d(kernel, dxh, TENSION_PRESSURE, n, start="mode")
+    noise = tensile_run_3d(kernel, dxh, TENSION_PRESSURE, n, start="noise")
+    stressed = tensile_run_3d(kernel, dxh, TENSION_PRESSURE, n, start="noise", **STRESS)
+    cost = None
+    if seeded.swegle > 0 and not stressed.unstable:
+        cost = relaxed_state_errors(kernel, dxh, TENSION_PRESSURE, n, **STRESS)
+    return (name, dxh), {
+        "n": n, "swegle": seeded.swegle, "rate_theory": seeded.rate_predicted,
+        "rate_mode": seeded.rate_measured, "noise_growth": noise.growth,
+        "noise_unstable": noise.unstable,
+        "rate_theory_stress": linear_growth_rate_3d(kernel, dxh, TENSION_PRESSURE,
+                                                    "symmetric", n, **STRESS),
+        "stress_growth": stressed.growth, "stress_unstable": stressed.unstable,
+        "cost": cost}  # fmt: skip
 
 
 def study_tension(rows, figs, root, kernels=TENSION_KERNELS,
-                  dx_over_h=TENSION_DX_OVER_H) -> Section:  # fmt: skip
+                  dx_over_h=TENSION_DX_OVER_H, runs=None, seconds=None) -> Section:  # fmt: skip
+    """The tension section; ``runs`` (and the ``seconds`` they took) when
+    :func:`tension_table` was computed beforehand over the ranks (:func:`run_report`)."""
     import time
 
     t0 = time.perf_counter()
-    runs = tension_table(kernels, dx_over_h)
+    if runs is None:
+        runs = tension_table(kernels, dx_over_h)
     verify = Claim("tension_linear_theory",
                    "Verification: a seeded eigenmode of the 3D lattice under tension grows at the "
                    "rate of the 3D lattice linear theory (docs/dynamics.md).",
@@ -430,12 +454,16 @@ def study_tension(rows, figs, root, kernels=TENSION_KERNELS,
             "pressure and that instability takes over, so the stress slows the tension mode "
             "but does not remove every growing mode (tests/test_dynamics.py)."]
     return Section("Dynamics 3 — tensile instability in 3D and the artificial-stress remedy", [],
-                   [verify, swegle, remedy, cost], body, time.perf_counter() - t0)
+                   [verify, swegle, remedy, cost], body,
+                   time.perf_counter() - t0 if seconds is None else seconds)
 
 
-def study_tension_quick(rows, figs, root) -> Section:
+TENSION_QUICK = (("cubic", "wendland_c4"), (0.6, 1.2))
+
+
+def study_tension_quick(rows, figs, root, runs=None, seconds=None) -> Section:
     """The tension section on two kernels and two Δx/h (``sphstudy report --quick``)."""
-    return study_tension(rows, figs, root, ("cubic", "wendland_c4"), (0.6, 1.2))
+    return study_tension(rows, figs, root, *TENSION_QUICK, runs=runs, seconds=seconds)
 
 
 # ------------------------------------------------------------------ 4. pairing
