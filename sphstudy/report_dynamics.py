@@ -383,7 +383,7 @@ def study_tension(rows, figs, root, kernels=TENSION_KERNELS,
     if runs is None:
         runs = tension_table(kernels, dx_over_h)
     verify = Claim("tension_linear_theory",
-                   "Verification: a seeded eigenmode of the 3D lattice under tension grows at the "
+                   "A seeded eigenmode of the 3D lattice under tension grows at the "
                    "rate of the 3D lattice linear theory (docs/dynamics.md).",
                    f"|measured/predicted − 1| ≤ {RATE_TOLERANCE:g} for every unstable "
                    "(kernel, Δx/h); this checks the code against its own derivation",

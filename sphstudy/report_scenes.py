@@ -151,7 +151,7 @@ def _truncation_claim(lines):
 
 def _interior_check(lines):
     c = Claim("slab_interior_is_lattice",
-              "(Verification) Farther than κh from its faces the perfect-lattice slab is the "
+              "Farther than κh from its faces the perfect-lattice slab is the "
               "periodic lattice.",
               f"at σ/Δx = 0: interior L2 of the slab / L2 of the lattice scene − 1 within "
               f"±{INTERIOR_TOLERANCE:g}, every estimator, kernel and h/λ", kind=VERIFICATION)

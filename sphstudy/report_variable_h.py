@@ -146,7 +146,7 @@ def _gradh_cost_claim(lines, timing):
 
 def _uniform_check(lines):
     c = Claim("adaptive_uniform_lattice",
-              "(Verification) On the perfect uniform lattice the adaptive h is one value and "
+              "On the perfect uniform lattice the adaptive h is one value and "
               "every h form gives the gather form's error.",
               f"σ/Δx = 0, lattice, adaptive: L2 of each form / L2 of gather − 1 within "
               f"±{UNIFORM_TOLERANCE:g}, h_max/h_min − 1 and the solve's residual below "
