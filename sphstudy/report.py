@@ -397,6 +397,24 @@ def _study_uniform_dx(rows, figs, root):
         c.verdict = rules.combine(v for _, _, v in items)
         c.evidence = _evidence(items)
         claims.append(c)
+    if 1 in tables:
+        from .asymptotics import leading_order_1d
+
+        out = []
+        for (k, vol), v in sorted(tables[1].items(), key=lambda kv: (kv[1]["beta"], kv[0])):
+            if vol != "nominal" or k == "gaussian":
+                continue
+            lead = {a: leading_order_1d(get_kernel(k), aligned=a) for a in (False, True)}
+            out.append([k, v["beta"], lead[False].power, _o(v["fits"]["generic"]),
+                        lead[True].power, _o(v["fits"]["aligned"]),
+                        ", ".join(f"q = {b:g}" for b in lead[True].breakpoints)])
+        body.append("Observation (1D, nominal volumes): the B-splines and the d = 3 Wendland "
+                    "forms are not smooth inside their support, and their slopes follow the "
+                    "breakpoint the generalised Euler–Maclaurin formula says sets the leading "
+                    "power (`sphstudy.asymptotics.leading_order_1d`), not β + 2:\n\n"
+                    + _md_table(["kernel", "β", "predicted, generic", "measured, generic",
+                                 "predicted, aligned", "measured, aligned",
+                                 "breakpoints setting it"], out))  # fmt: skip
     return Section("Study 1 — uniform spacing, error against Δx/h",
                    ["seed1_dx_1d", "seed1_dx_3d"], claims, body)
 
