@@ -71,3 +71,84 @@ def test_the_sampled_l2_standard_error_is_the_delta_method_on_scipys_sem():
     # then it is sem(|e|²) / (2 √mean|e|²) over the scale (delta method for the root)
     expected = sem(squares) / (2 * math.sqrt(squares.mean())) / 1.7
     assert metrics.sampled_l2_stderr(sums, 1.7) == pytest.approx(expected, rel=1e-12)
+
+
+def test_conservation_is_the_hand_computed_ratio_on_unequal_volumes():
+    # given three targets of volumes 1, 2, 3 with gradients (1, 0), (0, 2), (−1, 1)
+    estimate = np.array([[1.0, 0.0], [0.0, 2.0], [-1.0, 1.0]])
+    volumes = np.array([1.0, 2.0, 3.0])
+    # when the conservation sums are taken
+    sums = metrics.conservation_sums(estimate, volumes)
+    # then ΣV ĝ = (1 − 3, 4 + 3) and ΣV|ĝ| = 1 + 4 + 3√2, by hand
+    assert sums["sum_0"] == pytest.approx(-2.0, rel=1e-15)
+    assert sums["sum_1"] == pytest.approx(7.0, rel=1e-15)
+    assert sums["sum_abs"] == pytest.approx(5.0 + 3.0 * math.sqrt(2.0), rel=1e-15)
+    # and the ratio is |(−2, 7)| / (5 + 3√2) = √53 / (5 + 3√2)
+    expected = math.sqrt(53.0) / (5.0 + 3.0 * math.sqrt(2.0))
+    assert metrics.conservation(sums) == pytest.approx(expected, rel=1e-15)
+
+
+def test_condition_counts_cover_twenty_decades_at_a_hundred_bins_each():
+    # given κ = 1, 10^0.505, 10^19.995, 10^25 (past the range), an inf, a NaN
+    cond = np.array([1.0, 10**0.505, 10**19.995, 1e25, np.inf, np.nan])
+    # when counted with the limit 10^8
+    counts = metrics.condition_counts(cond, 1e8)
+    # then the histogram has 20 · 100 bins, then the inf, NaN and ill counts
+    assert counts.shape == (2003,)
+    hist = counts[:-3]
+    # and 1 is in bin 0, 10^0.505 in bin 50, 10^19.995 and 10^25 share the last one
+    assert hist[0] == 1 and hist[50] == 1 and hist[1999] == 2 and hist.sum() == 4
+    # and the ill-conditioned ones are those above the limit or not finite (four)
+    assert list(counts[-3:]) == [1, 1, 4]
+
+
+def test_log_counts_cover_1e_minus_18_to_1e6_and_clip_at_both_ends():
+    # given values below the floor, at 1, above the top, and a non-finite one
+    values = np.array([1e-20, 0.0, 1.0, 10**-2.995, 1e9, np.inf])
+    # when counted
+    counts = metrics.log_counts(values)
+    # then there are 24 decades of 100 bins, then the non-finite count
+    assert counts.shape == (2401,)
+    hist = counts[:-1]
+    # and the floor bin holds 1e-20 and 0, 1 sits 18 decades up (bin 1800), 10^-2.995 in
+    # bin 1500, and 1e9 in the last bin
+    assert hist[0] == 2 and hist[1800] == 1 and hist[1500] == 1 and hist[2399] == 1
+    assert hist.sum() == 5 and counts[-1] == 1
+
+
+def test_log_quantile_is_the_upper_edge_of_the_bin_clipped_to_the_extremes():
+    # given one value 10^-2.995 (bin 1500 of the [1e-18, 1e6] histogram)
+    counts = metrics.log_counts(np.array([10**-2.995]))
+    # then without extremes the quantile is that bin's upper edge, 10^(−18 + 1501/100)
+    assert metrics.log_quantile(counts, 0.5) == pytest.approx(10**-2.99, rel=1e-12)
+    # and the extremes clip it from above and from below
+    assert metrics.log_quantile(counts, 0.5, 0.0, 1e-3) == 1e-3
+    assert metrics.log_quantile(counts, 0.5, 2e-3) == 2e-3
+    # and nothing counted gives NaN
+    assert math.isnan(metrics.log_quantile(np.zeros(2401, dtype=np.int64), 0.5))
+
+
+def test_condition_median_of_equal_values_is_their_bin_edge_capped_at_the_maximum():
+    # given 9 matrices of κ = 10^2.005 (bin 200) and one of 10^3.005 (bin 300)
+    cond = np.array([10**2.005] * 9 + [10**3.005])
+    counts = metrics.condition_counts(cond, 1e8)
+    # when the statistics are read with a maximum far above
+    stats = metrics.condition_stats(counts, 1e6)
+    # then the median and the 99th percentile are the upper edges 10^2.01 and 10^3.01
+    assert stats["cond_median"] == pytest.approx(10**2.01, rel=1e-12)
+    assert stats["cond_p99"] == pytest.approx(10**3.01, rel=1e-12)
+    # and with the exact maximum 10^3.005 the 99th percentile is capped there
+    assert metrics.condition_stats(counts, 10**3.005)["cond_p99"] == 10**3.005
+    assert stats["ill_conditioned"] == 0 and stats["cond_max"] == 1e6
+
+
+def test_sampled_l2_standard_error_of_a_hand_sample():
+    # given two targets of volumes 1 and 3 with |e|² = 4 and 0 (|e| = 2 and 0)
+    sums = metrics.partial_sums(np.array([[2.0], [0.0]]), np.zeros((2, 1)), np.array([1.0, 3.0]))
+    # then m = 4/4 = 1, m4 = 16/4 = 4 and s = √((4 − 1)/1) / (2·1) over the scale 2
+    assert metrics.sampled_l2_stderr(sums, 2.0) == pytest.approx(math.sqrt(3.0) / 4.0, rel=1e-15)
+    # and a single target, or no error at all, has no standard error
+    one = metrics.partial_sums(np.array([[2.0]]), np.zeros((1, 1)), np.ones(1))
+    assert math.isnan(metrics.sampled_l2_stderr(one, 1.0))
+    zero = metrics.partial_sums(np.zeros((3, 1)), np.zeros((3, 1)), np.ones(3))
+    assert math.isnan(metrics.sampled_l2_stderr(zero, 1.0))
