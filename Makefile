@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 EXTRAS ?= mpich,plot,dev,snapshots,pandas
 PYTEST := $(BIN)/python -m pytest
 
-.PHONY: install test test-slurm test-all lint bench demo report report-quick clean
+.PHONY: install test test-slurm test-all lint bench demo report report-quick mutants clean
 
 install: $(STAMP)
 
@@ -29,7 +29,7 @@ test-all: install
 	$(PYTEST) -q
 
 lint: install
-	$(BIN)/ruff check sphstudy tests
+	$(BIN)/ruff check sphstudy tests tools
 
 bench: install
 	$(BIN)/sphstudy bench --n 96 --json bench.json
@@ -53,6 +53,19 @@ report: install
 report-quick: install
 	$(BIN)/mpiexec -n 2 $(BIN)/sphstudy report --quick -o results/report-quick/report \
 		--results results/report-quick
+
+# Mutation testing of kernels, operators, metrics, lattice, theory and reduce with
+# cosmic-ray over each module's fast tests: a fixed-seed sample of mutants, about 30
+# minutes on 2 cores; writes mutants/REPORT.md (scores, survivors' diffs).  Not part of
+# `make test` or CI.  MUTANTS_ARGS="--modules metrics --sample 10" for a quick look.
+MUTANTS_STAMP := $(VENV)/.mutants-installed
+
+$(MUTANTS_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[$(EXTRAS),mutants]"
+	touch $(MUTANTS_STAMP)
+
+mutants: $(MUTANTS_STAMP)
+	nice -n 10 $(BIN)/python tools/mutants.py $(MUTANTS_ARGS)
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache
