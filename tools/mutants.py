@@ -1,0 +1,537 @@
+"""Mutation testing of the numerical modules with cosmic-ray (``make mutants``).
+
+    .venv/bin/python tools/mutants.py                 # all six modules, ~30 minutes on 2 cores
+    .venv/bin/python tools/mutants.py --modules metrics --sample 20
+    .venv/bin/python tools/mutants.py --check-jit     # only the compiled-mutant check
+
+For each module in :data:`MODULES` the driver lets cosmic-ray enumerate its mutants
+(``cosmic_ray.commands.init``: one work item per operator and occurrence, stored in
+``mutants/<module>.sqlite``), drops the operator pairs listed in :func:`_pointless`,
+draws a fixed-seed sample of them, sets aside the ones that
+``tools/mutants_equivalent.toml`` declares equivalent, and runs each other one with
+cosmic-ray's ``mutate_and_test``: the mutant is written to the source file on disk, the
+module's fast tests run in a fresh interpreter (``-x -q -p no:cacheprovider``, a
+per-mutant timeout), and the file is put back.  ``mutants/REPORT.md`` gets the counts per
+module, the score and every survivor's diff.
+
+Numba.  The operators and the lattice are ``@njit(cache=True)`` code, and a mutant must
+be compiled to count.  Numba's on-disk cache keys an entry by the function's own
+bytecode and its file's modification time and size, never by the functions it calls in
+other files: a caller whose file is untouched keeps its cached machine code, with the
+*original* callee compiled into it (the generated passes of ``sphstudy.passes`` call
+``operators._finish_target``; they name its source in their text for that reason, but
+the driver does not rely on it).  A fresh cache per mutant would be right but costs
+about 7 minutes of compilation per mutant of ``operators.py`` on this machine.  So each
+mutant gets a hard-linked copy of a cache warmed once on the unmutated tree
+(``mutants/.cache/warm``) from which every entry of the mutated module and of every
+module that imports it, directly or through others (generated passes included), is
+deleted: exactly those are compiled afresh, from the mutated source.  After each mutant
+the file's original modification time is put back, so the warm cache stays valid for
+it.  ``--check-jit`` runs one deliberate mutant per compiled module through the same
+scheme (the tests must fail, or the driver stops), then once more against the whole warm
+cache with the file's original stamp restored (it reports what happened: numba's
+bytecode key recompiles a mutated function itself).  ``NUMBA_DISABLE_JIT`` is not used:
+it changes integer and float semantics and would test other code than the one that runs.
+
+Score = (killed + timed out) / (run − 0): equivalent mutants are never run, so the
+denominator is the sample less the equivalents; a mutant whose tests hang past the
+timeout is detected (as cosmic-ray itself counts it) and listed apart.
+"""
+
+from __future__ import annotations
+
+import argparse
+import difflib
+import hashlib
+import json
+import os
+import random
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGE = REPO / "sphstudy"
+OUT = REPO / "mutants"
+CACHE = OUT / ".cache"
+EQUIVALENT_FILE = REPO / "tools" / "mutants_equivalent.toml"
+SEED = 20261215
+PYTEST_ARGS = ["-x", "-q", "-p", "no:cacheprovider", "-m", "not slow and not slurm"]
+
+
+@dataclass
+class Module:
+    """One mutated module: the fast tests that are its specification and its sample size.
+
+    ``sample`` is chosen so that the six modules together take about 30 minutes on
+    this machine's 2 shared cores (per-mutant cost: the tests' wall time, plus, for
+    compiled modules, recompiling the module and its importers).
+    """
+
+    name: str
+    tests: list[str]
+    sample: int
+    deselect: list[str] = field(default_factory=list)
+
+
+MODULES = {
+    m.name: m
+    for m in [
+        Module("kernels", ["tests/test_kernels.py", "tests/test_kernel_literature.py"], 60),
+        Module("metrics", ["tests/test_metrics.py",
+                           "tests/test_conditioning.py::test_condition_stats_quantiles_within_"
+                           "one_bin_and_counts_exact", "tests/test_disorder.py::test_quantiles_"
+                           "are_exact_where_the_extremes_agree_and_within_a_bin_otherwise"], 60),
+        Module("lattice", ["tests/test_lattice.py"], 50),
+        Module("theory", ["tests/test_theory.py"], 20),
+        # the command-line test spawns interpreters (25 s of the file's 30); the functions
+        # it prints through are tested in process
+        Module("reduce", ["tests/test_reduce.py"], 30, deselect=[
+            "tests/test_reduce.py::test_command_line_writes_each_format_and_refuses_bad_requests"]),
+        Module("operators", ["tests/test_operators.py"], 15),
+    ]
+}
+
+# One deliberate mutant per compiled module for --check-jit: (function, source line,
+# replacement of the same length); the tests must fail when it is compiled.  The same
+# length lets the second run restore the file's whole stamp (mtime and size).
+JIT_CHECKS = {
+    "operators": ("_kernel_f_df", "        return e, -2.0 * q * e",
+                  "        return e, +2.0 * q * e"),
+    "lattice": ("philox4x32", "    for rnd in range(10):", "    for rnd in range( 9):"),
+}
+
+_ARITH = {"Add", "Sub", "Mul", "Div", "FloorDiv", "Mod", "Pow"}
+_BITS = {"BitAnd", "BitOr", "BitXor", "LShift", "RShift"}
+
+
+def _pointless(operator: str) -> bool:
+    """Operator pairs left out of the sample: they test Python's type errors, not the tests.
+
+    An arithmetic operator turned bitwise (``a * b`` -> ``a << b``) on a float raises
+    ``TypeError`` at once, and ``==`` turned ``is`` compares identities of numbers; such
+    mutants are "killed" by any test that runs the line and would inflate the score.
+    Bitwise operators among themselves (the Philox rounds) stay.
+    """
+    parts = operator.split("/")[-1].split("_")
+    if parts[0] == "ReplaceBinaryOperator":
+        src, dst = parts[1], parts[2]
+        return src in _ARITH and dst in _BITS
+    if parts[0] == "ReplaceComparisonOperator":
+        src, dst = parts[1], parts[2]
+        return dst in {"Is", "IsNot"} and src not in {"Is", "IsNot"}
+    return False
+
+
+# ------------------------------------------------------------------ numba cache handling
+def _imports(module_file: Path) -> set[str]:
+    """Names of the ``sphstudy`` modules that a source file imports."""
+    text = module_file.read_text()
+    found = set(re.findall(r"^\s*from\s+(?:sphstudy)?\.(\w+)\s+import", text, re.M))
+    found |= set(re.findall(r"^\s*from\s+sphstudy\.(\w+)\s+import", text, re.M))
+    found |= set(re.findall(r"^\s*import\s+sphstudy\.(\w+)", text, re.M))
+    for names in re.findall(r"^\s*from\s+(?:sphstudy|\.)\s+import\s+([\w, ()]+)", text, re.M):
+        found |= {n.strip(" ()") for n in names.split(",")}
+    return found
+
+
+def _importers(target: str, pass_dir: Path) -> set[str]:
+    """File stems whose compiled code may hold ``target``'s: itself and its importers.
+
+    Transitive over the package; generated passes (files in ``pass_dir``) that import
+    ``target`` are named by their own stem.
+    """
+    graph = {p.stem: _imports(p) for p in PACKAGE.rglob("*.py")}
+    graph.update({p.stem: _imports(p) for p in pass_dir.glob("*.py")})
+    stale, grew = {target}, True
+    while grew:
+        grew = False
+        for stem, deps in graph.items():
+            if stem not in stale and deps & stale:
+                stale.add(stem)
+                grew = True
+    return stale
+
+
+def _mutant_caches(module: str, scratch: Path) -> dict[str, str]:
+    """Environment for one mutant's test run: warm caches less what the mutant makes stale."""
+    if scratch.exists():
+        shutil.rmtree(scratch)
+    warm = CACHE / "warm"
+    # numba replaces cache files (write to a temporary name, then os.replace), so links
+    # into the warm cache are never written through
+    shutil.copytree(warm / "numba", scratch / "numba", copy_function=os.link)
+    shutil.copytree(warm / "passes", scratch / "passes", copy_function=os.link)
+    stale = _importers(module, scratch / "passes")
+    for entry in (scratch / "numba").rglob("*.nb[ic]"):
+        if entry.name.split(".")[0] in stale:
+            entry.unlink()
+    (scratch / "work").mkdir()
+    return {"NUMBA_CACHE_DIR": str(scratch / "numba"),
+            "SPHSTUDY_PASS_CACHE": str(scratch / "passes")}  # fmt: skip
+
+
+def _environment(extra: dict[str, str]) -> dict[str, str]:
+    env = dict(os.environ)
+    env.update(extra)
+    # the checkout's own package, whatever the environment's editable install points at
+    rest = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), *rest])
+    env["PYTHONDONTWRITEBYTECODE"] = "1"
+    return env
+
+
+def _test_command(module: Module) -> str:
+    args = [sys.executable, "-m", "pytest", *PYTEST_ARGS, "--rootdir", str(REPO),
+            "-c", str(REPO / "pyproject.toml")]  # fmt: skip
+    for test in module.deselect:
+        args += ["--deselect", test]
+    args += [str(REPO / t) for t in module.tests]
+    return shlex.join(args)
+
+
+def _run_tests(module: Module, env_extra: dict[str, str], cwd: Path, timeout: float):
+    """(passed, seconds, output) of the module's tests in a fresh interpreter."""
+    start = time.perf_counter()
+    try:
+        proc = subprocess.run(shlex.split(_test_command(module)), env=_environment(env_extra),
+                              cwd=cwd, capture_output=True, text=True, timeout=timeout)  # fmt: skip
+    except subprocess.TimeoutExpired:
+        return False, time.perf_counter() - start, "timeout"
+    return proc.returncode == 0, time.perf_counter() - start, proc.stdout + proc.stderr
+
+
+# ------------------------------------------------------------------ equivalents
+def _load_equivalents() -> list[dict]:
+    if not EQUIVALENT_FILE.exists():
+        return []
+    entries = tomllib.loads(EQUIVALENT_FILE.read_text()).get("equivalent", [])
+    for e in entries:
+        missing = {"module", "operator", "line", "reason"} - set(e)
+        if missing:
+            raise SystemExit(f"{EQUIVALENT_FILE.name}: an entry lacks {sorted(missing)}: {e}")
+    return entries
+
+
+def _operator(name: str) -> str:
+    return name.split("/")[-1]
+
+
+def _match_equivalent(entries, module, operator, line, mutated):
+    """The entry declaring this mutant equivalent: same module, operator, stripped line
+    (and mutated line when the entry names one, to tell occurrences on a line apart)."""
+    for e in entries:
+        if (e["module"] == module and _operator(e["operator"]) == _operator(operator)
+                and e["line"].strip() == line.strip()
+                and ("mutant" not in e or e["mutant"].strip() == mutated.strip())):
+            return e
+    return None
+
+
+# ------------------------------------------------------------------ one module
+@dataclass
+class Outcome:
+    job_id: str
+    operator: str
+    occurrence: int
+    lineno: int
+    line: str
+    mutated: str
+    diff: str
+    status: str  # killed, timeout, survived, equivalent, incompetent, not-run
+    seconds: float = 0.0
+    reason: str = ""
+    output: str = ""
+
+
+def _mutant_text(source: str, operator_name: str, occurrence: int):
+    import cosmic_ray.plugins
+    from cosmic_ray.mutating import mutate_code
+
+    operator = cosmic_ray.plugins.get_operator(operator_name)()
+    return mutate_code(source, operator, occurrence)
+
+
+def _sample(module: Module, n: int, seed: int):
+    """cosmic-ray's work items for the module, pointless pairs out, a fixed-seed sample."""
+    from cosmic_ray.commands.init import init
+    from cosmic_ray.work_db import WorkDB, use_db
+
+    db_path = OUT / f"{module.name}.sqlite"
+    with use_db(str(db_path), WorkDB.Mode.create) as db:
+        init([PACKAGE / f"{module.name}.py"], db, {})
+        items = list(db.work_items)
+    total = len(items)
+    kept = [i for i in items if not _pointless(i.mutations[0].operator_name)]
+    kept.sort(key=lambda i: (i.mutations[0].operator_name, i.mutations[0].occurrence))
+    rng = random.Random(f"{seed}:{module.name}")
+    return total, len(kept), rng.sample(kept, min(n, len(kept))), db_path
+
+
+def run_module(module: Module, n: int, seed: int, budget: float, equivalents, log,
+               previous=None) -> dict:
+    """Run the module's sample; ``previous``: an earlier result of the same source whose
+    detected mutants are taken over (``--rerun-survivors``)."""
+    from cosmic_ray.mutating import mutate_and_test
+    from cosmic_ray.work_db import WorkDB, use_db
+    from cosmic_ray.work_item import TestOutcome, WorkerOutcome
+
+    path = PACKAGE / f"{module.name}.py"
+    source = path.read_text()
+    digest = hashlib.sha256(source.encode()).hexdigest()
+    done = {}
+    if previous and previous.get("source_sha256") == digest:
+        done = {(o["operator"], o["occurrence"]): o for o in previous["outcomes"]
+                if o["status"] in ("killed", "timeout", "incompetent")}  # fmt: skip
+    stat = path.stat()
+    lines = source.splitlines()
+    total, kept, sample, db_path = _sample(module, n, seed)
+
+    # a "mutant" that changes nothing but the file's stamp: the tests must pass with the
+    # module recompiled, and its time sets the timeout
+    scratch = CACHE / "mutant"
+    env = _mutant_caches(module.name, scratch)
+    path.write_text(source)
+    ok, base, output = _run_tests(module, env, scratch / "work", timeout=1800)
+    os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+    if not ok:
+        raise SystemExit(f"{module.name}: the unmutated tests fail:\n{output[-3000:]}")
+    timeout = 3 * base + 30
+    log(f"{module.name}: {total} mutants, {kept} kept, {len(sample)} sampled; "
+        f"recompiled baseline {base:.1f} s, timeout {timeout:.0f} s")  # fmt: skip
+
+    outcomes, start = [], time.perf_counter()
+    for item in sample:
+        spec = item.mutations[0]
+        mutated_source = _mutant_text(source, spec.operator_name, spec.occurrence)
+        mutated_lines = (mutated_source or source).splitlines()
+        lineno = spec.start_pos[0]
+        line = lines[lineno - 1]
+        mutated = mutated_lines[lineno - 1] if lineno <= len(mutated_lines) else ""
+        diff = "".join(difflib.unified_diff(source.splitlines(True),
+                                            (mutated_source or source).splitlines(True),
+                                            f"a/sphstudy/{path.name}", f"b/sphstudy/{path.name}",
+                                            n=1))  # fmt: skip
+        out = Outcome(item.job_id, _operator(spec.operator_name), spec.occurrence, lineno,
+                      line, mutated, diff, "not-run")  # fmt: skip
+        outcomes.append(out)
+        match = _match_equivalent(equivalents, module.name, spec.operator_name, line, mutated)
+        if match:
+            out.status, out.reason = "equivalent", match["reason"]
+            continue
+        earlier = done.get((out.operator, out.occurrence))
+        if earlier:
+            out.status, out.seconds, out.output = (earlier["status"], earlier["seconds"],
+                                                   earlier["output"])  # fmt: skip
+            continue
+        if time.perf_counter() - start > budget:
+            continue
+        env = _mutant_caches(module.name, scratch)
+        cwd = os.getcwd()
+        os.chdir(scratch / "work")  # hypothesis' example database and stray files go here
+        saved = {k: os.environ.get(k) for k in _environment(env)}
+        os.environ.update(_environment(env))
+        t0 = time.perf_counter()
+        try:
+            result = mutate_and_test(item.mutations, _test_command(module), timeout)
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+            os.chdir(cwd)
+            if path.read_text() != source:  # cosmic-ray restores it; never leave a mutant
+                path.write_text(source)
+            # the original stamp back: the warm numba cache stays valid for this file
+            os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+        out.seconds = time.perf_counter() - t0
+        if result.worker_outcome != WorkerOutcome.NORMAL:
+            out.status = "incompetent"
+        elif result.test_outcome == TestOutcome.SURVIVED:
+            out.status = "survived"
+        elif result.output == "timeout":
+            out.status = "timeout"
+        else:
+            out.status = "killed"
+        out.output = (result.output or "")[-1500:]
+        with use_db(str(db_path), WorkDB.Mode.open) as db:
+            db.set_result(item.job_id, result)
+        log(f"  {module.name}:{lineno} {out.operator}: {out.status} ({out.seconds:.1f} s)")
+    wall = time.perf_counter() - start
+    counts = {s: sum(o.status == s for o in outcomes)
+              for s in ("killed", "timeout", "survived", "incompetent", "equivalent", "not-run")}
+    scored = counts["killed"] + counts["timeout"] + counts["survived"] + counts["incompetent"]
+    detected = counts["killed"] + counts["timeout"] + counts["incompetent"]
+    score = detected / scored if scored else None
+    return {"module": module.name, "total": total, "kept": kept, "sampled": len(sample),
+            "counts": counts, "score": score, "wall_s": wall, "baseline_s": base,
+            "timeout_s": timeout, "tests": module.tests, "source_sha256": digest,
+            "outcomes": [o.__dict__ for o in outcomes]}  # fmt: skip
+
+
+# ------------------------------------------------------------------ warm-up and checks
+def warm_caches(modules, log) -> None:
+    """Compile everything the selected tests need once, from the unmutated tree."""
+    env = {"NUMBA_CACHE_DIR": str(CACHE / "warm" / "numba"),
+           "SPHSTUDY_PASS_CACHE": str(CACHE / "warm" / "passes")}  # fmt: skip
+    for sub in ("numba", "passes", "work"):
+        (CACHE / "warm" / sub).mkdir(parents=True, exist_ok=True)
+    for module in modules:
+        ok, seconds, output = _run_tests(module, env, CACHE / "warm" / "work", timeout=3600)
+        if not ok:
+            raise SystemExit(f"{module.name}: the unmutated tests fail:\n{output[-3000:]}")
+        log(f"warm cache: {module.name}'s tests pass in {seconds:.1f} s")
+    probe = subprocess.run([sys.executable, "-c", "import sphstudy; print(sphstudy.__file__)"],
+                           env=_environment(env), capture_output=True, text=True)  # fmt: skip
+    if not probe.stdout.strip().startswith(str(PACKAGE)):
+        raise SystemExit(f"the tests would import {probe.stdout.strip()}, not {PACKAGE}")
+
+
+def check_jit(names, log) -> list[str]:
+    """The deliberate mutants of :data:`JIT_CHECKS`: killed when compiled, hidden when stale."""
+    lines = []
+    for name, (function, old, new) in JIT_CHECKS.items():
+        if name not in names:
+            continue
+        module = MODULES[name]
+        path = PACKAGE / f"{name}.py"
+        source, stat = path.read_text(), path.stat()
+        if source.count(old + "\n") != 1:
+            raise SystemExit(f"--check-jit: {old.strip()!r} is not once in {path.name}")
+        mutated = source.replace(old + "\n", new + "\n")
+        scratch = CACHE / "mutant"
+        try:
+            env = _mutant_caches(name, scratch)
+            path.write_text(mutated)
+            ok_fresh, t_fresh, _ = _run_tests(module, env, scratch / "work", 1800)
+            # the hazard: the same mutant, the warm cache untouched and the file's stamp
+            # (mtime and size) the original's; numba then loads the original machine code
+            env = _mutant_caches(name, scratch)
+            shutil.rmtree(scratch / "numba")
+            shutil.copytree(CACHE / "warm" / "numba", scratch / "numba", copy_function=os.link)
+            assert len(mutated) == len(source)
+            path.write_text(mutated)
+            os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+            ok_stale, t_stale, _ = _run_tests(module, env, scratch / "work", 1800)
+        finally:
+            path.write_text(source)
+            os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+        if ok_fresh:
+            raise SystemExit(f"--check-jit: the {function} mutant of {name} survived its "
+                             "recompilation: the compiled code is not the mutated source")
+        line = (f"`{name}.{function}`: `{old.strip()}` → `{new.strip()}` — killed when "
+                f"compiled ({t_fresh:.0f} s)")
+        line += (f"; with the warm cache and the original stamp the tests "
+                     f"{'pass (stale machine code)' if ok_stale else 'fail'} ({t_stale:.0f} s)")
+        log("check-jit: " + line)
+        lines.append(line)
+    return lines
+
+
+# ------------------------------------------------------------------ report
+def _pct(x):
+    return "—" if x is None else f"{100 * x:.0f} %"
+
+
+def write_report(results, jit_lines, wall, command) -> Path:
+    md = ["# Mutation testing report", "",
+          f"Written by `{command}` (tools/mutants.py, cosmic-ray mutants, seed {SEED}) in "
+          f"{wall / 60:.1f} minutes.  Score = (killed + timed out) / (run), equivalent "
+          "mutants set aside before running (tools/mutants_equivalent.toml).", "",
+          "| module | mutants | kept | sampled | killed | timeout | survived | incompetent "
+          "| equivalent | not run | score | wall |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in results:
+        c = r["counts"]
+        md.append(f"| {r['module']} | {r['total']} | {r['kept']} | {r['sampled']} | "
+                  f"{c['killed']} | {c['timeout']} | {c['survived']} | {c['incompetent']} | "
+                  f"{c['equivalent']} | {c['not-run']} | {_pct(r['score'])} | "
+                  f"{r['wall_s'] / 60:.1f} min |")  # fmt: skip
+    md += ["", "Tests per module: " + "; ".join(
+        f"{r['module']}: {', '.join(r['tests'])} (timeout {r['timeout_s']:.0f} s)"
+        for r in results) + "."]  # fmt: skip
+    if jit_lines:
+        md += ["", "## Compiled mutants (--check-jit)", ""] + [f"- {x}" for x in jit_lines]
+    md += ["", "## Survivors", ""]
+    survivors = [(r["module"], o) for r in results for o in r["outcomes"]
+                 if o["status"] == "survived"]  # fmt: skip
+    if not survivors:
+        md.append("None.")
+    for module, o in survivors:
+        md += [f"### {module}:{o['lineno']} {o['operator']} (occurrence {o['occurrence']})",
+               "", "```diff", o["diff"].rstrip(), "```", ""]
+    md += ["", "## Equivalent (not run)", ""]
+    for r in results:
+        for o in r["outcomes"]:
+            if o["status"] == "equivalent":
+                md.append(f"- {r['module']}:{o['lineno']} {o['operator']}: `{o['line'].strip()}`"
+                          f" → `{o['mutated'].strip()}` — {o['reason']}")
+    others = [(r["module"], o) for r in results for o in r["outcomes"]
+              if o["status"] == "incompetent"]  # fmt: skip
+    if others:
+        md += ["", "## Incompetent (the worker failed; counted as detected)", ""]
+        md += [f"- {m}:{o['lineno']} {o['operator']}" for m, o in others]
+    path = OUT / "REPORT.md"
+    path.write_text("\n".join(md) + "\n")
+    (OUT / "results.json").write_text(json.dumps(results, indent=1))
+    return path
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--modules", default=",".join(MODULES))
+    parser.add_argument("--sample", type=int, help="mutants per module (default: each module's)")
+    parser.add_argument("--seed", type=int, default=SEED)
+    parser.add_argument("--budget", type=float, default=1800.0,
+                        help="seconds of mutant runs in all; each module gets its share")
+    parser.add_argument("--check-jit", action="store_true", help="only the compiled-mutant check")
+    parser.add_argument("--no-check-jit", action="store_true")
+    parser.add_argument("--rerun-survivors", action="store_true",
+                        help="the same samples; take over the mutants that mutants/results.json "
+                             "records as detected (for an unchanged module) and run the rest")
+    args = parser.parse_args(argv)
+    names = args.modules.split(",")
+    unknown = set(names) - set(MODULES)
+    if unknown:
+        parser.error(f"unknown modules {sorted(unknown)}")
+    modules = [MODULES[n] for n in names]
+    OUT.mkdir(exist_ok=True)
+
+    def log(msg):
+        print(msg, flush=True)
+
+    t0 = time.perf_counter()
+    warm_caches(modules, log)
+    jit_lines = [] if args.no_check_jit else check_jit(names, log)
+    if args.check_jit:
+        return 0
+    equivalents = _load_equivalents()
+    # each module's share of the budget: its sample times its measured test time would be
+    # better, but the sample sizes already fit; the budget only stops a slow machine
+    share = args.budget / len(modules)
+    previous = {}
+    if args.rerun_survivors and (OUT / "results.json").exists():
+        previous = {r["module"]: r for r in json.loads((OUT / "results.json").read_text())}
+    results = []
+    for module in modules:
+        n = args.sample if args.sample is not None else module.sample
+        results.append(run_module(module, n, args.seed, 1.5 * share, equivalents, log,
+                                  previous.get(module.name)))
+        write_report(results, jit_lines, time.perf_counter() - t0,
+                     "make mutants" if argv is None and len(sys.argv) == 1 else
+                     "tools/mutants.py " + " ".join(sys.argv[1:]))  # fmt: skip
+    for r in results:
+        log(f"{r['module']}: score {_pct(r['score'])} {r['counts']}")
+    log(f"report: {OUT / 'REPORT.md'} ({(time.perf_counter() - t0) / 60:.1f} min)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
