@@ -152,3 +152,34 @@ def test_sampled_l2_standard_error_of_a_hand_sample():
     assert math.isnan(metrics.sampled_l2_stderr(one, 1.0))
     zero = metrics.partial_sums(np.zeros((3, 1)), np.zeros((3, 1)), np.ones(3))
     assert math.isnan(metrics.sampled_l2_stderr(zero, 1.0))
+
+
+def test_an_empty_rank_adds_nothing_to_the_sums_or_the_maximum():
+    # given a rank that holds no targets
+    empty = metrics.partial_sums(np.empty((0, 3)), np.empty((0, 3)), np.empty(0), 0.9)
+    # then every sum and the maximum error are 0, so a max over ranks is the others' max
+    assert all(empty[k] == 0.0 for k in metrics.SUM_KEYS + metrics.MAX_KEYS)
+
+
+def test_zeros_reach_the_floor_bin_through_the_floor_not_an_invalid_cast():
+    # given zeros (log10 0 = −inf: only the floor 1e-18 keeps the bin index finite)
+    import warnings
+
+    with warnings.catch_warnings():
+        # then counting them raises no invalid-value warning (a cast of −inf to an
+        # integer is undefined) and they land in the first bin
+        warnings.simplefilter("error")
+        counts = metrics.log_counts(np.zeros(4))
+    assert counts[0] == 4 and counts.sum() == 4
+
+
+def test_a_scalar_estimate_is_a_one_component_vector():
+    # given a scalar quantity (a Laplacian) as 1-D arrays, errors 3 and −1 on volumes 1, 3
+    estimate, exact, volumes = np.array([4.0, 1.0]), np.array([1.0, 2.0]), np.array([1.0, 3.0])
+    # when its norms are taken
+    norms = metrics.error_norms(estimate, exact, volumes, scale=1.0)
+    # then they are those of the same values as (n, 1) columns: √((9 + 3)/4) and max 3
+    columns = metrics.error_norms(estimate[:, None], exact[:, None], volumes, 1.0)
+    assert all(norms[k] == columns[k] for k in ("l2", "l2_relative", "linf"))
+    assert norms["l2"] == pytest.approx(math.sqrt(3.0), rel=1e-15)
+    assert norms["linf"] == 3.0
