@@ -199,3 +199,51 @@ def test_kappa_only_for_gaussian():
 def test_dim_four_is_refused():
     with pytest.raises(ValueError, match=r"dim must be one of \(1, 2, 3\)"):
         get_kernel("cubic").table(4)
+
+
+@pytest.mark.parametrize("name", ALL_KERNELS)
+def test_second_derivative_is_the_derivative_of_the_first(name):
+    # given points inside each piece (off the piece edges) and past the support
+    kernel = kernel_by_name(name)
+    q = np.linspace(0.013, kernel.kappa - 0.013, 97)
+    q = q[np.all(np.abs(q[:, None] - [float(p.lo) for p in kernel.pieces] + [0.0]) > 2e-3,
+                 axis=1)] if kernel.pieces else q  # fmt: skip
+    step = 1e-5
+    # when f'' is compared with a central difference of f'
+    central = (kernel.dshape(q + step) - kernel.dshape(q - step)) / (2 * step)
+    # then they agree to the difference's truncation error
+    np.testing.assert_allclose(kernel.d2shape(q), central, rtol=1e-6, atol=1e-7)
+    # and f'' vanishes past κ, and σ_d f'' is d²w/dq²
+    assert kernel.d2shape(np.array([kernel.kappa + 0.1]))[0] == 0.0
+    np.testing.assert_allclose(kernel.d2w_dq2(q, 3), kernel.normalisation(3) * kernel.d2shape(q))
+
+
+def test_the_gaussian_second_derivative_is_4q2_minus_2_times_the_kernel():
+    # given the Gaussian exp(−q²) cut at κ = 3, by hand f'' = (4q² − 2) exp(−q²)
+    kernel = get_kernel("gaussian", kappa=3.0)
+    q = np.array([0.0, 0.5, 1.0, 2.9, 3.1])
+    expected = np.where(q < 3.0, (4 * q**2 - 2) * np.exp(-(q**2)), 0.0)
+    np.testing.assert_allclose(kernel.d2shape(q), expected, rtol=1e-15, atol=0)
+
+
+@pytest.mark.parametrize(("dim", "h"), [(1, 0.37), (3, 2.5)])
+def test_dimensional_kernel_integrates_to_one_at_any_h(dim, h):
+    # given the cubic spline and a smoothing length other than 1
+    kernel = get_kernel("cubic")
+    # when W(r, h) = h^-d w(r/h) is integrated over its support in physical units
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", integrate.IntegrationWarning)
+        total = sum(integrate.quad(lambda r: SURFACE[dim] * r ** (dim - 1)
+                                   * float(kernel.W(r, h, dim)), a * h, b * h, epsrel=1e-13)[0]
+                    for a, b in ((0.0, 1.0), (1.0, 2.0)))  # fmt: skip
+    # then it is 1, and W(0, h) is w(0) / h^d
+    assert total == pytest.approx(1.0, rel=1e-11)
+    assert float(kernel.W(0.0, h, dim)) == pytest.approx(float(kernel.w(0.0, dim)) / h**dim,
+                                                         rel=1e-15)  # fmt: skip
+
+
+def test_the_polynomial_family_describes_its_order_as_twice_n():
+    # given (4 − q²)^n, a polynomial of degree 2n
+    for n in (1, 5, 12):
+        # then its description names that order
+        assert f"order {2 * n}," in get_kernel(f"poly{n}").description
