@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import difflib
+import fnmatch
 import hashlib
 import json
 import os
@@ -219,15 +220,48 @@ def _load_equivalents() -> list[dict]:
     return entries
 
 
+def _annotation_spans(source: str) -> list[tuple[tuple[int, int], tuple[int, int]]]:
+    """(start, end) (line, character column) of every annotation, if they are never evaluated.
+
+    Under ``from __future__ import annotations`` (PEP 563) annotations stay strings, so a
+    mutant inside one (``float | None`` → ``float // None``) cannot change any result.
+    """
+    import ast
+
+    tree = ast.parse(source)
+    future = any(isinstance(n, ast.ImportFrom) and n.module == "__future__"
+                 and any(a.name == "annotations" for a in n.names) for n in tree.body)  # fmt: skip
+    if not future:
+        return []
+    lines = source.splitlines()
+
+    def char_col(lineno, byte_col):
+        return len(lines[lineno - 1].encode()[:byte_col].decode(errors="ignore"))
+
+    spans = []
+    for node in ast.walk(tree):
+        notes = []
+        if isinstance(node, ast.arg | ast.AnnAssign) and node.annotation is not None:
+            notes.append(node.annotation)
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) and node.returns:
+            notes.append(node.returns)
+        for a in notes:
+            spans.append(((a.lineno, char_col(a.lineno, a.col_offset)),
+                          (a.end_lineno, char_col(a.end_lineno, a.end_col_offset))))  # fmt: skip
+    return spans
+
+
 def _operator(name: str) -> str:
     return name.split("/")[-1]
 
 
 def _match_equivalent(entries, module, operator, line, mutated):
-    """The entry declaring this mutant equivalent: same module, operator, stripped line
-    (and mutated line when the entry names one, to tell occurrences on a line apart)."""
+    """The entry declaring this mutant equivalent: same module, operator (a glob pattern),
+    stripped line (and mutated line when the entry names one, to tell occurrences on a
+    line apart)."""
     for e in entries:
-        if (e["module"] == module and _operator(e["operator"]) == _operator(operator)
+        if (e["module"] == module
+                and fnmatch.fnmatchcase(_operator(operator), _operator(e["operator"]))
                 and e["line"].strip() == line.strip()
                 and ("mutant" not in e or e["mutant"].strip() == mutated.strip())):
             return e
@@ -306,6 +340,7 @@ def run_module(module: Module, n: int, seed: int, budget: float, equivalents, lo
     log(f"{module.name}: {total} mutants, {kept} kept, {len(sample)} sampled; "
         f"recompiled baseline {base:.1f} s, timeout {timeout:.0f} s")  # fmt: skip
 
+    notes = _annotation_spans(source)
     outcomes, start = [], time.perf_counter()
     for item in sample:
         spec = item.mutations[0]
@@ -324,6 +359,11 @@ def run_module(module: Module, n: int, seed: int, budget: float, equivalents, lo
         match = _match_equivalent(equivalents, module.name, spec.operator_name, line, mutated)
         if match:
             out.status, out.reason = "equivalent", match["reason"]
+            continue
+        if any(a <= tuple(spec.start_pos) and tuple(spec.end_pos) <= b for a, b in notes):
+            out.status = "equivalent"
+            out.reason = ("inside an annotation, never evaluated "
+                          "(from __future__ import annotations)")
             continue
         earlier = done.get((out.operator, out.occurrence))
         if earlier:
@@ -394,9 +434,9 @@ def warm_caches(modules, log) -> None:
         raise SystemExit(f"the tests would import {probe.stdout.strip()}, not {PACKAGE}")
 
 
-def check_jit(names, log) -> list[str]:
-    """The deliberate mutants of :data:`JIT_CHECKS`: killed when compiled, hidden when stale."""
-    lines = []
+def check_jit(names, log) -> dict[str, str]:
+    """The deliberate mutants of :data:`JIT_CHECKS`: killed when compiled, or the driver stops."""
+    lines = {}
     for name, (function, old, new) in JIT_CHECKS.items():
         if name not in names:
             continue
@@ -431,7 +471,7 @@ def check_jit(names, log) -> list[str]:
         line += (f"; with the warm cache and the original stamp the tests "
                      f"{'pass (stale machine code)' if ok_stale else 'fail'} ({t_stale:.0f} s)")
         log("check-jit: " + line)
-        lines.append(line)
+        lines[name] = line
     return lines
 
 
@@ -440,23 +480,29 @@ def _pct(x):
     return "—" if x is None else f"{100 * x:.0f} %"
 
 
-def write_report(results, jit_lines, wall, command) -> Path:
+def write_report(results) -> Path:
+    """REPORT.md and results.json from each module's latest result (runs of some modules
+    keep the others' earlier results; each row names the command that measured it)."""
     md = ["# Mutation testing report", "",
-          f"Written by `{command}` (tools/mutants.py, cosmic-ray mutants, seed {SEED}) in "
-          f"{wall / 60:.1f} minutes.  Score = (killed + timed out) / (run), equivalent "
-          "mutants set aside before running (tools/mutants_equivalent.toml).", "",
+          f"tools/mutants.py (`make mutants`): cosmic-ray mutants of each module, a sample drawn "
+          f"with seed {SEED}, run against the module's fast tests.  Score = (killed + timed "
+          "out + incompetent) / run; equivalent mutants (tools/mutants_equivalent.toml, and "
+          "mutants inside never-evaluated annotations) are set aside before running.  "
+          "Wall: the module's mutant runs, without the one-off cache warm-up.", "",
           "| module | mutants | kept | sampled | killed | timeout | survived | incompetent "
-          "| equivalent | not run | score | wall |",
-          "|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+          "| equivalent | not run | score | wall | measured by |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in results:
         c = r["counts"]
         md.append(f"| {r['module']} | {r['total']} | {r['kept']} | {r['sampled']} | "
                   f"{c['killed']} | {c['timeout']} | {c['survived']} | {c['incompetent']} | "
                   f"{c['equivalent']} | {c['not-run']} | {_pct(r['score'])} | "
-                  f"{r['wall_s'] / 60:.1f} min |")  # fmt: skip
+                  f"{r['wall_s'] / 60:.1f} min | `{r.get('command', '?')}`, "
+                  f"{r.get('finished', '?')} |")  # fmt: skip
     md += ["", "Tests per module: " + "; ".join(
         f"{r['module']}: {', '.join(r['tests'])} (timeout {r['timeout_s']:.0f} s)"
         for r in results) + "."]  # fmt: skip
+    jit_lines = [r["check_jit"] for r in results if r.get("check_jit")]
     if jit_lines:
         md += ["", "## Compiled mutants (--check-jit)", ""] + [f"- {x}" for x in jit_lines]
     md += ["", "## Survivors", ""]
@@ -509,7 +555,7 @@ def main(argv=None) -> int:
 
     t0 = time.perf_counter()
     warm_caches(modules, log)
-    jit_lines = [] if args.no_check_jit else check_jit(names, log)
+    jit_lines = {} if args.no_check_jit else check_jit(names, log)
     if args.check_jit:
         return 0
     equivalents = _load_equivalents()
@@ -517,16 +563,22 @@ def main(argv=None) -> int:
     # better, but the sample sizes already fit; the budget only stops a slow machine
     share = args.budget / len(modules)
     previous = {}
-    if args.rerun_survivors and (OUT / "results.json").exists():
+    if (OUT / "results.json").exists():
         previous = {r["module"]: r for r in json.loads((OUT / "results.json").read_text())}
+    command = ("make mutants" if len(sys.argv) == 1 and argv is None
+               else "tools/mutants.py " + " ".join(sys.argv[1:] if argv is None else argv))
     results = []
     for module in modules:
         n = args.sample if args.sample is not None else module.sample
-        results.append(run_module(module, n, args.seed, 1.5 * share, equivalents, log,
-                                  previous.get(module.name)))
-        write_report(results, jit_lines, time.perf_counter() - t0,
-                     "make mutants" if argv is None and len(sys.argv) == 1 else
-                     "tools/mutants.py " + " ".join(sys.argv[1:]))  # fmt: skip
+        earlier = previous.get(module.name) if args.rerun_survivors else None
+        r = run_module(module, n, args.seed, 1.5 * share, equivalents, log, earlier)
+        r["command"] = command
+        r["finished"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+        r["check_jit"] = jit_lines.get(module.name) or (previous.get(module.name) or {}).get(
+            "check_jit")
+        results.append(r)
+        previous[module.name] = r
+        write_report([previous[m] for m in MODULES if m in previous])
     for r in results:
         log(f"{r['module']}: score {_pct(r['score'])} {r['counts']}")
     log(f"report: {OUT / 'REPORT.md'} ({(time.perf_counter() - t0) / 60:.1f} min)")
