@@ -247,3 +247,13 @@ def test_the_polynomial_family_describes_its_order_as_twice_n():
     for n in (1, 5, 12):
         # then its description names that order
         assert f"order {2 * n}," in get_kernel(f"poly{n}").description
+
+
+@pytest.mark.parametrize("kappa", [0.99, 10.5])
+def test_gaussian_truncation_outside_one_to_ten_is_refused(kappa):
+    # given a cut radius outside the documented range [1, 10] (its ends accepted)
+    assert get_kernel("gaussian", kappa=1.0).kappa == 1.0
+    assert get_kernel("gaussian", kappa=10.0).kappa == 10.0
+    # then it is refused with the range named
+    with pytest.raises(ValueError, match=r"\[1, 10\]"):
+        get_kernel("gaussian", kappa=kappa)

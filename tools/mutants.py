@@ -263,7 +263,9 @@ def _match_equivalent(entries, module, operator, line, mutated):
         if (e["module"] == module
                 and fnmatch.fnmatchcase(_operator(operator), _operator(e["operator"]))
                 and e["line"].strip() == line.strip()
-                and ("mutant" not in e or e["mutant"].strip() == mutated.strip())):
+                and ("mutant" not in e or e["mutant"].strip() == mutated.strip())
+                and ("mutant_any" not in e
+                     or mutated.strip() in {m.strip() for m in e["mutant_any"]})):
             return e
     return None
 
