@@ -143,3 +143,55 @@ def test_the_disorder_of_every_published_result_is_pinned(seed, gid, expected):
     # bit for bit (a refactor of the counter/key layout would change them all)
     got = gaussian_displacements(np.array([gid], dtype=np.int64), 3, seed)[0]
     assert got.tolist() == expected
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_neighbourhood_sites_are_the_union_of_the_targets_cubes_targets_first(dim):
+    # given a few targets of a small box, two of them neighbours, one on the boundary
+    from sphstudy.lattice import neighbourhood_sites
+
+    geom = size_box(dim, 1.0, 0.25, 2.0)
+    n = geom.n
+    targets = np.array([0, 1, n**dim - 1])
+    reach = 2
+    # when their neighbourhood sites within ``reach`` per axis are listed
+    sites = neighbourhood_sites(geom, targets, reach)
+    # then the first rows are the targets' own sites (axis 0 the fastest digit), in order
+    own = np.stack([(targets // n**i) % n for i in range(dim)], axis=1)
+    np.testing.assert_array_equal(sites[: len(targets)], own)
+    # and the rows are the union of the (2·reach + 1)^d cubes around them, each site once,
+    # unwrapped (−reach .. n − 1 + reach), by brute force
+    cube = np.stack(np.meshgrid(*([np.arange(-reach, reach + 1)] * dim), indexing="ij"),
+                    -1).reshape(-1, dim)  # fmt: skip
+    expected = {tuple(t + o) for t in own for o in cube}
+    assert len(sites) == len(expected)
+    assert {tuple(s) for s in sites} == expected
+
+
+def test_site_positions_are_the_lattice_particles_shifted_by_their_periodic_image():
+    # given unwrapped sites of a 2-D box, one inside and two beyond its edges
+    from sphstudy.lattice import site_positions
+
+    geom = size_box(2, 1.0, 0.25, 2.0)
+    n, length = geom.n, geom.box_length
+    sites = np.array([[1, 2], [-1, 0], [n, n + 1]])
+    # when their positions and global ids are taken, without and with disorder
+    pos, gids = site_positions(geom, sites)
+    moved, same = site_positions(geom, sites, sigma_over_dx=0.3, seed=5)
+    # then the ids are those of the wrapped sites (axis 0 fastest) ...
+    np.testing.assert_array_equal(gids, [1 + 2 * n, (n - 1) + 0 * n, 0 + 1 * n])
+    np.testing.assert_array_equal(same, gids)
+    # ... the positions (i + ½)Δx unwrapped, and the disordered ones the periodic
+    # lattice's particles of those ids moved by the sites' images
+    np.testing.assert_allclose(pos, (sites + 0.5) * geom.dx, rtol=0, atol=1e-15)
+    image = np.floor_divide(sites, n) * length
+    periodic = lattice_positions(geom, gids, sigma_over_dx=0.3, seed=5, periodic=False)
+    np.testing.assert_allclose(moved, periodic + image, rtol=0, atol=1e-12)
+
+
+def test_nominal_volumes_are_dx_to_the_d():
+    # given a 3-D box, each of its particles has the volume Δx³
+    from sphstudy.lattice import nominal_volumes
+
+    geom = size_box(3, 0.5, 0.1, 2.0)
+    np.testing.assert_array_equal(nominal_volumes(geom, 4), np.full(4, geom.dx**3))
