@@ -145,15 +145,15 @@ def test_the_disorder_of_every_published_result_is_pinned(seed, gid, expected):
     assert got.tolist() == expected
 
 
+@pytest.mark.parametrize("reach", [0, 2])
 @pytest.mark.parametrize("dim", [1, 2, 3])
-def test_neighbourhood_sites_are_the_union_of_the_targets_cubes_targets_first(dim):
+def test_neighbourhood_sites_are_the_union_of_the_targets_cubes_targets_first(dim, reach):
     # given a few targets of a small box, two of them neighbours, one on the boundary
     from sphstudy.lattice import neighbourhood_sites
 
     geom = size_box(dim, 1.0, 0.25, 2.0)
     n = geom.n
     targets = np.array([0, 1, n**dim - 1])
-    reach = 2
     # when their neighbourhood sites within ``reach`` per axis are listed
     sites = neighbourhood_sites(geom, targets, reach)
     # then the first rows are the targets' own sites (axis 0 the fastest digit), in order
@@ -195,3 +195,31 @@ def test_nominal_volumes_are_dx_to_the_d():
 
     geom = size_box(3, 0.5, 0.1, 2.0)
     np.testing.assert_array_equal(nominal_volumes(geom, 4), np.full(4, geom.dx**3))
+
+
+def test_a_one_dimensional_displacement_is_the_first_axis_of_the_others():
+    # given the counter (gid, axis // 2) and Box–Muller pairs (axes 0 and 1 from block 0)
+    gids = np.arange(50, 250)
+    one = gaussian_displacements(gids, 1, 17)
+    # then the 1-D displacement is axis 0 of the 2-D and 3-D ones, and standard normal
+    np.testing.assert_array_equal(one[:, 0], gaussian_displacements(gids, 2, 17)[:, 0])
+    np.testing.assert_array_equal(one[:, 0], gaussian_displacements(gids, 3, 17)[:, 0])
+    assert abs(one.mean()) < 0.3 and 0.7 < one.std() < 1.3 and one.shape == (200, 1)
+
+
+@pytest.mark.parametrize("seed", [-1, 2**63])
+def test_a_seed_outside_the_64_bit_key_is_refused(seed):
+    # given seeds just outside [0, 2**63), the two 32-bit key words of the counter
+    assert gaussian_displacements(np.arange(2), 3, 2**63 - 1).shape == (2, 3)
+    with pytest.raises(ValueError, match=r"\[0, 2\*\*63\)"):
+        gaussian_displacements(np.arange(2), 3, seed)
+
+
+def test_sampling_every_particle_gives_every_particle_once():
+    # given a box and a sample as large as it (repeats are certain, so redraws happen)
+    from sphstudy.lattice import sample_targets
+
+    geom = size_box(2, 1.0, 0.25, 2.0)
+    # then the sample is every global id, sorted
+    everything = sample_targets(geom, geom.n_particles, 3)
+    np.testing.assert_array_equal(everything, np.arange(geom.n_particles))
