@@ -470,8 +470,8 @@ def check_jit(names, log) -> dict[str, str]:
                              "recompilation: the compiled code is not the mutated source")
         line = (f"`{name}.{function}`: `{old.strip()}` → `{new.strip()}` — killed when "
                 f"compiled ({t_fresh:.0f} s)")
-        line += (f"; with the warm cache and the original stamp the tests "
-                     f"{'pass (stale machine code)' if ok_stale else 'fail'} ({t_stale:.0f} s)")
+        line += (f"; against the whole warm cache with the file's original stamp the tests "
+                 f"{'pass (stale machine code)' if ok_stale else 'fail too'} ({t_stale:.0f} s)")
         log("check-jit: " + line)
         lines[name] = line
     return lines
