@@ -127,6 +127,18 @@ def test_fourier_and_real_space_sums_agree_in_3d_for_the_gaussian():
         assert abs(fourier.matrix - real.matrix) < 1e-13
 
 
+def test_fourier_and_real_space_sums_agree_in_2d_for_the_gaussian():
+    # given the Gaussian cut at κ = 6 in 2D, where the Fourier sum's matrix needs Ŵ' by
+    # five-point differences (no complex step through J0)
+    kernel = get_kernel("gaussian", kappa=6.0)
+    for dx_over_h in (0.8, 1.2):
+        real, fourier = theory.lattice_sums(kernel, 2, dx_over_h, np.array([0.6, 0.3]), "both")
+        # then the amplitudes agree to round-off (measured 1.0e-14 and 2.1e-15) and the
+        # matrices to the differences' error (measured 2.4e-11 and 9.1e-11)
+        assert np.max(np.abs(fourier.gh - real.gh)) < 1e-13
+        assert abs(fourier.matrix - real.matrix) < 3e-10
+
+
 def test_smoothing_error_is_quadratic_in_h_over_lambda():
     # Ŵ(kh) − 1 ≈ −(kh)² ∫q²w/(2d)... : halving h/λ quarters the smoothing error
     kernel = get_kernel("cubic")
