@@ -288,3 +288,13 @@ estimator = ["standard", "corrected"]
         # (measured ≤ 1e-13 relative)
         l2 = measured["l2"]
         assert min(abs(l2 - abs(smoothing - disc)), abs(l2 - (smoothing + disc))) <= 1e-12 * l2
+
+
+def test_auto_takes_the_fourier_sum_only_where_it_has_converged():
+    # given poly2 (β = 1: Ŵ ~ s^-3 in 1D, a Fourier sum that the term budget stops short)
+    # and Wendland C6 (β = 7, converged)
+    for name, method in (("poly2", "real"), ("wendland_c6", "fourier")):
+        sums = theory.lattice_sums(get_kernel(name), 1, 0.7, np.array([0.3]), "auto")
+        # then auto returns the real-space sum where the Fourier one has not converged
+        assert sums.method == method
+        assert sums.method == "real" or sums.truncation < 1e-14
