@@ -510,3 +510,11 @@ def test_the_observed_order_and_its_standard_error_are_scipys():
     assert fit.order == pytest.approx(reference.slope, rel=1e-12)
     assert fit.stderr == pytest.approx(reference.stderr, rel=1e-12)
     assert fit.levels == 5
+
+
+@pytest.mark.parametrize("target", [0.0, -1e-3, float("nan")])
+def test_recommend_refuses_a_target_error_that_is_not_positive(target):
+    # given a target error of zero, below zero or NaN, which no configuration can be ranked by
+    # then it is refused, naming the option
+    with pytest.raises(ReduceError, match="--target-error must be a positive number"):
+        recommend([], target)
