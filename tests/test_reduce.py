@@ -518,3 +518,12 @@ def test_recommend_refuses_a_target_error_that_is_not_positive(target):
     # then it is refused, naming the option
     with pytest.raises(ReduceError, match="--target-error must be a positive number"):
         recommend([], target)
+
+
+def test_two_levels_give_the_order_of_the_line_through_them_with_no_standard_error():
+    # given e = 3 x² at x = 0.1 and 0.2 (two points fix a slope exactly; none is left over)
+    fit = least_squares_order([0.1, 0.2], [0.03, 0.12])
+    # then the order is 2, its standard error undefined, and one level gives no order
+    assert fit.order == pytest.approx(2.0, abs=1e-12) and fit.levels == 2
+    assert math.isnan(fit.stderr) and (fit.x_lo, fit.x_hi) == (0.1, 0.2)
+    assert math.isnan(least_squares_order([0.1], [0.03]).order)
