@@ -22,6 +22,7 @@ from sphstudy.reduce import (
     parse_where,
     recommend,
     reduce,
+    resolve_along,
     select,
     work_precision,
 )
@@ -527,3 +528,11 @@ def test_two_levels_give_the_order_of_the_line_through_them_with_no_standard_err
     assert fit.order == pytest.approx(2.0, abs=1e-12) and fit.levels == 2
     assert math.isnan(fit.stderr) and (fit.x_lo, fit.x_hi) == (0.1, 0.2)
     assert math.isnan(least_squares_order([0.1], [0.03]).order)
+
+
+def test_an_axis_with_one_value_is_named_with_that_value_in_short_form():
+    # given cases that refine Δx/h at one h/λ, stored as 0.1 + 0.2 (0.30000000000000004)
+    rows = [{"h_over_lambda": 0.1 + 0.2, "dx_over_h": d} for d in (0.5, 1.0)]
+    # when h/λ is asked for as the refinement axis, it is refused, showing the value as %g
+    with pytest.raises(ReduceError, match=r"\(h_over_lambda = 0\.3\), so every line"):
+        resolve_along(rows, "h_over_lambda")
