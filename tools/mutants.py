@@ -33,8 +33,8 @@ cache with the file's original stamp restored (it reports what happened: numba's
 bytecode key recompiles a mutated function itself).  ``NUMBA_DISABLE_JIT`` is not used:
 it changes integer and float semantics and would test other code than the one that runs.
 
-Score = (killed + timed out) / (run − 0): equivalent mutants are never run, so the
-denominator is the sample less the equivalents; a mutant whose tests hang past the
+Score = (killed + timed out + incompetent) / run: equivalent mutants are never run, so
+the denominator is the sample less the equivalents; a mutant whose tests hang past the
 timeout is detected (as cosmic-ray itself counts it) and listed apart.
 """
 
