@@ -143,3 +143,83 @@ def test_the_disorder_of_every_published_result_is_pinned(seed, gid, expected):
     # bit for bit (a refactor of the counter/key layout would change them all)
     got = gaussian_displacements(np.array([gid], dtype=np.int64), 3, seed)[0]
     assert got.tolist() == expected
+
+
+@pytest.mark.parametrize("reach", [0, 2])
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_neighbourhood_sites_are_the_union_of_the_targets_cubes_targets_first(dim, reach):
+    # given a few targets of a small box, two of them neighbours, one on the boundary
+    from sphstudy.lattice import neighbourhood_sites
+
+    geom = size_box(dim, 1.0, 0.25, 2.0)
+    n = geom.n
+    targets = np.array([0, 1, n**dim - 1])
+    # when their neighbourhood sites within ``reach`` per axis are listed
+    sites = neighbourhood_sites(geom, targets, reach)
+    # then the first rows are the targets' own sites (axis 0 the fastest digit), in order
+    own = np.stack([(targets // n**i) % n for i in range(dim)], axis=1)
+    np.testing.assert_array_equal(sites[: len(targets)], own)
+    # and the rows are the union of the (2·reach + 1)^d cubes around them, each site once,
+    # unwrapped (−reach .. n − 1 + reach), by brute force
+    cube = np.stack(np.meshgrid(*([np.arange(-reach, reach + 1)] * dim), indexing="ij"),
+                    -1).reshape(-1, dim)  # fmt: skip
+    expected = {tuple(t + o) for t in own for o in cube}
+    assert len(sites) == len(expected)
+    assert {tuple(s) for s in sites} == expected
+
+
+def test_site_positions_are_the_lattice_particles_shifted_by_their_periodic_image():
+    # given unwrapped sites of a 2-D box, one inside and two beyond its edges
+    from sphstudy.lattice import site_positions
+
+    geom = size_box(2, 1.0, 0.25, 2.0)
+    n, length = geom.n, geom.box_length
+    sites = np.array([[1, 2], [-1, 0], [n, n + 1]])
+    # when their positions and global ids are taken, without and with disorder
+    pos, gids = site_positions(geom, sites)
+    moved, same = site_positions(geom, sites, sigma_over_dx=0.3, seed=5)
+    # then the ids are those of the wrapped sites (axis 0 fastest) ...
+    np.testing.assert_array_equal(gids, [1 + 2 * n, (n - 1) + 0 * n, 0 + 1 * n])
+    np.testing.assert_array_equal(same, gids)
+    # ... the positions (i + ½)Δx unwrapped, and the disordered ones the periodic
+    # lattice's particles of those ids moved by the sites' images
+    np.testing.assert_allclose(pos, (sites + 0.5) * geom.dx, rtol=0, atol=1e-15)
+    image = np.floor_divide(sites, n) * length
+    periodic = lattice_positions(geom, gids, sigma_over_dx=0.3, seed=5, periodic=False)
+    np.testing.assert_allclose(moved, periodic + image, rtol=0, atol=1e-12)
+
+
+def test_nominal_volumes_are_dx_to_the_d():
+    # given a 3-D box, each of its particles has the volume Δx³
+    from sphstudy.lattice import nominal_volumes
+
+    geom = size_box(3, 0.5, 0.1, 2.0)
+    np.testing.assert_array_equal(nominal_volumes(geom, 4), np.full(4, geom.dx**3))
+
+
+def test_a_one_dimensional_displacement_is_the_first_axis_of_the_others():
+    # given the counter (gid, axis // 2) and Box–Muller pairs (axes 0 and 1 from block 0)
+    gids = np.arange(50, 250)
+    one = gaussian_displacements(gids, 1, 17)
+    # then the 1-D displacement is axis 0 of the 2-D and 3-D ones, and standard normal
+    np.testing.assert_array_equal(one[:, 0], gaussian_displacements(gids, 2, 17)[:, 0])
+    np.testing.assert_array_equal(one[:, 0], gaussian_displacements(gids, 3, 17)[:, 0])
+    assert abs(one.mean()) < 0.3 and 0.7 < one.std() < 1.3 and one.shape == (200, 1)
+
+
+@pytest.mark.parametrize("seed", [-1, 2**63])
+def test_a_seed_outside_the_64_bit_key_is_refused(seed):
+    # given seeds just outside [0, 2**63), the two 32-bit key words of the counter
+    assert gaussian_displacements(np.arange(2), 3, 2**63 - 1).shape == (2, 3)
+    with pytest.raises(ValueError, match=r"\[0, 2\*\*63\)"):
+        gaussian_displacements(np.arange(2), 3, seed)
+
+
+def test_sampling_every_particle_gives_every_particle_once():
+    # given a box and a sample as large as it (repeats are certain, so redraws happen)
+    from sphstudy.lattice import sample_targets
+
+    geom = size_box(2, 1.0, 0.25, 2.0)
+    # then the sample is every global id, sorted
+    everything = sample_targets(geom, geom.n_particles, 3)
+    np.testing.assert_array_equal(everything, np.arange(geom.n_particles))

@@ -127,6 +127,18 @@ def test_fourier_and_real_space_sums_agree_in_3d_for_the_gaussian():
         assert abs(fourier.matrix - real.matrix) < 1e-13
 
 
+def test_fourier_and_real_space_sums_agree_in_2d_for_the_gaussian():
+    # given the Gaussian cut at κ = 6 in 2D, where the Fourier sum's matrix needs Ŵ' by
+    # five-point differences (no complex step through J0)
+    kernel = get_kernel("gaussian", kappa=6.0)
+    for dx_over_h in (0.8, 1.2):
+        real, fourier = theory.lattice_sums(kernel, 2, dx_over_h, np.array([0.6, 0.3]), "both")
+        # then the amplitudes agree to round-off (measured 1.0e-14 and 2.1e-15) and the
+        # matrices to the differences' error (measured 2.4e-11 and 9.1e-11)
+        assert np.max(np.abs(fourier.gh - real.gh)) < 1e-13
+        assert abs(fourier.matrix - real.matrix) < 3e-10
+
+
 def test_smoothing_error_is_quadratic_in_h_over_lambda():
     # Ŵ(kh) − 1 ≈ −(kh)² ∫q²w/(2d)... : halving h/λ quarters the smoothing error
     kernel = get_kernel("cubic")
@@ -276,3 +288,13 @@ estimator = ["standard", "corrected"]
         # (measured ≤ 1e-13 relative)
         l2 = measured["l2"]
         assert min(abs(l2 - abs(smoothing - disc)), abs(l2 - (smoothing + disc))) <= 1e-12 * l2
+
+
+def test_auto_takes_the_fourier_sum_only_where_it_has_converged():
+    # given poly2 (β = 1: Ŵ ~ s^-3 in 1D, a Fourier sum that the term budget stops short)
+    # and Wendland C6 (β = 7, converged)
+    for name, method in (("poly2", "real"), ("wendland_c6", "fourier")):
+        sums = theory.lattice_sums(get_kernel(name), 1, 0.7, np.array([0.3]), "auto")
+        # then auto returns the real-space sum where the Fourier one has not converged
+        assert sums.method == method
+        assert sums.method == "real" or sums.truncation < 1e-14
