@@ -1,6 +1,7 @@
 """The quick seed report, run for real under mpiexec -n 2, and its verdicts checked."""
 
 import json
+import math
 import re
 import subprocess
 import sys
@@ -390,3 +391,53 @@ def test_the_pysph_crosscheck_entry_fails_on_a_disagreement_and_is_untested_with
     # then the verification fails on the copy, and is untested where no file was written
     assert _crosscheck_claim(tmp_path / "bad.json").settle().verdict == "failed"
     assert _crosscheck_claim(tmp_path / "none.json").settle().verdict == "untested"
+
+
+def _tension_runs(**changes):
+    """A two-case tension table shaped like tension_table's: stable at h/Δx = 1/0.6 (W'' < 0),
+    unstable at 1/1.2 (W'' > 0), the noise start agreeing with Swegle, the stress
+    suppressing the growth at a small cost; ``changes`` overrides the unstable case."""
+    stable = {"n": 8, "swegle": -0.3, "rate_theory": -1.0, "rate_mode": math.nan,
+              "noise_growth": 1.0, "noise_unstable": False, "rate_theory_stress": -1.0,
+              "stress_growth": 1.0, "stress_unstable": False, "cost": None}
+    unstable = {"n": 8, "swegle": 0.4, "rate_theory": 0.5, "rate_mode": 0.5,
+                "noise_growth": 1e5, "noise_unstable": True, "rate_theory_stress": -0.1,
+                "stress_growth": 2.0, "stress_unstable": False,
+                "cost": {"lattice": {"standard": 0.01}, "relaxed": {"standard": 0.012,
+                                                                   "corrected": 0.002}}}
+    return {("cubic", 0.6): stable, ("cubic", 1.2): unstable | changes}
+
+
+def test_tension_rules_confirm_agreeing_runs_and_contradict_disagreeing_ones(tmp_path):
+    from sphstudy.report_dynamics import study_tension
+
+    def decide(runs):
+        section = study_tension({}, tmp_path, tmp_path, ("cubic",), (0.6, 1.2), runs=runs)
+        return {c.key: c.settle().verdict for c in section.claims}
+
+    # given runs that do what the literature says: every claim holds
+    assert set(decide(_tension_runs()).values()) == {"passed", "confirmed"}
+    # given a lattice W'' > 0 calls unstable that does not grow, one the stress leaves
+    # growing, a remedy that spoils the set 5×, and a seeded mode 10% off its theory
+    assert decide(_tension_runs(noise_unstable=False))["tension_swegle_3d"] == "contradicted"
+    assert decide(_tension_runs(stress_unstable=True))["tension_artificial_stress"] == \
+        "contradicted"
+    spoilt = {"lattice": {"standard": 0.01}, "relaxed": {"standard": 0.05, "corrected": 0.01}}
+    assert decide(_tension_runs(cost=spoilt))["tension_stress_cost"] == "contradicted"
+    assert decide(_tension_runs(rate_mode=0.55))["tension_linear_theory"] == "failed"
+
+
+def test_pairing_and_order_rules_contradict_relabelled_glasses(quick_rows, tmp_path):
+    from sphstudy.report_dynamics import study_order, study_pairing
+
+    # given the B-spline's and the Wendland's pairing glasses swapped: Wendland glasses pair
+    rows = {"dynamics_pairing": _relabel(quick_rows["dynamics_pairing"], "kernel",
+                                         {"cubic": "wendland_c4", "wendland_c4": "cubic"})}
+    verdicts = _decide(study_pairing, rows, ["dynamics_pairing"], tmp_path)
+    assert verdicts["pairing_glass_wendland"] == "contradicted"
+    assert verdicts["pairing_dehnen_aly"] == "contradicted"
+    # given the difference form's glasses passed off as the "+" form's and the reverse
+    swapped = {"dynamics_glass_symmetric": quick_rows["dynamics_glass_difference"],
+               "dynamics_glass_difference": quick_rows["dynamics_glass_symmetric"]}
+    verdicts = _decide(study_order, swapped, list(swapped), tmp_path)
+    assert verdicts["order_plus_form"] == "contradicted"
