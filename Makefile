@@ -45,8 +45,9 @@ demo: install
 	$(BIN)/sphstudy plot results/demo.h5 --by kernel,estimator --panels sigma_over_dx -o figures
 
 # The seed's studies (campaigns/seed*.toml) and report/REPORT.md with computed verdicts;
-# about 20 minutes on 2 cores from nothing (the dynamics sections 10 of them); a rerun reuses
-# results and glasses (~6 minutes). report-quick: reduced grids, ~6 minutes, not committed.
+# 12 min 46 s on 2 otherwise idle cores from nothing (measured 2026-12-15: 549 s of campaigns,
+# the tension runs shared over both ranks); a rerun reuses results and glasses (a few
+# minutes: the tension runs and timings are redone). report-quick: reduced grids, not committed.
 report: install
 	$(BIN)/mpiexec -n 2 $(BIN)/sphstudy report -o report --results results/report
 
