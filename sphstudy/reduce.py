@@ -204,7 +204,7 @@ class Level:
     fallbacks: int = 0
     cond_max: float | None = None  # None: no estimator of the level inverts a matrix
     sampling: float = math.nan  # standard error of a sampled-target L2 (mean over seeds)
-    seed_values: list = field(default_factory=list)  # [seed, value] of each seed averaged
+    seed_values: list = field(default_factory=list)  # [seed (None: a seedless scene), value]
 
 
 @dataclass
@@ -278,7 +278,7 @@ def _level(rows, along, metric, dependents) -> Level:
         x_requested=float(rows[0][along]),
         dependents={k: rows[0][k] for k in dependents},
         n_seeds=n, flags=flags, mean=float(values.mean()) if n else math.nan,
-        seed_values=[[int(r["seed"]), float(v)] for r, v in zip(good, values, strict=True)],
+        seed_values=[[r.get("seed"), float(v)] for r, v in zip(good, values, strict=True)],
         ci95=ci95, std=std,
         linf=_mean([r["metrics"].get(f"linf{suffix}", math.nan) for r in good]),
         smoothing=_mean([r["metrics"].get(f"l2_smoothing{suffix}", math.nan) for r in good]),

@@ -114,10 +114,10 @@ def fit_order(levels, min_levels: int = MIN_LEVELS) -> Order | None:
     fit = least_squares_order(x, [lv.mean for lv in levels])
     half = _t(len(levels) - 2) * fit.stderr if math.isfinite(fit.stderr) else 0.0
     # per-seed slopes over the same levels, for the seeds present at every level
-    per_level = [dict((int(s), v) for s, v in getattr(lv, "seed_values", [])) for lv in levels]
+    per_level = [dict((s, v) for s, v in getattr(lv, "seed_values", [])) for lv in levels]
     common = set.intersection(*(set(d) for d in per_level)) if per_level else set()
     slopes = []
-    for seed in sorted(common):
+    for seed in sorted(common, key=str):
         values = [d[seed] for d in per_level]
         if all(v > 0 for v in values):
             slopes.append(least_squares_order(x, values).order)
@@ -188,7 +188,7 @@ def ratio_interval(numerator: dict, denominator: dict, deterministic: bool = Fal
     on the ratio (geometric mean, interval from the log ratios), or None when fewer
     than two common seeds remain and the values are not ``deterministic``.
     """
-    common = sorted(set(numerator) & set(denominator))
+    common = sorted(set(numerator) & set(denominator), key=str)
     logs = [math.log(numerator[s] / denominator[s]) for s in common
             if numerator[s] > 0 and denominator[s] > 0]  # fmt: skip
     if not logs:
@@ -203,7 +203,7 @@ def ratio_interval(numerator: dict, denominator: dict, deterministic: bool = Fal
 
 def seed_map(level) -> dict:
     """seed → value of a level (:attr:`sphstudy.reduce.Level.seed_values`)."""
-    return {int(s): float(v) for s, v in level.seed_values}
+    return {s: float(v) for s, v in level.seed_values}
 
 
 def grows_above_floor(levels, floor_levels, factor: float = 3.0) -> tuple[str, dict]:
