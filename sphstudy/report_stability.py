@@ -188,7 +188,7 @@ def _kernel_md(rows, md_table):
 
 
 # ------------------------------------------------------------------ the section
-def study_stability(rows, figs, root):
+def study_stability(rows, figs, root, ktable=None):
     from .claims import VERIFICATION, Claim, Section
     from .claims import figure_link as _fig
     from .claims import md_table as _md_table
@@ -294,7 +294,7 @@ def study_stability(rows, figs, root):
     body.append(_fig(paths[0], root, "Round-off floors: residual against the exact lattice "
                      "value, float64 and float32"))
 
-    ktable = kernel_table()
+    ktable = kernel_table() if ktable is None else ktable  # a test may pass its own
     runs = [r[k] for r in ktable for k in r if k.startswith(("tension", "compression"))]
     c5 = Claim("dynamic_rate",
                "The dynamic check's disorder grows at the rate the linear theory of the "

@@ -443,3 +443,58 @@ def test_pairing_and_order_rules_contradict_relabelled_glasses(quick_rows, tmp_p
                "dynamics_glass_difference": quick_rows["dynamics_glass_symmetric"]}
     verdicts = _decide(study_order, swapped, list(swapped), tmp_path)
     assert verdicts["order_plus_form"] == "contradicted"
+
+
+def test_stability_kernel_rules_contradict_a_stable_swegle_case_and_a_pairing_wendland(
+        quick_rows, tmp_path):
+    import dataclasses
+
+    from sphstudy.report_stability import CAMPAIGNS, kernel_table, study_stability
+
+    table = kernel_table(kernels=("cubic", "wendland_c4", "poly5"))
+
+    def decide(ktable):
+        section = study_stability({n: quick_rows[n] for n in CAMPAIGNS}, tmp_path, tmp_path,
+                                  ktable=ktable)
+        return {c.key: c.verdict for c in section.claims}
+
+    # given the real runs, both criteria hold
+    verdicts = decide(table)
+    assert verdicts["swegle_cubic"] == verdicts["pairing_wendland"] == "confirmed"
+    # given a cubic lattice with W''(Δx) > 0 that stays put in tension, and a Wendland
+    # lattice that pairs under compression
+    faked = []
+    for row in table:
+        row = dict(row)
+        if row["kernel"] == "cubic" and row["swegle"] >= 0.15:
+            row["tension_symmetric"] = dataclasses.replace(row["tension_symmetric"],
+                                                           unstable=False)
+        if row["kernel"] == "wendland_c4":
+            row["compression_symmetric"] = dataclasses.replace(row["compression_symmetric"],
+                                                               unstable=True)
+        faked.append(row)
+    verdicts = decide(faked)
+    assert verdicts["swegle_cubic"] == verdicts["pairing_wendland"] == "contradicted"
+
+
+def test_grad_h_cost_rule_contradicts_a_correction_costing_half_again(quick_rows):
+    from sphstudy.report_variable_h import _gradh_cost_claim, _lines
+
+    lines = _lines(quick_rows["variable_h"])
+
+    def timing(gradh_seconds):
+        return {"command": "test", "adaptive": {"standard_seconds": 1.0, "solve_seconds": 1.0,
+                                                 "gradh_seconds": gradh_seconds}}
+
+    # given the grad-h pass 0.2 s (10% of pass + solve) dearer, then 1 s (50%)
+    assert _gradh_cost_claim(lines, timing(1.2)).verdict == "confirmed"
+    assert _gradh_cost_claim(lines, timing(2.0)).verdict == "contradicted"
+
+
+def test_glass_rule_contradicts_the_real_glasses_it_cannot_predict(quick_report):
+    # the real glasses are the false case: their best statistic's median factor is past
+    # the rule's 2× (or its worst past 3×), and the rule says contradicted
+    _, verdicts, _ = quick_report
+    glass = verdicts["glass_matched_statistic"]
+    off = glass["numbers"]["median_factor"] > 2 or glass["numbers"]["worst_factor"] > 3
+    assert off and glass["verdict"] == "contradicted"
