@@ -29,7 +29,6 @@ import math
 import numpy as np
 
 from .claims import VERIFICATION, Claim, Section, figure_link, fmt, md_table, verdict
-from .reduce import least_squares_order
 
 __all__ = ["CAMPAIGNS", "study_scenes"]
 
@@ -73,27 +72,27 @@ def _seed_means(rows):
     return out
 
 
-def _lines(rows):
-    """``{(scene, σ, kernel, estimator): [rows by decreasing h/λ]}``, one row per h/λ
-    (seeds averaged, :func:`_seed_means`)."""
+def _group(rows):
+    """``{(scene, σ, kernel, estimator): [rows by decreasing h/λ]}``."""
     out = {}
-    for r in _seed_means(rows):
+    for r in rows:
         out.setdefault(_key(r), []).append(r)
     return {k: sorted(v, key=lambda r: -r["realised"]["h_over_lambda"]) for k, v in out.items()}
 
 
-def _raw_lines(rows):
-    """``{(scene, σ, kernel, estimator): [every row, seeds apart]}``, for the order rules."""
-    out = {}
-    for r in rows:
-        out.setdefault(_key(r), []).append(r)
-    return out
+def _lines(rows):
+    """:func:`_group` of the seed means (:func:`_seed_means`): one row per h/λ."""
+    return _group(_seed_means(rows))
 
 
-def _finest_half_order(line, metric):
-    half = line[len(line) // 2:] if len(line) >= 4 else line[-2:]
-    return least_squares_order([r["realised"]["h_over_lambda"] for r in half],
-                               [r["metrics"].get(metric, math.nan) for r in half]).order
+def _order(rows, metric):
+    """The finest-levels order of a line's rows (every seed) with its 95% interval, as the
+    report's rules fit it (:func:`sphstudy.rules.fit_order`); None with too few levels."""
+    from . import rules
+    from .reduce import reduce
+
+    red = reduce(rows, along="h_over_lambda", by=[], metric=metric, theory=False)
+    return rules.fit_order(rules.finest(red.blocks[0].lines[0].levels))
 
 
 def _boundary_claim(lines):
@@ -127,26 +126,22 @@ def _boundary_claim(lines):
     return c
 
 
-def _truncation_claim(lines):
+def _truncation_claim(raw):
     from . import rules
-    from .reduce import reduce
 
     c = Claim("standard_diverges_at_surface",
               "Near a free surface the standard estimate does not converge: the cut support "
               "leaves an error that grows as h falls (of order 1/(kh)).",
               "for every kernel and σ/Δx, the order of `standard`'s surface-layer L2 against "
               "h/λ over the finest levels has its 95% interval below 0")
-    fits = {}
-    for (scene, sigma, kernel, est), line in lines.items():
-        if scene == "free_surface" and est == "standard":
-            red = reduce(line, along="h_over_lambda", by=[], metric="l2_surface", theory=False)
-            fits[(sigma, kernel)] = rules.fit_order(rules.finest(red.blocks[0].lines[0].levels))
+    fits = {(sigma, kernel): _order(line, "l2_surface")
+            for (scene, sigma, kernel, est), line in raw.items()
+            if scene == "free_surface" and est == "standard"}  # fmt: skip
     c.verdict = rules.combine(rules.side(o, 0.0, "below") for o in fits.values())
-    orders = {k: o.value if o else math.nan for k, o in fits.items()}
-    c.numbers = {f"{k}_sigma{s:g}": o for (s, k), o in orders.items()}
+    c.numbers = {f"{k}_sigma{s:g}": o.value if o else math.nan for (s, k), o in fits.items()}
     c.evidence = ", ".join(f"{k} σ/Δx={s:g}: {o if o else '—'}"
                            for (s, k), o in sorted(fits.items()))
-    return c, orders
+    return c
 
 
 def _interior_check(lines):
@@ -169,16 +164,17 @@ def _interior_check(lines):
     return c
 
 
-def _tables(lines, orders):
+def _tables(lines, raw):
     head = ["scene", "σ/Δx", "kernel", "estimator", "L2 (all)", "interior", "surface layer",
             "order (all)", "order (surface)"]
     body = []
     for (scene, sigma, kernel, est), line in sorted(lines.items()):
         m = line[-1]["metrics"]
+        orders = [_order(raw[(scene, sigma, kernel, est)], metric) for metric in
+                  ("l2", "l2_surface")[:2 if scene == "free_surface" else 1]]  # fmt: skip
         body.append([scene, fmt(sigma), kernel, est, fmt(m["l2"]), fmt(m.get("l2_interior")),
-                     fmt(m.get("l2_surface")), fmt(_finest_half_order(line, "l2")),
-                     fmt(_finest_half_order(line, "l2_surface")) if scene == "free_surface"
-                     else "—"])  # fmt: skip
+                     fmt(m.get("l2_surface"))] + [str(o) if o else "—" for o in orders]
+                    + ([] if scene == "free_surface" else ["—"]))
     errors = md_table(head, body)
     stats = []
     for (scene, sigma, kernel, est), line in sorted(lines.items()):
@@ -240,12 +236,13 @@ def _figures(lines, rows, figs, root):
 def study_scenes(rows, figs, root):
     """The Scenes section from the rows of ``campaigns/scenes.toml``."""
     rs = rows["scenes"]
-    lines = _lines(rs)
+    lines, raw = _lines(rs), _group(rs)
     boundary = _boundary_claim(lines)
-    truncation, orders = _truncation_claim(_raw_lines(rs))
+    truncation = _truncation_claim(raw)
     interior = _interior_check(lines)
-    errors, disorder = _tables(lines, orders)
-    body = ["L2 errors at the finest h/λ (units of A₀|k|) and finest-half orders; the surface "
+    errors, disorder = _tables(lines, raw)
+    body = ["L2 errors at the finest h/λ (units of A₀|k|) and finest-levels orders with their "
+            "95% intervals (every seed, as the claims fit them); the surface "
             "layer is the particles within κh of a face, the interior the rest:\n\n" + errors,
             "Disorder statistics of each particle set at the finest h/λ (no test field: "
             "zeroth-moment residual |Σ_b V_b ∇W_ab| h_a, correction-matrix deviation ‖M_a − I‖_F, "
