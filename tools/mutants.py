@@ -142,14 +142,18 @@ def _imports(module_file: Path) -> set[str]:
     return found
 
 
-def _importers(target: str, pass_dir: Path) -> set[str]:
+def _importers(target: str, pass_dir: Path, function: str | None = None) -> set[str]:
     """File stems whose compiled code may hold ``target``'s: itself and its importers.
 
-    Transitive over the package; generated passes (files in ``pass_dir``) that import
-    ``target`` are named by their own stem.
+    Transitive over the package.  A generated pass (a file in ``pass_dir``) imports named
+    functions of ``target``; it is stale when ``function``, the top-level function that
+    holds the mutant, is one of those or one they call (transitively, in ``target``), and
+    always when ``function`` is None (a mutant outside every function: a constant, an
+    import).  Its compiled code holds no other code of ``target``'s, so the ~50 passes
+    that ``tests/test_operators.py`` compiles (two to three minutes) are compiled again
+    only for a mutant that can reach them.
     """
     graph = {p.stem: _imports(p) for p in PACKAGE.rglob("*.py")}
-    graph.update({p.stem: _imports(p) for p in pass_dir.glob("*.py")})
     stale, grew = {target}, True
     while grew:
         grew = False
@@ -157,11 +161,55 @@ def _importers(target: str, pass_dir: Path) -> set[str]:
             if stem not in stale and deps & stale:
                 stale.add(stem)
                 grew = True
+    calls = _call_graph((PACKAGE / f"{target}.py").read_text()) if function else {}
+    for generated in pass_dir.glob("*.py"):
+        text = generated.read_text()
+        if not _imports(generated) & stale:
+            continue
+        names = set()
+        for found in re.findall(rf"^\s*from\s+sphstudy\.{target}\s+import\s+([\w, ()]+)",
+                                text, re.M):
+            names |= {n.strip(" ()") for n in found.split(",")}
+        if function is None or function in _reachable(calls, names) or not names:
+            stale.add(generated.stem)
     return stale
 
 
-def _mutant_caches(module: str, scratch: Path) -> dict[str, str]:
-    """Environment for one mutant's test run: warm caches less what the mutant makes stale."""
+def _call_graph(source: str) -> dict[str, set[str]]:
+    """Each top-level function of a module and the names it calls or reads."""
+    import ast
+
+    tree = ast.parse(source)
+    return {node.name: {n.id for n in ast.walk(node) if isinstance(n, ast.Name)}
+            for node in tree.body if isinstance(node, ast.FunctionDef)}  # fmt: skip
+
+
+def _reachable(calls: dict[str, set[str]], roots: set[str]) -> set[str]:
+    """The top-level functions that ``roots`` reach through the call graph (roots included)."""
+    seen, todo = set(), [r for r in roots if r in calls]
+    while todo:
+        name = todo.pop()
+        if name not in seen:
+            seen.add(name)
+            todo += [c for c in calls[name] if c in calls and c not in seen]
+    return seen
+
+
+def _enclosing_function(source: str, lineno: int) -> str | None:
+    """The top-level function whose definition (decorators included) holds line ``lineno``."""
+    import ast
+
+    for node in ast.parse(source).body:
+        if isinstance(node, ast.FunctionDef):
+            first = min([node.lineno] + [d.lineno for d in node.decorator_list])
+            if first <= lineno <= node.end_lineno:
+                return node.name
+    return None
+
+
+def _mutant_caches(module: str, scratch: Path, function: str | None = None) -> dict[str, str]:
+    """Environment for one mutant's test run: warm caches less what the mutant makes stale
+    (``function``: the top-level function that holds the mutant, None if none or unknown)."""
     if scratch.exists():
         shutil.rmtree(scratch)
     warm = CACHE / "warm"
@@ -169,7 +217,7 @@ def _mutant_caches(module: str, scratch: Path) -> dict[str, str]:
     # into the warm cache are never written through
     shutil.copytree(warm / "numba", scratch / "numba", copy_function=os.link)
     shutil.copytree(warm / "passes", scratch / "passes", copy_function=os.link)
-    stale = _importers(module, scratch / "passes")
+    stale = _importers(module, scratch / "passes", function)
     for entry in (scratch / "numba").rglob("*.nb[ic]"):
         if entry.name.split(".")[0] in stale:
             entry.unlink()
@@ -374,7 +422,7 @@ def run_module(module: Module, n: int, seed: int, budget: float, equivalents, lo
             continue
         if time.perf_counter() - start > budget:
             continue
-        env = _mutant_caches(module.name, scratch)
+        env = _mutant_caches(module.name, scratch, _enclosing_function(source, lineno))
         cwd = os.getcwd()
         os.chdir(scratch / "work")  # hypothesis' example database and stray files go here
         saved = {k: os.environ.get(k) for k in _environment(env)}
@@ -561,19 +609,22 @@ def main(argv=None) -> int:
     if args.check_jit:
         return 0
     equivalents = _load_equivalents()
-    # each module's share of the budget: its sample times its measured test time would be
-    # better, but the sample sizes already fit; the budget only stops a slow machine
-    share = args.budget / len(modules)
+    # each module gets an equal share of what the modules before it left of the budget
+    # (operators, the costly one, comes last and takes what the cheap ones did not use);
+    # the budget only stops a slow machine
+    spent = 0.0
     previous = {}
     if (OUT / "results.json").exists():
         previous = {r["module"]: r for r in json.loads((OUT / "results.json").read_text())}
     command = ("make mutants" if len(sys.argv) == 1 and argv is None
                else "tools/mutants.py " + " ".join(sys.argv[1:] if argv is None else argv))
     results = []
-    for module in modules:
+    for i, module in enumerate(modules):
         n = args.sample if args.sample is not None else module.sample
         earlier = previous.get(module.name) if args.rerun_survivors else None
+        share = max(args.budget - spent, 0.0) / (len(modules) - i)
         r = run_module(module, n, args.seed, 1.5 * share, equivalents, log, earlier)
+        spent += r["wall_s"]
         r["command"] = command
         r["finished"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
         r["check_jit"] = jit_lines.get(module.name) or (previous.get(module.name) or {}).get(
