@@ -24,8 +24,11 @@ the driver does not rely on it).  A fresh cache per mutant would be right but co
 about 7 minutes of compilation per mutant of ``operators.py`` on this machine.  So each
 mutant gets a hard-linked copy of a cache warmed once on the unmutated tree
 (``mutants/.cache/warm``) from which every entry of the mutated module and of every
-module that imports it, directly or through others (generated passes included), is
-deleted: exactly those are compiled afresh, from the mutated source.  After each mutant
+module that imports it, directly or through others, is deleted: exactly those are
+compiled afresh, from the mutated source.  A generated pass imports one function of
+``operators`` (``_finish_target``) and holds the machine code of it and what it calls,
+no other: its entries go only for a mutant inside those functions (or outside every
+function), which is what keeps a mutant of ``operators.py`` to about a minute.  After each mutant
 the file's original modification time is put back, so the warm cache stays valid for
 it.  ``--check-jit`` runs one deliberate mutant per compiled module through the same
 scheme (the tests must fail, or the driver stops), then once more against the whole warm
@@ -498,12 +501,12 @@ def check_jit(names, log) -> dict[str, str]:
         mutated = source.replace(old + "\n", new + "\n")
         scratch = CACHE / "mutant"
         try:
-            env = _mutant_caches(name, scratch)
+            env = _mutant_caches(name, scratch, function)
             path.write_text(mutated)
             ok_fresh, t_fresh, _ = _run_tests(module, env, scratch / "work", 1800)
             # the hazard: the same mutant, the warm cache untouched and the file's stamp
             # (mtime and size) the original's; numba then loads the original machine code
-            env = _mutant_caches(name, scratch)
+            env = _mutant_caches(name, scratch, function)
             shutil.rmtree(scratch / "numba")
             shutil.copytree(CACHE / "warm" / "numba", scratch / "numba", copy_function=os.link)
             assert len(mutated) == len(source)
