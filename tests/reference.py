@@ -80,11 +80,21 @@ def _complex_step_gradient(value_fn, targets, positions, volumes, values, kernel
 def reference_gradient(name, positions, n_targets, volumes, values, kernel, h):
     """Gradient estimate ``name`` at the first ``n_targets`` particles (see operators).
 
-    ``h``: a scalar, or ``(h_form, h per particle)`` for every estimator but the two
-    complex-step ones (``shepard``, ``rk1``), which take a scalar.
+    ``h``: a scalar, or ``(h_form, h per particle)`` for every estimator but ``rk1``,
+    which takes a scalar.  With a scalar h, ``shepard`` and ``rk1`` are complex-step
+    derivatives of their interpolants; with an h per particle, ``shepard`` is the
+    derivative of Σ_b V_b f_b W_ab / Σ_b V_b W_ab at the form's pair smoothing lengths
+    held fixed, (Σ V f ∇W − f̄ Σ V ∇W) / Σ V W with f̄ the interpolant.
     """
     dim = positions.shape[1]
     targets = positions[:n_targets]
+    if name == "shepard" and isinstance(h, tuple):
+        _, _, w, grad = _pairs(targets, positions, kernel, h, dim)
+        s0 = np.sum(volumes * w, axis=1)
+        interp = np.sum(volumes * values * w, axis=1) / s0
+        g = np.einsum("b,abi->ai", volumes * values, grad)
+        g1 = np.einsum("b,abi->ai", volumes, grad)
+        return (g - interp[:, None] * g1) / s0[:, None]
     if name == "shepard":
         return _complex_step_gradient(_shepard_value, targets, positions, volumes, values,
                                       kernel, h, dim)  # fmt: skip

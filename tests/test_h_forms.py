@@ -35,12 +35,13 @@ def test_each_form_matches_its_dense_reference(form, dim, rng):
     for kernel in KERNELS:
         # when the general pass and the pair-symmetric pass evaluate the form
         general = evaluate(positions, n_targets, volumes, values, [kernel], hs,
-                           ("standard", "difference", "symmetric", "corrected"),
+                           ("standard", "difference", "symmetric", "corrected", "shepard"),
                            h_form=form).gradients[kernel.label]  # fmt: skip
         symmetric = evaluate(positions, n_targets, volumes, values, [kernel], hs, BASIC,
                              h_form=form).gradients[kernel.label]  # fmt: skip
-        # then both are the reference, written from the form's definition
-        for name in ("standard", "difference", "symmetric", "corrected"):
+        # then both are the reference, written from the form's definition (Shepard's
+        # needs W itself, not only ∇W, at the form's pair h)
+        for name in ("standard", "difference", "symmetric", "corrected", "shepard"):
             want = reference_gradient(name, positions, n_targets, volumes, values, kernel,
                                       (form, hs))  # fmt: skip
             scale = max(np.max(np.abs(want)), 1.0)

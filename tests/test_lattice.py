@@ -96,6 +96,21 @@ def test_positions_are_in_the_box_and_undisturbed_at_zero_sigma():
     assert np.all((disordered >= 0) & (disordered < geom.box_length))
 
 
+def test_a_displacement_a_hair_below_zero_wraps_to_zero_not_to_the_box_length(monkeypatch):
+    # given site 0 at Δx/2 displaced by ξ = −½ − 2⁻⁵³ at σ/Δx = 1: x = −3.5e-18, below
+    # half an ulp of L = 1, where np.mod(x, L) rounds to L itself
+    geom = size_box(2, 0.5, 0.05, 2.0)
+    assert geom.box_length == 1.0
+    xi = np.zeros((1, 2))
+    xi[0, 0] = np.nextafter(-0.5, -1.0)
+    monkeypatch.setattr("sphstudy.lattice.gaussian_displacements", lambda gids, dim, seed: xi)
+    assert np.mod(0.5 * geom.dx + geom.dx * xi[0, 0], geom.box_length) == geom.box_length
+    # when the periodic position is wrapped
+    position = lattice_positions(geom, np.array([0]), sigma_over_dx=1.0, seed=0)
+    # then it lies in [0, L): at 0, the image of the tiny negative coordinate
+    assert position[0, 0] == 0.0 and position[0, 1] == 0.5 * geom.dx
+
+
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [

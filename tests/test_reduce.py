@@ -536,3 +536,52 @@ def test_an_axis_with_one_value_is_named_with_that_value_in_short_form():
     # when h/λ is asked for as the refinement axis, it is refused, showing the value as %g
     with pytest.raises(ReduceError, match=r"\(h_over_lambda = 0\.3\), so every line"):
         resolve_along(rows, "h_over_lambda")
+
+
+def test_perfect_lattice_levels_carry_the_exact_lattice_value_and_the_difference_from_it(
+        synthetic):
+    # given the synthetic lines: L2 = 3 (h/λ)² on perfect lattices, disordered ones beside
+    from sphstudy.theory import predict, predicted_l2
+
+    red = reduce(synthetic, along="h_over_lambda")
+    checked = 0
+    for block in red.blocks:
+        for line in block.lines:
+            for lv in line.levels:
+                if line.series["sigma_over_dx"] != 0:
+                    # then a disordered level has no lattice value to stand beside
+                    assert math.isnan(lv.theory) and math.isnan(lv.theory_diff)
+                    continue
+                # then a lattice level's value is theory.predict's for its own box, and
+                # the column beside it is the measured L2 less that value
+                geom = size_box(3, 0.5, lv.x_requested, get_kernel("cubic").kappa)
+                want = predicted_l2(predict(get_kernel("cubic"), geom), block.key["estimator"])
+                assert lv.theory == pytest.approx(want, rel=1e-14, abs=0)
+                assert lv.theory_diff == pytest.approx(lv.mean - want, rel=1e-12,
+                                                       abs=1e-15 * lv.mean)  # fmt: skip
+                assert lv.mean == pytest.approx(3.0 * lv.x**2, rel=1e-14)
+                checked += 1
+    assert checked == 2 * 5  # standard and corrected, five levels each
+
+
+def test_a_dataframe_selection_reduces_to_its_own_cases_and_an_unsourced_one_is_refused(
+        tmp_path):
+    # given a synthetic result file loaded as a DataFrame, and a selection of its rows in
+    # an order of its own
+    import sphstudy
+    from sphstudy.reduce import as_rows
+
+    path = write_synthetic(tmp_path / "s.h5", SPEC, _law)
+    df = sphstudy.load(path)
+    chosen = df[df.estimator == "corrected"].iloc[::-3]
+    # when its rows are taken, then they are the file's rows of exactly those cases, in order
+    by_id = {r["case_id"]: r for r in load_rows(path)}
+    rows = as_rows(chosen)
+    assert [r["case_id"] for r in rows] == list(chosen["case_id"]) and len(rows) > 3
+    for row in rows:  # (repr: the rows hold NaN metrics, which == never matches)
+        assert repr(row) == repr(by_id[row["case_id"]]) and row["estimator"] == "corrected"
+    # and a DataFrame that does not name its file is refused, saying where it must come from
+    bare = chosen.copy()
+    bare.attrs = {}
+    with pytest.raises(ReduceError, match=r"sphstudy\.load.*attrs\['source'\]"):
+        as_rows(bare)

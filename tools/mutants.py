@@ -98,7 +98,9 @@ MODULES = {
         # it prints through are tested in process
         Module("reduce", ["tests/test_reduce.py"], 30, deselect=[
             "tests/test_reduce.py::test_command_line_writes_each_format_and_refuses_bad_requests"]),
-        Module("operators", ["tests/test_operators.py"], 15),
+        # the h forms' dense references are the only fast tests of the variable-h pass's
+        # scatter and mean-h branches
+        Module("operators", ["tests/test_operators.py", "tests/test_h_forms.py"], 15),
     ]
 }
 
