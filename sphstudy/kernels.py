@@ -375,10 +375,7 @@ class Kernel:
             buckets = 2 ** np.ceil(np.log2(np.maximum(need, 16))).astype(int)
             for n_nodes in np.unique(buckets):
                 sel = buckets == n_nodes
-                x, wts = np.polynomial.legendre.leggauss(int(n_nodes))
-                q = lo + (x + 1) * (length / 2)
-                wts = wts * (length / 2)
-                f = self.shape(q)
+                q, wts, f = self._segment_nodes(lo, hi, int(n_nodes))
                 sq = np.outer(s[sel], q)
                 if dim == 1:
                     integrand = 2.0 * f * np.cos(sq)
@@ -388,6 +385,40 @@ class Kernel:
                     integrand = 4.0 * np.pi * f * q * q * np.sinc(sq / np.pi)
                 total[sel] += integrand @ wts
         return total * self.normalisation(dim)
+
+    def _segment_nodes(self, lo: float, hi: float, n_nodes: int):
+        """Gauss–Legendre nodes q on [lo, hi], their weights and f(q), computed once: a
+        lattice sum asks for Ŵ at thousands of |G|h, a campaign for it in every case."""
+        key = (lo, hi, n_nodes)
+        cached = self._node_cache.get(key)
+        if cached is None:
+            x, wts = np.polynomial.legendre.leggauss(n_nodes)
+            length = hi - lo
+            q = lo + (x + 1) * (length / 2)
+            cached = self._node_cache[key] = (q, wts * (length / 2), self.shape(q))
+        return cached
+
+    @cached_property
+    def _node_cache(self) -> dict:
+        return {}
+
+    @cached_property
+    def _by_parts_terms(self) -> dict:
+        """Per dimension, every term of :meth:`_fourier_by_parts` as (end, ±p⁽ᵐ⁾(end), m),
+        the polynomial values exact (fractions) and rounded once."""
+        out = {}
+        for dim in (1, 3):
+            terms = []
+            for piece in self.pieces:
+                poly = piece.coeffs if dim == 1 else _pmul(piece.coeffs, _lin(0, 1))
+                for end, sign in ((piece.hi, 1.0), (piece.lo, -1.0)):
+                    derivative, m = poly, 0
+                    while any(derivative):
+                        value = float(sum(c * end**i for i, c in enumerate(derivative)))
+                        terms.append((float(end), sign * (-1) ** m * value, m))
+                        derivative, m = _pderiv(derivative), m + 1
+            out[dim] = terms
+        return out
 
     def _fourier_by_parts(self, s: np.ndarray, dim: int) -> np.ndarray:
         r"""Exact repeated integration by parts for polynomial pieces:
@@ -402,15 +433,9 @@ class Kernel:
         """
         trig = np.cos if dim == 1 else np.sin
         total = np.zeros_like(s)
-        for piece in self.pieces:
-            poly = piece.coeffs if dim == 1 else _pmul(piece.coeffs, _lin(0, 1))
-            for end, sign in ((piece.hi, 1.0), (piece.lo, -1.0)):
-                derivative, m = poly, 0
-                while any(derivative):
-                    value = float(sum(c * end**i for i, c in enumerate(derivative)))
-                    phase = s * float(end) - (m + 1) * np.pi / 2
-                    total = total + sign * (-1) ** m * value * trig(phase) / s ** (m + 1)
-                    derivative, m = _pderiv(derivative), m + 1
+        for end, signed_value, m in self._by_parts_terms[dim]:
+            phase = s * end - (m + 1) * np.pi / 2
+            total = total + signed_value * trig(phase) / s ** (m + 1)
         if dim == 1:
             return 2.0 * self.normalisation(1) * total
         return 4.0 * np.pi * self.normalisation(3) * total / s
