@@ -433,9 +433,16 @@ class Kernel:
         """
         trig = np.cos if dim == 1 else np.sin
         total = np.zeros_like(s)
+        powers, scaled = {}, {}  # s^(m+1) and s·end, each computed once
         for end, signed_value, m in self._by_parts_terms[dim]:
-            phase = s * end - (m + 1) * np.pi / 2
-            total = total + signed_value * trig(phase) / s ** (m + 1)
+            if signed_value == 0.0:  # a vanishing derivative adds ±0 to a finite sum
+                continue
+            if m not in powers:
+                powers[m] = s ** (m + 1)
+            if end not in scaled:
+                scaled[end] = s * end
+            phase = scaled[end] - (m + 1) * np.pi / 2
+            total = total + signed_value * trig(phase) / powers[m]
         if dim == 1:
             return 2.0 * self.normalisation(1) * total
         return 4.0 * np.pi * self.normalisation(3) * total / s

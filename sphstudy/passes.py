@@ -40,6 +40,7 @@ for the rest of the package.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.util
 import inspect
@@ -386,17 +387,25 @@ def full_source(tables, dim: int, flags: int, dtype) -> str:
     body = [f"acc = np.zeros(({nk}, {n_acc}), dtype=F)", "work = np.zeros((6, 9, 9), dtype=F)",
             f"dim = {dim}"] + _walk(tables, dim, dtype, init, pair, finish,
                                     values=need_shep or need_rk)  # fmt: skip
-    # the finishing step and what it calls are compiled into this module's cache: name their
-    # source, so that a change there is a new module rather than a stale cached one
-    finishing = "".join(inspect.getsource(f.py_func) for f in
-                        (op._finish_target, op._offsets, op._invert, op._norm1))  # fmt: skip
-    finishing += repr(op._NEED_BITS)  # the globals it reads
-    digest = hashlib.sha256(finishing.encode()).hexdigest()[:16]
+    digest = _finishing_digest()
     text = _module(tables, dim, dtype, f"the general pass's sums (needs {flags})", "full_pass",
                    f"vol, field, {_GRID}, grad_h, flags, want_grad, want_lap, cond_limit, pk, "
                    "pl, out_grad, out_lap, out_flag, out_cond, out_density, out_count", body)
     return text.replace("import numpy as np\n", "import numpy as np\n\nfrom sphstudy.operators "
                         f"import _finish_target  # finishing {digest}\n", 1)
+
+
+@functools.cache
+def _finishing_digest() -> str:
+    """The finishing step and what it calls are compiled into a general pass's cache: its
+    text names their source, so that a change there is a new module rather than a stale
+    cached one.  Once per process: inspect.getsource tokenises the whole file each time."""
+    from . import operators as op
+
+    finishing = "".join(inspect.getsource(f.py_func) for f in
+                        (op._finish_target, op._offsets, op._invert, op._norm1))  # fmt: skip
+    finishing += repr(op._NEED_BITS)  # the globals it reads
+    return hashlib.sha256(finishing.encode()).hexdigest()[:16]
 
 
 def _load(source: str, name: str = "gradient_pass"):
