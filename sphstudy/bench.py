@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import platform
 import time
 
@@ -587,8 +588,10 @@ def run_campaign_scaling(ranks=(1, 2)) -> dict:
     extra = (rows[0]["running_seconds"] - sum(measured) - SERVE_SECONDS * len(measured)) / len(
         measured)
     costs = sorted((m + extra for m in measured), reverse=True)
-    for row in rows:
-        row["predicted_running_seconds"] = simulate(costs, row["ranks"])["seconds"]
+    cores = len(os.sched_getaffinity(0))
+    for row in rows:  # more ranks than cores: each at cores / ranks of a core
+        row["predicted_running_seconds"] = (simulate(costs, row["ranks"])["seconds"]
+                                            * max(1.0, row["ranks"] / cores))  # fmt: skip
     for row in rows:
         row["speedup"] = row["cases_per_second"] / rows[0]["cases_per_second"]
         row["running_speedup"] = (row["running_cases_per_second"]

@@ -356,7 +356,8 @@ def _plan(args) -> int:
         from .runner import format_simulation, simulate_campaign
 
         ranks = [int(r) for r in _names(args.ranks)]
-        result = simulate_campaign(campaign, ranks, args.ranks_per_case, args.times_from)
+        result = simulate_campaign(campaign, ranks, args.ranks_per_case, args.times_from,
+                                   args.cores)  # fmt: skip
         print(format_simulation(campaign, result))
         return 0
     print(format_plan(campaign, rows))
@@ -533,6 +534,9 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--times-from", default=None, metavar="FILE",
                     help="with --simulate: each group's measured seconds from this result "
                     "file of the campaign (its cases' own timings) instead of the cost model")
+    pl.add_argument("--cores", type=_positive_int, default=None, metavar="C",
+                    help="with --simulate: the cores the ranks share (default: a core per "
+                    "rank); more ranks than cores run at C/ranks of a core each")
     pl.set_defaults(func=_plan)
 
     # argparse %-formats the help of arguments but prints descriptions as written, so a

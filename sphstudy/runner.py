@@ -606,6 +606,11 @@ BYTES_PER_PARTICLE = 400
 # candidate tests of the targets' walks; measured with campaigns/sampled_1024.toml
 # (44 s for 1.1e8 sites per rank, 2 ranks on this 2-vCPU machine)
 SECONDS_PER_SAMPLED_SITE = 4e-7
+# per case, what no timing of a record holds (the record itself, its journal line and
+# fsync share, the progress line, the HDF5 rewrites every 10 s): a campaign's running
+# time less the Σ of its groups' timed parts, over its cases, on one rank
+# (`sphstudy run campaigns/seed3_disorder_1d.toml`, 1,600 cases, and seed1_dx_1d, 540)
+UNTIMED_SECONDS_PER_CASE = 5e-3
 
 
 def _group_cost(kernels, geom, cases, settings) -> dict:
@@ -774,13 +779,18 @@ def measured_group_seconds(campaign, path) -> list:
     return out
 
 
-def simulate_campaign(campaign, ranks, ranks_per_case="auto", times_from=None) -> dict:
+def simulate_campaign(campaign, ranks, ranks_per_case="auto", times_from=None,
+                      cores=None) -> dict:  # fmt: skip
     """Predicted wall time and efficiency of the campaign on each world size in ``ranks``,
     under the static (lockstep rounds) and the dynamic policy (:func:`sphstudy.schedule.simulate`).
 
-    A group's seconds are the cost model's (one core), or measured (``times_from``);
-    on r ranks per case a group takes its seconds / r (the boxes scale as the issue-7
-    strong-scaling bench measures, ~1.8× on 2 ranks; taken as perfect here).
+    A group's seconds are the cost model's (one core), or measured (``times_from``),
+    plus :data:`UNTIMED_SECONDS_PER_CASE` for each of its cases (what no timing holds:
+    the records, the journal, the HDF5 rewrites); on r ranks per case a group takes its
+    seconds / r (the boxes scale as the issue-7 strong-scaling bench measures, ~1.8× on 2
+    ranks; taken as perfect here).  ``cores``: the cores the ranks share (default: one
+    each); with more ranks than cores every rank runs at cores / ranks of a core (MPICH's
+    waiting ranks poll, so all of them stay runnable).
     """
     from .schedule import simulate
 
@@ -791,14 +801,17 @@ def simulate_campaign(campaign, ranks, ranks_per_case="auto", times_from=None) -
     else:
         seconds = measured_group_seconds(campaign, times_from)
         source = f"measured in {times_from}"
+    seconds = [s + UNTIMED_SECONDS_PER_CASE * len(g[2]) for s, g in zip(seconds, groups,
+                                                                         strict=True)]
     rows = []
     for size in ranks:
         phases = _phases(size, ranks_per_case, groups, None)
         walls = {"static": 0.0, "dynamic": 0.0}
+        slowdown = max(1.0, size / cores) if cores else 1.0
         for per_case, members in phases:  # phase after phase, as the run does
             costs = sorted((seconds[i] / per_case for i in members), reverse=True)
             for policy in walls:
-                walls[policy] += simulate(costs, size // per_case, policy)["seconds"]
+                walls[policy] += slowdown * simulate(costs, size // per_case, policy)["seconds"]
         total = sum(seconds)
         rows.append({"ranks": size,
                      "ranks_per_case": ",".join(str(p) for p, _ in phases),
@@ -807,7 +820,8 @@ def simulate_campaign(campaign, ranks, ranks_per_case="auto", times_from=None) -
                      "static_efficiency": total / (size * walls["static"]),
                      "dynamic_seconds": walls["dynamic"],
                      "dynamic_efficiency": total / (size * walls["dynamic"])})  # fmt: skip
-    return {"groups": len(groups), "seconds": sum(seconds), "source": source, "rows": rows}
+    return {"groups": len(groups), "seconds": sum(seconds), "source": source, "rows": rows,
+            "cores": cores}
 
 
 def format_simulation(campaign, result) -> str:
@@ -821,5 +835,8 @@ def format_simulation(campaign, result) -> str:
                      f"{r['dynamic_seconds']:.2f} | {r['dynamic_efficiency']:.0%} |")
     lines += ["", "efficiency: core-seconds / (ranks × wall); static: lockstep rounds of one "
               "group per rank group; dynamic: sphstudy's scheduler (sphstudy/schedule.py: "
-              "rank 0 computes and keeps the books)"]
+              "rank 0 computes and keeps the books); each group's seconds include "
+              f"{UNTIMED_SECONDS_PER_CASE * 1e3:.0f} ms per case of bookkeeping no timing holds; "
+              + (f"the ranks share {result['cores']} cores" if result.get("cores")
+                 else "a core per rank")]  # fmt: skip
     return "\n".join(lines)

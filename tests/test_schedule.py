@@ -107,12 +107,21 @@ estimator = ["standard", "corrected"]
     rows = [line.split("|") for line in proc.stdout.splitlines() if line.startswith("| 1 ")
             or line.startswith("| 2 ") or line.startswith("| 4 ")]  # fmt: skip
     assert len(rows) == 3 and f"measured in {tmp_path / 'one.h5'}" in proc.stdout
-    # one rank: the measured times in sequence, plus rank 0's books for each group
-    from sphstudy.runner import measured_group_seconds
+    # one rank: the measured times in sequence, each group's untimed share per case, plus
+    # rank 0's books for each group
+    from sphstudy.runner import (
+        UNTIMED_SECONDS_PER_CASE,
+        _group_cases,
+        box_limit,
+        measured_group_seconds,
+    )
     from sphstudy.schedule import SERVE_SECONDS
     from sphstudy.spec import load_spec
 
-    times = measured_group_seconds(load_spec(spec), tmp_path / "one.h5")
+    campaign = load_spec(spec)
+    groups = _group_cases(list(campaign.cases), box_limit(campaign.settings))
+    times = [t + UNTIMED_SECONDS_PER_CASE * len(g[2]) for t, g in
+             zip(measured_group_seconds(campaign, tmp_path / "one.h5"), groups, strict=True)]
     wall = sum(times) + SERVE_SECONDS * len(times)
     assert float(rows[0][6]) == pytest.approx(wall, abs=0.006)
     assert float(rows[0][7].strip().rstrip("%")) == pytest.approx(100 * sum(times) / wall, abs=0.6)
@@ -142,3 +151,32 @@ estimator = ["standard"]
     ranks = {r["geometry"]["n_particles"]: r["geometry"]["ranks"]
              for r in read_cases(tmp_path / "mixed.h5").values()}  # fmt: skip
     assert ranks == {110_592: 2, 2_744: 1, 1_000: 1, 343: 1}
+
+
+def test_ranks_beyond_the_cores_share_them_and_stretch_the_wall_time():
+    # given a campaign simulated on 4 ranks with a core each and on 4 ranks sharing 2 cores
+    from sphstudy.runner import simulate_campaign
+    from sphstudy.spec import parse_spec
+
+    campaign = parse_spec("""
+[campaign]
+name = "shared"
+[grid]
+kernel = ["cubic"]
+dx_over_h = [0.5, 0.7]
+h_over_lambda = [0.2, 0.1]
+sigma_over_dx = [0.1]
+estimator = ["standard"]
+seed = [0, 1, 2]
+""")
+    own = simulate_campaign(campaign, [1, 2, 4])["rows"]
+    shared = simulate_campaign(campaign, [1, 2, 4], cores=2)["rows"]
+    # then up to 2 ranks nothing changes, and 4 ranks take twice as long at half the efficiency
+    for a, b in zip(own[:2], shared[:2], strict=True):
+        assert a == b
+    for policy in ("static", "dynamic"):
+        assert shared[2][f"{policy}_seconds"] == pytest.approx(2 * own[2][f"{policy}_seconds"],
+                                                               rel=1e-12)  # fmt: skip
+        assert shared[2][f"{policy}_efficiency"] == pytest.approx(
+            own[2][f"{policy}_efficiency"] / 2, rel=1e-12)
+
