@@ -214,7 +214,7 @@ def _case(args) -> int:
 
 def _run(args) -> int:
     from .domain import is_root, world
-    from .reduce import load_rows, reduce
+    from .reduce import reduce, rows_from_records
     from .runner import plan_campaign, run_campaign
     from .spec import load_spec
     from .tables import render_reduction
@@ -243,7 +243,9 @@ def _run(args) -> int:
         print(f"results: {args.output} ({len(records)} cases of shard {args.shard[0]}/"
               f"{args.shard[1]}); join the shards with `sphstudy merge`")
     elif is_root() and records is not None:
-        print(render_reduction(reduce(load_rows(args.output))), end="")
+        # the journal's records are what the file holds (tests/test_store.py reads files
+        # back); reading 1,600 cases' attributes back took 10 s of a 5 s campaign
+        print(render_reduction(reduce(rows_from_records(records.values()))), end="")
         print(f"\nresults: {args.output} ({len(records)} cases); `sphstudy reduce` and "
               "`sphstudy plot` give other views")
     return 0
