@@ -25,10 +25,17 @@ about 7 minutes of compilation per mutant of ``operators.py`` on this machine.  
 mutant gets a hard-linked copy of a cache warmed once on the unmutated tree
 (``mutants/.cache/warm``) from which every entry of the mutated module and of every
 module that imports it, directly or through others, is deleted: exactly those are
-compiled afresh, from the mutated source.  A generated pass imports one function of
-``operators`` (``_finish_target``) and holds the machine code of it and what it calls,
-no other: its entries go only for a mutant inside those functions (or outside every
-function), which is what keeps a mutant of ``operators.py`` to about a minute.  After each mutant
+compiled afresh, from the mutated source.  Finer than that, by the call graph of the
+mutated module (:func:`_call_graph`): only the function that holds the mutant and its
+callers are compiled again; the other functions' indexes are stamped with the mutated
+file's hash (numba keys an index by its source file's sha256 and an entry by its own
+bytecode) and load as before.  A generated pass imports one function of ``operators``
+(``_finish_target``) and holds the machine code of it and what it calls, no other: its
+entries go only for a mutant inside those functions (or outside every function).  The
+passes are generated at one path in every run (:data:`PASSES`), since numba files a
+module's cache under a hash of its directory.  A mutant of ``operators.py`` then costs
+8–30 s (its tests), or ~5 minutes inside the finishing step (every pass again), where
+every mutant used to cost 2–6 minutes.  After each mutant
 the file's original modification time is put back, so the warm cache stays valid for
 it.  ``--check-jit`` runs one deliberate mutant per compiled module through the same
 scheme (the tests must fail, or the driver stops), then once more against the whole warm
@@ -64,6 +71,9 @@ REPO = Path(__file__).resolve().parents[1]
 PACKAGE = REPO / "sphstudy"
 OUT = REPO / "mutants"
 CACHE = OUT / ".cache"
+# the generated passes live at one path in every run: numba files a module's cache under
+# a hash of its directory, so passes copied elsewhere would find none of their entries
+PASSES = CACHE / "passes"
 EQUIVALENT_FILE = REPO / "tools" / "mutants_equivalent.toml"
 SEED = 20261215
 PYTEST_ARGS = ["-x", "-q", "-p", "no:cacheprovider", "-m", "not slow and not slurm"]
@@ -212,23 +222,71 @@ def _enclosing_function(source: str, lineno: int) -> str | None:
     return None
 
 
-def _mutant_caches(module: str, scratch: Path, function: str | None = None) -> dict[str, str]:
-    """Environment for one mutant's test run: warm caches less what the mutant makes stale
-    (``function``: the top-level function that holds the mutant, None if none or unknown)."""
+def _mutant_caches(module: str, scratch: Path, function: str | None = None,
+                   mutated_source: str | None = None) -> dict[str, str]:  # fmt: skip
+    """Environment for one mutant's test run: warm caches less what the mutant makes stale.
+
+    ``function``: the top-level function that holds the mutant (None if none or unknown);
+    ``mutated_source``: the module's text with the mutant.  Given both, the module's own
+    entries are deleted only for ``function`` and the functions that call it, directly or
+    not (their machine code holds its code); the others' indexes are stamped with the
+    mutated file's hash (numba keys a module's index by the sha256 of its source, and each
+    entry by its function's bytecode), so they load as they would after a recompilation
+    of an unchanged function.  Otherwise every entry of the module goes.
+    """
     if scratch.exists():
         shutil.rmtree(scratch)
     warm = CACHE / "warm"
     # numba replaces cache files (write to a temporary name, then os.replace), so links
     # into the warm cache are never written through
     shutil.copytree(warm / "numba", scratch / "numba", copy_function=os.link)
-    shutil.copytree(warm / "passes", scratch / "passes", copy_function=os.link)
-    stale = _importers(module, scratch / "passes", function)
+    if PASSES.exists():
+        shutil.rmtree(PASSES)  # the previous mutant's, new ones included
+    shutil.copytree(warm / "passes", PASSES, copy_function=os.link)
+    stale = _importers(module, PASSES, function)
+    keep, stamps = set(), None
+    if function is not None and mutated_source is not None:
+        original = (PACKAGE / f"{module}.py").read_text()
+        calls = _call_graph(original)
+        keep = {g for g in calls if function not in _reachable(calls, {g})}
+        stamps = (hashlib.sha256(original.encode()).digest(),
+                  hashlib.sha256(mutated_source.encode()).digest())  # fmt: skip
     for entry in (scratch / "numba").rglob("*.nb[ic]"):
-        if entry.name.split(".")[0] in stale:
-            entry.unlink()
+        stem = entry.name.split(".")[0]
+        if stem not in stale:
+            continue
+        if stem == module and _entry_function(entry.name) in keep:
+            if entry.suffix == ".nbi" and not _restamp(entry, *stamps):
+                entry.unlink()  # an index of other source: let it compile
+            continue
+        entry.unlink()
     (scratch / "work").mkdir()
     return {"NUMBA_CACHE_DIR": str(scratch / "numba"),
-            "SPHSTUDY_PASS_CACHE": str(scratch / "passes")}  # fmt: skip
+            "SPHSTUDY_PASS_CACHE": str(PASSES)}  # fmt: skip
+
+
+def _entry_function(name: str) -> str:
+    """``operators._fused_pass-431.py311.nbi`` → ``_fused_pass``."""
+    return name.split(".")[1].rsplit("-", 1)[0]
+
+
+def _restamp(index: Path, old: bytes, new: bytes) -> bool:
+    """Give a numba index written for source ``old`` (sha256) the stamp ``new``; False
+    (and nothing written) when it was not written for ``old``."""
+    import pickle
+
+    from numba.core.serialize import dumps
+
+    with open(index, "rb") as f:
+        version = pickle.load(f)
+        stamp, overloads = pickle.loads(f.read())
+    if stamp != old:
+        return False
+    index.unlink()  # a hard link into the warm cache: write a file of its own
+    with open(index, "wb") as f:
+        pickle.dump(version, f, protocol=-1)
+        f.write(dumps((new, overloads)))
+    return True
 
 
 def _environment(extra: dict[str, str]) -> dict[str, str]:
@@ -427,7 +485,8 @@ def run_module(module: Module, n: int, seed: int, budget: float, equivalents, lo
             continue
         if time.perf_counter() - start > budget:
             continue
-        env = _mutant_caches(module.name, scratch, _enclosing_function(source, lineno))
+        env = _mutant_caches(module.name, scratch, _enclosing_function(source, lineno),
+                             mutated_source)  # fmt: skip
         cwd = os.getcwd()
         os.chdir(scratch / "work")  # hypothesis' example database and stray files go here
         saved = {k: os.environ.get(k) for k in _environment(env)}
@@ -474,15 +533,19 @@ def run_module(module: Module, n: int, seed: int, budget: float, equivalents, lo
 # ------------------------------------------------------------------ warm-up and checks
 def warm_caches(modules, log) -> None:
     """Compile everything the selected tests need once, from the unmutated tree."""
-    env = {"NUMBA_CACHE_DIR": str(CACHE / "warm" / "numba"),
-           "SPHSTUDY_PASS_CACHE": str(CACHE / "warm" / "passes")}  # fmt: skip
+    env = {"NUMBA_CACHE_DIR": str(CACHE / "warm" / "numba"), "SPHSTUDY_PASS_CACHE": str(PASSES)}
     for sub in ("numba", "passes", "work"):
         (CACHE / "warm" / sub).mkdir(parents=True, exist_ok=True)
+    if (CACHE / "warm" / "passes").exists():  # an earlier warm-up's passes, to add to
+        shutil.rmtree(PASSES, ignore_errors=True)
+        shutil.copytree(CACHE / "warm" / "passes", PASSES)
     for module in modules:
         ok, seconds, output = _run_tests(module, env, CACHE / "warm" / "work", timeout=3600)
         if not ok:
             raise SystemExit(f"{module.name}: the unmutated tests fail:\n{output[-3000:]}")
         log(f"warm cache: {module.name}'s tests pass in {seconds:.1f} s")
+    # the pristine copy that each mutant's run starts from
+    shutil.copytree(PASSES, CACHE / "warm" / "passes", dirs_exist_ok=True)
     probe = subprocess.run([sys.executable, "-c", "import sphstudy; print(sphstudy.__file__)"],
                            env=_environment(env), capture_output=True, text=True)  # fmt: skip
     if not probe.stdout.strip().startswith(str(PACKAGE)):
@@ -503,7 +566,7 @@ def check_jit(names, log) -> dict[str, str]:
         mutated = source.replace(old + "\n", new + "\n")
         scratch = CACHE / "mutant"
         try:
-            env = _mutant_caches(name, scratch, function)
+            env = _mutant_caches(name, scratch, function, mutated)
             path.write_text(mutated)
             ok_fresh, t_fresh, _ = _run_tests(module, env, scratch / "work", 1800)
             # the hazard: the same mutant, the warm cache untouched and the file's stamp
