@@ -30,7 +30,7 @@ from .kernels import get_kernel
 from .lattice import DEFAULT_MAX_PARTICLES, sample_targets, size_box
 from .operators import evaluate
 from .scenes import scene_of
-from .schedule import run_groups
+from .schedule import REWRITE_INTERVAL_S, run_groups
 from .smoothing import adaptive_h, solve_adaptive
 from .spec import SETTING_DEFAULTS, box_limit
 
@@ -42,9 +42,9 @@ __all__ = [
 
 # Below ~1e5 particles per rank the halo and the reductions outweigh the work.
 PARTICLES_PER_RANK = 100_000
-# The journal is the durable record of finished cases; the HDF5 file is rebuilt from it
-# (all cases, so O(cases) work) at most this often during a run, and always at the end.
-HDF5_REWRITE_INTERVAL_S = 10.0
+# The journal is the durable record of finished cases; the HDF5 file is extended from it
+# (the cases new since the last rewrite) at most this often during a run, and at the end.
+HDF5_REWRITE_INTERVAL_S = REWRITE_INTERVAL_S  # the simulator replays the same
 
 
 def resolve_ranks_per_case(size: int, ranks_per_case, boxes, grid=None) -> int:
@@ -606,11 +606,14 @@ BYTES_PER_PARTICLE = 400
 # candidate tests of the targets' walks; measured with campaigns/sampled_1024.toml
 # (44 s for 1.1e8 sites per rank, 2 ranks on this 2-vCPU machine)
 SECONDS_PER_SAMPLED_SITE = 4e-7
-# per case, what no timing of a record holds (the record itself, its journal line and
-# fsync share, the progress line, the HDF5 rewrites every 10 s): a campaign's running
-# time less the Σ of its groups' timed parts, over its cases, on one rank
-# (`sphstudy run campaigns/seed3_disorder_1d.toml`, 1,600 cases, and seed1_dx_1d, 540)
-UNTIMED_SECONDS_PER_CASE = 5e-3
+# per case, what no timing of a record holds besides the books (the record's assembly,
+# its progress share): a short campaign's running time less the Σ of its groups' timed
+# parts and rank 0's books, over its cases, on one rank (`sphstudy run
+# campaigns/seed3_disorder_1d.toml`: 0.6 ms a case; seed2_h_1d 1.3 ms)
+UNTIMED_SECONDS_PER_CASE = 7e-4
+# a case's groups and attributes in an HDF5 rewrite (store._write_cases: 5.7–7.4 ms a case
+# for the records of seed1_dx_1d, seed3_disorder_1d and seed3_disorder_3d)
+HDF5_SECONDS_PER_CASE = 6e-3
 
 
 def _group_cost(kernels, geom, cases, settings) -> dict:
@@ -785,8 +788,9 @@ def simulate_campaign(campaign, ranks, ranks_per_case="auto", times_from=None,
     under the static (lockstep rounds) and the dynamic policy (:func:`sphstudy.schedule.simulate`).
 
     A group's seconds are the cost model's (one core), or measured (``times_from``),
-    plus :data:`UNTIMED_SECONDS_PER_CASE` for each of its cases (what no timing holds:
-    the records, the journal, the HDF5 rewrites); on r ranks per case a group takes its
+    plus :data:`UNTIMED_SECONDS_PER_CASE` for each of its cases; rank 0 rewrites the
+    HDF5 file as the run does (every :data:`HDF5_REWRITE_INTERVAL_S`,
+    :data:`HDF5_SECONDS_PER_CASE` for each new case); on r ranks per case a group takes its
     seconds / r (the boxes scale as the issue-7 strong-scaling bench measures, ~1.8× on 2
     ranks; taken as perfect here).  ``cores``: the cores the ranks share (default: one
     each); with more ranks than cores every rank runs at cores / ranks of a core (MPICH's
@@ -809,9 +813,12 @@ def simulate_campaign(campaign, ranks, ranks_per_case="auto", times_from=None,
         walls = {"static": 0.0, "dynamic": 0.0}
         slowdown = max(1.0, size / cores) if cores else 1.0
         for per_case, members in phases:  # phase after phase, as the run does
-            costs = sorted((seconds[i] / per_case for i in members), reverse=True)
+            costs = [seconds[i] / per_case for i in members]
+            cases = [len(groups[i][2]) for i in members]
             for policy in walls:
-                walls[policy] += slowdown * simulate(costs, size // per_case, policy)["seconds"]
+                walls[policy] += slowdown * simulate(
+                    costs, size // per_case, policy, cases=cases,
+                    write_seconds=HDF5_SECONDS_PER_CASE)["seconds"]  # fmt: skip
         total = sum(seconds)
         rows.append({"ranks": size,
                      "ranks_per_case": ",".join(str(p) for p, _ in phases),
@@ -835,8 +842,10 @@ def format_simulation(campaign, result) -> str:
                      f"{r['dynamic_seconds']:.2f} | {r['dynamic_efficiency']:.0%} |")
     lines += ["", "efficiency: core-seconds / (ranks × wall); static: lockstep rounds of one "
               "group per rank group; dynamic: sphstudy's scheduler (sphstudy/schedule.py: "
-              "rank 0 computes and keeps the books); each group's seconds include "
-              f"{UNTIMED_SECONDS_PER_CASE * 1e3:.0f} ms per case of bookkeeping no timing holds; "
+              "rank 0 computes and keeps the books, and rewrites the HDF5 file every "
+              f"{HDF5_REWRITE_INTERVAL_S:.0f} s at {HDF5_SECONDS_PER_CASE * 1e3:.0f} ms a new "
+              f"case); each case carries {UNTIMED_SECONDS_PER_CASE * 1e3:.1f} ms no timing "
+              "holds; "
               + (f"the ranks share {result['cores']} cores" if result.get("cores")
                  else "a core per rank")]  # fmt: skip
     return "\n".join(lines)

@@ -40,6 +40,9 @@ DONE = "done"
 # progress line): 0.6–0.8 ms per report (``tools/measure_bookkeeping.py``) over the 200 groups of
 # `sphstudy bench --campaign-scaling` on this machine (HDF5 rewrites, every 10 s, apart)
 SERVE_SECONDS = 6e-4
+# rank 0 rewrites the HDF5 file after a group's books when this long has passed since the
+# last rewrite (sphstudy.runner)
+REWRITE_INTERVAL_S = 10.0
 
 
 class Planner:
@@ -214,7 +217,8 @@ def _worker(run, comm, group_comm):
 
 # ------------------------------------------------------------------ simulation
 def simulate(costs, n_groups, policy="dynamic", serve_seconds=SERVE_SECONDS,
-             estimates=None) -> dict:  # fmt: skip
+             estimates=None, cases=None, write_seconds=0.0,
+             interval=REWRITE_INTERVAL_S) -> dict:  # fmt: skip
     """Predicted wall time and efficiency of running groups of ``costs`` (seconds each) on
     ``n_groups`` rank groups.
 
@@ -223,7 +227,10 @@ def simulate(costs, n_groups, policy="dynamic", serve_seconds=SERVE_SECONDS,
     bookkeeping of the round.  ``"dynamic"``: :class:`Planner` deciding on ``estimates``
     (the cost model's; default: ``costs`` themselves) while groups take ``costs``; rank 0
     reads its mailbox only between its own groups and spends ``serve_seconds`` on the
-    books of each group, its own and each worker's report.
+    books of each group, its own and each worker's report.  With ``cases`` (each group's
+    case count), rank 0 also rewrites the HDF5 file as the run does: after a group's
+    books when ``interval`` seconds have passed since the last rewrite (and after the
+    first group's), ``write_seconds`` for each case new since then.
 
     Returns
     -------
@@ -233,40 +240,64 @@ def simulate(costs, n_groups, policy="dynamic", serve_seconds=SERVE_SECONDS,
     costs = [float(c) for c in costs]
     if not costs:
         return {"seconds": 0.0, "efficiency": 1.0}
+    books = _Books(cases or [0] * len(costs), serve_seconds, write_seconds, interval)
     if policy == "static":
-        ordered = sorted(costs, reverse=True)
-        rounds = [ordered[i : i + n_groups] for i in range(0, len(ordered), n_groups)]
-        seconds = sum(max(r) + serve_seconds * len(r) for r in rounds)
+        order = sorted(range(len(costs)), key=lambda i: (-costs[i], i))
+        clock = 0.0
+        for start in range(0, len(order), n_groups):
+            members = order[start : start + n_groups]
+            clock += max(costs[i] for i in members)
+            for i in members:
+                clock = books.serve(i, clock)
+        seconds = clock
     elif policy == "dynamic":
-        seconds = _simulate_dynamic(costs, n_groups, serve_seconds,
+        seconds = _simulate_dynamic(costs, n_groups, books,
                                     costs if estimates is None else estimates)  # fmt: skip
     else:
         raise ValueError(f"policy must be static or dynamic, got {policy!r}")
     return {"seconds": seconds, "efficiency": sum(costs) / (n_groups * seconds)}
 
 
-def _simulate_dynamic(costs, n_groups, serve_seconds, estimates) -> float:
+class _Books:
+    """Rank 0's time on a group's records: the journal, and the periodic HDF5 rewrite."""
+
+    def __init__(self, cases, serve_seconds, write_seconds, interval):
+        self.cases, self.serve_seconds = cases, serve_seconds
+        self.write_seconds, self.interval = write_seconds, interval
+        self.last, self.pending = -float("inf"), 0
+
+    def serve(self, group: int, clock: float) -> float:
+        """Rank 0's clock after the books of ``group``, begun at ``clock``."""
+        clock += self.serve_seconds
+        self.pending += self.cases[group]
+        if clock - self.last >= self.interval:
+            clock += self.write_seconds * self.pending
+            self.last, self.pending = clock, 0
+        return clock
+
+
+def _simulate_dynamic(costs, n_groups, books, estimates) -> float:
     """Event-driven replay of :func:`_book_keeper` and :func:`_worker` on one clock."""
     workers = list(range(1, n_groups))
     planner = Planner(estimates, workers)
     local = {w: deque() for w in workers}  # granted, not started
-    running = set()
+    running = {}  # worker: the group it runs
     events = []  # (end of a worker's group, worker)
     clock = finish = 0.0  # rank 0's time line; the last group's end
 
     def begin(worker, when):
         if worker not in running and local[worker]:
-            running.add(worker)
-            heapq.heappush(events, (when + costs[local[worker].popleft()], worker))
+            running[worker] = local[worker].popleft()
+            heapq.heappush(events, (when + costs[running[worker]], worker))
 
     while True:
         while events and events[0][0] <= clock:  # reports waiting in rank 0's mailbox
             when, worker = heapq.heappop(events)
-            running.discard(worker)
+            group = running.pop(worker)
             finish = max(finish, when)
             begin(worker, when)  # its next granted group starts without rank 0
             planner.report(worker, when)
-            clock += serve_seconds
+            clock = books.serve(group, clock)
         grants, own = planner.decide(clock)
         for worker, groups in grants.items():
             local[worker].extend(groups)
@@ -276,5 +307,5 @@ def _simulate_dynamic(costs, n_groups, serve_seconds, estimates) -> float:
                 return max(finish, clock)
             clock = max(clock, events[0][0])  # wait for the next report
             continue
-        clock += costs[own] + serve_seconds  # its own group, then its own books
+        clock = books.serve(own, clock + costs[own])  # its own group, then its own books
         finish = max(finish, clock)

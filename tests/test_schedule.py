@@ -63,6 +63,18 @@ def test_the_planner_grants_largest_first_and_only_what_covers_rank_0s_next_grou
     assert planner.decide(5.0) == ({}, None) and planner.busy()
 
 
+@pytest.mark.parametrize("policy", ["static", "dynamic"])
+def test_the_hdf5_rewrites_come_after_the_first_group_and_then_every_interval(policy):
+    # given ten 4 s groups of 3 cases on one rank, rewrites at 0.1 s a new case, every 10 s
+    result = simulate([4.0] * 10, 1, policy, serve_seconds=0.0, cases=[3] * 10,
+                      write_seconds=0.1, interval=10.0)
+    # then the file is written after group 1 (3 cases, at 4 s), and then after groups 4, 7
+    # and 10, the first books ≥ 10 s after the last rewrite ended (9 new cases each)
+    assert result["seconds"] == pytest.approx(40.0 + 0.3 + 3 * 0.9, rel=1e-12)
+    # and without case counts nothing is written
+    assert simulate([4.0] * 10, 1, policy, serve_seconds=0.0)["seconds"] == pytest.approx(40.0)
+
+
 def _run(spec, out, n):
     cmd = [str(MPIEXEC), "-n", str(n), sys.executable, "-m", "sphstudy.cli", "run", str(spec),
            "-o", str(out)]  # fmt: skip
@@ -110,6 +122,7 @@ estimator = ["standard", "corrected"]
     # one rank: the measured times in sequence, each group's untimed share per case, plus
     # rank 0's books for each group
     from sphstudy.runner import (
+        HDF5_SECONDS_PER_CASE,
         UNTIMED_SECONDS_PER_CASE,
         _group_cases,
         box_limit,
@@ -122,7 +135,11 @@ estimator = ["standard", "corrected"]
     groups = _group_cases(list(campaign.cases), box_limit(campaign.settings))
     times = [t + UNTIMED_SECONDS_PER_CASE * len(g[2]) for t, g in
              zip(measured_group_seconds(campaign, tmp_path / "one.h5"), groups, strict=True)]
-    wall = sum(times) + SERVE_SECONDS * len(times)
+    # and one HDF5 rewrite (under 10 s in all), after the first group's books: the largest
+    first = min(range(len(times)), key=lambda i: (-times[i], i))
+    assert sum(times) < 10.0
+    wall = (sum(times) + SERVE_SECONDS * len(times)
+            + HDF5_SECONDS_PER_CASE * len(groups[first][2]))  # fmt: skip
     assert float(rows[0][6]) == pytest.approx(wall, abs=0.006)
     assert float(rows[0][7].strip().rstrip("%")) == pytest.approx(100 * sum(times) / wall, abs=0.6)
 
