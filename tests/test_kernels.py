@@ -182,7 +182,7 @@ def test_complex_step_derivative_of_transform():
         assert np.max(np.abs(deriv - fd)) < 1e-9
 
 
-@pytest.mark.parametrize("bad", ["cubic2", "poly0", "poly99", "", "Gaussian", 3])
+@pytest.mark.parametrize("bad", ["cubic2", "poly0", "poly13", "poly99", "", "Gaussian", 3])
 def test_unknown_kernel_names_the_allowed_values(bad):
     with pytest.raises(ValueError, match="allowed|must be a string"):
         get_kernel(bad)
@@ -257,3 +257,45 @@ def test_gaussian_truncation_outside_one_to_ten_is_refused(kappa):
     # then it is refused with the range named
     with pytest.raises(ValueError, match=r"\[1, 10\]"):
         get_kernel("gaussian", kappa=kappa)
+
+
+def test_the_polynomial_family_ends_at_order_twelve():
+    # given the family's stated range n = 1..12, then its last member is a kernel
+    assert get_kernel("poly12").kappa == 2.0 and "n = 1..12" in available_kernels()[-1]
+
+
+@pytest.mark.parametrize("name", ALL_KERNELS)
+@pytest.mark.parametrize("dim", [1, 3])
+def test_the_compiled_operators_table_is_the_kernel(name, dim):
+    # given the plain arrays the numba passes evaluate a kernel from
+    kernel = kernel_by_name(name)
+    table = kernel.table(dim)
+    q = np.linspace(0.0, kernel.kappa, 203, endpoint=False)
+    if kernel.is_gaussian:
+        # then the Gaussian is named by its kind and support alone (its shape is compiled in)
+        assert table.kappa == kernel.kappa and list(table.edges) == [0.0, kernel.kappa]
+        return
+    # when each piece's Taylor coefficients about its centre are summed (Horner, numpy)
+    piece = np.searchsorted(table.edges, q, side="right") - 1
+    x = q - table.centres[piece]
+    f, df = np.zeros_like(q), np.zeros_like(q)
+    for j in reversed(range(table.coef.shape[1])):
+        f = f * x + table.coef[piece, j]
+        df = df * x + table.dcoef[piece, j]
+    # then they are f and f' of the kernel's exact pieces, and the norm is σ_d
+    assert np.max(np.abs(f - kernel.shape(q))) <= 1e-14 * float(kernel.shape(0.0))
+    assert np.max(np.abs(df - kernel.dshape(q))) <= 1e-13 * float(np.max(np.abs(kernel.dshape(q))))
+    assert table.norm == kernel.normalisation(dim) and table.edges[-1] == kernel.kappa
+
+
+def test_the_truncated_gaussian_is_zero_beyond_its_support_and_jumps_by_exp_minus_kappa2():
+    # given the Gaussian cut at κ = 3 (the default) and at κ = 2.5
+    for kappa, jump in ((3.0, 1.2340980408667956e-04), (2.5, 1.9304541362277093e-03)):
+        kernel = get_kernel("gaussian", kappa=kappa)
+        beyond = np.array([kappa, kappa + 1e-9, 1.5 * kappa, 10.0])
+        # then f, f' and f'' vanish at and beyond κ, and f(κ⁻)/f(0) is exp(−κ²)
+        assert not np.any(kernel.shape(beyond)) and not np.any(kernel.dshape(beyond))
+        assert not np.any(kernel.d2shape(beyond))
+        assert kernel.truncation_jump == pytest.approx(jump, rel=1e-15)
+        assert float(kernel.shape(np.nextafter(kappa, 0.0))) == pytest.approx(jump, rel=1e-14)
+

@@ -142,6 +142,17 @@ def test_condition_median_of_equal_values_is_their_bin_edge_capped_at_the_maximu
     assert stats["ill_conditioned"] == 0 and stats["cond_max"] == 1e6
 
 
+def test_a_percentile_among_the_singular_matrices_is_infinite():
+    # given 98 matrices of κ = 10^2.005 and 2 singular ones (κ = ∞): 2% above every bin
+    cond = np.array([10**2.005] * 98 + [np.inf] * 2)
+    stats = metrics.condition_stats(metrics.condition_counts(cond, 1e8), 10**2.005)
+    # then the median is finite (the bin's edge, capped at the maximum) but the 99th
+    # percentile falls among the infinite values, and the maximum is infinite
+    assert stats["cond_median"] == 10**2.005
+    assert stats["cond_p99"] == math.inf and stats["cond_max"] == math.inf
+    assert stats["ill_conditioned"] == 2
+
+
 def test_sampled_l2_standard_error_of_a_hand_sample():
     # given two targets of volumes 1 and 3 with |e|² = 4 and 0 (|e| = 2 and 0)
     sums = metrics.partial_sums(np.array([[2.0], [0.0]]), np.zeros((2, 1)), np.array([1.0, 3.0]))
