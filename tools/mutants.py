@@ -15,9 +15,10 @@ per-mutant timeout), and the file is put back.  ``mutants/REPORT.md`` gets the c
 module, the score and every survivor's diff.
 
 Numba.  The operators and the lattice are ``@njit(cache=True)`` code, and a mutant must
-be compiled to count.  Numba's on-disk cache keys an entry by the function's own
-bytecode and its file's modification time and size, never by the functions it calls in
-other files: a caller whose file is untouched keeps its cached machine code, with the
+be compiled to count.  Numba's on-disk cache (0.6x) keys a function's index by the
+sha256 of its file's source and each entry by the function's own bytecode (``co_code``:
+not its constants), never by the functions it calls in other files: a caller whose
+file is untouched keeps its cached machine code, with the
 *original* callee compiled into it (the generated passes of ``sphstudy.passes`` call
 ``operators._finish_target``; they name its source in their text for that reason, but
 the driver does not rely on it).  A fresh cache per mutant would be right but costs
@@ -35,13 +36,13 @@ entries go only for a mutant inside those functions (or outside every function).
 passes are generated at one path in every run (:data:`PASSES`), since numba files a
 module's cache under a hash of its directory.  A mutant of ``operators.py`` then costs
 8–30 s (its tests), or ~5 minutes inside the finishing step (every pass again), where
-every mutant used to cost 2–6 minutes.  After each mutant
-the file's original modification time is put back, so the warm cache stays valid for
-it.  ``--check-jit`` runs one deliberate mutant per compiled module through the same
-scheme (the tests must fail, or the driver stops), then once more against the whole warm
-cache with the file's original stamp restored (it reports what happened: numba's
-bytecode key recompiles a mutated function itself).  ``NUMBA_DISABLE_JIT`` is not used:
-it changes integer and float semantics and would test other code than the one that runs.
+every mutant used to cost 2–6 minutes.  After each mutant the file's original
+modification time is put back too.  ``--check-jit`` runs one deliberate mutant per
+compiled module through the same scheme (the tests must fail, or the driver stops),
+then once more against the whole warm cache with the file's original stamp restored
+(it reports what happened: the index's source hash recompiles the mutated module).
+``NUMBA_DISABLE_JIT`` is not used: it changes integer and float semantics and would
+test other code than the one that runs.
 
 Score = (killed + timed out + incompetent) / run: equivalent mutants are never run, so
 the denominator is the sample less the equivalents; a mutant whose tests hang past the
