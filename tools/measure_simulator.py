@@ -22,6 +22,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from sphstudy.spec import load_spec
+
 REPO = Path(__file__).resolve().parents[1]
 REPORT_CAMPAIGNS = ["seed1_dx_1d", "seed2_h_1d", "seed3_disorder_1d", "seed5_coupled_p050",
                     "seed1_dx_3d", "seed3_disorder_3d", "seed5_coupled_3d_p050",
@@ -75,8 +77,6 @@ def main(argv=None) -> int:
             for r in ranks:
                 measured[r] = _run(spec, Path(tmp) / f"{spec.stem}.r{r}.h5", r)
             predicted = _predicted(spec, one, [1, *ranks], args.cores)
-            from sphstudy.spec import load_spec
-
             cases = len(load_spec(spec).cases)
             for r in [1, *ranks]:
                 print(f"| {spec.stem} | {cases} | {r} | {measured[r]:.2f} | {predicted[r]:.2f} | "
