@@ -580,7 +580,7 @@ def run_campaign_scaling(ranks=(1, 2)) -> dict:
 
                 campaign = load_spec(spec)
                 measured = measured_group_seconds(campaign, best)  # the run of that row
-    from .schedule import SERVE_SECONDS, simulate
+    from .schedule import SERVE_SECONDS, oversubscription, simulate
 
     # the simulator on the groups' times measured on the fewest ranks, each with its share
     # of what the timings leave out (records, Python between the timed parts), read off
@@ -589,9 +589,9 @@ def run_campaign_scaling(ranks=(1, 2)) -> dict:
         measured)
     costs = sorted((m + extra for m in measured), reverse=True)
     cores = len(os.sched_getaffinity(0))
-    for row in rows:  # more ranks than cores: each at cores / ranks of a core
+    for row in rows:
         row["predicted_running_seconds"] = (simulate(costs, row["ranks"])["seconds"]
-                                            * max(1.0, row["ranks"] / cores))  # fmt: skip
+                                            * oversubscription(row["ranks"], cores))  # fmt: skip
     for row in rows:
         row["speedup"] = row["cases_per_second"] / rows[0]["cases_per_second"]
         row["running_speedup"] = (row["running_cases_per_second"]

@@ -796,7 +796,7 @@ def simulate_campaign(campaign, ranks, ranks_per_case="auto", times_from=None,
     each); with more ranks than cores every rank runs at cores / ranks of a core (MPICH's
     waiting ranks poll, so all of them stay runnable).
     """
-    from .schedule import simulate
+    from .schedule import oversubscription, simulate
 
     groups = _group_cases(list(campaign.cases), box_limit(campaign.settings))
     if times_from is None:
@@ -811,7 +811,7 @@ def simulate_campaign(campaign, ranks, ranks_per_case="auto", times_from=None,
     for size in ranks:
         phases = _phases(size, ranks_per_case, groups, None)
         walls = {"static": 0.0, "dynamic": 0.0}
-        slowdown = max(1.0, size / cores) if cores else 1.0
+        slowdown = oversubscription(size, cores)
         for per_case, members in phases:  # phase after phase, as the run does
             costs = [seconds[i] / per_case for i in members]
             cases = [len(groups[i][2]) for i in members]

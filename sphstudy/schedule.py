@@ -32,7 +32,7 @@ from __future__ import annotations
 import heapq
 from collections import deque
 
-__all__ = ["run_groups", "simulate", "Planner", "SERVE_SECONDS"]
+__all__ = ["run_groups", "simulate", "oversubscription", "Planner", "SERVE_SECONDS"]
 
 GRANT, REPORT = 71, 72
 DONE = "done"
@@ -256,6 +256,13 @@ def simulate(costs, n_groups, policy="dynamic", serve_seconds=SERVE_SECONDS,
     else:
         raise ValueError(f"policy must be static or dynamic, got {policy!r}")
     return {"seconds": seconds, "efficiency": sum(costs) / (n_groups * seconds)}
+
+
+def oversubscription(ranks: int, cores: int | None) -> float:
+    """How much longer everything takes when ``ranks`` share ``cores`` (None: a core
+    each): each runs at cores / ranks of a core, since MPICH's waiting ranks poll and so
+    stay runnable."""
+    return max(1.0, ranks / cores) if cores else 1.0
 
 
 class _Books:
