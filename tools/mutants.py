@@ -165,9 +165,9 @@ def _importers(target: str, pass_dir: Path, function: str | None = None) -> set[
     functions of ``target``; it is stale when ``function``, the top-level function that
     holds the mutant, is one of those or one they call (transitively, in ``target``), and
     always when ``function`` is None (a mutant outside every function: a constant, an
-    import).  Its compiled code holds no other code of ``target``'s, so the ~50 passes
-    that ``tests/test_operators.py`` compiles (two to three minutes) are compiled again
-    only for a mutant that can reach them.
+    import).  Its compiled code holds no other code of ``target``'s, so the ~100 passes
+    that the operators tests compile (about 5 minutes) are compiled again only for a
+    mutant that can reach them.
     """
     graph = {p.stem: _imports(p) for p in PACKAGE.rglob("*.py")}
     stale, grew = {target}, True
