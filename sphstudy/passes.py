@@ -123,14 +123,16 @@ def _kernel_lines(k: int, table, value=False) -> list[str]:
     return lines
 
 
-def _walk(tables, dim: int, dtype, init, pair, finish, values=False) -> list[str]:
+def _walk(tables, dim: int, dtype, init, pair, finish, values=False, runs=()) -> list[str]:
     """The body of a pass: per target, the sphere-clipped rows, then ``pair`` per candidate.
 
     ``init``, ``pair`` and ``finish`` are lists of source lines run once per target before
-    its walk, per candidate (with ``jb``, ``d0..``, ``r2``, ``inside`` (r² < R², R the
+    its walk, per candidate (with ``i``, the candidate's index in its run, ``d0..``, ``r2``, ``inside`` (r² < R², R the
     largest support), ``q``, ``inv_r`` and every kernel's ``sc{k}`` = σ_k h^-(d+1)
     w_k'(q)/r (0 outside kernel k's support and at r = 0) in scope, and with ``values``
     ``w{k}`` = σ_k h^-d w_k(q), 0 outside the support, W(0) at r = 0), and after it.
+    ``runs`` names the per-particle arrays the pair lines read: ``"field"`` as ``fld[i]``,
+    ``"vol"`` as ``vol{k}[i]`` (kernel k's volumes); the run starts at index ``j_lo``.
     """
     axes = range(dim)
     body = []
@@ -188,10 +190,20 @@ def _walk(tables, dim: int, dtype, init, pair, finish, values=False) -> list[str
     emit(f"{indent}while j_hi > j_lo and float(p0[j_hi - 1]) > x_hi:")
     emit(f"{indent}    j_hi -= 1")
     emit(f"{indent}candidates += j_hi - j_lo")
-    emit(f"{indent}for jb in range(j_lo, j_hi):")
+    # the run as views indexed from 0: numba adds a wrap-around select to every index that
+    # LLVM cannot prove non-negative, which turned each lane's loads into scalar ones (the
+    # loop over range(j_lo, j_hi) did; over range(len) its loads are whole vectors)
+    for a in axes:
+        emit(f"{indent}run{a} = p{a}[j_lo:j_hi]")
+    if "field" in runs:
+        emit(f"{indent}fld = field[j_lo:j_hi]")
+    if "vol" in runs:
+        for k in range(len(tables)):
+            emit(f"{indent}vol{k} = vol[{k}, j_lo:j_hi]")
+    emit(f"{indent}for i in range(j_hi - j_lo):")
     indent += "    "
     for a in axes:
-        emit(f"{indent}d{a} = xa{a} - p{a}[jb]")
+        emit(f"{indent}d{a} = xa{a} - run{a}[i]")
     emit(f"{indent}r2 = " + " + ".join(f"d{a} * d{a}" for a in axes))
     emit(f"{indent}inside = r2 < r2max")
     emit(f"{indent}r = math.sqrt(r2)")
@@ -243,9 +255,9 @@ def gradient_source(tables, dim: int, want_s: bool, dtype) -> str:
     init = [f"{v}{k}_{a} = zero" for k in range(nk) for a in axes
             for v in (("g", "s") if want_s else ("g",))] + ["count = zero"]  # fmt: skip
     # counted in the working dtype, exact (< 2^24), so that no int64 lane narrows the vectors
-    pair = ["count += F(1.0) if inside else zero", "ab = field[jb]"]
+    pair = ["count += F(1.0) if inside else zero", "ab = fld[i]"]
     for k in range(nk):
-        pair += [f"vs{k} = vol[{k}, jb] * sc{k}", f"vas{k} = vs{k} * ab"]
+        pair += [f"vs{k} = vol{k}[i] * sc{k}", f"vas{k} = vs{k} * ab"]
         pair += [f"g{k}_{a} += vas{k} * d{a}" for a in axes]
         pair += [f"s{k}_{a} += vs{k} * d{a}" for a in axes] if want_s else []
     finish = [f"out_g[{k}, o, {a}] = g{k}_{a}" for k in range(nk) for a in axes]
@@ -254,7 +266,7 @@ def gradient_source(tables, dim: int, want_s: bool, dtype) -> str:
     what = "Σ V A ∇W and Σ V ∇W" if want_s else "Σ V A ∇W"
     return _module(tables, dim, dtype, what, "gradient_pass",
                    f"vol, field, {_GRID}, out_g, out_s, out_count",
-                   _walk(tables, dim, dtype, init, pair, finish))  # fmt: skip
+                   _walk(tables, dim, dtype, init, pair, finish, runs=("field", "vol")))  # fmt: skip
 
 
 def disorder_source(tables, dim: int, dtype) -> str:
@@ -267,7 +279,7 @@ def disorder_source(tables, dim: int, dtype) -> str:
     init += [f"m{k}_{i}{j} = zero" for k in range(nk) for i, j in upper]
     pair = []
     for k in range(nk):
-        pair += [f"vs{k} = vol[{k}, jb] * sc{k}"]
+        pair += [f"vs{k} = vol{k}[i] * sc{k}"]
         pair += [f"z{k}_{a} += vs{k} * d{a}" for a in axes]
         pair += [f"m{k}_{i}{j} -= vs{k} * d{i} * d{j}" for i, j in upper]
     finish = [f"out_zeroth[{k}, o, {a}] = z{k}_{a}" for k in range(nk) for a in axes]
@@ -277,7 +289,7 @@ def disorder_source(tables, dim: int, dtype) -> str:
             finish += [f"out_matrix[{k}, o, {j}, {i}] = m{k}_{i}{j}"] if i != j else []
     return _module(tables, dim, dtype, "Σ V ∇W and Σ V ∇W ⊗ (x_b − x_a)", "disorder_pass",
                    f"vol, {_GRID}, out_zeroth, out_matrix",
-                   _walk(tables, dim, dtype, init, pair, finish))  # fmt: skip
+                   _walk(tables, dim, dtype, init, pair, finish, runs=("vol",)))  # fmt: skip
 
 
 def nearest_source(tables, dim: int, dtype) -> str:
@@ -290,7 +302,7 @@ def nearest_source(tables, dim: int, dtype) -> str:
     """
     # the nearest other particle within the largest support (self excluded by index, so a
     # coincident particle gives 0)
-    pair = ["nearest = min(nearest, r2 if (inside and jb != ia) else np.inf)"]
+    pair = ["nearest = min(nearest, r2 if (inside and j_lo + i != ia) else np.inf)"]
     return _module(tables, dim, dtype, "the nearest distance", "nearest_pass",
                    f"{_GRID}, out_nearest",
                    _walk(tables, dim, dtype, ["nearest = np.inf"], pair,
@@ -351,14 +363,14 @@ def full_source(tables, dim: int, flags: int, dtype) -> str:
             add("B", f"-{_literal(2.0)} * vs{k} * dab", [oB])
         if need_lc:  # with kvw_m = ψ x_p x_l / r² (the Brookshaw weight tensor's entry m)
             for m in range(ns):
-                add(f"EK{m}", f"vol[{k}, jb] * dab * kvw{k}_{m}", [oEK + m])
+                add(f"EK{m}", f"vol{k}[i] * dab * kvw{k}_{m}", [oEK + m])
                 for i in axes:
-                    add(f"PK{m}_{i}", f"-vol[{k}, jb] * d{i} * kvw{k}_{m}", [oPK + m * dim + i])
+                    add(f"PK{m}_{i}", f"-vol{k}[i] * d{i} * kvw{k}_{m}", [oPK + m * dim + i])
                     add(f"Q{m}_{i}", f"vs{k} * mu{m} * d{i}", [oQ + m * dim + i])
                 for n2 in range(ns):
-                    add(f"RK{m}_{n2}", f"vol[{k}, jb] * kvw{k}_{m} * mu{n2}",
+                    add(f"RK{m}_{n2}", f"vol{k}[i] * kvw{k}_{m} * mu{n2}",
                         [oRK + m * ns + n2])
-    pair = ["count += F(1.0) if inside else zero", "b = field[jb]", "dab = b - a_val"]
+    pair = ["count += F(1.0) if inside else zero", "b = fld[i]", "dab = b - a_val"]
     if need_lc:  # kv_m = x_p x_l / r² (0 at r = 0), mu_m = x_p x_l (halved on the diagonal)
         pair.append("ir2 = inv_r * inv_r if r2 > zero else zero")
         for m, (p, q) in enumerate(pairs2):
@@ -371,9 +383,9 @@ def full_source(tables, dim: int, flags: int, dtype) -> str:
     if need_rk:
         pair += [f"ddd{i}{j}{g} = dd{i}{j} * d{g}" for i, j, g in pairs3]
     for k in range(nk):
-        pair += [f"vs{k} = vol[{k}, jb] * sc{k}", f"vbs{k} = vs{k} * b"]
+        pair += [f"vs{k} = vol{k}[i] * sc{k}", f"vbs{k} = vs{k} * b"]
         if need_shep or need_rk:
-            pair += [f"vw{k} = vol[{k}, jb] * w{k}", f"vwb{k} = vw{k} * b"]
+            pair += [f"vw{k} = vol{k}[i] * w{k}", f"vwb{k} = vw{k} * b"]
         if need_lc:
             pair += [f"kvw{k}_{m} = {_literal(2.0)} * sc{k} * kv{m}" for m in range(ns)]
     pair += [f"{name} += {expr}" for name, (_, expr, _) in sums.items()]
@@ -386,7 +398,7 @@ def full_source(tables, dim: int, flags: int, dtype) -> str:
                "cond_limit, pk, pl, work, out_grad, out_lap, out_flag, out_cond, out_density)"]
     body = [f"acc = np.zeros(({nk}, {n_acc}), dtype=F)", "work = np.zeros((6, 9, 9), dtype=F)",
             f"dim = {dim}"] + _walk(tables, dim, dtype, init, pair, finish,
-                                    values=need_shep or need_rk)  # fmt: skip
+                                    values=need_shep or need_rk, runs=("field", "vol"))  # fmt: skip
     digest = _finishing_digest()
     text = _module(tables, dim, dtype, f"the general pass's sums (needs {flags})", "full_pass",
                    f"vol, field, {_GRID}, grad_h, flags, want_grad, want_lap, cond_limit, pk, "
