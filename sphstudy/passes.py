@@ -59,6 +59,12 @@ __all__ = ["pass_cache_dir", "gradient_source", "gradient_pass", "disorder_sourc
 
 _LOADED: dict = {}
 
+# A row's run is read on to a multiple of this many candidates, the lanes past its end masked,
+# so that it ends in no scalar remainder loop.  Measured (tools/pass_variants.py, 96³): float32
+# (8 lanes in AVX2) 7% faster at 8, for ~3.5 scalar iterations a row of ~23 saved; float64
+# 5% slower at 4, where the remainder is ~1.5 and the mask costs more, so it reads the run.
+READ_TO = {"float64": 1, "float32": 8}
+
 
 def pass_cache_dir() -> Path:
     """Where generated passes live (see the module notes); created when missing."""
@@ -150,6 +156,7 @@ def _walk(tables, dim: int, dtype, init, pair, finish, values=False, runs=()) ->
     emit(f"margin = {margin!r}")
     emit("inv_cell = 1.0 / cell_size  # the margins cover its rounding")
     emit("candidates = 0")
+    emit("far = F(np.inf)  # r² of the lanes read past a run's end")
     emit("for t in range(targets.shape[0]):")
     emit("    ia = targets[t]")
     emit("    o = slots[t]  # the target's row in the outputs")
@@ -193,18 +200,27 @@ def _walk(tables, dim: int, dtype, init, pair, finish, values=False, runs=()) ->
     # the run as views indexed from 0: numba adds a wrap-around select to every index that
     # LLVM cannot prove non-negative, which turned each lane's loads into scalar ones (the
     # loop over range(j_lo, j_hi) did; over range(len) its loads are whole vectors)
+    read_to = READ_TO[np.dtype(dtype).name]
+    emit(f"{indent}n_run = j_hi - j_lo")
+    if read_to == 1:
+        emit(f"{indent}n_read = n_run")
+    else:  # on to a whole number of vectors, within the arrays (see READ_TO)
+        emit(f"{indent}n_read = min((n_run + {read_to - 1}) // {read_to} * {read_to}, "
+             "p0.shape[0] - j_lo)")
     for a in axes:
-        emit(f"{indent}run{a} = p{a}[j_lo:j_hi]")
+        emit(f"{indent}run{a} = p{a}[j_lo:j_lo + n_read]")
     if "field" in runs:
-        emit(f"{indent}fld = field[j_lo:j_hi]")
+        emit(f"{indent}fld = field[j_lo:j_lo + n_read]")
     if "vol" in runs:
         for k in range(len(tables)):
-            emit(f"{indent}vol{k} = vol[{k}, j_lo:j_hi]")
-    emit(f"{indent}for i in range(j_hi - j_lo):")
+            emit(f"{indent}vol{k} = vol[{k}, j_lo:j_lo + n_read]")
+    emit(f"{indent}for i in range(n_read):")
     indent += "    "
     for a in axes:
         emit(f"{indent}d{a} = xa{a} - run{a}[i]")
-    emit(f"{indent}r2 = " + " + ".join(f"d{a} * d{a}" for a in axes))
+    r2 = " + ".join(f"d{a} * d{a}" for a in axes)
+    # the lanes read past the run's end are put beyond every support
+    emit(f"{indent}r2 = {r2}" if read_to == 1 else f"{indent}r2 = ({r2}) if i < n_run else far")
     emit(f"{indent}inside = r2 < r2max")
     emit(f"{indent}r = math.sqrt(r2)")
     emit(f"{indent}q = r * inv_h")
