@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from sphstudy.kernels import get_kernel
 from sphstudy.lattice import size_box
 from sphstudy.runner import plan_campaign
-from sphstudy.spec import AXES, CAMPAIGN_KEYS, SpecError, parse_spec
+from sphstudy.spec import AXES, CAMPAIGN_KEYS, SpecError, box_limit, parse_spec
 
 
 # ------------------------------------------------------------------ a small TOML writer
@@ -144,9 +144,10 @@ def test_every_spec_gets_a_plan_or_one_clear_error(text):
         _one_clear_line(str(exc))
         assert "memory" in str(exc) or "budget" in str(exc)
         return
-    # and an accepted spec has a plan covering every case, within the particle budget
+    # and an accepted spec has a plan covering every case, within the particle budget (a
+    # sampled campaign's box is never built, so it may exceed the budget: spec.box_limit)
     assert sum(r["cases"] for r in rows) == len(campaign.cases)
-    assert all(r["particles"] <= campaign.settings["max_particles"] for r in rows)
+    assert all(r["particles"] <= box_limit(campaign.settings) for r in rows)
 
 
 @settings(max_examples=300, deadline=None)
