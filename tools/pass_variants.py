@@ -1,12 +1,15 @@
-"""A/B of the generated standard pass: this checkout's sphstudy/passes.py against a commit's.
+"""A/B of the generated passes: this checkout's sphstudy/passes.py against a commit's.
 
 Both generated passes run in one process on the same set, alternated, best of N each, so
 machine noise hits them alike: the bench's periodic lattice (cubic, Δx/h = 0.5, σ = 0,
-one h), the field sin 2πx, nominal volumes.  With ``--parts`` this checkout's pass is also
+one h), the field sin 2πx, nominal volumes.  First the standard pass alone, then, with
+``--estimators``, ``operators.evaluate`` of all six gradients (cubic) and of 4 kernels ×
+5 estimators (the bench's), with the commit's passes swapped into the operators.  With ``--parts`` this checkout's pass is also
 timed with parts of its candidate loop removed by editing its source (no sqrt and division,
 no kernel, an empty pair sum, the rows alone), which says where a pass's time goes.
 
     .venv/bin/python tools/pass_variants.py COMMIT [--n 96] [--dtype float64,float32] [--parts]
+                                                   [--estimators]
 
 Prints, per dtype, the best seconds of each, their ratio (this / COMMIT), ns per candidate,
 and how far apart the two passes' gradients are (relative to the largest).
@@ -40,6 +43,7 @@ def main() -> None:
     parser.add_argument("--dtype", default="float64,float32")
     parser.add_argument("--repeat", type=int, default=4)
     parser.add_argument("--parts", action="store_true")
+    parser.add_argument("--estimators", action="store_true")
     args = parser.parse_args()
     base = ROOT / "sphstudy" / "_ab_base_passes.py"  # a sibling, for its relative imports
     base.write_text(subprocess.run(["git", "show", f"{args.commit}:sphstudy/passes.py"],
@@ -105,6 +109,38 @@ def _compare(args, dtype) -> None:
         print(f"  {label:>20}: {seconds:.3f} s, {seconds / best[args.commit]:.3f}× "
               f"{args.commit}, {seconds / candidates[label] * 1e9:.2f} ns per candidate")
     print(f"  gradients apart by {apart:.1e} of the largest")
+    if args.estimators:
+        _compare_estimators(args, pset, dtype, cells, before, now)
+
+
+def _compare_estimators(args, pset, dtype, cells, before, now) -> None:
+    """operators.evaluate of the bench's fused sets with either version's passes."""
+    from sphstudy import operators
+    from sphstudy.kernels import get_kernel
+
+    family = [get_kernel(k) for k in ("cubic", "wendland_c2", "wendland_c4", "wendland_c6")]
+    sets = {"all six (cubic)": ([family[0]], operators.FIXED_H_GRADIENTS),
+            "4 kernels × 5": (family, ("standard", "difference", "symmetric", "shepard",
+                                       "corrected"))}  # fmt: skip
+    n_all = pset.positions.shape[0]
+    volumes = np.full(n_all, pset.nominal_volume)
+    values = np.sin(2 * np.pi * pset.positions[:, 0])
+    names = ("gradient_pass", "full_pass", "disorder_pass")
+    versions = {args.commit: before, "this": now}
+    for label, (kernels, gradients) in sets.items():
+        best = dict.fromkeys(versions, np.inf)
+        for _ in range(args.repeat):
+            for version, module in versions.items():
+                for name in names:  # the operators call the passes by these names
+                    setattr(operators, name, getattr(module, name))
+                t0 = time.perf_counter()
+                operators.evaluate(pset.positions, pset.n_targets, volumes, values, kernels,
+                                   pset.geom.h, gradients=gradients, cells=cells, dtype=dtype)
+                best[version] = min(best[version], time.perf_counter() - t0)
+        for name in names:
+            setattr(operators, name, getattr(now, name))
+        print(f"  {label}: {args.commit} {best[args.commit]:.3f} s, this {best['this']:.3f} s, "
+              f"{best['this'] / best[args.commit]:.3f}×")
 
 
 if __name__ == "__main__":
