@@ -301,6 +301,7 @@ def evaluate_set(
     dtype=np.float64,
     perfect_lattice=False,
     h_form="gather",
+    disorder=False,
 ) -> dict:
     """Evaluate every requested estimator of ``test_field`` for every kernel; return norms.
 
@@ -309,7 +310,9 @@ def evaluate_set(
     of the estimate minus its exact perfect-lattice value from
     :func:`sphstudy.theory.predict`, particle by particle.  What remains is
     round-off alone, so it measures each form's floor.  ``h_form`` is the kernel of a
-    pair where h varies (:func:`sphstudy.operators.evaluate`).
+    pair where h varies (:func:`sphstudy.operators.evaluate`).  With ``disorder`` the
+    pass also adds the disorder statistics' sums where it can, and leaves them in
+    ``pset.cache`` for :func:`sphstudy.disorder.measure_disorder`.
 
     Returns
     -------
@@ -319,7 +322,7 @@ def evaluate_set(
         "neighbours": {...}, "estimates": Estimates}``.
     """
     part, est, timings = measure_set(pset, kernels, test_field, gradients, laplacians, volume,
-                                     dtype, perfect_lattice, h_form)  # fmt: skip
+                                     dtype, perfect_lattice, h_form, disorder)  # fmt: skip
     t0 = time.perf_counter()
     out = finish_set(part.reduced(pset.domain), kernels, test_field)
     timings["metrics"] += time.perf_counter() - t0  # norms and their reductions
@@ -328,8 +331,12 @@ def evaluate_set(
 
 def measure_set(pset, kernels, test_field, gradients=FIXED_H_GRADIENTS, laplacians=(),
                 volume="nominal", dtype=np.float64, perfect_lattice=False,
-                h_form="gather"):  # fmt: skip
-    """Run the estimators on one particle set; return (:class:`Partial`, estimates, timings)."""
+                h_form="gather", disorder=False):  # fmt: skip
+    """Run the estimators on one particle set; return (:class:`Partial`, estimates, timings).
+
+    With ``disorder``, the disorder statistics' sums the pass added (``Estimates.disorder``)
+    are kept in ``pset.cache["disorder_sums"]``, keyed by volume rule, kernels and dtype.
+    """
     if volume not in VOLUMES:
         raise ValueError(f"volume must be one of {VOLUMES}, got {volume!r}")
     geom = pset.geom
@@ -346,8 +353,11 @@ def measure_set(pset, kernels, test_field, gradients=FIXED_H_GRADIENTS, laplacia
     values = pset.fill(test_field.value(pset.positions[: pset.n_owned].astype(float)))
     t0 = time.perf_counter()
     est = evaluate(pset.positions, pset.n_targets, volumes, values, kernels, pset.h,
-                   gradients, laplacians, cells, dtype, h_form, pset.grad_h)  # fmt: skip
+                   gradients, laplacians, cells, dtype, h_form, pset.grad_h, disorder)  # fmt: skip
     timings["estimators"] = time.perf_counter() - t0
+    if est.disorder is not None:
+        key = (volume, tuple(k.label for k in kernels), np.dtype(dtype).name)
+        pset.cache["disorder_sums"] = (key, *est.disorder)
     t0 = time.perf_counter()
     exact_grad = test_field.gradient(targets)
     exact_lap = test_field.laplacian(targets)

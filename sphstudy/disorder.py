@@ -19,7 +19,10 @@ one axis:
 All three come from one walk over the neighbours (:func:`sphstudy.operators.disorder_sums`);
 its sums are those of the estimators (with A = 1 the ``standard`` estimate is
 :math:`\sum_b V_b\nabla W_{ab}`, and with A = x_j the ``difference`` estimate is column
-j of :math:`M_a`), which ``tests/test_disorder.py`` checks.
+j of :math:`M_a`), which ``tests/test_disorder.py`` checks.  Where the set's estimator
+pass was the specialised gradient pass, it added the two sums to its own walk
+(``evaluate(..., disorder=True)``, kept in ``pset.cache``), and only the nearest distance
+walks here.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ import numpy as np
 from . import metrics
 from .case import Partial, particle_volumes
 from .neighbours import build_cell_list
-from .operators import disorder_sums
+from .operators import disorder_sums, nearest_distances
 
 __all__ = ["measure_disorder", "finish_disorder", "DISORDER_KEYS"]
 
@@ -51,8 +54,14 @@ def measure_disorder(pset, kernels, volume="nominal", dtype=np.float64) -> tuple
         volumes = particle_volumes(pset, kernels, volume, cells, dtype)
     n_t, dim = pset.n_targets, pset.positions.shape[1]
     part = Partial()
-    zeroth, matrix, nearest = disorder_sums(pset.positions, n_t, volumes, kernels, pset.h, cells,
-                                            dtype)  # fmt: skip
+    summed = pset.cache.pop("disorder_sums", None)  # what the estimators' pass added
+    if summed is not None and summed[0] == (volume, tuple(k.label for k in kernels),
+                                            np.dtype(dtype).name):  # fmt: skip
+        _, zeroth, matrix = summed
+        nearest = nearest_distances(pset.positions, n_t, kernels, pset.h, cells, dtype)
+    else:
+        zeroth, matrix, nearest = disorder_sums(pset.positions, n_t, volumes, kernels, pset.h,
+                                                cells, dtype)  # fmt: skip
     h_t = np.broadcast_to(np.asarray(pset.h, dtype=float), (pset.positions.shape[0],))[:n_t]
     for i, kernel in enumerate(kernels):
         label = kernel.label

@@ -82,6 +82,7 @@ __all__ = [
     "evaluate",
     "number_density",
     "disorder_sums",
+    "nearest_distances",
 ]
 
 
@@ -843,6 +844,10 @@ class Estimates:
         ``CONDITIONED`` that the pass inverted (absent when none was).
     neighbour_count : ndarray
         Neighbours (self included) within the largest support, per target.
+    disorder : tuple or None
+        ``(zeroth, matrix)``, the disorder statistics' sums of :func:`disorder_sums`
+        (n_kernels, n_targets, d) and (n_kernels, n_targets, d, d), where ``disorder`` was
+        asked for and the pass could add them (the specialised gradient pass); else None.
     """
 
     gradients: dict = field(default_factory=dict)
@@ -851,6 +856,7 @@ class Estimates:
     shepard_sum: dict = field(default_factory=dict)
     condition: dict = field(default_factory=dict)
     neighbour_count: np.ndarray | None = None
+    disorder: tuple | None = None
 
 
 def _validate(names, allowed, what):
@@ -897,6 +903,7 @@ def evaluate(
     dtype=np.float64,
     h_form: str = "gather",
     grad_h: np.ndarray | None = None,
+    disorder: bool = False,
 ) -> Estimates:
     r"""Evaluate estimators of one field for several kernels in one pass over the neighbours.
 
@@ -927,6 +934,11 @@ def evaluate(
     cells : CellList, optional
         Reuse a cell list built on ``positions`` for at least the largest support.
     dtype : {np.float64, np.float32}
+    disorder : bool
+        Also return the disorder statistics' sums (``Estimates.disorder``) where the
+        pass can add them to its walk: one h and only the basic forms (the specialised
+        gradient pass, where they cost 6 sums more a kernel instead of a walk of their
+        own); elsewhere ``Estimates.disorder`` is None and :func:`disorder_sums` walks.
     """
     gradients = _validate(gradients, GRADIENT_ESTIMATORS, "gradient estimator")
     laplacians = _validate(laplacians, LAPLACIAN_ESTIMATORS, "laplacian estimator")
@@ -982,7 +994,8 @@ def evaluate(
         return _basic_estimates(positions, order, vol_s, field_s, target_sorted,
                                 target_original, cells,
                                 h if h_all is None else h_all[order], kernels, gradients, dim,
-                                dtype, _FORM_CODES[h_form], grad_h[target_original])  # fmt: skip
+                                dtype, _FORM_CODES[h_form], grad_h[target_original],
+                                disorder)  # fmt: skip
     want_grad = np.array([e in gradients for e in GRADIENT_ESTIMATORS])
     want_lap = np.array([e in laplacians for e in LAPLACIAN_ESTIMATORS])
     nk = len(kernels)
@@ -1075,7 +1088,7 @@ def _smoothing_lengths(h, n, dtype):
 
 
 def _basic_estimates(positions, order, vol_s, field_s, target_sorted, target_original, cells,
-                     h, kernels, gradients, dim, dtype, form, grad_h):  # fmt: skip
+                     h, kernels, gradients, dim, dtype, form, grad_h, disorder=False):  # fmt: skip
     """Standard, difference, symmetric (and grad-h) gradients: at one h from the pass
     specialised for it, else from the pair-symmetric pass.
 
@@ -1086,7 +1099,7 @@ def _basic_estimates(positions, order, vol_s, field_s, target_sorted, target_ori
     if np.ndim(h) == 0:
         return _constant_h_estimates(sorted_columns(positions, order, dtype), vol_s, field_s,
                                      target_sorted, target_original, cells, h, kernels,
-                                     gradients, dim, dtype)  # fmt: skip
+                                     gradients, dim, dtype, disorder)  # fmt: skip
     pos_s = np.ascontiguousarray(positions[order], dtype=dtype)
     n = pos_s.shape[0]
     nk = len(kernels)
@@ -1108,23 +1121,28 @@ def _basic_estimates(positions, order, vol_s, field_s, target_sorted, target_ori
 
 
 def _constant_h_estimates(columns, vol_s, field_s, target_sorted, target_original, cells, h,
-                          kernels, gradients, dim, dtype):  # fmt: skip
+                          kernels, gradients, dim, dtype, disorder=False):  # fmt: skip
     """Standard, difference and symmetric gradients at one h from the specialised pass
-    (:mod:`sphstudy.passes`): one walk for every kernel, Σ V ∇W only when asked for."""
+    (:mod:`sphstudy.passes`): one walk for every kernel, Σ V ∇W only when asked for (or
+    for ``disorder``, with the correction matrix: ``Estimates.disorder``)."""
     n_targets = target_sorted.shape[0]
     nk = len(kernels)
-    want_s = any(name in gradients for name in ("difference", "symmetric"))
+    want_s = disorder or any(name in gradients for name in ("difference", "symmetric"))
     out_g = np.zeros((nk, n_targets, dim), dtype=dtype)
     out_s = np.zeros((nk, n_targets if want_s else 0, dim), dtype=dtype)
     out_count = np.zeros(n_targets, dtype=np.int64)
-    gradient_pass(kernels, dim, want_s, dtype)(
+    out_m = (np.zeros((nk, n_targets, dim, dim), dtype=dtype),) if disorder else ()
+    gradient_pass(kernels, dim, want_s, dtype, disorder)(
         *columns, vol_s, field_s, target_sorted, target_original, cells.origin,
         float(cells.cell_size), cells.shape, cells.start, cells.reach, dtype.type(h), out_g,
-        out_s, out_count)  # fmt: skip
+        out_s, out_count, *out_m)  # fmt: skip
     a_val = np.empty(n_targets, dtype=dtype)
     a_val[target_original] = field_s[target_sorted]
-    return _gradient_forms(out_g, out_s if want_s else None, out_count, a_val, None, None,
-                           None, kernels, gradients, dim, dtype)  # fmt: skip
+    result = _gradient_forms(out_g, out_s if want_s else None, out_count, a_val, None, None,
+                             None, kernels, gradients, dim, dtype)  # fmt: skip
+    if disorder:
+        result.disorder = (out_s, out_m[0])
+    return result
 
 
 def _gradient_forms(g_all, s_all, count, a_values, dh, grad_h, target_original, kernels,
@@ -1254,17 +1272,9 @@ def disorder_sums(positions, n_targets, volumes, kernels, h, cells=None, dtype=n
         columns = sorted_columns(positions, order, dtype)
         grid = (walk, order[walk], cells.origin, float(cells.cell_size), cells.shape,
                 cells.start, cells.reach, dtype.type(h))  # fmt: skip
-        sums, closest = disorder_pass(kernels, dim, dtype)
+        sums, _ = disorder_pass(kernels, dim, dtype)
         sums(*columns, np.ascontiguousarray(volumes[:, order]), *grid, zeroth, matrix)
-        # the nearest particle is searched first within 1.5 mean spacings (a few rows of
-        # cells), and within the whole support only for targets with none that close
-        spacing = (np.prod(cells.shape[:dim] * cells.cell_size) / max(n, 1)) ** (1 / dim)
-        small = min(1.0, 1.5 * spacing / radius)
-        closest(*columns, *grid[:-1], dtype.type(h * small), nearest)
-        far = np.flatnonzero(~np.isfinite(nearest))  # original indices, which are the slots
-        if small < 1.0 and far.size:
-            closest(*columns, rank[far], far, *grid[2:], nearest)
-        return zeroth, matrix, nearest
+        return zeroth, matrix, _nearest_at_one_h(columns, rank, grid, kernels, dim, dtype)
     _disorder_pass(
         np.ascontiguousarray(positions[order], dtype=dtype),
         np.ascontiguousarray(volumes[:, order]), targets,
@@ -1273,3 +1283,48 @@ def disorder_sums(positions, n_targets, volumes, kernels, h, cells=None, dtype=n
         *_stack_tables(kernels, dim, dtype), zeroth, matrix, nearest,
     )  # fmt: skip
     return zeroth, matrix, nearest
+
+
+def nearest_distances(positions, n_targets, kernels, h, cells=None, dtype=np.float64):
+    """The nearest-neighbour distance of the first ``n_targets`` particles at one h, as
+    :func:`disorder_sums` returns it, without its sums (where a gradient pass added them,
+    ``evaluate(..., disorder=True)``)."""
+    dtype = np.dtype(dtype)
+    positions = np.asarray(positions)
+    n, dim = positions.shape
+    h, h_all = _smoothing_lengths(h, n, dtype)  # a constant array is the scalar it is
+    if h_all is not None:
+        raise ValueError("nearest_distances is the one-h walk; with an h per particle, "
+                         "disorder_sums gives the nearest distance")  # fmt: skip
+    radius = max(k.kappa for k in kernels) * float(h)
+    if dtype != positions.dtype:
+        positions = positions.astype(dtype)
+        cells = None
+    if cells is None or cells.radius < radius:
+        cells = build_cell_list(positions, radius)
+    order = cells.order
+    rank = np.empty_like(order)
+    rank[order] = np.arange(n)
+    walk = np.sort(rank[:n_targets])
+    grid = (walk, order[walk], cells.origin, float(cells.cell_size), cells.shape, cells.start,
+            cells.reach, dtype.type(h))  # fmt: skip
+    return _nearest_at_one_h(sorted_columns(positions, order, dtype), rank, grid, list(kernels),
+                             dim, dtype)  # fmt: skip
+
+
+def _nearest_at_one_h(columns, rank, grid, kernels, dim, dtype):
+    """The nearest-distance walk of the specialised disorder pass, targets in ``grid``."""
+    _, closest = disorder_pass(kernels, dim, dtype)
+    walk, slots, origin, cell_size, shape, start, reach, h = grid
+    n = columns[0].shape[0]
+    nearest = np.empty(walk.shape[0])
+    radius = max(k.kappa for k in kernels) * float(h)
+    # the nearest particle is searched first within 1.5 mean spacings (a few rows of
+    # cells), and within the whole support only for targets with none that close
+    spacing = (np.prod(np.asarray(shape[:dim]) * cell_size) / max(n, 1)) ** (1 / dim)
+    small = min(1.0, 1.5 * spacing / radius)
+    closest(*columns, *grid[:-1], dtype.type(h * small), nearest)
+    far = np.flatnonzero(~np.isfinite(nearest))  # original indices, which are the slots
+    if small < 1.0 and far.size:
+        closest(*columns, rank[far], far, *grid[2:], nearest)
+    return nearest

@@ -151,9 +151,10 @@ def _walk(tables, dim: int, dtype, init, pair, finish, values=False, runs=()) ->
     """The body of a pass: per target, the sphere-clipped rows, then ``pair`` per candidate.
 
     ``init``, ``pair`` and ``finish`` are lists of source lines run once per target before
-    its walk, per candidate (with ``i``, the candidate's index in its run, ``d0..``, ``r2``, ``inside`` (r² < R², R the
-    largest support), ``q``, ``inv_r`` and every kernel's ``sc{k}`` = σ_k h^-(d+1)
-    w_k'(q)/r (0 outside kernel k's support and at r = 0) in scope, and with ``values``
+    its walk, per candidate (with ``i``, the candidate's index in its run, ``d0..``,
+    ``r2``, ``inside`` (r² < R², R the largest support), ``q``, ``inv_r`` and every
+    kernel's ``sc{k}`` = σ_k h^-(d+1) w_k'(q)/r (0 outside kernel k's support and at
+    r = 0) in scope, and with ``values``
     ``w{k}`` = σ_k h^-d w_k(q), 0 outside the support, W(0) at r = 0), and after it.
     ``runs`` names the per-particle arrays the pair lines read: ``"field"`` as ``fld[i]``,
     ``"vol"`` as ``vol{k}[i]`` (kernel k's volumes); the run starts at index ``j_lo``.
@@ -243,7 +244,7 @@ def _walk(tables, dim: int, dtype, init, pair, finish, values=False, runs=()) ->
     emit(f"{indent}r = math.sqrt(r2)")
     emit(f"{indent}q = r * inv_h")
     emit(f"{indent}inv_r = F(1.0) / r")
-    for k, t in enumerate(tables):
+    for k in range(len(tables)):
         emit(f"{indent}df{k}, f{k} = kernel{k}(q)")
         # a coincident neighbour (r = 0) adds no gradient: ∇W(0) = 0 by symmetry
         emit(f"{indent}sc{k} = gs{k} * df{k} * inv_r if (r2 < r2k{k} and r2 > zero) else zero")
@@ -294,26 +295,35 @@ def _module(tables, dim, dtype, what, name, args, body, fastmath=FASTMATH,
 _GRID = "targets, slots, origin, cell_size, shape, start, reach, h"
 
 
-def gradient_source(tables, dim: int, want_s: bool, dtype) -> str:
+def gradient_source(tables, dim: int, want_s: bool, dtype, want_m: bool = False) -> str:
     """The Python source of one specialised gradient pass (see :func:`gradient_pass`)."""
     dtype = np.dtype(dtype)
     axes = range(dim)
     nk = len(tables)
+    want_s = want_s or want_m
+    upper = _upper(dim) if want_m else []  # M is symmetric: d(d+1)/2 sums
     init = [f"{v}{k}_{a} = zero" for k in range(nk) for a in axes
             for v in (("g", "s") if want_s else ("g",))] + ["count = zero"]  # fmt: skip
+    init += [f"m{k}_{i}{j} = zero" for k in range(nk) for i, j in upper]
     # counted in the working dtype, exact (< 2^24), so that no int64 lane narrows the vectors
     pair = ["count += F(1.0) if inside else zero", "ab = fld[i]"]
     for k in range(nk):
         pair += [f"vs{k} = vol{k}[i] * sc{k}", f"vas{k} = vs{k} * ab"]
         pair += [f"g{k}_{a} += vas{k} * d{a}" for a in axes]
         pair += [f"s{k}_{a} += vs{k} * d{a}" for a in axes] if want_s else []
+        pair += [f"m{k}_{i}{j} -= vs{k} * d{i} * d{j}" for i, j in upper]
     finish = [f"out_g[{k}, o, {a}] = g{k}_{a}" for k in range(nk) for a in axes]
     finish += [f"out_s[{k}, o, {a}] = s{k}_{a}" for k in range(nk) for a in axes] if want_s else []
+    for k in range(nk):
+        for i, j in upper:
+            finish += [f"out_m[{k}, o, {i}, {j}] = m{k}_{i}{j}"]
+            finish += [f"out_m[{k}, o, {j}, {i}] = m{k}_{i}{j}"] if i != j else []
     finish += ["out_count[o] = int(count)"]
     what = "Σ V A ∇W and Σ V ∇W" if want_s else "Σ V A ∇W"
-    return _module(tables, dim, dtype, what, "gradient_pass",
-                   f"vol, field, {_GRID}, out_g, out_s, out_count",
-                   _walk(tables, dim, dtype, init, pair, finish, runs=("field", "vol")))  # fmt: skip
+    what += " and Σ V ∇W ⊗ (x_b − x_a)" if want_m else ""
+    outputs = "out_g, out_s, out_count" + (", out_m" if want_m else "")
+    return _module(tables, dim, dtype, what, "gradient_pass", f"vol, field, {_GRID}, {outputs}",
+                   _walk(tables, dim, dtype, init, pair, finish, runs=("field", "vol")))
 
 
 def disorder_source(tables, dim: int, dtype) -> str:
@@ -487,7 +497,7 @@ def _load(source: str, name: str = "gradient_pass"):
     return _LOADED[digest]
 
 
-def gradient_pass(kernels, dim: int, want_s: bool, dtype):
+def gradient_pass(kernels, dim: int, want_s: bool, dtype, want_m: bool = False):
     r"""The compiled pass for these kernels (in order), dimension, sums and dtype.
 
     The returned function takes the cell-sorted position columns ``p0..p{d-1}``, the
@@ -496,12 +506,15 @@ def gradient_pass(kernels, dim: int, want_s: bool, dtype):
     outputs need no reordering), the cell list's ``origin``, ``cell_size``, ``shape``,
     ``start`` and ``reach``, one ``h``, and writes, for kernel k,
     :math:`\sum_b V_b A_b \nabla W_{ab}` to ``out_g[k, o]``, :math:`\sum_b V_b \nabla W_{ab}`
-    to ``out_s[k, o]`` (when ``want_s``) and the number of particles within the largest
-    support (self included) to ``out_count[o]``.
+    to ``out_s[k, o]`` (when ``want_s`` or ``want_m``) and the number of particles within
+    the largest support (self included) to ``out_count[o]``.  With ``want_m`` it takes
+    ``out_m`` last and writes the correction matrix
+    :math:`M_a = \sum_b V_b \nabla W_{ab}\otimes(\mathbf x_b - \mathbf x_a)` (d, d) to
+    ``out_m[k, o]``: the disorder statistics' sums (:func:`disorder_pass`) in the same walk.
     """
     dtype = np.dtype(dtype)
     tables = [k.table(dim, dtype) for k in kernels]
-    return _load(gradient_source(tables, dim, bool(want_s), dtype))
+    return _load(gradient_source(tables, dim, bool(want_s), dtype, bool(want_m)))
 
 
 def disorder_pass(kernels, dim: int, dtype):

@@ -131,9 +131,9 @@ def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
         if adaptive:  # one kernel per group (see _group_cases)
             pset = solve_adaptive(pset, kernels[0], settings["h_tolerance"])
 
-        def run_pass(ks, gradients, form="gather"):
+        def run_pass(ks, gradients, form="gather", disorder=False):
             return evaluate_set(pset, ks, wave, gradients, laplacians, volume, dtype, perfect,
-                                form)  # fmt: skip
+                                form, disorder)  # fmt: skip
 
     def case_kernel(c):
         return get_kernel(c.params["kernel"], kappa=c.params.get("gaussian_kappa"))
@@ -151,9 +151,14 @@ def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
             members = [c for c in cases if case_form(c) == form]
             gradients = tuple(e for e in GRADIENTS_ORDER
                               if any(c.params["estimator"] == e for c in members))  # fmt: skip
-            passes.append((members, run_pass(kernels, gradients, form)))
+            # the first pass also adds the disorder statistics' sums where it can (every
+            # kernel, one h, the basic forms): a walk fewer, its seconds the pass's
+            first = not passes and not sampled
+            passes.append((members, run_pass(kernels, gradients, form, disorder=first)
+                           if first else run_pass(kernels, gradients, form)))
     if not sampled:
         # once per particle set, whatever the timing mode; its seconds are its own, not a case's
+        # (where the fused pass added its sums, those are in that pass's estimator seconds)
         part, seconds = measure_disorder(pset, kernels, volume, dtype)
         disorder = finish_disorder(part.reduced(domain), kernels)
     records = []

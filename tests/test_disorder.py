@@ -5,7 +5,7 @@ import pytest
 
 from sphstudy.kernels import get_kernel
 from sphstudy.metrics import log_counts, log_quantile
-from sphstudy.operators import disorder_sums, evaluate
+from sphstudy.operators import disorder_sums, evaluate, nearest_distances
 from tests.test_operators import _random_box
 
 KERNELS = [get_kernel("cubic"), get_kernel("wendland_c4")]
@@ -47,3 +47,61 @@ def test_quantiles_are_exact_where_the_extremes_agree_and_within_a_bin_otherwise
     # a zero sits in the floor bin, and a NaN ranks above every finite value
     assert log_quantile(log_counts(np.zeros(3)), 0.5) <= 1e-17
     assert log_quantile(log_counts(np.array([1.0, np.nan, np.nan])), 0.9) == np.inf
+
+
+@pytest.mark.parametrize("dim", [1, 3])
+def test_the_gradient_pass_adds_the_same_sums_as_the_disorder_walk(dim, rng):
+    # given a disordered box at one h
+    positions, n_targets, volumes, h = _random_box(dim, rng)
+    zeroth, matrix, nearest = disorder_sums(positions, n_targets, volumes, KERNELS, h)
+    # when the standard pass is asked to add the disorder sums to its walk
+    est = evaluate(positions, n_targets, volumes, np.ones(positions.shape[0]), KERNELS, h,
+                   ("standard",), disorder=True)  # fmt: skip
+    added_zeroth, added_matrix = est.disorder
+    # then they are the disorder walk's to round-off (the order of the additions differs)
+    assert np.abs(added_zeroth - zeroth).max() <= 1e-13 * np.abs(zeroth).max()
+    assert np.abs(added_matrix - matrix).max() <= 1e-13 * np.abs(matrix).max()
+    # and Σ V ∇W is the standard estimate of A = 1, which that pass also returned
+    for i, kernel in enumerate(KERNELS):
+        want = est.gradients[kernel.label]["standard"]
+        assert np.abs(added_zeroth[i] - want).max() <= 1e-13 * np.abs(want).max()
+    # and the nearest distance alone is the disorder walk's, bit for bit
+    np.testing.assert_array_equal(nearest_distances(positions, n_targets, KERNELS, h), nearest)
+
+
+def test_a_pass_that_cannot_add_the_sums_says_so(rng):
+    # given a box and an estimator of the general pass (corrected), or an h per particle
+    positions, n_targets, volumes, h = _random_box(3, rng)
+    ones = np.ones(positions.shape[0])
+    hs = h * rng.uniform(0.8, 1.2, positions.shape[0])
+    # then no sums come back, so that measure_disorder walks for them
+    assert evaluate(positions, n_targets, volumes, ones, KERNELS, h, ("corrected",),
+                    disorder=True).disorder is None  # fmt: skip
+    assert evaluate(positions, n_targets, volumes, ones, KERNELS, hs, ("standard",),
+                    disorder=True).disorder is None  # fmt: skip
+    with pytest.raises(ValueError, match="one-h walk"):
+        nearest_distances(positions, n_targets, KERNELS, hs)
+
+
+def test_the_statistics_are_the_same_whichever_walk_summed_them():
+    from sphstudy.boxes import BoxGeometry
+    from sphstudy.case import build_periodic_set, measure_set
+    from sphstudy.disorder import finish_disorder, measure_disorder
+    from sphstudy.fields import PlaneWave
+
+    # given a jittered periodic box, its disorder statistics from their own walk
+    n, kernel = 12, KERNELS[0]
+    dx = 1.0 / n
+    geom = BoxGeometry(3, n, 1.0, dx, 2 * dx, 0.5, 2 * dx, 2 * dx, 1, (1, 0, 0), kernel.kappa)
+    alone = build_periodic_set(geom, sigma_over_dx=0.2, seed=3)
+    want = finish_disorder(measure_disorder(alone, [kernel])[0], [kernel])
+    # when the standard pass over the same set added the sums instead
+    fused = build_periodic_set(geom, sigma_over_dx=0.2, seed=3)
+    measure_set(fused, [kernel], PlaneWave(geom.wave_vector), ("standard",), disorder=True)
+    assert "disorder_sums" in fused.cache
+    got = finish_disorder(measure_disorder(fused, [kernel])[0], [kernel])
+    # then every statistic agrees (to round-off, inside the same 1/100-decade bins), and the
+    # sums are used once
+    for key, value in want[kernel.label].items():
+        assert got[kernel.label][key] == pytest.approx(value, rel=1e-12), key
+    assert "disorder_sums" not in fused.cache

@@ -4,9 +4,10 @@ Both generated passes run in one process on the same set, alternated, best of N 
 machine noise hits them alike: the bench's periodic lattice (cubic, Δx/h = 0.5, σ = 0,
 one h), the field sin 2πx, nominal volumes.  First the standard pass alone, then, with
 ``--estimators``, ``operators.evaluate`` of all six gradients (cubic) and of 4 kernels ×
-5 estimators (the bench's), with the commit's passes swapped into the operators.  With ``--parts`` this checkout's pass is also
-timed with parts of its candidate loop removed by editing its source (no sqrt and division,
-no kernel, an empty pair sum, the rows alone), which says where a pass's time goes.
+5 estimators (the bench's), with the commit's passes swapped into the operators.  With
+``--parts`` this checkout's pass is also timed with parts of its candidate loop removed by
+editing its source (no sqrt and division, no kernel, an empty pair sum, the rows alone),
+which says where a pass's time goes.
 
     .venv/bin/python tools/pass_variants.py COMMIT [--n 96] [--dtype float64,float32] [--parts]
                                                    [--estimators]
