@@ -355,9 +355,11 @@ def measure_set(pset, kernels, test_field, gradients=FIXED_H_GRADIENTS, laplacia
     est = evaluate(pset.positions, pset.n_targets, volumes, values, kernels, pset.h,
                    gradients, laplacians, cells, dtype, h_form, pset.grad_h, disorder)  # fmt: skip
     timings["estimators"] = time.perf_counter() - t0
-    if est.disorder is not None:
+    if est.disorder is not None:  # the cache holds them alone, till measure_disorder
         key = (volume, tuple(k.label for k in kernels), np.dtype(dtype).name)
         pset.cache["disorder_sums"] = (key, *est.disorder)
+        est.disorder = None
+        timings["disorder_sums"] = "in this pass"  # its estimators seconds include them
     t0 = time.perf_counter()
     exact_grad = test_field.gradient(targets)
     exact_lap = test_field.laplacian(targets)

@@ -937,7 +937,8 @@ def evaluate(
     disorder : bool
         Also return the disorder statistics' sums (``Estimates.disorder``) where the
         pass can add them to its walk: one h and only the basic forms (the specialised
-        gradient pass, where they cost 6 sums more a kernel instead of a walk of their
+        gradient pass, where they cost d(d+1)/2 sums more a kernel, and d more where
+        neither difference nor symmetric asked for Σ V ∇W, instead of a walk of their
         own); elsewhere ``Estimates.disorder`` is None and :func:`disorder_sums` walks.
     """
     gradients = _validate(gradients, GRADIENT_ESTIMATORS, "gradient estimator")
@@ -1127,7 +1128,8 @@ def _constant_h_estimates(columns, vol_s, field_s, target_sorted, target_origina
     for ``disorder``, with the correction matrix: ``Estimates.disorder``)."""
     n_targets = target_sorted.shape[0]
     nk = len(kernels)
-    want_s = disorder or any(name in gradients for name in ("difference", "symmetric"))
+    want_forms = any(name in gradients for name in ("difference", "symmetric"))
+    want_s = disorder or want_forms
     out_g = np.zeros((nk, n_targets, dim), dtype=dtype)
     out_s = np.zeros((nk, n_targets if want_s else 0, dim), dtype=dtype)
     out_count = np.zeros(n_targets, dtype=np.int64)
@@ -1138,8 +1140,8 @@ def _constant_h_estimates(columns, vol_s, field_s, target_sorted, target_origina
         out_s, out_count, *out_m)  # fmt: skip
     a_val = np.empty(n_targets, dtype=dtype)
     a_val[target_original] = field_s[target_sorted]
-    result = _gradient_forms(out_g, out_s if want_s else None, out_count, a_val, None, None,
-                             None, kernels, gradients, dim, dtype)  # fmt: skip
+    result = _gradient_forms(out_g, out_s if want_forms else None, out_count, a_val, None,
+                             None, None, kernels, gradients, dim, dtype)  # fmt: skip
     if disorder:
         result.disorder = (out_s, out_m[0])
     return result

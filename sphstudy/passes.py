@@ -63,10 +63,12 @@ __all__ = ["pass_cache_dir", "gradient_source", "gradient_pass", "disorder_sourc
 
 _LOADED: dict = {}
 
-# A row's run is read on to a multiple of this many candidates, the lanes past its end masked,
-# so that it ends in no scalar remainder loop.  Measured (tools/pass_variants.py, 96³): float32
-# (8 lanes in AVX2) 7% faster at 8, for ~3.5 scalar iterations a row of ~23 saved; float64
-# 5% slower at 4, where the remainder is ~1.5 and the mask costs more, so it reads the run.
+# A row's run is read on to a multiple of this many candidates, the lanes past its end masked
+# (r² = ∞: no support holds them, though their finite values are multiplied by zero, so the
+# inputs must be finite, as the API checks), so that it ends in no scalar remainder loop.
+# Measured (tools/pass_variants.py, 96³): float32 (8 lanes in AVX2) 7% faster at 8, for
+# ~3.5 scalar iterations a row of ~23 saved; float64 5% slower at 4, where the remainder is
+# ~1.5 and the mask costs more, so it reads the run.
 READ_TO = {"float64": 1, "float32": 8}
 
 
@@ -135,7 +137,8 @@ def _kernel_lines(k: int, table, value=False) -> list[str]:
 
 def _kernel_functions(tables, fastmath) -> list[str]:
     """Source of ``kernel{k}(q) -> (w'(q), w(q))`` for each kernel, compiled with
-    ``fastmath`` and inlined by LLVM into the pass, whose unused w(q) it then drops.
+    ``fastmath`` and inlined by LLVM into the pass (whose candidate loop still vectorises,
+    as its assembly shows), which then drops an unused w(q).
     Fast-math flags are kept per instruction through inlining, so a pass's own sums
     contract whether its kernels do or not (see ``FASTMATH``)."""
     lines = []
@@ -258,12 +261,13 @@ def _walk(tables, dim: int, dtype, init, pair, finish, values=False, runs=()) ->
 
 # reassociation lets the per-target sums be vector reductions; contraction into fused
 # multiply-adds (one rounding fewer each) made the standard pass 12% faster (float64, 96³,
-# tools/pass_variants.py) and the general pass 10-12%.  The general pass evaluates its
-# kernels without it (their own functions, inlined; 7% of the standard pass's time when
-# it did so too): a correction matrix must be exactly zero where the only lattice
-# neighbours sit on the support's edge (so that the corrected form falls back), and a
-# fused Horner step leaves the kernel's Taylor polynomial ~1e-17 there instead of 0
-# (tests/test_theory.py's fallback test).  Plain sums take that round-off as it is.
+# tools/pass_variants.py).  The general pass evaluates its kernels without it (their own
+# functions, inlined: its candidate loop still vectorises): a correction matrix must be
+# exactly zero where the only lattice neighbours sit on the support's edge (so that the
+# corrected form falls back), and a fused Horner step leaves the kernel's Taylor polynomial
+# ~1e-17 there instead of 0 (tests/test_theory.py's fallback test).  Plain sums take that
+# round-off as it is.  Contracting only the general pass's sums: all six estimators 0.92×,
+# 4 kernels × 5 1.05× (`tools/pass_variants.py 7ca87a2 --estimators` at 1900089).
 FASTMATH = '{"reassoc", "nsz", "contract"}'
 FASTMATH_KERNEL_GENERAL = '{"reassoc", "nsz"}'
 

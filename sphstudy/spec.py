@@ -285,6 +285,14 @@ def _check_buildable(cases, settings) -> None:
             geom = scene.geometry(kappa, box_limit(settings))
         except ValueError as exc:
             raise SpecError(f"case {case.name} cannot be built: {exc}") from None
+        targets = settings.get("targets", 0)
+        whole = not (scene.sampling and 0 < targets < geom.n_particles)
+        if whole and geom.n_particles > settings["max_particles"]:  # targets beyond the box
+            raise SpecError(f"case {case.name} cannot be built: campaign.targets = {targets:,} "
+                            f"is not fewer than its box's {geom.n_particles:,} particles"
+                            f"{'' if scene.sampling else ' (its scene is never sampled)'}, so "
+                            f"the box is evaluated whole, which is over campaign.max_particles "
+                            f"= {settings['max_particles']:,}")  # fmt: skip
         if p.get("h_rule") == "adaptive":
             _check_adaptive_root(case, geom)
             halo = kappa * ADAPTIVE_FIRST_CAP * getattr(geom, "h_max", geom.h)

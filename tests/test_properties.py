@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from sphstudy.kernels import get_kernel
 from sphstudy.lattice import size_box
 from sphstudy.runner import plan_campaign
-from sphstudy.spec import AXES, CAMPAIGN_KEYS, SpecError, box_limit, parse_spec
+from sphstudy.spec import AXES, CAMPAIGN_KEYS, SpecError, parse_spec
 
 
 # ------------------------------------------------------------------ a small TOML writer
@@ -145,9 +145,11 @@ def test_every_spec_gets_a_plan_or_one_clear_error(text):
         assert "memory" in str(exc) or "budget" in str(exc)
         return
     # and an accepted spec has a plan covering every case, within the particle budget (a
-    # sampled campaign's box is never built, so it may exceed the budget: spec.box_limit)
+    # sampled box, fewer targets than particles, is never built, so it may exceed it)
     assert sum(r["cases"] for r in rows) == len(campaign.cases)
-    assert all(r["particles"] <= box_limit(campaign.settings) for r in rows)
+    targets = campaign.settings.get("targets", 0)
+    assert all(r["particles"] <= campaign.settings["max_particles"]
+               or 0 < targets < r["particles"] for r in rows)  # fmt: skip
 
 
 @settings(max_examples=300, deadline=None)

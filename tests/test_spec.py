@@ -156,3 +156,20 @@ def test_the_spec_layer_loads_no_numerics():
     # then neither numba, scipy, MPI nor the estimator passes were imported
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("targets, refused", [(1, False), (32768, True), (10**6, True)])
+def test_targets_that_cover_the_box_keep_it_within_the_particle_budget(targets, refused):
+    # given a 32³ box (32,768 particles) over a 20,000-particle budget, and some targets
+    spec = ('[campaign]\nname = "t"\ndim = 3\nmax_particles = 20000\n'
+            f'targets = {targets}\n[grid]\nkernel = ["cubic"]\ndx_over_h = [0.5]\n'
+            'h_over_lambda = [0.0625]\nsigma_over_dx = [0.0]\n')  # fmt: skip
+    if not refused:
+        # then fewer targets than particles are sampled: the box is never built, so it may
+        # exceed the budget
+        assert parse_spec(spec).cases
+        return
+    # then as many targets as particles or more evaluate the whole box, which is refused
+    # naming both settings
+    with pytest.raises(SpecError, match=r"campaign\.targets.*campaign\.max_particles"):
+        parse_spec(spec)
