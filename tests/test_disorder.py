@@ -50,23 +50,33 @@ def test_quantiles_are_exact_where_the_extremes_agree_and_within_a_bin_otherwise
 
 
 @pytest.mark.parametrize("dim", [1, 3])
-def test_the_gradient_pass_adds_the_same_sums_as_the_disorder_walk(dim, rng):
-    # given a disordered box at one h
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_the_gradient_pass_adds_the_same_sums_as_the_disorder_walk(dim, dtype, rng):
+    # given a disordered box at one h, in either precision (float32 reads its runs on to
+    # whole vectors, the lanes past a run masked)
     positions, n_targets, volumes, h = _random_box(dim, rng)
-    zeroth, matrix, nearest = disorder_sums(positions, n_targets, volumes, KERNELS, h)
+    tol = 1e-13 if dtype == np.float64 else 1e-5
+    zeroth, matrix, nearest = disorder_sums(positions, n_targets, volumes, KERNELS, h,
+                                            dtype=dtype)  # fmt: skip
     # when the standard pass is asked to add the disorder sums to its walk
     est = evaluate(positions, n_targets, volumes, np.ones(positions.shape[0]), KERNELS, h,
-                   ("standard",), disorder=True)  # fmt: skip
+                   ("standard",), dtype=dtype, disorder=True)  # fmt: skip
     added_zeroth, added_matrix = est.disorder
     # then they are the disorder walk's to round-off (the order of the additions differs)
-    assert np.abs(added_zeroth - zeroth).max() <= 1e-13 * np.abs(zeroth).max()
-    assert np.abs(added_matrix - matrix).max() <= 1e-13 * np.abs(matrix).max()
+    assert np.abs(added_zeroth - zeroth).max() <= tol * np.abs(zeroth).max()
+    assert np.abs(added_matrix - matrix).max() <= tol * np.abs(matrix).max()
     # and Σ V ∇W is the standard estimate of A = 1, which that pass also returned
     for i, kernel in enumerate(KERNELS):
         want = est.gradients[kernel.label]["standard"]
-        assert np.abs(added_zeroth[i] - want).max() <= 1e-13 * np.abs(want).max()
-    # and the nearest distance alone is the disorder walk's, bit for bit
-    np.testing.assert_array_equal(nearest_distances(positions, n_targets, KERNELS, h), nearest)
+        assert np.abs(added_zeroth[i] - want).max() <= tol * np.abs(want).max()
+    # and the nearest distance alone is the disorder walk's, bit for bit, and the
+    # brute-force one to the rounding of the positions to the precision
+    alone = nearest_distances(positions, n_targets, KERNELS, h, dtype=dtype)
+    np.testing.assert_array_equal(alone, nearest)
+    d = np.linalg.norm(positions[:n_targets, None] - positions[None], axis=2)
+    d[np.arange(n_targets), np.arange(n_targets)] = np.inf
+    rounding = 4 * np.finfo(dtype).eps * np.abs(positions).max()
+    np.testing.assert_allclose(alone, d.min(axis=1), rtol=0, atol=rounding)
 
 
 def test_a_pass_that_cannot_add_the_sums_says_so(rng):
