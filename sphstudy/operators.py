@@ -969,15 +969,7 @@ def evaluate(
     if volumes.ndim == 1:
         volumes = np.broadcast_to(volumes, (len(kernels), n))
     radius = max(k.kappa for k in kernels) * (h if h_all is None else float(h_all.max()))
-    if dtype != positions.dtype:
-        # bucket the rounded positions the pass will see, so cell indices agree
-        positions = positions.astype(dtype)
-        cells = None
-    if cells is None or cells.radius < radius:
-        cells = build_cell_list(positions, radius)
-    order = cells.order
-    rank = np.empty_like(order)
-    rank[order] = np.arange(n)
+    positions, cells, order, rank = _sorted_by_cell(positions, radius, cells, dtype)
     vol_s = np.ascontiguousarray(volumes[:, order])
     field_s = np.ascontiguousarray(np.asarray(field_values, dtype=dtype)[order])
     # targets in cell order for locality; results land at their original index
@@ -1046,6 +1038,22 @@ def evaluate(
         result.condition[label] = {name: in_order(out_cond[ki, ci])
                                    for ci, name in enumerate(CONDITIONED) if inverted[name]}
     return result
+
+
+def _sorted_by_cell(positions, radius, cells, dtype):
+    """``(positions, cells, order, rank)``: the positions in ``dtype``, a cell list of them
+    for ``radius`` (``cells`` where it is one, of the same positions and wide enough),
+    its permutation to cell order and that permutation's inverse (each particle's place)."""
+    if dtype != positions.dtype:
+        # bucket the rounded positions the pass will see, so cell indices agree
+        positions = positions.astype(dtype)
+        cells = None
+    if cells is None or cells.radius < radius:
+        cells = build_cell_list(positions, radius)
+    order = cells.order
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.shape[0])
+    return positions, cells, order, rank
 
 
 def sorted_columns(positions, order, dtype):
@@ -1256,14 +1264,7 @@ def disorder_sums(positions, n_targets, volumes, kernels, h, cells=None, dtype=n
     h, h_all = _smoothing_lengths(h, n, dtype)
     volumes = np.broadcast_to(np.asarray(volumes, dtype=dtype), (len(kernels), n))
     radius = max(k.kappa for k in kernels) * (h if h_all is None else float(h_all.max()))
-    if dtype != positions.dtype:
-        positions = positions.astype(dtype)
-        cells = None
-    if cells is None or cells.radius < radius:
-        cells = build_cell_list(positions, radius)
-    order = cells.order
-    rank = np.empty_like(order)
-    rank[order] = np.arange(n)
+    positions, cells, order, rank = _sorted_by_cell(positions, radius, cells, dtype)
     targets = rank[:n_targets]
     nk = len(kernels)
     zeroth = np.zeros((nk, n_targets, dim), dtype=dtype)
@@ -1299,14 +1300,7 @@ def nearest_distances(positions, n_targets, kernels, h, cells=None, dtype=np.flo
         raise ValueError("nearest_distances is the one-h walk; with an h per particle, "
                          "disorder_sums gives the nearest distance")  # fmt: skip
     radius = max(k.kappa for k in kernels) * float(h)
-    if dtype != positions.dtype:
-        positions = positions.astype(dtype)
-        cells = None
-    if cells is None or cells.radius < radius:
-        cells = build_cell_list(positions, radius)
-    order = cells.order
-    rank = np.empty_like(order)
-    rank[order] = np.arange(n)
+    positions, cells, order, rank = _sorted_by_cell(positions, radius, cells, dtype)
     walk = np.sort(rank[:n_targets])
     grid = (walk, order[walk], cells.origin, float(cells.cell_size), cells.shape, cells.start,
             cells.reach, dtype.type(h))  # fmt: skip
