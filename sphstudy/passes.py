@@ -299,29 +299,40 @@ def _module(tables, dim, dtype, what, name, args, body, fastmath=FASTMATH,
 _GRID = "targets, slots, origin, cell_size, shape, start, reach, h"
 
 
+def _matrix_lines(nk: int, dim: int, out: str) -> tuple[list, list, list]:
+    """(init, pair, finish) lines of the correction matrix M = −Σ V sc d⊗d per kernel,
+    summed once per independent entry (it is symmetric: d(d+1)/2) and written whole to
+    ``out[k, o]``; ``vs{k}`` = V_b sc_k must be set before the pair lines."""
+    upper = _upper(dim)
+    init = [f"m{k}_{i}{j} = zero" for k in range(nk) for i, j in upper]
+    pair = [f"m{k}_{i}{j} -= vs{k} * d{i} * d{j}" for k in range(nk) for i, j in upper]
+    finish = []
+    for k in range(nk):
+        for i, j in upper:
+            finish += [f"{out}[{k}, o, {i}, {j}] = m{k}_{i}{j}"]
+            finish += [f"{out}[{k}, o, {j}, {i}] = m{k}_{i}{j}"] if i != j else []
+    return init, pair, finish
+
+
 def gradient_source(tables, dim: int, want_s: bool, dtype, want_m: bool = False) -> str:
     """The Python source of one specialised gradient pass (see :func:`gradient_pass`)."""
     dtype = np.dtype(dtype)
     axes = range(dim)
     nk = len(tables)
     want_s = want_s or want_m
-    upper = _upper(dim) if want_m else []  # M is symmetric: d(d+1)/2 sums
     init = [f"{v}{k}_{a} = zero" for k in range(nk) for a in axes
             for v in (("g", "s") if want_s else ("g",))] + ["count = zero"]  # fmt: skip
-    init += [f"m{k}_{i}{j} = zero" for k in range(nk) for i, j in upper]
     # counted in the working dtype, exact (< 2^24), so that no int64 lane narrows the vectors
     pair = ["count += F(1.0) if inside else zero", "ab = fld[i]"]
     for k in range(nk):
         pair += [f"vs{k} = vol{k}[i] * sc{k}", f"vas{k} = vs{k} * ab"]
         pair += [f"g{k}_{a} += vas{k} * d{a}" for a in axes]
         pair += [f"s{k}_{a} += vs{k} * d{a}" for a in axes] if want_s else []
-        pair += [f"m{k}_{i}{j} -= vs{k} * d{i} * d{j}" for i, j in upper]
     finish = [f"out_g[{k}, o, {a}] = g{k}_{a}" for k in range(nk) for a in axes]
     finish += [f"out_s[{k}, o, {a}] = s{k}_{a}" for k in range(nk) for a in axes] if want_s else []
-    for k in range(nk):
-        for i, j in upper:
-            finish += [f"out_m[{k}, o, {i}, {j}] = m{k}_{i}{j}"]
-            finish += [f"out_m[{k}, o, {j}, {i}] = m{k}_{i}{j}"] if i != j else []
+    if want_m:
+        m_init, m_pair, m_finish = _matrix_lines(nk, dim, "out_m")
+        init, pair, finish = init + m_init, pair + m_pair, finish + m_finish
     finish += ["out_count[o] = int(count)"]
     what = "Σ V A ∇W and Σ V ∇W" if want_s else "Σ V A ∇W"
     what += " and Σ V ∇W ⊗ (x_b − x_a)" if want_m else ""
@@ -335,19 +346,11 @@ def disorder_source(tables, dim: int, dtype) -> str:
     dtype = np.dtype(dtype)
     axes = range(dim)
     nk = len(tables)
-    upper = _upper(dim)  # M is symmetric: d(d+1)/2 sums
-    init = [f"z{k}_{a} = zero" for k in range(nk) for a in axes]
-    init += [f"m{k}_{i}{j} = zero" for k in range(nk) for i, j in upper]
-    pair = []
-    for k in range(nk):
-        pair += [f"vs{k} = vol{k}[i] * sc{k}"]
-        pair += [f"z{k}_{a} += vs{k} * d{a}" for a in axes]
-        pair += [f"m{k}_{i}{j} -= vs{k} * d{i} * d{j}" for i, j in upper]
-    finish = [f"out_zeroth[{k}, o, {a}] = z{k}_{a}" for k in range(nk) for a in axes]
-    for k in range(nk):
-        for i, j in upper:
-            finish += [f"out_matrix[{k}, o, {i}, {j}] = m{k}_{i}{j}"]
-            finish += [f"out_matrix[{k}, o, {j}, {i}] = m{k}_{i}{j}"] if i != j else []
+    m_init, m_pair, m_finish = _matrix_lines(nk, dim, "out_matrix")
+    init = [f"z{k}_{a} = zero" for k in range(nk) for a in axes] + m_init
+    pair = [f"vs{k} = vol{k}[i] * sc{k}" for k in range(nk)]
+    pair += [f"z{k}_{a} += vs{k} * d{a}" for k in range(nk) for a in axes] + m_pair
+    finish = [f"out_zeroth[{k}, o, {a}] = z{k}_{a}" for k in range(nk) for a in axes] + m_finish
     return _module(tables, dim, dtype, "Σ V ∇W and Σ V ∇W ⊗ (x_b − x_a)", "disorder_pass",
                    f"vol, {_GRID}, out_zeroth, out_matrix",
                    _walk(tables, dim, dtype, init, pair, finish, runs=("vol",)))  # fmt: skip
