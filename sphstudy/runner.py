@@ -123,7 +123,9 @@ def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
         sigma, seed = p0["sigma_over_dx"], p0["seed"]
         share = sample_targets(geom, settings["targets"], seed)[comm.Get_rank()::comm.Get_size()]
 
-        def run_pass(ks, gradients, form="gather"):  # one h for all: every form is gather's
+        # one h for all: every form is gather's; the disorder statistics need the whole set,
+        # which a sample never builds
+        def run_pass(ks, gradients, form="gather", disorder=False):
             return evaluate_sampled(geom, share, ks, wave, gradients, laplacians, volume, dtype,
                                     sigma, seed, domain, perfect)  # fmt: skip
     else:
@@ -153,9 +155,8 @@ def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
                               if any(c.params["estimator"] == e for c in members))  # fmt: skip
             # the first pass also adds the disorder statistics' sums where it can (every
             # kernel, one h, the basic forms): a walk fewer, its seconds the pass's
-            first = not passes and not sampled
-            passes.append((members, run_pass(kernels, gradients, form, disorder=first)
-                           if first else run_pass(kernels, gradients, form)))
+            passes.append((members, run_pass(kernels, gradients, form,
+                                             disorder=not passes and not sampled)))
     if not sampled:
         # once per particle set, whatever the timing mode; its seconds are its own, not a case's
         # (where the fused pass added its sums, those are in that pass's estimator seconds)
