@@ -154,10 +154,19 @@ GOLDEN_DISPLACEMENTS = [
 
 @pytest.mark.parametrize("seed,gid,expected", GOLDEN_DISPLACEMENTS)
 def test_the_disorder_of_every_published_result_is_pinned(seed, gid, expected):
-    # given a (seed, gid) — then its displacement is the one every earlier result used,
-    # bit for bit (a refactor of the counter/key layout would change them all)
+    # given a (seed, gid)
     got = gaussian_displacements(np.array([gid], dtype=np.int64), 3, seed)[0]
-    assert got.tolist() == expected
+    # then its displacement is the one every earlier result used.  The counter/key layout
+    # and the 53-bit uniforms are integer arithmetic and IEEE-exact, so a refactor of them
+    # moves every value by O(1); Box–Muller then calls libm's log, cos and sin, each within
+    # 1 ulp on glibc (whose variant is picked for the CPU), and a sqrt and two products,
+    # each correctly rounded: |ξ − ξ₀| ≤ 8u·√(−2 log u₁) with u = 2⁻⁵³, and u₁ ≥ 2⁻⁵⁴
+    # bounds the radius by √(108 ln 2) = 8.65
+    radius = math.sqrt(-2.0 * math.log(2.0**-54))
+    assert np.max(np.abs(got - np.array(expected))) <= 8 * 2.0**-53 * radius
+    # and on one machine (one libm) it is the same bits, run after run
+    again = gaussian_displacements(np.array([gid], dtype=np.int64), 3, seed)[0]
+    assert again.tobytes() == got.tobytes()
 
 
 @pytest.mark.parametrize("reach", [0, 2])

@@ -63,17 +63,62 @@ def test_lattice_campaigns_reproduce_the_stored_metrics_to_round_off(name, tmp_p
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     fresh = read_cases(out)
-    # then the same cases come back with every stored metric equal to round-off of the
-    # summation order: observed ≤ 3e-14 relative (and 2e-17 absolute on the lattice
-    # residual, itself a round-off quantity); a wrong term moves them by ≥ 1e-6
+    # then the same cases come back, every stored metric within its round-off model
+    # (tests/roundoff.py) of the value stored then: bit identity was never the promise, as
+    # another vector width or summation order moves each particle's sums; a wrong term
+    # moves a metric by >= 1e-6, the bounds are <= 1e-10
     assert set(fresh) == set(stored)
     for case_id, old in stored.items():
         new = fresh[case_id]
         assert new["status"] == old["status"]
+        assert set(old["metrics"]) <= set(new["metrics"])  # later metrics were added
         for key, value in old["metrics"].items():
-            got = new["metrics"][key]
-            assert np.allclose(np.asarray(got), np.asarray(value), rtol=1e-12, atol=1e-15,
-                               equal_nan=True), (old["name"], key, got, value)  # fmt: skip
+            got, bound = new["metrics"][key], _stored_metric_tolerance(old, key, value)
+            assert abs(got - value) <= bound or (np.isnan(got) and np.isnan(value)), (
+                old["name"], key, got, value, bound)
+
+
+def _stored_metric_tolerance(record, key, value):
+    """How far a fresh run's metric ``key`` may lie from the stored ``value`` by round-off.
+
+    A count (fallbacks, ill-conditioned, non-finite) is exact.  Every norm of the error
+    (l2, linf, l2_discretisation, the lattice residual, a Laplacian's l2) is 1-Lipschitz in
+    the particles' estimates, which differ by at most ``gradient_floor`` in units of the
+    norm's scale; l2_relative divides by the plane wave's rms gradient, 1/√2 of A₀|k|.  The
+    smoothing error (Ŵ − 1)∇A does not read the estimate: Ŵ's own 1e-15 is its floor.  The
+    conservation residual |Σ V ĝ| / Σ V|ĝ| moves by the estimates' floor over their mean
+    magnitude (≥ A₀|k|/4 here: 2/π of Ŵ ≥ 0.5) plus its own sum over the box.  A condition
+    number κ of M moves by 2κ‖δM‖/‖M‖ relative, and M's entries are sums of N terms of
+    one sign (γ_{N+4} each); Shepard's Σ V W the same.  l2_stderr is √((m₄ − m²)/(n−1))
+    of the sampled squares: at most 2√2 times the l2 norm's relative move.
+    """
+    from tests.roundoff import gamma, gradient_floor, neighbour_count, norm_tolerance
+
+    if np.issubdtype(np.asarray(value).dtype, np.integer):
+        return 0
+    params, geometry = record["params"], record["geometry"]
+    args = (str(params["kernel"]), float(geometry["dx_over_h"]),
+            float(geometry["h_over_lambda"]))
+    jitter = float(params["sigma_over_dx"])
+    particles = int(geometry["n_particles"])
+    n = neighbour_count(args[0], args[1], jitter)
+    floor = gradient_floor(*args, sigma_over_dx=jitter)
+    if key.startswith("laplacian_") and key.endswith("_l2"):
+        return norm_tolerance(value, gradient_floor(*args, True, jitter), particles)
+    if key in ("l2", "linf", "l2_discretisation", "lattice_residual"):
+        return norm_tolerance(value, floor, particles)
+    if key == "l2_relative":
+        return norm_tolerance(value, math.sqrt(2.0) * floor, particles)
+    if key == "l2_smoothing":
+        return norm_tolerance(value, 1e-15, particles)
+    if key == "l2_stderr":
+        l2 = record["metrics"]["l2"]
+        return 2.0 * math.sqrt(2.0) * abs(value) * norm_tolerance(l2, floor, particles) / l2
+    if key == "conservation":
+        return 4.0 * floor + gamma(particles)
+    if "cond_" in key or key.startswith("shepard_"):
+        return 4.0 * max(abs(value), 1.0) * gamma(n + 4) * abs(value)
+    raise AssertionError(f"no round-off model for the stored metric {key!r}")
 
 
 # ------------------------------------------------------------------ the free surface
