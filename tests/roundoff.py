@@ -49,8 +49,9 @@ def gradient_floor(kernel_name: str, dx_over_h: float, h_over_lambda: float,
     sum of their magnitudes is :math:`S = 2(\Delta x/h)^3\sigma_3\sum_b|f'(q_b)|/(kh)`,
     kh = 2π h/λ.  The Laplacian's terms carry one more 1/r, :math:`2/(q_b\,kh)`.  Two
     orders differ by at most :math:`2\gamma_{2N+4} S` (N the neighbours, 4 roundings per
-    term, and a summation volume :math:`V_b = 1/\sum W` is itself a sum of N terms).  A corrected estimator applies a matrix :math:`M^{-1}` (≈ I on a lattice) built
-    from sums of the same size: a factor 4 covers :math:`\|M^{-1}\|` and the first-order
+    term, and a summation volume :math:`V_b = 1/\sum W` is itself a sum of N terms).
+    A corrected estimator applies a matrix :math:`M^{-1}` (≈ I on a lattice) built from
+    sums of the same size: a factor 4 covers :math:`\|M^{-1}\|` and the first-order
     term :math:`\|M^{-1}\|\,\|\delta M\|` on the lattices these tests use (their stored
     condition numbers are ≤ 8).  A jitter σ/Δx ≤ 0.2 moves a particle's neighbour count
     and its Σ|f'| from the lattice's by a few per cent on average and by well under a
