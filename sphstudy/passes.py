@@ -44,6 +44,7 @@ for the rest of the package.
 
 from __future__ import annotations
 
+import fcntl
 import functools
 import hashlib
 import importlib.util
@@ -485,8 +486,43 @@ def _finishing_digest() -> str:
     return hashlib.sha256(finishing.encode()).hexdigest()[:16]
 
 
+class _CompiledOnce:
+    """A generated pass whose first call per argument types compiles under a file lock.
+
+    Ranks of one job (and the workers of a test run) ask for the same passes at the same
+    moment; on an empty cache each would compile every one of them, N times the CPU for
+    nothing.  The first call with new argument types takes an exclusive ``flock`` on the
+    pass's lock file and compiles there (``Dispatcher.compile``, which first looks in
+    numba's cache), so the others wait, asleep, and then load what it wrote.  Later calls
+    go straight to the dispatcher.  Where the file system has no locks, each compiles.
+    """
+
+    def __init__(self, dispatcher, lock_path: Path):
+        self.dispatcher = dispatcher
+        self._lock_path = lock_path
+        self._ready: set = set()
+
+    def __call__(self, *args):
+        import numba
+
+        types = tuple(numba.typeof(a) for a in args)
+        if types not in self._ready:
+            try:
+                with open(self._lock_path, "a") as lock:
+                    fcntl.flock(lock, fcntl.LOCK_EX)
+                    self.dispatcher.compile(types)
+            except OSError:
+                self.dispatcher.compile(types)
+            self._ready.add(types)
+        return self.dispatcher(*args)
+
+    def __getattr__(self, name):  # py_func, signatures, inspect_asm … of the dispatcher
+        return getattr(self.dispatcher, name)
+
+
 def _load(source: str, name: str = "gradient_pass"):
-    """The function ``name`` of the generated module ``source``, written and imported once."""
+    """The function ``name`` of the generated module ``source``, written and imported once
+    (:class:`_CompiledOnce`: compiled once for all the processes that ask at once)."""
     digest = hashlib.sha256(source.encode()).hexdigest()[:20]
     if digest in _LOADED:
         return _LOADED[digest]
@@ -500,7 +536,7 @@ def _load(source: str, name: str = "gradient_pass"):
     module = importlib.util.module_from_spec(spec)
     sys.modules[module_name] = module
     spec.loader.exec_module(module)
-    _LOADED[digest] = getattr(module, name)
+    _LOADED[digest] = _CompiledOnce(getattr(module, name), path.with_suffix(".lock"))
     return _LOADED[digest]
 
 

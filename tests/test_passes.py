@@ -50,3 +50,37 @@ def test_symmetric_tensors_are_summed_once_per_independent_entry():
         registers = {line.split("=")[0].strip() for line in source.splitlines()
                      if line.strip().startswith(name) and line.strip().endswith("= zero")}
         assert len(registers) == count, (name, sorted(registers))
+
+
+_COMPILE_ONE_PASS = """
+import sys
+import numpy as np
+from sphstudy.kernels import get_kernel
+from sphstudy.operators import evaluate
+from sphstudy.passes import _LOADED
+rng = np.random.default_rng(0)
+positions = rng.random((200, 2))
+evaluate(positions, 50, np.full(200, 1 / 200), positions[:, 0], [get_kernel("quintic")], 0.1,
+         ("standard",), dtype=np.float32)
+(compiled,) = _LOADED.values()
+print(sum(compiled.dispatcher.stats.cache_misses.values()))
+"""
+
+
+def test_processes_asking_for_one_new_pass_at_once_compile_it_once(tmp_path):
+    # given an empty pass cache and numba cache, and two interpreters started together
+    # that each need the same pass (as the ranks of a job do)
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, SPHSTUDY_PASS_CACHE=str(tmp_path / "passes"),
+               NUMBA_CACHE_DIR=str(tmp_path / "numba"))  # fmt: skip
+    procs = [subprocess.Popen([sys.executable, "-c", _COMPILE_ONE_PASS], env=env, text=True,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+             for _ in range(2)]  # fmt: skip
+    outputs = [p.communicate(timeout=300) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [err[-2000:] for _, err in outputs]
+    # then one of them compiled it and the other loaded what the first wrote
+    misses = sorted(int(out.split()[-1]) for out, _ in outputs)
+    assert misses == [0, 1]
