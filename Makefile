@@ -17,16 +17,34 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e ".[$(EXTRAS)]"
 	touch $(STAMP)
 
+# The suite runs on every core (pytest-xdist; the tests that launch mpiexec all go to one
+# worker: tests/conftest.py) and prints its 15 slowest tests, so growth is seen when it happens.
+JOBS   ?= $(shell nproc 2>/dev/null || echo 2)
+XDIST  := -n $(JOBS) --dist loadgroup --durations=15
+
 test: install
-	$(PYTEST) -q -m "not slow and not slurm"
+	$(PYTEST) -q $(XDIST) -m "not slow and not slurm"
 
 # slurm/ and `sphstudy submit` on a real single-node Slurm started for the test (as root
-# it installs Debian's slurm-wlm when absent); about two minutes on 2 cores.
+# it installs Debian's slurm-wlm when absent); about three minutes on 2 cores.
 test-slurm: install
 	$(PYTEST) -q -m slurm
 
+# Everything but Slurm (CI runs test-slurm after it), then the round-off-level tests
+# (marker `numerics`) again with numba compiling for two other CPUs, each with caches of
+# its own: Haswell (AVX2 and FMA: 4 doubles a vector) and the x86-64 baseline (SSE2, no
+# FMA: 2 doubles a vector, every multiply-add rounded twice).  NUMBA_CPU_NAME alone keeps
+# the host's features (AVX-512 on such a host), hence NUMBA_CPU_FEATURES.  numpy's own
+# loops are left as the host has them.
+OTHER_CPUS := haswell:+avx2 x86-64:+sse2
+
 test-all: install
-	$(PYTEST) -q
+	$(PYTEST) -q $(XDIST) -m "not slurm"
+	@set -e; for target in $(OTHER_CPUS); do \
+		cpu=$${target%%:*}; echo "== numerics compiled for $$cpu ($${target#*:})"; \
+		NUMBA_CPU_NAME=$$cpu NUMBA_CPU_FEATURES=$${target#*:} \
+		NUMBA_CACHE_DIR=$(CURDIR)/.cache/$$cpu/numba SPHSTUDY_PASS_CACHE=$(CURDIR)/.cache/$$cpu/passes \
+		$(PYTEST) -q $(XDIST) -m "numerics and not slow and not slurm"; done
 
 lint: install
 	$(BIN)/ruff check sphstudy tests tools
@@ -97,4 +115,4 @@ mutants: $(MUTANTS_STAMP)
 	nice -n 10 $(BIN)/python tools/mutants.py $(MUTANTS_ARGS)
 
 clean:
-	rm -rf $(VENV) $(XVENV) build *.egg-info .pytest_cache
+	rm -rf $(VENV) $(XVENV) build *.egg-info .pytest_cache .cache

@@ -10,6 +10,7 @@ from sphstudy.bench import format_table, format_varied_h, run_bench, run_varied_
 from sphstudy.kernels import get_kernel
 
 
+@pytest.mark.slow
 def test_bench_reports_each_figure_beside_its_target():
     result = run_bench(n=12, dx_over_h=0.7, repeat=1)
     figures = {t["figure"]: t for t in result["targets"]}
@@ -29,6 +30,7 @@ def test_bench_reports_each_figure_beside_its_target():
     assert result["pairs"] == 12**3 * per_particle
 
 
+@pytest.mark.slow
 def test_warm_up_loads_every_compiled_pass_for_the_campaigns_precision_and_kernels():
     # given a fresh view of the dispatchers, when a float32 campaign of two kernels, the
     # standard and corrected gradients and both volumes warms up
@@ -50,6 +52,7 @@ def test_warm_up_loads_every_compiled_pass_for_the_campaigns_precision_and_kerne
         assert any("float32" in str(sig[0]) for sig in dispatcher.signatures), dispatcher
 
 
+@pytest.mark.slow
 def test_bench_measures_what_an_h_per_particle_costs():
     # given a small box measured with one h and with h varying by 10% below it
     result = run_varied_h(n=10, dx_over_h=0.7, repeat=1)
@@ -60,6 +63,8 @@ def test_bench_measures_what_an_h_per_particle_costs():
     assert format_varied_h(result).startswith("# sphstudy bench --h-spread 0.1 --n 10")
 
 
+@pytest.mark.slow
+@pytest.mark.mpi
 def test_bench_times_a_relaxation_step_against_a_gradient_pass_on_two_ranks():
     import subprocess
     import sys
@@ -84,6 +89,7 @@ def test_bench_times_a_relaxation_step_against_a_gradient_pass_on_two_ranks():
     assert "| relaxation step / standard-gradient pass |" in out and "| <= 3 |" in out
 
 
+@pytest.mark.slow
 def test_vs_c_checks_the_c_reference_and_reports_the_ratios_and_the_walk():
     # given a small box, when sphstudy's standard gradient is timed against the C loop
     from sphstudy.bench import format_vs_c, run_vs_c
@@ -110,6 +116,7 @@ def test_vs_c_checks_the_c_reference_and_reports_the_ratios_and_the_walk():
     assert format_vs_c(result).startswith("# sphstudy bench --vs-c --n 12 --dx-over-h 0.7")
 
 
+@pytest.mark.slow
 def test_whole_run_and_memory_benches_time_and_weigh_a_real_run():
     # given one small case, when a whole run is timed from outside and weighed on 2 ranks
     from sphstudy.bench import format_memory, format_whole, run_memory, run_whole

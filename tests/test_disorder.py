@@ -6,13 +6,13 @@ import pytest
 from sphstudy.kernels import get_kernel
 from sphstudy.metrics import log_counts, log_quantile
 from sphstudy.operators import disorder_sums, evaluate, nearest_distances
+from tests.cover import cover_then_product
 from tests.test_operators import _random_box
 
 KERNELS = [get_kernel("cubic"), get_kernel("wendland_c4")]
 
 
-@pytest.mark.parametrize("dim", [1, 2, 3])
-@pytest.mark.parametrize("varied_h", [False, True])
+@pytest.mark.parametrize(("varied_h", "dim"), cover_then_product([False, True], [1, 2, 3]))
 def test_the_sums_are_the_estimates_of_one_and_of_the_coordinates(varied_h, dim, rng):
     # given a disordered box, h constant (the specialised passes) or varying ±20% particle
     # to particle (the general one)
@@ -49,8 +49,8 @@ def test_quantiles_are_exact_where_the_extremes_agree_and_within_a_bin_otherwise
     assert log_quantile(log_counts(np.array([1.0, np.nan, np.nan])), 0.9) == np.inf
 
 
-@pytest.mark.parametrize("dim", [1, 3])
-@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize(("dtype", "dim"), cover_then_product(
+    [np.float64, np.float32], [1, 3], ids=lambda v: v.__name__ if isinstance(v, type) else str(v)))
 def test_the_gradient_pass_adds_the_same_sums_as_the_disorder_walk(dim, dtype, rng):
     # given a disordered box at one h, in either precision (float32 reads its runs on to
     # whole vectors, the lanes past a run masked)

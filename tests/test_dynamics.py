@@ -42,6 +42,7 @@ def _settings(kernel="cubic", dx_over_h=1.0, pressure0=1.0, form="symmetric", st
                            stress=stress, steps=steps, h_rule=h_rule)  # fmt: skip
 
 
+@pytest.mark.mpi
 @pytest.mark.parametrize("n_ranks", [1, 3])
 @pytest.mark.parametrize("h_rule", ["constant", "adaptive"])
 def test_the_plus_form_conserves_momentum_to_round_off_over_100_steps(tmp_path, n_ranks, h_rule):
@@ -56,6 +57,7 @@ def test_the_plus_form_conserves_momentum_to_round_off_over_100_steps(tmp_path, 
     assert np.abs(out["momentum"]).max() <= 1e-13 * out["scale"]
 
 
+@pytest.mark.mpi
 def test_the_difference_form_does_not_conserve_momentum(tmp_path):
     # given the same start under the difference form (not antisymmetric per pair)
     out = launch(_settings(pressure0=1.0, form="difference", steps=20), 1, tmp_path,
@@ -66,6 +68,7 @@ def test_the_difference_form_does_not_conserve_momentum(tmp_path):
 
 @pytest.mark.parametrize("form,h_rule", [("symmetric", "constant"), ("difference", "constant"),
                                          ("symmetric", "adaptive")])
+@pytest.mark.mpi
 def test_one_and_three_ranks_give_the_same_trajectory_for_20_steps(tmp_path, form, h_rule):
     # given the same start on one rank and decomposed over three (particles migrate
     # between ranks as they move, halos are rebuilt every step; an adaptive h is solved

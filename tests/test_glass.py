@@ -33,6 +33,7 @@ def _glass(tmp_path, cache, n_ranks=1, **rule):
 QUICK = {"max_steps": 200, "check_every": 10}
 
 
+@pytest.mark.mpi
 def test_a_glass_built_twice_from_the_same_key_is_identical_and_then_comes_from_the_cache(tmp_path):
     # given one key relaxed in two empty caches, on 2 ranks each
     first, info_first = _glass(tmp_path, tmp_path / "a", 2, **QUICK)
@@ -47,6 +48,7 @@ def test_a_glass_built_twice_from_the_same_key_is_identical_and_then_comes_from_
     assert info_first["final_zeroth_moment_median"] < 0.5
 
 
+@pytest.mark.mpi
 def test_a_corrupt_or_unreadable_cache_entry_is_rebuilt(tmp_path, capfd):
     cache = tmp_path / "cache"
     original, _ = _glass(tmp_path, cache, **QUICK)
@@ -65,6 +67,7 @@ def test_a_corrupt_or_unreadable_cache_entry_is_rebuilt(tmp_path, capfd):
     assert not info["cached"] and np.array_equal(rebuilt, original)
 
 
+@pytest.mark.mpi
 def test_a_killed_relaxation_resumes_from_its_last_checkpoint(tmp_path):
     # given a relaxation that cannot settle (its window is longer than the run),
     # checkpointed at every check
@@ -103,6 +106,7 @@ def test_a_killed_relaxation_resumes_from_its_last_checkpoint(tmp_path):
     assert not checkpoint.exists()  # a finished glass leaves no checkpoint behind
 
 
+@pytest.mark.mpi
 def test_the_plus_form_orders_a_random_start_and_the_difference_form_does_not(tmp_path):
     # given the same random start relaxed by the two forms of the pressure force
     plus, plus_info = _glass(tmp_path, tmp_path / "c", form="symmetric")

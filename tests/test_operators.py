@@ -7,6 +7,7 @@ from sphstudy.case import build_open_set, build_periodic_set
 from sphstudy.kernels import get_kernel
 from sphstudy.lattice import size_box
 from sphstudy.operators import FIXED_H_GRADIENTS, LAPLACIAN_ESTIMATORS, evaluate
+from tests.cover import cover_then_product
 from tests.reference import reference_gradient, reference_laplacian
 
 KERNELS = [get_kernel("cubic"), get_kernel("wendland_c4"), get_kernel("gaussian")]
@@ -37,8 +38,8 @@ def _laplacian_term_scale(positions, n_targets, volumes, values, kernel, h):
     return np.sum(volumes * np.abs(values[None, :] - values[:n_targets, None]) * np.abs(psi), 1)
 
 
-@pytest.mark.parametrize("dim", [1, 2, 3])
-@pytest.mark.parametrize("kernel", KERNELS, ids=lambda k: k.name)
+@pytest.mark.parametrize(("kernel", "dim"), cover_then_product(
+    KERNELS, [1, 2, 3], ids=lambda v: v.name if hasattr(v, "name") else str(v)))
 def test_numba_matches_numpy_reference(dim, kernel, rng):
     # given a disordered box, random volumes and a smooth random field
     positions, n_targets, volumes, h = _random_box(dim, rng)
@@ -139,16 +140,23 @@ def test_symmetric_form_conserves_exactly():
     assert np.any(np.abs(np.sum(vol[: pset.n_targets, None] * diff, axis=0)) > 1e-8)
 
 
-def test_fused_pass_equals_separate_passes(rng):
+@pytest.mark.parametrize(("kernel", "name"), cover_then_product(
+    KERNELS[:2], FIXED_H_GRADIENTS, ids=lambda v: getattr(v, "name", v)))
+def test_fused_pass_equals_separate_passes(kernel, name, rng):
+    # given a disordered box and a field
     positions, n_targets, volumes, h = _random_box(3, rng)
     values = np.cos(positions @ np.array([1.0, 2.0, 3.0]))
+    # when every estimator and Laplacian of two kernels runs in one fused pass, and one
+    # estimator of one kernel alone (each a pass of its own)
     fused = evaluate(positions, n_targets, volumes, values, KERNELS[:2], h,
                      laplacians=LAPLACIAN_ESTIMATORS)  # fmt: skip
-    for kernel in KERNELS[:2]:
-        for name in FIXED_H_GRADIENTS:
-            alone = evaluate(positions, n_targets, volumes, values, [kernel], h, gradients=(name,))
-            np.testing.assert_allclose(alone.gradients[kernel.label][name],
-                                       fused.gradients[kernel.label][name], rtol=0, atol=1e-14)
+    alone = evaluate(positions, n_targets, volumes, values, [kernel], h, gradients=(name,))
+    # then they agree to round-off of the summation order: 1e-13 of the gradient's scale,
+    # as the other pass comparisons here (γ_N ~ 1e-14 for ~100 neighbours, of terms a few
+    # times the result)
+    want = fused.gradients[kernel.label][name]
+    got = alone.gradients[kernel.label][name]
+    assert np.max(np.abs(got - want)) <= 1e-13 * np.max(np.abs(want))
 
 
 def test_float32_is_selectable_and_close(rng):
@@ -272,9 +280,9 @@ ALL_KERNELS = ["cubic", "quintic", "wendland_c2", "wendland_c4", "wendland_c6", 
                "poly5"]  # fmt: skip
 
 
-@pytest.mark.parametrize("dtype", [np.float64, np.float32])
-@pytest.mark.parametrize("dim", [1, 2, 3])
-@pytest.mark.parametrize("name", ALL_KERNELS)
+@pytest.mark.parametrize(("name", "dim", "dtype"), cover_then_product(
+    ALL_KERNELS, [1, 2, 3], [np.float64, np.float32],
+    ids=lambda v: v.__name__ if isinstance(v, type) else str(v)))
 def test_specialised_constant_h_pass_matches_the_numpy_reference(name, dim, dtype, rng):
     # given a disordered open box with random volumes and a smooth random field
     positions, n_targets, volumes, h = _random_box(dim, rng)
@@ -380,10 +388,16 @@ DIM_KERNELS = [(3, names) for names in KERNEL_SETS] + [(1, ("cubic", "quintic"))
                                                        (2, ("cubic", "quintic"))]  # fmt: skip
 
 
-@pytest.mark.parametrize(("dim", "names"), DIM_KERNELS, ids=lambda x: str(x) if
-                         isinstance(x, int) else "+".join(x))  # fmt: skip
-@pytest.mark.parametrize("estimators", ESTIMATOR_SETS, ids=lambda e: "+".join(e[0] + e[1]))
-def test_specialised_general_pass_equals_the_run_time_table_pass(dim, names, estimators, rng):
+def _pass_id(value):
+    if isinstance(value[0], int):  # (dim, kernel names)
+        return f"{value[0]}-" + "+".join(value[1])
+    return "+".join(value[0] + value[1])  # (gradients, laplacians)
+
+
+@pytest.mark.parametrize(("dim_names", "estimators"),
+                         cover_then_product(DIM_KERNELS, ESTIMATOR_SETS, ids=_pass_id))
+def test_specialised_general_pass_equals_the_run_time_table_pass(dim_names, estimators, rng):
+    dim, names = dim_names
     # given a disordered open box, random volumes, a smooth field, kernels as the campaigns
     # combine them (one support or two) and estimator sets as they ask for them
     positions, n_targets, volumes, h = _random_box(dim, rng)

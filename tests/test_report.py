@@ -1,4 +1,9 @@
-"""The quick seed report, run for real under mpiexec -n 2, and its verdicts checked."""
+"""The quick seed report, run for real under mpiexec -n 2, and its verdicts checked.
+
+The quick report (its campaigns take ~3 min of both cores) and every test that reads it or
+its rows run in `make test-all` (marked slow); `make test` keeps the tests that need no
+report: the studies' campaigns, the PySPH cross-check entry and the tension rules.
+"""
 
 import json
 import math
@@ -42,6 +47,7 @@ def quick_report(tmp_path_factory):
     return out / "report", {v["key"]: v for v in verdicts}, proc.stdout
 
 
+@pytest.mark.slow
 def test_report_has_every_study_its_figures_and_the_verdicts_it_computed(quick_report):
     report, verdicts, stdout = quick_report
     text = (report / "REPORT.md").read_text()
@@ -69,6 +75,7 @@ def test_report_has_every_study_its_figures_and_the_verdicts_it_computed(quick_r
     assert "### Claims" in text and "### Verifications" in text
 
 
+@pytest.mark.slow
 def test_lattice_computation_matches_theory_to_1e_10(quick_report):
     _, verdicts, _ = quick_report
     claim = verdicts["lattice_matches_theory"]
@@ -77,6 +84,7 @@ def test_lattice_computation_matches_theory_to_1e_10(quick_report):
     assert claim["numbers"]["max_difference"] <= 1e-10
 
 
+@pytest.mark.slow
 def test_standard_grows_under_disorder_while_corrected_converges_at_second_order(quick_report):
     _, verdicts, _ = quick_report
     grows = verdicts["disorder_standard_stops_converging"]
@@ -99,6 +107,7 @@ def test_standard_grows_under_disorder_while_corrected_converges_at_second_order
     assert all(line["hi"] < 0 for line in tenth["numbers"].values())
 
 
+@pytest.mark.slow
 def test_discretisation_slopes_are_ordered_by_beta(quick_report):
     from sphstudy.kernels import get_kernel
 
@@ -114,11 +123,13 @@ def test_discretisation_slopes_are_ordered_by_beta(quick_report):
             assert [s for _, s in ranked] == sorted(s for _, s in ranked)
 
 
+@pytest.mark.slow
 def test_symmetric_form_conserves_to_round_off_and_consistent_forms_do_not(quick_report):
     _, verdicts, _ = quick_report
     assert verdicts["symmetric_conserves"]["verdict"] == "passed"
 
 
+@pytest.mark.slow
 def test_stability_section_confirms_the_rules_floors_and_instabilities(quick_report):
     report, verdicts, _ = quick_report
     assert "## Stability — " in (report / "REPORT.md").read_text()
@@ -150,6 +161,7 @@ def test_stability_section_confirms_the_rules_floors_and_instabilities(quick_rep
     assert verdicts["swegle_cubic"]["verdict"] == "confirmed"
 
 
+@pytest.mark.slow
 def test_scenes_section_decides_the_boundary_claim(quick_report):
     report, verdicts, _ = quick_report
     assert "## Scenes — " in (report / "REPORT.md").read_text()
@@ -165,6 +177,7 @@ def test_scenes_section_decides_the_boundary_claim(quick_report):
     assert boundary["numbers"]["largest_at_finest"] < 0.5
 
 
+@pytest.mark.slow
 def test_dynamics_sections_decide_order_glasses_tension_and_pairing(quick_report):
     report, verdicts, _ = quick_report
     text = (report / "REPORT.md").read_text()
@@ -223,6 +236,7 @@ def _relabel(rows, key, swap):
     return out
 
 
+@pytest.mark.slow
 def test_study_3_rules_contradict_a_converging_standard_and_a_diverging_corrected(
         quick_rows, tmp_path):
     from sphstudy import report
@@ -242,6 +256,7 @@ def test_study_3_rules_contradict_a_converging_standard_and_a_diverging_correcte
     assert verdicts["disorder_corrected_keeps_converging"] == "contradicted"
 
 
+@pytest.mark.slow
 def test_study_3_second_order_rule_contradicts_a_first_order_line(quick_rows, tmp_path):
     from sphstudy import report
 
@@ -254,6 +269,7 @@ def test_study_3_second_order_rule_contradicts_a_first_order_line(quick_rows, tm
     assert verdicts["disorder_corrected_second_order_smoothing_limited"] == "contradicted"
 
 
+@pytest.mark.slow
 def test_study_1_rules_contradict_kernels_out_of_order_and_a_wrong_aligned_slope(
         quick_rows, tmp_path):
     from sphstudy import report
@@ -271,6 +287,7 @@ def test_study_1_rules_contradict_kernels_out_of_order_and_a_wrong_aligned_slope
     assert verdicts["aligned_slope_breakpoints"] == "contradicted"
 
 
+@pytest.mark.slow
 def test_study_2_rules_contradict_a_third_order_line_and_a_sloping_floor(quick_rows, tmp_path):
     from sphstudy import report
 
@@ -281,6 +298,7 @@ def test_study_2_rules_contradict_a_third_order_line_and_a_sloping_floor(quick_r
     assert verdicts["discretisation_floor"] == "contradicted"
 
 
+@pytest.mark.slow
 def test_study_4_rules_contradict_a_map_where_standard_wins(quick_rows, tmp_path):
     from sphstudy import report
 
@@ -291,6 +309,7 @@ def test_study_4_rules_contradict_a_map_where_standard_wins(quick_rows, tmp_path
     assert verdicts["maps_trends"] == "contradicted"
 
 
+@pytest.mark.slow
 def test_study_5_rules_confirm_convergence_where_it_is_made_true(quick_rows, tmp_path):
     from sphstudy import report
 
@@ -310,6 +329,7 @@ def test_study_5_rules_confirm_convergence_where_it_is_made_true(quick_rows, tmp
     assert verdicts["coupled_fixed_does_not_converge"] == "contradicted"
 
 
+@pytest.mark.slow
 def test_study_6_brookshaw_rule_does_not_call_the_lattice_floor_divergence(quick_rows, tmp_path):
     import copy
 
@@ -331,6 +351,7 @@ def test_study_6_brookshaw_rule_does_not_call_the_lattice_floor_divergence(quick
     assert verdicts["brookshaw_fails_under_disorder"] == "contradicted"
 
 
+@pytest.mark.slow
 def test_study_7_rule_contradicts_a_converging_symmetric_form(quick_rows, tmp_path):
     from sphstudy import report
 
@@ -341,6 +362,7 @@ def test_study_7_rule_contradicts_a_converging_symmetric_form(quick_rows, tmp_pa
     assert verdicts["symmetric_is_a_bad_derivative"] == "contradicted"
 
 
+@pytest.mark.slow
 def test_scenes_rules_contradict_a_converging_surface_error_and_a_worse_correction(
         quick_rows, tmp_path):
     from sphstudy.report_scenes import study_scenes
@@ -354,6 +376,7 @@ def test_scenes_rules_contradict_a_converging_surface_error_and_a_worse_correcti
     assert verdicts["standard_diverges_at_surface"] == "contradicted"
 
 
+@pytest.mark.slow
 def test_stability_rules_contradict_a_steeper_floor_and_a_float32_floor_off_the_model(
         quick_rows, tmp_path):
     from sphstudy.report_stability import CAMPAIGNS, study_stability
@@ -371,6 +394,7 @@ def test_stability_rules_contradict_a_steeper_floor_and_a_float32_floor_off_the_
     assert verdicts["float32_floor"] == "contradicted"
 
 
+@pytest.mark.slow
 def test_variable_h_rule_contradicts_grad_h_terms_far_from_ten_percent(quick_rows, tmp_path):
     from sphstudy.report_variable_h import CAMPAIGNS, study_variable_h
 
@@ -429,6 +453,7 @@ def test_tension_rules_confirm_agreeing_runs_and_contradict_disagreeing_ones(tmp
     assert decide(_tension_runs(rate_mode=0.55))["tension_linear_theory"] == "failed"
 
 
+@pytest.mark.slow
 def test_pairing_and_order_rules_contradict_relabelled_glasses(quick_rows, tmp_path):
     from sphstudy.report_dynamics import study_order, study_pairing
 
@@ -445,6 +470,7 @@ def test_pairing_and_order_rules_contradict_relabelled_glasses(quick_rows, tmp_p
     assert verdicts["order_plus_form"] == "contradicted"
 
 
+@pytest.mark.slow
 def test_stability_kernel_rules_contradict_a_stable_swegle_case_and_a_pairing_wendland(
         quick_rows, tmp_path):
     import dataclasses
@@ -477,6 +503,7 @@ def test_stability_kernel_rules_contradict_a_stable_swegle_case_and_a_pairing_we
     assert verdicts["swegle_cubic"] == verdicts["pairing_wendland"] == "contradicted"
 
 
+@pytest.mark.slow
 def test_grad_h_cost_rule_contradicts_a_correction_costing_half_again(quick_rows):
     from sphstudy.report_variable_h import _gradh_cost_claim, _lines
 
@@ -491,6 +518,7 @@ def test_grad_h_cost_rule_contradicts_a_correction_costing_half_again(quick_rows
     assert _gradh_cost_claim(lines, timing(2.0)).verdict == "contradicted"
 
 
+@pytest.mark.slow
 def test_glass_rule_contradicts_the_real_glasses_it_cannot_predict(quick_report):
     # the real glasses are the false case: their best statistic's median factor is past
     # the rule's 2× (or its worst past 3×), and the rule says contradicted

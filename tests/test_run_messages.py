@@ -77,6 +77,7 @@ def test_seeds_at_no_disorder_are_named_as_repeats(tmp_path):
     assert parse_spec(clean).warnings == ()
 
 
+@pytest.mark.mpi
 def test_plan_shows_each_groups_parameters_and_answers_once_under_mpiexec(tmp_path):
     # given the campaign under a launcher of 2 processes
     spec = tmp_path / "plan.toml"
@@ -150,6 +151,7 @@ def test_a_run_stopped_before_any_case_finished_says_nothing_is_lost(tmp_path):
     assert journal.read_bytes().count(b"\n") == 1  # the header alone
 
 
+@pytest.mark.mpi
 def test_each_record_carries_the_runs_start_up_over_its_ranks(tmp_path):
     # given a campaign run on 2 ranks
     from sphstudy.store import read_cases
