@@ -30,16 +30,17 @@ test: install
 test-slurm: install
 	$(PYTEST) -q -m slurm
 
-# Everything but Slurm (CI runs test-slurm after it), then the round-off-level tests
-# (marker `numerics`) again with numba compiling for two other CPUs, each with caches of
-# its own: Haswell (AVX2 and FMA: 4 doubles a vector) and the x86-64 baseline (SSE2, no
-# FMA: 2 doubles a vector, every multiply-add rounded twice).  NUMBA_CPU_NAME alone keeps
-# the host's features (AVX-512 on such a host), hence NUMBA_CPU_FEATURES.  numpy's own
-# loops are left as the host has them.
+# The fast suite, then the slow scientific checks (marked slow: the quick seed report, the
+# benches, the full products of the parametrised numerics), then the round-off-level tests
+# (marked numerics) again with numba compiling for two other CPUs, each with caches of its
+# own: Haswell (AVX2 and FMA: 4 doubles a vector) and the x86-64 baseline (SSE2, no FMA: 2
+# doubles a vector, every multiply-add rounded twice).  NUMBA_CPU_NAME alone keeps the host's
+# features (AVX-512 on such a host), hence NUMBA_CPU_FEATURES; numpy's loops stay the host's.
+# Slurm is apart (test-slurm: CI runs it after this).
 OTHER_CPUS := haswell:+avx2 x86-64:+sse2
 
-test-all: install
-	$(PYTEST) -q $(XDIST) -m "not slurm"
+test-all: test
+	$(PYTEST) -q $(XDIST) -m "slow and not slurm"
 	@set -e; for target in $(OTHER_CPUS); do \
 		cpu=$${target%%:*}; echo "== numerics compiled for $$cpu ($${target#*:})"; \
 		NUMBA_CPU_NAME=$$cpu NUMBA_CPU_FEATURES=$${target#*:} \
@@ -101,10 +102,12 @@ crosscheck: install $(XSTAMP)
 	$(BIN)/python tools/crosscheck/compare.py $(XOUT)/sphstudy.npz $(XOUT)/pysph.npz \
 		--json report/crosscheck.json
 
-# Mutation testing of kernels, operators, metrics, lattice, theory and reduce with
-# cosmic-ray over each module's fast tests: a fixed-seed sample of mutants, about 30
-# minutes on 2 cores; writes mutants/REPORT.md (scores, survivors' diffs).  Not part of
-# `make test` or CI.  MUTANTS_ARGS="--modules metrics --sample 10" for a quick look.
+# Mutation testing of 15 modules (kernels, metrics, lattice, theory, reduce, rules,
+# smoothing, dynamics, glass, disorder, snapshots, domain, store, schedule, operators) with
+# cosmic-ray over each module's fast tests: a fixed-seed sample of mutants, about 75
+# minutes on 2 cores; writes mutants/REPORT.md (scores with their 95% Clopper–Pearson lower
+# bounds, survivors' diffs).  Not part of `make test` or CI.
+# MUTANTS_ARGS="--modules metrics --sample 10" for a quick look.
 MUTANTS_STAMP := $(VENV)/.mutants-installed
 
 $(MUTANTS_STAMP): $(STAMP)

@@ -26,13 +26,15 @@ def rng():
 # Files whose tests hold computed numbers to stored, literal or independently computed values
 # at round-off level (stored results, the lattice theory, exact polynomial reproduction,
 # float32, the kernels' published constants).  `make test-all` runs them a second time with
-# numba compiling for another CPU (NUMBA_CPU_NAME, tests/README.md), so a tolerance that
+# numba compiling for two other CPUs (the Makefile's OTHER_CPUS), so a tolerance that
 # only holds for one vector width or one FMA contraction fails here rather than elsewhere.
+# (Files of numpy and scipy code alone, as test_metrics and test_kernel_literature, would run
+# the same machine code.)
 NUMERICS_FILES = {
     "test_asymptotics", "test_conditioning", "test_disorder", "test_estimators",
-    "test_h_forms", "test_kernel_literature", "test_kernels", "test_lattice", "test_metrics",
-    "test_neighbours", "test_operators", "test_passes", "test_roundoff", "test_sampling",
-    "test_scenes", "test_theory", "test_variable_h", "test_graded", "test_smoothing",
+    "test_h_forms", "test_kernels", "test_lattice", "test_neighbours", "test_operators",
+    "test_passes", "test_roundoff", "test_sampling", "test_scenes", "test_theory",
+    "test_variable_h", "test_graded", "test_smoothing",
 }  # fmt: skip
 
 
@@ -44,3 +46,4 @@ def pytest_collection_modifyitems(config, items):
         # loadgroup sends all of them to one worker, so two launches never share the cores
         if item.get_closest_marker("mpi"):
             item.add_marker(pytest.mark.xdist_group("mpi"))
+

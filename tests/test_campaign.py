@@ -135,7 +135,9 @@ def test_force_recomputes_everything(reference, tmp_path):
     assert _l2(copy) == _l2(out)
 
 
-@pytest.mark.parametrize("moment", ["start", "journal_opened", "first_round_done"])
+# the other two moments of the kill are run by `make test-all` (each is a 2-rank run and rerun)
+@pytest.mark.parametrize("moment", ["start", *(pytest.param(m, marks=pytest.mark.slow)
+                                               for m in ("journal_opened", "first_round_done"))])
 def test_killed_run_resumes_and_loses_nothing(reference, tmp_path, moment):
     # given a run killed with SIGKILL at some moment
     out = tmp_path / "demo.h5"
@@ -204,6 +206,7 @@ def test_merge_unions_cases_and_refuses_other_specs(reference, tmp_path):
     assert proc.returncode == 2 and "different campaign specs" in proc.stderr
 
 
+@pytest.mark.slow
 def test_shards_merge_into_the_campaign_and_a_rerun_skips_their_cases(reference, tmp_path):
     from sphstudy.runner import shard_cases
 
@@ -270,6 +273,7 @@ def test_run_refuses_a_campaign_over_the_memory_budget(tmp_path):
     assert not (tmp_path / "x.h5").exists()
 
 
+@pytest.mark.slow
 def test_demo_reduces_beside_theory_and_draws_its_figures(reference, tmp_path):
     from sphstudy.reduce import load_rows, reduce
 

@@ -129,6 +129,7 @@ def test_read_only_directory_is_refused_before_anything_runs(tmpfs):
     assert "cases, 0 already done" not in proc.stderr  # it never started computing
 
 
+@pytest.mark.slow
 def test_full_disk_keeps_every_finished_case_and_the_rerun_completes(reference, tmpfs):
     # given an output directory with room for the journal's first cases only
     where = tmpfs("size=48k")
@@ -185,6 +186,7 @@ def test_killed_rank_aborts_the_job_and_the_rerun_loses_nothing(reference, tmp_p
     _assert_rerun_completes(target, reference)
 
 
+@pytest.mark.slow
 def test_aborted_job_says_how_to_resume_and_resumes(reference, tmp_path):
     # given a running campaign with finished cases
     target = tmp_path / "demo.h5"

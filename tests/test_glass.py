@@ -67,6 +67,7 @@ def test_a_corrupt_or_unreadable_cache_entry_is_rebuilt(tmp_path, capfd):
     assert not info["cached"] and np.array_equal(rebuilt, original)
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_a_killed_relaxation_resumes_from_its_last_checkpoint(tmp_path):
     # given a relaxation that cannot settle (its window is longer than the run),
@@ -106,6 +107,7 @@ def test_a_killed_relaxation_resumes_from_its_last_checkpoint(tmp_path):
     assert not checkpoint.exists()  # a finished glass leaves no checkpoint behind
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_the_plus_form_orders_a_random_start_and_the_difference_form_does_not(tmp_path):
     # given the same random start relaxed by the two forms of the pressure force

@@ -85,7 +85,7 @@ def _l2(stdout):
             for r in json.loads(stdout)}
 
 
-@pytest.mark.parametrize("n_ranks", [3, 4])
+@pytest.mark.parametrize("n_ranks", [3, pytest.param(4, marks=pytest.mark.slow)])
 def test_migration_conserves_particles_at_large_disorder(n_ranks, tmp_path):
     # given σ/Δx = 1: many particles move into other ranks' slabs, some across the wrap
     args = ["--kernels", "cubic", *BOX, "--sigma-over-dx", "1.0", "--estimators", "standard",
@@ -119,6 +119,7 @@ def test_ghost_counts_on_a_perfect_lattice_are_the_analytic_ones(runs, n_ranks):
         assert ghosts == ext - own
 
 
+@pytest.mark.slow
 def test_rank_groups_run_cases_side_by_side(tmp_path):
     # given two cases on 4 ranks in groups of 2
     args = ["--kernels", "cubic", "--dim", "3", "--dx-over-h", "0.8,1.0", "--h-over-lambda",
@@ -149,6 +150,7 @@ def test_impossible_rank_grid_is_refused_before_any_work(tmp_path):
     assert not dump.exists()
 
 
+@pytest.mark.slow
 def test_support_wider_than_a_slab_reaches_further_ranks(tmp_path):
     # given 4 slabs of width L/4 = 0.25 and a support κh ≈ 0.4 that spans two of them
     args = ["--kernels", "cubic", "--dim", "3", "--dx-over-h", "0.7", "--h-over-lambda", "0.2",

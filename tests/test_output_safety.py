@@ -163,6 +163,7 @@ def test_a_second_run_on_a_held_output_is_refused_before_computing(tmp_path):
     assert len(read_cases(out)) == CASES and not lock.exists()
 
 
+@pytest.mark.slow
 def test_a_closed_pipe_ends_the_run_non_zero_and_keeps_its_cases(tmp_path):
     # given a run whose output goes into `head -2`, which closes the pipe after two lines
     spec, out = _spec(tmp_path), tmp_path / "piped.h5"

@@ -139,6 +139,7 @@ def test_too_many_lines_for_one_figure_are_split_keeping_each_kernels_lines_toge
     assert "by kernel" in said[0]
 
 
+@pytest.mark.slow
 def test_too_many_kernels_for_one_work_precision_figure_are_split(rows, tmp_path):
     said = []
     paths = work_precision_figure(_many_kernels(rows), tmp_path, formats=("png",),
@@ -226,6 +227,7 @@ def test_the_work_precision_legend_covers_no_point(rows):
     plt.close(fig)
 
 
+@pytest.mark.slow
 def test_plot_command_splits_a_figure_with_too_many_lines_and_says_how(tmp_path, capsys):
     from sphstudy.cli import main
 

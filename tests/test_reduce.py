@@ -384,6 +384,7 @@ def _law_levels():
     return {k: (float(np.mean(v)), len(v)) for k, v in out.items()}
 
 
+@pytest.mark.slow
 def test_command_line_writes_each_format_and_refuses_bad_requests(tmp_path):
     # given a result file whose errors follow a known law
     path = write_synthetic(tmp_path / "s.h5", SPEC, _law)

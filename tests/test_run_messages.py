@@ -170,6 +170,7 @@ def test_each_record_carries_the_runs_start_up_over_its_ranks(tmp_path):
     assert f"start-up {mean:.1f} s per rank (max {largest:.1f} s)" in proc.stderr
 
 
+@pytest.mark.slow
 def test_warm_only_fills_the_pass_cache_and_writes_no_result(tmp_path):
     # given an empty pass cache
     spec = tmp_path / "warm.toml"
@@ -189,6 +190,7 @@ def test_warm_only_fills_the_pass_cache_and_writes_no_result(tmp_path):
     assert refused.returncode == 2 and "-o/--output" in refused.stderr
 
 
+@pytest.mark.slow
 def test_a_large_grid_says_it_is_being_expanded(tmp_path):
     # given a grid of 24,000 combinations (under the limit, but seconds to expand)
     seeds = ", ".join(str(i) for i in range(2000))

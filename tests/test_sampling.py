@@ -30,7 +30,7 @@ def test_sampled_targets_are_distinct_uniform_and_reproducible():
         sample_targets(geom, geom.n_particles + 1, 0)
 
 
-@pytest.mark.parametrize("volume", ["nominal", "summation"])
+@pytest.mark.parametrize("volume", ["nominal", pytest.param("summation", marks=pytest.mark.slow)])
 def test_sampled_estimates_equal_the_full_box_particle_by_particle(volume):
     # given a disordered periodic box evaluated whole
     geom = size_box(3, 0.5, 0.1, max(k.kappa for k in KERNELS))
