@@ -1,6 +1,6 @@
 """Mutation testing of the numerical modules with cosmic-ray (``make mutants``).
 
-    .venv/bin/python tools/mutants.py                 # all six modules, ~30 minutes on 2 cores
+    .venv/bin/python tools/mutants.py                 # all 15 modules, ~75 minutes on 2 cores
     .venv/bin/python tools/mutants.py --modules metrics --sample 20
     .venv/bin/python tools/mutants.py --check-jit     # only the compiled-mutant check
 
@@ -12,13 +12,15 @@ draws a fixed-seed sample of them, sets aside the ones that
 cosmic-ray's ``mutate_and_test``: the mutant is written to the source file on disk, the
 module's fast tests run in a fresh interpreter (``-x -q -p no:cacheprovider``, a
 per-mutant timeout), and the file is put back.  ``mutants/REPORT.md`` gets the counts per
-module, the score and every survivor's diff.
+module, the score with the 95% Clopper–Pearson lower bound on the detection rate that the
+sample allows, and every survivor's diff.
 
-Numba.  The operators and the lattice are ``@njit(cache=True)`` code, and a mutant must
-be compiled to count.  Numba's on-disk cache (0.6x) keys a function's index by the
-sha256 of its file's source and each entry by the function's own bytecode (``co_code``:
-not its constants), never by the functions it calls in other files: a caller whose
-file is untouched keeps its cached machine code, with the
+Numba.  The operators and the lattice (and the passes of smoothing and dynamics) are
+``@njit(cache=True)`` code, and a mutant must be compiled to count.  Numba's on-disk
+cache (0.6x) keys a function's index by the sha256 of its file's source and each entry
+by the function's own bytecode (``co_code``: not its constants), never by the functions
+it calls in other files: a caller whose file is untouched keeps its cached machine code,
+with the
 *original* callee compiled into it (the generated passes of ``sphstudy.passes`` call
 ``operators._finish_target``; they name its source in their text for that reason, but
 the driver does not rely on it).  A fresh cache per mutant would be right but costs
@@ -84,9 +86,10 @@ PYTEST_ARGS = ["-x", "-q", "-p", "no:cacheprovider", "-m", "not slow and not slu
 class Module:
     """One mutated module: the fast tests that are its specification and its sample size.
 
-    ``sample`` is chosen so that the six modules together take about 30 minutes on
-    this machine's 2 shared cores (per-mutant cost: the tests' wall time, plus, for
-    compiled modules, recompiling the module and its importers).
+    ``sample`` is chosen so that each module's mutants take a few minutes, the 15
+    together about an hour of mutant runs on this machine's 2 shared cores (per-mutant
+    cost: the tests' wall time, plus, for compiled modules, recompiling the module and
+    its importers).
     """
 
     name: str
@@ -109,6 +112,43 @@ MODULES = {
         # it prints through are tested in process
         Module("reduce", ["tests/test_reduce.py"], 30, deselect=[
             "tests/test_reduce.py::test_command_line_writes_each_format_and_refuses_bad_requests"]),
+        # the nine below are specified mostly by in-process tests written against their
+        # survivors (the second file of each, named by what it checks); the tests that
+        # launch mpiexec are left out (seconds each, and the suite may move them to slow)
+        Module("rules", ["tests/test_rules.py", "tests/test_rules_thresholds.py"], 25),
+        Module("smoothing", ["tests/test_smoothing.py", "tests/test_smoothing_solve.py"], 25,
+               deselect=["tests/test_smoothing.py::test_one_and_three_ranks_give_the_same_"
+                         "adaptive_h_and_estimates"]),
+        Module("dynamics", ["tests/test_dynamics.py", "tests/test_dynamics_forces.py"], 25,
+               deselect=["tests/test_dynamics.py::test_the_plus_form_conserves_momentum_to_"
+                         "round_off_over_100_steps",
+                         "tests/test_dynamics.py::test_the_difference_form_does_not_conserve_"
+                         "momentum",
+                         "tests/test_dynamics.py::test_one_and_three_ranks_give_the_same_"
+                         "trajectory_for_20_steps"]),
+        # glasses made in process on one rank (test_glass_relaxation)
+        Module("glass", ["tests/test_glass.py", "tests/test_glass_relaxation.py"], 25,
+               deselect=["tests/test_glass.py::test_a_glass_built_twice_from_the_same_key_is_"
+                         "identical_and_then_comes_from_the_cache",
+                         "tests/test_glass.py::test_a_corrupt_or_unreadable_cache_entry_is_"
+                         "rebuilt",
+                         "tests/test_glass.py::test_a_killed_relaxation_resumes_from_its_last_"
+                         "checkpoint",
+                         "tests/test_glass.py::test_the_plus_form_orders_a_random_start_and_the_"
+                         "difference_form_does_not"]),
+        Module("disorder", ["tests/test_disorder.py", "tests/test_disorder_statistics.py"], 25),
+        Module("snapshots", ["tests/test_snapshots.py", "tests/test_snapshot_conventions.py"],
+               25),
+        # several ranks' exchanges in process, on threads (test_domain_exchange)
+        Module("domain", ["tests/test_domain.py", "tests/test_domain_exchange.py"], 25),
+        Module("store", ["tests/test_store_guards.py"], 25),
+        # the message protocol in process, on threads (test_schedule_protocol)
+        Module("schedule", ["tests/test_schedule.py", "tests/test_schedule_thresholds.py",
+                            "tests/test_schedule_protocol.py"], 25,
+               deselect=["tests/test_schedule.py::test_1_and_3_ranks_give_the_same_file_and_"
+                         "every_group_runs_once",
+                         "tests/test_schedule.py::test_a_large_box_runs_on_every_rank_and_the_"
+                         "small_ones_side_by_side"]),
         # the h forms' dense references are the only fast tests of the variable-h pass's
         # scatter and mean-h branches
         Module("operators", ["tests/test_operators.py", "tests/test_h_forms.py"], 15),
@@ -599,6 +639,23 @@ def _pct(x):
     return "—" if x is None else f"{100 * x:.0f} %"
 
 
+def clopper_pearson_lower(detected: int, run: int, confidence: float = 0.95) -> float | None:
+    """Lower end of the two-sided Clopper–Pearson interval on the detection rate.
+
+    The exact binomial bound: the rate p at which ``detected`` or more of ``run`` would be
+    detected with probability (1 − confidence)/2, i.e. the (1 − confidence)/2 quantile of
+    Beta(detected, run − detected + 1); 0 when none was detected, None when none ran.
+    All ``run`` detected gives ((1 − confidence)/2)^(1/run): 13 of 13 → 75 %.
+    """
+    if run == 0:
+        return None
+    if detected == 0:
+        return 0.0
+    from scipy.stats import beta
+
+    return float(beta.ppf((1 - confidence) / 2, detected, run - detected + 1))
+
+
 def write_report(results) -> Path:
     """REPORT.md and results.json from each module's latest result (runs of some modules
     keep the others' earlier results; each row names the command that measured it)."""
@@ -607,15 +664,19 @@ def write_report(results) -> Path:
           f"with seed {SEED}, run against the module's fast tests.  Score = (killed + timed "
           "out + incompetent) / run; equivalent mutants (tools/mutants_equivalent.toml, and "
           "mutants inside never-evaluated annotations) are set aside before running.  "
+          "Lower bound: the 95% Clopper–Pearson interval's lower end on the detection rate "
+          "of the module's non-equivalent mutants, from the sample (detected of run).  "
           "Wall: the module's mutant runs, without the one-off cache warm-up.", "",
           "| module | mutants | kept | sampled | killed | timeout | survived | incompetent "
-          "| equivalent | not run | score | wall | measured by |",
-          "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+          "| equivalent | not run | score | lower bound | wall | measured by |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in results:
         c = r["counts"]
+        detected = c["killed"] + c["timeout"] + c["incompetent"]
+        lower = clopper_pearson_lower(detected, detected + c["survived"])
         md.append(f"| {r['module']} | {r['total']} | {r['kept']} | {r['sampled']} | "
                   f"{c['killed']} | {c['timeout']} | {c['survived']} | {c['incompetent']} | "
-                  f"{c['equivalent']} | {c['not-run']} | {_pct(r['score'])} | "
+                  f"{c['equivalent']} | {c['not-run']} | {_pct(r['score'])} | {_pct(lower)} | "
                   f"{r['wall_s'] / 60:.1f} min | `{r.get('command', '?')}`, "
                   f"{r.get('finished', '?')} |")  # fmt: skip
     md += ["", "Tests per module: " + "; ".join(
@@ -654,7 +715,7 @@ def main(argv=None) -> int:
     parser.add_argument("--modules", default=",".join(MODULES))
     parser.add_argument("--sample", type=int, help="mutants per module (default: each module's)")
     parser.add_argument("--seed", type=int, default=SEED)
-    parser.add_argument("--budget", type=float, default=1800.0,
+    parser.add_argument("--budget", type=float, default=4800.0,
                         help="seconds of mutant runs in all; each module gets its share")
     parser.add_argument("--check-jit", action="store_true", help="only the compiled-mutant check")
     parser.add_argument("--no-check-jit", action="store_true")
@@ -702,7 +763,10 @@ def main(argv=None) -> int:
         previous[module.name] = r
         write_report([previous[m] for m in MODULES if m in previous])
     for r in results:
-        log(f"{r['module']}: score {_pct(r['score'])} {r['counts']}")
+        c = r["counts"]
+        detected = c["killed"] + c["timeout"] + c["incompetent"]
+        lower = clopper_pearson_lower(detected, detected + c["survived"])
+        log(f"{r['module']}: score {_pct(r['score'])} (95% lower bound {_pct(lower)}) {c}")
     log(f"report: {OUT / 'REPORT.md'} ({(time.perf_counter() - t0) / 60:.1f} min)")
     return 0
 
