@@ -151,7 +151,8 @@ MODULES = {
                          "small_ones_side_by_side"]),
         # the h forms' dense references are the only fast tests of the variable-h pass's
         # scatter and mean-h branches
-        Module("operators", ["tests/test_operators.py", "tests/test_h_forms.py"], 15),
+        Module("operators", ["tests/test_operators.py", "tests/test_h_forms.py",
+                             "tests/test_nearest_distance_support.py"], 15),
     ]
 }
 
