@@ -187,7 +187,7 @@ def test_bad_input_is_refused_naming_the_argument(kwargs, words):
 
 # ------------------------------------------------------------------ the README's examples
 def _readme_examples(heading):
-    text = (ROOT / "README.md").read_text()
+    text = (ROOT / "docs" / "usage.md").read_text()
     section = text[text.index(heading):]
     section = section[: section.index("\n### ", 1)]
     return re.findall(r"```python\n(.*?)```", section, re.S)
@@ -204,7 +204,7 @@ def test_the_readme_examples_run_as_written(fused, tmp_path, monkeypatch):
     # when each runs, then it runs, and the API example's numbers are what it shows them as
     scopes = [{}, {}]
     for code, scope in zip(examples, scopes, strict=True):
-        exec(compile(code, "README.md", "exec"), scope)
+        exec(compile(code, "docs/usage.md", "exec"), scope)
     assert len(scopes[0]["clean"]) == 4
     result = scopes[1]["result"]
     assert 0 < result.norms["corrected"]["l2_relative"] < result.norms["standard"]["l2_relative"]
