@@ -7,15 +7,13 @@ import struct
 import sys
 from math import comb, factorial
 
-import h5py
 import numpy as np
 import pytest
 from scipy import integrate
 
 from sphstudy.snapshots import SnapshotError, read_snapshot, snapshot_info
+from tests.test_snapshots import swift_like_file
 
-N = 6
-BOX = 2.0
 
 
 def _bspline(n):
@@ -52,23 +50,8 @@ def _gamma(profile, support, dim):
 
 
 def _swift_file(path, dim, hydro):
-    rng = np.random.default_rng(dim)
-    coords = rng.random((N, 3)) * BOX
-    coords[:, dim:] = 0.0
-    h = rng.uniform(0.2, 0.4, N).astype(np.float32)
-    with h5py.File(path, "w") as f:
-        f.create_group("Code").attrs["Code"] = np.bytes_("SWIFT")
-        header = f.create_group("Header")
-        header.attrs["BoxSize"] = np.full(3, BOX)
-        header.attrs["Dimension"] = np.int32(dim)
-        header.attrs["NumPart_ThisFile"] = np.array([N, 0, 0, 0, 0, 0, 0], dtype=np.int64)
-        group = f.create_group("HydroScheme")
-        for key, value in hydro.items():
-            group.attrs[key] = value
-        gas = f.create_group("PartType0")
-        gas.create_dataset("Coordinates", data=coords)
-        gas.create_dataset("SmoothingLengths", data=h)
-    return coords, h
+    """A SWIFT-layout file (test_snapshots' writer) with these HydroScheme attributes."""
+    return swift_like_file(path, np.random.default_rng(dim), hydro, dim)
 
 
 @pytest.mark.parametrize("name, dim", [(name, d) for name, dims in PROFILES.items()
