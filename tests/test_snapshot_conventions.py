@@ -15,7 +15,6 @@ from sphstudy.snapshots import SnapshotError, read_snapshot, snapshot_info
 from tests.test_snapshots import swift_like_file
 
 
-
 def _bspline(n):
     """The M_n B-spline (n unit boxes convolved) as a radial profile on [0, n/2]."""
     def w(r):
