@@ -126,18 +126,21 @@ def estimate(positions, h, values, *, box=None, periodic=True, volumes=None, vol
     n, dim = positions.shape
     if dim not in (1, 2, 3):
         raise ValueError(f"positions must be (n, d) with d = 1, 2 or 3, got {positions.shape}")
+    if n == 0:
+        raise ValueError("positions: no particles (shape (0, d)); give at least one")
     h_per = _array("h", h, shape=(n,), positive=True)
     values = _array("values", values, shape=(n,))
     kernel = get_kernel(kernel)
-    _validate(gradients, FIXED_H_GRADIENTS, "gradients")
-    _validate(laplacians, LAPLACIAN_ESTIMATORS, "laplacians")
+    _validate(_names("gradients", gradients), FIXED_H_GRADIENTS, "gradients")
+    _validate(_names("laplacians", laplacians), LAPLACIAN_ESTIMATORS, "laplacians")
     _validate([h_form], H_FORMS, "h_form")
     _validate([volume], ("nominal", "summation"), "volume")
     _validate([precision], ("float64", "float32"), "precision")
     dtype = np.dtype(precision)
     lengths, wraps, origin = _box(positions, box, periodic, kernel.kappa * float(h_per.max()))
-    if volumes is None:
-        volumes = np.full(n, float(np.prod(lengths)) / n)
+    if volumes is None:  # the box as given: an open side is stretched a hair for the domain
+        sides = lengths if box is None else _per_axis("box", box, dim, float)
+        volumes = np.full(n, float(np.prod(sides)) / n)
     volumes = _array("volumes", volumes, shape=(n,), positive=True)
 
     domain = Domain(MPI.COMM_SELF, dim, 1, lengths, None, tuple(wraps))
@@ -157,6 +160,11 @@ def estimate(positions, h, values, *, box=None, periodic=True, volumes=None, vol
                        tuple(gradients), tuple(laplacians), cells, dtype, h_form)  # fmt: skip
     finally:
         domain.free()
+    if not np.any(est.neighbour_count > 1):
+        spacing = (float(np.prod(lengths)) / n) ** (1.0 / dim)
+        raise ValueError(f"h: no particle has a neighbour within its support κh "
+                         f"(κh_max = {support:.3g}, the mean spacing is {spacing:.3g}); "
+                         f"SPH sums need h of the order of the spacing or more")  # fmt: skip
     # migrate sorts by gid and gids are the input rows, so owned rows are the input's order
     out = ParticleEstimates(volumes=np.asarray(v_owned, dtype=float))
     label = kernel.label
@@ -194,9 +202,10 @@ def _box(positions, box, periodic, reach):
     lo, hi = positions.min(axis=0), positions.max(axis=0)
     if box is None:  # open on every axis: the bounding box, a hair wider so none is at L
         return (hi - lo) * (1 + 1e-9) + 1e-300, np.zeros(dim, bool), lo
-    lengths = _array("box", np.broadcast_to(np.asarray(box, dtype=float), (dim,)),
-                     shape=(dim,), positive=True)  # fmt: skip
-    wraps = np.broadcast_to(np.asarray(periodic, dtype=bool), (dim,)).copy()
+    lengths = _per_axis("box", box, dim, float)
+    if not np.all(np.isfinite(lengths) & (lengths > 0)):
+        raise ValueError(f"box must hold finite positive sides, got {lengths.tolist()}")
+    wraps = _per_axis("periodic", periodic, dim, bool)
     origin = np.where(wraps, 0.0, np.minimum(lo, 0.0))
     for axis in range(dim):
         if wraps[axis] and not (lo[axis] >= 0 and hi[axis] < lengths[axis]):
@@ -210,6 +219,35 @@ def _box(positions, box, periodic, reach):
         if not wraps[axis]:
             lengths[axis] = max(lengths[axis], hi[axis] - origin[axis]) * (1 + 1e-9)
     return lengths, wraps, origin
+
+
+def _per_axis(name, value, dim, kind) -> np.ndarray:
+    """``value`` as one writable entry per axis: a scalar for every axis, or d of them.
+
+    ``periodic`` takes Python or numpy booleans only: ``periodic="yes"`` or ``1`` would
+    otherwise be read as True.
+    """
+    items = list(value) if isinstance(value, (list, tuple, np.ndarray)) else [value] * dim
+    if len(items) != dim:
+        raise ValueError(f"{name} must be one value or {dim} (one per axis of the {dim}-d "
+                         f"positions), got {len(items)}: {list(items)!r}")  # fmt: skip
+    if kind is bool:
+        bad = [v for v in items if not isinstance(v, (bool, np.bool_))]
+        if bad:
+            raise ValueError(f"{name} must be True/False per axis, got {bad[0]!r}")
+        return np.array(items, dtype=bool)
+    try:
+        return np.array(items, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be numbers, got {value!r}") from None
+
+
+def _names(what, names) -> tuple:
+    """A sequence of estimator names; a bare string is refused rather than read as letters."""
+    if isinstance(names, str):
+        raise ValueError(f"{what} must be a sequence of names, got the string {names!r}; "
+                         f"write [{names!r}]")  # fmt: skip
+    return tuple(names)
 
 
 def _fallbacks(flags, gradients, laplacians) -> dict:

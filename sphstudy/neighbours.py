@@ -120,9 +120,10 @@ def build_cell_list(positions: np.ndarray, radius: float, max_cells: int = 1 << 
     # closer than the radius more than `reach` cells away.
     cell_size = float(radius) / reach * (1.0 + 1e-12)
     if positions.shape[0]:
-        shape[:dim] = np.floor((hi - lo) / cell_size).astype(np.int64) + 1
-    while np.prod(shape) > max_cells:
-        cell_size *= 2.0
+        # counted in floats: a radius far below the spacing gives more cells than int64
+        # holds, whose product would wrap negative and pass the budget
+        while np.prod(np.floor((hi - lo) / cell_size) + 1.0) > max_cells:
+            cell_size *= 2.0
         shape[:dim] = np.floor((hi - lo) / cell_size).astype(np.int64) + 1
     start, order = _bucket(positions, origin, cell_size, shape)
     return CellList(origin, cell_size, shape, start, order, float(radius), int(reach))
