@@ -425,7 +425,7 @@ def _positive_int(text):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .spec import MAX_CASES
+    from .spec import MAX_CASES, memory_budget_gib_option
 
     parser = argparse.ArgumentParser(
         prog="sphstudy",
@@ -505,7 +505,7 @@ def build_parser() -> argparse.ArgumentParser:
     ru.add_argument("--max-cases", type=_positive_int, default=MAX_CASES, metavar="N",
                     help=f"refuse a grid of more combinations than N before expanding it "
                     f"(default {MAX_CASES:,}: more is usually an axis too many)")
-    ru.add_argument("--memory-budget-gib", type=float, default=16.0,
+    ru.add_argument("--memory-budget-gib", type=memory_budget_gib_option, default=16.0,
                     help="refuse before running if a group needs more (default 16 GiB)")
     ru.add_argument("--shard", type=_shard, default=None, metavar="I/N",
                     help="run only shard I (0..N-1) of N, balanced by the cost model "
@@ -523,7 +523,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("spec", help="campaign TOML file")
     pl.add_argument("--max-cases", type=_positive_int, default=MAX_CASES, metavar="N",
                     help=f"as for run (default {MAX_CASES:,})")
-    pl.add_argument("--memory-budget-gib", type=float, default=16.0,
+    pl.add_argument("--memory-budget-gib", type=memory_budget_gib_option, default=16.0,
                     help="refuse groups needing more memory than this (default 16 GiB)")
     pl.add_argument("--simulate", action="store_true",
                     help="replay the groups' costs through the static (lockstep rounds) and "
@@ -686,10 +686,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="MPI ranks per job (per shard with --array); default: enough for the "
                     "largest box, times up to 16 groups side by side for a single job")
     su.add_argument("--time-factor", type=float, default=3.0,
-                    help="safety factor on the cost model's time estimate (default 3)")
+                    help="safety factor on the cost model's time estimate, 1 to 100 (default 3)")
     su.add_argument("--min-time", type=_positive_int, default=10, metavar="MINUTES",
-                    help="floor of the time limit in minutes (default 10)")
-    su.add_argument("--memory-budget-gib", type=float, default=16.0,
+                    help="floor of the time limit in minutes, at most a year (default 10)")
+    su.add_argument("--memory-budget-gib", type=memory_budget_gib_option, default=16.0,
                     help="refuse a campaign whose group needs more (default 16 GiB)")
     su.add_argument("--partition", default=None, help="#SBATCH --partition for the site")
     su.add_argument("--account", default=None, help="#SBATCH --account for the site")

@@ -14,10 +14,12 @@ the value and what is allowed.
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import itertools
 import json
 import math
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,7 +35,8 @@ from .estimators import (
 from .kernels import available_kernels, get_kernel
 from .scenes import DEFAULT_SCENE, SCENE_AXES, available_scenes, get_scene, scene_of
 
-__all__ = ["SpecError", "Campaign", "Case", "load_spec", "parse_spec", "SETTING_DEFAULTS"]
+__all__ = ["SpecError", "Campaign", "Case", "load_spec", "parse_spec", "SETTING_DEFAULTS",
+           "check_memory_budget_gib", "memory_budget_gib_option"]
 
 
 class SpecError(ValueError):
@@ -52,9 +55,22 @@ def _range(lo, hi, lo_open=False):
     return check, f"a number in {'(' if lo_open else '['}{lo}, {hi}]"
 
 
+# A campaign name becomes file names (results/<name>.h5), a Slurm job name and an HDF5
+# attribute, so it keeps to what every one of them takes unquoted (campaigns/demo.toml says
+# so): a quote, a space or a non-ASCII letter would need escaping in one of them.
+NAME_PATTERN = re.compile(r"[A-Za-z0-9_-]+")
+NAME_ALLOWED = "a non-empty name of ASCII letters, digits, '-' and '_' (e.g. 'demo_3d')"
+
+
+def _legacy_name(v) -> bool:
+    # what names were held to before NAME_PATTERN: a stored spec (a result file written
+    # then) keeps loading
+    return bool(v) and "/" not in v and ".." not in v
+
+
 CAMPAIGN_KEYS = {
-    "name": (str, None, (lambda v: bool(v) and "/" not in v and ".." not in v,
-                         "a non-empty name without '/' or '..'"), "campaign name"),
+    "name": (str, None, (lambda v: NAME_PATTERN.fullmatch(v) is not None, NAME_ALLOWED),
+             "campaign name"),
     "description": (str, "", (lambda v: True, "text"), "free text"),
     "dim": (int, 3, _in((1, 2, 3)), "dimension"),
     "test_function": (str, "sine", _in(("sine", "sine_product")), "analytic test function"),
@@ -105,6 +121,78 @@ SETTING_DEFAULTS = {key: default for key, (_, default, _, _) in CAMPAIGN_KEYS.it
 # A sampled campaign never builds its box, only neighbourhoods of its targets, so the
 # box may exceed the memory budget in particles; gids stay far inside int64.
 SAMPLED_BOX_LIMIT = 2**40
+
+
+# Two values of a float axis that are one number to round-off: arithmetic that should give
+# one value (0.1 * 7 against 0.7) differs by a few ulps, about 1e-16 relative, and the
+# result tables key their rows by a value rounded to 12 decimals (reduce._key), so such a
+# pair would become one row whose "seeds" are two cases.  The model: a and b are equal to
+# round-off when |a - b| <= 1e-12 max(|a|, |b|), or when they round to the same 12
+# decimals; far above a few ulps, far below any step a convergence study takes (the
+# shipped campaigns step by 1 % or more).
+ROUNDOFF_RELATIVE = 1e-12
+ROUNDOFF_DECIMALS = 12
+
+# A memory budget is a refusal threshold: nan would refuse nothing (every comparison with
+# it is false), zero or less would refuse everything, and beyond a pebibyte it is a typo,
+# not a machine.
+MEMORY_BUDGET_GIB_MAX = 2.0**20
+
+
+def check_memory_budget_gib(value, option: str = "--memory-budget-gib") -> float:
+    """``value`` as a memory budget in GiB, or a :class:`SpecError` naming ``option``.
+
+    Parameters
+    ----------
+    value : float
+        The budget in GiB.
+    option : str
+        The option (or argument) it came from, for the message.
+
+    Returns
+    -------
+    float
+        ``value``, when it is a number in (0, :data:`MEMORY_BUDGET_GIB_MAX`].
+
+    Raises
+    ------
+    SpecError
+        A value that is not a number, not positive, not finite or over the maximum.
+    """
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        number = math.nan
+    if not 0 < number <= MEMORY_BUDGET_GIB_MAX:  # false for nan too
+        raise SpecError(f"{option} must be a number of GiB in (0, {MEMORY_BUDGET_GIB_MAX:.0f}], "
+                        f"got {value!r}")
+    return number
+
+
+def memory_budget_gib_option(text: str) -> float:
+    """The argparse ``type`` of ``--memory-budget-gib``: a budget in GiB, checked.
+
+    Parameters
+    ----------
+    text : str
+        The option's value as given.
+
+    Returns
+    -------
+    float
+        The budget in GiB.
+
+    Raises
+    ------
+    argparse.ArgumentTypeError
+        Not a number in (0, :data:`MEMORY_BUDGET_GIB_MAX`]; argparse names the option
+        and exits with status 2.
+    """
+    try:
+        return check_memory_budget_gib(text)
+    except SpecError:
+        raise argparse.ArgumentTypeError(
+            f"must be a number of GiB in (0, {MEMORY_BUDGET_GIB_MAX:.0f}], got {text!r}") from None
 
 
 def box_limit(settings) -> int:
@@ -195,10 +283,29 @@ def load_spec(path, max_cases: int | None = MAX_CASES, progress=None) -> Campaig
     :func:`parse_spec`)."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")  # TOML is UTF-8, whatever the locale says
+    except UnicodeDecodeError:
+        raise SpecError(_not_utf8(path)) from None
     except OSError as exc:
         raise SpecError(f"cannot read campaign spec {path}: {exc.strerror}") from None
     return parse_spec(text, str(path), max_cases, progress)
+
+
+def _not_utf8(path: Path) -> str:
+    """The one line for a spec file that is not UTF-8: where its first bad byte is."""
+    # read_text decodes in chunks, so its error's offset is within a chunk: decode the
+    # whole file once more to place the byte
+    data = path.read_bytes()
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        start = exc.start
+    else:  # the file changed in between; say what can be said
+        return f"campaign spec {path} is not UTF-8 text; save it as UTF-8"
+    line = data.count(b"\n", 0, start) + 1
+    column = start - (data.rfind(b"\n", 0, start) + 1) + 1
+    return (f"campaign spec {path} is not UTF-8 text (TOML must be): byte 0x{data[start]:02x} "
+            f"at line {line}, column {column} (byte offset {start}); save it as UTF-8")
 
 
 def parse_spec(text: str, origin: str = "<spec>", max_cases: int | None = MAX_CASES,
@@ -207,9 +314,14 @@ def parse_spec(text: str, origin: str = "<spec>", max_cases: int | None = MAX_CA
 
     ``max_cases`` refuses, before expanding, a grid whose combinations (the product of
     its axes' and zips' lengths, before excludes) exceed it; None: no limit (a stored
-    spec, already run).  ``progress(text)``, when given, hears about a grid large enough
-    to take a while (about 20,000 combinations a second here).
+    spec, already run).  A stored spec is also spared the rules added after specs were
+    first stored in result files (campaign names of letters, digits, '-' and '_'; axis
+    values equal to round-off; ``[scene.<name>]`` tables of scenes the grid does not
+    use), so that a file written before them can still be merged.  ``progress(text)``,
+    when given, hears about a grid large enough to take a while (about 20,000
+    combinations a second here).
     """
+    strict = max_cases is not None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -220,12 +332,14 @@ def parse_spec(text: str, origin: str = "<spec>", max_cases: int | None = MAX_CA
             raise SpecError(f"unknown table [{key}]; allowed: {sorted(allowed_top)}")
     if "campaign" not in data:
         raise SpecError("missing table [campaign] (it needs at least 'name')")
-    settings = _parse_campaign(data["campaign"])
-    grid = _parse_grid(data.get("grid", {}))
-    zips = [_parse_zip(z, i, grid) for i, z in enumerate(_blocks(data, "zip"))]
+    settings = _parse_campaign(data["campaign"], strict)
+    grid = _parse_grid(data.get("grid", {}), strict)
+    zips = [_parse_zip(z, i, grid, strict) for i, z in enumerate(_blocks(data, "zip"))]
     couples = [_parse_couple(c, i, grid, zips) for i, c in enumerate(_blocks(data, "couple"))]
     excludes = [_parse_exclude(e, i) for i, e in enumerate(_blocks(data, "exclude"))]
     scene_keys = _parse_scene_tables(data.get("scene", {}))
+    if strict:
+        _check_scene_tables_used(data.get("scene", {}), grid, zips)
     combinations = _check_size(grid, zips, max_cases)
     if progress is not None and combinations > 20_000:
         progress(f"expanding and checking {combinations:,} combinations (about "
@@ -373,6 +487,53 @@ def _parse_scene_tables(table) -> dict:
     return out
 
 
+def _scenes_used(grid, zips) -> set:
+    """The scenes the grid and the zips name (the default scene when none does)."""
+    scenes = set(grid.get("scene", [])) | {v[a.index("scene")] for a, vs in zips
+                                          for v in vs if "scene" in a}  # fmt: skip
+    return scenes or {DEFAULT_SCENE}
+
+
+def _check_scene_tables_used(table, grid, zips) -> None:
+    """Refuse a ``[scene.<name>]`` table of a scene no case uses: its keys would change
+    nothing, which is more likely a scene missing from grid.scene than a wish."""
+    used = _scenes_used(grid, zips)
+    for name in table:
+        if name not in used:
+            how = "" if "scene" in grid else " (the default: the grid has no scene axis)"
+            raise SpecError(f"[scene.{name}] is given but no case uses scene {name!r}: the "
+                            f"campaign's scenes are {sorted(used)}{how}; add {name!r} to "
+                            f"grid.scene or remove the [scene.{name}] table")  # fmt: skip
+
+
+def _same_to_roundoff(a: float, b: float) -> bool:
+    # the model of ROUNDOFF_RELATIVE
+    return (math.isclose(a, b, rel_tol=ROUNDOFF_RELATIVE, abs_tol=0.0)
+            or round(a, ROUNDOFF_DECIMALS) == round(b, ROUNDOFF_DECIMALS))  # fmt: skip
+
+
+def _roundoff_pair(values):
+    """Two different values of ``values`` equal to round-off, or None.
+
+    Sorted, the closest values are neighbours (closeness is monotone along the axis for
+    values of one sign, and every float axis is non-negative), so neighbours suffice.
+    """
+    ordered = sorted(set(values))
+    for a, b in itertools.pairwise(ordered):
+        if _same_to_roundoff(a, b):
+            return a, b
+    return None
+
+
+def _roundoff_message(where, a, b) -> str:
+    relative = abs(a - b) / max(abs(a), abs(b))
+    why = (f"relative difference {relative:.1e}, within {ROUNDOFF_RELATIVE:g}"
+           if relative <= ROUNDOFF_RELATIVE else f"equal to {ROUNDOFF_DECIMALS} decimals")
+    return (f"{where} holds {a!r} and {b!r}, which are equal to round-off ({why}) and would "
+            "be one row of the result tables; keep one of them, or space them further apart "
+            f"(more than {ROUNDOFF_RELATIVE:g} relative and 1e-{ROUNDOFF_DECIMALS} apart)")
+
+
 def _blocks(data, key):
     blocks = data.get(key, [])
     if not isinstance(blocks, list) or not all(isinstance(b, dict) for b in blocks):
@@ -380,7 +541,7 @@ def _blocks(data, key):
     return blocks
 
 
-def _parse_campaign(table) -> dict:
+def _parse_campaign(table, strict=True) -> dict:
     if not isinstance(table, dict):
         raise SpecError("[campaign] must be a table")
     for key in table:
@@ -391,6 +552,8 @@ def _parse_campaign(table) -> dict:
     out = {}
     for key, (kind, default, check, _) in CAMPAIGN_KEYS.items():
         value = table.get(key, default)
+        if key == "name" and not strict:
+            check = (_legacy_name, check[1])
         out[key] = None if value is None else _check_value(value, kind, check, f"campaign.{key}")
     dim = out["dim"]
     out["direction"] = out["direction"] or [1] + [0] * (dim - 1)
@@ -399,26 +562,56 @@ def _parse_campaign(table) -> dict:
     return out
 
 
-def _parse_axis_values(name, values, where):
+def _parse_axis_values(name, values, where, strict=True):
     kind, _, check = AXES[name]
     if not isinstance(values, list) or not values:
         raise SpecError(f"{where}: an axis is a non-empty list, got {values!r}")
     checked = [_check_value(v, kind, check, f"{where}[{i}]") for i, v in enumerate(values)]
     if len(set(checked)) != len(checked):
         raise SpecError(f"{where} lists a value twice: {values!r}")
+    if strict and kind is float and (pair := _roundoff_pair(checked)):
+        raise SpecError(_roundoff_message(where, *pair))
     return checked
 
 
-def _parse_grid(table) -> dict:
+def _parse_grid(table, strict=True) -> dict:
     if not isinstance(table, dict):
         raise SpecError("[grid] must be a table of lists")
     for key in table:
         if key not in AXES:
             raise SpecError(f"unknown axis grid.{key}; allowed: {sorted(AXES)}")
-    return {k: _parse_axis_values(k, v, f"grid.{k}") for k, v in table.items()}
+    return {k: _parse_axis_values(k, v, f"grid.{k}", strict) for k, v in table.items()}
 
 
-def _parse_zip(block, index, grid):
+def _check_zip_roundoff(where, axes, rows) -> None:
+    """Refuse two rows of a zip that differ, but only by round-off in its float axes.
+
+    Each float column's values are gathered into classes of values equal to round-off
+    (neighbours when sorted); two rows in the same class on every axis are one case to
+    the result tables.  Rows equal exactly are the duplicate cases :func:`_expand` names.
+    """
+    classes = []
+    for j, axis in enumerate(axes):
+        if AXES[axis][0] is not float:
+            classes.append({v: v for v in {row[j] for row in rows}})
+            continue
+        ordered = sorted({row[j] for row in rows})
+        first = {ordered[0]: ordered[0]}
+        for a, b in itertools.pairwise(ordered):
+            first[b] = first[a] if _same_to_roundoff(a, b) else b
+        classes.append(first)
+    seen = {}
+    for row in rows:
+        key = tuple(classes[j][v] for j, v in enumerate(row))
+        other = seen.setdefault(key, row)
+        if other != row:
+            (j, a, b), *_ = [(j, a, b) for j, (a, b) in enumerate(zip(other, row, strict=True))
+                             if a != b]  # fmt: skip
+            raise SpecError(_roundoff_message(f"{where}.values ({axes[j]}, in rows {list(other)} "
+                                              f"and {list(row)})", a, b))
+
+
+def _parse_zip(block, index, grid, strict=True):
     where = f"zip[{index}]"
     if set(block) != {"axes", "values"}:
         raise SpecError(f"{where} needs exactly the keys 'axes' and 'values', got {sorted(block)}")
@@ -440,7 +633,10 @@ def _parse_zip(block, index, grid):
         kind, _, check = AXES[axis]
         columns.append([_check_value(v, kind, check, f"{where}.values[{i}] ({axis})")
                         for i, v in enumerate(column)])  # fmt: skip
-    return axes, list(zip(*columns, strict=True))
+    rows = list(zip(*columns, strict=True))
+    if strict:
+        _check_zip_roundoff(where, axes, rows)
+    return axes, rows
 
 
 def _parse_couple(block, index, grid, zips):
@@ -484,9 +680,7 @@ def _parse_exclude(block, index):
 def _expand(settings, grid, zips, couples, excludes, scene_keys):
     # every axis has one source: the grid, a zip, a couple rule, or its default
     set_by = set(grid) | {a for axes, _ in zips for a in axes} | {c[0] for c in couples}
-    scenes = set(grid.get("scene", [])) | {v[a.index("scene")] for a, vs in zips
-                                          for v in vs if "scene" in a}  # fmt: skip
-    scenes = scenes or {DEFAULT_SCENE}
+    scenes = _scenes_used(grid, zips)
     for axis in REQUIRED_AXES:
         if axis not in set_by and AXES[axis][1] is None:
             readers = sorted(n for n in scenes if axis in get_scene(n).axes or axis == "kernel")

@@ -27,12 +27,13 @@ import shlex
 import shutil
 import subprocess
 import sys
+import unicodedata
 from dataclasses import dataclass
 from pathlib import Path
 
 from .resources import shipped_dir
 from .runner import PARTICLES_PER_RANK, plan_campaign, plan_shards
-from .spec import load_spec
+from .spec import check_memory_budget_gib, load_spec
 
 __all__ = ["Job", "plan_jobs", "job_estimate", "render", "slurm_time", "submit_jobs",
            "shard_output", "main", "TEMPLATES"]  # fmt: skip
@@ -48,12 +49,23 @@ STARTUP_S = 60.0
 # The cost model is calibrated on one 2-core machine; cluster cores and file systems differ.
 DEFAULT_TIME_FACTOR = 3.0
 DEFAULT_MIN_TIME_MIN = 10
+# A safety factor past 100 says the cost model is not trusted at all (then --min-time is
+# the way to set a limit), and a limit past a year is a typo: Slurm keeps limits in
+# minutes and no site's MaxTime comes near one.
+MAX_TIME_FACTOR = 100.0
+MAX_TIME_MIN = 365 * 24 * 60
 # One rank of `sphstudy run` peaks at about 300 MiB resident before its particles
 # (numpy, numba, h5py, mpi4py loaded; measured on the demo campaign).
 PROCESS_MIB = 512
 MEMORY_SAFETY = 2.0
 MERGE_BYTES_PER_CASE = 8192  # a journal record with every parameter, metric and timing
-_SAFE_LAUNCH = re.compile(r"^[A-Za-z0-9_./=:,+@% ${}-]+$")
+_SAFE_LAUNCH = re.compile(r"[A-Za-z0-9_./=:,+@% ${}-]+")
+# sbatch reads an #SBATCH line as shell-like words (src/sbatch/opt.c, _get_argument):
+# whitespace ends a word unless quoted, a backslash escapes the next character, an
+# unquoted # starts a comment (older versions: any #), and only double quotes group in
+# every version.  A value holding none of these is written bare, any other in double
+# quotes with \, " and # escaped.
+_SBATCH_BARE = re.compile(r"[^\s\\\"'#]+")
 
 
 @dataclass
@@ -98,6 +110,10 @@ def _resources(rows, ntasks, time_factor, min_time_min) -> dict:
     rpb = ranks_per_box(rows, ntasks)
     estimate = job_estimate(rows, ntasks)
     limit = max(min_time_min * 60.0, time_factor * estimate)
+    if limit > MAX_TIME_MIN * 60.0:
+        raise ValueError(f"the time limit would be {slurm_time(limit)} (--time-factor "
+                         f"{time_factor:g} × the estimate of {estimate:.0f} s), over a year; "
+                         "lower --time-factor, or split the campaign with --array N")  # fmt: skip
     per_rank = max(r["memory_bytes"] for r in rows) / rpb * MEMORY_SAFETY
     return {"ntasks": ntasks, "estimate_s": estimate, "time": slurm_time(limit),
             "mem_per_cpu": f"{PROCESS_MIB + math.ceil(per_rank / 2**20)}M",
@@ -115,20 +131,63 @@ def _slurm_dir(output: Path) -> Path:
     return Path(stem + ".slurm")
 
 
-def render(template: str, options: dict, variables: dict) -> str:
-    """Fill a template: ``#SBATCH --key=value`` lines and ``NAME=...`` variable lines.
+def sbatch_value(option: str, value) -> str:
+    """``value`` as sbatch reads it back from ``#SBATCH --option=...``: bare or quoted.
 
-    An option the template has is replaced in place, one it lacks goes after its last
-    ``#SBATCH`` line; every variable must have its line (``NAME=${NAME:...}``), which
-    becomes a plain assignment, so the filled script records exactly what ran.
+    Parameters
+    ----------
+    option : str
+        The option (``output``, ``partition``, …), for the message.
+    value : object
+        Its value; ``str(value)`` is written.
+
+    Returns
+    -------
+    str
+        The text after ``=``: the value itself when sbatch takes it as one word, else in
+        double quotes with ``\\``, ``"`` and ``#`` escaped by a backslash.
 
     Raises
     ------
     ValueError
-        A variable the template does not define (a template edited out of step).
+        A value with a newline or another control character, which would end the
+        ``#SBATCH`` line (and begin another) or corrupt it, or an empty one.
+    """
+    text = str(value)
+    bad = next((c for c in text if unicodedata.category(c) == "Cc"), None)
+    if bad is not None:
+        raise ValueError(f"#SBATCH --{option} value {text!r} holds the control character "
+                         f"{bad!r}; a batch-script value must be one line of printable "
+                         "characters")  # fmt: skip
+    if not text:
+        raise ValueError(f"#SBATCH --{option} value is empty")
+    if _SBATCH_BARE.fullmatch(text):
+        return text
+    return '"' + re.sub(r'([\\"#])', r"\\\1", text) + '"'
+
+
+def _log_pattern(folder: Path, pattern: str) -> str:
+    # % begins a Slurm filename pattern (%j: the job id): a % of the folder's own name is
+    # written %% so that it stays itself
+    return str(folder).replace("%", "%%") + "/" + pattern
+
+
+def render(template: str, options: dict, variables: dict) -> str:
+    """Fill a template: ``#SBATCH --key=value`` lines and ``NAME=...`` variable lines.
+
+    An option the template has is replaced in place, one it lacks goes after its last
+    ``#SBATCH`` line, each value written by :func:`sbatch_value`; every variable must
+    have its line (``NAME=${NAME:...}``), which becomes a plain assignment of the given
+    text (already quoted for the shell), so the filled script records exactly what ran.
+
+    Raises
+    ------
+    ValueError
+        A variable the template does not define (a template edited out of step), or an
+        option value :func:`sbatch_value` refuses.
     """
     lines = template.splitlines()
-    pending = dict(options)
+    pending = {key: sbatch_value(key, value) for key, value in options.items()}
     for i, line in enumerate(lines):
         m = re.match(r"^#SBATCH\s+--([a-z-]+)(=|\s|$)", line)
         if m and m.group(1) in pending:
@@ -146,10 +205,35 @@ def render(template: str, options: dict, variables: dict) -> str:
 
 def _launch_value(launch: str) -> str:
     # double quotes keep $SLURM_NTASKS for the job to expand; nothing else may be special
-    if not _SAFE_LAUNCH.match(launch):
+    # (fullmatch: re's $ would let a trailing newline through)
+    if not _SAFE_LAUNCH.fullmatch(launch):
         raise ValueError(f"--launch {launch!r} may hold only letters, digits, spaces, $VARS and "
                          "./=:,+@%{}- (quotes and backslashes would break the script)")  # fmt: skip
+    words = launch.split()
+    if not words:
+        raise ValueError("--launch is blank; give the command that starts the MPI ranks, e.g. "
+                         "'srun --mpi=pmi2', or leave it out for mpiexec")
+    if Path(words[0]).name == "srun" and any(
+            w == "--mpi=none" or (w == "--mpi" and nxt == "none")
+            for w, nxt in zip(words, words[1:] + [""], strict=True)):  # fmt: skip
+        raise ValueError(f"--launch {launch!r} starts every task as an independent one-rank "
+                         "program that would compute the whole campaign (sphstudy run refuses "
+                         "it); use 'srun --mpi=pmi2', 'srun --mpi=pmix' or leave --launch out "
+                         "for mpiexec -n $SLURM_NTASKS (slurm/README.md)")  # fmt: skip
     return f'"{launch}"'
+
+
+def _check_numbers(time_factor, min_time_min, ntasks, memory_budget_gib) -> None:
+    """Refuse the numeric options before any work; ``not lo <= x <= hi`` also catches nan."""
+    if not 1 <= time_factor <= MAX_TIME_FACTOR:
+        raise ValueError(f"--time-factor must be at least 1 (a safety factor) and at most "
+                         f"{MAX_TIME_FACTOR:g}, got {time_factor}")
+    if not 1 <= min_time_min <= MAX_TIME_MIN:
+        raise ValueError(f"--min-time must be at least 1 minute and at most {MAX_TIME_MIN} "
+                         f"minutes (a year), got {min_time_min}")
+    if ntasks is not None and ntasks < 1:
+        raise ValueError(f"--ntasks must be a positive integer, got {ntasks}")
+    check_memory_budget_gib(memory_budget_gib)
 
 
 def _default_launch() -> str:
@@ -191,14 +275,17 @@ def plan_jobs(spec_path, output, array=None, ntasks=None, time_factor=DEFAULT_TI
     Raises
     ------
     ValueError
-        Bad numbers (named), a missing template, a spec or plan refusal.
+        Bad numbers (named, with the allowed range: ``time_factor`` in [1,
+        :data:`MAX_TIME_FACTOR`], ``min_time_min`` and the limit at most
+        :data:`MAX_TIME_MIN`), a ``launch`` of ``srun --mpi=none``, an ``#SBATCH`` value
+        with a control character, a missing template, a spec or plan refusal.
     """
-    if time_factor < 1:
-        raise ValueError(f"--time-factor must be at least 1 (a safety factor), got {time_factor}")
-    if min_time_min < 1:
-        raise ValueError(f"--min-time must be at least 1 minute, got {min_time_min}")
-    if ntasks is not None and ntasks < 1:
-        raise ValueError(f"--ntasks must be a positive integer, got {ntasks}")
+    _check_numbers(time_factor, min_time_min, ntasks, memory_budget_gib)
+    # every text that reaches an #SBATCH line or the launcher, checked before any work
+    launch_value = _launch_value(launch or _default_launch())
+    for option, value in (("partition", partition), ("account", account), ("output", output)):
+        if value:
+            sbatch_value(option, value)
     spec_path, output = Path(spec_path).resolve(), Path(output).resolve()
     campaign = load_spec(spec_path)
     rows = plan_campaign(campaign, memory_budget_gib * 2**30)  # refuses over budget
@@ -206,7 +293,7 @@ def plan_jobs(spec_path, output, array=None, ntasks=None, time_factor=DEFAULT_TI
     variables = {"SPHSTUDY_SPEC": shlex.quote(str(spec_path)),
                  "SPHSTUDY_OUTPUT": shlex.quote(str(output)),
                  "SPHSTUDY_BIN": shlex.quote(_sphstudy_bin()),
-                 "SPHSTUDY_LAUNCH": _launch_value(launch or _default_launch())}  # fmt: skip
+                 "SPHSTUDY_LAUNCH": launch_value}  # fmt: skip
     site = {k: v for k, v in (("partition", partition), ("account", account)) if v}
     name = f"sphstudy-{campaign.name}"
 
@@ -223,7 +310,7 @@ def plan_jobs(spec_path, output, array=None, ntasks=None, time_factor=DEFAULT_TI
         res = _resources(rows, tasks, time_factor, min_time_min)
         options = {"job-name": name, "ntasks": tasks, "time": res["time"],
                    "mem-per-cpu": res["mem_per_cpu"],
-                   "output": slurm_dir / "campaign-%j.out"} | site  # fmt: skip
+                   "output": _log_pattern(slurm_dir, "campaign-%j.out")} | site  # fmt: skip
         script = render(template("campaign"), options, variables)
         return [Job("campaign", script, slurm_dir / "campaign.sbatch", _summary(
             f"campaign {campaign.name}: {len(campaign.cases)} cases in {len(rows)} geometry "
@@ -238,7 +325,7 @@ def plan_jobs(spec_path, output, array=None, ntasks=None, time_factor=DEFAULT_TI
                "time": slowest["time"],
                "mem-per-cpu": max(per_shard, key=lambda r: int(r["mem_per_cpu"][:-1]))[
                    "mem_per_cpu"],
-               "output": slurm_dir / "shard-%A_%a.out"} | site  # fmt: skip
+               "output": _log_pattern(slurm_dir, "shard-%A_%a.out")} | site  # fmt: skip
     loads = ", ".join(f"{i}: {sum(r['cases'] for r in s)} cases ~{job_estimate(s, tasks):.0f} s"
                       for i, s in enumerate(shards))  # fmt: skip
     jobs = [Job("array", render(template("array"), options,
@@ -249,7 +336,7 @@ def plan_jobs(spec_path, output, array=None, ntasks=None, time_factor=DEFAULT_TI
     merge_mib = PROCESS_MIB + math.ceil(len(campaign.cases) * MERGE_BYTES_PER_CASE / 2**20)
     merge_options = {"job-name": f"{name}-merge", "ntasks": 1,
                      "time": slurm_time(min_time_min * 60.0), "mem-per-cpu": f"{merge_mib}M",
-                     "output": slurm_dir / "merge-%j.out"} | site  # fmt: skip
+                     "output": _log_pattern(slurm_dir, "merge-%j.out")} | site  # fmt: skip
     serial = {k: v for k, v in variables.items() if k != "SPHSTUDY_LAUNCH"}  # no MPI in a merge
     jobs.append(Job("merge", render(template("merge"), merge_options,
                                     serial | {"SPHSTUDY_SHARDS": str(array)}),
