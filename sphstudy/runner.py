@@ -371,6 +371,7 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
 
     label = campaign.name if shard is None else f"{campaign.name} shard {shard[0]}/{shard[1]}"
     done = set()
+    stale = {}
     error = None
     if root and not in_memory:
         try:
@@ -383,6 +384,8 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
             journal.start({"campaign": campaign.name, "cases": len(cases)}
                           | ({} if shard is None else {"shard": list(shard)}))
             done = set(journal.records)
+            stale = _stale(cases, journal.records, box_limit(campaign.settings))
+            done -= set(stale)
         except OSError as exc:
             error = (f"cannot write the output {output}: {exc.strerror} ({exc.filename}); "
                      "nothing was computed — choose another -o or fix the directory")
@@ -410,6 +413,7 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
     say(f"sphstudy: {label}: {len(cases)} cases, {len(cases) - len(todo)} already done"
         + (f" ({restored} restored from the copy of the journal in {output})" if restored
            else "")
+        + (f", {len(stale)} computed again: {next(iter(stale.values()))}" if stale else "")
         + f", {len(todo)} to run in {len(groups)} geometry groups on {size} ranks "
         f"({_phase_text(phases, size)}); compiled kernels loaded in {warm:.1f} s, "
         f"start-up {startup['startup_mean']:.1f} s per rank (max {startup['startup_max']:.1f} s)")
@@ -461,6 +465,24 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
     if error:
         raise ValueError(error)
     return journal.records if root else None
+
+
+def _stale(cases, records, max_particles) -> dict:
+    """case id → why, for the finished cases whose input has changed since (a rewritten
+    snapshot: :meth:`sphstudy.scenes.Scene.stale`); resuming computes them again."""
+    from .scenes import Scene
+
+    out = {}
+    for case in cases:
+        record = records.get(case.case_id)
+        scene = scene_of(case.params)
+        if record is None or type(scene).stale is Scene.stale:  # nothing a file could change
+            continue
+        kernel = get_kernel(case.params["kernel"], kappa=case.params.get("gaussian_kappa"))
+        why = scene.stale(scene.geometry(kernel.kappa, max_particles), record["geometry"])
+        if why:
+            out[case.case_id] = why
+    return out
 
 
 def process_age() -> float:

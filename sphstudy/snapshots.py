@@ -280,6 +280,8 @@ def validate_snapshot(path, format="auto", box=None, chunk=1_000_000,
         raise _error(path, "chunk", f"must be a positive row count, got {chunk!r}")
     with _open(path, format) as source:
         info = source.info
+        if info.n_particles == 0:
+            raise _error(path, "particles", "the file holds no gas particles")
         sides = info.box if box is None else _box_sides(path, "box", box, info.dim)
         for lo in range(0, info.n_particles, int(chunk)):
             hi = min(info.n_particles, lo + int(chunk))
@@ -374,6 +376,12 @@ def _source(path, format):
         raise _error(path, "file", f"cannot be opened as HDF5: {exc}") from None
     try:
         return _HDF5Source(path, f, _detect_hdf5(path, f) if format == "auto" else format)
+    except SnapshotError:
+        f.close()
+        raise
+    except (TypeError, ValueError, KeyError, IndexError, OSError) as exc:
+        f.close()  # a header value of the wrong type or shape, an unreadable attribute
+        raise _error(path, "Header", f"malformed: {type(exc).__name__}: {exc}") from None
     except BaseException:
         f.close()
         raise
@@ -412,7 +420,10 @@ def _text(value) -> str:
 
 
 def _box_sides(path, field, box, dim) -> tuple:
-    sides = np.atleast_1d(np.asarray(box, dtype=np.float64)).ravel()
+    try:
+        sides = np.atleast_1d(np.asarray(box, dtype=np.float64)).ravel()
+    except (TypeError, ValueError):  # a string or an object where numbers belong
+        raise _error(path, field, f"box must be numbers, got {box!r}") from None
     if sides.size == 1:
         sides = np.repeat(sides, dim)
     if sides.size != dim or not (np.isfinite(sides).all() and (sides > 0).all()):
@@ -481,7 +492,11 @@ class _HDF5Source:
             raise _error(self.path, "Header/Dimension", f"must be 1, 2 or 3, got {self._dim}")
         if "masses" not in self._ds and "MassTable" in header:
             self._mass = float(np.ravel(header["MassTable"])[0]) or None
-        sides = np.ravel(header.get("BoxSize", 0)).astype(np.float64)
+        try:
+            sides = np.ravel(header.get("BoxSize", 0)).astype(np.float64)
+        except (TypeError, ValueError):
+            raise _error(self.path, "Header/BoxSize",
+                         f"must be numbers, got {header['BoxSize']!r}") from None
         if not sides.any():
             return None
         return _box_sides(self.path, "Header/BoxSize", sides[:self._dim] if sides.size > 1
@@ -560,7 +575,8 @@ class _PhantomSource:
         sarracen = _import_sarracen()
         try:
             frames = sarracen.read_phantom(path, separate_types="sinks")
-        except (OSError, ValueError, EOFError, KeyError, IndexError) as exc:
+        except Exception as exc:  # noqa: BLE001 — a malformed dump fails sarracen's asserts,
+            # struct unpacking or numpy reshapes; each is this file's fault, named as such
             raise _error(path, "file", f"sarracen cannot read it as a Phantom dump: "
                                        f"{type(exc).__name__}: {exc}") from exc  # fmt: skip
         sdf = frames[0] if isinstance(frames, list) else frames

@@ -136,6 +136,9 @@ class Journal:
         self.campaign = campaign
         self.records = {}
         self.restored = 0  # cases read from the file's own copy (its journal was missing)
+        # a case recorded twice (computed again: its snapshot changed) makes the file's own
+        # copy of the first record stale, so the file is rewritten rather than extended
+        self.replaced = False
         if self.path.exists():
             self._read(self.path.read_bytes(), from_file=True)
         elif Path(output).exists():
@@ -160,6 +163,7 @@ class Journal:
             if "header" in record:
                 self._check_header(record["header"])
             else:
+                self.replaced |= record["case_id"] in self.records
                 self.records[record["case_id"]] = record
             good += len(raw) + 1
         if from_file:
@@ -201,6 +205,7 @@ class Journal:
         if records:
             self._append(*records)
         for record in records:
+            self.replaced |= record["case_id"] in self.records
             self.records[record["case_id"]] = record
 
 
@@ -508,7 +513,7 @@ def _extendable(output, campaign, journal, lines) -> bool:
             return (int(f.attrs.get("format_version", 0)) == FORMAT_VERSION
                     and _text(f.attrs.get("campaign", "")) == campaign.name
                     and f["table"].maxshape[0] is None and f["journal"].maxshape[0] is None
-                    and f["journal"].shape[0] <= len(lines)
+                    and f["journal"].shape[0] <= len(lines) and not journal.replaced
                     and set(f["cases"]) <= set(journal.records))  # fmt: skip
     except (OSError, KeyError, ValueError):
         return False

@@ -99,6 +99,11 @@ class Scene:
         """The rank's particles with their ghosts: a :class:`sphstudy.case.ParticleSet`."""
         raise NotImplementedError
 
+    def stale(self, geom, recorded: dict) -> str | None:
+        """Why a finished case's recorded ``geometry`` no longer describes this scene's input
+        (a snapshot rewritten since), so resuming must recompute it; None: it still does."""
+        return None
+
     def exact_lattice(self) -> bool:
         """Whether the perfect-lattice closed forms of :mod:`sphstudy.theory` hold here."""
         return False

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 from . import Scene
 
-_SCANS = {}  # (path, format, box, mtime) → header and h statistics, once per process
+_SCANS = {}  # (path, format, box, stat) → header, h statistics and digest, once per process
 
 
 @dataclass(frozen=True)
@@ -49,6 +49,7 @@ class FileGeometry:
     format: str
     convention: str
     volume_source: str
+    sha256: str  # of the file's bytes: what every case of it was computed from
 
     @property
     def periodic(self) -> tuple:
@@ -57,7 +58,9 @@ class FileGeometry:
     @property
     def planes(self) -> tuple:
         """At most as many ranks per axis as a lattice of the same density has planes."""
-        return tuple(max(1, int(length / self.dx)) for length in self.box_lengths)
+        # dx is a d-th root, a few ulps off: 16³ particles in a unit cube have 16 planes,
+        # not int(1/0.0625000001) = 15
+        return tuple(max(1, int(length / self.dx * (1 + 1e-12))) for length in self.box_lengths)
 
     @property
     def n(self) -> int:
@@ -92,22 +95,37 @@ class FileGeometry:
                 "wavelengths": self.wavelengths, "direction": list(self.direction),
                 "kappa": self.kappa, "path": self.path, "format": self.format,
                 "smoothing_convention": self.convention,
-                "volume_source": self.volume_source}  # fmt: skip
+                "volume_source": self.volume_source, "sha256": self.sha256}  # fmt: skip
+
+
+def _stat(path) -> tuple:
+    """What changes when a file is rewritten or replaced: its inode, size and mtime."""
+    import os
+
+    try:
+        st = os.stat(path)
+    except OSError as exc:
+        raise ValueError(f"snapshot {path}: cannot read it ({exc.strerror})") from None
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+def _digest(path) -> str:
+    """SHA-256 of the file's bytes (about 1.5 GB/s here: far below the validating read)."""
+    import hashlib
+
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 def _scan(path, fmt, box):
-    """Validate the whole file once (every refusal before any work) and take h's statistics."""
-    import os
-
+    """Validate the whole file once (every refusal before any work), take h's statistics and
+    the digest of its bytes.  Returns ``(info, lengths, h_median, h_max, sha256, stat)``."""
     import numpy as np
 
     from ..snapshots import snapshot_info, validate_snapshot
 
-    try:
-        mtime = os.stat(path).st_mtime_ns
-    except OSError as exc:
-        raise ValueError(f"snapshot {path}: cannot read it ({exc.strerror})") from None
-    key = (path, fmt, tuple(box), mtime)
+    stat = _stat(path)
+    key = (path, fmt, tuple(box), stat)
     if key not in _SCANS:
         h_max, sample = [0.0], []
         info = snapshot_info(path, fmt)
@@ -123,8 +141,41 @@ def _scan(path, fmt, box):
         if len(lengths) != info.dim:
             raise ValueError(f"snapshot {path}: the file gives no box (Header BoxSize); set "
                              f"box = [{', '.join(['L'] * info.dim)}] under [scene.file]")
-        _SCANS[key] = (info, lengths, float(np.median(np.concatenate(sample))), h_max[0])
+        digest = _digest(path)
+        if _stat(path) != stat:  # rewritten while it was read: neither read can be trusted
+            raise ValueError(f"snapshot {path} changed while it was being checked; run again "
+                             "once it is written")  # fmt: skip
+        _SCANS[key] = (info, lengths, float(np.median(np.concatenate(sample))), h_max[0],
+                       digest, stat)  # fmt: skip
     return _SCANS[key]
+
+
+def _unchanged(geom) -> None:
+    """Stop before building from a file that is no longer the one checked and hashed at the
+    start (rewritten or replaced since: a changed inode, size or mtime).
+
+    A rank of a running job cannot raise alone (its partners would wait in the next
+    collective forever), so under MPI it says why and aborts the job; the journal keeps
+    every finished case, and the rerun hashes the new contents.
+    """
+    checked = next((v[5] for k, v in _SCANS.items() if k[0] == geom.path and v[4] == geom.sha256),
+                   None)  # fmt: skip
+    try:
+        changed = checked is None or _stat(geom.path) != checked
+    except ValueError:  # removed
+        changed = True
+    if not changed:
+        return
+    why = (f"snapshot {geom.path} changed after the campaign checked it; the finished cases "
+           "are kept: run again, and the cases of its new contents are computed afresh")
+    from mpi4py import MPI
+
+    if MPI.COMM_WORLD.Get_size() == 1:
+        raise ValueError(why)
+    import sys
+
+    print(f"sphstudy: error: {why}", file=sys.stderr, flush=True)
+    MPI.COMM_WORLD.Abort(2)
 
 
 def _volume_source(fields) -> str:
@@ -155,14 +206,14 @@ class FileScene(Scene):
 
     def check(self):
         p = self.params
-        info, lengths, _, _ = _scan(p["path"], p["format"], p["box"])
+        info = _scan(p["path"], p["format"], p["box"])[0]
         if info.dim != p["dim"]:
             raise ValueError(f"snapshot {p['path']} is {info.dim}-dimensional; set "
                              f"campaign.dim = {info.dim}")  # fmt: skip
 
     def geometry(self, kappa, max_particles):
         p = self.params
-        info, lengths, h_median, h_max = _scan(p["path"], p["format"], p["box"])
+        info, lengths, h_median, h_max, digest, _ = _scan(p["path"], p["format"], p["box"])
         if info.n_particles > max_particles:
             raise ValueError(f"snapshot {p['path']} holds {info.n_particles:,} particles, over "
                              f"the memory budget max_particles = {max_particles:,}")
@@ -179,12 +230,19 @@ class FileScene(Scene):
         dx = (math.prod(lengths) / info.n_particles) ** (1.0 / info.dim)
         return FileGeometry(info.dim, info.n_particles, lengths, h_median, h_max, dx, realised,
                             p["h_over_lambda"], count, direction, float(kappa), p["path"],
-                            info.format, info.convention, _volume_source(info.fields))
+                            info.format, info.convention, _volume_source(info.fields), digest)
 
     def identity(self, geom):
         # the requested h/λ too: two that round to one wavelength count still record their own
         return (geom.path, geom.format, geom.box_lengths, geom.wavelengths, geom.direction,
-                geom.h_over_lambda_requested)
+                geom.h_over_lambda_requested, geom.sha256)
+
+    def stale(self, geom, recorded):
+        before = recorded.get("sha256")
+        if before == geom.sha256:
+            return None
+        return (f"snapshot {geom.path} is not the file it was computed from "
+                f"(sha256 {str(before)[:12]}… then, {geom.sha256[:12]}… now)")
 
     def build(self, geom, domain, dtype):
         import time
@@ -198,7 +256,9 @@ class FileScene(Scene):
         rank, size = domain.comm.Get_rank(), domain.comm.Get_size()
         start = rank * geom.n_particles // size
         stop = (rank + 1) * geom.n_particles // size
+        _unchanged(geom)
         data = read_snapshot(geom.path, geom.format, start, stop)
+        _unchanged(geom)  # so the rows just read are the checked file's
         if data["volumes"] is not None:
             volumes = data["volumes"]
         elif data["masses"] is not None and data["densities"] is not None:
