@@ -110,7 +110,8 @@ def _stat(path) -> tuple:
 
 
 def _digest(path) -> str:
-    """SHA-256 of the file's bytes (about 1.5 GB/s here: far below the validating read)."""
+    """SHA-256 of the file's bytes: 0.9 GB/s measured on a 2-core EPYC (file in the page
+    cache), so ~0.5 s for a 10⁷-particle snapshot, less than the read that validates it."""
     import hashlib
 
     with open(path, "rb") as f:
