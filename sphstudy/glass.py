@@ -103,8 +103,21 @@ def _checkpoint_path(path: Path) -> Path:
     return path.with_suffix(".checkpoint.h5")
 
 
-def _digest(positions: np.ndarray) -> str:
+HASHED_ATTRS = ("key", "info", "history_columns")  # every attribute a load reads back
+
+
+def _positions_digest(positions: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(positions, dtype="<f8").tobytes()).hexdigest()
+
+
+def _digest(positions: np.ndarray, history: np.ndarray, attrs: dict) -> str:
+    """SHA-256 of everything an entry gives back: positions, history and the attributes
+    (an edited ``info`` — ``settled``, ``steps`` — would otherwise be recorded as true)."""
+    out = hashlib.sha256(np.ascontiguousarray(positions, dtype="<f8").tobytes())
+    out.update(np.ascontiguousarray(history, dtype="<f8").tobytes())
+    for name in HASHED_ATTRS:
+        out.update(b"\0" + name.encode() + b"\0" + str(attrs[name]).encode())
+    return out.hexdigest()
 
 
 def _on_root(comm, fn):
@@ -158,14 +171,23 @@ def _valid(path: Path, key: dict) -> str:
     """'' when ``path`` holds the glass of ``key`` with its hash intact; else why not."""
     import h5py
 
+    if path.is_dir() or (path.exists() and not path.is_file()):
+        raise ValueError(f"glass cache entry {path} is not a regular file (a directory?); "
+                         "move it away and run again")
     if not path.exists():
         return "absent"
     try:
         with h5py.File(path, "r") as f:
             if json.loads(f.attrs["key"]) != key:
                 return "its key differs"
-            if _digest(f["positions"][...]) != f.attrs["sha256"]:
+            positions = f["positions"][...]
+            if _positions_digest(positions) != f.attrs["sha256"]:
                 return "its positions do not match their stored SHA-256"
+            if "entry_sha256" not in f.attrs:
+                return "it was stored before its metadata was hashed"
+            attrs = {name: f.attrs[name] for name in HASHED_ATTRS}
+            if _digest(positions, f["history"][...], attrs) != f.attrs["entry_sha256"]:
+                return "its info, key or history do not match their stored SHA-256"
     except (OSError, KeyError, ValueError) as exc:
         return f"it cannot be read ({exc})"
     return ""
@@ -361,12 +383,12 @@ def relax(domain, kernel, n, dx_over_h, seed, rule: GlassRule, path: Path, key: 
 
     def store():
         wrapped = np.mod(positions, n)
-        _write(path, {"positions": wrapped,
-                      "history": np.array([[c[k] for k in ("step", "time_hc", *STATISTICS)]
-                                           for c in history])},
-               {"key": json.dumps(key, sort_keys=True), "sha256": _digest(wrapped),
-                "info": json.dumps(info), "history_columns": json.dumps(["step", "time_hc",
-                                                                         *STATISTICS])})
+        table = np.array([[c[k] for k in ("step", "time_hc", *STATISTICS)] for c in history])
+        attrs = {"key": json.dumps(key, sort_keys=True), "info": json.dumps(info),
+                 "history_columns": json.dumps(["step", "time_hc", *STATISTICS])}
+        attrs["entry_sha256"] = _digest(wrapped, table, attrs)
+        attrs["sha256"] = _positions_digest(wrapped)  # apart, to say which part is damaged
+        _write(path, {"positions": wrapped, "history": table}, attrs)
         checkpoint.unlink(missing_ok=True)
 
     _on_root(comm, store)
