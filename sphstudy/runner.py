@@ -251,7 +251,7 @@ def _record_status(metrics, fallbacks) -> tuple[str, str]:
     return "ok", ""
 
 
-def warm_up(settings, passes=()) -> float:
+def warm_up(settings, passes=(), varied_h=True) -> float:
     """Load (or compile) every numba kernel a campaign uses on a tiny box, untimed.
 
     Without it the first case of each process would carry the cache-load or
@@ -260,7 +260,8 @@ def warm_up(settings, passes=()) -> float:
     passes specialised for their kernels and sums (:mod:`sphstudy.passes`): ``passes``
     lists them as ``(kernels, gradients, volumes)``, as the campaign's groups will ask
     (:func:`_warm_passes`); kernels are data to the passes of an h per particle, so
-    one kernel warms those.
+    one kernel warms those, and only where ``varied_h`` says a case has one (on a fresh
+    clone they are ~30 s of compiling, warm 0.2 s of every rank's start-up).
     """
     t0 = time.perf_counter()
     geom = size_box(settings["dim"], 1.0, 0.3, 2.0)
@@ -272,6 +273,8 @@ def warm_up(settings, passes=()) -> float:
         for volume in volumes:
             evaluate_set(pset, list(kernels), wave, gradients, laplacians, volume, dtype)
             measure_disorder(pset, list(kernels), volume, dtype)
+    if not varied_h:
+        return time.perf_counter() - t0
     varied = geom.h * np.linspace(0.9, 1.0, pset.positions.shape[0])
     for gradients in (("standard",), GRADIENTS_ORDER):  # pair-symmetric, general
         evaluate(pset.positions, pset.n_targets, np.ones(varied.size), np.zeros(varied.size),
@@ -399,7 +402,10 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
     groups = _group_cases(todo, box_limit(campaign.settings)) if todo else []
     size = comm.Get_size()
     phases = _phases(size, ranks_per_case, groups, grid)
-    warm = warm_up(campaign.settings, _warm_passes(groups, campaign.settings)) if todo else 0.0
+    varied_h = any(scene_of(c.params).varies_h or c.params.get("h_rule") == "adaptive"
+                   for _, _, members in groups for c in members)  # fmt: skip
+    warm = (warm_up(campaign.settings, _warm_passes(groups, campaign.settings), varied_h)
+            if todo else 0.0)  # fmt: skip
     # each rank's start-up (interpreter, imports, MPI, compiled-code cache) up to here: on a
     # shared file system it is what could grow with the number of ranks
     startups = comm.allgather(process_age())

@@ -34,10 +34,11 @@ ESTIMATORS = ("standard", "difference", "symmetric", "shepard", "corrected", "rk
 
 
 def _spec(grid, graded_axes=(0,), dim=3, campaign=""):
-    axes = ", ".join(str(i) for i in graded_axes)
+    """A spec; ``graded_axes=None`` for one with no graded scene (no [scene.graded] table)."""
+    axes = ", ".join(str(i) for i in graded_axes or ())
+    table = "" if graded_axes is None else f"[scene.graded]\ngraded_axes = [{axes}]\n"
     return (f'[campaign]\nname = "g"\ndim = {dim}\ndirection = [1{", 0" * (dim - 1)}]\n'
-            f'{campaign}\n[grid]\nkernel = ["cubic", "wendland_c4"]\n{grid}\n'
-            f"[scene.graded]\ngraded_axes = [{axes}]\n")
+            f'{campaign}\n[grid]\nkernel = ["cubic", "wendland_c4"]\n{grid}\n{table}')
 
 
 def _graded(grading, sigma=0.0, h_over_lambda=0.25, seed=3, **kw):
@@ -116,7 +117,7 @@ def test_a_zero_grading_is_the_lattice_scene_bit_for_bit():
     common = "dx_over_h = [1.0]\nh_over_lambda = [0.25]\nsigma_over_dx = [0.2]\nseed = [5]"
     kernels, geom, graded = _build(_spec(f'scene = ["graded"]\n{common}\ngrading = [0.0]',
                                          graded_axes=(0, 1, 2)))  # fmt: skip
-    _, lgeom, lattice = _build(_spec(f'scene = ["lattice"]\n{common}'))
+    _, lgeom, lattice = _build(_spec(f'scene = ["lattice"]\n{common}', graded_axes=None))
     assert scene_of({"scene": "graded", "grading": 0.0, "sigma_over_dx": 0.0}).exact_lattice()
     # then the particles are the lattice's, to the last bit, with its scalar h and Δx^d
     assert geom.h == lgeom.h and geom.h_max == geom.h_min == geom.h

@@ -68,6 +68,9 @@ class Scene:
         Test functions valid on it.
     sampling : bool
         Whether ``targets = N`` (sampled evaluation) is available.
+    varies_h : bool
+        Whether its particles may carry a smoothing length each (the passes of an h
+        per particle are then loaded before the first case).
     """
 
     name: ClassVar[str] = ""
@@ -75,6 +78,7 @@ class Scene:
     axes: ClassVar[tuple] = LATTICE_AXES
     fields: ClassVar[tuple] = ("sine", "sine_product")
     sampling: ClassVar[bool] = False
+    varies_h: ClassVar[bool] = False  # whether its particles may carry an h each
 
     def __init__(self, params: dict):
         self.params = params

@@ -191,6 +191,7 @@ class FileScene(Scene):
     """``scene = "file"``: see the module docstring."""
 
     name = "file"
+    varies_h = True
     keys = {
         "path": (str, None, (lambda v: bool(v), "the path of a snapshot file"),
                  "snapshot file (relative paths from the working directory)"),

@@ -187,6 +187,7 @@ class GradedScene(Scene):
     """``scene = "graded"``: see the module docstring."""
 
     name = "graded"
+    varies_h = True
     keys = {
         "graded_axes": (list, [0], (_distinct_axes, "a non-empty list of distinct axis indices "
                                                     "(integers in [0, dim))"),
