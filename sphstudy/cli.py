@@ -191,7 +191,10 @@ def _case(args) -> int:
         raise ValueError(f"--seed expects comma-separated integers, got {args.seed}") from None
     args.seed = seeds
     campaign = parse_spec(case_spec(args), "sphstudy case")  # every rank: errors before work
-    grid = None if args.rank_grid is None else [int(v) for v in args.rank_grid.split(",")]
+    grid = _rank_grid(args.rank_grid, args.dim)
+    if args.dump is not None:  # np.savez adds .npz to a name without it: check that name
+        dump = args.dump if str(args.dump).endswith(".npz") else f"{args.dump}.npz"
+        (dump,) = _check_outputs(comm, (dump, "--dump", {"replace_hdf5": False}))
     records = run_campaign(campaign, None, comm, args.ranks_per_case, quiet=True, grid=grid,
                            dump=bool(args.dump))  # fmt: skip
     if records is None:
@@ -204,12 +207,60 @@ def _case(args) -> int:
         for i, particles in enumerate(dumped):
             for key, value in particles.items():
                 arrays[f"group{i}/{key}"] = value
-        np.savez(args.dump, **arrays)
+        dump.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(dump, **arrays)
     if args.format == "json":
         print(json.dumps(results, indent=2, default=float))
         return 0
     print(render_reduction(reduce_rows(rows_from_records(results))), end="")
     return 0
+
+
+def _rank_grid(text, dim):
+    """``--rank-grid`` as a list of ranks per axis (None: chosen automatically)."""
+    if text is None:
+        return None
+    try:
+        grid = [int(v) for v in text.split(",")]
+    except ValueError:
+        grid = []
+    if len(grid) != dim or min(grid) < 1:
+        example = ",".join(["2"] + ["1"] * (dim - 1))
+        what = ("one positive integer" if dim == 1
+                else f"{dim} positive integers separated by commas")  # fmt: skip
+        raise ValueError(f"--rank-grid takes {what}, the ranks along each axis of the "
+                         f"{dim}D box (e.g. {example}), got {text!r}")  # fmt: skip
+    return grid
+
+
+def _check_outputs(comm, *checks):
+    """Check output paths on rank 0 (:func:`sphstudy.outputs.check_output_path`) and tell
+    every rank the verdict, so that all stop together before any work.
+
+    Parameters
+    ----------
+    comm : MPI communicator
+        The ranks of the command (rank 0 writes its outputs).
+    *checks : tuple
+        ``(path, option, keywords)`` for each output, ``keywords`` passed on.
+
+    Returns
+    -------
+    list
+        The paths to write (symlinks followed), on every rank.
+    """
+    from .outputs import check_output_path
+
+    paths, error = [], None
+    if comm.Get_rank() == 0:
+        try:
+            paths = [check_output_path(path, option, **kw) for path, option, kw in checks]
+        except ValueError as exc:
+            error = str(exc)
+    error, paths = comm.bcast((error, paths), root=0)
+    if error:
+        raise ValueError(error)
+    return paths
 
 
 def _run(args) -> int:
@@ -230,15 +281,25 @@ def _run(args) -> int:
         return 0
     if args.output is None:
         raise ValueError("run needs -o/--output (the HDF5 result file), except with --warm-only")
+    if not args.output.strip():  # Path("") is ".", the current directory: never meant
+        raise ValueError("-o/--output is empty; it takes the path of the HDF5 result file")
     comm = world()  # MPI first, so that a refusal below is said by rank 0 alone
-    _RUN_OUTPUT[:] = [args.output]
+    from .outputs import resolve_link
+
+    # a stop's message counts the journal beside the file a symlinked -o names (a link
+    # that loops is refused by run_campaign, on rank 0 for all)
+    try:
+        _RUN_OUTPUT[:] = [str(resolve_link(args.output))]
+    except ValueError:
+        _RUN_OUTPUT[:] = [args.output]
     campaign = load_spec(args.spec, args.max_cases,  # every rank validates; errors before work
                          _say if is_root() else None)  # fmt: skip
     if is_root():
         _warn(campaign)
     plan_campaign(campaign, args.memory_budget_gib * 2**30)  # refuses over budget, everywhere
     records = run_campaign(campaign, args.output, comm, args.ranks_per_case, args.quiet,
-                           force=args.force, shard=args.shard)  # fmt: skip
+                           force=args.force, shard=args.shard,
+                           drop_corrupt_journal_lines=args.drop_corrupt_journal_lines)  # fmt: skip
     if is_root() and records is not None and args.shard:  # a shard's tables would be partial
         print(f"results: {args.output} ({len(records)} cases of shard {args.shard[0]}/"
               f"{args.shard[1]}); join the shards with `sphstudy merge`")
@@ -246,7 +307,10 @@ def _run(args) -> int:
         # the journal's records are what the file holds (tests/test_store.py reads files
         # back); reading 1,600 cases' attributes back took 10 s of a 5 s campaign
         print(render_reduction(reduce(rows_from_records(records.values()))), end="")
-        print(f"\nresults: {args.output} ({len(records)} cases); `sphstudy reduce` and "
+        beyond = len(set(records) - {c.case_id for c in campaign.cases})
+        kept = (f", {beyond} of them of grid values this spec no longer has, kept" if beyond
+                else "")  # fmt: skip
+        print(f"\nresults: {args.output} ({len(records)} cases{kept}); `sphstudy reduce` and "
               "`sphstudy plot` give other views")
     return 0
 
@@ -279,6 +343,10 @@ def _reduce(args) -> int:
                          f"not --format {args.format}")  # fmt: skip
     # --tex-standalone by itself asks for LaTeX, so it needs no --format beside it
     fmt = args.format or ("tex" if args.tex_standalone else "md")
+    if args.output is not None:  # before the file is read: never a table for nowhere
+        from .outputs import check_output_path
+
+        check_output_path(args.output, "-o/--output", replace_hdf5=False)
     rows = select(load_rows(args.file), parse_where(args.where))
     note = _partial(args.file)
     if args.recommend and args.target_error is None:
@@ -295,9 +363,9 @@ def _reduce(args) -> int:
         text = render_reduction(red, fmt, args.tex_standalone)
     if note and fmt == "md":  # the tables of a partial file must say so in themselves
         text = f"> **Partial results.** {note}\n\n{text}"
-    if args.output:
+    if args.output is not None:
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.output).write_text(text)
+        Path(args.output).write_text(text)  # a symlink is written through, and stays one
         print(f"written {args.output}")
     else:
         sys.stdout.write(text)
@@ -305,9 +373,11 @@ def _reduce(args) -> int:
 
 
 def _plot(args) -> int:
+    from .outputs import check_output_path
     from .plots import convergence_figure, work_precision_figure
     from .reduce import load_rows, parse_where, select
 
+    check_output_path(args.output, "-o/--output", "dir")  # before any figure is drawn
     rows = select(load_rows(args.file), parse_where(args.where))
     _partial(args.file)
     formats = _names(args.formats)
@@ -327,11 +397,14 @@ def _plot(args) -> int:
 
 def _partial(path) -> str | None:
     """Say on stderr that a result file is partial (and return the line); None if complete."""
-    from .store import partial_note
+    from .store import beyond_spec_note, partial_note
 
     note = partial_note(path)
     if note:
         print(f"sphstudy: note: {note}", file=sys.stderr)
+    beyond = beyond_spec_note(path)  # rows of grid values the spec has since dropped
+    if beyond:
+        print(f"sphstudy: note: {beyond}", file=sys.stderr)
     return note
 
 
@@ -339,7 +412,12 @@ def _report(args) -> int:
     from .domain import is_root, world
     from .report import run_report
 
-    claims = run_report(args.output, args.results, world(), quick=args.quick)
+    comm = world()
+    # before the first campaign: a report that cannot be written is refused now, not
+    # after minutes of computing
+    _check_outputs(comm, (args.output, "-o/--output", {"kind": "dir"}),
+                   (args.results, "--results", {"kind": "dir"}))
+    claims = run_report(args.output, args.results, comm, quick=args.quick)
     if is_root() and claims is not None:
         for c in claims:
             print(f"{c['verdict']:>13}  {c['key']}: {c['evidence']}")
@@ -396,6 +474,11 @@ def _campaigns(args) -> int:
         return 0
     if not args.name:
         raise ValueError("campaigns copy needs a NAME (sphstudy campaigns list shows them)")
+    from .outputs import check_output_path
+    from .resources import campaign_path
+
+    campaign_path(args.name)  # an unknown name is refused before a directory is made
+    check_output_path(args.directory, "DIR", "dir", nothing="copied")
     target = copy_campaign(args.name, args.directory)
     print(f"copied {args.name} -> {target}; run it with: mpiexec -n 2 sphstudy run {target} "
           f"-o results/{target.stem}.h5")
@@ -502,6 +585,10 @@ def build_parser() -> argparse.ArgumentParser:
     ru.add_argument("--force", action="store_true",
                     help="replace whatever OUTPUT holds (and its journal) and recompute every "
                     "case")
+    ru.add_argument("--drop-corrupt-journal-lines", action="store_true",
+                    help="where OUTPUT.journal has corrupt lines inside it (damaged bytes), "
+                    "keep every good line, take the lost cases back from OUTPUT's checksummed "
+                    "copy where it holds them and recompute the rest (says what it dropped)")
     ru.add_argument("--max-cases", type=_positive_int, default=MAX_CASES, metavar="N",
                     help=f"refuse a grid of more combinations than N before expanding it "
                     f"(default {MAX_CASES:,}: more is usually an axis too many)")
@@ -858,8 +945,16 @@ def main(argv=None) -> int:
         if launcher_rank(os.environ) > 0:  # one answer from `mpiexec -n N sphstudy plan …`
             return 0
     signal.signal(signal.SIGTERM, _on_sigterm)
+    stdout = sys.stdout
+    sys.stdout = _GuardedStdout(stdout)
     try:
-        return args.func(args)
+        code = args.func(args)
+        sys.stdout.flush()  # here, under the guard: a full device fails now, not at exit
+        return code
+    except _StdoutLost as exc:  # a full device, an I/O error: the output never arrived
+        _say_stdout_lost(exc.error, args)
+        _drop_streams()
+        return 1  # the broken-pipe rule's status for what must not say success
     except KeyboardInterrupt:
         _stop("interrupt", 130)
     except BrokenPipeError:  # output piped into `head` and closed
@@ -879,6 +974,68 @@ def main(argv=None) -> int:
             except OSError:  # stderr itself is gone (a closed pipe): the status says it
                 _drop_streams()
         return 2
+    finally:
+        if isinstance(sys.stdout, _GuardedStdout):  # in process (tests, the API) as it was
+            sys.stdout = stdout
+
+
+class _StdoutLost(Exception):
+    """Writing to standard output failed other than by a closed pipe (ENOSPC, EIO).
+
+    Not an ``OSError``, so that no handler meant for a file (a result that cannot be
+    written) takes it for one; ``error`` is the failure itself.
+    """
+
+    def __init__(self, error: OSError):
+        super().__init__(str(error))
+        self.error = error
+
+
+class _GuardedStdout:
+    """``sys.stdout`` whose failed writes are told apart from every other ``OSError``.
+
+    A closed pipe stays a ``BrokenPipeError`` (its own rule in :func:`main`); any other
+    failure of a write or a flush becomes :class:`_StdoutLost`.  Everything else is the
+    stream's own.
+    """
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def _guard(self, action, *args):
+        try:
+            return action(*args)
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise _StdoutLost(exc) from None
+
+    def write(self, text):
+        return self._guard(self._stream.write, text)
+
+    def writelines(self, lines):
+        return self._guard(self._stream.writelines, lines)
+
+    def flush(self):
+        return self._guard(self._stream.flush)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+def _say_stdout_lost(error: OSError, args) -> None:
+    """One line on stderr: standard output failed, and what of the command's work is safe."""
+    reason = error.strerror or str(error)
+    if args.func is _run and getattr(args, "output", None):
+        safe = (f"; the run finished and its results are in {args.output} — `sphstudy reduce "
+                f"{args.output}` prints the tables")  # fmt: skip
+    else:
+        safe = "; point standard output elsewhere and run it again"
+    try:
+        print(f"sphstudy: error: cannot write to standard output ({reason}){safe}",
+              file=sys.stderr, flush=True)  # fmt: skip
+    except OSError:
+        pass  # stderr is gone too: the exit status says it
 
 
 def _drop_streams() -> None:

@@ -316,7 +316,8 @@ class _MemoryJournal:
 
 
 def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log=None,
-                 force=False, shard=None, grid=None, dump=False):  # fmt: skip
+                 force=False, shard=None, grid=None, dump=False,
+                 drop_corrupt_journal_lines=False):  # fmt: skip
     """Run every case of ``campaign`` not already in ``output``'s journal; write the HDF5 file.
 
     ``shard = (I, N)`` runs only the cases of shard I of N (:func:`plan_shards`); each shard
@@ -324,38 +325,46 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     runs the campaign in memory (``sphstudy case``): the same groups, decomposition and
     records, no journal, no file; ``grid`` fixes the rank grid of every box and ``dump``
     adds each group's per-particle gradients to its first record (:func:`_run_group`).
-    Rank 0 first locks the output and refuses one that is not this campaign's
+    Rank 0 first checks the output path (:func:`sphstudy.outputs.check_output_path`: a
+    symlink is followed, so the lock, the journal and the file go to what it names),
+    locks it and refuses one that is not this campaign's
     (:func:`sphstudy.store.check_output`); groups then run in phases of one rank count,
     each scheduled dynamically (:func:`_phases`, :mod:`sphstudy.schedule`).
+    ``drop_corrupt_journal_lines`` keeps the good lines of a journal with corrupt ones
+    inside it (:class:`sphstudy.store.Journal`) instead of refusing it.
     Returns the journal's records on world rank 0 (None elsewhere).
     """
     import sys
 
+    from .outputs import check_output_path
     from .store import OutputLock
 
     log = log or sys.stderr
     lock, error = None, None
     if comm.Get_rank() == 0 and output is not None:
         try:  # before anything is read or removed: one run per output
+            output = check_output_path(output, "-o/--output", atomic=True)
             Path(output).parent.mkdir(parents=True, exist_ok=True)
             lock = OutputLock(output).acquire()
         except OSError as exc:
             error = (f"cannot write the output {output}: {exc.strerror} ({exc.filename}); "
                      "nothing was computed — choose another -o or fix the directory")
-        except ValueError as exc:  # another run holds it
+        except ValueError as exc:  # a path that cannot be written; another run holds it
             error = str(exc)
     error = comm.bcast(error, root=0)
     if error:
         raise ValueError(error)
+    output = comm.bcast(output, root=0)  # the file a symlink names, on every rank
     try:
         return _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard,
-                           grid, dump)  # fmt: skip
+                           grid, dump, drop_corrupt_journal_lines)  # fmt: skip
     finally:
         if lock is not None:
             lock.release()
 
 
-def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard, grid, dump):
+def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard, grid, dump,
+                drop_corrupt=False):  # fmt: skip
     """:func:`run_campaign` once rank 0 holds the output's lock."""
     from .store import Journal, check_output, write_hdf5
 
@@ -383,12 +392,15 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
                 output.unlink(missing_ok=True)
             else:  # never over anything but this campaign's own results
                 check_output(output, campaign.name, campaign.fixed_settings, SETTING_DEFAULTS)
-            journal = Journal(output, campaign.fixed_settings, SETTING_DEFAULTS, campaign.name)
+            journal = Journal(output, campaign.fixed_settings, SETTING_DEFAULTS, campaign.name,
+                              drop_corrupt=drop_corrupt)  # fmt: skip
             journal.start({"campaign": campaign.name, "cases": len(cases)}
                           | ({} if shard is None else {"shard": list(shard)}))
             done = set(journal.records)
             stale = _stale(cases, journal.records, box_limit(campaign.settings))
             done -= set(stale)
+            if journal.dropped:  # said before any work, quiet or not: what each line was
+                _say_dropped(journal, output, log)
         except OSError as exc:
             error = (f"cannot write the output {output}: {exc.strerror} ({exc.filename}); "
                      "nothing was computed — choose another -o or fix the directory")
@@ -608,6 +620,21 @@ class _Progress:
         return (f"the output stream went away ({self.failure.__class__.__name__}: "
                 f"{self.failure}); stopped after {len(journal.records)} finished cases{where} "
                 "— rerun the same command to resume")  # fmt: skip
+
+
+def _say_dropped(journal, output, log) -> None:
+    """One line on the corrupt journal lines a run dropped (--drop-corrupt-journal-lines)."""
+    n = len(journal.dropped)
+    lines = "; ".join(f"line {number}: {case}" for number, case in journal.dropped)
+    back = (f"{journal.recovered} case{'s' if journal.recovered != 1 else ''} taken back from "
+            f"the checksummed copy in {output}" if journal.recovered else
+            f"{output} holds no copy of them")  # fmt: skip
+    try:
+        print(f"sphstudy: dropped {n} corrupt journal line{'s' if n != 1 else ''} of "
+              f"{journal.path} ({lines}); every good line kept, {back}, any other case "
+              "lost is recomputed", file=log, flush=True)  # fmt: skip
+    except OSError:
+        pass  # stderr is gone; the dropped lines cost no finished work, so the run goes on
 
 
 def _write_quietly(write, output, campaign, journal, size) -> None:

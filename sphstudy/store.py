@@ -49,9 +49,11 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .outputs import check_output_path, resolve_link
 
 __all__ = ["Journal", "write_hdf5", "read_cases", "merge_files", "FORMAT_VERSION", "StoreError",
-           "OutputLock", "check_output", "completeness", "TABLE_COLUMNS", "load"]  # fmt: skip
+           "OutputLock", "check_output", "completeness", "beyond_spec", "beyond_spec_note",
+           "TABLE_COLUMNS", "load"]  # fmt: skip
 
 FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)
@@ -127,7 +129,8 @@ class Journal:
     """
 
     def __init__(self, output: Path, settings: dict, defaults: dict | None = None,
-                 campaign: str | None = None, restore: bool = True):  # fmt: skip
+                 campaign: str | None = None, restore: bool = True,
+                 drop_corrupt: bool = False):  # fmt: skip
         self.path = Path(str(output) + ".journal")
         self.settings = json.loads(json.dumps(settings))
         # a setting newer than a journal is taken at its default there, so adding a
@@ -139,8 +142,13 @@ class Journal:
         # a case recorded twice (computed again: its snapshot changed) makes the file's own
         # copy of the first record stale, so the file is rewritten rather than extended
         self.replaced = False
+        # corrupt lines dropped (drop_corrupt): (line number, what the line says it was);
+        # and how many of their cases the result file's checksummed copy gave back
+        self.dropped, self.recovered = [], 0
         if self.path.exists():
-            self._read(self.path.read_bytes(), from_file=True)
+            self._read(self.path.read_bytes(), from_file=True, drop_corrupt=drop_corrupt)
+            if self.dropped:
+                self._recover(Path(output))
         elif Path(output).exists():
             lines = _stored_journal(Path(output))
             self._read(lines, from_file=False)
@@ -148,27 +156,77 @@ class Journal:
             if restore and lines:  # durable before any case is added after it
                 _write_durably(self.path, lines)
 
-    def _read(self, data: bytes, from_file: bool) -> None:
+    def _read(self, data: bytes, from_file: bool, drop_corrupt: bool = False) -> None:
         lines = data.split(b"\n")
-        good = 0
+        good, kept, dropped = 0, [], []
         for i, raw in enumerate(lines):
             if not raw.strip():
                 continue
             try:
                 record = json.loads(raw)
-            except json.JSONDecodeError:
+                if not isinstance(record, dict) or not ("header" in record
+                                                        or isinstance(record.get("case_id"),
+                                                                      str)):  # fmt: skip
+                    raise ValueError("not a record")  # a flipped byte can leave valid JSON
+            except ValueError:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
                 if i == len(lines) - 1 or not any(x.strip() for x in lines[i + 1 :]):
                     break  # a torn last line from a kill mid-write: that case is not done
-                raise StoreError(f"{self.path}: line {i + 1} is corrupt") from None
+                if not drop_corrupt:
+                    raise self._corrupt(i, raw, lines) from None
+                dropped.append((i + 1, _line_case(raw)))
+                continue
             if "header" in record:
                 self._check_header(record["header"])
             else:
                 self.replaced |= record["case_id"] in self.records
                 self.records[record["case_id"]] = record
             good += len(raw) + 1
-        if from_file:
+            kept.append(raw)
+        if from_file and dropped:  # the good lines alone, durably, so appends stay clean
+            if not any(b'"header"' in x[:12] for x in kept):
+                # the header itself was lost: this campaign's, as check_output found the
+                # result file to be (a journal read without a header is not checked)
+                header = {"header": {"campaign": self.campaign, "settings": self.settings,
+                                     "rebuilt": True}}  # fmt: skip
+                kept.insert(0, json.dumps(header).encode())
+            _write_durably(self.path, b"".join(x + b"\n" for x in kept))
+        elif from_file:
             with open(self.path, "r+b") as fh:  # drop the torn tail so appends stay well formed
                 fh.truncate(good)
+        self.dropped = dropped
+
+    def _corrupt(self, index: int, raw: bytes, lines: list) -> StoreError:
+        """The refusal of a corrupt line inside the journal: which case, and the ways on."""
+        case = _line_case(raw)
+        bad = sum(1 for x in lines[:-1] if x.strip() and not _parses(x))
+        others = f" ({bad - 1} other line{'s' if bad > 2 else ''} too)" if bad > 1 else ""
+        return StoreError(
+            f"{self.path}: line {index + 1} is corrupt{others}: {case}; the journal is the "
+            "record of the finished cases, so nothing was run. Rerun with "
+            "--drop-corrupt-journal-lines to keep every good line (a dropped case is taken "
+            "from the result file's checksummed copy where it holds it, else recomputed), "
+            "or --force to discard every case and start again"
+        )
+
+    def _recover(self, output: Path) -> None:
+        """Give back dropped cases from the copy of the journal the result file carries
+        (checksummed: :func:`read_cases` reads it through), appended to the journal."""
+        try:
+            stored = _stored_journal(output) if output.is_file() else b""
+        except StoreError:
+            stored = b""
+        back = {}
+        for raw in stored.split(b"\n"):
+            try:
+                record = json.loads(raw)
+            except ValueError:
+                continue
+            if isinstance(record, dict) and isinstance(record.get("case_id"), str) and \
+                    record["case_id"] not in self.records:  # fmt: skip
+                back[record["case_id"]] = record  # a case recorded twice: its last record
+        if back:
+            self.add(*back.values())
+        self.recovered = len(back)
 
     def _check_header(self, header: dict) -> None:
         theirs = header.get("campaign")
@@ -207,6 +265,26 @@ class Journal:
         for record in records:
             self.replaced |= record["case_id"] in self.records
             self.records[record["case_id"]] = record
+
+
+def _parses(raw: bytes) -> bool:
+    try:
+        record = json.loads(raw)
+    except ValueError:
+        return False
+    return isinstance(record, dict) and ("header" in record or "case_id" in record)
+
+
+def _line_case(raw: bytes) -> str:
+    """Which case a corrupt journal line was, as far as its bytes still say."""
+    text = raw.decode("utf-8", "replace")
+    case_id = re.search(r'"case_id":\s*"([0-9a-f]{16})"', text)
+    name = re.search(r'"name":\s*"([^"\\]{1,160})"', text)
+    if case_id is None and name is None:
+        return "its case cannot be told from what is left of it"
+    parts = ([f"case {case_id.group(1)}"] if case_id else []) + (
+        [f"named {name.group(1)!r}"] if name else [])
+    return " ".join(parts)
 
 
 def _attr(value):
@@ -358,27 +436,36 @@ def _json_ready(value):
 class OutputLock:
     """An exclusive lock on an output path for the length of a run (rank 0 only).
 
-    ``<output>.lock`` is locked with ``fcntl.lockf`` (POSIX record locks, which NFS
-    carries) and holds who took it; the kernel releases the lock when the process ends,
-    however it ends, so a killed run leaves no stale lock.  A second run on the same
-    output is refused before it computes anything, with the holder's host, pid, start
-    time and command.
+    ``<output>.lock`` beside the file the output names (a symlink is followed, so two
+    spellings of one file are one lock: :func:`sphstudy.outputs.resolve_link`) is locked
+    with ``fcntl.flock`` and holds who took it; the kernel releases the lock when the
+    process ends, however it ends, so a killed run leaves no stale lock.  A second run
+    on the same output is refused before it computes anything, with the holder's host,
+    pid, start time and command.
+
+    ``flock``, not ``lockf``: a POSIX record lock (``lockf``) belongs to the process,
+    so it is dropped the moment the process closes *any* descriptor of the lock file
+    (a library, a test or a message reading it) and a second lock taken in the same
+    process succeeds silently; a ``flock`` lock belongs to its open file description,
+    so only this object's release drops it and a second :class:`OutputLock` on the same
+    output is refused in the same process too.  Linux NFS clients (2.6.12 on) carry
+    ``flock`` as a whole-file POSIX lock, so it still holds across hosts there.
     """
 
     def __init__(self, output):
-        self.path = Path(str(output) + ".lock")
+        self.path = Path(str(resolve_link(output)) + ".lock")
         self.fh = None
 
     def acquire(self) -> OutputLock:
         while True:
             fh = open(self.path, "a+")  # noqa: SIM115 - held open for the run
             try:
-                fcntl.lockf(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError as exc:
                 fh.seek(0)
                 holder = fh.read().strip()
                 fh.close()
-                if exc.errno not in (errno.EACCES, errno.EAGAIN):
+                if exc.errno not in (errno.EACCES, errno.EAGAIN, errno.EWOULDBLOCK):
                     raise
                 raise StoreError(f"{self.path.with_suffix('')} is being written by another "
                                  f"sphstudy run ({holder or 'holder unknown'}); wait for it "
@@ -503,7 +590,11 @@ def _check_room(output, tmp, journal, lines) -> None:
 def _extendable(output, campaign, journal, lines) -> bool:
     """Whether ``output`` is a format-2 file of this campaign with resizable datasets,
     whose cases are all in the journal and whose journal copy is no longer than the
-    journal: cases are only ever added, so all it lacks is the journal's new cases."""
+    journal: cases are only ever added, so all it lacks is the journal's new cases.
+
+    The copy is compared byte for byte, not by length alone: a journal rewritten without
+    its corrupt lines (``--drop-corrupt-journal-lines``) is no longer an extension of the
+    copy, and appending its tail to the copy would store a journal that never was."""
     import h5py
 
     if not Path(output).is_file():
@@ -514,7 +605,8 @@ def _extendable(output, campaign, journal, lines) -> bool:
                     and _text(f.attrs.get("campaign", "")) == campaign.name
                     and f["table"].maxshape[0] is None and f["journal"].maxshape[0] is None
                     and f["journal"].shape[0] <= len(lines) and not journal.replaced
-                    and set(f["cases"]) <= set(journal.records))  # fmt: skip
+                    and set(f["cases"]) <= set(journal.records)
+                    and f["journal"][()].tobytes() == lines[: f["journal"].shape[0]])  # fmt: skip
     except (OSError, KeyError, ValueError):
         return False
 
@@ -546,7 +638,11 @@ def _write_cases(cases, records) -> None:
 
 
 def _provenance(f, campaign, journal, mpi_size, expected) -> None:
+    # the file holds every case of the journal: a spec that drops a grid value leaves
+    # the cases it computed in the file (nothing finished is lost), so the counts say
+    # what the file holds beside what the spec asks for
     done = len(expected & set(journal.records))
+    stored = len(journal.records)
     f.attrs.update({
         "format_version": FORMAT_VERSION, "sphstudy_version": __version__,
         "campaign": campaign.name, "spec_toml": campaign.source,
@@ -555,7 +651,7 @@ def _provenance(f, campaign, journal, mpi_size, expected) -> None:
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "git_commit": _git_commit(),
         "mpi_size": mpi_size, "hostname": socket.gethostname(),
         "complete": done == len(expected), "cases_expected": len(expected),
-        "cases_done": done,
+        "cases_done": done, "cases_stored": stored, "cases_beyond_spec": stored - done,
     })  # fmt: skip
 
 
@@ -709,7 +805,11 @@ def load(path):
 
 
 def completeness(path) -> dict | None:
-    """``{"complete", "expected", "done"}`` of a result file; None where it does not say."""
+    """``{"complete", "expected", "done"}`` of a result file; None where it does not say.
+
+    ``done`` counts the cases the spec asks for; a file can hold more (a spec that since
+    dropped grid values keeps their finished cases): :func:`beyond_spec` counts those.
+    """
     import h5py
 
     with h5py.File(path, "r") as f:
@@ -717,6 +817,31 @@ def completeness(path) -> dict | None:
             return None
         return {"complete": bool(f.attrs["complete"]), "expected": int(f.attrs["cases_expected"]),
                 "done": int(f.attrs["cases_done"])}
+
+
+def beyond_spec(path) -> int:
+    """The cases a result file holds that its spec no longer asks for (0 where it does
+    not say): its rows less ``cases_done``, counted from the file's own cases, so a file
+    written before ``cases_beyond_spec`` existed says it right too."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        if "cases_done" not in f.attrs or "cases" not in f:
+            return 0
+        return max(0, len(f["cases"]) - int(f.attrs["cases_done"]))
+
+
+def beyond_spec_note(path) -> str | None:
+    """A line for a reader of a file that holds cases its spec no longer asks for; None
+    where it holds none (every view reads all of a file's rows)."""
+    extra = beyond_spec(path)
+    if not extra:
+        return None
+    state = completeness(path)
+    return (f"{path} holds {state['done'] + extra} cases: {state['done']} of the "
+            f"{state['expected']} its spec asks for and {extra} kept from an earlier version "
+            "of the spec (grid values since dropped); the views read them all — select with "
+            "--where, or rerun into a new -o for the spec's cases alone")
 
 
 def partial_note(path) -> str | None:
@@ -745,7 +870,9 @@ def merge_files(inputs, output, force=False) -> int:
     if len({s for s, _ in specs}) != 1:
         raise StoreError("the files come from different campaign specs; merge refused")
     campaign = parse_spec(specs[0][0], max_cases=None)
-    Path(output).parent.mkdir(parents=True, exist_ok=True)
+    # the lock, the journal and the write go to the file a symlinked -o names
+    output = check_output_path(output, "-o/--output", atomic=True, nothing="merged")
+    output.parent.mkdir(parents=True, exist_ok=True)
     with OutputLock(output):
         if force:
             Path(str(output) + ".journal").unlink(missing_ok=True)
