@@ -9,7 +9,8 @@
   (when each case was timed alone, ``timing = "separate"``) and pair
   interactions — one colour per kernel × estimator, one marker per σ/Δx, and the
   Pareto front of each disorder level (no configuration is both cheaper and
-  more accurate than a point on it).
+  more accurate than a point on it).  A scene that realises no σ/Δx (a snapshot,
+  a glass) is a disorder level of its own, named by its scene.
 
 Every figure is written as PNG and PDF at a paper-column width, with a JSON file
 beside it holding the plotted numbers, so a figure can be checked or redrawn.  Its
@@ -28,12 +29,16 @@ from pathlib import Path
 import numpy as np
 
 from .reduce import (
+    AXES,
     AXIS_LABELS,
     ReduceError,
     as_rows,
+    disorder_group,
+    disorder_label,
     pareto_front,
     reduce,
     resolve_along,
+    unplaced_note,
     work_precision,
 )
 from .tables import json_safe
@@ -329,19 +334,51 @@ def _shown(value) -> str:
     return f"{value:g}" if isinstance(value, float) else str(value)
 
 
+def _check_panels(panels) -> None:
+    """Refuse a ``panels`` that is not an axis of the rows, naming the allowed ones."""
+    if panels is not None and panels not in AXES:
+        raise ReduceError(f"--panels {panels!r} is not an axis; allowed: {', '.join(AXES)}")
+
+
+def _panel_heading(panels, value, rows) -> str:
+    """``σ/Δx = 0.2``, or for the rows whose scene realises no value of ``panels``
+    their scene (``scene glass``): a panel is never headed by None."""
+    if value is not None:
+        return f"{AXIS_LABELS.get(panels, panels)} = {_shown(value)}"
+    scenes = sorted({str(r.get("scene")) for r in rows if r.get(panels) is None})
+    return f"scene {', '.join(scenes)} (no {AXIS_LABELS.get(panels, panels)})"
+
+
 def _panel_reductions(rows, along, by, metric, panels, fit_range):
-    """Panel values and one reduction per panel, all along the one axis ``along``."""
-    panel_values = sorted({r[panels] for r in rows}, key=str) if panels else [None]
-    reductions = []
+    """Panel values and one reduction per panel, all along the one axis ``along``.
+
+    A panel none of whose cases realises ``along`` (the glass's, along σ/Δx) is left
+    out, its cases counted in the first reduction's ``unplaced`` as a reduction counts
+    the cases it leaves out.
+    """
+    _check_panels(panels)
+    # (None, the panels of a scene that realises no value of the axis, goes last)
+    panel_values = (sorted({r[panels] for r in rows}, key=lambda v: (v is None, str(v)))
+                    if panels else [None])  # fmt: skip
+    reductions, kept, left_out = [], [], {}
     for value in panel_values:
         chosen = [r for r in rows if panels is None or r[panels] == value]
+        if panels is not None and all(r.get(along) is None for r in chosen):
+            for r in chosen:
+                left_out[str(r.get("scene"))] = left_out.get(str(r.get("scene")), 0) + 1
+            continue
+        kept.append(value)
         try:
             reductions.append(reduce(chosen, along, by, metric, fit_range))
         except ReduceError as exc:
             if panels is None:
                 raise
-            raise ReduceError(f"panel {panels} = {_shown(value)}: {exc}") from None
-    return panel_values, reductions
+            raise ReduceError(f"panel {_panel_heading(panels, value, chosen)}: {exc}") from None
+    if not reductions:  # no panel realises it: the reduction of them all says why
+        reduce(rows, along, by, metric, fit_range)
+    for scene, n in left_out.items():
+        reductions[0].unplaced[scene] = reductions[0].unplaced.get(scene, 0) + n
+    return kept, reductions
 
 
 def _line_labels(reductions) -> dict:
@@ -398,7 +435,9 @@ def convergence_plot(rows, along=None, by=None, metric="l2", panels=None, fit_ra
     ------
     ValueError
         For more lines than :data:`COLOURS` (:func:`convergence_figure` splits them
-        instead) or a zero or non-finite slope order.
+        instead) or a zero or non-finite slope order; a
+        :class:`~sphstudy.reduce.ReduceError` for a ``panels`` that is not an axis
+        (``--panels``), or a reduction that cannot be made.
 
     Examples
     --------
@@ -415,12 +454,19 @@ def convergence_plot(rows, along=None, by=None, metric="l2", panels=None, fit_ra
     if len(labels) > len(COLOURS):
         raise ValueError(f"{len(labels)} lines is more than a figure can tell apart "
                          f"({len(COLOURS)}); convergence_figure splits them")  # fmt: skip
+    has_panels = panels is not None
     fig, axes = plt.subplots(len(panel_values), 1, squeeze=False, sharex=True,
                              figsize=(COLUMN_WIDTH_IN, PANEL_HEIGHT_IN * len(panel_values)))
-    data = {"along": along, "metric": metric, "title": title, "panels": []}
+    # the cases whose scene realises no value of ``along`` (a glass along σ/Δx) are not drawn
+    unplaced = {}
+    for red in reductions:
+        for scene, n in red.unplaced.items():
+            unplaced[scene] = unplaced.get(scene, 0) + n
+    data = {"along": along, "metric": metric, "title": title, "panels": [],
+            "unplaced": unplaced}  # fmt: skip
     drew_theory = drew_flagged = False
     for ax, value, red in zip(axes[:, 0], panel_values, reductions, strict=True):
-        panel = {"panel": None if value is None else {panels: value}, "lines": []}
+        panel = {"panel": {panels: value} if has_panels else None, "lines": []}
         xs = []
         for block in red.blocks:
             for line in block.lines:
@@ -461,8 +507,7 @@ def convergence_plot(rows, along=None, by=None, metric="l2", panels=None, fit_ra
             ax.invert_xaxis()
         panel["slope_triangles"] = _panel_slopes(slopes, value) if xs else []
         ax.set_ylabel(metric_label(metric))
-        heading = None if value is None else (
-            f"{AXIS_LABELS.get(panels, panels)} = {_shown(value)}")  # fmt: skip
+        heading = _panel_heading(panels, value, rows) if has_panels else None
         if title or heading:
             ax.set_title(_wrapped(" · ".join(t for t in (title, heading) if t),
                                   COLUMN_WIDTH_IN), fontsize=7)  # fmt: skip
@@ -497,8 +542,10 @@ def convergence_figure(rows, out_dir, along=None, by=None, metric="l2", panels=N
     value of a ``by`` or series key where that key allows (else in order), and ``log``
     gets one line saying how.  Returns the written paths.  The JSON beside a figure
     lists, per panel, every line's label, colour, computed points (x, mean, ci95,
-    flagged), theory points, fitted order and the slope triangles drawn.  ``slopes``
-    as for :func:`convergence_plot` (default: no triangle).
+    flagged), theory points, fitted order and the slope triangles drawn, and under
+    ``unplaced`` the cases left out, by scene, because their scene realises no value of
+    ``along`` (``log`` names them too).  ``slopes`` as for :func:`convergence_plot`
+    (default: no triangle).
 
     Examples
     --------
@@ -516,7 +563,9 @@ def convergence_figure(rows, out_dir, along=None, by=None, metric="l2", panels=N
     of_panel = dict(zip(map(_key_of, panel_values), reductions, strict=True))
 
     def line_of(row):  # the label of the line a row is drawn on, in its panel's reduction
-        red = of_panel[_key_of(row[panels]) if panels else None]
+        red = of_panel.get(_key_of(row[panels]) if panels else None)
+        if red is None:  # a panel left out: its scene realises no value of ``along``
+            return None
         return _label({k: row.get(k) for k in (*red.by, *red.series_keys)})
 
     parts = [(None, rows)]
@@ -545,6 +594,8 @@ def convergence_figure(rows, out_dir, along=None, by=None, metric="l2", panels=N
         name = stem if len(parts) == 1 else f"{stem}_{i + 1}"
         paths += _save(fig, Path(out_dir), name, formats, data)
         plt.close(fig)
+        if data["unplaced"]:
+            log(f"{name}: not drawn: {unplaced_note(data['unplaced'], along)}")
     return paths
 
 
@@ -580,7 +631,8 @@ def work_precision_plot(rows, metric="l2", title=None):
     if all(math.isfinite(c["core_s_per_lambda"]) for c in configs):
         costs.insert(0, ("core_s_per_lambda", r"core-seconds per $\lambda^d$"))
     labels = sorted({_wp_label(c) for c in configs})
-    sigmas = sorted({c["sigma_over_dx"] for c in configs})
+    # the disorder levels: each σ/Δx, then each scene that realises none (a glass)
+    sigmas = sorted({disorder_group(c) for c in configs})
     if len(labels) > len(COLOURS) or len(sigmas) > len(MARKERS):
         raise ValueError("too many kernel × estimator or σ/Δx values for one figure; "
                          "work_precision_figure splits them")  # fmt: skip
@@ -593,19 +645,22 @@ def work_precision_plot(rows, metric="l2", title=None):
             label = _wp_label(c)
             colour = COLOURS[labels.index(label)]
             ax.plot(c[key], c["error"], ls="none", marker=MARKERS[sigmas.index(
-                c["sigma_over_dx"])], ms=3.5, color=colour, gid="computed")  # fmt: skip
+                disorder_group(c))], ms=3.5, color=colour, gid="computed")  # fmt: skip
             panel["points"].append({"label": label, "colour": colour, "cost": c[key],
                                     "error": c["error"], "sigma_over_dx": c["sigma_over_dx"],
+                                    "disorder": disorder_label(disorder_group(c)),
                                     "dx_over_h": c["dx_over_h"],
                                     "h_over_lambda": c["h_over_lambda_realised"]})  # fmt: skip
-        for i, sigma in enumerate(sigmas):
-            group = [c for c in configs if c["sigma_over_dx"] == sigma]
+        for i, disorder in enumerate(sigmas):
+            group = [c for c in configs if disorder_group(c) == disorder]
             front = [group[j] for j in pareto_front([(c[key], c["error"]) for c in group])]
             fx = [c[key] for c in front]
             fy = [c["error"] for c in front]
             ax.step(fx, fy, where="post", color="black", lw=0.8,
                     ls=FRONT_STYLES[i % len(FRONT_STYLES)])  # fmt: skip
-            panel["fronts"].append({"sigma_over_dx": sigma, "cost": fx, "error": fy})
+            panel["fronts"].append({"sigma_over_dx": group[0]["sigma_over_dx"],
+                                    "disorder": disorder_label(disorder), "cost": fx,
+                                    "error": fy})  # fmt: skip
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel(xlabel)
@@ -623,8 +678,16 @@ def work_precision_plot(rows, metric="l2", title=None):
                for i in range(len(labels))]  # fmt: skip
     handles += [Line2D([], [], ls=FRONT_STYLES[i % len(FRONT_STYLES)], marker=MARKERS[i],
                        ms=3.5, color="black") for i in range(len(sigmas))]  # fmt: skip
-    _legend_below(fig, handles, labels + [f"σ/Δx = {s:g} (front)" for s in sigmas])
+    _legend_below(fig, handles, labels + [f"{disorder_label(s)} (front)" for s in sigmas])
     return fig, data
+
+
+def _disorder_range(groups) -> str:
+    """``σ/Δx = 0 … 0.8`` for consecutive disorder groups (a scene without σ/Δx by name)."""
+    first, last = groups[0], groups[-1]
+    if first[0] == last[0] == 0:
+        return f"σ/Δx = {first[1]:g} … {last[1]:g}"
+    return f"{disorder_label(first)} … {disorder_label(last)}"
 
 
 def work_precision_figure(rows, out_dir, metric="l2", formats=("png", "pdf"),
@@ -642,7 +705,7 @@ def work_precision_figure(rows, out_dir, metric="l2", formats=("png", "pdf"),
     if not configs:
         raise ValueError("no unflagged case with a finite error to draw")
     pairs = sorted({(c["kernel"], c["estimator"]) for c in configs})
-    sigmas = sorted({c["sigma_over_dx"] for c in configs})
+    sigmas = sorted({disorder_group(c) for c in configs})  # as work_precision_plot's
     label_parts, sigma_parts, hows = [(None, None)], [(None, None)], []
     if len(pairs) > len(COLOURS):
         lines = [{"kernel": k, "estimator": e} for k, e in pairs]
@@ -658,11 +721,11 @@ def work_precision_figure(rows, out_dir, metric="l2", formats=("png", "pdf"),
             hows.append(f"by {key}")
     if len(sigmas) > len(MARKERS):
         chunks = [sigmas[i : i + len(MARKERS)] for i in range(0, len(sigmas), len(MARKERS))]
-        sigma_parts = [(f"σ/Δx = {chunk[0]:g} … {chunk[-1]:g}", set(chunk)) for chunk in chunks]
+        sigma_parts = [(_disorder_range(chunk), set(chunk)) for chunk in chunks]
         hows.append(f"{len(MARKERS)} σ/Δx at most")
     parts = [(" · ".join(t for t in (lt, st) if t) or None,
               [r for r in rows if (ls is None or _wp_label(r) in ls)
-               and (ss is None or r["sigma_over_dx"] in ss)])
+               and (ss is None or disorder_group(r) in ss)])
              for lt, ls in label_parts for st, ss in sigma_parts]  # fmt: skip
     if len(parts) > 1:
         many = [f"{len(pairs)} kernel × estimator pairs ({len(COLOURS)} colours)"
@@ -867,9 +930,18 @@ def error_map_figure(rows, path_stem, by="estimator", x="dx_over_h", y="h_over_l
     """log10 of the seed-mean error over a (x, y) grid, one panel per value of ``by``, saved.
 
     Each cell is printed with its value; the colour bar is labelled with the metric and
-    its normalisation (:func:`metric_label`).  Returns the written paths.
+    its normalisation (:func:`metric_label`).  A case whose scene realises no ``x`` or
+    ``y`` (a glass has no σ/Δx) has no cell and is left out.  Returns the written paths.
+
+    Raises
+    ------
+    ValueError
+        If no case realises both ``x`` and ``y``.
     """
     plt = _pyplot()
+    rows = [r for r in rows if r.get(x) is not None and r.get(y) is not None]
+    if not rows:
+        raise ValueError(f"no case realises both {x} and {y}: no error map to draw")
     values = sorted({r[by] for r in rows}, key=str)
     xs = sorted({r[x] for r in rows})
     ys = sorted({r[y] for r in rows})

@@ -21,6 +21,12 @@ and the least-squares order is the slope of :math:`\ln\bar e` against
 the *realised* value of the axis (h/λ is realised through an integer particle
 count; see :func:`sphstudy.lattice.size_box`).
 
+A scene that realises no value of an axis (a snapshot or a glass has no σ/Δx, a
+snapshot no seed) holds None there: such a case is not on a refinement axis it does
+not realise.  A reduction along that axis leaves it out and says so
+(:attr:`Reduction.unplaced`, a note under the tables); elsewhere its column is blank
+or absent, and a work-precision group is its scene (:func:`disorder_group`).
+
 Cases whose status is not ``ok`` (a correction fell back, a value was not
 finite) or whose metric is not finite are *flagged*: shown in the level's flag
 column with the reason and never averaged in.  A level with no unflagged seed
@@ -49,7 +55,8 @@ __all__ = [
     "load_rows", "rows_from_records", "parse_where", "select", "reduce", "resolve_along",
     "Reduction",
     "work_precision",
-    "recommend", "AXIS_LABELS", "REFINEMENT_AXES", "METRICS", "ReduceError",
+    "recommend", "disorder_group", "disorder_label", "unplaced_note",
+    "AXIS_LABELS", "REFINEMENT_AXES", "METRICS", "ReduceError",
 ]  # fmt: skip
 
 AXES = ("scene", "kernel", "estimator", "volume", "dx_over_h", "h_over_lambda", "sigma_over_dx",
@@ -169,8 +176,14 @@ def select(rows: list[dict], where: dict) -> list[dict]:
     """Rows whose parameters take one of the allowed values for every key of ``where``."""
     chosen = [r for r in rows if all(_matches(r.get(k), v) for k, v in where.items())]
     if rows and not chosen:
-        present = {k: sorted({r.get(k) for r in rows}, key=str) for k in where}
-        raise ReduceError(f"no case matches --where {where}; values present: {present}")
+        # (None is no value: the axis is one the case's scene does not realise, so name it)
+        present = {k: sorted({r.get(k) for r in rows if r.get(k) is not None}, key=str)
+                   for k in where}  # fmt: skip
+        lacking = {k: sorted({str(r.get("scene")) for r in rows if r.get(k) is None})
+                   for k in where}  # fmt: skip
+        raise ReduceError(f"no case matches --where {where}; values present: {present}"
+                          + "".join(f"; no {k} in scene {', '.join(scenes)}"
+                                    for k, scenes in lacking.items() if scenes))
     return chosen
 
 
@@ -180,6 +193,62 @@ def _varying(rows, keys):
 
 def _key(value):
     return round(value, 12) if isinstance(value, float) else value
+
+
+def _sortable(values: tuple) -> tuple:
+    """A sort key of a tuple of axis values in which None (an axis the case's scene does
+    not realise) sorts after every value: None and a number do not compare."""
+    return tuple((v is None, 0 if v is None else v) for v in values)
+
+
+def _refines(rows, axis) -> bool:
+    """Whether ``axis`` takes more than one value among the rows that realise it."""
+    return len({_key(r.get(axis)) for r in rows if r.get(axis) is not None}) > 1
+
+
+def _flag_text(row, flag) -> str:
+    # a seedless scene (a snapshot) has no seed to name
+    return flag if row.get("seed") is None else f"seed {row['seed']}: {flag}"
+
+
+def disorder_group(row) -> tuple:
+    """The disorder group of a case or configuration: its σ/Δx, or its scene if it has none.
+
+    Work-precision tables, fronts and recommendations compare configurations of one
+    disorder.  A scene that realises no σ/Δx (a snapshot, a glass) is a disorder of its
+    own, so its configurations form their own group.
+
+    Parameters
+    ----------
+    row : dict
+        A row of :func:`load_rows` or a configuration of :func:`work_precision` (both
+        hold ``sigma_over_dx`` and ``scene``).
+
+    Returns
+    -------
+    tuple
+        ``(0, σ/Δx, "")`` or ``(1, 0.0, scene)``: groups with a σ/Δx sort first, by it.
+    """
+    sigma = row.get("sigma_over_dx")
+    if sigma is None:
+        return (1, 0.0, str(row.get("scene", DEFAULT_SCENE)))
+    return (0, round(float(sigma), 12), "")  # as _key: equal values to round-off are one
+
+
+def unplaced_note(unplaced: dict, along: str) -> str:
+    """The cases a reduction along ``along`` left out (:attr:`Reduction.unplaced`), by
+    scene, and how to reduce them: ``2 cases of scene glass, which realise no σ/Δx
+    (reduce them with --where scene=glass)``."""
+    parts = [f"{n} case{'s' if n > 1 else ''} of scene {scene}"
+             for scene, n in sorted(unplaced.items())]  # fmt: skip
+    return (f"{', '.join(parts)}, which realise no {AXIS_LABELS[along]} (reduce them with "
+            f"--where scene={'|'.join(sorted(unplaced))})")
+
+
+def disorder_label(group: tuple) -> str:
+    """``σ/Δx = 0.2`` or ``scene glass``: the name of a :func:`disorder_group`."""
+    kind, sigma, scene = group
+    return f"σ/Δx = {sigma:g}" if kind == 0 else f"scene {scene}"
 
 
 # ------------------------------------------------------------------ reduction
@@ -233,6 +302,21 @@ class Block:
 
 @dataclass
 class Reduction:
+    """The blocks × lines × levels of :func:`reduce`.
+
+    Attributes
+    ----------
+    along, by, series_keys, dependent_keys, metric
+        The refinement axis, the block keys, the line keys, the columns that change
+        with ``along``, and the metric reduced.
+    blocks : list of Block
+    fit_range : tuple or None
+        The ``along`` range of the least-squares orders.
+    unplaced : dict
+        Scene → number of cases left out because their scene realises no value of
+        ``along`` (a glass along σ/Δx); empty when every case is on the axis.
+    """
+
     along: str
     by: list
     series_keys: list
@@ -240,6 +324,7 @@ class Reduction:
     metric: str
     blocks: list = field(default_factory=list)
     fit_range: tuple | None = None
+    unplaced: dict = field(default_factory=dict)
 
 
 def _flag(row, metric) -> str | None:
@@ -264,7 +349,7 @@ def _mean(values):
 
 def _level(rows, along, metric, dependents) -> Level:
     good = [r for r in rows if _flag(r, metric) is None]
-    flags = [f"seed {r['seed']}: {_flag(r, metric)}" for r in rows if _flag(r, metric)]
+    flags = [_flag_text(r, _flag(r, metric)) for r in rows if _flag(r, metric)]
     values = np.array([r["metrics"][metric] for r in good], dtype=float)
     n = values.size
     std = float(np.std(values, ddof=1)) if n >= 2 else math.nan
@@ -329,23 +414,29 @@ def _groups(rows, keys):
 def resolve_along(rows, along=None) -> str:
     """The refinement axis of ``rows``: ``along`` checked, or the first that varies.
 
+    An axis varies where it takes two values or more among the rows that realise it (a
+    glass realises no σ/Δx: None is no value).
+
     Parameters
     ----------
     rows : list of dict
         Cases, as :func:`load_rows` gives them (not empty).
     along : str, optional
-        An axis of :data:`REFINEMENT_AXES`; None picks the first of them that varies.
+        An axis of :data:`REFINEMENT_AXES`; None picks the first of them that varies,
+        one that every row realises before one that only some do (a reduction leaves
+        out the rows that do not: :attr:`Reduction.unplaced`).
 
     Raises
     ------
     ReduceError
         If ``along`` is not a refinement axis, or is named and has one value in ``rows``.
     """
-    varying = _varying(rows, REFINEMENT_AXES)
+    varying = [k for k in REFINEMENT_AXES if _refines(rows, k)]
     # the default may fall on an axis with one value (one case, `sphstudy case`): a table of
     # single levels is then all there is; an axis asked for by name must refine
     if along is None:
-        return varying[0] if varying else "h_over_lambda"
+        everywhere = [k for k in varying if all(r.get(k) is not None for r in rows)]
+        return (everywhere or varying or ["h_over_lambda"])[0]
     if along not in REFINEMENT_AXES:
         raise ReduceError(f"--along {along!r} is not a refinement axis; allowed: "
                           f"{', '.join(REFINEMENT_AXES)}")  # fmt: skip
@@ -356,10 +447,14 @@ def resolve_along(rows, along=None) -> str:
 
 def _one_value(rows, along, varying) -> str:
     """Why ``along`` cannot refine these rows, and which axes could."""
-    value = rows[0].get(along)
-    shown = f"{value:g}" if isinstance(value, float) else str(value)
     instead = (f"the axes that vary, and can be --along: {', '.join(varying)}" if varying
                else f"none of {', '.join(REFINEMENT_AXES)} varies in them")  # fmt: skip
+    realised = [r.get(along) for r in rows if r.get(along) is not None]
+    if not realised:
+        scenes = ", ".join(sorted({str(r.get("scene")) for r in rows}))
+        return f"--along {along}: no case realises it (scene {scenes}); {instead}"
+    value = realised[0]
+    shown = f"{value:g}" if isinstance(value, float) else str(value)
     return (f"--along {along} has one value in these cases ({along} = {shown}), so every "
             f"line would be a single level; {instead}")
 
@@ -372,12 +467,24 @@ def reduce(rows, along=None, by=None, metric="l2", fit_range=None, theory=True) 
     ReduceError
         For no rows, an unknown ``along``, ``by`` or ``metric``, or an ``along`` named
         explicitly that has one value in ``rows`` (the default ``along`` may have one).
+
+    Notes
+    -----
+    Rows that realise no value of ``along`` (a glass along σ/Δx) are not on the axis:
+    they are left out, counted by scene in :attr:`Reduction.unplaced`.
     """
     rows = as_rows(rows)
     if not rows:
         raise ReduceError("no cases to reduce")
-    varying = _varying(rows, AXES)
     along = resolve_along(rows, along)
+    unplaced = {}
+    for r in rows:
+        if r.get(along) is None:
+            unplaced[str(r.get("scene"))] = unplaced.get(str(r.get("scene")), 0) + 1
+    rows = [r for r in rows if r.get(along) is not None]
+    if not rows:  # only the fallback along of resolve_along can get here
+        raise ReduceError(f"no case realises {along}; scenes: {', '.join(sorted(unplaced))}")
+    varying = _varying(rows, AXES)
     by = list(by) if by is not None else ["kernel", "estimator"]
     for key in by:
         if key not in AXES or key in (along, "seed"):
@@ -392,10 +499,12 @@ def reduce(rows, along=None, by=None, metric="l2", fit_range=None, theory=True) 
     dependent = [k for k in others
                  if all(len({_key(r[k]) for r in g}) == 1 for g in at_level.values())]  # fmt: skip
     series_keys = [k for k in others if k not in dependent]
-    result = Reduction(along, by, series_keys, dependent, metric, fit_range=fit_range)
+    result = Reduction(along, by, series_keys, dependent, metric, fit_range=fit_range,
+                       unplaced=unplaced)
     for bkey, brows in sorted(_groups(rows, by).items(), key=lambda kv: str(kv[0])):
         block = Block(dict(zip(by, bkey, strict=True)), [])
-        for skey, srows in sorted(_groups(brows, series_keys).items(), key=lambda kv: kv[0]):
+        for skey, srows in sorted(_groups(brows, series_keys).items(),
+                                  key=lambda kv: _sortable(kv[0])):
             levels = [_level(lrows, along, metric, dependent)
                       for lrows in _groups(srows, [along]).values()]  # fmt: skip
             levels.sort(key=lambda lv: -lv.x)
@@ -449,9 +558,13 @@ def _attach_theory(levels, by_level, along, metric) -> None:
 def work_precision(rows, metric="l2") -> list[dict]:
     """Cost against error per configuration (seeds averaged), sorted by disorder then error.
 
+    The disorder is :func:`disorder_group`: σ/Δx, or the scene of a configuration that
+    realises none.
+
     Costs are normalised to one wavelength cube λ^d of the physical problem, the fair
     comparison between configurations that resolve the wave differently:
-    particles per λ^d = (λ/Δx)^d.  ``core_s_per_lambda`` is core-seconds (wall time
+    particles per λ^d = (λ/Δx)^d = (Δx/h · h/λ)^(−d), the case's realised values (in
+    whatever units its particles came in).  ``core_s_per_lambda`` is core-seconds (wall time
     × ranks) of the case's own lattice, halo, search and evaluation when the
     campaign ran with ``timing = "separate"``; under ``"fused"`` the measured time
     is shared by every case of a geometry group, so it is reported as
@@ -463,8 +576,11 @@ def work_precision(rows, metric="l2") -> list[dict]:
     for rs in configs.values():
         r0 = rs[0]
         good = [r for r in rs if _flag(r, metric) is None]
-        flags = [f"seed {r['seed']}: {_flag(r, metric)}" for r in rs if _flag(r, metric)]
-        per_lambda = (1.0 / r0["geometry"]["dx"]) ** r0["dim"]
+        flags = [_flag_text(r, _flag(r, metric)) for r in rs if _flag(r, metric)]
+        # λ/Δx = 1/(Δx/h · h/λ), realised: a lattice's box has λ = 1, a snapshot's λ is
+        # its box over the wavelengths fitted to h/λ, so Δx alone is not λ/Δx there
+        geom = r0["geometry"]
+        per_lambda = (1.0 / (geom["dx_over_h"] * geom["h_over_lambda"])) ** r0["dim"]
         shared = max(r["cases_sharing"] for r in rs)
         separate = all(r["timing_mode"] == "separate" for r in rs)
         seconds = _mean([r["core_seconds"] / r["n_particles"] for r in rs])
@@ -484,7 +600,7 @@ def work_precision(rows, metric="l2") -> list[dict]:
             "timing_mode": "separate" if separate else "fused",
             "shared_by": 1 if separate else shared,
         })  # fmt: skip
-    out.sort(key=lambda c: (c["sigma_over_dx"], c["error"] if np.isfinite(c["error"])
+    out.sort(key=lambda c: (disorder_group(c), c["error"] if np.isfinite(c["error"])
                             else math.inf))  # fmt: skip
     return out
 
@@ -506,14 +622,21 @@ def recommend(configs, target_error: float) -> list[dict]:
 
     Cost is core-seconds per λ^d where every candidate's time was measured alone
     (``timing = "separate"``), else pair interactions per λ^d; each answer says
-    which.  Returns one dict per σ/Δx: ``best`` (or None), ``cost_key``,
-    ``evidence`` (the candidates reaching the target, cheapest first, plus the
-    lowest-error one that does not) and ``closest`` when nothing reaches it.
+    which.  Returns one dict per disorder (:func:`disorder_group`: each σ/Δx, then
+    each scene that realises none): ``disorder`` (its name, e.g. ``σ/Δx = 0.2`` or
+    ``scene glass``), ``sigma_over_dx`` (None for a scene's group), ``best`` (or
+    None), ``cost_key``, ``evidence`` (the candidates reaching the target, cheapest
+    first, plus the lowest-error one that does not) and ``closest`` when nothing
+    reaches it.
     """
     if not target_error > 0:
         raise ReduceError(f"--target-error must be a positive number, got {target_error}")
     out = []
-    for (sigma,), cs in sorted(_groups(configs, ["sigma_over_dx"]).items()):
+    groups = {}
+    for c in configs:
+        groups.setdefault(disorder_group(c), []).append(c)
+    for group, cs in sorted(groups.items()):
+        sigma = group[1] if group[0] == 0 else None
         cost_key = ("core_s_per_lambda" if all(np.isfinite(c["core_s_per_lambda"]) for c in cs)
                     else "pairs_per_lambda")  # fmt: skip
         usable = [c for c in cs if not c["flags"] and np.isfinite(c["error"])]
@@ -525,7 +648,8 @@ def recommend(configs, target_error: float) -> list[dict]:
                           key=lambda c: c[cost_key])  # fmt: skip
         missing = sorted((c for c in usable if upper(c) > target_error), key=upper)
         out.append({
-            "sigma_over_dx": sigma, "target_error": target_error, "cost_key": cost_key,
+            "disorder": disorder_label(group), "sigma_over_dx": sigma,
+            "target_error": target_error, "cost_key": cost_key,
             "best": reaching[0] if reaching else None,
             "evidence": reaching[:5] + missing[:1],
             "closest": None if reaching else (missing[0] if missing else None),

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .reduce import AXIS_LABELS
+from .reduce import AXIS_LABELS, disorder_group, disorder_label, unplaced_note
 
 __all__ = ["render_reduction", "render_work_precision", "render_recommendation", "json_safe",
            "condition_text"]
@@ -152,12 +152,15 @@ def _csv(header, rows) -> str:
 # ------------------------------------------------------------------ convergence tables
 def _block_title(red, block) -> str:
     metric = METRIC_LABELS.get(red.metric, red.metric)
-    key = ", ".join(f"{AXIS_LABELS[k]} = {_value(v)}" for k, v in block.key.items())
+    # (a key the block's scene does not realise is left out, not shown as a blank)
+    key = ", ".join(f"{AXIS_LABELS[k]} = {_value(v)}" for k, v in block.key.items()
+                    if v is not None)  # fmt: skip
     return f"{metric} error along {AXIS_LABELS[red.along]}" + (f" — {key}" if key else "")
 
 
 def _fit_note(red, line) -> str:
-    series = ", ".join(f"{AXIS_LABELS[k]} = {_value(v)}" for k, v in line.series.items())
+    series = ", ".join(f"{AXIS_LABELS[k]} = {_value(v)}" for k, v in line.series.items()
+                       if v is not None)  # fmt: skip
     f = line.fit
     where = f"{series}: " if series else ""
     if f.levels < 2:
@@ -183,10 +186,19 @@ def _reduction_tables(red) -> list:
     tables = []
     for block in red.blocks:
         rows, notes = [], []
+        # an axis no line of the block realises (σ/Δx of a glass) is an absent column;
+        # where some lines do, the others show "—"
+        absent = {k for k in red.series_keys if all(ln.series[k] is None for ln in block.lines)}
+        absent |= {k for k in red.dependent_keys
+                   if all(lv.dependents[k] is None for ln in block.lines for lv in ln.levels)}
+
+        def shown(key, value, absent=absent):
+            return "" if key in absent else _value(value)
+
         for line in block.lines:
             for lv in line.levels:
-                rows.append([_value(v) for v in line.series.values()]
-                            + [_g(lv.x)] + [_value(v) for v in lv.dependents.values()]
+                rows.append([shown(k, v) for k, v in line.series.items()]
+                            + [_g(lv.x)] + [shown(k, v) for k, v in lv.dependents.items()]
                             + [str(lv.n_seeds), _e(lv.mean) or "—", _e(lv.ci95, 1),
                                _e(lv.sampling, 1),
                                _e(lv.linf, 3), _e(lv.smoothing, 3), _e(lv.discretisation, 3),
@@ -197,6 +209,9 @@ def _reduction_tables(red) -> list:
             notes.append(_fit_note(red, line))
         cols, rows = _keep_filled(columns, rows)
         tables.append(_Table(_block_title(red, block), cols, rows, notes))
+    if tables and red.unplaced:
+        tables[-1].notes.append("not in these tables: "
+                                + unplaced_note(red.unplaced, red.along))
     return tables
 
 
@@ -249,10 +264,10 @@ def _wp_tables(configs, metric) -> list:
                ("pl", "pairs/λ^d", r"pairs/$\lambda^d$"),
                ("text", "flags", "flags")]  # fmt: skip
     tables = []
-    by_sigma = {}
+    by_disorder = {}  # σ/Δx, or the scene of a configuration that realises none
     for c in configs:
-        by_sigma.setdefault(c["sigma_over_dx"], []).append(c)
-    for sigma, cs in sorted(by_sigma.items()):
+        by_disorder.setdefault(disorder_group(c), []).append(c)
+    for group, cs in sorted(by_disorder.items()):
         rows = [[c["kernel"], c["estimator"], c["volume"], _g(c["dx_over_h"]),
                  _g(c["h_over_lambda_realised"]), str(c["seeds"]), _e(c["error"]) or "—",
                  _e(c["error_ci95"], 1), _g(c["particles_per_lambda"]),
@@ -267,7 +282,7 @@ def _wp_tables(configs, metric) -> list:
                          f"\"separate\" to measure each case alone. Pairs are each "
                          f"kernel's own (within its support).")  # fmt: skip
         cols, rows = _keep_filled(columns, rows)
-        tables.append(_Table(f"cost against {m} error — σ/Δx = {sigma:g} (λ = 1; costs per "
+        tables.append(_Table(f"cost against {m} error — {disorder_label(group)} (λ = 1; costs per "
                              f"wavelength cube λ^d)", cols, rows, notes))  # fmt: skip
     return tables
 
@@ -283,7 +298,19 @@ def render_work_precision(configs, metric="l2", fmt="md", standalone=False) -> s
     return _tex(tables, standalone) if fmt == "tex" else _md(tables)
 
 
+def _config_text(c) -> str:
+    """``kernel = …, estimator = …, Δx/h = …, h/λ = …``, leaving out what the scene does
+    not realise."""
+    parts = [f"kernel = {c['kernel']}", f"estimator = {c['estimator']}"]
+    if c.get("dx_over_h") is not None:
+        parts.append(f"Δx/h = {c['dx_over_h']:g}")
+    if c.get("h_over_lambda_realised") is not None:
+        parts.append(f"h/λ = {c['h_over_lambda_realised']:.4g}")
+    return ", ".join(parts)
+
+
 def render_recommendation(answers, metric="l2", fmt="md") -> str:
+    """The answers of :func:`sphstudy.reduce.recommend` as Markdown (or ``fmt="json"``)."""
     if fmt == "json":
         return json.dumps(json_safe(answers), indent=2) + "\n"
     m = METRIC_LABELS.get(metric, metric)
@@ -291,19 +318,16 @@ def render_recommendation(answers, metric="l2", fmt="md") -> str:
     for a in answers:
         unit = ("core-s per λ^d" if a["cost_key"] == "core_s_per_lambda"
                 else "pair interactions per λ^d (times not measured per case)")  # fmt: skip
-        head = f"σ/Δx = {a['sigma_over_dx']:g}, target {m} ≤ {a['target_error']:g}: "
+        disorder = a.get("disorder") or disorder_label(disorder_group(a))
+        head = f"{disorder}, target {m} ≤ {a['target_error']:g}: "
         b = a["best"]
         if b:
-            lines.append(head + f"cheapest is kernel = {b['kernel']}, estimator = "
-                         f"{b['estimator']}, Δx/h = {b['dx_over_h']:g}, h/λ = "
-                         f"{b['h_over_lambda_realised']:.4g} ({b['volume']} volumes): {m} = "
-                         f"{b['error']:.3e} at {b[a['cost_key']]:.3g} {unit}")  # fmt: skip
+            lines.append(head + f"cheapest is {_config_text(b)} ({b['volume']} volumes): "
+                         f"{m} = {b['error']:.3e} at {b[a['cost_key']]:.3g} {unit}")
         elif a["closest"]:
             c = a["closest"]
             lines.append(head + f"no measured configuration reaches it; the lowest error is "
-                         f"{c['error']:.3e} (kernel = {c['kernel']}, estimator = "
-                         f"{c['estimator']}, Δx/h = {c['dx_over_h']:g}, h/λ = "
-                         f"{c['h_over_lambda_realised']:.4g})")  # fmt: skip
+                         f"{c['error']:.3e} ({_config_text(c)})")
         else:
             lines.append(head + "no unflagged configuration at this disorder")
         if a["evidence"]:
