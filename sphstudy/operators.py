@@ -175,7 +175,7 @@ def _norm1(a, n):
     return norm
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)  # never a caller's: see _finish_target
 def _invert(a, inv, n):
     r"""Invert a[:n,:n] into inv[:n,:n] by Gauss–Jordan elimination with partial pivoting.
 
@@ -254,7 +254,7 @@ def _offsets(dim):
     return oG, oG1, oS0, oF0, oM, om1, om2, oT, oF1, oH, oB, oEK, oPK, oRK, oQ, oDH, oDH + 1
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath=False)
 def _finish_target(acc, t, a_val, grad_h, dim, flags, want_grad, want_lap, cond_limit, pk, pl,
                    work, out_grad, out_lap, out_flag, out_cond, out_density):  # fmt: skip
     """Every requested estimator of one target, kernel by kernel, from its sums ``acc[k]``
@@ -263,6 +263,15 @@ def _finish_target(acc, t, a_val, grad_h, dim, flags, want_grad, want_lap, cond_
 
     Shared by the general pass and the specialised ones (:mod:`sphstudy.passes`), so that
     each estimator is finished by one piece of code whichever pass summed it.
+
+    ``fastmath=False`` is explicit because numba otherwise gives a callee its caller's
+    fast-math flags: compiled from a specialised pass it took that pass's reassociation and
+    contraction, and its arithmetic then depended on where LLVM optimised it.  A pass's
+    object code holds its own (weak) copy of this function, re-optimised with the pass, and
+    a process calls the standalone copy instead whenever it has one (the process that
+    compiled the pass, or one that loaded this function for another caller): rk1 results
+    came out 1 ulp apart between a cold and a warm run (issue 33, finding 7).  In IEEE
+    order, every copy gives the same bits.
     """
     oG, oG1, oS0, oF0, oM, om1, om2, oT, oF1, oH, oB, oEK, oPK, oRK, oQ, oDH, _ = _offsets(dim)
     ns = dim * (dim + 1) // 2
