@@ -277,9 +277,8 @@ def test_only_a_partial_file_gets_a_note(finished, tmp_path):
 
 # ------------------------------------------------------------------ the lock and the merge
 def test_a_held_output_is_refused_naming_its_holder_and_free_once_released(tmp_path):
-    # given an output locked by this process (POSIX locks are per process, so the second
-    # run is another interpreter; and closing any descriptor of the lock file would drop
-    # this process's lock, so the test never opens it)
+    # given an output locked by this process (the second run is another interpreter, as a
+    # user's second run would be)
     out = tmp_path / "held.h5"
     second = [sys.executable, "-c", "import sys; from sphstudy.store import OutputLock, "
               "StoreError\ntry:\n    OutputLock(sys.argv[1]).acquire()\nexcept StoreError as e:"
