@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 
@@ -61,7 +62,7 @@ def _theory(args) -> int:
     kernel = get_kernel(args.kernel, kappa=args.kappa)
     if args.stability:
         return _stability(kernel, args.dim, args.format)
-    direction = None if args.direction is None else [int(c) for c in args.direction.split(",")]
+    direction = None if args.direction is None else _direction(args.direction)
     geom = size_box(args.dim, args.dx_over_h, args.h_over_lambda, kernel.kappa, direction)
     result = predict(kernel, geom, method=args.method)
     if args.format == "json":
@@ -142,10 +143,21 @@ def _bench(args) -> int:
 
 def _floats(text):
     try:
-        return [float(v) for v in text.split(",")]
+        values = [float(v) for v in text.split(",")]
     except ValueError:
         message = f"expected comma-separated numbers, got {text!r}"
         raise argparse.ArgumentTypeError(message) from None
+    if not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected finite numbers, got {text!r}")
+    return values
+
+
+def _direction(text):
+    try:
+        return [int(c) for c in text.split(",")]
+    except ValueError:
+        raise ValueError(f"--direction: expected comma-separated integers (e.g. 1,1,0), "
+                         f"got {text!r}") from None  # fmt: skip
 
 
 def _names(text):
@@ -192,6 +204,8 @@ def _case(args) -> int:
     args.seed = seeds
     campaign = parse_spec(case_spec(args), "sphstudy case")  # every rank: errors before work
     grid = _rank_grid(args.rank_grid, args.dim)
+    if args.dump is not None and not str(args.dump).strip():
+        raise ValueError("--dump needs a file name (the .npz the gradients go to), got ''")
     if args.dump is not None:  # np.savez adds .npz to a name without it: check that name
         dump = args.dump if str(args.dump).endswith(".npz") else f"{args.dump}.npz"
         (dump,) = _check_outputs(comm, (dump, "--dump", {"replace_hdf5": False}))
@@ -364,8 +378,12 @@ def _reduce(args) -> int:
     if note and fmt == "md":  # the tables of a partial file must say so in themselves
         text = f"> **Partial results.** {note}\n\n{text}"
     if args.output is not None:
-        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.output).write_text(text)  # a symlink is written through, and stays one
+        try:
+            Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.output).write_text(text)  # a symlink is written through, and stays one
+        except OSError as exc:  # a full device, a quota, a directory gone read-only
+            raise ValueError(f"-o/--output: cannot write {args.output}: {exc.strerror}; the "
+                             "result file is unchanged") from None  # fmt: skip
         print(f"written {args.output}")
     else:
         sys.stdout.write(text)
@@ -377,13 +395,16 @@ def _plot(args) -> int:
     from .plots import convergence_figure, work_precision_figure
     from .reduce import load_rows, parse_where, select
 
-    check_output_path(args.output, "-o/--output", "dir")  # before any figure is drawn
-    rows = select(load_rows(args.file), parse_where(args.where))
-    _partial(args.file)
     formats = _names(args.formats)
     for fmt in formats:
         if fmt not in ("png", "pdf", "svg"):
             raise ValueError(f"--formats: {fmt!r} is not one of png, pdf, svg")
+    for kind in args.kind:
+        if kind not in ("convergence", "work-precision"):
+            raise ValueError(f"--kind: {kind!r} is not one of convergence, work-precision")
+    check_output_path(args.output, "-o/--output", "dir")  # before any figure is drawn
+    rows = select(load_rows(args.file), parse_where(args.where))
+    _partial(args.file)
     paths = []
     if "convergence" in args.kind:
         paths += convergence_figure(rows, args.output, args.along, args.by, args.metric,
@@ -435,7 +456,13 @@ def _plan(args) -> int:
     if args.simulate:
         from .runner import format_simulation, simulate_campaign
 
-        ranks = [int(r) for r in _names(args.ranks)]
+        try:
+            ranks = [int(r) for r in _names(args.ranks)]
+        except ValueError:
+            raise ValueError(f"--ranks: expected a comma list of world sizes, got "
+                             f"{args.ranks!r}") from None  # fmt: skip
+        if not all(r >= 1 for r in ranks):
+            raise ValueError(f"--ranks: every world size must be ≥ 1, got {args.ranks!r}")
         result = simulate_campaign(campaign, ranks, args.ranks_per_case, args.times_from,
                                    args.cores)  # fmt: skip
         print(format_simulation(campaign, result))
@@ -934,6 +961,12 @@ def _on_sigterm(signum, frame):
     _stop("SIGTERM", 143)
 
 
+def _on_sigint(signum, frame):
+    # as SIGTERM: a KeyboardInterrupt raised inside numba's dispatcher or a weakref callback
+    # was printed as ignored (the run carried on) or became a SystemError (issue 33 trial)
+    _stop("interrupt", 130)
+
+
 def main(argv=None) -> int:
     import signal
 
@@ -945,6 +978,7 @@ def main(argv=None) -> int:
         if launcher_rank(os.environ) > 0:  # one answer from `mpiexec -n N sphstudy plan …`
             return 0
     signal.signal(signal.SIGTERM, _on_sigterm)
+    signal.signal(signal.SIGINT, _on_sigint)
     stdout = sys.stdout
     sys.stdout = _GuardedStdout(stdout)
     try:

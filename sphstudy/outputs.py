@@ -46,9 +46,12 @@ def resolve_link(path) -> Path:
     """
     path = Path(path)
     for _ in range(MAX_LINKS):
-        if not path.is_symlink():
-            return path
-        target = Path(os.readlink(path))
+        try:
+            if not path.is_symlink():
+                return path
+            target = Path(os.readlink(path))
+        except OSError as exc:  # a name longer than the file system allows, a loop in a dir
+            raise OutputPathError(f"{path}: {exc.strerror}; choose another path") from None
         # a relative link is relative to the link's own directory; not normalised, since
         # '..' after a symlinked directory is not the lexical parent
         path = target if target.is_absolute() else path.parent / target
@@ -108,7 +111,10 @@ def check_output_path(path, option: str, kind: str = "file", *, atomic: bool = F
     if not str(path).strip():
         raise OutputPathError(f"{option} is empty; it takes {what}")
     given = path
-    path = resolve_link(path)
+    try:
+        path = resolve_link(path)
+    except OutputPathError as exc:
+        raise OutputPathError(f"{option}: {exc}") from None
     shown = str(given) if path == Path(given) else f"{given} (a symlink to {path})"
 
     def refuse(reason: str) -> OutputPathError:

@@ -222,6 +222,10 @@ def _record(case, res, geom, comm, domain, timings, neighbours) -> dict:
     if estimator in res.get("profile", {}):
         metrics["profile_l2"] = res["profile"][estimator]
     status, reason = _record_status(metrics, fallbacks)
+    if neighbours.get("pairs", 1) == 0:  # every "estimate" is an empty sum: never "ok"
+        status, reason = "no-neighbours", (
+            f"no particle has a neighbour within its support (0 pairs; Δx/h = "
+            f"{geom.dx_over_h:.3g}): h is far below the spacing")
     return {
         "case_id": case.case_id, "name": case.name, "status": status, "reason": reason,
         "params": case.params,
@@ -232,7 +236,8 @@ def _record(case, res, geom, comm, domain, timings, neighbours) -> dict:
 
 
 def _record_status(metrics, fallbacks) -> tuple[str, str]:
-    """``("ok" | "fallback" | "non-finite", reason)`` of a case from its metrics.
+    """``("ok" | "fallback" | "non-finite", reason)`` of a case from its metrics (a case
+    whose particles have no neighbour at all is ``"no-neighbours"``: :func:`_record`).
 
     A non-finite norm is never silent: the case is flagged and the reason counts
     the non-finite estimates behind it.  The parts of the error split and the

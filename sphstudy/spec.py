@@ -58,8 +58,11 @@ def _range(lo, hi, lo_open=False):
 # A campaign name becomes file names (results/<name>.h5), a Slurm job name and an HDF5
 # attribute, so it keeps to what every one of them takes unquoted (campaigns/demo.toml says
 # so): a quote, a space or a non-ASCII letter would need escaping in one of them.
-NAME_PATTERN = re.compile(r"[A-Za-z0-9_-]+")
-NAME_ALLOWED = "a non-empty name of ASCII letters, digits, '-' and '_' (e.g. 'demo_3d')"
+# at most 100 characters: the name becomes file names (<name>.slurm, <name>_<i>.h5) and a
+# job name, and a file name may have 255 bytes at most
+NAME_PATTERN = re.compile(r"[A-Za-z0-9_-]{1,100}")
+NAME_ALLOWED = ("a non-empty name of at most 100 ASCII letters, digits, '-' and '_' "
+                "(e.g. 'demo_3d')")
 
 
 def _legacy_name(v) -> bool:
@@ -340,6 +343,7 @@ def parse_spec(text: str, origin: str = "<spec>", max_cases: int | None = MAX_CA
     scene_keys = _parse_scene_tables(data.get("scene", {}))
     if strict:
         _check_scene_tables_used(data.get("scene", {}), grid, zips)
+        _check_axes_read(grid, zips)
     combinations = _check_size(grid, zips, max_cases)
     if progress is not None and combinations > 20_000:
         progress(f"expanding and checking {combinations:,} combinations (about "
@@ -504,6 +508,24 @@ def _check_scene_tables_used(table, grid, zips) -> None:
             raise SpecError(f"[scene.{name}] is given but no case uses scene {name!r}: the "
                             f"campaign's scenes are {sorted(used)}{how}; add {name!r} to "
                             f"grid.scene or remove the [scene.{name}] table")  # fmt: skip
+
+
+def _check_axes_read(grid, zips) -> None:
+    """Refuse a scene axis given values other than its default when no scene of the campaign
+    reads it (``grading`` in a campaign of lattices): every value would be dropped, so
+    the grid would silently hold fewer cases than it says."""
+    used = _scenes_used(grid, zips)
+    given = {a: v for a, v in grid.items()} | {a: [row[i] for row in rows] for axes, rows in zips
+                                              for i, a in enumerate(axes)}  # fmt: skip
+    for axis, values in given.items():
+        if axis not in SCENE_AXES or any(axis in get_scene(n).axes for n in used):
+            continue
+        if all(v == AXES[axis][1] for v in values):
+            continue  # the default written out changes nothing
+        readers = sorted(n for n in available_scenes() if axis in get_scene(n).axes)
+        raise SpecError(f"grid axis {axis!r} = {values} is read by no scene of this campaign "
+                        f"({sorted(used)}), so every value would be dropped; scenes that read "
+                        f"it: {readers} — add one to grid.scene, or remove the axis")  # fmt: skip
 
 
 def _same_to_roundoff(a: float, b: float) -> bool:

@@ -719,12 +719,15 @@ def read_cases(path) -> dict:
     """
     import h5py
 
+    if Path(path).is_dir():
+        raise StoreError(f"cannot read result file {path}: it is a directory; give the .h5 "
+                         "file that `sphstudy run -o` wrote")  # fmt: skip
     try:
         f = h5py.File(path, "r")
     except FileNotFoundError:
         raise StoreError(f"cannot read result file {path}: there is no such file") from None
-    except OSError as exc:
-        raise _damaged(path, f"{exc}") from None
+    except OSError as exc:  # h5py's text spans lines: one line, as every refusal
+        raise _damaged(path, " ".join(str(exc).split())) from None
     with f:
         missing = [a for a in ROOT_ATTRS if a not in f.attrs]
         if missing:

@@ -137,12 +137,26 @@ def test_campaign_job_under_srun_pmi2_equals_the_direct_run(cluster, reference, 
 
 
 def test_srun_mpi_none_is_refused_before_any_work(cluster, tmp_path):
-    # given a job whose launcher starts 2 unconnected one-rank programs
+    # given a submit whose launcher would start 2 unconnected one-rank programs
     out = tmp_path / "campaign.h5"
-    ids = _submit(cluster, out, "--ntasks", "2", "--launch", "srun --mpi=none")
-    (job,) = cluster.wait(ids["campaign"])
-    log = _log(out, f"campaign-{ids['campaign']}.out")
-    # then the job fails with the reason, and neither task computed or wrote anything
+    proc = subprocess.run([sys.executable, "-m", "sphstudy.cli", "submit", str(SPEC), "-o",
+                           str(out), "--ntasks", "2", "--launch", "srun --mpi=none"],
+                          capture_output=True, text=True, env=cluster.env, timeout=120)  # fmt: skip
+    # then submit refuses it in one line naming the launchers that connect ranks, and
+    # neither submits nor writes anything (issue 33: its --help always said never)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "--launch 'srun --mpi=none'" in proc.stderr and "srun --mpi=pmi2" in proc.stderr
+    assert not out.exists() and not Path(str(out)[:-3] + ".slurm").exists()
+    # and a batch script written by hand with that launcher still fails on every task at
+    # run time, with the reason, before any work
+    script = tmp_path / "none.sbatch"
+    script.write_text(f"#!/bin/bash\n#SBATCH --ntasks=2\n#SBATCH --chdir={tmp_path}\n"
+                      f"#SBATCH --output={tmp_path}/none.out\n"
+                      f"srun --mpi=none {sys.executable} -m sphstudy.cli run {SPEC} -o {out} "
+                      "--quiet\n")  # fmt: skip
+    job_id = cluster.run("sbatch", "--parsable", str(script)).stdout.strip().split(";")[0]
+    (job,) = cluster.wait(job_id)
+    log = (tmp_path / "none.out").read_text()
     assert job["JobState"] == "FAILED" and job["ExitCode"] != "0:0", log
     assert log.count("sphstudy: error: Slurm started this process as one of 2 tasks") == 2, log
     assert "MPI sees a world of 1 rank" in log and "srun --mpi=pmi2" in log
