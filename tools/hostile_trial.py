@@ -1761,58 +1761,40 @@ def _f15f(ctx):
     return out
 
 
-@case("F15g-launch-mpi-none", "F15 submit", 'submit --launch "srun --mpi=none"')
-def _f15g(ctx):
-    return refused(ctx.sph("submit", fx_tiny()[0], "--dry-run", "-o", ctx.dir / "x.h5",
-                           "--launch", "srun --mpi=none"), "--launch")
+# one refused option value each: (id, category, what, command, arguments after the spec,
+# the option the one line must name); submit's run with --dry-run, so nothing is submitted
+_OPTION_REFUSALS = [
+    ("F15g-launch-mpi-none", "F15 submit", 'submit --launch "srun --mpi=none"', "submit",
+     ("--launch", "srun --mpi=none"), "--launch"),
+    ("F15h-time-factor-nan", "F15 submit", "submit --time-factor nan", "submit",
+     ("--time-factor", "nan"), "--time-factor"),
+    ("F15i-min-time-huge", "F15 submit", "submit --min-time 100000000", "submit",
+     ("--min-time", "100000000"), "--min-time"),
+    ("F15j-memory-budget-negative", "F15 options", "run --memory-budget-gib -1", "run",
+     ("--memory-budget-gib", "-1"), "--memory-budget-gib"),
+    ("F15k-memory-budget-nan", "F15 options", "run --memory-budget-gib nan", "run",
+     ("--memory-budget-gib", "nan"), "--memory-budget-gib"),
+    ("F15l-account-carriage-return", "F15 submit", "submit --account $'p1\\r'", "submit",
+     ("--account", "p1\r"), "--account"),
+    ("F15m-time-factor-negative", "F15 submit", "submit --time-factor -2", "submit",
+     ("--time-factor", "-2"), "--time-factor"),
+    ("F15n-plan-memory-inf", "F15 options", "plan --memory-budget-gib inf", "plan",
+     ("--memory-budget-gib", "inf"), "--memory-budget-gib"),
+    ("F15o-launch-newline", "F15 submit", "submit --launch $'srun --mpi=pmi2\\n'", "submit",
+     ("--launch", "srun --mpi=pmi2\n"), "--launch"),
+]
 
 
-@case("F15h-time-factor-nan", "F15 submit", "submit --time-factor nan")
-def _f15h(ctx):
-    return refused(ctx.sph("submit", fx_tiny()[0], "--dry-run", "-o", ctx.dir / "x.h5",
-                           "--time-factor", "nan"), "--time-factor")
+def _option_refusal(command, arguments, option):
+    def run(ctx):
+        output = {"submit": ("--dry-run", "-o", ctx.dir / "x.h5"),
+                  "run": ("-o", ctx.dir / "x.h5")}.get(command, ())
+        return refused(ctx.sph(command, fx_tiny()[0], *output, *arguments), option)
+    return run
 
 
-@case("F15i-min-time-huge", "F15 submit", "submit --min-time 100000000")
-def _f15i(ctx):
-    return refused(ctx.sph("submit", fx_tiny()[0], "--dry-run", "-o", ctx.dir / "x.h5",
-                           "--min-time", "100000000"), "--min-time")
-
-
-@case("F15j-memory-budget-negative", "F15 options", "run --memory-budget-gib -1")
-def _f15j(ctx):
-    return refused(ctx.sph("run", fx_tiny()[0], "-o", ctx.dir / "x.h5", "--memory-budget-gib",
-                           "-1"), "--memory-budget-gib")
-
-
-@case("F15k-memory-budget-nan", "F15 options", "run --memory-budget-gib nan")
-def _f15k(ctx):
-    return refused(ctx.sph("run", fx_tiny()[0], "-o", ctx.dir / "x.h5", "--memory-budget-gib",
-                           "nan"), "--memory-budget-gib")
-
-
-@case("F15l-account-carriage-return", "F15 submit", "submit --account $'p1\\r'")
-def _f15l(ctx):
-    return refused(ctx.sph("submit", fx_tiny()[0], "--dry-run", "-o", ctx.dir / "x.h5",
-                           "--account", "p1\r"), "--account")
-
-
-@case("F15m-time-factor-negative", "F15 submit", "submit --time-factor -2")
-def _f15m(ctx):
-    return refused(ctx.sph("submit", fx_tiny()[0], "--dry-run", "-o", ctx.dir / "x.h5",
-                           "--time-factor", "-2"), "--time-factor")
-
-
-@case("F15n-plan-memory-inf", "F15 options", "plan --memory-budget-gib inf")
-def _f15n(ctx):
-    return refused(ctx.sph("plan", fx_tiny()[0], "--memory-budget-gib", "inf"),
-                   "--memory-budget-gib")
-
-
-@case("F15o-launch-newline", "F15 submit", "submit --launch $'srun --mpi=pmi2\\n'")
-def _f15o(ctx):
-    return refused(ctx.sph("submit", fx_tiny()[0], "--dry-run", "-o", ctx.dir / "x.h5",
-                           "--launch", "srun --mpi=pmi2\n"), "--launch")
+for _ident, _category, _what, _command, _arguments, _option in _OPTION_REFUSALS:
+    case(_ident, _category, _what)(_option_refusal(_command, _arguments, _option))
 
 
 @case("F15p-sbatch-job-name", "F15 submit",
