@@ -110,10 +110,11 @@ def _positions_digest(positions: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(positions, dtype="<f8").tobytes()).hexdigest()
 
 
-def _digest(positions: np.ndarray, history: np.ndarray, attrs: dict) -> str:
-    """SHA-256 of everything an entry gives back: positions, history and the attributes
-    (an edited ``info`` — ``settled``, ``steps`` — would otherwise be recorded as true)."""
-    out = hashlib.sha256(np.ascontiguousarray(positions, dtype="<f8").tobytes())
+def _digest(positions_sha256: str, history: np.ndarray, attrs: dict) -> str:
+    """SHA-256 of everything an entry gives back: the positions (by their own digest, so
+    they are hashed once), history and the attributes (an edited ``info`` — ``settled``,
+    ``steps`` — would otherwise be recorded as true)."""
+    out = hashlib.sha256(positions_sha256.encode())
     out.update(np.ascontiguousarray(history, dtype="<f8").tobytes())
     for name in HASHED_ATTRS:
         out.update(b"\0" + name.encode() + b"\0" + str(attrs[name]).encode())
@@ -180,13 +181,13 @@ def _valid(path: Path, key: dict) -> str:
         with h5py.File(path, "r") as f:
             if json.loads(f.attrs["key"]) != key:
                 return "its key differs"
-            positions = f["positions"][...]
-            if _positions_digest(positions) != f.attrs["sha256"]:
+            positions_sha256 = _positions_digest(f["positions"][...])
+            if positions_sha256 != f.attrs["sha256"]:
                 return "its positions do not match their stored SHA-256"
             if "entry_sha256" not in f.attrs:
                 return "it was stored before its metadata was hashed"
             attrs = {name: f.attrs[name] for name in HASHED_ATTRS}
-            if _digest(positions, f["history"][...], attrs) != f.attrs["entry_sha256"]:
+            if _digest(positions_sha256, f["history"][...], attrs) != f.attrs["entry_sha256"]:
                 return "its info, key or history do not match their stored SHA-256"
     except (OSError, KeyError, ValueError) as exc:
         return f"it cannot be read ({exc})"
@@ -386,8 +387,8 @@ def relax(domain, kernel, n, dx_over_h, seed, rule: GlassRule, path: Path, key: 
         table = np.array([[c[k] for k in ("step", "time_hc", *STATISTICS)] for c in history])
         attrs = {"key": json.dumps(key, sort_keys=True), "info": json.dumps(info),
                  "history_columns": json.dumps(["step", "time_hc", *STATISTICS])}
-        attrs["entry_sha256"] = _digest(wrapped, table, attrs)
         attrs["sha256"] = _positions_digest(wrapped)  # apart, to say which part is damaged
+        attrs["entry_sha256"] = _digest(attrs["sha256"], table, attrs)
         _write(path, {"positions": wrapped, "history": table}, attrs)
         checkpoint.unlink(missing_ok=True)
 

@@ -50,6 +50,7 @@ class FileGeometry:
     convention: str
     volume_source: str
     sha256: str  # of the file's bytes: what every case of it was computed from
+    stat: tuple  # its inode, size and mtime when it was checked and hashed (_stat)
 
     @property
     def periodic(self) -> tuple:
@@ -159,10 +160,8 @@ def _unchanged(geom) -> None:
     collective forever), so under MPI it says why and aborts the job; the journal keeps
     every finished case, and the rerun hashes the new contents.
     """
-    checked = next((v[5] for k, v in _SCANS.items() if k[0] == geom.path and v[4] == geom.sha256),
-                   None)  # fmt: skip
     try:
-        changed = checked is None or _stat(geom.path) != checked
+        changed = _stat(geom.path) != geom.stat
     except ValueError:  # removed
         changed = True
     if not changed:
@@ -215,7 +214,7 @@ class FileScene(Scene):
 
     def geometry(self, kappa, max_particles):
         p = self.params
-        info, lengths, h_median, h_max, digest, _ = _scan(p["path"], p["format"], p["box"])
+        info, lengths, h_median, h_max, digest, stat = _scan(p["path"], p["format"], p["box"])
         if info.n_particles > max_particles:
             raise ValueError(f"snapshot {p['path']} holds {info.n_particles:,} particles, over "
                              f"the memory budget max_particles = {max_particles:,}")
@@ -232,7 +231,8 @@ class FileScene(Scene):
         dx = (math.prod(lengths) / info.n_particles) ** (1.0 / info.dim)
         return FileGeometry(info.dim, info.n_particles, lengths, h_median, h_max, dx, realised,
                             p["h_over_lambda"], count, direction, float(kappa), p["path"],
-                            info.format, info.convention, _volume_source(info.fields), digest)
+                            info.format, info.convention, _volume_source(info.fields), digest,
+                            stat)  # fmt: skip
 
     def identity(self, geom):
         # the requested h/λ too: two that round to one wavelength count still record their own
