@@ -47,8 +47,11 @@ test-all: test
 		NUMBA_CACHE_DIR=$(CURDIR)/.cache/$$cpu/numba SPHSTUDY_PASS_CACHE=$(CURDIR)/.cache/$$cpu/passes \
 		$(PYTEST) -q $(XDIST) -m "numerics and not slow and not slurm"; done
 
+# ruff for style; import-linter for the architecture (pyproject.toml [tool.importlinter]:
+# the layers of docs/architecture.md, no import cycles, no MPI or HDF5 in core)
 lint: install
 	$(BIN)/ruff check sphstudy tests tools
+	$(BIN)/lint-imports --no-cache
 
 bench: install
 	$(BIN)/sphstudy bench --n 96 --json bench.json

@@ -3,16 +3,16 @@ r"""SPH derivative estimates of a user's own particle set, and their errors, in 
 :func:`estimate` takes what a user of an SPH code has — positions in a box (periodic
 along any axes, or open), smoothing lengths (one, or one per particle), volumes
 (optional) and the field's values at the particles — and returns every requested
-gradient and Laplacian estimate, by the names campaigns use (:mod:`sphstudy.estimators`),
+gradient and Laplacian estimate, by the names campaigns use (:mod:`sphstudy.core.estimators`),
 and, given the exact derivatives, their error norms.  It is the machinery of a
 campaign's ``file`` scene on arrays instead of a file: the particles go through the
-same :class:`~sphstudy.domain.Domain` (its periodic images for the ghosts, each
+same :class:`~sphstudy.parallel.domain.Domain` (its periodic images for the ghosts, each
 particle's own support κh_b where h varies), the same passes
-(:func:`sphstudy.operators.evaluate`) and the same norms (:mod:`sphstudy.metrics`).
+(:func:`sphstudy.core.operators.evaluate`) and the same norms (:mod:`sphstudy.core.metrics`).
 
 One process: the arrays are this process's and so are the results, in the order given.
 To spread a large set over MPI ranks, write it as a snapshot
-(:func:`sphstudy.snapshots.write_sphstudy_snapshot`) and run a campaign with
+(:func:`sphstudy.particles.snapshots.write_sphstudy_snapshot`) and run a campaign with
 ``scene = "file"``.
 
 Norms, for a field whose exact gradient g is given:
@@ -93,7 +93,7 @@ def estimate(positions, h, values, *, box=None, periodic=True, volumes=None, vol
     volume : {"nominal", "summation"}
         ``summation`` replaces the volumes by 1/Σ_c W_bc of the kernel.
     kernel : str
-        A kernel name of :mod:`sphstudy.kernels` (``cubic``, ``quintic``, ``wendland_c2``…).
+        A kernel name of :mod:`sphstudy.core.kernels` (``cubic``, ``quintic``, ``wendland_c2``…).
     gradients, laplacians : sequence of str
         Estimator names, as in a campaign's ``estimator`` axis and ``laplacians`` key.
     exact_gradient : (n, d) array, optional
@@ -116,11 +116,11 @@ def estimate(positions, h, values, *, box=None, periodic=True, volumes=None, vol
     """
     from mpi4py import MPI
 
-    from .domain import Domain
-    from .estimators import FIXED_H_GRADIENTS, H_FORMS, LAPLACIAN_ESTIMATORS
-    from .kernels import get_kernel
-    from .neighbours import build_cell_list
-    from .operators import _validate, evaluate, number_density
+    from sphstudy.core.estimators import FIXED_H_GRADIENTS, H_FORMS, LAPLACIAN_ESTIMATORS
+    from sphstudy.core.kernels import get_kernel
+    from sphstudy.core.neighbours import build_cell_list
+    from sphstudy.core.operators import _validate, evaluate, number_density
+    from sphstudy.parallel.domain import Domain
 
     positions = _array("positions", positions, ndim=2)
     n, dim = positions.shape
@@ -251,7 +251,7 @@ def _names(what, names) -> tuple:
 
 
 def _fallbacks(flags, gradients, laplacians) -> dict:
-    from .estimators import FALLBACK_BITS
+    from sphstudy.core.estimators import FALLBACK_BITS
 
     names = list(gradients) + [f"laplacian_{name}" for name in laplacians]
     return {name: int(np.count_nonzero(flags & FALLBACK_BITS[name])) if name in FALLBACK_BITS
@@ -259,7 +259,7 @@ def _fallbacks(flags, gradients, laplacians) -> dict:
 
 
 def _norms(out, exact_gradient, exact_laplacian, n, dim) -> None:
-    from . import metrics
+    from sphstudy.core import metrics
 
     if exact_gradient is not None:
         exact = _array("exact_gradient", exact_gradient, shape=(n, dim))

@@ -12,8 +12,8 @@ import math
 import os
 import sys
 
-from .extras import MissingExtra
-from .resources import version_text
+from sphstudy.campaign.resources import version_text
+from sphstudy.core.extras import MissingExtra
 
 DEFINITIONS = """\
 definitions (units: the test wavelength λ = 1):
@@ -26,8 +26,8 @@ definitions (units: the test wavelength λ = 1):
 
 
 def _stability(kernel, dim, fmt) -> int:
-    from .report_stability import COMPRESSION, DX_OVER_H, TENSION
-    from .stability import linear_growth_rate, pairing, swegle
+    from sphstudy.dynamics.stability import linear_growth_rate, pairing, swegle
+    from sphstudy.report.study_stability import COMPRESSION, DX_OVER_H, TENSION
 
     rows = [{"dx_over_h": d, "h3_W2_at_dx": swegle(kernel, d),
              "min_W_hat_1d": pairing(kernel, 1, d), f"min_W_hat_{dim}d": pairing(kernel, dim, d),
@@ -55,9 +55,9 @@ def _stability(kernel, dim, fmt) -> int:
 
 
 def _theory(args) -> int:
-    from .kernels import get_kernel
-    from .lattice import size_box
-    from .theory import predict
+    from sphstudy.core.kernels import get_kernel
+    from sphstudy.core.lattice import size_box
+    from sphstudy.core.theory import predict
 
     kernel = get_kernel(args.kernel, kappa=args.kappa)
     if args.stability:
@@ -89,8 +89,8 @@ def _theory(args) -> int:
 
 
 def _bench(args) -> int:
-    from . import bench
-    from .domain import is_root
+    from sphstudy.bench import measure as bench
+    from sphstudy.parallel.domain import is_root
 
     # the alternative measurements: (chosen?, run it, its table)
     modes = (
@@ -166,7 +166,7 @@ def _names(text):
 
 def case_spec(args) -> str:
     """The campaign TOML of a ``sphstudy case`` command line: one in-memory campaign."""
-    from .estimators import FIXED_H_GRADIENTS
+    from sphstudy.core.estimators import FIXED_H_GRADIENTS
 
     # 'all': every estimator that runs on any h (standard_gradh needs --h-rule adaptive)
     gradients = list(FIXED_H_GRADIENTS) if args.estimators == ["all"] else args.estimators
@@ -189,12 +189,12 @@ def case_spec(args) -> str:
 def _case(args) -> int:
     import numpy as np
 
-    from .domain import world
-    from .reduce import reduce as reduce_rows
-    from .reduce import rows_from_records
-    from .runner import run_campaign
-    from .spec import parse_spec
-    from .tables import render_reduction
+    from sphstudy.analysis.reduce import reduce as reduce_rows
+    from sphstudy.analysis.tables import render_reduction
+    from sphstudy.campaign.rows import rows_from_records
+    from sphstudy.campaign.runner import run_campaign
+    from sphstudy.campaign.spec import parse_spec
+    from sphstudy.parallel.domain import world
 
     comm = world()
     try:
@@ -248,7 +248,7 @@ def _rank_grid(text, dim):
 
 
 def _check_outputs(comm, *checks):
-    """Check output paths on rank 0 (:func:`sphstudy.outputs.check_output_path`) and tell
+    """Check output paths on rank 0 (:func:`sphstudy.campaign.outputs.check_output_path`) and tell
     every rank the verdict, so that all stop together before any work.
 
     Parameters
@@ -263,7 +263,7 @@ def _check_outputs(comm, *checks):
     list
         The paths to write (symlinks followed), on every rank.
     """
-    from .outputs import check_output_path
+    from sphstudy.campaign.outputs import check_output_path
 
     paths, error = [], None
     if comm.Get_rank() == 0:
@@ -278,15 +278,16 @@ def _check_outputs(comm, *checks):
 
 
 def _run(args) -> int:
-    from .domain import is_root, world
-    from .reduce import reduce, rows_from_records
-    from .runner import plan_campaign, run_campaign
-    from .spec import load_spec
-    from .tables import render_reduction
+    from sphstudy.analysis.reduce import reduce
+    from sphstudy.analysis.tables import render_reduction
+    from sphstudy.campaign.rows import rows_from_records
+    from sphstudy.campaign.runner import plan_campaign, run_campaign
+    from sphstudy.campaign.spec import load_spec
+    from sphstudy.parallel.domain import is_root, world
 
     if args.warm_only:
-        from .passes import pass_cache_dir
-        from .runner import prebuild
+        from sphstudy.campaign.runner import prebuild
+        from sphstudy.core.passes import pass_cache_dir
 
         seconds = prebuild(load_spec(args.spec, args.max_cases))
         print(f"compiled or loaded every pass of {args.spec} in {seconds:.1f} s; generated "
@@ -298,7 +299,7 @@ def _run(args) -> int:
     if not args.output.strip():  # Path("") is ".", the current directory: never meant
         raise ValueError("-o/--output is empty; it takes the path of the HDF5 result file")
     comm = world()  # MPI first, so that a refusal below is said by rank 0 alone
-    from .outputs import resolve_link
+    from sphstudy.campaign.outputs import resolve_link
 
     # a stop's message counts the journal beside the file a symlinked -o names (a link
     # that loops is refused by run_campaign, on rank 0 for all)
@@ -349,8 +350,19 @@ def _by(text):
 def _reduce(args) -> int:
     from pathlib import Path
 
-    from .reduce import load_rows, parse_where, recommend, reduce, select, work_precision
-    from .tables import render_recommendation, render_reduction, render_work_precision
+    from sphstudy.analysis.reduce import (
+        load_rows,
+        parse_where,
+        recommend,
+        reduce,
+        select,
+        work_precision,
+    )
+    from sphstudy.analysis.tables import (
+        render_recommendation,
+        render_reduction,
+        render_work_precision,
+    )
 
     if args.tex_standalone and args.format not in (None, "tex"):
         raise ValueError(f"--tex-standalone is a LaTeX document; it goes with --format tex, "
@@ -358,7 +370,7 @@ def _reduce(args) -> int:
     # --tex-standalone by itself asks for LaTeX, so it needs no --format beside it
     fmt = args.format or ("tex" if args.tex_standalone else "md")
     if args.output is not None:  # before the file is read: never a table for nowhere
-        from .outputs import check_output_path
+        from sphstudy.campaign.outputs import check_output_path
 
         check_output_path(args.output, "-o/--output", replace_hdf5=False)
     rows = select(load_rows(args.file), parse_where(args.where))
@@ -391,9 +403,9 @@ def _reduce(args) -> int:
 
 
 def _plot(args) -> int:
-    from .outputs import check_output_path
-    from .plots import convergence_figure, work_precision_figure
-    from .reduce import load_rows, parse_where, select
+    from sphstudy.analysis.plots import convergence_figure, work_precision_figure
+    from sphstudy.analysis.reduce import load_rows, parse_where, select
+    from sphstudy.campaign.outputs import check_output_path
 
     formats = _names(args.formats)
     for fmt in formats:
@@ -418,7 +430,7 @@ def _plot(args) -> int:
 
 def _partial(path) -> str | None:
     """Say on stderr that a result file is partial (and return the line); None if complete."""
-    from .store import beyond_spec_note, partial_note
+    from sphstudy.campaign.store import beyond_spec_note, partial_note
 
     note = partial_note(path)
     if note:
@@ -430,8 +442,8 @@ def _partial(path) -> str | None:
 
 
 def _report(args) -> int:
-    from .domain import is_root, world
-    from .report import run_report
+    from sphstudy.parallel.domain import is_root, world
+    from sphstudy.report.build import run_report
 
     comm = world()
     # before the first campaign: a report that cannot be written is refused now, not
@@ -447,14 +459,14 @@ def _report(args) -> int:
 
 
 def _plan(args) -> int:
-    from .runner import format_plan, plan_campaign
-    from .spec import load_spec
+    from sphstudy.campaign.runner import format_plan, plan_campaign
+    from sphstudy.campaign.spec import load_spec
 
     campaign = load_spec(args.spec, args.max_cases, _say)
     _warn(campaign)
     rows = plan_campaign(campaign, args.memory_budget_gib * 2**30)
     if args.simulate:
-        from .runner import format_simulation, simulate_campaign
+        from sphstudy.campaign.runner import format_simulation, simulate_campaign
 
         try:
             ranks = [int(r) for r in _names(args.ranks)]
@@ -481,7 +493,7 @@ def _warn(campaign) -> None:
 
 
 def _merge(args) -> int:
-    from .store import merge_files
+    from sphstudy.campaign.store import merge_files
 
     n = merge_files(args.inputs, args.output, args.force)
     print(f"merged {len(args.inputs)} files, {n} cases -> {args.output}")
@@ -489,7 +501,7 @@ def _merge(args) -> int:
 
 
 def _campaigns(args) -> int:
-    from .resources import copy_campaign, shipped_campaigns, shipped_dir
+    from sphstudy.campaign.resources import copy_campaign, shipped_campaigns, shipped_dir
 
     if args.action == "list":
         names = shipped_campaigns()
@@ -501,8 +513,8 @@ def _campaigns(args) -> int:
         return 0
     if not args.name:
         raise ValueError("campaigns copy needs a NAME (sphstudy campaigns list shows them)")
-    from .outputs import check_output_path
-    from .resources import campaign_path
+    from sphstudy.campaign.outputs import check_output_path
+    from sphstudy.campaign.resources import campaign_path
 
     campaign_path(args.name)  # an unknown name is refused before a directory is made
     check_output_path(args.directory, "DIR", "dir", nothing="copied")
@@ -513,7 +525,7 @@ def _campaigns(args) -> int:
 
 
 def _shard(text):
-    from .runner import parse_shard
+    from sphstudy.campaign.runner import parse_shard
 
     try:
         return parse_shard(text)
@@ -522,7 +534,7 @@ def _shard(text):
 
 
 def _submit(args) -> int:
-    from .submit import main as submit_main
+    from sphstudy.campaign.submit import main as submit_main
 
     return submit_main(args)
 
@@ -535,7 +547,7 @@ def _positive_int(text):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .spec import MAX_CASES, memory_budget_gib_option
+    from sphstudy.campaign.spec import MAX_CASES, memory_budget_gib_option
 
     parser = argparse.ArgumentParser(
         prog="sphstudy",
@@ -572,7 +584,7 @@ def build_parser() -> argparse.ArgumentParser:
     th.add_argument("--stability", action="store_true",
                     help="instead: the kernel's lattice-stability diagnostics at Δx/h = "
                     "0.4 … 1.2 (Swegle's W''(Δx), Dehnen & Aly's min Ŵ, the exact 1D linear "
-                    "growth rates in tension and compression; see sphstudy.stability)")
+                    "growth rates in tension and compression; see sphstudy.dynamics.stability)")
     th.set_defaults(func=_theory)
 
     ru = sub.add_parser(
@@ -641,7 +653,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="refuse groups needing more memory than this (default 16 GiB)")
     pl.add_argument("--simulate", action="store_true",
                     help="replay the groups' costs through the static (lockstep rounds) and "
-                    "the dynamic scheduler (sphstudy/schedule.py) for each --ranks; print "
+                    "the dynamic scheduler (sphstudy/parallel/schedule.py) for each --ranks; print "
                     "predicted wall time and efficiency")
     pl.add_argument("--ranks", default="1,2,4,8,16,32,64,128,256,512,1024",
                     help="with --simulate: comma list of world sizes (default 1 … 1024)")
@@ -897,7 +909,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "particle, interpreters included (target <= 250 B; e.g. --memory --n 256 "
                     "--ranks 2)")
     be.add_argument("--dynamics", action="store_true",
-                    help="instead: one relaxation step of sphstudy.dynamics against one "
+                    help="instead: one relaxation step of sphstudy.dynamics.motion against one "
                     "standard-gradient pass on the same particles, on the ranks it is started "
                     "on (mpiexec -n 2 sphstudy bench --dynamics --n 64; σ/Δx default 0 here "
                     "too, set --sigma-over-dx 0.1 for a jittered start)")
@@ -973,7 +985,7 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.func not in (_run, _case, _report, _bench):
-        from .domain import launcher_rank
+        from sphstudy.parallel.domain import launcher_rank
 
         if launcher_rank(os.environ) > 0:  # one answer from `mpiexec -n N sphstudy plan …`
             return 0
@@ -1000,7 +1012,7 @@ def main(argv=None) -> int:
     except (ValueError, MissingExtra) as exc:
         # every rank reaches the same verdict on a user mistake (or a missing optional
         # dependency); one of them says so
-        from .domain import is_root
+        from sphstudy.parallel.domain import is_root
 
         if is_root():
             try:

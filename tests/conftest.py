@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sphstudy.kernels import get_kernel
+from sphstudy.core.kernels import get_kernel
 
 # Kernels the acceptance list names.  The Gaussian is truncated far out
 # (exp(-5.3²) ~ 6e-13), at a radius no lattice vector of the tested Δx/h reaches

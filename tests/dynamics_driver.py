@@ -13,10 +13,10 @@ import tomllib
 import numpy as np
 from mpi4py import MPI
 
-from sphstudy.domain import Domain
-from sphstudy.dynamics import Forces, integrate, lattice_density, momentum, start_state
-from sphstudy.kernels import get_kernel
-from sphstudy.lattice import gaussian_displacements
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.lattice import gaussian_displacements
+from sphstudy.dynamics.motion import Forces, integrate, lattice_density, momentum, start_state
+from sphstudy.parallel.domain import Domain
 
 
 def main(settings_path, out_path):

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from sphstudy.glass import GlassRule, load_or_relax
-from sphstudy.kernels import get_kernel
+from sphstudy.core.kernels import get_kernel
+from sphstudy.dynamics.relaxation import GlassRule, load_or_relax
 
 
 def main(settings_path, out_path):

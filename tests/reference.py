@@ -18,7 +18,7 @@ _STEP = 1e-30
 def _pair_h(h, n_targets):
     """``h`` per (target, particle) pair: a scalar, or ``(form, hs)`` with an h per particle.
 
-    The forms of :mod:`sphstudy.estimators` written from their definitions; ``mean_kernel``
+    The forms of :mod:`sphstudy.core.estimators` written from their definitions; ``mean_kernel``
     gives the pair of smoothing lengths whose kernels are averaged.
     """
     if not isinstance(h, tuple):

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from sphstudy.kernels import get_kernel
+from sphstudy.core.kernels import get_kernel
 
 UNIT_ROUNDOFF = {np.float64: 2.0**-53, np.float32: 2.0**-24}
 

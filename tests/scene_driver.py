@@ -15,14 +15,14 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from sphstudy.case import evaluate_set
-from sphstudy.domain import Domain
-from sphstudy.fields import PlaneWave
-from sphstudy.operators import FIXED_H_GRADIENTS
-from sphstudy.runner import _group_cases
+from sphstudy.campaign.runner import _group_cases
+from sphstudy.campaign.spec import load_spec
+from sphstudy.core.fields import PlaneWave
+from sphstudy.core.operators import FIXED_H_GRADIENTS
+from sphstudy.core.smoothing import solve_adaptive
+from sphstudy.parallel.domain import Domain
+from sphstudy.particles.case import evaluate_set
 from sphstudy.scenes import scene_of
-from sphstudy.smoothing import solve_adaptive
-from sphstudy.spec import load_spec
 
 
 def launch(spec_text, n_ranks, tmp_path, module="tests.scene_driver"):

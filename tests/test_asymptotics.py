@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from sphstudy import asymptotics as asy
-from sphstudy import theory
-from sphstudy.case import build_periodic_set, evaluate_set
-from sphstudy.fields import PlaneWave
-from sphstudy.kernels import get_kernel
-from sphstudy.lattice import size_box
+from sphstudy.core import asymptotics as asy
+from sphstudy.core import theory
+from sphstudy.core.fields import PlaneWave
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.lattice import size_box
+from sphstudy.particles.case import build_periodic_set, evaluate_set
 
 SHIPPED = ["cubic", "quintic", "wendland_c2", "wendland_c4", "poly5", "gaussian"]
 KH = 0.05  # small enough that kh-corrections (O((kh)²)) are below every tolerance here

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from sphstudy.bench import format_table, format_varied_h, run_bench, run_varied_h
-from sphstudy.kernels import get_kernel
+from sphstudy.bench.measure import format_table, format_varied_h, run_bench, run_varied_h
+from sphstudy.core.kernels import get_kernel
 
 
 @pytest.mark.slow
@@ -34,9 +34,9 @@ def test_bench_reports_each_figure_beside_its_target():
 def test_warm_up_loads_every_compiled_pass_for_the_campaigns_precision_and_kernels():
     # given a fresh view of the dispatchers, when a float32 campaign of two kernels, the
     # standard and corrected gradients and both volumes warms up
-    from sphstudy.operators import _NEED_BITS, _basic_pass_varied, _fused_pass
-    from sphstudy.passes import disorder_pass, full_pass
-    from sphstudy.runner import warm_up
+    from sphstudy.campaign.runner import warm_up
+    from sphstudy.core.operators import _NEED_BITS, _basic_pass_varied, _fused_pass
+    from sphstudy.core.passes import disorder_pass, full_pass
 
     kernels = [get_kernel("cubic"), get_kernel("wendland_c2")]
     warm_up({"dim": 3, "precision": "float32", "operators": ["gradient"], "laplacians": []},
@@ -92,8 +92,8 @@ def test_bench_times_a_relaxation_step_against_a_gradient_pass_on_two_ranks():
 @pytest.mark.slow
 def test_vs_c_checks_the_c_reference_and_reports_the_ratios_and_the_walk():
     # given a small box, when sphstudy's standard gradient is timed against the C loop
-    from sphstudy.bench import format_vs_c, run_vs_c
-    from sphstudy.bench_c import compiler
+    from sphstudy.bench.c_reference import compiler
+    from sphstudy.bench.measure import format_vs_c, run_vs_c
 
     if compiler() is None:
         pytest.skip("no C compiler on this machine")
@@ -119,7 +119,7 @@ def test_vs_c_checks_the_c_reference_and_reports_the_ratios_and_the_walk():
 @pytest.mark.slow
 def test_whole_run_and_memory_benches_time_and_weigh_a_real_run():
     # given one small case, when a whole run is timed from outside and weighed on 2 ranks
-    from sphstudy.bench import format_memory, format_whole, run_memory, run_whole
+    from sphstudy.bench.measure import format_memory, format_whole, run_memory, run_whole
 
     whole = run_whole(n=16, repeat=1)
     memory = run_memory(n=12, ranks=2)

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from sphstudy.spec import load_spec
-from sphstudy.store import read_cases
+from sphstudy.campaign.spec import load_spec
+from sphstudy.campaign.store import read_cases
 
 pytestmark = pytest.mark.mpi
 
@@ -187,8 +187,8 @@ def test_merge_unions_cases_and_refuses_other_specs(reference, tmp_path):
     out, _ = reference
     # given the first 9 journal lines (header + one round) as one shard and the rest as another
     lines = Path(str(out) + ".journal").read_bytes().splitlines(keepends=True)
-    from sphstudy.spec import load_spec
-    from sphstudy.store import Journal, write_hdf5
+    from sphstudy.campaign.spec import load_spec
+    from sphstudy.campaign.store import Journal, write_hdf5
 
     campaign = load_spec(DEMO)
     for name, part in (("a", lines[:9]), ("b", lines[:1] + lines[9:])):
@@ -208,7 +208,7 @@ def test_merge_unions_cases_and_refuses_other_specs(reference, tmp_path):
 
 @pytest.mark.slow
 def test_shards_merge_into_the_campaign_and_a_rerun_skips_their_cases(reference, tmp_path):
-    from sphstudy.runner import shard_cases
+    from sphstudy.campaign.runner import shard_cases
 
     # given the demo run as 2 shards, each into its own file
     out = tmp_path / "demo.h5"
@@ -256,7 +256,7 @@ def test_help_explains_every_option(command, options):
 def test_other_format_version_is_refused(reference, tmp_path):
     import h5py
 
-    from sphstudy.store import StoreError
+    from sphstudy.campaign.store import StoreError
 
     out, _ = reference
     copy = tmp_path / "old.h5"
@@ -275,7 +275,7 @@ def test_run_refuses_a_campaign_over_the_memory_budget(tmp_path):
 
 @pytest.mark.slow
 def test_demo_reduces_beside_theory_and_draws_its_figures(reference, tmp_path):
-    from sphstudy.reduce import load_rows, reduce
+    from sphstudy.analysis.reduce import load_rows, reduce
 
     from .test_plots import lines_drawn
 

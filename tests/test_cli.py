@@ -20,9 +20,9 @@ def test_theory_prints_ratio_and_errors(capsys):
 def test_theory_json_matches_the_python_api(capsys):
     import math
 
-    from sphstudy.kernels import get_kernel
-    from sphstudy.lattice import size_box
-    from sphstudy.theory import predict
+    from sphstudy.core.kernels import get_kernel
+    from sphstudy.core.lattice import size_box
+    from sphstudy.core.theory import predict
 
     # given the python API's prediction for a 1D quintic-spline lattice
     kernel = get_kernel("quintic")

@@ -21,10 +21,10 @@ import pytest
 _RK1_GRADIENTS = """
 import sys
 import numpy as np
-from sphstudy.boxes import size_box
-from sphstudy.case import build_periodic_set, evaluate_set
-from sphstudy.fields import PlaneWave
-from sphstudy.kernels import get_kernel
+from sphstudy.core.boxes import size_box
+from sphstudy.particles.case import build_periodic_set, evaluate_set
+from sphstudy.core.fields import PlaneWave
+from sphstudy.core.kernels import get_kernel
 
 kernel = get_kernel("wendland_c4")
 geom = size_box(3, 0.7, 0.2, kernel.kappa)

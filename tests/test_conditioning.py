@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from sphstudy import metrics
-from sphstudy.case import build_periodic_set, evaluate_set
-from sphstudy.fields import PlaneWave
-from sphstudy.kernels import get_kernel
-from sphstudy.lattice import size_box
-from sphstudy.operators import FALLBACK_BITS, condition_limit, evaluate
+from sphstudy.core import metrics
+from sphstudy.core.fields import PlaneWave
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.lattice import size_box
+from sphstudy.core.operators import FALLBACK_BITS, condition_limit, evaluate
+from sphstudy.particles.case import build_periodic_set, evaluate_set
 from tests.reference import reference_gradient, reference_matrices
 
 KERNEL = get_kernel("cubic")
@@ -132,7 +132,7 @@ def test_condition_stats_quantiles_within_one_bin_and_counts_exact(rng):
 
 def test_nonfinite_estimate_flags_its_case_with_the_reason():
     # given a periodic box whose field is NaN at one particle
-    from sphstudy.runner import _record_status
+    from sphstudy.campaign.runner import _record_status
 
     geom = size_box(3, 0.5, 0.1, KERNEL.kappa)
     pset = build_periodic_set(geom, 0.1)

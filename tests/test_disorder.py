@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from sphstudy.kernels import get_kernel
-from sphstudy.metrics import log_counts, log_quantile
-from sphstudy.operators import disorder_sums, evaluate, nearest_distances
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.metrics import log_counts, log_quantile
+from sphstudy.core.operators import disorder_sums, evaluate, nearest_distances
 from tests.cover import cover_then_product
 from tests.test_operators import _random_box
 
@@ -94,10 +94,10 @@ def test_a_pass_that_cannot_add_the_sums_says_so(rng):
 
 
 def test_the_statistics_are_the_same_whichever_walk_summed_them():
-    from sphstudy.boxes import BoxGeometry
-    from sphstudy.case import build_periodic_set, measure_set
-    from sphstudy.disorder import finish_disorder, measure_disorder
-    from sphstudy.fields import PlaneWave
+    from sphstudy.core.boxes import BoxGeometry
+    from sphstudy.core.fields import PlaneWave
+    from sphstudy.particles.case import build_periodic_set, measure_set
+    from sphstudy.particles.disorder import finish_disorder, measure_disorder
 
     # given a jittered periodic box, its disorder statistics from their own walk
     n, kernel = 12, KERNELS[0]

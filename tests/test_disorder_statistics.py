@@ -1,4 +1,4 @@
-"""The disorder statistics (sphstudy.disorder) against their definitions, in any unit.
+"""The disorder statistics (sphstudy.particles.disorder) against their definitions, in any unit.
 
 Each statistic is recomputed particle by particle by brute force from the module notes —
 |Σ_b V_b ∇W_ab| h_a, ‖M_a − I‖_F with M_a = Σ_b V_b ∇W_ab ⊗ (x_b − x_a), and
@@ -13,11 +13,11 @@ import math
 import numpy as np
 import pytest
 
-from sphstudy.boxes import BoxGeometry
-from sphstudy.case import build_periodic_set, measure_set
-from sphstudy.disorder import finish_disorder, measure_disorder
-from sphstudy.fields import PlaneWave
-from sphstudy.kernels import get_kernel
+from sphstudy.core.boxes import BoxGeometry
+from sphstudy.core.fields import PlaneWave
+from sphstudy.core.kernels import get_kernel
+from sphstudy.particles.case import build_periodic_set, measure_set
+from sphstudy.particles.disorder import finish_disorder, measure_disorder
 
 CUBIC, QUINTIC = get_kernel("cubic"), get_kernel("quintic")
 BIN = 10 ** (1 / 100)
@@ -136,11 +136,12 @@ def test_a_cached_cell_list_narrower_than_the_widest_kernel_is_not_used():
 
 def test_the_seconds_are_the_clock_difference_around_the_measurement(monkeypatch):
     # given a clock that reads 5 s when the measurement starts and 12 s ever after
-    import sphstudy.disorder
+    import sphstudy.particles.disorder
 
     pset = _set()
     readings = iter([5.0])
-    monkeypatch.setattr(sphstudy.disorder.time, "perf_counter", lambda: next(readings, 12.0))
+    monkeypatch.setattr(sphstudy.particles.disorder.time, "perf_counter",
+                        lambda: next(readings, 12.0))
     # then the measurement took 7 s
     _, seconds = measure_disorder(pset, [CUBIC])
     assert seconds == 7.0
@@ -148,16 +149,16 @@ def test_the_seconds_are_the_clock_difference_around_the_measurement(monkeypatch
 
 def test_the_estimators_cell_list_is_reused_when_wide_enough_and_replaced_when_not(monkeypatch):
     # given a count of the cell lists measure_disorder builds itself
-    import sphstudy.disorder
+    import sphstudy.particles.disorder
 
     built = []
-    original = sphstudy.disorder.build_cell_list
+    original = sphstudy.particles.disorder.build_cell_list
 
     def counted(positions, radius, *args, **kwargs):
         built.append(radius)
         return original(positions, radius, *args, **kwargs)
 
-    monkeypatch.setattr(sphstudy.disorder, "build_cell_list", counted)
+    monkeypatch.setattr(sphstudy.particles.disorder, "build_cell_list", counted)
     # when the estimators ran with the same kernel (their list is exactly as wide as needed)
     pset = _set(kappa=3.0)
     measure_set(pset, [CUBIC], PlaneWave(pset.geom.wave_vector), ("standard",))

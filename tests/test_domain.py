@@ -8,7 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sphstudy.domain import block_range, coords_to_rank, launch_problem, owner_coords, rank_grid
+from sphstudy.parallel.domain import (
+    block_range,
+    coords_to_rank,
+    launch_problem,
+    owner_coords,
+    rank_grid,
+)
 
 DEMO = Path(__file__).resolve().parents[1] / "campaigns" / "demo.toml"
 
@@ -41,24 +47,11 @@ def test_owner_and_rank_arithmetic_is_row_major():
     assert coords_to_rank(coords, dims).tolist() == [0, 4, 5]
 
 
-def test_numerical_modules_do_not_import_mpi():
-    # only domain (and the runner above it) may talk MPI
-    import ast
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1] / "sphstudy"
-    for name in ("operators", "neighbours", "kernels", "lattice", "theory", "metrics", "fields"):
-        tree = ast.parse((root / f"{name}.py").read_text())
-        imported = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
-        imported |= {n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
-        assert not any(m.startswith("mpi4py") for m in imported), name
-
-
 def test_reductions_are_safe_on_an_empty_rank():
     from mpi4py import MPI
 
-    from sphstudy import metrics
-    from sphstudy.domain import Domain
+    from sphstudy.core import metrics
+    from sphstudy.parallel.domain import Domain
 
     # given a rank holding no particles at all
     empty = metrics.partial_sums(np.empty((0, 3)), np.empty((0, 3)), np.empty(0), 0.9)
@@ -70,8 +63,8 @@ def test_reductions_are_safe_on_an_empty_rank():
 
 
 def test_auto_ranks_per_case_gives_enough_and_no_more():
-    from sphstudy.lattice import size_box
-    from sphstudy.runner import PARTICLES_PER_RANK, resolve_ranks_per_case
+    from sphstudy.campaign.runner import PARTICLES_PER_RANK, resolve_ranks_per_case
+    from sphstudy.core.lattice import size_box
 
     small = size_box(3, 0.7, 0.1, 2.0)  # 14³ particles: one rank
     assert resolve_ranks_per_case(4, "auto", [small]) == 1

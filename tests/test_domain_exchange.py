@@ -1,4 +1,4 @@
-"""The decomposed box's particle traffic (sphstudy.domain) on several ranks in one process.
+"""The decomposed box's particle traffic (sphstudy.parallel.domain) on several ranks in one process.
 
 Each rank is a thread with an in-memory communicator that does what MPI's collectives do
 for the calls the Domain makes (a Cartesian communicator without reordering, Alltoall,
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from sphstudy.domain import Domain, periodic_ghosts
+from sphstudy.parallel.domain import Domain, periodic_ghosts
 
 WAIT_S = 10.0
 

@@ -1,6 +1,6 @@
-"""3D particle dynamics (sphstudy.dynamics) against conservation, decomposition and linear theory.
+"""3D particle dynamics (sphstudy.dynamics.motion) against conservation, decomposition, theory.
 
-The linear theory (sphstudy.stability.dispersion_3d) is derived independently of the
+The linear theory (sphstudy.dynamics.stability.dispersion_3d) is derived independently of the
 force code (docs/dynamics.md); here it is checked twice: against the accelerations the
 force pass gives a lattice displaced by one small mode (the linearisation itself), and
 against the growth of that mode over time (the dynamics).
@@ -11,15 +11,15 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from sphstudy.domain import Domain
-from sphstudy.dynamics import Forces, accelerations, lattice_density, start_state
-from sphstudy.kernels import get_kernel
-from sphstudy.stability import (
+from sphstudy.core.kernels import get_kernel
+from sphstudy.dynamics.motion import Forces, accelerations, lattice_density, start_state
+from sphstudy.dynamics.stability import (
     box_modes_3d,
     dispersion_3d_matrix,
     linear_growth_rate_3d,
     tensile_run_3d,
 )
+from sphstudy.parallel.domain import Domain
 from tests.scene_driver import launch
 
 SETTINGS = """
@@ -176,7 +176,7 @@ def test_monaghans_artificial_stress_slows_the_fastest_tension_mode(dx_over_h):
 
 
 def _energy_drift(h_rule, dt, steps):
-    from sphstudy.dynamics import energy, integrate
+    from sphstudy.dynamics.motion import energy, integrate
 
     n, dx_over_h = 8, 0.8
     kernel = get_kernel("cubic")
@@ -211,15 +211,15 @@ def test_without_the_grad_h_terms_the_energy_error_does_not_fall_with_the_step(m
     # given the adaptive-h forces with Ω forced to 1 (the grad-h terms dropped)
     import dataclasses
 
-    import sphstudy.smoothing
+    import sphstudy.core.smoothing
 
-    solve = sphstudy.smoothing.adaptive_h
+    solve = sphstudy.core.smoothing.adaptive_h
 
     def without_omega(*args, **kwargs):
         out = solve(*args, **kwargs)
         return dataclasses.replace(out, omega=np.ones_like(out.omega))
 
-    monkeypatch.setattr(sphstudy.smoothing, "adaptive_h", without_omega)
+    monkeypatch.setattr(sphstudy.core.smoothing, "adaptive_h", without_omega)
     coarse = _energy_drift("adaptive", 0.08, 25)
     fine = _energy_drift("adaptive", 0.04, 50)
     # then halving the step no longer divides the error by four: the check above can fail

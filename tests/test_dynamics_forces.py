@@ -1,4 +1,4 @@
-"""The dynamics (sphstudy.dynamics) on one rank against formulas of the module notes: the
+"""The dynamics (sphstudy.dynamics.motion) on one rank against formulas of the module notes: the
 damping factor at Δt ≠ τ ≠ 1, the momentum at m ≠ 1, the grad-h difference form by a
 dense sum, what an observer sees first, the settings refused, the time kept per part."""
 
@@ -8,17 +8,17 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from sphstudy.domain import Domain
-from sphstudy.dynamics import (
+from sphstudy.core.kernels import get_kernel
+from sphstudy.dynamics.motion import (
     Forces,
     accelerations,
     integrate,
     lattice_density,
     momentum,
-    start_state,  # fmt: skip
+    start_state,
     step,
 )
-from sphstudy.kernels import get_kernel
+from sphstudy.parallel.domain import Domain
 
 CUBIC = get_kernel("cubic")
 
@@ -87,13 +87,14 @@ def test_the_observer_first_sees_the_forces_of_the_starting_positions():
 
 def test_the_seconds_of_each_part_add_up_over_evaluations(monkeypatch):
     # given a state whose passes are compiled, and a clock that advances 1 s per reading
-    import sphstudy.dynamics
+    import sphstudy.dynamics.motion
 
     domain, sites, gids = _lattice(6, jitter=0.1)
     forces = Forces(CUBIC, 1.25, 1.0, lattice_density(CUBIC, 3, 1.0, 1.25), 1.0)
     accelerations(start_state(domain, sites, gids), forces)
     readings = iter(range(1, 10**6))
-    monkeypatch.setattr(sphstudy.dynamics.time, "perf_counter", lambda: float(next(readings)))
+    monkeypatch.setattr(sphstudy.dynamics.motion.time, "perf_counter",
+                        lambda: float(next(readings)))
     state = start_state(domain, sites, gids)
     # when its forces are evaluated once, then again at the same positions
     accelerations(state, forces)

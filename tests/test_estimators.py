@@ -3,9 +3,15 @@
 import numpy as np
 import pytest
 
-from sphstudy.estimators import CONDITIONED, FALLBACK_BITS, GRADIENTS, LAPLACIANS, NEEDS_ADAPTIVE
-from sphstudy.kernels import get_kernel
-from sphstudy.operators import evaluate
+from sphstudy.core.estimators import (
+    CONDITIONED,
+    FALLBACK_BITS,
+    GRADIENTS,
+    LAPLACIANS,
+    NEEDS_ADAPTIVE,
+)
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.operators import evaluate
 from tests.test_operators import _random_box
 
 KERNELS = [get_kernel("cubic"), get_kernel("wendland_c4")]

@@ -20,8 +20,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from sphstudy.cli import main
-from sphstudy.plots import (
+from sphstudy.analysis.plots import (
     _visible_texts,
     convergence_figure,
     convergence_plot,
@@ -29,7 +28,7 @@ from sphstudy.plots import (
     layout_problems,
     work_precision_plot,
 )
-from sphstudy.reduce import (
+from sphstudy.analysis.reduce import (
     AXES,
     REFINEMENT_AXES,
     ReduceError,
@@ -37,16 +36,17 @@ from sphstudy.reduce import (
     parse_where,
     recommend,
     reduce,
-    rows_from_records,
     select,
     work_precision,
 )
-from sphstudy.runner import run_campaign
+from sphstudy.analysis.tables import render_recommendation, render_reduction, render_work_precision
+from sphstudy.campaign.rows import rows_from_records
+from sphstudy.campaign.runner import run_campaign
+from sphstudy.campaign.spec import parse_spec
+from sphstudy.campaign.store import read_cases
+from sphstudy.cli import main
+from sphstudy.particles.snapshots import write_sphstudy_snapshot
 from sphstudy.scenes import SCENES
-from sphstudy.snapshots import write_sphstudy_snapshot
-from sphstudy.spec import parse_spec
-from sphstudy.store import read_cases
-from sphstudy.tables import render_recommendation, render_reduction, render_work_precision
 
 FORMATS = ("md", "csv", "json", "tex")
 GLASS = "[scene.glass]\ncache = \"{cache}\"\nmax_steps = 50\ncheck_every = 10\n"
@@ -216,7 +216,7 @@ def test_particles_per_wavelength_cube_follow_the_snapshots_wavelength(results):
 
 
 def _drawn_cleanly(fig):
-    """The checks :func:`sphstudy.plots._save` makes (it draws the canvas), and no text
+    """The checks :func:`sphstudy.analysis.plots._save` makes (it draws the canvas), and no text
     of the figure (axis label, heading, legend entry) reads None."""
     import matplotlib.pyplot as plt
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from sphstudy.store import read_cases
+from sphstudy.campaign.store import read_cases
 
 pytestmark = pytest.mark.mpi
 

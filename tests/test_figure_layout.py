@@ -1,5 +1,6 @@
 """Every figure the package draws, checked as a picture: no text runs into another, no
-legend hides a data mark, nothing leaves the canvas (:func:`sphstudy.plots.layout_problems`),
+legend hides a data mark, nothing leaves the canvas
+(:func:`sphstudy.analysis.plots.layout_problems`),
 and the checker itself reports each of those when it is there.
 
 The figures are drawn from synthetic data shaped like each report's (the report
@@ -18,9 +19,8 @@ import pytest
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from sphstudy import plots  # noqa: E402
-from sphstudy.kernels import get_kernel  # noqa: E402
-from sphstudy.plots import (  # noqa: E402
+from sphstudy.analysis import plots  # noqa: E402
+from sphstudy.analysis.plots import (
     convergence_figure,
     convergence_plot,
     error_map_figure,
@@ -29,7 +29,8 @@ from sphstudy.plots import (  # noqa: E402
     series_figure,
     work_precision_figure,
 )
-from sphstudy.reduce import load_rows  # noqa: E402
+from sphstudy.analysis.reduce import load_rows  # noqa: E402
+from sphstudy.core.kernels import get_kernel  # noqa: E402
 
 from .test_reduce import SPEC, write_synthetic  # noqa: E402
 

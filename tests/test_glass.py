@@ -1,4 +1,4 @@
-"""Relaxed glasses (sphstudy.glass, scene "glass"): determinism, the cache, resume, ordering."""
+"""Relaxed glasses (sphstudy.dynamics.relaxation, scene "glass"): determinism, cache, resume."""
 
 import json
 import os
@@ -12,8 +12,8 @@ import h5py
 import numpy as np
 import pytest
 
-from sphstudy.glass import STATISTICS, GlassRule, _settled, glass_key, glass_path
-from sphstudy.spec import SpecError, parse_spec
+from sphstudy.campaign.spec import SpecError, parse_spec
+from sphstudy.dynamics.relaxation import STATISTICS, GlassRule, _settled, glass_key, glass_path
 from tests.scene_driver import launch
 
 DRIVER = "tests.glass_driver"

@@ -6,9 +6,9 @@ import h5py
 import pytest
 from mpi4py import MPI
 
-from sphstudy import glass
-from sphstudy.glass import GlassRule, glass_key, load_or_relax
-from sphstudy.kernels import get_kernel
+from sphstudy.core.kernels import get_kernel
+from sphstudy.dynamics import relaxation as glass
+from sphstudy.dynamics.relaxation import GlassRule, glass_key, load_or_relax
 
 CUBIC = get_kernel("cubic")
 N, DX_OVER_H, SEED = 6, 0.8333, 5  # 216 particles, as tests/test_glass_relaxation.py

@@ -1,4 +1,5 @@
-"""Glasses made in process on one rank (sphstudy.glass): a glass is the damped dynamics of the
+"""Glasses made in process on one rank (sphstudy.dynamics.relaxation): a glass is the damped
+dynamics of the
 module notes from its start, the cache file is named by the key's digest and served again,
 a corrupt entry is named and rebuilt, a stopped relaxation resumes from its checkpoint, the
 stopping rule is relative (any unit) and exact at its thresholds, and the defaults are
@@ -13,12 +14,12 @@ import pytest
 from mpi4py import MPI
 from scipy.special import ndtr
 
-from sphstudy import glass
-from sphstudy.domain import Domain
-from sphstudy.dynamics import Forces, integrate, lattice_density, start_state
-from sphstudy.glass import STATISTICS, GlassRule, _settled, glass_key, load_or_relax
-from sphstudy.kernels import get_kernel
-from sphstudy.lattice import gaussian_displacements
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.lattice import gaussian_displacements
+from sphstudy.dynamics import relaxation as glass
+from sphstudy.dynamics.motion import Forces, integrate, lattice_density, start_state
+from sphstudy.dynamics.relaxation import STATISTICS, GlassRule, _settled, glass_key, load_or_relax
+from sphstudy.parallel.domain import Domain
 
 CUBIC = get_kernel("cubic")
 N, DX_OVER_H, SEED = 6, 0.8333, 5  # 216 particles; κh = 2.4 < L/2 = 3

@@ -19,14 +19,14 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from sphstudy.case import evaluate_set
-from sphstudy.domain import Domain
-from sphstudy.fields import PlaneWave
-from sphstudy.lattice import gaussian_displacements, lattice_positions
-from sphstudy.runner import _group_cases
+from sphstudy.campaign.runner import _group_cases
+from sphstudy.campaign.spec import SpecError, parse_spec
+from sphstudy.core.fields import PlaneWave
+from sphstudy.core.lattice import gaussian_displacements, lattice_positions
+from sphstudy.parallel.domain import Domain
+from sphstudy.particles.case import evaluate_set
 from sphstudy.scenes import scene_of
 from sphstudy.scenes.graded import graded_jacobian, graded_map
-from sphstudy.spec import SpecError, parse_spec
 from tests.scene_driver import launch
 
 # every gradient but standard_gradh, which needs the Ω and ∇h of an adaptive h
@@ -167,7 +167,7 @@ def test_h_and_the_volume_follow_the_local_spacing():
     sep = owned[:, None, :] - owned[None, :, :]
     sep -= geom.box_length * np.round(sep / geom.box_length)
     brute = np.sum(np.sum(sep**2, axis=2) < (2.0 * h[:, None]) ** 2, axis=1)
-    from sphstudy.operators import evaluate
+    from sphstudy.core.operators import evaluate
 
     est = evaluate(pset.positions, pset.n_targets, pset.nominal_volume,
                    np.zeros(pset.positions.shape[0]), kernels[:1], pset.h, ("standard",))
@@ -283,7 +283,7 @@ def test_one_and_three_ranks_build_the_same_particles_and_estimates(tmp_path):
 
 def _driver_main(spec_path, out_path):
     """Build the spec's first group on every rank of the world; rank 0 dumps all particles."""
-    from sphstudy.spec import load_spec
+    from sphstudy.campaign.spec import load_spec
 
     comm = MPI.COMM_WORLD
     kernels, geom, cases = _group_cases(list(load_spec(spec_path).cases))[0]

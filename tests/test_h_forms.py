@@ -9,9 +9,9 @@ and with each other, and the corrected forms must stay first-order consistent.
 import numpy as np
 import pytest
 
-from sphstudy.estimators import H_FORMS
-from sphstudy.kernels import get_kernel
-from sphstudy.operators import evaluate
+from sphstudy.core.estimators import H_FORMS
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.operators import evaluate
 from tests.reference import reference_gradient
 from tests.test_operators import _random_box
 

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
+from sphstudy.campaign.spec import SpecError, load_spec, parse_spec
+from sphstudy.campaign.submit import MAX_TIME_MIN, _resources, plan_jobs, sbatch_value
 from sphstudy.cli import main
-from sphstudy.spec import SpecError, load_spec, parse_spec
-from sphstudy.submit import MAX_TIME_MIN, _resources, plan_jobs, sbatch_value
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "campaigns" / "demo.toml"

@@ -14,13 +14,15 @@ from pathlib import Path
 
 import pytest
 
-from sphstudy import cli, extras, resources
+from sphstudy import cli
+from sphstudy.campaign import resources
+from sphstudy.core import extras
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _without(monkeypatch, module):
-    """Make ``import module`` fail inside sphstudy.extras.require, as if not installed."""
+    """Make ``import module`` fail inside sphstudy.core.extras.require, as if not installed."""
     real = extras.importlib.import_module
 
     def fake(name, *args):
@@ -49,7 +51,7 @@ def test_plot_without_matplotlib_names_the_extra_in_one_line(monkeypatch, tmp_pa
 
 
 def test_reading_a_phantom_dump_without_sarracen_names_the_extra(monkeypatch):
-    from sphstudy import snapshots
+    from sphstudy.particles import snapshots
 
     _without(monkeypatch, "sarracen")
     with pytest.raises(extras.MissingExtra, match=r'pip install "sphstudy\[snapshots\]"'):

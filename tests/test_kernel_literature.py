@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from sphstudy.kernels import get_kernel
+from sphstudy.core.kernels import get_kernel
 
 PI = math.pi
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy import integrate, special
 
-from sphstudy.kernels import available_kernels, get_kernel
+from sphstudy.core.kernels import available_kernels, get_kernel
 
 from .conftest import ALL_KERNELS, kernel_by_name
 

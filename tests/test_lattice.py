@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from sphstudy.lattice import (
+from sphstudy.core.lattice import (
     gaussian_displacements,
     interior_mask,
     lattice_positions,
@@ -103,7 +103,7 @@ def test_a_displacement_a_hair_below_zero_wraps_to_zero_not_to_the_box_length(mo
     assert geom.box_length == 1.0
     xi = np.zeros((1, 2))
     xi[0, 0] = np.nextafter(-0.5, -1.0)
-    monkeypatch.setattr("sphstudy.lattice.gaussian_displacements", lambda gids, dim, seed: xi)
+    monkeypatch.setattr("sphstudy.core.lattice.gaussian_displacements", lambda gids, dim, seed: xi)
     assert np.mod(0.5 * geom.dx + geom.dx * xi[0, 0], geom.box_length) == geom.box_length
     # when the periodic position is wrapped
     position = lattice_positions(geom, np.array([0]), sigma_over_dx=1.0, seed=0)
@@ -173,7 +173,7 @@ def test_the_disorder_of_every_published_result_is_pinned(seed, gid, expected):
 @pytest.mark.parametrize("dim", [1, 2, 3])
 def test_neighbourhood_sites_are_the_union_of_the_targets_cubes_targets_first(dim, reach):
     # given a few targets of a small box, two of them neighbours, one on the boundary
-    from sphstudy.lattice import neighbourhood_sites
+    from sphstudy.core.lattice import neighbourhood_sites
 
     geom = size_box(dim, 1.0, 0.25, 2.0)
     n = geom.n
@@ -194,7 +194,7 @@ def test_neighbourhood_sites_are_the_union_of_the_targets_cubes_targets_first(di
 
 def test_site_positions_are_the_lattice_particles_shifted_by_their_periodic_image():
     # given unwrapped sites of a 2-D box, one inside and two beyond its edges
-    from sphstudy.lattice import site_positions
+    from sphstudy.core.lattice import site_positions
 
     geom = size_box(2, 1.0, 0.25, 2.0)
     n, length = geom.n, geom.box_length
@@ -215,7 +215,7 @@ def test_site_positions_are_the_lattice_particles_shifted_by_their_periodic_imag
 
 def test_nominal_volumes_are_dx_to_the_d():
     # given a 3-D box, each of its particles has the volume Δx³
-    from sphstudy.lattice import nominal_volumes
+    from sphstudy.core.lattice import nominal_volumes
 
     geom = size_box(3, 0.5, 0.1, 2.0)
     np.testing.assert_array_equal(nominal_volumes(geom, 4), np.full(4, geom.dx**3))
@@ -241,7 +241,7 @@ def test_a_seed_outside_the_64_bit_key_is_refused(seed):
 
 def test_sampling_every_particle_gives_every_particle_once():
     # given a box and a sample as large as it (repeats are certain, so redraws happen)
-    from sphstudy.lattice import sample_targets
+    from sphstudy.core.lattice import sample_targets
 
     geom = size_box(2, 1.0, 0.25, 2.0)
     # then the sample is every global id, sorted

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from sphstudy import metrics
+from sphstudy.core import metrics
 
 
 def test_l2_of_a_constant_error_is_that_error_over_the_scale():

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sphstudy.lattice import size_box
-from sphstudy.operators import FIXED_H_GRADIENTS
+from sphstudy.core.lattice import size_box
+from sphstudy.core.operators import FIXED_H_GRADIENTS
 
 pytestmark = pytest.mark.mpi
 
@@ -183,11 +183,11 @@ def test_summation_volumes_reach_the_ghosts_by_the_field_exchange(tmp_path):
 EMPTY_RANK_SCRIPT = """
 import json, sys
 from mpi4py import MPI
-from sphstudy.case import build_periodic_set, evaluate_set
-from sphstudy.domain import Domain
-from sphstudy.fields import PlaneWave
-from sphstudy.kernels import get_kernel
-from sphstudy.lattice import size_box
+from sphstudy.particles.case import build_periodic_set, evaluate_set
+from sphstudy.parallel.domain import Domain
+from sphstudy.core.fields import PlaneWave
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.lattice import size_box
 
 comm = MPI.COMM_WORLD
 geom = size_box(1, 1.0, 0.3, 2.0)  # 7 particles over 4 ranks, displaced by up to ~2 Δx

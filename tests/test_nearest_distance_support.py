@@ -1,12 +1,12 @@
-"""The nearest-neighbour distance (sphstudy.operators.nearest_distances) is searched within
+"""The nearest-neighbour distance (sphstudy.core.operators.nearest_distances) is searched within
 the largest support only: a particle with no other within κh has none (inf), as the
 disorder walk documents, however the search is split into a near and a far pass."""
 
 import numpy as np
 import pytest
 
-from sphstudy.kernels import get_kernel
-from sphstudy.operators import disorder_sums, nearest_distances
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.operators import disorder_sums, nearest_distances
 
 CUBIC = get_kernel("cubic")
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sphstudy.neighbours import brute_force_neighbours, build_cell_list, neighbour_lists
+from sphstudy.core.neighbours import brute_force_neighbours, build_cell_list, neighbour_lists
 
 
 def _compare(positions, n_targets, radius):
@@ -66,7 +66,7 @@ def test_each_cell_is_sorted_in_x_so_every_row_of_cells_is_one_sorted_run():
 @pytest.mark.parametrize("dim", [1, 2, 3])
 def test_support_counts_match_brute_force_for_radii_below_the_search_radius(dim):
     # given random particles, a cell list for radius 0.3 and a radius per target below it
-    from sphstudy.neighbours import support_counts
+    from sphstudy.core.neighbours import support_counts
 
     rng = np.random.default_rng(dim)
     positions = rng.uniform(0, 1, (700, dim))

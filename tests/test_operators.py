@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from sphstudy.case import build_open_set, build_periodic_set
-from sphstudy.kernels import get_kernel
-from sphstudy.lattice import size_box
-from sphstudy.operators import FIXED_H_GRADIENTS, LAPLACIAN_ESTIMATORS, evaluate
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.lattice import size_box
+from sphstudy.core.operators import FIXED_H_GRADIENTS, LAPLACIAN_ESTIMATORS, evaluate
+from sphstudy.particles.case import build_open_set, build_periodic_set
 from tests.cover import cover_then_product
 from tests.reference import reference_gradient, reference_laplacian
 
@@ -181,7 +181,7 @@ def test_unknown_estimator_names_the_allowed_ones():
 
 
 def test_sine_product_field_has_the_right_derivatives():
-    from sphstudy.fields import SineProduct
+    from sphstudy.core.fields import SineProduct
 
     # given a product of sines, its gradient and Laplacian against finite differences
     field = SineProduct(np.array([2.0, 3.0, 1.0]), amplitude=1.5, phase=0.3)
@@ -199,8 +199,8 @@ def test_sine_product_field_has_the_right_derivatives():
 
 @pytest.mark.parametrize("volume", ["nominal", "summation"])
 def test_recorded_conservation_residual_is_round_off_only_for_the_symmetric_form(volume):
-    from sphstudy.case import evaluate_set
-    from sphstudy.fields import PlaneWave
+    from sphstudy.core.fields import PlaneWave
+    from sphstudy.particles.case import evaluate_set
 
     # given a disordered periodic box and every gradient estimator
     geom = size_box(3, 0.8, 0.1, 2.0)
@@ -290,7 +290,7 @@ def test_specialised_constant_h_pass_matches_the_numpy_reference(name, dim, dtyp
     kernel = get_kernel(name)
     basic = ("standard", "difference", "symmetric")
     # when the basic gradients alone are asked for at one h: the pass generated for this
-    # kernel, dimension and dtype (sphstudy.passes)
+    # kernel, dimension and dtype (sphstudy.core.passes)
     est = evaluate(positions, n_targets, volumes, values, [kernel], h, basic, dtype=dtype)
     # then each matches its independent reference to round-off of the working precision
     tol = 1e-13 if dtype == np.float64 else 3e-5
@@ -335,15 +335,15 @@ def test_sphere_clipped_rows_miss_no_pair_at_the_edge_of_the_support(dtype):
 def _general_pass(positions, n_targets, volumes, values, kernels, h, gradients, laplacians):
     """The estimates of the general (run-time tables) pass at one h, which evaluate() no
     longer takes there: the same inputs, cells and finishing, the loops of _fused_pass."""
-    from sphstudy.estimators import CONDITIONED, GRADIENTS, LAPLACIANS
-    from sphstudy.neighbours import build_cell_list
-    from sphstudy.operators import (
+    from sphstudy.core.estimators import CONDITIONED, GRADIENTS, LAPLACIANS
+    from sphstudy.core.neighbours import build_cell_list
+    from sphstudy.core.operators import (
         _FORM_CODES,
         _NEED_BITS,
         GRADIENT_ESTIMATORS,
         _fused_pass,
         _stack_tables,
-        condition_limit,  # fmt: skip
+        condition_limit,
     )
 
     n, dim = positions.shape
@@ -410,8 +410,8 @@ def test_specialised_general_pass_equals_the_run_time_table_pass(dim_names, esti
                                           gradients, laplacians)  # fmt: skip
     # then every estimate agrees to round-off of the summation order, and so do the
     # fallback flags and condition numbers
-    from sphstudy.estimators import CONDITIONED
-    from sphstudy.operators import GRADIENT_ESTIMATORS
+    from sphstudy.core.estimators import CONDITIONED
+    from sphstudy.core.operators import GRADIENT_ESTIMATORS
 
     for k, kernel in enumerate(kernels):
         for name in gradients:

@@ -19,12 +19,12 @@ import h5py
 import pytest
 from mpi4py import MPI
 
-from sphstudy import store
+from sphstudy.campaign import store
+from sphstudy.campaign.outputs import OutputPathError, check_output_path, resolve_link
+from sphstudy.campaign.runner import run_campaign
+from sphstudy.campaign.spec import SETTING_DEFAULTS, parse_spec
+from sphstudy.campaign.store import Journal, OutputLock, completeness, read_cases
 from sphstudy.cli import main
-from sphstudy.outputs import OutputPathError, check_output_path, resolve_link
-from sphstudy.runner import run_campaign
-from sphstudy.spec import SETTING_DEFAULTS, parse_spec
-from sphstudy.store import Journal, OutputLock, completeness, read_cases
 
 SPEC = """
 [campaign]
@@ -132,7 +132,7 @@ def test_a_symlinked_output_is_locked_and_written_as_the_file_it_names(tmp_path)
 def test_a_lock_is_held_until_released_whatever_else_opens_the_lock_file(tmp_path):
     # given an output locked by this process
     out = tmp_path / "held.h5"
-    other = [sys.executable, "-c", "import sys; from sphstudy.store import OutputLock, "
+    other = [sys.executable, "-c", "import sys; from sphstudy.campaign.store import OutputLock, "
              "StoreError\ntry:\n    OutputLock(sys.argv[1]).acquire()\nexcept StoreError as e:"
              "\n    print(e)", str(out)]  # fmt: skip
     held = OutputLock(out).acquire()
@@ -212,12 +212,12 @@ def test_every_command_refuses_an_output_it_cannot_write_before_any_work(finishe
     under = blocker / "sub"
     spec = _spec(tmp_path)
     monkeypatch.chdir(tmp_path)
-    import sphstudy.report
+    import sphstudy.report.build
 
     def computed(*args, **kwargs):
         raise AssertionError("the report computed before its outputs were checked")
 
-    monkeypatch.setattr(sphstudy.report, "run_report", computed)
+    monkeypatch.setattr(sphstudy.report.build, "run_report", computed)
     before = _tree(tmp_path)
     # when each command is pointed into the file (a directory that cannot be made), at a
     # directory where a file goes or at a file where a directory goes, then each refuses

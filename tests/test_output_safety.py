@@ -15,7 +15,7 @@ import h5py
 import numpy as np
 import pytest
 
-from sphstudy.store import read_cases
+from sphstudy.campaign.store import read_cases
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = """
@@ -266,7 +266,7 @@ def test_merge_refuses_an_output_that_is_not_its_campaigns(finished, tmp_path):
 # file appear; everything else is the real `sphstudy run`.
 _WATCHED_RUN = """
 import sys, time
-import sphstudy.runner as runner
+import sphstudy.campaign.runner as runner
 runner.HDF5_REWRITE_INTERVAL_S = 0.0
 group = runner._run_group
 def held(*args, **kwargs):
@@ -282,7 +282,7 @@ sys.exit(main(sys.argv[1:]))
 def _version(path):
     """One version of a result file as ``read_cases`` and its root attributes see it, or the
     error that reading it raised."""
-    from sphstudy.store import StoreError
+    from sphstudy.campaign.store import StoreError
 
     try:
         cases = read_cases(path)
@@ -296,7 +296,7 @@ def _version(path):
 def test_the_result_file_is_rewritten_whole_while_the_run_goes_on(tmp_path):
     import os
 
-    from sphstudy import runner
+    from sphstudy.campaign import runner
 
     # given the promise: the file is rewritten atomically from the journal during a run
     # (every HDF5_REWRITE_INTERVAL_S, which the README states as 10 s) and at the end
@@ -348,8 +348,8 @@ def test_the_result_file_is_rewritten_whole_while_the_run_goes_on(tmp_path):
 
 def test_a_rewrite_extends_the_file_to_what_a_whole_write_gives(finished, tmp_path):
     # given the first half of a finished campaign's journal written to a file
-    from sphstudy.spec import SETTING_DEFAULTS, load_spec
-    from sphstudy.store import Journal, write_hdf5
+    from sphstudy.campaign.spec import SETTING_DEFAULTS, load_spec
+    from sphstudy.campaign.store import Journal, write_hdf5
 
     spec, source = finished
     campaign = load_spec(spec)
@@ -378,8 +378,8 @@ def test_a_rewrite_extends_the_file_to_what_a_whole_write_gives(finished, tmp_pa
 
 def test_a_version_1_file_without_its_journal_gives_back_its_cases(tmp_path):
     # given a result written by format version 1 (no copy of its journal), alone
-    from sphstudy.spec import SETTING_DEFAULTS, parse_spec
-    from sphstudy.store import Journal
+    from sphstudy.campaign.spec import SETTING_DEFAULTS, parse_spec
+    from sphstudy.campaign.store import Journal
 
     out = tmp_path / "old.h5"
     out.write_bytes((Path(__file__).parent / "data" / "lattice_baseline.h5").read_bytes())

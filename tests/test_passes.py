@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from sphstudy import passes
-from sphstudy.kernels import get_kernel
+from sphstudy.core import passes
+from sphstudy.core.kernels import get_kernel
 
 
 def test_a_new_specialisation_is_written_to_the_pass_cache_once(tmp_path, monkeypatch):
@@ -39,7 +39,7 @@ def test_the_source_fixes_the_kernels_pieces_and_sums_it_was_asked_for():
 
 def test_symmetric_tensors_are_summed_once_per_independent_entry():
     # given the corrected and rk1 gradients' needs in 3D
-    from sphstudy.operators import _NEED_BITS
+    from sphstudy.core.operators import _NEED_BITS
 
     table = get_kernel("cubic").table(3, np.float64)
     flags = _NEED_BITS["shepard"] | _NEED_BITS["matrix"] | _NEED_BITS["rk"]
@@ -55,9 +55,9 @@ def test_symmetric_tensors_are_summed_once_per_independent_entry():
 _COMPILE_ONE_PASS = """
 import sys
 import numpy as np
-from sphstudy.kernels import get_kernel
-from sphstudy.operators import evaluate
-from sphstudy.passes import _LOADED
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.operators import evaluate
+from sphstudy.core.passes import _LOADED
 rng = np.random.default_rng(0)
 positions = rng.random((200, 2))
 evaluate(positions, 50, np.full(200, 1 / 200), positions[:, 0], [get_kernel("quintic")], 0.1,

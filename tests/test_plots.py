@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from matplotlib import image
 
-from sphstudy.plots import (
+from sphstudy.analysis.plots import (
     COLOURS,
     COLUMN_WIDTH_IN,
     convergence_figure,
@@ -14,7 +14,7 @@ from sphstudy.plots import (
     work_precision_figure,
     work_precision_plot,
 )
-from sphstudy.reduce import load_rows
+from sphstudy.analysis.reduce import load_rows
 
 from .test_reduce import SPEC, _law, write_synthetic
 

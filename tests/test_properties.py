@@ -13,10 +13,10 @@ import re
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sphstudy.kernels import get_kernel
-from sphstudy.lattice import size_box
-from sphstudy.runner import plan_campaign
-from sphstudy.spec import AXES, CAMPAIGN_KEYS, SpecError, parse_spec
+from sphstudy.campaign.runner import plan_campaign
+from sphstudy.campaign.spec import AXES, CAMPAIGN_KEYS, SpecError, parse_spec
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.lattice import size_box
 
 
 # ------------------------------------------------------------------ a small TOML writer

@@ -12,9 +12,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from sphstudy.kernels import get_kernel
-from sphstudy.lattice import size_box
-from sphstudy.reduce import (
+from sphstudy.analysis.reduce import (
     ReduceError,
     least_squares_order,
     load_rows,
@@ -26,9 +24,11 @@ from sphstudy.reduce import (
     select,
     work_precision,
 )
-from sphstudy.spec import parse_spec
-from sphstudy.store import Journal, write_hdf5
-from sphstudy.tables import render_recommendation, render_reduction, render_work_precision
+from sphstudy.analysis.tables import render_recommendation, render_reduction, render_work_precision
+from sphstudy.campaign.spec import parse_spec
+from sphstudy.campaign.store import Journal, write_hdf5
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.lattice import size_box
 
 SPEC = """
 [campaign]
@@ -542,7 +542,7 @@ def test_an_axis_with_one_value_is_named_with_that_value_in_short_form():
 def test_perfect_lattice_levels_carry_the_exact_lattice_value_and_the_difference_from_it(
         synthetic):
     # given the synthetic lines: L2 = 3 (h/λ)² on perfect lattices, disordered ones beside
-    from sphstudy.theory import predict, predicted_l2
+    from sphstudy.core.theory import predict, predicted_l2
 
     red = reduce(synthetic, along="h_over_lambda")
     checked = 0
@@ -570,7 +570,7 @@ def test_a_dataframe_selection_reduces_to_its_own_cases_and_an_unsourced_one_is_
     # given a synthetic result file loaded as a DataFrame, and a selection of its rows in
     # an order of its own
     import sphstudy
-    from sphstudy.reduce import as_rows
+    from sphstudy.analysis.reduce import as_rows
 
     path = write_synthetic(tmp_path / "s.h5", SPEC, _law)
     df = sphstudy.load(path)

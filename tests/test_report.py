@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from sphstudy.report import QUICK, STUDIES, campaign_text
-from sphstudy.spec import parse_spec
+from sphstudy.campaign.spec import parse_spec
+from sphstudy.report.build import QUICK, STUDIES, campaign_text
 
 ROOT = Path(__file__).resolve().parents[1]
 MPIEXEC = Path(sys.executable).parent / "mpiexec"
@@ -109,7 +109,7 @@ def test_standard_grows_under_disorder_while_corrected_converges_at_second_order
 
 @pytest.mark.slow
 def test_discretisation_slopes_are_ordered_by_beta(quick_report):
-    from sphstudy.kernels import get_kernel
+    from sphstudy.core.kernels import get_kernel
 
     _, verdicts, _ = quick_report
     for which in ("generic", "aligned"):
@@ -201,7 +201,7 @@ def test_dynamics_sections_decide_order_glasses_tension_and_pairing(quick_report
 # the numbers contradict, true), then the study is decided again: its rule must say so.
 @pytest.fixture(scope="module")
 def quick_rows(quick_report):
-    from sphstudy.reduce import load_rows
+    from sphstudy.analysis.reduce import load_rows
 
     results = quick_report[0].parent / "results"
     return {name: load_rows(results / f"{name}_quick.h5") for name in set(NAMES)}
@@ -239,7 +239,7 @@ def _relabel(rows, key, swap):
 @pytest.mark.slow
 def test_study_3_rules_contradict_a_converging_standard_and_a_diverging_corrected(
         quick_rows, tmp_path):
-    from sphstudy import report
+    from sphstudy.report import build as report
 
     names = [n for n, _ in report.DISORDER_CAMPAIGNS]
     rows = dict(quick_rows)
@@ -258,7 +258,7 @@ def test_study_3_rules_contradict_a_converging_standard_and_a_diverging_correcte
 
 @pytest.mark.slow
 def test_study_3_second_order_rule_contradicts_a_first_order_line(quick_rows, tmp_path):
-    from sphstudy import report
+    from sphstudy.report import build as report
 
     names = [n for n, _ in report.DISORDER_CAMPAIGNS]
     # given the corrected error made one order slower everywhere
@@ -272,7 +272,7 @@ def test_study_3_second_order_rule_contradicts_a_first_order_line(quick_rows, tm
 @pytest.mark.slow
 def test_study_1_rules_contradict_kernels_out_of_order_and_a_wrong_aligned_slope(
         quick_rows, tmp_path):
-    from sphstudy import report
+    from sphstudy.report import build as report
 
     names = ("seed1_dx_1d", "seed1_dx_3d")
     # given the cubic spline's and Wendland C4's errors swapped, and poly5's slowed by two
@@ -289,7 +289,7 @@ def test_study_1_rules_contradict_kernels_out_of_order_and_a_wrong_aligned_slope
 
 @pytest.mark.slow
 def test_study_2_rules_contradict_a_third_order_line_and_a_sloping_floor(quick_rows, tmp_path):
-    from sphstudy import report
+    from sphstudy.report import build as report
 
     # given every error multiplied by h/λ: smoothing-limited order 3, the floor falling as h
     rows = {"seed2_h_1d": _scale(quick_rows["seed2_h_1d"], "l2", lambda r: r["h_over_lambda"])}
@@ -300,7 +300,7 @@ def test_study_2_rules_contradict_a_third_order_line_and_a_sloping_floor(quick_r
 
 @pytest.mark.slow
 def test_study_4_rules_contradict_a_map_where_standard_wins(quick_rows, tmp_path):
-    from sphstudy import report
+    from sphstudy.report import build as report
 
     rows = {"seed4_maps_3d": _relabel(quick_rows["seed4_maps_3d"], "estimator",
                                       {"standard": "corrected", "corrected": "standard"})}
@@ -311,7 +311,7 @@ def test_study_4_rules_contradict_a_map_where_standard_wins(quick_rows, tmp_path
 
 @pytest.mark.slow
 def test_study_5_rules_confirm_convergence_where_it_is_made_true(quick_rows, tmp_path):
-    from sphstudy import report
+    from sphstudy.report import build as report
 
     names = list(report.COUPLED)
     # given the p = 0.1 lines made to converge as h² and the fixed ones as h
@@ -333,7 +333,7 @@ def test_study_5_rules_confirm_convergence_where_it_is_made_true(quick_rows, tmp
 def test_study_6_brookshaw_rule_does_not_call_the_lattice_floor_divergence(quick_rows, tmp_path):
     import copy
 
-    from sphstudy import report
+    from sphstudy.report import build as report
 
     # given the disordered Brookshaw lines replaced by the perfect lattice's own values
     # (its finest-levels order is negative: a cancellation dip rising to its floor)
@@ -353,7 +353,7 @@ def test_study_6_brookshaw_rule_does_not_call_the_lattice_floor_divergence(quick
 
 @pytest.mark.slow
 def test_study_7_rule_contradicts_a_converging_symmetric_form(quick_rows, tmp_path):
-    from sphstudy import report
+    from sphstudy.report import build as report
 
     rows = {"seed7_conservation_3d": _scale(quick_rows["seed7_conservation_3d"], "l2",
                                             lambda r: r["h_over_lambda"] ** 3,
@@ -365,7 +365,7 @@ def test_study_7_rule_contradicts_a_converging_symmetric_form(quick_rows, tmp_pa
 @pytest.mark.slow
 def test_scenes_rules_contradict_a_converging_surface_error_and_a_worse_correction(
         quick_rows, tmp_path):
-    from sphstudy.report_scenes import study_scenes
+    from sphstudy.report.study_scenes import study_scenes
 
     rows = _relabel(quick_rows["scenes"], "estimator", {"standard": "corrected",
                                                         "corrected": "standard"})
@@ -379,7 +379,7 @@ def test_scenes_rules_contradict_a_converging_surface_error_and_a_worse_correcti
 @pytest.mark.slow
 def test_stability_rules_contradict_a_steeper_floor_and_a_float32_floor_off_the_model(
         quick_rows, tmp_path):
-    from sphstudy.report_stability import CAMPAIGNS, study_stability
+    from sphstudy.report.study_stability import CAMPAIGNS, study_stability
 
     rows = dict(quick_rows)
     # given float64's standard residual made two powers of h/λ steeper, float32's 100× larger
@@ -396,7 +396,7 @@ def test_stability_rules_contradict_a_steeper_floor_and_a_float32_floor_off_the_
 
 @pytest.mark.slow
 def test_variable_h_rule_contradicts_grad_h_terms_far_from_ten_percent(quick_rows, tmp_path):
-    from sphstudy.report_variable_h import CAMPAIGNS, study_variable_h
+    from sphstudy.report.study_variable_h import CAMPAIGNS, study_variable_h
 
     # given the grad-h corrected error made 3× the uncorrected one (a 67% effect)
     rows = {"variable_h": _scale(quick_rows["variable_h"], "l2", lambda r: 3.0,
@@ -407,7 +407,7 @@ def test_variable_h_rule_contradicts_grad_h_terms_far_from_ten_percent(quick_row
 
 def test_the_pysph_crosscheck_entry_fails_on_a_disagreement_and_is_untested_without_its_file(
         tmp_path):
-    from sphstudy.report import CROSSCHECK, _crosscheck_claim
+    from sphstudy.report.build import CROSSCHECK, _crosscheck_claim
 
     # given the shipped cross-check, and a copy with one estimator 1000× past the tolerance
     data = json.loads(CROSSCHECK.read_text())
@@ -435,7 +435,7 @@ def _tension_runs(**changes):
 
 
 def test_tension_rules_confirm_agreeing_runs_and_contradict_disagreeing_ones(tmp_path):
-    from sphstudy.report_dynamics import study_tension
+    from sphstudy.report.study_dynamics import study_tension
 
     def decide(runs):
         section = study_tension({}, tmp_path, tmp_path, ("cubic",), (0.6, 1.2), runs=runs)
@@ -455,7 +455,7 @@ def test_tension_rules_confirm_agreeing_runs_and_contradict_disagreeing_ones(tmp
 
 @pytest.mark.slow
 def test_pairing_and_order_rules_contradict_relabelled_glasses(quick_rows, tmp_path):
-    from sphstudy.report_dynamics import study_order, study_pairing
+    from sphstudy.report.study_dynamics import study_order, study_pairing
 
     # given the B-spline's and the Wendland's pairing glasses swapped: Wendland glasses pair
     rows = {"dynamics_pairing": _relabel(quick_rows["dynamics_pairing"], "kernel",
@@ -475,7 +475,7 @@ def test_stability_kernel_rules_contradict_a_stable_swegle_case_and_a_pairing_we
         quick_rows, tmp_path):
     import dataclasses
 
-    from sphstudy.report_stability import CAMPAIGNS, kernel_table, study_stability
+    from sphstudy.report.study_stability import CAMPAIGNS, kernel_table, study_stability
 
     table = kernel_table(kernels=("cubic", "wendland_c4", "poly5"))
 
@@ -505,7 +505,7 @@ def test_stability_kernel_rules_contradict_a_stable_swegle_case_and_a_pairing_we
 
 @pytest.mark.slow
 def test_grad_h_cost_rule_contradicts_a_correction_costing_half_again(quick_rows):
-    from sphstudy.report_variable_h import _gradh_cost_claim, _lines
+    from sphstudy.report.study_variable_h import _gradh_cost_claim, _lines
 
     lines = _lines(quick_rows["variable_h"])
 

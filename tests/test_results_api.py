@@ -14,11 +14,11 @@ import pytest
 from scipy.spatial import cKDTree
 
 import sphstudy
-from sphstudy.boxes import size_box
-from sphstudy.kernels import get_kernel
-from sphstudy.lattice import lattice_positions
-from sphstudy.store import read_cases
-from sphstudy.theory import predict, predicted_l2
+from sphstudy.campaign.store import read_cases
+from sphstudy.core.boxes import size_box
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.lattice import lattice_positions
+from sphstudy.core.theory import predict, predicted_l2
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = """
@@ -96,7 +96,7 @@ def test_the_table_loads_as_a_dataframe_of_every_case(fused):
 
 def test_reduce_takes_a_selection_of_the_dataframe(fused):
     # given the loaded table, a selection of its rows
-    from sphstudy.reduce import load_rows, reduce
+    from sphstudy.analysis.reduce import load_rows, reduce
 
     _, out = fused
     df = sphstudy.load(out)

@@ -14,10 +14,10 @@ import math
 import numpy as np
 import pytest
 
-from sphstudy.case import build_periodic_set, evaluate_set
-from sphstudy.fields import PlaneWave
-from sphstudy.kernels import get_kernel
-from sphstudy.lattice import size_box
+from sphstudy.core.fields import PlaneWave
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.lattice import size_box
+from sphstudy.particles.case import build_periodic_set, evaluate_set
 
 CUBIC = get_kernel("cubic")
 H_OVER_LAMBDA = (1e-2, 1e-3, 1e-4)

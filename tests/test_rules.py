@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from sphstudy import rules
-from sphstudy.reduce import Level
+from sphstudy.analysis import rules
+from sphstudy.analysis.reduce import Level
 
 
 def _line(x, errors_by_seed, smoothing=None, discretisation=None):

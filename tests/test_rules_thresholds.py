@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from sphstudy import rules
-from sphstudy.reduce import Level
+from sphstudy.analysis import rules
+from sphstudy.analysis.reduce import Level
 
 
 def _level(x, values, smoothing=math.nan, discretisation=math.nan, x_requested=None):

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from sphstudy.spec import SpecError, parse_spec
+from sphstudy.campaign.spec import SpecError, parse_spec
 
 MPIEXEC = Path(sys.executable).parent / "mpiexec"
 GRID = """
@@ -98,7 +98,7 @@ def test_plan_shows_each_groups_parameters_and_answers_once_under_mpiexec(tmp_pa
 
 def test_the_eta_is_the_cost_models_share_of_the_work_left():
     # given a run that has done the largest group: 3/4 of the modelled work in 1 of 4 cases
-    from sphstudy.runner import _Progress
+    from sphstudy.campaign.runner import _Progress
 
     log = io.StringIO()
     progress = _Progress(log, silent=False, total=4)
@@ -108,7 +108,7 @@ def test_the_eta_is_the_cost_models_share_of_the_work_left():
 
 
 def test_a_terminal_gets_a_bar_and_a_log_gets_lines():
-    from sphstudy.runner import _Progress
+    from sphstudy.campaign.runner import _Progress
 
     class Terminal(io.StringIO):
         def isatty(self):
@@ -154,7 +154,7 @@ def test_a_run_stopped_before_any_case_finished_says_nothing_is_lost(tmp_path):
 @pytest.mark.mpi
 def test_each_record_carries_the_runs_start_up_over_its_ranks(tmp_path):
     # given a campaign run on 2 ranks
-    from sphstudy.store import read_cases
+    from sphstudy.campaign.store import read_cases
 
     spec = tmp_path / "startup.toml"
     spec.write_text(GRID)

@@ -3,11 +3,16 @@
 import numpy as np
 import pytest
 
-from sphstudy.case import build_periodic_set, build_sampled_set, evaluate_sampled, evaluate_set
-from sphstudy.fields import PlaneWave
-from sphstudy.kernels import get_kernel
-from sphstudy.lattice import MAX_DISPLACEMENT, gaussian_displacements, sample_targets, size_box
-from sphstudy.operators import FIXED_H_GRADIENTS, LAPLACIAN_ESTIMATORS
+from sphstudy.core.fields import PlaneWave
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.lattice import MAX_DISPLACEMENT, gaussian_displacements, sample_targets, size_box
+from sphstudy.core.operators import FIXED_H_GRADIENTS, LAPLACIAN_ESTIMATORS
+from sphstudy.particles.case import (
+    build_periodic_set,
+    build_sampled_set,
+    evaluate_sampled,
+    evaluate_set,
+)
 
 KERNELS = [get_kernel("cubic"), get_kernel("quintic")]
 
@@ -90,7 +95,7 @@ def test_sampled_campaign_on_two_ranks_agrees_with_the_full_campaign(tmp_path):
     import sys
     from pathlib import Path
 
-    from sphstudy.store import read_cases
+    from sphstudy.campaign.store import read_cases
 
     # given the same small campaign, whole and with 1500 sampled targets per case
     spec = """
@@ -133,8 +138,8 @@ estimator = ["standard", "corrected"]
 
 
 def test_a_huge_box_is_refused_whole_and_planned_sampled():
-    from sphstudy.runner import plan_campaign
-    from sphstudy.spec import SpecError, parse_spec
+    from sphstudy.campaign.runner import plan_campaign
+    from sphstudy.campaign.spec import SpecError, parse_spec
 
     spec = """
 [campaign]

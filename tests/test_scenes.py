@@ -16,16 +16,16 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from sphstudy.case import evaluate_set
-from sphstudy.domain import Domain
-from sphstudy.fields import PlaneWave
-from sphstudy.kernels import get_kernel
-from sphstudy.operators import FIXED_H_GRADIENTS, evaluate
-from sphstudy.runner import _group_cases
+from sphstudy.campaign.runner import _group_cases
+from sphstudy.campaign.spec import SpecError, parse_spec
+from sphstudy.campaign.store import read_cases
+from sphstudy.core.fields import PlaneWave
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.operators import FIXED_H_GRADIENTS, evaluate
+from sphstudy.parallel.domain import Domain
+from sphstudy.particles.case import evaluate_set
+from sphstudy.particles.snapshots import write_sphstudy_snapshot
 from sphstudy.scenes import scene_of
-from sphstudy.snapshots import write_sphstudy_snapshot
-from sphstudy.spec import SpecError, parse_spec
-from sphstudy.store import read_cases
 from tests.scene_driver import launch
 
 DATA = Path(__file__).parent / "data"
@@ -214,7 +214,7 @@ def test_particles_beyond_a_face_keep_every_neighbour():
 
 
 def test_the_profile_bins_hold_every_target_mid_plane_included():
-    from sphstudy.case import Partial, _add_profile
+    from sphstudy.particles.case import Partial, _add_profile
 
     # given an odd number of planes at σ = 0, so one plane lies exactly on the mid-plane
     text = SLAB.replace("sigma_over_dx = [0.1]", "sigma_over_dx = [0.0]").replace(
@@ -232,7 +232,7 @@ def test_the_profile_bins_hold_every_target_mid_plane_included():
 
 
 def test_a_thin_slab_takes_a_rank_grid_that_fits_its_planes():
-    from sphstudy.domain import rank_grid
+    from sphstudy.parallel.domain import rank_grid
 
     # given a slab one plane thick: 8 ranks go along its periodic axes only
     assert rank_grid(8, 3, (10, 10, 1)) == (4, 2, 1)

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from sphstudy.schedule import Planner, simulate
-from sphstudy.store import read_cases
+from sphstudy.campaign.store import read_cases
+from sphstudy.parallel.schedule import Planner, simulate
 
 MPIEXEC = Path(sys.executable).parent / "mpiexec"
 
@@ -121,15 +121,15 @@ estimator = ["standard", "corrected"]
     assert len(rows) == 3 and f"measured in {tmp_path / 'one.h5'}" in proc.stdout
     # one rank: the measured times in sequence, each group's untimed share per case, plus
     # rank 0's books for each group
-    from sphstudy.runner import (
+    from sphstudy.campaign.runner import (
         HDF5_SECONDS_PER_CASE,
         UNTIMED_SECONDS_PER_CASE,
         _group_cases,
         box_limit,
         measured_group_seconds,
     )
-    from sphstudy.schedule import SERVE_SECONDS
-    from sphstudy.spec import load_spec
+    from sphstudy.campaign.spec import load_spec
+    from sphstudy.parallel.schedule import SERVE_SECONDS
 
     campaign = load_spec(spec)
     groups = _group_cases(list(campaign.cases), box_limit(campaign.settings))
@@ -172,8 +172,8 @@ estimator = ["standard"]
 
 def test_ranks_beyond_the_cores_share_them_and_stretch_the_wall_time():
     # given a campaign simulated on 4 ranks with a core each and on 4 ranks sharing 2 cores
-    from sphstudy.runner import simulate_campaign
-    from sphstudy.spec import parse_spec
+    from sphstudy.campaign.runner import simulate_campaign
+    from sphstudy.campaign.spec import parse_spec
 
     campaign = parse_spec("""
 [campaign]

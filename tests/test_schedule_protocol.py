@@ -1,4 +1,4 @@
-"""The scheduler's message protocol (:func:`sphstudy.schedule.run_groups`) in one process.
+"""The scheduler's message protocol (:func:`sphstudy.parallel.schedule.run_groups`) in one process.
 
 Each world rank is a thread with an in-memory communicator that keeps MPI's rules that the
 protocol relies on: point-to-point messages between a pair are received in the order sent
@@ -14,7 +14,7 @@ import threading
 import pytest
 from mpi4py import MPI
 
-from sphstudy.schedule import run_groups
+from sphstudy.parallel.schedule import run_groups
 
 WAIT_S = 5.0  # longest any rank may wait for a message or a collective
 

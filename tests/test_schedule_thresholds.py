@@ -4,7 +4,7 @@ Every expected figure is worked out by hand from the policy as its docstrings st
 
 import pytest
 
-from sphstudy.schedule import Planner, simulate
+from sphstudy.parallel.schedule import Planner, simulate
 
 
 def test_an_end_game_group_goes_to_a_worker_only_if_it_would_idle_through_more_than_half():

@@ -4,8 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from sphstudy.runner import parse_shard, plan_campaign, plan_shards, shard_cases
-from sphstudy.spec import load_spec
+from sphstudy.campaign.runner import parse_shard, plan_campaign, plan_shards, shard_cases
+from sphstudy.campaign.spec import load_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "campaigns" / "demo.toml"

@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sphstudy.runner import shard_cases
-from sphstudy.spec import load_spec
-from sphstudy.store import read_cases
-from sphstudy.submit import shard_output
+from sphstudy.campaign.runner import shard_cases
+from sphstudy.campaign.spec import load_spec
+from sphstudy.campaign.store import read_cases
+from sphstudy.campaign.submit import shard_output
 
 from .slurm_cluster import SlurmCluster, install_reason
 

@@ -1,4 +1,4 @@
-"""Adaptive h from the density (sphstudy.smoothing) against small independent computations.
+"""Adaptive h from the density (sphstudy.core.smoothing) against small independent computations.
 
 The references here are numpy direct sums of the kernel's own definition
 (``Kernel.W``, not the passes' polynomial tables), roots from scipy's brentq, and
@@ -13,14 +13,14 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import brentq
 
-from sphstudy import smoothing
-from sphstudy.boxes import size_box
-from sphstudy.case import build_periodic_set
-from sphstudy.estimators import H_FORMS, H_RULES
-from sphstudy.kernels import get_kernel
-from sphstudy.operators import evaluate
-from sphstudy.smoothing import adaptive_h
-from sphstudy.spec import SpecError, parse_spec
+from sphstudy.campaign.spec import SpecError, parse_spec
+from sphstudy.core import smoothing
+from sphstudy.core.boxes import size_box
+from sphstudy.core.estimators import H_FORMS, H_RULES
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.operators import evaluate
+from sphstudy.core.smoothing import adaptive_h
+from sphstudy.particles.case import build_periodic_set
 from tests.scene_driver import launch
 from tests.test_operators import _random_box
 
@@ -120,7 +120,7 @@ def test_grad_h_and_the_gradh_gradient_are_the_derivatives_along_h_of_x(kernel, 
 def test_a_cap_below_the_roots_grows_until_every_particle_has_one(monkeypatch):
     from mpi4py import MPI
 
-    from sphstudy.domain import Domain
+    from sphstudy.parallel.domain import Domain
     from sphstudy.scenes.lattice import LatticeScene
 
     # given a jittered periodic box whose roots lie above 0.9 of the scene's h
@@ -154,7 +154,7 @@ def test_a_cap_below_the_roots_grows_until_every_particle_has_one(monkeypatch):
 def test_on_a_graded_lattice_grad_h_follows_the_grading_of_equal_mass_particles():
     from mpi4py import MPI
 
-    from sphstudy.domain import Domain
+    from sphstudy.parallel.domain import Domain
     from sphstudy.scenes import get_scene
 
     # given a perfect lattice graded along x (spacing Δx₀(1 + a sin kx)), equal masses
@@ -254,7 +254,7 @@ def test_every_form_and_grading_runs_or_is_refused_with_one_clear_message(
         grading, form, rule, estimator, dx_over_h, h_over_lambda, sigma, axes):
     from mpi4py import MPI
 
-    from sphstudy.runner import run_campaign
+    from sphstudy.campaign.runner import run_campaign
 
     # given a graded case with any form, rule and grading up to 0.95
     text = f"""

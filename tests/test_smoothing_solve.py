@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from sphstudy import smoothing
-from sphstudy.boxes import BoxGeometry
-from sphstudy.case import build_periodic_set
-from sphstudy.domain import Domain
-from sphstudy.kernels import get_kernel
+from sphstudy.core import smoothing
+from sphstudy.core.boxes import BoxGeometry
+from sphstudy.core.kernels import get_kernel
+from sphstudy.parallel.domain import Domain
+from sphstudy.particles.case import build_periodic_set
 
 CUBIC = get_kernel("cubic")
 

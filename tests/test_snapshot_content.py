@@ -13,17 +13,17 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from sphstudy.domain import Domain
-from sphstudy.runner import _group_cases, run_campaign
-from sphstudy.scenes import scene_of
-from sphstudy.snapshots import (
+from sphstudy.campaign.runner import _group_cases, run_campaign
+from sphstudy.campaign.spec import SpecError, load_spec
+from sphstudy.campaign.store import read_cases
+from sphstudy.parallel.domain import Domain
+from sphstudy.particles.snapshots import (
     SnapshotError,
     snapshot_info,
     validate_snapshot,
     write_sphstudy_snapshot,
 )
-from sphstudy.spec import SpecError, load_spec
-from sphstudy.store import read_cases
+from sphstudy.scenes import scene_of
 from tests.test_snapshots import phantom_dump, swift_like_file
 
 SIDE = 6  # particles per side of the jittered lattice a snapshot holds

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from sphstudy.snapshots import SnapshotError, read_snapshot, snapshot_info
+from sphstudy.particles.snapshots import SnapshotError, read_snapshot, snapshot_info
 from tests.test_snapshots import swift_like_file
 
 

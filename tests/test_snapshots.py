@@ -17,7 +17,7 @@ import h5py
 import numpy as np
 import pytest
 
-from sphstudy.snapshots import (
+from sphstudy.particles.snapshots import (
     FORMATS,
     SnapshotError,
     read_snapshot,

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from sphstudy.spec import SpecError, load_spec, parse_spec
+from sphstudy.campaign.spec import SpecError, load_spec, parse_spec
 
 CAMPAIGNS = sorted((Path(__file__).resolve().parents[1] / "campaigns").glob("*.toml"))
 MINIMAL = """
@@ -147,8 +147,9 @@ def test_the_spec_layer_loads_no_numerics():
     import sys
 
     # given a fresh interpreter that parses and expands a shipped spec of two scenes
-    code = ("import sys; from sphstudy.spec import load_spec; load_spec('campaigns/scenes.toml');"
-            "print(sorted(m for m in ('numba', 'scipy', 'mpi4py', 'sphstudy.operators') "
+    code = ("import sys; from sphstudy.campaign.spec import load_spec; "
+            "load_spec('campaigns/scenes.toml');"
+            "print(sorted(m for m in ('numba', 'scipy', 'mpi4py', 'sphstudy.core.operators') "
             "if m in sys.modules))")  # fmt: skip
     root = __import__("pathlib").Path(__file__).resolve().parents[1]
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from sphstudy.kernels import get_kernel
-from sphstudy.stability import (
+from sphstudy.core.kernels import get_kernel
+from sphstudy.dynamics.stability import (
     GROWTH_THRESHOLD,
     dispersion,
     linear_growth_rate,

@@ -1,4 +1,4 @@
-"""The output store's guards and promises (sphstudy.store), in process: the journal's torn
+"""The output store's guards and promises (sphstudy.campaign.store), in process: the journal's torn
 tail, its header and fixed settings, the output checks, the room a rewrite needs (at its
 exact threshold), a rewrite that extends the file, the table's full strings, the readable
 versions, the partial note, the lock and the merge's refusal of a file without a spec."""
@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from sphstudy import store
-from sphstudy.runner import run_campaign
-from sphstudy.spec import SETTING_DEFAULTS, parse_spec
-from sphstudy.store import (
+from sphstudy.campaign import store
+from sphstudy.campaign.runner import run_campaign
+from sphstudy.campaign.spec import SETTING_DEFAULTS, parse_spec
+from sphstudy.campaign.store import (
     Journal,
     OutputLock,
     StoreError,
@@ -280,7 +280,7 @@ def test_a_held_output_is_refused_naming_its_holder_and_free_once_released(tmp_p
     # given an output locked by this process (the second run is another interpreter, as a
     # user's second run would be)
     out = tmp_path / "held.h5"
-    second = [sys.executable, "-c", "import sys; from sphstudy.store import OutputLock, "
+    second = [sys.executable, "-c", "import sys; from sphstudy.campaign.store import OutputLock, "
               "StoreError\ntry:\n    OutputLock(sys.argv[1]).acquire()\nexcept StoreError as e:"
               "\n    print(e)", str(out)]  # fmt: skip
     first = OutputLock(out).acquire()

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from sphstudy.runner import plan_campaign
-from sphstudy.spec import load_spec
-from sphstudy.submit import (
+from sphstudy.campaign.runner import plan_campaign
+from sphstudy.campaign.spec import load_spec
+from sphstudy.campaign.submit import (
     STARTUP_S,
     job_estimate,
     plan_jobs,

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from sphstudy import theory
-from sphstudy.case import build_periodic_set, evaluate_set
-from sphstudy.fields import PlaneWave
-from sphstudy.kernels import get_kernel
-from sphstudy.lattice import size_box
-from sphstudy.operators import number_density
+from sphstudy.core import theory
+from sphstudy.core.fields import PlaneWave
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.lattice import size_box
+from sphstudy.core.operators import number_density
+from sphstudy.particles.case import build_periodic_set, evaluate_set
 
 from .conftest import ACCEPTANCE_KERNELS, ALL_KERNELS, kernel_by_name
 
@@ -192,11 +192,11 @@ def test_3d_lattice_matches_theory_on_fine_lattices(name, dx_over_h, h_over_lamb
 
 def test_support_without_lattice_neighbours_predicts_the_fallback():
     # given a support narrower than the spacing (cubic, κh = Δx: no neighbour inside)
-    from sphstudy.case import build_periodic_set, evaluate_set
-    from sphstudy.fields import PlaneWave
-    from sphstudy.kernels import get_kernel
-    from sphstudy.lattice import size_box
-    from sphstudy.theory import predict
+    from sphstudy.core.fields import PlaneWave
+    from sphstudy.core.kernels import get_kernel
+    from sphstudy.core.lattice import size_box
+    from sphstudy.core.theory import predict
+    from sphstudy.particles.case import build_periodic_set, evaluate_set
 
     kernel = get_kernel("cubic")
     geom = size_box(3, 2.0, 0.1, kernel.kappa)
@@ -216,7 +216,7 @@ def test_support_without_lattice_neighbours_predicts_the_fallback():
 # ------------------------------------------------- the split into smoothing and discretisation
 def _cubic_spline_w(q, dim):
     """Monaghan's M4 cubic spline w_d(q), support 2 (Monaghan 1992, ARA&A 30, 543, Eq. 2.6),
-    σ₁ = 2/3, σ₃ = 1/π — written out here, not taken from sphstudy.kernels."""
+    σ₁ = 2/3, σ₃ = 1/π — written out here, not taken from sphstudy.core.kernels."""
     sigma = {1: 2.0 / 3.0, 3: 1.0 / np.pi}[dim]
     q = np.abs(q)
     inner = 1.0 - 1.5 * q**2 + 0.75 * q**3
@@ -243,8 +243,8 @@ def _cubic_spline_w_hat(s, dim):
 def test_smoothing_and_discretisation_parts_match_theory_on_lattices(dim, h_over_lambda):
     from mpi4py import MPI
 
-    from sphstudy.runner import run_campaign
-    from sphstudy.spec import parse_spec
+    from sphstudy.campaign.runner import run_campaign
+    from sphstudy.campaign.spec import parse_spec
 
     # given perfect cubic-spline lattices at two Δx/h, with the standard and corrected
     # gradients, run as a campaign through the public path (in memory)

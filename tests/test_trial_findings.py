@@ -4,7 +4,7 @@ now refused in one line naming the option or key (issue 33)."""
 import pytest
 
 from sphstudy import cli
-from sphstudy.spec import SpecError, parse_spec
+from sphstudy.campaign.spec import SpecError, parse_spec
 
 
 @pytest.mark.parametrize("argv, named", [

@@ -8,8 +8,8 @@ alone, which shares no code with the per-particle plumbing of the pass.
 import numpy as np
 import pytest
 
-from sphstudy.kernels import get_kernel
-from sphstudy.operators import FIXED_H_GRADIENTS, LAPLACIAN_ESTIMATORS, evaluate
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.operators import FIXED_H_GRADIENTS, LAPLACIAN_ESTIMATORS, evaluate
 from tests.reference import reference_gradient, reference_laplacian
 from tests.test_operators import _random_box
 

@@ -1,4 +1,4 @@
-"""A/B of the numba passes: this checkout's sphstudy/operators.py against another commit's.
+"""A/B of the numba passes: this checkout's sphstudy/core/operators.py against another commit's.
 
 Both versions run in one process on the same particle set, alternated, best of N each,
 so machine noise hits them alike.  The set is the variable-h bench's: a 48³ lattice
@@ -28,7 +28,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=6)
     args = parser.parse_args()
     base = ROOT / "sphstudy" / "_ab_base_operators.py"  # a sibling, for its relative imports
-    base.write_text(subprocess.run(["git", "show", f"{args.commit}:sphstudy/operators.py"],
+    base.write_text(subprocess.run(["git", "show", f"{args.commit}:sphstudy/core/operators.py"],
                                    cwd=ROOT, check=True, capture_output=True, text=True).stdout)
     try:
         _compare(args)
@@ -40,11 +40,11 @@ def _compare(args) -> None:
     from mpi4py import MPI
 
     from sphstudy import _ab_base_operators as before
-    from sphstudy import operators as now
-    from sphstudy.domain import Domain
-    from sphstudy.estimators import H_FORMS
-    from sphstudy.kernels import get_kernel
-    from sphstudy.neighbours import build_cell_list
+    from sphstudy.core import operators as now
+    from sphstudy.core.estimators import H_FORMS
+    from sphstudy.core.kernels import get_kernel
+    from sphstudy.core.neighbours import build_cell_list
+    from sphstudy.parallel.domain import Domain
     from sphstudy.scenes import get_scene
 
     kernel = get_kernel("cubic")

@@ -346,7 +346,7 @@ def table_rows(path) -> int:
 
 
 def records(path) -> dict:
-    from sphstudy.store import read_cases
+    from sphstudy.campaign.store import read_cases
 
     return read_cases(path)
 
@@ -424,7 +424,7 @@ def lattice_positions(side, dim, box=1.0, jitter=0.0, seed=0):
 
 def snapshot(path, side=12, dim=2, box=1.0, jitter=0.1, seed=33, h_factor=1.3,
              positions=None, h=None) -> Path:
-    from sphstudy.snapshots import write_sphstudy_snapshot
+    from sphstudy.particles.snapshots import write_sphstudy_snapshot
 
     pos = lattice_positions(side, dim, box, jitter, seed) if positions is None else positions
     if h is None:
@@ -500,7 +500,7 @@ def phantom(path, side=6) -> Path:
 
 SWAP_HOOK = """\
 import os, shutil, sys
-import sphstudy.runner as runner
+import sphstudy.campaign.runner as runner
 
 new, target = sys.argv[1], sys.argv[2]
 original = runner.warm_up
@@ -1330,7 +1330,7 @@ for _ident, _what, _snippet, _names_ in API_REFUSALS:
 def _f13j(ctx):
     path = snapshot(ctx.dir / "empty.h5", positions=np.zeros((0, 3)), h=np.zeros(0), dim=3)
     return api_refused(ctx.api(f"""
-        from sphstudy.snapshots import validate_snapshot
+        from sphstudy.particles.snapshots import validate_snapshot
         validate_snapshot({str(path)!r})
     """), "empty.h5")
 
@@ -1479,7 +1479,7 @@ def _f11b(ctx):
 def _f11c(ctx):
     path = _phantom_damaged(ctx, "truncated")
     return api_refused(ctx.api(f"""
-        from sphstudy.snapshots import snapshot_info
+        from sphstudy.particles.snapshots import snapshot_info
         snapshot_info({str(path)!r})
     """), "bad.dump")
 
@@ -1489,7 +1489,7 @@ def _f11c(ctx):
 def _f11d(ctx):
     path = _phantom_damaged(ctx, "garbage")
     return api_refused(ctx.api(f"""
-        from sphstudy.snapshots import validate_snapshot
+        from sphstudy.particles.snapshots import validate_snapshot
         validate_snapshot({str(path)!r})
     """), "bad.dump")
 
@@ -1673,7 +1673,7 @@ def _f14f(ctx):
 def _f14g(ctx):
     path = swift_like(ctx.dir / "box.hdf5", box=np.bytes_("big"))
     return api_refused(ctx.api(f"""
-        from sphstudy.snapshots import snapshot_info
+        from sphstudy.particles.snapshots import snapshot_info
         snapshot_info({str(path)!r})
     """), "box.hdf5", "BoxSize")
 

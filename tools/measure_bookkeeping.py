@@ -18,15 +18,15 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-import sphstudy.runner as runner
-import sphstudy.store as store
-from sphstudy.bench import CAMPAIGN_SCALING_SPEC
-from sphstudy.boxes import size_box
-from sphstudy.case import build_periodic_set
-from sphstudy.kernels import get_kernel
-from sphstudy.neighbours import build_cell_list, support_counts
-from sphstudy.operators import evaluate
-from sphstudy.spec import SETTING_DEFAULTS, parse_spec
+import sphstudy.campaign.runner as runner
+import sphstudy.campaign.store as store
+from sphstudy.bench.measure import CAMPAIGN_SCALING_SPEC
+from sphstudy.campaign.spec import SETTING_DEFAULTS, parse_spec
+from sphstudy.core.boxes import size_box
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.neighbours import build_cell_list, support_counts
+from sphstudy.core.operators import evaluate
+from sphstudy.particles.case import build_periodic_set
 
 
 def timed(spent, function):

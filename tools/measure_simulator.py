@@ -22,7 +22,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from sphstudy.spec import load_spec
+from sphstudy.campaign.spec import load_spec
 
 REPO = Path(__file__).resolve().parents[1]
 REPORT_CAMPAIGNS = ["seed1_dx_1d", "seed2_h_1d", "seed3_disorder_1d", "seed5_coupled_p050",

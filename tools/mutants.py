@@ -21,7 +21,7 @@ cache (0.6x) keys a function's index by the sha256 of its file's source and each
 by the function's own bytecode (``co_code``: not its constants), never by the functions
 it calls in other files: a caller whose file is untouched keeps its cached machine code,
 with the
-*original* callee compiled into it (the generated passes of ``sphstudy.passes`` call
+*original* callee compiled into it (the generated passes of ``sphstudy.core.passes`` call
 ``operators._finish_target``; they name its source in their text for that reason, but
 the driver does not rely on it).  A fresh cache per mutant would be right but costs
 about 7 minutes of compilation per mutant of ``operators.py`` on this machine.  So each

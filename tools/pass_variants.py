@@ -1,4 +1,4 @@
-"""A/B of the generated passes: this checkout's sphstudy/passes.py against a commit's.
+"""A/B of the generated passes: this checkout's sphstudy/core/passes.py against a commit's.
 
 Both generated passes run in one process on the same set, alternated, best of N each, so
 machine noise hits them alike: the bench's periodic lattice (cubic, Δx/h = 0.5, σ = 0,
@@ -47,7 +47,7 @@ def main() -> None:
     parser.add_argument("--estimators", action="store_true")
     args = parser.parse_args()
     base = ROOT / "sphstudy" / "_ab_base_passes.py"  # a sibling, for its relative imports
-    base.write_text(subprocess.run(["git", "show", f"{args.commit}:sphstudy/passes.py"],
+    base.write_text(subprocess.run(["git", "show", f"{args.commit}:sphstudy/core/passes.py"],
                                    cwd=ROOT, check=True, capture_output=True, text=True).stdout)
     try:
         for name in args.dtype.split(","):
@@ -58,12 +58,12 @@ def main() -> None:
 
 def _compare(args, dtype) -> None:
     from sphstudy import _ab_base_passes as before
-    from sphstudy import passes as now
-    from sphstudy.boxes import BoxGeometry
-    from sphstudy.case import build_periodic_set
-    from sphstudy.kernels import get_kernel
-    from sphstudy.neighbours import build_cell_list
-    from sphstudy.operators import sorted_columns
+    from sphstudy.core import passes as now
+    from sphstudy.core.boxes import BoxGeometry
+    from sphstudy.core.kernels import get_kernel
+    from sphstudy.core.neighbours import build_cell_list
+    from sphstudy.core.operators import sorted_columns
+    from sphstudy.particles.case import build_periodic_set
 
     kernel = get_kernel("cubic")
     dx = 1.0 / args.n
@@ -116,8 +116,8 @@ def _compare(args, dtype) -> None:
 
 def _compare_estimators(args, pset, dtype, cells, before, now) -> None:
     """operators.evaluate of the bench's fused sets with either version's passes."""
-    from sphstudy import operators
-    from sphstudy.kernels import get_kernel
+    from sphstudy.core import operators
+    from sphstudy.core.kernels import get_kernel
 
     family = [get_kernel(k) for k in ("cubic", "wendland_c2", "wendland_c4", "wendland_c6")]
     sets = {"all six (cubic)": ([family[0]], operators.FIXED_H_GRADIENTS),

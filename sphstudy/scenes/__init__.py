@@ -1,8 +1,8 @@
 """Scenes: the kinds of particle set a case can be evaluated on, registered by name.
 
 A scene turns a case's parameters into a geometry (box, periodicity, sizes, the
-wave vector that fits it) and, on a :class:`sphstudy.domain.Domain`, into the
-owned particles and their ghosts (a :class:`sphstudy.case.ParticleSet`: positions,
+wave vector that fits it) and, on a :class:`sphstudy.parallel.domain.Domain`, into the
+owned particles and their ghosts (a :class:`sphstudy.particles.case.ParticleSet`: positions,
 an h per particle, nominal volumes, global ids, targets and measured regions).
 Everything else — neighbour search, estimators, norms, the runner, the store, the
 reducer — works on those and never names a scene.  Adding a scene is one module
@@ -32,10 +32,10 @@ SCENE_AXES = LATTICE_AXES + ("grading",)
 def lattice_box(params: dict, kappa: float, max_particles: int):
     """The periodic lattice box of a case's Δx/h, h/λ and direction, sized for support κ.
 
-    :func:`sphstudy.boxes.size_box` of the case's parameters: the box of the lattice scene,
+    :func:`sphstudy.core.boxes.size_box` of the case's parameters: the box of the lattice scene,
     and the base box of every scene built on it (glass, graded, free surface).
     """
-    from ..boxes import size_box
+    from sphstudy.core.boxes import size_box
 
     return size_box(params["dim"], params["dx_over_h"], params["h_over_lambda"], kappa,
                     params["direction"], max_particles=max_particles)  # fmt: skip
@@ -100,7 +100,7 @@ class Scene:
         raise NotImplementedError
 
     def build(self, geom, domain, dtype):
-        """The rank's particles with their ghosts: a :class:`sphstudy.case.ParticleSet`."""
+        """The rank's particles with their ghosts (:class:`sphstudy.particles.case.ParticleSet`)."""
         raise NotImplementedError
 
     def stale(self, geom, recorded: dict) -> str | None:
@@ -109,7 +109,7 @@ class Scene:
         return None
 
     def exact_lattice(self) -> bool:
-        """Whether the perfect-lattice closed forms of :mod:`sphstudy.theory` hold here."""
+        """Whether the perfect-lattice closed forms of :mod:`sphstudy.core.theory` hold here."""
         return False
 
     def halo_fraction(self, geom, kappa: float) -> float:
@@ -122,11 +122,11 @@ class Scene:
 
 
 def _registry() -> dict:
-    from .file import FileScene
-    from .free_surface import FreeSurfaceScene
-    from .glass import GlassScene
-    from .graded import GradedScene
-    from .lattice import LatticeScene
+    from sphstudy.scenes.file import FileScene
+    from sphstudy.scenes.free_surface import FreeSurfaceScene
+    from sphstudy.scenes.glass import GlassScene
+    from sphstudy.scenes.graded import GradedScene
+    from sphstudy.scenes.lattice import LatticeScene
 
     return {cls.name: cls for cls in (LatticeScene, FreeSurfaceScene, FileScene, GradedScene,
                                       GlassScene)}

@@ -1,10 +1,10 @@
 r"""Particles read from a snapshot file: SWIFT, GADGET, Phantom or sphstudy's own layout.
 
 Readers and the smoothing-length conventions of each code are in
-:mod:`sphstudy.snapshots`; this module turns a file into a case.  Every rank
+:mod:`sphstudy.particles.snapshots`; this module turns a file into a case.  Every rank
 reads its own contiguous share of the file's rows and the particles then migrate
 to the ranks that own their positions, so no rank ever holds the whole file
-(Phantom dumps excepted: the format is read whole, see :mod:`sphstudy.snapshots`).
+(Phantom dumps excepted: the format is read whole, see :mod:`sphstudy.particles.snapshots`).
 
 * **Box**: from the header (``BoxSize``), or ``box`` in the spec, which wins; the
   box is periodic along every axis, and the support must fit: κ h_max < L/2.
@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from . import Scene
+from sphstudy.scenes import Scene
 
 _SCANS = {}  # (path, format, box, stat) → header, h statistics and digest, once per process
 
@@ -124,7 +124,7 @@ def _scan(path, fmt, box):
     the digest of its bytes.  Returns ``(info, lengths, h_median, h_max, sha256, stat)``."""
     import numpy as np
 
-    from ..snapshots import snapshot_info, validate_snapshot
+    from sphstudy.particles.snapshots import snapshot_info, validate_snapshot
 
     stat = _stat(path)
     key = (path, fmt, tuple(box), stat)
@@ -251,8 +251,8 @@ class FileScene(Scene):
 
         import numpy as np
 
-        from ..case import ParticleSet
-        from ..snapshots import read_snapshot
+        from sphstudy.particles.case import ParticleSet
+        from sphstudy.particles.snapshots import read_snapshot
 
         t0 = time.perf_counter()
         rank, size = domain.comm.Get_rank(), domain.comm.Get_size()

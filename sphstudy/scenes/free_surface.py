@@ -3,7 +3,7 @@ r"""A jittered lattice slab with vacuum beyond both faces of its last axis (a fr
 Periodic along every axis but the last, open along the last (z in 3D): supports
 near the two faces are truncated, as at the free surface of a liquid or the edge
 of a star.  The periodic axes are sized exactly as the lattice scene sizes its box
-(:func:`sphstudy.lattice.size_box`, whole wavelengths along the wave direction,
+(:func:`sphstudy.core.lattice.size_box`, whole wavelengths along the wave direction,
 which must lie in the periodic axes); the slab holds
 :math:`n_z = \max(1, \mathrm{round}(t\,h/\Delta x))` lattice planes at
 :math:`(i + \tfrac12)\Delta x`, with :math:`t` = ``thickness_over_h``, so its faces
@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from . import DerivedGeometry, Scene, lattice_box
+from sphstudy.scenes import DerivedGeometry, Scene, lattice_box
 
 
 @dataclass(frozen=True)
@@ -111,8 +111,8 @@ class FreeSurfaceScene(Scene):
 
         import numpy as np
 
-        from ..case import ParticleSet
-        from ..lattice import gaussian_displacements
+        from sphstudy.core.lattice import gaussian_displacements
+        from sphstudy.particles.case import ParticleSet
 
         p = self.params
         t0 = time.perf_counter()

@@ -2,7 +2,7 @@ r"""A relaxed glass: the periodic box of the lattice scene, its particles settle
 
 The box is sized exactly as the lattice scene sizes it (n per side, Δx, h from Δx/h and
 h/λ, whole wavelengths); the particles are the glass of (kernel, d, n, Δx/h, seed and
-the rule keys below), relaxed by :mod:`sphstudy.glass` with the case's own kernel
+the rule keys below), relaxed by :mod:`sphstudy.dynamics.relaxation` with the case's own kernel
 (each kernel has its own glass, so a geometry group holds one kernel), cached on disk
 and scaled by Δx.  Nominal volumes are Δx^d.  Each case records how its glass was
 made: ``relax_steps``, ``relax_time_hc``, ``relax_settled``, ``relax_cached``,
@@ -12,13 +12,13 @@ when it was built) and the statistics of the last check.
 
 from __future__ import annotations
 
-from . import Scene, lattice_box
+from sphstudy.scenes import Scene, lattice_box
 
 _POSITIVE = (lambda v: v > 0, "a positive number")
 
 
 def _rule_keys():
-    from ..glass import RULE_DEFAULTS
+    from sphstudy.dynamics.relaxation import RULE_DEFAULTS
 
     text = {
         "start": ((lambda v: v in ("random", "jittered"), "'random' or 'jittered'"),
@@ -54,18 +54,18 @@ class GlassScene(Scene):
     axes = ("dx_over_h", "h_over_lambda", "seed")
 
     def rule(self):
-        from ..glass import RULE_DEFAULTS, GlassRule
+        from sphstudy.dynamics.relaxation import RULE_DEFAULTS, GlassRule
 
         return GlassRule(**{name: self.params[name] for name in RULE_DEFAULTS})
 
     def kernel(self):
-        from ..kernels import get_kernel
+        from sphstudy.core.kernels import get_kernel
 
         return get_kernel(self.params["kernel"], kappa=self.params.get("gaussian_kappa"))
 
     def glass_file(self, geom):
-        """Where the cache keeps this case's glass (:func:`sphstudy.glass.glass_path`)."""
-        from ..glass import cache_dir, glass_key, glass_path
+        """Where the cache keeps this case's glass (``relaxation.glass_path``)."""
+        from sphstudy.dynamics.relaxation import cache_dir, glass_key, glass_path
 
         key = glass_key(self.kernel().label, geom.dim, geom.n, geom.dx_over_h, self.params["seed"],
                         self.rule())  # fmt: skip
@@ -90,8 +90,8 @@ class GlassScene(Scene):
     def build(self, geom, domain, dtype):
         import time
 
-        from ..case import ParticleSet
-        from ..glass import cache_dir, load_or_relax
+        from sphstudy.dynamics.relaxation import cache_dir, load_or_relax
+        from sphstudy.particles.case import ParticleSet
 
         t0 = time.perf_counter()
         rows, gids, info = load_or_relax(domain.comm, geom.dim, self.kernel(), geom.n,

@@ -1,7 +1,7 @@
 r"""A periodic lattice whose spacing varies smoothly along some axes (a graded resolution).
 
 The box is sized exactly as the lattice scene sizes its own
-(:func:`sphstudy.lattice.size_box`): n planes per axis, box length L, mean spacing
+(:func:`sphstudy.core.lattice.size_box`): n planes per axis, box length L, mean spacing
 :math:`\bar{\Delta x} = L/n`, and the wave vector fitted to the box.  Along each
 axis listed in ``graded_axes`` the lattice is then mapped through a smooth,
 periodic, monotone coordinate transformation :math:`x = \varphi(\xi)` chosen so
@@ -21,7 +21,7 @@ Map
 The lattice coordinate ξ is the lattice scene's own: sites
 :math:`(i + \tfrac12)\,L/n`, displaced by :math:`\sigma/\Delta x \cdot (L/n)\,g`
 with g the counter-based Gaussian of (seed, gid)
-(:func:`sphstudy.lattice.gaussian_displacements`), wrapped into [0, L).  On
+(:func:`sphstudy.core.lattice.gaussian_displacements`), wrapped into [0, L).  On
 :math:`\xi \in (-L/2, L/2]`
 
 .. math::
@@ -84,7 +84,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from . import LATTICE_AXES, DerivedGeometry, Scene, lattice_box
+from sphstudy.scenes import LATTICE_AXES, DerivedGeometry, Scene, lattice_box
 
 __all__ = ["GradedScene", "GradedGeometry", "graded_map", "graded_jacobian"]
 
@@ -231,8 +231,8 @@ class GradedScene(Scene):
 
         import numpy as np
 
-        from ..case import ParticleSet, build_periodic_set
-        from ..lattice import lattice_positions
+        from sphstudy.core.lattice import lattice_positions
+        from sphstudy.particles.case import ParticleSet, build_periodic_set
 
         p = self.params
         sigma, seed = p["sigma_over_dx"], p["seed"]

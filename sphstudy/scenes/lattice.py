@@ -1,6 +1,6 @@
 """The periodic cubic lattice, optionally jittered, at one h (the first version's scene).
 
-Positions, sizing and disorder are :mod:`sphstudy.lattice`'s; this module only
+Positions, sizing and disorder are :mod:`sphstudy.core.lattice`'s; this module only
 says how a case's parameters map onto them.  Its cases carry no ``scene``
 parameter, so their ids — and every result file written before scenes existed —
 stay as they were.
@@ -8,7 +8,7 @@ stay as they were.
 
 from __future__ import annotations
 
-from . import Scene, lattice_box
+from sphstudy.scenes import Scene, lattice_box
 
 
 class LatticeScene(Scene):
@@ -27,7 +27,7 @@ class LatticeScene(Scene):
                 p["seed"], tuple(p["direction"]))  # fmt: skip
 
     def build(self, geom, domain, dtype):
-        from ..case import build_periodic_set
+        from sphstudy.particles.case import build_periodic_set
 
         return build_periodic_set(geom, self.params["sigma_over_dx"], self.params["seed"], dtype,
                                   domain)  # fmt: skip

@@ -15,7 +15,7 @@ the same :math:`V_b` (PySPH as :math:`m_b/\rho_b` with :math:`\rho_b = 1`).  The
 is :math:`A = \sin(\mathbf k\cdot\mathbf x)` with :math:`\mathbf k = 2\pi\,\mathbf m/L`
 for an oblique integer :math:`\mathbf m`, so it is periodic in the box.
 
-The gradients, in :mod:`sphstudy.operators`' notation (:math:`\nabla W_{ab} = \nabla_a
+The gradients, in :mod:`sphstudy.core.operators`' notation (:math:`\nabla W_{ab} = \nabla_a
 W(\mathbf x_a - \mathbf x_b, h)`):
 
 * ``standard``   :math:`\sum_b V_b A_b \nabla W_{ab}`
@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 import sphstudy
-from sphstudy.kernels import get_kernel
+from sphstudy.core.kernels import get_kernel
 
 ESTIMATORS = ("standard", "difference", "shepard", "corrected")
 # the set's parameters; the JSON report repeats them

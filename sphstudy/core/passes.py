@@ -1,0 +1,590 @@
+r"""Passes specialised at compile time: one numba function per (d, kernels, sums, dtype).
+
+The general passes of :mod:`sphstudy.core.operators` take the dimension, the number of
+kernels and each kernel's piecewise table as run-time data, so numba cannot unroll
+their loops nor keep the kernels' coefficients in registers.  At one h this module
+writes each pass out as Python source with all of that fixed: :func:`gradient_pass`
+(the sums :math:`\sum_b V_b A_b \nabla W_{ab}` and :math:`\sum_b V_b \nabla W_{ab}` of
+``standard``, ``difference`` and ``symmetric``), :func:`full_pass` (every sum of the
+other estimators and the Laplacians, finished by ``operators._finish_target``) and
+:func:`disorder_pass` (the disorder statistics' sums and the nearest distance).  All
+share one walk (:func:`_walk`):
+
+* the dimension's coordinates are separate scalars and separate (structure of
+  arrays) position columns, so LLVM vectorises the candidate loop;
+* each kernel's pieces are literal Horner polynomials (the same Taylor
+  coefficients about each piece's midpoint as :class:`~sphstudy.core.kernels.KernelTable`),
+  selected without a branch, so a candidate outside the support costs a
+  comparison and a masked lane, not a misprediction;
+* every kernel is evaluated on the one distance of each candidate (one walk,
+  whatever the number of kernels; the walk covers the largest support);
+* each (y, z) row of cells around a target is clipped to the x-range that the
+  sphere of the largest support can reach through it
+  (:math:`|x_b - x_a| < \sqrt{R^2 - \delta_y^2 - \delta_z^2}`, δ the target's distance
+  to the row), and its run, sorted in x within each cell by the cell list, is trimmed
+  at both ends to that range: 1.9 candidates per pair against 4.0 for the whole 5³ block
+  (125 cells of 8 particles for 253 pairs on the lattice at Δx/h = 0.5);
+* every sum is a register, a symmetric tensor's once per independent entry;
+* each row's run is read through views indexed from 0, so that its loads are whole
+  vectors (numba's wrap-around select on an index LLVM cannot prove non-negative made
+  them scalar); in float32 it is read on to whole 8-lane vectors (``READ_TO``);
+* ``fastmath`` with reassociation and, but in the general pass's kernels, contraction
+  into fused multiply-adds (no ``nnan``/``ninf``: a non-finite value must still be seen), which
+  lets the per-target sums be vector reductions (see ``FASTMATH``).  The sums
+  therefore differ from the general pass's in the order of their additions and in
+  their roundings: by round-off, which the tests bound.  Only the nearest-distance
+  walk adds ``nnan`` (see :func:`nearest_source`).
+
+The source is written once per key into the pass cache (``$SPHSTUDY_PASS_CACHE``,
+else ``$XDG_CACHE_HOME/sphstudy/passes``, else ``~/.cache/sphstudy/passes``) under
+a name that is the digest of its text, and imported from there, so numba's own
+on-disk cache (``cache=True``) keeps the machine code between processes as it does
+for the rest of the package.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import functools
+import hashlib
+import importlib.util
+import inspect
+import itertools
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from sphstudy.core.kernels import KIND_GAUSSIAN
+
+__all__ = ["pass_cache_dir", "gradient_source", "gradient_pass", "disorder_source",
+           "nearest_source", "disorder_pass", "full_source", "full_pass"]
+
+_LOADED: dict = {}
+
+# A row's run is read on to a multiple of this many candidates, the lanes past its end masked
+# (r² = ∞: no support holds them, though their finite values are multiplied by zero, so the
+# inputs must be finite, as the API checks), so that it ends in no scalar remainder loop.
+# Measured (tools/pass_variants.py, 96³): float32 (8 lanes in AVX2) 7% faster at 8, for
+# ~3.5 scalar iterations a row of ~23 saved; float64 5% slower at 4, where the remainder is
+# ~1.5 and the mask costs more, so it reads the run.
+READ_TO = {"float64": 1, "float32": 8}
+
+
+def pass_cache_dir() -> Path:
+    """Where generated passes live (see the module notes); created when missing."""
+    env = os.environ.get("SPHSTUDY_PASS_CACHE")
+    if env:
+        root = Path(env)
+    else:
+        xdg = os.environ.get("XDG_CACHE_HOME")
+        root = (Path(xdg) if xdg else Path.home() / ".cache") / "sphstudy" / "passes"
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        if os.access(root, os.W_OK):
+            return root
+    except OSError:
+        pass
+    # a read-only home (some clusters' compute nodes): a per-user temporary directory
+    fallback = Path(tempfile.gettempdir()) / f"sphstudy-passes-{os.getuid()}"
+    fallback.mkdir(parents=True, exist_ok=True)
+    return fallback
+
+
+def _literal(value) -> str:
+    """A constant of the working dtype (F is the generated module's float type)."""
+    return f"F({float(value)!r})"
+
+
+def _upper(dim: int, order: int = 2) -> list[tuple]:
+    """The independent entries (i ≤ j ≤ …) of a symmetric tensor of this order, in the
+    order of ``operators._sym_pairs`` (which the corrected Laplacian's index m follows)."""
+    return list(itertools.combinations_with_replacement(range(dim), order))
+
+
+def _horner(coefficients, u: str) -> str:
+    """Σ c_i u^i as nested products, highest degree first (as ``_kernel_f_df`` does)."""
+    coefficients = list(coefficients)
+    while len(coefficients) > 1 and coefficients[-1] == 0.0:
+        coefficients.pop()  # zero padding of the table: no work, same value
+    expr = _literal(coefficients[-1])
+    for c in reversed(coefficients[:-1]):
+        expr = f"({expr} * {u} + {_literal(c)})"
+    return expr
+
+
+def _kernel_lines(k: int, table, value=False) -> list[str]:
+    """Source lines that set ``df{k}``, w'(q) of kernel k (and ``f{k}``, w(q), with
+    ``value``), with no branch on the piece."""
+    if table.kind == KIND_GAUSSIAN:  # the truncated Gaussian, f = exp(−q²)
+        lines = [f"e{k} = math.exp(-q * q)", f"df{k} = {_literal(-2.0)} * q * e{k}"]
+        return lines + ([f"f{k} = e{k}"] if value else [])
+    n = table.coef.shape[0]
+    lines = []
+    names = ("df", "d", table.dcoef), *((("f", "v", table.coef),) if value else ())
+    for p in range(n):
+        lines.append(f"u{k}_{p} = q - {_literal(table.centres[p])}")
+        for _, short, coef in names:
+            lines.append(f"{short}{k}_{p} = {_horner(coef[p], f'u{k}_{p}')}")
+    for full, short, _ in names:
+        lines.append(f"{full}{k} = {short}{k}_{n - 1}")
+        for p in range(n - 2, -1, -1):  # the piece whose [edge_p, edge_p+1) holds q
+            lines.append(f"{full}{k} = {short}{k}_{p} if q < {_literal(table.edges[p + 1])} "
+                         f"else {full}{k}")  # fmt: skip
+    return lines
+
+
+def _kernel_functions(tables, fastmath) -> list[str]:
+    """Source of ``kernel{k}(q) -> (w'(q), w(q))`` for each kernel, compiled with
+    ``fastmath`` and inlined by LLVM into the pass (whose candidate loop still vectorises,
+    as its assembly shows), which then drops an unused w(q).
+    Fast-math flags are kept per instruction through inlining, so a pass's own sums
+    contract whether its kernels do or not (see ``FASTMATH``)."""
+    lines = []
+    for k, table in enumerate(tables):
+        lines += ["", f'@nb.njit(cache=True, error_model="numpy", fastmath={fastmath})',
+                  f"def kernel{k}(q):"]
+        lines += ["    " + line for line in _kernel_lines(k, table, value=True)]
+        lines += [f"    return df{k}, f{k}", ""]
+    return lines
+
+
+def _walk(tables, dim: int, dtype, init, pair, finish, values=False, runs=()) -> list[str]:
+    """The body of a pass: per target, the sphere-clipped rows, then ``pair`` per candidate.
+
+    ``init``, ``pair`` and ``finish`` are lists of source lines run once per target before
+    its walk, per candidate (with ``i``, the candidate's index in its run, ``d0..``,
+    ``r2``, ``inside`` (r² < R², R the largest support), ``q``, ``inv_r`` and every
+    kernel's ``sc{k}`` = σ_k h^-(d+1) w_k'(q)/r (0 outside kernel k's support and at
+    r = 0) in scope, and with ``values``
+    ``w{k}`` = σ_k h^-d w_k(q), 0 outside the support, W(0) at r = 0), and after it.
+    ``runs`` names the per-particle arrays the pair lines read: ``"field"`` as ``fld[i]``,
+    ``"vol"`` as ``vol{k}[i]`` (kernel k's volumes); the run starts at index ``j_lo``.
+    """
+    axes = range(dim)
+    body = []
+    emit = body.append
+    kappa_max = max(float(t.kappa) for t in tables)
+    emit(f"r_max = F({kappa_max!r}) * h")
+    emit("r2max = r_max * r_max")
+    for k, t in enumerate(tables):
+        emit(f"r2k{k} = (F({float(t.kappa)!r}) * h) * (F({float(t.kappa)!r}) * h)")
+        emit(f"gs{k} = F({float(t.norm)!r}) * inv_h ** {dim + 1}")
+        emit(f"ws{k} = F({float(t.norm)!r}) * inv_h ** {dim}")
+    # the clipped rows, in float64: a relative margin far above the rounding of the working
+    # dtype (whose r² decides a pair) keeps every pair that rounding could move inside
+    margin = 1e-9 if dtype == np.float64 else 1e-5
+    emit(f"margin = {margin!r}")
+    emit("inv_cell = 1.0 / cell_size  # the margins cover its rounding")
+    emit("candidates = 0")
+    emit("far = F(np.inf)  # r² of the lanes read past a run's end")
+    emit("for t in range(targets.shape[0]):")
+    emit("    ia = targets[t]")
+    emit("    o = slots[t]  # the target's row in the outputs")
+    for a in axes:
+        emit(f"    xa{a} = p{a}[ia]")
+        emit(f"    rel{a} = float(xa{a}) - origin[{a}]")
+        emit(f"    c{a} = min(max(int(rel{a} / cell_size), 0), shape[{a}] - 1)")
+    body.extend("    " + line for line in init)
+    indent = "    "
+    emit(f"{indent}rest = float(r2max) * (1.0 + margin)")
+    # rows over the axes above x, outermost last axis
+    for a in reversed(range(1, dim)):
+        emit(f"{indent}for b{a} in range(max(c{a} - reach, 0), min(c{a} + reach + 1, "
+             f"shape[{a}])):")  # fmt: skip
+        indent += "    "
+        emit(f"{indent}gap{a} = 0.0")
+        emit(f"{indent}if b{a} < c{a}:")
+        emit(f"{indent}    gap{a} = max(rel{a} - (b{a} + 1) * cell_size, 0.0)")
+        emit(f"{indent}elif b{a} > c{a}:")
+        emit(f"{indent}    gap{a} = max(b{a} * cell_size - rel{a}, 0.0)")
+        emit(f"{indent}rest{a} = rest{'' if a == dim - 1 else a + 1} - gap{a} * gap{a}")
+        emit(f"{indent}if rest{a} <= 0.0:")
+        emit(f"{indent}    continue")
+    last = "" if dim == 1 else "1"
+    emit(f"{indent}half = math.sqrt(rest{last}) + margin * cell_size")
+    emit(f"{indent}lo = max(int((rel0 - half) * inv_cell), c0 - reach, 0)")
+    emit(f"{indent}hi = min(int((rel0 + half) * inv_cell), c0 + reach, shape[0] - 1)")
+    row = {1: "0", 2: "shape[0] * b1", 3: "shape[0] * (b1 + shape[1] * b2)"}[dim]
+    emit(f"{indent}row = {row}")
+    emit(f"{indent}j_lo = start[row + lo]")
+    emit(f"{indent}j_hi = start[row + hi + 1]")
+    # step in from both ends of the run past particles beyond the x-range: right in any
+    # order, and the whole excess when the cells are sorted in x (as build_cell_list does)
+    emit(f"{indent}x_lo = float(xa0) - half")
+    emit(f"{indent}x_hi = float(xa0) + half")
+    emit(f"{indent}while j_lo < j_hi and float(p0[j_lo]) < x_lo:")
+    emit(f"{indent}    j_lo += 1")
+    emit(f"{indent}while j_hi > j_lo and float(p0[j_hi - 1]) > x_hi:")
+    emit(f"{indent}    j_hi -= 1")
+    emit(f"{indent}candidates += j_hi - j_lo")
+    # the run as views indexed from 0: numba adds a wrap-around select to every index that
+    # LLVM cannot prove non-negative, which turned each lane's loads into scalar ones (the
+    # loop over range(j_lo, j_hi) did; over range(len) its loads are whole vectors)
+    read_to = READ_TO[np.dtype(dtype).name]
+    emit(f"{indent}n_run = j_hi - j_lo")
+    if read_to == 1:
+        emit(f"{indent}n_read = n_run")
+    else:  # on to a whole number of vectors, within the arrays (see READ_TO)
+        emit(f"{indent}n_read = min((n_run + {read_to - 1}) // {read_to} * {read_to}, "
+             "p0.shape[0] - j_lo)")
+    for a in axes:
+        emit(f"{indent}run{a} = p{a}[j_lo:j_lo + n_read]")
+    if "field" in runs:
+        emit(f"{indent}fld = field[j_lo:j_lo + n_read]")
+    if "vol" in runs:
+        for k in range(len(tables)):
+            emit(f"{indent}vol{k} = vol[{k}, j_lo:j_lo + n_read]")
+    emit(f"{indent}for i in range(n_read):")
+    indent += "    "
+    for a in axes:
+        emit(f"{indent}d{a} = xa{a} - run{a}[i]")
+    r2 = " + ".join(f"d{a} * d{a}" for a in axes)
+    # the lanes read past the run's end are put beyond every support
+    emit(f"{indent}r2 = {r2}" if read_to == 1 else f"{indent}r2 = ({r2}) if i < n_run else far")
+    emit(f"{indent}inside = r2 < r2max")
+    emit(f"{indent}r = math.sqrt(r2)")
+    emit(f"{indent}q = r * inv_h")
+    emit(f"{indent}inv_r = F(1.0) / r")
+    for k in range(len(tables)):
+        emit(f"{indent}df{k}, f{k} = kernel{k}(q)")
+        # a coincident neighbour (r = 0) adds no gradient: ∇W(0) = 0 by symmetry
+        emit(f"{indent}sc{k} = gs{k} * df{k} * inv_r if (r2 < r2k{k} and r2 > zero) else zero")
+        if values:
+            emit(f"{indent}w{k} = ws{k} * f{k} if r2 < r2k{k} else zero")
+    body.extend(indent + line for line in pair)
+    body.extend("    " + line for line in finish)
+    emit("return candidates")
+    return body
+
+
+# reassociation lets the per-target sums be vector reductions; contraction into fused
+# multiply-adds (one rounding fewer each) made the standard pass 12% faster (float64, 96³,
+# tools/pass_variants.py).  The general pass evaluates its kernels without it (their own
+# functions, inlined: its candidate loop still vectorises): a correction matrix must be
+# exactly zero where the only lattice neighbours sit on the support's edge (so that the
+# corrected form falls back), and a fused Horner step leaves the kernel's Taylor polynomial
+# ~1e-17 there instead of 0 (tests/test_theory.py's fallback test).  Plain sums take that
+# round-off as it is.  Contracting only the general pass's sums: all six estimators 0.92×,
+# 4 kernels × 5 1.05× (`tools/pass_variants.py 7ca87a2 --estimators` at 1900089).
+FASTMATH = '{"reassoc", "nsz", "contract"}'
+FASTMATH_KERNEL_GENERAL = '{"reassoc", "nsz"}'
+
+
+def _module(tables, dim, dtype, what, name, args, body, fastmath=FASTMATH,
+            kernel_fastmath=FASTMATH) -> str:
+    labels = ", ".join(f"{t.kind}:{t.coef.shape[0]} pieces, κ = {t.kappa}" for t in tables)
+    return "\n".join([
+        f'"""Generated by sphstudy.core.passes: d = {dim}, kernels ({labels}), {what}, '
+        f'{np.dtype(dtype).name}."""',
+        "import math",
+        "",
+        "import numba as nb",
+        "import numpy as np",
+        "",
+        f"F = {'np.float64' if np.dtype(dtype) == np.float64 else 'np.float32'}",
+        "",
+        *_kernel_functions(tables, kernel_fastmath),
+        "",
+        f'@nb.njit(cache=True, error_model="numpy", fastmath={fastmath})',
+        f"def {name}({', '.join(f'p{a}' for a in range(dim))}, {args}):",
+        "    zero = F(0.0)",
+        "    inv_h = F(1.0) / h",
+        *("    " + line for line in body),
+        "",
+    ])  # fmt: skip
+
+
+_GRID = "targets, slots, origin, cell_size, shape, start, reach, h"
+
+
+def _matrix_lines(nk: int, dim: int, out: str) -> tuple[list, list, list]:
+    """(init, pair, finish) lines of the correction matrix M = −Σ V sc d⊗d per kernel,
+    summed once per independent entry (it is symmetric: d(d+1)/2) and written whole to
+    ``out[k, o]``; ``vs{k}`` = V_b sc_k must be set before the pair lines."""
+    upper = _upper(dim)
+    init = [f"m{k}_{i}{j} = zero" for k in range(nk) for i, j in upper]
+    pair = [f"m{k}_{i}{j} -= vs{k} * d{i} * d{j}" for k in range(nk) for i, j in upper]
+    finish = []
+    for k in range(nk):
+        for i, j in upper:
+            finish += [f"{out}[{k}, o, {i}, {j}] = m{k}_{i}{j}"]
+            finish += [f"{out}[{k}, o, {j}, {i}] = m{k}_{i}{j}"] if i != j else []
+    return init, pair, finish
+
+
+def gradient_source(tables, dim: int, want_s: bool, dtype, want_m: bool = False) -> str:
+    """The Python source of one specialised gradient pass (see :func:`gradient_pass`)."""
+    dtype = np.dtype(dtype)
+    axes = range(dim)
+    nk = len(tables)
+    want_s = want_s or want_m
+    init = [f"{v}{k}_{a} = zero" for k in range(nk) for a in axes
+            for v in (("g", "s") if want_s else ("g",))] + ["count = zero"]  # fmt: skip
+    # counted in the working dtype, exact (< 2^24), so that no int64 lane narrows the vectors
+    pair = ["count += F(1.0) if inside else zero", "ab = fld[i]"]
+    for k in range(nk):
+        pair += [f"vs{k} = vol{k}[i] * sc{k}", f"vas{k} = vs{k} * ab"]
+        pair += [f"g{k}_{a} += vas{k} * d{a}" for a in axes]
+        pair += [f"s{k}_{a} += vs{k} * d{a}" for a in axes] if want_s else []
+    finish = [f"out_g[{k}, o, {a}] = g{k}_{a}" for k in range(nk) for a in axes]
+    finish += [f"out_s[{k}, o, {a}] = s{k}_{a}" for k in range(nk) for a in axes] if want_s else []
+    if want_m:
+        m_init, m_pair, m_finish = _matrix_lines(nk, dim, "out_m")
+        init, pair, finish = init + m_init, pair + m_pair, finish + m_finish
+    finish += ["out_count[o] = int(count)"]
+    what = "Σ V A ∇W and Σ V ∇W" if want_s else "Σ V A ∇W"
+    what += " and Σ V ∇W ⊗ (x_b − x_a)" if want_m else ""
+    outputs = "out_g, out_s, out_count" + (", out_m" if want_m else "")
+    return _module(tables, dim, dtype, what, "gradient_pass", f"vol, field, {_GRID}, {outputs}",
+                   _walk(tables, dim, dtype, init, pair, finish, runs=("field", "vol")))
+
+
+def disorder_source(tables, dim: int, dtype) -> str:
+    """The Python source of one specialised disorder pass (see :func:`disorder_pass`)."""
+    dtype = np.dtype(dtype)
+    axes = range(dim)
+    nk = len(tables)
+    m_init, m_pair, m_finish = _matrix_lines(nk, dim, "out_matrix")
+    init = [f"z{k}_{a} = zero" for k in range(nk) for a in axes] + m_init
+    pair = [f"vs{k} = vol{k}[i] * sc{k}" for k in range(nk)]
+    pair += [f"z{k}_{a} += vs{k} * d{a}" for k in range(nk) for a in axes] + m_pair
+    finish = [f"out_zeroth[{k}, o, {a}] = z{k}_{a}" for k in range(nk) for a in axes] + m_finish
+    return _module(tables, dim, dtype, "Σ V ∇W and Σ V ∇W ⊗ (x_b − x_a)", "disorder_pass",
+                   f"vol, {_GRID}, out_zeroth, out_matrix",
+                   _walk(tables, dim, dtype, init, pair, finish, runs=("vol",)))  # fmt: skip
+
+
+def nearest_source(tables, dim: int, dtype) -> str:
+    """The Python source of the nearest-distance walk (see :func:`disorder_pass`).
+
+    Its own function, because a min reduction vectorises only where NaN is ruled out
+    (``nnan``), which the positions' finiteness check (:func:`build_cell_list`) makes
+    true here and which the sums' passes must not assume.  The kernel lines of the walk
+    are dead code in it, and dropped by the compiler.
+    """
+    # the nearest other particle within the largest support (self excluded by index, so a
+    # coincident particle gives 0)
+    pair = ["nearest = min(nearest, r2 if (inside and j_lo + i != ia) else np.inf)"]
+    return _module(tables, dim, dtype, "the nearest distance", "nearest_pass",
+                   f"{_GRID}, out_nearest",
+                   _walk(tables, dim, dtype, ["nearest = np.inf"], pair,
+                         ["out_nearest[o] = math.sqrt(nearest)"]),
+                   fastmath=FASTMATH[:-1] + ', "nnan"}')  # fmt: skip
+
+
+def full_source(tables, dim: int, flags: int, dtype) -> str:
+    """The Python source of one specialised general pass (see :func:`full_pass`).
+
+    Each sum the requested estimators need (``flags``: the bits of
+    :mod:`sphstudy.core.operators`) is a register per kernel, and each symmetric tensor is
+    summed once per independent entry (the correction matrix and the rk1 moments d(d+1)/2,
+    the rk1 third moment (d+2 choose 3)); per target they are written into the shared
+    scratch layout and finished by :func:`sphstudy.core.operators._finish_target`.
+    """
+    from sphstudy.core import operators as op
+
+    dtype = np.dtype(dtype)
+    axes = list(range(dim))
+    nk = len(tables)
+    need_shep = bool(flags & op._NEED_SHEPARD)
+    need_mat = bool(flags & op._NEED_MATRIX)
+    need_rk = bool(flags & op._NEED_RK)
+    need_lb = bool(flags & op._NEED_LAP_B)
+    need_lc = bool(flags & op._NEED_LAP_C)
+    (oG, oG1, oS0, oF0, oM, om1, om2, oT, oF1, oH, oB, oEK, oPK, oRK, oQ, oDH,
+     n_acc) = op._offsets.py_func(dim)  # fmt: skip
+    pairs2 = _upper(dim)  # also the Laplacian's m ↔ (pk, pl)
+    pairs3 = _upper(dim, 3)
+    ns = len(pairs2)
+    sums = {}  # register → (kernel, expression added per pair, flat offsets it fills)
+    for k in range(nk):
+        def add(name, expr, offsets, k=k):
+            sums[f"{name}_k{k}"] = (k, expr, sorted(set(offsets)))
+
+        for a in axes:
+            add(f"g{a}", f"vbs{k} * d{a}", [oG + a])
+            add(f"s{a}", f"vs{k} * d{a}", [oG1 + a])
+        if need_shep or need_rk:  # rk1 reads Σ V W and Σ V A W too
+            add("S0", f"vw{k}", [oS0])
+            add("F0", f"vwb{k}", [oF0])
+        if need_mat:
+            for i, j in pairs2:
+                add(f"M{i}{j}", f"-vs{k} * dd{i}{j}", [oM + i * dim + j, oM + j * dim + i])
+        if need_rk:
+            for i in axes:
+                add(f"m1{i}", f"vw{k} * d{i}", [om1 + i])
+                add(f"F1{i}", f"vwb{k} * d{i}", [oF1 + i])
+            for i, j in pairs2:
+                add(f"m2{i}{j}", f"vw{k} * dd{i}{j}", [om2 + i * dim + j, om2 + j * dim + i])
+                add(f"H{i}{j}", f"vbs{k} * dd{i}{j}", [oH + i * dim + j, oH + j * dim + i])
+            for trio in pairs3:
+                add("T" + "".join(map(str, trio)),
+                    f"vs{k} * ddd{''.join(map(str, trio))}",
+                    [oT + (i * dim + j) * dim + g for i, j, g in itertools.permutations(trio)])
+        if need_lb:  # B = Σ V (A_a − A_b) ψ, ψ = 2 w'/r / r = 2 sc
+            add("B", f"-{_literal(2.0)} * vs{k} * dab", [oB])
+        if need_lc:  # with kvw_m = ψ x_p x_l / r² (the Brookshaw weight tensor's entry m)
+            for m in range(ns):
+                add(f"EK{m}", f"vol{k}[i] * dab * kvw{k}_{m}", [oEK + m])
+                for i in axes:
+                    add(f"PK{m}_{i}", f"-vol{k}[i] * d{i} * kvw{k}_{m}", [oPK + m * dim + i])
+                    add(f"Q{m}_{i}", f"vs{k} * mu{m} * d{i}", [oQ + m * dim + i])
+                for n2 in range(ns):
+                    add(f"RK{m}_{n2}", f"vol{k}[i] * kvw{k}_{m} * mu{n2}",
+                        [oRK + m * ns + n2])
+    pair = ["count += F(1.0) if inside else zero", "b = fld[i]", "dab = b - a_val"]
+    if need_lc:  # kv_m = x_p x_l / r² (0 at r = 0), mu_m = x_p x_l (halved on the diagonal)
+        pair.append("ir2 = inv_r * inv_r if r2 > zero else zero")
+        for m, (p, q) in enumerate(pairs2):
+            pair.append(f"kv{m} = d{p} * d{q} * ir2")
+            pair.append(f"mu{m} = " + (f"{_literal(0.5)} * d{p} * d{q}" if p == q
+                                      else f"d{p} * d{q}"))  # fmt: skip
+    # the monomials of x shared by every kernel's tensor sums, each computed once per pair
+    if need_mat or need_rk:
+        pair += [f"dd{i}{j} = d{i} * d{j}" for i, j in pairs2]
+    if need_rk:
+        pair += [f"ddd{i}{j}{g} = dd{i}{j} * d{g}" for i, j, g in pairs3]
+    for k in range(nk):
+        pair += [f"vs{k} = vol{k}[i] * sc{k}", f"vbs{k} = vs{k} * b"]
+        if need_shep or need_rk:
+            pair += [f"vw{k} = vol{k}[i] * w{k}", f"vwb{k} = vw{k} * b"]
+        if need_lc:
+            pair += [f"kvw{k}_{m} = {_literal(2.0)} * sc{k} * kv{m}" for m in range(ns)]
+    pair += [f"{name} += {expr}" for name, (_, expr, _) in sums.items()]
+    init = ["a_val = field[ia]", "count = zero"] + [f"{name} = zero" for name in sums]
+    finish = ["acc[:, :] = zero"]
+    for name, (k, _, offsets) in sums.items():
+        finish += [f"acc[{k}, {o}] = {name}" for o in offsets]
+    finish += ["out_count[o] = int(count)",
+               "_finish_target(acc, o, a_val, grad_h, dim, flags, want_grad, want_lap, "
+               "cond_limit, pk, pl, work, out_grad, out_lap, out_flag, out_cond, out_density)"]
+    body = [f"acc = np.zeros(({nk}, {n_acc}), dtype=F)", "work = np.zeros((6, 9, 9), dtype=F)",
+            f"dim = {dim}"] + _walk(tables, dim, dtype, init, pair, finish,
+                                    values=need_shep or need_rk, runs=("field", "vol"))  # fmt: skip
+    digest = _finishing_digest()
+    text = _module(tables, dim, dtype, f"the general pass's sums (needs {flags})", "full_pass",
+                   f"vol, field, {_GRID}, grad_h, flags, want_grad, want_lap, cond_limit, pk, "
+                   "pl, out_grad, out_lap, out_flag, out_cond, out_density, out_count", body,
+                   kernel_fastmath=FASTMATH_KERNEL_GENERAL)
+    return text.replace("import numpy as np\n", "import numpy as np\n\n"
+                        "from sphstudy.core.operators "
+                        f"import _finish_target  # finishing {digest}\n", 1)
+
+
+@functools.cache
+def _finishing_digest() -> str:
+    """The finishing step and what it calls are compiled into a general pass's cache: its
+    text names their source, so that a change there is a new module rather than a stale
+    cached one.  Once per process: inspect.getsource tokenises the whole file each time."""
+    from sphstudy.core import operators as op
+
+    finishing = "".join(inspect.getsource(f.py_func) for f in
+                        (op._finish_target, op._offsets, op._invert, op._norm1))  # fmt: skip
+    finishing += repr(op._NEED_BITS)  # the globals it reads
+    return hashlib.sha256(finishing.encode()).hexdigest()[:16]
+
+
+class _CompiledOnce:
+    """A generated pass whose first call per argument types compiles under a file lock.
+
+    Ranks of one job (and the workers of a test run) ask for the same passes at the same
+    moment; on an empty cache each would compile every one of them, N times the CPU for
+    nothing.  The first call with new argument types takes an exclusive ``flock`` on the
+    pass's lock file and compiles there (``Dispatcher.compile``, which first looks in
+    numba's cache), so the others wait, asleep, and then load what it wrote.  Later calls
+    go straight to the dispatcher.  Where the file system has no locks, each compiles.
+    """
+
+    def __init__(self, dispatcher, lock_path: Path):
+        self.dispatcher = dispatcher
+        self._lock_path = lock_path
+        self._ready: set = set()
+
+    def __call__(self, *args):
+        import numba
+
+        types = tuple(numba.typeof(a) for a in args)
+        if types not in self._ready:
+            try:
+                with open(self._lock_path, "a") as lock:
+                    fcntl.flock(lock, fcntl.LOCK_EX)
+                    self.dispatcher.compile(types)
+            except OSError:
+                self.dispatcher.compile(types)
+            self._ready.add(types)
+        return self.dispatcher(*args)
+
+    def __getattr__(self, name):  # py_func, signatures, inspect_asm … of the dispatcher
+        return getattr(self.dispatcher, name)
+
+
+def _load(source: str, name: str = "gradient_pass"):
+    """The function ``name`` of the generated module ``source``, written and imported once
+    (:class:`_CompiledOnce`: compiled once for all the processes that ask at once)."""
+    digest = hashlib.sha256(source.encode()).hexdigest()[:20]
+    if digest in _LOADED:
+        return _LOADED[digest]
+    path = pass_cache_dir() / f"{name}_{digest}.py"
+    if not path.exists() or path.read_text() != source:
+        partial = path.with_suffix(f".{os.getpid()}.tmp")
+        partial.write_text(source)
+        os.replace(partial, path)  # ranks writing the same text at once: any one wins, whole
+    module_name = f"sphstudy_generated_{name}_{digest}"
+    spec = importlib.util.spec_from_file_location(module_name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[module_name] = module
+    spec.loader.exec_module(module)
+    _LOADED[digest] = _CompiledOnce(getattr(module, name), path.with_suffix(".lock"))
+    return _LOADED[digest]
+
+
+def gradient_pass(kernels, dim: int, want_s: bool, dtype, want_m: bool = False):
+    r"""The compiled pass for these kernels (in order), dimension, sums and dtype.
+
+    The returned function takes the cell-sorted position columns ``p0..p{d-1}``, the
+    volumes (n_kernels, n), the field (n,), the cell-sorted target indices, each
+    target's row ``o`` in the outputs (``slots``: its index before sorting, so that the
+    outputs need no reordering), the cell list's ``origin``, ``cell_size``, ``shape``,
+    ``start`` and ``reach``, one ``h``, and writes, for kernel k,
+    :math:`\sum_b V_b A_b \nabla W_{ab}` to ``out_g[k, o]``, :math:`\sum_b V_b \nabla W_{ab}`
+    to ``out_s[k, o]`` (when ``want_s`` or ``want_m``) and the number of particles within
+    the largest support (self included) to ``out_count[o]``.  With ``want_m`` it takes
+    ``out_m`` last and writes the correction matrix
+    :math:`M_a = \sum_b V_b \nabla W_{ab}\otimes(\mathbf x_b - \mathbf x_a)` (d, d) to
+    ``out_m[k, o]``: the disorder statistics' sums (:func:`disorder_pass`) in the same walk.
+    """
+    dtype = np.dtype(dtype)
+    tables = [k.table(dim, dtype) for k in kernels]
+    return _load(gradient_source(tables, dim, bool(want_s), dtype, bool(want_m)))
+
+
+def disorder_pass(kernels, dim: int, dtype):
+    r"""The compiled disorder passes for these kernels, dimension and dtype: ``(sums, nearest)``.
+
+    Both take the position columns and the cell list as :func:`gradient_pass` does;
+    ``sums`` also the volumes (n_kernels, n) first and writes
+    :math:`\sum_b V_b \nabla W_{ab}` to ``out_zeroth[k, o]`` and
+    :math:`\sum_b V_b \nabla W_{ab}\otimes(\mathbf x_b - \mathbf x_a)` to
+    ``out_matrix[k, o]``; ``nearest`` writes the distance to the nearest other particle
+    within the largest support (inf where there is none) to ``out_nearest[o]``.
+    """
+    dtype = np.dtype(dtype)
+    tables = [k.table(dim, dtype) for k in kernels]
+    return (_load(disorder_source(tables, dim, dtype), "disorder_pass"),
+            _load(nearest_source(tables, dim, dtype), "nearest_pass"))
+
+
+def full_pass(kernels, dim: int, flags: int, dtype):
+    """The compiled general pass at one h for these kernels, dimension, needs and dtype.
+
+    Takes the position columns, volumes, field and cell list as :func:`gradient_pass`
+    does, then the arguments and outputs of :func:`sphstudy.core.operators._fused_pass` from
+    ``grad_h`` on (``pk``, ``pl`` the Laplacian's symmetric index pairs), every per-target
+    array (``grad_h`` included) in slot order.
+    """
+    dtype = np.dtype(dtype)
+    tables = [k.table(dim, dtype) for k in kernels]
+    return _load(full_source(tables, dim, int(flags), dtype), "full_pass")
