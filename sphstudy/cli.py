@@ -15,6 +15,10 @@ import sys
 from sphstudy.campaign.resources import version_text
 from sphstudy.core.extras import MissingExtra
 
+# Everything heavier than the standard library (numpy, numba, h5py, mpi4py, matplotlib and
+# the sphstudy modules that pull them in) is imported inside the function that needs it, so
+# that importing this module, `sphstudy --help` and the light commands stay fast.
+
 DEFINITIONS = """\
 definitions (units: the test wavelength λ = 1):
   Δx/h    lattice spacing over smoothing length, honoured exactly
@@ -546,21 +550,41 @@ def _positive_int(text):
     return value
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from sphstudy.campaign.spec import MAX_CASES, memory_budget_gib_option
+# options that several commands share: one definition each, the help said per command
 
-    parser = argparse.ArgumentParser(
-        prog="sphstudy",
-        description="Convergence studies of SPH derivative estimates on particle sets: "
-        "periodic lattices (perfect or jittered), free-surface slabs and snapshots of SWIFT, "
-        "GADGET and Phantom runs (the scene axis of a campaign; see docs/scenes.md).",
-        epilog=DEFINITIONS,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    parser.add_argument("--version", action="version", version=version_text(),
-                        help="the version, and the commit where sphstudy runs from a checkout")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+_MEMORY_BUDGET_GIB = 16.0
 
+
+def _add_max_cases(p, help: str) -> None:
+    """``--max-cases N``; ``help`` is a template for ``str.format(max_cases=MAX_CASES)``."""
+    from sphstudy.campaign.spec import MAX_CASES
+
+    p.add_argument("--max-cases", type=_positive_int, default=MAX_CASES, metavar="N",
+                   help=help.format(max_cases=MAX_CASES))
+
+
+def _add_memory_budget(p, what: str) -> None:
+    """``--memory-budget-gib``: ``what`` it refuses, the default said after it."""
+    from sphstudy.campaign.spec import memory_budget_gib_option
+
+    p.add_argument("--memory-budget-gib", type=memory_budget_gib_option,
+                   default=_MEMORY_BUDGET_GIB,
+                   help=f"{what} (default {_MEMORY_BUDGET_GIB:g} GiB)")
+
+
+def _add_ranks_per_case(p, help: str) -> None:
+    p.add_argument("--ranks-per-case", default="auto", help=help)
+
+
+def _add_row_selection(p, along: str, by: str, where: str, metric: str) -> None:
+    """The rows of a result file to use and the error to show (reduce, plot)."""
+    p.add_argument("--along", default=None, help=along)
+    p.add_argument("--by", type=_by, default=None, help=by)
+    p.add_argument("--where", default=None, help=where)
+    p.add_argument("--metric", default="l2", help=metric)
+
+
+def _add_theory(sub) -> None:
     th = sub.add_parser(
         "theory",
         help="exact perfect-lattice prediction of the standard and corrected gradient",
@@ -587,6 +611,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "growth rates in tension and compression; see sphstudy.dynamics.stability)")
     th.set_defaults(func=_theory)
 
+
+def _add_run(sub) -> None:
     ru = sub.add_parser(
         "run",
         help="run a campaign spec (TOML) under MPI into an HDF5 file, resuming where it stopped",
@@ -617,9 +643,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="compile (or load) every pass the campaign needs and stop: run it "
                     "once, on one process, before a large job, with SPHSTUDY_PASS_CACHE and "
                     "NUMBA_CACHE_DIR on a shared file system, so no rank compiles")
-    ru.add_argument("--ranks-per-case", default="auto",
-                    help="ranks per box: 'auto' (each box enough ranks for 10⁵ particles a "
-                    "rank, the campaign in phases, most ranks first) or N for every box")
+    _add_ranks_per_case(ru, "ranks per box: 'auto' (each box enough ranks for 10⁵ particles a "
+                        "rank, the campaign in phases, most ranks first) or N for every box")
     ru.add_argument("--quiet", action="store_true", help="no progress on stderr")
     ru.add_argument("--force", action="store_true",
                     help="replace whatever OUTPUT holds (and its journal) and recompute every "
@@ -628,16 +653,16 @@ def build_parser() -> argparse.ArgumentParser:
                     help="where OUTPUT.journal has corrupt lines inside it (damaged bytes), "
                     "keep every good line, take the lost cases back from OUTPUT's checksummed "
                     "copy where it holds them and recompute the rest (says what it dropped)")
-    ru.add_argument("--max-cases", type=_positive_int, default=MAX_CASES, metavar="N",
-                    help=f"refuse a grid of more combinations than N before expanding it "
-                    f"(default {MAX_CASES:,}: more is usually an axis too many)")
-    ru.add_argument("--memory-budget-gib", type=memory_budget_gib_option, default=16.0,
-                    help="refuse before running if a group needs more (default 16 GiB)")
+    _add_max_cases(ru, "refuse a grid of more combinations than N before expanding it "
+                   "(default {max_cases:,}: more is usually an axis too many)")
+    _add_memory_budget(ru, "refuse before running if a group needs more")
     ru.add_argument("--shard", type=_shard, default=None, metavar="I/N",
                     help="run only shard I (0..N-1) of N, balanced by the cost model "
                     "(job arrays; join the shard files with `sphstudy merge`)")
     ru.set_defaults(func=_run)
 
+
+def _add_plan(sub) -> None:
     pl = sub.add_parser(
         "plan",
         help="cases, geometry groups, particles, pairs, memory and time of a campaign",
@@ -647,18 +672,16 @@ def build_parser() -> argparse.ArgumentParser:
         "largest group would exceed the memory budget.",
     )
     pl.add_argument("spec", help="campaign TOML file")
-    pl.add_argument("--max-cases", type=_positive_int, default=MAX_CASES, metavar="N",
-                    help=f"as for run (default {MAX_CASES:,})")
-    pl.add_argument("--memory-budget-gib", type=memory_budget_gib_option, default=16.0,
-                    help="refuse groups needing more memory than this (default 16 GiB)")
+    _add_max_cases(pl, "as for run (default {max_cases:,})")
+    _add_memory_budget(pl, "refuse groups needing more memory than this")
     pl.add_argument("--simulate", action="store_true",
                     help="replay the groups' costs through the static (lockstep rounds) and "
                     "the dynamic scheduler (sphstudy/parallel/schedule.py) for each --ranks; print "
                     "predicted wall time and efficiency")
     pl.add_argument("--ranks", default="1,2,4,8,16,32,64,128,256,512,1024",
                     help="with --simulate: comma list of world sizes (default 1 … 1024)")
-    pl.add_argument("--ranks-per-case", default="auto",
-                    help="with --simulate: as for run (auto: each box its own count, in phases)")
+    _add_ranks_per_case(pl, "with --simulate: as for run (auto: each box its own count, in "
+                        "phases)")
     pl.add_argument("--times-from", default=None, metavar="FILE",
                     help="with --simulate: each group's measured seconds from this result "
                     "file of the campaign (its cases' own timings) instead of the cost model")
@@ -667,6 +690,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "rank); more ranks than cores run at C/ranks of a core each")
     pl.set_defaults(func=_plan)
 
+
+def _add_reduce(sub) -> None:
     # argparse %-formats the help of arguments but prints descriptions as written, so a
     # per cent sign is single here and doubled (%%) only in help= strings
     re_ = sub.add_parser(
@@ -685,18 +710,17 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     re_.add_argument("file", help="HDF5 result file of `sphstudy run`")
-    re_.add_argument("--along", default=None,
-                     help="refinement axis: h_over_lambda, dx_over_h or sigma_over_dx "
-                     "(default: the first of these that varies)")
-    re_.add_argument("--by", type=_by, default=None,
-                     help="comma list of keys, one block each (default kernel,estimator; "
-                     "'none' for one block)")
-    re_.add_argument("--where", default=None,
-                     help="filters key=value[,key=value…]; a|b allows either, e.g. "
-                     "kernel=cubic,sigma_over_dx=0|0.1")
-    re_.add_argument("--metric", default="l2",
-                     help="l2 (default), linf, l2_relative, l2_smoothing, l2_discretisation, "
-                     "laplacian_<form>_l2")
+    _add_row_selection(
+        re_,
+        along="refinement axis: h_over_lambda, dx_over_h or sigma_over_dx (default: the "
+        "first of these that varies)",
+        by="comma list of keys, one block each (default kernel,estimator; 'none' for one "
+        "block)",
+        where="filters key=value[,key=value…]; a|b allows either, e.g. "
+        "kernel=cubic,sigma_over_dx=0|0.1",
+        metric="l2 (default), linf, l2_relative, l2_smoothing, l2_discretisation, "
+        "laplacian_<form>_l2",
+    )
     re_.add_argument("--fit-range", type=_fit_range, default=None,
                      help="LO:HI on the refinement axis for the least-squares order "
                      "(default all levels)")
@@ -716,6 +740,8 @@ def build_parser() -> argparse.ArgumentParser:
     re_.add_argument("-o", "--output", default=None, help="write here instead of stdout")
     re_.set_defaults(func=_reduce)
 
+
+def _add_plot(sub) -> None:
     po = sub.add_parser(
         "plot",
         help="log-log convergence and work-precision figures (PNG, PDF) of a result file",
@@ -732,10 +758,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     po.add_argument("file", help="HDF5 result file of `sphstudy run`")
     po.add_argument("-o", "--output", default="figures", help="directory (default figures/)")
-    po.add_argument("--along", default=None, help="refinement axis, as for reduce")
-    po.add_argument("--by", type=_by, default=None, help="comma list, as for reduce")
-    po.add_argument("--where", default=None, help="filters, as for reduce")
-    po.add_argument("--metric", default="l2", help="error metric, as for reduce (default l2)")
+    _add_row_selection(po, along="refinement axis, as for reduce", by="comma list, as for reduce",
+                       where="filters, as for reduce",
+                       metric="error metric, as for reduce (default l2)")
     po.add_argument("--panels", default=None,
                     help="one panel per value of this axis, e.g. sigma_over_dx")
     po.add_argument("--fit-range", type=_fit_range, default=None,
@@ -745,6 +770,8 @@ def build_parser() -> argparse.ArgumentParser:
     po.add_argument("--formats", default="png,pdf", help="comma list of png, pdf, svg")
     po.set_defaults(func=_plot)
 
+
+def _add_report(sub) -> None:
     rp = sub.add_parser(
         "report",
         help="run the seed studies, the scenes study and the stability stress tests "
@@ -763,6 +790,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--quick", action="store_true", help="reduced grids, for tests and a look")
     rp.set_defaults(func=_report)
 
+
+def _add_merge(sub) -> None:
     me = sub.add_parser(
         "merge",
         help="merge result files of the same campaign (e.g. from job arrays)",
@@ -777,6 +806,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="replace whatever OUTPUT holds instead of refusing")
     me.set_defaults(func=_merge)
 
+
+def _add_campaigns(sub) -> None:
     cp = sub.add_parser(
         "campaigns",
         help="list the shipped campaign specs, or copy one to start from",
@@ -790,6 +821,8 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("directory", nargs="?", default=".", help="with copy: target directory")
     cp.set_defaults(func=_campaigns)
 
+
+def _add_submit(sub) -> None:
     su = sub.add_parser(
         "submit",
         help="Slurm: fill slurm/*.sbatch from the spec and its plan and submit (or print) them",
@@ -815,8 +848,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="safety factor on the cost model's time estimate, 1 to 100 (default 3)")
     su.add_argument("--min-time", type=_positive_int, default=10, metavar="MINUTES",
                     help="floor of the time limit in minutes, at most a year (default 10)")
-    su.add_argument("--memory-budget-gib", type=memory_budget_gib_option, default=16.0,
-                    help="refuse a campaign whose group needs more (default 16 GiB)")
+    _add_memory_budget(su, "refuse a campaign whose group needs more")
     su.add_argument("--partition", default=None, help="#SBATCH --partition for the site")
     su.add_argument("--account", default=None, help="#SBATCH --account for the site")
     su.add_argument("--launch", default=None,
@@ -829,6 +861,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="print the filled scripts and sbatch commands; submit nothing")
     su.set_defaults(func=_submit)
 
+
+def _add_case(sub) -> None:
     ca = sub.add_parser(
         "case",
         help="evaluate estimators on periodic lattices (comma lists make a grid); MPI-aware",
@@ -863,14 +897,15 @@ def build_parser() -> argparse.ArgumentParser:
                     help="kernel of a pair where h varies, comma list: gather (default), "
                     "scatter, mean_h, mean_kernel")
     ca.add_argument("--rank-grid", default=None, help="ranks per axis, e.g. 2,1,1 (default auto)")
-    ca.add_argument("--ranks-per-case", default="auto",
-                    help="ranks per box: 'auto' (enough for the largest case) or N")
+    _add_ranks_per_case(ca, "ranks per box: 'auto' (enough for the largest case) or N")
     ca.add_argument("--dump", default=None,
                     help="write per-particle gradients by gid (.npz, keys group<i>/...: one "
                     "group per particle set)")
     ca.add_argument("--format", default="md", choices=["md", "json"])
     ca.set_defaults(func=_case)
 
+
+def _add_bench(sub) -> None:
     be = sub.add_parser(
         "bench",
         help="pair interactions per second per core for each gradient estimator",
@@ -924,6 +959,32 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--grading", type=float, default=0.5,
                     help="with --scene graded: amplitude a of Δx₀(1 + a sin 2πx/L) (default 0.5)")
     be.set_defaults(func=_bench)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="sphstudy",
+        description="Convergence studies of SPH derivative estimates on particle sets: "
+        "periodic lattices (perfect or jittered), free-surface slabs and snapshots of SWIFT, "
+        "GADGET and Phantom runs (the scene axis of a campaign; see docs/scenes.md).",
+        epilog=DEFINITIONS,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=version_text(),
+                        help="the version, and the commit where sphstudy runs from a checkout")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    _add_theory(sub)
+    _add_run(sub)
+    _add_plan(sub)
+    _add_reduce(sub)
+    _add_plot(sub)
+    _add_report(sub)
+    _add_merge(sub)
+    _add_campaigns(sub)
+    _add_submit(sub)
+    _add_case(sub)
+    _add_bench(sub)
     return parser
 
 
