@@ -49,7 +49,9 @@ from pathlib import Path
 
 import numpy as np
 
+from sphstudy.campaign import schema
 from sphstudy.campaign.rows import rows_from_records
+from sphstudy.campaign.schema import AXIS_LABELS, METRICS, NUMERIC_AXES, REFINEMENT_AXES
 from sphstudy.scenes import DEFAULT_SCENE
 
 __all__ = [
@@ -60,14 +62,7 @@ __all__ = [
     "AXIS_LABELS", "REFINEMENT_AXES", "METRICS", "ReduceError",
 ]  # fmt: skip
 
-AXES = ("scene", "kernel", "estimator", "volume", "dx_over_h", "h_over_lambda", "sigma_over_dx",
-        "seed", "grading", "h_rule", "h_form")
-REFINEMENT_AXES = ("h_over_lambda", "dx_over_h", "sigma_over_dx")
-NUMERIC_AXES = ("dx_over_h", "h_over_lambda", "sigma_over_dx", "seed", "grading")
-AXIS_LABELS = {"scene": "scene", "kernel": "kernel", "estimator": "estimator", "volume": "volume",
-               "dx_over_h": "Δx/h", "h_over_lambda": "h/λ", "sigma_over_dx": "σ/Δx",
-               "seed": "seed", "grading": "a", "h_rule": "h rule", "h_form": "h form"}  # fmt: skip
-METRICS = ("l2", "linf", "l2_relative", "l2_smoothing", "l2_discretisation", "conservation")
+AXES = tuple(q.name for q in schema.AXES)  # --where, --by, and the order of series columns
 CONFIDENCE = 0.95
 
 

@@ -17,21 +17,11 @@ import math
 
 import numpy as np
 
-from sphstudy.analysis.reduce import AXIS_LABELS, disorder_group, disorder_label, unplaced_note
+from sphstudy.analysis.reduce import disorder_group, disorder_label, unplaced_note
+from sphstudy.campaign.schema import AXIS_LABELS, tex_label, text_label
 
 __all__ = ["render_reduction", "render_work_precision", "render_recommendation", "json_safe",
            "condition_text"]
-
-TEX_LABELS = {"dx_over_h": r"$\Delta x/h$", "h_over_lambda": r"$h/\lambda$",
-              "sigma_over_dx": r"$\sigma/\Delta x$"}  # fmt: skip
-METRIC_LABELS = {"l2": "L2", "linf": "L∞", "l2_relative": "relative L2",
-                 "l2_smoothing": "smoothing L2",
-                 "l2_discretisation": "discretisation L2",
-                 "conservation": "|Σ V ĝ| / Σ V |ĝ|"}  # fmt: skip
-TEX_METRIC = {"l2": r"$L_2$", "linf": r"$L_\infty$", "l2_relative": r"rel.\ $L_2$",
-              "l2_smoothing": r"smoothing $L_2$",
-              "l2_discretisation": r"discr.\ $L_2$"}  # fmt: skip
-
 
 def _finite(v) -> bool:
     return isinstance(v, int | float) and math.isfinite(v)
@@ -151,7 +141,7 @@ def _csv(header, rows) -> str:
 
 # ------------------------------------------------------------------ convergence tables
 def _block_title(red, block) -> str:
-    metric = METRIC_LABELS.get(red.metric, red.metric)
+    metric = text_label(red.metric)
     # (a key the block's scene does not realise is left out, not shown as a blank)
     key = ", ".join(f"{AXIS_LABELS[k]} = {_value(v)}" for k, v in block.key.items()
                     if v is not None)  # fmt: skip
@@ -171,11 +161,11 @@ def _fit_note(red, line) -> str:
 
 
 def _reduction_tables(red) -> list:
-    m = METRIC_LABELS.get(red.metric, red.metric)
-    tm = TEX_METRIC.get(red.metric, _tex_escape(red.metric))
-    columns = ([(k, AXIS_LABELS[k], TEX_LABELS.get(k, k)) for k in red.series_keys]
-               + [(red.along, AXIS_LABELS[red.along], TEX_LABELS.get(red.along, red.along))]
-               + [(k, AXIS_LABELS[k], TEX_LABELS.get(k, k)) for k in red.dependent_keys]
+    m = text_label(red.metric)
+    tm = tex_label(red.metric) or _tex_escape(red.metric)
+    columns = ([(k, AXIS_LABELS[k], tex_label(k) or k) for k in red.series_keys]
+               + [(red.along, AXIS_LABELS[red.along], tex_label(red.along) or red.along)]
+               + [(k, AXIS_LABELS[k], tex_label(k) or k) for k in red.dependent_keys]
                + [("seeds", "seeds", "seeds"), ("mean", m, tm), ("ci", "±95%", r"$\pm$95\%"),
                   ("samp", "±sampling (1σ)", r"$\pm$sampling"),
                   ("linf", "L∞", r"$L_\infty$"), ("smooth", "smoothing", "smoothing"),
@@ -251,11 +241,11 @@ WP_FIELDS = ("kernel", "estimator", "volume", "dx_over_h", "h_over_lambda_realis
 
 
 def _wp_tables(configs, metric) -> list:
-    m = METRIC_LABELS.get(metric, metric)
+    m = text_label(metric)
     columns = [("text", "kernel", "kernel"), ("text", "estimator", "estimator"),
-               ("text", "volume", "volume"), ("dx", "Δx/h", TEX_LABELS["dx_over_h"]),
-               ("hl", "h/λ", TEX_LABELS["h_over_lambda"]), ("seeds", "seeds", "seeds"),
-               ("err", m, TEX_METRIC.get(metric, _tex_escape(metric))),
+               ("text", "volume", "volume"), ("dx", "Δx/h", tex_label("dx_over_h")),
+               ("hl", "h/λ", tex_label("h_over_lambda")), ("seeds", "seeds", "seeds"),
+               ("err", m, tex_label(metric) or _tex_escape(metric)),
                ("ci", "±95%", r"$\pm$95\%"),
                ("ppl", "particles/λ^d", r"particles/$\lambda^d$"),
                ("sp", "core-µs/particle", r"core-$\mu$s/particle"),
@@ -313,7 +303,7 @@ def render_recommendation(answers, metric="l2", fmt="md") -> str:
     """The answers of :func:`sphstudy.analysis.reduce.recommend` as Markdown (or ``fmt="json"``)."""
     if fmt == "json":
         return json.dumps(json_safe(answers), indent=2) + "\n"
-    m = METRIC_LABELS.get(metric, metric)
+    m = text_label(metric)
     lines = []
     for a in answers:
         unit = ("core-s per λ^d" if a["cost_key"] == "core_s_per_lambda"

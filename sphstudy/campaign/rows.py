@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sphstudy.scenes import DEFAULT_SCENE
+from sphstudy.campaign.schema import AXIS_DEFAULTS
 
 __all__ = ["TIMING_PARTS", "flatten", "plain", "rows_from_records"]
 
@@ -49,8 +49,9 @@ def flatten(rec: dict) -> dict:
     # a case without a scene is on the lattice; a scene that fixes Δx/h (a snapshot) has
     # its realised value, and no σ/Δx or seed
     # (no grading off the graded scene; the smoothing axes at their defaults where omitted)
-    row = {"scene": DEFAULT_SCENE, "dx_over_h": geom["dx_over_h"], "sigma_over_dx": None,
-           "seed": None, "grading": None, "h_rule": "scene", "h_form": "gather"} | params
+    row = {"dx_over_h": geom["dx_over_h"], "sigma_over_dx": None, "seed": None,
+           "grading": None} | {a: AXIS_DEFAULTS[a] for a in ("scene", "h_rule", "h_form")}
+    row |= params
     row.update({
         "case_id": rec.get("case_id", ""), "name": rec.get("name", ""),
         "status": rec.get("status", "unknown"), "reason": rec.get("reason", ""),

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sphstudy.campaign.schema import AXIS_DEFAULTS
 from sphstudy.campaign.spec import SETTING_DEFAULTS, box_limit
 from sphstudy.core.estimators import GRADIENT_ESTIMATORS as GRADIENTS_ORDER
 from sphstudy.core.estimators import GRADIENTS, cost_class
@@ -82,7 +83,7 @@ def _group_cases(cases, max_particles=DEFAULT_MAX_PARTICLES):
         scene = scene_of(p)
         kernel = get_kernel(p["kernel"], kappa=p.get("gaussian_kappa"))
         geom = scene.geometry(kernel.kappa, max_particles)
-        rule = p.get("h_rule", "scene")
+        rule = p.get("h_rule", AXIS_DEFAULTS["h_rule"])
         # an adaptive h is the kernel's own (ρ is its sum), so each kernel has its own set
         key = (scene.name, scene.identity(geom), p["volume"], p["precision"], rule,
                kernel.label if rule == "adaptive" else None)
@@ -141,7 +142,7 @@ def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
         return get_kernel(c.params["kernel"], kappa=c.params.get("gaussian_kappa"))
 
     def case_form(c):
-        return c.params.get("h_form", "gather")
+        return c.params.get("h_form", AXIS_DEFAULTS["h_form"])
 
     mode = settings["timing"]
     if mode == "separate":

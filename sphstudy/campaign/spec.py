@@ -24,6 +24,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from sphstudy.campaign import schema
 from sphstudy.core.estimators import (
     ADAPTIVE_FIRST_CAP,
     GRADIENT_ESTIMATORS,
@@ -95,19 +96,21 @@ CAMPAIGN_KEYS = {
                 "per case, built from their neighbourhoods alone, norms with standard errors"),
 }  # fmt: skip
 
-AXES = {
-    "scene": (str, DEFAULT_SCENE, _in(available_scenes())),
-    "kernel": (str, "cubic", (lambda v: _kernel_ok(v), f"one of {available_kernels()}")),
-    "dx_over_h": (float, None, _range(0, 4, lo_open=True)),
-    "h_over_lambda": (float, None, _range(0, 1, lo_open=True)),
-    "sigma_over_dx": (float, None, _range(0, 2)),
-    "estimator": (str, "standard", _in(GRADIENT_ESTIMATORS)),
-    "volume": (str, "nominal", _in(("nominal", "summation"))),
-    "seed": (int, 0, _range(0, 2**63 - 1)),
-    "grading": (float, 0.0, _range(0, 0.95)),
-    "h_rule": (str, "scene", _in(H_RULES)),
-    "h_form": (str, "gather", _in(H_FORMS)),
+# what each axis's values must satisfy; its type and default are the schema's
+_AXIS_CHECKS = {
+    "scene": _in(available_scenes()),
+    "kernel": (lambda v: _kernel_ok(v), f"one of {available_kernels()}"),
+    "dx_over_h": _range(0, 4, lo_open=True),
+    "h_over_lambda": _range(0, 1, lo_open=True),
+    "sigma_over_dx": _range(0, 2),
+    "estimator": _in(GRADIENT_ESTIMATORS),
+    "volume": _in(("nominal", "summation")),
+    "seed": _range(0, 2**63 - 1),
+    "grading": _range(0, 0.95),
+    "h_rule": _in(H_RULES),
+    "h_form": _in(H_FORMS),
 }
+AXES = {q.name: (q.kind, q.default, _AXIS_CHECKS[q.name]) for q in schema.AXES}
 # Axes left out of a case's parameters at their default, so that the ids of cases (and of
 # the files) written before the axis existed stay valid.
 OMITTED_AT_DEFAULT = ("h_rule", "h_form")

@@ -49,7 +49,9 @@ from pathlib import Path
 import numpy as np
 
 from sphstudy.campaign.outputs import check_output_path, resolve_link
+from sphstudy.campaign.resources import checkout_commit
 from sphstudy.campaign.rows import plain, rows_from_records
+from sphstudy.campaign.schema import REQUIRED_METRICS, TABLE_COLUMNS, TABLE_SOURCES
 from sphstudy.core.version import __version__
 
 __all__ = ["Journal", "write_hdf5", "read_cases", "merge_files", "FORMAT_VERSION", "StoreError",
@@ -61,62 +63,13 @@ READABLE_VERSIONS = (1, 2)
 # HDF5 1.10 object headers carry checksums of their own (attributes included)
 LIBVER = ("v110", "v110")
 CASE_SECTIONS = ("params", "geometry", "metrics", "timings", "neighbours")
-REQUIRED_METRICS = ("l2", "l2_relative", "linf", "l2_smoothing", "l2_discretisation")
 ROOT_ATTRS = ("format_version", "sphstudy_version", "campaign", "spec_toml", "spec_sha256",
               "created", "git_commit", "mpi_size", "hostname")  # fmt: skip
 
-# /table: (name, HDF5 type, unit, meaning).  Strings are UTF-8; every axis of a campaign
-# grid and every status column is here, so a reader of the table alone cannot average
-# nominal with summation volumes, or flagged with clean cases, by accident.
-TABLE_COLUMNS = (
-    ("case_id", "S16", "", "case identifier: SHA-256 of the case's parameters, 16 hex digits"),
-    ("name", "S160", "", "readable case name"),
-    ("status", "S12", "", "ok | fallback | non-finite (see reason)"),
-    ("reason", "S120", "", "why a case is flagged; empty when ok"),
-    ("scene", "S24", "", "particle set (lattice, glass, free_surface, file, …)"),
-    ("dim", "i8", "", "spatial dimension d"),
-    ("kernel", "S24", "", "kernel name"),
-    ("kappa", "f8", "h", "the kernel's support radius κ, in units of h"),
-    ("estimator", "S16", "", "gradient estimator"),
-    ("volume", "S12", "", "particle volumes: nominal (Δx^d) or summation (1/Σ W)"),
-    ("precision", "S8", "", "floating-point precision of the evaluation"),
-    ("test_function", "S12", "", "analytic field: sine (plane wave) or product"),
-    ("dx_over_h", "f8", "1", "Δx/h, particle spacing over smoothing length (realised where "
-                             "the scene fixes it)"),
-    ("h_over_lambda", "f8", "1", "h/λ realised (λ the test wave's wavelength)"),
-    ("h_over_lambda_requested", "f8", "1", "h/λ as requested by the spec"),
-    ("sigma_over_dx", "f8", "1", "disorder: Gaussian jitter σ/Δx (NaN: no such axis)"),
-    ("seed", "i8", "", "disorder seed (-1: no seeded disorder)"),
-    ("h_rule", "S16", "", "how h is set: scene, adaptive, …"),
-    ("h_form", "S16", "", "gather, scatter or symmetrised kernel"),
-    ("grading", "f8", "1", "graded scene's spacing amplitude a (NaN off that scene)"),
-    ("n_particles", "i8", "", "particles in the box"),
-    ("pairs_per_particle", "f8", "", "mean neighbours within this kernel's support, self "
-                                     "excluded"),
-    ("l2", "f8", "A₀|k|", "L2 gradient error √(Σ V|e|²/Σ V), relative to A₀|k|"),
-    ("l2_relative", "f8", "1", "L2 error over the L2 norm of the exact gradient"),
-    ("linf", "f8", "A₀|k|", "largest |e| over the targets, relative to A₀|k|"),
-    ("l2_smoothing", "f8", "A₀|k|", "L2 of the smoothing part of the error (lattice theory)"),
-    ("l2_discretisation", "f8", "A₀|k|", "L2 of the discretisation part of the error"),
-    ("fallbacks", "i8", "", "particles where a corrected estimator fell back (ill-conditioned)"),
-    ("nonfinite_values", "i8", "", "non-finite gradient components"),
-    ("cond_median", "f8", "1", "median condition number κ₁ of the inverted matrix (NaN: none)"),
-    ("cond_p99", "f8", "1", "99th percentile of κ₁"),
-    ("cond_max", "f8", "1", "largest κ₁"),
-    ("core_seconds", "f8", "s", "wall seconds × ranks of the case's pass (shared under fused "
-                                "timing, see cases_sharing)"),
-    ("cases_sharing", "i8", "", "cases sharing the timed pass (1: timed alone)"),
-)  # fmt: skip
 
 
 class StoreError(ValueError):
     """A result file or journal that cannot be used for this campaign."""
-
-
-def _git_commit() -> str:
-    from sphstudy.campaign.resources import checkout_commit
-
-    return checkout_commit()
 
 
 class Journal:
@@ -647,7 +600,7 @@ def _provenance(f, campaign, journal, mpi_size, expected) -> None:
         "campaign": campaign.name, "spec_toml": campaign.source,
         "spec_sha256": campaign.spec_hash,
         "fixed_settings": json.dumps(campaign.fixed_settings, sort_keys=True),
-        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "git_commit": _git_commit(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "git_commit": checkout_commit(),
         "mpi_size": mpi_size, "hostname": socket.gethostname(),
         "complete": done == len(expected), "cases_expected": len(expected),
         "cases_done": done, "cases_stored": stored, "cases_beyond_spec": stored - done,
@@ -659,21 +612,13 @@ def _table_rows(records) -> list[tuple]:
     out = []
     for row in rows_from_records(records):
         m, geom = row["metrics"], row["geometry"]
-        values = {
-            **{k: row.get(k) for k in ("case_id", "name", "status", "reason", "scene", "dim",
-                                       "kernel", "estimator", "volume", "precision",
-                                       "h_rule", "h_form", "n_particles",
-                                       "core_seconds", "cases_sharing")},
-            "test_function": row.get("test_function", "sine"),
-            "kappa": geom.get("kappa"), "dx_over_h": row["dx_over_h"],
-            "h_over_lambda": row["realised"]["h_over_lambda"],
-            "h_over_lambda_requested": row["h_over_lambda"],
-            "sigma_over_dx": row["sigma_over_dx"], "seed": row["seed"],
-            "grading": row["grading"], "pairs_per_particle": row["pairs"] / row["n_particles"],
-            **{k: m.get(k) for k in ("l2", "l2_relative", "linf", "l2_smoothing",
-                                     "l2_discretisation", "fallbacks", "nonfinite_values",
-                                     "cond_median", "cond_p99", "cond_max")},
-        }  # fmt: skip
+        derived = {"test_function": row.get("test_function", "sine"),
+                   "h_over_lambda": row["realised"]["h_over_lambda"],
+                   "h_over_lambda_requested": row["h_over_lambda"],
+                   "pairs_per_particle": row["pairs"] / row["n_particles"]}  # fmt: skip
+        section = {"row": row, "metrics": m, "geometry": geom}
+        values = {name: derived[name] if name in derived else section[source].get(name)
+                  for name, source in TABLE_SOURCES}  # fmt: skip
         out.append(tuple(_cell(values[name], kind) for name, kind, _, _ in TABLE_COLUMNS))
     return out
 

@@ -1,0 +1,203 @@
+r"""Every named quantity of a result, declared once: campaign axes, metrics, table columns.
+
+A :class:`Quantity` says what a name is — its unit, what it means, its labels in text,
+LaTeX tables and figures, its column in a result file's ``/table``, and, for an axis,
+its type and its value where a spec leaves it out.  The spec (axis types and defaults),
+the store (``/table``, the metrics every case must hold), the record flattening, the
+reducer (axes, refinement axes, reduction metrics), the tables and the figures all read
+it, so adding a metric is its function and one entry here (plus tests).
+
+Units follow the store's convention: a gradient's error is divided by :math:`A_0|\mathbf
+k|` (``A₀|k|``), a Laplacian's by :math:`A_0|\mathbf k|^2`, ratios are ``1``.
+
+:data:`QUANTITIES` is in ``/table`` column order (a file's layout), then the quantities
+that are not table columns; :data:`AXES` is in the reducer's order, which orders its
+series columns.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sphstudy.scenes import DEFAULT_SCENE
+
+__all__ = ["Quantity", "QUANTITIES", "BY_NAME", "AXES", "AXIS_DEFAULTS", "AXIS_LABELS",
+           "REFINEMENT_AXES", "NUMERIC_AXES", "METRICS", "REQUIRED_METRICS", "TABLE_COLUMNS",
+           "TABLE_SOURCES", "text_label", "tex_label", "plot_label"]  # fmt: skip
+
+_GRADIENT_SCALE = r"$(A_0|\mathbf{k}|)$"
+
+
+@dataclass(frozen=True)
+class Quantity:
+    """One named quantity of a campaign's results.
+
+    Attributes
+    ----------
+    name : str
+        The key in a case's parameters or metrics, and its ``/table`` column.
+    column : str or None
+        The HDF5 type of its ``/table`` column (``"f8"``, ``"i8"``, ``"S<bytes>"``);
+        None: not a table column.
+    unit, description : str
+        As the table's ``units`` and ``descriptions`` attributes give them.
+    text, tex, plot : str
+        Labels in Markdown tables and messages, in LaTeX tables, and on a figure's axis
+        (with the normalisation its values carry); empty: the name (or ``text``).
+    axis : bool
+        A campaign grid axis (``[grid]``, ``--where``, ``--by``).
+    kind : type
+        An axis's value type.
+    default : object
+        An axis's value where a spec does not set it (None: it must be given).
+    refinement : bool
+        An axis a convergence reduction runs along (``--along``).
+    numeric : bool
+        An axis whose ``--where`` values are numbers.
+    metric : bool
+        A reduction metric (``--metric``) that every campaign case may hold.
+    required : bool
+        A metric every stored case must hold (a file without it is damaged).
+    source : str
+        Where its ``/table`` value comes from in a flattened case row
+        (:func:`sphstudy.campaign.rows.flatten`): ``row`` (the row's own key),
+        ``metrics``, ``geometry``, or ``derived`` (computed by the store from others).
+    """
+
+    name: str
+    column: str | None
+    unit: str = ""
+    description: str = ""
+    text: str = ""
+    tex: str = ""
+    plot: str = ""
+    axis: bool = False
+    kind: type = str
+    default: object = None
+    refinement: bool = False
+    numeric: bool = False
+    metric: bool = False
+    required: bool = False
+    source: str = "row"
+
+
+def _axis(name, column, description, *, kind=str, default=None, text="", tex="", unit="",
+          refinement=False, numeric=False, source="row") -> Quantity:
+    return Quantity(name, column, unit, description, text=text, tex=tex, plot=tex, axis=True,
+                    kind=kind, default=default, refinement=refinement, numeric=numeric,
+                    source=source)
+
+
+def _metric(name, column, unit, description, text, tex, plot, required=True) -> Quantity:
+    return Quantity(name, column, unit, description, text=text, tex=tex, plot=plot,
+                    metric=True, required=required, source="metrics")
+
+
+# Strings are UTF-8; every axis of a campaign grid and every status column is in /table,
+# so a reader of the table alone cannot average nominal with summation volumes, or
+# flagged with clean cases, by accident.
+QUANTITIES = (
+    Quantity("case_id", "S16", "", "case identifier: SHA-256 of the case's parameters, 16 "
+             "hex digits"),
+    Quantity("name", "S160", "", "readable case name"),
+    Quantity("status", "S12", "", "ok | fallback | non-finite (see reason)"),
+    Quantity("reason", "S120", "", "why a case is flagged; empty when ok"),
+    _axis("scene", "S24", "particle set (lattice, glass, free_surface, file, …)",
+          default=DEFAULT_SCENE),
+    Quantity("dim", "i8", "", "spatial dimension d"),
+    _axis("kernel", "S24", "kernel name", default="cubic"),
+    Quantity("kappa", "f8", "h", "the kernel's support radius κ, in units of h",
+             source="geometry"),
+    _axis("estimator", "S16", "gradient estimator", default="standard"),
+    _axis("volume", "S12", "particle volumes: nominal (Δx^d) or summation (1/Σ W)",
+          default="nominal"),
+    Quantity("precision", "S8", "", "floating-point precision of the evaluation"),
+    Quantity("test_function", "S12", "", "analytic field: sine (plane wave) or product",
+             source="derived"),
+    _axis("dx_over_h", "f8", "Δx/h, particle spacing over smoothing length (realised where "
+          "the scene fixes it)", kind=float, text="Δx/h", tex=r"$\Delta x/h$", unit="1",
+          refinement=True, numeric=True),
+    _axis("h_over_lambda", "f8", "h/λ realised (λ the test wave's wavelength)", kind=float,
+          text="h/λ", tex=r"$h/\lambda$", unit="1", refinement=True, numeric=True,
+          source="derived"),
+    Quantity("h_over_lambda_requested", "f8", "1", "h/λ as requested by the spec",
+             source="derived"),
+    _axis("sigma_over_dx", "f8", "disorder: Gaussian jitter σ/Δx (NaN: no such axis)",
+          kind=float, text="σ/Δx", tex=r"$\sigma/\Delta x$", unit="1", refinement=True,
+          numeric=True),
+    _axis("seed", "i8", "disorder seed (-1: no seeded disorder)", kind=int, default=0,
+          numeric=True),
+    _axis("h_rule", "S16", "how h is set: scene, adaptive, …", default="scene",
+          text="h rule"),
+    _axis("h_form", "S16", "gather, scatter or symmetrised kernel", default="gather",
+          text="h form"),
+    _axis("grading", "f8", "graded scene's spacing amplitude a (NaN off that scene)",
+          kind=float, default=0.0, text="a", unit="1", numeric=True),
+    Quantity("n_particles", "i8", "", "particles in the box"),
+    Quantity("pairs_per_particle", "f8", "", "mean neighbours within this kernel's support, "
+             "self excluded", source="derived"),
+    _metric("l2", "f8", "A₀|k|", "L2 gradient error √(Σ V|e|²/Σ V), relative to A₀|k|",
+            "L2", r"$L_2$", r"$L_2$ error / " + _GRADIENT_SCALE),
+    _metric("l2_relative", "f8", "1", "L2 error over the L2 norm of the exact gradient",
+            "relative L2", r"rel.\ $L_2$", r"$L_2$ error / $L_2$ of exact $\nabla A$"),
+    _metric("linf", "f8", "A₀|k|", "largest |e| over the targets, relative to A₀|k|",
+            "L∞", r"$L_\infty$", r"$L_\infty$ error / " + _GRADIENT_SCALE),
+    _metric("l2_smoothing", "f8", "A₀|k|", "L2 of the smoothing part of the error (lattice "
+            "theory)", "smoothing L2", r"smoothing $L_2$",
+            r"smoothing $L_2$ error / " + _GRADIENT_SCALE),
+    _metric("l2_discretisation", "f8", "A₀|k|", "L2 of the discretisation part of the error",
+            "discretisation L2", r"discr.\ $L_2$",
+            r"discretisation $L_2$ error / " + _GRADIENT_SCALE),
+    Quantity("fallbacks", "i8", "", "particles where a corrected estimator fell back "
+             "(ill-conditioned)", source="metrics"),
+    Quantity("nonfinite_values", "i8", "", "non-finite gradient components", source="metrics"),
+    Quantity("cond_median", "f8", "1", "median condition number κ₁ of the inverted matrix "
+             "(NaN: none)", source="metrics"),
+    Quantity("cond_p99", "f8", "1", "99th percentile of κ₁", source="metrics"),
+    Quantity("cond_max", "f8", "1", "largest κ₁", source="metrics"),
+    Quantity("core_seconds", "f8", "s", "wall seconds × ranks of the case's pass (shared "
+             "under fused timing, see cases_sharing)"),
+    Quantity("cases_sharing", "i8", "", "cases sharing the timed pass (1: timed alone)"),
+    # metrics of a case's record that are not /table columns
+    _metric("conservation", None, "1", "|Σ V ĝ| / Σ V |ĝ|: how far the estimates' "
+            "volume-weighted sum is from zero", "|Σ V ĝ| / Σ V |ĝ|", "", "", required=False),
+    Quantity("lattice_residual", None, "A₀|k|", "on a perfect lattice, L2 of the estimate "
+             "minus its exact lattice value (theory.predict), particle by particle: the "
+             "round-off floor of each form",
+             plot=r"lattice residual $L_2$ / " + _GRADIENT_SCALE),
+)  # fmt: skip
+
+BY_NAME = {q.name: q for q in QUANTITIES}
+_AXIS_ORDER = ("scene", "kernel", "estimator", "volume", "dx_over_h", "h_over_lambda",
+               "sigma_over_dx", "seed", "grading", "h_rule", "h_form")
+AXES = tuple(BY_NAME[a] for a in _AXIS_ORDER)
+assert {q.name for q in AXES} == {q.name for q in QUANTITIES if q.axis}, "an axis is unordered"
+AXIS_DEFAULTS = {q.name: q.default for q in AXES}
+AXIS_LABELS = {q.name: q.text or q.name for q in AXES}
+REFINEMENT_AXES = ("h_over_lambda", "dx_over_h", "sigma_over_dx")  # --along's preference
+assert set(REFINEMENT_AXES) == {q.name for q in AXES if q.refinement}
+NUMERIC_AXES = tuple(q.name for q in AXES if q.numeric)
+METRICS = tuple(q.name for q in QUANTITIES if q.metric)
+REQUIRED_METRICS = tuple(q.name for q in QUANTITIES if q.required)
+# /table: (name, HDF5 type, unit, meaning), in column order
+TABLE_COLUMNS = tuple((q.name, q.column, q.unit, q.description) for q in QUANTITIES
+                      if q.column is not None)  # fmt: skip
+TABLE_SOURCES = tuple((q.name, q.source) for q in QUANTITIES if q.column is not None)
+
+
+def text_label(name: str) -> str:
+    """The label of ``name`` in Markdown tables and messages (the name where it has none)."""
+    q = BY_NAME.get(name)
+    return (q.text or name) if q else name
+
+
+def tex_label(name: str) -> str | None:
+    """The LaTeX-table label of ``name``; None where it has none (the caller escapes it)."""
+    q = BY_NAME.get(name)
+    return q.tex if q and q.tex else None
+
+
+def plot_label(name: str) -> str | None:
+    """A figure's axis label of ``name`` with the normalisation its values carry, or None."""
+    q = BY_NAME.get(name)
+    return q.plot if q and q.plot else None
