@@ -49,7 +49,7 @@ from functools import cache, lru_cache
 
 import numpy as np
 
-from sphstudy.core.kernels import Kernel, _pderiv, _pint, _pmul, get_kernel
+from sphstudy.core.kernels import Kernel, get_kernel, poly_deriv, poly_integral, poly_mul
 
 __all__ = [
     "DISCRETISATION_MULTI_D",
@@ -100,7 +100,7 @@ def _radial_integral(k: Kernel, power: int):
         a = (power + 1) / 2
         return 0.5 * math.gamma(a) * float(special.gammainc(a, k.kappa**2))
     qpow = (Fraction(0),) * power + (Fraction(1),)
-    return sum(_pint(_pmul(p.coeffs, qpow), p.lo, p.hi) for p in k.pieces)
+    return sum(poly_integral(poly_mul(p.coeffs, qpow), p.lo, p.hi) for p in k.pieces)
 
 
 def smoothing_moments(kernel, dim: int, n_max: int) -> list:
@@ -198,7 +198,8 @@ def derivative_third_moment(kernel):
         return float(2 * np.sum(wts * k.kappa / 2 * q**3 * k.dw_dq(q, 1)))
     sigma = 1 / (2 * _radial_integral(k, 0))  # σ₁, exact
     cube = (Fraction(0),) * 3 + (Fraction(1),)
-    return 2 * sigma * sum(_pint(_pmul(_pderiv(p.coeffs), cube), p.lo, p.hi) for p in k.pieces)
+    return 2 * sigma * sum(poly_integral(poly_mul(poly_deriv(p.coeffs), cube), p.lo, p.hi)
+                           for p in k.pieces)
 
 
 # ================================================================ Bernoulli
@@ -270,7 +271,7 @@ def _signed_pieces(k: Kernel):
 def _peval_deriv(coeffs, order: int, x) -> Fraction:
     c = coeffs
     for _ in range(order):
-        c = _pderiv(c)
+        c = poly_deriv(c)
     return sum(a * x**i for i, a in enumerate(c))
 
 
@@ -568,22 +569,22 @@ def hessian_square_integral(kernel, dim: int):
     total = Fraction(0)
     qpow = (Fraction(0),) * (dim - 1) + (Fraction(1),)
     for piece in k.pieces:
-        d1 = _pderiv(piece.coeffs)
-        d2 = _pderiv(d1)
+        d1 = poly_deriv(piece.coeffs)
+        d2 = poly_deriv(d1)
         if piece.lo == 0 and d1[0] != 0:
             raise ValueError(f"{k.name}: f'(0) ≠ 0, the Hessian is singular at q = 0")
         f1q = d1[1:] or (Fraction(0),)  # f'/q, exact where f'(0) = 0 ...
         if piece.lo != 0:  # ... only the first piece starts at 0; elsewhere divide by q
             f1q = None
-        integrand = _pmul(_pmul(d2, d2), qpow)
-        total += _pint(integrand, piece.lo, piece.hi)
+        integrand = poly_mul(poly_mul(d2, d2), qpow)
+        total += poly_integral(integrand, piece.lo, piece.hi)
         if dim > 1:
             if f1q is not None:
-                poly = _pmul(_pmul(f1q, f1q), qpow)
-                total += (dim - 1) * _pint(poly, piece.lo, piece.hi)
+                poly = poly_mul(poly_mul(f1q, f1q), qpow)
+                total += (dim - 1) * poly_integral(poly, piece.lo, piece.hi)
             else:  # ∫ f'² q^{d−3} on [lo, hi], lo > 0: d = 3 polynomial, d = 2 has a log
                 if dim == 3:
-                    total += 2 * _pint(_pmul(d1, d1), piece.lo, piece.hi)
+                    total += 2 * poly_integral(poly_mul(d1, d1), piece.lo, piece.hi)
                 else:
                     return _hessian_square_numeric(k, dim)
     rational = total / (a * _radial_integral(k, dim - 1) ** 2)
@@ -597,8 +598,9 @@ def _hessian_square_numeric(k: Kernel, dim: int) -> float:
     for piece in k.pieces:
         lo, hi = float(piece.lo), float(piece.hi)
         q = lo + (x + 1) * (hi - lo) / 2
-        f1 = np.polynomial.polynomial.polyval(q, [float(c) for c in _pderiv(piece.coeffs)])
-        f2 = np.polynomial.polynomial.polyval(q, [float(c) for c in _pderiv(_pderiv(piece.coeffs))])
+        f1 = np.polynomial.polynomial.polyval(q, [float(c) for c in poly_deriv(piece.coeffs)])
+        second = poly_deriv(poly_deriv(piece.coeffs))
+        f2 = np.polynomial.polynomial.polyval(q, [float(c) for c in second])
         total += np.sum(wts * (hi - lo) / 2 * (f2**2 + (dim - 1) * (f1 / q) ** 2) * q ** (dim - 1))
     surface = {1: 2.0, 2: 2 * np.pi, 3: 4 * np.pi}[dim]
     return float(k.normalisation(dim) ** 2 * surface * total)
@@ -614,9 +616,9 @@ def _hessian_value(kernel, dim: int) -> float:
 
 def _hessian_lattice(k: Kernel, dim: int, dx_over_h: float) -> float:
     r""":math:`(\Delta x/h)^d\sum_{\mathbf j}\|\nabla\nabla w_d(\rho_j)\|_F^2` (j = 0 too)."""
-    from sphstudy.core.theory import _lattice_vectors
+    from sphstudy.core.theory import lattice_vectors
 
-    rho = _lattice_vectors(dim, dx_over_h, k.kappa)
+    rho = lattice_vectors(dim, dx_over_h, k.kappa)
     q = np.sqrt(np.sum(rho * rho, axis=1))
     frob = k.d2w_dq2(q, dim) ** 2 + (dim - 1) * (k.dw_dq(q, dim) / q) ** 2
     self_term = dim * float(k.d2w_dq2(np.array([0.0]), dim)[0]) ** 2  # Hessian f''(0) I at 0

@@ -102,7 +102,8 @@ class BoxGeometry:
         return out
 
 
-def _require(condition: bool, message: str) -> None:
+def check_argument(condition: bool, message: str) -> None:
+    """Raise ``ValueError(message)`` unless ``condition``: the box and lattice argument checks."""
     if not condition:
         raise ValueError(message)
 
@@ -139,22 +140,22 @@ def size_box(
     ValueError
         Any parameter out of range, naming it and the allowed values.
     """
-    _require(dim in (1, 2, 3), f"dim must be one of (1, 2, 3), got {dim!r}")
-    _require(
+    check_argument(dim in (1, 2, 3), f"dim must be one of (1, 2, 3), got {dim!r}")
+    check_argument(
         isinstance(dx_over_h, int | float) and 0 < dx_over_h <= 4,
         f"dx_over_h must be a number in (0, 4], got {dx_over_h!r}",
     )
-    _require(
+    check_argument(
         isinstance(h_over_lambda, int | float) and 0 < h_over_lambda <= 1,
         f"h_over_lambda must be a number in (0, 1], got {h_over_lambda!r}",
     )
-    _require(kappa > 0, f"kappa must be positive, got {kappa!r}")
+    check_argument(kappa > 0, f"kappa must be positive, got {kappa!r}")
     direction = tuple(int(c) for c in (direction or (1,) + (0,) * (dim - 1)))
-    _require(
+    check_argument(
         len(direction) == dim and any(direction),
         f"direction must be {dim} integers, not all zero, got {direction!r}",
     )
-    _require(
+    check_argument(
         isinstance(min_wavelengths, int) and min_wavelengths >= 1,
         f"min_wavelengths must be an integer >= 1, got {min_wavelengths!r}",
     )
@@ -165,7 +166,7 @@ def size_box(
     while True:
         box_length = wavelengths * norm_m
         per_side = box_length / dx_over_h / h_over_lambda  # inf for tiny inputs
-        _require(  # a loose bound first, so no huge n is ever formed; the exact one follows
+        check_argument(  # a loose bound first, so no huge n is ever formed; the exact one follows
             per_side <= max_particles ** (1.0 / dim) + 1.0,
             f"box of about {per_side:.3g}^{dim} particles exceeds the memory budget "
             f"max_particles = {max_particles:,} (dx_over_h={dx_over_h}, "
@@ -177,7 +178,7 @@ def size_box(
         if kappa * h < box_length / 2:
             break
         wavelengths += 1
-    _require(
+    check_argument(
         n**dim <= max_particles,
         f"box of {n}^{dim} = {n**dim:,} particles exceeds the memory budget "
         f"max_particles = {max_particles:,} (dx_over_h={dx_over_h}, "

@@ -61,7 +61,8 @@ DIMS = (1, 2, 3)
 Poly = tuple  # coefficients, lowest order first, as Fractions
 
 
-def _pmul(a: Poly, b: Poly) -> Poly:
+def poly_mul(a: Poly, b: Poly) -> Poly:
+    """The product of two polynomials (exact coefficients, lowest degree first)."""
     out = [Fraction(0)] * (len(a) + len(b) - 1)
     for i, ai in enumerate(a):
         for j, bj in enumerate(b):
@@ -72,7 +73,7 @@ def _pmul(a: Poly, b: Poly) -> Poly:
 def _ppow(a: Poly, n: int) -> Poly:
     out: Poly = (Fraction(1),)
     for _ in range(n):
-        out = _pmul(out, a)
+        out = poly_mul(out, a)
     return out
 
 
@@ -88,11 +89,13 @@ def _pscale(a: Poly, c) -> Poly:
     return tuple(Fraction(c) * x for x in a)
 
 
-def _pderiv(a: Poly) -> Poly:
+def poly_deriv(a: Poly) -> Poly:
+    """The derivative of a polynomial (exact coefficients, lowest degree first)."""
     return tuple(i * a[i] for i in range(1, len(a))) or (Fraction(0),)
 
 
-def _pint(a: Poly, lo: Fraction, hi: Fraction) -> Fraction:
+def poly_integral(a: Poly, lo: Fraction, hi: Fraction) -> Fraction:
+    """The exact integral of a polynomial from ``lo`` to ``hi``."""
     return sum(c * (hi ** (i + 1) - lo ** (i + 1)) / (i + 1) for i, c in enumerate(a))
 
 
@@ -100,7 +103,7 @@ def _pshift(a: Poly, c: Fraction) -> Poly:
     """Coefficients of p(c + u) in powers of u (exact Taylor shift)."""
     out: Poly = (Fraction(0),)
     for coef in reversed(a):  # Horner with polynomials
-        out = _padd(_pmul(out, (c, Fraction(1))), (coef,))
+        out = _padd(poly_mul(out, (c, Fraction(1))), (coef,))
     return out[: len(a)]
 
 
@@ -206,7 +209,7 @@ class Kernel:
             mask = (q >= float(p.lo)) & (q < float(p.hi))
             if np.any(mask):
                 c = float((p.lo + p.hi) / 2)
-                second = _to_float(_pderiv(_pderiv(_pshift(p.coeffs, (p.lo + p.hi) / 2))))
+                second = _to_float(poly_deriv(poly_deriv(_pshift(p.coeffs, (p.lo + p.hi) / 2))))
                 out[mask] = np.polynomial.polynomial.polyval(q[mask] - c, second)
         return out
 
@@ -222,7 +225,7 @@ class Kernel:
             c = (p.lo + p.hi) / 2
             shifted = _pshift(p.coeffs, c)
             out.append((float(p.lo), float(p.hi), float(c), _to_float(shifted),
-                        _to_float(_pderiv(shifted))))  # fmt: skip
+                        _to_float(poly_deriv(shifted))))  # fmt: skip
         return out
 
     def _piecewise_eval(self, q, derivative):
@@ -260,7 +263,7 @@ class Kernel:
     def _radial_moment(self, dim: int) -> Fraction:
         """Exact ∫_0^κ q^(d-1) f(q) dq for polynomial kernels."""
         qpow = (Fraction(0),) * (dim - 1) + (Fraction(1),)
-        return sum(_pint(_pmul(p.coeffs, qpow), p.lo, p.hi) for p in self.pieces)
+        return sum(poly_integral(poly_mul(p.coeffs, qpow), p.lo, p.hi) for p in self.pieces)
 
     def normalisation_exact(self, dim: int) -> str:
         """σ_d as an exact expression, e.g. ``'1/π'`` or ``'10/(7π)'``."""
@@ -410,13 +413,13 @@ class Kernel:
         for dim in (1, 3):
             terms = []
             for piece in self.pieces:
-                poly = piece.coeffs if dim == 1 else _pmul(piece.coeffs, _lin(0, 1))
+                poly = piece.coeffs if dim == 1 else poly_mul(piece.coeffs, _lin(0, 1))
                 for end, sign in ((piece.hi, 1.0), (piece.lo, -1.0)):
                     derivative, m = poly, 0
                     while any(derivative):
                         value = float(sum(c * end**i for i, c in enumerate(derivative)))
                         terms.append((float(end), sign * (-1) ** m * value, m))
-                        derivative, m = _pderiv(derivative), m + 1
+                        derivative, m = poly_deriv(derivative), m + 1
             out[dim] = terms
         return out
 
@@ -493,7 +496,7 @@ def _wendland(order: int) -> Kernel:
         4: (6, (1, 3, Fraction(35, 12))),
         6: (8, (1, 4, Fraction(25, 4), 4)),
     }[order]
-    coeffs = _pmul(_ppow(_lin(1, Fraction(-1, 2)), power), tuple(Fraction(c) for c in poly))
+    coeffs = poly_mul(_ppow(_lin(1, Fraction(-1, 2)), power), tuple(Fraction(c) for c in poly))
     return _piecewise(
         f"wendland_c{order}",
         [(0, 2, coeffs)],

@@ -17,7 +17,7 @@ import math
 import numba as nb
 import numpy as np
 
-from sphstudy.core.boxes import DEFAULT_MAX_PARTICLES, BoxGeometry, _require, size_box
+from sphstudy.core.boxes import DEFAULT_MAX_PARTICLES, BoxGeometry, check_argument, size_box
 
 __all__ = [
     "BoxGeometry",
@@ -104,7 +104,7 @@ def gaussian_displacements(gids: np.ndarray, dim: int, seed: int) -> np.ndarray:
     Box–Muller on Philox4x32-10 output: counter = (gid low, gid high, axis // 2, 0),
     key = (seed low, seed high).
     """
-    _require(
+    check_argument(
         isinstance(seed, int | np.integer) and 0 <= seed < 2**63,
         f"seed must be an integer in [0, 2**63), got {seed!r}",
     )
@@ -124,7 +124,7 @@ def lattice_positions(
     (axis 0 fastest), then displaced by σ/Δx · Δx · ξ and, for a periodic box,
     wrapped into [0, L).
     """
-    _require(
+    check_argument(
         isinstance(sigma_over_dx, int | float) and 0 <= sigma_over_dx <= 2,
         f"sigma_over_dx must be a number in [0, 2], got {sigma_over_dx!r}",
     )
@@ -157,7 +157,7 @@ def sample_targets(geom: BoxGeometry, count: int, sample_seed: int) -> np.ndarra
     array of its size.
     """
     total = geom.n_particles
-    _require(isinstance(count, int) and 1 <= count <= total,
+    check_argument(isinstance(count, int) and 1 <= count <= total,
              f"targets must be an integer in [1, {total:,}] (the box's particles), "
              f"got {count!r}")  # fmt: skip
     rng = np.random.default_rng([int(sample_seed), 0x5A3D])

@@ -85,7 +85,7 @@ class LatticeSums:
     truncation: float = 0.0
 
 
-def _lattice_vectors(dim: int, dx_over_h: float, kappa: float) -> np.ndarray:
+def lattice_vectors(dim: int, dx_over_h: float, kappa: float) -> np.ndarray:
     """ρ_j = (Δx/h) j, j ∈ ℤ^d, 0 < |ρ_j| < κ, in units of h."""
     reach = int(math.floor(kappa / dx_over_h))
     axis = np.arange(-reach, reach + 1)
@@ -99,7 +99,7 @@ def _lattice_vectors(dim: int, dx_over_h: float, kappa: float) -> np.ndarray:
 def real_space_sums(kernel: Kernel, dim: int, dx_over_h: float, kh) -> LatticeSums:
     """Finite sums over one lattice point's neighbours (exact up to round-off)."""
     kh = np.asarray(kh, dtype=float)
-    rho = _lattice_vectors(dim, dx_over_h, kernel.kappa)
+    rho = lattice_vectors(dim, dx_over_h, kernel.kappa)
     q = np.sqrt(np.sum(rho * rho, axis=1))
     dw = kernel.dw_dq(q, dim)
     weight = dx_over_h**dim * dw / q
@@ -179,7 +179,7 @@ def lattice_density(kernel: Kernel, dim: int, dx_over_h: float, method: str = "r
     shells in 1D and 24 in 2D/3D (accurate to ~1e-12 only for smooth kernels in d > 1).
     """
     if method == "real":
-        rho = _lattice_vectors(dim, dx_over_h, kernel.kappa)
+        rho = lattice_vectors(dim, dx_over_h, kernel.kappa)
         q = np.sqrt(np.sum(rho * rho, axis=1))
         self_term = float(kernel.w(np.array([0.0]), dim)[0])
         return dx_over_h**dim * (self_term + float(np.sum(kernel.w(q, dim))))

@@ -1048,7 +1048,7 @@ def _theory_section(rows):
 def _write(out_dir, sections, seconds, reused, quick, ranks):
     import subprocess
 
-    from sphstudy.campaign.store import _git_commit
+    from sphstudy.campaign.resources import checkout_commit
     from sphstudy.core.version import __version__
 
     claims = [c for s in sections for c in s.claims]
@@ -1080,7 +1080,7 @@ def _write(out_dir, sections, seconds, reused, quick, ranks):
         "of the gradient error, √(Σ V_a |e_a|² / Σ V_a) / (A₀|k|), of A = sin(k·x), λ = 1. "
         "The last section stress-tests the estimators and kernels where they break "
         "(conditioning, round-off, tensile and pairing instability).", "",
-        f"Regenerate: `{command}`. sphstudy {__version__}, commit {_git_commit()[:12]}"
+        f"Regenerate: `{command}`. sphstudy {__version__}, commit {checkout_commit()[:12]}"
         f"{' with local changes' if dirty else ''}, "
         f"{time.strftime('%Y-%m-%d')}; this invocation spent {sum(seconds.values()):.0f} s "
         f"running campaigns on {ranks} ranks"
