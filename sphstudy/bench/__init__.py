@@ -1,1 +1,3 @@
-"""bench"""
+"""Benchmarks of the passes and of whole runs, and the plain C yardstick.  Imports
+campaign and the layers below.
+"""
