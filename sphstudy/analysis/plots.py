@@ -457,68 +457,21 @@ def convergence_plot(rows, along=None, by=None, metric="l2", panels=None, fit_ra
     has_panels = panels is not None
     fig, axes = plt.subplots(len(panel_values), 1, squeeze=False, sharex=True,
                              figsize=(COLUMN_WIDTH_IN, PANEL_HEIGHT_IN * len(panel_values)))
-    # the cases whose scene realises no value of ``along`` (a glass along σ/Δx) are not drawn
-    unplaced = {}
-    for red in reductions:
-        for scene, n in red.unplaced.items():
-            unplaced[scene] = unplaced.get(scene, 0) + n
     data = {"along": along, "metric": metric, "title": title, "panels": [],
-            "unplaced": unplaced}  # fmt: skip
-    drew_theory = drew_flagged = False
+            "unplaced": _unplaced_cases(reductions)}  # fmt: skip
     for ax, value, red in zip(axes[:, 0], panel_values, reductions, strict=True):
-        panel = {"panel": {panels: value} if has_panels else None, "lines": []}
-        xs = []
-        for block in red.blocks:
-            for line in block.lines:
-                label = _label(block.key | line.series)
-                colour = COLOURS[labels.index(label)]
-                marker = MARKERS[labels.index(label) % len(MARKERS)]
-                lv = [v for v in line.levels if math.isfinite(v.mean) and v.mean > 0]
-                x = np.array([v.x for v in lv])
-                y = np.array([v.mean for v in lv])
-                err = np.array([v.ci95 if math.isfinite(v.ci95) else 0.0 for v in lv])
-                flagged = np.array([bool(v.flags) for v in lv], dtype=bool)
-                ax.errorbar(x, y, yerr=np.minimum(err, 0.999 * y), fmt="none", ecolor=colour,
-                            elinewidth=0.7, capsize=1.5)  # fmt: skip
-                ax.plot(x, y, ls=":", lw=0.6, color=colour)
-                ax.plot(x[~flagged], y[~flagged], ls="none", marker=marker, ms=3.5,
-                        color=colour, gid="computed")  # fmt: skip
-                if flagged.any():
-                    ax.plot(x[flagged], y[flagged], ls="none", marker=marker, ms=4.5,
-                            mfc="none", color=colour, gid="computed")  # fmt: skip
-                theory = [(v.x, v.theory) for v in line.levels
-                          if math.isfinite(v.theory) and v.theory > 0]  # fmt: skip
-                if theory:
-                    tx, ty = zip(*theory, strict=True)
-                    ax.plot(tx, ty, ls="-", lw=1.1, color=colour, alpha=0.8)
-                drew_theory = drew_theory or bool(theory)
-                drew_flagged = drew_flagged or bool(flagged.any())
-                xs += list(x)
-                panel["lines"].append({
-                    "label": label, "colour": colour,
-                    "x": x.tolist(), "mean": y.tolist(), "ci95": err.tolist(),
-                    "flagged": flagged.tolist(), "theory": [list(t) for t in theory],
-                    "fit_order": line.fit.order,
-                })  # fmt: skip
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        # coarse to fine, left to right; the triangles' labels look for it
-        if not ax.xaxis_inverted():
-            ax.invert_xaxis()
-        panel["slope_triangles"] = _panel_slopes(slopes, value) if xs else []
-        ax.set_ylabel(metric_label(metric))
+        lines = _draw_convergence_lines(ax, red, labels)
         heading = _panel_heading(panels, value, rows) if has_panels else None
-        if title or heading:
-            ax.set_title(_wrapped(" · ".join(t for t in (title, heading) if t),
-                                  COLUMN_WIDTH_IN), fontsize=7)  # fmt: skip
-        ax.grid(True, which="major", color="0.9", lw=0.5)
-        data["panels"].append(panel)
+        _style_convergence_axes(ax, metric, " · ".join(t for t in (title, heading) if t))
+        # a panel with no point to compare a slope against gets no triangle
+        drew_points = any(line["x"] for line in lines)
+        data["panels"].append({"panel": {panels: value} if has_panels else None,
+                               "lines": lines,
+                               "slope_triangles": _panel_slopes(slopes, value) if drew_points
+                               else []})  # fmt: skip
     axes[-1, 0].set_xlabel(TEX_AXIS.get(along, along) + "  (refinement →)")
     handles = [Line2D([], [], ls="none", marker=MARKERS[i % len(MARKERS)], ms=3.5,
                           color=COLOURS[i]) for i in range(len(labels))]  # fmt: skip
-    # the key names only what is drawn: no theory line, no word about theory lines
-    key = "; ".join(["markers: computed"] + (["solid: theory"] if drew_theory else [])
-                    + (["open: level with flagged seeds"] if drew_flagged else []))
     # the triangles where the data leaves room (placed in axes fraction with the limits
     # frozen, so the layout below moves them with their panel)
     for ax, panel in zip(axes[:, 0], data["panels"], strict=True):
@@ -528,8 +481,90 @@ def convergence_plot(rows, along=None, by=None, metric="l2", panels=None, fit_ra
         _readable_log_ticks(ax.yaxis)
     _readable_log_ticks(axes[-1, 0].xaxis)
     fig.tight_layout()
-    _legend_below(fig, handles, labels, title=key)
+    _legend_below(fig, handles, labels, title=_convergence_key(data["panels"]))
     return fig, data
+
+
+def _unplaced_cases(reductions) -> dict:
+    """``{scene: cases}`` over all panels' reductions: the cases whose scene realises no
+    value of the axis (a glass along σ/Δx), which a convergence figure cannot place."""
+    unplaced = {}
+    for red in reductions:
+        for scene, n in red.unplaced.items():
+            unplaced[scene] = unplaced.get(scene, 0) + n
+    return unplaced
+
+
+def _draw_convergence_lines(ax, reduction, labels) -> list:
+    """Draw every line of one panel's ``reduction`` on ``ax``; return the plotted data.
+
+    A line is its computed levels (markers with 95% error bars over seeds, joined by a
+    dotted line; hollow markers where a level has flagged seeds) and, where the
+    perfect-lattice analysis exists, a solid theory line.  Its colour and marker come
+    from its place in ``labels`` (all panels' line labels), so one line keeps them
+    across panels.  Levels with a non-positive or non-finite mean are left out: a log
+    axis cannot show them.
+
+    Returns
+    -------
+    list of dict
+        Per line: ``label``, ``colour``, ``x``, ``mean``, ``ci95``, ``flagged``,
+        ``theory`` (``[x, value]`` pairs) and ``fit_order``.
+    """
+    out = []
+    for block in reduction.blocks:
+        for line in block.lines:
+            label = _label(block.key | line.series)
+            colour = COLOURS[labels.index(label)]
+            marker = MARKERS[labels.index(label) % len(MARKERS)]
+            lv = [v for v in line.levels if math.isfinite(v.mean) and v.mean > 0]
+            x = np.array([v.x for v in lv])
+            y = np.array([v.mean for v in lv])
+            err = np.array([v.ci95 if math.isfinite(v.ci95) else 0.0 for v in lv])
+            flagged = np.array([bool(v.flags) for v in lv], dtype=bool)
+            # an error bar reaching zero or below has no place on a log axis
+            ax.errorbar(x, y, yerr=np.minimum(err, 0.999 * y), fmt="none", ecolor=colour,
+                        elinewidth=0.7, capsize=1.5)  # fmt: skip
+            ax.plot(x, y, ls=":", lw=0.6, color=colour)
+            ax.plot(x[~flagged], y[~flagged], ls="none", marker=marker, ms=3.5,
+                    color=colour, gid="computed")  # fmt: skip
+            if flagged.any():
+                ax.plot(x[flagged], y[flagged], ls="none", marker=marker, ms=4.5,
+                        mfc="none", color=colour, gid="computed")  # fmt: skip
+            theory = [(v.x, v.theory) for v in line.levels
+                      if math.isfinite(v.theory) and v.theory > 0]  # fmt: skip
+            if theory:
+                tx, ty = zip(*theory, strict=True)
+                ax.plot(tx, ty, ls="-", lw=1.1, color=colour, alpha=0.8)
+            out.append({
+                "label": label, "colour": colour,
+                "x": x.tolist(), "mean": y.tolist(), "ci95": err.tolist(),
+                "flagged": flagged.tolist(), "theory": [list(t) for t in theory],
+                "fit_order": line.fit.order,
+            })  # fmt: skip
+    return out
+
+
+def _style_convergence_axes(ax, metric, heading) -> None:
+    """Log-log axes running coarse to fine, the metric's label, ``heading`` (if any) above."""
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    # coarse to fine, left to right; the triangles' labels look for it
+    if not ax.xaxis_inverted():
+        ax.invert_xaxis()
+    ax.set_ylabel(metric_label(metric))
+    if heading:
+        ax.set_title(_wrapped(heading, COLUMN_WIDTH_IN), fontsize=7)
+    ax.grid(True, which="major", color="0.9", lw=0.5)
+
+
+def _convergence_key(panels) -> str:
+    """The legend's title: what markers, solid lines and open markers mean, naming only
+    what the ``panels`` (their plotted data) drew, so no theory line, no word of one."""
+    drew_theory = any(line["theory"] for panel in panels for line in panel["lines"])
+    drew_flagged = any(any(line["flagged"]) for panel in panels for line in panel["lines"])
+    return "; ".join(["markers: computed"] + (["solid: theory"] if drew_theory else [])
+                     + (["open: level with flagged seeds"] if drew_flagged else []))
 
 
 def convergence_figure(rows, out_dir, along=None, by=None, metric="l2", panels=None,
@@ -826,10 +861,50 @@ def series_figure(series, path_stem, xlabel, ylabel, title=None, formats=("png",
     ...               metric_label("l2_discretisation"), references=refs)
     """
     plt = _pyplot()
-    from matplotlib.lines import Line2D
-
     references = list(references or [])
     panels = list(dict.fromkeys(_key_of(s.get("panel")) for s in series)) or [None]
+    colours = _series_colour_keys(series, references, panels)
+    ncol = min(len(panels), 2)
+    nrow = math.ceil(len(panels) / ncol)
+    width = COLUMN_WIDTH_IN if ncol == 1 else 2 * COLUMN_WIDTH_IN  # one column or the page
+    fig, axes = plt.subplots(nrow, ncol, squeeze=False, sharey=True, sharex=sharex,
+                             figsize=(width, PANEL_HEIGHT_IN * nrow))  # fmt: skip
+    axes_of = dict(zip(panels, axes.flat, strict=False))
+    for ax in list(axes.flat)[len(panels):]:
+        ax.set_visible(False)
+    entries = _draw_series(axes_of, series, colours, log_y)
+    _set_series_scales(axes_of.values(), log_x, log_y, invert_x)
+    # drawn once the axes are inverted: a reference label's side depends on it
+    drawn_refs = _draw_references(axes_of, references, colours, log_x, entries)
+    _label_series_panels(fig, axes_of, xlabel, ylabel, title, width, ncol)
+    for ax in axes_of.values():
+        if log_x:
+            _readable_log_ticks(ax.xaxis)
+        if log_y:
+            _readable_log_ticks(ax.yaxis)
+    fig.tight_layout()
+    if entries:  # under the panels, where it can cover no point
+        _legend_below(fig, list(entries.values()), list(entries))
+    for ax in axes_of.values():  # in the final layout: labels of parallel lines collide
+        _spread_labels(ax, "reference-label")
+    path_stem = Path(path_stem)
+    paths = _save(fig, path_stem.parent, path_stem.name, formats,
+                  {"xlabel": xlabel, "ylabel": ylabel, "series": series,
+                   "panels": panels, "references": drawn_refs})  # fmt: skip
+    plt.close(fig)
+    return paths
+
+
+def _series_colour_keys(series, references, panels) -> list:
+    """The labels that get a colour, in order of first use (a series' ``colour_of`` or
+    its own label); :data:`COLOURS` indexed alike gives each its colour.
+
+    Raises
+    ------
+    ValueError
+        For more such labels than :data:`COLOURS`, or a reference whose ``colour_of``
+        names no series or whose ``panel`` is none of ``panels``.
+    """
     colours = []
     for s in series:
         key = s.get("colour_of", s["label"])
@@ -842,15 +917,17 @@ def series_figure(series, path_stem, xlabel, ylabel, title=None, formats=("png",
             raise ValueError(f"reference colour_of {ref['colour_of']!r} names no series")
         if ref.get("panel") is not None and _key_of(ref["panel"]) not in panels:
             raise ValueError(f"reference panel {ref['panel']!r} has no series")
-    ncol = min(len(panels), 2)
-    nrow = math.ceil(len(panels) / ncol)
-    width = COLUMN_WIDTH_IN if ncol == 1 else 2 * COLUMN_WIDTH_IN  # one column or the page
-    fig, axes = plt.subplots(nrow, ncol, squeeze=False, sharey=True, sharex=sharex,
-                             figsize=(width, PANEL_HEIGHT_IN * nrow))  # fmt: skip
-    axes_of = dict(zip(panels, axes.flat, strict=False))
-    for ax in list(axes.flat)[len(panels):]:
-        ax.set_visible(False)
-    entries = {}  # legend label → handle, in order, once across panels
+    return colours
+
+
+def _draw_series(axes_of, series, colours, log_y) -> dict:
+    """Draw each of ``series`` in the axes of its panel (``axes_of``: panel → axes).
+
+    Points a log y axis cannot show (non-finite, or not positive where ``log_y``) are
+    left out.  Returns the legend's entries, label → handle, in order and once across
+    panels (a series with ``legend`` False has none).
+    """
+    entries = {}
     for s in series:
         ax = axes_of[_key_of(s.get("panel"))]
         i = colours.index(s.get("colour_of", s["label"]))
@@ -868,22 +945,41 @@ def series_figure(series, path_stem, xlabel, ylabel, title=None, formats=("png",
             entries.setdefault(s["label"], drawn)
         if s.get("yerr") is not None:
             err = np.nan_to_num(np.asarray(s["yerr"], float))[keep]
+            # an error bar reaching zero or below has no place on a log axis
             ax.errorbar(x[keep], y[keep], yerr=np.minimum(err, 0.999 * y[keep]), fmt="none",
                         ecolor=COLOURS[i], elinewidth=0.6, capsize=1.2)  # fmt: skip
-    for ax in axes_of.values():
+    return entries
+
+
+def _set_series_scales(axes, log_x, log_y, invert_x) -> None:
+    """Log scales where asked, and the x axis running from large to small (coarse to
+    fine) where ``invert_x``."""
+    for ax in axes:
         if log_x:
             ax.set_xscale("log")
         if log_y:
             ax.set_yscale("log")
         if invert_x and not ax.xaxis_inverted():
             ax.invert_xaxis()
+
+
+def _draw_references(axes_of, references, colours, log_x, entries) -> list:
+    """Draw the dashed reference slopes (as :func:`series_figure` describes them).
+
+    Each goes in its ``panel``'s axes, or in every panel's (``axes_of``: panel → axes);
+    a reference's ``legend`` text is added to ``entries`` (label → handle) unless it is
+    there already.  Returns the references as drawn, their ``x`` and ``y`` the line's
+    two end points, for the figure's JSON.
+    """
+    from matplotlib.lines import Line2D
+
     drawn_refs = []
     for ref in references:
         colour = (COLOURS[colours.index(ref["colour_of"])] if ref.get("colour_of") is not None
                   else "0.35")  # fmt: skip
         x = np.geomspace(*ref["x"], 2) if log_x else np.linspace(*ref["x"], 2)
         y = ref["y0"] * (x / x[0]) ** ref["order"]
-        where = [_key_of(ref["panel"])] if ref.get("panel") is not None else panels
+        where = [_key_of(ref["panel"])] if ref.get("panel") is not None else list(axes_of)
         for key in where:
             ax = axes_of[key]
             ax.plot(x, y, ls="--", lw=0.7, color=colour, zorder=1.5, gid="reference")
@@ -897,32 +993,27 @@ def series_figure(series, path_stem, xlabel, ylabel, title=None, formats=("png",
         if ref.get("legend"):
             entries.setdefault(ref["legend"], Line2D([], [], ls="--", lw=0.7, color="0.35"))
         drawn_refs.append(ref | {"x": [float(v) for v in x], "y": [float(v) for v in y]})
+    return drawn_refs
+
+
+def _label_series_panels(fig, axes_of, xlabel, ylabel, title, width, ncol) -> None:
+    """Axis labels, each panel's heading (its value) and the figure's ``title``.
+
+    ``xlabel`` goes under every panel, ``ylabel`` left of the first (the panels share
+    the y axis).  ``title`` heads the one panel of a figure without panels, else the
+    figure; headings and title are wrapped to the width they have.
+    """
     for key, ax in axes_of.items():
         ax.set_xlabel(xlabel)
         if key is not None:
             ax.set_title(_wrapped(str(key), width / ncol), fontsize=7)
         ax.grid(True, which="major", color="0.9", lw=0.5)
-    axes[0, 0].set_ylabel(ylabel)
-    if title and panels == [None]:
-        axes[0, 0].set_title(_wrapped(title, width), fontsize=7)
+    first = next(iter(axes_of.values()))
+    first.set_ylabel(ylabel)
+    if title and list(axes_of) == [None]:
+        first.set_title(_wrapped(title, width), fontsize=7)
     elif title:
         fig.suptitle(_wrapped(title, width), fontsize=7)
-    for ax in axes_of.values():
-        if log_x:
-            _readable_log_ticks(ax.xaxis)
-        if log_y:
-            _readable_log_ticks(ax.yaxis)
-    fig.tight_layout()
-    if entries:  # under the panels, where it can cover no point
-        _legend_below(fig, list(entries.values()), list(entries))
-    for ax in axes_of.values():  # in the final layout: labels of parallel lines collide
-        _spread_labels(ax, "reference-label")
-    path_stem = Path(path_stem)
-    paths = _save(fig, path_stem.parent, path_stem.name, formats,
-                  {"xlabel": xlabel, "ylabel": ylabel, "series": series,
-                   "panels": panels, "references": drawn_refs})  # fmt: skip
-    plt.close(fig)
-    return paths
 
 
 def error_map_figure(rows, path_stem, by="estimator", x="dx_over_h", y="h_over_lambda",

@@ -23,6 +23,7 @@ import numpy as np
 
 from sphstudy.analysis import rules
 from sphstudy.analysis.tables import condition_text
+from sphstudy.report.claims import VERIFICATION, Claim, Section, figure_link, md_table, verdict
 
 CAMPAIGNS = ("stability", "stability_roundoff_float64", "stability_roundoff_float32")
 HOLDS_ERROR = 0.1  # L2 in units of A0|k|: a 10% gradient
@@ -90,7 +91,7 @@ def extremes_map(rows) -> dict:
     return out
 
 
-def _extremes_tables(cells, md_table):
+def _extremes_tables(cells):
     mark = {"holds": "✓", "degraded": "~", "fails": "✗"}
     kernels = sorted({k[0] for k in cells})
     estimators = [e for e in ("standard", "difference", "shepard", "corrected", "rk1")
@@ -172,7 +173,7 @@ def kernel_table(kernels=KERNELS, dx_over_h=DX_OVER_H):
     return rows
 
 
-def _kernel_md(rows, md_table):
+def _kernel_md(rows):
     def dyn(run):
         return (f"{'**U**' if run.unstable else 's'} ×{run.growth:.0e} "
                 f"(γ {run.rate_predicted:.2f})")
@@ -189,168 +190,251 @@ def _kernel_md(rows, md_table):
 
 # ------------------------------------------------------------------ the section
 def study_stability(rows, figs, root, ktable=None):
-    from sphstudy.analysis.plots import series_figure
-    from sphstudy.report.claims import VERIFICATION, Claim, Section
-    from sphstudy.report.claims import figure_link as _fig
-    from sphstudy.report.claims import md_table as _md_table
-    from sphstudy.report.claims import verdict as _verdict
+    """The report's stability section: extremes, round-off floors and kernel stability.
 
-    cells = extremes_map(rows["stability"])
-    regions = _regions(cells)
-    body = ["### Extremes: disorder up to σ/Δx = 1, h/Δx from 2 down to 0.5 (3D)\n\n"
-            f"Rule: {CELL_RULE}. ✓ holds, ~ degraded, ✗ fails."]  # fmt: skip
-    body += _extremes_tables(cells, _md_table)
-    summary = [[est, kernel, ", ".join(f"({a:g}, {b:g})" for a, b in reg["holds"]) or "nowhere",
-                ", ".join(f"({a:g}, {b:g})" for a, b in reg["fails"]) or "nowhere"]
-               for (est, kernel), reg in regions.items()]  # fmt: skip
-    body.append("Regions as (h/Δx, σ/Δx) cells; the cells in neither list are degraded:\n\n"
-                + _md_table(["estimator", "kernel", "holds at", "fails at"], summary))
-    all_rows = rows["stability"] + rows["stability_roundoff_float64"] + \
-        rows["stability_roundoff_float32"]  # fmt: skip
+    Parameters
+    ----------
+    rows : dict
+        The rows of each campaign of :data:`CAMPAIGNS`, by campaign name.
+    figs : Path
+        Where the round-off figure is written.
+    root : Path
+        The report's folder, which the figure link is relative to.
+    ktable : list of dict, optional
+        The kernel table (:func:`kernel_table`); computed when None (a few seconds).
 
-    c1 = Claim("fallback_rule",
-               "Corrections fall back exactly where the documented rule says: a particle whose "
-               "correction matrix has κ₁ above ε^(-1/2) of the working precision.",
-               "in every `corrected` and `rk1` case, the fallback count equals the number of "
-               "particles with recorded κ₁ > ε^(-1/2) (and at least one case falls back). "
-               "Both counts come from the same pass, so this checks the bookkeeping of a whole "
-               "campaign; the independent check, against numpy's κ₁ of reference matrices, "
-               "is tests/test_conditioning.py", kind=VERIFICATION)
-    checked = [r for r in all_rows if "ill_conditioned" in r["metrics"]]
-    mismatched = [r["name"] for r in checked
-                  if int(r["metrics"]["fallbacks"]) != int(r["metrics"]["ill_conditioned"])]
-    total_fb = sum(int(r["metrics"]["fallbacks"]) for r in checked)
-    c1.verdict = _verdict(not mismatched and total_fb > 0 if checked else None)
-    c1.numbers = {"cases": len(checked), "fallbacks": total_fb, "mismatches": len(mismatched)}
-    c1.evidence = (f"{len(checked)} cases checked, {total_fb} fallback particles in all, "
-                   f"{len(mismatched)} mismatches" + (f" ({', '.join(mismatched[:3])})"
-                                                      if mismatched else ""))  # fmt: skip
-    c2 = Claim("nonfinite_flagged",
-               "No non-finite value reaches a table unflagged.",
-               "every case whose L2 or L∞ is not finite has status `non-finite` with a reason; "
-               "untested where no case of these campaigns produced a non-finite value (the "
-               "flagging itself is exercised by tests/test_conditioning.py)", kind=VERIFICATION)
-    bad = [r["name"] for r in all_rows
-           if not (math.isfinite(r["metrics"]["l2"]) and math.isfinite(r["metrics"]["linf"]))
-           and r["status"] != "non-finite"]  # fmt: skip
-    n_nonfinite = sum(r["status"] == "non-finite" for r in all_rows)
-    c2.verdict = _verdict(not bad if n_nonfinite or bad else None)
-    c2.numbers = {"nonfinite": n_nonfinite, "unflagged": len(bad)}
-    c2.evidence = (f"{n_nonfinite} non-finite cases, {len(bad)} unflagged" if n_nonfinite or bad
-                   else "no case produced a non-finite value, so the check saw no instance")
+    Returns
+    -------
+    sphstudy.report.claims.Section
+        The seven claims and verifications, and the Markdown body: the extremes tables
+        and regions, the round-off table and figure, and the kernel table.
+    """
+    body = _extremes_blocks(extremes_map(rows["stability"]))
+    every_case = [r for name in CAMPAIGNS for r in rows[name]]
+    claims = [_fallback_claim(every_case), _nonfinite_claim(every_case)]
 
     floors = roundoff_floors({"float64": rows["stability_roundoff_float64"],
                               "float32": rows["stability_roundoff_float32"]})
-    c3 = Claim("roundoff_model",
-               "The round-off floors follow the model: the standard form's cancellation makes "
-               "its floor rise as (h/λ)^-2, the difference and corrected forms' as (h/λ)^-1.",
-               f"least-squares slope of the lattice residual against h/λ, its 95% interval "
-               f"within ±{SLOPE_TOLERANCE} of the model's, in both precisions, over h/λ ≤ "
-               f"{MODEL_RANGE_H:g} (coarser, "
-               "float64's residual is the ~1e-15 noise of evaluating the sines and the exact "
-               "lattice sums, not the ε L/h of the model)")  # fmt: skip
-    c3.verdict = rules.combine(rules.band(v["order"], ROUNDOFF_MODEL[k[1]], SLOPE_TOLERANCE)
-                               for k, v in floors.items())  # fmt: skip
-    c3.evidence = ", ".join(f"{e} {p} {v['order'] or '—'}" for (p, e), v in
-                            sorted(floors.items()))  # fmt: skip
-    c3.numbers = {f"{p}_{e}": {"model": ROUNDOFF_MODEL[e], "value": v["slope"],
-                               "lo": v["order"].lo if v["order"] else None,
-                               "hi": v["order"].hi if v["order"] else None}
-                  for (p, e), v in floors.items()}  # fmt: skip
-    c4 = Claim("float32_floor",
-               "float32's round-off floor lies above float64's by the ratio of their machine "
-               "epsilons, 2^29 ≈ 5.4e8.",
-               f"residual(float32)/residual(float64) within a factor {RATIO_TOLERANCE:g} of "
-               f"2^29 at every h/λ ≤ {MODEL_RANGE_H:g}, for the difference and corrected forms")
+    claims += [_roundoff_model_claim(floors), _float32_floor_claim(floors)]
+    body += [_roundoff_block(floors), _roundoff_figure(floors, figs, root)]
+
+    ktable = kernel_table() if ktable is None else ktable  # a test may pass its own
+    claims += [_dynamic_rate_claim(ktable), _swegle_claim(ktable), _pairing_claim(ktable)]
+    body.append(_kernel_block(ktable))
+    return Section("Stability — where the estimators and kernels break", list(CAMPAIGNS),
+                   claims, body)
+
+
+def _extremes_blocks(cells) -> list:
+    """The extremes part of the body: its rule, one table per kernel, and the regions."""
+    blocks = ["### Extremes: disorder up to σ/Δx = 1, h/Δx from 2 down to 0.5 (3D)\n\n"
+              f"Rule: {CELL_RULE}. ✓ holds, ~ degraded, ✗ fails."]  # fmt: skip
+    blocks += _extremes_tables(cells)
+    summary = [[est, kernel, ", ".join(f"({a:g}, {b:g})" for a, b in reg["holds"]) or "nowhere",
+                ", ".join(f"({a:g}, {b:g})" for a, b in reg["fails"]) or "nowhere"]
+               for (est, kernel), reg in _regions(cells).items()]  # fmt: skip
+    blocks.append("Regions as (h/Δx, σ/Δx) cells; the cells in neither list are degraded:\n\n"
+                  + md_table(["estimator", "kernel", "holds at", "fails at"], summary))
+    return blocks
+
+
+def _fallback_claim(rows) -> Claim:
+    """Every corrected case's fallback count is its count of ill-conditioned particles."""
+    claim = Claim("fallback_rule",
+                  "Corrections fall back exactly where the documented rule says: a particle "
+                  "whose correction matrix has κ₁ above ε^(-1/2) of the working precision.",
+                  "in every `corrected` and `rk1` case, the fallback count equals the number "
+                  "of particles with recorded κ₁ > ε^(-1/2) (and at least one case falls "
+                  "back). Both counts come from the same pass, so this checks the bookkeeping "
+                  "of a whole campaign; the independent check, against numpy's κ₁ of "
+                  "reference matrices, is tests/test_conditioning.py", kind=VERIFICATION)
+    checked = [r for r in rows if "ill_conditioned" in r["metrics"]]
+    mismatched = [r["name"] for r in checked
+                  if int(r["metrics"]["fallbacks"]) != int(r["metrics"]["ill_conditioned"])]
+    total_fb = sum(int(r["metrics"]["fallbacks"]) for r in checked)
+    claim.verdict = verdict(not mismatched and total_fb > 0 if checked else None)
+    claim.numbers = {"cases": len(checked), "fallbacks": total_fb, "mismatches": len(mismatched)}
+    claim.evidence = (f"{len(checked)} cases checked, {total_fb} fallback particles in all, "
+                      f"{len(mismatched)} mismatches" + (f" ({', '.join(mismatched[:3])})"
+                                                         if mismatched else ""))  # fmt: skip
+    return claim
+
+
+def _nonfinite_claim(rows) -> Claim:
+    """Every case with a non-finite L2 or L∞ carries the status ``non-finite``."""
+    claim = Claim("nonfinite_flagged",
+                  "No non-finite value reaches a table unflagged.",
+                  "every case whose L2 or L∞ is not finite has status `non-finite` with a "
+                  "reason; untested where no case of these campaigns produced a non-finite "
+                  "value (the flagging itself is exercised by tests/test_conditioning.py)",
+                  kind=VERIFICATION)
+    bad = [r["name"] for r in rows
+           if not (math.isfinite(r["metrics"]["l2"]) and math.isfinite(r["metrics"]["linf"]))
+           and r["status"] != "non-finite"]  # fmt: skip
+    n_nonfinite = sum(r["status"] == "non-finite" for r in rows)
+    claim.verdict = verdict(not bad if n_nonfinite or bad else None)
+    claim.numbers = {"nonfinite": n_nonfinite, "unflagged": len(bad)}
+    claim.evidence = (f"{n_nonfinite} non-finite cases, {len(bad)} unflagged" if n_nonfinite
+                      or bad else "no case produced a non-finite value, so the check saw no "
+                      "instance")  # fmt: skip
+    return claim
+
+
+# ------------------------------------------------------------------ the section: round-off
+def _roundoff_model_claim(floors) -> Claim:
+    """Each floor's slope against h/λ is the round-off model's, in both precisions."""
+    claim = Claim("roundoff_model",
+                  "The round-off floors follow the model: the standard form's cancellation "
+                  "makes its floor rise as (h/λ)^-2, the difference and corrected forms' as "
+                  "(h/λ)^-1.",
+                  f"least-squares slope of the lattice residual against h/λ, its 95% interval "
+                  f"within ±{SLOPE_TOLERANCE} of the model's, in both precisions, over h/λ ≤ "
+                  f"{MODEL_RANGE_H:g} (coarser, "
+                  "float64's residual is the ~1e-15 noise of evaluating the sines and the "
+                  "exact lattice sums, not the ε L/h of the model)")  # fmt: skip
+    claim.verdict = rules.combine(rules.band(v["order"], ROUNDOFF_MODEL[k[1]], SLOPE_TOLERANCE)
+                                  for k, v in floors.items())  # fmt: skip
+    claim.evidence = ", ".join(f"{e} {p} {v['order'] or '—'}" for (p, e), v in
+                               sorted(floors.items()))  # fmt: skip
+    claim.numbers = {f"{p}_{e}": {"model": ROUNDOFF_MODEL[e], "value": v["slope"],
+                                  "lo": v["order"].lo if v["order"] else None,
+                                  "hi": v["order"].hi if v["order"] else None}
+                     for (p, e), v in floors.items()}  # fmt: skip
+    return claim
+
+
+def _float32_floor_claim(floors) -> Claim:
+    """float32's floor over float64's is the ratio of their machine epsilons."""
+    claim = Claim("float32_floor",
+                  "float32's round-off floor lies above float64's by the ratio of their "
+                  "machine epsilons, 2^29 ≈ 5.4e8.",
+                  f"residual(float32)/residual(float64) within a factor {RATIO_TOLERANCE:g} of "
+                  f"2^29 at every h/λ ≤ {MODEL_RANGE_H:g}, for the difference and corrected "
+                  "forms")
     eps_ratio = np.finfo(np.float32).eps / np.finfo(np.float64).eps
     ratios = {e: (floors[("float32", e)]["residual"] / floors[("float64", e)]["residual"])[
                   floors[("float64", e)]["fit"]]
               for e in ("difference", "corrected")
               if ("float32", e) in floors and ("float64", e) in floors}  # fmt: skip
-    c4.verdict = _verdict(all(np.all(np.abs(np.log(r / eps_ratio)) <= math.log(RATIO_TOLERANCE))
-                              for r in ratios.values()) if ratios else None)  # fmt: skip
-    c4.numbers = {e: [float(v) for v in r / eps_ratio] for e, r in ratios.items()}
-    c4.evidence = "; ".join(f"{e}: ratio / 2^29 from {np.min(r / eps_ratio):.2f} to "
-                            f"{np.max(r / eps_ratio):.2f}" for e, r in ratios.items())
+    claim.verdict = verdict(all(np.all(np.abs(np.log(r / eps_ratio)) <= math.log(RATIO_TOLERANCE))
+                                for r in ratios.values()) if ratios else None)  # fmt: skip
+    claim.numbers = {e: [float(v) for v in r / eps_ratio] for e, r in ratios.items()}
+    claim.evidence = "; ".join(f"{e}: ratio / 2^29 from {np.min(r / eps_ratio):.2f} to "
+                               f"{np.max(r / eps_ratio):.2f}" for e, r in ratios.items())
+    return claim
+
+
+def _roundoff_block(floors) -> str:
+    """The round-off part of the body: the model, and each floor against h/λ."""
     floor_rows = []
     for (p, e), f in sorted(floors.items()):
         floor_rows.append([p, e] + [f"{v:.1e}" for v in f["residual"]]
                           + [f"{f['slope']:.2f} ({ROUNDOFF_MODEL[e]:g})",
                              f"{f['best_l2']:.1e} at {f['best_h_over_lambda']:.2g}"])
+    # every floor has the same h/λ levels: any one heads the columns
     some = next(iter(floors.values()))
-    body.append("### Round-off floors (1D perfect lattice, cubic, Δx/h = 0.5, one wavelength)\n\n"
-                "Lattice residual = L2 of (estimate − its exact lattice value), round-off "
-                "alone. Model: rounded positions carry ε·L in each separation (L the box), a "
-                "relative ε L/h in each ∇W; the difference form sums terms the size of its "
-                "result (floor ~ε L/h ∝ (h/λ)^-1), the standard form terms 1/(kh) larger that "
-                "cancel (~ε (L/h)/(kh) ∝ (h/λ)^-2). The last column is where the *total* error "
-                "stops falling — below that h/λ the estimate gets worse with resolution.\n\n"
-                + _md_table(["precision", "estimator"] + [f"h/λ = {x:.2g}" for x in some["x"]]
-                            + ["slope (model)", "smallest L2 at h/λ"], floor_rows))
+    return ("### Round-off floors (1D perfect lattice, cubic, Δx/h = 0.5, one wavelength)\n\n"
+            "Lattice residual = L2 of (estimate − its exact lattice value), round-off "
+            "alone. Model: rounded positions carry ε·L in each separation (L the box), a "
+            "relative ε L/h in each ∇W; the difference form sums terms the size of its "
+            "result (floor ~ε L/h ∝ (h/λ)^-1), the standard form terms 1/(kh) larger that "
+            "cancel (~ε (L/h)/(kh) ∝ (h/λ)^-2). The last column is where the *total* error "
+            "stops falling — below that h/λ the estimate gets worse with resolution.\n\n"
+            + md_table(["precision", "estimator"] + [f"h/λ = {x:.2g}" for x in some["x"]]
+                       + ["slope (model)", "smallest L2 at h/λ"], floor_rows))
+
+
+def _roundoff_figure(floors, figs, root) -> str:
+    """Draw the floors (float32 hollow) as ``stability_roundoff``; return the figure link."""
+    from sphstudy.analysis.plots import series_figure
+
     series = [{"label": f"{e}, {p}", "x": f["x"].tolist(), "y": f["residual"].tolist(),
                "hollow": p == "float32"} for (p, e), f in sorted(floors.items())]
     paths = series_figure(series, figs / "stability_roundoff", r"$h/\lambda$",
                           "residual against the exact lattice value")
-    body.append(_fig(paths[0], root, "Round-off floors: residual against the exact lattice "
-                     "value, float64 and float32"))
+    return figure_link(paths[0], root, "Round-off floors: residual against the exact lattice "
+                       "value, float64 and float32")
 
-    ktable = kernel_table() if ktable is None else ktable  # a test may pass its own
-    runs = [r[k] for r in ktable for k in r if k.startswith(("tension", "compression"))]
-    c5 = Claim("dynamic_rate",
-               "The dynamic check's disorder grows at the rate the linear theory of the "
-               "lattice predicts.",
-               f"for every unstable run with a measured rate, |measured − predicted| ≤ "
-               f"{RATE_TOLERANCE:.0%} of predicted, for every kernel that vanishes smoothly "
-               "at its support (not the truncated Gaussian: its jump at r = κh puts a delta "
-               "function in the force, which the linear theory through W'' leaves out, and "
-               "at Δx/h = 0.5, 0.6, 1 a neighbour sits exactly on the jump)", kind=VERIFICATION)
+
+# ------------------------------------------------------------------ the section: kernels
+def _runs(ktable) -> list:
+    """Every dynamic run of the kernel table, tension and compression, both forms."""
+    return [r[k] for r in ktable for k in r if k.startswith(("tension", "compression"))]
+
+
+def _dynamic_rate_claim(ktable) -> Claim:
+    """The dynamic check's measured growth rates are the linear theory's."""
+    claim = Claim("dynamic_rate",
+                  "The dynamic check's disorder grows at the rate the linear theory of the "
+                  "lattice predicts.",
+                  f"for every unstable run with a measured rate, |measured − predicted| ≤ "
+                  f"{RATE_TOLERANCE:.0%} of predicted, for every kernel that vanishes smoothly "
+                  "at its support (not the truncated Gaussian: its jump at r = κh puts a delta "
+                  "function in the force, which the linear theory through W'' leaves out, and "
+                  "at Δx/h = 0.5, 0.6, 1 a neighbour sits exactly on the jump)",
+                  kind=VERIFICATION)
+    runs = _runs(ktable)
     rated = [r for r in runs if r.unstable and math.isfinite(r.rate_measured)
              and not r.kernel.startswith("gaussian")]  # fmt: skip
     worst = max((abs(r.rate_measured / r.rate_predicted - 1) for r in rated), default=math.nan)
-    c5.verdict = _verdict(worst <= RATE_TOLERANCE if rated else None)
-    c5.numbers = {"runs": len(rated), "largest_relative_deviation": worst}
+    claim.verdict = verdict(worst <= RATE_TOLERANCE if rated else None)
+    claim.numbers = {"runs": len(rated), "largest_relative_deviation": worst}
     gauss = [r for r in runs if r.unstable and math.isfinite(r.rate_measured)
              and r.kernel.startswith("gaussian")]  # fmt: skip
-    c5.evidence = (f"{len(rated)} unstable runs; largest relative deviation {worst:.1%} "
-                   "(truncated Gaussian, outside the rule: " + ", ".join(
-                       f"{r.dx_over_h:g} {r.form} measured {r.rate_measured:.2f} vs "
-                       f"{r.rate_predicted:.2f}" for r in gauss) + ")")  # fmt: skip
-    c6 = Claim("swegle_cubic",
-               "Swegle's criterion: a lattice in tension is unstable where W''(Δx) > 0 (the "
-               "nearest neighbour beyond the inflection point), stable where W''(Δx) < 0.",
-               f"cubic spline, symmetric form, P₀ = {TENSION} ρ₀c² (Δx = m = c = 1, ρ₀ ≈ 1), "
-               f"{DURATION:g} Δx/c: the "
-               "dynamic check is unstable exactly where h³W''(Δx) > 0, at every Δx/h with "
-               "|h³W''(Δx)| ≥ 0.15 (closer to the inflection point the zig-zag mode grows "
-               "too slowly to tell in the window)")
+    claim.evidence = (f"{len(rated)} unstable runs; largest relative deviation {worst:.1%} "
+                      "(truncated Gaussian, outside the rule: " + ", ".join(
+                          f"{r.dx_over_h:g} {r.form} measured {r.rate_measured:.2f} vs "
+                          f"{r.rate_predicted:.2f}" for r in gauss) + ")")  # fmt: skip
+    return claim
+
+
+def _swegle_claim(ktable) -> Claim:
+    """The cubic lattice in tension is unstable exactly where W''(Δx) > 0."""
+    claim = Claim("swegle_cubic",
+                  "Swegle's criterion: a lattice in tension is unstable where W''(Δx) > 0 (the "
+                  "nearest neighbour beyond the inflection point), stable where W''(Δx) < 0.",
+                  f"cubic spline, symmetric form, P₀ = {TENSION} ρ₀c² (Δx = m = c = 1, ρ₀ ≈ 1), "
+                  f"{DURATION:g} Δx/c: the "
+                  "dynamic check is unstable exactly where h³W''(Δx) > 0, at every Δx/h with "
+                  "|h³W''(Δx)| ≥ 0.15 (closer to the inflection point the zig-zag mode grows "
+                  "too slowly to tell in the window)")
     cubic = [r for r in ktable if r["kernel"] == "cubic" and abs(r["swegle"]) >= 0.15]
     agree = [r["tension_symmetric"].unstable == (r["swegle"] > 0) for r in cubic]
-    c6.verdict = _verdict(all(agree) if cubic else None)
-    c6.evidence = f"{sum(agree)} of {len(agree)} Δx/h agree"
-    c7 = Claim("pairing_wendland",
-               "Dehnen & Aly: kernels with a non-negative Fourier transform (Wendland) do not "
-               "pair under compression; a kernel whose transform goes negative can.",
-               f"under compression (P₀ = +{COMPRESSION} ρ₀c²), no Wendland run is unstable, and "
-               "at least one run of a kernel with min ŵ₁ < 0 over the lattice's wavenumbers is")
+    claim.verdict = verdict(all(agree) if cubic else None)
+    claim.evidence = f"{sum(agree)} of {len(agree)} Δx/h agree"
+    return claim
+
+
+def _pairing_claim(ktable) -> Claim:
+    """Under compression Wendland lattices do not pair, a negative-transform kernel's can."""
+    claim = Claim("pairing_wendland",
+                  "Dehnen & Aly: kernels with a non-negative Fourier transform (Wendland) do "
+                  "not pair under compression; a kernel whose transform goes negative can.",
+                  f"under compression (P₀ = +{COMPRESSION} ρ₀c²), no Wendland run is unstable, "
+                  "and at least one run of a kernel with min ŵ₁ < 0 over the lattice's "
+                  "wavenumbers is")
     wend = [r for r in ktable if r["kernel"].startswith("wendland")]
     negative = [r for r in ktable if r["pairing_1d"] < 0]
-    c7.verdict = _verdict(not any(r["compression_symmetric"].unstable
-                                  or r["compression_standard"].unstable for r in wend)
-                          and any(r["compression_symmetric"].unstable for r in negative))
-    c7.evidence = (f"Wendland compression runs unstable: "
-                   f"{sum(r['compression_symmetric'].unstable for r in wend)}; "
-                   "negative-transform kernels unstable in compression at " + ", ".join(
-                       f"{r['kernel']} {r['dx_over_h']:g}" for r in negative
-                       if r["compression_symmetric"].unstable))  # fmt: skip
-    body.append("### Kernel stability: criteria, linear theory and the dynamic check (1D)\n\n"
-                "h³W''(Δx): Swegle's criterion (> 0 unstable in tension, < 0 in compression). "
-                "min ŵ_d: the smallest Fourier transform over 0 ≤ kh ≤ 2πh/Δx, Dehnen & Aly's "
-                "pairing criterion read per Δx/h (negative: prone to pairing; a simplification "
-                "of their analysis). Dynamic check: 64 particles perturbed by 1e-6 Δx, "
-                f"P = P₀ + c²(ρ − ρ₀), {DURATION:g} Δx/c; **U** unstable (disorder grew > 100×), s "
-                "stable; ×growth; γ the fastest linear growth rate of the box (c/Δx; 0: "
-                "linearly stable). The linear theory (`sphstudy.dynamics.stability.dispersion`) is "
-                "exact for this system; the two criteria are its nearest-neighbour and "
-                "continuum readings.\n\n" + _kernel_md(ktable, _md_table))
-    return Section("Stability — where the estimators and kernels break", list(CAMPAIGNS),
-                   [c1, c2, c3, c4, c5, c6, c7], body)
+    claim.verdict = verdict(not any(r["compression_symmetric"].unstable
+                                    or r["compression_standard"].unstable for r in wend)
+                            and any(r["compression_symmetric"].unstable for r in negative))
+    claim.evidence = (f"Wendland compression runs unstable: "
+                      f"{sum(r['compression_symmetric'].unstable for r in wend)}; "
+                      "negative-transform kernels unstable in compression at " + ", ".join(
+                          f"{r['kernel']} {r['dx_over_h']:g}" for r in negative
+                          if r["compression_symmetric"].unstable))  # fmt: skip
+    return claim
+
+
+def _kernel_block(ktable) -> str:
+    """The kernel part of the body: what each column means, and the kernel table."""
+    return ("### Kernel stability: criteria, linear theory and the dynamic check (1D)\n\n"
+            "h³W''(Δx): Swegle's criterion (> 0 unstable in tension, < 0 in compression). "
+            "min ŵ_d: the smallest Fourier transform over 0 ≤ kh ≤ 2πh/Δx, Dehnen & Aly's "
+            "pairing criterion read per Δx/h (negative: prone to pairing; a simplification "
+            "of their analysis). Dynamic check: 64 particles perturbed by 1e-6 Δx, "
+            f"P = P₀ + c²(ρ − ρ₀), {DURATION:g} Δx/c; **U** unstable (disorder grew > 100×), s "
+            "stable; ×growth; γ the fastest linear growth rate of the box (c/Δx; 0: "
+            "linearly stable). The linear theory (`sphstudy.dynamics.stability.dispersion`) is "
+            "exact for this system; the two criteria are its nearest-neighbour and "
+            "continuum readings.\n\n" + _kernel_md(ktable))
