@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 
-from sphstudy.campaign.schema import AXIS_DEFAULTS
 from sphstudy.campaign.spec import SETTING_DEFAULTS, box_limit
 from sphstudy.core.estimators import GRADIENT_ESTIMATORS as GRADIENTS_ORDER
 from sphstudy.core.estimators import GRADIENTS, cost_class
@@ -81,11 +80,11 @@ def _group_cases(cases, max_particles=DEFAULT_MAX_PARTICLES):
     for case in cases:
         p = case.params
         scene = scene_of(p)
-        kernel = get_kernel(p["kernel"], kappa=p.get("gaussian_kappa"))
+        kernel = case.kernel
         geom = scene.geometry(kernel.kappa, max_particles)
-        rule = p.get("h_rule", AXIS_DEFAULTS["h_rule"])
+        rule = case.h_rule
         # an adaptive h is the kernel's own (ρ is its sum), so each kernel has its own set
-        key = (scene.name, scene.identity(geom), p["volume"], p["precision"], rule,
+        key = (scene.name, scene.identity(geom), case.volume, case.precision, rule,
                kernel.label if rule == "adaptive" else None)
         kernels, members = groups.setdefault(key, ({}, []))
         kernels[kernel.label] = kernel
@@ -138,22 +137,16 @@ def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
             return evaluate_set(pset, ks, wave, gradients, laplacians, volume, dtype, perfect,
                                 form, disorder)  # fmt: skip
 
-    def case_kernel(c):
-        return get_kernel(c.params["kernel"], kappa=c.params.get("gaussian_kappa"))
-
-    def case_form(c):
-        return c.params.get("h_form", AXIS_DEFAULTS["h_form"])
-
     mode = settings["timing"]
     if mode == "separate":
-        passes = [([c], run_pass([case_kernel(c)], (c.params["estimator"],), case_form(c)))
+        passes = [([c], run_pass([c.kernel], (c.estimator,), c.h_form))
                   for c in cases]  # fmt: skip
     else:  # one pass per h form (a form is every sum's kernel)
         passes = []
-        for form in dict.fromkeys(case_form(c) for c in cases):
-            members = [c for c in cases if case_form(c) == form]
+        for form in dict.fromkeys(c.h_form for c in cases):
+            members = [c for c in cases if c.h_form == form]
             gradients = tuple(e for e in GRADIENTS_ORDER
-                              if any(c.params["estimator"] == e for c in members))  # fmt: skip
+                              if any(c.estimator == e for c in members))  # fmt: skip
             # the first pass also adds the disorder statistics' sums where it can (every
             # kernel, one h, the basic forms): a walk fewer, its seconds the pass's
             passes.append((members, run_pass(kernels, gradients, form,
@@ -169,7 +162,7 @@ def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
         if not sampled:
             timings["disorder"] = seconds
         for c in members:
-            kernel = case_kernel(c)
+            kernel = c.kernel
             res = result["kernels"][kernel.label]
             # each kernel's own support and pairs; the box's κ (the widest kernel's) beside
             record = _record(c, res, geom, comm, domain, timings, res["neighbours"])
@@ -203,7 +196,7 @@ def _dump_particles(records, passes, pset, comm, domain) -> None:
 
 def _record(case, res, geom, comm, domain, timings, neighbours) -> dict:
     """The journal record of one case: parameters, geometry, metrics, status, costs."""
-    estimator = case.params["estimator"]
+    estimator = case.estimator
     metrics = dict(res["gradient"][estimator])
     for name, norms in res["laplacian"].items():
         metrics[f"laplacian_{name}_l2"] = norms["l2"]
@@ -296,15 +289,15 @@ def _warm_passes(groups, settings) -> list:
     :func:`_run_group`), once each, for :func:`warm_up`."""
     out = {}
     for kernels, _, cases in groups:
-        volumes = {c.params["volume"] for c in cases}
+        volumes = {c.volume for c in cases}
         if settings["timing"] == "separate":
             for c in cases:
-                kernel = get_kernel(c.params["kernel"], kappa=c.params.get("gaussian_kappa"))
-                key = (kernel.label, (c.params["estimator"],))
+                kernel = c.kernel
+                key = (kernel.label, (c.estimator,))
                 out.setdefault(key, ([kernel], key[1], set()))[2].update(volumes)
         else:
             gradients = tuple(e for e in GRADIENTS_ORDER
-                              if any(c.params["estimator"] == e for c in cases))  # fmt: skip
+                              if any(c.estimator == e for c in cases))  # fmt: skip
             key = (tuple(k.label for k in kernels), gradients)
             out.setdefault(key, (kernels, gradients, set()))[2].update(volumes)
     return [(kernels, gradients, sorted(volumes)) for kernels, gradients, volumes in out.values()]
@@ -502,8 +495,7 @@ def _stale(cases, records, max_particles) -> dict:
         scene = scene_of(case.params)
         if record is None or type(scene).stale is Scene.stale:  # nothing a file could change
             continue
-        kernel = get_kernel(case.params["kernel"], kappa=case.params.get("gaussian_kappa"))
-        why = scene.stale(scene.geometry(kernel.kappa, max_particles), record["geometry"])
+        why = scene.stale(scene.geometry(case.kernel.kappa, max_particles), record["geometry"])
         if why:
             out[case.case_id] = why
     return out
@@ -699,9 +691,9 @@ def _group_cost(kernels, geom, cases, settings) -> dict:
         built = min(evaluated * sites, max(sites, SAMPLE_BATCH_SITES))  # one batch at a time
         build_seconds = evaluated * sites * SECONDS_PER_SAMPLED_SITE
     pairs = evaluated * neighbours
-    estimators = {c.params["estimator"] for c in cases}
+    estimators = {c.estimator for c in cases}
     if settings["timing"] == "separate":  # one pass per case
-        seconds = sum(pairs * SECONDS_PER_PAIR[cost_class({c.params["estimator"]})]
+        seconds = sum(pairs * SECONDS_PER_PAIR[cost_class({c.estimator})]
                       + build_seconds for c in cases)  # fmt: skip
     else:
         seconds = pairs * len(kernels) * SECONDS_PER_PAIR[cost_class(estimators)] + build_seconds

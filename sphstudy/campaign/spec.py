@@ -15,6 +15,7 @@ the value and what is allowed.
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import itertools
 import json
@@ -33,7 +34,7 @@ from sphstudy.core.estimators import (
     LAPLACIAN_ESTIMATORS,
     NEEDS_ADAPTIVE,
 )
-from sphstudy.core.kernels import available_kernels, get_kernel
+from sphstudy.core.kernels import Kernel, available_kernels, get_kernel, kernel_of
 from sphstudy.scenes import DEFAULT_SCENE, SCENE_AXES, available_scenes, get_scene, scene_of
 
 __all__ = ["SpecError", "Campaign", "Case", "load_spec", "parse_spec", "SETTING_DEFAULTS",
@@ -243,6 +244,32 @@ class Case:
         canonical = json.dumps(self.params, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(canonical.encode()).hexdigest()[:16]
 
+    # the typed view of the parameters every layer reads, with the schema's defaults
+    @functools.cached_property
+    def kernel(self) -> Kernel:
+        """The case's kernel (its Gaussian truncation from ``gaussian_kappa``)."""
+        return kernel_of(self.params)
+
+    @property
+    def estimator(self) -> str:
+        return self.params["estimator"]
+
+    @property
+    def volume(self) -> str:
+        return self.params["volume"]
+
+    @property
+    def precision(self) -> str:
+        return self.params["precision"]
+
+    @property
+    def h_rule(self) -> str:
+        return self.params.get("h_rule", schema.AXIS_DEFAULTS["h_rule"])
+
+    @property
+    def h_form(self) -> str:
+        return self.params.get("h_form", schema.AXIS_DEFAULTS["h_form"])
+
     @property
     def name(self) -> str:
         p = self.params
@@ -396,7 +423,7 @@ def _check_buildable(cases, settings) -> None:
     for case in cases:
         p = case.params
         _check_smoothing(case, settings)
-        kappa = get_kernel(p["kernel"], kappa=p.get("gaussian_kappa")).kappa
+        kappa = case.kernel.kappa
         key = (case.geometry_key, kappa)
         if key in checked:
             continue
@@ -435,15 +462,13 @@ def _check_buildable(cases, settings) -> None:
 
 def _check_smoothing(case, settings) -> None:
     """Refuse the smoothing-length combinations that have no meaning."""
-    p = case.params
-    rule = p.get("h_rule", AXES["h_rule"][1])
-    form = p.get("h_form", AXES["h_form"][1])
-    if p["estimator"] in NEEDS_ADAPTIVE and rule != "adaptive":
-        raise SpecError(f"case {case.name}: estimator {p['estimator']!r} needs the Ω and ∇h of "
+    rule, form, estimator = case.h_rule, case.h_form, case.estimator
+    if estimator in NEEDS_ADAPTIVE and rule != "adaptive":
+        raise SpecError(f"case {case.name}: estimator {estimator!r} needs the Ω and ∇h of "
                         "an adaptive h; set h_rule = ['adaptive'] (allowed: "
                         f"{list(H_RULES)}) or drop it")  # fmt: skip
-    if p["estimator"] in NEEDS_ADAPTIVE and form != "gather":
-        raise SpecError(f"case {case.name}: estimator {p['estimator']!r} is the gather form's "
+    if estimator in NEEDS_ADAPTIVE and form != "gather":
+        raise SpecError(f"case {case.name}: estimator {estimator!r} is the gather form's "
                         f"grad-h correction; h_form must be 'gather', got {form!r}")
     if rule == "adaptive" and settings["targets"]:
         raise SpecError(f"case {case.name}: h_rule = 'adaptive' solves h over the whole set; "
@@ -456,8 +481,7 @@ def _check_adaptive_root(case, geom) -> None:
     η = h/Δx of the scene (a snapshot's median h over its mean spacing): h^d ρ(h)/m grows
     from W(0) h^d (the particle alone) with h, so a root needs W(0) h^d < η^d.
     """
-    p = case.params
-    kernel = get_kernel(p["kernel"], kappa=p.get("gaussian_kappa"))
+    kernel = case.kernel
     limit = kernel.self_weight_dx_over_h(geom.dim)
     dx_over_h = geom.dx / geom.h
     if dx_over_h >= limit:

@@ -48,6 +48,7 @@ __all__ = [
     "KernelTable",
     "available_kernels",
     "get_kernel",
+    "kernel_of",
     "KIND_PIECEWISE",
     "KIND_GAUSSIAN",
 ]
@@ -539,6 +540,15 @@ _CACHE: dict = {}
 def available_kernels() -> list[str]:
     """Names accepted by :func:`get_kernel`."""
     return [*_FIXED, "gaussian", f"poly<n> (n = {POLY_ORDERS[0]}..{POLY_ORDERS[-1]})"]
+
+
+def kernel_of(params) -> Kernel:
+    """The kernel a case's parameters name: ``kernel``, and ``gaussian_kappa`` for the Gaussian.
+
+    The one place a parameter mapping (a campaign case's, a scene's) becomes a
+    :class:`Kernel`; see :func:`get_kernel`.
+    """
+    return get_kernel(params["kernel"], kappa=params.get("gaussian_kappa"))
 
 
 def get_kernel(name: str, kappa: float | None = None) -> Kernel:

@@ -12,6 +12,7 @@ when it was built) and the statistics of the last check.
 
 from __future__ import annotations
 
+from sphstudy.core.kernels import kernel_of
 from sphstudy.scenes import Scene, lattice_box
 
 _POSITIVE = (lambda v: v > 0, "a positive number")
@@ -59,9 +60,7 @@ class GlassScene(Scene):
         return GlassRule(**{name: self.params[name] for name in RULE_DEFAULTS})
 
     def kernel(self):
-        from sphstudy.core.kernels import get_kernel
-
-        return get_kernel(self.params["kernel"], kappa=self.params.get("gaussian_kappa"))
+        return kernel_of(self.params)
 
     def glass_file(self, geom):
         """Where the cache keeps this case's glass (``relaxation.glass_path``)."""
