@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from sphstudy.campaign import store
+from sphstudy.campaign import schema, store
 from sphstudy.campaign.runner import run_campaign
 from sphstudy.campaign.spec import SETTING_DEFAULTS, parse_spec
 from sphstudy.campaign.store import (
@@ -234,7 +234,7 @@ def test_the_table_holds_every_string_whole(finished):
 
 def test_both_readable_versions_are_read_and_another_is_refused_naming_them(finished, tmp_path):
     pytest.importorskip("pandas")
-    columns = [name for name, *_ in store.TABLE_COLUMNS]
+    columns = [name for name, *_ in schema.TABLE_COLUMNS]
     # given a version-1 file (no journal copy; an older /table without the status columns),
     # then its cases load, and its frame has this version's columns, rebuilt from the cases
     old = tmp_path / "old.h5"

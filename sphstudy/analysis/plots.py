@@ -30,7 +30,6 @@ import numpy as np
 
 from sphstudy.analysis.reduce import (
     AXES,
-    AXIS_LABELS,
     ReduceError,
     as_rows,
     disorder_group,
@@ -42,6 +41,7 @@ from sphstudy.analysis.reduce import (
     work_precision,
 )
 from sphstudy.analysis.tables import json_safe
+from sphstudy.campaign.schema import AXIS_LABELS, plot_label, tex_label
 
 __all__ = ["convergence_figure", "convergence_plot", "work_precision_figure",
            "work_precision_plot", "series_figure", "error_map_figure", "layout_problems",
@@ -55,18 +55,7 @@ PANEL_HEIGHT_IN = 2.5
 COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
            "#17becf", "#bcbd22")  # fmt: skip
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">")
-TEX_AXIS = {"h_over_lambda": r"$h/\lambda$", "dx_over_h": r"$\Delta x/h$",
-            "sigma_over_dx": r"$\sigma/\Delta x$"}  # fmt: skip
-_GRADIENT_SCALE = r"$(A_0|\mathbf{k}|)$"
 _LAPLACIAN_SCALE = r"$(A_0|\mathbf{k}|^2)$"
-# what each stored metric measures (store.TABLE_COLUMNS, runner._record): a campaign
-# divides a gradient's error by A₀|k| and a Laplacian's by A₀|k|², and an axis says so
-TEX_METRIC = {"l2": r"$L_2$ error / " + _GRADIENT_SCALE,
-              "linf": r"$L_\infty$ error / " + _GRADIENT_SCALE,
-              "l2_relative": r"$L_2$ error / $L_2$ of exact $\nabla A$",
-              "l2_smoothing": r"smoothing $L_2$ error / " + _GRADIENT_SCALE,
-              "l2_discretisation": r"discretisation $L_2$ error / " + _GRADIENT_SCALE,
-              "lattice_residual": r"lattice residual $L_2$ / " + _GRADIENT_SCALE}  # fmt: skip
 
 
 def metric_label(metric: str) -> str:
@@ -87,14 +76,14 @@ def metric_label(metric: str) -> str:
         ``$L_2$ error of $\nabla^2 A$ (<form>) / $(A_0|\mathbf{k}|^2)$`` for a Laplacian's;
         an unknown name comes back as it is.
     """
-    if metric in TEX_METRIC:
-        return TEX_METRIC[metric]
+    if plot_label(metric):  # the schema's label: a campaign divides a gradient's error by
+        return plot_label(metric)  # A₀|k| and a Laplacian's by A₀|k|², and an axis says so
     if metric.startswith("laplacian_") and metric.endswith("_l2"):
         form = metric[len("laplacian_") : -len("_l2")]
         return rf"$L_2$ error of $\nabla^2 A$ ({form}) / " + _LAPLACIAN_SCALE
     base, _, region = metric.rpartition("_")
-    if base in TEX_METRIC and region in ("interior", "surface"):
-        return TEX_METRIC[base].replace(" error", f" error ({region})", 1)
+    if plot_label(base) and region in ("interior", "surface"):
+        return plot_label(base).replace(" error", f" error ({region})", 1)
     return metric
 
 
@@ -469,7 +458,7 @@ def convergence_plot(rows, along=None, by=None, metric="l2", panels=None, fit_ra
                                "lines": lines,
                                "slope_triangles": _panel_slopes(slopes, value) if drew_points
                                else []})  # fmt: skip
-    axes[-1, 0].set_xlabel(TEX_AXIS.get(along, along) + "  (refinement →)")
+    axes[-1, 0].set_xlabel((tex_label(along) or along) + "  (refinement →)")
     handles = [Line2D([], [], ls="none", marker=MARKERS[i % len(MARKERS)], ms=3.5,
                           color=COLOURS[i]) for i in range(len(labels))]  # fmt: skip
     # the triangles where the data leaves room (placed in axes fraction with the limits
@@ -1063,9 +1052,9 @@ def error_map_figure(rows, path_stem, by="estimator", x="dx_over_h", y="h_over_l
                             else "black")  # fmt: skip
         ax.set_xticks(range(len(xs)), [f"{t:g}" for t in xs])
         ax.set_yticks(range(len(ys)), [f"{t:g}" for t in ys])
-        ax.set_xlabel(TEX_AXIS.get(x, x))
+        ax.set_xlabel(tex_label(x) or x)
         ax.set_title(f"{v}", fontsize=7)
-    axes[0, 0].set_ylabel(TEX_AXIS.get(y, y))
+    axes[0, 0].set_ylabel(tex_label(y) or y)
     fig.colorbar(image, ax=axes[0].tolist(), label=r"$\log_{10}$ of " + metric_label(metric))
     path_stem = Path(path_stem)
     data = {"x": xs, "y": ys, "by": by, "log10_error": {str(k): g.tolist()

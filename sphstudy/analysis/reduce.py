@@ -51,7 +51,7 @@ import numpy as np
 
 from sphstudy.campaign import schema
 from sphstudy.campaign.rows import rows_from_records
-from sphstudy.campaign.schema import AXIS_LABELS, METRICS, NUMERIC_AXES, REFINEMENT_AXES
+from sphstudy.campaign.schema import AXIS_LABELS, NUMERIC_AXES, REFINEMENT_AXES
 from sphstudy.scenes import DEFAULT_SCENE
 
 __all__ = [
@@ -59,7 +59,7 @@ __all__ = [
     "Reduction",
     "work_precision",
     "recommend", "disorder_group", "disorder_label", "unplaced_note",
-    "AXIS_LABELS", "REFINEMENT_AXES", "METRICS", "ReduceError",
+    "AXIS_LABELS", "REFINEMENT_AXES", "ReduceError",
 ]  # fmt: skip
 
 AXES = tuple(q.name for q in schema.AXES)  # --where, --by, and the order of series columns
@@ -441,7 +441,7 @@ def reduce(rows, along=None, by=None, metric="l2", fit_range=None, theory=True) 
         if key not in AXES or key in (along, "seed"):
             allowed = [a for a in AXES if a not in (along, "seed")]
             raise ReduceError(f"--by {key!r} is not allowed here; allowed: {', '.join(allowed)}")
-    known = set(METRICS) | {k for r in rows for k in r["metrics"]} - {"fallbacks"}
+    known = set(schema.METRICS) | {k for r in rows for k in r["metrics"]} - {"fallbacks"}
     if metric not in known:
         raise ReduceError(f"--metric {metric!r} is not in this file; allowed: "
                           f"{', '.join(sorted(known))}")  # fmt: skip

@@ -23,7 +23,7 @@ from sphstudy.scenes import DEFAULT_SCENE
 
 __all__ = ["Quantity", "QUANTITIES", "BY_NAME", "AXES", "AXIS_DEFAULTS", "AXIS_LABELS",
            "REFINEMENT_AXES", "NUMERIC_AXES", "METRICS", "REQUIRED_METRICS", "TABLE_COLUMNS",
-           "TABLE_SOURCES", "text_label", "tex_label", "plot_label"]  # fmt: skip
+           "TABLE_SOURCES", "register", "unregister", "text_label", "tex_label", "plot_label"]  # fmt: skip
 
 _GRADIENT_SCALE = r"$(A_0|\mathbf{k}|)$"
 
@@ -167,22 +167,59 @@ QUANTITIES = (
              plot=r"lattice residual $L_2$ / " + _GRADIENT_SCALE),
 )  # fmt: skip
 
-BY_NAME = {q.name: q for q in QUANTITIES}
 _AXIS_ORDER = ("scene", "kernel", "estimator", "volume", "dx_over_h", "h_over_lambda",
                "sigma_over_dx", "seed", "grading", "h_rule", "h_form")
-AXES = tuple(BY_NAME[a] for a in _AXIS_ORDER)
-assert {q.name for q in AXES} == {q.name for q in QUANTITIES if q.axis}, "an axis is unordered"
-AXIS_DEFAULTS = {q.name: q.default for q in AXES}
-AXIS_LABELS = {q.name: q.text or q.name for q in AXES}
 REFINEMENT_AXES = ("h_over_lambda", "dx_over_h", "sigma_over_dx")  # --along's preference
-assert set(REFINEMENT_AXES) == {q.name for q in AXES if q.refinement}
-NUMERIC_AXES = tuple(q.name for q in AXES if q.numeric)
-METRICS = tuple(q.name for q in QUANTITIES if q.metric)
-REQUIRED_METRICS = tuple(q.name for q in QUANTITIES if q.required)
-# /table: (name, HDF5 type, unit, meaning), in column order
-TABLE_COLUMNS = tuple((q.name, q.column, q.unit, q.description) for q in QUANTITIES
-                      if q.column is not None)  # fmt: skip
-TABLE_SOURCES = tuple((q.name, q.source) for q in QUANTITIES if q.column is not None)
+
+
+def _derive() -> None:
+    """The views every reader takes (as ``schema.NAME``, so a registered quantity shows)."""
+    global BY_NAME, AXES, AXIS_DEFAULTS, AXIS_LABELS, NUMERIC_AXES, METRICS
+    global REQUIRED_METRICS, TABLE_COLUMNS, TABLE_SOURCES
+    BY_NAME = {q.name: q for q in QUANTITIES}
+    AXES = tuple(BY_NAME[a] for a in _AXIS_ORDER)
+    if {q.name for q in AXES} != {q.name for q in QUANTITIES if q.axis}:
+        raise ValueError("every axis must have its place in the reducer's order (_AXIS_ORDER)")
+    if set(REFINEMENT_AXES) != {q.name for q in AXES if q.refinement}:
+        raise ValueError("REFINEMENT_AXES must be the axes marked refinement")
+    AXIS_DEFAULTS = {q.name: q.default for q in AXES}
+    AXIS_LABELS = {q.name: q.text or q.name for q in AXES}
+    NUMERIC_AXES = tuple(q.name for q in AXES if q.numeric)
+    METRICS = tuple(q.name for q in QUANTITIES if q.metric)
+    REQUIRED_METRICS = tuple(q.name for q in QUANTITIES if q.required)
+    # /table: (name, HDF5 type, unit, meaning), in column order
+    TABLE_COLUMNS = tuple((q.name, q.column, q.unit, q.description) for q in QUANTITIES
+                          if q.column is not None)  # fmt: skip
+    TABLE_SOURCES = tuple((q.name, q.source) for q in QUANTITIES if q.column is not None)
+
+
+def register(quantity: Quantity) -> None:
+    """Add a quantity (a new metric's entry, a plug-in's column) after the shipped ones.
+
+    Its ``/table`` column, if it has one, comes after the shipped columns, so files
+    written before it keep their layout.  A name already declared is refused.
+    """
+    global QUANTITIES
+    if quantity.name in BY_NAME:
+        raise ValueError(f"quantity {quantity.name!r} is already declared")
+    if quantity.axis:
+        raise ValueError("a new axis needs its place in the reducer's order and a check in "
+                         "the spec: declare it in QUANTITIES and _AXIS_ORDER")
+    QUANTITIES = QUANTITIES + (quantity,)
+    _derive()
+
+
+def unregister(name: str) -> None:
+    """Remove a quantity added by :func:`register` (a shipped one cannot be removed)."""
+    global QUANTITIES
+    if name in _SHIPPED:
+        raise ValueError(f"quantity {name!r} is shipped with sphstudy and cannot be removed")
+    QUANTITIES = tuple(q for q in QUANTITIES if q.name != name)
+    _derive()
+
+
+_SHIPPED = frozenset(q.name for q in QUANTITIES)
+_derive()
 
 
 def text_label(name: str) -> str:

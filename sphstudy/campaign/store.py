@@ -25,7 +25,7 @@ spec TOML verbatim and its SHA-256, creation time, git commit where known, MPI s
 hostname) and the completeness (``complete``, ``cases_expected``, ``cases_done``);
 ``/cases/<case_id>`` holds every parameter, realised geometry, metric, timing
 and neighbour statistic as attributes; ``/table`` has one row per case (in the order
-the cases were written; a compound dataset, :data:`TABLE_COLUMNS`, each column's unit
+the cases were written; a compound dataset of the schema's ``TABLE_COLUMNS``, each column's unit
 and meaning in the attributes ``units`` and ``descriptions``) for fast reduction and for
 readers of the file (:func:`sphstudy.load`); ``/journal`` is the journal's lines
 verbatim.  Both are resizable, so a rewrite during a run appends the new cases to a copy
@@ -48,15 +48,15 @@ from pathlib import Path
 
 import numpy as np
 
+from sphstudy.campaign import schema
 from sphstudy.campaign.outputs import check_output_path, resolve_link
 from sphstudy.campaign.resources import checkout_commit
 from sphstudy.campaign.rows import plain, rows_from_records
-from sphstudy.campaign.schema import REQUIRED_METRICS, TABLE_COLUMNS, TABLE_SOURCES
 from sphstudy.core.version import __version__
 
 __all__ = ["Journal", "write_hdf5", "read_cases", "merge_files", "FORMAT_VERSION", "StoreError",
            "OutputLock", "check_output", "completeness", "beyond_spec", "beyond_spec_note",
-           "TABLE_COLUMNS", "load"]  # fmt: skip
+           "load"]  # fmt: skip
 
 FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)
@@ -556,6 +556,9 @@ def _extendable(output, campaign, journal, lines) -> bool:
             return (int(f.attrs.get("format_version", 0)) == FORMAT_VERSION
                     and _text(f.attrs.get("campaign", "")) == campaign.name
                     and f["table"].maxshape[0] is None and f["journal"].maxshape[0] is None
+                    # a file of other columns (written before a metric was added) is
+                    # rewritten whole rather than extended with rows it cannot hold
+                    and f["table"].dtype.names == tuple(c[0] for c in schema.TABLE_COLUMNS)
                     and f["journal"].shape[0] <= len(lines) and not journal.replaced
                     and set(f["cases"]) <= set(journal.records)
                     and f["journal"][()].tobytes() == lines[: f["journal"].shape[0]])  # fmt: skip
@@ -608,7 +611,7 @@ def _provenance(f, campaign, journal, mpi_size, expected) -> None:
 
 
 def _table_rows(records) -> list[tuple]:
-    """One :data:`TABLE_COLUMNS` row per record, from the reducer's own reading of it."""
+    """One row of the schema's ``TABLE_COLUMNS`` per record, from the reducer's reading of it."""
     out = []
     for row in rows_from_records(records):
         m, geom = row["metrics"], row["geometry"]
@@ -618,8 +621,9 @@ def _table_rows(records) -> list[tuple]:
                    "pairs_per_particle": row["pairs"] / row["n_particles"]}  # fmt: skip
         section = {"row": row, "metrics": m, "geometry": geom}
         values = {name: derived[name] if name in derived else section[source].get(name)
-                  for name, source in TABLE_SOURCES}  # fmt: skip
-        out.append(tuple(_cell(values[name], kind) for name, kind, _, _ in TABLE_COLUMNS))
+                  for name, source in schema.TABLE_SOURCES}  # fmt: skip
+        out.append(tuple(_cell(values[name], kind)
+                         for name, kind, _, _ in schema.TABLE_COLUMNS))  # fmt: skip
     return out
 
 
@@ -636,12 +640,13 @@ def _write_table(f, records) -> None:
     import h5py
 
     dtype = np.dtype([(name, h5py.string_dtype("utf-8", int(kind[1:])) if kind.startswith("S")
-                       else kind) for name, kind, _, _ in TABLE_COLUMNS])  # fmt: skip
+                       else kind) for name, kind, _, _ in schema.TABLE_COLUMNS])  # fmt: skip
     rows = np.array(_table_rows(records), dtype=dtype)
     table = f.create_dataset("table", data=rows, maxshape=(None,), chunks=(TABLE_CHUNK,),
                              fletcher32=True, compression="gzip")  # fmt: skip
-    table.attrs["units"] = json.dumps({name: unit for name, _, unit, _ in TABLE_COLUMNS})
-    table.attrs["descriptions"] = json.dumps({name: text for name, _, _, text in TABLE_COLUMNS})
+    columns = schema.TABLE_COLUMNS
+    table.attrs["units"] = json.dumps({name: unit for name, _, unit, _ in columns})
+    table.attrs["descriptions"] = json.dumps({name: text for name, _, _, text in columns})
 
 
 # ------------------------------------------------------------------ reading
@@ -686,7 +691,8 @@ def read_cases(path) -> dict:
             for case_id, g in f["cases"].items():
                 missing = [s for s in CASE_SECTIONS if s not in g]
                 if "metrics" in g:
-                    missing += [m for m in REQUIRED_METRICS if m not in g["metrics"].attrs]
+                    missing += [m for m in schema.REQUIRED_METRICS
+                                if m not in g["metrics"].attrs]  # fmt: skip
                 if missing:
                     raise _damaged(path, f"case {case_id} lacks {missing}")
                 out[case_id] = {s: dict(g[s].attrs) for s in g} | {
@@ -707,7 +713,8 @@ CATEGORICAL = ("status", "scene", "kernel", "estimator", "volume", "precision", 
 def load(path):
     """A result file's table as a pandas DataFrame: one row per case, every axis and status.
 
-    Columns are :data:`TABLE_COLUMNS` (units and meanings in ``df.attrs["units"]`` and
+    Columns are :data:`sphstudy.campaign.schema.TABLE_COLUMNS` (units and meanings in
+    ``df.attrs["units"]`` and
     ``df.attrs["descriptions"]``); strings are ``str``, the axes with few values
     categorical; ``df.attrs`` also holds the file's path, campaign and completeness.  The
     file's checksums are verified first (:func:`read_cases`), so a damaged file is an
@@ -732,8 +739,8 @@ def load(path):
         table = f["table"][()] if version >= 2 else None
         campaign = _text(f.attrs["campaign"])
     if table is None:
-        table = np.array(_table_rows(records.values()), dtype=[(name, kind) for name, kind, _, _
-                                                                in TABLE_COLUMNS])  # fmt: skip
+        table = np.array(_table_rows(records.values()),
+                         dtype=[(name, kind) for name, kind, _, _ in schema.TABLE_COLUMNS])
     frame = pd.DataFrame({name: (np.char.decode(table[name].astype(bytes), "utf-8")
                                  if table.dtype[name].kind in "SO" else table[name])
                           for name in table.dtype.names})  # fmt: skip
@@ -742,8 +749,8 @@ def load(path):
             frame[name] = frame[name].astype("category")
     frame.attrs.update({
         "source": str(path), "campaign": campaign,
-        "units": {name: unit for name, _, unit, _ in TABLE_COLUMNS},
-        "descriptions": {name: text for name, _, _, text in TABLE_COLUMNS},
+        "units": {name: unit for name, _, unit, _ in schema.TABLE_COLUMNS},
+        "descriptions": {name: text for name, _, _, text in schema.TABLE_COLUMNS},
         "completeness": completeness(path),
     })  # fmt: skip
     return frame

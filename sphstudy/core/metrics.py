@@ -24,7 +24,8 @@ import numpy as np
 
 __all__ = ["partial_sums", "finish", "error_norms", "conservation_sums", "conservation",
            "condition_counts", "condition_stats", "sampled_l2_stderr", "SUM_KEYS", "MAX_KEYS",
-           "CONDITION_BINS_PER_DECADE", "log_counts", "log_quantile"]  # fmt: skip
+           "CONDITION_BINS_PER_DECADE", "log_counts", "log_quantile", "NORMS",
+           "SPLIT_NORMS"]  # fmt: skip
 
 SUM_KEYS = ("volume", "sq_error", "sq_exact", "sq_smoothing", "sq_discretisation",
             "sq4_error", "count")
@@ -65,18 +66,42 @@ def partial_sums(estimate, exact, volumes, smoothing_factor=None) -> dict:
     return out
 
 
+def _l2(s, scale):
+    return np.sqrt(s["sq_error"] / s["volume"]) / scale
+
+
+def _l2_relative(s, scale):
+    return np.sqrt(s["sq_error"] / s["sq_exact"])
+
+
+def _linf(s, scale):
+    return s["max_error"] / scale
+
+
+def _l2_smoothing(s, scale):
+    return np.sqrt(s["sq_smoothing"] / s["volume"]) / scale
+
+
+def _l2_discretisation(s, scale):
+    return np.sqrt(s["sq_discretisation"] / s["volume"]) / scale
+
+
+# Each norm of an estimate's error, from the reduced :data:`SUM_KEYS` and :data:`MAX_KEYS`
+# (numpy float64: 0/0 is NaN, not an error) and the scale A₀|k|.  A norm added here is
+# computed for every case and stored with its record; its entry in
+# sphstudy.campaign.schema gives it a unit, labels and a /table column.
+NORMS = {"l2": _l2, "l2_relative": _l2_relative, "linf": _linf,
+         "l2_smoothing": _l2_smoothing, "l2_discretisation": _l2_discretisation}  # fmt: skip
+# the norms of the error's split into smoothing and discretisation parts: defined only
+# where a sinusoid's Ŵ(kh) is known (partial_sums' smoothing_factor), NaN elsewhere
+SPLIT_NORMS = ("l2_smoothing", "l2_discretisation")
+
+
 def finish(sums: dict, scale: float) -> dict:
-    """Norms from reduced sums; ``scale`` is A₀|k| (the gradient scale)."""
-    sums = {k: np.float64(v) for k, v in sums.items()}  # numpy division: 0/0 is NaN, not an error
-    vol = sums["volume"]
+    """Every norm of :data:`NORMS` from reduced sums; ``scale`` is A₀|k| (the gradient scale)."""
+    sums = {k: np.float64(v) for k, v in sums.items()}
     with np.errstate(invalid="ignore", divide="ignore"):
-        return {
-            "l2": float(np.sqrt(sums["sq_error"] / vol) / scale),
-            "l2_relative": float(np.sqrt(sums["sq_error"] / sums["sq_exact"])),
-            "linf": float(sums["max_error"] / scale),
-            "l2_smoothing": float(np.sqrt(sums["sq_smoothing"] / vol) / scale),
-            "l2_discretisation": float(np.sqrt(sums["sq_discretisation"] / vol) / scale),
-        }
+        return {name: float(norm(sums, scale)) for name, norm in NORMS.items()}
 
 
 def sampled_l2_stderr(sums: dict, scale: float) -> float:
