@@ -119,7 +119,7 @@ def estimate(positions, h, values, *, box=None, periodic=True, volumes=None, vol
     from sphstudy.core.estimators import FIXED_H_GRADIENTS, H_FORMS, LAPLACIAN_ESTIMATORS
     from sphstudy.core.kernels import get_kernel
     from sphstudy.core.neighbours import build_cell_list
-    from sphstudy.core.operators import _validate, evaluate, number_density
+    from sphstudy.core.operators import evaluate, number_density, validate_names
     from sphstudy.parallel.domain import Domain
 
     positions = _array("positions", positions, ndim=2)
@@ -131,11 +131,11 @@ def estimate(positions, h, values, *, box=None, periodic=True, volumes=None, vol
     h_per = _array("h", h, shape=(n,), positive=True)
     values = _array("values", values, shape=(n,))
     kernel = get_kernel(kernel)
-    _validate(_names("gradients", gradients), FIXED_H_GRADIENTS, "gradients")
-    _validate(_names("laplacians", laplacians), LAPLACIAN_ESTIMATORS, "laplacians")
-    _validate([h_form], H_FORMS, "h_form")
-    _validate([volume], ("nominal", "summation"), "volume")
-    _validate([precision], ("float64", "float32"), "precision")
+    validate_names(_names("gradients", gradients), FIXED_H_GRADIENTS, "gradients")
+    validate_names(_names("laplacians", laplacians), LAPLACIAN_ESTIMATORS, "laplacians")
+    validate_names([h_form], H_FORMS, "h_form")
+    validate_names([volume], ("nominal", "summation"), "volume")
+    validate_names([precision], ("float64", "float32"), "precision")
     dtype = np.dtype(precision)
     lengths, wraps, origin = _box(positions, box, periodic, kernel.kappa * float(h_per.max()))
     if volumes is None:  # the box as given: an open side is stretched a hair for the domain

@@ -35,7 +35,8 @@ def test_warm_up_loads_every_compiled_pass_for_the_campaigns_precision_and_kerne
     # given a fresh view of the dispatchers, when a float32 campaign of two kernels, the
     # standard and corrected gradients and both volumes warms up
     from sphstudy.campaign.runner import warm_up
-    from sphstudy.core.operators import _NEED_BITS, _basic_pass_varied, _fused_pass
+    from sphstudy.core.contract import NEED_BITS
+    from sphstudy.core.operators import _basic_pass_varied, _fused_pass
     from sphstudy.core.passes import disorder_pass, full_pass
 
     kernels = [get_kernel("cubic"), get_kernel("wendland_c2")]
@@ -45,8 +46,8 @@ def test_warm_up_loads_every_compiled_pass_for_the_campaigns_precision_and_kerne
     # kernel's Shepard sum for its summation volumes, the disorder statistics'), the
     # pair-symmetric pass of an h per particle and the general pass hold a float32
     # specialisation, so no case's timing includes loading any of them
-    specialised = [full_pass(kernels, 3, _NEED_BITS["matrix"], np.float32)]
-    specialised += [full_pass([k], 3, _NEED_BITS["shepard"], np.float32) for k in kernels]
+    specialised = [full_pass(kernels, 3, NEED_BITS["matrix"], np.float32)]
+    specialised += [full_pass([k], 3, NEED_BITS["shepard"], np.float32) for k in kernels]
     specialised += list(disorder_pass(kernels, 3, np.float32))
     for dispatcher in (*specialised, _basic_pass_varied, _fused_pass):
         assert any("float32" in str(sig[0]) for sig in dispatcher.signatures), dispatcher

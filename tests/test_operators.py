@@ -335,15 +335,14 @@ def test_sphere_clipped_rows_miss_no_pair_at_the_edge_of_the_support(dtype):
 def _general_pass(positions, n_targets, volumes, values, kernels, h, gradients, laplacians):
     """The estimates of the general (run-time tables) pass at one h, which evaluate() no
     longer takes there: the same inputs, cells and finishing, the loops of _fused_pass."""
+    from sphstudy.core.contract import condition_limit, need_flags
     from sphstudy.core.estimators import CONDITIONED, GRADIENTS, LAPLACIANS
     from sphstudy.core.neighbours import build_cell_list
     from sphstudy.core.operators import (
         _FORM_CODES,
-        _NEED_BITS,
         GRADIENT_ESTIMATORS,
         _fused_pass,
-        _stack_tables,
-        condition_limit,
+        stack_tables,
     )
 
     n, dim = positions.shape
@@ -353,10 +352,7 @@ def _general_pass(positions, n_targets, volumes, values, kernels, h, gradients, 
     rank = np.empty_like(order)
     rank[order] = np.arange(n)
     targets = np.sort(rank[:n_targets])
-    flags = 0
-    for entry in [GRADIENTS[e] for e in gradients] + [LAPLACIANS[e] for e in laplacians]:
-        for need in entry.needs:
-            flags |= _NEED_BITS.get(need, 0)
+    flags = need_flags([GRADIENTS[e] for e in gradients] + [LAPLACIANS[e] for e in laplacians])
     out_grad = np.zeros((nk, len(GRADIENT_ESTIMATORS), n_targets, dim))
     out_lap = np.zeros((nk, len(LAPLACIAN_ESTIMATORS), n_targets))
     out_flag = np.zeros((nk, n_targets), dtype=np.int64)
@@ -367,7 +363,7 @@ def _general_pass(positions, n_targets, volumes, values, kernels, h, gradients, 
     _fused_pass(np.ascontiguousarray(positions[order]), vol, np.ascontiguousarray(values[order]),
                 targets, cells.origin, float(cells.cell_size), cells.shape, cells.start,
                 cells.reach, np.full(n, h), _FORM_CODES["gather"], np.zeros((n_targets, dim)),
-                *_stack_tables(kernels, dim, np.float64),
+                *stack_tables(kernels, dim, np.float64),
                 np.array([e in gradients for e in GRADIENT_ESTIMATORS]),
                 np.array([e in laplacians for e in LAPLACIAN_ESTIMATORS]), flags,
                 condition_limit(np.float64), out_grad, out_lap, out_flag, out_cond, out_density,

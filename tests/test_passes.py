@@ -39,10 +39,10 @@ def test_the_source_fixes_the_kernels_pieces_and_sums_it_was_asked_for():
 
 def test_symmetric_tensors_are_summed_once_per_independent_entry():
     # given the corrected and rk1 gradients' needs in 3D
-    from sphstudy.core.operators import _NEED_BITS
+    from sphstudy.core.contract import NEED_BITS
 
     table = get_kernel("cubic").table(3, np.float64)
-    flags = _NEED_BITS["shepard"] | _NEED_BITS["matrix"] | _NEED_BITS["rk"]
+    flags = NEED_BITS["shepard"] | NEED_BITS["matrix"] | NEED_BITS["rk"]
     # when their pass's source is written
     source = passes.full_source([table], 3, flags, np.float64)
     # then M, m2 and H have 6 registers each (of 9 entries) and the third moment 10 (of 27)
@@ -50,6 +50,24 @@ def test_symmetric_tensors_are_summed_once_per_independent_entry():
         registers = {line.split("=")[0].strip() for line in source.splitlines()
                      if line.strip().startswith(name) and line.strip().endswith("= zero")}
         assert len(registers) == count, (name, sorted(registers))
+
+
+def test_a_general_pass_takes_its_finishing_step_from_the_contract_and_names_its_source():
+    # given every need bit of the contract (each sum of every estimator) in 2D
+    from sphstudy.core import contract
+
+    table = get_kernel("cubic").table(2, np.float64)
+    flags = sum(contract.NEED_BITS.values())
+    # when the general pass's source is written
+    source = passes.full_source([table], 2, flags, np.float64)
+    # then the only module of the package it imports is the contract, for finish_target,
+    # under the digest of the contract's source (a changed contract is a new pass)
+    imports = [line for line in source.splitlines() if "sphstudy" in line and "import" in line]
+    assert imports == ["from sphstudy.core.contract import finish_target  # finishing "
+                       + passes._finishing_digest()]
+    # and its scratch rows are the contract's layout and work shape
+    assert f"acc = np.zeros((1, {contract.scratch_layout.py_func(2).length}), dtype=F)" in source
+    assert f"work = np.zeros({contract.WORK_SHAPE}, dtype=F)" in source
 
 
 _COMPILE_ONE_PASS = """

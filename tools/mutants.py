@@ -22,8 +22,8 @@ by the function's own bytecode (``co_code``: not its constants), never by the fu
 it calls in other files: a caller whose file is untouched keeps its cached machine code,
 with the
 *original* callee compiled into it (the generated passes of ``sphstudy.core.passes`` call
-``operators._finish_target``; they name its source in their text for that reason, but
-the driver does not rely on it).  A fresh cache per mutant would be right but costs
+``contract.finish_target``; they name its module's source in their text for that reason,
+but the driver does not rely on it).  A fresh cache per mutant would be right but costs
 about 7 minutes of compilation per mutant of ``operators.py`` on this machine.  So each
 mutant gets a hard-linked copy of a cache warmed once on the unmutated tree
 (``mutants/.cache/warm``) from which every entry of the mutated module and of every
@@ -32,13 +32,13 @@ compiled afresh, from the mutated source.  Finer than that, by the call graph of
 mutated module (:func:`_call_graph`): only the function that holds the mutant and its
 callers are compiled again; the other functions' indexes are stamped with the mutated
 file's hash (numba keys an index by its source file's sha256 and an entry by its own
-bytecode) and load as before.  A generated pass imports one function of ``operators``
-(``_finish_target``) and holds the machine code of it and what it calls, no other: its
+bytecode) and load as before.  A generated pass imports one function of ``contract``
+(``finish_target``) and holds the machine code of it and what it calls, no other: its
 entries go only for a mutant inside those functions (or outside every function).  The
 passes are generated at one path in every run (:data:`PASSES`), since numba files a
 module's cache under a hash of its directory.  A mutant of ``operators.py`` then costs
-8–30 s (its tests), or ~5 minutes inside the finishing step (every pass again), where
-every mutant used to cost 2–6 minutes.  After each mutant the file's original
+8–30 s (its tests), one of ``contract.py`` inside the finishing step ~5 minutes (every
+pass again), where every mutant used to cost 2–6 minutes.  After each mutant the file's original
 modification time is put back too.  ``--check-jit`` runs one deliberate mutant per
 compiled module through the same scheme (the tests must fail, or the driver stops),
 then once more against the whole warm cache with the file's original stamp restored
@@ -160,7 +160,7 @@ MODULES = {
 # replacement of the same length); the tests must fail when it is compiled.  The same
 # length lets the second run restore the file's whole stamp (mtime and size).
 JIT_CHECKS = {
-    "operators": ("_kernel_f_df", "        return e, -2.0 * q * e",
+    "operators": ("kernel_f_df", "        return e, -2.0 * q * e",
                   "        return e, +2.0 * q * e"),
     "lattice": ("philox4x32", "    for rnd in range(10):", "    for rnd in range( 9):"),
 }
@@ -191,9 +191,10 @@ def _pointless(operator: str) -> bool:
 def _imports(module_file: Path) -> set[str]:
     """Names of the ``sphstudy`` modules that a source file imports."""
     text = module_file.read_text()
+    # a module is named by its last part: sphstudy.core.contract -> contract
     found = set(re.findall(r"^\s*from\s+(?:sphstudy)?\.(\w+)\s+import", text, re.M))
-    found |= set(re.findall(r"^\s*from\s+sphstudy\.(\w+)\s+import", text, re.M))
-    found |= set(re.findall(r"^\s*import\s+sphstudy\.(\w+)", text, re.M))
+    found |= set(re.findall(r"^\s*from\s+sphstudy\.(?:\w+\.)*(\w+)\s+import", text, re.M))
+    found |= set(re.findall(r"^\s*import\s+sphstudy\.(?:\w+\.)*(\w+)\b", text, re.M))
     for names in re.findall(r"^\s*from\s+(?:sphstudy|\.)\s+import\s+([\w, ()]+)", text, re.M):
         found |= {n.strip(" ()") for n in names.split(",")}
     return found
@@ -224,8 +225,8 @@ def _importers(target: str, pass_dir: Path, function: str | None = None) -> set[
         if not _imports(generated) & stale:
             continue
         names = set()
-        for found in re.findall(rf"^\s*from\s+sphstudy\.{target}\s+import\s+([\w, ()]+)",
-                                text, re.M):
+        for found in re.findall(rf"^\s*from\s+sphstudy\.(?:\w+\.)*{target}\s+import\s+"
+                                r"([\w, ()]+)", text, re.M):  # fmt: skip
             names |= {n.strip(" ()") for n in found.split(",")}
         if function is None or function in _reachable(calls, names) or not names:
             stale.add(generated.stem)

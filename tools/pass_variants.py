@@ -83,8 +83,8 @@ def _compare(args, dtype) -> None:
     field = np.sin(2 * np.pi * pset.positions[order, 0]).astype(dtype)
     table = [kernel.table(3, dtype)]
     source = now.gradient_source(table, 3, False, dtype)
-    passes = {args.commit: before._load(before.gradient_source(table, 3, False, dtype)),
-              "this": now._load(source)}
+    passes = {args.commit: _loader(before)(before.gradient_source(table, 3, False, dtype)),
+              "this": now.load_pass(source)}
     if args.parts:
         for label, edits in PARTS.items():
             edited = source
@@ -92,7 +92,7 @@ def _compare(args, dtype) -> None:
                 if old not in edited:
                     raise SystemExit(f"--parts: {old!r} is not in the generated pass")
                 edited = edited.replace(old, new)
-            passes[label] = now._load(edited)
+            passes[label] = now.load_pass(edited)
     best = dict.fromkeys(passes, np.inf)
     grads, candidates = {}, {}
     for _ in range(args.repeat):
@@ -114,9 +114,44 @@ def _compare(args, dtype) -> None:
         _compare_estimators(args, pset, dtype, cells, before, now)
 
 
+def _loader(passes):
+    """A passes module's function that writes and imports a generated source (``load_pass``;
+    ``_load`` before the pass contract had a module of its own)."""
+    return getattr(passes, "load_pass", None) or passes._load
+
+
+def _contract_as_operators_had_it(operators):
+    """Give ``operators`` the private names by which the passes of a commit before
+    sphstudy/core/contract.py read the pass contract from it (their need bits, scratch
+    layout and finishing step, which the contract now holds unchanged), so that such a
+    commit's general passes load; returns the names added, to take away afterwards."""
+    from sphstudy.core import contract
+
+    old = {"_NEED_BITS": contract.NEED_BITS, "_offsets": contract.scratch_layout,
+           "_finish_target": contract.finish_target, "_invert": contract.invert,
+           "_norm1": contract.norm1}  # fmt: skip
+    old.update({f"_{name}": getattr(contract, name) for name in contract.__all__
+                if name.startswith("NEED_") and name != "NEED_BITS"})  # fmt: skip
+    added = [name for name in old if not hasattr(operators, name)]
+    for name in added:
+        setattr(operators, name, old[name])
+    return added
+
+
 def _compare_estimators(args, pset, dtype, cells, before, now) -> None:
     """operators.evaluate of the bench's fused sets with either version's passes."""
     from sphstudy.core import operators
+
+    added = _contract_as_operators_had_it(operators)
+    try:
+        _time_estimators(args, pset, dtype, cells, before, now, operators)
+    finally:
+        for name in added:
+            delattr(operators, name)
+
+
+def _time_estimators(args, pset, dtype, cells, before, now, operators) -> None:
+    """Each fused set timed with each version's passes swapped into ``operators``, alternated."""
     from sphstudy.core.kernels import get_kernel
 
     family = [get_kernel(k) for k in ("cubic", "wendland_c2", "wendland_c4", "wendland_c6")]

@@ -682,7 +682,7 @@ def _probe_table(kern, dim, dtype):
 def _pass_anatomy(pset, volumes, values, kern, h, dtype, repeat):
     """Candidates per pair, ns per candidate and per pair, and the kernel's share of the
     specialised standard pass, timed on the cell-sorted arrays (the pass alone)."""
-    from sphstudy.core.passes import _load, gradient_source
+    from sphstudy.core.passes import gradient_source, load_pass
 
     cells = build_cell_list(pset.positions, kern.kappa * h)
     order = cells.order
@@ -694,7 +694,7 @@ def _pass_anatomy(pset, volumes, values, kern, h, dtype, repeat):
     targets = np.sort(rank[: pset.n_targets])
     out = {}
     for label, table in (("pass", kern.table(3, dtype)), ("probe", _probe_table(kern, 3, dtype))):
-        fn = _load(gradient_source([table], 3, False, dtype))
+        fn = load_pass(gradient_source([table], 3, False, dtype))
         grad = np.zeros((1, targets.size, 3), dtype=dtype)
         count = np.zeros(targets.size, dtype=np.int64)
 

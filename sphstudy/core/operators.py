@@ -57,6 +57,23 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
+# the pass contract: the need bits, the scratch layout and the finishing step, which the
+# generated passes of sphstudy.core.passes share
+from sphstudy.core.contract import (
+    NEED_DWDH,
+    NEED_LAP_B,
+    NEED_LAP_C,
+    NEED_MATRIX,
+    NEED_RK,
+    NEED_SHEPARD,
+    WORK_SHAPE,
+    condition_limit,
+    finish_target,
+    need_flags,
+    scratch_layout,
+    sym_pairs,
+)
+
 # the registry owns the names, their order (the pass's output slots) and the matrices
 from sphstudy.core.estimators import (
     CONDITIONED,
@@ -68,6 +85,7 @@ from sphstudy.core.estimators import (
     LAPLACIAN_ESTIMATORS,
     LAPLACIANS,
 )
+from sphstudy.core.kernels import KIND_GAUSSIAN
 from sphstudy.core.neighbours import CellList, build_cell_list, candidate_ranges
 from sphstudy.core.passes import disorder_pass, full_pass, gradient_pass
 
@@ -83,24 +101,12 @@ __all__ = [
     "number_density",
     "disorder_sums",
     "nearest_distances",
+    "sorted_columns",
+    "kernel_f_df",
+    "stack_tables",
+    "validate_names",
 ]
 
-
-
-def condition_limit(dtype) -> float:
-    """κ₁ above which a correction falls back: ε^(-1/2) of ``dtype`` (see the module notes)."""
-    return float(np.finfo(np.dtype(dtype)).eps ** -0.5)
-
-
-_NEED_SHEPARD = 1
-_NEED_MATRIX = 2
-_NEED_RK = 4
-_NEED_LAP_B = 8
-_NEED_LAP_C = 16
-_NEED_DWDH = 32
-# the registry's sum names (sphstudy.core.estimators) → the pass's switches
-_NEED_BITS = {"shepard": _NEED_SHEPARD, "matrix": _NEED_MATRIX, "rk": _NEED_RK,
-              "lap_b": _NEED_LAP_B, "lap_c": _NEED_LAP_C, "dwdh": _NEED_DWDH}
 # the passes' code of each h_form (its index in the registry)
 _FORM_CODES = {name: code for code, name in enumerate(H_FORMS)}
 _GATHER, _SCATTER, _MEAN_H, _MEAN_KERNEL = (_FORM_CODES[f] for f in
@@ -109,9 +115,11 @@ _GATHER, _SCATTER, _MEAN_H, _MEAN_KERNEL = (_FORM_CODES[f] for f in
 
 # ------------------------------------------------------------------ small helpers
 @nb.njit(cache=True, inline="always")
-def _kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef):
-    """Unnormalised shape f(q) and f'(q) of kernel k (q < kappa assumed)."""
-    if kinds[k] == 1:
+def kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef):
+    """Unnormalised shape f(q) and f'(q) of kernel k (q < kappa assumed), from the tables
+    of :func:`stack_tables`: the piece's Taylor polynomial about its centre by Horner's rule
+    (highest degree first), or the truncated Gaussian's closed form."""
+    if kinds[k] == KIND_GAUSSIAN:  # exp(−q²), no table
         e = math.exp(-q * q)
         return e, -2.0 * q * e
     p = 0
@@ -161,282 +169,6 @@ def _power(x, p):
     return out
 
 
-@nb.njit(cache=True, inline="always")
-def _norm1(a, n):
-    """Largest column sum of |a[:n,:n]|, the matrix 1-norm (NaN if any entry is NaN)."""
-    norm = 0.0
-    for j in range(n):
-        col = 0.0
-        for i in range(n):
-            col += abs(a[i, j])
-        if math.isnan(col):  # max() would drop it, and a NaN matrix would pass as regular
-            return math.nan
-        norm = max(norm, col)
-    return norm
-
-
-@nb.njit(cache=True, fastmath=False)  # never a caller's: see _finish_target
-def _invert(a, inv, n):
-    r"""Invert a[:n,:n] into inv[:n,:n] by Gauss–Jordan elimination with partial pivoting.
-
-    Returns the 1-norm condition number :math:`\kappa_1 = \|A\|_1\,\|A^{-1}\|_1`
-    (Golub & Van Loan 2013, §2.6), ``inf`` for a zero pivot and NaN for a
-    non-finite matrix.  ``a`` is overwritten.  κ₁ is invariant under scaling of A,
-    so the ill-conditioning test built on it needs no scale of its own.
-    """
-    norm_a = _norm1(a, n)
-    if not math.isfinite(norm_a):
-        return math.nan
-    for i in range(n):
-        for j in range(n):
-            inv[i, j] = 1.0 if i == j else 0.0
-    for col in range(n):
-        piv = col
-        for i in range(col + 1, n):
-            if abs(a[i, col]) > abs(a[piv, col]):
-                piv = i
-        if a[piv, col] == 0.0:
-            return math.inf
-        if piv != col:
-            for j in range(n):
-                a[col, j], a[piv, j] = a[piv, j], a[col, j]
-                inv[col, j], inv[piv, j] = inv[piv, j], inv[col, j]
-        d = 1.0 / a[col, col]
-        for j in range(n):
-            a[col, j] *= d
-            inv[col, j] *= d
-        for i in range(n):
-            if i != col:
-                factor = a[i, col]
-                if factor != 0.0:
-                    for j in range(n):
-                        a[i, j] -= factor * a[col, j]
-                        inv[i, j] -= factor * inv[col, j]
-    return norm_a * _norm1(inv, n)
-
-
-@nb.njit(cache=True)
-def _sym_pairs(dim):
-    ns = dim * (dim + 1) // 2
-    pk = np.empty(ns, dtype=np.int64)
-    pl = np.empty(ns, dtype=np.int64)
-    m = 0
-    for k in range(dim):
-        for l in range(k, dim):
-            pk[m] = k
-            pl[m] = l
-            m += 1
-    return pk, pl
-
-
-@nb.njit(cache=True)
-def _offsets(dim):
-    """Where each sum of a kernel's scratch row starts (the layout every pass shares), and
-    the row's length."""
-    dd = dim * dim
-    ns = dim * (dim + 1) // 2
-    oG = 0
-    oG1 = oG + dim
-    oS0 = oG1 + dim
-    oF0 = oS0 + 1
-    oM = oF0 + 1
-    om1 = oM + dd
-    om2 = om1 + dim
-    oT = om2 + dd
-    oF1 = oT + dim * dd
-    oH = oF1 + dim
-    oB = oH + dd
-    oEK = oB + 1
-    oPK = oEK + ns
-    oRK = oPK + ns * dim
-    oQ = oRK + ns * ns
-    oDH = oQ + ns * dim
-    return oG, oG1, oS0, oF0, oM, om1, om2, oT, oF1, oH, oB, oEK, oPK, oRK, oQ, oDH, oDH + 1
-
-
-@nb.njit(cache=True, fastmath=False)
-def _finish_target(acc, t, a_val, grad_h, dim, flags, want_grad, want_lap, cond_limit, pk, pl,
-                   work, out_grad, out_lap, out_flag, out_cond, out_density):  # fmt: skip
-    """Every requested estimator of one target, kernel by kernel, from its sums ``acc[k]``
-    (laid out by :func:`_offsets`), written to row ``t`` of the outputs (and ``grad_h[t]``
-    read); ``work`` is (6, 9, 9) scratch in the working dtype.
-
-    Shared by the general pass and the specialised ones (:mod:`sphstudy.core.passes`), so that
-    each estimator is finished by one piece of code whichever pass summed it.
-
-    ``fastmath=False`` is explicit because numba otherwise gives a callee its caller's
-    fast-math flags: compiled from a specialised pass it took that pass's reassociation and
-    contraction, and its arithmetic then depended on where LLVM optimised it.  A pass's
-    object code holds its own (weak) copy of this function, re-optimised with the pass, and
-    a process calls the standalone copy instead whenever it has one (the process that
-    compiled the pass, or one that loaded this function for another caller): rk1 results
-    came out 1 ulp apart between a cold and a warm run (issue 33, finding 7).  In IEEE
-    order, every copy gives the same bits.
-    """
-    oG, oG1, oS0, oF0, oM, om1, om2, oT, oF1, oH, oB, oEK, oPK, oRK, oQ, oDH, _ = _offsets(dim)
-    ns = dim * (dim + 1) // 2
-    need_shep = (flags & _NEED_SHEPARD) != 0
-    need_mat = (flags & _NEED_MATRIX) != 0
-    need_rk = (flags & _NEED_RK) != 0
-    zero = acc.dtype.type(0)  # 0 in the working dtype
-    wa = work[0]
-    wb = work[1]
-    minv = work[2, :3, :3]
-    m2inv = work[3, :3, :3]
-    dbm = work[4, :3, :3]
-    diff = work[5, 0, :3]
-    gcorr = work[5, 1, :3]
-    shep = work[5, 2, :3]
-    bvec = work[5, 3, :3]
-    evec = work[5, 4, :6]
-    for k in range(acc.shape[0]):
-        ak = acc[k]
-        fl = 0
-        out_density[k, t] = ak[oS0]
-        for a in range(dim):
-            diff[a] = ak[oG + a] - a_val * ak[oG1 + a]
-        if want_grad[0]:
-            for a in range(dim):
-                out_grad[k, 0, t, a] = ak[oG + a]
-        if want_grad[1]:
-            for a in range(dim):
-                out_grad[k, 1, t, a] = diff[a]
-        if want_grad[2]:
-            for a in range(dim):
-                out_grad[k, 2, t, a] = ak[oG + a] + a_val * ak[oG1 + a]
-        if want_grad[6]:  # the interpolant's gradient along h(x): + Σ V A ∂W/∂h · ∇h_a
-            for a in range(dim):
-                out_grad[k, 6, t, a] = ak[oG + a] + ak[oDH] * grad_h[t, a]
-        if need_shep:
-            interp = ak[oF0] / ak[oS0]
-            for a in range(dim):
-                shep[a] = (ak[oG + a] - interp * ak[oG1 + a]) / ak[oS0]
-            if want_grad[3]:
-                for a in range(dim):
-                    out_grad[k, 3, t, a] = shep[a]
-        corrected_ok = False
-        if need_mat:
-            for i in range(dim):
-                for j in range(dim):
-                    wa[i, j] = ak[oM + i * dim + j]
-            cond = _invert(wa, minv, dim)
-            out_cond[k, 0, t] = cond
-            corrected_ok = cond <= cond_limit  # False for NaN
-            for a in range(dim):
-                value = diff[a]
-                if corrected_ok:
-                    value = zero
-                    for j in range(dim):
-                        value += minv[a, j] * diff[j]
-                gcorr[a] = value
-            if not corrected_ok:
-                fl |= 1
-            if want_grad[4]:
-                for a in range(dim):
-                    out_grad[k, 4, t, a] = gcorr[a]
-        if need_rk:
-            m0 = ak[oS0]
-            for i in range(dim):
-                for j in range(dim):
-                    wa[i, j] = ak[om2 + i * dim + j]
-            cond = _invert(wa, m2inv, dim)
-            out_cond[k, 1, t] = cond
-            ok = cond <= cond_limit
-            if ok:
-                for i in range(dim):  # B = -m2^-1 m1
-                    value = zero
-                    for j in range(dim):
-                        value -= m2inv[i, j] * ak[om1 + j]
-                    bvec[i] = value
-                corr = m0
-                for i in range(dim):
-                    corr += bvec[i] * ak[om1 + i]
-                amp = 1.0 / corr
-                for g in range(dim):
-                    for i in range(dim):
-                        # d_g m1_i = delta_ig m0 + sum V x_i d_g W ;  sum V x_i d_g W = -M[g, i]
-                        rhs = -ak[oM + g * dim + i]
-                        if i == g:
-                            rhs += m0
-                        for j in range(dim):
-                            dm2 = ak[oT + (i * dim + j) * dim + g]
-                            if i == g:
-                                dm2 += ak[om1 + j]
-                            if j == g:
-                                dm2 += ak[om1 + i]
-                            rhs += dm2 * bvec[j]
-                        wb[i, g] = rhs
-                for i in range(dim):  # d_g B = -m2^-1 (d_g m1 + d_g m2 B)
-                    for g in range(dim):
-                        value = zero
-                        for j in range(dim):
-                            value -= m2inv[i, j] * wb[j, g]
-                        dbm[i, g] = value
-                f0b = ak[oF0]
-                for i in range(dim):
-                    f0b += bvec[i] * ak[oF1 + i]
-                for g in range(dim):
-                    dm1b = 0.0  # B . d_g m1
-                    for i in range(dim):
-                        d_m1 = -ak[oM + g * dim + i] + (m0 if i == g else 0.0)
-                        dm1b += bvec[i] * d_m1
-                    dbm1 = 0.0
-                    dbf1 = 0.0
-                    for i in range(dim):
-                        dbm1 += dbm[i, g] * ak[om1 + i]
-                        dbf1 += dbm[i, g] * ak[oF1 + i]
-                    damp = -amp * amp * (ak[oG1 + g] + dbm1 + dm1b)
-                    hb = 0.0
-                    for i in range(dim):
-                        hb += bvec[i] * ak[oH + i * dim + g]
-                    value = damp * f0b + amp * (dbf1 + bvec[g] * ak[oF0])
-                    value += amp * (ak[oG + g] + hb)
-                    if want_grad[5]:
-                        out_grad[k, 5, t, g] = value
-            else:
-                fl |= 2
-                if want_grad[5]:
-                    for a in range(dim):
-                        out_grad[k, 5, t, a] = shep[a]
-        if want_lap[0]:
-            out_lap[k, 0, t] = ak[oB]
-        if want_lap[1]:
-            ok = corrected_ok
-            if ok:
-                # Z = M^-1 Q^T  (dim x ns), then T = RK - PK Z, E = EK - PK gcorr
-                for i in range(dim):
-                    for m in range(ns):
-                        value = zero
-                        for j in range(dim):
-                            value += minv[i, j] * ak[oQ + m * dim + j]
-                        wb[i, m] = value
-                for m in range(ns):
-                    for n2 in range(ns):
-                        value = ak[oRK + m * ns + n2]
-                        for i in range(dim):
-                            value -= ak[oPK + m * dim + i] * wb[i, n2]
-                        wa[m, n2] = value
-                for m in range(ns):
-                    value = ak[oEK + m]
-                    for i in range(dim):
-                        value -= ak[oPK + m * dim + i] * gcorr[i]
-                    evec[m] = value
-                cond = _invert(wa, wb, ns)
-                out_cond[k, 2, t] = cond
-                ok = cond <= cond_limit
-            if ok:
-                trace = zero
-                for m in range(ns):
-                    if pk[m] == pl[m]:
-                        for n2 in range(ns):
-                            trace += wb[m, n2] * evec[n2]
-                out_lap[k, 1, t] = trace
-            else:
-                fl |= 4
-                out_lap[k, 1, t] = ak[oB]
-        out_flag[k, t] = fl
-
-
 # ------------------------------------------------------------------ the fused pass
 @nb.njit(cache=True)
 def _fused_pass(
@@ -452,16 +184,17 @@ def _fused_pass(
     nk = kinds.shape[0]
     ns = dim * (dim + 1) // 2
     # offsets of each accumulated sum in a kernel's scratch row
-    oG, oG1, oS0, oF0, oM, om1, om2, oT, oF1, oH, oB, oEK, oPK, oRK, oQ, oDH, n_acc = _offsets(dim)
+    layout = scratch_layout(dim)
+    oG, oG1, oS0, oF0, oM, om1, om2, oT, oF1, oH, oB, oEK, oPK, oRK, oQ, oDH, n_acc = layout
     acc = np.zeros((nk, n_acc), dtype=pos.dtype)
     # the registry's needs are complete (rk1 and the corrected Laplacian name the matrix)
-    need_shep = (flags & _NEED_SHEPARD) != 0
-    need_mat = (flags & _NEED_MATRIX) != 0
-    need_rk = (flags & _NEED_RK) != 0
-    need_lb = (flags & _NEED_LAP_B) != 0
-    need_lc = (flags & _NEED_LAP_C) != 0
-    need_dh = (flags & _NEED_DWDH) != 0
-    pk, pl = _sym_pairs(dim)
+    need_shep = (flags & NEED_SHEPARD) != 0
+    need_mat = (flags & NEED_MATRIX) != 0
+    need_rk = (flags & NEED_RK) != 0
+    need_lb = (flags & NEED_LAP_B) != 0
+    need_lc = (flags & NEED_LAP_C) != 0
+    need_dh = (flags & NEED_DWDH) != 0
+    pk, pl = sym_pairs(dim)
     # per-particle scales for the forms that evaluate a kernel at the neighbour's h, written
     # as _target_scales writes the target's, so that one h for all gives the gather bits
     n_all = pos.shape[0]
@@ -488,7 +221,7 @@ def _fused_pass(
     mu = np.zeros(6, dtype=pos.dtype)
     kvec = np.zeros(6, dtype=pos.dtype)
     ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
-    work = np.zeros((6, 9, 9), dtype=pos.dtype)  # the finishing step's scratch
+    work = np.zeros(WORK_SHAPE, dtype=pos.dtype)  # the finishing step's scratch
     zero = acc[0, 0]  # 0 in the working dtype
     for t in range(n_targets):
         ia = targets[t]
@@ -541,7 +274,7 @@ def _fused_pass(
                     if form == _GATHER:
                         if q >= kappa_k:
                             continue
-                        f, df = _kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef)
+                        f, df = kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef)
                         w = wscale[k] * f
                         dwdr = gscale[k] * df
                     elif form == _MEAN_KERNEL:  # ½[W(h_a) + W(h_b)], each side where it reaches
@@ -551,12 +284,12 @@ def _fused_pass(
                         if q >= kappa_k and qb >= kappa_k:
                             continue
                         if q < kappa_k:
-                            f, df = _kernel_f_df(q, k, kinds, npieces, edges, centres, coef,
+                            f, df = kernel_f_df(q, k, kinds, npieces, edges, centres, coef,
                                                  dcoef)  # fmt: skip
                             w += wscale[k] * f
                             dwdr += gscale[k] * df
                         if qb < kappa_k:
-                            f, df = _kernel_f_df(qb, k, kinds, npieces, edges, centres, coef,
+                            f, df = kernel_f_df(qb, k, kinds, npieces, edges, centres, coef,
                                                  dcoef)  # fmt: skip
                             w += pws[k, jb] * f
                             dwdr += pgs[k, jb] * df
@@ -578,7 +311,7 @@ def _fused_pass(
                         qp = r * ih
                         if qp >= kappa_k:
                             continue
-                        f, df = _kernel_f_df(qp, k, kinds, npieces, edges, centres, coef, dcoef)
+                        f, df = kernel_f_df(qp, k, kinds, npieces, edges, centres, coef, dcoef)
                         w = ws * f
                         dwdr = gs * df
                     inv_r = 1.0 / r if r > 0.0 else 0.0
@@ -644,8 +377,8 @@ def _fused_pass(
                 acc[k, oG1 + 2] = s2
         out_count[t] = count
         # ---------------------------------------------------------- finish per kernel
-        _finish_target(acc, t, a_val, grad_h, dim, flags, want_grad, want_lap, cond_limit, pk,
-                       pl, work, out_grad, out_lap, out_flag, out_cond, out_density)
+        finish_target(acc, t, a_val, grad_h, dim, flags, want_grad, want_lap, cond_limit, pk,
+                      pl, work, out_grad, out_lap, out_flag, out_cond, out_density)
 
 
 # ------------------------------------------------------------------ the basic pass, h varying
@@ -654,7 +387,7 @@ def _side_scale(r, h, inv_h, gscale, kappa_k, k, kinds, npieces, edges, centres,
     """∂W/∂r / r of kernel k at smoothing length h (0 beyond its support), in r's dtype."""
     if r >= kappa_k * h:
         return r - r
-    f, df = _kernel_f_df(r * inv_h, k, kinds, npieces, edges, centres, coef, dcoef)
+    f, df = kernel_f_df(r * inv_h, k, kinds, npieces, edges, centres, coef, dcoef)
     return gscale * df / r if r > 0 else r - r  # coincident: ∇W(0) = 0 by symmetry
 
 
@@ -669,7 +402,7 @@ def _side_terms(r, h, inv_h, gscale, wscale, kappa_k, k, dim, kinds, npieces, ed
     if r >= kappa_k * h:
         return r - r, r - r
     q = r * inv_h
-    f, df = _kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef)
+    f, df = kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef)
     return (gscale * df / r if r > 0 else r - r), -wscale * inv_h * (dim * f + q * df)
 
 
@@ -733,7 +466,7 @@ def _basic_pass_varied(
             s2 = zero
             dh = zero
             if want_dh:  # the self term: ∂W(0, h_a)/∂h_a = −d W(0)/h_a
-                f0, _ = _kernel_f_df(0.0, k, kinds, npieces, edges, centres, coef, dcoef)
+                f0, _ = kernel_f_df(0.0, k, kinds, npieces, edges, centres, coef, dcoef)
                 dh = -va * a_val * wscale[k, ia] * inv_h[ia] * dim * f0
             count = 1  # self
             for run in range(n_runs):
@@ -868,7 +601,9 @@ class Estimates:
     disorder: tuple | None = None
 
 
-def _validate(names, allowed, what):
+def validate_names(names, allowed, what):
+    """``names`` as a tuple, each one of ``allowed``; else ValueError naming the first
+    unknown one as a ``what`` and listing what is allowed."""
     names = tuple(names)
     for name in names:
         if name not in allowed:
@@ -876,7 +611,12 @@ def _validate(names, allowed, what):
     return names
 
 
-def _stack_tables(kernels, dim, dtype):
+def stack_tables(kernels, dim, dtype):
+    """The piecewise tables of ``kernels`` in dimension ``dim``, padded to one shape and
+    stacked per kernel, in the order the run-time-table passes take them (and
+    :func:`kernel_f_df` reads them): ``(kinds, kappas, npieces, edges, centres, coef,
+    dcoef, norms)``, floats in ``dtype``.  A shorter table's edges past its last piece are
+    its κ, and its coefficients zero."""
     tables = [k.table(dim, dtype) for k in kernels]
     nk = len(tables)
     max_p = max(t.coef.shape[0] for t in tables)
@@ -950,30 +690,14 @@ def evaluate(
         neither difference nor symmetric asked for Σ V ∇W, instead of a walk of their
         own); elsewhere ``Estimates.disorder`` is None and :func:`disorder_sums` walks.
     """
-    gradients = _validate(gradients, GRADIENT_ESTIMATORS, "gradient estimator")
-    laplacians = _validate(laplacians, LAPLACIAN_ESTIMATORS, "laplacian estimator")
-    dtype = np.dtype(dtype)
-    if dtype not in (np.float64, np.float32):
-        raise ValueError(f"dtype must be float64 or float32, got {dtype}")
-    kernels = list(kernels)
-    if not kernels:
-        raise ValueError("at least one kernel is needed")
+    gradients, laplacians, dtype, kernels = _checked_request(gradients, laplacians, dtype,
+                                                             kernels, h_form)  # fmt: skip
     positions = np.asarray(positions)
     n, dim = positions.shape
     if not 0 <= n_targets <= n:
         raise ValueError(f"n_targets must be in [0, {n}], got {n_targets}")
     h, h_all = _smoothing_lengths(h, n, dtype)
-    if h_form not in _FORM_CODES:
-        raise ValueError(f"unknown h_form {h_form!r}; allowed: {', '.join(H_FORMS)}")
-    if "standard_gradh" in gradients:
-        if h_form != "gather":
-            raise ValueError(f"standard_gradh is the gather form's correction; h_form must be "
-                             f"'gather', got {h_form!r}")  # fmt: skip
-        if grad_h is None and h_all is not None:
-            raise ValueError("standard_gradh with an h per particle needs grad_h (∇h per "
-                             "target, from an adaptive h)")  # fmt: skip
-    grad_h = (np.zeros((n_targets, dim)) if grad_h is None
-              else np.asarray(grad_h, dtype=float).reshape(n_targets, dim))  # fmt: skip
+    grad_h = _checked_grad_h(grad_h, gradients, h_form, h_all, n_targets, dim)
     volumes = np.asarray(volumes, dtype=dtype)
     if volumes.ndim == 1:
         volumes = np.broadcast_to(volumes, (len(kernels), n))
@@ -986,18 +710,61 @@ def evaluate(
     target_original = order[target_sorted]
 
     requested = [GRADIENTS[e] for e in gradients] + [LAPLACIANS[e] for e in laplacians]
-    flags = 0
-    for entry in requested:
-        for need in entry.needs:
-            flags |= _NEED_BITS.get(need, 0)
+    flags = need_flags(requested)
     # only Σ V A ∇W and Σ V ∇W are needed (and, where h varies in the gather form, the
     # grad-h sum): the pair-symmetric pass
-    if flags == 0 or (flags == _NEED_DWDH and h_all is not None and h_form == "gather"):
+    if flags == 0 or (flags == NEED_DWDH and h_all is not None and h_form == "gather"):
         return _basic_estimates(positions, order, vol_s, field_s, target_sorted,
                                 target_original, cells,
                                 h if h_all is None else h_all[order], kernels, gradients, dim,
                                 dtype, _FORM_CODES[h_form], grad_h[target_original],
                                 disorder)  # fmt: skip
+    return _full_estimates(positions, order, vol_s, field_s, target_sorted, target_original,
+                           cells, h, h_all, _FORM_CODES[h_form], grad_h, kernels, gradients,
+                           laplacians, flags, dim, dtype)  # fmt: skip
+
+
+def _checked_request(gradients, laplacians, dtype, kernels, h_form):
+    """``(gradients, laplacians, dtype, kernels)`` of an :func:`evaluate` call as tuples, a
+    numpy dtype and a list, each checked (ValueError naming the argument)."""
+    gradients = validate_names(gradients, GRADIENT_ESTIMATORS, "gradient estimator")
+    laplacians = validate_names(laplacians, LAPLACIAN_ESTIMATORS, "laplacian estimator")
+    dtype = np.dtype(dtype)
+    if dtype not in (np.float64, np.float32):
+        raise ValueError(f"dtype must be float64 or float32, got {dtype}")
+    kernels = list(kernels)
+    if not kernels:
+        raise ValueError("at least one kernel is needed")
+    if h_form not in _FORM_CODES:
+        raise ValueError(f"unknown h_form {h_form!r}; allowed: {', '.join(H_FORMS)}")
+    return gradients, laplacians, dtype, kernels
+
+
+def _checked_grad_h(grad_h, gradients, h_form, h_all, n_targets, dim):
+    """∇h per target as an (n_targets, d) float64 array (zero where none is given), after
+    the checks of ``standard_gradh`` (the gather form; ∇h given where h varies)."""
+    if "standard_gradh" in gradients:
+        if h_form != "gather":
+            raise ValueError(f"standard_gradh is the gather form's correction; h_form must be "
+                             f"'gather', got {h_form!r}")  # fmt: skip
+        if grad_h is None and h_all is not None:
+            raise ValueError("standard_gradh with an h per particle needs grad_h (∇h per "
+                             "target, from an adaptive h)")  # fmt: skip
+    return (np.zeros((n_targets, dim)) if grad_h is None
+            else np.asarray(grad_h, dtype=float).reshape(n_targets, dim))  # fmt: skip
+
+
+def _full_estimates(positions, order, vol_s, field_s, target_sorted, target_original, cells,
+                    h, h_all, form, grad_h, kernels, gradients, laplacians, flags, dim,
+                    dtype):  # fmt: skip
+    """The Estimates of a pass that needs more than the basic sums (``flags``): at one h
+    (and no grad-h sum) from the pass specialised for it, else from :func:`_fused_pass`.
+
+    Arguments as :func:`evaluate` has them after sorting the particles into cell order;
+    ``form`` is the h form's code.
+    """
+    n = positions.shape[0]
+    n_targets = target_sorted.shape[0]
     want_grad = np.array([e in gradients for e in GRADIENT_ESTIMATORS])
     want_lap = np.array([e in laplacians for e in LAPLACIAN_ESTIMATORS])
     nk = len(kernels)
@@ -1007,10 +774,9 @@ def evaluate(
     out_density = np.zeros((nk, n_targets), dtype=dtype)
     out_cond = np.full((nk, len(CONDITIONED), n_targets), np.nan)
     out_count = np.zeros(n_targets, dtype=np.int64)
-    inverted = {name: any(name in e.inverts for e in requested) for name in CONDITIONED}
-    specialised = h_all is None and not flags & _NEED_DWDH
+    specialised = h_all is None and not flags & NEED_DWDH
     if specialised:  # one h: the pass specialised for it, writing each target in its row
-        pk, pl = _sym_pairs(dim)
+        pk, pl = sym_pairs(dim)
         full_pass(kernels, dim, flags, dtype)(
             *sorted_columns(positions, order, dtype), vol_s, field_s,
             target_sorted, target_original, cells.origin, float(cells.cell_size),
@@ -1023,8 +789,8 @@ def evaluate(
             np.ascontiguousarray(positions[order], dtype=dtype), vol_s, field_s, target_sorted,
             cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach,
             np.full(n, h, dtype=dtype) if h_all is None else h_all[order],
-            _FORM_CODES[h_form], np.ascontiguousarray(grad_h[target_original], dtype=dtype),
-            *_stack_tables(kernels, dim, dtype), want_grad, want_lap, flags,
+            form, np.ascontiguousarray(grad_h[target_original], dtype=dtype),
+            *stack_tables(kernels, dim, dtype), want_grad, want_lap, flags,
             condition_limit(dtype), out_grad, out_lap, out_flag, out_cond, out_density,
             out_count,
         )  # fmt: skip
@@ -1033,6 +799,8 @@ def evaluate(
     def in_order(values):
         return _in_target_order(values, None if specialised else target_original)
 
+    requested = [GRADIENTS[e] for e in gradients] + [LAPLACIANS[e] for e in laplacians]
+    inverted = {name: any(name in e.inverts for e in requested) for name in CONDITIONED}
     result = Estimates(neighbour_count=in_order(out_count))
     for ki, kernel in enumerate(kernels):
         label = kernel.label
@@ -1130,7 +898,7 @@ def _basic_estimates(positions, order, vol_s, field_s, target_sorted, target_ori
               float(cells.cell_size), cells.shape, cells.start, cells.reach)  # fmt: skip
     want_dh = "standard_gradh" in gradients  # (routed here with a varying h only)
     out_dh = np.zeros((nk, n if want_dh else 0), dtype=dtype)
-    _basic_pass_varied(*common, h, form, *_stack_tables(kernels, dim, dtype), want_dh,
+    _basic_pass_varied(*common, h, form, *stack_tables(kernels, dim, dtype), want_dh,
                        out_g, out_s, out_count, out_dh)  # fmt: skip
     dh = out_dh[:, target_sorted] if want_dh else None
     return _gradient_forms(out_g[:, target_sorted], out_s[:, target_sorted],
@@ -1247,7 +1015,7 @@ def _disorder_pass(
                 for k in range(nk):
                     if q >= kappas[k]:
                         continue
-                    f, df = _kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef)
+                    f, df = kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef)
                     scale = vol[k, jb] * gscale[k] * df / r  # V_b ∇W_ab = scale · x
                     for i in range(dim):
                         out_zeroth[k, t, i] += scale * x[i]
@@ -1292,7 +1060,7 @@ def disorder_sums(positions, n_targets, volumes, kernels, h, cells=None, dtype=n
         np.ascontiguousarray(volumes[:, order]), targets,
         cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach,
         np.full(n, h, dtype=dtype) if h_all is None else h_all[order],
-        *_stack_tables(kernels, dim, dtype), zeroth, matrix, nearest,
+        *stack_tables(kernels, dim, dtype), zeroth, matrix, nearest,
     )  # fmt: skip
     return zeroth, matrix, nearest
 

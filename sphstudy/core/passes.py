@@ -6,7 +6,7 @@ their loops nor keep the kernels' coefficients in registers.  At one h this modu
 writes each pass out as Python source with all of that fixed: :func:`gradient_pass`
 (the sums :math:`\sum_b V_b A_b \nabla W_{ab}` and :math:`\sum_b V_b \nabla W_{ab}` of
 ``standard``, ``difference`` and ``symmetric``), :func:`full_pass` (every sum of the
-other estimators and the Laplacians, finished by ``operators._finish_target``) and
+other estimators and the Laplacians, finished by :func:`sphstudy.core.contract.finish_target`) and
 :func:`disorder_pass` (the disorder statistics' sums and the nearest distance).  All
 share one walk (:func:`_walk`):
 
@@ -57,10 +57,20 @@ from pathlib import Path
 
 import numpy as np
 
+from sphstudy.core import contract
+from sphstudy.core.contract import (
+    NEED_LAP_B,
+    NEED_LAP_C,
+    NEED_MATRIX,
+    NEED_RK,
+    NEED_SHEPARD,
+    WORK_SHAPE,
+    scratch_layout,
+)
 from sphstudy.core.kernels import KIND_GAUSSIAN
 
 __all__ = ["pass_cache_dir", "gradient_source", "gradient_pass", "disorder_source",
-           "nearest_source", "disorder_pass", "full_source", "full_pass"]
+           "nearest_source", "disorder_pass", "full_source", "full_pass", "load_pass"]
 
 _LOADED: dict = {}
 
@@ -100,12 +110,13 @@ def _literal(value) -> str:
 
 def _upper(dim: int, order: int = 2) -> list[tuple]:
     """The independent entries (i ≤ j ≤ …) of a symmetric tensor of this order, in the
-    order of ``operators._sym_pairs`` (which the corrected Laplacian's index m follows)."""
+    order of :func:`sphstudy.core.contract.sym_pairs` (the corrected Laplacian's index m)."""
     return list(itertools.combinations_with_replacement(range(dim), order))
 
 
 def _horner(coefficients, u: str) -> str:
-    """Σ c_i u^i as nested products, highest degree first (as ``_kernel_f_df`` does)."""
+    """Σ c_i u^i as nested products, highest degree first (as ``operators.kernel_f_df``
+    does)."""
     coefficients = list(coefficients)
     while len(coefficients) > 1 and coefficients[-1] == 0.0:
         coefficients.pop()  # zero padding of the table: no work, same value
@@ -378,24 +389,23 @@ def nearest_source(tables, dim: int, dtype) -> str:
 def full_source(tables, dim: int, flags: int, dtype) -> str:
     """The Python source of one specialised general pass (see :func:`full_pass`).
 
-    Each sum the requested estimators need (``flags``: the bits of
-    :mod:`sphstudy.core.operators`) is a register per kernel, and each symmetric tensor is
+    Each sum the requested estimators need (``flags``: the need bits of
+    :mod:`sphstudy.core.contract`) is a register per kernel, and each symmetric tensor is
     summed once per independent entry (the correction matrix and the rk1 moments d(d+1)/2,
     the rk1 third moment (d+2 choose 3)); per target they are written into the shared
-    scratch layout and finished by :func:`sphstudy.core.operators._finish_target`.
+    scratch layout (:func:`~sphstudy.core.contract.scratch_layout`) and finished by
+    :func:`sphstudy.core.contract.finish_target`.
     """
-    from sphstudy.core import operators as op
-
     dtype = np.dtype(dtype)
     axes = list(range(dim))
     nk = len(tables)
-    need_shep = bool(flags & op._NEED_SHEPARD)
-    need_mat = bool(flags & op._NEED_MATRIX)
-    need_rk = bool(flags & op._NEED_RK)
-    need_lb = bool(flags & op._NEED_LAP_B)
-    need_lc = bool(flags & op._NEED_LAP_C)
+    need_shep = bool(flags & NEED_SHEPARD)
+    need_mat = bool(flags & NEED_MATRIX)
+    need_rk = bool(flags & NEED_RK)
+    need_lb = bool(flags & NEED_LAP_B)
+    need_lc = bool(flags & NEED_LAP_C)
     (oG, oG1, oS0, oF0, oM, om1, om2, oT, oF1, oH, oB, oEK, oPK, oRK, oQ, oDH,
-     n_acc) = op._offsets.py_func(dim)  # fmt: skip
+     n_acc) = scratch_layout.py_func(dim)  # fmt: skip
     pairs2 = _upper(dim)  # also the Laplacian's m ↔ (pk, pl)
     pairs3 = _upper(dim, 3)
     ns = len(pairs2)
@@ -459,9 +469,9 @@ def full_source(tables, dim: int, flags: int, dtype) -> str:
     for name, (k, _, offsets) in sums.items():
         finish += [f"acc[{k}, {o}] = {name}" for o in offsets]
     finish += ["out_count[o] = int(count)",
-               "_finish_target(acc, o, a_val, grad_h, dim, flags, want_grad, want_lap, "
+               "finish_target(acc, o, a_val, grad_h, dim, flags, want_grad, want_lap, "
                "cond_limit, pk, pl, work, out_grad, out_lap, out_flag, out_cond, out_density)"]
-    body = [f"acc = np.zeros(({nk}, {n_acc}), dtype=F)", "work = np.zeros((6, 9, 9), dtype=F)",
+    body = [f"acc = np.zeros(({nk}, {n_acc}), dtype=F)", f"work = np.zeros({WORK_SHAPE}, dtype=F)",
             f"dim = {dim}"] + _walk(tables, dim, dtype, init, pair, finish,
                                     values=need_shep or need_rk, runs=("field", "vol"))  # fmt: skip
     digest = _finishing_digest()
@@ -470,20 +480,20 @@ def full_source(tables, dim: int, flags: int, dtype) -> str:
                    "pl, out_grad, out_lap, out_flag, out_cond, out_density, out_count", body,
                    kernel_fastmath=FASTMATH_KERNEL_GENERAL)
     return text.replace("import numpy as np\n", "import numpy as np\n\n"
-                        "from sphstudy.core.operators "
-                        f"import _finish_target  # finishing {digest}\n", 1)
+                        "from sphstudy.core.contract "
+                        f"import finish_target  # finishing {digest}\n", 1)
 
 
 @functools.cache
 def _finishing_digest() -> str:
     """The finishing step and what it calls are compiled into a general pass's cache: its
     text names their source, so that a change there is a new module rather than a stale
-    cached one.  Once per process: inspect.getsource tokenises the whole file each time."""
-    from sphstudy.core import operators as op
-
-    finishing = "".join(inspect.getsource(f.py_func) for f in
-                        (op._finish_target, op._offsets, op._invert, op._norm1))  # fmt: skip
-    finishing += repr(op._NEED_BITS)  # the globals it reads
+    cached one.  The whole contract module (its functions and the registry-derived slots
+    they read as constants, whose values its text does not show), so that no callee or
+    constant is left out.  Once per process."""
+    finishing = inspect.getsource(contract)
+    finishing += repr({name: getattr(contract, name) for name in contract.__all__
+                       if not callable(getattr(contract, name))})  # fmt: skip
     return hashlib.sha256(finishing.encode()).hexdigest()[:16]
 
 
@@ -521,7 +531,7 @@ class _CompiledOnce:
         return getattr(self.dispatcher, name)
 
 
-def _load(source: str, name: str = "gradient_pass"):
+def load_pass(source: str, name: str = "gradient_pass"):
     """The function ``name`` of the generated module ``source``, written and imported once
     (:class:`_CompiledOnce`: compiled once for all the processes that ask at once)."""
     digest = hashlib.sha256(source.encode()).hexdigest()[:20]
@@ -558,7 +568,7 @@ def gradient_pass(kernels, dim: int, want_s: bool, dtype, want_m: bool = False):
     """
     dtype = np.dtype(dtype)
     tables = [k.table(dim, dtype) for k in kernels]
-    return _load(gradient_source(tables, dim, bool(want_s), dtype, bool(want_m)))
+    return load_pass(gradient_source(tables, dim, bool(want_s), dtype, bool(want_m)))
 
 
 def disorder_pass(kernels, dim: int, dtype):
@@ -573,18 +583,18 @@ def disorder_pass(kernels, dim: int, dtype):
     """
     dtype = np.dtype(dtype)
     tables = [k.table(dim, dtype) for k in kernels]
-    return (_load(disorder_source(tables, dim, dtype), "disorder_pass"),
-            _load(nearest_source(tables, dim, dtype), "nearest_pass"))
+    return (load_pass(disorder_source(tables, dim, dtype), "disorder_pass"),
+            load_pass(nearest_source(tables, dim, dtype), "nearest_pass"))
 
 
 def full_pass(kernels, dim: int, flags: int, dtype):
     """The compiled general pass at one h for these kernels, dimension, needs and dtype.
 
     Takes the position columns, volumes, field and cell list as :func:`gradient_pass`
-    does, then the arguments and outputs of :func:`sphstudy.core.operators._fused_pass` from
+    does, then the arguments and outputs of ``sphstudy.core.operators._fused_pass`` from
     ``grad_h`` on (``pk``, ``pl`` the Laplacian's symmetric index pairs), every per-target
     array (``grad_h`` included) in slot order.
     """
     dtype = np.dtype(dtype)
     tables = [k.table(dim, dtype) for k in kernels]
-    return _load(full_source(tables, dim, int(flags), dtype), "full_pass")
+    return load_pass(full_source(tables, dim, int(flags), dtype), "full_pass")

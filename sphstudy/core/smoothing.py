@@ -49,7 +49,7 @@ import numpy as np
 
 from sphstudy.core.estimators import ADAPTIVE_FIRST_CAP
 from sphstudy.core.neighbours import build_cell_list, candidate_ranges
-from sphstudy.core.operators import _kernel_f_df, _stack_tables
+from sphstudy.core.operators import kernel_f_df, stack_tables
 
 __all__ = ["solve_adaptive", "adaptive_h", "AdaptiveH", "DEFAULT_TOLERANCE", "MAX_ITERATIONS"]
 
@@ -76,7 +76,7 @@ def _density_terms(r, mass, n_nb, h, dim, kappa, norm, kinds, npieces, edges, ce
         q = r[j] * inv_h
         if q >= kappa:
             continue
-        f, df = _kernel_f_df(q, 0, kinds, npieces, edges, centres, coef, dcoef)
+        f, df = kernel_f_df(q, 0, kinds, npieces, edges, centres, coef, dcoef)
         rho += mass[j] * wnorm * f
         # ∂/∂h [σ h^-d w(r/h)] = -σ h^-(d+1) (d w + q w')
         drho -= mass[j] * wnorm * inv_h * (dim * f + q * df)
@@ -169,7 +169,7 @@ def _adaptive_pass(pos, mass, targets, origin, cell_size, shape, start, reach, h
             if q >= kappa:
                 continue
             count += 1
-            f, df = _kernel_f_df(q, 0, kinds, npieces, edges, centres, coef, dcoef)
+            f, df = kernel_f_df(q, 0, kinds, npieces, edges, centres, coef, dcoef)
             rho += buf_m[j] * wnorm * f
             drho -= buf_m[j] * wnorm * inv_h * (dim * f + q * df)
             if buf_r[j] > 0.0:
@@ -261,7 +261,7 @@ def adaptive_h(positions, n_solve, masses, kernel, eta, h_guess, h_cap,
         cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach,
         np.ascontiguousarray(np.broadcast_to(np.asarray(h_guess, dtype=np.float64), (n_solve,))),
         h_cap, float(eta), float(tolerance), int(max_iterations),
-        *_stack_tables([kernel], dim, np.float64),
+        *stack_tables([kernel], dim, np.float64),
         out.h, out.rho, out.omega, out.grad_h, out.iterations, out.residual, out.neighbours,
         out.bracketed,
     )  # fmt: skip

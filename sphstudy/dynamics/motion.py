@@ -70,7 +70,7 @@ import numpy as np
 
 from sphstudy.core.kernels import Kernel
 from sphstudy.core.neighbours import build_cell_list, candidate_ranges
-from sphstudy.core.operators import _kernel_f_df, _stack_tables
+from sphstudy.core.operators import kernel_f_df, stack_tables
 
 __all__ = ["FORMS", "H_RULES", "Forces", "State", "start_state", "accelerations", "step",
            "time_step", "integrate", "lattice_density", "momentum", "energy"]  # fmt: skip
@@ -192,7 +192,7 @@ def _density_pass(pos, is_owned, targets, origin, cell_size, shape, start, reach
     support2 = (kappas[0] * h) ** 2
     inv_h = 1.0 / h
     wscale = mass * norms[0] * inv_h**dim
-    f0, _ = _kernel_f_df(0.0, 0, kinds, npieces, edges, centres, coef, dcoef)
+    f0, _ = kernel_f_df(0.0, 0, kinds, npieces, edges, centres, coef, dcoef)
     ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
     for t in range(targets.shape[0]):
         ia = targets[t]
@@ -209,8 +209,8 @@ def _density_pass(pos, is_owned, targets, origin, cell_size, shape, start, reach
                     r2 += x * x
                 if r2 >= support2:
                     continue
-                f, _ = _kernel_f_df(math.sqrt(r2) * inv_h, 0, kinds, npieces, edges, centres,
-                                    coef, dcoef)  # fmt: skip
+                f, _ = kernel_f_df(math.sqrt(r2) * inv_h, 0, kinds, npieces, edges, centres,
+                                   coef, dcoef)  # fmt: skip
                 w = wscale * f
                 total += w
                 if both:
@@ -257,7 +257,7 @@ def _force_pass(pos, rho, pressure, is_owned, targets, origin, cell_size, shape,
                 if r2 >= support2 or r2 == 0.0:  # coincident: ∇W = 0 by symmetry
                     continue
                 r = math.sqrt(r2)
-                f, df = _kernel_f_df(r * inv_h, 0, kinds, npieces, edges, centres, coef, dcoef)
+                f, df = kernel_f_df(r * inv_h, 0, kinds, npieces, edges, centres, coef, dcoef)
                 scale = gscale * df / r  # ∇_a W_ab = scale (x_a − x_b)
                 pb = pressure[jb]
                 rb = rho[jb]
@@ -310,7 +310,7 @@ def accelerations(state: State, forces: Forces) -> None:
     targets = np.flatnonzero(is_owned)
     common = (is_owned, targets, cells.origin, float(cells.cell_size), cells.shape, cells.start,
               cells.reach, float(forces.h), float(forces.mass))  # fmt: skip
-    tables = _stack_tables([forces.kernel], pos_s.shape[1], np.float64)
+    tables = stack_tables([forces.kernel], pos_s.shape[1], np.float64)
     rho_s = np.zeros(pos_s.shape[0])
     _density_pass(pos_s, *common, *tables, rho_s)
     rho = np.empty(n_owned)
@@ -376,11 +376,11 @@ def _force_pass_varied(pos, h, rho, omega, pressure, is_owned, targets, origin, 
                 # ∂W/∂r / r at each side's h (zero beyond that side's support)
                 scale_a = 0.0
                 if r < kappa * ha:
-                    _, df = _kernel_f_df(r / ha, 0, kinds, npieces, edges, centres, coef, dcoef)
+                    _, df = kernel_f_df(r / ha, 0, kinds, npieces, edges, centres, coef, dcoef)
                     scale_a = gscale_a * df / r
                 scale_b = 0.0
                 if r < kappa * hb:
-                    _, df = _kernel_f_df(r / hb, 0, kinds, npieces, edges, centres, coef, dcoef)
+                    _, df = kernel_f_df(r / hb, 0, kinds, npieces, edges, centres, coef, dcoef)
                     scale_b = norms[0] / hb ** (dim + 1) * df / r
                 pb = pressure[jb]
                 rb = rho[jb]
@@ -449,7 +449,7 @@ def _accelerations_adaptive(state: State, forces: Forces) -> None:
     _force_pass_varied(pos_s, *(np.ascontiguousarray(f_s[:, i]) for i in range(4)), is_owned,
                        targets, cells.origin, float(cells.cell_size), cells.shape, cells.start,
                        cells.reach, float(forces.mass), forces.form == "symmetric",
-                       *_stack_tables([forces.kernel], dim, np.float64), acc_s)  # fmt: skip
+                       *stack_tables([forces.kernel], dim, np.float64), acc_s)  # fmt: skip
     acc = np.empty((n_owned, dim))
     acc[order[targets]] = acc_s[targets]
     t3 = time.perf_counter()

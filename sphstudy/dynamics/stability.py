@@ -48,7 +48,7 @@ import numba as nb
 import numpy as np
 
 from sphstudy.core.kernels import Kernel
-from sphstudy.core.operators import _kernel_f_df, _stack_tables
+from sphstudy.core.operators import kernel_f_df, stack_tables
 
 __all__ = ["FORMS", "swegle", "pairing", "dispersion", "linear_growth_rate", "evolve",
            "TensileRun", "tensile_run", "GROWTH_THRESHOLD", "dispersion_3d", "dispersion_3d_matrix",
@@ -125,7 +125,7 @@ def _accelerations(x, length, h, pressure0, rho0, c2, symmetric,
             r -= length * math.floor(r / length + 0.5)
             q = abs(r) / h
             if abs(r) < support:
-                f, df = _kernel_f_df(q, 0, kinds, npieces, edges, centres, coef, dcoef)
+                f, df = kernel_f_df(q, 0, kinds, npieces, edges, centres, coef, dcoef)
                 total += wscale * f
         rho[a] = total  # m = 1
     for a in range(n):
@@ -138,7 +138,7 @@ def _accelerations(x, length, h, pressure0, rho0, c2, symmetric,
             r -= length * math.floor(r / length + 0.5)
             if abs(r) >= support:
                 continue
-            f, df = _kernel_f_df(abs(r) / h, 0, kinds, npieces, edges, centres, coef, dcoef)
+            f, df = kernel_f_df(abs(r) / h, 0, kinds, npieces, edges, centres, coef, dcoef)
             dw = gscale * df * (1.0 if r > 0 else -1.0)
             pb = pressure0 + c2 * (rho[b] - rho0)
             if symmetric:
@@ -207,8 +207,8 @@ def evolve(kernel, dx_over_h, pressure, form, n=64, duration=20.0, amplitude=1e-
     v = np.zeros(n)
     rho0, _, _ = _lattice_sums(kernel, dx_over_h, [0.0])
     rms = np.zeros(steps // every + 1)
-    kinds, kappas, npieces, edges, centres, coef, dcoef, norms = _stack_tables([kernel], 1,
-                                                                               np.float64)
+    kinds, kappas, npieces, edges, centres, coef, dcoef, norms = stack_tables([kernel], 1,
+                                                                              np.float64)
     _leapfrog(x, v, lattice, float(n), h, float(pressure), rho0, sound_speed**2,
               form == "symmetric", dt, steps, every,
               kinds, kappas, npieces, edges, centres, coef, dcoef, norms, rms)  # fmt: skip
