@@ -31,6 +31,20 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from mpi4py import MPI
+
+from sphstudy.core import metrics
+from sphstudy.core.estimators import (
+    FALLBACK_BITS,
+    FIXED_H_GRADIENTS,
+    H_FORMS,
+    LAPLACIAN_ESTIMATORS,
+)
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.metrics import SPLIT_NORMS
+from sphstudy.core.neighbours import build_cell_list
+from sphstudy.core.operators import evaluate, number_density, validate_names
+from sphstudy.parallel.domain import Domain
 
 __all__ = ["estimate", "ParticleEstimates"]
 
@@ -54,7 +68,8 @@ class ParticleEstimates:
         the estimate fell back to the uncorrected form (``corrected``, ``rk1``,
         ``laplacian_corrected``); 0 for the others.
     norms : dict
-        Estimator name → ``{"l2", "l2_relative", "linf"}`` (see the module notes), for
+        Estimator name → ``{"l2", "l2_relative", "linf"}`` (see the module notes; and any
+        norm registered in ``sphstudy.core.metrics.NORMS``), for
         the gradients where ``exact_gradient`` was given and the Laplacians where
         ``exact_laplacian`` was (Laplacian names prefixed ``laplacian_``).
     """
@@ -114,14 +129,6 @@ def estimate(positions, h, values, *, box=None, periodic=True, volumes=None, vol
         periodic box, a support of half the box or more, an unknown name; each message
         names the argument.
     """
-    from mpi4py import MPI
-
-    from sphstudy.core.estimators import FIXED_H_GRADIENTS, H_FORMS, LAPLACIAN_ESTIMATORS
-    from sphstudy.core.kernels import get_kernel
-    from sphstudy.core.neighbours import build_cell_list
-    from sphstudy.core.operators import evaluate, number_density, validate_names
-    from sphstudy.parallel.domain import Domain
-
     positions = _array("positions", positions, ndim=2)
     n, dim = positions.shape
     if dim not in (1, 2, 3):
@@ -251,26 +258,24 @@ def _names(what, names) -> tuple:
 
 
 def _fallbacks(flags, gradients, laplacians) -> dict:
-    from sphstudy.core.estimators import FALLBACK_BITS
-
     names = list(gradients) + [f"laplacian_{name}" for name in laplacians]
     return {name: int(np.count_nonzero(flags & FALLBACK_BITS[name])) if name in FALLBACK_BITS
             else 0 for name in names}  # fmt: skip
 
 
 def _norms(out, exact_gradient, exact_laplacian, n, dim) -> None:
-    from sphstudy.core import metrics
-
     if exact_gradient is not None:
         exact = _array("exact_gradient", exact_gradient, shape=(n, dim))
         for name, g in out.gradients.items():
-            out.norms[name] = _three(metrics.error_norms(g, exact, out.volumes, 1.0))
+            out.norms[name] = _unsplit(metrics.error_norms(g, exact, out.volumes, 1.0))
     if exact_laplacian is not None:
         exact = _array("exact_laplacian", exact_laplacian, shape=(n,))
         for name, lap in out.laplacians.items():
             norms = metrics.error_norms(lap[:, None], exact[:, None], out.volumes, 1.0)
-            out.norms[f"laplacian_{name}"] = _three(norms)
+            out.norms[f"laplacian_{name}"] = _unsplit(norms)
 
 
-def _three(norms) -> dict:
-    return {k: norms[k] for k in ("l2", "l2_relative", "linf")}
+def _unsplit(norms) -> dict:
+    """Every norm of ``core.metrics.NORMS`` but the smoothing/discretisation split, which
+    needs a sinusoid's Ŵ(kh) that a user's field does not have."""
+    return {k: v for k, v in norms.items() if k not in SPLIT_NORMS}

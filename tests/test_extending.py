@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
+import sphstudy
 from sphstudy.analysis.plots import metric_label
 from sphstudy.analysis.reduce import load_rows, reduce
 from sphstudy.analysis.tables import render_reduction
@@ -82,6 +83,24 @@ def test_a_metric_registered_by_its_function_and_schema_entry_reaches_every_read
     assert "crest factor error along h/λ" in render_reduction(red, "md")
     assert r"$L_\infty/L_2$" in render_reduction(red, "tex")
     assert metric_label("crest_factor") == r"$L_\infty/L_2$ of the error"
+
+
+def test_a_registered_norm_reaches_the_python_api(dummy_metric, rng):
+    # given a jittered periodic 3D set and a plane wave with its exact gradient
+    n, box = 8, 1.0
+    grid = (np.indices((n, n, n)).reshape(3, -1).T + 0.5) * (box / n)
+    positions = (grid + 0.05 * (box / n) * rng.standard_normal(grid.shape)) % box
+    k = 2 * np.pi * np.array([1.0, 0.0, 0.0])
+    values = np.sin(positions @ k)
+    exact = np.cos(positions @ k)[:, None] * k
+    # when sphstudy.estimate evaluates it
+    out = sphstudy.estimate(positions, np.full(n**3, 1.5 * box / n), values, box=box,
+                            exact_gradient=exact)  # fmt: skip
+    # then every gradient's norms hold the dummy, equal to linf / l2 to round-off
+    assert set(out.norms) == {"standard", "corrected"}
+    for norms in out.norms.values():
+        assert norms["crest_factor"] == pytest.approx(norms["linf"] / norms["l2"], rel=ULPS)
+        assert "l2_smoothing" not in norms  # the split needs a lattice's Ŵ(kh)
 
 
 def test_a_shipped_quantity_cannot_be_declared_twice_or_removed():
