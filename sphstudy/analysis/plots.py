@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +43,11 @@ from sphstudy.analysis.reduce import (
 )
 from sphstudy.analysis.tables import json_safe
 from sphstudy.campaign.schema import AXIS_LABELS, plot_label, tex_label
+from sphstudy.core.extras import require
+
+# matplotlib is the optional extra ``plot``: _pyplot() imports it through require() (a
+# missing extra is one line naming it, not a traceback) and selects the Agg backend before
+# pyplot is loaded, so every matplotlib import here is inside the drawing functions.
 
 __all__ = ["convergence_figure", "convergence_plot", "work_precision_figure",
            "work_precision_plot", "series_figure", "error_map_figure", "layout_problems",
@@ -88,8 +94,6 @@ def metric_label(metric: str) -> str:
 
 
 def _pyplot():
-    from sphstudy.core.extras import require
-
     matplotlib = require("matplotlib", "plot", "drawing figures (sphstudy plot, report)")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -792,8 +796,6 @@ def _spread_labels(ax, gid):
 
 def _wrapped(title, width_in, fontsize=7):
     """``title`` broken into lines that fit ``width_in`` inches (≈ 0.55 em a character)."""
-    import textwrap
-
     return textwrap.fill(title, max(16, int(width_in * 72 / (0.55 * fontsize))))
 
 

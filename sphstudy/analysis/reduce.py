@@ -52,7 +52,14 @@ import numpy as np
 from sphstudy.campaign import schema
 from sphstudy.campaign.rows import rows_from_records
 from sphstudy.campaign.schema import AXIS_LABELS, NUMERIC_AXES, REFINEMENT_AXES
+from sphstudy.core.boxes import size_box
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.theory import LATTICE_EQUIVALENT, predict, predicted_l2
 from sphstudy.scenes import DEFAULT_SCENE
+
+# Deferred, so that importing this module (the tables, the figures, reducing rows in
+# memory) stays light: the HDF5 store (h5py, ~60 ms) in load_rows, when a file is read, and
+# scipy.stats (~1 s) in _student_t, when a confidence interval is first computed.
 
 __all__ = [
     "load_rows", "parse_where", "select", "reduce", "resolve_along",
@@ -474,18 +481,12 @@ def reduce(rows, along=None, by=None, metric="l2", fit_range=None, theory=True) 
 @functools.lru_cache(maxsize=4096)
 def _prediction(kernel, gaussian_kappa, dim, dx_over_h, h_over_lambda, box_kappa, direction):
     """:func:`sphstudy.core.theory.predict` for the box a case ran in (sized for ``box_kappa``)."""
-    from sphstudy.core.kernels import get_kernel
-    from sphstudy.core.lattice import size_box
-    from sphstudy.core.theory import predict
-
     geom = size_box(dim, dx_over_h, h_over_lambda, box_kappa, list(direction))
     return predict(get_kernel(kernel, kappa=gaussian_kappa), geom)
 
 
 def _attach_theory(levels, by_level, along, metric) -> None:
     """Exact perfect-lattice value beside each σ/Δx = 0 sine level, where a closed form exists."""
-    from sphstudy.core.theory import LATTICE_EQUIVALENT, predicted_l2
-
     if metric not in ("l2", "l2_discretisation"):
         return
     rows_at = {round(float(rows[0][along]), 12): rows for rows in by_level.values()}

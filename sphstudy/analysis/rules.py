@@ -39,6 +39,8 @@ import numpy as np
 
 from sphstudy.analysis.reduce import least_squares_order
 
+# scipy.stats (~1 s to import) is imported inside _t, as in sphstudy.analysis.reduce
+
 __all__ = [
     "MIN_LEVELS",
     "CONFIDENCE",

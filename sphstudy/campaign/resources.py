@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import importlib.util
 import shutil
+import subprocess
 from pathlib import Path
+
+from sphstudy.core.version import __version__
 
 __all__ = ["shipped_dir", "campaign_path", "shipped_campaigns", "copy_campaign",
            "checkout_commit", "version_text"]
@@ -65,8 +68,6 @@ def checkout_commit() -> str:
     Only a checkout whose root holds this very package counts: an installed sphstudy
     inside some other repository (a venv in a user's project) is not that project's.
     """
-    import subprocess
-
     root = Path(__file__).resolve().parents[2]
     if not (root / ".git").exists() or not (root / "sphstudy" / "__init__.py").exists():
         return "unknown"
@@ -80,8 +81,6 @@ def checkout_commit() -> str:
 
 def version_text() -> str:
     """``sphstudy <version>``, and the commit where the package runs from a git checkout."""
-    from sphstudy.core.version import __version__
-
     commit = checkout_commit()
     where = "" if commit == "unknown" else (
         f" (checkout {Path(__file__).resolve().parents[2]}, commit {commit[:12]})")

@@ -8,12 +8,17 @@ scheduler's request/grant protocol (:mod:`sphstudy.parallel.schedule`).
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from sphstudy.campaign.outputs import check_output_path
+from sphstudy.campaign.rows import TIMING_PARTS
 from sphstudy.campaign.spec import SETTING_DEFAULTS, box_limit
 from sphstudy.core.estimators import GRADIENT_ESTIMATORS as GRADIENTS_ORDER
 from sphstudy.core.estimators import GRADIENTS, cost_class
@@ -22,8 +27,9 @@ from sphstudy.core.kernels import get_kernel
 from sphstudy.core.lattice import DEFAULT_MAX_PARTICLES, sample_targets, size_box
 from sphstudy.core.operators import evaluate
 from sphstudy.core.smoothing import adaptive_h, solve_adaptive
+from sphstudy.core.version import IMPORTED
 from sphstudy.parallel.domain import Domain, rank_grid, split_for_cases
-from sphstudy.parallel.schedule import REWRITE_INTERVAL_S, run_groups
+from sphstudy.parallel.schedule import REWRITE_INTERVAL_S, oversubscription, run_groups, simulate
 from sphstudy.particles.case import (
     SAMPLE_BATCH_SITES,
     build_periodic_set,
@@ -32,7 +38,11 @@ from sphstudy.particles.case import (
     sample_reach,
 )
 from sphstudy.particles.disorder import finish_disorder, measure_disorder
-from sphstudy.scenes import scene_of
+from sphstudy.scenes import Scene, scene_of
+
+# `sphstudy plan` imports this module but opens no result file and draws no progress bar,
+# so the HDF5 store (h5py, ~60 ms) is imported by the functions that write or read a file,
+# and tqdm (~35 ms) only when a bar is drawn (on a terminal).
 
 __all__ = [
     "resolve_ranks_per_case", "PARTICLES_PER_RANK", "run_campaign", "warm_up", "plan_campaign",
@@ -333,9 +343,6 @@ def run_campaign(campaign, output, comm, ranks_per_case="auto", quiet=False, log
     inside it (:class:`sphstudy.campaign.store.Journal`) instead of refusing it.
     Returns the journal's records on world rank 0 (None elsewhere).
     """
-    import sys
-
-    from sphstudy.campaign.outputs import check_output_path
     from sphstudy.campaign.store import OutputLock
 
     log = log or sys.stderr
@@ -487,8 +494,6 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
 def _stale(cases, records, max_particles) -> dict:
     """case id → why, for the finished cases whose input has changed since (a rewritten
     snapshot: :meth:`sphstudy.scenes.Scene.stale`); resuming computes them again."""
-    from sphstudy.scenes import Scene
-
     out = {}
     for case in cases:
         record = records.get(case.case_id)
@@ -507,12 +512,8 @@ def process_age() -> float:
     try:
         start_ticks = float(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[19])
         uptime = float(Path("/proc/uptime").read_text().split()[0])
-        import os
-
         return max(0.0, uptime - start_ticks / os.sysconf("SC_CLK_TCK"))
     except (OSError, ValueError, IndexError):
-        from sphstudy.core.version import IMPORTED
-
         return time.perf_counter() - IMPORTED
 
 
@@ -821,9 +822,6 @@ def measured_group_seconds(campaign, path) -> list:
     ValueError
         A group with no case in the file (the file is partial, or of another grid).
     """
-    import json
-
-    from sphstudy.campaign.rows import TIMING_PARTS
     from sphstudy.campaign.store import read_cases
 
     records = read_cases(path)
@@ -856,8 +854,6 @@ def simulate_campaign(campaign, ranks, ranks_per_case="auto", times_from=None,
     each); with more ranks than cores every rank runs at cores / ranks of a core (MPICH's
     waiting ranks poll, so all of them stay runnable).
     """
-    from sphstudy.parallel.schedule import oversubscription, simulate
-
     groups = _group_cases(list(campaign.cases), box_limit(campaign.settings))
     if times_from is None:
         seconds = [_group_cost(*g, campaign.settings)["seconds"] for g in groups]

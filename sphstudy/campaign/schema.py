@@ -23,7 +23,8 @@ from sphstudy.scenes import DEFAULT_SCENE
 
 __all__ = ["Quantity", "QUANTITIES", "BY_NAME", "AXES", "AXIS_DEFAULTS", "AXIS_LABELS",
            "REFINEMENT_AXES", "NUMERIC_AXES", "METRICS", "REQUIRED_METRICS", "TABLE_COLUMNS",
-           "TABLE_SOURCES", "register", "unregister", "text_label", "tex_label", "plot_label"]  # fmt: skip
+           "TABLE_SOURCES", "register", "unregister", "text_label", "tex_label",
+           "plot_label"]  # fmt: skip
 
 _GRADIENT_SCALE = r"$(A_0|\mathbf{k}|)$"
 

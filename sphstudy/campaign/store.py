@@ -41,17 +41,21 @@ import fcntl
 import json
 import os
 import re
+import shutil
 import socket
 import sys
 import time
 from pathlib import Path
 
+import h5py
 import numpy as np
 
 from sphstudy.campaign import schema
 from sphstudy.campaign.outputs import check_output_path, resolve_link
 from sphstudy.campaign.resources import checkout_commit
 from sphstudy.campaign.rows import plain, rows_from_records
+from sphstudy.campaign.spec import SETTING_DEFAULTS, SpecError, parse_spec
+from sphstudy.core.extras import require
 from sphstudy.core.version import __version__
 
 __all__ = ["Journal", "write_hdf5", "read_cases", "merge_files", "FORMAT_VERSION", "StoreError",
@@ -262,8 +266,6 @@ def describe_output(path) -> dict:
         or None where a version-1 file does not say), ``cases``, ``created``; ``what``
         is one phrase for a message.
     """
-    import h5py
-
     path = Path(path)
     if not path.exists():
         return {"kind": "missing", "what": "nothing"}
@@ -290,8 +292,6 @@ def describe_output(path) -> dict:
     if "fixed_settings" in attrs:
         settings = json.loads(_text(attrs["fixed_settings"]))
     else:  # a version-1 file: its spec says
-        from sphstudy.campaign.spec import SpecError, parse_spec
-
         try:
             settings = parse_spec(_text(attrs["spec_toml"]), max_cases=None).fixed_settings
         except SpecError:
@@ -352,8 +352,6 @@ def _stored_journal(output: Path) -> bytes:
     Version-1 files carry none: their records are rebuilt from ``/cases``, whose
     attributes hold every section of each record.
     """
-    import h5py
-
     try:
         with h5py.File(output, "r") as f:
             if "journal" in f:
@@ -485,10 +483,6 @@ def _write_hdf5(output, tmp, campaign, journal, mpi_size, expected) -> None:
     with the journal's new cases added where it can be (:func:`_extendable`), else the
     file written whole.  One open of ``tmp`` either way, so a failed write (a full disk)
     fails once, as a whole write would."""
-    import shutil
-
-    import h5py
-
     lines = journal.path.read_bytes() if journal.path.exists() else b""
     _check_room(output, tmp, journal, lines)
     if _extendable(output, campaign, journal, lines):
@@ -547,8 +541,6 @@ def _extendable(output, campaign, journal, lines) -> bool:
     The copy is compared byte for byte, not by length alone: a journal rewritten without
     its corrupt lines (``--drop-corrupt-journal-lines``) is no longer an extension of the
     copy, and appending its tail to the copy would store a journal that never was."""
-    import h5py
-
     if not Path(output).is_file():
         return False
     try:
@@ -637,8 +629,6 @@ def _cell(value, kind: str):
 
 
 def _write_table(f, records) -> None:
-    import h5py
-
     dtype = np.dtype([(name, h5py.string_dtype("utf-8", int(kind[1:])) if kind.startswith("S")
                        else kind) for name, kind, _, _ in schema.TABLE_COLUMNS])  # fmt: skip
     rows = np.array(_table_rows(records), dtype=dtype)
@@ -664,8 +654,6 @@ def read_cases(path) -> dict:
     Every checksummed dataset is read through, so a damaged file is an error here,
     not a wrong number later.
     """
-    import h5py
-
     if Path(path).is_dir():
         raise StoreError(f"cannot read result file {path}: it is a directory; give the .h5 "
                          "file that `sphstudy run -o` wrote")  # fmt: skip
@@ -728,10 +716,6 @@ def load(path):
     >>> df = sphstudy.load("results/demo.h5")  # doctest: +SKIP
     >>> df[df.status == "ok"].groupby(["kernel", "estimator"]).l2.mean()  # doctest: +SKIP
     """
-    import h5py
-
-    from sphstudy.core.extras import require
-
     pd = require("pandas", "pandas", "sphstudy.load")
     records = read_cases(path)
     with h5py.File(path, "r") as f:
@@ -762,8 +746,6 @@ def completeness(path) -> dict | None:
     ``done`` counts the cases the spec asks for; a file can hold more (a spec that since
     dropped grid values keeps their finished cases): :func:`beyond_spec` counts those.
     """
-    import h5py
-
     with h5py.File(path, "r") as f:
         if "complete" not in f.attrs:
             return None
@@ -775,8 +757,6 @@ def beyond_spec(path) -> int:
     """The cases a result file holds that its spec no longer asks for (0 where it does
     not say): its rows less ``cases_done``, counted from the file's own cases, so a file
     written before ``cases_beyond_spec`` existed says it right too."""
-    import h5py
-
     with h5py.File(path, "r") as f:
         if "cases_done" not in f.attrs or "cases" not in f:
             return 0
@@ -808,10 +788,6 @@ def partial_note(path) -> str | None:
 def merge_files(inputs, output, force=False) -> int:
     """Merge result files of one campaign spec into ``output`` (each file's journal, or the
     copy of it the file carries)."""
-    import h5py
-
-    from sphstudy.campaign.spec import SETTING_DEFAULTS, parse_spec
-
     specs = []
     for path in inputs:
         try:

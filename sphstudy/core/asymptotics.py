@@ -48,8 +48,10 @@ from fractions import Fraction
 from functools import cache, lru_cache
 
 import numpy as np
+from scipy import special
 
 from sphstudy.core.kernels import Kernel, get_kernel, poly_deriv, poly_integral, poly_mul
+from sphstudy.core.theory import lattice_vectors
 
 __all__ = [
     "DISCRETISATION_MULTI_D",
@@ -95,8 +97,6 @@ def _angular_factor(dim: int, n: int) -> Fraction:
 def _radial_integral(k: Kernel, power: int):
     """∫_0^κ q^power f(q) dq: exact Fraction for polynomial pieces, float for the Gaussian."""
     if k.is_gaussian:
-        from scipy import special
-
         a = (power + 1) / 2
         return 0.5 * math.gamma(a) * float(special.gammainc(a, k.kappa**2))
     qpow = (Fraction(0),) * power + (Fraction(1),)
@@ -616,8 +616,6 @@ def _hessian_value(kernel, dim: int) -> float:
 
 def _hessian_lattice(k: Kernel, dim: int, dx_over_h: float) -> float:
     r""":math:`(\Delta x/h)^d\sum_{\mathbf j}\|\nabla\nabla w_d(\rho_j)\|_F^2` (j = 0 too)."""
-    from sphstudy.core.theory import lattice_vectors
-
     rho = lattice_vectors(dim, dx_over_h, k.kappa)
     q = np.sqrt(np.sum(rho * rho, axis=1))
     frob = k.d2w_dq2(q, dim) ** 2 + (dim - 1) * (k.dw_dq(q, dim) / q) ** 2

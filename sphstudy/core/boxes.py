@@ -21,6 +21,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+import numpy as np
+
 __all__ = ["BoxGeometry", "size_box", "DEFAULT_MAX_PARTICLES"]
 
 # A 24 GiB machine at a conservative ~600 bytes per particle (positions, ghosts,
@@ -90,8 +92,6 @@ class BoxGeometry:
     @property
     def wave_vector(self):
         """k = 2π N_λ m / L, with |k| = 2π (λ = 1), an ndarray."""
-        import numpy as np
-
         m = np.array(self.direction, dtype=float)
         return 2.0 * math.pi * self.wavelengths * m / self.box_length
 

@@ -45,9 +45,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sphstudy.core.boxes import BoxGeometry
 from sphstudy.core.estimators import GRADIENTS
 from sphstudy.core.kernels import Kernel
-from sphstudy.core.lattice import BoxGeometry
 
 __all__ = [
     "LatticeSums",

@@ -48,6 +48,13 @@ from pathlib import Path
 
 import numpy as np
 
+from sphstudy.core.boxes import BoxGeometry
+
+# The spec layer imports this module (the glass scene's keys are RULE_DEFAULTS), so h5py,
+# scipy, the MPI layer (parallel.domain) and the numba-compiled modules (core.lattice,
+# dynamics.motion, particles.case and .disorder) are imported inside the functions that
+# read, start and relax a glass.
+
 __all__ = ["GlassRule", "RULE_DEFAULTS", "glass_path", "cache_dir", "load_or_relax", "relax",
            "read_history", "STATISTICS", "FORMAT_VERSION"]  # fmt: skip
 
@@ -289,7 +296,6 @@ def relax(domain, kernel, n, dx_over_h, seed, rule: GlassRule, path: Path, key: 
     """Relax the glass of ``key`` on ``domain``'s ranks and store it at ``path``; its info."""
     import h5py
 
-    from sphstudy.core.boxes import BoxGeometry
     from sphstudy.dynamics.motion import (
         Forces,
         State,

@@ -24,9 +24,15 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
+import sys
 from dataclasses import dataclass
 
 import numpy as np
+
+# mpi4py is imported inside the functions that talk MPI: importing mpi4py.MPI initialises
+# MPI (~85 ms here), and `sphstudy plan` and the pure functions import this module without
+# it (is_root() tells from sys.modules whether MPI was ever started).
 
 __all__ = [
     "Halo", "periodic_ghosts", "Domain", "rank_grid", "block_range", "split_for_cases", "world",
@@ -481,8 +487,6 @@ def world():
     ValueError
         Slurm started more tasks than MPI connected (see :func:`launch_problem`).
     """
-    import os
-
     from mpi4py import MPI
 
     problem = launch_problem(os.environ, MPI.COMM_WORLD.Get_size())
@@ -493,8 +497,6 @@ def world():
 
 def is_root() -> bool:
     """True on world rank 0, or when MPI was never started."""
-    import sys
-
     if "mpi4py.MPI" not in sys.modules:
         return True
     from mpi4py import MPI

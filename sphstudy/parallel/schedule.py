@@ -30,7 +30,11 @@ on per-group costs (the cost model's or measured ones), for any number of rank g
 from __future__ import annotations
 
 import heapq
+import time
 from collections import deque
+
+# mpi4py is imported inside the book-keeper, which runs in an MPI job: `sphstudy plan` and
+# simulate() import this module without starting MPI (see sphstudy.parallel.domain)
 
 __all__ = ["run_groups", "simulate", "oversubscription", "Planner", "SERVE_SECONDS"]
 
@@ -130,8 +134,6 @@ def run_groups(costs, n_groups, run, on_records, comm, group_comm, color, ranks_
 
 
 def _book_keeper(costs, n_groups, run, on_records, comm, group_comm, ranks_per_case):
-    import time
-
     from mpi4py import MPI
 
     workers = [c * ranks_per_case for c in range(1, n_groups)]
@@ -184,8 +186,6 @@ def _book_keeper(costs, n_groups, run, on_records, comm, group_comm, ranks_per_c
 
 
 def _worker(run, comm, group_comm):
-    import time
-
     leader = group_comm.Get_rank() == 0
     queue, pending, error, stop = deque(), None, None, False
     while True:

@@ -32,6 +32,7 @@ from sphstudy.core.operators import (
     evaluate,
     number_density,
 )
+from sphstudy.core.theory import LATTICE_EQUIVALENT, predict
 from sphstudy.parallel.domain import periodic_ghosts
 
 __all__ = ["ParticleSet", "build_periodic_set", "build_open_set", "build_sampled_set",
@@ -547,8 +548,6 @@ def finish_set(part: Partial, kernels, test_field, sampled=False) -> dict:
 
 def _lattice_values(kernel, geom, wave, exact_grad, volume) -> dict:
     """Exact perfect-lattice value of each estimator with a closed form, per target."""
-    from sphstudy.core.theory import LATTICE_EQUIVALENT, predict
-
     prediction = predict(kernel, geom)
     k = np.asarray(wave.wave_vector, dtype=float)
     amplitude_cos = exact_grad @ k / float(k @ k)  # A₀ cos(k·x_a + φ)

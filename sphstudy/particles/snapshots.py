@@ -100,7 +100,10 @@ import os
 from contextlib import contextmanager
 from dataclasses import dataclass
 
+import h5py
 import numpy as np
+
+from sphstudy.core.extras import require
 
 __all__ = [
     "FORMATS",
@@ -315,8 +318,6 @@ def write_sphstudy_snapshot(path, positions, h, box=None, masses=None, densities
         Arrays of the wrong shape or an invalid box.  Values are not checked here;
         :func:`validate_snapshot` does that on reading.
     """
-    import h5py
-
     positions = np.asarray(positions, dtype=np.float64)
     if positions.ndim != 2 or positions.shape[1] not in (1, 2, 3):
         raise _error(path, "positions", f"must have shape (n, dim) with dim 1, 2 or 3, "
@@ -359,8 +360,6 @@ def _source(path, format):
         raise _error(path, "format", f"unknown format {format!r}; expected one of {FORMATS}")
     if not os.path.isfile(path):
         raise _error(path, "file", "does not exist or is not a regular file")
-    import h5py
-
     if not h5py.is_hdf5(path):
         if format not in ("auto", "phantom"):
             raise _error(path, "file", f"is not an HDF5 file, so not a {format} snapshot")
@@ -562,8 +561,6 @@ class _HDF5Source:
 
 # ------------------------------------------------------------------ Phantom
 def _import_sarracen():
-    from sphstudy.core.extras import require
-
     return require("sarracen", "snapshots", "reading Phantom dumps")
 
 

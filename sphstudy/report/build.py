@@ -34,6 +34,8 @@ import json
 import math
 import os
 import re
+import subprocess
+import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -41,9 +43,27 @@ from pathlib import Path
 import numpy as np
 
 from sphstudy.analysis import rules
+from sphstudy.analysis.plots import (
+    convergence_figure,
+    error_map_figure,
+    metric_label,
+    series_figure,
+)
 from sphstudy.analysis.reduce import load_rows, reduce
-from sphstudy.campaign.resources import shipped_dir
+from sphstudy.analysis.tables import json_safe
+from sphstudy.campaign.resources import checkout_commit, shipped_dir
+from sphstudy.campaign.runner import run_campaign
+from sphstudy.campaign.spec import parse_spec
+from sphstudy.core.asymptotics import (
+    discretisation_error_1d,
+    discretisation_series_1d,
+    disorder_error,
+    leading_order_1d,
+    smoothing_error,
+    smoothing_series,
+)
 from sphstudy.core.kernels import get_kernel
+from sphstudy.core.version import __version__
 from sphstudy.report.claims import (
     CLAIM_VERDICTS,
     VERIFICATION,
@@ -246,8 +266,6 @@ def _slope_table(rows):
 
 def _em_order(kernel_name):
     """The generalised Euler–Maclaurin leading order along the aligned sequence (1D)."""
-    from sphstudy.core.asymptotics import leading_order_1d
-
     return leading_order_1d(get_kernel(kernel_name), aligned=True).power
 
 
@@ -259,8 +277,6 @@ def _study1_figure(table, dim, figs, root):
     leading Euler–Maclaurin term (dotted, :mod:`sphstudy.core.asymptotics`), and a dashed
     reference slope β + 1 (generic) or β + 2 (aligned) through the kernel's finest point.
     """
-    from sphstudy.analysis.plots import metric_label, series_figure
-
     panels = ({"generic": "generic Δx/h", "aligned": "aligned Δx/h = 2κ/(2n+1)"} if dim == 1
               else {"generic": "every Δx/h"})
     series, references = [], []
@@ -311,8 +327,6 @@ def _em_line(kernel_name, dim, levels):
     """The leading 1D Euler–Maclaurin prediction at each level; None in 3D (none derived)."""
     if dim != 1 or kernel_name == "gaussian":
         return None
-    from sphstudy.core.asymptotics import discretisation_error_1d
-
     kh = [2 * math.pi * lv.h_over_lambda for lv in levels]
     return [float(v) for v in discretisation_error_1d(get_kernel(kernel_name),
                                                       np.array([lv.x for lv in levels]),
@@ -404,8 +418,6 @@ def _study_uniform_dx(rows, figs, root):
         c.evidence = _evidence(items)
         claims.append(c)
     if 1 in tables:
-        from sphstudy.core.asymptotics import leading_order_1d
-
         out = []
         for (k, vol), v in sorted(tables[1].items(), key=lambda kv: (kv[1]["beta"], kv[0])):
             if vol != "nominal" or k == "gaussian":
@@ -431,9 +443,6 @@ def _study2_figure(red, figs, root):
     term −μ₂(kh)²/2 and the first two Euler–Maclaurin powers added with their signs (on a
     lattice both multiply cos k·x_a, so they add linearly and can cancel; two powers,
     because near an aligned Δx/h the leading one nearly vanishes)."""
-    from sphstudy.analysis.plots import metric_label, series_figure
-    from sphstudy.core.asymptotics import discretisation_series_1d, smoothing_series
-
     series, references = [], []
     for label, line in _lines(red):
         if label.get("volume", "nominal") != "nominal":
@@ -512,9 +521,6 @@ def _study3_figure(red, rs, where, figs, root):
     perfect lattice the exact sum (solid), under disorder this report's model for
     `standard` (dashed): the lattice's error and C(σ/Δx)(Δx/h)^(d/2+1)/(kh) in quadrature
     (:func:`sphstudy.core.asymptotics.disorder_error`, the lattice-sum coefficient)."""
-    from sphstudy.analysis.plots import metric_label, series_figure
-    from sphstudy.core.asymptotics import disorder_error
-
     kernel, dim = get_kernel(rs[0]["kernel"]), rs[0]["dim"]
     lines = {(label["estimator"], label["sigma_over_dx"]): line for label, line in _lines(red)
              if label.get("volume", "nominal") == "nominal"}  # fmt: skip
@@ -616,8 +622,6 @@ def _study_disorder(rows, figs, root):
 
 
 def _study_maps(rows, figs, root):
-    from sphstudy.analysis.plots import error_map_figure
-
     rs = rows["seed4_maps_3d"]
     red = reduce(rs, along="h_over_lambda", by=["estimator", "dx_over_h"], metric="l2")
     lines = {(label["estimator"], label["dx_over_h"], label.get("volume", "nominal")): line
@@ -676,8 +680,6 @@ def _model_order(dim, p):
 
 
 def _study_coupled(rows, figs, root):
-    from sphstudy.analysis.plots import series_figure
-
     table, body, fine, model = [], [], {}, []
     for sigma in (0.02, 0.2):
         for dim in (1, 3):
@@ -766,8 +768,6 @@ def _study_coupled(rows, figs, root):
 def _coupled_model(row, levels) -> list:
     """This report's model of a coupled line's `standard` error at each level: the leading
     Taylor smoothing error and the disorder term (lattice-sum coefficient) in quadrature."""
-    from sphstudy.core.asymptotics import disorder_error, smoothing_error
-
     kernel, dim = get_kernel(row["kernel"]), row["dim"]
     kh = 2 * math.pi * np.array([lv.x for lv in levels])
     dxh = np.array([lv.dependents.get("dx_over_h", row["dx_over_h"]) for lv in levels])
@@ -792,8 +792,6 @@ def _threshold_text(fine) -> str:
 
 
 def _study_laplacian(rows, figs, root):
-    from sphstudy.analysis.plots import series_figure
-
     rs = rows["seed6_laplacian_3d"]
     lines, table, series = {}, [], []
     for form in ("brookshaw", "corrected"):
@@ -864,8 +862,6 @@ def _study_laplacian(rows, figs, root):
 
 
 def _study_conservation(rows, figs, root):
-    from sphstudy.analysis.plots import convergence_figure
-
     rs = rows["seed7_conservation_3d"]
     residual = {}
     for r in rs:
@@ -950,11 +946,6 @@ def run_report(out_dir, results_dir, comm, quick=False, log=None):
 
     Returns the claims as dicts on rank 0, None elsewhere.
     """
-    import sys
-
-    from sphstudy.campaign.runner import run_campaign
-    from sphstudy.campaign.spec import parse_spec
-
     log = log or sys.stderr
     out_dir, results_dir = Path(out_dir), Path(results_dir)
     root = comm.Get_rank() == 0
@@ -1046,11 +1037,6 @@ def _theory_section(rows):
 
 
 def _write(out_dir, sections, seconds, reused, quick, ranks):
-    import subprocess
-
-    from sphstudy.campaign.resources import checkout_commit
-    from sphstudy.core.version import __version__
-
     claims = [c for s in sections for c in s.claims]
     try:
         # the code and the specs decide the numbers; the report's own files do not
@@ -1131,7 +1117,5 @@ def _write(out_dir, sections, seconds, reused, quick, ranks):
         for block in s.body:
             lines += [block, ""]
     (out_dir / "REPORT.md").write_text("\n".join(lines).rstrip() + "\n")
-    from sphstudy.analysis.tables import json_safe
-
     (out_dir / "verdicts.json").write_text(json.dumps(json_safe([asdict(c) for c in claims]),
                                                       indent=1))

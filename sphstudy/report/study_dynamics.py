@@ -56,10 +56,22 @@ from __future__ import annotations
 
 import math
 import statistics
+import time
 
 import numpy as np
 
+from sphstudy.analysis.plots import series_figure
+from sphstudy.core.kernels import get_kernel
+from sphstudy.dynamics.motion import lattice_density
+from sphstudy.dynamics.relaxation import read_history
+from sphstudy.dynamics.stability import (
+    linear_growth_rate_3d,
+    pairing,
+    relaxed_state_errors,
+    tensile_run_3d,
+)
 from sphstudy.report.claims import VERIFICATION, Claim, Section, figure_link, fmt, md_table, verdict
+from sphstudy.scenes import scene_of
 
 __all__ = ["CAMPAIGNS_ORDER", "CAMPAIGNS_GLASS", "CAMPAIGNS_PAIRING", "study_order",
            "study_glass_vs_jitter", "study_tension", "study_tension_quick",
@@ -91,9 +103,6 @@ PAIRING_NOISE = 1e-12
 def _glass_history(row):
     """The stored statistics over time of the glass a case was evaluated on; None when the
     cache no longer holds it (the figure then leaves it out and says so)."""
-    from sphstudy.dynamics.relaxation import read_history
-    from sphstudy.scenes import scene_of
-
     scene = scene_of(row)
     geom = scene.geometry(scene.kernel().kappa, 10**12)
     try:
@@ -108,8 +117,6 @@ def _standard(rows):
 
 # ------------------------------------------------------------------ 1. particle order
 def study_order(rows, figs, root) -> Section:
-    from sphstudy.analysis.plots import series_figure
-
     plus = {(r["kernel"], r["dx_over_h"], r["seed"]): r
             for r in _standard(rows["dynamics_glass_symmetric"])}  # fmt: skip
     diff = {(r["kernel"], r["dx_over_h"], r["seed"]): r
@@ -229,8 +236,6 @@ def _predict(line, statistic, value):
 
 
 def study_glass_vs_jitter(rows, figs, root) -> Section:
-    from sphstudy.analysis.plots import series_figure
-
     lines = _jitter_lines(rows["dynamics_jitter"])
     glasses = rows["dynamics_glass_symmetric"]
     claim = Claim("glass_matched_statistic",
@@ -332,8 +337,6 @@ def tension_table(kernels=TENSION_KERNELS, dx_over_h=TENSION_DX_OVER_H, comm=Non
     first, each to the rank with the least work so far (cost ∝ n³), and gathered on rank
     0, which returns the table; the other ranks return None.
     """
-    from sphstudy.core.kernels import get_kernel
-
     jobs = [(name, dxh, _tension_n(get_kernel(name), dxh)) for name in kernels
             for dxh in dx_over_h]  # fmt: skip
     jobs = [j for j in jobs if j[2] <= TENSION_MAX_N]
@@ -355,13 +358,6 @@ def tension_table(kernels=TENSION_KERNELS, dx_over_h=TENSION_DX_OVER_H, comm=Non
 
 def _tension_run(name, dxh, n):
     """One (kernel, Δx/h) of :func:`tension_table`: ``((kernel, Δx/h), {...})``."""
-    from sphstudy.core.kernels import get_kernel
-    from sphstudy.dynamics.stability import (
-        linear_growth_rate_3d,
-        relaxed_state_errors,
-        tensile_run_3d,
-    )
-
     kernel = get_kernel(name)
     seeded = tensile_run_3d(kernel, dxh, TENSION_PRESSURE, n, start="mode")
     noise = tensile_run_3d(kernel, dxh, TENSION_PRESSURE, n, start="noise")
@@ -383,8 +379,6 @@ def study_tension(rows, figs, root, kernels=TENSION_KERNELS,
                   dx_over_h=TENSION_DX_OVER_H, runs=None, seconds=None) -> Section:  # fmt: skip
     """The tension section; ``runs`` (and the ``seconds`` they took) when
     :func:`tension_table` was computed beforehand over the ranks (:func:`run_report`)."""
-    import time
-
     t0 = time.perf_counter()
     if runs is None:
         runs = tension_table(kernels, dx_over_h)
@@ -474,10 +468,6 @@ def study_tension_quick(rows, figs, root, runs=None, seconds=None) -> Section:
 
 # ------------------------------------------------------------------ 4. pairing
 def study_pairing(rows, figs, root) -> Section:
-    from sphstudy.core.kernels import get_kernel
-    from sphstudy.dynamics.motion import lattice_density
-    from sphstudy.dynamics.stability import linear_growth_rate_3d, pairing
-
     glasses = _standard(rows["dynamics_pairing"])
     cells = []
     for r in sorted(glasses, key=lambda r: (r["kernel"], -r["dx_over_h"])):

@@ -24,10 +24,14 @@ The rules were fixed before the campaign was first run:
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
 
+from sphstudy.analysis import rules
+from sphstudy.analysis.plots import series_figure
+from sphstudy.analysis.reduce import reduce
 from sphstudy.report.claims import VERIFICATION, Claim, Section, figure_link, fmt, md_table, verdict
 
 __all__ = ["CAMPAIGNS", "study_scenes"]
@@ -48,8 +52,6 @@ def _key(r):
 def _seed_means(rows):
     """One row per case but the seed: its metrics the mean over the seeds (lists, such as
     the error profile, element by element); a single seed is left as it is."""
-    import copy
-
     groups = {}
     for r in rows:
         groups.setdefault((*_key(r), r["h_over_lambda"]), []).append(r)
@@ -88,9 +90,6 @@ def _lines(rows):
 def _order(rows, metric):
     """The finest-levels order of a line's rows (every seed) with its 95% interval, as the
     report's rules fit it (:func:`sphstudy.analysis.rules.fit_order`); None with too few levels."""
-    from sphstudy.analysis import rules
-    from sphstudy.analysis.reduce import reduce
-
     red = reduce(rows, along="h_over_lambda", by=[], metric=metric, theory=False)
     return rules.fit_order(rules.finest(red.blocks[0].lines[0].levels))
 
@@ -127,8 +126,6 @@ def _boundary_claim(lines):
 
 
 def _truncation_claim(raw):
-    from sphstudy.analysis import rules
-
     c = Claim("standard_diverges_at_surface",
               "Near a free surface the standard estimate does not converge: the cut support "
               "leaves an error that grows as h falls (of order 1/(kh)).",
@@ -187,8 +184,6 @@ def _tables(lines, raw):
 
 
 def _figures(lines, rows, figs, root):
-    from sphstudy.analysis.plots import series_figure
-
     out = []
     kernel = "cubic"
     for est in ("standard", "corrected", "rk1"):

@@ -22,7 +22,10 @@ from types import SimpleNamespace
 import numpy as np
 
 from sphstudy.analysis import rules
+from sphstudy.analysis.plots import series_figure
 from sphstudy.analysis.tables import condition_text
+from sphstudy.core.kernels import get_kernel
+from sphstudy.dynamics.stability import pairing, swegle, tensile_run
 from sphstudy.report.claims import VERIFICATION, Claim, Section, figure_link, md_table, verdict
 
 CAMPAIGNS = ("stability", "stability_roundoff_float64", "stability_roundoff_float32")
@@ -156,9 +159,6 @@ def roundoff_floors(rows_by_precision) -> dict:
 # ------------------------------------------------------------------ kernels
 def kernel_table(kernels=KERNELS, dx_over_h=DX_OVER_H):
     """Criteria, linear theory and the dynamic check per kernel and Δx/h (a few seconds)."""
-    from sphstudy.core.kernels import get_kernel
-    from sphstudy.dynamics.stability import pairing, swegle, tensile_run
-
     rows = []
     for name in kernels:
         kernel = get_kernel(name)
@@ -346,8 +346,6 @@ def _roundoff_block(floors) -> str:
 
 def _roundoff_figure(floors, figs, root) -> str:
     """Draw the floors (float32 hollow) as ``stability_roundoff``; return the figure link."""
-    from sphstudy.analysis.plots import series_figure
-
     series = [{"label": f"{e}, {p}", "x": f["x"].tolist(), "y": f["residual"].tolist(),
                "hollow": p == "float32"} for (p, e), f in sorted(floors.items())]
     paths = series_figure(series, figs / "stability_roundoff", r"$h/\lambda$",

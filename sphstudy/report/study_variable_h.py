@@ -32,7 +32,9 @@ from __future__ import annotations
 import math
 import statistics
 
+from sphstudy.analysis.plots import series_figure
 from sphstudy.analysis.reduce import least_squares_order
+from sphstudy.bench.measure import run_graded
 from sphstudy.core.estimators import H_FORMS
 from sphstudy.report.claims import VERIFICATION, Claim, Section, figure_link, fmt, md_table, verdict
 
@@ -224,8 +226,6 @@ def _solve_table(lines, kernel):
 
 
 def _figures(lines, figs, root, kernel):
-    from sphstudy.analysis.plots import series_figure
-
     out = []
     for est in ("standard", "corrected"):
         series = []
@@ -261,8 +261,6 @@ def study_variable_h(rows, figs, root):
     """The Variable smoothing length section from the rows of ``campaigns/variable_h.toml``."""
     lines = _lines(rows["variable_h"])
     kernel = "cubic"
-    from sphstudy.bench.measure import run_graded
-
     timing = run_graded(**COST_BOX, repeat=COST_REPEAT)
     claims = [_gradh_effect_claim(lines), _gradh_cost_claim(lines, timing),
               _uniform_check(lines)]

@@ -9,13 +9,19 @@ reducer — works on those and never names a scene.  Adding a scene is one modul
 in this package with one :class:`Scene` subclass and one line in ``SCENES``
 (``docs/scenes.md`` walks through ``free_surface`` as the example).
 
-Scene modules import numerics only inside their methods, so the spec layer can
-read their keys without loading numba.
+The spec layer imports every scene module to read its keys, so a scene module imports
+at its top only what the spec layer may load (numpy, :mod:`sphstudy.core.boxes`,
+:mod:`sphstudy.core.kernels`, :mod:`sphstudy.dynamics.relaxation`); the numba-compiled
+particle builders (:mod:`sphstudy.particles.case`, :mod:`sphstudy.core.lattice`), mpi4py and
+h5py are imported inside the functions that need them (``tests/test_spec.py`` checks that
+a spec parse loads no numba, scipy or MPI).
 """
 
 from __future__ import annotations
 
 from typing import ClassVar
+
+from sphstudy.core.boxes import size_box
 
 __all__ = ["Scene", "DerivedGeometry", "lattice_box", "SCENES", "get_scene", "scene_of",
            "available_scenes", "DEFAULT_SCENE", "LATTICE_AXES", "SCENE_AXES"]
@@ -35,8 +41,6 @@ def lattice_box(params: dict, kappa: float, max_particles: int):
     :func:`sphstudy.core.boxes.size_box` of the case's parameters: the box of the lattice scene,
     and the base box of every scene built on it (glass, graded, free surface).
     """
-    from sphstudy.core.boxes import size_box
-
     return size_box(params["dim"], params["dx_over_h"], params["h_over_lambda"], kappa,
                     params["direction"], max_particles=max_particles)  # fmt: skip
 
@@ -122,6 +126,8 @@ class Scene:
 
 
 def _registry() -> dict:
+    # a genuine cycle: each scene module imports Scene from this package, so they are
+    # imported here, once Scene is defined (the package's own import runs this below)
     from sphstudy.scenes.file import FileScene
     from sphstudy.scenes.free_surface import FreeSurfaceScene
     from sphstudy.scenes.glass import GlassScene

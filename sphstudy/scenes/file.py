@@ -22,10 +22,20 @@ to the ranks that own their positions, so no rank ever holds the whole file
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+import sys
+import time
 from dataclasses import dataclass
 
+import numpy as np
+
 from sphstudy.scenes import Scene
+
+# The spec layer imports this module (see sphstudy.scenes), so what it may not load is
+# imported where it is used: the snapshot readers (h5py) when a file is first scanned,
+# mpi4py (starting MPI) only to abort a job, and the numba-compiled particle set in build().
 
 _SCANS = {}  # (path, format, box, stat) → header, h statistics and digest, once per process
 
@@ -82,8 +92,6 @@ class FileGeometry:
 
     @property
     def wave_vector(self):
-        import numpy as np
-
         return 2.0 * math.pi * self.wavelengths * np.array(self.direction, float) / np.array(
             self.box_lengths)
 
@@ -101,8 +109,6 @@ class FileGeometry:
 
 def _stat(path) -> tuple:
     """What changes when a file is rewritten or replaced: its inode, size and mtime."""
-    import os
-
     try:
         st = os.stat(path)
     except OSError as exc:
@@ -113,8 +119,6 @@ def _stat(path) -> tuple:
 def _digest(path) -> str:
     """SHA-256 of the file's bytes: 0.9 GB/s measured on a 2-core EPYC (file in the page
     cache), so ~0.5 s for a 10⁷-particle snapshot, less than the read that validates it."""
-    import hashlib
-
     with open(path, "rb") as f:
         return hashlib.file_digest(f, "sha256").hexdigest()
 
@@ -122,8 +126,6 @@ def _digest(path) -> str:
 def _scan(path, fmt, box):
     """Validate the whole file once (every refusal before any work), take h's statistics and
     the digest of its bytes.  Returns ``(info, lengths, h_median, h_max, sha256, stat)``."""
-    import numpy as np
-
     from sphstudy.particles.snapshots import snapshot_info, validate_snapshot
 
     stat = _stat(path)
@@ -172,8 +174,6 @@ def _unchanged(geom) -> None:
 
     if MPI.COMM_WORLD.Get_size() == 1:
         raise ValueError(why)
-    import sys
-
     print(f"sphstudy: error: {why}", file=sys.stderr, flush=True)
     MPI.COMM_WORLD.Abort(2)
 
@@ -247,10 +247,6 @@ class FileScene(Scene):
                 f"(sha256 {str(before)[:12]}… then, {geom.sha256[:12]}… now)")
 
     def build(self, geom, domain, dtype):
-        import time
-
-        import numpy as np
-
         from sphstudy.particles.case import ParticleSet
         from sphstudy.particles.snapshots import read_snapshot
 

@@ -21,9 +21,15 @@ and as a profile of the L2 error against :math:`d_a/h` in bins of ``profile_bin_
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
+import numpy as np
+
 from sphstudy.scenes import DerivedGeometry, Scene, lattice_box
+
+# build() imports the numba-compiled lattice and particle modules: the spec layer imports
+# this module (see sphstudy.scenes)
 
 
 @dataclass(frozen=True)
@@ -107,10 +113,6 @@ class FreeSurfaceScene(Scene):
                 p["sigma_over_dx"], p["seed"], tuple(p["direction"]), p["profile_bin_h"])
 
     def build(self, geom, domain, dtype):
-        import time
-
-        import numpy as np
-
         from sphstudy.core.lattice import gaussian_displacements
         from sphstudy.particles.case import ParticleSet
 

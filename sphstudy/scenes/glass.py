@@ -12,15 +12,26 @@ when it was built) and the statistics of the last check.
 
 from __future__ import annotations
 
+import time
+
 from sphstudy.core.kernels import kernel_of
+from sphstudy.dynamics.relaxation import (
+    RULE_DEFAULTS,
+    GlassRule,
+    cache_dir,
+    glass_key,
+    glass_path,
+    load_or_relax,
+)
 from sphstudy.scenes import Scene, lattice_box
+
+# build() imports the numba-compiled particle set: the spec layer imports this module
+# (see sphstudy.scenes)
 
 _POSITIVE = (lambda v: v > 0, "a positive number")
 
 
 def _rule_keys():
-    from sphstudy.dynamics.relaxation import RULE_DEFAULTS
-
     text = {
         "start": ((lambda v: v in ("random", "jittered"), "'random' or 'jittered'"),
                   "the start: uniform random positions, or the lattice with Gaussian jitter"),
@@ -55,8 +66,6 @@ class GlassScene(Scene):
     axes = ("dx_over_h", "h_over_lambda", "seed")
 
     def rule(self):
-        from sphstudy.dynamics.relaxation import RULE_DEFAULTS, GlassRule
-
         return GlassRule(**{name: self.params[name] for name in RULE_DEFAULTS})
 
     def kernel(self):
@@ -64,8 +73,6 @@ class GlassScene(Scene):
 
     def glass_file(self, geom):
         """Where the cache keeps this case's glass (``relaxation.glass_path``)."""
-        from sphstudy.dynamics.relaxation import cache_dir, glass_key, glass_path
-
         key = glass_key(self.kernel().label, geom.dim, geom.n, geom.dx_over_h, self.params["seed"],
                         self.rule())  # fmt: skip
         return glass_path(cache_dir(self.params["cache"]), key)
@@ -87,9 +94,6 @@ class GlassScene(Scene):
                 tuple(sorted(vars(self.rule()).items())), p["cache"])  # fmt: skip
 
     def build(self, geom, domain, dtype):
-        import time
-
-        from sphstudy.dynamics.relaxation import cache_dir, load_or_relax
         from sphstudy.particles.case import ParticleSet
 
         t0 = time.perf_counter()

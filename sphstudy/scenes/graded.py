@@ -82,9 +82,15 @@ Every particle is a target (a periodic box, ``whole_box``); no regions.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
+import numpy as np
+
 from sphstudy.scenes import LATTICE_AXES, DerivedGeometry, Scene, lattice_box
+
+# build() imports the numba-compiled lattice and particle modules: the spec layer imports
+# this module (see sphstudy.scenes)
 
 __all__ = ["GradedScene", "GradedGeometry", "graded_map", "graded_jacobian"]
 
@@ -115,8 +121,6 @@ def graded_map(xi, grading: float, box_length: float):
     for :math:`|u| < \pi/2` and continuous through the joins :math:`u = \pm\pi/2` of the
     periods, where a rounded u just past π/2 would turn tan u to −∞ and jump by L.
     """
-    import numpy as np
-
     xi = np.asarray(xi, dtype=float)
     s = math.sqrt(1.0 - grading * grading)
     periods = np.round(xi / box_length)
@@ -129,8 +133,6 @@ def graded_map(xi, grading: float, box_length: float):
 
 def graded_jacobian(x, grading: float, box_length: float):
     r""":math:`d\varphi/d\xi = (1 + a\sin(kx))/s` at the mapped positions x (local spacing / Δx̄)."""
-    import numpy as np
-
     s = math.sqrt(1.0 - grading * grading)
     return (1.0 + grading * np.sin(2.0 * math.pi / box_length * np.asarray(x, float))) / s
 
@@ -227,10 +229,6 @@ class GradedScene(Scene):
                 p["seed"], tuple(p["direction"]), geom.grading, geom.graded_axes)  # fmt: skip
 
     def build(self, geom, domain, dtype):
-        import time
-
-        import numpy as np
-
         from sphstudy.core.lattice import lattice_positions
         from sphstudy.particles.case import ParticleSet, build_periodic_set
 

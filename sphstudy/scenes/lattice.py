@@ -10,6 +10,9 @@ from __future__ import annotations
 
 from sphstudy.scenes import Scene, lattice_box
 
+# build() imports the numba-compiled particle builder: the spec layer imports this module
+# (see sphstudy.scenes)
+
 
 class LatticeScene(Scene):
     """``scene = "lattice"``: n^d particles at (i + ½)Δx, Gaussian jitter σ, periodic box."""
