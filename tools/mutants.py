@@ -1,12 +1,18 @@
 """Mutation testing of the numerical modules with cosmic-ray (``make mutants``).
 
-    .venv/bin/python tools/mutants.py                 # all 15 modules, ~75 minutes on 2 cores
+    .venv/bin/python tools/mutants.py                 # all 16 modules, ~1.5 hours on 2 cores
     .venv/bin/python tools/mutants.py --modules metrics --sample 20
     .venv/bin/python tools/mutants.py --check-jit     # only the compiled-mutant check
 
-For each module in :data:`MODULES` the driver lets cosmic-ray enumerate its mutants
-(``cosmic_ray.commands.init``: one work item per operator and occurrence, stored in
-``mutants/<module>.sqlite``), drops the operator pairs listed in :func:`_pointless`,
+Each module of :data:`MODULES` has a short name (the report's, ``--modules``') and its
+file under ``sphstudy/`` (``kernels`` is ``core/kernels.py``); the names are the files'
+stems, but for ``lattice``, which is ``core/lattice.py`` (not the scene
+``scenes/lattice.py``).  Two were renamed with their files: ``glass`` is ``relaxation``
+(``dynamics/relaxation.py``; ``scenes/glass.py`` is the scene) and ``dynamics`` is
+``motion`` (``dynamics/motion.py``); an earlier ``mutants/results.json`` that holds the old
+names is read under the new ones.  For each module the driver lets cosmic-ray enumerate
+its mutants (``cosmic_ray.commands.init``: one work item per operator and occurrence,
+stored in ``mutants/<name>.sqlite``), drops the operator pairs listed in :func:`_pointless`,
 draws a fixed-seed sample of them, sets aside the ones that
 ``tools/mutants_equivalent.toml`` declares equivalent, and runs each other one with
 cosmic-ray's ``mutate_and_test``: the mutant is written to the source file on disk, the
@@ -15,34 +21,41 @@ per-mutant timeout), and the file is put back.  ``mutants/REPORT.md`` gets the c
 module, the score with the 95% Clopper–Pearson lower bound on the detection rate that the
 sample allows, and every survivor's diff.
 
-Numba.  The operators and the lattice (and the passes of smoothing and dynamics) are
-``@njit(cache=True)`` code, and a mutant must be compiled to count.  Numba's on-disk
-cache (0.6x) keys a function's index by the sha256 of its file's source and each entry
-by the function's own bytecode (``co_code``: not its constants), never by the functions
-it calls in other files: a caller whose file is untouched keeps its cached machine code,
-with the
-*original* callee compiled into it (the generated passes of ``sphstudy.core.passes`` call
-``contract.finish_target``; they name its module's source in their text for that reason,
-but the driver does not rely on it).  A fresh cache per mutant would be right but costs
-about 7 minutes of compilation per mutant of ``operators.py`` on this machine.  So each
-mutant gets a hard-linked copy of a cache warmed once on the unmutated tree
-(``mutants/.cache/warm``) from which every entry of the mutated module and of every
-module that imports it, directly or through others, is deleted: exactly those are
-compiled afresh, from the mutated source.  Finer than that, by the call graph of the
-mutated module (:func:`_call_graph`): only the function that holds the mutant and its
-callers are compiled again; the other functions' indexes are stamped with the mutated
-file's hash (numba keys an index by its source file's sha256 and an entry by its own
-bytecode) and load as before.  A generated pass imports one function of ``contract``
-(``finish_target``) and holds the machine code of it and what it calls, no other: its
-entries go only for a mutant inside those functions (or outside every function).  The
-passes are generated at one path in every run (:data:`PASSES`), since numba files a
-module's cache under a hash of its directory.  A mutant of ``operators.py`` then costs
-8–30 s (its tests), one of ``contract.py`` inside the finishing step ~5 minutes (every
-pass again), where every mutant used to cost 2–6 minutes.  After each mutant the file's original
-modification time is put back too.  ``--check-jit`` runs one deliberate mutant per
-compiled module through the same scheme (the tests must fail, or the driver stops),
-then once more against the whole warm cache with the file's original stamp restored
-(it reports what happened: the index's source hash recompiles the mutated module).
+Numba.  The operators, the pass contract and the lattice (and the passes of smoothing
+and motion) are ``@njit(cache=True)`` code, and a mutant must be compiled to count.
+Numba's on-disk cache (0.6x) keys a function's index by the sha256 of its file's source
+and each entry by the function's own bytecode (``co_code``: not its constants), never by
+the functions it calls in other files: a caller whose file is untouched keeps its cached
+machine code, with the *original* callee compiled into it (the generated passes of
+``sphstudy.core.passes`` call ``contract.finish_target``; they name its module's source
+in their text for that reason, but the driver does not rely on it).  A fresh cache per
+mutant would be right but costs about 7 minutes of compilation per mutant of
+``operators.py`` on this machine.  So each mutant gets a hard-linked copy of a cache
+warmed once on the unmutated tree (``mutants/.cache/warm``) from which every entry of
+the mutated module and of every module that imports it, directly or through others, is
+deleted: exactly those are compiled afresh, from the mutated source.  The import graph
+(:func:`_imports`) is read from each file's syntax tree and keyed by dotted name
+(``sphstudy.core.lattice``, not ``lattice``: two files share that stem), and a cache
+entry is told to its file by its folder as well as its stem (numba files it under
+``<folder>_<sha1 of the folder's path>``, :func:`_cache_key`).  Finer than that, by the
+call graph of the mutated module (:func:`_call_graph`): only the function that holds the
+mutant and its callers are compiled again; the other functions' indexes are stamped with
+the mutated file's hash (numba keys an index by its source file's sha256 and an entry by
+its own bytecode) and load as before.  A generated pass imports one function of
+``contract`` (``finish_target``) and holds the machine code of it and what it calls, no
+other: its entries go only for a mutant inside those functions (or outside every
+function).  The passes are generated at one path in every run (:data:`PASSES`), since
+numba files a module's cache under a hash of its directory.  A mutant of
+``operators.py`` then costs 8–30 s (its tests), where every mutant used to cost 2–6
+minutes; one of ``contract.py`` that the tests do not stop at once costs ~4 minutes
+wherever it lies: the general passes' text carries a digest of the whole contract
+module's source (``passes._finishing_digest``), so a mutated contract makes new pass
+files, each compiled again.  After each mutant the
+file's original modification time is put back too.  ``--check-jit`` runs one deliberate
+mutant per module of :data:`JIT_CHECKS` (operators, lattice) through the same scheme
+(the tests must fail, or the driver stops), then once more against the whole warm cache
+with the file's original stamp restored (it reports what happened: the index's source
+hash recompiles the mutated module).
 ``NUMBA_DISABLE_JIT`` is not used: it changes integer and float semantics and would
 test other code than the one that runs.
 
@@ -60,7 +73,6 @@ import hashlib
 import json
 import os
 import random
-import re
 import shlex
 import shutil
 import subprocess
@@ -84,50 +96,71 @@ PYTEST_ARGS = ["-x", "-q", "-p", "no:cacheprovider", "-m", "not slow and not slu
 
 @dataclass
 class Module:
-    """One mutated module: the fast tests that are its specification and its sample size.
+    """One mutated module: its short name, its file (relative to ``sphstudy/``), the fast
+    tests that are its specification and its sample size.
 
-    ``sample`` is chosen so that each module's mutants take a few minutes, the 15
-    together about an hour of mutant runs on this machine's 2 shared cores (per-mutant
-    cost: the tests' wall time, plus, for compiled modules, recompiling the module and
-    its importers).
+    ``sample`` is chosen so that each module's mutants take a few minutes, the 16
+    together about an hour and a half of mutant runs on this machine's 2 shared cores
+    (per-mutant cost: the tests' wall time, plus, for compiled modules, recompiling the
+    module and its importers).
     """
 
     name: str
+    path: str
     tests: list[str]
     sample: int
     deselect: list[str] = field(default_factory=list)
 
+    @property
+    def file(self) -> Path:
+        return PACKAGE / self.path
+
+    @property
+    def dotted(self) -> str:
+        return _dotted(self.file)
+
+
+_OPERATORS_TESTS = ["tests/test_operators.py", "tests/test_h_forms.py",
+                    "tests/test_nearest_distance_support.py"]  # fmt: skip
 
 MODULES = {
     m.name: m
     for m in [
-        Module("kernels", ["tests/test_kernels.py", "tests/test_kernel_literature.py"], 60),
-        Module("metrics", ["tests/test_metrics.py",
-                           "tests/test_conditioning.py::test_condition_stats_quantiles_within_"
-                           "one_bin_and_counts_exact", "tests/test_disorder.py::test_quantiles_"
-                           "are_exact_where_the_extremes_agree_and_within_a_bin_otherwise"], 60),
-        Module("lattice", ["tests/test_lattice.py"], 50),
-        Module("theory", ["tests/test_theory.py"], 20),
+        Module("kernels", "core/kernels.py",
+               ["tests/test_kernels.py", "tests/test_kernel_literature.py"], 60),
+        Module("metrics", "core/metrics.py",
+               ["tests/test_metrics.py",
+                "tests/test_conditioning.py::test_condition_stats_quantiles_within_"
+                "one_bin_and_counts_exact", "tests/test_disorder.py::test_quantiles_"
+                "are_exact_where_the_extremes_agree_and_within_a_bin_otherwise"], 60),
+        Module("lattice", "core/lattice.py", ["tests/test_lattice.py"], 50),
+        Module("theory", "core/theory.py", ["tests/test_theory.py"], 20),
         # the command-line test spawns interpreters (25 s of the file's 30); the functions
         # it prints through are tested in process
-        Module("reduce", ["tests/test_reduce.py"], 30, deselect=[
+        Module("reduce", "analysis/reduce.py", ["tests/test_reduce.py"], 30, deselect=[
             "tests/test_reduce.py::test_command_line_writes_each_format_and_refuses_bad_requests"]),
         # the nine below are specified mostly by in-process tests written against their
         # survivors (the second file of each, named by what it checks); the tests that
         # launch mpiexec are left out (seconds each, and the suite may move them to slow)
-        Module("rules", ["tests/test_rules.py", "tests/test_rules_thresholds.py"], 25),
-        Module("smoothing", ["tests/test_smoothing.py", "tests/test_smoothing_solve.py"], 25,
+        Module("rules", "analysis/rules.py",
+               ["tests/test_rules.py", "tests/test_rules_thresholds.py"], 25),
+        Module("smoothing", "core/smoothing.py",
+               ["tests/test_smoothing.py", "tests/test_smoothing_solve.py"], 25,
                deselect=["tests/test_smoothing.py::test_one_and_three_ranks_give_the_same_"
                          "adaptive_h_and_estimates"]),
-        Module("dynamics", ["tests/test_dynamics.py", "tests/test_dynamics_forces.py"], 25,
+        # was "dynamics" (sphstudy/dynamics.py)
+        Module("motion", "dynamics/motion.py",
+               ["tests/test_dynamics.py", "tests/test_dynamics_forces.py"], 25,
                deselect=["tests/test_dynamics.py::test_the_plus_form_conserves_momentum_to_"
                          "round_off_over_100_steps",
                          "tests/test_dynamics.py::test_the_difference_form_does_not_conserve_"
                          "momentum",
                          "tests/test_dynamics.py::test_one_and_three_ranks_give_the_same_"
                          "trajectory_for_20_steps"]),
-        # glasses made in process on one rank (test_glass_relaxation)
-        Module("glass", ["tests/test_glass.py", "tests/test_glass_relaxation.py"], 25,
+        # was "glass" (sphstudy/glass.py; scenes/glass.py is the scene): glasses made in
+        # process on one rank (test_glass_relaxation)
+        Module("relaxation", "dynamics/relaxation.py",
+               ["tests/test_glass.py", "tests/test_glass_relaxation.py"], 25,
                deselect=["tests/test_glass.py::test_a_glass_built_twice_from_the_same_key_is_"
                          "identical_and_then_comes_from_the_cache",
                          "tests/test_glass.py::test_a_corrupt_or_unreadable_cache_entry_is_"
@@ -136,25 +169,34 @@ MODULES = {
                          "checkpoint",
                          "tests/test_glass.py::test_the_plus_form_orders_a_random_start_and_the_"
                          "difference_form_does_not"]),
-        Module("disorder", ["tests/test_disorder.py", "tests/test_disorder_statistics.py"], 25),
-        Module("snapshots", ["tests/test_snapshots.py", "tests/test_snapshot_conventions.py"],
-               25),
+        Module("disorder", "particles/disorder.py",
+               ["tests/test_disorder.py", "tests/test_disorder_statistics.py"], 25),
+        Module("snapshots", "particles/snapshots.py",
+               ["tests/test_snapshots.py", "tests/test_snapshot_conventions.py"], 25),
         # several ranks' exchanges in process, on threads (test_domain_exchange)
-        Module("domain", ["tests/test_domain.py", "tests/test_domain_exchange.py"], 25),
-        Module("store", ["tests/test_store_guards.py"], 25),
+        Module("domain", "parallel/domain.py",
+               ["tests/test_domain.py", "tests/test_domain_exchange.py"], 25),
+        Module("store", "campaign/store.py", ["tests/test_store_guards.py"], 25),
         # the message protocol in process, on threads (test_schedule_protocol)
-        Module("schedule", ["tests/test_schedule.py", "tests/test_schedule_thresholds.py",
-                            "tests/test_schedule_protocol.py"], 25,
+        Module("schedule", "parallel/schedule.py",
+               ["tests/test_schedule.py", "tests/test_schedule_thresholds.py",
+                "tests/test_schedule_protocol.py"], 25,
                deselect=["tests/test_schedule.py::test_1_and_3_ranks_give_the_same_file_and_"
                          "every_group_runs_once",
                          "tests/test_schedule.py::test_a_large_box_runs_on_every_rank_and_the_"
                          "small_ones_side_by_side"]),
         # the h forms' dense references are the only fast tests of the variable-h pass's
         # scatter and mean-h branches
-        Module("operators", ["tests/test_operators.py", "tests/test_h_forms.py",
-                             "tests/test_nearest_distance_support.py"], 15),
+        Module("operators", "core/operators.py", _OPERATORS_TESTS, 15),
+        # the finishing step, the scratch layout and the need bits, moved out of operators:
+        # its tests are the operators', and the passes' (a general pass takes its finishing
+        # step from the contract).  Last: each mutant recompiles the general passes
+        Module("contract", "core/contract.py", [*_OPERATORS_TESTS, "tests/test_passes.py"],
+               10),
     ]
 }
+# the old names of modules renamed with their files (earlier results.json rows)
+RENAMED = {"glass": "relaxation", "dynamics": "motion"}
 
 # One deliberate mutant per compiled module for --check-jit: (function, source line,
 # replacement of the same length); the tests must fail when it is compiled.  The same
@@ -188,49 +230,115 @@ def _pointless(operator: str) -> bool:
 
 
 # ------------------------------------------------------------------ numba cache handling
-def _imports(module_file: Path) -> set[str]:
-    """Names of the ``sphstudy`` modules that a source file imports."""
-    text = module_file.read_text()
-    # a module is named by its last part: sphstudy.core.contract -> contract
-    found = set(re.findall(r"^\s*from\s+(?:sphstudy)?\.(\w+)\s+import", text, re.M))
-    found |= set(re.findall(r"^\s*from\s+sphstudy\.(?:\w+\.)*(\w+)\s+import", text, re.M))
-    found |= set(re.findall(r"^\s*import\s+sphstudy\.(?:\w+\.)*(\w+)\b", text, re.M))
-    for names in re.findall(r"^\s*from\s+(?:sphstudy|\.)\s+import\s+([\w, ()]+)", text, re.M):
-        found |= {n.strip(" ()") for n in names.split(",")}
+def _dotted(path: Path) -> str:
+    """``sphstudy/core/lattice.py`` → ``sphstudy.core.lattice`` (a package by its
+    ``__init__.py``: ``sphstudy/core/__init__.py`` → ``sphstudy.core``)."""
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _package_modules() -> dict[str, Path]:
+    """Every module of the package, by dotted name."""
+    return {_dotted(p): p for p in sorted(PACKAGE.rglob("*.py"))}
+
+
+def _imports(source_file: Path, known) -> dict[str, set[str] | None]:
+    """The package's modules that a source file imports, by dotted name, each with the
+    names it takes from that module, or None where it takes the module whole.
+
+    Read from the syntax tree, imports inside functions included: ``import
+    sphstudy.core.x`` and ``from sphstudy.core import x`` (``x`` a module) take
+    ``sphstudy.core.x`` whole, ``from sphstudy.core.x import y, z`` takes ``{y, z}`` of it
+    (``from sphstudy.core import y``, ``y`` no module: ``{y}`` of the package
+    ``sphstudy.core``); relative imports are resolved against the file's package (a file
+    outside the package, a generated pass, has none).  ``known``: the dotted names of the
+    package's modules; imports of anything else are left out.  The parent packages that
+    an import runs are not counted: the importer takes nothing of theirs.
+    """
+    import ast
+
+    tree = ast.parse(source_file.read_text())
+    try:
+        package = _dotted(source_file)
+        if source_file.name != "__init__.py":
+            package = package.rpartition(".")[0]
+    except ValueError:  # outside the package
+        package = None
+    found: dict[str, set[str] | None] = {}
+
+    def take(module: str, names: set[str] | None) -> None:
+        if module not in known:
+            return
+        if names is None or (module in found and found[module] is None):
+            found[module] = None
+        else:
+            found[module] = found.get(module, set()) | names
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                take(alias.name, None)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                if package is None:
+                    continue
+                parts = package.split(".")
+                anchor = parts[:len(parts) - (node.level - 1)]
+                base = ".".join(anchor + ([node.module] if node.module else []))
+            for alias in node.names:
+                if alias.name == "*":
+                    take(base, None)
+                elif f"{base}.{alias.name}" in known:  # a submodule
+                    take(f"{base}.{alias.name}", None)
+                else:
+                    take(base, {alias.name})
     return found
 
 
-def _importers(target: str, pass_dir: Path, function: str | None = None) -> set[str]:
-    """File stems whose compiled code may hold ``target``'s: itself and its importers.
+def _importers(target: Module, pass_dir: Path, function: str | None = None) -> set[Path]:
+    """Files whose compiled code may hold ``target``'s: itself and its importers.
 
-    Transitive over the package.  A generated pass (a file in ``pass_dir``) imports named
-    functions of ``target``; it is stale when ``function``, the top-level function that
-    holds the mutant, is one of those or one they call (transitively, in ``target``), and
-    always when ``function`` is None (a mutant outside every function: a constant, an
-    import).  Its compiled code holds no other code of ``target``'s, so the ~100 passes
+    Transitive over the package, by dotted name.  A generated pass (a file in ``pass_dir``)
+    imports named functions of ``target``; it is stale when ``function``, the top-level
+    function that holds the mutant, is one of those or one they call (transitively, in
+    ``target``), and always when ``function`` is None (a mutant outside every function: a
+    constant, an import) or when it takes ``target`` whole or only through another stale
+    module.  Its compiled code holds no other code of ``target``'s, so the ~100 passes
     that the operators tests compile (about 5 minutes) are compiled again only for a
     mutant that can reach them.
     """
-    graph = {p.stem: _imports(p) for p in PACKAGE.rglob("*.py")}
-    stale, grew = {target}, True
+    files = _package_modules()
+    graph = {name: set(_imports(path, files)) for name, path in files.items()}
+    stale, grew = {target.dotted}, True
     while grew:
         grew = False
-        for stem, deps in graph.items():
-            if stem not in stale and deps & stale:
-                stale.add(stem)
+        for name, deps in graph.items():
+            if name not in stale and deps & stale:
+                stale.add(name)
                 grew = True
-    calls = _call_graph((PACKAGE / f"{target}.py").read_text()) if function else {}
-    for generated in pass_dir.glob("*.py"):
-        text = generated.read_text()
-        if not _imports(generated) & stale:
+    result = {files[name] for name in stale}
+    calls = _call_graph(target.file.read_text()) if function else {}
+    for generated in sorted(pass_dir.glob("*.py")):
+        deps = _imports(generated, files)
+        if not set(deps) & stale:
             continue
-        names = set()
-        for found in re.findall(rf"^\s*from\s+sphstudy\.(?:\w+\.)*{target}\s+import\s+"
-                                r"([\w, ()]+)", text, re.M):  # fmt: skip
-            names |= {n.strip(" ()") for n in found.split(",")}
-        if function is None or function in _reachable(calls, names) or not names:
-            stale.add(generated.stem)
-    return stale
+        names = deps.get(target.dotted)
+        if function is None or not names or function in _reachable(calls, names):
+            result.add(generated)
+    return result
+
+
+def _cache_key(source_file: Path) -> tuple[str, str]:
+    """(folder, stem) of a source file's numba cache entries under ``NUMBA_CACHE_DIR``.
+
+    numba (``_CacheLocator.get_suitable_cache_subpath``) files them in a folder named
+    ``<folder's name>_<sha1 of its absolute path>`` and names them ``<stem>.<function>-
+    <line>.py311.nb[ic]``: ``core/lattice.py`` and ``scenes/lattice.py`` share the stem.
+    """
+    folder = os.path.dirname(os.path.abspath(source_file))
+    digest = hashlib.sha1(folder.encode()).hexdigest()
+    return f"{os.path.basename(folder)}_{digest}", source_file.stem
 
 
 def _call_graph(source: str) -> dict[str, set[str]]:
@@ -265,7 +373,7 @@ def _enclosing_function(source: str, lineno: int) -> str | None:
     return None
 
 
-def _mutant_caches(module: str, scratch: Path, function: str | None = None,
+def _mutant_caches(module: Module, scratch: Path, function: str | None = None,
                    mutated_source: str | None = None) -> dict[str, str]:  # fmt: skip
     """Environment for one mutant's test run: warm caches less what the mutant makes stale.
 
@@ -286,19 +394,20 @@ def _mutant_caches(module: str, scratch: Path, function: str | None = None,
     if PASSES.exists():
         shutil.rmtree(PASSES)  # the previous mutant's, new ones included
     shutil.copytree(warm / "passes", PASSES, copy_function=os.link)
-    stale = _importers(module, PASSES, function)
+    stale = {_cache_key(f) for f in _importers(module, PASSES, function)}
+    own = _cache_key(module.file)
     keep, stamps = set(), None
     if function is not None and mutated_source is not None:
-        original = (PACKAGE / f"{module}.py").read_text()
+        original = module.file.read_text()
         calls = _call_graph(original)
         keep = {g for g in calls if function not in _reachable(calls, {g})}
         stamps = (hashlib.sha256(original.encode()).digest(),
                   hashlib.sha256(mutated_source.encode()).digest())  # fmt: skip
     for entry in (scratch / "numba").rglob("*.nb[ic]"):
-        stem = entry.name.split(".")[0]
-        if stem not in stale:
+        key = (entry.parent.name, entry.name.split(".")[0])
+        if key not in stale:
             continue
-        if stem == module and _entry_function(entry.name) in keep:
+        if key == own and _entry_function(entry.name) in keep:
             if entry.suffix == ".nbi" and not _restamp(entry, *stamps):
                 entry.unlink()  # an index of other source: let it compile
             continue
@@ -455,7 +564,7 @@ def _sample(module: Module, n: int, seed: int):
 
     db_path = OUT / f"{module.name}.sqlite"
     with use_db(str(db_path), WorkDB.Mode.create) as db:
-        init([PACKAGE / f"{module.name}.py"], db, {})
+        init([module.file], db, {})
         items = list(db.work_items)
     total = len(items)
     kept = [i for i in items if not _pointless(i.mutations[0].operator_name)]
@@ -472,7 +581,7 @@ def run_module(module: Module, n: int, seed: int, budget: float, equivalents, lo
     from cosmic_ray.work_db import WorkDB, use_db
     from cosmic_ray.work_item import TestOutcome, WorkerOutcome
 
-    path = PACKAGE / f"{module.name}.py"
+    path = module.file
     source = path.read_text()
     digest = hashlib.sha256(source.encode()).hexdigest()
     done = {}
@@ -486,7 +595,7 @@ def run_module(module: Module, n: int, seed: int, budget: float, equivalents, lo
     # a "mutant" that changes nothing but the file's stamp: the tests must pass with the
     # module recompiled, and its time sets the timeout
     scratch = CACHE / "mutant"
-    env = _mutant_caches(module.name, scratch)
+    env = _mutant_caches(module, scratch)
     path.write_text(source)
     ok, base, output = _run_tests(module, env, scratch / "work", timeout=1800)
     os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns))
@@ -507,7 +616,8 @@ def run_module(module: Module, n: int, seed: int, budget: float, equivalents, lo
         mutated = mutated_lines[lineno - 1] if lineno <= len(mutated_lines) else ""
         diff = "".join(difflib.unified_diff(source.splitlines(True),
                                             (mutated_source or source).splitlines(True),
-                                            f"a/sphstudy/{path.name}", f"b/sphstudy/{path.name}",
+                                            f"a/sphstudy/{module.path}",
+                                            f"b/sphstudy/{module.path}",
                                             n=1))  # fmt: skip
         out = Outcome(item.job_id, _operator(spec.operator_name), spec.occurrence, lineno,
                       line, mutated, diff, "not-run")  # fmt: skip
@@ -528,7 +638,7 @@ def run_module(module: Module, n: int, seed: int, budget: float, equivalents, lo
             continue
         if time.perf_counter() - start > budget:
             continue
-        env = _mutant_caches(module.name, scratch, _enclosing_function(source, lineno),
+        env = _mutant_caches(module, scratch, _enclosing_function(source, lineno),
                              mutated_source)  # fmt: skip
         cwd = os.getcwd()
         os.chdir(scratch / "work")  # hypothesis' example database and stray files go here
@@ -567,7 +677,8 @@ def run_module(module: Module, n: int, seed: int, budget: float, equivalents, lo
     scored = counts["killed"] + counts["timeout"] + counts["survived"] + counts["incompetent"]
     detected = counts["killed"] + counts["timeout"] + counts["incompetent"]
     score = detected / scored if scored else None
-    return {"module": module.name, "total": total, "kept": kept, "sampled": len(sample),
+    return {"module": module.name, "path": module.path, "total": total, "kept": kept,
+            "sampled": len(sample),
             "counts": counts, "score": score, "wall_s": wall, "baseline_s": base,
             "timeout_s": timeout, "tests": module.tests, "source_sha256": digest,
             "outcomes": [o.__dict__ for o in outcomes]}  # fmt: skip
@@ -602,19 +713,19 @@ def check_jit(names, log) -> dict[str, str]:
         if name not in names:
             continue
         module = MODULES[name]
-        path = PACKAGE / f"{name}.py"
+        path = module.file
         source, stat = path.read_text(), path.stat()
         if source.count(old + "\n") != 1:
-            raise SystemExit(f"--check-jit: {old.strip()!r} is not once in {path.name}")
+            raise SystemExit(f"--check-jit: {old.strip()!r} is not once in {module.path}")
         mutated = source.replace(old + "\n", new + "\n")
         scratch = CACHE / "mutant"
         try:
-            env = _mutant_caches(name, scratch, function, mutated)
+            env = _mutant_caches(module, scratch, function, mutated)
             path.write_text(mutated)
             ok_fresh, t_fresh, _ = _run_tests(module, env, scratch / "work", 1800)
             # the hazard: the same mutant, the warm cache untouched and the file's stamp
             # (mtime and size) the original's; numba then loads the original machine code
-            env = _mutant_caches(name, scratch, function)
+            env = _mutant_caches(module, scratch, function)
             shutil.rmtree(scratch / "numba")
             shutil.copytree(CACHE / "warm" / "numba", scratch / "numba", copy_function=os.link)
             assert len(mutated) == len(source)
@@ -676,7 +787,8 @@ def write_report(results) -> Path:
         c = r["counts"]
         detected = c["killed"] + c["timeout"] + c["incompetent"]
         lower = clopper_pearson_lower(detected, detected + c["survived"])
-        md.append(f"| {r['module']} | {r['total']} | {r['kept']} | {r['sampled']} | "
+        md.append(f"| {r['module']} (`{r.get('path', '?')}`) | {r['total']} | {r['kept']} | "
+                  f"{r['sampled']} | "
                   f"{c['killed']} | {c['timeout']} | {c['survived']} | {c['incompetent']} | "
                   f"{c['equivalent']} | {c['not-run']} | {_pct(r['score'])} | {_pct(lower)} | "
                   f"{r['wall_s'] / 60:.1f} min | `{r.get('command', '?')}`, "
@@ -714,7 +826,8 @@ def write_report(results) -> Path:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--modules", default=",".join(MODULES))
+    parser.add_argument("--modules", default=",".join(MODULES),
+                        help=f"comma-separated, of {', '.join(MODULES)} (default: all)")
     parser.add_argument("--sample", type=int, help="mutants per module (default: each module's)")
     parser.add_argument("--seed", type=int, default=SEED)
     parser.add_argument("--budget", type=float, default=4800.0,
@@ -728,7 +841,10 @@ def main(argv=None) -> int:
     names = args.modules.split(",")
     unknown = set(names) - set(MODULES)
     if unknown:
-        parser.error(f"unknown modules {sorted(unknown)}")
+        renamed = {n: RENAMED[n] for n in sorted(unknown) if n in RENAMED}
+        parser.error(f"unknown modules {sorted(unknown)}"
+                     + (f" (renamed: {renamed})" if renamed else "")
+                     + f"; the modules are {', '.join(MODULES)}")
     modules = [MODULES[n] for n in names]
     OUT.mkdir(exist_ok=True)
 
@@ -747,7 +863,11 @@ def main(argv=None) -> int:
     spent = 0.0
     previous = {}
     if (OUT / "results.json").exists():
-        previous = {r["module"]: r for r in json.loads((OUT / "results.json").read_text())}
+        for r in json.loads((OUT / "results.json").read_text()):
+            # a result from before the layout measured the flat sphstudy/<name>.py
+            r.setdefault("path", f"{r['module']}.py")
+            r["module"] = RENAMED.get(r["module"], r["module"])
+            previous[r["module"]] = r
     command = ("make mutants" if len(sys.argv) == 1 and argv is None
                else "tools/mutants.py " + " ".join(sys.argv[1:] if argv is None else argv))
     results = []
