@@ -105,10 +105,10 @@ crosscheck: install $(XSTAMP)
 	$(BIN)/python tools/crosscheck/compare.py $(XOUT)/sphstudy.npz $(XOUT)/pysph.npz \
 		--json report/crosscheck.json
 
-# Mutation testing of 15 modules (kernels, metrics, lattice, theory, reduce, rules,
-# smoothing, dynamics, glass, disorder, snapshots, domain, store, schedule, operators) with
-# cosmic-ray over each module's fast tests: a fixed-seed sample of mutants, about 75
-# minutes on 2 cores; writes mutants/REPORT.md (scores with their 95% Clopper–Pearson lower
+# Mutation testing of 16 modules (kernels, metrics, lattice, theory, reduce, rules,
+# smoothing, motion, relaxation, disorder, snapshots, domain, store, schedule, operators,
+# contract) with cosmic-ray over each module's fast tests: a fixed-seed sample of mutants,
+# about 1.5 hours on 2 cores (a contract mutant recompiles the generated passes); writes mutants/REPORT.md (scores with their 95% Clopper–Pearson lower
 # bounds, survivors' diffs).  Not part of `make test` or CI.
 # MUTANTS_ARGS="--modules metrics --sample 10" for a quick look.
 MUTANTS_STAMP := $(VENV)/.mutants-installed
