@@ -1,12 +1,15 @@
 r"""The estimator registry: every fact about an estimator that code outside its pass needs.
 
 One entry per estimator, plain data (no numerics, so the spec layer reads names
-from here).  The fused pass in :mod:`sphstudy.core.operators` accumulates the sums an
-entry ``needs`` and finishes it with its own helper; everything else — which
+from here).  Every pass accumulates the sums an entry ``needs`` (their bits and
+scratch slots: :mod:`sphstudy.core.contract`) and the contract's finishing step
+finishes it; everything else — which
 matrix's condition a case records, what it falls back to, which perfect-lattice
 closed form :mod:`sphstudy.core.theory` has for it, its cost class in the planner, the
 polynomial degree it reproduces (the tests' consistency property) — is read from
-here.  Adding an estimator is an entry here plus its accumulate/finish helpers.
+here.  Adding an estimator is an entry here plus its per-pair sums in the passes
+(:mod:`sphstudy.core.operators`, :mod:`sphstudy.core.passes`) and its finishing block
+(:func:`sphstudy.core.contract.finish_target`).
 
 ============  ==========================  ========================================
 sum name      what the pass accumulates   used by
@@ -92,7 +95,7 @@ class Estimator:
     reference: str = ""
 
 
-# the order is the fused pass's slot order (operators indexes its outputs by it)
+# the order is the passes' output slot order (sphstudy.core.contract's GRAD_* read it)
 GRADIENTS = {e.name: e for e in (
     Estimator("standard", ("basic",),
               lattice_form={"nominal": "standard", "summation": "shepard"},
