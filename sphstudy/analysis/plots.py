@@ -82,14 +82,16 @@ def metric_label(metric: str) -> str:
         ``$L_2$ error of $\nabla^2 A$ (<form>) / $(A_0|\mathbf{k}|^2)$`` for a Laplacian's;
         an unknown name comes back as it is.
     """
-    if plot_label(metric):  # the schema's label: a campaign divides a gradient's error by
-        return plot_label(metric)  # A₀|k| and a Laplacian's by A₀|k|², and an axis says so
+    # the schema's label: a campaign divides a gradient's error by A₀|k| and a Laplacian's
+    # by A₀|k|², and an axis says so
+    if label := plot_label(metric):
+        return label
     if metric.startswith("laplacian_") and metric.endswith("_l2"):
         form = metric[len("laplacian_") : -len("_l2")]
         return rf"$L_2$ error of $\nabla^2 A$ ({form}) / " + _LAPLACIAN_SCALE
     base, _, region = metric.rpartition("_")
-    if plot_label(base) and region in ("interior", "surface"):
-        return plot_label(base).replace(" error", f" error ({region})", 1)
+    if (label := plot_label(base)) and region in ("interior", "surface"):
+        return label.replace(" error", f" error ({region})", 1)
     return metric
 
 

@@ -43,16 +43,15 @@ class Quantity:
     unit, description : str
         As the table's ``units`` and ``descriptions`` attributes give them.
     text, tex, plot : str
-        Labels in Markdown tables and messages, in LaTeX tables, and on a figure's axis
-        (with the normalisation its values carry); empty: the name (or ``text``).
+        Labels in Markdown tables and messages, in LaTeX tables (and an axis's on
+        figures), and a metric's on a figure's axis (with the normalisation its values
+        carry); empty: the name.
     axis : bool
         A campaign grid axis (``[grid]``, ``--where``, ``--by``).
     kind : type
         An axis's value type.
     default : object
         An axis's value where a spec does not set it (None: it must be given).
-    refinement : bool
-        An axis a convergence reduction runs along (``--along``).
     numeric : bool
         An axis whose ``--where`` values are numbers.
     metric : bool
@@ -75,7 +74,6 @@ class Quantity:
     axis: bool = False
     kind: type = str
     default: object = None
-    refinement: bool = False
     numeric: bool = False
     metric: bool = False
     required: bool = False
@@ -83,9 +81,9 @@ class Quantity:
 
 
 def _axis(name, column, description, *, kind=str, default=None, text="", tex="", unit="",
-          refinement=False, numeric=False, source="row") -> Quantity:
-    return Quantity(name, column, unit, description, text=text, tex=tex, plot=tex, axis=True,
-                    kind=kind, default=default, refinement=refinement, numeric=numeric,
+          numeric=False, source="row") -> Quantity:
+    return Quantity(name, column, unit, description, text=text, tex=tex, axis=True,
+                    kind=kind, default=default, numeric=numeric,
                     source=source)
 
 
@@ -117,14 +115,14 @@ QUANTITIES = (
              source="derived"),
     _axis("dx_over_h", "f8", "Δx/h, particle spacing over smoothing length (realised where "
           "the scene fixes it)", kind=float, text="Δx/h", tex=r"$\Delta x/h$", unit="1",
-          refinement=True, numeric=True),
+          numeric=True),
     _axis("h_over_lambda", "f8", "h/λ realised (λ the test wave's wavelength)", kind=float,
-          text="h/λ", tex=r"$h/\lambda$", unit="1", refinement=True, numeric=True,
+          text="h/λ", tex=r"$h/\lambda$", unit="1", numeric=True,
           source="derived"),
     Quantity("h_over_lambda_requested", "f8", "1", "h/λ as requested by the spec",
              source="derived"),
     _axis("sigma_over_dx", "f8", "disorder: Gaussian jitter σ/Δx (NaN: no such axis)",
-          kind=float, text="σ/Δx", tex=r"$\sigma/\Delta x$", unit="1", refinement=True,
+          kind=float, text="σ/Δx", tex=r"$\sigma/\Delta x$", unit="1",
           numeric=True),
     _axis("seed", "i8", "disorder seed (-1: no seeded disorder)", kind=int, default=0,
           numeric=True),
@@ -181,8 +179,8 @@ def _derive() -> None:
     AXES = tuple(BY_NAME[a] for a in _AXIS_ORDER)
     if {q.name for q in AXES} != {q.name for q in QUANTITIES if q.axis}:
         raise ValueError("every axis must have its place in the reducer's order (_AXIS_ORDER)")
-    if set(REFINEMENT_AXES) != {q.name for q in AXES if q.refinement}:
-        raise ValueError("REFINEMENT_AXES must be the axes marked refinement")
+    if not set(REFINEMENT_AXES) <= {q.name for q in AXES}:
+        raise ValueError("REFINEMENT_AXES must name axes")
     AXIS_DEFAULTS = {q.name: q.default for q in AXES}
     AXIS_LABELS = {q.name: q.text or q.name for q in AXES}
     NUMERIC_AXES = tuple(q.name for q in AXES if q.numeric)
