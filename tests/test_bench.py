@@ -36,7 +36,7 @@ def test_warm_up_loads_every_compiled_pass_for_the_campaigns_precision_and_kerne
     # standard and corrected gradients and both volumes warms up
     from sphstudy.campaign.runner import warm_up
     from sphstudy.core.contract import NEED_BITS
-    from sphstudy.core.operators import _basic_pass_varied, _fused_pass
+    from sphstudy.core.general import general_pass, pair_symmetric_pass
     from sphstudy.core.passes import disorder_pass, full_pass
 
     kernels = [get_kernel("cubic"), get_kernel("wendland_c2")]
@@ -49,7 +49,7 @@ def test_warm_up_loads_every_compiled_pass_for_the_campaigns_precision_and_kerne
     specialised = [full_pass(kernels, 3, NEED_BITS["matrix"], np.float32)]
     specialised += [full_pass([k], 3, NEED_BITS["shepard"], np.float32) for k in kernels]
     specialised += list(disorder_pass(kernels, 3, np.float32))
-    for dispatcher in (*specialised, _basic_pass_varied, _fused_pass):
+    for dispatcher in (*specialised, pair_symmetric_pass(), general_pass()):
         assert any("float32" in str(sig[0]) for sig in dispatcher.signatures), dispatcher
 
 

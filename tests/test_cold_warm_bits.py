@@ -1,12 +1,13 @@
 """A result does not depend on whether its pass was just compiled (issue 33, finding 7).
 
-The specialised general pass calls ``contract.finish_target``.  Its object code holds its
-own (weak) copy of that function, optimised with the pass; the process that compiles the pass
-also holds the standalone ``finish_target`` (which the compile needed) and calls that one
-instead, while a process that loads the pass from the cache has only the copy.  When numba
-gave ``finish_target`` the pass's fast-math flags (a callee inherits its caller's unless it
-sets its own), the two copies rounded differently: rk1 gradients came out 1 ulp apart between
-a cold and a warm run, though warm and resumed runs matched.
+The specialised general pass calls the estimators' finishing functions
+(``sphstudy.core.finishing``).  Its object code holds its own (weak) copy of each, optimised
+with the pass; the process that compiles the pass also holds the standalone functions (which
+the compile needed) and calls those instead, while a process that loads the pass from the
+cache has only the copies.  When numba gave the finishing step the pass's fast-math flags (a
+callee inherits its caller's unless it sets its own), the two copies rounded differently: rk1
+gradients came out 1 ulp apart between a cold and a warm run, though warm and resumed runs
+matched.
 """
 
 import os

@@ -334,16 +334,13 @@ def test_sphere_clipped_rows_miss_no_pair_at_the_edge_of_the_support(dtype):
 
 def _general_pass(positions, n_targets, volumes, values, kernels, h, gradients, laplacians):
     """The estimates of the general (run-time tables) pass at one h, which evaluate() no
-    longer takes there: the same inputs, cells and finishing, the loops of _fused_pass."""
-    from sphstudy.core.contract import condition_limit, need_flags
+    longer takes there: the same inputs, cells and finishing, the general pass's loops."""
+    from sphstudy.core.contract import finishing_offsets, layout, need_flags
     from sphstudy.core.estimators import CONDITIONED, GRADIENTS, LAPLACIANS
+    from sphstudy.core.general import all_slots, general_pass
     from sphstudy.core.neighbours import build_cell_list
-    from sphstudy.core.operators import (
-        _FORM_CODES,
-        GRADIENT_ESTIMATORS,
-        _fused_pass,
-        stack_tables,
-    )
+    from sphstudy.core.operators import GRADIENT_ESTIMATORS, condition_limit
+    from sphstudy.core.tables import FORM_CODES, stack_tables
 
     n, dim = positions.shape
     nk = len(kernels)
@@ -353,6 +350,7 @@ def _general_pass(positions, n_targets, volumes, values, kernels, h, gradients, 
     rank[order] = np.arange(n)
     targets = np.sort(rank[:n_targets])
     flags = need_flags([GRADIENTS[e] for e in gradients] + [LAPLACIANS[e] for e in laplacians])
+    offsets, n_row = layout(dim, flags)
     out_grad = np.zeros((nk, len(GRADIENT_ESTIMATORS), n_targets, dim))
     out_lap = np.zeros((nk, len(LAPLACIAN_ESTIMATORS), n_targets))
     out_flag = np.zeros((nk, n_targets), dtype=np.int64)
@@ -360,14 +358,15 @@ def _general_pass(positions, n_targets, volumes, values, kernels, h, gradients, 
     out_cond = np.full((nk, len(CONDITIONED), n_targets), np.nan)
     out_count = np.zeros(n_targets, dtype=np.int64)
     vol = np.ascontiguousarray(np.broadcast_to(volumes, (nk, n))[:, order])
-    _fused_pass(np.ascontiguousarray(positions[order]), vol, np.ascontiguousarray(values[order]),
-                targets, cells.origin, float(cells.cell_size), cells.shape, cells.start,
-                cells.reach, np.full(n, h), _FORM_CODES["gather"], np.zeros((n_targets, dim)),
-                *stack_tables(kernels, dim, np.float64),
-                np.array([e in gradients for e in GRADIENT_ESTIMATORS]),
-                np.array([e in laplacians for e in LAPLACIAN_ESTIMATORS]), flags,
-                condition_limit(np.float64), out_grad, out_lap, out_flag, out_cond, out_density,
-                out_count)  # fmt: skip
+    general_pass()(np.ascontiguousarray(positions[order]), vol,
+                   np.ascontiguousarray(values[order]), targets, cells.origin,
+                   float(cells.cell_size), cells.shape, cells.start, cells.reach, np.full(n, h),
+                   FORM_CODES["gather"], np.zeros((n_targets, dim)),
+                   *stack_tables(kernels, dim, np.float64), flags,
+                   np.array([offsets.get(e.name, -1) for _, e in all_slots()]), n_row,
+                   finishing_offsets(dim, flags), offsets.get("S0", -1),
+                   condition_limit(np.float64), out_grad, out_lap, out_flag, out_cond,
+                   out_density, out_count)  # fmt: skip
     back = np.empty(n_targets, dtype=np.int64)
     back[order[targets]] = np.arange(n_targets)  # sorted slot of each original target
     return out_grad[:, :, back], out_lap[:, :, back], out_flag[:, back], out_cond[:, :, back]

@@ -34,7 +34,7 @@ def test_the_source_fixes_the_kernels_pieces_and_sums_it_was_asked_for():
     for coefficient in table.dcoef[0][:3]:
         assert f"F({float(coefficient)!r})" in only_g
     assert "q < F(1.0)" in only_g and "edges" not in only_g
-    assert "s0_0" not in only_g and "s0_0 +=" in with_s
+    assert "s_G1_0_0" not in only_g and "s_G1_0_0 +=" in with_s
 
 
 def test_symmetric_tensors_are_summed_once_per_independent_entry():
@@ -48,25 +48,31 @@ def test_symmetric_tensors_are_summed_once_per_independent_entry():
     # then M, m2 and H have 6 registers each (of 9 entries) and the third moment 10 (of 27)
     for name, count in (("M", 6), ("m2", 6), ("H", 6), ("T", 10)):
         registers = {line.split("=")[0].strip() for line in source.splitlines()
-                     if line.strip().startswith(name) and line.strip().endswith("= zero")}
+                     if line.strip().startswith(f"s_{name}_") and line.strip().endswith("= zero")}
         assert len(registers) == count, (name, sorted(registers))
 
 
-def test_a_general_pass_takes_its_finishing_step_from_the_contract_and_names_its_source():
-    # given every need bit of the contract (each sum of every estimator) in 2D
-    from sphstudy.core import contract
+def test_a_specialised_pass_finishes_through_the_registrys_functions_and_names_their_source():
+    # given every need bit of the contract a pass at one h takes (every sum but ∂W/∂h's,
+    # which needs an h per particle) in 2D
+    from sphstudy.core import contract, estimators
+    from sphstudy.core.sum_source import declarations_digest
 
     table = get_kernel("cubic").table(2, np.float64)
-    flags = sum(contract.NEED_BITS.values())
-    # when the general pass's source is written
+    flags = sum(contract.NEED_BITS.values()) & ~contract.NEED_DWDH
+    # when the specialised general pass's source is written
     source = passes.full_source([table], 2, flags, np.float64)
-    # then the only module of the package it imports is the contract, for finish_target,
-    # under the digest of the contract's source (a changed contract is a new pass)
-    imports = [line for line in source.splitlines() if "sphstudy" in line and "import" in line]
-    assert imports == ["from sphstudy.core.contract import finish_target  # finishing "
-                       + passes._finishing_digest()]
+    # then the only names of the package it imports are the finishing functions the registry
+    # names, one per estimator, under the digest of their source, the contract's and the
+    # registry's (a change there is a new pass)
+    imports = sorted(line.split(" import ")[1].split(" as ")[0] for line in source.splitlines()
+                     if line.startswith("from sphstudy"))  # fmt: skip
+    named = [e.finish.split(":")[1] for e in (*estimators.GRADIENTS.values(),
+                                              *estimators.LAPLACIANS.values())]  # fmt: skip
+    assert imports == sorted(named)
+    assert f"# declarations {declarations_digest()}" in source
     # and its scratch rows are the contract's layout and work shape
-    assert f"acc = np.zeros((1, {contract.scratch_layout.py_func(2).length}), dtype=F)" in source
+    assert f"acc = np.zeros((1, {contract.layout(2, flags)[1]}), dtype=F)" in source
     assert f"work = np.zeros({contract.WORK_SHAPE}, dtype=F)" in source
 
 
@@ -80,7 +86,7 @@ rng = np.random.default_rng(0)
 positions = rng.random((200, 2))
 evaluate(positions, 50, np.full(200, 1 / 200), positions[:, 0], [get_kernel("quintic")], 0.1,
          ("standard",), dtype=np.float32)
-(compiled,) = _LOADED.values()
+(compiled,) = [p for p in _LOADED.values() if p.py_func.__name__ == "gradient_pass"]
 print(sum(compiled.dispatcher.stats.cache_misses.values()))
 """
 

@@ -13,7 +13,11 @@ which says where a pass's time goes.
                                                    [--estimators]
 
 Prints, per dtype, the best seconds of each, their ratio (this / COMMIT), ns per candidate,
-and how far apart the two passes' gradients are (relative to the largest).
+and how far apart the two passes' gradients are (relative to the largest).  COMMIT's
+passes.py is imported against this checkout's contract and finishing, so it must be one
+whose passes are generated from the registry's declarations (from the commit that
+introduced sphstudy/core/sum_source.py on); for older ones, tools/compare_with.sh times
+two whole checkouts.
 """
 
 from __future__ import annotations
@@ -31,8 +35,9 @@ ROOT = Path(__file__).resolve().parents[1]
 PARTS = {
     "no sqrt or division": [("r = math.sqrt(r2)", "r = r2"), ("inv_r = F(1.0) / r", "inv_r = r2")],
     "no kernel": [("df0 = d0_0 if q < F(1.0) else df0", "df0 = q")],
-    "empty pair": [("g0_0 += vas0 * d0", "g0_0 += d0"), ("g0_1 += vas0 * d1", "g0_1 += d1"),
-                   ("g0_2 += vas0 * d2", "g0_2 += r2")],
+    "empty pair": [("s_G_0_0 += vol0[i] * sc0 * b * d0", "s_G_0_0 += d0"),
+                   ("s_G_0_1 += vol0[i] * sc0 * b * d1", "s_G_0_1 += d1"),
+                   ("s_G_0_2 += vol0[i] * sc0 * b * d2", "s_G_0_2 += r2")],
     "rows only": [("for i in range(n_read):", "for i in range(0):")],
 }
 
@@ -120,34 +125,11 @@ def _loader(passes):
     return getattr(passes, "load_pass", None) or passes._load
 
 
-def _contract_as_operators_had_it(operators):
-    """Give ``operators`` the private names by which the passes of a commit before
-    sphstudy/core/contract.py read the pass contract from it (their need bits, scratch
-    layout and finishing step, which the contract now holds unchanged), so that such a
-    commit's general passes load; returns the names added, to take away afterwards."""
-    from sphstudy.core import contract
-
-    old = {"_NEED_BITS": contract.NEED_BITS, "_offsets": contract.scratch_layout,
-           "_finish_target": contract.finish_target, "_invert": contract.invert,
-           "_norm1": contract.norm1}  # fmt: skip
-    old.update({f"_{name}": getattr(contract, name) for name in contract.__all__
-                if name.startswith("NEED_") and name != "NEED_BITS"})  # fmt: skip
-    added = [name for name in old if not hasattr(operators, name)]
-    for name in added:
-        setattr(operators, name, old[name])
-    return added
-
-
 def _compare_estimators(args, pset, dtype, cells, before, now) -> None:
     """operators.evaluate of the bench's fused sets with either version's passes."""
     from sphstudy.core import operators
 
-    added = _contract_as_operators_had_it(operators)
-    try:
-        _time_estimators(args, pset, dtype, cells, before, now, operators)
-    finally:
-        for name in added:
-            delattr(operators, name)
+    _time_estimators(args, pset, dtype, cells, before, now, operators)
 
 
 def _time_estimators(args, pset, dtype, cells, before, now, operators) -> None:

@@ -57,21 +57,16 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
-# the pass contract: the need bits, the scratch layout and the finishing step, which the
-# generated passes of sphstudy.core.passes share
+# the pass contract: the need bits, the scratch layout and each estimator's slots, which
+# every generated pass shares
 from sphstudy.core.contract import (
     NEED_DWDH,
-    NEED_LAP_B,
-    NEED_LAP_C,
-    NEED_MATRIX,
-    NEED_RK,
-    NEED_SHEPARD,
-    WORK_SHAPE,
     condition_limit,
-    finish_target,
+    finishing_entries,
+    finishing_offsets,
+    groups_of,
+    layout,
     need_flags,
-    scratch_layout,
-    sym_pairs,
 )
 
 # the registry owns the names, their order (the pass's output slots) and the matrices
@@ -85,9 +80,16 @@ from sphstudy.core.estimators import (
     LAPLACIAN_ESTIMATORS,
     LAPLACIANS,
 )
-from sphstudy.core.kernels import KIND_GAUSSIAN
+from sphstudy.core.general import (
+    all_slots,
+    finish_rows,
+    general_pass,
+    pair_symmetric_groups,
+    pair_symmetric_pass,
+)
 from sphstudy.core.neighbours import CellList, build_cell_list, candidate_ranges
 from sphstudy.core.passes import disorder_pass, full_pass, gradient_pass
+from sphstudy.core.tables import FORM_CODES, kernel_f_df, stack_tables, target_scales
 
 __all__ = [
     "GRADIENT_ESTIMATORS",
@@ -102,469 +104,8 @@ __all__ = [
     "disorder_sums",
     "nearest_distances",
     "sorted_columns",
-    "kernel_f_df",
-    "stack_tables",
     "validate_names",
 ]
-
-# the passes' code of each h_form (its index in the registry)
-_FORM_CODES = {name: code for code, name in enumerate(H_FORMS)}
-_GATHER, _SCATTER, _MEAN_H, _MEAN_KERNEL = (_FORM_CODES[f] for f in
-                                            ("gather", "scatter", "mean_h", "mean_kernel"))
-
-
-# ------------------------------------------------------------------ small helpers
-@nb.njit(cache=True, inline="always")
-def kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef):
-    """Unnormalised shape f(q) and f'(q) of kernel k (q < kappa assumed), from the tables
-    of :func:`stack_tables`: the piece's Taylor polynomial about its centre by Horner's rule
-    (highest degree first), or the truncated Gaussian's closed form."""
-    if kinds[k] == KIND_GAUSSIAN:  # exp(−q²), no table
-        e = math.exp(-q * q)
-        return e, -2.0 * q * e
-    p = 0
-    while p < npieces[k] - 1 and q >= edges[k, p + 1]:
-        p += 1
-    u = q - centres[k, p]
-    f = coef[k, p, coef.shape[2] - 1]
-    df = dcoef[k, p, dcoef.shape[2] - 1]
-    for i in range(coef.shape[2] - 2, -1, -1):
-        f = f * u + coef[k, p, i]
-        df = df * u + dcoef[k, p, i]
-    return f, df
-
-
-@nb.njit(cache=True, inline="always")
-def _target_scales(kappas, norms, h, dim, wscale, gscale):
-    """(κ_max h)² and 1/h; σ_d/h^d (for W) and σ_d/h^(d+1) (for ∇W) per kernel, written
-    into ``wscale`` and ``gscale`` in their dtype (no allocation: it runs per target)."""
-    rmax = 0.0
-    for k in range(kappas.shape[0]):
-        rmax = max(rmax, kappas[k] * h)
-    inv_h = 1.0 / h
-    for k in range(kappas.shape[0]):
-        wscale[k] = norms[k] * inv_h**dim
-        gscale[k] = norms[k] * inv_h ** (dim + 1)
-    return rmax * rmax, inv_h
-
-
-@nb.njit(cache=True, inline="always")
-def _support_h(form, h_own, h_other):
-    """The h whose κh bounds a pair's support seen from the particle with ``h_own``."""
-    if form == _GATHER:
-        return h_own
-    if form == _SCATTER:
-        return h_other
-    if form == _MEAN_H:
-        return 0.5 * (h_own + h_other)
-    return max(h_own, h_other)  # mean_kernel: either side's kernel may reach
-
-
-@nb.njit(cache=True, inline="always")
-def _power(x, p):
-    """x**p for a small integer p by repeated multiplication (no call to pow)."""
-    out = x
-    for _ in range(p - 1):
-        out = out * x
-    return out
-
-
-# ------------------------------------------------------------------ the fused pass
-@nb.njit(cache=True)
-def _fused_pass(
-    pos, vol, field, targets, origin, cell_size, shape, start, reach, hs, form, grad_h,
-    kinds, kappas, npieces, edges, centres, coef, dcoef, norms,
-    want_grad, want_lap, flags, cond_limit,
-    out_grad, out_lap, out_flag, out_cond, out_density, out_count,
-):  # fmt: skip
-    """The general pass (module notes); ``form`` is the h_form's code, ``grad_h`` ∇h per
-    target (read by ``standard_gradh`` only)."""
-    n_targets = targets.shape[0]
-    dim = pos.shape[1]
-    nk = kinds.shape[0]
-    ns = dim * (dim + 1) // 2
-    # offsets of each accumulated sum in a kernel's scratch row
-    layout = scratch_layout(dim)
-    oG, oG1, oS0, oF0, oM, om1, om2, oT, oF1, oH, oB, oEK, oPK, oRK, oQ, oDH, n_acc = layout
-    acc = np.zeros((nk, n_acc), dtype=pos.dtype)
-    # the registry's needs are complete (rk1 and the corrected Laplacian name the matrix)
-    need_shep = (flags & NEED_SHEPARD) != 0
-    need_mat = (flags & NEED_MATRIX) != 0
-    need_rk = (flags & NEED_RK) != 0
-    need_lb = (flags & NEED_LAP_B) != 0
-    need_lc = (flags & NEED_LAP_C) != 0
-    need_dh = (flags & NEED_DWDH) != 0
-    pk, pl = sym_pairs(dim)
-    # per-particle scales for the forms that evaluate a kernel at the neighbour's h, written
-    # as _target_scales writes the target's, so that one h for all gives the gather bits
-    n_all = pos.shape[0]
-    kappa_max = 0.0
-    h_max = 0.0
-    for k in range(nk):
-        kappa_max = max(kappa_max, kappas[k])
-    n_pp = n_all if form != _GATHER else 0
-    # 1/h in float64, as _target_scales has the target's (1.0 / h is float64 in numba)
-    inv_hs = np.empty(n_pp, dtype=np.float64)
-    pws = np.empty((nk, n_pp), dtype=pos.dtype)
-    pgs = np.empty((nk, n_pp), dtype=pos.dtype)
-    for i in range(n_pp):
-        h_max = max(h_max, hs[i])
-        inv_hs[i] = 1.0 / hs[i]
-        for k in range(nk):
-            pws[k, i] = norms[k] * inv_hs[i] ** dim
-            pgs[k, i] = norms[k] * inv_hs[i] ** (dim + 1)
-    # gather form: every kernel of target a is evaluated at the target's own h_a
-    wscale = np.empty(nk, dtype=pos.dtype)
-    gscale = np.empty(nk, dtype=pos.dtype)
-    x = np.zeros(3, dtype=pos.dtype)
-    gw = np.zeros(3, dtype=pos.dtype)
-    mu = np.zeros(6, dtype=pos.dtype)
-    kvec = np.zeros(6, dtype=pos.dtype)
-    ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
-    work = np.zeros(WORK_SHAPE, dtype=pos.dtype)  # the finishing step's scratch
-    zero = acc[0, 0]  # 0 in the working dtype
-    for t in range(n_targets):
-        ia = targets[t]
-        acc[:, :] = 0.0
-        a_val = field[ia]
-        ha = hs[ia]
-        r2max, inv_h = _target_scales(kappas, norms, ha, dim, wscale, gscale)
-        if form != _GATHER:  # a neighbour's h may widen the pair's support
-            r2max = max(r2max, (kappa_max * h_max) ** 2)
-        count = 0
-        n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, reach, ranges)
-        xa0 = pos[ia, 0]
-        xa1 = pos[ia, 1] if dim > 1 else pos[ia, 0]
-        xa2 = pos[ia, 2] if dim > 2 else pos[ia, 0]
-        # one walk per kernel: the always-needed sums live in registers
-        for k in range(nk):
-            kappa_k = kappas[k]
-            zero = acc[k, oG]  # 0 in the working dtype
-            g0 = zero
-            g1 = zero
-            g2 = zero
-            s0 = zero
-            s1 = zero
-            s2 = zero
-            for run in range(n_runs):
-                for jb in range(ranges[run, 0], ranges[run, 1]):
-                    # scalars first: most candidates are rejected by the distance test
-                    x0 = xa0 - pos[jb, 0]
-                    r2 = x0 * x0
-                    x1 = zero
-                    x2 = zero
-                    if dim > 1:
-                        x1 = xa1 - pos[jb, 1]
-                        r2 += x1 * x1
-                    if dim > 2:
-                        x2 = xa2 - pos[jb, 2]
-                        r2 += x2 * x2
-                    if r2 >= r2max:
-                        continue
-                    if form != _GATHER:  # the pair's own support (largest kernel)
-                        if r2 >= (kappa_max * _support_h(form, ha, hs[jb])) ** 2:
-                            continue
-                    x[0] = x0
-                    x[1] = x1
-                    x[2] = x2
-                    if k == 0:
-                        count += 1
-                    r = math.sqrt(r2)
-                    q = r * inv_h
-                    if form == _GATHER:
-                        if q >= kappa_k:
-                            continue
-                        f, df = kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef)
-                        w = wscale[k] * f
-                        dwdr = gscale[k] * df
-                    elif form == _MEAN_KERNEL:  # ½[W(h_a) + W(h_b)], each side where it reaches
-                        w = zero
-                        dwdr = zero
-                        qb = r * inv_hs[jb]
-                        if q >= kappa_k and qb >= kappa_k:
-                            continue
-                        if q < kappa_k:
-                            f, df = kernel_f_df(q, k, kinds, npieces, edges, centres, coef,
-                                                 dcoef)  # fmt: skip
-                            w += wscale[k] * f
-                            dwdr += gscale[k] * df
-                        if qb < kappa_k:
-                            f, df = kernel_f_df(qb, k, kinds, npieces, edges, centres, coef,
-                                                 dcoef)  # fmt: skip
-                            w += pws[k, jb] * f
-                            dwdr += pgs[k, jb] * df
-                        w *= 0.5
-                        dwdr *= 0.5
-                    else:  # one kernel at h_b (scatter) or at h_ab = (h_a + h_b)/2
-                        if form == _SCATTER:
-                            ih = inv_hs[jb]
-                            ws = pws[k, jb]
-                            gs = pgs[k, jb]
-                        elif hs[jb] == ha:  # the target's own scales: gather's bits
-                            ih = inv_h
-                            ws = wscale[k]
-                            gs = gscale[k]
-                        else:
-                            ih = 1.0 / (0.5 * (ha + hs[jb]))
-                            ws = norms[k] * _power(ih, dim)
-                            gs = ws * ih
-                        qp = r * ih
-                        if qp >= kappa_k:
-                            continue
-                        f, df = kernel_f_df(qp, k, kinds, npieces, edges, centres, coef, dcoef)
-                        w = ws * f
-                        dwdr = gs * df
-                    inv_r = 1.0 / r if r > 0.0 else 0.0
-                    b_val = field[jb]
-                    v = vol[k, jb]
-                    scale = dwdr * inv_r
-                    gw[0] = scale * x0
-                    gw[1] = scale * x1
-                    gw[2] = scale * x2
-                    vb = v * b_val
-                    g0 += vb * gw[0]
-                    s0 += v * gw[0]
-                    if dim > 1:
-                        g1 += vb * gw[1]
-                        s1 += v * gw[1]
-                    if dim > 2:
-                        g2 += vb * gw[2]
-                        s2 += v * gw[2]
-                    if need_dh:  # ∂W/∂h_a = −(d W + q σ h^-d w'(q)) / h_a (gather form)
-                        acc[k, oDH] -= vb * inv_h * (dim * w + q * wscale[k] * df)
-                    if need_shep:
-                        acc[k, oS0] += v * w
-                        acc[k, oF0] += v * b_val * w
-                    if need_mat:
-                        for i in range(dim):
-                            for j in range(dim):
-                                acc[k, oM + i * dim + j] -= v * gw[i] * x[j]
-                    if need_rk:
-                        for i in range(dim):
-                            acc[k, om1 + i] += v * x[i] * w
-                            acc[k, oF1 + i] += v * b_val * x[i] * w
-                            for j in range(dim):
-                                acc[k, om2 + i * dim + j] += v * x[i] * x[j] * w
-                                acc[k, oH + i * dim + j] += v * b_val * x[i] * gw[j]
-                                vxx = v * x[i] * x[j]
-                                for g in range(dim):
-                                    acc[k, oT + (i * dim + j) * dim + g] += vxx * gw[g]
-                    if r > 0.0 and (need_lb or need_lc):
-                        psi = 2.0 * dwdr * inv_r
-                        if need_lb:
-                            acc[k, oB] += v * (a_val - b_val) * psi
-                        if need_lc:
-                            for m in range(ns):
-                                kvec[m] = psi * x[pk[m]] * x[pl[m]] * inv_r * inv_r
-                                if pk[m] == pl[m]:
-                                    mu[m] = 0.5 * x[pk[m]] * x[pl[m]]
-                                else:
-                                    mu[m] = x[pk[m]] * x[pl[m]]
-                            for m in range(ns):
-                                acc[k, oEK + m] += v * (b_val - a_val) * kvec[m]
-                                for i in range(dim):
-                                    acc[k, oPK + m * dim + i] -= v * x[i] * kvec[m]
-                                    acc[k, oQ + m * dim + i] += v * mu[m] * gw[i]
-                                for n2 in range(ns):
-                                    acc[k, oRK + m * ns + n2] += v * kvec[m] * mu[n2]
-            acc[k, oG] = g0
-            acc[k, oG1] = s0
-            if dim > 1:
-                acc[k, oG + 1] = g1
-                acc[k, oG1 + 1] = s1
-            if dim > 2:
-                acc[k, oG + 2] = g2
-                acc[k, oG1 + 2] = s2
-        out_count[t] = count
-        # ---------------------------------------------------------- finish per kernel
-        finish_target(acc, t, a_val, grad_h, dim, flags, want_grad, want_lap, cond_limit, pk,
-                      pl, work, out_grad, out_lap, out_flag, out_cond, out_density)
-
-
-# ------------------------------------------------------------------ the basic pass, h varying
-@nb.njit(cache=True, inline="always")
-def _side_scale(r, h, inv_h, gscale, kappa_k, k, kinds, npieces, edges, centres, coef, dcoef):
-    """∂W/∂r / r of kernel k at smoothing length h (0 beyond its support), in r's dtype."""
-    if r >= kappa_k * h:
-        return r - r
-    f, df = kernel_f_df(r * inv_h, k, kinds, npieces, edges, centres, coef, dcoef)
-    return gscale * df / r if r > 0 else r - r  # coincident: ∇W(0) = 0 by symmetry
-
-
-@nb.njit(cache=True, inline="always")
-def _side_terms(r, h, inv_h, gscale, wscale, kappa_k, k, dim, kinds, npieces, edges, centres,
-                coef, dcoef):  # fmt: skip
-    """:func:`_side_scale` and ∂W/∂h = −(d W + q σ h^-d w'(q)) / h from one kernel value.
-
-    Kept apart from :func:`_side_scale` on purpose: one helper for both, its ∂W/∂h unused
-    outside ``standard_gradh``, measured 3–5% slower in the varied pass (A/B in one run).
-    """
-    if r >= kappa_k * h:
-        return r - r, r - r
-    q = r * inv_h
-    f, df = kernel_f_df(q, k, kinds, npieces, edges, centres, coef, dcoef)
-    return (gscale * df / r if r > 0 else r - r), -wscale * inv_h * (dim * f + q * df)
-
-
-@nb.njit(cache=True)
-def _basic_pass_varied(
-    pos, vol, field, targets, is_target, origin, cell_size, shape, start, reach, hs, form,
-    kinds, kappas, npieces, edges, centres, coef, dcoef, norms,
-    want_dh, out_g, out_s, out_count, out_dh,
-):  # fmt: skip
-    """:func:`_basic_pass` with an h per particle in one of the h forms, each pair visited once.
-
-    Seen from a, a pair's kernel is the form's (``gather``: h_a; ``scatter``: h_b;
-    ``mean_h``: h_ab; ``mean_kernel``: ½[W(h_a) + W(h_b)]); seen from b, the same
-    form with a and b exchanged.  The symmetrised forms are the same from both sides
-    (∇W_ba = −∇W_ab, one evaluation per pair); gather and scatter evaluate the kernel
-    on each side at that side's h (once where the two are equal).  A candidate counts
-    for a side within that side's support.  The walk, the distance test and the loads
-    of a pair are shared, which is what the symmetry saves.  Same outputs and
-    conventions as :func:`_basic_pass`.  ``want_dh`` (gather form only) also gives
-    ``out_dh`` (nk, n) = Σ_b V_b A_b ∂W_ab/∂h_a, self included, for ``standard_gradh``.
-    """
-    n_targets = targets.shape[0]
-    n, dim = pos.shape
-    nk = kinds.shape[0]
-    kappa_max = 0.0
-    for k in range(nk):
-        kappa_max = max(kappa_max, kappas[k])
-    inv_h = np.empty(n, dtype=pos.dtype)
-    gscale = np.empty((nk, n), dtype=pos.dtype)
-    wscale = np.empty((nk, n), dtype=pos.dtype)
-    h_max = 0.0
-    for i in range(n):
-        h_max = max(h_max, hs[i])
-        inv_h[i] = 1.0 / hs[i]
-        for k in range(nk):
-            gscale[k, i] = norms[k] * inv_h[i] ** (dim + 1)
-            wscale[k, i] = norms[k] * inv_h[i] ** dim
-    ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
-    symmetric_form = form == _MEAN_H or form == _MEAN_KERNEL
-    for t in range(n_targets):
-        ia = targets[t]
-        ha = hs[ia]
-        a_val = field[ia]
-        n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, reach, ranges)
-        xa0 = pos[ia, 0]
-        xa1 = pos[ia, 1] if dim > 1 else pos[ia, 0]
-        xa2 = pos[ia, 2] if dim > 2 else pos[ia, 0]
-        # no pair's support exceeds κ max(h_a, h_b): a bound that rejects the far candidates
-        # before their h is loaded (most candidates of a cell walk are rejected)
-        r2_any = (kappa_max * max(ha, h_max)) ** 2
-        for k in range(nk):
-            kappa_k = kappas[k]
-            va = vol[k, ia]
-            vaa = va * a_val
-            zero = xa0 * 0.0
-            g0 = zero
-            g1 = zero
-            g2 = zero
-            s0 = zero
-            s1 = zero
-            s2 = zero
-            dh = zero
-            if want_dh:  # the self term: ∂W(0, h_a)/∂h_a = −d W(0)/h_a
-                f0, _ = kernel_f_df(0.0, k, kinds, npieces, edges, centres, coef, dcoef)
-                dh = -va * a_val * wscale[k, ia] * inv_h[ia] * dim * f0
-            count = 1  # self
-            for run in range(n_runs):
-                for jb in range(ranges[run, 0], ranges[run, 1]):
-                    both = is_target[jb]
-                    if both and jb <= ia:
-                        continue  # self, or a pair already taken from jb's side
-                    x0 = xa0 - pos[jb, 0]
-                    r2 = x0 * x0
-                    x1 = zero
-                    x2 = zero
-                    if dim > 1:
-                        x1 = xa1 - pos[jb, 1]
-                        r2 += x1 * x1
-                    if dim > 2:
-                        x2 = xa2 - pos[jb, 2]
-                        r2 += x2 * x2
-                    if r2 >= r2_any:
-                        continue
-                    hb = hs[jb]
-                    # the h that sets each side's support (the same for the symmetric forms)
-                    h_a_side = _support_h(form, ha, hb)
-                    h_b_side = _support_h(form, hb, ha)
-                    reach_a = r2 < (kappa_max * h_a_side) ** 2
-                    reach_b = both and r2 < (kappa_max * h_b_side) ** 2
-                    if not (reach_a or reach_b):
-                        continue
-                    if k == 0:
-                        if reach_a:
-                            count += 1
-                        if reach_b:
-                            out_count[jb] += 1
-                    r = math.sqrt(r2)
-                    if form == _MEAN_H and hb != ha:
-                        ih = 1.0 / h_a_side
-                        scale_a = _side_scale(r, h_a_side, ih, norms[k] * _power(ih, dim + 1),
-                                              kappa_k, k, kinds, npieces, edges, centres, coef,
-                                              dcoef)  # fmt: skip
-                    elif form == _MEAN_KERNEL:
-                        scale_a = 0.5 * (
-                            _side_scale(r, ha, inv_h[ia], gscale[k, ia], kappa_k, k, kinds,
-                                        npieces, edges, centres, coef, dcoef)
-                            + _side_scale(r, hb, inv_h[jb], gscale[k, jb], kappa_k, k, kinds,
-                                          npieces, edges, centres, coef, dcoef))  # fmt: skip
-                    elif want_dh:  # (gather only) the grad-h term from the same kernel value
-                        scale_a, dwdh_a = _side_terms(r, ha, inv_h[ia], gscale[k, ia],
-                                                      wscale[k, ia], kappa_k, k, dim, kinds,
-                                                      npieces, edges, centres, coef,
-                                                      dcoef)  # fmt: skip
-                        dh += vol[k, jb] * field[jb] * dwdh_a
-                    else:  # the kernel at the h of a's side: a's own (gather, or h_ab = h_a) or b's
-                        ja = jb if form == _SCATTER else ia
-                        scale_a = _side_scale(r, hs[ja], inv_h[ja], gscale[k, ja], kappa_k, k,
-                                              kinds, npieces, edges, centres, coef,
-                                              dcoef)  # fmt: skip
-                    g0 += vol[k, jb] * field[jb] * scale_a * x0
-                    s0 += vol[k, jb] * scale_a * x0
-                    g1 += vol[k, jb] * field[jb] * scale_a * x1
-                    s1 += vol[k, jb] * scale_a * x1
-                    g2 += vol[k, jb] * field[jb] * scale_a * x2
-                    s2 += vol[k, jb] * scale_a * x2
-                    if both:
-                        scale_b = scale_a
-                        if want_dh:  # (gather only) b's own h, its kernel value once
-                            dwdh_b = dwdh_a
-                            if hb != ha:
-                                scale_b, dwdh_b = _side_terms(r, hb, inv_h[jb], gscale[k, jb],
-                                                              wscale[k, jb], kappa_k, k, dim,
-                                                              kinds, npieces, edges, centres,
-                                                              coef, dcoef)  # fmt: skip
-                            out_dh[k, jb] += vaa * dwdh_b
-                        elif not symmetric_form and hb != ha:  # equal h: a's side serves b
-                            jo = jb if form == _GATHER else ia
-                            scale_b = _side_scale(r, hs[jo], inv_h[jo], gscale[k, jo], kappa_k,
-                                                  k, kinds, npieces, edges, centres, coef,
-                                                  dcoef)  # fmt: skip
-                        # seen from b: ∇_b W(x_b − x_a) = −scale_b · (x_a − x_b)
-                        out_g[k, jb, 0] -= vaa * scale_b * x0
-                        out_s[k, jb, 0] -= va * scale_b * x0
-                        if dim > 1:
-                            out_g[k, jb, 1] -= vaa * scale_b * x1
-                            out_s[k, jb, 1] -= va * scale_b * x1
-                        if dim > 2:
-                            out_g[k, jb, 2] -= vaa * scale_b * x2
-                            out_s[k, jb, 2] -= va * scale_b * x2
-            if k == 0:
-                out_count[ia] += count
-            out_g[k, ia, 0] += g0
-            out_s[k, ia, 0] += s0
-            if want_dh:
-                out_dh[k, ia] += dh
-            if dim > 1:
-                out_g[k, ia, 1] += g1
-                out_s[k, ia, 1] += s1
-            if dim > 2:
-                out_g[k, ia, 2] += g2
-                out_s[k, ia, 2] += s2
-
 
 # ------------------------------------------------------------------ Python face
 @dataclass
@@ -609,34 +150,6 @@ def validate_names(names, allowed, what):
         if name not in allowed:
             raise ValueError(f"unknown {what} {name!r}; allowed: {', '.join(allowed)}")
     return names
-
-
-def stack_tables(kernels, dim, dtype):
-    """The piecewise tables of ``kernels`` in dimension ``dim``, padded to one shape and
-    stacked per kernel, in the order the run-time-table passes take them (and
-    :func:`kernel_f_df` reads them): ``(kinds, kappas, npieces, edges, centres, coef,
-    dcoef, norms)``, floats in ``dtype``.  A shorter table's edges past its last piece are
-    its κ, and its coefficients zero."""
-    tables = [k.table(dim, dtype) for k in kernels]
-    nk = len(tables)
-    max_p = max(t.coef.shape[0] for t in tables)
-    max_c = max(t.coef.shape[1] for t in tables)
-    kinds = np.array([t.kind for t in tables], dtype=np.int64)
-    kappas = np.array([t.kappa for t in tables], dtype=dtype)
-    npieces = np.array([t.coef.shape[0] for t in tables], dtype=np.int64)
-    edges = np.zeros((nk, max_p + 1), dtype=dtype)
-    centres = np.zeros((nk, max_p), dtype=dtype)
-    coef = np.zeros((nk, max_p, max_c), dtype=dtype)
-    dcoef = np.zeros((nk, max_p, max_c), dtype=dtype)
-    for i, t in enumerate(tables):
-        p, c = t.coef.shape
-        edges[i, : p + 1] = t.edges
-        edges[i, p + 1 :] = t.kappa
-        centres[i, :p] = t.centres
-        coef[i, :p, :c] = t.coef
-        dcoef[i, :p, :c] = t.dcoef
-    norms = np.array([t.norm for t in tables], dtype=dtype)
-    return kinds, kappas, npieces, edges, centres, coef, dcoef, norms
 
 
 def evaluate(
@@ -711,16 +224,12 @@ def evaluate(
 
     requested = [GRADIENTS[e] for e in gradients] + [LAPLACIANS[e] for e in laplacians]
     flags = need_flags(requested)
-    # only Σ V A ∇W and Σ V ∇W are needed (and, where h varies in the gather form, the
-    # grad-h sum): the pair-symmetric pass
-    if flags == 0 or (flags == NEED_DWDH and h_all is not None and h_form == "gather"):
-        return _basic_estimates(positions, order, vol_s, field_s, target_sorted,
-                                target_original, cells,
-                                h if h_all is None else h_all[order], kernels, gradients, dim,
-                                dtype, _FORM_CODES[h_form], grad_h[target_original],
-                                disorder)  # fmt: skip
+    if flags == 0 and h_all is None:  # the basic sums at one h: the specialised gradient pass
+        return _constant_h_estimates(sorted_columns(positions, order, dtype), vol_s, field_s,
+                                     target_sorted, target_original, cells, h, kernels,
+                                     gradients, dim, dtype, disorder)  # fmt: skip
     return _full_estimates(positions, order, vol_s, field_s, target_sorted, target_original,
-                           cells, h, h_all, _FORM_CODES[h_form], grad_h, kernels, gradients,
+                           cells, h, h_all, FORM_CODES[h_form], grad_h, kernels, gradients,
                            laplacians, flags, dim, dtype)  # fmt: skip
 
 
@@ -735,7 +244,7 @@ def _checked_request(gradients, laplacians, dtype, kernels, h_form):
     kernels = list(kernels)
     if not kernels:
         raise ValueError("at least one kernel is needed")
-    if h_form not in _FORM_CODES:
+    if h_form not in FORM_CODES:
         raise ValueError(f"unknown h_form {h_form!r}; allowed: {', '.join(H_FORMS)}")
     return gradients, laplacians, dtype, kernels
 
@@ -754,67 +263,97 @@ def _checked_grad_h(grad_h, gradients, h_form, h_all, n_targets, dim):
             else np.asarray(grad_h, dtype=float).reshape(n_targets, dim))  # fmt: skip
 
 
+class _Finishing:
+    """The outputs every pass finishes into, per kernel and target (in the order the pass
+    writes them), and the offsets its finishing reads (:mod:`sphstudy.core.contract`)."""
+
+    def __init__(self, requested, flags, nk, n_targets, dim, dtype):
+        self.grad = np.zeros((nk, len(GRADIENT_ESTIMATORS), n_targets, dim), dtype=dtype)
+        self.lap = np.zeros((nk, len(LAPLACIAN_ESTIMATORS), n_targets), dtype=dtype)
+        self.flag = np.zeros((nk, n_targets), dtype=np.int64)
+        self.density = np.zeros((nk, n_targets), dtype=dtype)
+        self.cond = np.full((nk, len(CONDITIONED), n_targets), np.nan)
+        self.offsets, self.n_row = layout(dim, flags)
+        est_off = finishing_offsets(dim, flags)
+        # an estimate nobody asked for is not finished, but for a matrix's condition and
+        # fallbacks, which every pass that holds its sums records
+        for row, (_, _, entry) in enumerate(finishing_entries()):
+            if entry not in requested and not entry.inverts:
+                est_off[row] = -1
+        self.arguments = (est_off, self.offsets.get("S0", -1), condition_limit(dtype),
+                          self.grad, self.lap, self.flag, self.cond, self.density)  # fmt: skip
+
+    def slot_offsets(self):
+        """Each declared slot's offset in the row (−1 where the pass does not hold it)."""
+        return np.array([self.offsets.get(entry.name, -1) for _, entry in all_slots()],
+                        dtype=np.int64)  # fmt: skip
+
+    def estimates(self, requested, kernels, gradients, laplacians, count, in_order):
+        """The :class:`Estimates` of the requested estimators, put in the targets' order by
+        ``in_order``."""
+        inverted = {name: any(name in e.inverts for e in requested) for name in CONDITIONED}
+        result = Estimates(neighbour_count=in_order(count))
+        for ki, kernel in enumerate(kernels):
+            label = kernel.label
+            result.gradients[label] = {name: in_order(self.grad[ki, ei])
+                                       for ei, name in enumerate(GRADIENT_ESTIMATORS)
+                                       if name in gradients}  # fmt: skip
+            result.laplacians[label] = {name: in_order(self.lap[ki, ei])
+                                        for ei, name in enumerate(LAPLACIAN_ESTIMATORS)
+                                        if name in laplacians}  # fmt: skip
+            result.fallback_flags[label] = in_order(self.flag[ki])
+            result.shepard_sum[label] = in_order(self.density[ki])
+            result.condition[label] = {name: in_order(self.cond[ki, ci])
+                                       for ci, name in enumerate(CONDITIONED) if inverted[name]}
+        return result
+
+
 def _full_estimates(positions, order, vol_s, field_s, target_sorted, target_original, cells,
                     h, h_all, form, grad_h, kernels, gradients, laplacians, flags, dim,
                     dtype):  # fmt: skip
-    """The Estimates of a pass that needs more than the basic sums (``flags``): at one h
-    (and no grad-h sum) from the pass specialised for it, else from :func:`_fused_pass`.
+    """The Estimates of a pass that needs more than the basic sums at one h (``flags``), or
+    any where h varies: at one h (and no grad-h sum) from the pass specialised for it;
+    with an h per particle from the pair-symmetric pass where it takes every group needed
+    (:func:`sphstudy.core.general.pair_symmetric_groups`); else from the general pass.
 
     Arguments as :func:`evaluate` has them after sorting the particles into cell order;
     ``form`` is the h form's code.
     """
     n = positions.shape[0]
     n_targets = target_sorted.shape[0]
-    want_grad = np.array([e in gradients for e in GRADIENT_ESTIMATORS])
-    want_lap = np.array([e in laplacians for e in LAPLACIAN_ESTIMATORS])
     nk = len(kernels)
-    out_grad = np.zeros((nk, len(GRADIENT_ESTIMATORS), n_targets, dim), dtype=dtype)
-    out_lap = np.zeros((nk, len(LAPLACIAN_ESTIMATORS), n_targets), dtype=dtype)
-    out_flag = np.zeros((nk, n_targets), dtype=np.int64)
-    out_density = np.zeros((nk, n_targets), dtype=dtype)
-    out_cond = np.full((nk, len(CONDITIONED), n_targets), np.nan)
-    out_count = np.zeros(n_targets, dtype=np.int64)
-    specialised = h_all is None and not flags & NEED_DWDH
-    if specialised:  # one h: the pass specialised for it, writing each target in its row
-        pk, pl = sym_pairs(dim)
+    requested = [GRADIENTS[e] for e in gradients] + [LAPLACIANS[e] for e in laplacians]
+    done = _Finishing(requested, flags, nk, n_targets, dim, dtype)
+    if h_all is None and not flags & NEED_DWDH:  # one h: the pass specialised for it,
+        out_count = np.zeros(n_targets, dtype=np.int64)  # each target in its own row
         full_pass(kernels, dim, flags, dtype)(
             *sorted_columns(positions, order, dtype), vol_s, field_s,
             target_sorted, target_original, cells.origin, float(cells.cell_size),
             cells.shape, cells.start, cells.reach, dtype.type(h),
-            np.ascontiguousarray(grad_h, dtype=dtype), flags, want_grad, want_lap,
-            condition_limit(dtype), pk, pl, out_grad, out_lap, out_flag, out_cond,
-            out_density, out_count)  # fmt: skip
+            np.ascontiguousarray(grad_h, dtype=dtype), *done.arguments, out_count)  # fmt: skip
+        return done.estimates(requested, kernels, gradients, laplacians, out_count,
+                              lambda values: values)  # fmt: skip
+    pos_s = np.ascontiguousarray(positions[order], dtype=dtype)
+    hs = np.full(n, h, dtype=dtype) if h_all is None else h_all[order]
+    common = (cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach, hs,
+              form, np.ascontiguousarray(grad_h[target_original], dtype=dtype),
+              *stack_tables(kernels, dim, dtype), flags, done.slot_offsets())  # fmt: skip
+    if h_all is not None and set(groups_of(flags)) <= set(pair_symmetric_groups()):
+        is_target = np.zeros(n, dtype=np.bool_)
+        is_target[target_sorted] = True
+        # the sums of every particle (a pair adds to both sides), finished per target after
+        acc_p = np.zeros((nk, n, max(done.n_row, 1)), dtype=dtype)
+        count = np.zeros(n, dtype=np.int64)
+        pair_symmetric_pass()(pos_s, vol_s, field_s, target_sorted, is_target, *common, acc_p,
+                              *done.arguments, count)  # fmt: skip
+        out_count = count[target_sorted]
     else:
-        _fused_pass(
-            np.ascontiguousarray(positions[order], dtype=dtype), vol_s, field_s, target_sorted,
-            cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach,
-            np.full(n, h, dtype=dtype) if h_all is None else h_all[order],
-            form, np.ascontiguousarray(grad_h[target_original], dtype=dtype),
-            *stack_tables(kernels, dim, dtype), want_grad, want_lap, flags,
-            condition_limit(dtype), out_grad, out_lap, out_flag, out_cond, out_density,
-            out_count,
-        )  # fmt: skip
-
-    # the general pass wrote sorted rows; the specialised one, each target's own
-    def in_order(values):
-        return _in_target_order(values, None if specialised else target_original)
-
-    requested = [GRADIENTS[e] for e in gradients] + [LAPLACIANS[e] for e in laplacians]
-    inverted = {name: any(name in e.inverts for e in requested) for name in CONDITIONED}
-    result = Estimates(neighbour_count=in_order(out_count))
-    for ki, kernel in enumerate(kernels):
-        label = kernel.label
-        result.gradients[label] = {name: in_order(out_grad[ki, ei])
-                                   for ei, name in enumerate(GRADIENT_ESTIMATORS)
-                                   if name in gradients}  # fmt: skip
-        result.laplacians[label] = {name: in_order(out_lap[ki, ei])
-                                    for ei, name in enumerate(LAPLACIAN_ESTIMATORS)
-                                    if name in laplacians}  # fmt: skip
-        result.fallback_flags[label] = in_order(out_flag[ki])
-        result.shepard_sum[label] = in_order(out_density[ki])
-        result.condition[label] = {name: in_order(out_cond[ki, ci])
-                                   for ci, name in enumerate(CONDITIONED) if inverted[name]}
-    return result
+        out_count = np.zeros(n_targets, dtype=np.int64)
+        general_pass()(pos_s, vol_s, field_s, target_sorted, *common, done.n_row,
+                       *done.arguments, out_count)  # fmt: skip
+    # these passes wrote sorted rows
+    return done.estimates(requested, kernels, gradients, laplacians, out_count,
+                          lambda values: _in_target_order(values, target_original))
 
 
 def _sorted_by_cell(positions, radius, cells, dtype):
@@ -873,92 +412,35 @@ def _smoothing_lengths(h, n, dtype):
     return None, np.ascontiguousarray(values, dtype=dtype)
 
 
-def _basic_estimates(positions, order, vol_s, field_s, target_sorted, target_original, cells,
-                     h, kernels, gradients, dim, dtype, form, grad_h, disorder=False):  # fmt: skip
-    """Standard, difference, symmetric (and grad-h) gradients: at one h from the pass
-    specialised for it, else from the pair-symmetric pass.
-
-    ``h`` is one smoothing length (every form is the same), or one per (cell-sorted)
-    particle for the pass that evaluates each pair in the h form coded ``form``;
-    ``grad_h`` is ∇h per target in sorted-target order (read by ``standard_gradh``).
-    """
-    if np.ndim(h) == 0:
-        return _constant_h_estimates(sorted_columns(positions, order, dtype), vol_s, field_s,
-                                     target_sorted, target_original, cells, h, kernels,
-                                     gradients, dim, dtype, disorder)  # fmt: skip
-    pos_s = np.ascontiguousarray(positions[order], dtype=dtype)
-    n = pos_s.shape[0]
-    nk = len(kernels)
-    is_target = np.zeros(n, dtype=np.bool_)
-    is_target[target_sorted] = True
-    out_g = np.zeros((nk, n, dim), dtype=dtype)
-    out_s = np.zeros((nk, n, dim), dtype=dtype)
-    out_count = np.zeros(n, dtype=np.int64)
-    common = (pos_s, vol_s, field_s, target_sorted, is_target, cells.origin,
-              float(cells.cell_size), cells.shape, cells.start, cells.reach)  # fmt: skip
-    want_dh = "standard_gradh" in gradients  # (routed here with a varying h only)
-    out_dh = np.zeros((nk, n if want_dh else 0), dtype=dtype)
-    _basic_pass_varied(*common, h, form, *stack_tables(kernels, dim, dtype), want_dh,
-                       out_g, out_s, out_count, out_dh)  # fmt: skip
-    dh = out_dh[:, target_sorted] if want_dh else None
-    return _gradient_forms(out_g[:, target_sorted], out_s[:, target_sorted],
-                           out_count[target_sorted], field_s[target_sorted], dh, grad_h,
-                           target_original, kernels, gradients, dim, dtype)  # fmt: skip
-
-
 def _constant_h_estimates(columns, vol_s, field_s, target_sorted, target_original, cells, h,
                           kernels, gradients, dim, dtype, disorder=False):  # fmt: skip
-    """Standard, difference and symmetric gradients at one h from the specialised pass
-    (:mod:`sphstudy.core.passes`): one walk for every kernel, Σ V ∇W only when asked for (or
-    for ``disorder``, with the correction matrix: ``Estimates.disorder``)."""
+    """The Estimates of the estimators that need only the basic sums, at one h, from the
+    specialised gradient pass (:mod:`sphstudy.core.passes`): one walk for every kernel,
+    Σ V ∇W only where a requested finishing reads it (or for ``disorder``, with the
+    correction matrix: ``Estimates.disorder``), then each target finished from its row."""
     n_targets = target_sorted.shape[0]
     nk = len(kernels)
-    want_forms = any(name in gradients for name in ("difference", "symmetric"))
-    want_s = disorder or want_forms
-    out_g = np.zeros((nk, n_targets, dim), dtype=dtype)
-    out_s = np.zeros((nk, n_targets if want_s else 0, dim), dtype=dtype)
+    requested = [GRADIENTS[e] for e in gradients]
+    done = _Finishing(requested, 0, nk, n_targets, dim, dtype)
+    # Σ V ∇W is the basic group's second sum; a finishing that reads only the first (the
+    # standard form) lets the pass skip it
+    want_s = disorder or any(e.name != "standard" for e in requested)
+    # the pass writes both sums into their slots of the rows the finishing reads
+    rows = np.zeros((nk, n_targets, done.n_row), dtype=dtype)
+    out_g = rows[:, :, done.offsets["G"]:done.offsets["G"] + dim]
+    out_s = rows[:, :, done.offsets["G1"]:done.offsets["G1"] + dim] if want_s else rows[:, :0]
     out_count = np.zeros(n_targets, dtype=np.int64)
     out_m = (np.zeros((nk, n_targets, dim, dim), dtype=dtype),) if disorder else ()
     gradient_pass(kernels, dim, want_s, dtype, disorder)(
         *columns, vol_s, field_s, target_sorted, target_original, cells.origin,
         float(cells.cell_size), cells.shape, cells.start, cells.reach, dtype.type(h), out_g,
         out_s, out_count, *out_m)  # fmt: skip
-    a_val = np.empty(n_targets, dtype=dtype)
-    a_val[target_original] = field_s[target_sorted]
-    result = _gradient_forms(out_g, out_s if want_forms else None, out_count, a_val, None,
-                             None, None, kernels, gradients, dim, dtype)  # fmt: skip
+    a_vals = np.empty(n_targets, dtype=dtype)
+    a_vals[target_original] = field_s[target_sorted]
+    finish_rows()(rows, a_vals, np.zeros((n_targets, dim), dtype=dtype), dim, *done.arguments)
+    result = done.estimates(requested, kernels, gradients, (), out_count, lambda v: v)
     if disorder:
         result.disorder = (out_s, out_m[0])
-    return result
-
-
-def _gradient_forms(g_all, s_all, count, a_values, dh, grad_h, target_original, kernels,
-                    gradients, dim, dtype):  # fmt: skip
-    """The Estimates of the basic forms from Σ V A ∇W (``g_all``), Σ V ∇W (``s_all``, or
-    None when neither difference nor symmetric is asked) and the grad-h sum (``dh``), all
-    in sorted-target order, put back in the targets' order by ``target_original`` (or
-    already in it, and used as they are, where that is None)."""
-    n_targets = count.shape[0]
-
-    def in_order(values):
-        return _in_target_order(values, target_original)
-
-    result = Estimates(neighbour_count=in_order(count))
-    a_val = a_values[:, None]
-    for ki, kernel in enumerate(kernels):
-        g = g_all[ki]
-        forms = {"standard": g}
-        if s_all is not None:
-            s = s_all[ki]
-            forms.update(difference=g - a_val * s, symmetric=g + a_val * s)
-        if dh is not None:
-            forms["standard_gradh"] = g + dh[ki][:, None] * grad_h
-        result.gradients[kernel.label] = {name: in_order(forms[name])
-                                          for name in GRADIENT_ESTIMATORS if name in gradients}
-        result.laplacians[kernel.label] = {}
-        result.fallback_flags[kernel.label] = np.zeros(n_targets, dtype=np.int64)
-        result.shepard_sum[kernel.label] = np.zeros(n_targets, dtype=dtype)
-        result.condition[kernel.label] = {}
     return result
 
 
@@ -994,7 +476,7 @@ def _disorder_pass(
     x = np.zeros(3, dtype=pos.dtype)
     for t in range(targets.shape[0]):
         ia = targets[t]
-        r2max, inv_h = _target_scales(kappas, norms, hs[ia], dim, wscale, gscale)
+        r2max, inv_h = target_scales(kappas, norms, hs[ia], dim, wscale, gscale)
         n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, reach, ranges)
         nearest = np.inf
         for run in range(n_runs):

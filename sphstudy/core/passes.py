@@ -6,7 +6,8 @@ their loops nor keep the kernels' coefficients in registers.  At one h this modu
 writes each pass out as Python source with all of that fixed: :func:`gradient_pass`
 (the sums :math:`\sum_b V_b A_b \nabla W_{ab}` and :math:`\sum_b V_b \nabla W_{ab}` of
 ``standard``, ``difference`` and ``symmetric``), :func:`full_pass` (every sum of the
-other estimators and the Laplacians, finished by :func:`sphstudy.core.contract.finish_target`) and
+other estimators and the Laplacians, each finished by its function of
+:mod:`sphstudy.core.finishing`) and
 :func:`disorder_pass` (the disorder statistics' sums and the nearest distance).  All
 share one walk (:func:`_walk`):
 
@@ -45,10 +46,8 @@ for the rest of the package.
 from __future__ import annotations
 
 import fcntl
-import functools
 import hashlib
 import importlib.util
-import inspect
 import itertools
 import os
 import sys
@@ -57,17 +56,16 @@ from pathlib import Path
 
 import numpy as np
 
-from sphstudy.core import contract
-from sphstudy.core.contract import (
-    NEED_LAP_B,
-    NEED_LAP_C,
-    NEED_MATRIX,
-    NEED_RK,
-    NEED_SHEPARD,
-    WORK_SHAPE,
-    scratch_layout,
-)
+from sphstudy.core import estimators
+from sphstudy.core.contract import WORK_SHAPE, groups_of, layout
 from sphstudy.core.kernels import KIND_GAUSSIAN
+from sphstudy.core.sum_source import (
+    declarations_digest,
+    entries,
+    finishing_source,
+    render,
+    term_parts,
+)
 
 __all__ = ["pass_cache_dir", "gradient_source", "gradient_pass", "disorder_source",
            "nearest_source", "disorder_pass", "full_source", "full_pass", "load_pass"]
@@ -106,12 +104,6 @@ def pass_cache_dir() -> Path:
 def _literal(value) -> str:
     """A constant of the working dtype (F is the generated module's float type)."""
     return f"F({float(value)!r})"
-
-
-def _upper(dim: int, order: int = 2) -> list[tuple]:
-    """The independent entries (i ≤ j ≤ …) of a symmetric tensor of this order, in the
-    order of :func:`sphstudy.core.contract.sym_pairs` (the corrected Laplacian's index m)."""
-    return list(itertools.combinations_with_replacement(range(dim), order))
 
 
 def _horner(coefficients, u: str) -> str:
@@ -311,40 +303,71 @@ def _module(tables, dim, dtype, what, name, args, body, fastmath=FASTMATH,
 _GRID = "targets, slots, origin, cell_size, shape, start, reach, h"
 
 
-def _matrix_lines(nk: int, dim: int, out: str) -> tuple[list, list, list]:
-    """(init, pair, finish) lines of the correction matrix M = −Σ V sc d⊗d per kernel,
-    summed once per independent entry (it is symmetric: d(d+1)/2) and written whole to
-    ``out[k, o]``; ``vs{k}`` = V_b sc_k must be set before the pair lines."""
-    upper = _upper(dim)
-    init = [f"m{k}_{i}{j} = zero" for k in range(nk) for i, j in upper]
-    pair = [f"m{k}_{i}{j} -= vs{k} * d{i} * d{j}" for k in range(nk) for i, j in upper]
-    finish = []
+def _names(k: int) -> dict:
+    """What each pair symbol is called in a specialised pass, for kernel k."""
+    return {"v": f"vol{k}[i]", "sc": f"sc{k}", "w": f"w{k}", "b": "b", "a": "a_val",
+            "dab": "dab", "x": lambda i: f"d{i}", "kv": lambda m: f"kv{m}",
+            "mu": lambda m: f"mu{m}"}  # fmt: skip
+
+
+def _declared_sums(declared, dim: int, nk: int):
+    """Registers of the declared sums ``declared`` (Sum entries), one per kernel and
+    independent entry: ``(init, pair, stores)``, with ``stores`` a list of
+    ``(kernel, sum, register, flat offsets)``."""
+    init, pair, stores = [], [], []
     for k in range(nk):
-        for i, j in upper:
-            finish += [f"{out}[{k}, o, {i}, {j}] = m{k}_{i}{j}"]
-            finish += [f"{out}[{k}, o, {j}, {i}] = m{k}_{i}{j}"] if i != j else []
-    return init, pair, finish
+        for entry in declared:
+            sign = term_parts(entry.term)[0]
+            for index, flats in entries(entry, dim, symmetric=True):
+                register = f"s_{entry.name}_{k}_{flats[0]}"
+                init.append(f"{register} = zero")
+                op = "-=" if sign < 0 else "+="
+                text = render(entry.term, _names(k), {c: str(v) for c, v in index.items()},
+                              _literal)
+                pair.append(f"{register} {op} {text}")
+                stores.append((k, entry, register, flats))
+    return init, pair, stores
+
+
+def _pair_prelude(declared, dim: int) -> tuple[list, bool]:
+    """The per-pair values the terms of ``declared`` read beyond the walk's (A_b, A_b − A_a,
+    the Laplacian's kv and μ), and whether they read W (the walk then evaluates it)."""
+    symbols = set().union(*(term_parts(e.term)[2] for e in declared))
+    lines = ["b = fld[i]"] if symbols & {"b", "dab"} else []
+    lines += ["dab = b - a_val"] if "dab" in symbols else []
+    if symbols & {"kv", "mu"}:  # kv_m = x_p x_l / r² (0 at r = 0), mu_m = x_p x_l (halved
+        # on the diagonal)
+        lines.append("ir2 = inv_r * inv_r if r2 > zero else zero")
+        for m, (p, q) in enumerate(itertools.combinations_with_replacement(range(dim), 2)):
+            lines.append(f"kv{m} = d{p} * d{q} * ir2")
+            lines.append(f"mu{m} = " + (f"{_literal(0.5)} * d{p} * d{q}" if p == q
+                                       else f"d{p} * d{q}"))  # fmt: skip
+    return lines, "w" in symbols
+
+
+def _by_name(group: str, name: str):
+    return next(e for e in estimators.SUMS[group] if e.name == name)
 
 
 def gradient_source(tables, dim: int, want_s: bool, dtype, want_m: bool = False) -> str:
     """The Python source of one specialised gradient pass (see :func:`gradient_pass`)."""
     dtype = np.dtype(dtype)
-    axes = range(dim)
     nk = len(tables)
     want_s = want_s or want_m
-    init = [f"{v}{k}_{a} = zero" for k in range(nk) for a in axes
-            for v in (("g", "s") if want_s else ("g",))] + ["count = zero"]  # fmt: skip
+    g, s = _by_name("basic", "G"), _by_name("basic", "G1")
+    declared = [g] + ([s] if want_s else []) + ([_by_name("matrix", "M")] if want_m else [])
+    init, pair, stores = _declared_sums(declared, dim, nk)
+    prelude, _ = _pair_prelude(declared, dim)
     # counted in the working dtype, exact (< 2^24), so that no int64 lane narrows the vectors
-    pair = ["count += F(1.0) if inside else zero", "ab = fld[i]"]
-    for k in range(nk):
-        pair += [f"vs{k} = vol{k}[i] * sc{k}", f"vas{k} = vs{k} * ab"]
-        pair += [f"g{k}_{a} += vas{k} * d{a}" for a in axes]
-        pair += [f"s{k}_{a} += vs{k} * d{a}" for a in axes] if want_s else []
-    finish = [f"out_g[{k}, o, {a}] = g{k}_{a}" for k in range(nk) for a in axes]
-    finish += [f"out_s[{k}, o, {a}] = s{k}_{a}" for k in range(nk) for a in axes] if want_s else []
-    if want_m:
-        m_init, m_pair, m_finish = _matrix_lines(nk, dim, "out_m")
-        init, pair, finish = init + m_init, pair + m_pair, finish + m_finish
+    init += ["count = zero"]
+    pair = ["count += F(1.0) if inside else zero", *prelude, *pair]
+    out = {g.name: "out_g", s.name: "out_s", "M": "out_m"}
+    finish = []
+    for k, entry, register, flats in stores:
+        for flat in flats:
+            where = (f"{k}, o, {flat}" if entry.name != "M"
+                     else f"{k}, o, {flat // dim}, {flat % dim}")  # fmt: skip
+            finish.append(f"{out[entry.name]}[{where}] = {register}")
     finish += ["out_count[o] = int(count)"]
     what = "Σ V A ∇W and Σ V ∇W" if want_s else "Σ V A ∇W"
     what += " and Σ V ∇W ⊗ (x_b − x_a)" if want_m else ""
@@ -356,18 +379,16 @@ def gradient_source(tables, dim: int, want_s: bool, dtype, want_m: bool = False)
 def disorder_source(tables, dim: int, dtype) -> str:
     """The Python source of one specialised disorder pass (see :func:`disorder_pass`)."""
     dtype = np.dtype(dtype)
-    axes = range(dim)
-    nk = len(tables)
-    m_init, m_pair, m_finish = _matrix_lines(nk, dim, "out_matrix")
-    init = [f"z{k}_{a} = zero" for k in range(nk) for a in axes] + m_init
-    pair = [f"vs{k} = vol{k}[i] * sc{k}" for k in range(nk)]
-    pair += [f"z{k}_{a} += vs{k} * d{a}" for k in range(nk) for a in axes] + m_pair
-    finish = [f"out_zeroth[{k}, o, {a}] = z{k}_{a}" for k in range(nk) for a in axes] + m_finish
+    declared = [_by_name("basic", "G1"), _by_name("matrix", "M")]
+    init, pair, stores = _declared_sums(declared, dim, len(tables))
+    finish = []
+    for k, entry, register, flats in stores:
+        for flat in flats:
+            finish.append(f"out_zeroth[{k}, o, {flat}] = {register}" if entry.name == "G1"
+                          else f"out_matrix[{k}, o, {flat // dim}, {flat % dim}] = {register}")
     return _module(tables, dim, dtype, "Σ V ∇W and Σ V ∇W ⊗ (x_b − x_a)", "disorder_pass",
                    f"vol, {_GRID}, out_zeroth, out_matrix",
                    _walk(tables, dim, dtype, init, pair, finish, runs=("vol",)))  # fmt: skip
-
-
 def nearest_source(tables, dim: int, dtype) -> str:
     """The Python source of the nearest-distance walk (see :func:`disorder_pass`).
 
@@ -389,112 +410,38 @@ def nearest_source(tables, dim: int, dtype) -> str:
 def full_source(tables, dim: int, flags: int, dtype) -> str:
     """The Python source of one specialised general pass (see :func:`full_pass`).
 
-    Each sum the requested estimators need (``flags``: the need bits of
-    :mod:`sphstudy.core.contract`) is a register per kernel, and each symmetric tensor is
-    summed once per independent entry (the correction matrix and the rk1 moments d(d+1)/2,
-    the rk1 third moment (d+2 choose 3)); per target they are written into the shared
-    scratch layout (:func:`~sphstudy.core.contract.scratch_layout`) and finished by
-    :func:`sphstudy.core.contract.finish_target`.
+    Each declared sum of the groups the need bits ``flags`` ask for
+    (:func:`sphstudy.core.contract.groups_of`) is a register per kernel and independent
+    entry (a symmetric tensor's once per entry i ≤ j ≤ …); per target they are written
+    into the scratch row of :func:`sphstudy.core.contract.layout` and every estimator
+    whose sums it holds is finished (:func:`sphstudy.core.sum_source.finishing_source`).
     """
     dtype = np.dtype(dtype)
-    axes = list(range(dim))
     nk = len(tables)
-    need_shep = bool(flags & NEED_SHEPARD)
-    need_mat = bool(flags & NEED_MATRIX)
-    need_rk = bool(flags & NEED_RK)
-    need_lb = bool(flags & NEED_LAP_B)
-    need_lc = bool(flags & NEED_LAP_C)
-    (oG, oG1, oS0, oF0, oM, om1, om2, oT, oF1, oH, oB, oEK, oPK, oRK, oQ, oDH,
-     n_acc) = scratch_layout.py_func(dim)  # fmt: skip
-    pairs2 = _upper(dim)  # also the Laplacian's m ↔ (pk, pl)
-    pairs3 = _upper(dim, 3)
-    ns = len(pairs2)
-    sums = {}  # register → (kernel, expression added per pair, flat offsets it fills)
-    for k in range(nk):
-        def add(name, expr, offsets, k=k):
-            sums[f"{name}_k{k}"] = (k, expr, sorted(set(offsets)))
-
-        for a in axes:
-            add(f"g{a}", f"vbs{k} * d{a}", [oG + a])
-            add(f"s{a}", f"vs{k} * d{a}", [oG1 + a])
-        if need_shep or need_rk:  # rk1 reads Σ V W and Σ V A W too
-            add("S0", f"vw{k}", [oS0])
-            add("F0", f"vwb{k}", [oF0])
-        if need_mat:
-            for i, j in pairs2:
-                add(f"M{i}{j}", f"-vs{k} * dd{i}{j}", [oM + i * dim + j, oM + j * dim + i])
-        if need_rk:
-            for i in axes:
-                add(f"m1{i}", f"vw{k} * d{i}", [om1 + i])
-                add(f"F1{i}", f"vwb{k} * d{i}", [oF1 + i])
-            for i, j in pairs2:
-                add(f"m2{i}{j}", f"vw{k} * dd{i}{j}", [om2 + i * dim + j, om2 + j * dim + i])
-                add(f"H{i}{j}", f"vbs{k} * dd{i}{j}", [oH + i * dim + j, oH + j * dim + i])
-            for trio in pairs3:
-                add("T" + "".join(map(str, trio)),
-                    f"vs{k} * ddd{''.join(map(str, trio))}",
-                    [oT + (i * dim + j) * dim + g for i, j, g in itertools.permutations(trio)])
-        if need_lb:  # B = Σ V (A_a − A_b) ψ, ψ = 2 w'/r / r = 2 sc
-            add("B", f"-{_literal(2.0)} * vs{k} * dab", [oB])
-        if need_lc:  # with kvw_m = ψ x_p x_l / r² (the Brookshaw weight tensor's entry m)
-            for m in range(ns):
-                add(f"EK{m}", f"vol{k}[i] * dab * kvw{k}_{m}", [oEK + m])
-                for i in axes:
-                    add(f"PK{m}_{i}", f"-vol{k}[i] * d{i} * kvw{k}_{m}", [oPK + m * dim + i])
-                    add(f"Q{m}_{i}", f"vs{k} * mu{m} * d{i}", [oQ + m * dim + i])
-                for n2 in range(ns):
-                    add(f"RK{m}_{n2}", f"vol{k}[i] * kvw{k}_{m} * mu{n2}",
-                        [oRK + m * ns + n2])
-    pair = ["count += F(1.0) if inside else zero", "b = fld[i]", "dab = b - a_val"]
-    if need_lc:  # kv_m = x_p x_l / r² (0 at r = 0), mu_m = x_p x_l (halved on the diagonal)
-        pair.append("ir2 = inv_r * inv_r if r2 > zero else zero")
-        for m, (p, q) in enumerate(pairs2):
-            pair.append(f"kv{m} = d{p} * d{q} * ir2")
-            pair.append(f"mu{m} = " + (f"{_literal(0.5)} * d{p} * d{q}" if p == q
-                                      else f"d{p} * d{q}"))  # fmt: skip
-    # the monomials of x shared by every kernel's tensor sums, each computed once per pair
-    if need_mat or need_rk:
-        pair += [f"dd{i}{j} = d{i} * d{j}" for i, j in pairs2]
-    if need_rk:
-        pair += [f"ddd{i}{j}{g} = dd{i}{j} * d{g}" for i, j, g in pairs3]
-    for k in range(nk):
-        pair += [f"vs{k} = vol{k}[i] * sc{k}", f"vbs{k} = vs{k} * b"]
-        if need_shep or need_rk:
-            pair += [f"vw{k} = vol{k}[i] * w{k}", f"vwb{k} = vw{k} * b"]
-        if need_lc:
-            pair += [f"kvw{k}_{m} = {_literal(2.0)} * sc{k} * kv{m}" for m in range(ns)]
-    pair += [f"{name} += {expr}" for name, (_, expr, _) in sums.items()]
-    init = ["a_val = field[ia]", "count = zero"] + [f"{name} = zero" for name in sums]
+    sums = estimators.sum_groups()
+    declared = [entry for g in groups_of(flags) for entry in sums[g]]
+    offsets, n_row = layout(dim, flags)
+    init, pair, stores = _declared_sums(declared, dim, nk)
+    prelude, values = _pair_prelude(declared, dim)
+    init = ["a_val = field[ia]", "count = zero", *init]
+    pair = ["count += F(1.0) if inside else zero", *prelude, *pair]
     finish = ["acc[:, :] = zero"]
-    for name, (k, _, offsets) in sums.items():
-        finish += [f"acc[{k}, {o}] = {name}" for o in offsets]
+    for k, entry, register, flats in stores:
+        finish += [f"acc[{k}, {offsets[entry.name] + flat}] = {register}" for flat in flats]
     finish += ["out_count[o] = int(count)",
-               "finish_target(acc, o, a_val, grad_h, dim, flags, want_grad, want_lap, "
-               "cond_limit, pk, pl, work, out_grad, out_lap, out_flag, out_cond, out_density)"]
-    body = [f"acc = np.zeros(({nk}, {n_acc}), dtype=F)", f"work = np.zeros({WORK_SHAPE}, dtype=F)",
-            f"dim = {dim}"] + _walk(tables, dim, dtype, init, pair, finish,
-                                    values=need_shep or need_rk, runs=("field", "vol"))  # fmt: skip
-    digest = _finishing_digest()
-    text = _module(tables, dim, dtype, f"the general pass's sums (needs {flags})", "full_pass",
-                   f"vol, field, {_GRID}, grad_h, flags, want_grad, want_lap, cond_limit, pk, "
-                   "pl, out_grad, out_lap, out_flag, out_cond, out_density, out_count", body,
+               "finish_target(acc, o, a_val, grad_h, dim, cond_limit, est_off, o_density, "
+               "work, cond, out_grad, out_lap, out_flag, out_cond, out_density)"]
+    body = [f"acc = np.zeros(({nk}, {max(n_row, 1)}), dtype=F)",
+            f"work = np.zeros({WORK_SHAPE}, dtype=F)", "cond = np.empty(9)",
+            f"dim = {dim}"] + _walk(tables, dim, dtype, init, pair, finish, values=values,
+                                    runs=("field", "vol"))  # fmt: skip
+    text = _module(tables, dim, dtype, f"the sums of {', '.join(groups_of(flags))}",
+                   "full_pass", f"vol, field, {_GRID}, grad_h, est_off, o_density, cond_limit, "
+                   "out_grad, out_lap, out_flag, out_cond, out_density, out_count", body,
                    kernel_fastmath=FASTMATH_KERNEL_GENERAL)
-    return text.replace("import numpy as np\n", "import numpy as np\n\n"
-                        "from sphstudy.core.contract "
-                        f"import finish_target  # finishing {digest}\n", 1)
-
-
-@functools.cache
-def _finishing_digest() -> str:
-    """The finishing step and what it calls are compiled into a general pass's cache: its
-    text names their source, so that a change there is a new module rather than a stale
-    cached one.  The whole contract module (its functions and the registry-derived slots
-    they read as constants, whose values its text does not show), so that no callee or
-    constant is left out.  Once per process."""
-    finishing = inspect.getsource(contract)
-    finishing += repr({name: getattr(contract, name) for name in contract.__all__
-                       if not callable(getattr(contract, name))})  # fmt: skip
-    return hashlib.sha256(finishing.encode()).hexdigest()[:16]
+    return text.replace("import numpy as np\n", "import numpy as np\n"
+                        f"# declarations {declarations_digest()}\n"
+                        + "\n".join(finishing_source()) + "\n", 1)
 
 
 class _CompiledOnce:
@@ -591,9 +538,9 @@ def full_pass(kernels, dim: int, flags: int, dtype):
     """The compiled general pass at one h for these kernels, dimension, needs and dtype.
 
     Takes the position columns, volumes, field and cell list as :func:`gradient_pass`
-    does, then the arguments and outputs of ``sphstudy.core.operators._fused_pass`` from
-    ``grad_h`` on (``pk``, ``pl`` the Laplacian's symmetric index pairs), every per-target
-    array (``grad_h`` included) in slot order.
+    does, then ``grad_h``, the finishing offsets and the outputs of
+    :func:`sphstudy.core.general.general_pass` (the finishing arguments on), every
+    per-target array (``grad_h`` included) in slot order.
     """
     dtype = np.dtype(dtype)
     tables = [k.table(dim, dtype) for k in kernels]

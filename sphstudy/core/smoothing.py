@@ -49,7 +49,7 @@ import numpy as np
 
 from sphstudy.core.estimators import ADAPTIVE_FIRST_CAP
 from sphstudy.core.neighbours import build_cell_list, candidate_ranges
-from sphstudy.core.operators import kernel_f_df, stack_tables
+from sphstudy.core.tables import kernel_f_df, stack_tables
 
 __all__ = ["solve_adaptive", "adaptive_h", "AdaptiveH", "DEFAULT_TOLERANCE", "MAX_ITERATIONS"]
 

@@ -70,7 +70,7 @@ import numpy as np
 
 from sphstudy.core.kernels import Kernel
 from sphstudy.core.neighbours import build_cell_list, candidate_ranges
-from sphstudy.core.operators import kernel_f_df, stack_tables
+from sphstudy.core.tables import kernel_f_df, stack_tables
 
 __all__ = ["FORMS", "H_RULES", "Forces", "State", "start_state", "accelerations", "step",
            "time_step", "integrate", "lattice_density", "momentum", "energy"]  # fmt: skip

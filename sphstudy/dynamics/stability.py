@@ -48,7 +48,7 @@ import numba as nb
 import numpy as np
 
 from sphstudy.core.kernels import Kernel
-from sphstudy.core.operators import kernel_f_df, stack_tables
+from sphstudy.core.tables import kernel_f_df, stack_tables
 
 __all__ = ["FORMS", "swegle", "pairing", "dispersion", "linear_growth_rate", "evolve",
            "TensileRun", "tensile_run", "GROWTH_THRESHOLD", "dispersion_3d", "dispersion_3d_matrix",

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sphstudy.core import metrics
+from sphstudy.core.estimators import GRADIENTS
 from sphstudy.core.fields import PlaneWave
 from sphstudy.core.kernels import Kernel
 from sphstudy.core.lattice import (
@@ -413,7 +414,7 @@ def measure_set(pset, kernels, test_field, gradients=FIXED_H_GRADIENTS, laplacia
             part.maxima[f"{label}/condition/{name}/max"] = (float(finite.max()) if finite.size
                                                            else 0.0)  # fmt: skip
         # keys follow the request, never the data: every rank must hold the same keys
-        if {"shepard", "rk1"} & set(gradients):
+        if any("shepard" in GRADIENTS[e].needs for e in gradients):  # Σ V W was summed
             shepard = est.shepard_sum[label]
             empty = shepard.size == 0
             part.maxima[f"{label}/shepard/max"] = -np.inf if empty else float(shepard.max())
