@@ -189,3 +189,23 @@ def test_a_corrected_laplacian_that_falls_back_carries_brookshaws_value(rng):
     np.testing.assert_array_equal(flags, ~(cond <= limit))
     np.testing.assert_array_equal(laps["corrected"][flags], laps["brookshaw"][flags])
     assert np.all(np.isfinite(laps["corrected"]))
+
+
+def test_a_corrected_laplacian_asked_for_alone_falls_back_to_brookshaws_value(rng):
+    # given the slab, and the corrected Laplacian asked for without Brookshaw's (before the
+    # registry said that it reads Brookshaw's sum, such a pass never summed it, and a
+    # particle that fell back got 0)
+    positions, n_targets, volumes, h = _flattened_slab(rng)
+    values = np.sin(4.0 * positions[:, 0]) + positions[:, 1] ** 2
+    alone = evaluate(positions, n_targets, volumes, values, [KERNEL], h, gradients=(),
+                     laplacians=("corrected",))  # fmt: skip
+    brookshaw = evaluate(positions, n_targets, volumes, values, [KERNEL], h, gradients=(),
+                         laplacians=("brookshaw",))  # fmt: skip
+    label = KERNEL.label
+    flags = alone.fallback_flags[label] & FALLBACK_BITS["laplacian_corrected"] != 0
+    # then the particles that fall back carry Brookshaw's value, as in the pass with both,
+    # to the round-off of its sum (a pass of other sums adds it in another order)
+    assert 10 <= np.count_nonzero(flags) <= n_targets - 10
+    want = brookshaw.laplacians[label]["brookshaw"][flags]
+    got = alone.laplacians[label]["corrected"][flags]
+    assert np.max(np.abs(got - want)) <= 1e-12 * np.max(np.abs(want))
