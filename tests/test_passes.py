@@ -63,13 +63,16 @@ def test_a_specialised_pass_finishes_through_the_registrys_functions_and_names_t
     # when the specialised general pass's source is written
     source = passes.full_source([table], 2, flags, np.float64)
     # then the only names of the package it imports are the finishing functions the registry
-    # names, one per estimator, under the digest of their source, the contract's and the
-    # registry's (a change there is a new pass)
+    # names for the estimators those sums serve (all but standard_gradh, which reads ∂W/∂h),
+    # under the digest of their source, the contract's and the registry's (a change there is
+    # a new pass)
     imports = sorted(line.split(" import ")[1].split(" as ")[0] for line in source.splitlines()
                      if line.startswith("from sphstudy"))  # fmt: skip
+    held = set(contract.groups_of(flags))
     named = [e.finish.split(":")[1] for e in (*estimators.GRADIENTS.values(),
-                                              *estimators.LAPLACIANS.values())]  # fmt: skip
-    assert imports == sorted(named)
+                                              *estimators.LAPLACIANS.values())
+             if set(estimators.needs_of(e)) <= held]  # fmt: skip
+    assert imports == sorted(named) and "standard_gradh" not in imports
     assert f"# declarations {declarations_digest()}" in source
     # and its scratch rows are the contract's layout and work shape
     assert f"acc = np.zeros((1, {contract.layout(2, flags)[1]}), dtype=F)" in source

@@ -682,6 +682,7 @@ def _probe_table(kern, dim, dtype):
 def _pass_anatomy(pset, volumes, values, kern, h, dtype, repeat):
     """Candidates per pair, ns per candidate and per pair, and the kernel's share of the
     specialised standard pass, timed on the cell-sorted arrays (the pass alone)."""
+    from sphstudy.core.contract import condition_limit, finishing_offsets
     from sphstudy.core.passes import gradient_source, load_pass
 
     cells = build_cell_list(pset.positions, kern.kappa * h)
@@ -695,13 +696,22 @@ def _pass_anatomy(pset, volumes, values, kern, h, dtype, repeat):
     out = {}
     for label, table in (("pass", kern.table(3, dtype)), ("probe", _probe_table(kern, 3, dtype))):
         fn = load_pass(gradient_source([table], 3, False, dtype))
-        grad = np.zeros((1, targets.size, 3), dtype=dtype)
-        count = np.zeros(targets.size, dtype=np.int64)
+        n = targets.size
+        count = np.zeros(n, dtype=np.int64)
+        # the standard form's finishing only (the other rows of the offsets off)
+        est_off = finishing_offsets(3, 0)
+        est_off[1:] = -1
+        finishing = (np.zeros((n, 3), dtype=dtype), est_off, -1, condition_limit(dtype),
+                     np.zeros((1, est_off.shape[0], n, 3), dtype=dtype), np.zeros((1, 2, n)),
+                     np.zeros((1, n), dtype=np.int64), np.zeros((1, 3, n)),
+                     np.zeros((1, n), dtype=dtype))  # fmt: skip
 
-        def once(fn=fn, grad=grad, count=count):
-            return fn(*columns, vol, field, targets, np.arange(targets.size), cells.origin,
+        slots = np.arange(n)
+
+        def once(fn=fn, count=count, finishing=finishing, slots=slots):
+            return fn(*columns, vol, field, targets, slots, cells.origin,
                       float(cells.cell_size), cells.shape, cells.start, cells.reach,
-                      dtype.type(h), grad, grad, count)
+                      dtype.type(h), *finishing, count)
 
         once()
         out[label], candidates = _best(once, repeat)

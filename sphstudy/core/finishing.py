@@ -25,7 +25,8 @@ Every finishing function has one signature::
     for one it did not reach);
 
 and returns the fallback bits over its ``inverts`` (bit i: matrix i was ill-conditioned
-and the estimate fell back).  Every one is compiled with ``fastmath=False``: numba
+and the estimate fell back).  Every one is compiled with ``fastmath=False`` (and inlined
+into the generated ``finish_target``, which is too): numba
 otherwise gives a callee its caller's fast-math flags, and a generated pass's
 reassociation would then change the finishing arithmetic with where LLVM optimised it
 (rk1 results came out 1 ulp apart between a cold and a warm run, issue 33, finding 7).
@@ -41,7 +42,9 @@ from sphstudy.core.contract import invert
 __all__ = ["standard", "difference", "symmetric", "standard_gradh", "shepard", "corrected",
            "rk1", "brookshaw", "laplacian_corrected"]
 
-_finishing = nb.njit(cache=True, fastmath=False)
+# inlined into the generated finish_target (itself compiled without fast-math): a call per
+# estimator and target measured ~90 ns, the whole finishing of the standard form ~8 ns inlined
+_finishing = nb.njit(cache=True, fastmath=False, inline="always")
 
 
 @_finishing

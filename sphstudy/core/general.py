@@ -42,8 +42,7 @@ from sphstudy.core.sum_source import (
 from sphstudy.core.tables import GATHER, MEAN_H, MEAN_KERNEL, SCATTER
 
 __all__ = ["PAIR_SYMMETRIC_SYMBOLS", "all_slots", "pair_symmetric_groups", "general_source",
-           "general_pass", "pair_symmetric_source", "pair_symmetric_pass", "rows_source",
-           "finish_rows"]
+           "general_pass", "pair_symmetric_source", "pair_symmetric_pass"]
 
 PAIR_SYMMETRIC_SYMBOLS = frozenset({"v", "b", "a", "dab", "sc", "x", "dwdh"})
 
@@ -575,27 +574,3 @@ def pair_symmetric_pass():
     ``acc_p`` (nk, n, row length), zeroed, before the finishing arguments; ``out_count``
     is per particle (n,)."""
     return load_pass(pair_symmetric_source(), "pair_symmetric_pass")
-
-
-def rows_source() -> str:
-    """The Python source of :func:`finish_rows`."""
-    return _module("the finishing of per-target sums", [
-        "", "",
-        "@nb.njit(cache=True)",
-        f"def finish_rows(acc_t, a_vals, grad_h, dim, {_FINISHING_ARGS}):",
-        '    """finish_target for every target t of the sums acc_t[:, t]."""',
-        f"    work = np.zeros({WORK_SHAPE}, dtype=acc_t.dtype)",
-        "    cond = np.empty(9)",
-        "    for t in range(acc_t.shape[1]):",
-        "        finish_target(acc_t[:, t, :], t, a_vals[t], grad_h, dim, cond_limit, est_off, "
-        "o_density, work, cond, out_grad, out_lap, out_flag, out_cond, out_density)",
-    ])  # fmt: skip
-
-
-@functools.cache
-def finish_rows():
-    """The compiled finishing of sums a pass left per target: ``finish_rows(acc_t, a_vals,
-    grad_h, dim, *finishing)``, ``acc_t`` (nk, n_targets, row length) in the contract's
-    layout, ``a_vals`` (n_targets,), then the finishing arguments of :func:`general_pass`
-    from ``est_off`` on."""
-    return load_pass(rows_source(), "finish_rows")

@@ -82,7 +82,6 @@ from sphstudy.core.estimators import (
 )
 from sphstudy.core.general import (
     all_slots,
-    finish_rows,
     general_pass,
     pair_symmetric_groups,
     pair_symmetric_pass,
@@ -417,7 +416,7 @@ def _constant_h_estimates(columns, vol_s, field_s, target_sorted, target_origina
     """The Estimates of the estimators that need only the basic sums, at one h, from the
     specialised gradient pass (:mod:`sphstudy.core.passes`): one walk for every kernel,
     Σ V ∇W only where a requested finishing reads it (or for ``disorder``, with the
-    correction matrix: ``Estimates.disorder``), then each target finished from its row."""
+    correction matrix: ``Estimates.disorder``), each target finished in the pass."""
     n_targets = target_sorted.shape[0]
     nk = len(kernels)
     requested = [GRADIENTS[e] for e in gradients]
@@ -425,22 +424,17 @@ def _constant_h_estimates(columns, vol_s, field_s, target_sorted, target_origina
     # Σ V ∇W is the basic group's second sum; a finishing that reads only the first (the
     # standard form) lets the pass skip it
     want_s = disorder or any(e.name != "standard" for e in requested)
-    # the pass writes both sums into their slots of the rows the finishing reads
-    rows = np.zeros((nk, n_targets, done.n_row), dtype=dtype)
-    out_g = rows[:, :, done.offsets["G"]:done.offsets["G"] + dim]
-    out_s = rows[:, :, done.offsets["G1"]:done.offsets["G1"] + dim] if want_s else rows[:, :0]
     out_count = np.zeros(n_targets, dtype=np.int64)
-    out_m = (np.zeros((nk, n_targets, dim, dim), dtype=dtype),) if disorder else ()
+    out_disorder = ((np.zeros((nk, n_targets, dim), dtype=dtype),
+                     np.zeros((nk, n_targets, dim, dim), dtype=dtype)) if disorder else ())
     gradient_pass(kernels, dim, want_s, dtype, disorder)(
         *columns, vol_s, field_s, target_sorted, target_original, cells.origin,
-        float(cells.cell_size), cells.shape, cells.start, cells.reach, dtype.type(h), out_g,
-        out_s, out_count, *out_m)  # fmt: skip
-    a_vals = np.empty(n_targets, dtype=dtype)
-    a_vals[target_original] = field_s[target_sorted]
-    finish_rows()(rows, a_vals, np.zeros((n_targets, dim), dtype=dtype), dim, *done.arguments)
+        float(cells.cell_size), cells.shape, cells.start, cells.reach, dtype.type(h),
+        np.zeros((n_targets, dim), dtype=dtype), *done.arguments, out_count,
+        *out_disorder)  # fmt: skip
     result = done.estimates(requested, kernels, gradients, (), out_count, lambda v: v)
     if disorder:
-        result.disorder = (out_s, out_m[0])
+        result.disorder = out_disorder
     return result
 
 

@@ -356,24 +356,46 @@ def gradient_source(tables, dim: int, want_s: bool, dtype, want_m: bool = False)
     want_s = want_s or want_m
     g, s = _by_name("basic", "G"), _by_name("basic", "G1")
     declared = [g] + ([s] if want_s else []) + ([_by_name("matrix", "M")] if want_m else [])
+    offsets, n_row = layout(dim, 0)
     init, pair, stores = _declared_sums(declared, dim, nk)
     prelude, _ = _pair_prelude(declared, dim)
     # counted in the working dtype, exact (< 2^24), so that no int64 lane narrows the vectors
-    init += ["count = zero"]
+    init = ["a_val = field[ia]", *init, "count = zero"]
     pair = ["count += F(1.0) if inside else zero", *prelude, *pair]
-    out = {g.name: "out_g", s.name: "out_s", "M": "out_m"}
-    finish = []
+    finish = ["acc[:, :] = zero"]  # Σ V ∇W stays 0 where no finishing reads it
     for k, entry, register, flats in stores:
         for flat in flats:
-            where = (f"{k}, o, {flat}" if entry.name != "M"
-                     else f"{k}, o, {flat // dim}, {flat % dim}")  # fmt: skip
-            finish.append(f"{out[entry.name]}[{where}] = {register}")
-    finish += ["out_count[o] = int(count)"]
+            if entry.name == "M":
+                finish.append(f"out_m[{k}, o, {flat // dim}, {flat % dim}] = {register}")
+                continue
+            finish.append(f"acc[{k}, {offsets[entry.name] + flat}] = {register}")
+            if entry.name == s.name and want_m:  # the disorder statistics' zeroth sums
+                finish.append(f"out_s[{k}, o, {flat}] = {register}")
+    finish += ["out_count[o] = int(count)",
+               "finish_target(acc, o, a_val, grad_h, dim, cond_limit, est_off, o_density, "
+               "work, cond, out_grad, out_lap, out_flag, out_cond, out_density)"]
+    body = [f"acc = np.zeros(({nk}, {n_row}), dtype=F)",
+            f"work = np.zeros({WORK_SHAPE}, dtype=F)", "cond = np.empty(9)",
+            f"dim = {dim}"] + _walk(tables, dim, dtype, init, pair, finish,
+                                    runs=("field", "vol"))  # fmt: skip
     what = "Σ V A ∇W and Σ V ∇W" if want_s else "Σ V A ∇W"
     what += " and Σ V ∇W ⊗ (x_b − x_a)" if want_m else ""
-    outputs = "out_g, out_s, out_count" + (", out_m" if want_m else "")
-    return _module(tables, dim, dtype, what, "gradient_pass", f"vol, field, {_GRID}, {outputs}",
-                   _walk(tables, dim, dtype, init, pair, finish, runs=("field", "vol")))
+    outputs = (f"{_FINISHED}, out_count" + (", out_s, out_m" if want_m else ""))
+    return _with_finishing(_module(tables, dim, dtype, what, "gradient_pass",
+                                   f"vol, field, {_GRID}, {outputs}", body), 0)
+
+
+def _with_finishing(text: str, flags: int) -> str:
+    """A generated pass's text with the finishing of the estimators its sums serve,
+    inlined into it (a call per target measured ~100 ns), under the declarations' digest."""
+    return text.replace("import numpy as np\n", "import numpy as np\n"
+                        f"# declarations {declarations_digest()}\n"
+                        + "\n".join(finishing_source(flags, inline=True)) + "\n", 1)
+
+
+# the arguments after the cell list of a pass that finishes its targets
+_FINISHED = ("grad_h, est_off, o_density, cond_limit, out_grad, out_lap, out_flag, out_cond, "
+             "out_density")
 
 
 def disorder_source(tables, dim: int, dtype) -> str:
@@ -436,12 +458,9 @@ def full_source(tables, dim: int, flags: int, dtype) -> str:
             f"dim = {dim}"] + _walk(tables, dim, dtype, init, pair, finish, values=values,
                                     runs=("field", "vol"))  # fmt: skip
     text = _module(tables, dim, dtype, f"the sums of {', '.join(groups_of(flags))}",
-                   "full_pass", f"vol, field, {_GRID}, grad_h, est_off, o_density, cond_limit, "
-                   "out_grad, out_lap, out_flag, out_cond, out_density, out_count", body,
+                   "full_pass", f"vol, field, {_GRID}, {_FINISHED}, out_count", body,
                    kernel_fastmath=FASTMATH_KERNEL_GENERAL)
-    return text.replace("import numpy as np\n", "import numpy as np\n"
-                        f"# declarations {declarations_digest()}\n"
-                        + "\n".join(finishing_source()) + "\n", 1)
+    return _with_finishing(text, flags)
 
 
 class _CompiledOnce:
@@ -505,13 +524,16 @@ def gradient_pass(kernels, dim: int, want_s: bool, dtype, want_m: bool = False):
     volumes (n_kernels, n), the field (n,), the cell-sorted target indices, each
     target's row ``o`` in the outputs (``slots``: its index before sorting, so that the
     outputs need no reordering), the cell list's ``origin``, ``cell_size``, ``shape``,
-    ``start`` and ``reach``, one ``h``, and writes, for kernel k,
-    :math:`\sum_b V_b A_b \nabla W_{ab}` to ``out_g[k, o]``, :math:`\sum_b V_b \nabla W_{ab}`
-    to ``out_s[k, o]`` (when ``want_s`` or ``want_m``) and the number of particles within
-    the largest support (self included) to ``out_count[o]``.  With ``want_m`` it takes
-    ``out_m`` last and writes the correction matrix
-    :math:`M_a = \sum_b V_b \nabla W_{ab}\otimes(\mathbf x_b - \mathbf x_a)` (d, d) to
-    ``out_m[k, o]``: the disorder statistics' sums (:func:`disorder_pass`) in the same walk.
+    ``start`` and ``reach``, one ``h``, then ``grad_h`` and the finishing arguments of
+    :func:`sphstudy.core.general.general_pass`, and ``out_count``: it sums, for kernel
+    k, :math:`\sum_b V_b A_b \nabla W_{ab}` and (when ``want_s`` or ``want_m``)
+    :math:`\sum_b V_b \nabla W_{ab}`, finishes each target's estimators of the basic sums
+    into row ``o`` and writes the number of particles within the largest support (self
+    included) to ``out_count[o]``.  With ``want_m`` it takes ``out_s`` and ``out_m`` last
+    and writes :math:`\sum_b V_b \nabla W_{ab}` to ``out_s[k, o]`` and the correction
+    matrix :math:`M_a = \sum_b V_b \nabla W_{ab}\otimes(\mathbf x_b - \mathbf x_a)` (d, d)
+    to ``out_m[k, o]``: the disorder statistics' sums (:func:`disorder_pass`) in the same
+    walk.
     """
     dtype = np.dtype(dtype)
     tables = [k.table(dim, dtype) for k in kernels]

@@ -133,7 +133,7 @@ def entries(entry, dim: int, symmetric: bool = False) -> list[tuple[dict, list[i
     return out
 
 
-def finishing_source() -> list[str]:
+def finishing_source(flags: int | None = None, inline: bool = False) -> list[str]:
     """Source lines of ``finish_target(acc, t, a_val, grad_h, dim, cond_limit, est_off,
     o_density, work, cond, out_grad, out_lap, out_flag, out_cond, out_density)`` (``cond``
     a float64 scratch of 9 for the κ₁ of an estimator's matrices): per kernel k,
@@ -141,10 +141,17 @@ def finishing_source() -> list[str]:
     :func:`sphstudy.core.contract.finishing_offsets`, starts ≥ 0) finished by its
     function into ``out_grad[k, index, t]`` or ``out_lap[k, index, t]``, the κ₁ of each
     matrix it inverts into ``out_cond[k, row, t]`` and its fallbacks' bits into
-    ``out_flag[k, t]``; Σ V W (``acc[k, o_density]``, where held) into ``out_density``."""
+    ``out_flag[k, t]``; Σ V W (``acc[k, o_density]``, where held) into ``out_density``.
+
+    With need bits ``flags`` it holds only the estimators whose groups they include (a
+    skipped estimator's inlined code still costs: ~85 ns a target for all of them), and
+    with ``inline`` it is inlined into its caller."""
+    held = None if flags is None else set(contract.groups_of(flags))
     lines = []
     calls = []
     for row, (kind, index, entry) in enumerate(finishing_entries()):
+        if held is not None and not set(estimators.needs_of(entry)) <= held:
+            continue
         module, function = entry.finish.split(":")
         alias = f"finish_{kind}_{entry.name}"
         lines.append(f"from {module} import {function} as {alias}")
@@ -162,7 +169,8 @@ def finishing_source() -> list[str]:
             call.append(f"    if bits & {1 << i}:")
             call.append(f"        fl |= {estimators.FALLBACK_BITS[matrix]}")
         calls += call
-    lines += ["", "", '@nb.njit(cache=True, fastmath=False)',
+    options = ', inline="always"' if inline else ""
+    lines += ["", "", f"@nb.njit(cache=True, fastmath=False{options})",
               "def finish_target(acc, t, a_val, grad_h, dim, cond_limit, est_off, o_density, "
               "work, cond, out_grad, out_lap, out_flag, out_cond, out_density):",
               '    """Every estimator the pass holds the sums of, for target row t."""',
