@@ -1,0 +1,57 @@
+"""What compiling the generated passes costs: each request's first evaluate() from empty caches.
+
+One process per mode, each with a pass cache and a numba cache of its own (fresh
+directories), times the first evaluate() of a few requests on a 300-particle 3D box: the
+compile of their passes (the first also compiles the package's own functions).  Mode
+``inline`` is the package as it is (each finishing function inlined into the pass at numba's
+IR level); ``call`` generates the same passes with their finishing called instead.
+
+    .venv/bin/python tools/compile_cost.py [inline call]
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+
+_ONE_MODE = r'''
+import sys, time
+import numpy as np
+from sphstudy.core import passes
+from sphstudy.core.sum_source import declarations_digest, finishing_source
+
+if sys.argv[1] == "call":
+    def called(text, flags):
+        return text.replace("import numpy as np\n", "import numpy as np\n"
+                            f"# declarations {declarations_digest()}\n"
+                            + "\n".join(finishing_source(flags, inline=False)) + "\n", 1)
+    passes._with_finishing = called
+
+from sphstudy.core.kernels import get_kernel
+from sphstudy.core.operators import evaluate
+
+rng = np.random.default_rng(0)
+positions = rng.random((300, 3))
+volumes = np.full(300, 1 / 300)
+kernels = [get_kernel("cubic")]
+for gradients, laplacians in ((("standard",), ()), (("corrected",), ()),
+                              (("rk1",), ("brookshaw", "corrected"))):
+    t0 = time.perf_counter()
+    evaluate(positions, 50, volumes, positions[:, 0], kernels, 0.3, gradients, laplacians)
+    print(f"{sys.argv[1]:>6} {'+'.join(gradients + laplacians):>28}: "
+          f"{time.perf_counter() - t0:6.1f} s")
+'''
+
+
+def main() -> None:
+    for mode in sys.argv[1:] or ["inline", "call"]:
+        with tempfile.TemporaryDirectory() as tmp:
+            env = dict(os.environ, SPHSTUDY_PASS_CACHE=f"{tmp}/passes",
+                       NUMBA_CACHE_DIR=f"{tmp}/numba")  # fmt: skip
+            subprocess.run([sys.executable, "-c", _ONE_MODE, mode], env=env, check=True)
+
+
+if __name__ == "__main__":
+    main()
