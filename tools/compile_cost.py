@@ -3,10 +3,11 @@
 One process per mode, each with a pass cache and a numba cache of its own (fresh
 directories), times the first evaluate() of a few requests on a 300-particle 3D box: the
 compile of their passes (the first also compiles the package's own functions).  Mode
-``inline`` is the package as it is (each finishing function inlined into the pass at numba's
-IR level); ``call`` generates the same passes with their finishing called instead.
+``packaged`` is the package as it is (a pass's finishing inlined into it at numba's IR level
+unless an estimator it serves inverts a matrix); ``call`` generates the same passes with
+their finishing called instead.
 
-    .venv/bin/python tools/compile_cost.py [inline call]
+    .venv/bin/python tools/compile_cost.py [packaged call]
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ for gradients, laplacians in ((("standard",), ()), (("corrected",), ()),
 
 
 def main() -> None:
-    for mode in sys.argv[1:] or ["inline", "call"]:
+    for mode in sys.argv[1:] or ["packaged", "call"]:
         with tempfile.TemporaryDirectory() as tmp:
             env = dict(os.environ, SPHSTUDY_PASS_CACHE=f"{tmp}/passes",
                        NUMBA_CACHE_DIR=f"{tmp}/numba")  # fmt: skip

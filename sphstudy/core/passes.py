@@ -57,7 +57,7 @@ from pathlib import Path
 import numpy as np
 
 from sphstudy.core import estimators
-from sphstudy.core.contract import WORK_SHAPE, groups_of, layout
+from sphstudy.core.contract import WORK_SHAPE, finishing_entries, groups_of, layout
 from sphstudy.core.kernels import KIND_GAUSSIAN
 from sphstudy.core.sum_source import (
     declarations_digest,
@@ -386,11 +386,19 @@ def gradient_source(tables, dim: int, want_s: bool, dtype, want_m: bool = False)
 
 
 def _with_finishing(text: str, flags: int) -> str:
-    """A generated pass's text with the finishing of the estimators its sums serve,
-    inlined into it (a call per target measured ~100 ns), under the declarations' digest."""
+    """A generated pass's text with the finishing of the estimators its sums serve, under
+    the declarations' digest: inlined into the pass unless one of them inverts a matrix.
+
+    Measured in one process (``tools/finishing_ab.py --n 64``, inlined / called): Shepard
+    0.89 and the basic forms (a call per target ~100 ns, 5% of the standard form) gain from
+    inlining; corrected 1.00 and rk1 0.99–1.04 do not, and all six fused lose (1.08), and
+    each inlined inversion also compiles again in every pass (``tools/compile_cost.py``)."""
+    held = set(groups_of(flags))
+    inverts = any(entry.inverts for _, _, entry in finishing_entries()
+                  if set(estimators.needs_of(entry)) <= held)  # fmt: skip
     return text.replace("import numpy as np\n", "import numpy as np\n"
                         f"# declarations {declarations_digest()}\n"
-                        + "\n".join(finishing_source(flags, inline=True)) + "\n", 1)
+                        + "\n".join(finishing_source(flags, inline=not inverts)) + "\n", 1)
 
 
 # the arguments after the cell list of a pass that finishes its targets
