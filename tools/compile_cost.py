@@ -18,17 +18,12 @@ import sys
 import tempfile
 
 _ONE_MODE = r'''
-import sys, time
+import functools, sys, time
 import numpy as np
 from sphstudy.core import passes
-from sphstudy.core.sum_source import declarations_digest, finishing_source
 
 if sys.argv[1] == "call":
-    def called(text, flags):
-        return text.replace("import numpy as np\n", "import numpy as np\n"
-                            f"# declarations {declarations_digest()}\n"
-                            + "\n".join(finishing_source(flags, inline=False)) + "\n", 1)
-    passes._with_finishing = called
+    passes._with_finishing = functools.partial(passes._with_finishing, inline=False)
 
 from sphstudy.core.kernels import get_kernel
 from sphstudy.core.operators import evaluate

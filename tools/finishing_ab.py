@@ -13,6 +13,7 @@ gradients are.
 from __future__ import annotations
 
 import argparse
+import functools
 import time
 
 import numpy as np
@@ -28,7 +29,6 @@ def main() -> None:
     from sphstudy.core.kernels import get_kernel
     from sphstudy.core.lattice import size_box
     from sphstudy.core.neighbours import build_cell_list
-    from sphstudy.core.sum_source import declarations_digest, finishing_source
     from sphstudy.particles.case import build_periodic_set
 
     kernel = get_kernel("cubic")
@@ -39,14 +39,10 @@ def main() -> None:
     cells = build_cell_list(pset.positions, kernel.kappa * geom.h)
     gradients = tuple(args.estimators.split(","))
 
-    def called(text, flags):
-        return text.replace("import numpy as np\n", "import numpy as np\n"
-                            f"# declarations {declarations_digest()} (called)\n"
-                            + "\n".join(finishing_source(flags)) + "\n", 1)
-
     packaged = passes._with_finishing
     best, grads = {}, {}
     for _ in range(args.repeat):
+        called = functools.partial(packaged, inline=False)
         for label, writer in (("packaged", packaged), ("called", called)):
             passes._with_finishing = writer
             t0 = time.perf_counter()

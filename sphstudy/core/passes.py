@@ -385,20 +385,22 @@ def gradient_source(tables, dim: int, want_s: bool, dtype, want_m: bool = False)
                                    f"vol, field, {_GRID}, {outputs}", body), 0)
 
 
-def _with_finishing(text: str, flags: int) -> str:
+def _with_finishing(text: str, flags: int, inline: bool | None = None) -> str:
     """A generated pass's text with the finishing of the estimators its sums serve, under
     the declarations' digest: inlined into the pass unless one of them inverts a matrix.
 
     Measured in one process (``tools/finishing_ab.py --n 64``, inlined / called): Shepard
     0.89 and the basic forms (a call per target ~100 ns, 5% of the standard form) gain from
     inlining; corrected 1.00 and rk1 0.99–1.04 do not, and all six fused lose (1.08), and
-    each inlined inversion also compiles again in every pass (``tools/compile_cost.py``)."""
-    held = set(groups_of(flags))
-    inverts = any(entry.inverts for _, _, entry in finishing_entries()
-                  if set(estimators.needs_of(entry)) <= held)  # fmt: skip
+    each inlined inversion also compiles again in every pass (``tools/compile_cost.py``).
+    ``inline`` overrides the rule (the tools' A/B)."""
+    if inline is None:
+        held = set(groups_of(flags))
+        inline = not any(entry.inverts for _, _, entry in finishing_entries()
+                         if set(estimators.needs_of(entry)) <= held)  # fmt: skip
     return text.replace("import numpy as np\n", "import numpy as np\n"
                         f"# declarations {declarations_digest()}\n"
-                        + "\n".join(finishing_source(flags, inline=not inverts)) + "\n", 1)
+                        + "\n".join(finishing_source(flags, inline=inline)) + "\n", 1)
 
 
 # the arguments after the cell list of a pass that finishes its targets
