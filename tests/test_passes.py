@@ -62,12 +62,17 @@ def test_a_specialised_pass_finishes_through_the_registrys_functions_and_names_t
     flags = sum(contract.NEED_BITS.values()) & ~contract.NEED_DWDH
     # when the specialised general pass's source is written
     source = passes.full_source([table], 2, flags, np.float64)
-    # then the only names of the package it imports are the finishing functions the registry
-    # names for the estimators those sums serve (all but standard_gradh, which reads ∂W/∂h),
-    # under the digest of their source, the contract's and the registry's (a change there is
-    # a new pass)
-    imports = sorted(line.split(" import ")[1].split(" as ")[0] for line in source.splitlines()
-                     if line.startswith("from sphstudy"))  # fmt: skip
+    # then, as some of them invert a matrix, it calls the finishing module those need bits
+    # share with every other pass (compiled once), under the digest of the finishing
+    # functions' source, the contract's and the registry's (a change there is a new pass)
+    assert f"finish_target = shared_finishing({flags})" in source
+    finishing = passes.shared_finishing_source(flags)
+    assert f"# declarations {declarations_digest()}" in finishing
+    # and the only names of the package that module imports are the finishing functions the
+    # registry names for the estimators those sums serve (all but standard_gradh, which
+    # reads ∂W/∂h)
+    imports = sorted(line.split(" import ")[1].split(" as ")[0]
+                     for line in finishing.splitlines() if line.startswith("from sphstudy"))
     held = set(contract.groups_of(flags))
     named = [e.finish.split(":")[1] for e in (*estimators.GRADIENTS.values(),
                                               *estimators.LAPLACIANS.values())

@@ -39,7 +39,7 @@ from sphstudy.core.estimators import needs_of, sum_groups
 __all__ = ["SUM_NAMES", "NEED_BITS", "NEED_SHEPARD", "NEED_MATRIX", "NEED_RK", "NEED_LAP_B",
            "NEED_LAP_C", "NEED_DWDH", "need_flags", "groups_of", "slot_size", "layout",
            "finishing_entries", "finishing_offsets", "WORK_SHAPE", "sym_pairs",
-           "condition_limit", "norm1", "invert"]
+           "condition_limit", "store_row", "norm1", "invert"]
 
 # ------------------------------------------------------------------ the need bits
 # The group names a pass can be asked for, in the registry's order; a name's index is its
@@ -155,6 +155,15 @@ def sym_pairs(dim):
 def condition_limit(dtype) -> float:
     """κ₁ above which a correction falls back: ε^(-1/2) of ``dtype`` (see the module notes)."""
     return float(np.finfo(np.dtype(dtype)).eps ** -0.5)
+
+
+@nb.njit(cache=True)
+def store_row(row, values):
+    """``row[j] = values[j]`` for a tuple ``values``: a generated pass stores a target's
+    registers with one call, typed once per row length (an assignment per slot, each of
+    its own literal index, was typed separately: ~1 s of a pass's compile)."""
+    for j in range(len(values)):
+        row[j] = values[j]
 
 
 @nb.njit(cache=True, inline="always")

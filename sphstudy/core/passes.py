@@ -64,11 +64,13 @@ from sphstudy.core.sum_source import (
     entries,
     finishing_source,
     render,
+    shared_products,
     term_parts,
 )
 
 __all__ = ["pass_cache_dir", "gradient_source", "gradient_pass", "disorder_source",
-           "nearest_source", "disorder_pass", "full_source", "full_pass", "load_pass"]
+           "nearest_source", "disorder_pass", "full_source", "full_pass", "load_pass",
+           "shared_finishing", "shared_finishing_source"]
 
 _LOADED: dict = {}
 
@@ -287,6 +289,8 @@ def _module(tables, dim, dtype, what, name, args, body, fastmath=FASTMATH,
         "import numba as nb",
         "import numpy as np",
         "",
+        "from sphstudy.core.contract import store_row",
+        "",
         f"F = {'np.float64' if np.dtype(dtype) == np.float64 else 'np.float32'}",
         "",
         *_kernel_functions(tables, kernel_fastmath),
@@ -314,19 +318,30 @@ def _declared_sums(declared, dim: int, nk: int):
     """Registers of the declared sums ``declared`` (Sum entries), one per kernel and
     independent entry: ``(init, pair, stores)``, with ``stores`` a list of
     ``(kernel, sum, register, flat offsets)``."""
-    init, pair, stores = [], [], []
+    init, updates, stores = [], [], []
     for k in range(nk):
         for entry in declared:
             sign = term_parts(entry.term)[0]
             for index, flats in entries(entry, dim, symmetric=True):
                 register = f"s_{entry.name}_{k}_{flats[0]}"
                 init.append(f"{register} = zero")
-                op = "-=" if sign < 0 else "+="
                 text = render(entry.term, _names(k), {c: str(v) for c, v in index.items()},
                               _literal)
-                pair.append(f"{register} {op} {text}")
+                updates.append((register, "-=" if sign < 0 else "+=", text))
                 stores.append((k, entry, register, flats))
-    return init, pair, stores
+    return init, shared_products(updates), stores
+
+
+def _store_rows(stores, offsets, nk: int, n_row: int) -> list[str]:
+    """Each kernel's registers written into its scratch row ``acc[k]`` in one call
+    (:func:`sphstudy.core.contract.store_row`), 0 in every slot no register fills."""
+    rows = [["zero"] * n_row for _ in range(nk)]
+    for k, entry, register, flats in stores:
+        for flat in flats:
+            rows[k][offsets[entry.name] + flat] = register
+    if n_row == 0:
+        return []
+    return [f"store_row(acc[{k}], ({', '.join(row)},))" for k, row in enumerate(rows)]
 
 
 def _pair_prelude(declared, dim: int) -> tuple[list, bool]:
@@ -362,14 +377,13 @@ def gradient_source(tables, dim: int, want_s: bool, dtype, want_m: bool = False)
     # counted in the working dtype, exact (< 2^24), so that no int64 lane narrows the vectors
     init = ["a_val = field[ia]", *init, "count = zero"]
     pair = ["count += F(1.0) if inside else zero", *prelude, *pair]
-    finish = ["acc[:, :] = zero"]  # Σ V ∇W stays 0 where no finishing reads it
+    # Σ V ∇W stays 0 where no finishing reads it
+    finish = _store_rows([st for st in stores if st[1].name != "M"], offsets, nk, n_row)
     for k, entry, register, flats in stores:
         for flat in flats:
             if entry.name == "M":
                 finish.append(f"out_m[{k}, o, {flat // dim}, {flat % dim}] = {register}")
-                continue
-            finish.append(f"acc[{k}, {offsets[entry.name] + flat}] = {register}")
-            if entry.name == s.name and want_m:  # the disorder statistics' zeroth sums
+            elif entry.name == s.name and want_m:  # the disorder statistics' zeroth sums
                 finish.append(f"out_s[{k}, o, {flat}] = {register}")
     finish += ["out_count[o] = int(count)",
                "finish_target(acc, o, a_val, grad_h, dim, cond_limit, est_off, o_density, "
@@ -387,7 +401,8 @@ def gradient_source(tables, dim: int, want_s: bool, dtype, want_m: bool = False)
 
 def _with_finishing(text: str, flags: int, inline: bool | None = None) -> str:
     """A generated pass's text with the finishing of the estimators its sums serve, under
-    the declarations' digest: inlined into the pass unless one of them inverts a matrix.
+    the declarations' digest: inlined into the pass unless one of them inverts a matrix,
+    and then called from a module of its own (:func:`shared_finishing`).
 
     Measured in one process (``tools/finishing_ab.py --n 64``, inlined / called): Shepard
     0.89 and the basic forms (a call per target ~100 ns, 5% of the standard form) gain from
@@ -398,9 +413,29 @@ def _with_finishing(text: str, flags: int, inline: bool | None = None) -> str:
         held = set(groups_of(flags))
         inline = not any(entry.inverts for _, _, entry in finishing_entries()
                          if set(estimators.needs_of(entry)) <= held)  # fmt: skip
+    if inline:
+        finishing = "\n".join(finishing_source(flags, inline=True))
+    else:
+        finishing = ("from sphstudy.core.passes import shared_finishing\n"
+                     f"finish_target = shared_finishing({flags})")
     return text.replace("import numpy as np\n", "import numpy as np\n"
-                        f"# declarations {declarations_digest()}\n"
-                        + "\n".join(finishing_source(flags, inline=inline)) + "\n", 1)
+                        f"# declarations {declarations_digest()}\n" + finishing + "\n", 1)
+
+
+def shared_finishing(flags: int):
+    """The compiled ``finish_target`` of the estimators that the need bits ``flags`` serve
+    (:func:`sphstudy.core.sum_source.finishing_source`), one module for every pass that
+    calls it: its inverses and fallbacks compile once per need bits and argument types,
+    not again in each pass of another kernel, dimension or volume rule (4–5 s of the
+    20-odd of a pass with every estimator)."""
+    return load_pass(shared_finishing_source(flags), "finish_target").dispatcher
+
+
+def shared_finishing_source(flags: int) -> str:
+    """The module of :func:`shared_finishing`."""
+    return "\n".join(["import math", "", "import numba as nb", "import numpy as np",
+                      f"# declarations {declarations_digest()}",
+                      *finishing_source(flags, inline=False), ""])
 
 
 # the arguments after the cell list of a pass that finishes its targets
@@ -457,9 +492,7 @@ def full_source(tables, dim: int, flags: int, dtype) -> str:
     prelude, values = _pair_prelude(declared, dim)
     init = ["a_val = field[ia]", "count = zero", *init]
     pair = ["count += F(1.0) if inside else zero", *prelude, *pair]
-    finish = ["acc[:, :] = zero"]
-    for k, entry, register, flats in stores:
-        finish += [f"acc[{k}, {offsets[entry.name] + flat}] = {register}" for flat in flats]
+    finish = _store_rows(stores, offsets, nk, n_row)
     finish += ["out_count[o] = int(count)",
                "finish_target(acc, o, a_val, grad_h, dim, cond_limit, est_off, o_density, "
                "work, cond, out_grad, out_lap, out_flag, out_cond, out_density)"]

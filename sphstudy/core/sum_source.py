@@ -8,6 +8,9 @@ and this module writes the parts they share:
 * :func:`term_parts` reads a term: its sign, its product, the symbols it reads;
 * :func:`render` writes a term for one pass, given what each symbol is called there
   and the value (a literal or a loop variable) of each free index;
+* :func:`shared_products` writes a pass's per-pair updates with each product that two or
+  more of them share computed once (the compile time of a pass grows with its count of
+  operations, not its count of sums);
 * :func:`entries` lists a sum's entries (index values, flat offset), and with
   ``symmetric`` only the independent ones, each with the offsets it fills;
 * :func:`finishing_source` writes ``finish_target``, which calls each estimator's
@@ -30,8 +33,8 @@ import re
 from sphstudy.core import contract, estimators, finishing
 from sphstudy.core.contract import finishing_entries, slot_size
 
-__all__ = ["AXIS_INDICES", "PAIR_INDICES", "term_parts", "render", "entries",
-           "zero_at_self", "finishing_source", "declarations_digest"]
+__all__ = ["AXIS_INDICES", "PAIR_INDICES", "term_parts", "render", "shared_products",
+           "entries", "zero_at_self", "finishing_source", "declarations_digest"]
 
 AXIS_INDICES = "ijg"
 PAIR_INDICES = "mn"
@@ -96,6 +99,69 @@ def render(term: str, names: dict, index: dict, literal=repr) -> str:
         return literal(float(m.group(4)))
 
     return _TOKEN.sub(swap, term_parts(term)[1])
+
+
+def _spine(node) -> tuple:
+    """A product as the key of its left spine: ``a * b * c`` is ``((a * b) * c)``, the key
+    ``(a, b, c)``, each factor an atom's text or (parenthesised) a product's own key."""
+    factors = []
+    while isinstance(node, ast.BinOp) and isinstance(node.op, ast.Mult):
+        factors.append(node.right)
+        node = node.left
+    factors.append(node)
+    return tuple(_spine(f) if isinstance(f, ast.BinOp) else ast.unparse(f)
+                 for f in reversed(factors))
+
+
+def shared_products(updates, temp: str = "pp") -> list[str]:
+    r"""Lines ``register op product`` for ``updates`` (``(register, op, product)``), with
+    every left part of a product that two or more share (its first factors, or a
+    parenthesised factor) bound once to a temporary ``{temp}{n}`` before its first use.
+
+    Each temporary is the value the product it replaces computed in the same order
+    (``a * b * c`` is ``(a * b) * c``: a shared ``a * b`` is that product's left operand),
+    so the arithmetic is unchanged; the generated function has ~2 operations a sum
+    instead of ~5 (``V_b`` read, three products, the add), and numba's typing, SSA
+    and lowering, which take most of a pass's compile time, scale with the operations.
+    """
+    keys = [_spine(ast.parse(product, mode="eval").body) for _, _, product in updates]
+    uses: dict = {}
+
+    def count(key):
+        for n in range(1, len(key) + 1):
+            uses[key[:n]] = uses.get(key[:n], 0) + 1
+        for factor in key:
+            if isinstance(factor, tuple):
+                count(factor)
+
+    for key in keys:
+        count(key)
+    names: dict = {}
+    lines: list[str] = []
+
+    def text(key) -> str:
+        """The expression of ``key``, binding shared left parts (the whole included)."""
+        if key in names:
+            return names[key]
+        expr = None
+        for n in range(1, len(key) + 1):
+            part = key[:n]
+            if part in names:
+                expr = names[part]
+                continue
+            factor = key[n - 1]
+            factor_text = f"({text(factor)})" if isinstance(factor, tuple) else factor
+            expr = factor_text if expr is None else f"{expr} * {factor_text}"
+            if uses[part] > 1 and (n > 1 or isinstance(factor, tuple)
+                                   or factor.endswith("]")):  # a product, or an array read
+                names[part] = f"{temp}{len(names)}"
+                lines.append(f"{names[part]} = {expr}")
+                expr = names[part]
+        return expr
+
+    for (register, op, _), key in zip(updates, keys, strict=True):
+        lines.append(f"{register} {op} {text(key)}")
+    return lines
 
 
 def entries(entry, dim: int, symmetric: bool = False) -> list[tuple[dict, list[int]]]:
