@@ -62,23 +62,25 @@ def test_a_specialised_pass_finishes_through_the_registrys_functions_and_names_t
     flags = sum(contract.NEED_BITS.values()) & ~contract.NEED_DWDH
     # when the specialised general pass's source is written
     source = passes.full_source([table], 2, flags, np.float64)
-    # then, as some of them invert a matrix, it calls the finishing module those need bits
-    # share with every other pass (compiled once), under the digest of the finishing
-    # functions' source, the contract's and the registry's (a change there is a new pass)
-    assert f"finish_target = shared_finishing({flags})" in source
-    finishing = passes.shared_finishing_source(flags)
+    # then, as some of them invert a matrix, it calls the finishing module that every pass
+    # shares (compiled once), under the digest of the finishing functions' source, the
+    # contract's and the registry's (a change there is a new pass)
+    assert "finish_target = shared_finishing()" in source
+    assert f"# declarations {declarations_digest()}" in source
+    finishing = passes.shared_finishing_source()
     assert f"# declarations {declarations_digest()}" in finishing
     # and the only names of the package that module imports are the finishing functions the
-    # registry names for the estimators those sums serve (all but standard_gradh, which
-    # reads ∂W/∂h)
+    # registry names, every estimator's
     imports = sorted(line.split(" import ")[1].split(" as ")[0]
                      for line in finishing.splitlines() if line.startswith("from sphstudy"))
-    held = set(contract.groups_of(flags))
     named = [e.finish.split(":")[1] for e in (*estimators.GRADIENTS.values(),
-                                              *estimators.LAPLACIANS.values())
-             if set(estimators.needs_of(e)) <= held]  # fmt: skip
-    assert imports == sorted(named) and "standard_gradh" not in imports
-    assert f"# declarations {declarations_digest()}" in source
+                                              *estimators.LAPLACIANS.values())]  # fmt: skip
+    assert imports == sorted(named)
+    # and the finishing offsets that pass is given start below 0 for the one estimator those
+    # sums do not serve (standard_gradh, which reads ∂W/∂h): it skips it
+    offsets = contract.finishing_offsets(2, flags)
+    rows = [e.name for _, _, e in contract.finishing_entries()]
+    assert [rows[r] for r in range(len(rows)) if offsets[r, 0] < 0] == ["standard_gradh"]
     # and its scratch rows are the contract's layout and work shape
     assert f"acc = np.zeros((1, {contract.layout(2, flags)[1]}), dtype=F)" in source
     assert f"work = np.zeros({contract.WORK_SHAPE}, dtype=F)" in source

@@ -417,25 +417,27 @@ def _with_finishing(text: str, flags: int, inline: bool | None = None) -> str:
         finishing = "\n".join(finishing_source(flags, inline=True))
     else:
         finishing = ("from sphstudy.core.passes import shared_finishing\n"
-                     f"finish_target = shared_finishing({flags})")
+                     "finish_target = shared_finishing()")
     return text.replace("import numpy as np\n", "import numpy as np\n"
                         f"# declarations {declarations_digest()}\n" + finishing + "\n", 1)
 
 
-def shared_finishing(flags: int):
-    """The compiled ``finish_target`` of the estimators that the need bits ``flags`` serve
-    (:func:`sphstudy.core.sum_source.finishing_source`), one module for every pass that
-    calls it: its inverses and fallbacks compile once per need bits and argument types,
-    not again in each pass of another kernel, dimension or volume rule (4–5 s of the
-    20-odd of a pass with every estimator)."""
-    return load_pass(shared_finishing_source(flags), "finish_target").dispatcher
+def shared_finishing():
+    """The compiled ``finish_target`` of every estimator
+    (:func:`sphstudy.core.sum_source.finishing_source`), one module for all the passes
+    that call theirs: each finishes the estimators its need bits serve (the rows of
+    ``est_off`` that start ≥ 0), and the inverses and fallbacks compile once per argument
+    types, not again in each pass of other kernels, dimension, need bits or volume rule
+    (4–7 s of the 15 of a 3D pass with every estimator).  An estimator a pass does not
+    serve costs it one predicted branch a target."""
+    return load_pass(shared_finishing_source(), "finish_target").dispatcher
 
 
-def shared_finishing_source(flags: int) -> str:
+def shared_finishing_source() -> str:
     """The module of :func:`shared_finishing`."""
     return "\n".join(["import math", "", "import numba as nb", "import numpy as np",
                       f"# declarations {declarations_digest()}",
-                      *finishing_source(flags, inline=False), ""])
+                      *finishing_source(None, inline=False), ""])
 
 
 # the arguments after the cell list of a pass that finishes its targets
