@@ -12,6 +12,10 @@ from sphstudy.particles.case import build_periodic_set, evaluate_set
 from tests.reference import reference_gradient, reference_matrices
 
 KERNEL = get_kernel("cubic")
+# Every test of the slab asks for the same gradients, so the file compiles one pass per
+# dtype rather than one per test (from an empty cache, seconds each): an estimator's values
+# do not depend on which others share its pass (test_operators: fused equals separate).
+SLAB_GRADIENTS = ("corrected", "rk1", "difference", "shepard")
 
 
 def _flattened_slab(rng, dtype=np.float64):
@@ -45,7 +49,7 @@ def test_recorded_condition_number_is_the_matrix_one_norm_condition(name, rng):
     positions, n_targets, volumes, h = _flattened_slab(rng)
     values = np.sin(4.0 * positions[:, 0]) + positions[:, 1]
     # when the pass inverts them
-    est = evaluate(positions, n_targets, volumes, values, [KERNEL], h, gradients=(name,))
+    est = evaluate(positions, n_targets, volumes, values, [KERNEL], h, gradients=SLAB_GRADIENTS)
     got = est.condition[KERNEL.label][name]
     # then κ₁ agrees with numpy's on the reference matrices to the accuracy κ₁ε allows
     want = _kappa1(reference_matrices(name, positions, n_targets, volumes, KERNEL, h))
@@ -63,7 +67,7 @@ def test_fallbacks_happen_exactly_where_condition_exceeds_limit(name, dtype, rng
     limit = condition_limit(dtype)
     # when the estimator runs in that precision
     est = evaluate(positions, n_targets, volumes, values, [KERNEL], h,
-                   gradients=(name, "difference", "shepard"), dtype=dtype)  # fmt: skip
+                   gradients=SLAB_GRADIENTS, dtype=dtype)  # fmt: skip
     flags = est.fallback_flags[KERNEL.label] & FALLBACK_BITS[name] != 0
     # then exactly the particles the rule names fall back (judged on float64 matrices of
     # the rounded positions, away from the limit by more than round-off can move κ₁)
@@ -84,7 +88,7 @@ def test_well_conditioned_particles_keep_the_exact_correction(rng):
     positions, n_targets, volumes, h = _flattened_slab(rng)
     values = 2.0 + 3.0 * positions[:, 0] - positions[:, 1] + 0.5 * positions[:, 2]
     # when the corrected gradient of a linear field is evaluated
-    est = evaluate(positions, n_targets, volumes, values, [KERNEL], h, gradients=("corrected",))
+    est = evaluate(positions, n_targets, volumes, values, [KERNEL], h, gradients=SLAB_GRADIENTS)
     cond = est.condition[KERNEL.label]["corrected"]
     ok = cond <= condition_limit(np.float64)
     # then where it did not fall back it reproduces the gradient to round-off × κ₁
@@ -161,7 +165,7 @@ def test_a_nan_in_the_matrix_is_never_taken_for_a_regular_one(rng):
     volumes[0] = np.nan  # a target: it and its neighbouring targets see it
     values = positions[:, 0].copy()
     # when the corrected gradient is evaluated
-    est = evaluate(positions, n_targets, volumes, values, [KERNEL], h, gradients=("corrected",))
+    est = evaluate(positions, n_targets, volumes, values, [KERNEL], h, gradients=SLAB_GRADIENTS)
     cond = est.condition[KERNEL.label]["corrected"]
     flags = est.fallback_flags[KERNEL.label] & FALLBACK_BITS["corrected"] != 0
     # then every target whose matrix saw it has κ₁ = NaN and falls back; no other does

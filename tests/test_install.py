@@ -37,8 +37,10 @@ def test_plot_without_matplotlib_names_the_extra_in_one_line(monkeypatch, tmp_pa
     # given a result file of a tiny campaign, and no matplotlib
     result = tmp_path / "r.h5"
     spec = tmp_path / "tiny.toml"
+    # (test_extending's campaign, whose compiled passes it shares)
     spec.write_text('[campaign]\nname = "tiny"\ndim = 1\n[grid]\nkernel = ["cubic"]\n'
-                    'dx_over_h = [0.5]\nh_over_lambda = [0.1, 0.05]\nsigma_over_dx = [0.0]\n')
+                    'dx_over_h = [0.5]\nh_over_lambda = [0.1, 0.05]\nsigma_over_dx = [0.1]\n'
+                    'estimator = ["standard", "corrected"]\n')
     assert cli.main(["run", str(spec), "-o", str(result)]) == 0
     capsys.readouterr()
     _without(monkeypatch, "matplotlib")

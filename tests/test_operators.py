@@ -160,10 +160,16 @@ def test_fused_pass_equals_separate_passes(kernel, name, rng):
 
 
 def test_float32_is_selectable_and_close(rng):
-    positions, n_targets, volumes, h = _random_box(2, rng)
+    # given a disordered 3D box with random volumes (3D and the cubic: the passes the
+    # conditioning tests compile in both precisions, so this test compiles none of its own)
+    pset = _disordered_open_box(3)
+    positions, n_targets, h = pset.positions, pset.n_targets, pset.geom.h
+    volumes = pset.geom.dx**3 * rng.uniform(0.8, 1.2, positions.shape[0])
     values = np.sin(positions[:, 0] * 4)
+    # when every fixed-h gradient is evaluated in float64 and in float32
     est64 = evaluate(positions, n_targets, volumes, values, [KERNELS[0]], h)
     est32 = evaluate(positions, n_targets, volumes, values, [KERNELS[0]], h, dtype=np.float32)
+    # then float32 is what comes back, within float32's reach of float64
     for name in FIXED_H_GRADIENTS:
         g32 = est32.gradients["cubic"][name]
         assert g32.dtype == np.float32

@@ -3,7 +3,9 @@
 numba fires a ``numba:compile`` event around every compile that its on-disk cache did not
 serve; this plugin sums the outermost ones per test and the inclusive ones per dispatcher
 and writes one JSON line per test to ``$COMPILE_PROFILE`` (each xdist worker appends its
-own lines), then :func:`main` prints the totals.
+own lines), then :func:`main` prints the totals.  It also records which generated passes
+(module and argument types) each test calls, so that :func:`main` can name the passes
+only one test calls: a fresh suite pays each of those for that test alone.
 
     PYTHONPATH=tools COMPILE_PROFILE=/tmp/prof.jsonl .venv/bin/python -m pytest -p compile_profile
     .venv/bin/python tools/compile_profile.py /tmp/prof.jsonl
@@ -11,6 +13,7 @@ own lines), then :func:`main` prints the totals.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import sys
@@ -21,6 +24,7 @@ from collections import defaultdict
 _STATE = threading.local()
 _PER_TEST: dict = defaultdict(float)
 _PER_DISPATCHER: dict = defaultdict(float)
+_USED: set = set()
 
 
 def _listener():
@@ -47,14 +51,26 @@ def _listener():
 
 
 def pytest_configure(config):
+    import numba
     from numba.core import event
 
+    from sphstudy.core import passes
+
     event.register("numba:compile", _listener())
+    call = passes._CompiledOnce.__call__
+
+    def recording(self, *args):
+        types = ",".join(str(numba.typeof(a)) for a in args)
+        _USED.add(f"{self.dispatcher.py_func.__module__}({hashlib.sha1(types.encode()).hexdigest()[:8]})")
+        return call(self, *args)
+
+    passes._CompiledOnce.__call__ = recording
 
 
 def pytest_runtest_protocol(item, nextitem):
     _PER_TEST.clear()
     _PER_DISPATCHER.clear()
+    _USED.clear()
 
 
 def pytest_runtest_logfinish(nodeid, location):
@@ -64,7 +80,8 @@ def pytest_runtest_logfinish(nodeid, location):
     with open(path, "a") as out:
         out.write(json.dumps({"test": nodeid, "worker": os.environ.get("PYTEST_XDIST_WORKER"),
                               "compile_s": _PER_TEST.get("outermost", 0.0),
-                              "dispatchers": dict(_PER_DISPATCHER)}) + "\n")
+                              "dispatchers": dict(_PER_DISPATCHER),
+                              "passes": sorted(_USED)}) + "\n")
 
 
 def main(path: str) -> None:
@@ -85,6 +102,16 @@ def main(path: str) -> None:
     print("\nby module (inclusive s):")
     for k, s in sorted(by_kind.items(), key=lambda kv: -kv[1])[:30]:
         print(f"{s:7.1f}  {k}")
+    users: dict = defaultdict(set)
+    for r in rows:
+        for used in r.get("passes", []):
+            users[used.split("(")[0]].add(r["test"])
+    alone = {m: t for m, t in users.items() if len(t) == 1}
+    cost = {m: s for m, s in by_disp.items() if m.rsplit(".", 1)[0] in alone}
+    print(f"\n{len(users)} generated passes called, {len(alone)} by one test only "
+          f"({sum(cost.values()):.0f} s of their compiles):")
+    for m, s in sorted(cost.items(), key=lambda kv: -kv[1]):
+        print(f"{s:7.1f}  {next(iter(alone[m.rsplit('.', 1)[0]]))}")
 
 
 if __name__ == "__main__":
