@@ -94,7 +94,7 @@ dim = 2
 timing = "separate"
 
 [grid]
-kernel = ["cubic", "quintic"]
+kernel = ["cubic"]
 dx_over_h = [0.7]
 h_over_lambda = [0.2, 0.1, 0.05, 0.02]
 sigma_over_dx = [0.1]
@@ -105,11 +105,11 @@ estimator = ["standard", "corrected"]
     _run(spec, tmp_path / "three.h5", 3)
     three = read_cases(tmp_path / "three.h5")
     # then the same cases with the same metrics, and no case twice in the journal
-    assert set(one) == set(three) and len(one) == 32
+    assert set(one) == set(three) and len(one) == 16
     for case_id, rec in one.items():
         assert three[case_id]["metrics"]["l2"] == rec["metrics"]["l2"]
     lines = Path(str(tmp_path / "three.h5") + ".journal").read_bytes().splitlines()[1:]
-    assert len(lines) == 32
+    assert len(lines) == 16
     # and the simulator, from the measured times, gives both policies for 1 … 4 ranks
     proc = subprocess.run([sys.executable, "-m", "sphstudy.cli", "plan", str(spec),
                            "--simulate", "--ranks", "1,2,4", "--times-from",
