@@ -114,6 +114,27 @@ def test_a_new_journal_starts_with_its_header_and_fixed_settings(tmp_path):
     assert first == {"header": {"campaign": "c", "cases": 4, "settings": settings}}
 
 
+def test_a_journal_a_kill_left_empty_gets_its_header_and_then_guards_its_campaign(tmp_path):
+    # given an empty journal (an older sphstudy killed between creating it and writing
+    # its header), and one started afresh: neither is ever seen without its header
+    settings = {"precision": "float64", "dim": 3}
+    out = tmp_path / "killed.h5"
+    Path(str(out) + ".journal").write_bytes(b"")
+    journal = Journal(out, settings, campaign="c")
+    # when the next run starts it
+    journal.start({"campaign": "c", "cases": 2})
+    # then the header is its one line, and another campaign is refused by it
+    lines = journal.path.read_bytes().splitlines()
+    assert [json.loads(x) for x in lines] == [
+        {"header": {"campaign": "c", "cases": 2, "settings": settings}}]
+    with pytest.raises(StoreError, match="is the journal of campaign 'c', not 'd'"):
+        Journal(out, settings, campaign="d")
+    # and a journal that holds its header is not written again
+    before = journal.path.read_bytes()
+    Journal(out, settings, campaign="c").start({"campaign": "c", "cases": 2})
+    assert journal.path.read_bytes() == before
+
+
 def test_a_changed_fixed_setting_is_refused_naming_it_and_a_new_one_at_its_default_is_not(
         finished, tmp_path):
     campaign, out = _copy(finished, tmp_path)

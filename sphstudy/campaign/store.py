@@ -206,8 +206,13 @@ class Journal:
             )
 
     def start(self, header: dict) -> None:
-        if not self.path.exists():
-            self._append({"header": header | {"settings": self.settings}})
+        # the journal appears whole, its header in it (temporary file and rename): opened
+        # for appending, a kill between creating it and writing the header left an empty
+        # journal that no later run checked against its campaign and settings (and one
+        # left so by an older sphstudy gets its header here)
+        if not self.path.exists() or self.path.stat().st_size == 0:
+            record = {"header": header | {"settings": self.settings}}
+            _write_durably(self.path, json.dumps(record, default=float).encode() + b"\n")
 
     def _append(self, *records: dict) -> None:
         # one write and one fsync for all: a report's cases are durable together
