@@ -37,7 +37,7 @@ def test_plot_without_matplotlib_names_the_extra_in_one_line(monkeypatch, tmp_pa
     # given a result file of a tiny campaign, and no matplotlib
     result = tmp_path / "r.h5"
     spec = tmp_path / "tiny.toml"
-    # (test_extending's campaign, whose compiled passes it shares)
+    # (the kernel, dimension and estimators of test_extending's campaign: its passes)
     spec.write_text('[campaign]\nname = "tiny"\ndim = 1\n[grid]\nkernel = ["cubic"]\n'
                     'dx_over_h = [0.5]\nh_over_lambda = [0.1, 0.05]\nsigma_over_dx = [0.1]\n'
                     'estimator = ["standard", "corrected"]\n')

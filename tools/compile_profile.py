@@ -4,8 +4,8 @@ numba fires a ``numba:compile`` event around every compile that its on-disk cach
 serve; this plugin sums the outermost ones per test and the inclusive ones per dispatcher
 and writes one JSON line per test to ``$COMPILE_PROFILE`` (each xdist worker appends its
 own lines), then :func:`main` prints the totals.  It also records which generated passes
-(module and argument types) each test calls, so that :func:`main` can name the passes
-only one test calls: a fresh suite pays each of those for that test alone.
+each test calls, so that :func:`main` can name the passes only one test calls: a fresh
+suite pays each of those for that test alone.
 
     PYTHONPATH=tools COMPILE_PROFILE=/tmp/prof.jsonl .venv/bin/python -m pytest -p compile_profile
     .venv/bin/python tools/compile_profile.py /tmp/prof.jsonl
@@ -13,13 +13,14 @@ only one test calls: a fresh suite pays each of those for that test alone.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import sys
 import threading
 import time
 from collections import defaultdict
+
+import pytest
 
 _STATE = threading.local()
 _PER_TEST: dict = defaultdict(float)
@@ -51,7 +52,6 @@ def _listener():
 
 
 def pytest_configure(config):
-    import numba
     from numba.core import event
 
     from sphstudy.core import passes
@@ -60,25 +60,26 @@ def pytest_configure(config):
     call = passes._CompiledOnce.__call__
 
     def recording(self, *args):
-        types = ",".join(str(numba.typeof(a)) for a in args)
-        _USED.add(f"{self.dispatcher.py_func.__module__}({hashlib.sha1(types.encode()).hexdigest()[:8]})")
+        _USED.add(self.dispatcher.py_func.__module__)
         return call(self, *args)
 
     passes._CompiledOnce.__call__ = recording
 
 
+@pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
+    """Around each test, in the process that runs it (under xdist a worker: the controller,
+    which runs none, writes nothing)."""
     _PER_TEST.clear()
     _PER_DISPATCHER.clear()
     _USED.clear()
-
-
-def pytest_runtest_logfinish(nodeid, location):
+    yield
     path = os.environ.get("COMPILE_PROFILE")
     if not path:
         return
     with open(path, "a") as out:
-        out.write(json.dumps({"test": nodeid, "worker": os.environ.get("PYTEST_XDIST_WORKER"),
+        out.write(json.dumps({"test": item.nodeid,
+                              "worker": os.environ.get("PYTEST_XDIST_WORKER"),
                               "compile_s": _PER_TEST.get("outermost", 0.0),
                               "dispatchers": dict(_PER_DISPATCHER),
                               "passes": sorted(_USED)}) + "\n")
@@ -104,15 +105,18 @@ def main(path: str) -> None:
         print(f"{s:7.1f}  {k}")
     users: dict = defaultdict(set)
     for r in rows:
-        for used in r.get("passes", []):
-            users[used.split("(")[0]].add(r["test"])
-    alone = {m: t for m, t in users.items() if len(t) == 1}
-    cost = {m: s for m, s in by_disp.items() if m.rsplit(".", 1)[0] in alone}
+        for module in r.get("passes", []):
+            users[module].add(r["test"])
+    # each pass only one test calls, with its compile seconds (its dispatchers summed;
+    # 0 where the cache served it)
+    alone = {module: 0.0 for module, tests in users.items() if len(tests) == 1}
+    for name, s in by_disp.items():
+        if name.rsplit(".", 1)[0] in alone:
+            alone[name.rsplit(".", 1)[0]] += s
     print(f"\n{len(users)} generated passes called, {len(alone)} by one test only "
-          f"({sum(cost.values()):.0f} s of their compiles):")
-    for m, s in sorted(cost.items(), key=lambda kv: -kv[1]):
-        print(f"{s:7.1f}  {next(iter(alone[m.rsplit('.', 1)[0]]))}")
-
+          f"({sum(alone.values()):.0f} s of their compiles):")
+    for module, s in sorted(alone.items(), key=lambda kv: -kv[1]):
+        print(f"{s:7.1f}  {next(iter(users[module]))}")
 
 if __name__ == "__main__":
     main(sys.argv[1])

@@ -335,12 +335,12 @@ def _declared_sums(declared, dim: int, nk: int):
 def _store_rows(stores, offsets, nk: int, n_row: int) -> list[str]:
     """Each kernel's registers written into its scratch row ``acc[k]`` in one call
     (:func:`sphstudy.core.contract.store_row`), 0 in every slot no register fills."""
+    if n_row == 0:
+        return []
     rows = [["zero"] * n_row for _ in range(nk)]
     for k, entry, register, flats in stores:
         for flat in flats:
             rows[k][offsets[entry.name] + flat] = register
-    if n_row == 0:
-        return []
     return [f"store_row(acc[{k}], ({', '.join(row)},))" for k, row in enumerate(rows)]
 
 
@@ -414,7 +414,7 @@ def _with_finishing(text: str, flags: int, inline: bool | None = None) -> str:
         inline = not any(entry.inverts for _, _, entry in finishing_entries()
                          if set(estimators.needs_of(entry)) <= held)  # fmt: skip
     if inline:
-        finishing = "\n".join(finishing_source(flags, inline=True))
+        finishing = "\n".join(finishing_source(flags))
     else:
         finishing = ("from sphstudy.core.passes import shared_finishing\n"
                      "finish_target = shared_finishing()")
@@ -437,7 +437,7 @@ def shared_finishing_source() -> str:
     """The module of :func:`shared_finishing`."""
     return "\n".join(["import math", "", "import numba as nb", "import numpy as np",
                       f"# declarations {declarations_digest()}",
-                      *finishing_source(None, inline=False), ""])
+                      *finishing_source(), ""])
 
 
 # the arguments after the cell list of a pass that finishes its targets

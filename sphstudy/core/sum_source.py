@@ -199,7 +199,7 @@ def entries(entry, dim: int, symmetric: bool = False) -> list[tuple[dict, list[i
     return out
 
 
-def finishing_source(flags: int | None = None, inline: bool = False) -> list[str]:
+def finishing_source(flags: int | None = None) -> list[str]:
     """Source lines of ``finish_target(acc, t, a_val, grad_h, dim, cond_limit, est_off,
     o_density, work, cond, out_grad, out_lap, out_flag, out_cond, out_density)`` (``cond``
     a float64 scratch of 9 for the κ₁ of an estimator's matrices): per kernel k,
@@ -209,9 +209,11 @@ def finishing_source(flags: int | None = None, inline: bool = False) -> list[str
     matrix it inverts into ``out_cond[k, row, t]`` and its fallbacks' bits into
     ``out_flag[k, t]``; Σ V W (``acc[k, o_density]``, where held) into ``out_density``.
 
-    With need bits ``flags`` it holds only the estimators whose groups they include (a
-    skipped estimator's inlined code still costs: ~85 ns a target for all of them), and
-    with ``inline`` it is inlined into its caller."""
+    With need bits ``flags`` it is one pass's own, inlined into it, and holds only the
+    estimators whose groups they include (a skipped estimator's inlined code still costs:
+    ~85 ns a target for all of them); without, it holds every estimator and is called (the
+    module all specialised passes share, :func:`sphstudy.core.passes.shared_finishing`, and
+    the general passes)."""
     held = None if flags is None else set(contract.groups_of(flags))
     lines = []
     calls = []
@@ -235,7 +237,7 @@ def finishing_source(flags: int | None = None, inline: bool = False) -> list[str
             call.append(f"    if bits & {1 << i}:")
             call.append(f"        fl |= {estimators.FALLBACK_BITS[matrix]}")
         calls += call
-    options = ', inline="always"' if inline else ""
+    options = ', inline="always"' if held is not None else ""
     lines += ["", "", f"@nb.njit(cache=True, fastmath=False{options})",
               "def finish_target(acc, t, a_val, grad_h, dim, cond_limit, est_off, o_density, "
               "work, cond, out_grad, out_lap, out_flag, out_cond, out_density):",
