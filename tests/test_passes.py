@@ -102,14 +102,16 @@ print(sum(compiled.dispatcher.stats.cache_misses.values()))
 
 
 def test_processes_asking_for_one_new_pass_at_once_compile_it_once(tmp_path):
-    # given an empty pass cache and numba cache, and two interpreters started together
-    # that each need the same pass (as the ranks of a job do)
+    # given an empty pass cache, and two interpreters started together that each need the
+    # same pass (as the ranks of a job do).  numba files a function's cache by its source
+    # file's directory (beside it, or under NUMBA_CACHE_DIR by that directory's path), so
+    # the pass is new to both while the package's own functions keep the suite's cache (a
+    # new NUMBA_CACHE_DIR had both compile all of those too: 12 s of a warm suite)
     import os
     import subprocess
     import sys
 
-    env = dict(os.environ, SPHSTUDY_PASS_CACHE=str(tmp_path / "passes"),
-               NUMBA_CACHE_DIR=str(tmp_path / "numba"))  # fmt: skip
+    env = dict(os.environ, SPHSTUDY_PASS_CACHE=str(tmp_path / "passes"))
     procs = [subprocess.Popen([sys.executable, "-c", _COMPILE_ONE_PASS], env=env, text=True,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
              for _ in range(2)]  # fmt: skip

@@ -113,13 +113,17 @@ def _adaptive_pass(pos, mass, targets, origin, cell_size, shape, start, reach, h
                 if r2 >= cap_r2:
                     continue
                 if n_nb == buf_r.shape[0]:  # grow the buffers
+                    # (element by element: a slice assignment has numba compile its
+                    # shape-mismatch message too, 7.5 s to compile this function against 4.6)
                     grown = 2 * n_nb
                     new_r = np.empty(grown)
                     new_m = np.empty(grown)
                     new_x = np.empty((grown, 3))
-                    new_r[:n_nb] = buf_r
-                    new_m[:n_nb] = buf_m
-                    new_x[:n_nb] = buf_x
+                    for j in range(n_nb):
+                        new_r[j] = buf_r[j]
+                        new_m[j] = buf_m[j]
+                        for i in range(3):
+                            new_x[j, i] = buf_x[j, i]
                     buf_r, buf_m, buf_x = new_r, new_m, new_x
                 buf_r[n_nb] = math.sqrt(r2)
                 buf_m[n_nb] = mass[jb]
