@@ -37,17 +37,30 @@ def _run(n_ranks, args, tmp_path, timeout=240, check=True):
     return proc, dump
 
 
+SIGMAS = ("0", "0.3")
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """One run per (σ/Δx, ranks); each dumps every particle's gradients by gid."""
+    """(σ/Δx, ranks) → (that σ's particles by gid as ``group0/…``, its records as JSON).
+
+    One launch per rank count runs both σ/Δx, one particle set after the other (a launch
+    is ~1 s of start-up per rank on top of the work).  The dump holds each set's particles
+    as ``group{i}``, i in the order of the records that first name the set (``_case``)."""
     tmp = tmp_path_factory.mktemp("mpi")
     out = {}
-    for sigma in ("0", "0.3"):
-        for n_ranks in (1, 2, 3, 4):
-            args = ["--kernels", KERNELS, *BOX, "--sigma-over-dx", sigma,
-                    "--ranks-per-case", str(n_ranks)]  # fmt: skip
-            proc, dump = _run(n_ranks, args, tmp)
-            out[sigma, n_ranks] = (np.load(dump), proc.stdout)
+    for n_ranks in (1, 2, 3, 4):
+        args = ["--kernels", KERNELS, *BOX, "--sigma-over-dx", ",".join(SIGMAS),
+                "--ranks-per-case", str(n_ranks)]  # fmt: skip
+        proc, dump = _run(n_ranks, args, tmp)
+        records, data = json.loads(proc.stdout), np.load(dump)
+        order = list(dict.fromkeys(r["params"]["sigma_over_dx"] for r in records))
+        assert sorted(order) == sorted(float(s) for s in SIGMAS), order
+        for sigma in SIGMAS:
+            group = f"group{order.index(float(sigma))}/"
+            mine = {"group0/" + k[len(group):]: data[k] for k in data.files if k.startswith(group)}
+            text = json.dumps([r for r in records if r["params"]["sigma_over_dx"] == float(sigma)])
+            out[sigma, n_ranks] = (mine, text)
     return out
 
 
@@ -56,7 +69,7 @@ def _by_gid(data, key):
     return data[f"group0/{key}"][order]
 
 
-@pytest.mark.parametrize("sigma", ["0", "0.3"])
+@pytest.mark.parametrize("sigma", SIGMAS)
 @pytest.mark.parametrize("n_ranks", [2, 3, 4])
 def test_every_particle_matches_the_single_rank_run(runs, sigma, n_ranks):
     # given the same box on 1 rank and on n ranks
@@ -70,7 +83,7 @@ def test_every_particle_matches_the_single_rank_run(runs, sigma, n_ranks):
             assert np.max(np.abs(got - want)) <= 1e-13 * np.max(np.abs(want)), key
 
 
-@pytest.mark.parametrize("sigma", ["0", "0.3"])
+@pytest.mark.parametrize("sigma", SIGMAS)
 @pytest.mark.parametrize("n_ranks", [2, 3, 4])
 def test_l2_norms_match_the_single_rank_run(runs, sigma, n_ranks):
     one, many = _l2(runs[sigma, 1][1]), _l2(runs[sigma, n_ranks][1])
