@@ -44,25 +44,31 @@ def partial_sums(estimate, exact, volumes, smoothing_factor=None) -> dict:
     """
     estimate = np.asarray(estimate, dtype=float)
     exact = np.asarray(exact, dtype=float)
+    volumes = np.asarray(volumes, dtype=float)
     if estimate.ndim == 1:
         estimate, exact = estimate[:, None], exact[:, None]
+    # per-target squares by einsum and volume-weighted sums by dot: no (n, d) temporaries
+    # beyond the error itself (and the discretisation part, which must be formed: it is
+    # the error less the smoothing part, often far smaller than either)
     err = estimate - exact
-    sq = np.sum(err * err, axis=1)
+    sq = np.einsum("ij,ij->i", err, err)
+    sq_exact = np.einsum("ij,ij->i", exact, exact)
     out = {
         "volume": float(np.sum(volumes)),
-        "sq_error": float(np.sum(volumes * sq)),
-        "sq_exact": float(np.sum(volumes * np.sum(exact * exact, axis=1))),
+        "sq_error": float(volumes @ sq),
+        "sq_exact": float(volumes @ sq_exact),
         "max_error": float(np.sqrt(sq.max())) if sq.size else 0.0,
-        "sq4_error": float(np.sum(volumes * sq * sq)),  # for the sampling uncertainty
+        "sq4_error": float((volumes * sq) @ sq),  # for the sampling uncertainty
         "count": float(sq.size),
         "sq_smoothing": np.nan,
         "sq_discretisation": np.nan,
     }
     if smoothing_factor is not None:
-        smooth = (smoothing_factor - 1.0) * exact
-        disc = err - smooth
-        out["sq_smoothing"] = float(np.sum(volumes * np.sum(smooth * smooth, axis=1)))
-        out["sq_discretisation"] = float(np.sum(volumes * np.sum(disc * disc, axis=1)))
+        factor = np.asarray(smoothing_factor, dtype=float) - 1.0  # a scalar or (n, 1)
+        out["sq_smoothing"] = float((volumes * sq_exact) @ np.broadcast_to(
+            (factor * factor).ravel(), sq.shape))  # fmt: skip
+        err -= factor * exact  # now the discretisation part
+        out["sq_discretisation"] = float(volumes @ np.einsum("ij,ij->i", err, err))
     return out
 
 
@@ -131,8 +137,9 @@ def error_norms(estimate, exact, volumes, scale, smoothing_factor=None) -> dict:
 def conservation_sums(estimate, volumes) -> dict:
     """Σ_a V_a ĝ_a (per component) and Σ_a V_a |ĝ_a| on this rank's targets."""
     estimate = np.asarray(estimate, dtype=float)
-    out = {f"sum_{i}": float(np.sum(volumes * estimate[:, i])) for i in range(estimate.shape[1])}
-    out["sum_abs"] = float(np.sum(volumes * np.sqrt(np.sum(estimate * estimate, axis=1))))
+    volumes = np.asarray(volumes, dtype=float)
+    out = {f"sum_{i}": float(v) for i, v in enumerate(volumes @ estimate)}
+    out["sum_abs"] = float(volumes @ np.sqrt(np.einsum("ij,ij->i", estimate, estimate)))
     return out
 
 

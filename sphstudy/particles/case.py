@@ -365,7 +365,7 @@ def measure_set(pset, kernels, test_field, gradients=FIXED_H_GRADIENTS, laplacia
         timings["disorder_sums"] = "in this pass"  # its estimators seconds include them
     t0 = time.perf_counter()
     exact_grad = test_field.gradient(targets)
-    exact_lap = test_field.laplacian(targets)
+    exact_lap = test_field.laplacian(targets) if laplacians else None
     part = Partial()
     _add_counts(part, "neighbours", est.neighbour_count)
     widest = max(k.kappa for k in kernels)
@@ -387,7 +387,8 @@ def measure_set(pset, kernels, test_field, gradients=FIXED_H_GRADIENTS, laplacia
             smoothing = (float(kernel.fourier(np.array([k_norm * geom.h]), geom.dim)[0])
                          if h.ndim == 0 else
                          kernel.fourier(k_norm * h[: pset.n_targets], geom.dim)[:, None])
-        lattice = (_lattice_values(kernel, geom, test_field, exact_grad, volume)
+        lattice = (_lattice_values(kernel, geom, test_field, exact_grad, volume,
+                                   est.gradients[label])
                    if perfect_lattice and isinstance(test_field, PlaneWave) else {})  # fmt: skip
         for name, g in est.gradients[label].items():
             _add_norms(part, f"{label}/gradient/{name}", g, exact_grad, vol_t, smoothing)
@@ -547,13 +548,17 @@ def finish_set(part: Partial, kernels, test_field, sampled=False) -> dict:
     return out
 
 
-def _lattice_values(kernel, geom, wave, exact_grad, volume) -> dict:
-    """Exact perfect-lattice value of each estimator with a closed form, per target."""
+def _lattice_values(kernel, geom, wave, exact_grad, volume, names) -> dict:
+    """Exact perfect-lattice value of each of the estimators ``names`` with a closed form,
+    per target (an (n, d) array each: only those asked for, at 48 MB for 128³)."""
+    forms = {n: f for n, f in LATTICE_EQUIVALENT[volume].items() if n in names}
+    if not forms:
+        return {}
     prediction = predict(kernel, geom)
     k = np.asarray(wave.wave_vector, dtype=float)
     amplitude_cos = exact_grad @ k / float(k @ k)  # A₀ cos(k·x_a + φ)
     return {name: amplitude_cos[:, None] * (np.array(prediction[f"gh_{form}"]) / geom.h)
-            for name, form in LATTICE_EQUIVALENT[volume].items()}  # fmt: skip
+            for name, form in forms.items()}  # fmt: skip
 
 
 def _finish_norms(sums, scale) -> dict:
