@@ -168,3 +168,91 @@ def test_the_estimators_cell_list_is_reused_when_wide_enough_and_replaced_when_n
     # and when a wider kernel is measured too, then it builds one as wide as the quintic's
     measure_disorder(pset, [CUBIC, QUINTIC])
     assert len(built) == 1 and built[0] >= QUINTIC.kappa * pset.geom.h
+
+
+@pytest.mark.parametrize("volume", ["nominal", "summation"])
+def test_on_a_perfect_lattice_one_particle_gives_the_whole_sets_statistics(volume, monkeypatch):
+    # given a perfect periodic lattice with ghosts for the widest support (every particle's
+    # neighbourhood the same, by the lattice's translations), measured whole
+    import sphstudy.particles.disorder
+
+    def lattice():
+        return _set(0.3, sigma=0.0, kappa=QUINTIC.kappa)
+
+    want = finish_disorder(measure_disorder(lattice(), [CUBIC, QUINTIC], volume)[0],
+                           [CUBIC, QUINTIC])  # fmt: skip
+    walked = []
+    original = sphstudy.particles.disorder.disorder_sums
+
+    def counted(positions, n_targets, *args, **kwargs):
+        walked.append(n_targets)
+        return original(positions, n_targets, *args, **kwargs)
+
+    monkeypatch.setattr(sphstudy.particles.disorder, "disorder_sums", counted)
+    # when it is measured as alike: one particle, counted for all
+    pset = lattice()
+    part, _ = measure_disorder(pset, [CUBIC, QUINTIC], volume, alike=True)
+    got = finish_disorder(part, [CUBIC, QUINTIC])
+    # then one target was walked, and its histograms count every target
+    assert walked == [1]
+    assert part.counts["disorder/nearest"].sum() == pset.n_targets
+    # and every statistic is the whole set's: the nearest distance and ‖M − I‖ to
+    # round-off (their extremes agree), Σ V ∇W round-off alone in both
+    for label in want:
+        assert set(got[label]) == set(want[label])
+        for key, value in want[label].items():
+            if key.startswith("zeroth_moment"):
+                assert got[label][key] < 1e-12 and value < 1e-12, (label, key)
+            else:
+                assert got[label][key] == pytest.approx(value, rel=1e-12), (label, key)
+
+
+@pytest.mark.parametrize("statistics", [(), ("nearest",), ("matrix_deviation",),
+                                        ("zeroth_moment", "nearest")])
+def test_only_the_statistics_asked_for_are_measured_and_recorded(statistics):
+    # given a jittered box, measured in full
+    full = finish_disorder(measure_disorder(_set(), [CUBIC])[0], [CUBIC])[CUBIC.label]
+    # when only some statistics are asked for
+    part, _ = measure_disorder(_set(), [CUBIC], statistics=statistics)
+    got = finish_disorder(part, [CUBIC])[CUBIC.label]
+    # then exactly their keys come back (the keys a record is said to get), each the full
+    # measurement's value
+    from sphstudy.particles.disorder import statistics_keys
+
+    assert sorted(got) == sorted(statistics_keys(statistics))
+    for key, value in got.items():
+        assert value == pytest.approx(full[key], rel=1e-12), key
+    # and with none asked for, nothing is walked at all
+    if not statistics:
+        assert not part.counts and not part.maxima
+
+
+def test_a_campaign_records_the_statistics_it_asks_for_and_the_same_norms(tmp_path):
+    # given one small campaign (a perfect and a jittered lattice) with the default
+    # statistics, and the same asking for none
+    from mpi4py import MPI
+
+    from sphstudy.campaign.runner import run_campaign
+    from sphstudy.campaign.spec import parse_spec
+    from sphstudy.campaign.store import read_cases
+    from sphstudy.particles.disorder import statistics_keys
+
+    spec = ('[campaign]\nname = "d"\n{setting}\n[grid]\nkernel = ["cubic"]\n'
+            'dx_over_h = [0.8]\nh_over_lambda = [0.15]\nsigma_over_dx = [0.0, 0.2]\n')
+    records = {}
+    for label, setting in (("all", ""), ("none", "disorder_statistics = []")):
+        out = tmp_path / f"{label}.h5"
+        run_campaign(parse_spec(spec.format(setting=setting)), out, MPI.COMM_WORLD, quiet=True)
+        records[label] = {r["params"]["sigma_over_dx"]: r for r in read_cases(out).values()}
+    every = statistics_keys(("zeroth_moment", "matrix_deviation", "nearest"))
+    for sigma in (0.0, 0.2):
+        full, bare = records["all"][sigma]["metrics"], records["none"][sigma]["metrics"]
+        # then the default records every statistic, on the perfect lattice too (there
+        # measured on one particle: the nearest distance is one spacing)
+        assert set(every) <= set(full), sigma
+        # and asking for none records none of them
+        assert not set(every) & set(bare), sigma
+        # and the norms do not depend on which statistics were measured
+        for key in ("l2", "linf", "l2_discretisation"):
+            assert bare[key] == pytest.approx(full[key], rel=1e-12), (sigma, key)
+    assert records["all"][0.0]["metrics"]["nn_distance_p01"] == pytest.approx(1.0, rel=1e-12)

@@ -174,3 +174,28 @@ def test_targets_that_cover_the_box_keep_it_within_the_particle_budget(targets, 
     # naming both settings
     with pytest.raises(SpecError, match=r"campaign\.targets.*campaign\.max_particles"):
         parse_spec(spec)
+
+
+@pytest.mark.parametrize("value", ['["bogus"]', '["nearest", "nearest"]', "[1]", "[{a = 1}]",
+                                   '"nearest"'])
+def test_a_disorder_statistics_setting_outside_its_names_is_refused_naming_them(value):
+    # given a campaign whose disorder_statistics names no statistic, one twice, or no list
+    spec = MINIMAL.replace('name = "m"', f'name = "m"\ndisorder_statistics = {value}')
+    # then parsing stops with one line naming the key and what it may be
+    with pytest.raises(SpecError) as err:
+        parse_spec(spec)
+    message = str(err.value)
+    assert "campaign.disorder_statistics" in message and "\n" not in message
+    if value.startswith("["):
+        assert "['zeroth_moment', 'matrix_deviation', 'nearest']" in message
+
+
+def test_disorder_statistics_default_to_all_and_may_be_none():
+    # given the minimal campaign, and the same asking for no statistics
+    default = parse_spec(MINIMAL).settings["disorder_statistics"]
+    none = parse_spec(MINIMAL.replace('name = "m"', 'name = "m"\ndisorder_statistics = []'))
+    # then all three are measured by default (as before the setting existed), none when asked
+    assert default == ["zeroth_moment", "matrix_deviation", "nearest"]
+    assert none.settings["disorder_statistics"] == []
+    # and it is a setting a result file must agree on
+    assert "disorder_statistics" in none.fixed_settings

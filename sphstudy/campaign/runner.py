@@ -37,7 +37,12 @@ from sphstudy.particles.case import (
     evaluate_set,
     sample_reach,
 )
-from sphstudy.particles.disorder import finish_disorder, measure_disorder
+from sphstudy.particles.disorder import (
+    DISORDER_KEYS,
+    DISORDER_STATISTICS,
+    finish_disorder,
+    measure_disorder,
+)
 from sphstudy.scenes import Scene, scene_of
 
 # `sphstudy plan` imports this module but opens no result file and draws no progress bar,
@@ -147,6 +152,10 @@ def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
             return evaluate_set(pset, ks, wave, gradients, laplacians, volume, dtype, perfect,
                                 form, disorder)  # fmt: skip
 
+    statistics = settings["disorder_statistics"]
+    # a perfect lattice measures its statistics on one particle (measure_disorder's alike):
+    # the pass then adds no sums for them
+    fuse_sums = bool(set(statistics) & set(DISORDER_KEYS)) and not perfect and not sampled
     mode = settings["timing"]
     if mode == "separate":
         passes = [([c], run_pass([c.kernel], (c.estimator,), c.h_form))
@@ -160,11 +169,11 @@ def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
             # the first pass also adds the disorder statistics' sums where it can (every
             # kernel, one h, the basic forms): a walk fewer, its seconds the pass's
             passes.append((members, run_pass(kernels, gradients, form,
-                                             disorder=not passes and not sampled)))
+                                             disorder=not passes and fuse_sums)))
     if not sampled:
         # once per particle set, whatever the timing mode; its seconds are its own, not a case's
         # (where the fused pass added its sums, those are in that pass's estimator seconds)
-        part, seconds = measure_disorder(pset, kernels, volume, dtype)
+        part, seconds = measure_disorder(pset, kernels, volume, dtype, statistics, perfect)
         disorder = finish_disorder(part.reduced(domain), kernels)
     records = []
     for members, result in passes:
@@ -281,7 +290,8 @@ def warm_up(settings, passes=(), varied_h=True) -> float:
     for kernels, gradients, volumes in passes:
         for volume in volumes:
             evaluate_set(pset, list(kernels), wave, gradients, laplacians, volume, dtype)
-            measure_disorder(pset, list(kernels), volume, dtype)
+            measure_disorder(pset, list(kernels), volume, dtype,
+                             settings.get("disorder_statistics", DISORDER_STATISTICS))
     if not varied_h:
         return time.perf_counter() - t0
     varied = geom.h * np.linspace(0.9, 1.0, pset.positions.shape[0])
@@ -698,7 +708,9 @@ def _group_cost(kernels, geom, cases, settings) -> dict:
                       + build_seconds for c in cases)  # fmt: skip
     else:
         seconds = pairs * len(kernels) * SECONDS_PER_PAIR[cost_class(estimators)] + build_seconds
-    if not sampled:  # the disorder statistics, once per set
+    # the disorder statistics, once per set: none asked for, or a perfect lattice's one particle
+    alike = scene_of(p).exact_lattice() and p.get("h_rule") != "adaptive"
+    if not sampled and settings.get("disorder_statistics", DISORDER_STATISTICS) and not alike:
         seconds += DISORDER_CASES * pairs * len(kernels) * SECONDS_PER_PAIR["basic"]
     memory = built * BYTES_PER_PARTICLE * max(1, len(kernels))
     values = {axis: sorted({c.params[axis] for c in cases if axis in c.params})

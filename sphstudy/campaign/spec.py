@@ -35,6 +35,7 @@ from sphstudy.core.estimators import (
     NEEDS_ADAPTIVE,
 )
 from sphstudy.core.kernels import Kernel, available_kernels, get_kernel, kernel_of
+from sphstudy.core.metrics import DISORDER_STATISTICS
 from sphstudy.scenes import DEFAULT_SCENE, SCENE_AXES, available_scenes, get_scene, scene_of
 
 __all__ = ["SpecError", "Campaign", "Case", "load_spec", "parse_spec", "SETTING_DEFAULTS",
@@ -95,6 +96,12 @@ CAMPAIGN_KEYS = {
                     "adaptive solve stops (h_rule = 'adaptive')"),
     "targets": (int, 0, _range(0, 10**9), "0: every particle is a target; N: N random targets "
                 "per case, built from their neighbourhoods alone, norms with standard errors"),
+    "disorder_statistics": (list, list(DISORDER_STATISTICS), (
+        lambda v: all(isinstance(s, str) for s in v) and set(v) <= set(DISORDER_STATISTICS)
+        and len(set(v)) == len(v),
+        f"a subset of {list(DISORDER_STATISTICS)}, each once ([] for none)"),
+        "disorder statistics measured once per particle set (a perfect lattice: on one "
+        "particle, every one being alike)"),
 }  # fmt: skip
 
 # what each axis's values must satisfy; its type and default are the schema's

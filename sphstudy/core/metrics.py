@@ -25,7 +25,11 @@ import numpy as np
 __all__ = ["partial_sums", "finish", "error_norms", "conservation_sums", "conservation",
            "condition_counts", "condition_stats", "sampled_l2_stderr", "SUM_KEYS", "MAX_KEYS",
            "CONDITION_BINS_PER_DECADE", "log_counts", "log_quantile", "NORMS",
-           "SPLIT_NORMS"]  # fmt: skip
+           "SPLIT_NORMS", "DISORDER_STATISTICS"]  # fmt: skip
+
+# What a campaign's ``disorder_statistics`` setting may name (sphstudy.particles.disorder):
+# the per-kernel statistics of the two sums, and the nearest distance (per set).
+DISORDER_STATISTICS = ("zeroth_moment", "matrix_deviation", "nearest")
 
 SUM_KEYS = ("volume", "sq_error", "sq_exact", "sq_smoothing", "sq_discretisation",
             "sq4_error", "count")

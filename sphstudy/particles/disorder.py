@@ -23,6 +23,13 @@ j of :math:`M_a`), which ``tests/test_disorder.py`` checks.  Where the set's est
 pass was the specialised gradient pass, it added the two sums to its own walk
 (``evaluate(..., disorder=True)``, kept in ``pset.cache``), and only the nearest distance
 walks here.
+
+A campaign measures the statistics its ``disorder_statistics`` setting names
+(:data:`DISORDER_STATISTICS`, all by default; the nearest distance needs a walk of its own,
+the two sums ride on the estimators' pass).  On a perfect periodic lattice at one h every
+particle sees the same neighbourhood (the lattice's translations map any particle onto any
+other), so there the statistics are measured on one particle per rank and counted for all
+of its targets (``alike``): the values are the whole set's, to round-off.
 """
 
 from __future__ import annotations
@@ -36,44 +43,74 @@ from sphstudy.core.neighbours import build_cell_list
 from sphstudy.core.operators import disorder_sums, nearest_distances
 from sphstudy.particles.case import Partial, particle_volumes
 
-__all__ = ["measure_disorder", "finish_disorder", "DISORDER_KEYS"]
+__all__ = ["measure_disorder", "finish_disorder", "DISORDER_KEYS", "DISORDER_STATISTICS",
+           "statistics_keys"]
 
 DISORDER_KEYS = ("zeroth_moment", "matrix_deviation")
+DISORDER_STATISTICS = metrics.DISORDER_STATISTICS
 
 
-def measure_disorder(pset, kernels, volume="nominal", dtype=np.float64) -> tuple[Partial, float]:
-    """Partial histograms of the disorder statistics on this rank's targets; and the seconds."""
+def statistics_keys(statistics) -> list:
+    """The metric keys a record gets for ``statistics`` (a subset of DISORDER_STATISTICS)."""
+    keys = [f"{k}_{q}" for k in DISORDER_KEYS if k in statistics for q in ("median", "p99")]
+    if "nearest" in statistics:
+        keys += [f"nn_distance_{q}" for q in ("median", "p01", "p99")]
+    return keys
+
+
+def measure_disorder(pset, kernels, volume="nominal", dtype=np.float64,
+                     statistics=DISORDER_STATISTICS, alike=False) -> tuple[Partial, float]:
+    """Partial histograms of the disorder statistics on this rank's targets; and the seconds.
+
+    ``statistics`` names those to measure (:data:`DISORDER_STATISTICS`); with ``alike``
+    (a perfect periodic lattice at one h: see the module notes) they are measured on this
+    rank's first target and counted once for each of its targets.
+    """
     t0 = time.perf_counter()
+    sums = any(k in statistics for k in DISORDER_KEYS)
+    n_t, dim = pset.n_targets, pset.positions.shape[1]
+    n_measured = min(n_t, 1) if alike else n_t
+    part = Partial()
+    if not sums and "nearest" not in statistics:
+        return part, time.perf_counter() - t0
     radius = max(k.kappa for k in kernels) * max(pset.h_max, pset.geom.h)
     # the estimators' pass over the same set built these already, where it ran every kernel
     cells = pset.cache.get("cells")
     if cells is None or cells.radius < radius:
         cells = build_cell_list(pset.positions, radius)
-    key, volumes = pset.cache.get("volumes", (None, None))
-    if key != (volume, tuple(k.label for k in kernels)):
-        volumes = particle_volumes(pset, kernels, volume, cells, dtype)
-    n_t, dim = pset.n_targets, pset.positions.shape[1]
-    part = Partial()
     summed = pset.cache.pop("disorder_sums", None)  # what the estimators' pass added
-    if summed is not None and summed[0] == (volume, tuple(k.label for k in kernels),
-                                            np.dtype(dtype).name):  # fmt: skip
+    if not sums:
+        nearest = nearest_distances(pset.positions, n_measured, kernels, pset.h, cells, dtype)
+    elif summed is not None and not alike and summed[0] == (
+            volume, tuple(k.label for k in kernels), np.dtype(dtype).name):  # fmt: skip
         _, zeroth, matrix = summed
         nearest = nearest_distances(pset.positions, n_t, kernels, pset.h, cells, dtype)
     else:
-        zeroth, matrix, nearest = disorder_sums(pset.positions, n_t, volumes, kernels, pset.h,
-                                                cells, dtype)  # fmt: skip
-    h_t = np.broadcast_to(np.asarray(pset.h, dtype=float), (pset.positions.shape[0],))[:n_t]
-    for i, kernel in enumerate(kernels):
-        label = kernel.label
-        _add(part, f"{label}/disorder/zeroth_moment", np.linalg.norm(zeroth[i], axis=1) * h_t)
-        _add(part, f"{label}/disorder/matrix_deviation",
-             np.linalg.norm(matrix[i] - np.eye(dim), axis=(1, 2)))
-    _add(part, "disorder/nearest", nearest / pset.geom.dx)
+        key, volumes = pset.cache.get("volumes", (None, None))
+        if key != (volume, tuple(k.label for k in kernels)):
+            volumes = particle_volumes(pset, kernels, volume, cells, dtype)
+        zeroth, matrix, nearest = disorder_sums(pset.positions, n_measured, volumes, kernels,
+                                                pset.h, cells, dtype)  # fmt: skip
+    weight = n_t if alike else 1  # (an empty rank measures nothing and counts nothing)
+    if sums:
+        h_t = np.broadcast_to(np.asarray(pset.h, dtype=float),
+                              (pset.positions.shape[0],))[:n_measured]  # fmt: skip
+        for i, kernel in enumerate(kernels):
+            label = kernel.label
+            if "zeroth_moment" in statistics:
+                moment = np.sqrt(np.einsum("ij,ij->i", zeroth[i], zeroth[i])) * h_t
+                _add(part, f"{label}/disorder/zeroth_moment", moment, weight)
+            if "matrix_deviation" in statistics:
+                deviation = matrix[i].reshape(n_measured, dim * dim) - np.eye(dim).ravel()
+                _add(part, f"{label}/disorder/matrix_deviation",
+                     np.sqrt(np.einsum("ij,ij->i", deviation, deviation)), weight)
+    if "nearest" in statistics:
+        _add(part, "disorder/nearest", nearest / pset.geom.dx, weight)
     return part, time.perf_counter() - t0
 
 
-def _add(part, key, values):
-    part.counts[key] = metrics.log_counts(values)
+def _add(part, key, values, weight=1):
+    part.counts[key] = metrics.log_counts(values) * weight
     finite = values[np.isfinite(values)]
     part.maxima[f"{key}/max"] = float(finite.max()) if finite.size else -np.inf
     part.maxima[f"{key}/neg_min"] = -float(finite.min()) if finite.size else -np.inf
@@ -85,14 +122,18 @@ def _quantile(part, key, q):
 
 
 def finish_disorder(part: Partial, kernels) -> dict:
-    """``{kernel label: {statistic: value}}`` from reduced partials (see the module notes)."""
-    common = {f"nn_distance_{name}": _quantile(part, "disorder/nearest", q)
-              for name, q in (("median", 0.5), ("p01", 0.01), ("p99", 0.99))}
+    """``{kernel label: {statistic: value}}`` from reduced partials (see the module notes):
+    the statistics measured, and no key for those that were not."""
+    common = {}
+    if "disorder/nearest" in part.counts:
+        common = {f"nn_distance_{name}": _quantile(part, "disorder/nearest", q)
+                  for name, q in (("median", 0.5), ("p01", 0.01), ("p99", 0.99))}
     out = {}
     for kernel in kernels:
         stats = dict(common)
         for key in DISORDER_KEYS:
-            stats[f"{key}_median"] = _quantile(part, f"{kernel.label}/disorder/{key}", 0.5)
-            stats[f"{key}_p99"] = _quantile(part, f"{kernel.label}/disorder/{key}", 0.99)
+            if f"{kernel.label}/disorder/{key}" in part.counts:
+                stats[f"{key}_median"] = _quantile(part, f"{kernel.label}/disorder/{key}", 0.5)
+                stats[f"{key}_p99"] = _quantile(part, f"{kernel.label}/disorder/{key}", 0.99)
         out[kernel.label] = stats
     return out
