@@ -232,6 +232,33 @@ def test_periodic_ghosts_are_every_image_within_the_width_of_the_box():
     np.testing.assert_array_equal(halo.fill(gids), gids[halo.source])
 
 
+@pytest.mark.parametrize("dim", [1, 2, 3])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_periodic_ghosts_are_the_images_of_shifting_every_particle_in_the_same_order(dim, dtype):
+    # given particles in [0, L)^d, some on the lower faces and some a rounding below L,
+    # and halo widths from a sliver to nearly the box
+    import itertools
+
+    rng = np.random.default_rng(dim)
+    pos = (3.0 * rng.random((400, dim))).astype(dtype)
+    pos[:20], pos[20:40] = 0.0, np.nextafter(dtype(3.0), dtype(0.0))
+    for width in (0.05, 0.8, 2.9):
+        # when the ghosts are made from each image's face candidates
+        halo = periodic_ghosts(pos, 3.0, width)
+        # then they are, bit for bit and in order, what shifting every particle by every
+        # s ≠ 0 and keeping the images within [−w, L + w) gives (the order is the
+        # passes' summation order within a cell, so it keeps their results' bits)
+        images, sources = [pos], [np.arange(len(pos))]
+        for shift in itertools.product((-1, 0, 1), repeat=dim):
+            if any(shift):
+                moved = pos + 3.0 * np.array(shift, dtype=dtype)
+                keep = np.all((moved >= -width) & (moved < 3.0 + width), axis=1)
+                images.append(moved[keep])
+                sources.append(np.flatnonzero(keep))
+        assert np.array_equal(halo.positions, np.concatenate(images)), width
+        assert np.array_equal(halo.source, np.concatenate(sources)), width
+
+
 @pytest.mark.parametrize("width", [0.0, 3.0, 3.5])
 def test_periodic_ghosts_refuse_a_width_outside_zero_to_the_box(width):
     pos, _ = _particles(2, np.array([3.0, 3.0]), 5, seed=2)

@@ -148,13 +148,28 @@ def periodic_ghosts(positions: np.ndarray, box_length: float, width: float) -> H
     n, dim = positions.shape
     ghost_pos = [positions]
     ghost_src = [np.arange(n, dtype=np.int64)]
+    # An image keeps its coordinate where s_i = 0 (x_i is in [0, L)), so it is a ghost when
+    # every shifted coordinate is: x_i + L in [−w, L + w) for s_i = +1, x_i − L for −1.
+    # Those conditions select the particles near the faces, a fraction ~2dw/L of them, so
+    # each image is tested on the candidates of its rarest face (ascending, as a full test
+    # over all particles would keep them) instead of shifting every particle 3^d − 1 times.
+    faces = {}
+    for axis in range(dim):
+        for side in (-1, 1):
+            moved = positions[:, axis] + box_length * side
+            faces[axis, side] = (moved >= -width) & (moved < box_length + width)
+    index = {key: np.flatnonzero(mask) for key, mask in faces.items()}
     for shift in itertools.product((-1, 0, 1), repeat=dim):
         if not any(shift):
             continue
-        moved = positions + box_length * np.array(shift, dtype=positions.dtype)
-        keep = np.all((moved >= -width) & (moved < box_length + width), axis=1)
-        ghost_pos.append(moved[keep])
-        ghost_src.append(np.flatnonzero(keep))
+        moving = [(axis, side) for axis, side in enumerate(shift) if side]
+        rarest = min(moving, key=lambda key: index[key].size)
+        keep = index[rarest]
+        for key in moving:
+            if key != rarest:
+                keep = keep[faces[key][keep]]
+        ghost_pos.append(positions[keep] + box_length * np.array(shift, dtype=positions.dtype))
+        ghost_src.append(keep)
     return Halo(np.concatenate(ghost_pos), np.concatenate(ghost_src), n)
 
 
