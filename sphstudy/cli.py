@@ -937,7 +937,9 @@ def _add_bench(sub) -> None:
     be.add_argument("--whole-run", action="store_true",
                     help="instead: a whole warm `sphstudy run` of one n³ standard case on one "
                     "rank (start-up, lattice, halo, search, pass, norms, HDF5) against its "
-                    "pass alone, with the split (target <= 1.3; e.g. --whole-run --n 128)")
+                    "pass alone, with the split (target <= 1.3), and against the same case as "
+                    "one plain C process (its L2 checked against sphstudy's; speed target "
+                    ">= 0.8; e.g. --whole-run --n 128)")
     be.add_argument("--memory", action="store_true",
                     help="instead: peak resident memory of a whole run of one n³ case with all "
                     "six gradient estimators under mpiexec -n (the last of --ranks), per "

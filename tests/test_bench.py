@@ -133,3 +133,11 @@ def test_whole_run_and_memory_benches_time_and_weigh_a_real_run():
     assert all(r["peak_bytes"] > r["startup_bytes"] > 0 for r in memory["per_rank"])
     assert "whole warm run / pass alone" in format_whole(whole)
     assert "B per particle" in format_memory(memory)
+    # and where a C compiler is found, the same case as one C process gives sphstudy's L2
+    # to round-off (run_whole refuses its time otherwise) and its speed figure is printed
+    from sphstudy.bench.c_reference import compiler
+
+    if compiler() is not None:
+        c = whole["c_whole"]
+        assert c["l2"] == pytest.approx(c["l2_sphstudy"], rel=1e-9) and c["pairs"] > 0
+        assert "whole run speed / a whole C process's" in format_whole(whole)

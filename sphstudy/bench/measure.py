@@ -837,7 +837,8 @@ def run_whole(n=128, repeat=2) -> dict:
     The campaign is one case (cubic, Δx/h = 0.5, a perfect lattice of n³ particles, the
     standard gradient); the process is started ``repeat + 1`` times (the first fills the
     compile cache and is not counted), each into a fresh output, and timed from outside.
-    The record's own timings give the split; the figure is wall time over the pass alone.
+    The record's own timings give the split; the figures are wall time over the pass alone,
+    and the speed against the same case as one plain C process (:func:`_whole_c_process`).
     """
     import subprocess
     import sys
@@ -870,12 +871,32 @@ def run_whole(n=128, repeat=2) -> dict:
     startup = timings.pop("startup_max", 0.0)
     timings.pop("startup_mean", None)
     accounted = sum(v for k, v in timings.items() if k != "total")
-    return {"command": f"sphstudy bench --whole-run --n {n} --repeat {repeat}",
-            "particles": n**3, "wall_seconds": wall, "timings": timings,
-            "startup_seconds": startup,
-            "outside_the_case_seconds": wall - accounted - startup,
-            "targets": [_target("whole warm run / pass alone", wall / timings["estimators"],
-                                "<=", 1.3)]}  # fmt: skip
+    out = {"command": f"sphstudy bench --whole-run --n {n} --repeat {repeat}",
+           "particles": n**3, "wall_seconds": wall, "timings": timings,
+           "startup_seconds": startup,
+           "outside_the_case_seconds": wall - accounted - startup,
+           "targets": [_target("whole warm run / pass alone", wall / timings["estimators"],
+                               "<=", 1.3)]}  # fmt: skip
+    return out | _whole_c_process(n, repeat, record["metrics"]["l2"], out)
+
+
+def _whole_c_process(n, repeat, l2, result) -> dict:
+    """The same case as one C process (c_reference.WHOLE_SOURCE), best of ``repeat`` runs
+    after one untimed; its L2 must be sphstudy's to round-off before its time is used."""
+    from sphstudy.bench import c_reference
+
+    if c_reference.compiler() is None:
+        return {"c_whole": "no C compiler ($CC, gcc or cc): not measured"}
+    exe = c_reference.build_whole()
+    runs = [c_reference.run_whole_process(n, 0.5, exe) for _ in range(repeat + 1)][1:]
+    c = min(runs, key=lambda r: r["seconds"])
+    if not abs(c["l2"] - l2) <= 1e-9 * abs(l2):
+        raise RuntimeError(f"the C whole-case process disagrees with sphstudy: L2 {c['l2']!r} "
+                           f"against {l2!r}; its time is not comparable")  # fmt: skip
+    speed = c["seconds"] / result["wall_seconds"]
+    return {"c_whole": c | {"l2_sphstudy": l2},
+            "targets": result["targets"] + [_target("whole run speed / a whole C process's",
+                                                    speed, ">=", 0.8)]}  # fmt: skip
 
 
 def format_whole(result) -> str:
@@ -891,6 +912,14 @@ def format_whole(result) -> str:
     lines.append(f"| start-up (interpreter, imports, MPI, loaded kernels) | {startup:.3f} | "
                  f"{startup / result['wall_seconds']:.0%} |")
     lines.append(f"| planning, HDF5, exit | {rest:.3f} | {rest / result['wall_seconds']:.0%} |")
+    c = result.get("c_whole")
+    if isinstance(c, dict):
+        lines += ["", f"the same case as one plain C process (`gcc -O3 -march=native`: lattice, "
+                  f"images, cell list, the standard gradient, its L2): {c['seconds']:.2f} s from "
+                  f"outside, L2 {c['l2']:.10g} (sphstudy {c['l2_sphstudy']:.10g}), "
+                  f"{c['pairs']:,} pairs"]  # fmt: skip
+    elif c:
+        lines += ["", f"the whole C process: {c}"]
     lines += ["", "| figure | measured | target | met |", "|---|---:|---:|---|"]
     for x in result["targets"]:
         lines.append(f"| {x['figure']} | {x['measured']:.3g} | {x['target']} | "
