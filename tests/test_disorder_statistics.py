@@ -147,18 +147,24 @@ def test_the_seconds_are_the_clock_difference_around_the_measurement(monkeypatch
     assert seconds == 7.0
 
 
-def test_the_estimators_cell_list_is_reused_when_wide_enough_and_replaced_when_not(monkeypatch):
-    # given a count of the cell lists measure_disorder builds itself
+def _second_arguments(monkeypatch, name):
+    """The second argument of every call measure_disorder makes to its module's ``name``."""
     import sphstudy.particles.disorder
 
-    built = []
-    original = sphstudy.particles.disorder.build_cell_list
+    seen = []
+    original = getattr(sphstudy.particles.disorder, name)
 
-    def counted(positions, radius, *args, **kwargs):
-        built.append(radius)
-        return original(positions, radius, *args, **kwargs)
+    def counted(first, second, *args, **kwargs):
+        seen.append(second)
+        return original(first, second, *args, **kwargs)
 
-    monkeypatch.setattr(sphstudy.particles.disorder, "build_cell_list", counted)
+    monkeypatch.setattr(sphstudy.particles.disorder, name, counted)
+    return seen
+
+
+def test_the_estimators_cell_list_is_reused_when_wide_enough_and_replaced_when_not(monkeypatch):
+    # given a count of the cell lists measure_disorder builds itself
+    built = _second_arguments(monkeypatch, "build_cell_list")
     # when the estimators ran with the same kernel (their list is exactly as wide as needed)
     pset = _set(kappa=3.0)
     measure_set(pset, [CUBIC], PlaneWave(pset.geom.wave_vector), ("standard",))
@@ -174,21 +180,12 @@ def test_the_estimators_cell_list_is_reused_when_wide_enough_and_replaced_when_n
 def test_on_a_perfect_lattice_one_particle_gives_the_whole_sets_statistics(volume, monkeypatch):
     # given a perfect periodic lattice with ghosts for the widest support (every particle's
     # neighbourhood the same, by the lattice's translations), measured whole
-    import sphstudy.particles.disorder
-
     def lattice():
         return _set(0.3, sigma=0.0, kappa=QUINTIC.kappa)
 
     want = finish_disorder(measure_disorder(lattice(), [CUBIC, QUINTIC], volume)[0],
                            [CUBIC, QUINTIC])  # fmt: skip
-    walked = []
-    original = sphstudy.particles.disorder.disorder_sums
-
-    def counted(positions, n_targets, *args, **kwargs):
-        walked.append(n_targets)
-        return original(positions, n_targets, *args, **kwargs)
-
-    monkeypatch.setattr(sphstudy.particles.disorder, "disorder_sums", counted)
+    walked = _second_arguments(monkeypatch, "disorder_sums")  # its targets: the first n
     # when it is measured as alike: one particle, counted for all
     pset = lattice()
     part, _ = measure_disorder(pset, [CUBIC, QUINTIC], volume, alike=True)
