@@ -17,7 +17,7 @@ from sphstudy.core.boxes import BoxGeometry
 from sphstudy.core.fields import PlaneWave
 from sphstudy.core.kernels import get_kernel
 from sphstudy.particles.case import build_periodic_set, measure_set
-from sphstudy.particles.disorder import finish_disorder, measure_disorder
+from sphstudy.particles.disorder import DISORDER_STATISTICS, finish_disorder, measure_disorder
 
 CUBIC, QUINTIC = get_kernel("cubic"), get_kernel("quintic")
 BIN = 10 ** (1 / 100)
@@ -253,3 +253,16 @@ def test_a_campaign_records_the_statistics_it_asks_for_and_the_same_norms(tmp_pa
         for key in ("l2", "linf", "l2_discretisation"):
             assert bare[key] == pytest.approx(full[key], rel=1e-12), (sigma, key)
     assert records["all"][0.0]["metrics"]["nn_distance_p01"] == pytest.approx(1.0, rel=1e-12)
+
+
+@pytest.mark.parametrize("statistics", [("zeroth_moment", "matrix_deviation"), ("nearest",),
+                                        DISORDER_STATISTICS])
+def test_the_nearest_distance_walks_only_when_asked_for(statistics, monkeypatch):
+    # given a jittered box whose estimators' pass added the two sums
+    pset = _set()
+    measure_set(pset, [CUBIC], PlaneWave(pset.geom.wave_vector), ("standard",), disorder=True)
+    walks = _second_arguments(monkeypatch, "nearest_distances")
+    # when the statistics are measured
+    measure_disorder(pset, [CUBIC], statistics=statistics)
+    # then the nearest distance (a walk of its own) ran for the targets only if asked for
+    assert walks == ([pset.n_targets] if "nearest" in statistics else [])

@@ -84,7 +84,8 @@ def measure_disorder(pset, kernels, volume="nominal", dtype=np.float64,
     elif summed is not None and not alike and summed[0] == (
             volume, tuple(k.label for k in kernels), np.dtype(dtype).name):  # fmt: skip
         _, zeroth, matrix = summed
-        nearest = nearest_distances(pset.positions, n_t, kernels, pset.h, cells, dtype)
+        if "nearest" in statistics:
+            nearest = nearest_distances(pset.positions, n_t, kernels, pset.h, cells, dtype)
     else:
         key, volumes = pset.cache.get("volumes", (None, None))
         if key != (volume, tuple(k.label for k in kernels)):
