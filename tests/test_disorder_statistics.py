@@ -266,3 +266,33 @@ def test_the_nearest_distance_walks_only_when_asked_for(statistics, monkeypatch)
     measure_disorder(pset, [CUBIC], statistics=statistics)
     # then the nearest distance (a walk of its own) ran for the targets only if asked for
     assert walks == ([pset.n_targets] if "nearest" in statistics else [])
+
+
+@pytest.mark.parametrize("sigma", [0.0, 0.2])
+def test_after_the_warm_up_a_campaign_loads_no_pass(sigma, monkeypatch):
+    # given a one-case campaign of a jittered lattice (whose pass adds the disorder sums) or
+    # a perfect one (whose pass does not), in a process that has loaded no generated pass
+    from mpi4py import MPI
+
+    from sphstudy.campaign import runner
+    from sphstudy.campaign.spec import parse_spec
+    from sphstudy.core import passes
+
+    monkeypatch.setattr(passes, "_LOADED", {})
+    warmed = []
+    warm_up = runner.warm_up
+
+    def recorded(*args, **kwargs):
+        seconds = warm_up(*args, **kwargs)
+        warmed.append(set(passes._LOADED))
+        return seconds
+
+    monkeypatch.setattr(runner, "warm_up", recorded)
+    spec = ('[campaign]\nname = "w"\n[grid]\nkernel = ["cubic"]\ndx_over_h = [0.8]\n'
+            f'h_over_lambda = [0.15]\nsigma_over_dx = [{sigma}]\n')
+    # when it runs (in memory), warming up first as every run does
+    runner.run_campaign(parse_spec(spec), None, MPI.COMM_WORLD, quiet=True)
+    # then the warm-up loaded every pass the case used: the first case's seconds hold no
+    # load (nor, from an empty cache, a compile)
+    assert len(warmed) == 1 and warmed[0]
+    assert set(passes._LOADED) == warmed[0]

@@ -153,9 +153,7 @@ def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
                                 form, disorder)  # fmt: skip
 
     statistics = settings["disorder_statistics"]
-    # a perfect lattice measures its statistics on one particle (measure_disorder's alike):
-    # the pass then adds no sums for them
-    fuse_sums = bool(set(statistics) & set(DISORDER_KEYS)) and not perfect and not sampled
+    fuse_sums = _fuses_disorder_sums(settings, perfect, sampled)
     mode = settings["timing"]
     if mode == "separate":
         passes = [([c], run_pass([c.kernel], (c.estimator,), c.h_form))
@@ -196,6 +194,14 @@ def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
         _dump_particles(records, passes, pset, comm, domain)
     domain.free()
     return records
+
+
+def _fuses_disorder_sums(settings, perfect: bool, sampled: bool) -> bool:
+    """Whether a set's first fused pass adds the disorder statistics' sums: where they are
+    asked for, on the whole set (a sample has neighbourhoods only), and not on a perfect
+    lattice (measured on one particle there: measure_disorder's ``alike``)."""
+    wanted = set(settings.get("disorder_statistics", DISORDER_STATISTICS)) & set(DISORDER_KEYS)
+    return bool(wanted) and settings["timing"] == "fused" and not perfect and not sampled
 
 
 def _dump_particles(records, passes, pset, comm, domain) -> None:
@@ -276,10 +282,11 @@ def warm_up(settings, passes=(), varied_h=True) -> float:
     compile time, and a work-precision figure would show it as that case's cost.
     At one h the estimators, the summation volumes and the disorder statistics take
     passes specialised for their kernels and sums (:mod:`sphstudy.core.passes`): ``passes``
-    lists them as ``(kernels, gradients, volumes)``, as the campaign's groups will ask
-    (:func:`_warm_passes`); kernels are data to the passes of an h per particle, so
-    one kernel warms those, and only where ``varied_h`` says a case has one (on a fresh
-    clone they are ~30 s of compiling, warm 0.2 s of every rank's start-up).
+    lists them as ``(kernels, gradients, volumes[, disorder])``, as the campaign's groups will
+    ask (:func:`_warm_passes`; ``disorder``: whether the pass adds the disorder statistics'
+    sums, each flag the groups use, default without); kernels are data to the passes of an
+    h per particle, so one kernel warms those, and only where ``varied_h`` says a case has
+    one (on a fresh clone they are ~30 s of compiling, warm 0.2 s of every rank's start-up).
     """
     t0 = time.perf_counter()
     geom = size_box(settings["dim"], 1.0, 0.3, 2.0)
@@ -287,11 +294,13 @@ def warm_up(settings, passes=(), varied_h=True) -> float:
     pset = build_periodic_set(geom, 0.1, 0, dtype)
     laplacians = tuple(settings["laplacians"]) if "laplacian" in settings["operators"] else ()
     wave = PlaneWave(geom.wave_vector)
-    for kernels, gradients, volumes in passes:
+    statistics = settings.get("disorder_statistics", DISORDER_STATISTICS)
+    for kernels, gradients, volumes, *sums in passes:
         for volume in volumes:
-            evaluate_set(pset, list(kernels), wave, gradients, laplacians, volume, dtype)
-            measure_disorder(pset, list(kernels), volume, dtype,
-                             settings.get("disorder_statistics", DISORDER_STATISTICS))
+            for disorder in sums[0] if sums else (False,):  # with the sums, without, or both
+                evaluate_set(pset, list(kernels), wave, gradients, laplacians, volume, dtype,
+                             disorder=disorder)  # fmt: skip
+                measure_disorder(pset, list(kernels), volume, dtype, statistics)
     if not varied_h:
         return time.perf_counter() - t0
     varied = geom.h * np.linspace(0.9, 1.0, pset.positions.shape[0])
@@ -305,22 +314,30 @@ def warm_up(settings, passes=(), varied_h=True) -> float:
 
 
 def _warm_passes(groups, settings) -> list:
-    """The ``(kernels, gradients, volumes)`` each group's passes will ask for (see
-    :func:`_run_group`), once each, for :func:`warm_up`."""
+    """The ``(kernels, gradients, volumes, disorder)`` each group's passes will ask for (see
+    :func:`_run_group`; ``disorder``: the flags of :func:`_fuses_disorder_sums` they use),
+    once each, for :func:`warm_up`."""
     out = {}
-    for kernels, _, cases in groups:
+    for kernels, geom, cases in groups:
         volumes = {c.volume for c in cases}
         if settings["timing"] == "separate":
             for c in cases:
                 kernel = c.kernel
                 key = (kernel.label, (c.estimator,))
-                out.setdefault(key, ([kernel], key[1], set()))[2].update(volumes)
+                out.setdefault(key, ([kernel], key[1], set(), {False}))[2].update(volumes)
         else:
+            p = cases[0].params
+            scene = scene_of(p)
+            perfect = scene.exact_lattice() and p.get("h_rule") != "adaptive"
+            sampled = scene.sampling and 0 < settings["targets"] < geom.n_particles
             gradients = tuple(e for e in GRADIENTS_ORDER
                               if any(c.estimator == e for c in cases))  # fmt: skip
             key = (tuple(k.label for k in kernels), gradients)
-            out.setdefault(key, (kernels, gradients, set()))[2].update(volumes)
-    return [(kernels, gradients, sorted(volumes)) for kernels, gradients, volumes in out.values()]
+            entry = out.setdefault(key, (kernels, gradients, set(), set()))
+            entry[2].update(volumes)
+            entry[3].add(_fuses_disorder_sums(settings, perfect, sampled))
+    return [(kernels, gradients, sorted(volumes), sorted(sums))
+            for kernels, gradients, volumes, sums in out.values()]  # fmt: skip
 
 
 class _MemoryJournal:
