@@ -21,6 +21,10 @@ from sphstudy.particles.disorder import DISORDER_STATISTICS, finish_disorder, me
 
 CUBIC, QUINTIC = get_kernel("cubic"), get_kernel("quintic")
 BIN = 10 ** (1 / 100)
+# the metric keys each statistic gives a record (docs/usage.md, "Scenes")
+RECORD_KEYS = {"zeroth_moment": ("zeroth_moment_median", "zeroth_moment_p99"),
+               "matrix_deviation": ("matrix_deviation_median", "matrix_deviation_p99"),
+               "nearest": ("nn_distance_median", "nn_distance_p01", "nn_distance_p99")}
 QUANTILES = {"median": 0.5, "p01": 0.01, "p99": 0.99}
 
 
@@ -214,9 +218,7 @@ def test_only_the_statistics_asked_for_are_measured_and_recorded(statistics):
     got = finish_disorder(part, [CUBIC])[CUBIC.label]
     # then exactly their keys come back (the keys a record is said to get), each the full
     # measurement's value
-    from sphstudy.particles.disorder import statistics_keys
-
-    assert sorted(got) == sorted(statistics_keys(statistics))
+    assert sorted(got) == sorted(k for name in statistics for k in RECORD_KEYS[name])
     for key, value in got.items():
         assert value == pytest.approx(full[key], rel=1e-12), key
     # and with none asked for, nothing is walked at all
@@ -232,7 +234,6 @@ def test_a_campaign_records_the_statistics_it_asks_for_and_the_same_norms(tmp_pa
     from sphstudy.campaign.runner import run_campaign
     from sphstudy.campaign.spec import parse_spec
     from sphstudy.campaign.store import read_cases
-    from sphstudy.particles.disorder import statistics_keys
 
     spec = ('[campaign]\nname = "d"\n{setting}\n[grid]\nkernel = ["cubic"]\n'
             'dx_over_h = [0.8]\nh_over_lambda = [0.15]\nsigma_over_dx = [0.0, 0.2]\n')
@@ -241,7 +242,7 @@ def test_a_campaign_records_the_statistics_it_asks_for_and_the_same_norms(tmp_pa
         out = tmp_path / f"{label}.h5"
         run_campaign(parse_spec(spec.format(setting=setting)), out, MPI.COMM_WORLD, quiet=True)
         records[label] = {r["params"]["sigma_over_dx"]: r for r in read_cases(out).values()}
-    every = statistics_keys(("zeroth_moment", "matrix_deviation", "nearest"))
+    every = [k for keys in RECORD_KEYS.values() for k in keys]
     for sigma in (0.0, 0.2):
         full, bare = records["all"][sigma]["metrics"], records["none"][sigma]["metrics"]
         # then the default records every statistic, on the perfect lattice too (there

@@ -131,9 +131,8 @@ def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
     wave = field_cls(geom.wave_vector, amplitude=p0["amplitude"])
     adaptive = p0.get("h_rule") == "adaptive"
     # the residual against the exact lattice value (at the lattice's h, not a solved one)
-    perfect = scene.exact_lattice() and not adaptive
+    perfect, sampled = _set_kind(p0, geom, settings)
     volume = p0["volume"]
-    sampled = scene.sampling and 0 < settings["targets"] < geom.n_particles
     if sampled:  # this rank's share of the sample; the box itself is never built
         sigma, seed = p0["sigma_over_dx"], p0["seed"]
         share = sample_targets(geom, settings["targets"], seed)[comm.Get_rank()::comm.Get_size()]
@@ -194,6 +193,16 @@ def _run_group(kernels, geom, cases, settings, comm, grid=None, dump=False):
         _dump_particles(records, passes, pset, comm, domain)
     domain.free()
     return records
+
+
+def _set_kind(p, geom, settings) -> tuple[bool, bool]:
+    """``(perfect, sampled)`` for a group whose cases have parameters ``p``: a perfect
+    lattice at one h (the closed forms hold, and its particles are alike), and a box only
+    sampled (``targets`` below its particles: never built, no disorder statistics)."""
+    scene = scene_of(p)
+    perfect = scene.exact_lattice() and p.get("h_rule") != "adaptive"
+    sampled = scene.sampling and 0 < settings.get("targets", 0) < geom.n_particles
+    return perfect, sampled
 
 
 def _fuses_disorder_sums(settings, perfect: bool, sampled: bool) -> bool:
@@ -326,16 +335,13 @@ def _warm_passes(groups, settings) -> list:
                 key = (kernel.label, (c.estimator,))
                 out.setdefault(key, ([kernel], key[1], set(), {False}))[2].update(volumes)
         else:
-            p = cases[0].params
-            scene = scene_of(p)
-            perfect = scene.exact_lattice() and p.get("h_rule") != "adaptive"
-            sampled = scene.sampling and 0 < settings["targets"] < geom.n_particles
             gradients = tuple(e for e in GRADIENTS_ORDER
                               if any(c.estimator == e for c in cases))  # fmt: skip
             key = (tuple(k.label for k in kernels), gradients)
             entry = out.setdefault(key, (kernels, gradients, set(), set()))
             entry[2].update(volumes)
-            entry[3].add(_fuses_disorder_sums(settings, perfect, sampled))
+            entry[3].add(_fuses_disorder_sums(settings, *_set_kind(cases[0].params, geom,
+                                                                   settings)))
     return [(kernels, gradients, sorted(volumes), sorted(sums))
             for kernels, gradients, volumes, sums in out.values()]  # fmt: skip
 
@@ -712,7 +718,7 @@ def _group_cost(kernels, geom, cases, settings) -> dict:
     particles = geom.n_particles
     built, evaluated, build_seconds = particles * halo, particles, 0.0
     p = cases[0].params
-    sampled = scene_of(p).sampling and 0 < settings.get("targets", 0) < particles
+    perfect, sampled = _set_kind(p, geom, settings)
     if sampled:  # only the targets' neighbourhoods
         sites = (2 * sample_reach(geom, p["sigma_over_dx"], p["volume"]) + 1) ** geom.dim
         evaluated = settings["targets"]
@@ -726,8 +732,7 @@ def _group_cost(kernels, geom, cases, settings) -> dict:
     else:
         seconds = pairs * len(kernels) * SECONDS_PER_PAIR[cost_class(estimators)] + build_seconds
     # the disorder statistics, once per set: none asked for, or a perfect lattice's one particle
-    alike = scene_of(p).exact_lattice() and p.get("h_rule") != "adaptive"
-    if not sampled and settings.get("disorder_statistics", DISORDER_STATISTICS) and not alike:
+    if not sampled and settings.get("disorder_statistics", DISORDER_STATISTICS) and not perfect:
         seconds += DISORDER_CASES * pairs * len(kernels) * SECONDS_PER_PAIR["basic"]
     memory = built * BYTES_PER_PARTICLE * max(1, len(kernels))
     values = {axis: sorted({c.params[axis] for c in cases if axis in c.params})

@@ -69,8 +69,7 @@ def partial_sums(estimate, exact, volumes, smoothing_factor=None) -> dict:
     }
     if smoothing_factor is not None:
         factor = np.asarray(smoothing_factor, dtype=float) - 1.0  # a scalar or (n, 1)
-        out["sq_smoothing"] = float((volumes * sq_exact) @ np.broadcast_to(
-            (factor * factor).ravel(), sq.shape))  # fmt: skip
+        out["sq_smoothing"] = float(np.sum(volumes * sq_exact * (factor * factor).ravel()))
         err -= factor * exact  # now the discretisation part
         out["sq_discretisation"] = float(volumes @ np.einsum("ij,ij->i", err, err))
     return out

@@ -43,19 +43,10 @@ from sphstudy.core.neighbours import build_cell_list
 from sphstudy.core.operators import disorder_sums, nearest_distances
 from sphstudy.particles.case import Partial, particle_volumes
 
-__all__ = ["measure_disorder", "finish_disorder", "DISORDER_KEYS", "DISORDER_STATISTICS",
-           "statistics_keys"]
+__all__ = ["measure_disorder", "finish_disorder", "DISORDER_KEYS", "DISORDER_STATISTICS"]
 
 DISORDER_KEYS = ("zeroth_moment", "matrix_deviation")
 DISORDER_STATISTICS = metrics.DISORDER_STATISTICS
-
-
-def statistics_keys(statistics) -> list:
-    """The metric keys a record gets for ``statistics`` (a subset of DISORDER_STATISTICS)."""
-    keys = [f"{k}_{q}" for k in DISORDER_KEYS if k in statistics for q in ("median", "p99")]
-    if "nearest" in statistics:
-        keys += [f"nn_distance_{q}" for q in ("median", "p01", "p99")]
-    return keys
 
 
 def measure_disorder(pset, kernels, volume="nominal", dtype=np.float64,
