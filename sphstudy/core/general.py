@@ -34,7 +34,6 @@ from sphstudy.core.passes import load_pass
 from sphstudy.core.sum_source import (
     AXIS_INDICES,
     declarations_digest,
-    finishing_source,
     render,
     term_parts,
     zero_at_self,
@@ -161,7 +160,11 @@ def _module(title: str, body: list[str]) -> str:
         "from sphstudy.core.contract import sym_pairs",
         "from sphstudy.core.neighbours import candidate_ranges",
         "from sphstudy.core.tables import kernel_f_df, power, support_h, target_scales",
-        *finishing_source(),
+        # the finishing every specialised pass that inverts a matrix calls too: compiled
+        # once per dtype for all of them (9 s each from an empty cache), not again here
+        "from sphstudy.core.passes import shared_finishing",
+        "",
+        "finish_target = shared_finishing()",
         *body,
         "",
     ])  # fmt: skip
@@ -539,9 +542,15 @@ def pair_symmetric_source() -> str:
         *("            " + line for line in store),
         f"    work = np.zeros({WORK_SHAPE}, dtype=pos.dtype)",
         "    cond = np.empty(9)  # the κ₁ of an estimator's matrices, in float64",
+        "    # a target's row, C-contiguous as every other caller's of finish_target (a view",
+        "    # of acc_p would compile it again for its layout)",
+        "    acc = np.empty((acc_p.shape[0], acc_p.shape[2]), dtype=acc_p.dtype)",
         "    for t in range(n_targets):  # every pair is in: finish the targets",
         "        ia = targets[t]",
-        "        finish_target(acc_p[:, ia, :], t, field[ia], grad_h, dim, cond_limit, est_off, "
+        "        for k in range(acc.shape[0]):",
+        "            for m in range(acc.shape[1]):",
+        "                acc[k, m] = acc_p[k, ia, m]",
+        "        finish_target(acc, t, field[ia], grad_h, dim, cond_limit, est_off, "
         "o_density, work, cond, out_grad, out_lap, out_flag, out_cond, out_density)",
     ]  # fmt: skip
     return _module("the pair-symmetric pass", body)

@@ -276,6 +276,11 @@ def _walk(tables, dim: int, dtype, init, pair, finish, values=False, runs=()) ->
 # 4 kernels × 5 1.05× (`tools/pass_variants.py 7ca87a2 --estimators` at 1900089).
 FASTMATH = '{"reassoc", "nsz", "contract"}'
 FASTMATH_KERNEL_GENERAL = '{"reassoc", "nsz"}'
+# A pass's dimension as an int64, not a literal: numba types ``dim = 3`` as Literal[int](3)
+# and compiles the shared finish_target (:func:`shared_finishing`) again for each literal,
+# 9 s each from an empty cache; as an int64 it compiles once per dtype for every d and the
+# general passes.  LLVM still sees the constant in what it inlines.
+_DIM = "dim = np.int64({dim})"
 
 
 def _module(tables, dim, dtype, what, name, args, body, fastmath=FASTMATH,
@@ -390,7 +395,7 @@ def gradient_source(tables, dim: int, want_s: bool, dtype, want_m: bool = False)
                "work, cond, out_grad, out_lap, out_flag, out_cond, out_density)"]
     body = [f"acc = np.zeros(({nk}, {n_row}), dtype=F)",
             f"work = np.zeros({WORK_SHAPE}, dtype=F)", "cond = np.empty(9)",
-            f"dim = {dim}"] + _walk(tables, dim, dtype, init, pair, finish,
+            _DIM.format(dim=dim)] + _walk(tables, dim, dtype, init, pair, finish,
                                     runs=("field", "vol"))  # fmt: skip
     what = "Σ V A ∇W and Σ V ∇W" if want_s else "Σ V A ∇W"
     what += " and Σ V ∇W ⊗ (x_b − x_a)" if want_m else ""
@@ -500,7 +505,7 @@ def full_source(tables, dim: int, flags: int, dtype) -> str:
                "work, cond, out_grad, out_lap, out_flag, out_cond, out_density)"]
     body = [f"acc = np.zeros(({nk}, {max(n_row, 1)}), dtype=F)",
             f"work = np.zeros({WORK_SHAPE}, dtype=F)", "cond = np.empty(9)",
-            f"dim = {dim}"] + _walk(tables, dim, dtype, init, pair, finish, values=values,
+            _DIM.format(dim=dim)] + _walk(tables, dim, dtype, init, pair, finish, values=values,
                                     runs=("field", "vol"))  # fmt: skip
     text = _module(tables, dim, dtype, f"the sums of {', '.join(groups_of(flags))}",
                    "full_pass", f"vol, field, {_GRID}, {_FINISHED}, out_count", body,
