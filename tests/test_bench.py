@@ -37,7 +37,7 @@ def test_warm_up_loads_every_compiled_pass_for_the_campaigns_precision_and_kerne
     from sphstudy.campaign.runner import warm_up
     from sphstudy.core.contract import NEED_BITS
     from sphstudy.core.general import general_pass, pair_symmetric_pass
-    from sphstudy.core.passes import disorder_pass, full_pass
+    from sphstudy.core.passes import disorder_pass, full_pass, nearest_pass
 
     kernels = [get_kernel("cubic"), get_kernel("wendland_c2")]
     warm_up({"dim": 3, "precision": "float32", "operators": ["gradient"], "laplacians": []},
@@ -48,7 +48,7 @@ def test_warm_up_loads_every_compiled_pass_for_the_campaigns_precision_and_kerne
     # specialisation, so no case's timing includes loading any of them
     specialised = [full_pass(kernels, 3, NEED_BITS["matrix"], np.float32)]
     specialised += [full_pass([k], 3, NEED_BITS["shepard"], np.float32) for k in kernels]
-    specialised += list(disorder_pass(kernels, 3, np.float32))
+    specialised += [disorder_pass(kernels, 3, np.float32), nearest_pass(3, np.float32)]
     for dispatcher in (*specialised, pair_symmetric_pass(), general_pass()):
         assert any("float32" in str(sig[0]) for sig in dispatcher.signatures), dispatcher
 

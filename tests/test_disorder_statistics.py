@@ -8,6 +8,7 @@ always within the exact extremes of the values.
 """
 
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -269,10 +270,15 @@ def test_the_nearest_distance_walks_only_when_asked_for(statistics, monkeypatch)
     assert walks == ([pset.n_targets] if "nearest" in statistics else [])
 
 
-@pytest.mark.parametrize("sigma", [0.0, 0.2])
-def test_after_the_warm_up_a_campaign_loads_no_pass(sigma, monkeypatch):
+@pytest.mark.parametrize(("sigma", "timing", "kernels"),
+                         [(0.0, "fused", ["cubic"]), (0.2, "fused", ["cubic"]),
+                          (0.2, "separate", ["cubic", "wendland_c4"])],
+                         ids=["perfect", "jittered", "separate-two-kernels"])
+def test_after_the_warm_up_a_campaign_loads_no_pass(sigma, timing, kernels, monkeypatch):
     # given a one-case campaign of a jittered lattice (whose pass adds the disorder sums) or
-    # a perfect one (whose pass does not), in a process that has loaded no generated pass
+    # a perfect one (whose pass does not), or a case per kernel timed apart (whose set's
+    # statistics are measured for both kernels at once), in a process that has loaded no
+    # generated pass
     from mpi4py import MPI
 
     from sphstudy.campaign import runner
@@ -289,7 +295,8 @@ def test_after_the_warm_up_a_campaign_loads_no_pass(sigma, monkeypatch):
         return seconds
 
     monkeypatch.setattr(runner, "warm_up", recorded)
-    spec = ('[campaign]\nname = "w"\n[grid]\nkernel = ["cubic"]\ndx_over_h = [0.8]\n'
+    spec = (f'[campaign]\nname = "w"\ntiming = "{timing}"\n[grid]\n'
+            f'kernel = {json.dumps(kernels)}\ndx_over_h = [0.8]\n'
             f'h_over_lambda = [0.15]\nsigma_over_dx = [{sigma}]\n')
     # when it runs (in memory), warming up first as every run does
     runner.run_campaign(parse_spec(spec), None, MPI.COMM_WORLD, quiet=True)

@@ -284,7 +284,7 @@ def _record_status(metrics, fallbacks) -> tuple[str, str]:
     return "ok", ""
 
 
-def warm_up(settings, passes=(), varied_h=True) -> float:
+def warm_up(settings, passes=(), varied_h=True, statistics=None) -> float:
     """Load (or compile) every numba kernel a campaign uses on a tiny box, untimed.
 
     Without it the first case of each process would carry the cache-load or
@@ -293,7 +293,9 @@ def warm_up(settings, passes=(), varied_h=True) -> float:
     passes specialised for their kernels and sums (:mod:`sphstudy.core.passes`): ``passes``
     lists them as ``(kernels, gradients, volumes[, disorder])``, as the campaign's groups will
     ask (:func:`_warm_passes`; ``disorder``: whether the pass adds the disorder statistics'
-    sums, each flag the groups use, default without); kernels are data to the passes of an
+    sums, each flag the groups use, default without), and ``statistics`` the
+    ``(kernels, volumes)`` whose disorder statistics they measure (default: those of each
+    entry of ``passes``); kernels are data to the passes of an
     h per particle, so one kernel warms those, and only where ``varied_h`` says a case has
     one (on a fresh clone they are ~30 s of compiling, warm 0.2 s of every rank's start-up).
     """
@@ -303,13 +305,17 @@ def warm_up(settings, passes=(), varied_h=True) -> float:
     pset = build_periodic_set(geom, 0.1, 0, dtype)
     laplacians = tuple(settings["laplacians"]) if "laplacian" in settings["operators"] else ()
     wave = PlaneWave(geom.wave_vector)
-    statistics = settings.get("disorder_statistics", DISORDER_STATISTICS)
+    measured = settings.get("disorder_statistics", DISORDER_STATISTICS)
     for kernels, gradients, volumes, *sums in passes:
         for volume in volumes:
             for disorder in sums[0] if sums else (False,):  # with the sums, without, or both
                 evaluate_set(pset, list(kernels), wave, gradients, laplacians, volume, dtype,
                              disorder=disorder)  # fmt: skip
-                measure_disorder(pset, list(kernels), volume, dtype, statistics)
+    if statistics is None:
+        statistics = [(kernels, volumes) for kernels, _, volumes, *_ in passes]
+    for kernels, volumes in statistics:
+        for volume in volumes:
+            measure_disorder(pset, list(kernels), volume, dtype, measured)
     if not varied_h:
         return time.perf_counter() - t0
     varied = geom.h * np.linspace(0.9, 1.0, pset.positions.shape[0])
@@ -322,13 +328,17 @@ def warm_up(settings, passes=(), varied_h=True) -> float:
     return time.perf_counter() - t0
 
 
-def _warm_passes(groups, settings) -> list:
-    """The ``(kernels, gradients, volumes, disorder)`` each group's passes will ask for (see
-    :func:`_run_group`; ``disorder``: the flags of :func:`_fuses_disorder_sums` they use),
-    once each, for :func:`warm_up`."""
-    out = {}
+def _warm_passes(groups, settings) -> tuple[list, list]:
+    """What :func:`warm_up` loads for ``groups``: the ``(kernels, gradients, volumes,
+    disorder)`` each group's passes will ask for (see :func:`_run_group`; ``disorder``: the
+    flags of :func:`_fuses_disorder_sums` they use), once each, and the ``(kernels,
+    volumes)`` whose disorder statistics a group measures (all its kernels at once, whatever
+    its timing mode)."""
+    out, statistics = {}, {}
     for kernels, geom, cases in groups:
         volumes = {c.volume for c in cases}
+        labels = tuple(k.label for k in kernels)
+        statistics.setdefault(labels, (kernels, set()))[1].update(volumes)
         if settings["timing"] == "separate":
             for c in cases:
                 kernel = c.kernel
@@ -337,13 +347,14 @@ def _warm_passes(groups, settings) -> list:
         else:
             gradients = tuple(e for e in GRADIENTS_ORDER
                               if any(c.estimator == e for c in cases))  # fmt: skip
-            key = (tuple(k.label for k in kernels), gradients)
+            key = (labels, gradients)
             entry = out.setdefault(key, (kernels, gradients, set(), set()))
             entry[2].update(volumes)
             entry[3].add(_fuses_disorder_sums(settings, *_set_kind(cases[0].params, geom,
                                                                    settings)))
-    return [(kernels, gradients, sorted(volumes), sorted(sums))
-            for kernels, gradients, volumes, sums in out.values()]  # fmt: skip
+    return ([(kernels, gradients, sorted(volumes), sorted(sums))
+             for kernels, gradients, volumes, sums in out.values()],
+            [(kernels, sorted(volumes)) for kernels, volumes in statistics.values()])  # fmt: skip
 
 
 class _MemoryJournal:
@@ -455,8 +466,11 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
     phases = _phases(size, ranks_per_case, groups, grid)
     varied_h = any(scene_of(c.params).varies_h or c.params.get("h_rule") == "adaptive"
                    for _, _, members in groups for c in members)  # fmt: skip
-    warm = (warm_up(campaign.settings, _warm_passes(groups, campaign.settings), varied_h)
-            if todo else 0.0)  # fmt: skip
+    if todo:
+        passes, statistics = _warm_passes(groups, campaign.settings)
+        warm = warm_up(campaign.settings, passes, varied_h, statistics)
+    else:
+        warm = 0.0
     # each rank's start-up (interpreter, imports, MPI, compiled-code cache) up to here: on a
     # shared file system it is what could grow with the number of ranks
     startups = comm.allgather(process_age())
@@ -557,7 +571,8 @@ def prebuild(campaign) -> float:
     the cache instead of compiling at once (``sphstudy run SPEC --warm-only``).
     """
     groups = _group_cases(list(campaign.cases), box_limit(campaign.settings))
-    return warm_up(campaign.settings, _warm_passes(groups, campaign.settings))
+    passes, statistics = _warm_passes(groups, campaign.settings)
+    return warm_up(campaign.settings, passes, statistics=statistics)
 
 
 def _phases(size, ranks_per_case, groups, grid) -> list:

@@ -87,7 +87,7 @@ from sphstudy.core.general import (
     pair_symmetric_pass,
 )
 from sphstudy.core.neighbours import CellList, build_cell_list, candidate_ranges
-from sphstudy.core.passes import disorder_pass, full_pass, gradient_pass
+from sphstudy.core.passes import disorder_pass, full_pass, gradient_pass, nearest_pass
 from sphstudy.core.tables import FORM_CODES, kernel_f_df, stack_tables, target_scales
 
 __all__ = [
@@ -528,7 +528,7 @@ def disorder_sums(positions, n_targets, volumes, kernels, h, cells=None, dtype=n
         columns = sorted_columns(positions, order, dtype)
         grid = (walk, order[walk], cells.origin, float(cells.cell_size), cells.shape,
                 cells.start, cells.reach, dtype.type(h))  # fmt: skip
-        sums, _ = disorder_pass(kernels, dim, dtype)
+        sums = disorder_pass(kernels, dim, dtype)
         sums(*columns, np.ascontiguousarray(volumes[:, order]), *grid, zeroth, matrix)
         return zeroth, matrix, _nearest_at_one_h(columns, rank, grid, kernels, dim, dtype)
     _disorder_pass(
@@ -562,18 +562,21 @@ def nearest_distances(positions, n_targets, kernels, h, cells=None, dtype=np.flo
 
 
 def _nearest_at_one_h(columns, rank, grid, kernels, dim, dtype):
-    """The nearest-distance walk of the specialised disorder pass, targets in ``grid``."""
-    _, closest = disorder_pass(kernels, dim, dtype)
+    """The nearest-distance walk (:func:`~sphstudy.core.passes.nearest_pass`) within the
+    largest support of ``kernels``, targets in ``grid``."""
+    closest = nearest_pass(dim, dtype)
     walk, slots, origin, cell_size, shape, start, reach, h = grid
     n = columns[0].shape[0]
     nearest = np.empty(walk.shape[0])
     radius = max(k.kappa for k in kernels) * float(h)
+    kappa = dtype.type(max(k.kappa for k in kernels))
     # the nearest particle is searched first within 1.5 mean spacings (a few rows of
-    # cells), and within the whole support only for targets with none that close
+    # cells), and within the whole support only for targets with none that close; each
+    # radius rounded as a pass of these kernels rounds κ h, in the working dtype
     spacing = (np.prod(np.asarray(shape[:dim]) * cell_size) / max(n, 1)) ** (1 / dim)
     small = min(1.0, 1.5 * spacing / radius)
-    closest(*columns, *grid[:-1], dtype.type(h * small), nearest)
+    closest(*columns, *grid[:-1], kappa * dtype.type(h * small), nearest)
     far = np.flatnonzero(~np.isfinite(nearest))  # original indices, which are the slots
     if small < 1.0 and far.size:
-        closest(*columns, rank[far], far, *grid[2:], nearest)
+        closest(*columns, rank[far], far, *grid[2:-1], kappa * h, nearest)
     return nearest
