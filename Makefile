@@ -11,15 +11,18 @@ PYTEST := $(BIN)/python -m pytest
 
 install: $(STAMP)
 
-# pip byte-compiles the packages on one core (17 of the install's 27 s here): compileall
-# does it on every core.  They must be compiled here: where PYTHONDONTWRITEBYTECODE is set
-# (as on this machine) a module without its .pyc is compiled again by every process that
-# imports it (2.0 s instead of 0.8 s to import what a test run needs, per rank and worker).
+# Every process writes the bytecode of what it imports (into .venv, the checkout's ignored
+# __pycache__ directories and the pass cache), even where the environment says not to
+# (PYTHONDONTWRITEBYTECODE, set on this machine): else each one compiles every module it
+# imports again, 0.3 s of each rank's and test process's start-up for sphstudy's own
+# modules alone.  So pip need not byte-compile on one core (17 of the install's 27 s), nor
+# compileall every module of the environment (21 s on 2 cores, most of them never imported).
+export PYTHONDONTWRITEBYTECODE :=
+
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet --no-compile -e ".[$(EXTRAS)]"
-	$(BIN)/python -m compileall -q -j 0 $(VENV)/lib
 	touch $(STAMP)
 
 # The suite runs on every core (pytest-xdist; the tests that launch mpiexec all go to one
