@@ -137,7 +137,7 @@ def lattice_positions(
     positions = (index + 0.5) * geom.dx
     if sigma_over_dx > 0:
         positions += sigma_over_dx * geom.dx * gaussian_displacements(gids, geom.dim, seed)
-    if periodic:
+    if periodic and sigma_over_dx > 0:  # the sites themselves lie inside [0, L) already
         positions = np.mod(positions, geom.box_length)
         # np.mod can return L itself for tiny negative inputs
         positions[positions >= geom.box_length] = 0.0

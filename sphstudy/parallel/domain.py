@@ -266,6 +266,10 @@ class Domain:
         Returns positions, gids and the fields of the particles this rank now owns,
         sorted by gid.
         """
+        if self.comm.Get_size() == 1:  # every particle stays: the same arrays, by gid
+            by_gid = np.argsort(gids, kind="stable")
+            moved = [None if f is None else np.asarray(f)[by_gid] for f in fields]
+            return (positions[by_gid], gids[by_gid], *moved)
         dest = coords_to_rank(owner_coords(positions, self.box_lengths, self.dims), self.dims)
         order = np.argsort(dest, kind="stable")
         counts = np.bincount(dest, minlength=self.comm.Get_size())
