@@ -1154,32 +1154,5 @@ def _drop_streams() -> None:
     sys.stdout = sys.stderr = null
 
 
-def entry() -> None:
-    """The ``sphstudy`` command: :func:`main`, then the process ends as soon as its work is
-    done.
-
-    Everything that the interpreter's exit does and that can be seen is done here first: the
-    exit handlers (h5py's, tempfile's, logging's), MPI_Finalize (which mpi4py leaves to the
-    very end of the interpreter's teardown) and the streams' flush. What is skipped is the
-    teardown itself, freeing one by one the objects of every module loaded: with numba and
-    the compiled passes that took 0.31 s of every process (a warm-up, then exit), in every
-    rank; a warm one-case ``sphstudy run`` took 1.64 s with it and 1.34 s without. An
-    exception out of :func:`main` (``--help``, a usage error) leaves the usual way.
-    """
-    import atexit
-
-    code = main()
-    atexit._run_exitfuncs()
-    mpi = sys.modules.get("mpi4py.MPI")
-    if mpi is not None and mpi.Is_initialized() and not mpi.Is_finalized():
-        mpi.Finalize()
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):  # a closed pipe: main's status says what happened
-            pass
-    os._exit(0 if code is None else code)
-
-
 if __name__ == "__main__":
-    entry()
+    sys.exit(main())
