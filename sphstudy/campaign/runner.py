@@ -339,19 +339,17 @@ def _warm_passes(groups, settings) -> tuple[list, list]:
         volumes = {c.volume for c in cases}
         labels = tuple(k.label for k in kernels)
         statistics.setdefault(labels, (kernels, set()))[1].update(volumes)
+        fuse = _fuses_disorder_sums(settings, *_set_kind(cases[0].params, geom, settings))
         if settings["timing"] == "separate":
-            for c in cases:
-                kernel = c.kernel
-                key = (kernel.label, (c.estimator,))
-                out.setdefault(key, ([kernel], key[1], set(), {False}))[2].update(volumes)
+            asked = [([c.kernel], (c.estimator,)) for c in cases]
         else:
-            gradients = tuple(e for e in GRADIENTS_ORDER
-                              if any(c.estimator == e for c in cases))  # fmt: skip
-            key = (labels, gradients)
-            entry = out.setdefault(key, (kernels, gradients, set(), set()))
+            asked = [(kernels, tuple(e for e in GRADIENTS_ORDER
+                                     if any(c.estimator == e for c in cases)))]  # fmt: skip
+        for ks, gradients in asked:
+            key = (tuple(k.label for k in ks), gradients)
+            entry = out.setdefault(key, (ks, gradients, set(), set()))
             entry[2].update(volumes)
-            entry[3].add(_fuses_disorder_sums(settings, *_set_kind(cases[0].params, geom,
-                                                                   settings)))
+            entry[3].add(fuse)
     return ([(kernels, gradients, sorted(volumes), sorted(sums))
              for kernels, gradients, volumes, sums in out.values()],
             [(kernels, sorted(volumes)) for kernels, volumes in statistics.values()])  # fmt: skip

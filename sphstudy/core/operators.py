@@ -568,8 +568,9 @@ def _nearest_at_one_h(columns, rank, grid, kernels, dim, dtype):
     walk, slots, origin, cell_size, shape, start, reach, h = grid
     n = columns[0].shape[0]
     nearest = np.empty(walk.shape[0])
-    radius = max(k.kappa for k in kernels) * float(h)
-    kappa = dtype.type(max(k.kappa for k in kernels))
+    kappa_max = max(k.kappa for k in kernels)
+    radius = kappa_max * float(h)
+    kappa = dtype.type(kappa_max)
     # the nearest particle is searched first within 1.5 mean spacings (a few rows of
     # cells), and within the whole support only for targets with none that close; each
     # radius rounded as a pass of these kernels rounds κ h, in the working dtype

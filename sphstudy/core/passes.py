@@ -596,7 +596,7 @@ def gradient_pass(kernels, dim: int, want_s: bool, dtype, want_m: bool = False):
 def disorder_pass(kernels, dim: int, dtype):
     r"""The compiled disorder-statistics pass for these kernels, dimension and dtype.
 
-    Takes the volumes (n_kernels, n), then the position columns and the cell list as
+    Takes the position columns, then the volumes (n_kernels, n), then the cell list as
     :func:`gradient_pass` does, and writes :math:`\sum_b V_b \nabla W_{ab}` to
     ``out_zeroth[k, o]`` and
     :math:`\sum_b V_b \nabla W_{ab}\otimes(\mathbf x_b - \mathbf x_a)` to

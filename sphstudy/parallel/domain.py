@@ -266,7 +266,7 @@ class Domain:
         Returns positions, gids and the fields of the particles this rank now owns,
         sorted by gid.
         """
-        if self.comm.Get_size() == 1:  # every particle stays: the same arrays, by gid
+        if self.comm.Get_size() == 1:  # every particle stays: only ordered by gid
             by_gid = np.argsort(gids, kind="stable")
             moved = [None if f is None else np.asarray(f)[by_gid] for f in fields]
             return (positions[by_gid], gids[by_gid], *moved)
