@@ -147,22 +147,9 @@ def _number(cell):
     return float(re.match(r"[-+0-9.e]+", cell).group(0))
 
 
-def test_on_a_glass_the_recommendation_is_the_smallest_error_of_the_printed_table(tmp_path):
-    # given a 2D glass (24² particles relaxed for 50 steps) as a sphstudy snapshot
-    rule = GlassRule(max_steps=50, check_every=10)
-    rows, gids, _ = load_or_relax(MPI.COMM_SELF, 2, get_kernel("cubic"), 24, DX_OVER_H, 0,
-                                  rule, tmp_path / "glass")  # fmt: skip
-    dx = 1.0 / 24
-    positions = np.mod(rows[np.argsort(gids)] * dx, 1.0)
-    write_sphstudy_snapshot(tmp_path / "glass.h5", positions, np.full(24 * 24, dx / DX_OVER_H),
-                            box=1.0)  # fmt: skip
-    # when it is assessed (the sweep along x, y and the diagonal) with a target error
-    target = 0.05
-    a = plan_assessment(tmp_path / "glass.h5", estimators=("standard", "corrected"),
-                        target_error=target)  # fmt: skip
-    run_assessment(a, tmp_path / "out", MPI.COMM_SELF, log=io.StringIO())
-    page = (tmp_path / "out" / "REPORT.md").read_text()
-    # then each λ/h̃ of the printed error table names, in the recommendation, the estimator
+def _assert_the_recommendation_is_the_printed_minimum(page, target, out):
+    """The page's recommendation against the error table it prints (no recomputation)."""
+    # each λ/h̃ of the printed error table names, in the recommendation, the estimator
     # with the smallest printed error
     head, errors = _table(page, "## Gradient error against λ/h̃")
     estimators = head[3:]
@@ -199,8 +186,30 @@ def test_on_a_glass_the_recommendation_is_the_smallest_error_of_the_printed_tabl
             block = []
     assert len(blocks) >= 4 and all(len(set(b)) == 1 for b in blocks), blocks
     # and both figures are written
-    assert (tmp_path / "out" / "error_vs_wavelength.png").stat().st_size > 10_000
-    assert (tmp_path / "out" / "statistics.png").stat().st_size > 10_000
+    assert (out / "error_vs_wavelength.png").stat().st_size > 10_000
+    assert (out / "statistics.png").stat().st_size > 10_000
+
+
+@pytest.mark.slow  # 45 s from an empty cache: the 2D glass and its passes; the fast
+# suite checks the same recommendation on the free-surface slab's page
+def test_on_a_glass_the_recommendation_is_the_smallest_error_of_the_printed_table(tmp_path):
+    # given a 2D glass (24² particles relaxed for 50 steps) as a sphstudy snapshot
+    rule = GlassRule(max_steps=50, check_every=10)
+    rows, gids, _ = load_or_relax(MPI.COMM_SELF, 2, get_kernel("cubic"), 24, DX_OVER_H, 0,
+                                  rule, tmp_path / "glass")  # fmt: skip
+    dx = 1.0 / 24
+    positions = np.mod(rows[np.argsort(gids)] * dx, 1.0)
+    write_sphstudy_snapshot(tmp_path / "glass.h5", positions, np.full(24 * 24, dx / DX_OVER_H),
+                            box=1.0)  # fmt: skip
+    # when it is assessed (the sweep along x, y and the diagonal) with a target error
+    target = 0.05
+    a = plan_assessment(tmp_path / "glass.h5", estimators=("standard", "corrected"),
+                        target_error=target)  # fmt: skip
+    run_assessment(a, tmp_path / "out", MPI.COMM_SELF, log=io.StringIO())
+    page = (tmp_path / "out" / "REPORT.md").read_text()
+    # then the recommendation is the minimum of the table it prints
+    _assert_the_recommendation_is_the_printed_minimum(page, target, tmp_path / "out")
+
 
 
 @pytest.mark.parametrize(("args", "says"), [
@@ -284,6 +293,9 @@ def test_with_an_open_axis_the_page_gives_the_interior_and_the_surface_apart(tmp
     # and a wave across the open axis is refused before any work
     with pytest.raises(ValueError, match=r"must be 0 along the open axes \[2\]"):
         plan_assessment(tmp_path / "slab.h5", open_axes=[2], directions=[[0, 0, 1]])
+    # and its recommendation is the minimum of the error table it prints
+    _assert_the_recommendation_is_the_printed_minimum(page, a.target_error,
+                                                      tmp_path / "out")
 
 
 def test_the_equivalent_jitter_follows_each_statistic_as_it_grows_with_sigma():
