@@ -1,6 +1,7 @@
 """Weakly compressible viscous SPH (issue 36): the Taylor–Green vortex's rates against the
 exact field, what the forms conserve, and that the decomposition changes nothing."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -12,9 +13,15 @@ from sphstudy.core.kernels import get_kernel
 from sphstudy.dynamics.viscous import (
     FluidLaw,
     fluid_momentum,
+    fluid_rates,
     fluid_step,
     fluid_time_step,
+    poiseuille,
+    poiseuille_domain,
+    poiseuille_exact,
+    start_fluid,
     taylor_green,
+    wall_layers,
 )
 from sphstudy.parallel.domain import Domain
 from tests.driver_io import launch
@@ -94,20 +101,101 @@ def test_a_bad_law_is_refused_naming_the_value():
         FluidLaw(QUINTIC, 1.0, 0.1, 1.0, 10.0, -0.01)
 
 
-def _launch(ranks, operator, steps, tmp_path):
-    return launch("tests.viscous_driver", ranks, (operator, steps), tmp_path / f"tgv{ranks}.npz")
+def _launch(ranks, operator, steps, flow, tmp_path):
+    return launch("tests.viscous_driver", ranks, (operator, steps, flow),
+                  tmp_path / f"{flow}{ranks}.npz")
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize(("operator", "steps"), [
-    ("morris", 20), pytest.param("morris", 100, marks=pytest.mark.slow),
-    pytest.param("monaghan", 100, marks=pytest.mark.slow)])  # fmt: skip
-def test_one_and_two_ranks_give_the_same_vortex(operator, steps, tmp_path):
-    # given the jittered vortex run on one rank and on two
-    one, two = _launch(1, operator, steps, tmp_path), _launch(2, operator, steps, tmp_path)
+@pytest.mark.parametrize(("flow", "operator", "steps"), [
+    ("vortex", "morris", 20), ("poiseuille", "morris", 20),
+    pytest.param("vortex", "morris", 100, marks=pytest.mark.slow),
+    pytest.param("vortex", "monaghan", 100, marks=pytest.mark.slow),
+    pytest.param("poiseuille", "morris", 100, marks=pytest.mark.slow),
+    pytest.param("poiseuille", "monaghan", 100, marks=pytest.mark.slow)])  # fmt: skip
+def test_one_and_two_ranks_give_the_same_flow(flow, operator, steps, tmp_path):
+    # given the jittered vortex, or the channel between walls, run on one rank and on two
+    one = _launch(1, operator, steps, flow, tmp_path)
+    two = _launch(2, operator, steps, flow, tmp_path)
     # then every particle, matched by gid, has the same position and velocity to 1e-10
     a, b = np.argsort(one["gids"]), np.argsort(two["gids"])
     assert np.array_equal(one["gids"][a], two["gids"][b])
     for key in ("positions", "velocities", "rho"):
         diff = np.abs(one[key][a] - two[key][b]).max()
         assert diff <= 1e-10 * max(1.0, np.abs(one[key]).max()), (key, diff)
+
+
+# ------------------------------------------------------------------ Poiseuille flow
+def _channel(n, **kw):
+    layers = wall_layers(QUINTIC, 1 / 1.3)
+    domain = poiseuille_domain(MPI.COMM_SELF, 2, n, layers)
+    return poiseuille(domain, n, QUINTIC, **kw)
+
+
+def test_the_exact_series_starts_at_rest_ends_at_the_parabola_and_solves_the_equation():
+    # given Morris's series for F = 8ν (steady peak 1) at ν = 80 (Re = 0.0125)
+    nu, force = 80.0, 640.0
+    y = np.linspace(0.0, 1.0, 201)
+    # then it is zero at t = 0 (to the truncation of the series), the parabola F y(1 − y)/2ν
+    # once every mode has decayed, zero at both walls at every time
+    assert np.abs(poiseuille_exact(y, 0.0, nu, force, terms=2000)).max() < 1e-6
+    assert np.allclose(poiseuille_exact(y, 1.0, nu, force), 4 * y * (1 - y), atol=1e-12)
+    for t in (1e-4, 1e-3, 5e-3):
+        u = poiseuille_exact(np.array([0.0, 1.0]), t, nu, force)
+        assert np.abs(u).max() < 1e-12
+    # and it solves u_t = ν u_yy + F (centred differences, error O(δ²))
+    t, dt, dy = 2e-3, 1e-7, 1e-4
+    yy = np.array([0.2, 0.5, 0.8])
+    u_t = (poiseuille_exact(yy, t + dt, nu, force) - poiseuille_exact(yy, t - dt, nu, force)) / (
+        2 * dt)
+    u_yy = (poiseuille_exact(yy + dy, t, nu, force) - 2 * poiseuille_exact(yy, t, nu, force)
+            + poiseuille_exact(yy - dy, t, nu, force)) / dy**2  # fmt: skip
+    assert np.allclose(u_t, nu * u_yy + force, rtol=1e-5, atol=1e-3)
+
+
+def test_the_channel_converges_to_morriss_exact_transient_flow():
+    # given the channel from rest at 10² and 20² fluid particles between Adami walls
+    errors = []
+    for n in (10, 20):
+        state, law, layers = _channel(n)
+        # when it runs to t = 0.4 L²/ν (the flow at 98% of its steady peak)
+        t_end = 0.4 / law.nu
+        while state.time < t_end * (1 - 1e-12):
+            fluid_step(state, law, min(fluid_time_step(state, law), t_end - state.time))
+        fluid = ~state.wall
+        exact = poiseuille_exact(state.positions[fluid, 1] - layers / n, state.time, law.nu,
+                                 law.body_force[0])  # fmt: skip
+        errors.append(np.sqrt(((state.velocities[fluid, 0] - exact) ** 2).mean()))
+        # then the wall particles have not moved and the flow stays along x
+        assert np.abs(state.velocities[~fluid]).max() == 0.0
+        assert np.abs(state.velocities[fluid, 1]).max() < 1e-5
+    # and the velocity is the exact series to 1% of the peak at 20², the error falling at
+    # least as the spacing (the no-slip wall is first order where it is not exactly at the
+    # wall face)
+    assert errors[1] < 0.01 and least_squares_order([1 / 10, 1 / 20], errors).order >= 1.0, errors
+
+
+def test_a_wall_thinner_than_the_support_is_refused_naming_the_layers_needed():
+    layers = wall_layers(QUINTIC, 1 / 1.3)
+    domain = poiseuille_domain(MPI.COMM_SELF, 2, 12, layers - 1)
+    with pytest.raises(ValueError, match=rf"thinner than the support .* at least {layers} layers"):
+        poiseuille(domain, 12, QUINTIC, layers=layers - 1)
+    with pytest.raises(ValueError, match="wall particles have zero velocities"):
+        start_fluid(domain, np.full((1, 2), 0.5), [0], np.ones((1, 2)), [1.0], wall=[True])
+
+
+def test_a_fluid_at_rest_between_walls_under_gravity_keeps_the_hydrostatic_pressure():
+    # given the closed channel (12², ν = 1) under gravity g = 1 along −y, from a uniform density
+    state, law, layers = _channel(12, reynolds=1.0)
+    law = dataclasses.replace(law, body_force=(0.0, -1.0))
+    fluid_rates(state, law)
+    # when it settles (viscosity damps its sound waves; t ≈ 2.2)
+    for _ in range(1500):
+        fluid_step(state, law, fluid_time_step(state, law))
+    # then it is at rest and its pressure falls with height at ρ₀g to 0.1% — what the
+    # walls' extrapolated pressure (Adami et al. 2012, eq. 27: its g·Σρ x W term) holds up
+    fluid = ~state.wall
+    y = state.positions[fluid, 1] - layers / 12
+    pressure = law.background_pressure + law.sound_speed**2 * (state.rho[fluid] - law.rho0)
+    slope, _ = np.polyfit(y, pressure, 1)
+    assert abs(slope + 1.0) < 1e-3 and np.abs(state.velocities[fluid]).max() < 1e-4, slope

@@ -1,7 +1,8 @@
-"""Run the jittered Taylor–Green vortex (24², Re = 100) for a number of steps under mpiexec
-and dump every particle by gid.
+"""Run a viscous benchmark for a number of steps under mpiexec and dump every particle by gid:
+the jittered Taylor–Green vortex (24², Re = 100) or plane Poiseuille flow (16² between walls).
 
-Usage: ``mpiexec -n N python -m tests.viscous_driver OPERATOR STEPS OUT.npz``.
+Usage: ``mpiexec -n N python -m tests.viscous_driver OPERATOR STEPS [FLOW] OUT.npz``, FLOW
+``vortex`` (the default) or ``poiseuille``.
 """
 
 import sys
@@ -9,16 +10,28 @@ import sys
 from mpi4py import MPI
 
 from sphstudy.core.kernels import get_kernel
-from sphstudy.dynamics.viscous import fluid_step, fluid_time_step, taylor_green
+from sphstudy.dynamics.viscous import (
+    fluid_step,
+    fluid_time_step,
+    poiseuille,
+    poiseuille_domain,
+    taylor_green,
+    wall_layers,
+)
 from sphstudy.parallel.domain import Domain
 from tests.driver_io import save_by_gid
 
 
-def main(operator, steps, out_path):
+def main(operator, steps, flow, out_path):
     comm = MPI.COMM_WORLD
-    domain = Domain(comm, 2, 24, 1.0)
-    state, law = taylor_green(domain, 24, get_kernel("quintic"), operator=operator,
-                              sigma_over_dx=0.1, seed=7)  # fmt: skip
+    kernel = get_kernel("quintic")
+    if flow == "poiseuille":
+        domain = poiseuille_domain(comm, 2, 16, wall_layers(kernel, 1 / 1.3))
+        state, law, _ = poiseuille(domain, 16, kernel, operator=operator)
+    else:
+        domain = Domain(comm, 2, 24, 1.0)
+        state, law = taylor_green(domain, 24, kernel, operator=operator, sigma_over_dx=0.1,
+                                  seed=7)  # fmt: skip
     for _ in range(int(steps)):
         fluid_step(state, law, fluid_time_step(state, law))
     local = {"gids": state.gids, "positions": state.positions, "velocities": state.velocities,
@@ -28,4 +41,5 @@ def main(operator, steps, out_path):
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:4])
+    args = sys.argv[1:]
+    main(*(args if len(args) == 4 else [*args[:2], "vortex", args[2]]))

@@ -59,7 +59,8 @@ from sphstudy.dynamics.gas import leapfrog, wrap
 
 __all__ = ["OPERATORS", "FluidLaw", "FluidState", "start_fluid", "fluid_rates",
            "fluid_time_step", "fluid_step", "fluid_momentum", "taylor_green",
-           "taylor_green_exact"]  # fmt: skip
+           "taylor_green_exact", "poiseuille", "poiseuille_domain", "poiseuille_exact",
+           "wall_layers"]  # fmt: skip
 
 OPERATORS = ("morris", "monaghan")
 
@@ -77,6 +78,7 @@ class FluidLaw:
     operator: str = "morris"
     background_pressure: float = 0.0
     cfl: float = 0.25
+    body_force: tuple | None = None  # g, an acceleration on every fluid particle
 
     def __post_init__(self):
         if self.operator not in OPERATORS:
@@ -99,25 +101,44 @@ class FluidState:
     gids: np.ndarray
     acc: np.ndarray | None = None
     drho: np.ndarray | None = None
+    wall: np.ndarray | None = None  # (n,) bool: a fixed wall particle (None: no walls)
+    wall_velocity: np.ndarray | None = None  # (n, d) a wall particle's prescribed velocity
     time: float = 0.0
     steps: int = 0
     seconds: dict = field(default_factory=dict)
 
 
-def start_fluid(domain, positions, gids, velocities, rho) -> FluidState:
-    """Owned particles (any rank may hold any) migrated to their owners; rates not yet made."""
+def start_fluid(domain, positions, gids, velocities, rho, wall=None,
+                wall_velocity=None) -> FluidState:  # fmt: skip
+    """Owned particles (any rank may hold any) migrated to their owners; rates not yet made.
+
+    ``wall`` flags fixed wall particles (their ``velocities`` must be 0: they never move) and
+    ``wall_velocity`` gives each its prescribed velocity (a moving lid; 0 elsewhere).
+    """
     positions = wrap(np.asarray(positions, dtype=np.float64), domain)
-    pos, ids, vel, dens = domain.migrate(positions, np.asarray(gids, dtype=np.int64),
-                                         np.asarray(velocities, dtype=np.float64),
-                                         np.asarray(rho, dtype=np.float64))  # fmt: skip
-    return FluidState(domain, pos, vel, dens, ids)
+    velocities = np.asarray(velocities, dtype=np.float64)
+    if wall is not None:
+        wall = np.asarray(wall, dtype=bool)
+        wall_velocity = (np.zeros_like(velocities) if wall_velocity is None
+                         else np.asarray(wall_velocity, dtype=np.float64))  # fmt: skip
+        if np.any(velocities[wall] != 0.0) or np.any(wall_velocity[~wall] != 0.0):
+            raise ValueError("wall particles have zero velocities (their motion is "
+                             "wall_velocity) and fluid particles no wall_velocity")
+    pos, ids, vel, dens, flags, prescribed = domain.migrate(
+        positions, np.asarray(gids, dtype=np.int64), velocities,
+        np.asarray(rho, dtype=np.float64), wall, wall_velocity)  # fmt: skip
+    return FluidState(domain, pos, vel, dens, ids, wall=flags, wall_velocity=prescribed)
 
 
 @nb.njit(cache=True)
-def _fluid_pass(pos, vel, rho, pressure, targets, origin, cell_size, shape, start, reach, h,
-                mass, nu, monaghan_alpha, sound, kinds, kappas, npieces, edges, centres, coef,
-                dcoef, norms, out_acc, out_drho):  # fmt: skip
-    """Accelerations and dρ/dt of the (sorted) ``targets`` from all their neighbours."""
+def _fluid_pass(pos, vel, visc_vel, rho, pressure, targets, origin, cell_size, shape, start,
+                reach, h, mass, nu, monaghan_alpha, sound, kinds, kappas, npieces, edges,
+                centres, coef, dcoef, norms, out_acc, out_drho):  # fmt: skip
+    """Accelerations and dρ/dt of the (sorted) ``targets`` from all their neighbours.
+
+    ``vel`` enters the continuity equation, ``visc_vel`` the viscous term: the same array
+    without walls; a wall particle's prescribed and its extrapolated velocity with them.
+    """
     dim = pos.shape[1]
     support2 = (kappas[0] * h) ** 2
     gscale = norms[0] / h ** (dim + 1)
@@ -140,11 +161,13 @@ def _fluid_pass(pos, vel, rho, pressure, targets, origin, cell_size, shape, star
                     continue
                 r2 = 0.0
                 vx = 0.0
+                wx = 0.0
                 for d in range(dim):
                     x[d] = pos[ia, d] - pos[jb, d]
-                    dv[d] = vel[ia, d] - vel[jb, d]
                     r2 += x[d] * x[d]
-                    vx += dv[d] * x[d]
+                    vx += (vel[ia, d] - vel[jb, d]) * x[d]
+                    dv[d] = visc_vel[ia, d] - visc_vel[jb, d]
+                    wx += dv[d] * x[d]
                 if r2 >= support2 or r2 == 0.0:
                     continue
                 r = math.sqrt(r2)
@@ -156,7 +179,7 @@ def _fluid_pass(pos, vel, rho, pressure, targets, origin, cell_size, shape, star
                 along_x = mass * (side_a + pressure[jb] / (rb * rb)) * f
                 along_v = 0.0
                 if monaghan_alpha > 0.0:
-                    visc = -monaghan_alpha * h * sound * vx / (0.5 * (ra + rb) * (r2 + eps2))
+                    visc = -monaghan_alpha * h * sound * wx / (0.5 * (ra + rb) * (r2 + eps2))
                     along_x += mass * visc * f
                 elif nu > 0.0:
                     along_v = mass * nu * (ra + rb) / (ra * rb) * f * r2 / (r2 + eps2)
@@ -173,34 +196,116 @@ def _fluid_pass(pos, vel, rho, pressure, targets, origin, cell_size, shape, star
         out_drho[ia] = drho
 
 
+@nb.njit(cache=True)
+def _wall_pass(pos, vel, rho, pressure, wall, targets, origin, cell_size, shape, start, reach,
+               h, kinds, kappas, npieces, edges, centres, coef, dcoef, norms,
+               out_sums):  # fmt: skip
+    """For each (sorted) wall target, its sums over fluid neighbours: Σ W, Σ p W, Σ ρ x_wf W
+    (d), Σ v W (d), in that order along ``out_sums``' second axis."""
+    dim = pos.shape[1]
+    support2 = (kappas[0] * h) ** 2
+    wscale = norms[0] / h**dim
+    ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
+    for t in range(targets.shape[0]):
+        iw = targets[t]
+        n_runs = candidate_ranges(pos, iw, origin, cell_size, shape, start, reach, ranges)
+        for run in range(n_runs):
+            for jf in range(ranges[run, 0], ranges[run, 1]):
+                if wall[jf]:
+                    continue
+                r2 = 0.0
+                for d in range(dim):
+                    r2 += (pos[iw, d] - pos[jf, d]) ** 2
+                if r2 >= support2:
+                    continue
+                w, _ = kernel_f_df(math.sqrt(r2) / h, 0, kinds, npieces, edges, centres, coef,
+                                   dcoef)  # fmt: skip
+                w *= wscale
+                out_sums[iw, 0] += w
+                out_sums[iw, 1] += pressure[jf] * w
+                for d in range(dim):
+                    out_sums[iw, 2 + d] += rho[jf] * (pos[iw, d] - pos[jf, d]) * w
+                    out_sums[iw, 2 + dim + d] += vel[jf, d] * w
+
+
+def _wall_values(sums, wall_velocity, law, dim):
+    r"""Adami, Hu & Adams (2012, J. Comput. Phys. 231, 7057), eqs. 22 and 27: a fixed wall's
+    pressure :math:`p_w = (\sum_f p_f W_{wf} + \mathbf g\cdot\sum_f \rho_f \mathbf x_{wf}
+    W_{wf}) / \sum_f W_{wf}`, its density from the equation of state, and the velocity
+    the viscous term sees, :math:`2\mathbf v_w - \sum_f \mathbf v_f W_{wf} / \sum_f
+    W_{wf}` (no slip at the wall face).  A wall particle with no fluid neighbour keeps
+    P₀, ρ₀ and its own velocity."""
+    weight = sums[:, 0]
+    seen = weight > 0
+    safe = np.where(seen, weight, 1.0)
+    g = np.zeros(dim) if law.body_force is None else np.asarray(law.body_force, dtype=float)
+    pressure = np.where(seen, (sums[:, 1] + sums[:, 2:2 + dim] @ g) / safe,
+                        law.background_pressure)  # fmt: skip
+    rho = law.rho0 + (pressure - law.background_pressure) / law.sound_speed**2
+    mean_v = sums[:, 2 + dim:2 + 2 * dim] / safe[:, None]
+    visc = np.where(seen[:, None], 2.0 * wall_velocity - mean_v, wall_velocity)
+    return pressure, rho, visc
+
+
 def fluid_rates(state: FluidState, law: FluidLaw) -> None:
-    """The acceleration and dρ/dt of every owned particle at the current state (in place)."""
+    """The acceleration and dρ/dt of every owned particle at the current state (in place);
+    a wall particle's are zero (it neither moves nor changes: its values are made here)."""
     t0 = time.perf_counter()
     domain = state.domain
     n_owned, dim = state.positions.shape
     support = law.kernel.kappa * law.h
     halo = domain.exchange_halo(state.positions, state.gids, support)
-    fields = halo.fill(np.column_stack([state.rho, state.velocities]))
+    walls = state.wall is not None
+    owned = [state.rho, state.velocities]
+    if walls:
+        owned += [state.wall.astype(np.float64), state.wall_velocity]
+    fields = halo.fill(np.column_stack(owned))
     cells = build_cell_list(halo.positions, support)
     order = cells.order
     f_s = np.ascontiguousarray(fields[order])
+    pos_s = np.ascontiguousarray(halo.positions[order])
     rho_s = np.ascontiguousarray(f_s[:, 0])
+    vel_s = np.ascontiguousarray(f_s[:, 1:1 + dim])
     pressure_s = law.background_pressure + law.sound_speed**2 * (rho_s - law.rho0)
+    tables = stack_tables([law.kernel], dim, np.float64)
+    grid = (cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach)
+    visc_s = vel_s
     targets = np.flatnonzero(order < n_owned)
+    if walls:
+        wall_s = np.ascontiguousarray(f_s[:, 1 + dim] > 0.5)
+        wall_targets = targets[wall_s[targets]]
+        sums = np.zeros((len(order), 2 + 2 * dim))
+        _wall_pass(pos_s, vel_s, rho_s, pressure_s, wall_s, wall_targets, *grid,
+                   float(law.h), *tables, sums)  # fmt: skip
+        # every owned wall particle's values, then the ghosts' from their owners
+        by_owned = np.empty(n_owned, dtype=np.int64)
+        by_owned[order[targets]] = targets
+        own_wall = state.wall
+        p_w, rho_w, visc_w = _wall_values(sums[by_owned[own_wall]],
+                                          state.wall_velocity[own_wall], law, dim)  # fmt: skip
+        values = np.column_stack([pressure_s[by_owned], rho_s[by_owned], vel_s[by_owned]])
+        values[own_wall] = np.column_stack([p_w, rho_w, visc_w])
+        filled = halo.fill(values)[order]
+        pressure_s = np.ascontiguousarray(filled[:, 0])
+        rho_s = np.ascontiguousarray(filled[:, 1])
+        visc_s = np.ascontiguousarray(filled[:, 2:2 + dim])
+        # the continuity equation sees a wall's prescribed velocity
+        vel_s = np.ascontiguousarray(np.where(wall_s[:, None], f_s[:, 2 + dim:2 + 2 * dim],
+                                              vel_s))  # fmt: skip
+        targets = targets[~wall_s[targets]]
     acc_s = np.zeros((len(order), dim))
     drho_s = np.zeros(len(order))
     alpha = (2.0 * (dim + 2) * law.nu / (law.h * law.sound_speed)
              if law.operator == "monaghan" else 0.0)  # fmt: skip
-    _fluid_pass(np.ascontiguousarray(halo.positions[order]),
-                np.ascontiguousarray(f_s[:, 1:1 + dim]), rho_s, pressure_s, targets,
-                cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach,
-                float(law.h), float(law.mass), float(law.nu), float(alpha),
-                float(law.sound_speed), *stack_tables([law.kernel], dim, np.float64), acc_s,
-                drho_s)  # fmt: skip
+    _fluid_pass(pos_s, vel_s, visc_s, rho_s, pressure_s, targets, *grid, float(law.h),
+                float(law.mass), float(law.nu), float(alpha), float(law.sound_speed), *tables,
+                acc_s, drho_s)  # fmt: skip
     where = order[targets]
-    state.acc = np.empty((n_owned, dim))
+    state.acc = np.zeros((n_owned, dim))
     state.acc[where] = acc_s[targets]
-    state.drho = np.empty(n_owned)
+    if law.body_force is not None:
+        state.acc[where] += np.asarray(law.body_force, dtype=float)
+    state.drho = np.zeros(n_owned)
     state.drho[where] = drho_s[targets]
     state.seconds["rates"] = state.seconds.get("rates", 0.0) + time.perf_counter() - t0
 
@@ -226,7 +331,7 @@ def fluid_step(state: FluidState, law: FluidLaw, dt: float) -> None:
     (:func:`sphstudy.dynamics.gas.leapfrog`)."""
     if state.acc is None:
         fluid_rates(state, law)
-    leapfrog(state, dt, (("velocities", "acc"), ("rho", "drho")), (),
+    leapfrog(state, dt, (("velocities", "acc"), ("rho", "drho")), ("wall", "wall_velocity"),
              lambda s: fluid_rates(s, law))  # fmt: skip
 
 
@@ -278,3 +383,81 @@ def taylor_green(domain, n, kernel, reynolds=100.0, operator="morris", dx_over_h
     state = start_fluid(domain, positions, gids, velocities, 1.0 + pressure / c0**2)
     fluid_rates(state, law)
     return state, law
+
+
+# ---------------------------------------------------------------- plane Poiseuille flow
+def poiseuille_exact(y, t, nu, force, width=1.0, terms=200):
+    r"""The exact transient velocity of body-force-driven flow between plates at y = 0 and
+    y = L, from rest (Morris, Fox & Zhu 1997, eq. 21, its sign written for a force along +x):
+
+    .. math::  u(y, t) = \frac{F}{2\nu} y (L - y) - \sum_{n \ge 0}
+               \frac{4 F L^2}{\nu \pi^3 (2n+1)^3} \sin\frac{(2n+1)\pi y}{L}
+               e^{-(2n+1)^2 \pi^2 \nu t / L^2}
+
+    (the series is the sine series of the steady parabola, so u(y, 0) = 0).  ``terms``
+    terms: the first omitted one is below 4FL²/(νπ³(2·terms)³) ~ 1e-8 of the steady peak.
+    """
+    y = np.asarray(y, dtype=float)
+    u = force / (2.0 * nu) * y * (width - y)
+    for k in range(terms):
+        m = 2 * k + 1
+        decay = math.exp(-(m * math.pi) ** 2 * nu * t / width**2)
+        if decay == 0.0:
+            break
+        u = u - (4.0 * force * width**2 / (nu * math.pi**3 * m**3)) * np.sin(
+            m * math.pi * y / width) * decay
+    return u
+
+
+def wall_layers(kernel, dx_over_h) -> int:
+    """Wall layers of spacing Δx that hold a whole support κh: ⌈κ/(Δx/h)⌉."""
+    return math.ceil(kernel.kappa / dx_over_h - 1e-9)
+
+
+def poiseuille(domain, n, kernel, reynolds=0.0125, operator="morris", dx_over_h=1.0 / 1.3,
+               sound_over_speed=10.0, background=1.0, cfl=0.25, layers=None):
+    """Plane Poiseuille flow from rest on n × n fluid particles between two walls.
+
+    The channel is y ∈ [0, 1] (L = 1), periodic along x (length 1) and, in 3D, z; the walls
+    are ``layers`` lattice layers (default :func:`wall_layers`, a whole support) below y = 0
+    and above y = 1.  The body force F = 8ν along x gives the steady peak speed U = 1, so
+    ν = 1/Re.  The domain must be ``poiseuille_domain``'s (its y axis is open and holds the
+    walls: y_domain = y + layers Δx).  Returns ``(state, law, layers)`` with the rates made.
+    """
+    dim = domain.dim
+    dx = 1.0 / n
+    h = dx / dx_over_h
+    layers = wall_layers(kernel, dx_over_h) if layers is None else layers
+    if layers * dx < kernel.kappa * h * (1 - 1e-9):
+        raise ValueError(f"a wall of {layers} layers ({layers * dx:.4g}) is thinner than the "
+                         f"support κh = {kernel.kappa * h:.4g}: take at least "
+                         f"{wall_layers(kernel, dx_over_h)} layers")  # fmt: skip
+    nu = 1.0 / reynolds
+    c0 = sound_over_speed
+    force = (8.0 * nu,) + (0.0,) * (dim - 1)
+    law = FluidLaw(kernel, dx**dim, h, 1.0, c0, nu, operator, background * c0**2 / 100.0, cfl,
+                   force)  # fmt: skip
+    rows = n + 2 * layers
+    total = n * rows * n ** (dim - 2)
+    rank, size = domain.comm.Get_rank(), domain.comm.Get_size()
+    gids = np.arange(rank * total // size, (rank + 1) * total // size, dtype=np.int64)
+    shape = (n, rows) + (n,) * (dim - 2)
+    index = np.stack(np.unravel_index(gids, shape, order="F"), axis=1)
+    positions = (index + 0.5) * dx
+    wall = (index[:, 1] < layers) | (index[:, 1] >= layers + n)
+    velocities = np.zeros_like(positions)
+    state = start_fluid(domain, positions, gids, velocities, np.ones(len(gids)), wall)
+    fluid_rates(state, law)
+    return state, law, layers
+
+
+def poiseuille_domain(comm, dim, n, layers, grid=None):
+    """The decomposition of :func:`poiseuille`'s box: periodic x (and z), y open and holding
+    the walls."""
+    from sphstudy.parallel.domain import Domain
+
+    rows = n + 2 * layers
+    planes = (n, rows) + (n,) * (dim - 2)
+    lengths = (1.0, rows / n) + (1.0,) * (dim - 2)
+    periodic = (True, False) + (True,) * (dim - 2)
+    return Domain(comm, dim, planes, lengths, grid, periodic)
