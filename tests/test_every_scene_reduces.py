@@ -76,6 +76,10 @@ CAMPAIGNS = {
                      "h_over_lambda = [0.1625, 0.10833333333333334]\nsigma_over_dx = [0.0]",
                      "[scene.taylor_green]\nt_end = 0.02\nfit_from = 0.0\n",
                      (2, '["symmetric"]')),
+    # plane Poiseuille flow at 8² and 12² (h = 1.3Δx) to 0.05 L²/ν, between walls
+    "poiseuille": ('scene = ["poiseuille"]\ndx_over_h = [0.7692307692307693]\n'
+                   "h_over_lambda = [0.1625, 0.10833333333333334]\nsigma_over_dx = [0.0]",
+                   "[scene.poiseuille]\nviscous_time = 0.05\n", (2, '["symmetric"]')),
     # one h/λ: the only axis that refines is σ/Δx, which the glass does not realise
     # (the closing table of `sphstudy run` died here: None / int)
     "glass+lattice-along-sigma": ('scene = ["glass", "lattice"]\ndx_over_h = [0.7]\n'

@@ -10,12 +10,16 @@ from mpi4py import MPI
 
 from sphstudy.analysis.reduce import least_squares_order
 from sphstudy.core.kernels import get_kernel
+from sphstudy.dynamics.ghia import GHIA_U, GHIA_V, GHIA_X, GHIA_Y
 from sphstudy.dynamics.viscous import (
     FluidLaw,
+    cavity_domain,
     fluid_momentum,
     fluid_rates,
     fluid_step,
     fluid_time_step,
+    interpolate_velocity,
+    lid_driven_cavity,
     poiseuille,
     poiseuille_domain,
     poiseuille_exact,
@@ -108,13 +112,16 @@ def _launch(ranks, operator, steps, flow, tmp_path):
 
 @pytest.mark.mpi
 @pytest.mark.parametrize(("flow", "operator", "steps"), [
-    ("vortex", "morris", 20), ("poiseuille", "morris", 20),
+    ("vortex", "morris", 20), ("poiseuille", "morris", 20), ("cavity", "morris", 20),
     pytest.param("vortex", "morris", 100, marks=pytest.mark.slow),
     pytest.param("vortex", "monaghan", 100, marks=pytest.mark.slow),
     pytest.param("poiseuille", "morris", 100, marks=pytest.mark.slow),
-    pytest.param("poiseuille", "monaghan", 100, marks=pytest.mark.slow)])  # fmt: skip
+    pytest.param("poiseuille", "monaghan", 100, marks=pytest.mark.slow),
+    pytest.param("cavity", "morris", 100, marks=pytest.mark.slow),
+    pytest.param("cavity", "monaghan", 100, marks=pytest.mark.slow)])  # fmt: skip
 def test_one_and_two_ranks_give_the_same_flow(flow, operator, steps, tmp_path):
-    # given the jittered vortex, or the channel between walls, run on one rank and on two
+    # given the jittered vortex, the channel between walls or the cavity under its moving
+    # lid, run on one rank and on two
     one = _launch(1, operator, steps, flow, tmp_path)
     two = _launch(2, operator, steps, flow, tmp_path)
     # then every particle, matched by gid, has the same position and velocity to 1e-10
@@ -199,3 +206,40 @@ def test_a_fluid_at_rest_between_walls_under_gravity_keeps_the_hydrostatic_press
     pressure = law.background_pressure + law.sound_speed**2 * (state.rho[fluid] - law.rho0)
     slope, _ = np.polyfit(y, pressure, 1)
     assert abs(slope + 1.0) < 1e-3 and np.abs(state.velocities[fluid]).max() < 1e-4, slope
+
+
+# ------------------------------------------------------------------ the lid-driven cavity
+@pytest.mark.parametrize("reynolds", [100, 1000])
+def test_ghias_centrelines_hold_no_slip_and_carry_no_net_flux_across_the_centre(reynolds):
+    # given Ghia, Ghia & Shin's Tables I and II as shipped
+    y, u = np.array(GHIA_Y)[::-1], np.array(GHIA_U[reynolds])[::-1]
+    x, v = np.array(GHIA_X)[::-1], np.array(GHIA_V[reynolds])[::-1]
+    # then each line ends at the walls' velocities (u = 0 at the floor, 1 at the lid; v = 0)
+    assert (u[0], u[-1], v[0], v[-1]) == (0.0, 1.0, 0.0, 0.0)
+    assert np.all(np.diff(y) > 0) and np.all(np.diff(x) > 0)
+    # and no net flow crosses either centreline (a closed incompressible cavity): the
+    # trapezoid rule over the 17 uneven points gives 0 to its own error, below 0.01 (a sign
+    # slip in one entry of the tables moves it by 0.014 or more)
+    assert abs(np.trapezoid(u, y)) < 0.01 and abs(np.trapezoid(v, x)) < 0.01
+
+
+def test_the_lid_drags_the_fluid_along_it_and_the_cavity_walls_stay_put():
+    # given the 16² cavity at rest under its lid at Re = 100
+    layers = wall_layers(QUINTIC, 1 / 1.3)
+    domain = cavity_domain(MPI.COMM_SELF, 16, layers)
+    state, law, _ = lid_driven_cavity(domain, 16, QUINTIC)
+    walls_at = state.positions[state.wall].copy()
+    # when it runs to t = 0.5
+    while state.time < 0.5:
+        fluid_step(state, law, fluid_time_step(state, law))
+    # then the fluid just below the lid moves along it, slower than the lid (the maximum
+    # principle of the diffusion that carries the lid's motion down, sqrt(νt) = 0.07 deep by
+    # now), and several times faster than the fluid above the floor, which only the
+    # pressure waves have reached; no wall particle has moved
+    probes = np.array([[0.5, 1.0 - 1.5 / 16], [0.5, 1.5 / 16]]) + layers / 16
+    below_lid, above_floor = interpolate_velocity(state, law, probes)[:, 0]
+    assert 0.0 < below_lid < 1.0 and abs(above_floor) < below_lid / 5, (below_lid, above_floor)
+    assert np.array_equal(state.positions[state.wall], walls_at)
+    # and a 3D domain is refused
+    with pytest.raises(ValueError, match="the lid-driven cavity is 2D"):
+        lid_driven_cavity(Domain(MPI.COMM_SELF, 3, 8, 1.0), 8, QUINTIC)

@@ -1,8 +1,9 @@
 """Run a viscous benchmark for a number of steps under mpiexec and dump every particle by gid:
-the jittered Taylor–Green vortex (24², Re = 100) or plane Poiseuille flow (16² between walls).
+the jittered Taylor–Green vortex (24², Re = 100), plane Poiseuille flow (16² between walls)
+or the lid-driven cavity (16², Re = 100).
 
 Usage: ``mpiexec -n N python -m tests.viscous_driver OPERATOR STEPS [FLOW] OUT.npz``, FLOW
-``vortex`` (the default) or ``poiseuille``.
+``vortex`` (the default), ``poiseuille`` or ``cavity``.
 """
 
 import sys
@@ -11,8 +12,10 @@ from mpi4py import MPI
 
 from sphstudy.core.kernels import get_kernel
 from sphstudy.dynamics.viscous import (
+    cavity_domain,
     fluid_step,
     fluid_time_step,
+    lid_driven_cavity,
     poiseuille,
     poiseuille_domain,
     taylor_green,
@@ -28,6 +31,9 @@ def main(operator, steps, flow, out_path):
     if flow == "poiseuille":
         domain = poiseuille_domain(comm, 2, 16, wall_layers(kernel, 1 / 1.3))
         state, law, _ = poiseuille(domain, 16, kernel, operator=operator)
+    elif flow == "cavity":
+        domain = cavity_domain(comm, 16, wall_layers(kernel, 1 / 1.3))
+        state, law, _ = lid_driven_cavity(domain, 16, kernel, operator=operator)
     else:
         domain = Domain(comm, 2, 24, 1.0)
         state, law = taylor_green(domain, 24, kernel, operator=operator, sigma_over_dx=0.1,

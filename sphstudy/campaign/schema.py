@@ -197,6 +197,17 @@ QUANTITIES = (
     _metric("decay_rate_error", None, "1", "decay rate over the exact 8π²ν, minus 1",
             "decay rate", r"$\gamma/\gamma_{exact} - 1$", "decay rate / exact − 1",
             required=False),
+    # plane Poiseuille flow's run (scene poiseuille, sphstudy.scenes.poiseuille), U = 1 the
+    # steady peak
+    _metric("channel_l2", None, "U", "RMS velocity error against Morris's exact transient "
+            "channel flow at the final time", "channel L2", r"$L_2(\mathbf v)$",
+            r"velocity $L_2$ error / U", required=False),
+    _metric("channel_linf", None, "U", "largest velocity error against the exact channel "
+            "flow", "channel L∞", r"$L_\infty(\mathbf v)$", r"velocity $L_\infty$ error / U",
+            required=False),
+    _metric("flow_rate_error", None, "1", "mean fluid velocity over the exact mean, minus 1",
+            "flow rate", r"$\bar u/\bar u_{exact} - 1$", "flow rate / exact − 1",
+            required=False),
     Quantity("lattice_residual", None, "A₀|k|", "on a perfect lattice, L2 of the estimate "
              "minus its exact lattice value (theory.predict), particle by particle: the "
              "round-off floor of each form",

@@ -461,3 +461,78 @@ def poiseuille_domain(comm, dim, n, layers, grid=None):
     lengths = (1.0, rows / n) + (1.0,) * (dim - 2)
     periodic = (True, False) + (True,) * (dim - 2)
     return Domain(comm, dim, planes, lengths, grid, periodic)
+
+
+# ---------------------------------------------------------------- the lid-driven cavity
+def lid_driven_cavity(domain, n, kernel, reynolds=100.0, operator="morris",
+                      dx_over_h=1.0 / 1.3, sound_over_speed=10.0, background=1.0, cfl=0.25,
+                      layers=None):  # fmt: skip
+    """The 2D unit cavity at rest, n × n fluid particles, its lid (the wall above y = 1)
+    moving at U = 1 along x; ν = 1/Re (Ghia, Ghia & Shin 1982's problem).
+
+    Walls of ``layers`` lattice layers (default :func:`wall_layers`) on all four sides, the
+    lid's with ``wall_velocity`` (1, 0) (Adami et al. 2012: no slip through the extrapolated
+    velocity; its corner columns belong to the lid's layers).  The domain must be
+    :func:`cavity_domain`'s: the fluid's (x, y) = domain coordinates − layers Δx.  Returns
+    ``(state, law, layers)`` with the rates made.
+    """
+    if domain.dim != 2:
+        raise ValueError(f"the lid-driven cavity is 2D; the domain is {domain.dim}D")
+    dx = 1.0 / n
+    h = dx / dx_over_h
+    layers = wall_layers(kernel, dx_over_h) if layers is None else layers
+    if layers * dx < kernel.kappa * h * (1 - 1e-9):
+        raise ValueError(f"a wall of {layers} layers ({layers * dx:.4g}) is thinner than the "
+                         f"support κh = {kernel.kappa * h:.4g}: take at least "
+                         f"{wall_layers(kernel, dx_over_h)} layers")  # fmt: skip
+    c0 = sound_over_speed
+    law = FluidLaw(kernel, dx**2, h, 1.0, c0, 1.0 / reynolds, operator,
+                   background * c0**2 / 100.0, cfl)  # fmt: skip
+    side = n + 2 * layers
+    rank, size = domain.comm.Get_rank(), domain.comm.Get_size()
+    gids = np.arange(rank * side**2 // size, (rank + 1) * side**2 // size, dtype=np.int64)
+    index = np.stack(np.unravel_index(gids, (side, side), order="F"), axis=1)
+    positions = (index + 0.5) * dx
+    inside = (index >= layers) & (index < layers + n)
+    wall = ~(inside[:, 0] & inside[:, 1])
+    lid = index[:, 1] >= layers + n
+    wall_velocity = np.zeros_like(positions)
+    wall_velocity[lid, 0] = 1.0
+    state = start_fluid(domain, positions, gids, np.zeros_like(positions), np.ones(len(gids)),
+                        wall, wall_velocity)  # fmt: skip
+    fluid_rates(state, law)
+    return state, law, layers
+
+
+def cavity_domain(comm, n, layers, grid=None):
+    """The decomposition of :func:`lid_driven_cavity`'s box: both axes open, walls inside."""
+    from sphstudy.parallel.domain import Domain
+
+    side = n + 2 * layers
+    return Domain(comm, 2, (side, side), (side / n, side / n), grid, (False, False))
+
+
+def interpolate_velocity(state, law, points) -> np.ndarray:
+    r"""The fluid velocity at ``points`` (domain coordinates, every rank the same), the
+    Shepard interpolant :math:`\sum_f \mathbf v_f W(\mathbf x - \mathbf x_f, h) / \sum_f
+    W` over the fluid particles of every rank (brute force: for a few hundred probes)."""
+    points = np.asarray(points, dtype=float)
+    fluid = ~state.wall if state.wall is not None else np.ones(len(state.gids), dtype=bool)
+    x, v = state.positions[fluid], state.velocities[fluid]
+    dim = x.shape[1]
+    sums = np.zeros((len(points), 1 + dim))
+    support = law.kernel.kappa * law.h
+    for i, p in enumerate(points):
+        r = np.sqrt(((x - p) ** 2).sum(axis=1))
+        near = r < support
+        w = law.kernel.w(r[near] / law.h, dim)
+        sums[i, 0] = w.sum()
+        sums[i, 1:] = w @ v[near]
+    local = {f"s{i}_{k}": float(sums[i, k]) for i in range(len(points)) for k in range(1 + dim)}
+    total = state.domain.reduce_sums(local, tuple(local), ())
+    out = np.empty((len(points), dim))
+    for i in range(len(points)):
+        weight = total[f"s{i}_0"]
+        out[i] = [total[f"s{i}_{k + 1}"] / weight if weight > 0 else np.nan
+                  for k in range(dim)]  # fmt: skip
+    return out

@@ -154,11 +154,12 @@ def _registry() -> dict:
     from sphstudy.scenes.glass import GlassScene
     from sphstudy.scenes.graded import GradedScene
     from sphstudy.scenes.lattice import LatticeScene
+    from sphstudy.scenes.poiseuille import PoiseuilleScene
     from sphstudy.scenes.tube import TubeScene
     from sphstudy.scenes.vortex import VortexScene
 
     return {cls.name: cls for cls in (LatticeScene, FreeSurfaceScene, FileScene, GradedScene,
-                                      GlassScene, TubeScene, VortexScene)}
+                                      GlassScene, TubeScene, VortexScene, PoiseuilleScene)}
 
 
 SCENES = _registry()
