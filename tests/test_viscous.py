@@ -12,6 +12,7 @@ from sphstudy.analysis.reduce import least_squares_order
 from sphstudy.core.kernels import get_kernel
 from sphstudy.dynamics.ghia import GHIA_U, GHIA_V, GHIA_X, GHIA_Y
 from sphstudy.dynamics.viscous import (
+    OPERATORS,
     FluidLaw,
     cavity_domain,
     fluid_momentum,
@@ -38,7 +39,7 @@ def _vortex(n, **kw):
     return taylor_green(domain, n, QUINTIC, **kw)
 
 
-@pytest.mark.parametrize("operator", ["morris", "monaghan"])
+@pytest.mark.parametrize("operator", ["morris", "monaghan", "corrected"])
 def test_the_first_rates_are_the_vortexs_pressure_gradient_and_laplacian(operator):
     # given the vortex at t = 0 on a lattice at two resolutions, inviscid and at Re = 100
     errors = {"pressure": [], "viscous": []}
@@ -180,6 +181,32 @@ def test_the_channel_converges_to_morriss_exact_transient_flow():
     # least as the spacing (the no-slip wall is first order where it is not exactly at the
     # wall face)
     assert errors[1] < 0.01 and least_squares_order([1 / 10, 1 / 20], errors).order >= 1.0, errors
+
+
+def test_on_the_steady_parabola_only_the_corrected_operator_balances_the_force_exactly():
+    # given the channel's lattice carrying the steady profile u = 4y(1 − y) (ν∇²u = −8ν = −F)
+    results = {}
+    for operator in OPERATORS:
+        state, law, layers = _channel(16, operator=operator)
+        fluid = ~state.wall
+        y = state.positions[:, 1] - layers / 16
+        state.velocities[fluid, 0] = 4 * y[fluid] * (1 - y[fluid])
+        # when its rates are made
+        fluid_rates(state, law)
+        # (the particles whose support holds fluid only, at the uniform starting density)
+        interior = fluid & (y > QUINTIC.kappa * law.h) & (y < 1 - QUINTIC.kappa * law.h)
+        results[operator] = np.abs(state.acc[interior]).max() / law.body_force[0]
+    # then the corrected Laplacian, exact for quadratics, leaves no acceleration but the
+    # round-off of its sums (each term ~F, ~100 of them); the pair-sum operators keep the
+    # lattice error of a second-derivative sum at fixed Δx/h (0.7% and 6.5%)
+    assert results["corrected"] < 1e-12, results
+    assert results["morris"] > 1e-3 and results["monaghan"] > 1e-3, results
+
+
+def test_the_scenes_viscous_operators_are_the_dynamics_ones():
+    from sphstudy.scenes import vortex
+
+    assert vortex.OPERATORS == OPERATORS
 
 
 def test_a_wall_thinner_than_the_support_is_refused_naming_the_layers_needed():

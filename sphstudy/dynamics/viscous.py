@@ -23,8 +23,15 @@ physical one, for every pair, approaching or not):
 
 (the continuum limit of the pair sum is :math:`\nu\nabla^2\mathbf v` for that α: ν = αhc/8
 in 2D, αhc/10 in 3D).  Both are antisymmetric pair by pair, so linear momentum is
-conserved to round-off; neither is first-order consistent on disordered particles (the
-corrected Laplacian of the velocity is still to come).
+conserved to round-off; neither is first-order consistent on disordered particles.
+
+``corrected``: :math:`\dot{\mathbf v}_a \mathrel{+}= \nu\,(\nabla^2 v_i)_a` per
+component with the corrected Laplacian of :mod:`sphstudy.core.estimators` (after Fatehi &
+Manzari 2011; exact for quadratic fields on any particles, volumes :math:`m/\rho_b`; it
+falls back to Brookshaw's sum where its matrices are ill-conditioned).  It is not
+antisymmetric pair by pair: momentum is not conserved to round-off — the trade the seed's
+slide on second derivatives names (Brookshaw's form relies on :math:`\nabla W_{ab}
+\parallel \mathbf x_{ab}`, which a corrected kernel breaks).
 
 Time integration is kick–drift–kick for (v, ρ) with the new rates at the v and ρ predicted
 to the step's end (:func:`sphstudy.dynamics.gas.leapfrog`), and
@@ -62,7 +69,7 @@ __all__ = ["OPERATORS", "FluidLaw", "FluidState", "start_fluid", "fluid_rates",
            "taylor_green_exact", "poiseuille", "poiseuille_domain", "poiseuille_exact",
            "wall_layers"]  # fmt: skip
 
-OPERATORS = ("morris", "monaghan")
+OPERATORS = ("morris", "monaghan", "corrected")
 
 
 @dataclass(frozen=True)
@@ -297,17 +304,40 @@ def fluid_rates(state: FluidState, law: FluidLaw) -> None:
     drho_s = np.zeros(len(order))
     alpha = (2.0 * (dim + 2) * law.nu / (law.h * law.sound_speed)
              if law.operator == "monaghan" else 0.0)  # fmt: skip
+    pair_nu = law.nu if law.operator == "morris" else 0.0
     _fluid_pass(pos_s, vel_s, visc_s, rho_s, pressure_s, targets, *grid, float(law.h),
-                float(law.mass), float(law.nu), float(alpha), float(law.sound_speed), *tables,
+                float(law.mass), float(pair_nu), float(alpha), float(law.sound_speed), *tables,
                 acc_s, drho_s)  # fmt: skip
     where = order[targets]
     state.acc = np.zeros((n_owned, dim))
     state.acc[where] = acc_s[targets]
+    if law.operator == "corrected" and law.nu > 0:
+        state.acc[where] += law.nu * _corrected_laplacians(pos_s, rho_s, visc_s, targets,
+                                                            law)  # fmt: skip
     if law.body_force is not None:
         state.acc[where] += np.asarray(law.body_force, dtype=float)
     state.drho = np.zeros(n_owned)
     state.drho[where] = drho_s[targets]
     state.seconds["rates"] = state.seconds.get("rates", 0.0) + time.perf_counter() - t0
+
+
+def _corrected_laplacians(pos_s, rho_s, visc_s, targets, law) -> np.ndarray:
+    """The corrected Laplacian of each velocity component at the (sorted) ``targets``, from
+    every particle of the halo (walls with their extrapolated velocity), V_b = m/ρ_b."""
+    from sphstudy.core.operators import evaluate
+
+    rest = np.ones(len(pos_s), dtype=bool)
+    rest[targets] = False
+    order = np.concatenate([targets, np.flatnonzero(rest)])
+    positions = np.ascontiguousarray(pos_s[order])
+    volumes = law.mass / rho_s[order]
+    cells = build_cell_list(positions, law.kernel.kappa * law.h)
+    out = np.empty((len(targets), pos_s.shape[1]))
+    for i in range(pos_s.shape[1]):
+        est = evaluate(positions, len(targets), volumes, visc_s[order, i], [law.kernel],
+                       float(law.h), gradients=(), laplacians=("corrected",), cells=cells)
+        out[:, i] = est.laplacians[law.kernel.label]["corrected"]
+    return out
 
 
 def fluid_time_step(state: FluidState, law: FluidLaw) -> float:

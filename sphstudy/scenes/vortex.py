@@ -44,7 +44,7 @@ __all__ = ["VortexScene", "VortexGeometry", "VORTEX_METRICS"]
 
 VORTEX_METRICS = ("velocity_l2", "velocity_linf", "decay_rate", "decay_rate_error",
                   "momentum_change")  # fmt: skip
-OPERATORS = ("morris", "monaghan")
+OPERATORS = ("morris", "monaghan", "corrected")  # dynamics.viscous.OPERATORS (a test pins it)
 # the cost model (one rank, 2-core EPYC beside a CI run, 2026-12-25: 24² quintic, h = 1.3Δx,
 # to t = 0.1 in 81 steps and 0.21 s)
 SECONDS_PER_PARTICLE_STEP = 5e-6
@@ -79,7 +79,8 @@ class VortexScene(Scene):
     name = "taylor_green"
     keys = {
         "operator": (str, "morris", (lambda v: v in OPERATORS, f"one of {list(OPERATORS)}"),
-                     "viscous operator: morris (Brookshaw form) or monaghan (Monaghan 2005)"),
+                     "viscous operator: morris (Brookshaw form), monaghan (Monaghan 2005) or "
+                     "corrected (the corrected Laplacian, exact for quadratics)"),
         "reynolds": (float, 100.0, (lambda v: 0.0 < v <= 1e4, "a number in (0, 10000]"),
                      "Reynolds number U L/nu (U = 1, L = 1)"),
         "t_end": (float, 0.5, (lambda v: 0.0 < v <= 100.0, "a number in (0, 100]"),
