@@ -80,6 +80,11 @@ CAMPAIGNS = {
     "poiseuille": ('scene = ["poiseuille"]\ndx_over_h = [0.7692307692307693]\n'
                    "h_over_lambda = [0.1625, 0.10833333333333334]\nsigma_over_dx = [0.0]",
                    "[scene.poiseuille]\nviscous_time = 0.05\n", (2, '["symmetric"]')),
+    # the lid-driven cavity at 20² and 24² (h = 1.3Δx, Re = 100) to t = 0.5
+    "cavity": ('scene = ["cavity"]\ndx_over_h = [0.7692307692307693]\n'
+               "h_over_lambda = [0.065, 0.05416666666666667]\nsigma_over_dx = [0.0]",
+               "[scene.cavity]\nt_end = 0.5\naverage_over = 0.125\nsample_every = 0.025\n",
+               (2, '["symmetric"]')),
     # one h/λ: the only axis that refines is σ/Δx, which the glass does not realise
     # (the closing table of `sphstudy run` died here: None / int)
     "glass+lattice-along-sigma": ('scene = ["glass", "lattice"]\ndx_over_h = [0.7]\n'

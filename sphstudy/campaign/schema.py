@@ -208,6 +208,21 @@ QUANTITIES = (
     _metric("flow_rate_error", None, "1", "mean fluid velocity over the exact mean, minus 1",
             "flow rate", r"$\bar u/\bar u_{exact} - 1$", "flow rate / exact − 1",
             required=False),
+    # the lid-driven cavity's run (scene cavity, sphstudy.scenes.cavity), U = 1 the lid's speed
+    _metric("ghia_u_max", None, "U", "largest deviation of the window-averaged u on x = 1/2 "
+            "from Ghia, Ghia & Shin's Table I (15 interior points)", "Ghia u max",
+            r"$\max|u - u_{Ghia}|$", "largest u deviation from Ghia / U", required=False),
+    _metric("ghia_v_max", None, "U", "largest deviation of the window-averaged v on y = 1/2 "
+            "from Ghia, Ghia & Shin's Table II (15 interior points)", "Ghia v max",
+            r"$\max|v - v_{Ghia}|$", "largest v deviation from Ghia / U", required=False),
+    _metric("ghia_rms", None, "U", "RMS deviation from Ghia's 30 interior centreline values",
+            "Ghia RMS", r"RMS$(\mathbf v - \mathbf v_{Ghia})$", "RMS deviation from Ghia / U",
+            required=False),
+    _metric("steady", None, "1", "1 where the steady-state rule held by t_end, else 0",
+            "steady", "steady", "steady state reached", required=False),
+    _metric("kinetic_energy_final", None, "ρ₀U²L²", "Σ m v² of the fluid over ρ₀U²L², "
+            "averaged over the last window", "kinetic energy", r"$\sum m v^2/\rho_0U^2L^2$",
+            "normalised kinetic energy", required=False),
     Quantity("lattice_residual", None, "A₀|k|", "on a perfect lattice, L2 of the estimate "
              "minus its exact lattice value (theory.predict), particle by particle: the "
              "round-off floor of each form",

@@ -67,7 +67,7 @@ from sphstudy.dynamics.gas import leapfrog, wrap
 __all__ = ["OPERATORS", "FluidLaw", "FluidState", "start_fluid", "fluid_rates",
            "fluid_time_step", "fluid_step", "fluid_momentum", "taylor_green",
            "taylor_green_exact", "poiseuille", "poiseuille_domain", "poiseuille_exact",
-           "wall_layers"]  # fmt: skip
+           "wall_layers", "lid_driven_cavity", "cavity_domain", "interpolate_velocity"]  # fmt: skip
 
 OPERATORS = ("morris", "monaghan", "corrected")
 

@@ -149,6 +149,7 @@ class Scene:
 def _registry() -> dict:
     # a genuine cycle: each scene module imports Scene from this package, so they are
     # imported here, once Scene is defined (the package's own import runs this below)
+    from sphstudy.scenes.cavity import CavityScene
     from sphstudy.scenes.file import FileScene
     from sphstudy.scenes.free_surface import FreeSurfaceScene
     from sphstudy.scenes.glass import GlassScene
@@ -159,7 +160,8 @@ def _registry() -> dict:
     from sphstudy.scenes.vortex import VortexScene
 
     return {cls.name: cls for cls in (LatticeScene, FreeSurfaceScene, FileScene, GradedScene,
-                                      GlassScene, TubeScene, VortexScene, PoiseuilleScene)}
+                                      GlassScene, TubeScene, VortexScene, PoiseuilleScene,
+                                      CavityScene)}
 
 
 SCENES = _registry()
