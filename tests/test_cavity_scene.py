@@ -17,7 +17,7 @@ from sphstudy.campaign.runner import run_campaign
 from sphstudy.campaign.spec import SpecError, parse_spec
 from sphstudy.campaign.store import read_cases
 from sphstudy.dynamics.ghia import GHIA_U, GHIA_V
-from sphstudy.scenes.cavity import steady_time
+from sphstudy.scenes.cavity import steady_at, steady_time
 
 H_OVER_DX = 1.3
 SPEC = """[campaign]
@@ -106,3 +106,16 @@ def test_a_cavity_case_stores_its_averaged_centrelines_and_their_deviations(tmp_
     capsys.readouterr()
     run_campaign(spec, out, MPI.COMM_SELF)
     assert "1 already done, 0 to run" in capsys.readouterr().err
+
+
+def test_the_rule_at_the_last_sample_needs_only_the_last_two_windows():
+    # given a series that settles (e = 1 − exp(−t), samples every 0.1, W = 1)
+    t = np.round(np.arange(1, 201) * 0.1, 12)
+    e = 1 - np.exp(-t)
+    first = steady_time(t, e, 1.0, 0.01)
+    i = int(np.flatnonzero(t == first)[0])
+    # then judged on the last 2W/0.1 + 2 samples alone (what a run keeps) it holds at the
+    # same sample and not at the one before
+    keep = 22
+    assert steady_at(t[i + 1 - keep:i + 1], e[i + 1 - keep:i + 1], keep - 1, 1.0, 0.01)
+    assert not steady_at(t[i - keep:i], e[i - keep:i], keep - 1, 1.0, 0.01)

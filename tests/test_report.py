@@ -25,7 +25,7 @@ pytestmark = pytest.mark.mpi
 
 def test_every_seed_campaign_is_a_study_and_its_quick_variant_is_smaller():
     patterns = ("seed*.toml", "stability*.toml", "scenes.toml", "variable_h.toml",
-                "dynamics*.toml", "shocks*.toml")
+                "dynamics*.toml", "shocks*.toml", "viscous*.toml")
     shipped = {p.stem for pattern in patterns for p in (ROOT / "campaigns").glob(pattern)}
     assert shipped == set(NAMES) and set(QUICK) <= shipped
     for name in NAMES:

@@ -93,6 +93,8 @@ from sphstudy.report.study_scenes import CAMPAIGNS as CAMPAIGNS_SCENES
 from sphstudy.report.study_scenes import study_scenes
 from sphstudy.report.study_shocks import CAMPAIGNS as CAMPAIGNS_SHOCKS
 from sphstudy.report.study_shocks import study_shocks
+from sphstudy.report.study_viscous import CAMPAIGNS as CAMPAIGNS_VISCOUS
+from sphstudy.report.study_viscous import study_viscous
 from sphstudy.report.study_stability import CAMPAIGNS as CAMPAIGNS_STABILITY
 from sphstudy.report.study_stability import study_stability
 from sphstudy.report.study_variable_h import CAMPAIGNS as CAMPAIGNS_VARIABLE_H
@@ -153,6 +155,11 @@ QUICK = {
     # four levels each (the fewest an order's interval needs), n = 128 … 1024 and 64 … 512
     "shocks_sod": {"h_over_lambda": [0.009375, 0.0046875, 0.00234375, 0.001171875]},
     "shocks_blast": {"h_over_lambda": [0.01875, 0.009375, 0.0046875, 0.00234375]},
+    # four levels each: n = 10 … 28 across the channel, h/λ = 1/16 … 1/28 for the vortex
+    **{name: {"h_over_lambda": [0.13, 0.09285714285714286, 0.065, 0.04642857142857143]}
+       for name in ("viscous_poiseuille_morris", "viscous_poiseuille_corrected")},
+    **{name: {"h_over_lambda": [0.0625, 0.05, 0.041666666666666664, 0.03571428571428571]}
+       for name in ("viscous_tgv_morris", "viscous_tgv_monaghan", "viscous_tgv_corrected")},
 }  # fmt: skip
 QUICK |= {name: {"seed": [0, 1, 2, 3] if dim == 1 else [0, 1, 2], "volume": ["nominal"]}
           for name, (dim, _) in COUPLED.items()}
@@ -941,6 +948,7 @@ STUDIES = (
     ((), study_tension),
     (CAMPAIGNS_PAIRING, study_pairing),
     (CAMPAIGNS_SHOCKS, study_shocks),
+    (CAMPAIGNS_VISCOUS, study_viscous),
 )
 # studies that compute instead of reading a campaign, and their quick variants
 QUICK_STUDIES = {study_tension: study_tension_quick}

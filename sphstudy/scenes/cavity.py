@@ -171,21 +171,26 @@ class CavityScene(VortexScene):
                          CAVITY_METRICS)
 
 
-def steady_time(times, energies, window, tolerance) -> float:
-    """The first sample time t ≥ 2W at which the mean energy over (t − W, t] is within
-    ``tolerance`` of its mean over (t − 2W, t − W] (module notes); NaN if none."""
+def steady_at(times, energies, i, window, tolerance) -> bool:
+    """Whether the rule (module notes) holds at sample ``i``: t_i ≥ 2W, and the mean energy
+    over (t_i − W, t_i] within ``tolerance`` of its mean over (t_i − 2W, t_i − W]."""
     import numpy as np
 
-    times, energies = np.asarray(times), np.asarray(energies)
+    t = times[i]
+    if t < 2 * window * (1 - 1e-12):
+        return False
+    upto_t, upto_e = np.asarray(times[: i + 1]), np.asarray(energies[: i + 1])
+    last = upto_e[upto_t > t - window]
+    before = upto_e[(upto_t > t - 2 * window) & (upto_t <= t - window)]
+    return bool(len(last) and len(before) and before.mean() > 0
+                and abs(last.mean() - before.mean()) < tolerance * before.mean())
+
+
+def steady_time(times, energies, window, tolerance) -> float:
+    """The first sample time at which :func:`steady_at` holds; NaN if none."""
     for i, t in enumerate(times):
-        if t < 2 * window * (1 - 1e-12):
-            continue
-        last = energies[: i + 1][times[: i + 1] > t - window]
-        before = energies[: i + 1][(times[: i + 1] > t - 2 * window)
-                                   & (times[: i + 1] <= t - window)]  # fmt: skip
-        if len(last) and len(before) and before.mean() > 0:
-            if abs(last.mean() - before.mean()) < tolerance * before.mean():
-                return float(t)
+        if steady_at(times, energies, i, window, tolerance):
+            return float(t)
     return math.nan
 
 
@@ -228,10 +233,13 @@ def _run(p, geom, kernel, domain, max_steps) -> dict:
         energies.append(domain.reduce_sums(local, ("e",), ())["e"] / law.rho0)
         v = interpolate_velocity(state, law, probes)
         profiles.append(np.concatenate([v[:17, 0], v[17:, 1]]))
-        steady = steady_time(times[-int(round(2 * window / every)) - 2:],
-                             energies[-int(round(2 * window / every)) - 2:], window,
-                             p["steady_tolerance"])  # fmt: skip
-        if math.isfinite(steady) or state.time >= p["t_end"] * (1 - 1e-12):
+        # (the windows reach 2W back: the rule needs no older samples)
+        keep = int(math.ceil(2 * window / every)) + 2
+        if steady_at(times[-keep:], energies[-keep:], min(keep, len(times)) - 1, window,
+                     p["steady_tolerance"]):  # fmt: skip
+            steady = state.time
+            break
+        if state.time >= p["t_end"] * (1 - 1e-12):
             break
     last = np.asarray(times) > state.time - window
     mean = np.asarray(profiles)[last].mean(axis=0)

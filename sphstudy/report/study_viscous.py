@@ -1,0 +1,321 @@
+r"""The report's "Viscous flows" section (issue 36): the seed's viscous-operator claims measured.
+
+The seed ends its accuracy story with flows: Graham & Hughes (2007)'s error against 1/h at
+h = Δx and h = 1.5Δx, and Basa, Quinlan & Lastiwka (2008)'s first-order-consistent method
+beside the uncorrected one; its slide on second derivatives says why it matters (the
+Brookshaw / Morris form relies on :math:`\nabla W_{ab} \parallel \mathbf x_{ab}`, which a
+corrected kernel breaks).  Two benchmarks with exact references, each run with the viscous
+operators of :mod:`sphstudy.dynamics.viscous` (``morris``, ``monaghan``, ``corrected`` — the
+corrected Laplacian of each velocity component, exact for quadratics):
+
+* **plane Poiseuille flow** (``campaigns/viscous_poiseuille_{morris,corrected}.toml``,
+  :mod:`sphstudy.scenes.poiseuille`): Morris et al. (1997)'s channel at Re = 0.0125 from
+  rest between Adami walls, to 0.4 L²/ν, n = 10 … 40 across, h = 1.3Δx; error
+  ``channel_l2`` against the exact transient series;
+* **the Taylor–Green vortex** (``campaigns/viscous_tgv_{morris,monaghan,corrected}.toml``,
+  :mod:`sphstudy.scenes.vortex`): Re = 100 to t = 0.5 from the perfect lattice, at h = Δx
+  and h = 1.5Δx for the same h (h/λ = 1/16 … 1/32); error ``velocity_l2`` over the exact
+  RMS speed, and the decay rate against the exact 8π²ν.
+
+**A vortex line decides only where it is the Taylor–Green flow**: where every level's decay
+rate is within 20% of the exact 8π²ν.  Without a transport-velocity correction (Adami, Hu &
+Adams 2013, not yet in sphstudy) the weakly compressible vortex's particles leave the
+lattice and clump, and it decays two to five times too fast (docs/dynamics.md measured 1.6–
+2.1 against 0.79 before these campaigns); an operator's error on such a run measures the
+clumping, not the operator.  This guard was added after a first look at the Morris vortex
+campaign, before the other operators' vortex runs, and is said here for that reason.
+
+Every run starts on a lattice and is deterministic: a "line" (one benchmark, one operator,
+one h/Δx) has one value per level, and a ratio of two lines at a level is a number, not an
+estimate.  So the comparisons below are point comparisons, each judged over a stated
+**family** of level sets — the finest level alone, the finer half of the levels, every
+level — and a verdict holds only where the whole family agrees ("inconclusive
+(level-sensitive)" otherwise).  The rules were fixed before the campaigns were first run:
+
+* **the corrected operator is more accurate than Morris's** (claim; Basa et al. 2008, the
+  seed's "accuracy of viscous flow models"): on a benchmark line (Poiseuille; the vortex at
+  h = Δx; at h = 1.5Δx), the corrected error over Morris's at the same level is below 1 at
+  every level of each member of the family → confirmed; above 1 at every level of each
+  member → contradicted; otherwise inconclusive (level-sensitive).  The claim: confirmed
+  when every decided line confirms, contradicted when every decided line contradicts,
+  inconclusive when they disagree (the evidence names each line's verdict);
+* **more neighbours at the same h lower the error** (claim; our reading of the seed's Graham
+  & Hughes figure, error against 1/h at h = Δx and h = 1.5Δx): per operator, the vortex's
+  error at h = 1.5Δx over that at h = Δx at the same h/λ, judged by the same family and the
+  same combination over the operators;
+* **the corrected operator converges to the exact channel flow** (verification): the
+  observed order of its Poiseuille error over all levels has its 95% interval (the fit's
+  residual: the data are deterministic) above 1;
+* **Morris's operator conserves momentum** (verification): its vortex runs' momentum change
+  at most 1e-13 of Σm|v| at every level (pair-antisymmetric; the corrected operator is not,
+  and its figure is shown beside it);
+* orders with their intervals, the decay rates and each case's core-seconds are tables
+  (no verdict).
+"""
+
+from __future__ import annotations
+
+import math
+
+from sphstudy.analysis import rules
+from sphstudy.analysis.plots import series_figure
+from sphstudy.analysis.reduce import reduce
+from sphstudy.report.claims import VERIFICATION, Claim, Section, figure_link, fmt, md_table
+
+__all__ = ["CAMPAIGNS", "viscous_claims", "study_viscous"]
+
+POISEUILLE = {"morris": "viscous_poiseuille_morris", "corrected": "viscous_poiseuille_corrected"}
+VORTEX = {"morris": "viscous_tgv_morris", "monaghan": "viscous_tgv_monaghan",
+          "corrected": "viscous_tgv_corrected"}  # fmt: skip
+CAMPAIGNS = tuple(POISEUILLE.values()) + tuple(VORTEX.values())
+H_OVER_DX = {1.0: "h = Δx", 1.5: "h = 1.5Δx"}
+MOMENTUM_LIMIT = 1e-13
+FAMILY = ("finest level", "finer half", "every level")
+
+
+def _line(rows, h_over_dx=None):
+    """The ok rows of one campaign (at one h/Δx), coarsest first."""
+    out = [r for r in rows if r["status"] == "ok" and (
+        h_over_dx is None or math.isclose(1 / r["dx_over_h"], h_over_dx,
+                                          rel_tol=1e-9))]  # fmt: skip
+    return sorted(out, key=lambda r: -r["realised"]["h_over_lambda"])
+
+
+def _order(line, metric):
+    """The least-squares order of ``metric`` along h/λ with its 95% interval, or None."""
+    if not line:
+        return None
+    red = reduce(line, along="h_over_lambda", by=["estimator"], metric=metric, theory=False)
+    return rules.fit_order(red.blocks[0].lines[0].levels)
+
+
+def _lines(rows) -> dict:
+    """(benchmark, operator) → rows, coarsest first."""
+    out = {}
+    for op, name in POISEUILLE.items():
+        out[("Poiseuille, h = 1.3Δx", op)] = _line(rows.get(name, []))
+    for op, name in VORTEX.items():
+        for k, label in H_OVER_DX.items():
+            out[(f"vortex, {label}", op)] = _line(rows.get(name, []), k)
+    return out
+
+
+DECAY_TOLERANCE = 0.2
+
+
+def _not_the_flow(*named) -> str:
+    """Why vortex lines decide nothing (a decay off the exact rate), or "": ``named`` are
+    (name, line) pairs."""
+    off = []
+    for name, line in named:
+        worst = max((abs(r["metrics"].get("decay_rate_error", math.nan)) for r in line),
+                    default=math.nan)  # fmt: skip
+        if line and not worst <= DECAY_TOLERANCE:
+            off.append(f"{name} decays up to {1 + worst:.2g}× the exact rate")
+    if off:
+        return (f"not the Taylor–Green flow ({', '.join(off)}; the guard allows "
+                f"±{DECAY_TOLERANCE:.0%})")
+    return ""
+
+
+def _metric(benchmark):
+    return "channel_l2" if benchmark.startswith("Poiseuille") else "velocity_l2"
+
+
+def family_verdict(ratios) -> tuple[str, list]:
+    """The verdict of "the ratio is below 1" over the family of level sets (module notes).
+
+    ``ratios`` are one line's ratios at its common levels, coarsest first.  Returns the
+    verdict and each member's (name, verdict).
+    """
+    ratios = [r for r in ratios if math.isfinite(r)]
+    if not ratios:
+        return rules.UNTESTED, []
+    members = {"finest level": ratios[-1:], "finer half": ratios[len(ratios) // 2:],
+               "every level": ratios}  # fmt: skip
+    said = []
+    for name in FAMILY:
+        values = members[name]
+        said.append((name, rules.CONFIRMED if all(r < 1 for r in values) else
+                     rules.CONTRADICTED if all(r > 1 for r in values) else
+                     rules.INCONCLUSIVE))  # fmt: skip
+    verdicts = {v for _, v in said}
+    return (verdicts.pop() if len(verdicts) == 1 else rules.INCONCLUSIVE), said
+
+
+def agreement(verdicts) -> str:
+    """Lines combined (module notes): all decided confirm → confirmed, all contradict →
+    contradicted, otherwise inconclusive; untested lines do not count."""
+    decided = [v for v in verdicts if v != rules.UNTESTED]
+    if not decided:
+        return rules.UNTESTED
+    if all(v == rules.CONFIRMED for v in decided):
+        return rules.CONFIRMED
+    if all(v == rules.CONTRADICTED for v in decided):
+        return rules.CONTRADICTED
+    return rules.INCONCLUSIVE
+
+
+def _ratios(numerator, denominator, metric):
+    """numerator / denominator at their common resolutions (h/λ requested), coarsest first."""
+    below = {round(r["h_over_lambda"], 12): r["metrics"][metric] for r in denominator}
+    out = []
+    for r in numerator:
+        key = round(r["h_over_lambda"], 12)
+        if key in below and below[key] > 0:
+            out.append(r["metrics"][metric] / below[key])
+    return out
+
+
+def _said(members) -> str:
+    return ", ".join(f"{name}: {v}" for name, v in members)
+
+
+def _corrected_claim(lines) -> Claim:
+    verdicts, evidence, numbers = [], [], {}
+    for benchmark in sorted({b for b, _ in lines}):
+        ours = lines.get((benchmark, "corrected"), [])
+        theirs = lines.get((benchmark, "morris"), [])
+        ratios = _ratios(ours, theirs, _metric(benchmark))
+        v, members = family_verdict(ratios)
+        why = (_not_the_flow(("corrected", ours), ("Morris", theirs))
+               if benchmark.startswith("vortex") else "")  # fmt: skip
+        if why:
+            v = rules.UNTESTED
+        verdicts.append(v)
+        evidence.append(f"{benchmark}: corrected/Morris {', '.join(fmt(r) for r in ratios)} "
+                        f"(coarsest first; {why or _said(members)}) → {v}")
+        numbers[benchmark] = {"ratios": ratios, "verdict": v}
+    return Claim(
+        "viscous_corrected_more_accurate",
+        "A first-order-consistent viscous operator is more accurate than the Brookshaw / "
+        "Morris form (seed, after Basa, Quinlan & Lastiwka 2008)",
+        "per benchmark line (a vortex line only where it is the Taylor–Green flow: decay "
+        "rate within 20% of the exact one at every level), the corrected operator's error "
+        "over Morris's at the same level "
+        "below 1 at every level of each of: the finest level, the finer half, every level "
+        "(above 1 throughout: contradicted; else inconclusive, level-sensitive); confirmed "
+        "when every decided line confirms, contradicted when every one contradicts",
+        agreement(verdicts), "; ".join(evidence), numbers)
+
+
+def _neighbours_claim(lines) -> Claim:
+    verdicts, evidence, numbers = [], [], {}
+    for op in VORTEX:
+        wide = lines.get(("vortex, h = 1.5Δx", op), [])
+        narrow = lines.get(("vortex, h = Δx", op), [])
+        ratios = _ratios(wide, narrow, "velocity_l2")
+        v, members = family_verdict(ratios)
+        why = _not_the_flow(("h = 1.5Δx", wide), ("h = Δx", narrow))
+        if why:
+            v = rules.UNTESTED
+        verdicts.append(v)
+        evidence.append(f"{op}: error at 1.5Δx / at Δx {', '.join(fmt(r) for r in ratios)} "
+                        f"(coarsest first; {why or _said(members)}) → {v}")
+        numbers[op] = {"ratios": ratios, "verdict": v}
+    return Claim(
+        "viscous_more_neighbours_lower_error",
+        "At the same h, h = 1.5Δx gives a smaller viscous-flow error than h = Δx (our reading "
+        "of the seed's Graham & Hughes 2007 figure, error against 1/h at both)",
+        "per operator, the vortex's velocity error at h = 1.5Δx over that at h = Δx at the "
+        "same h/λ, judged as the corrected-against-Morris claim (the same family, the same "
+        "guard on the decay rate, and the same combination over the operators)",
+        agreement(verdicts), "; ".join(evidence), numbers)
+
+
+def _convergence_check(lines) -> Claim:
+    line = lines.get(("Poiseuille, h = 1.3Δx", "corrected"), [])
+    order = _order(line, "channel_l2")
+    verdict = rules.side(order, 1.0, "above")
+    morris = _order(lines.get(("Poiseuille, h = 1.3Δx", "morris"), []), "channel_l2")
+    return Claim(
+        "viscous_corrected_converges",
+        "The corrected operator converges to the exact channel flow (Morris et al. 1997's "
+        "series), faster than first order",
+        "the observed order of the corrected Poiseuille error over every level has its 95% "
+        "interval (the fit's residual: deterministic data) above 1",
+        verdict, f"corrected order {order or '—'} → {verdict}; Morris's for comparison "
+                 f"{morris or '—'}", {"order": str(order), "morris": str(morris)},
+        kind=VERIFICATION)
+
+
+def _momentum_check(lines) -> Claim:
+    morris = [r for k, v in lines.items() if k[1] == "morris" and k[0].startswith("vortex")
+              for r in v]  # fmt: skip
+    corrected = [r for k, v in lines.items() if k[1] == "corrected" and
+                 k[0].startswith("vortex") for r in v]  # fmt: skip
+    worst = max((abs(r["metrics"]["momentum_change"]) for r in morris), default=math.nan)
+    theirs = max((abs(r["metrics"]["momentum_change"]) for r in corrected), default=math.nan)
+    verdict = (rules.UNTESTED if not morris else
+               rules.CONFIRMED if worst <= MOMENTUM_LIMIT else rules.CONTRADICTED)
+    return Claim(
+        "viscous_morris_conserves_momentum",
+        "Morris's operator conserves linear momentum to round-off in the periodic vortex "
+        "(pair-antisymmetric); the corrected operator does not",
+        f"|ΔP|/Σm|v| ≤ {MOMENTUM_LIMIT:g} at every level of the Morris vortex runs",
+        verdict, f"Morris: largest {worst:.2g}; corrected (not antisymmetric; the lattice "
+                 f"start's symmetry keeps its total small): largest {theirs:.2g}",
+        kind=VERIFICATION)
+
+
+def viscous_claims(rows) -> tuple[dict, list]:
+    """The section's lines and claims (module notes) from the rows of :data:`CAMPAIGNS`."""
+    lines = _lines(rows)
+    return lines, [_corrected_claim(lines), _neighbours_claim(lines), _convergence_check(lines),
+                   _momentum_check(lines)]
+
+
+def _tables(lines) -> list:
+    errors, orders = [], []
+    for (benchmark, op), line in lines.items():
+        if not line:
+            continue
+        metric = _metric(benchmark)
+        for r in line:
+            m = r["metrics"]
+            errors.append([benchmark, op, r["geometry"]["n"], fmt(r["realised"]["h_over_lambda"]),
+                           fmt(m[metric]), fmt(m.get("decay_rate", math.nan), 4),
+                           fmt(m.get("decay_rate_exact", math.nan), 4), m["steps"],
+                           fmt(r["core_seconds"])])  # fmt: skip
+        orders.append([benchmark, op, str(_order(line, metric) or "—")])
+    return [md_table(["benchmark", "operator", "n", "h/λ", "velocity error", "decay rate",
+                      "exact rate", "steps", "core-s"], errors),
+            md_table(["benchmark", "operator", "order of the velocity error [95%, fit "
+                      "residual]"], orders)]
+
+
+def _figure(lines, figs, root) -> list:
+    series = []
+    for (benchmark, op), line in lines.items():
+        if line:
+            series.append({"label": op, "x": [r["realised"]["h_over_lambda"] for r in line],
+                           "y": [r["metrics"][_metric(benchmark)] for r in line],
+                           "style": "both", "panel": benchmark})  # fmt: skip
+    if not series:
+        return []
+    path = series_figure(series, figs / "viscous_errors", "h/λ (λ = L, the channel or the box)",
+                         "velocity error", title="viscous flows: velocity error against the "
+                         "resolution, each viscous operator")  # fmt: skip
+    return [figure_link(path[0], root, "Viscous flows: velocity error against h/λ — Poiseuille "
+                        "(RMS, units of U, against Morris's exact series) and the Taylor–Green "
+                        "vortex at h = Δx and 1.5Δx (RMS over the exact RMS speed) — for "
+                        "Morris's, Monaghan's and the corrected operator")]
+
+
+def study_viscous(rows, figs, root) -> Section:
+    """The section (module notes) from the rows of :data:`CAMPAIGNS`."""
+    lines, claims = viscous_claims(rows)
+    tables = _tables(lines)
+    body = ["Each benchmark from its lattice (quintic; walls of ⌈κh/Δx⌉ layers with the "
+            "generalised wall condition of Adami, Hu & Adams 2012; c₀ = 10U; the \"+\" "
+            "pressure force; `sphstudy.scenes.poiseuille`, `sphstudy.scenes.vortex`). The "
+            "vortex's decay rate is the least-squares slope of ln of the RMS speed over "
+            "t ∈ [0.1, 0.5]; without a transport-velocity correction its particles leave the "
+            "lattice and clump (docs/dynamics.md), which the decay shows.", tables[0],
+            "Orders are least-squares slopes along h/λ over every level with their 95% "
+            "interval — for these deterministic runs the interval measures the fit's residual "
+            "(how far the levels are from one power law), not a sampling uncertainty.",
+            tables[1]]
+    body += _figure(lines, figs, root)
+    return Section("Viscous flows — operators against exact flows", list(CAMPAIGNS), claims,
+                   body)

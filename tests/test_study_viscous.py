@@ -1,0 +1,127 @@
+"""The rules of the report's "Viscous flows" section, on rows made to a model.
+
+Each test builds the campaigns' rows from closed forms — an error c·h^p per operator, a
+decay rate at or off the exact one — so the truth of every rule is known, then makes a
+claim false and checks that the section says so.  The runs themselves are the report's
+(``make report``); here only its decisions are tested.
+"""
+
+import math
+
+import pytest
+
+from sphstudy.analysis import rules
+from sphstudy.campaign.rows import rows_from_records
+from sphstudy.report.study_viscous import (
+    POISEUILLE,
+    VORTEX,
+    agreement,
+    family_verdict,
+    viscous_claims,
+)
+
+CHANNEL = (10, 14, 20, 28, 40)
+VORTEX_LEVELS = (16, 20, 24, 28, 32)  # λ/h
+
+
+def _record(scene, op, dx_over_h, h_over_lambda, metrics, n):
+    params = {"scene": scene, "kernel": "quintic", "estimator": "symmetric",
+              "volume": "nominal", "h_over_lambda": h_over_lambda, "dx_over_h": dx_over_h,
+              "dim": 2, "precision": "float64", "test_function": "sine", "operator": op,
+              "sigma_over_dx": 0.0}  # fmt: skip
+    return {"case_id": f"{scene}{op}{dx_over_h}{n}", "name": f"{scene}{op}{n}", "status": "ok",
+            "reason": "", "params": params,
+            "geometry": {"dx_over_h": dx_over_h, "h_over_lambda": h_over_lambda, "n": n,
+                         "n_particles": n * n, "ranks": 1},
+            "metrics": metrics | {"steps": 10 * n}, "timings": {"dynamics": 1e-3 * n}}
+
+
+def _campaigns(channel, vortex, decay_error=0.05, momentum=1e-16):
+    """Rows of every campaign: ``channel[op](h)`` and ``vortex[op](h, h_over_dx)`` errors."""
+    rows = {}
+    for op, name in POISEUILLE.items():
+        rows[name] = rows_from_records([
+            _record("poiseuille", op, 1 / 1.3, 1.3 / n, {"channel_l2": channel[op](1.3 / n)}, n)
+            for n in CHANNEL])  # fmt: skip
+    for op, name in VORTEX.items():
+        records = []
+        for k in (1.0, 1.5):
+            for m in VORTEX_LEVELS:
+                h = 1.0 / m
+                records.append(_record("taylor_green", op, 1 / k, h, {
+                    "velocity_l2": vortex[op](h, k), "decay_rate": 0.79 * (1 + decay_error),
+                    "decay_rate_exact": 0.79, "decay_rate_error": decay_error,
+                    "momentum_change": momentum if op != "corrected" else 1e-9},
+                    round(k * m)))  # fmt: skip
+        rows[name] = rows_from_records(records)
+    return rows
+
+
+def _verdicts(rows):
+    _, claims = viscous_claims(rows)
+    return {c.key: c.settle().verdict for c in claims}
+
+
+# the corrected operator converges at second order, the pair sums stall at their lattice error
+GOOD_CHANNEL = {"morris": lambda h: 5e-3 + 0.5 * h**2, "corrected": lambda h: 0.5 * h**2}
+GOOD_VORTEX = {op: (lambda f: (lambda h, k: f * (0.5 if k == 1.5 else 1.0) * h))(f)
+               for op, f in (("morris", 2.0), ("monaghan", 3.0), ("corrected", 1.0))}
+
+
+def test_a_better_corrected_operator_and_a_lower_error_with_more_neighbours_are_confirmed():
+    verdicts = _verdicts(_campaigns(GOOD_CHANNEL, GOOD_VORTEX))
+    assert verdicts == {"viscous_corrected_more_accurate": "confirmed",
+                        "viscous_more_neighbours_lower_error": "confirmed",
+                        "viscous_corrected_converges": "passed",
+                        "viscous_morris_conserves_momentum": "passed"}
+
+
+def test_a_worse_corrected_operator_everywhere_is_contradicted_and_a_mixed_one_inconclusive():
+    worse = {"morris": lambda h: 0.5 * h**2, "corrected": lambda h: 2 * h**2}
+    vortex_worse = GOOD_VORTEX | {"corrected": lambda h, k: 9.0 * h}
+    verdicts = _verdicts(_campaigns(worse, vortex_worse))
+    assert verdicts["viscous_corrected_more_accurate"] == "contradicted"
+    # (better on the channel, worse on the vortex: the lines disagree)
+    verdicts = _verdicts(_campaigns(GOOD_CHANNEL, vortex_worse))
+    assert verdicts["viscous_corrected_more_accurate"] == "inconclusive"
+
+
+def test_a_vortex_that_decays_off_the_exact_rate_decides_nothing():
+    # given every vortex run decaying 30% too fast (beyond the 20% guard)
+    rows = _campaigns(GOOD_CHANNEL, GOOD_VORTEX, decay_error=0.3)
+    _, claims = viscous_claims(rows)
+    by_key = {c.key: c for c in claims}
+    # then the vortex lines are untested: the operators' claim rests on the channel alone,
+    # the neighbours' claim on nothing
+    assert by_key["viscous_corrected_more_accurate"].settle().verdict == "confirmed"
+    assert all(by_key["viscous_corrected_more_accurate"].numbers[b]["verdict"] == "untested"
+               for b in ("vortex, h = Δx", "vortex, h = 1.5Δx"))  # fmt: skip
+    assert "not the Taylor–Green flow" in by_key["viscous_corrected_more_accurate"].evidence
+    assert by_key["viscous_more_neighbours_lower_error"].settle().verdict == "untested"
+
+
+def test_a_corrected_channel_below_first_order_fails_and_a_drifting_momentum_fails():
+    slow = GOOD_CHANNEL | {"corrected": lambda h: 0.01 * h**0.5}
+    verdicts = _verdicts(_campaigns(slow, GOOD_VORTEX, momentum=1e-11))
+    assert verdicts["viscous_corrected_converges"] == "failed"
+    assert verdicts["viscous_morris_conserves_momentum"] == "failed"
+
+
+@pytest.mark.parametrize("ratios, want", [
+    ([0.5, 0.6, 0.7, 0.8, 0.9], rules.CONFIRMED),
+    ([1.5, 1.2, 1.1, 1.05, 1.01], rules.CONTRADICTED),
+    ([1.5, 1.2, 0.9, 0.8, 0.7], rules.INCONCLUSIVE),  # the finer half and the finest below,
+    ([0.5, 0.6, 0.7, 0.8, 1.01], rules.INCONCLUSIVE),  # ... or all but the finest
+    ([math.nan], rules.UNTESTED),
+])  # fmt: skip
+def test_the_family_decides_only_where_every_level_set_agrees(ratios, want):
+    verdict, members = family_verdict(ratios)
+    assert verdict == want
+    if want != rules.UNTESTED:
+        assert [m for m, _ in members] == ["finest level", "finer half", "every level"]
+
+
+def test_lines_agree_or_the_claim_is_inconclusive():
+    c, x, i, u = rules.CONFIRMED, rules.CONTRADICTED, rules.INCONCLUSIVE, rules.UNTESTED
+    assert agreement([c, c, u]) == c and agreement([x, u, x]) == x
+    assert agreement([c, x]) == i and agreement([c, i]) == i and agreement([u, u]) == u
