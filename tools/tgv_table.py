@@ -14,6 +14,7 @@ from mpi4py import MPI
 
 from sphstudy.core.kernels import get_kernel
 from sphstudy.dynamics.viscous import (
+    OPERATORS,
     fluid_step,
     fluid_time_step,
     taylor_green,
@@ -29,7 +30,7 @@ def main(sizes):
     print(f"| n | operator | decay rate (exact {exact:.4f}) | velocity error | "
           "density range | steps |")
     print("|---:|---|---:|---:|---:|---:|")
-    for operator in ("morris", "monaghan"):
+    for operator in OPERATORS:
         for n in sizes:
             domain = Domain(MPI.COMM_SELF, 2, n, 1.0)
             state, law = taylor_green(domain, n, get_kernel("quintic"), REYNOLDS, operator)
