@@ -106,31 +106,47 @@ def test_a_bad_law_is_refused_naming_the_value():
         FluidLaw(QUINTIC, 1.0, 0.1, 1.0, 10.0, -0.01)
 
 
-def _launch(ranks, operator, steps, flow, tmp_path):
-    return launch("tests.viscous_driver", ranks, (operator, steps, flow),
-                  tmp_path / f"{flow}{ranks}.npz")
+FLOWS = ("vortex", "poiseuille", "cavity")
+
+
+def _launch(ranks, operator, steps, tmp_path):
+    """Every flow run for ``steps`` on ``ranks`` ranks, in one launch."""
+    return launch("tests.viscous_driver", ranks, (operator, steps, ",".join(FLOWS)),
+                  tmp_path / f"{operator}{steps}-{ranks}.npz")
+
+
+@pytest.fixture(scope="module")
+def launched(tmp_path_factory):
+    """Runs on one rank and on two, made once for the module: (operator, steps) → pair."""
+    made = {}
+
+    def runs(operator, steps):
+        if (operator, steps) not in made:
+            where = tmp_path_factory.mktemp(f"{operator}{steps}")
+            made[operator, steps] = (_launch(1, operator, steps, where),
+                                     _launch(2, operator, steps, where))  # fmt: skip
+        return made[operator, steps]
+
+    return runs
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize(("flow", "operator", "steps"), [
-    ("vortex", "morris", 20), ("poiseuille", "morris", 20), ("cavity", "morris", 20),
-    pytest.param("vortex", "morris", 100, marks=pytest.mark.slow),
-    pytest.param("vortex", "monaghan", 100, marks=pytest.mark.slow),
-    pytest.param("poiseuille", "morris", 100, marks=pytest.mark.slow),
-    pytest.param("poiseuille", "monaghan", 100, marks=pytest.mark.slow),
-    pytest.param("cavity", "morris", 100, marks=pytest.mark.slow),
-    pytest.param("cavity", "monaghan", 100, marks=pytest.mark.slow)])  # fmt: skip
-def test_one_and_two_ranks_give_the_same_flow(flow, operator, steps, tmp_path):
-    # given the jittered vortex, the channel between walls or the cavity under its moving
-    # lid, run on one rank and on two
-    one = _launch(1, operator, steps, flow, tmp_path)
-    two = _launch(2, operator, steps, flow, tmp_path)
+@pytest.mark.parametrize(("operator", "steps"), [
+    ("morris", 20), pytest.param("morris", 100, marks=pytest.mark.slow),
+    pytest.param("monaghan", 100, marks=pytest.mark.slow),
+    pytest.param("corrected", 100, marks=pytest.mark.slow)])  # fmt: skip
+@pytest.mark.parametrize("flow", FLOWS)
+def test_one_and_two_ranks_give_the_same_flow(flow, operator, steps, launched):
+    # given the jittered vortex, the channel between walls and the cavity under its moving
+    # lid, run on one rank and on two (one launch each for all three flows)
+    one, two = launched(operator, steps)
     # then every particle, matched by gid, has the same position and velocity to 1e-10
-    a, b = np.argsort(one["gids"]), np.argsort(two["gids"])
-    assert np.array_equal(one["gids"][a], two["gids"][b])
+    a, b = np.argsort(one[f"{flow}_gids"]), np.argsort(two[f"{flow}_gids"])
+    assert np.array_equal(one[f"{flow}_gids"][a], two[f"{flow}_gids"][b])
     for key in ("positions", "velocities", "rho"):
-        diff = np.abs(one[key][a] - two[key][b]).max()
-        assert diff <= 1e-10 * max(1.0, np.abs(one[key]).max()), (key, diff)
+        mine, theirs = one[f"{flow}_{key}"][a], two[f"{flow}_{key}"][b]
+        diff = np.abs(mine - theirs).max()
+        assert diff <= 1e-10 * max(1.0, np.abs(mine).max()), (key, diff)
 
 
 # ------------------------------------------------------------------ Poiseuille flow

@@ -2,8 +2,8 @@
 the jittered Taylor–Green vortex (24², Re = 100), plane Poiseuille flow (16² between walls)
 or the lid-driven cavity (16², Re = 100).
 
-Usage: ``mpiexec -n N python -m tests.viscous_driver OPERATOR STEPS [FLOW] OUT.npz``, FLOW
-``vortex`` (the default), ``poiseuille`` or ``cavity``.
+Usage: ``mpiexec -n N python -m tests.viscous_driver OPERATOR STEPS FLOWS OUT.npz``, FLOWS
+comma-separated of ``vortex``, ``poiseuille``, ``cavity``.
 """
 
 import sys
@@ -25,9 +25,7 @@ from sphstudy.parallel.domain import Domain
 from tests.driver_io import save_by_gid
 
 
-def main(operator, steps, flow, out_path):
-    comm = MPI.COMM_WORLD
-    kernel = get_kernel("quintic")
+def _flow(comm, flow, operator, kernel):
     if flow == "poiseuille":
         domain = poiseuille_domain(comm, 2, 16, wall_layers(kernel, 1 / 1.3))
         state, law, _ = poiseuille(domain, 16, kernel, operator=operator)
@@ -38,14 +36,24 @@ def main(operator, steps, flow, out_path):
         domain = Domain(comm, 2, 24, 1.0)
         state, law = taylor_green(domain, 24, kernel, operator=operator, sigma_over_dx=0.1,
                                   seed=7)  # fmt: skip
-    for _ in range(int(steps)):
-        fluid_step(state, law, fluid_time_step(state, law))
-    local = {"gids": state.gids, "positions": state.positions, "velocities": state.velocities,
-             "rho": state.rho}
+    return domain, state, law
+
+
+def main(operator, steps, flows, out_path):
+    """Each of the comma-separated ``flows`` in turn, their particles in one file (keys
+    prefixed ``FLOW_``): one launch serves several flows."""
+    comm = MPI.COMM_WORLD
+    kernel = get_kernel("quintic")
+    local = {}
+    for flow in flows.split(","):
+        domain, state, law = _flow(comm, flow, operator, kernel)
+        for _ in range(int(steps)):
+            fluid_step(state, law, fluid_time_step(state, law))
+        local |= {f"{flow}_gids": state.gids, f"{flow}_positions": state.positions,
+                  f"{flow}_velocities": state.velocities, f"{flow}_rho": state.rho}
+        domain.free()
     save_by_gid(comm, local, out_path)
-    domain.free()
 
 
 if __name__ == "__main__":
-    args = sys.argv[1:]
-    main(*(args if len(args) == 4 else [*args[:2], "vortex", args[2]]))
+    main(*sys.argv[1:5])
