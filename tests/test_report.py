@@ -75,6 +75,27 @@ def test_report_has_every_study_its_figures_and_the_verdicts_it_computed(quick_r
     assert "### Claims" in text and "### Verifications" in text
 
 
+# verdicts that rest on a timing of this machine, not on the numbers: left out of the check
+TIMED = {"gradh_terms_cost_10_percent"}
+
+
+@pytest.mark.slow
+def test_the_quick_reports_verdicts_are_the_committed_ones(quick_report):
+    # given the quick report's verdicts as committed (report/quick_verdicts.json, written by
+    # `sphstudy report --quick` at the commit it names)
+    committed = json.loads((ROOT / "report" / "quick_verdicts.json").read_text())
+    _, verdicts, _ = quick_report
+    # then every claim and verification computed now has the committed verdict: a change of
+    # code that flips one is seen here, and the file is regenerated with the change, on
+    # purpose (timing verdicts aside: they measure this machine)
+    now = {k: v["verdict"] for k, v in verdicts.items() if k not in TIMED}
+    want = {k: v for k, v in committed["verdicts"].items() if k not in TIMED}
+    flipped = {k: (want.get(k), now.get(k)) for k in set(now) | set(want)
+               if now.get(k) != want.get(k)}  # fmt: skip
+    assert not flipped, (f"verdicts (committed, now) that changed: {flipped}; regenerate "
+                         "report/quick_verdicts.json with tools/quick_verdicts.py if meant")
+
+
 @pytest.mark.slow
 def test_lattice_computation_matches_theory_to_1e_10(quick_report):
     _, verdicts, _ = quick_report

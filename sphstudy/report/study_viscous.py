@@ -223,6 +223,10 @@ def _neighbours_claim(lines) -> Claim:
         agreement(verdicts), "; ".join(evidence), numbers)
 
 
+_ABOVE_ONE = {rules.CONFIRMED: "its interval above 1", rules.CONTRADICTED: "its interval below 1",
+              rules.INCONCLUSIVE: "its interval holds 1", rules.UNTESTED: "too few levels"}
+
+
 def _convergence_check(lines) -> Claim:
     line = lines.get(("Poiseuille, h = 1.3Δx", "corrected"), [])
     order = _order(line, "channel_l2")
@@ -234,8 +238,8 @@ def _convergence_check(lines) -> Claim:
         "series), faster than first order",
         "the observed order of the corrected Poiseuille error over every level has its 95% "
         "interval (the fit's residual: deterministic data) above 1",
-        verdict, f"corrected order {order or '—'} → {verdict}; Morris's for comparison "
-                 f"{morris or '—'}", {"order": str(order), "morris": str(morris)},
+        verdict, f"corrected order {order or '—'} ({_ABOVE_ONE[verdict]}); Morris's for "
+                 f"comparison {morris or '—'}", {"order": str(order), "morris": str(morris)},
         kind=VERIFICATION)
 
 
