@@ -64,8 +64,13 @@ def _verdicts(rows):
 
 # the corrected operator converges at second order, the pair sums stall at their lattice error
 GOOD_CHANNEL = {"morris": lambda h: 5e-3 + 0.5 * h**2, "corrected": lambda h: 0.5 * h**2}
-GOOD_VORTEX = {op: (lambda f: (lambda h, k: f * (0.5 if k == 1.5 else 1.0) * h))(f)
-               for op, f in (("morris", 2.0), ("monaghan", 3.0), ("corrected", 1.0))}
+def _first_order(scale):
+    """An error scale·h, halved at h = 1.5Δx."""
+    return lambda h, k: scale * (0.5 if k == 1.5 else 1.0) * h
+
+
+GOOD_VORTEX = {"morris": _first_order(2.0), "monaghan": _first_order(3.0),
+               "corrected": _first_order(1.0)}
 
 
 def test_a_better_corrected_operator_and_a_lower_error_with_more_neighbours_are_confirmed():

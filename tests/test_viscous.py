@@ -219,10 +219,15 @@ def test_on_the_steady_parabola_only_the_corrected_operator_balances_the_force_e
     assert results["morris"] > 1e-3 and results["monaghan"] > 1e-3, results
 
 
-def test_the_scenes_viscous_operators_are_the_dynamics_ones():
+def test_the_scenes_viscous_operators_and_wall_layers_are_the_dynamics_ones():
     from sphstudy.scenes import vortex
 
     assert vortex.OPERATORS == OPERATORS
+    for name in ("cubic", "quintic", "wendland_c4"):
+        kernel = get_kernel(name)
+        for dx_over_h in (1.0, 1 / 1.3, 2 / 3, 0.5):
+            assert vortex.wall_layers_for(kernel.kappa, dx_over_h) == wall_layers(kernel,
+                                                                                   dx_over_h)
 
 
 def test_a_wall_thinner_than_the_support_is_refused_naming_the_layers_needed():

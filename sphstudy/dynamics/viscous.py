@@ -444,6 +444,16 @@ def wall_layers(kernel, dx_over_h) -> int:
     return math.ceil(kernel.kappa / dx_over_h - 1e-9)
 
 
+def _checked_layers(kernel, dx_over_h, layers, dx, h) -> int:
+    """``layers`` (default :func:`wall_layers`), refused where thinner than the support."""
+    layers = wall_layers(kernel, dx_over_h) if layers is None else layers
+    if layers * dx < kernel.kappa * h * (1 - 1e-9):
+        raise ValueError(f"a wall of {layers} layers ({layers * dx:.4g}) is thinner than the "
+                         f"support κh = {kernel.kappa * h:.4g}: take at least "
+                         f"{wall_layers(kernel, dx_over_h)} layers")  # fmt: skip
+    return layers
+
+
 def poiseuille(domain, n, kernel, reynolds=0.0125, operator="morris", dx_over_h=1.0 / 1.3,
                sound_over_speed=10.0, background=1.0, cfl=0.25, layers=None):
     """Plane Poiseuille flow from rest on n × n fluid particles between two walls.
@@ -457,11 +467,7 @@ def poiseuille(domain, n, kernel, reynolds=0.0125, operator="morris", dx_over_h=
     dim = domain.dim
     dx = 1.0 / n
     h = dx / dx_over_h
-    layers = wall_layers(kernel, dx_over_h) if layers is None else layers
-    if layers * dx < kernel.kappa * h * (1 - 1e-9):
-        raise ValueError(f"a wall of {layers} layers ({layers * dx:.4g}) is thinner than the "
-                         f"support κh = {kernel.kappa * h:.4g}: take at least "
-                         f"{wall_layers(kernel, dx_over_h)} layers")  # fmt: skip
+    layers = _checked_layers(kernel, dx_over_h, layers, dx, h)
     nu = 1.0 / reynolds
     c0 = sound_over_speed
     force = (8.0 * nu,) + (0.0,) * (dim - 1)
@@ -510,11 +516,7 @@ def lid_driven_cavity(domain, n, kernel, reynolds=100.0, operator="morris",
         raise ValueError(f"the lid-driven cavity is 2D; the domain is {domain.dim}D")
     dx = 1.0 / n
     h = dx / dx_over_h
-    layers = wall_layers(kernel, dx_over_h) if layers is None else layers
-    if layers * dx < kernel.kappa * h * (1 - 1e-9):
-        raise ValueError(f"a wall of {layers} layers ({layers * dx:.4g}) is thinner than the "
-                         f"support κh = {kernel.kappa * h:.4g}: take at least "
-                         f"{wall_layers(kernel, dx_over_h)} layers")  # fmt: skip
+    layers = _checked_layers(kernel, dx_over_h, layers, dx, h)
     c0 = sound_over_speed
     law = FluidLaw(kernel, dx**2, h, 1.0, c0, 1.0 / reynolds, operator,
                    background * c0**2 / 100.0, cfl)  # fmt: skip

@@ -93,12 +93,12 @@ from sphstudy.report.study_scenes import CAMPAIGNS as CAMPAIGNS_SCENES
 from sphstudy.report.study_scenes import study_scenes
 from sphstudy.report.study_shocks import CAMPAIGNS as CAMPAIGNS_SHOCKS
 from sphstudy.report.study_shocks import study_shocks
-from sphstudy.report.study_viscous import CAMPAIGNS as CAMPAIGNS_VISCOUS
-from sphstudy.report.study_viscous import study_viscous
 from sphstudy.report.study_stability import CAMPAIGNS as CAMPAIGNS_STABILITY
 from sphstudy.report.study_stability import study_stability
 from sphstudy.report.study_variable_h import CAMPAIGNS as CAMPAIGNS_VARIABLE_H
 from sphstudy.report.study_variable_h import study_variable_h
+from sphstudy.report.study_viscous import CAMPAIGNS as CAMPAIGNS_VISCOUS
+from sphstudy.report.study_viscous import study_viscous
 
 __all__ = ["run_report", "STUDIES", "QUICK", "campaign_text"]
 

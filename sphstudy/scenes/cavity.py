@@ -43,7 +43,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sphstudy.scenes.vortex import VortexGeometry, VortexScene
+from sphstudy.scenes.vortex import VortexGeometry, VortexScene, wall_layers_for
 
 __all__ = ["CavityScene", "CavityGeometry", "CAVITY_METRICS"]
 
@@ -85,25 +85,13 @@ class CavityScene(VortexScene):
 
     def check(self):
         p = self.params
-        if p["estimator"] != "symmetric":
-            raise ValueError(f"scene cavity runs the \"+\" pressure force (estimator = "
-                             f"'symmetric'); the viscous operator is scene.cavity.operator; "
-                             f"got estimator {p['estimator']!r}")  # fmt: skip
-        if p["dim"] != 2:
-            raise ValueError(f"scene cavity is 2D; campaign.dim = {p['dim']}")
-        if p["sigma_over_dx"] != 0.0:
-            raise ValueError(f"scene cavity starts on its lattice: sigma_over_dx must be 0, "
-                             f"got {p['sigma_over_dx']!r}")
-        from sphstudy.scenes.runs import check_unread_axes
-
-        check_unread_axes("cavity", p, "a run in float64 at one h")
+        n = self.check_run((2,), lattice_start=True)
         if not 2 * p["average_over"] <= p["t_end"]:
             raise ValueError(f"scene.cavity.average_over = {p['average_over']:g}: two windows "
                              f"must fit in t_end = {p['t_end']:g}")
         if not p["sample_every"] <= p["average_over"] / 4:
             raise ValueError(f"scene.cavity.sample_every = {p['sample_every']:g} must be at "
                              f"most a quarter of average_over = {p['average_over']:g}")
-        n = self.side()
         needed = math.ceil(LAYER_SPACINGS * math.sqrt(p["reynolds"]))
         if n < needed:
             raise ValueError(f"scene cavity: at Re = {p['reynolds']:g} the lid's boundary layer "
@@ -111,16 +99,10 @@ class CavityScene(VortexScene):
                              f"{n / math.sqrt(p['reynolds']):.2g} particle spacings at n = {n}; "
                              f"it needs at least {LAYER_SPACINGS:g}: n >= {needed}")
 
-    def side(self) -> int:
-        try:
-            return super().side()
-        except ValueError as exc:
-            raise ValueError(str(exc).replace("taylor_green", "cavity")) from None
-
     def geometry(self, kappa, max_particles):
         p = self.params
         n = self.side()
-        layers = math.ceil(kappa / p["dx_over_h"] - 1e-9)
+        layers = wall_layers_for(kappa, p["dx_over_h"])
         side = n + 2 * layers
         if side * side > max_particles:
             raise ValueError(f"cavity of {side * side:,} particles (walls included) exceeds "

@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sphstudy.scenes.vortex import OPERATORS, VortexGeometry, VortexScene
+from sphstudy.scenes.vortex import VortexGeometry, VortexScene, wall_layers_for
 
 __all__ = ["PoiseuilleScene", "PoiseuilleGeometry", "POISEUILLE_METRICS"]
 
@@ -68,31 +68,12 @@ class PoiseuilleScene(VortexScene):
     metrics = POISEUILLE_METRICS
 
     def check(self):
-        p = self.params
-        if p["estimator"] != "symmetric":
-            raise ValueError(f"scene poiseuille runs the \"+\" pressure force (estimator = "
-                             f"'symmetric'); the viscous operator is scene.poiseuille.operator"
-                             f" ({', '.join(OPERATORS)}); got estimator {p['estimator']!r}")
-        if p["dim"] not in (2, 3):
-            raise ValueError(f"scene poiseuille is 2D or 3D; campaign.dim = {p['dim']}")
-        if p["sigma_over_dx"] != 0.0:
-            raise ValueError(f"scene poiseuille starts on its lattice: sigma_over_dx must be "
-                             f"0, got {p['sigma_over_dx']!r}")
-        from sphstudy.scenes.runs import check_unread_axes
-
-        check_unread_axes("poiseuille", p, "a run in float64 at one h")
-        self.side()
-
-    def side(self) -> int:
-        try:
-            return super().side()
-        except ValueError as exc:
-            raise ValueError(str(exc).replace("taylor_green", "poiseuille")) from None
+        self.check_run((2, 3), lattice_start=True)
 
     def geometry(self, kappa, max_particles):
         p = self.params
         n, dim = self.side(), p["dim"]
-        layers = math.ceil(kappa / p["dx_over_h"] - 1e-9)
+        layers = wall_layers_for(kappa, p["dx_over_h"])
         rows = n + 2 * layers
         count = n * rows * n ** (dim - 2)
         if count > max_particles:

@@ -40,7 +40,7 @@ from dataclasses import asdict, dataclass
 from sphstudy.scenes import LATTICE_AXES, Scene
 from sphstudy.scenes.runs import check_unread_axes
 
-__all__ = ["VortexScene", "VortexGeometry", "VORTEX_METRICS"]
+__all__ = ["VortexScene", "VortexGeometry", "VORTEX_METRICS", "wall_layers_for"]
 
 VORTEX_METRICS = ("velocity_l2", "velocity_linf", "decay_rate", "decay_rate_error",
                   "momentum_change")  # fmt: skip
@@ -49,6 +49,13 @@ OPERATORS = ("morris", "monaghan", "corrected")  # dynamics.viscous.OPERATORS (a
 # to t = 0.1 in 81 steps and 0.21 s)
 SECONDS_PER_PARTICLE_STEP = 5e-6
 MAX_STEPS_FACTOR = 20.0
+
+
+def wall_layers_for(kappa, dx_over_h) -> int:
+    """Wall layers of spacing Δx that hold a whole support κh: ⌈κ/(Δx/h)⌉ (the scenes' copy
+    of :func:`sphstudy.dynamics.viscous.wall_layers`, without importing numba; a test pins
+    them together)."""
+    return math.ceil(kappa / dx_over_h - 1e-9)
 
 
 @dataclass(frozen=True)
@@ -104,25 +111,36 @@ class VortexScene(Scene):
         p = self.params
         n = 1.0 / (p["dx_over_h"] * p["h_over_lambda"])
         if abs(n - round(n)) > 1e-9 * n or round(n) < 8:
-            raise ValueError(f"scene taylor_green: 1/(dx_over_h h_over_lambda) = {n:.6g} "
+            raise ValueError(f"scene {self.name}: 1/(dx_over_h h_over_lambda) = {n:.6g} "
                              f"particles per side must be a whole number of at least 8; take "
                              f"h_over_lambda = 1/(n dx_over_h), e.g. "
                              f"{1.0 / (max(8, round(n)) * p['dx_over_h']):.6g}")  # fmt: skip
         return round(n)
 
-    def check(self):
+    def check_run(self, dims, lattice_start=False):
+        """The refusals every viscous-flow scene shares: the "+" force, ``dims``, a lattice
+        start where ``lattice_start``, the unread axes, a whole n."""
         p = self.params
         if p["estimator"] != "symmetric":
-            raise ValueError(f"scene taylor_green runs the \"+\" pressure force (estimator = "
-                             f"'symmetric'); the viscous operator is scene.taylor_green."
-                             f"operator; got estimator {p['estimator']!r}")  # fmt: skip
-        if p["dim"] not in (2, 3):
-            raise ValueError(f"scene taylor_green is 2D or 3D; campaign.dim = {p['dim']}")
-        check_unread_axes("taylor_green", p, "a run in float64 at one h")
+            raise ValueError(f"scene {self.name} runs the \"+\" pressure force (estimator = "
+                             f"'symmetric'); the viscous operator is scene.{self.name}."
+                             f"operator ({', '.join(OPERATORS)}); got estimator "
+                             f"{p['estimator']!r}")  # fmt: skip
+        if p["dim"] not in dims:
+            raise ValueError(f"scene {self.name} is {' or '.join(f'{d}D' for d in dims)}; "
+                             f"campaign.dim = {p['dim']}")
+        if lattice_start and p["sigma_over_dx"] != 0.0:
+            raise ValueError(f"scene {self.name} starts on its lattice: sigma_over_dx must be "
+                             f"0, got {p['sigma_over_dx']!r}")
+        check_unread_axes(self.name, p, "a run in float64 at one h")
+        return self.side()
+
+    def check(self):
+        p = self.params
+        self.check_run((2, 3))
         if not p["fit_from"] < p["t_end"]:
             raise ValueError(f"scene.taylor_green.fit_from = {p['fit_from']:g} must be below "
                              f"t_end = {p['t_end']:g}")
-        self.side()
 
     def geometry(self, kappa, max_particles):
         p = self.params
