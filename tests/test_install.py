@@ -69,7 +69,7 @@ def test_shipped_files_are_package_data_found_through_the_import_system():
     assert {"campaign.sbatch", "array.sbatch", "merge.sbatch"} <= {p.name for p in
                                                                   slurm.glob("*.sbatch")}
     assert campaigns.resolve() == (ROOT / "campaigns").resolve()  # one source, linked
-    with pytest.raises(ValueError, match="no shipped campaign 'nope'; allowed: demo"):
+    with pytest.raises(ValueError, match=r"no shipped campaign 'nope'; allowed: .*\bdemo\b"):
         resources.campaign_path("nope")
 
 
