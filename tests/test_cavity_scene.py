@@ -17,7 +17,7 @@ from sphstudy.campaign.runner import run_campaign
 from sphstudy.campaign.spec import SpecError, parse_spec
 from sphstudy.campaign.store import read_cases
 from sphstudy.dynamics.ghia import GHIA_U, GHIA_V
-from sphstudy.scenes.cavity import steady_at, steady_time
+from sphstudy.scenes.cavity import kept_samples, steady_at, steady_time
 
 H_OVER_DX = 1.3
 SPEC = """[campaign]
@@ -114,8 +114,12 @@ def test_the_rule_at_the_last_sample_needs_only_the_last_two_windows():
     e = 1 - np.exp(-t)
     first = steady_time(t, e, 1.0, 0.01)
     i = int(np.flatnonzero(t == first)[0])
-    # then judged on the last 2W/0.1 + 2 samples alone (what a run keeps) it holds at the
-    # same sample and not at the one before
-    keep = 22
+    # then judged on the last samples a run keeps alone it holds at the same sample and not
+    # at the one before
+    keep = kept_samples(1.0, 0.1)
     assert steady_at(t[i + 1 - keep:i + 1], e[i + 1 - keep:i + 1], keep - 1, 1.0, 0.01)
     assert not steady_at(t[i - keep:i], e[i - keep:i], keep - 1, 1.0, 0.01)
+    # and a tail shorter than the rule's two windows cuts the earlier one short and would
+    # stop the run a sample early (so the count kept is what makes the tail the rule)
+    short = keep - 3
+    assert steady_at(t[i - short:i], e[i - short:i], short - 1, 1.0, 0.01)

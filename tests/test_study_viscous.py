@@ -130,3 +130,51 @@ def test_lines_agree_or_the_claim_is_inconclusive():
     c, x, i, u = rules.CONFIRMED, rules.CONTRADICTED, rules.INCONCLUSIVE, rules.UNTESTED
     assert agreement([c, c, u]) == c and agreement([x, u, x]) == x
     assert agreement([c, x]) == i and agreement([c, i]) == i and agreement([u, u]) == u
+
+
+def _with(rows, name, change, h_over_dx=None):
+    """``rows`` with ``change(row)`` applied to the finest-h/λ row of campaign ``name`` (at
+    one h/Δx where given)."""
+    out = dict(rows)
+    finest = min((r for r in rows[name] if h_over_dx is None
+                  or abs(1 / r["dx_over_h"] - h_over_dx) < 1e-9),
+                 key=lambda r: r["h_over_lambda"])  # fmt: skip
+    out[name] = [dict(r) if r is not finest else change(dict(r)) for r in rows[name]]
+    return out
+
+
+def test_a_line_with_a_failed_run_or_unmatched_levels_decides_nothing_and_says_why():
+    rows = _campaigns(GOOD_CHANNEL, GOOD_VORTEX)
+    # given the corrected channel's finest run failed
+    failed = _with(rows, POISEUILLE["corrected"], lambda r: r | {"status": "failed"})
+    _, claims = viscous_claims(failed)
+    by_key = {c.key: c.settle() for c in claims}
+    # then the channel line is untested (so the claim rests on the vortex lines) and the
+    # convergence check too, each saying a run did not end ok
+    claim = by_key["viscous_corrected_more_accurate"]
+    assert claim.numbers["Poiseuille, h = 1.3Δx"]["verdict"] == "untested"
+    assert "1 corrected run did not end ok" in claim.evidence
+    assert claim.evidence.startswith("decided by 2 of 3 lines")
+    assert by_key["viscous_corrected_converges"].verdict == "untested"
+    # and a Morris line missing a level the corrected line has is not compared
+    shifted = _with(rows, POISEUILLE["morris"], lambda r: r | {"h_over_lambda": 0.02})
+    _, claims = viscous_claims(shifted)
+    claim = {c.key: c for c in claims}["viscous_corrected_more_accurate"]
+    assert claim.numbers["Poiseuille, h = 1.3Δx"]["verdict"] == "untested"
+    assert "the lines' levels differ" in claim.evidence
+
+
+def test_one_vortex_run_off_the_exact_decay_keeps_its_line_from_deciding():
+    rows = _campaigns(GOOD_CHANNEL, GOOD_VORTEX)
+    # given one run of the Morris vortex (its finest, h = 1.5Δx) decaying 30% too fast
+    off = _with(rows, VORTEX["morris"], lambda r: r | {"metrics": r["metrics"] | {
+        "decay_rate_error": 0.3}}, h_over_dx=1.5)
+    _, claims = viscous_claims(off)
+    by_key = {c.key: c for c in claims}
+    # then that line decides nothing in either claim, and the others still do
+    numbers = by_key["viscous_corrected_more_accurate"].numbers
+    assert numbers["vortex, h = 1.5Δx"]["verdict"] == "untested"
+    assert numbers["vortex, h = Δx"]["verdict"] == "confirmed"
+    neighbours = by_key["viscous_more_neighbours_lower_error"].numbers
+    assert neighbours["morris"]["verdict"] == "untested"
+    assert neighbours["corrected"]["verdict"] == "confirmed"

@@ -239,6 +239,40 @@ def test_a_wall_thinner_than_the_support_is_refused_naming_the_layers_needed():
         start_fluid(domain, np.full((1, 2), 0.5), [0], np.ones((1, 2)), [1.0], wall=[True])
 
 
+def test_the_walls_hold_a_hydrostatic_column_from_its_first_rates():
+    # given the closed channel (12², ν = 1) under gravity g = 1 along −y, its density already
+    # that of the hydrostatic pressure ρ₀g(1 − y)
+    state, law, layers = _channel(12, reynolds=1.0)
+    law = dataclasses.replace(law, body_force=(0.0, -1.0))
+    y = state.positions[:, 1] - layers / 12
+    state.rho = law.rho0 * (1 + (1 - y) / law.sound_speed**2)
+    # when its rates are made
+    fluid_rates(state, law)
+    # then no fluid particle accelerates by a tenth of g: the walls' extrapolated pressure
+    # carries the column (without its g·Σρ x W term, or with its sign flipped, the layers
+    # beside the floor accelerate at about g: 1.08 g measured)
+    assert np.abs(state.acc[~state.wall]).max() < 0.1
+
+
+def test_the_velocity_probe_is_exact_for_a_linear_field_even_beside_a_wall():
+    # given the 30² cavity's fluid carrying a linear velocity field
+    layers = wall_layers(QUINTIC, 1 / 1.3)
+    domain = cavity_domain(MPI.COMM_SELF, 30, layers)
+    state, law, _ = lid_driven_cavity(domain, 30, QUINTIC)
+    fluid = ~state.wall
+    x = state.positions
+
+    def field(at):
+        return np.column_stack([0.3 + 2.0 * at[:, 1], -0.1 + 0.5 * at[:, 0] - 1.5 * at[:, 1]])
+
+    state.velocities[fluid] = field(x[fluid])
+    # when it is probed under the lid, at the centre, beside a side wall and in a corner
+    probes = np.array([[0.5, 0.9766], [0.5, 0.5], [0.9688, 0.5], [0.02, 0.02]]) + layers / 30
+    # then the first-order fit gives the field itself to round-off, though the probes by the
+    # walls see fluid on one side only
+    assert np.abs(interpolate_velocity(state, law, probes) - field(probes)).max() < 1e-12
+
+
 def test_a_fluid_at_rest_between_walls_under_gravity_keeps_the_hydrostatic_pressure():
     # given the closed channel (12², ν = 1) under gravity g = 1 along −y, from a uniform density
     state, law, layers = _channel(12, reynolds=1.0)
@@ -266,8 +300,9 @@ def test_ghias_centrelines_hold_no_slip_and_carry_no_net_flux_across_the_centre(
     assert (u[0], u[-1], v[0], v[-1]) == (0.0, 1.0, 0.0, 0.0)
     assert np.all(np.diff(y) > 0) and np.all(np.diff(x) > 0)
     # and no net flow crosses either centreline (a closed incompressible cavity): the
-    # trapezoid rule over the 17 uneven points gives 0 to its own error, below 0.01 (a sign
-    # slip in one entry of the tables moves it by 0.014 or more)
+    # trapezoid rule over the 17 uneven points gives 0 to its own error, below 0.01 (0.007
+    # and 0.004 for u; a gross slip — a large entry's sign, a swapped column — moves it past
+    # 0.01, a small entry's sign often does not: this pins the tables' shape, not each digit)
     assert abs(np.trapezoid(u, y)) < 0.01 and abs(np.trapezoid(v, x)) < 0.01
 
 

@@ -545,26 +545,36 @@ def cavity_domain(comm, n, layers, grid=None):
 
 
 def interpolate_velocity(state, law, points) -> np.ndarray:
-    r"""The fluid velocity at ``points`` (domain coordinates, every rank the same), the
-    Shepard interpolant :math:`\sum_f \mathbf v_f W(\mathbf x - \mathbf x_f, h) / \sum_f
-    W` over the fluid particles of every rank (brute force: for a few hundred probes)."""
+    r"""The fluid velocity at ``points`` (domain coordinates, every rank the same): the
+    value at each point of the linear fit :math:`\mathbf v \approx \mathbf a +
+    B(\mathbf x - \mathbf p)` weighted by :math:`W(\mathbf x_f - \mathbf p, h)` over the
+    fluid particles of every rank (moving least squares of first order: exact for a linear
+    field, so a probe within κh of a wall, whose neighbours lie on one side, is not biased
+    towards the interior as Shepard's :math:`\sum \mathbf v W/\sum W` is).  Brute force, for
+    a few hundred probes; no periodic images (the cavity's box has none).
+    """
     points = np.asarray(points, dtype=float)
     fluid = ~state.wall if state.wall is not None else np.ones(len(state.gids), dtype=bool)
     x, v = state.positions[fluid], state.velocities[fluid]
     dim = x.shape[1]
-    sums = np.zeros((len(points), 1 + dim))
+    size = 1 + dim
+    # per probe: the moment matrix Σ w [1, d][1, d]ᵀ and the right-hand sides Σ w v_i [1, d]
+    sums = np.zeros((len(points), size, size + dim))
     support = law.kernel.kappa * law.h
     for i, p in enumerate(points):
-        r = np.sqrt(((x - p) ** 2).sum(axis=1))
+        d = x - p
+        r = np.sqrt((d**2).sum(axis=1))
         near = r < support
         w = law.kernel.w(r[near] / law.h, dim)
-        sums[i, 0] = w.sum()
-        sums[i, 1:] = w @ v[near]
-    local = {f"s{i}_{k}": float(sums[i, k]) for i in range(len(points)) for k in range(1 + dim)}
+        basis = np.column_stack([np.ones(int(near.sum())), d[near]])
+        sums[i, :, :size] = (basis * w[:, None]).T @ basis
+        sums[i, :, size:] = (basis * w[:, None]).T @ v[near]
+    local = {f"s{k}": float(value) for k, value in enumerate(sums.ravel())}
     total = state.domain.reduce_sums(local, tuple(local), ())
-    out = np.empty((len(points), dim))
+    sums = np.array([total[f"s{k}"] for k in range(sums.size)]).reshape(sums.shape)
+    out = np.full((len(points), dim), np.nan)
     for i in range(len(points)):
-        weight = total[f"s{i}_0"]
-        out[i] = [total[f"s{i}_{k + 1}"] / weight if weight > 0 else np.nan
-                  for k in range(dim)]  # fmt: skip
+        matrix, rhs = sums[i, :, :size], sums[i, :, size:]
+        if matrix[0, 0] > 0 and np.linalg.cond(matrix) < 1e12:
+            out[i] = np.linalg.solve(matrix, rhs)[0]
     return out

@@ -27,18 +27,22 @@ campaign, before the other operators' vortex runs, and is said here for that rea
 
 Every run starts on a lattice and is deterministic: a "line" (one benchmark, one operator,
 one h/Δx) has one value per level, and a ratio of two lines at a level is a number, not an
-estimate.  So the comparisons below are point comparisons, each judged over a stated
-**family** of level sets — the finest level alone, the finer half of the levels, every
-level — and a verdict holds only where the whole family agrees ("inconclusive
-(level-sensitive)" otherwise).  The rules were fixed before the campaigns were first run:
+estimate.  So the comparisons below are point comparisons at **every common level**: below
+1 at each → confirmed, above 1 at each → contradicted, otherwise inconclusive — the
+strictest member of the family {finest level, finer half, every level}, whose other two
+verdicts are shown beside it to say where a sign changes (a ratio below 1 everywhere is
+below 1 on every subset, so the family cannot confirm what every level does not).  Two
+lines are compared only on the same levels (h/λ, Δx/h and kernel alike); a line with a run
+that did not end ok, or whose levels differ from its partner's, decides nothing and says
+why.  The rules were fixed before the campaigns were first run:
 
 * **the corrected operator is more accurate than Morris's** (claim; Basa et al. 2008, the
   seed's "accuracy of viscous flow models"): on a benchmark line (Poiseuille; the vortex at
-  h = Δx; at h = 1.5Δx), the corrected error over Morris's at the same level is below 1 at
-  every level of each member of the family → confirmed; above 1 at every level of each
-  member → contradicted; otherwise inconclusive (level-sensitive).  The claim: confirmed
-  when every decided line confirms, contradicted when every decided line contradicts,
-  inconclusive when they disagree (the evidence names each line's verdict);
+  h = Δx; at h = 1.5Δx), the corrected error over Morris's below 1 at every common level →
+  confirmed; above 1 at every one → contradicted; otherwise inconclusive.  The claim:
+  confirmed when every decided line confirms, contradicted when every decided line
+  contradicts, inconclusive when they disagree (the evidence names each line's verdict and
+  how many lines decided);
 * **more neighbours at the same h lower the error** (claim; our reading of the seed's Graham
   & Hughes figure, error against 1/h at h = Δx and h = 1.5Δx): per operator, the vortex's
   error at h = 1.5Δx over that at h = Δx at the same h/λ, judged by the same family and the
@@ -73,12 +77,12 @@ MOMENTUM_LIMIT = 1e-13
 FAMILY = ("finest level", "finer half", "every level")
 
 
-def _line(rows, h_over_dx=None):
-    """The ok rows of one campaign (at one h/Δx), coarsest first."""
-    out = [r for r in rows if r["status"] == "ok" and (
-        h_over_dx is None or math.isclose(1 / r["dx_over_h"], h_over_dx,
-                                          rel_tol=1e-9))]  # fmt: skip
-    return sorted(out, key=lambda r: -r["realised"]["h_over_lambda"])
+def _line(rows, h_over_dx):
+    """The ok rows of one campaign at one h/Δx, coarsest first, and how many of its rows there
+    did not end ok."""
+    mine = [r for r in rows if math.isclose(1 / r["dx_over_h"], h_over_dx, rel_tol=1e-9)]
+    out = [r for r in mine if r["status"] == "ok"]
+    return sorted(out, key=lambda r: -r["realised"]["h_over_lambda"]), len(mine) - len(out)
 
 
 def _order(line, metric):
@@ -89,15 +93,17 @@ def _order(line, metric):
     return rules.fit_order(red.blocks[0].lines[0].levels)
 
 
-def _lines(rows) -> dict:
-    """(benchmark, operator) → rows, coarsest first."""
-    out = {}
+def _lines(rows) -> tuple[dict, dict]:
+    """(benchmark, operator) → its ok rows, coarsest first; and → how many did not end ok."""
+    out, broken = {}, {}
     for op, name in POISEUILLE.items():
-        out[("Poiseuille, h = 1.3Δx", op)] = _line(rows.get(name, []))
+        out[("Poiseuille, h = 1.3Δx", op)], broken[("Poiseuille, h = 1.3Δx", op)] = _line(
+            rows.get(name, []), 1.3)
     for op, name in VORTEX.items():
         for k, label in H_OVER_DX.items():
-            out[(f"vortex, {label}", op)] = _line(rows.get(name, []), k)
-    return out
+            out[(f"vortex, {label}", op)], broken[(f"vortex, {label}", op)] = _line(
+                rows.get(name, []), k)
+    return out, broken
 
 
 DECAY_TOLERANCE = 0.2
@@ -123,7 +129,8 @@ def _metric(benchmark):
 
 
 def family_verdict(ratios) -> tuple[str, list]:
-    """The verdict of "the ratio is below 1" over the family of level sets (module notes).
+    """The verdict of "the ratio is below 1" at every level, and each member's of the family
+    (module notes: the every-level verdict is the strictest, and decides).
 
     ``ratios`` are one line's ratios at its common levels, coarsest first.  Returns the
     verdict and each member's (name, verdict).
@@ -156,30 +163,55 @@ def agreement(verdicts) -> str:
     return rules.INCONCLUSIVE
 
 
-def _ratios(numerator, denominator, metric):
-    """numerator / denominator at their common resolutions (h/λ requested), coarsest first."""
-    below = {round(r["h_over_lambda"], 12): r["metrics"][metric] for r in denominator}
-    out = []
-    for r in numerator:
-        key = round(r["h_over_lambda"], 12)
-        if key in below and below[key] > 0:
-            out.append(r["metrics"][metric] / below[key])
-    return out
+def _level(row) -> tuple:
+    return (round(row["h_over_lambda"], 12), round(row["dx_over_h"], 12), row["kernel"])
+
+
+def _ratios(numerator, denominator, metric, same_h=False):
+    """numerator / denominator level by level (h/λ, Δx/h and kernel alike; ``same_h``: h/λ
+    and kernel only, for lines at two Δx/h), coarsest first, and why they cannot be
+    compared ("" where they can): a level twice in a line, or levels one line lacks."""
+    def key(row):
+        return _level(row)[::2] if same_h else _level(row)
+
+    keys = [[key(r) for r in line] for line in (numerator, denominator)]
+    if any(len(set(k)) != len(k) for k in keys):
+        return [], "a level appears twice in a line"
+    if set(keys[0]) != set(keys[1]):
+        return [], (f"the lines' levels differ ({len(set(keys[0]) - set(keys[1]))} and "
+                    f"{len(set(keys[1]) - set(keys[0]))} levels of one missing from the other)")
+    below = {key(r): r["metrics"][metric] for r in denominator}
+    return [r["metrics"][metric] / below[key(r)] if below[key(r)] > 0 else math.nan
+            for r in numerator], ""
 
 
 def _said(members) -> str:
     return ", ".join(f"{name}: {v}" for name, v in members)
 
 
-def _corrected_claim(lines) -> Claim:
+def _unusable(broken, *keys) -> str:
+    """Why lines decide nothing because some of their runs did not end ok, or ""."""
+    said = [f"{broken[k]} {k[1]} run{'s' if broken[k] > 1 else ''} did not end ok"
+            for k in keys if broken.get(k)]
+    return "; ".join(said)
+
+
+def _decided(verdicts) -> str:
+    n = sum(v != rules.UNTESTED for v in verdicts)
+    return f"decided by {n} of {len(verdicts)} lines: "
+
+
+def _corrected_claim(lines, broken) -> Claim:
     verdicts, evidence, numbers = [], [], {}
     for benchmark in sorted({b for b, _ in lines}):
         ours = lines.get((benchmark, "corrected"), [])
         theirs = lines.get((benchmark, "morris"), [])
-        ratios = _ratios(ours, theirs, _metric(benchmark))
+        ratios, unpaired = _ratios(ours, theirs, _metric(benchmark))
         v, members = family_verdict(ratios)
         why = (_not_the_flow(("corrected", ours), ("Morris", theirs))
                if benchmark.startswith("vortex") else "")  # fmt: skip
+        why = "; ".join(filter(None, (why, unpaired, _unusable(
+            broken, (benchmark, "corrected"), (benchmark, "morris")))))
         if why:
             v = rules.UNTESTED
         verdicts.append(v)
@@ -192,21 +224,22 @@ def _corrected_claim(lines) -> Claim:
         "Morris form (seed, after Basa, Quinlan & Lastiwka 2008)",
         "per benchmark line (a vortex line only where it is the Taylor–Green flow: decay "
         "rate within 20% of the exact one at every level), the corrected operator's error "
-        "over Morris's at the same level "
-        "below 1 at every level of each of: the finest level, the finer half, every level "
-        "(above 1 throughout: contradicted; else inconclusive, level-sensitive); confirmed "
+        "over Morris's below 1 at every common level (above 1 at every one: contradicted; "
+        "else inconclusive; the finest level's and the finer half's verdicts shown); confirmed "
         "when every decided line confirms, contradicted when every one contradicts",
-        agreement(verdicts), "; ".join(evidence), numbers)
+        agreement(verdicts), _decided(verdicts) + "; ".join(evidence), numbers)
 
 
-def _neighbours_claim(lines) -> Claim:
+def _neighbours_claim(lines, broken) -> Claim:
     verdicts, evidence, numbers = [], [], {}
     for op in VORTEX:
         wide = lines.get(("vortex, h = 1.5Δx", op), [])
         narrow = lines.get(("vortex, h = Δx", op), [])
-        ratios = _ratios(wide, narrow, "velocity_l2")
+        ratios, unpaired = _ratios(wide, narrow, "velocity_l2", same_h=True)
         v, members = family_verdict(ratios)
-        why = _not_the_flow(("h = 1.5Δx", wide), ("h = Δx", narrow))
+        why = "; ".join(filter(None, (_not_the_flow(("h = 1.5Δx", wide), ("h = Δx", narrow)),
+                                      unpaired, _unusable(broken, ("vortex, h = 1.5Δx", op),
+                                                          ("vortex, h = Δx", op)))))
         if why:
             v = rules.UNTESTED
         verdicts.append(v)
@@ -220,17 +253,20 @@ def _neighbours_claim(lines) -> Claim:
         "per operator, the vortex's velocity error at h = 1.5Δx over that at h = Δx at the "
         "same h/λ, judged as the corrected-against-Morris claim (the same family, the same "
         "guard on the decay rate, and the same combination over the operators)",
-        agreement(verdicts), "; ".join(evidence), numbers)
+        agreement(verdicts), _decided(verdicts) + "; ".join(evidence), numbers)
 
 
 _ABOVE_ONE = {rules.CONFIRMED: "its interval above 1", rules.CONTRADICTED: "its interval below 1",
               rules.INCONCLUSIVE: "its interval holds 1", rules.UNTESTED: "too few levels"}
 
 
-def _convergence_check(lines) -> Claim:
+def _convergence_check(lines, broken) -> Claim:
     line = lines.get(("Poiseuille, h = 1.3Δx", "corrected"), [])
     order = _order(line, "channel_l2")
     verdict = rules.side(order, 1.0, "above")
+    failed = _unusable(broken, ("Poiseuille, h = 1.3Δx", "corrected"))
+    if failed:
+        verdict, order = rules.UNTESTED, f"— ({failed})"
     morris = _order(lines.get(("Poiseuille, h = 1.3Δx", "morris"), []), "channel_l2")
     return Claim(
         "viscous_corrected_converges",
@@ -264,9 +300,9 @@ def _momentum_check(lines) -> Claim:
 
 def viscous_claims(rows) -> tuple[dict, list]:
     """The section's lines and claims (module notes) from the rows of :data:`CAMPAIGNS`."""
-    lines = _lines(rows)
-    return lines, [_corrected_claim(lines), _neighbours_claim(lines), _convergence_check(lines),
-                   _momentum_check(lines)]
+    lines, broken = _lines(rows)
+    return lines, [_corrected_claim(lines, broken), _neighbours_claim(lines, broken),
+                   _convergence_check(lines, broken), _momentum_check(lines)]
 
 
 def _tables(lines) -> list:

@@ -16,13 +16,13 @@ centrelines :mod:`sphstudy.dynamics.ghia` ships.  The grid's axes say
 **Sampling and the steady state.**  Every ``sample_every`` (L/U) the run records the fluid's
 kinetic energy, normalised as :math:`E = \sum m v^2 / (\rho_0 U^2 L^2)` (the "normalised
 kinetic energy" of Basa, Quinlan & Lastiwka 2008), and the velocity at Ghia's 17 points on
-each centreline (Shepard's interpolant of the fluid particles,
-:func:`sphstudy.dynamics.viscous.interpolate_velocity`).  With W = ``average_over``, the
-run is **steady** at the first sample time t ≥ 2W where the mean of E over (t − W, t]
-differs from its mean over (t − 2W, t − W] by less than ``steady_tolerance`` of the
-latter; it stops there, or at ``t_end`` unsteady.  The profiles compared are the means of
-the samples over the last window (t − W, t]: a weakly compressible run carries acoustic
-and particle noise that a single instant would show.
+each centreline (the first-order moving-least-squares fit of the fluid particles,
+:func:`sphstudy.dynamics.viscous.interpolate_velocity`, unbiased beside a wall).  With
+W = ``average_over``, the run is **steady** at the first sample time t ≥ 2W where the mean
+of E over (t − W, t] differs from its mean over (t − 2W, t − W] by less than
+``steady_tolerance`` of the latter; it stops there, or at ``t_end`` unsteady.  The profiles
+compared are the means of the samples over the last window (t − W, t]: a weakly
+compressible run carries acoustic and particle noise that a single instant would show.
 
 Measured (``u`` along x = 1/2 against Table I, ``v`` along y = 1/2 against Table II, the
 15 interior points of each; units of U):
@@ -168,6 +168,13 @@ def steady_at(times, energies, i, window, tolerance) -> bool:
                 and abs(last.mean() - before.mean()) < tolerance * before.mean())
 
 
+def kept_samples(window, every) -> int:
+    """How many of the last samples :func:`steady_at` needs at the last one: its windows
+    reach 2W back, ⌈2W/every⌉ samples, and one more on each side for the rounding of the
+    sample times."""
+    return int(math.ceil(2 * window / every)) + 2
+
+
 def steady_time(times, energies, window, tolerance) -> float:
     """The first sample time at which :func:`steady_at` holds; NaN if none."""
     for i, t in enumerate(times):
@@ -204,9 +211,10 @@ def _run(p, geom, kernel, domain, max_steps) -> dict:
             raise ArithmeticError(f"cavity: {state.steps} steps reached t = {state.time:.4g} "
                                   f"of {p['t_end']:g} (at most {max_steps} allowed): the time "
                                   f"step collapsed")  # fmt: skip
-        dt = min(fluid_time_step(state, law), next_sample - state.time)
-        fluid_step(state, law, dt)
-        if state.time < next_sample * (1 - 1e-12):
+        # (the last sample is t_end itself where every does not divide it)
+        target = min(next_sample, p["t_end"])
+        fluid_step(state, law, min(fluid_time_step(state, law), target - state.time))
+        if state.time < target * (1 - 1e-12):
             continue
         next_sample += every
         fluid = ~state.wall
@@ -215,8 +223,7 @@ def _run(p, geom, kernel, domain, max_steps) -> dict:
         energies.append(domain.reduce_sums(local, ("e",), ())["e"] / law.rho0)
         v = interpolate_velocity(state, law, probes)
         profiles.append(np.concatenate([v[:17, 0], v[17:, 1]]))
-        # (the windows reach 2W back: the rule needs no older samples)
-        keep = int(math.ceil(2 * window / every)) + 2
+        keep = kept_samples(window, every)
         if steady_at(times[-keep:], energies[-keep:], min(keep, len(times)) - 1, window,
                      p["steady_tolerance"]):  # fmt: skip
             steady = state.time

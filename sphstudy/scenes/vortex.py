@@ -11,7 +11,8 @@ grid's axes say
   :math:`n = 1/(\Delta x/h \cdot h/\lambda)` particles per side, which must be whole;
 * ``sigma_over_dx`` and ``seed`` — a jittered start (0: the perfect lattice);
 * ``estimator`` — ``symmetric`` only: the pressure force is the "+" form; the viscous
-  operator is the scene key ``operator`` (``morris`` or ``monaghan``), one per campaign;
+  operator is the scene key ``operator`` (``morris``, ``monaghan`` or ``corrected``), one
+  per campaign;
 * ``kernel`` — the kernel of every sum.
 
 Measured at the final time t (``t_end``), U = 1:
@@ -24,7 +25,8 @@ Measured at the final time t (``t_end``), U = 1:
   :math:`[t_{fit}, t]` (``fit_from``), and ``decay_rate_error`` its ratio to the exact
   :math:`8\pi^2\nu` minus 1;
 * ``momentum_change``: :math:`|\sum m\mathbf v|` at t over :math:`\sum m|\mathbf v|` (zero
-  at the start; both operators conserve it pair by pair);
+  at the start; the morris and monaghan operators conserve it pair by pair, the corrected
+  one does not);
 * ``kinetic_energy``: the series :math:`\tfrac12\sum m v^2` at every step beside ``times``.
 
 Refused before any work: d = 1, n not whole or below 8, a jittered start without a seed's
