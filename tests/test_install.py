@@ -74,7 +74,7 @@ def test_shipped_files_are_package_data_found_through_the_import_system():
 
 
 @pytest.mark.slow
-def test_a_wheel_installed_outside_the_checkout_runs_reports_submits_and_plots(tmp_path):
+def test_a_wheel_installed_outside_the_checkout_runs_submits_plots_and_finds_the_studies(tmp_path):
     # given the wheel, installed into a fresh environment that borrows the dependencies
     wheels = tmp_path / "wheels"
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheels),
@@ -109,9 +109,20 @@ def test_a_wheel_installed_outside_the_checkout_runs_reports_submits_and_plots(t
     run("run", "demo.toml", "-o", "results/demo.h5", "--quiet")
     run("plot", "results/demo.h5", "-o", "figures")
     dry = run("submit", "demo.toml", "--dry-run")
-    run("report", "--quick", "-o", "rep", "--results", "res", timeout=1200)
+    # (the report reads every study's campaign through the package: each one, and its quick
+    # variant, resolved from the installed files; the quick report itself runs from the
+    # checkout in test_report.py — a second whole one here cost 8 of CI's 30 minutes)
+    probe = ("from sphstudy.report.build import STUDIES, campaign_text\n"
+             "from sphstudy.campaign.spec import parse_spec\n"
+             "names = [n for names, _ in STUDIES for n in names]\n"
+             "for n in names:\n"
+             "    assert parse_spec(campaign_text(n, True)).name == n + '_quick', n\n"
+             "print(len(names), 'study campaigns')")
+    proc = subprocess.run([str(venv / "bin" / "python"), "-c", probe], cwd=work, env=env,
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert proc.returncode == 0 and "study campaigns" in proc.stdout, proc.stderr[-2000:]
     # then each found its files in the installed package, not in a checkout
     installed = run("campaigns", "list")
     assert str(site) in installed and str(ROOT) not in installed
     assert "#SBATCH" in dry
-    assert (work / "rep" / "REPORT.md").exists() and list((work / "figures").glob("*.png"))
+    assert list((work / "figures").glob("*.png"))
