@@ -41,23 +41,15 @@ the n needed), windows that do not fit in ``t_end``, σ/Δx ≠ 0 and the unread
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
-from sphstudy.scenes.vortex import VortexGeometry, VortexScene, wall_layers_for
+from sphstudy.scenes.vortex import VortexScene, WalledGeometry, wall_layers_for
 
-__all__ = ["CavityScene", "CavityGeometry", "CAVITY_METRICS"]
+__all__ = ["CavityScene", "CAVITY_METRICS"]
 
 CAVITY_METRICS = ("ghia_u_max", "ghia_v_max", "ghia_rms", "steady", "kinetic_energy_final")
 REYNOLDS = (100.0, 1000.0)
 # the lid's boundary layer L/sqrt(Re) must span this many particle spacings
 LAYER_SPACINGS = 2.0
-
-
-@dataclass(frozen=True)
-class CavityGeometry(VortexGeometry):
-    """The cavity's sizes: ``n`` fluid particles per side, ``layers`` of wall around them."""
-
-    layers: int = 0
 
 
 class CavityScene(VortexScene):
@@ -109,7 +101,7 @@ class CavityScene(VortexScene):
                              f"the memory budget max_particles = {max_particles:,}")
         dx = 1.0 / n
         h = dx / p["dx_over_h"]
-        return CavityGeometry(2, n, side * side, h, dx, p["dx_over_h"], h, p["h_over_lambda"],
+        return WalledGeometry(2, n, side * side, h, dx, p["dx_over_h"], h, p["h_over_lambda"],
                               (side / n,) * 2, (False, False), (side, side), float(kappa),
                               (0.0, 0.0), layers)  # fmt: skip
 

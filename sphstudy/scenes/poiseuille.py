@@ -35,20 +35,12 @@ lattice — volume, precision, h rule and form) away from their defaults.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
-from sphstudy.scenes.vortex import VortexGeometry, VortexScene, wall_layers_for
+from sphstudy.scenes.vortex import VortexScene, WalledGeometry, wall_layers_for
 
-__all__ = ["PoiseuilleScene", "PoiseuilleGeometry", "POISEUILLE_METRICS"]
+__all__ = ["PoiseuilleScene", "POISEUILLE_METRICS"]
 
 POISEUILLE_METRICS = ("channel_l2", "channel_linf", "flow_rate_error")
-
-
-@dataclass(frozen=True)
-class PoiseuilleGeometry(VortexGeometry):
-    """The channel's sizes: ``n`` fluid particles across, ``layers`` of wall on each side."""
-
-    layers: int = 0
 
 
 class PoiseuilleScene(VortexScene):
@@ -88,7 +80,7 @@ class PoiseuilleScene(VortexScene):
         planes = (n, rows) + (n,) * (dim - 2)
         lengths = (1.0, rows / n) + (1.0,) * (dim - 2)
         periodic = (True, False) + (True,) * (dim - 2)
-        return PoiseuilleGeometry(dim, n, count, h, dx, p["dx_over_h"], h, p["h_over_lambda"],
+        return WalledGeometry(dim, n, count, h, dx, p["dx_over_h"], h, p["h_over_lambda"],
                                   lengths, periodic, planes, float(kappa), (0.0,) * dim,
                                   layers)  # fmt: skip
 

@@ -42,7 +42,8 @@ from dataclasses import asdict, dataclass
 from sphstudy.scenes import LATTICE_AXES, Scene
 from sphstudy.scenes.runs import check_unread_axes
 
-__all__ = ["VortexScene", "VortexGeometry", "VORTEX_METRICS", "wall_layers_for"]
+__all__ = ["VortexScene", "VortexGeometry", "WalledGeometry", "VORTEX_METRICS",
+           "wall_layers_for"]
 
 VORTEX_METRICS = ("velocity_l2", "velocity_linf", "decay_rate", "decay_rate_error",
                   "momentum_change")  # fmt: skip
@@ -80,6 +81,14 @@ class VortexGeometry:
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class WalledGeometry(VortexGeometry):
+    """A run between walls (the channel, the cavity): ``n`` fluid particles across,
+    ``layers`` of wall on each walled side."""
+
+    layers: int = 0
 
 
 class VortexScene(Scene):
