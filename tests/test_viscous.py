@@ -62,6 +62,58 @@ def test_the_first_rates_are_the_vortexs_pressure_gradient_and_laplacian(operato
     assert max(errors["viscous"]) < 0.06, errors["viscous"]
 
 
+@pytest.mark.parametrize(("dim", "operator"), [(2, "morris"), (3, "monaghan")])
+def test_the_fluid_pass_is_the_pair_sum_of_the_module_notes(dim, operator):
+    # given particles scattered in an open box with random velocities, densities near ρ₀
+    # and a wall's extrapolated velocities distinct from the fluid's
+    from sphstudy.core.neighbours import build_cell_list
+    from sphstudy.dynamics.viscous import _fluid_pass
+
+    rng = np.random.default_rng(36 + dim)
+    n, h, mass, c0, nu = {2: 150, 3: 250}[dim], 0.2, 0.01, 10.0, 0.05
+    kernel = QUINTIC
+    x = rng.uniform(0.0, 1.0, (n, dim))
+    v = rng.normal(0.0, 1.0, (n, dim))
+    visc_v = v + rng.normal(0.0, 0.1, (n, dim))
+    rho = 1.0 + rng.uniform(-0.02, 0.02, n)
+    p = 1.0 + c0**2 * (rho - 1.0)
+    alpha = 2.0 * (dim + 2) * nu / (h * c0) if operator == "monaghan" else 0.0
+    pair_nu = nu if operator == "morris" else 0.0
+    # when the generated pass sums over the cell list for every particle
+    cells = build_cell_list(x, kernel.kappa * h)
+    o = cells.order
+    acc, drho = np.zeros((n, dim)), np.zeros(n)
+    table = kernel.table(dim)
+    _fluid_pass(kernel, dim)(x[o].copy(), v[o].copy(), visc_v[o].copy(), rho[o].copy(),
+                             p[o].copy(), np.arange(n), cells.origin, float(cells.cell_size),
+                             cells.shape, cells.start, cells.reach, h, mass, pair_nu, alpha,
+                             c0, float(table.kappa), float(table.norm), acc, drho)  # fmt: skip
+    # then each particle's rates are the module's pair sums over all others, summed densely
+    # here from the kernel's own derivative: to round-off of the summed terms' sizes
+    xab = x[:, None, :] - x[None, :, :]
+    r = np.linalg.norm(xab, axis=2)
+    inside = (r < kernel.kappa * h) & (r > 0)
+    safe = np.where(inside, r, 1.0)
+    f = np.where(inside, kernel.dw_dq(safe / h, dim) / h ** (dim + 1) / safe, 0.0)
+    vab, wab = v[:, None, :] - v[None, :, :], visc_v[:, None, :] - visc_v[None, :, :]
+    r2, eps2 = r**2, 0.01 * h * h
+    ra, rb = rho[:, None], rho[None, :]
+    along_x = mass * (p[:, None] / ra**2 + p[None, :] / rb**2) * f
+    along_v = mass * pair_nu * (ra + rb) / (ra * rb) * f * r2 / (r2 + eps2)
+    along_x = along_x - mass * alpha * h * c0 * np.einsum("abd,abd->ab", wab, xab) / (
+        0.5 * (ra + rb) * (r2 + eps2)) * f  # fmt: skip
+    terms = -along_x[:, :, None] * xab + along_v[:, :, None] * wab
+    want_drho = (mass * f * np.einsum("abd,abd->ab", vab, xab)).sum(axis=1)
+    back = np.empty(n, dtype=np.int64)
+    back[o] = np.arange(n)
+    scale = np.abs(terms).sum(axis=1)
+    assert np.all(np.abs(acc[back] - terms.sum(axis=1)) <= 1e-13 * scale + 1e-300)
+    drho_scale = np.abs(mass * f * np.einsum("abd,abd->ab", vab, xab)).sum(axis=1)
+    assert np.all(np.abs(drho[back] - want_drho) <= 1e-13 * drho_scale + 1e-300)
+    # and the pairs are many (the support holds tens of neighbours: the test can fail)
+    assert inside.sum(axis=1).mean() > 20
+
+
 @pytest.mark.parametrize("operator", ["morris", "monaghan"])
 def test_momentum_is_conserved_to_round_off_and_energy_to_the_integrators_error(operator):
     # given the vortex on a jittered lattice (its momentum not zero by symmetry then)

@@ -1,10 +1,14 @@
-"""The cavity's window-averaged centrelines against Ghia, Ghia & Shin (1982), one figure.
+"""The cavity's window-averaged centrelines against Ghia, Ghia & Shin (1982), and its energy.
 
-    .venv/bin/python tools/cavity_profiles.py RESULT.h5 [-o figures/cavity]
+    .venv/bin/python tools/cavity_profiles.py RESULT.h5 [MORE.h5 ...] [-o figures/cavity]
 
-RESULT.h5 is a ``scene = "cavity"`` campaign's file (e.g. campaigns/cavity_re100.toml):
-u along x = 1/2 against y (Table I) and v along y = 1/2 against x (Table II), each case a
-line (its n and operator), Ghia's points as markers; writes ``-o`` .png/.pdf/.json.
+Each RESULT.h5 is a ``scene = "cavity"`` campaign's file (e.g. campaigns/cavity_re100.toml),
+all at one Reynolds number (several files: one per operator, say): u along x = 1/2 against
+y (Table I) and v along y = 1/2 against x (Table II), each case a line (its n and
+operator), Ghia's points as markers, written to ``-o`` .png/.pdf/.json; and ``-o``_energy,
+the normalised kinetic energy E(t) = Σ_f m|v_f|²/(ρ₀U²L²) = KE/(½ρ₀U²L²) of every case against
+t U/L (the figure of Basa, Quinlan & Lastiwka 2008, Int. J. Numer. Meth. Fluids 60, 1127,
+for the uncorrected and the first-order-consistent operators), its steady time marked.
 """
 
 import argparse
@@ -16,11 +20,11 @@ from sphstudy.dynamics.ghia import GHIA_U, GHIA_V, GHIA_X, GHIA_Y
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("result")
+    parser.add_argument("result", nargs="+")
     parser.add_argument("-o", "--output", default="figures/cavity")
     args = parser.parse_args(argv)
-    rows = sorted((r for r in load_rows(args.result) if r["status"] == "ok"),
-                  key=lambda r: r["geometry"]["n"])  # fmt: skip
+    rows = sorted((r for path in args.result for r in load_rows(path) if r["status"] == "ok"),
+                  key=lambda r: (r["operator"], r["geometry"]["n"]))  # fmt: skip
     reynolds = {int(r["reynolds"]) for r in rows}
     if len(reynolds) != 1:
         raise SystemExit(f"one Reynolds number per figure; the file holds {sorted(reynolds)}")
@@ -40,6 +44,21 @@ def main(argv=None):
                           log_y=False, invert_x=False,
                           title=f"lid-driven cavity, Re = {re}: centrelines averaged over the "
                                 "steady rule's last window, against Ghia, Ghia & Shin (1982)")
+    energy = []
+    for r in rows:
+        label = f"n = {r['geometry']['n']}, {r['operator']}"
+        energy.append({"label": label, "x": r["metrics"]["times"],
+                       "y": r["metrics"]["kinetic_energy"], "style": "line"})
+        if r["metrics"]["steady"]:
+            at = r["metrics"]["times"].index(r["metrics"]["steady_time"])
+            energy.append({"label": f"{label}, steady", "x": [r["metrics"]["steady_time"]],
+                           "y": [r["metrics"]["kinetic_energy"][at]], "style": "markers",
+                           "colour_of": label, "legend": False})
+    paths += series_figure(energy, f"{args.output}_energy", "t (L/U)",
+                           "E = Σ m|v|² / (ρ₀U²L²)", log_x=False, log_y=False,
+                           invert_x=False,
+                           title=f"lid-driven cavity, Re = {re}: kinetic energy from rest "
+                                 "(a marker where the steady rule held)")
     print("\n".join(str(p) for p in paths))
 
 

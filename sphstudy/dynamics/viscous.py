@@ -137,70 +137,95 @@ def start_fluid(domain, positions, gids, velocities, rho, wall=None,
     return FluidState(domain, pos, vel, dens, ids, wall=flags, wall_velocity=prescribed)
 
 
-@nb.njit(cache=True)
-def _fluid_pass(pos, vel, visc_vel, rho, pressure, targets, origin, cell_size, shape, start,
-                reach, h, mass, nu, monaghan_alpha, sound, kinds, kappas, npieces, edges,
-                centres, coef, dcoef, norms, out_acc, out_drho):  # fmt: skip
-    """Accelerations and dρ/dt of the (sorted) ``targets`` from all their neighbours.
+def _fluid_pass_source(kernel: Kernel, dim: int) -> str:
+    """The fluid pass for one kernel and dimension, written out with both fixed (as the
+    core's passes are: :mod:`sphstudy.core.passes`): the coordinates and velocity
+    differences of a pair are scalars and the kernel its literal polynomial, which the
+    run-time tables of :func:`sphstudy.core.tables.kernel_f_df` and a loop over ``dim``
+    kept in memory.  Every sum is the one the table-driven pass made, in the same order
+    and with the same roundings (no fast-math), so the bits are the same.
 
-    ``vel`` enters the continuity equation, ``visc_vel`` the viscous term: the same array
-    without walls; a wall particle's prescribed and its extrapolated velocity with them.
+    The generated ``fluid_pass`` takes the cell-sorted positions, velocities (``vel``, in
+    the continuity equation) and viscous velocities (``visc_vel``: the same array without
+    walls; a wall particle's extrapolated velocity with them), densities, pressures, the
+    sorted ``targets``, the cell list, h, m, the pair viscosity ν (Morris; 0 otherwise),
+    Monaghan's α (0 otherwise), c₀, the kernel's κ and σ_d, and writes each target's
+    acceleration and dρ/dt into ``out_acc`` and ``out_drho``.
     """
-    dim = pos.shape[1]
-    support2 = (kappas[0] * h) ** 2
-    gscale = norms[0] / h ** (dim + 1)
-    eps2 = 0.01 * h * h
-    ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
-    x = np.zeros(3)
-    dv = np.zeros(3)
-    for t in range(targets.shape[0]):
-        ia = targets[t]
-        ra = rho[ia]
-        side_a = pressure[ia] / (ra * ra)
-        acc0 = 0.0
-        acc1 = 0.0
-        acc2 = 0.0
-        drho = 0.0
-        n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, reach, ranges)
-        for run in range(n_runs):
-            for jb in range(ranges[run, 0], ranges[run, 1]):
-                if jb == ia:
-                    continue
-                r2 = 0.0
-                vx = 0.0
-                wx = 0.0
-                for d in range(dim):
-                    x[d] = pos[ia, d] - pos[jb, d]
-                    r2 += x[d] * x[d]
-                    vx += (vel[ia, d] - vel[jb, d]) * x[d]
-                    dv[d] = visc_vel[ia, d] - visc_vel[jb, d]
-                    wx += dv[d] * x[d]
-                if r2 >= support2 or r2 == 0.0:
-                    continue
-                r = math.sqrt(r2)
-                _, df = kernel_f_df(r / h, 0, kinds, npieces, edges, centres, coef, dcoef)
-                f = gscale * df / r  # ∇_a W_ab = f x_ab
-                rb = rho[jb]
-                drho += mass * f * vx
-                # of x_ab in −acc: the "+" pressure force; of v_ab in +acc: the viscosity
-                along_x = mass * (side_a + pressure[jb] / (rb * rb)) * f
-                along_v = 0.0
-                if monaghan_alpha > 0.0:
-                    visc = -monaghan_alpha * h * sound * wx / (0.5 * (ra + rb) * (r2 + eps2))
-                    along_x += mass * visc * f
-                elif nu > 0.0:
-                    along_v = mass * nu * (ra + rb) / (ra * rb) * f * r2 / (r2 + eps2)
-                acc0 += -along_x * x[0] + along_v * dv[0]
-                if dim > 1:
-                    acc1 += -along_x * x[1] + along_v * dv[1]
-                if dim > 2:
-                    acc2 += -along_x * x[2] + along_v * dv[2]
-        out_acc[ia, 0] = acc0
-        if dim > 1:
-            out_acc[ia, 1] = acc1
-        if dim > 2:
-            out_acc[ia, 2] = acc2
-        out_drho[ia] = drho
+    from sphstudy.core.passes import kernel_module_head
+
+    axes = range(dim)
+
+    def each(template, join=None):
+        parts = [template.format(d=d) for d in axes]
+        return parts if join is None else join.join(parts)
+
+    lines = [
+        *kernel_module_head([kernel.table(dim, np.float64)], np.float64,
+                            f"sphstudy.dynamics.viscous: the fluid pass, d = {dim}, "
+                            f"{kernel.name}"),
+        "from sphstudy.core.neighbours import candidate_ranges",
+        "",
+        "",
+        "@nb.njit(cache=True)",
+        "def fluid_pass(pos, vel, visc_vel, rho, pressure, targets, origin, cell_size, shape,",
+        "               start, reach, h, mass, nu, monaghan_alpha, sound, kappa, norm, out_acc,",
+        "               out_drho):",
+        "    support2 = (kappa * h) ** 2",
+        f"    gscale = norm / h ** {dim + 1}",
+        "    eps2 = 0.01 * h * h",
+        "    ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)",
+        "    for t in range(targets.shape[0]):",
+        "        ia = targets[t]",
+        "        ra = rho[ia]",
+        "        side_a = pressure[ia] / (ra * ra)",
+        *each("        pa{d} = pos[ia, {d}]"),
+        *each("        va{d} = vel[ia, {d}]"),
+        *each("        wa{d} = visc_vel[ia, {d}]"),
+        *each("        acc{d} = 0.0"),
+        "        drho = 0.0",
+        "        n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, reach,",
+        "                                  ranges)",
+        "        for run in range(n_runs):",
+        "            for jb in range(ranges[run, 0], ranges[run, 1]):",
+        "                if jb == ia:",
+        "                    continue",
+        *each("                x{d} = pa{d} - pos[jb, {d}]"),
+        *each("                dv{d} = wa{d} - visc_vel[jb, {d}]"),
+        # the table-driven pass summed from 0.0 over d: (0 + t0) + t1 rounds as t0 + t1
+        "                r2 = " + each("x{d} * x{d}", " + "),
+        "                vx = " + each("(va{d} - vel[jb, {d}]) * x{d}", " + "),
+        "                wx = " + each("dv{d} * x{d}", " + "),
+        "                if r2 >= support2 or r2 == 0.0:",
+        "                    continue",
+        "                r = math.sqrt(r2)",
+        "                df, _ = kernel0(r / h)",
+        "                f = gscale * df / r  # ∇_a W_ab = f x_ab",
+        "                rb = rho[jb]",
+        "                drho += mass * f * vx",
+        "                # of x_ab in −acc: the \"+\" pressure force; of v_ab in +acc: viscosity",
+        "                along_x = mass * (side_a + pressure[jb] / (rb * rb)) * f",
+        "                along_v = 0.0",
+        "                if monaghan_alpha > 0.0:",
+        "                    visc = -monaghan_alpha * h * sound * wx / (0.5 * (ra + rb) * "
+        "(r2 + eps2))",
+        "                    along_x += mass * visc * f",
+        "                elif nu > 0.0:",
+        "                    along_v = mass * nu * (ra + rb) / (ra * rb) * f * r2 / (r2 + eps2)",
+        *each("                acc{d} += -along_x * x{d} + along_v * dv{d}"),
+        *each("        out_acc[ia, {d}] = acc{d}"),
+        "        out_drho[ia] = drho",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _fluid_pass(kernel: Kernel, dim: int):
+    """The compiled fluid pass of :func:`_fluid_pass_source` (generated once per kernel and
+    dimension, kept in the pass cache)."""
+    from sphstudy.core.passes import load_pass
+
+    return load_pass(_fluid_pass_source(kernel, dim), "fluid_pass")
 
 
 @nb.njit(cache=True)
@@ -305,9 +330,11 @@ def fluid_rates(state: FluidState, law: FluidLaw) -> None:
     alpha = (2.0 * (dim + 2) * law.nu / (law.h * law.sound_speed)
              if law.operator == "monaghan" else 0.0)  # fmt: skip
     pair_nu = law.nu if law.operator == "morris" else 0.0
-    _fluid_pass(pos_s, vel_s, visc_s, rho_s, pressure_s, targets, *grid, float(law.h),
-                float(law.mass), float(pair_nu), float(alpha), float(law.sound_speed), *tables,
-                acc_s, drho_s)  # fmt: skip
+    table = law.kernel.table(dim, np.float64)
+    _fluid_pass(law.kernel, dim)(pos_s, vel_s, visc_s, rho_s, pressure_s, targets, *grid,
+                                 float(law.h), float(law.mass), float(pair_nu), float(alpha),
+                                 float(law.sound_speed), float(table.kappa), float(table.norm),
+                                 acc_s, drho_s)  # fmt: skip
     where = order[targets]
     state.acc = np.zeros((n_owned, dim))
     state.acc[where] = acc_s[targets]
