@@ -110,3 +110,28 @@ def test_a_channel_case_stores_the_errors_of_its_run(tmp_path, capsys):
     capsys.readouterr()
     run_campaign(spec, out, MPI.COMM_SELF)
     assert "1 already done, 0 to run" in capsys.readouterr().err
+
+
+def test_a_long_run_says_where_it_is_unless_quiet(tmp_path, monkeypatch):
+    import io
+
+    from sphstudy.scenes import runs
+
+    # given a run's progress due at every step (the interval is a minute of wall time)
+    monkeypatch.setattr(runs, "HEARTBEAT_S", 0.0)
+    spec = parse_spec(_spec())
+    # when the channel runs as a campaign with a log, and again quietly into another file
+    log = io.StringIO()
+    run_campaign(spec, tmp_path / "a.h5", MPI.COMM_SELF, log=log)
+    quiet = io.StringIO()
+    run_campaign(spec, tmp_path / "b.h5", MPI.COMM_SELF, quiet=True, log=quiet)
+    # then the first says, once a step, which run it is, its time and its steps
+    (case,) = read_cases(tmp_path / "a.h5").values()
+    lines = [s for s in log.getvalue().splitlines() if s.startswith("sphstudy: poiseuille n")]
+    assert len(lines) == case["metrics"]["steps"]
+    assert lines[0].startswith("sphstudy: poiseuille n = 10, morris: t = ")
+    assert lines[-1].split(", ")[-2] == f"{case['metrics']['steps']:,} steps"
+    # and the quiet run says nothing at all, nor does a run outside a campaign
+    assert quiet.getvalue() == ""
+    beat = runs.heartbeat("outside", MPI.COMM_SELF, every=0.0)
+    beat(lambda: pytest.fail("where() called with nowhere to say it"))

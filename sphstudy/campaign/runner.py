@@ -44,6 +44,7 @@ from sphstudy.particles.disorder import (
     measure_disorder,
 )
 from sphstudy.scenes import Scene, get_scene, scene_of
+from sphstudy.scenes.runs import progress_to
 
 # `sphstudy plan` imports this module but opens no result file and draws no progress bar,
 # so the HDF5 store (h5py, ~60 ms) is imported by the functions that write or read a file,
@@ -517,6 +518,15 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
             _write_quietly(write, output, campaign, journal, size)
         return error
 
+    def run_says(text):  # a long run's own lines (scenes.runs.heartbeat), from its group
+        if root:
+            say(text)
+            return
+        try:
+            print(text, file=log, flush=True)
+        except (OSError, ValueError):  # the stream went away: rank 0's books will say so
+            pass
+
     for per_case, members in phases:  # boxes that need more ranks first
         group_comm, color, n_groups = split_for_cases(comm, per_case)
 
@@ -527,8 +537,9 @@ def _run_locked(campaign, output, comm, ranks_per_case, quiet, log, force, shard
             return on_records(members[j], records)
 
         # the planner weighs wall time: a group's core-seconds over the ranks it runs on
-        error = run_groups([costs[i] / per_case for i in members], n_groups, run, books, comm,
-                           group_comm, color, per_case)  # fmt: skip
+        with progress_to(None if quiet else run_says):
+            error = run_groups([costs[i] / per_case for i in members], n_groups, run, books,
+                               comm, group_comm, color, per_case)  # fmt: skip
         group_comm.Free()
         if error:
             say.close()

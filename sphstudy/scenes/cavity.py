@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import math
 
+from sphstudy.scenes.runs import heartbeat
 from sphstudy.scenes.vortex import VortexScene, WalledGeometry, wall_layers_for
 
 __all__ = ["CavityScene", "CAVITY_METRICS"]
@@ -195,6 +196,8 @@ def _run(p, geom, kernel, domain, max_steps) -> dict:
     probes = np.vstack([np.column_stack([np.full(17, 0.5), GHIA_Y]),
                         np.column_stack([GHIA_X, np.full(17, 0.5)])]) + offset  # fmt: skip
     window, every = p["average_over"], p["sample_every"]
+    beat = heartbeat(f"cavity n = {geom.n}, Re = {p['reynolds']:g}, {p['operator']}",
+                     domain.comm)
     times, energies, profiles = [], [], []
     steady = math.nan
     next_sample = every
@@ -206,6 +209,8 @@ def _run(p, geom, kernel, domain, max_steps) -> dict:
         # (the last sample is t_end itself where every does not divide it)
         target = min(next_sample, p["t_end"])
         fluid_step(state, law, min(fluid_time_step(state, law), target - state.time))
+        beat(lambda: f"t = {state.time:.4g} L/U of at most {p['t_end']:g} (until steady), "
+                     f"{state.steps:,} steps")
         if state.time < target * (1 - 1e-12):
             continue
         next_sample += every

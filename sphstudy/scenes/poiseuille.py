@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 
+from sphstudy.scenes.runs import heartbeat
 from sphstudy.scenes.vortex import VortexScene, WalledGeometry, wall_layers_for
 
 __all__ = ["PoiseuilleScene", "POISEUILLE_METRICS"]
@@ -144,6 +145,7 @@ def _run(p, geom, kernel, domain, max_steps) -> dict:
                                     p["dx_over_h"], p["sound_over_speed"], p["background"],
                                     p["cfl"], geom.layers)  # fmt: skip
     t_end = p["viscous_time"] / law.nu
+    beat = heartbeat(f"poiseuille n = {geom.n}, {p['operator']}", domain.comm)
     times, rates = [0.0], [_flow_rate(state)]
     while state.time < t_end * (1 - 1e-12):
         if state.steps >= max_steps:
@@ -151,6 +153,7 @@ def _run(p, geom, kernel, domain, max_steps) -> dict:
                                   f"{state.time:.4g} of {t_end:g} (at most {max_steps} "
                                   f"allowed): the time step collapsed")  # fmt: skip
         fluid_step(state, law, min(fluid_time_step(state, law), t_end - state.time))
+        beat(lambda: f"t = {state.time:.4g} of {t_end:g}, {state.steps:,} steps")
         times.append(state.time)
         rates.append(_flow_rate(state))
     fluid = ~state.wall

@@ -14,7 +14,14 @@ from __future__ import annotations
 import math
 import time
 
-__all__ = ["UNREAD_AXES", "check_unread_axes", "run_cases", "run_record"]
+__all__ = ["UNREAD_AXES", "check_unread_axes", "run_cases", "run_record", "progress_to",
+           "heartbeat"]
+
+# Where a long run's progress lines go (the campaign runner sets it: None when quiet), and
+# how often a run says where it is: a cavity case runs for minutes to an hour, and a
+# campaign's own progress moves only between geometry groups.
+_PROGRESS = {"say": None}
+HEARTBEAT_S = 60.0
 
 # the grid axes a run does not read, at the only values it accepts (the schema's defaults)
 UNREAD_AXES = {"volume": "nominal", "precision": "float64", "h_rule": "scene", "h_form": "gather"}
@@ -27,6 +34,41 @@ def check_unread_axes(scene: str, params: dict, why: str) -> None:
         if params.get(axis, default) != default:
             raise ValueError(f"scene {scene} does not read {axis} ({why}); leave it at "
                              f"{default!r}, got {params[axis]!r}")
+
+
+class progress_to:
+    """``with progress_to(say):`` the runs started inside say where they are through
+    ``say(text)`` (one line, the caller's stream); ``say=None`` keeps them quiet."""
+
+    def __init__(self, say):
+        self.say, self.before = say, None
+
+    def __enter__(self):
+        self.before, _PROGRESS["say"] = _PROGRESS["say"], self.say
+        return self
+
+    def __exit__(self, *exc):
+        _PROGRESS["say"] = self.before
+
+
+def heartbeat(what: str, comm, every: float | None = None):
+    """A function ``beat(where)`` for a run's step loop: at most once every ``every``
+    seconds (``HEARTBEAT_S`` by default; wall time) the first rank of ``comm`` says
+    ``"sphstudy: {what}: {where()}, {elapsed} s"``; ``where`` is only called then."""
+    say = _PROGRESS["say"] if comm.Get_rank() == 0 else None
+    every = HEARTBEAT_S if every is None else every
+    t0 = time.perf_counter()
+    due = [t0 + every]
+
+    def beat(where) -> None:
+        if say is None:
+            return
+        now = time.perf_counter()
+        if now >= due[0]:
+            due[0] = now + every
+            say(f"sphstudy: {what}: {where()}, {now - t0:.0f} s")
+
+    return beat
 
 
 def run_cases(geom, cases, comm, grid, run_one, metrics, checked=()) -> list:

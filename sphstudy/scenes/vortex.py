@@ -40,7 +40,7 @@ import math
 from dataclasses import asdict, dataclass
 
 from sphstudy.scenes import LATTICE_AXES, Scene
-from sphstudy.scenes.runs import check_unread_axes
+from sphstudy.scenes.runs import check_unread_axes, heartbeat
 
 __all__ = ["VortexScene", "VortexGeometry", "WalledGeometry", "VORTEX_METRICS",
            "wall_layers_for"]
@@ -229,6 +229,7 @@ def _run(p, geom, kernel, domain, max_steps) -> dict:
                               p["dx_over_h"], p["sound_over_speed"], p["sigma_over_dx"],
                               p["seed"], p["background"], p["cfl"])  # fmt: skip
     t_end = p["t_end"]
+    beat = heartbeat(f"taylor_green n = {geom.n}, {p['operator']}", domain.comm)
     times, energies = [0.0], [_kinetic(state, law)]
     while state.time < t_end * (1 - 1e-12):
         if state.steps >= max_steps:
@@ -236,6 +237,7 @@ def _run(p, geom, kernel, domain, max_steps) -> dict:
                                   f"{state.time:.4g} of {t_end:g} (at most {max_steps} "
                                   f"allowed): the time step collapsed")  # fmt: skip
         fluid_step(state, law, min(fluid_time_step(state, law), t_end - state.time))
+        beat(lambda: f"t = {state.time:.4g} of {t_end:g}, {state.steps:,} steps")
         times.append(state.time)
         energies.append(_kinetic(state, law))
     exact_rate = 8.0 * math.pi**2 * law.nu
