@@ -13,6 +13,7 @@ import pytest
 from sphstudy.analysis import rules
 from sphstudy.campaign.rows import rows_from_records
 from sphstudy.report.study_viscous import (
+    CAVITY,
     POISEUILLE,
     VORTEX,
     agreement,
@@ -21,6 +22,7 @@ from sphstudy.report.study_viscous import (
 )
 
 CHANNEL = (10, 14, 20, 28, 40)
+CAVITY_LEVELS = (30, 50)
 VORTEX_LEVELS = (16, 20, 24, 28, 32)  # λ/h
 
 
@@ -36,9 +38,15 @@ def _record(scene, op, dx_over_h, h_over_lambda, metrics, n):
             "metrics": metrics | {"steps": 10 * n}, "timings": {"dynamics": 1e-3 * n}}
 
 
-def _campaigns(channel, vortex, decay_error=0.05, momentum=1e-16):
-    """Rows of every campaign: ``channel[op](h)`` and ``vortex[op](h, h_over_dx)`` errors."""
+def _campaigns(channel, vortex, decay_error=0.05, momentum=1e-16, cavity=None):
+    """Rows of every campaign: ``channel[op](h)``, ``vortex[op](h, h_over_dx)`` and
+    ``cavity[op](h)`` errors (the cavity's as the channel's where not given)."""
     rows = {}
+    for op, name in CAVITY.items():
+        error = (cavity or channel)[op]
+        rows[name] = rows_from_records([
+            _record("cavity", op, 1 / 1.3, 1.3 / n, {"ghia_rms": error(1.3 / n)}, n)
+            for n in CAVITY_LEVELS])  # fmt: skip
     for op, name in POISEUILLE.items():
         rows[name] = rows_from_records([
             _record("poiseuille", op, 1 / 1.3, 1.3 / n, {"channel_l2": channel[op](1.3 / n)}, n)
@@ -89,6 +97,24 @@ def test_a_worse_corrected_operator_everywhere_is_contradicted_and_a_mixed_one_i
     # (better on the channel, worse on the vortex: the lines disagree)
     verdicts = _verdicts(_campaigns(GOOD_CHANNEL, vortex_worse))
     assert verdicts["viscous_corrected_more_accurate"] == "inconclusive"
+
+
+def test_the_cavity_is_a_line_of_its_own_that_can_disagree_with_the_channel():
+    # given a corrected operator better on the channel and the vortex, worse in the cavity
+    worse = {"morris": lambda h: 0.5 * h**2, "corrected": lambda h: 1.3 * 0.5 * h**2}
+    rows = _campaigns(GOOD_CHANNEL, GOOD_VORTEX, cavity=worse)
+    _, claims = viscous_claims(rows)
+    claim = next(c for c in claims if c.key == "viscous_corrected_more_accurate").settle()
+    # then the cavity's line contradicts, the claim is inconclusive, and the evidence says
+    # which line said what, in the cavity's metric (1.3 at each of its two levels)
+    assert claim.verdict == "inconclusive"
+    assert "decided by 4 of 4 lines" in claim.evidence
+    assert "cavity Re = 100, h = 1.3Δx: corrected/Morris 1.3, 1.3" in claim.evidence
+    assert claim.numbers["cavity Re = 100, h = 1.3Δx"]["verdict"] == "contradicted"
+    # and where it agrees, the claim is confirmed on all four lines
+    rows = _campaigns(GOOD_CHANNEL, GOOD_VORTEX)
+    _, claims = viscous_claims(rows)
+    assert claims[0].settle().verdict == "confirmed"
 
 
 def test_a_vortex_that_decays_off_the_exact_rate_decides_nothing():
@@ -149,12 +175,12 @@ def test_a_line_with_a_failed_run_or_unmatched_levels_decides_nothing_and_says_w
     failed = _with(rows, POISEUILLE["corrected"], lambda r: r | {"status": "failed"})
     _, claims = viscous_claims(failed)
     by_key = {c.key: c.settle() for c in claims}
-    # then the channel line is untested (so the claim rests on the vortex lines) and the
-    # convergence check too, each saying a run did not end ok
+    # then the channel line is untested (the claim rests on the vortex and cavity lines), and
+    # the convergence check too, each saying a run did not end ok
     claim = by_key["viscous_corrected_more_accurate"]
     assert claim.numbers["Poiseuille, h = 1.3Δx"]["verdict"] == "untested"
     assert "1 corrected run did not end ok" in claim.evidence
-    assert claim.evidence.startswith("decided by 2 of 3 lines")
+    assert claim.evidence.startswith("decided by 3 of 4 lines")
     assert by_key["viscous_corrected_converges"].verdict == "untested"
     # and a Morris line missing a level the corrected line has is not compared
     shifted = _with(rows, POISEUILLE["morris"], lambda r: r | {"h_over_lambda": 0.02})

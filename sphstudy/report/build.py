@@ -160,6 +160,9 @@ QUICK = {
        for name in ("viscous_poiseuille_morris", "viscous_poiseuille_corrected")},
     **{name: {"h_over_lambda": [0.0625, 0.05, 0.041666666666666664, 0.03571428571428571]}
        for name in ("viscous_tgv_morris", "viscous_tgv_monaghan", "viscous_tgv_corrected")},
+    # one level, n = 20: the fewest particles the Re = 100 lid's boundary layer allows
+    **{name: {"h_over_lambda": [0.065]}
+       for name in ("viscous_cavity_morris", "viscous_cavity_corrected")},
 }  # fmt: skip
 QUICK |= {name: {"seed": [0, 1, 2, 3] if dim == 1 else [0, 1, 2], "volume": ["nominal"]}
           for name, (dim, _) in COUPLED.items()}

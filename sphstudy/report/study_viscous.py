@@ -15,7 +15,15 @@ corrected Laplacian of each velocity component, exact for quadratics):
 * **the Taylor–Green vortex** (``campaigns/viscous_tgv_{morris,monaghan,corrected}.toml``,
   :mod:`sphstudy.scenes.vortex`): Re = 100 to t = 0.5 from the perfect lattice, at h = Δx
   and h = 1.5Δx for the same h (h/λ = 1/16 … 1/32); error ``velocity_l2`` over the exact
-  RMS speed, and the decay rate against the exact 8π²ν.
+  RMS speed, and the decay rate against the exact 8π²ν;
+* **the lid-driven cavity** (``campaigns/viscous_cavity_{morris,corrected}.toml``,
+  :mod:`sphstudy.scenes.cavity`): Re = 100 from rest to the scene's steady rule, n = 30 and
+  50, h = 1.3Δx; error ``ghia_rms``, the RMS deviation (units of U) of the window-averaged
+  centrelines from Ghia, Ghia & Shin (1982)'s 30 interior points.  **This line was added
+  after the 50² runs of docs/dynamics.md had been seen** (corrected/Morris 1.31 in this
+  metric), and is said here for that reason; its rule is the channel's, unchanged.  The
+  kinetic energy against time (the Basa et al. 2008 figure) has no tabulated reference, so
+  it is shown (``tools/cavity_profiles.py``), not judged.
 
 **A vortex line decides only where it is the Taylor–Green flow**: where every level's decay
 rate is within 20% of the exact 8π²ν.  Without a transport-velocity correction (Adami, Hu &
@@ -34,15 +42,15 @@ verdicts are shown beside it to say where a sign changes (a ratio below 1 everyw
 below 1 on every subset, so the family cannot confirm what every level does not).  Two
 lines are compared only on the same levels (h/λ, Δx/h and kernel alike); a line with a run
 that did not end ok, or whose levels differ from its partner's, decides nothing and says
-why.  The rules were fixed before the campaigns were first run:
+why.  The rules were fixed before the campaigns were first run (the cavity's line: above):
 
 * **the corrected operator is more accurate than Morris's** (claim; Basa et al. 2008, the
   seed's "accuracy of viscous flow models"): on a benchmark line (Poiseuille; the vortex at
-  h = Δx; at h = 1.5Δx), the corrected error over Morris's below 1 at every common level →
-  confirmed; above 1 at every one → contradicted; otherwise inconclusive.  The claim:
-  confirmed when every decided line confirms, contradicted when every decided line
-  contradicts, inconclusive when they disagree (the evidence names each line's verdict and
-  how many lines decided);
+  h = Δx; at h = 1.5Δx; the cavity), the corrected error over Morris's below 1 at every
+  common level → confirmed; above 1 at every one → contradicted; otherwise inconclusive.
+  The claim: confirmed when every decided line confirms, contradicted when every decided
+  line contradicts, inconclusive when they disagree (the evidence names each line's verdict
+  and how many lines decided);
 * **more neighbours at the same h lower the error** (claim; our reading of the seed's Graham
   & Hughes figure, error against 1/h at h = Δx and h = 1.5Δx): per operator, the vortex's
   error at h = 1.5Δx over that at h = Δx at the same h/λ, judged by the same family and the
@@ -71,7 +79,8 @@ __all__ = ["CAMPAIGNS", "viscous_claims", "study_viscous"]
 POISEUILLE = {"morris": "viscous_poiseuille_morris", "corrected": "viscous_poiseuille_corrected"}
 VORTEX = {"morris": "viscous_tgv_morris", "monaghan": "viscous_tgv_monaghan",
           "corrected": "viscous_tgv_corrected"}  # fmt: skip
-CAMPAIGNS = tuple(POISEUILLE.values()) + tuple(VORTEX.values())
+CAVITY = {"morris": "viscous_cavity_morris", "corrected": "viscous_cavity_corrected"}
+CAMPAIGNS = tuple(POISEUILLE.values()) + tuple(VORTEX.values()) + tuple(CAVITY.values())
 H_OVER_DX = {1.0: "h = Δx", 1.5: "h = 1.5Δx"}
 MOMENTUM_LIMIT = 1e-13
 FAMILY = ("finest level", "finer half", "every level")
@@ -103,6 +112,9 @@ def _lines(rows) -> tuple[dict, dict]:
         for k, label in H_OVER_DX.items():
             out[(f"vortex, {label}", op)], broken[(f"vortex, {label}", op)] = _line(
                 rows.get(name, []), k)
+    for op, name in CAVITY.items():
+        out[("cavity Re = 100, h = 1.3Δx", op)], broken[("cavity Re = 100, h = 1.3Δx", op)] = (
+            _line(rows.get(name, []), 1.3))
     return out, broken
 
 
@@ -125,7 +137,9 @@ def _not_the_flow(*named) -> str:
 
 
 def _metric(benchmark):
-    return "channel_l2" if benchmark.startswith("Poiseuille") else "velocity_l2"
+    if benchmark.startswith("Poiseuille"):
+        return "channel_l2"
+    return "ghia_rms" if benchmark.startswith("cavity") else "velocity_l2"
 
 
 def family_verdict(ratios) -> tuple[str, list]:
@@ -333,13 +347,16 @@ def _figure(lines, figs, root) -> list:
                            "style": "both", "panel": benchmark})  # fmt: skip
     if not series:
         return []
-    path = series_figure(series, figs / "viscous_errors", "h/λ (λ = L, the channel or the box)",
-                         "velocity error", title="viscous flows: velocity error against the "
-                         "resolution, each viscous operator")  # fmt: skip
+    path = series_figure(series, figs / "viscous_errors",
+                         "h/λ (λ = L: the channel, the box or the cavity)", "velocity error",
+                         title="viscous flows: velocity error against the resolution, each "
+                         "viscous operator")  # fmt: skip
     return [figure_link(path[0], root, "Viscous flows: velocity error against h/λ — Poiseuille "
-                        "(RMS, units of U, against Morris's exact series) and the Taylor–Green "
-                        "vortex at h = Δx and 1.5Δx (RMS over the exact RMS speed) — for "
-                        "Morris's, Monaghan's and the corrected operator")]
+                        "(RMS, units of U, against Morris's exact series), the Taylor–Green "
+                        "vortex at h = Δx and 1.5Δx (RMS over the exact RMS speed) and the "
+                        "Re = 100 cavity (RMS deviation of the centrelines from Ghia et al. "
+                        "1982, units of U) — for Morris's, Monaghan's and the corrected "
+                        "operator")]
 
 
 def study_viscous(rows, figs, root) -> Section:
@@ -348,7 +365,10 @@ def study_viscous(rows, figs, root) -> Section:
     tables = _tables(lines)
     body = ["Each benchmark from its lattice (quintic; walls of ⌈κh/Δx⌉ layers with the "
             "generalised wall condition of Adami, Hu & Adams 2012; c₀ = 10U; the \"+\" "
-            "pressure force; `sphstudy.scenes.poiseuille`, `sphstudy.scenes.vortex`). The "
+            "pressure force; `sphstudy.scenes.poiseuille`, `sphstudy.scenes.vortex`, "
+            "`sphstudy.scenes.cavity`: the cavity's error is the RMS deviation of its "
+            "centrelines, averaged over the steady rule's last window, from Ghia et al.'s "
+            "interior points). The "
             "vortex's decay rate is the least-squares slope of ln of the RMS speed over "
             "t ∈ [0.1, 0.5]; without a transport-velocity correction its particles leave the "
             "lattice and clump (docs/dynamics.md), which the decay shows.", tables[0],
