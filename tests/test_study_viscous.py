@@ -18,6 +18,7 @@ from sphstudy.report.study_viscous import (
     VORTEX,
     agreement,
     family_verdict,
+    study_viscous,
     viscous_claims,
 )
 
@@ -115,6 +116,19 @@ def test_the_cavity_is_a_line_of_its_own_that_can_disagree_with_the_channel():
     rows = _campaigns(GOOD_CHANNEL, GOOD_VORTEX)
     _, claims = viscous_claims(rows)
     assert claims[0].settle().verdict == "confirmed"
+
+
+def test_a_cavity_of_one_level_decides_at_that_level_and_has_no_order(tmp_path):
+    # given the quick report's cavity: one level per operator, corrected worse there
+    worse = {"morris": lambda h: 0.5 * h**2, "corrected": lambda h: 1.3 * 0.5 * h**2}
+    rows = _campaigns(GOOD_CHANNEL, GOOD_VORTEX, cavity=worse)
+    for name in CAVITY.values():
+        rows[name] = [r for r in rows[name] if r["geometry"]["n"] == CAVITY_LEVELS[0]]
+    # when the section is built, then its line decides at that one level and its order is "—"
+    section = study_viscous(rows, tmp_path, tmp_path)
+    claim = next(c for c in section.claims if c.key == "viscous_corrected_more_accurate")
+    assert claim.settle().numbers["cavity Re = 100, h = 1.3Δx"]["verdict"] == "contradicted"
+    assert "| cavity Re = 100, h = 1.3Δx | corrected | — |" in "\n".join(section.body)
 
 
 def test_a_vortex_that_decays_off_the_exact_rate_decides_nothing():

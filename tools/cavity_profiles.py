@@ -57,8 +57,7 @@ def main(argv=None):
     paths += series_figure(energy, f"{args.output}_energy", "t (L/U)",
                            "E = Σ m|v|² / (ρ₀U²L²)", log_x=False, log_y=False,
                            invert_x=False,
-                           title=f"lid-driven cavity, Re = {re}: kinetic energy from rest "
-                                 "(a marker where the steady rule held)")
+                           title=f"cavity, Re = {re}: kinetic energy (marker: steady)")
     print("\n".join(str(p) for p in paths))
 
 

@@ -95,8 +95,9 @@ def _line(rows, h_over_dx):
 
 
 def _order(line, metric):
-    """The least-squares order of ``metric`` along h/λ with its 95% interval, or None."""
-    if not line:
+    """The least-squares order of ``metric`` along h/λ with its 95% interval, or None (a
+    line of fewer than two levels has no order: the quick report's cavity is one level)."""
+    if len({round(r["realised"]["h_over_lambda"], 12) for r in line}) < 2:
         return None
     red = reduce(line, along="h_over_lambda", by=["estimator"], metric=metric, theory=False)
     return rules.fit_order(red.blocks[0].lines[0].levels)
