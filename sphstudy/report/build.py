@@ -160,8 +160,10 @@ QUICK = {
        for name in ("viscous_poiseuille_morris", "viscous_poiseuille_corrected")},
     **{name: {"h_over_lambda": [0.0625, 0.05, 0.041666666666666664, 0.03571428571428571]}
        for name in ("viscous_tgv_morris", "viscous_tgv_monaghan", "viscous_tgv_corrected")},
-    # one level, n = 20: the fewest particles the Re = 100 lid's boundary layer allows
-    **{name: {"h_over_lambda": [0.065]}
+    # one level, n = 24: at n = 20 (the fewest the lid's boundary layer allows) the two
+    # operators' deviations differ by 0.1% (0.999), a verdict any round-off could flip; at 24
+    # by 4.5%; the full campaign's 30 and 50 by 14% and 30%
+    **{name: {"h_over_lambda": [0.05416666666666667]}
        for name in ("viscous_cavity_morris", "viscous_cavity_corrected")},
 }  # fmt: skip
 QUICK |= {name: {"seed": [0, 1, 2, 3] if dim == 1 else [0, 1, 2], "volume": ["nominal"]}
