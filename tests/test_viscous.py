@@ -83,11 +83,10 @@ def test_the_fluid_pass_is_the_pair_sum_of_the_module_notes(dim, operator):
     cells = build_cell_list(x, kernel.kappa * h)
     o = cells.order
     acc, drho = np.zeros((n, dim)), np.zeros(n)
-    table = kernel.table(dim)
     _fluid_pass(kernel, dim)(x[o].copy(), v[o].copy(), visc_v[o].copy(), rho[o].copy(),
                              p[o].copy(), np.arange(n), cells.origin, float(cells.cell_size),
                              cells.shape, cells.start, cells.reach, h, mass, pair_nu, alpha,
-                             c0, float(table.kappa), float(table.norm), acc, drho)  # fmt: skip
+                             c0, acc, drho)  # fmt: skip
     # then each particle's rates are the module's pair sums over all others, summed densely
     # here from the kernel's own derivative: to round-off of the summed terms' sizes
     xab = x[:, None, :] - x[None, :, :]

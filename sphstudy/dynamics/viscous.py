@@ -52,6 +52,7 @@ decays exactly as :math:`e^{-8\pi^2\nu t}` (the velocity), for any Reynolds numb
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -149,19 +150,20 @@ def _fluid_pass_source(kernel: Kernel, dim: int) -> str:
     the continuity equation) and viscous velocities (``visc_vel``: the same array without
     walls; a wall particle's extrapolated velocity with them), densities, pressures, the
     sorted ``targets``, the cell list, h, m, the pair viscosity ν (Morris; 0 otherwise),
-    Monaghan's α (0 otherwise), c₀, the kernel's κ and σ_d, and writes each target's
-    acceleration and dρ/dt into ``out_acc`` and ``out_drho``.
+    Monaghan's α (0 otherwise) and c₀ (the kernel's κ and σ_d are literals), and writes
+    each target's acceleration and dρ/dt into ``out_acc`` and ``out_drho``.
     """
     from sphstudy.core.passes import kernel_module_head
 
     axes = range(dim)
+    table = kernel.table(dim, np.float64)
 
     def each(template, join=None):
         parts = [template.format(d=d) for d in axes]
         return parts if join is None else join.join(parts)
 
     lines = [
-        *kernel_module_head([kernel.table(dim, np.float64)], np.float64,
+        *kernel_module_head([table], np.float64,
                             f"sphstudy.dynamics.viscous: the fluid pass, d = {dim}, "
                             f"{kernel.name}"),
         "from sphstudy.core.neighbours import candidate_ranges",
@@ -169,10 +171,9 @@ def _fluid_pass_source(kernel: Kernel, dim: int) -> str:
         "",
         "@nb.njit(cache=True)",
         "def fluid_pass(pos, vel, visc_vel, rho, pressure, targets, origin, cell_size, shape,",
-        "               start, reach, h, mass, nu, monaghan_alpha, sound, kappa, norm, out_acc,",
-        "               out_drho):",
-        "    support2 = (kappa * h) ** 2",
-        f"    gscale = norm / h ** {dim + 1}",
+        "               start, reach, h, mass, nu, monaghan_alpha, sound, out_acc, out_drho):",
+        f"    support2 = ({float(table.kappa)!r} * h) ** 2",
+        f"    gscale = {float(table.norm)!r} / h ** {dim + 1}",
         "    eps2 = 0.01 * h * h",
         "    ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)",
         "    for t in range(targets.shape[0]):",
@@ -220,9 +221,11 @@ def _fluid_pass_source(kernel: Kernel, dim: int) -> str:
     return "\n".join(lines)
 
 
+@functools.cache
 def _fluid_pass(kernel: Kernel, dim: int):
     """The compiled fluid pass of :func:`_fluid_pass_source` (generated once per kernel and
-    dimension, kept in the pass cache)."""
+    dimension, kept in the pass cache; held here, since writing and hashing its source on
+    every step took 0.1–0.2 ms, 3–6% of a 30² cavity's step)."""
     from sphstudy.core.passes import load_pass
 
     return load_pass(_fluid_pass_source(kernel, dim), "fluid_pass")
@@ -330,11 +333,9 @@ def fluid_rates(state: FluidState, law: FluidLaw) -> None:
     alpha = (2.0 * (dim + 2) * law.nu / (law.h * law.sound_speed)
              if law.operator == "monaghan" else 0.0)  # fmt: skip
     pair_nu = law.nu if law.operator == "morris" else 0.0
-    table = law.kernel.table(dim, np.float64)
     _fluid_pass(law.kernel, dim)(pos_s, vel_s, visc_s, rho_s, pressure_s, targets, *grid,
                                  float(law.h), float(law.mass), float(pair_nu), float(alpha),
-                                 float(law.sound_speed), float(table.kappa), float(table.norm),
-                                 acc_s, drho_s)  # fmt: skip
+                                 float(law.sound_speed), acc_s, drho_s)  # fmt: skip
     where = order[targets]
     state.acc = np.zeros((n_owned, dim))
     state.acc[where] = acc_s[targets]
