@@ -114,8 +114,8 @@ def _lines(rows) -> tuple[dict, dict]:
             out[(f"vortex, {label}", op)], broken[(f"vortex, {label}", op)] = _line(
                 rows.get(name, []), k)
     for op, name in CAVITY.items():
-        out[("cavity Re = 100, h = 1.3Δx", op)], broken[("cavity Re = 100, h = 1.3Δx", op)] = (
-            _line(rows.get(name, []), 1.3))
+        key = ("cavity Re = 100, h = 1.3Δx", op)
+        out[key], broken[key] = _line(rows.get(name, []), 1.3)
     return out, broken
 
 
