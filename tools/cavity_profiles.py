@@ -3,12 +3,13 @@
     .venv/bin/python tools/cavity_profiles.py RESULT.h5 [MORE.h5 ...] [-o figures/cavity]
 
 Each RESULT.h5 is a ``scene = "cavity"`` campaign's file (e.g.
-campaigns/viscous_cavity_morris.toml), all at one Reynolds number (several files: one per operator, say): u along x = 1/2 against
-y (Table I) and v along y = 1/2 against x (Table II), each case a line (its n and
-operator), Ghia's points as markers, written to ``-o`` .png/.pdf/.json; and ``-o``_energy,
-the normalised kinetic energy E(t) = Σ_f m|v_f|²/(ρ₀U²L²) = KE/(½ρ₀U²L²) of every case against
-t U/L (the figure of Basa, Quinlan & Lastiwka 2008, Int. J. Numer. Meth. Fluids 60, 1127,
-for the uncorrected and the first-order-consistent operators), its steady time marked.
+campaigns/viscous_cavity_morris.toml), all at one Reynolds number (several files: one per
+operator, say): u along x = 1/2 against y (Table I) and v along y = 1/2 against x (Table
+II), each case a line (its n and operator), Ghia's points as markers, written to ``-o``
+.png/.pdf/.json; and ``-o``_energy, the normalised kinetic energy E(t) = Σ_f
+m|v_f|²/(ρ₀U²L²) = KE/(½ρ₀U²L²) of every case against t U/L (the figure of Basa, Quinlan &
+Lastiwka 2008, Int. J. Numer. Meth. Fluids 60, 1127, for the uncorrected and the first-
+order-consistent operators), its steady time marked.
 """
 
 import argparse
