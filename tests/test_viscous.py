@@ -113,10 +113,86 @@ def test_the_fluid_pass_is_the_pair_sum_of_the_module_notes(dim, operator):
     assert inside.sum(axis=1).mean() > 20
 
 
-@pytest.mark.parametrize("operator", ["morris", "monaghan"])
-def test_momentum_is_conserved_to_round_off_and_energy_to_the_integrators_error(operator):
-    # given the vortex on a jittered lattice (its momentum not zero by symmetry then)
-    state, law = _vortex(16, sigma_over_dx=0.1, seed=3, operator=operator)
+def test_the_transport_velocitys_sums_are_the_pair_sums_of_adami_et_al():
+    # given particles scattered in an open box with random velocities, densities near ρ₀
+    # and random shifts ṽ − v
+    from sphstudy.core.neighbours import build_cell_list
+    from sphstudy.dynamics.viscous import _fluid_pass
+
+    rng = np.random.default_rng(2013)
+    n, dim, h, mass, c0, nu, p_b = 150, 2, 0.2, 0.01, 10.0, 0.05, 100.0
+    x = rng.uniform(0.0, 1.0, (n, dim))
+    v = rng.normal(0.0, 1.0, (n, dim))
+    shift = rng.normal(0.0, 0.1, (n, dim))
+    rho = 1.0 + rng.uniform(-0.02, 0.02, n)
+    p = c0**2 * (rho - 1.0)
+    cells = build_cell_list(x, QUINTIC.kappa * h)
+    o = cells.order
+    grid = (np.arange(n), cells.origin, float(cells.cell_size), cells.shape, cells.start,
+            cells.reach, h, mass, nu, 0.0, c0)  # fmt: skip
+    # when the plain pass and the transport pass sum over the cell list
+    plain, drho = np.zeros((n, dim)), np.zeros(n)
+    _fluid_pass(QUINTIC, dim)(x[o].copy(), v[o].copy(), v[o].copy(), rho[o].copy(),
+                              p[o].copy(), *grid, plain, drho)  # fmt: skip
+    acc, drho_t, hat = np.zeros((n, dim)), np.zeros(n), np.zeros((n, dim))
+    _fluid_pass(QUINTIC, dim, True)(x[o].copy(), v[o].copy(), v[o].copy(), rho[o].copy(),
+                                    p[o].copy(), *grid, acc, drho_t, shift[o].copy(), p_b,
+                                    hat)  # fmt: skip
+    # then the transport pass adds to the plain one the artificial stress
+    # Σ m (A_a/ρ_a² + A_b/ρ_b²)·∇_a W, A = ρ v ⊗ (ṽ − v), and its â is
+    # −p_b Σ m (1/ρ_a² + 1/ρ_b²) ∇_a W, summed densely here: to round-off of the terms
+    xab = x[:, None, :] - x[None, :, :]
+    r = np.linalg.norm(xab, axis=2)
+    inside = (r < QUINTIC.kappa * h) & (r > 0)
+    safe = np.where(inside, r, 1.0)
+    grad = np.where(inside, QUINTIC.dw_dq(safe / h, dim) / h ** (dim + 1) / safe,
+                    0.0)[:, :, None] * xab  # fmt: skip
+    ra, rb = rho[:, None], rho[None, :]
+    s_dot = np.einsum("ad,abd->ab", shift, grad), np.einsum("bd,abd->ab", shift, grad)
+    stress = mass * (v[:, None, :] * (s_dot[0] / ra)[:, :, None]
+                     + v[None, :, :] * (s_dot[1] / rb)[:, :, None])  # fmt: skip
+    want_hat = -p_b * mass * ((1 / ra**2 + 1 / rb**2)[:, :, None] * grad)
+    back = np.empty(n, dtype=np.int64)
+    back[o] = np.arange(n)
+    scale = np.abs(stress).sum(axis=1) + np.abs(plain[back])
+    assert np.all(np.abs(acc[back] - plain[back] - stress.sum(axis=1)) <= 1e-13 * scale)
+    assert np.all(np.abs(hat[back] - want_hat.sum(axis=1))
+                  <= 1e-13 * np.abs(want_hat).sum(axis=1))  # fmt: skip
+    # and the continuity sums are the plain pass's, bit for bit (ρ is summed with it)
+    assert np.array_equal(drho_t, drho)
+    # and the terms are not small beside the plain rates (the test can fail)
+    assert np.median(np.abs(stress.sum(axis=1)) / np.abs(plain[back]).max()) > 1e-3
+
+
+def test_on_a_lattice_the_transport_velocity_moves_nothing_and_pulls_a_particle_back():
+    # given a resting fluid on a perfect 16² lattice with the transport velocity on
+    domain = Domain(MPI.COMM_SELF, 2, 16, 1.0)
+    state, law = taylor_green(domain, 16, QUINTIC, reynolds=1e12, transport=1.0)
+    state.velocities[:] = 0.0
+    fluid_rates(state, law)
+    # when one particle is displaced by 0.2Δx along +x
+    moved = state.positions.copy()
+    one = int(np.flatnonzero(state.gids == 8 * 16 + 8)[0])
+    moved[one, 0] += 0.2 / 16
+    again = start_fluid(domain, moved, state.gids, state.velocities, state.rho)
+    fluid_rates(again, law)
+    back = again.hat[int(np.flatnonzero(again.gids == 8 * 16 + 8)[0])]
+    # then its background-pressure acceleration points back to its site, along −x
+    assert back[0] < 0 and abs(back[1]) <= 1e-12 * abs(back[0])
+    # and on the lattice the summed density is uniform and â is zero, to round-off beside
+    # that one particle's (the lattice's symmetry cancels every pair sum)
+    assert np.ptp(state.rho) <= 1e-14 * state.rho.mean()
+    assert np.abs(state.hat).max() <= 1e-12 * abs(back[0])
+
+
+@pytest.mark.parametrize(("operator", "transport"), [("morris", 0.0), ("monaghan", 0.0),
+                                                     ("morris", 1.0)])  # fmt: skip
+def test_momentum_is_conserved_to_round_off_and_energy_to_the_integrators_error(operator,
+                                                                               transport):
+    # given the vortex on a jittered lattice (its momentum not zero by symmetry then), with
+    # the transport velocity's artificial stress or without (its â moves positions only)
+    state, law = _vortex(16, sigma_over_dx=0.1, seed=3, operator=operator,
+                         transport=transport)  # fmt: skip
     before, _ = fluid_momentum(state, law)
     # when it runs for 60 steps
     for _ in range(60):
@@ -155,9 +231,11 @@ def test_a_bad_law_is_refused_naming_the_value():
         FluidLaw(QUINTIC, 1.0, 0.1, 1.0, 0.0, 0.01)
     with pytest.raises(ValueError, match="nu must be >= 0"):
         FluidLaw(QUINTIC, 1.0, 0.1, 1.0, 10.0, -0.01)
+    with pytest.raises(ValueError, match="transport_pressure must be >= 0"):
+        FluidLaw(QUINTIC, 1.0, 0.1, 1.0, 10.0, 0.01, transport_pressure=-1.0)
 
 
-FLOWS = ("vortex", "poiseuille", "cavity")
+FLOWS = ("vortex", "poiseuille", "cavity", "vortex_transport")
 
 
 def _launch(ranks, operator, steps, tmp_path):
@@ -188,8 +266,9 @@ def launched(tmp_path_factory):
     pytest.param("corrected", 100, marks=pytest.mark.slow)])  # fmt: skip
 @pytest.mark.parametrize("flow", FLOWS)
 def test_one_and_two_ranks_give_the_same_flow(flow, operator, steps, launched):
-    # given the jittered vortex, the channel between walls and the cavity under its moving
-    # lid, run on one rank and on two (one launch each for all three flows)
+    # given the jittered vortex (without and with the transport velocity), the channel
+    # between walls and the cavity under its moving lid, run on one rank and on two (one
+    # launch each for all four flows)
     one, two = launched(operator, steps)
     # then every particle, matched by gid, has the same position and velocity to 1e-10
     a, b = np.argsort(one[f"{flow}_gids"]), np.argsort(two[f"{flow}_gids"])

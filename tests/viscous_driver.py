@@ -1,9 +1,10 @@
 """Run a viscous benchmark for a number of steps under mpiexec and dump every particle by gid:
 the jittered Taylor–Green vortex (24², Re = 100), plane Poiseuille flow (16² between walls)
-or the lid-driven cavity (16², Re = 100).
+the lid-driven cavity (16², Re = 100) or the jittered vortex with the transport velocity
+(``vortex_transport``, p_b = ρ₀c₀²).
 
 Usage: ``mpiexec -n N python -m tests.viscous_driver OPERATOR STEPS FLOWS OUT.npz``, FLOWS
-comma-separated of ``vortex``, ``poiseuille``, ``cavity``.
+comma-separated of ``vortex``, ``poiseuille``, ``cavity``, ``vortex_transport``.
 """
 
 import sys
@@ -35,7 +36,7 @@ def _flow(comm, flow, operator, kernel):
     else:
         domain = Domain(comm, 2, 24, 1.0)
         state, law = taylor_green(domain, 24, kernel, operator=operator, sigma_over_dx=0.1,
-                                  seed=7)  # fmt: skip
+                                  seed=7, transport=1.0 if flow == "vortex_transport" else 0.0)
     return domain, state, law
 
 

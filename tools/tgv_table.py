@@ -1,13 +1,15 @@
-"""The 2D Taylor–Green vortex (Re = 100, t = 0.5) by each viscous operator: docs/dynamics.md.
+"""The 2D Taylor–Green vortex (Re = 100) by each viscous operator: docs/dynamics.md.
 
-    .venv/bin/python tools/tgv_table.py [N ...]     (default 32 64)
+    .venv/bin/python tools/tgv_table.py [N ...] [--transport P_B] [--t-end T] [--fit-from T0]
 
-The decay rate is the least-squares slope of ln of the RMS speed over t ∈ [0.1, 0.5]
-(exact: 8π²/Re); the velocity error is the RMS of |v − v_exact| over the exact amplitude.
+(default 32 64, no transport velocity, t = 0.5, fit from 0.1).  The decay rate is the
+least-squares slope of ln of the RMS speed over t ∈ [T0, T] (exact: 8π²/Re); the velocity
+error is the RMS of |v − v_exact| over the exact amplitude.  ``--transport`` is the
+transport velocity's p_b over ρ₀c₀² (Adami, Hu & Adams 2013: 1); with it P₀ = 0.
 """
 
+import argparse
 import math
-import sys
 
 import numpy as np
 from mpi4py import MPI
@@ -22,10 +24,10 @@ from sphstudy.dynamics.viscous import (
 )
 from sphstudy.parallel.domain import Domain
 
-T_END, FIT_FROM, REYNOLDS = 0.5, 0.1, 100.0
+REYNOLDS = 100.0
 
 
-def main(sizes):
+def main(sizes, transport=0.0, t_end=0.5, fit_from=0.1):
     exact = 8 * math.pi**2 / REYNOLDS
     print(f"| n | operator | decay rate (exact {exact:.4f}) | velocity error | "
           "density range | steps |")
@@ -33,11 +35,13 @@ def main(sizes):
     for operator in OPERATORS:
         for n in sizes:
             domain = Domain(MPI.COMM_SELF, 2, n, 1.0)
-            state, law = taylor_green(domain, n, get_kernel("quintic"), REYNOLDS, operator)
+            state, law = taylor_green(domain, n, get_kernel("quintic"), REYNOLDS, operator,
+                                      background=0.0 if transport else 1.0,
+                                      transport=transport)  # fmt: skip
             times, speeds = [], []
-            while state.time < T_END * (1 - 1e-12):
-                fluid_step(state, law, min(fluid_time_step(state, law), T_END - state.time))
-                if state.time >= FIT_FROM:
+            while state.time < t_end * (1 - 1e-12):
+                fluid_step(state, law, min(fluid_time_step(state, law), t_end - state.time))
+                if state.time >= fit_from:
                     times.append(state.time)
                     speeds.append(math.sqrt(law.mass * (state.velocities**2).sum()))
             rate = -np.polyfit(times, np.log(speeds), 1)[0]
@@ -50,4 +54,10 @@ def main(sizes):
 
 
 if __name__ == "__main__":
-    main([int(a) for a in sys.argv[1:]] or [32, 64])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sizes", nargs="*", type=int, default=[32, 64])
+    parser.add_argument("--transport", type=float, default=0.0)
+    parser.add_argument("--t-end", type=float, default=0.5)
+    parser.add_argument("--fit-from", type=float, default=0.1)
+    args = parser.parse_args()
+    main(args.sizes, args.transport, args.t_end, args.fit_from)

@@ -87,6 +87,7 @@ class FluidLaw:
     background_pressure: float = 0.0
     cfl: float = 0.25
     body_force: tuple | None = None  # g, an acceleration on every fluid particle
+    transport_pressure: float = 0.0  # p_b > 0: the transport velocity, density by summation
 
     def __post_init__(self):
         if self.operator not in OPERATORS:
@@ -94,6 +95,9 @@ class FluidLaw:
         for name in ("mass", "h", "rho0", "sound_speed"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
+        if not self.transport_pressure >= 0:
+            raise ValueError(f"transport_pressure must be >= 0 (0: off), got "
+                             f"{self.transport_pressure!r}")
         if not self.nu >= 0 or not 0 < self.cfl <= 1:
             raise ValueError(f"nu must be >= 0 and cfl in (0, 1], got {self.nu}, {self.cfl}")
 
@@ -111,6 +115,8 @@ class FluidState:
     drho: np.ndarray | None = None
     wall: np.ndarray | None = None  # (n,) bool: a fixed wall particle (None: no walls)
     wall_velocity: np.ndarray | None = None  # (n, d) a wall particle's prescribed velocity
+    shift: np.ndarray | None = None  # (n, d) ṽ − v, the transport velocity's (None: off)
+    hat: np.ndarray | None = None  # (n, d) the background-pressure acceleration
     time: float = 0.0
     steps: int = 0
     seconds: dict = field(default_factory=dict)
@@ -138,8 +144,8 @@ def start_fluid(domain, positions, gids, velocities, rho, wall=None,
     return FluidState(domain, pos, vel, dens, ids, wall=flags, wall_velocity=prescribed)
 
 
-def _fluid_pass_source(kernel: Kernel, dim: int) -> str:
-    """The fluid pass for one kernel and dimension, written out with both fixed (as the
+def _fluid_pass_source(kernel: Kernel, dim: int, transport: bool = False) -> str:
+    r"""The fluid pass for one kernel and dimension, written out with both fixed (as the
     core's passes are: :mod:`sphstudy.core.passes`): the coordinates and velocity
     differences of a pair are scalars and the kernel its literal polynomial, which the
     run-time tables of :func:`sphstudy.core.tables.kernel_f_df` and a loop over ``dim``
@@ -152,6 +158,15 @@ def _fluid_pass_source(kernel: Kernel, dim: int) -> str:
     sorted ``targets``, the cell list, h, m, the pair viscosity ν (Morris; 0 otherwise),
     Monaghan's α (0 otherwise) and c₀ (the kernel's κ and σ_d are literals), and writes
     each target's acceleration and dρ/dt into ``out_acc`` and ``out_drho``.
+
+    With ``transport`` it also takes each particle's ``shift`` (ṽ − v), the background
+    pressure p_b and ``out_hat``, adds the artificial stress of Adami, Hu & Adams (2013) to
+    the acceleration in the "+" form, :math:`\sum_b m\,(\mathbf A_a/\rho_a^2 +
+    \mathbf A_b/\rho_b^2)\cdot\nabla_a W_{ab}` with :math:`\mathbf A = \rho\,\mathbf v
+    \otimes(\tilde{\mathbf v} - \mathbf v)`, and writes the background-pressure
+    acceleration :math:`-p_b\sum_b m\,(1/\rho_a^2 + 1/\rho_b^2)\nabla_a W_{ab}` to
+    ``out_hat`` (the same pair sum as the pressure force, at a constant pressure).  Without
+    it the source is the plain pass's, character for character.
     """
     from sphstudy.core.passes import kernel_module_head
 
@@ -171,7 +186,9 @@ def _fluid_pass_source(kernel: Kernel, dim: int) -> str:
         "",
         "@nb.njit(cache=True)",
         "def fluid_pass(pos, vel, visc_vel, rho, pressure, targets, origin, cell_size, shape,",
-        "               start, reach, h, mass, nu, monaghan_alpha, sound, out_acc, out_drho):",
+        "               start, reach, h, mass, nu, monaghan_alpha, sound, out_acc, out_drho"
+        + ("," if transport else "):"),
+        *(["               shift, transport_pressure, out_hat):"] if transport else []),
         f"    support2 = ({float(table.kappa)!r} * h) ** 2",
         f"    gscale = {float(table.norm)!r} / h ** {dim + 1}",
         "    eps2 = 0.01 * h * h",
@@ -184,6 +201,8 @@ def _fluid_pass_source(kernel: Kernel, dim: int) -> str:
         *each("        va{d} = vel[ia, {d}]"),
         *each("        wa{d} = visc_vel[ia, {d}]"),
         *each("        acc{d} = 0.0"),
+        *(each("        sa{d} = shift[ia, {d}]") + each("        hat{d} = 0.0")
+          if transport else []),
         "        drho = 0.0",
         "        n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, reach,",
         "                                  ranges)",
@@ -214,7 +233,20 @@ def _fluid_pass_source(kernel: Kernel, dim: int) -> str:
         "                elif nu > 0.0:",
         "                    along_v = mass * nu * (ra + rb) / (ra * rb) * f * r2 / (r2 + eps2)",
         *each("                acc{d} += -along_x * x{d} + along_v * dv{d}"),
+        *([
+            # A·∇W = ρ v (s·x_ab) f, s = ṽ − v: of A_a/ρ_a² and A_b/ρ_b²
+            "                sax = " + each("sa{d} * x{d}", " + "),
+            "                sbx = " + each("shift[jb, {d}] * x{d}", " + "),
+            "                stress_a = sax / ra",
+            "                stress_b = sbx / rb",
+            *each("                acc{d} += mass * f * (va{d} * stress_a"
+                  " + vel[jb, {d}] * stress_b)"),
+            "                along_hat = transport_pressure * mass * (1.0 / (ra * ra) + "
+            "1.0 / (rb * rb)) * f",
+            *each("                hat{d} -= along_hat * x{d}"),
+        ] if transport else []),
         *each("        out_acc[ia, {d}] = acc{d}"),
+        *(each("        out_hat[ia, {d}] = hat{d}") if transport else []),
         "        out_drho[ia] = drho",
         "",
     ]
@@ -222,13 +254,13 @@ def _fluid_pass_source(kernel: Kernel, dim: int) -> str:
 
 
 @functools.cache
-def _fluid_pass(kernel: Kernel, dim: int):
+def _fluid_pass(kernel: Kernel, dim: int, transport: bool = False):
     """The compiled fluid pass of :func:`_fluid_pass_source` (generated once per kernel and
     dimension, kept in the pass cache; held here, since writing and hashing its source on
     every step took 0.1–0.2 ms, 3–6% of a 30² cavity's step)."""
     from sphstudy.core.passes import load_pass
 
-    return load_pass(_fluid_pass_source(kernel, dim), "fluid_pass")
+    return load_pass(_fluid_pass_source(kernel, dim, transport), "fluid_pass")
 
 
 @nb.njit(cache=True)
@@ -263,6 +295,31 @@ def _wall_pass(pos, vel, rho, pressure, wall, targets, origin, cell_size, shape,
                     out_sums[iw, 2 + dim + d] += vel[jf, d] * w
 
 
+@nb.njit(cache=True)
+def _density_pass(pos, targets, origin, cell_size, shape, start, reach, h, mass, kinds,
+                  kappas, npieces, edges, centres, coef, dcoef, norms, out_rho):  # fmt: skip
+    """For each (sorted) target, the summation density m Σ_b W_ab, itself included."""
+    dim = pos.shape[1]
+    support2 = (kappas[0] * h) ** 2
+    wscale = mass * norms[0] / h**dim
+    ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
+    for t in range(targets.shape[0]):
+        ia = targets[t]
+        total = 0.0
+        n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, reach, ranges)
+        for run in range(n_runs):
+            for jb in range(ranges[run, 0], ranges[run, 1]):
+                r2 = 0.0
+                for d in range(dim):
+                    r2 += (pos[ia, d] - pos[jb, d]) ** 2
+                if r2 >= support2:
+                    continue
+                w, _ = kernel_f_df(math.sqrt(r2) / h, 0, kinds, npieces, edges, centres, coef,
+                                   dcoef)  # fmt: skip
+                total += w
+        out_rho[ia] = wscale * total
+
+
 def _wall_values(sums, wall_velocity, law, dim):
     r"""Adami, Hu & Adams (2012, J. Comput. Phys. 231, 7057), eqs. 22 and 27: a fixed wall's
     pressure :math:`p_w = (\sum_f p_f W_{wf} + \mathbf g\cdot\sum_f \rho_f \mathbf x_{wf}
@@ -291,9 +348,14 @@ def fluid_rates(state: FluidState, law: FluidLaw) -> None:
     support = law.kernel.kappa * law.h
     halo = domain.exchange_halo(state.positions, state.gids, support)
     walls = state.wall is not None
+    transport = law.transport_pressure > 0
+    if transport and walls:
+        raise ValueError("the transport velocity is built for periodic flows only (no walls)")
     owned = [state.rho, state.velocities]
     if walls:
         owned += [state.wall.astype(np.float64), state.wall_velocity]
+    if transport:
+        owned.append(np.zeros((n_owned, dim)) if state.shift is None else state.shift)
     fields = halo.fill(np.column_stack(owned))
     cells = build_cell_list(halo.positions, support)
     order = cells.order
@@ -306,6 +368,16 @@ def fluid_rates(state: FluidState, law: FluidLaw) -> None:
     grid = (cells.origin, float(cells.cell_size), cells.shape, cells.start, cells.reach)
     visc_s = vel_s
     targets = np.flatnonzero(order < n_owned)
+    if transport:
+        # the density by summation (Adami, Hu & Adams 2013), the ghosts' from their owners
+        rho_sum = np.zeros(len(order))
+        _density_pass(pos_s, targets, *grid, float(law.h), float(law.mass), *tables, rho_sum)
+        state.rho = np.empty(n_owned)
+        state.rho[order[targets]] = rho_sum[targets]
+        rho_s = np.ascontiguousarray(halo.fill(state.rho[:, None])[order, 0])
+        pressure_s = law.background_pressure + law.sound_speed**2 * (rho_s - law.rho0)
+        shift_s = np.ascontiguousarray(f_s[:, 1 + dim:1 + 2 * dim])
+        hat_s = np.zeros((len(order), dim))
     if walls:
         wall_s = np.ascontiguousarray(f_s[:, 1 + dim] > 0.5)
         wall_targets = targets[wall_s[targets]]
@@ -333,10 +405,16 @@ def fluid_rates(state: FluidState, law: FluidLaw) -> None:
     alpha = (2.0 * (dim + 2) * law.nu / (law.h * law.sound_speed)
              if law.operator == "monaghan" else 0.0)  # fmt: skip
     pair_nu = law.nu if law.operator == "morris" else 0.0
-    _fluid_pass(law.kernel, dim)(pos_s, vel_s, visc_s, rho_s, pressure_s, targets, *grid,
-                                 float(law.h), float(law.mass), float(pair_nu), float(alpha),
-                                 float(law.sound_speed), acc_s, drho_s)  # fmt: skip
+    extra = (shift_s, float(law.transport_pressure), hat_s) if transport else ()
+    _fluid_pass(law.kernel, dim, transport)(
+        pos_s, vel_s, visc_s, rho_s, pressure_s, targets, *grid, float(law.h),
+        float(law.mass), float(pair_nu), float(alpha), float(law.sound_speed), acc_s, drho_s,
+        *extra)  # fmt: skip
     where = order[targets]
+    if transport:
+        state.hat = np.zeros((n_owned, dim))
+        state.hat[where] = hat_s[targets]
+        drho_s[:] = 0.0  # ρ is summed, not evolved
     state.acc = np.zeros((n_owned, dim))
     state.acc[where] = acc_s[targets]
     if law.operator == "corrected" and law.nu > 0:
@@ -389,8 +467,33 @@ def fluid_step(state: FluidState, law: FluidLaw, dt: float) -> None:
     (:func:`sphstudy.dynamics.gas.leapfrog`)."""
     if state.acc is None:
         fluid_rates(state, law)
+    if law.transport_pressure > 0:
+        _transport_step(state, law, dt)
+        return
     leapfrog(state, dt, (("velocities", "acc"), ("rho", "drho")), ("wall", "wall_velocity"),
              lambda s: fluid_rates(s, law))  # fmt: skip
+
+
+def _transport_step(state: FluidState, law: FluidLaw, dt: float) -> None:
+    r"""One kick–drift–kick step with the transport velocity (Adami, Hu & Adams 2013, §3;
+    the order of PySPH's ``TransportVelocityStep``): the half kick
+    :math:`\mathbf v^{n+1/2} = \mathbf v^n + \tfrac12\Delta t\,\dot{\mathbf v}^n`, the
+    transport velocity :math:`\tilde{\mathbf v} = \mathbf v^{n+1/2} + \tfrac12\Delta t\,
+    \hat{\mathbf a}^n` (â the background-pressure acceleration) that drifts the positions,
+    the rates at the new positions with v predicted to the step's end (as
+    :func:`sphstudy.dynamics.gas.leapfrog` does) and :math:`\tilde{\mathbf v} - \mathbf v
+    = \tfrac12\Delta t\,\hat{\mathbf a}^n` in the artificial stress, then the closing
+    kick.  ρ is summed at the new positions, not evolved."""
+    half = state.velocities + 0.5 * dt * state.acc
+    shift = 0.5 * dt * state.hat
+    moved = wrap(state.positions + dt * (half + shift), state.domain)
+    out = state.domain.migrate(moved, state.gids, half, half + 0.5 * dt * state.acc, shift,
+                               state.rho)  # fmt: skip
+    state.positions, state.gids, half, state.velocities, state.shift, state.rho = out
+    fluid_rates(state, law)
+    state.velocities = half + 0.5 * dt * state.acc
+    state.time += dt
+    state.steps += 1
 
 
 def fluid_momentum(state: FluidState, law: FluidLaw) -> tuple:
@@ -415,11 +518,13 @@ def taylor_green_exact(positions, t, nu, speed=1.0):
 
 def taylor_green(domain, n, kernel, reynolds=100.0, operator="morris", dx_over_h=1.0 / 1.3,
                  sound_over_speed=10.0, sigma_over_dx=0.0, seed=0, background=1.0,
-                 cfl=0.25):
+                 cfl=0.25, transport=0.0):
     """The vortex on an n^d lattice of [0, 1)^d (jittered by σ/Δx), U = 1, ρ₀ = 1.
 
     Returns ``(state, law)`` with the rates made.  ``background`` is P₀ over ρ₀c₀²/100 (the
-    scale of the flow's own pressure differences is ρ₀U² = ρ₀c₀²/100).
+    scale of the flow's own pressure differences is ρ₀U² = ρ₀c₀²/100); ``transport`` is the
+    transport velocity's background pressure p_b over ρ₀c₀² (0: off; Adami, Hu & Adams 2013
+    use 1), and with it the density is summed, so the start's pressure is the lattice's.
     """
     from sphstudy.core.lattice import gaussian_displacements
 
@@ -428,7 +533,7 @@ def taylor_green(domain, n, kernel, reynolds=100.0, operator="morris", dx_over_h
     h = dx / dx_over_h
     c0 = sound_over_speed
     law = FluidLaw(kernel, dx**dim, h, 1.0, c0, 1.0 / reynolds, operator,
-                   background * c0**2 / 100.0, cfl)  # fmt: skip
+                   background * c0**2 / 100.0, cfl, transport_pressure=transport * c0**2)
     rank, size = domain.comm.Get_rank(), domain.comm.Get_size()
     gids = np.arange(rank * n**dim // size, (rank + 1) * n**dim // size, dtype=np.int64)
     index = np.stack([(gids // n**axis) % n for axis in range(dim)], axis=1)

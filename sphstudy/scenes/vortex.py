@@ -15,6 +15,12 @@ grid's axes say
   per campaign;
 * ``kernel`` — the kernel of every sum.
 
+The scene key ``transport`` (p_b/ρ₀c₀², 0 by default) turns on the transport velocity of
+Adami, Hu & Adams (2013): the positions drift with ṽ = v + ½Δt â, â the acceleration of
+a uniform background pressure p_b, the momentum equation gains the artificial stress of
+ρ v ⊗ (ṽ − v), and the density is summed instead of evolved
+(:func:`sphstudy.dynamics.viscous.fluid_step`).
+
 Measured at the final time t (``t_end``), U = 1:
 
 * ``velocity_l2``: :math:`\sqrt{\langle|\mathbf v - \mathbf v_{exact}|^2\rangle}` over the
@@ -111,6 +117,10 @@ class VortexScene(Scene):
                        "background pressure P0 in units of rho0 U^2"),
         "cfl": (float, 0.25, (lambda v: 0.0 < v <= 1.0, "a number in (0, 1]"),
                 "Courant number C of the time step"),
+        "transport": (float, 0.0, (lambda v: 0.0 <= v <= 10.0, "a number in [0, 10]"),
+                      "transport-velocity background pressure p_b in units of rho0 c0^2 "
+                      "(Adami, Hu & Adams 2013 take 1; 0: off); with it the density is "
+                      "summed"),
     }  # fmt: skip
     axes = LATTICE_AXES
     fields = ("sine",)  # no test function is evaluated; the campaign default is accepted
@@ -196,11 +206,12 @@ class VortexScene(Scene):
         from sphstudy.parallel.domain import Domain
 
         for kernel in kernels:
-            domain = Domain(MPI.COMM_SELF, 2, 8, 1.0)
-            state, law = taylor_green(domain, 8, kernel)
-            for _ in range(2):
-                fluid_step(state, law, fluid_time_step(state, law))
-            domain.free()
+            for transport in (0.0, 1.0):
+                domain = Domain(MPI.COMM_SELF, 2, 8, 1.0)
+                state, law = taylor_green(domain, 8, kernel, transport=transport)
+                for _ in range(2):
+                    fluid_step(state, law, fluid_time_step(state, law))
+                domain.free()
 
     def run_group(self, geom, cases, comm, grid=None) -> list:
         """Run each case on ``comm``; one record per case (:func:`sphstudy.scenes.runs.run_cases`:
@@ -227,7 +238,8 @@ def _run(p, geom, kernel, domain, max_steps) -> dict:
 
     state, law = taylor_green(domain, geom.n, kernel, p["reynolds"], p["operator"],
                               p["dx_over_h"], p["sound_over_speed"], p["sigma_over_dx"],
-                              p["seed"], p["background"], p["cfl"])  # fmt: skip
+                              p["seed"], p["background"], p["cfl"],
+                              p["transport"])  # fmt: skip
     t_end = p["t_end"]
     beat = heartbeat(f"taylor_green n = {geom.n}, {p['operator']}", domain.comm)
     times, energies = [0.0], [_kinetic(state, law)]
