@@ -31,7 +31,7 @@ def _record(scene, op, dx_over_h, h_over_lambda, metrics, n):
     params = {"scene": scene, "kernel": "quintic", "estimator": "symmetric",
               "volume": "nominal", "h_over_lambda": h_over_lambda, "dx_over_h": dx_over_h,
               "dim": 2, "precision": "float64", "test_function": "sine", "operator": op,
-              "sigma_over_dx": 0.0}  # fmt: skip
+              "sigma_over_dx": 0.1 if scene == "taylor_green" else 0.0}  # fmt: skip
     return {"case_id": f"{scene}{op}{dx_over_h}{n}", "name": f"{scene}{op}{n}", "status": "ok",
             "reason": "", "params": params,
             "geometry": {"dx_over_h": dx_over_h, "h_over_lambda": h_over_lambda, "n": n,

@@ -158,8 +158,9 @@ QUICK = {
     # four levels each: n = 10 … 28 across the channel, h/λ = 1/16 … 1/28 for the vortex
     **{name: {"h_over_lambda": [0.13, 0.09285714285714286, 0.065, 0.04642857142857143]}
        for name in ("viscous_poiseuille_morris", "viscous_poiseuille_corrected")},
-    **{name: {"h_over_lambda": [0.0625, 0.05, 0.041666666666666664, 0.03571428571428571]}
-       for name in ("viscous_tgv_morris", "viscous_tgv_monaghan", "viscous_tgv_corrected")},
+    **{f"viscous_tgv_transport_{op}": {
+        "h_over_lambda": [0.0625, 0.05, 0.041666666666666664, 0.03571428571428571],
+        "sigma_over_dx": [0.1]} for op in ("morris", "monaghan", "corrected")},
     # one level, n = 24: at n = 20 (the fewest the lid's boundary layer allows) the two
     # operators' deviations differ by 0.1% (0.999), a verdict any round-off could flip; at 24
     # by 4.5%; the full campaign's 30 and 50 by 14% and 30%
