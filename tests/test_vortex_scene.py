@@ -96,3 +96,29 @@ def test_a_vortex_case_stores_the_errors_of_its_run_and_conserves_momentum(tmp_p
     capsys.readouterr()
     run_campaign(spec, out, MPI.COMM_SELF)
     assert "1 already done, 0 to run" in capsys.readouterr().err
+
+
+def test_a_jittered_vortex_with_the_transport_velocity_records_the_change_of_its_momentum(
+        tmp_path):  # fmt: skip
+    # given the 12² vortex from a jittered start (its total momentum not zero at t = 0) with
+    # the transport velocity, run as a campaign
+    spec = parse_spec(_spec(extra="transport = 1.0\nbackground = 0.0").replace(
+        "sigma_over_dx = [0.0]", "sigma_over_dx = [0.1]"))  # fmt: skip
+    out = tmp_path / "vortex.h5"
+    run_campaign(spec, out, MPI.COMM_SELF, quiet=True)
+    (case,) = read_cases(out).values()
+    # when the same run is made directly
+    domain = Domain(MPI.COMM_SELF, 2, 12, 1.0)
+    state, law = taylor_green(domain, 12, get_kernel("quintic"), 100.0, "morris",
+                              1 / H_OVER_DX, sigma_over_dx=0.1, seed=0, background=0.0,
+                              transport=1.0)  # fmt: skip
+    start = law.mass * state.velocities.sum(axis=0)
+    while state.time < 0.02 * (1 - 1e-12):
+        fluid_step(state, law, min(fluid_time_step(state, law), 0.02 - state.time))
+    domain.free()
+    scale = law.mass * float(((state.velocities**2).sum(axis=1) ** 0.5).sum())
+    # then its momentum at the start is far from round-off, and the stored change from it is
+    # round-off: the transport velocity's stress is pair-antisymmetric like the "+" force
+    assert math.hypot(*start) > 1e-6 * scale
+    assert case["metrics"]["momentum_change"] < 1e-13
+    assert case["metrics"]["steps"] == state.steps

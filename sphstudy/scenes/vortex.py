@@ -30,9 +30,10 @@ Measured at the final time t (``t_end``), U = 1:
 * ``decay_rate``: the least-squares slope of ln of the RMS speed against t over
   :math:`[t_{fit}, t]` (``fit_from``), and ``decay_rate_error`` its ratio to the exact
   :math:`8\pi^2\nu` minus 1;
-* ``momentum_change``: :math:`|\sum m\mathbf v|` at t over :math:`\sum m|\mathbf v|` (zero
-  at the start; the morris and monaghan operators conserve it pair by pair, the corrected
-  one does not);
+* ``momentum_change``: :math:`|\sum m\mathbf v(t) - \sum m\mathbf v(0)|` over
+  :math:`\sum m|\mathbf v|` at t (the start's total is zero on the lattice, not on a
+  jittered start; the morris and monaghan operators conserve it pair by pair, the
+  corrected one does not);
 * ``kinetic_energy``: the series :math:`\tfrac12\sum m v^2` at every step beside ``times``.
 
 Refused before any work: d = 1, n not whole or below 8, a jittered start without a seed's
@@ -243,6 +244,7 @@ def _run(p, geom, kernel, domain, max_steps) -> dict:
     t_end = p["t_end"]
     beat = heartbeat(f"taylor_green n = {geom.n}, {p['operator']}", domain.comm)
     times, energies = [0.0], [_kinetic(state, law)]
+    momentum_start, _ = fluid_momentum(state, law)
     while state.time < t_end * (1 - 1e-12):
         if state.steps >= max_steps:
             raise ArithmeticError(f"taylor_green: {state.steps} steps reached t = "
@@ -266,7 +268,8 @@ def _run(p, geom, kernel, domain, max_steps) -> dict:
     return {"velocity_l2": math.sqrt(total["sq"] / total["count"]) / (amplitude / math.sqrt(2)),
             "velocity_linf": total["worst"] / amplitude, "decay_rate": rate,
             "decay_rate_exact": exact_rate, "decay_rate_error": rate / exact_rate - 1.0,
-            "momentum_change": float(np.sqrt((momentum**2).sum())) / max(scale, 1e-300),
+            "momentum_change": float(np.sqrt(((momentum - momentum_start)**2).sum()))
+            / max(scale, 1e-300),
             "steps": state.steps, "time": state.time, "times": times,
             "kinetic_energy": energies}  # fmt: skip
 
