@@ -318,8 +318,8 @@ def _momentum_check(lines) -> Claim:
         "Morris's operator conserves linear momentum to round-off in the periodic vortex "
         "(pair-antisymmetric); the corrected operator does not",
         f"|ΔP|/Σm|v| ≤ {MOMENTUM_LIMIT:g} at every level of the Morris vortex runs",
-        verdict, f"Morris: largest {worst:.2g}; corrected (not antisymmetric; the lattice "
-                 f"start's symmetry keeps its total small): largest {theirs:.2g}",
+        verdict, f"Morris: largest {worst:.2g}; corrected (not antisymmetric pair by pair): "
+                 f"largest {theirs:.2g}",
         kind=VERIFICATION)
 
 
