@@ -30,6 +30,12 @@ from sphstudy.parallel.domain import Domain
 REYNOLDS = 100.0
 
 
+def _rate(times, log_speeds, lo, hi):
+    """The least-squares decay rate of the speeds over t ∈ [lo, hi]."""
+    inside = (times >= lo) & (times <= hi)
+    return -np.polyfit(times[inside], log_speeds[inside], 1)[0]
+
+
 def main(sizes, transport=0.0, t_end=0.5, fit_from=0.1, windows=0.0, operators=OPERATORS):
     exact = 8 * math.pi**2 / REYNOLDS
     print(f"| n | operator | decay rate (exact {exact:.4f}) | velocity error | "
@@ -47,12 +53,7 @@ def main(sizes, transport=0.0, t_end=0.5, fit_from=0.1, windows=0.0, operators=O
                 times.append(state.time)
                 speeds.append(math.sqrt(law.mass * (state.velocities**2).sum()))
             times, log_speeds = np.array(times), np.log(speeds)
-
-            def slope(lo, hi):
-                inside = (times >= lo) & (times <= hi)
-                return -np.polyfit(times[inside], log_speeds[inside], 1)[0]
-
-            rate = slope(fit_from, t_end)
+            rate = _rate(times, log_speeds, fit_from, t_end)
             error = math.sqrt(np.mean(((state.velocities - taylor_green_exact(
                 state.positions, state.time, law.nu)) ** 2).sum(axis=1))) / (
                 math.exp(-exact * state.time) / math.sqrt(2))  # fmt: skip
@@ -61,7 +62,8 @@ def main(sizes, transport=0.0, t_end=0.5, fit_from=0.1, windows=0.0, operators=O
             if windows > 0:
                 edges = np.arange(0.0, t_end - 1e-12, windows)
                 print(f"  rate over windows of {windows:g} / exact: " + ", ".join(
-                    f"{slope(lo, lo + windows) / exact:.2f}" for lo in edges), flush=True)
+                    f"{_rate(times, log_speeds, lo, lo + windows) / exact:.2f}"
+                    for lo in edges), flush=True)  # fmt: skip
             domain.free()
 
 

@@ -42,9 +42,9 @@ of rearrangement, up to 1.30× the exact rate) and at h = 1.5Δx where n/2 is od
 row on each separatrix, 1.6×): said here for that reason; the guard and every rule below
 are unchanged.
 
-Every run is deterministic (a lattice, or a jitter of fixed seed): a "line" (one benchmark, one operator,
-one h/Δx) has one value per level, and a ratio of two lines at a level is a number, not an
-estimate.  So the comparisons below are point comparisons at **every common level**: below
+Every run is deterministic (a lattice, or a jitter of fixed seed): a "line" (one benchmark,
+one operator, one h/Δx) has one value per level, and a ratio of two lines at a level is a
+number, not an estimate.  So the comparisons below are point comparisons at **every common level**: below
 1 at each → confirmed, above 1 at each → contradicted, otherwise inconclusive — the
 strictest member of the family {finest level, finer half, every level}, whose other two
 verdicts are shown beside it to say where a sign changes (a ratio below 1 everywhere is
