@@ -44,14 +44,15 @@ are unchanged.
 
 Every run is deterministic (a lattice, or a jitter of fixed seed): a "line" (one benchmark,
 one operator, one h/Δx) has one value per level, and a ratio of two lines at a level is a
-number, not an estimate.  So the comparisons below are point comparisons at **every common level**: below
-1 at each → confirmed, above 1 at each → contradicted, otherwise inconclusive — the
-strictest member of the family {finest level, finer half, every level}, whose other two
-verdicts are shown beside it to say where a sign changes (a ratio below 1 everywhere is
-below 1 on every subset, so the family cannot confirm what every level does not).  Two
-lines are compared only on the same levels (h/λ, Δx/h and kernel alike); a line with a run
-that did not end ok, or whose levels differ from its partner's, decides nothing and says
-why.  The rules were fixed before the campaigns were first run (the cavity's line: above):
+number, not an estimate. So the comparisons below are point comparisons at **every common
+level**: below 1 at each → confirmed, above 1 at each → contradicted, otherwise
+inconclusive — the strictest member of the family {finest level, finer half, every level},
+whose other two verdicts are shown beside it to say where a sign changes (a ratio below 1
+everywhere is below 1 on every subset, so the family cannot confirm what every level does
+not). Two lines are compared only on the same levels (h/λ, Δx/h and kernel alike); a line
+with a run that did not end ok, or whose levels differ from its partner's, decides nothing
+and says why. The rules were fixed before the campaigns were first run (the cavity's line:
+above):
 
 * **the corrected operator is more accurate than Morris's** (claim; Basa et al. 2008, the
   seed's "accuracy of viscous flow models"): on a benchmark line (Poiseuille; the vortex at
