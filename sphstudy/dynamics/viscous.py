@@ -295,31 +295,6 @@ def _wall_pass(pos, vel, rho, pressure, wall, targets, origin, cell_size, shape,
                     out_sums[iw, 2 + dim + d] += vel[jf, d] * w
 
 
-@nb.njit(cache=True)
-def _density_pass(pos, targets, origin, cell_size, shape, start, reach, h, mass, kinds,
-                  kappas, npieces, edges, centres, coef, dcoef, norms, out_rho):  # fmt: skip
-    """For each (sorted) target, the summation density m Σ_b W_ab, itself included."""
-    dim = pos.shape[1]
-    support2 = (kappas[0] * h) ** 2
-    wscale = mass * norms[0] / h**dim
-    ranges = np.zeros(((2 * reach + 1) ** 2, 2), dtype=np.int64)
-    for t in range(targets.shape[0]):
-        ia = targets[t]
-        total = 0.0
-        n_runs = candidate_ranges(pos, ia, origin, cell_size, shape, start, reach, ranges)
-        for run in range(n_runs):
-            for jb in range(ranges[run, 0], ranges[run, 1]):
-                r2 = 0.0
-                for d in range(dim):
-                    r2 += (pos[ia, d] - pos[jb, d]) ** 2
-                if r2 >= support2:
-                    continue
-                w, _ = kernel_f_df(math.sqrt(r2) / h, 0, kinds, npieces, edges, centres, coef,
-                                   dcoef)  # fmt: skip
-                total += w
-        out_rho[ia] = wscale * total
-
-
 def _wall_values(sums, wall_velocity, law, dim):
     r"""Adami, Hu & Adams (2012, J. Comput. Phys. 231, 7057), eqs. 22 and 27: a fixed wall's
     pressure :math:`p_w = (\sum_f p_f W_{wf} + \mathbf g\cdot\sum_f \rho_f \mathbf x_{wf}
@@ -369,11 +344,12 @@ def fluid_rates(state: FluidState, law: FluidLaw) -> None:
     visc_s = vel_s
     targets = np.flatnonzero(order < n_owned)
     if transport:
-        # the density by summation (Adami, Hu & Adams 2013), the ghosts' from their owners
-        rho_sum = np.zeros(len(order))
-        _density_pass(pos_s, targets, *grid, float(law.h), float(law.mass), *tables, rho_sum)
-        state.rho = np.empty(n_owned)
-        state.rho[order[targets]] = rho_sum[targets]
+        # the density by summation (Adami, Hu & Adams 2013) over the halo, whose first n_owned
+        # particles are the owned ones; the ghosts' from their owners
+        from sphstudy.core.operators import number_density
+
+        state.rho = law.mass * number_density(halo.positions, n_owned, law.kernel,
+                                              float(law.h))  # fmt: skip
         rho_s = np.ascontiguousarray(halo.fill(state.rho[:, None])[order, 0])
         pressure_s = law.background_pressure + law.sound_speed**2 * (rho_s - law.rho0)
         shift_s = np.ascontiguousarray(f_s[:, 1 + dim:1 + 2 * dim])
