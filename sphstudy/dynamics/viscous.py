@@ -42,6 +42,17 @@ to the step's end (:func:`sphstudy.dynamics.gas.leapfrog`), and
 (Morris et al. 1997, eqs. 9–10; C = ``cfl``, 0.25).  Every step migrates the particles and
 rebuilds the halo through the :class:`~sphstudy.parallel.domain.Domain`.
 
+**Transport velocity** (``FluidLaw.transport_pressure`` = p_b > 0; periodic flows only):
+after Adami, Hu & Adams (2013, J. Comput. Phys. 241, 292) the particles drift with
+:math:`\tilde{\mathbf v} = \mathbf v + \tfrac12\Delta t\,\hat{\mathbf a}`, where
+:math:`\hat{\mathbf a}_a = -p_b\sum_b m\,(1/\rho_a^2 + 1/\rho_b^2)\nabla_a W_{ab}` is the
+"+" force of a uniform pressure p_b (zero on a perfect lattice, restoring on a disordered
+one), the momentum equation gains :math:`\sum_b m\,(\mathbf A_a/\rho_a^2 +
+\mathbf A_b/\rho_b^2)\cdot\nabla_a W_{ab}`, :math:`\mathbf A = \rho\,\mathbf v\otimes
+(\tilde{\mathbf v} - \mathbf v)` (pair-antisymmetric: momentum still conserved), and the
+density is summed, :math:`\rho_a = m\sum_b W_{ab}`, instead of evolved
+(:func:`_transport_step`).
+
 **Taylor–Green vortex** (:func:`taylor_green`): on the periodic box :math:`[0, 1)^d`,
 :math:`u = -U\cos 2\pi x\,\sin 2\pi y`, :math:`v = U\sin 2\pi x\,\cos 2\pi y` (w = 0 in 3D,
 the 2D flow extruded along z), with the pressure
