@@ -337,13 +337,20 @@ def fluid_rates(state: FluidState, law: FluidLaw) -> None:
     transport = law.transport_pressure > 0
     if transport and walls:
         raise ValueError("the transport velocity is built for periodic flows only (no walls)")
+    cells = build_cell_list(halo.positions, support)
+    if transport:
+        # the density by summation (Adami, Hu & Adams 2013) over the halo, whose first n_owned
+        # particles are the owned ones; the ghosts get theirs from their owners in the fill
+        from sphstudy.core.operators import number_density
+
+        state.rho = law.mass * number_density(halo.positions, n_owned, law.kernel,
+                                              float(law.h), cells=cells)  # fmt: skip
     owned = [state.rho, state.velocities]
     if walls:
         owned += [state.wall.astype(np.float64), state.wall_velocity]
     if transport:
         owned.append(np.zeros((n_owned, dim)) if state.shift is None else state.shift)
     fields = halo.fill(np.column_stack(owned))
-    cells = build_cell_list(halo.positions, support)
     order = cells.order
     f_s = np.ascontiguousarray(fields[order])
     pos_s = np.ascontiguousarray(halo.positions[order])
@@ -355,14 +362,6 @@ def fluid_rates(state: FluidState, law: FluidLaw) -> None:
     visc_s = vel_s
     targets = np.flatnonzero(order < n_owned)
     if transport:
-        # the density by summation (Adami, Hu & Adams 2013) over the halo, whose first n_owned
-        # particles are the owned ones; the ghosts' from their owners
-        from sphstudy.core.operators import number_density
-
-        state.rho = law.mass * number_density(halo.positions, n_owned, law.kernel,
-                                              float(law.h))  # fmt: skip
-        rho_s = np.ascontiguousarray(halo.fill(state.rho[:, None])[order, 0])
-        pressure_s = law.background_pressure + law.sound_speed**2 * (rho_s - law.rho0)
         shift_s = np.ascontiguousarray(f_s[:, 1 + dim:1 + 2 * dim])
         hat_s = np.zeros((len(order), dim))
     if walls:
