@@ -24,6 +24,7 @@ from sphstudy.dynamics.viscous import (
     taylor_green_exact,
 )
 from sphstudy.parallel.domain import Domain
+from sphstudy.scenes.vortex import decay_rate
 
 H_OVER_DX = 1.3
 SPEC = """[campaign]
@@ -122,3 +123,17 @@ def test_a_jittered_vortex_with_the_transport_velocity_records_the_change_of_its
     assert math.hypot(*start) > 1e-6 * scale
     assert case["metrics"]["momentum_change"] < 1e-13
     assert case["metrics"]["steps"] == state.steps
+
+
+def test_the_decay_rate_is_the_slope_of_the_rms_speed_inside_its_window_only():
+    # given kinetic energies of an RMS speed decaying at 0.8 up to t = 1 and at 3.0 after
+    times = [0.05 * i for i in range(41)]
+    speed = [math.exp(-0.8 * t) if t <= 1.0 else math.exp(-0.8 - 3.0 * (t - 1.0)) for t in times]
+    energies = [0.5 * 2.0 * u * u for u in speed]  # E = ½ M u², M = 2
+    # then inside [0.2, 1] the rate is 0.8 to round-off, whatever the mass's scale, and the
+    # window's end keeps the faster decay out; past it the rate is 3.0
+    assert decay_rate(times, energies, 2.0, 0.2, 1.0) == pytest.approx(0.8, rel=1e-12)
+    assert decay_rate(times, energies, 7.0, 0.2, 1.0) == pytest.approx(0.8, rel=1e-12)
+    assert decay_rate(times, energies, 2.0, 1.0) == pytest.approx(3.0, rel=1e-12)
+    # and with fewer than two samples there is no rate
+    assert math.isnan(decay_rate(times, energies, 2.0, 1.96, 1.99))

@@ -26,14 +26,9 @@ from sphstudy.dynamics.viscous import (
     taylor_green_exact,
 )
 from sphstudy.parallel.domain import Domain
+from sphstudy.scenes.vortex import decay_rate
 
 REYNOLDS = 100.0
-
-
-def _rate(times, log_speeds, lo, hi):
-    """The least-squares decay rate of the speeds over t ∈ [lo, hi]."""
-    inside = (times >= lo) & (times <= hi)
-    return -np.polyfit(times[inside], log_speeds[inside], 1)[0]
 
 
 def main(sizes, transport=0.0, t_end=0.5, fit_from=0.1, windows=0.0, operators=OPERATORS):
@@ -47,13 +42,13 @@ def main(sizes, transport=0.0, t_end=0.5, fit_from=0.1, windows=0.0, operators=O
             state, law = taylor_green(domain, n, get_kernel("quintic"), REYNOLDS, operator,
                                       background=0.0 if transport else 1.0,
                                       transport=transport)  # fmt: skip
-            times, speeds = [0.0], [math.sqrt(law.mass * (state.velocities**2).sum())]
+            times, energies = [0.0], [0.5 * law.mass * (state.velocities**2).sum()]
             while state.time < t_end * (1 - 1e-12):
                 fluid_step(state, law, min(fluid_time_step(state, law), t_end - state.time))
                 times.append(state.time)
-                speeds.append(math.sqrt(law.mass * (state.velocities**2).sum()))
-            times, log_speeds = np.array(times), np.log(speeds)
-            rate = _rate(times, log_speeds, fit_from, t_end)
+                energies.append(0.5 * law.mass * (state.velocities**2).sum())
+            total = law.mass * n**2
+            rate = decay_rate(times, energies, total, fit_from)
             error = math.sqrt(np.mean(((state.velocities - taylor_green_exact(
                 state.positions, state.time, law.nu)) ** 2).sum(axis=1))) / (
                 math.exp(-exact * state.time) / math.sqrt(2))  # fmt: skip
@@ -62,7 +57,7 @@ def main(sizes, transport=0.0, t_end=0.5, fit_from=0.1, windows=0.0, operators=O
             if windows > 0:
                 edges = np.arange(0.0, t_end - 1e-12, windows)
                 print(f"  rate over windows of {windows:g} / exact: " + ", ".join(
-                    f"{_rate(times, log_speeds, lo, lo + windows) / exact:.2f}"
+                    f"{decay_rate(times, energies, total, lo, lo + windows) / exact:.2f}"
                     for lo in edges), flush=True)  # fmt: skip
             domain.free()
 

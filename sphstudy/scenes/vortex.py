@@ -49,7 +49,7 @@ from dataclasses import asdict, dataclass
 from sphstudy.scenes import LATTICE_AXES, Scene
 from sphstudy.scenes.runs import check_unread_axes, heartbeat
 
-__all__ = ["VortexScene", "VortexGeometry", "WalledGeometry", "VORTEX_METRICS",
+__all__ = ["VortexScene", "VortexGeometry", "WalledGeometry", "VORTEX_METRICS", "decay_rate",
            "wall_layers_for"]
 
 VORTEX_METRICS = ("velocity_l2", "velocity_linf", "decay_rate", "decay_rate_error",
@@ -255,10 +255,7 @@ def _run(p, geom, kernel, domain, max_steps) -> dict:
         times.append(state.time)
         energies.append(_kinetic(state, law))
     exact_rate = 8.0 * math.pi**2 * law.nu
-    fit = [(t, math.log(2.0 * e / (law.mass * geom.n_particles)) / 2.0)
-           for t, e in zip(times, energies, strict=True) if t >= p["fit_from"] and e > 0]
-    rate = -float(np.polyfit([f[0] for f in fit], [f[1] for f in fit], 1)[0]) \
-        if len(fit) >= 2 else math.nan  # fmt: skip
+    rate = decay_rate(times, energies, law.mass * geom.n_particles, p["fit_from"])
     error = state.velocities - taylor_green_exact(state.positions, state.time, law.nu)
     local = {"sq": float((error**2).sum()), "count": float(len(error))}
     worst = float(np.sqrt((error**2).sum(axis=1)).max(initial=0.0))
@@ -272,6 +269,20 @@ def _run(p, geom, kernel, domain, max_steps) -> dict:
             / max(scale, 1e-300),
             "steps": state.steps, "time": state.time, "times": times,
             "kinetic_energy": energies}  # fmt: skip
+
+
+def decay_rate(times, energies, total_mass, t_from, t_to=math.inf) -> float:
+    r"""The decay rate of the RMS speed :math:`\sqrt{2E/M}` over t ∈ [t_from, t_to]: minus
+    the least-squares slope of its logarithm against t (the exact vortex's is 8π²ν); NaN
+    with fewer than two samples there.  ``energies`` are the kinetic energies
+    :math:`E = \tfrac12\sum m v^2` at ``times``, M the total mass."""
+    import numpy as np
+
+    fit = [(t, math.log(2.0 * e / total_mass) / 2.0)
+           for t, e in zip(times, energies, strict=True) if t_from <= t <= t_to and e > 0]
+    if len(fit) < 2:
+        return math.nan
+    return -float(np.polyfit([f[0] for f in fit], [f[1] for f in fit], 1)[0])
 
 
 def _kinetic(state, law) -> float:
