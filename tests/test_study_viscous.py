@@ -218,3 +218,17 @@ def test_one_vortex_run_off_the_exact_decay_keeps_its_line_from_deciding():
     neighbours = by_key["viscous_more_neighbours_lower_error"].numbers
     assert neighbours["morris"]["verdict"] == "untested"
     assert neighbours["corrected"]["verdict"] == "confirmed"
+
+
+def test_the_vortex_lines_read_the_jittered_start_and_ignore_the_lattice_start():
+    rows = _campaigns(GOOD_CHANNEL, GOOD_VORTEX)
+    # given beside each jittered vortex run its lattice-start twin (the transport campaigns
+    # run both), the twin decaying 60% too fast with a corrected error ten times Morris's
+    twins = {}
+    for op, name in VORTEX.items():
+        twins[name] = rows[name] + [r | {"sigma_over_dx": 0.0, "metrics": r["metrics"] | {
+            "decay_rate_error": 0.6, "velocity_l2": r["metrics"]["velocity_l2"]
+            * (10.0 if op == "corrected" else 1.0)}} for r in rows[name]]  # fmt: skip
+    # then every claim reads as it does from the jittered runs alone
+    assert _verdicts(rows | twins) == _verdicts(rows)
+    assert _verdicts(rows)["viscous_corrected_more_accurate"] == "confirmed"
